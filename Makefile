@@ -1,0 +1,41 @@
+# rgbaz: `make` lists the targets.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+RGBAZ  := $(VENV)/bin/rgbaz
+STAMP  := $(VENV)/.installed
+
+.DEFAULT_GOAL := help
+.PHONY: help setup demo test test-fast bench samples lint clean
+
+help:  ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test,bench]'
+	@touch $(STAMP)
+
+setup: $(STAMP)  ## create .venv and install rgbaz with test and bench extras
+
+demo: $(STAMP)  ## composite the sample stacks into demo/ (EXR + PNG previews)
+	$(PY) -m rgbaz.demo sample_layers demo
+
+test: $(STAMP)  ## run the test suite
+	$(PY) -m pytest -q
+
+test-fast: $(STAMP)  ## tests without the slow ones
+	$(PY) -m pytest -q -m "not slow"
+
+bench: $(STAMP)  ## speed against error and side-by-side timings (writes bench-out/)
+	$(PY) benchmarks/run.py --out bench-out
+
+samples: $(STAMP)  ## regenerate sample_layers/ (deterministic)
+	$(PY) sample_layers/generate.py
+
+lint: $(STAMP)  ## byte-compile everything and show repeated code
+	$(PY) -m compileall -q rgbaz cli tests benchmarks sample_layers
+
+clean:  ## remove the venv and outputs
+	rm -rf $(VENV) demo bench-out .pytest_cache

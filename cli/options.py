@@ -1,0 +1,118 @@
+"""Options shared by every command, defined once.
+
+``common`` adds -o/--output, -v/-q, --threads, --no-clobber, --debug;
+``layer_input`` adds the reading flags (--zero-is-inf, --unpremultiplied,
+--z-filter); ``output_format`` adds --compression and --half/--float.
+Commands receive them as a :class:`Run` object named ``run``.
+"""
+from __future__ import annotations
+
+import functools
+import os
+import sys
+from dataclasses import dataclass
+
+import click
+
+COMPRESSIONS = ("none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
+
+
+@dataclass
+class Run:
+    output: str | None = None
+    verbose: int = 0
+    quiet: bool = False
+    threads: int = 0
+    no_clobber: bool = False
+    zero_is_inf: bool = False
+    unpremultiplied: bool = False
+    z_filter: str = "closest"
+    compression: str = "zip"
+    colour_type: str | None = None
+
+    def log(self, msg: str, level: int = 1):
+        """Print ``msg`` on stderr when -v was given ``level`` times (never with -q)."""
+        if not self.quiet and self.verbose >= level:
+            click.echo(f"rgbaz: {msg}", err=True)
+
+    def warn(self, msg: str):
+        if not self.quiet:
+            click.echo(f"rgbaz: warning: {msg}", err=True)
+
+    def start(self):
+        """Configure thread pools; called by commands before heavy work."""
+        from rgbaz.io.threads import configure_threads
+        configure_threads(self.threads or None)
+        if self.threads:
+            os.environ.setdefault("NUMBA_NUM_THREADS", str(self.threads))
+
+    def write_options(self) -> dict:
+        return dict(compression=self.compression, colour_type=self.colour_type,
+                    no_clobber=self.no_clobber)
+
+    def read_options(self) -> dict:
+        return dict(zero_is_inf=self.zero_is_inf, unpremultiplied=self.unpremultiplied)
+
+    def progress(self):
+        """True when a progress bar may be drawn (stderr is a terminal and not -q)."""
+        return not self.quiet and sys.stderr.isatty()
+
+
+def _collect(kwargs, names):
+    return {n: kwargs.pop(n) for n in names if n in kwargs}
+
+
+def common(output: bool = True, output_required: bool = True):
+    """Decorator: -o/--output, -v/-q, --threads, --no-clobber, --debug; passes ``run``."""
+
+    def deco(f):
+        @functools.wraps(f)
+        def wrapper(*args, **kwargs):
+            vals = _collect(kwargs, ("output", "verbose", "quiet", "threads", "no_clobber",
+                                     "zero_is_inf", "unpremultiplied", "z_filter",
+                                     "compression", "colour_type", "debug"))
+            vals.pop("debug", None)
+            run = Run(**{k: v for k, v in vals.items() if v is not None})
+            run.start()
+            return f(*args, run=run, **kwargs)
+
+        opts = [
+            click.option("-v", "--verbose", count=True, help="Say more on stderr (repeat for more)."),
+            click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors."),
+            click.option("--threads", type=click.IntRange(0), default=0, show_default=True,
+                         help="Worker threads (0 = all cores)."),
+            click.option("--debug", is_flag=True, help="Show a traceback on error."),
+        ]
+        if output:
+            opts += [
+                click.option("-o", "--output", required=output_required, metavar="FILE",
+                             help="Output EXR ('-' = stdout)."),
+                click.option("--no-clobber", is_flag=True, help="Refuse to overwrite an existing output."),
+            ]
+        for o in reversed(opts):
+            wrapper = o(wrapper)
+        return wrapper
+
+    return deco
+
+
+def layer_input(f):
+    """Decorator: the flags that say how input layers are read."""
+    f = click.option("--z-filter", type=click.Choice(["closest", "center"]), default="closest",
+                     show_default=True,
+                     help="How the renderer filtered Z: 'closest' (min over the pixel, the production "
+                          "default) or 'center' (point-sampled at the pixel centre).")(f)
+    f = click.option("--unpremultiplied", is_flag=True,
+                     help="Inputs hold unpremultiplied colour: premultiply once on read.")(f)
+    f = click.option("--zero-is-inf", is_flag=True, help="Treat Z = 0 as infinitely far (empty).")(f)
+    return f
+
+
+def output_format(f):
+    """Decorator: --compression and --half/--float for the written EXR."""
+    f = click.option("--half", "colour_type", flag_value="half",
+                     help="Write colour as half (default: the inputs' precision).")(f)
+    f = click.option("--float", "colour_type", flag_value="float", help="Write colour as float.")(f)
+    f = click.option("--compression", type=click.Choice(COMPRESSIONS, case_sensitive=False),
+                     default="zip", show_default=True, help="EXR compression of the output.")(f)
+    return f

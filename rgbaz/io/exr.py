@@ -1,0 +1,482 @@
+"""Reading and writing flat EXR layers.
+
+Reading goes through OpenImageIO (it reads one part and a channel range
+without decoding the rest of a multi-part file); writing goes through the
+OpenEXR bindings (each channel keeps its own type without an interleaved
+conversion buffer).  Deep parts are handed to :mod:`rgbaz.io.deep`.
+
+A layer is named ``FILE`` or ``FILE:NAME``: NAME is a part name of a
+multi-part file or a channel prefix (``left`` selects ``left.R`` ...).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import tempfile
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError, UsageError, WorkError
+from ..model import DeepLayer, Layer, Window
+from .threads import configure_threads
+
+COLOUR = ("R", "G", "B", "A")
+COMPRESSIONS = ("none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
+
+
+# --------------------------------------------------------------------------- naming
+
+def split_spec(spec: str) -> tuple[str, str | None]:
+    """Split ``FILE:NAME`` into its path and NAME (None if there is none).
+
+    A colon is only a separator when the whole string is not an existing
+    file and the part before the last colon is (paths with colons work).
+
+    >>> split_spec("-")
+    ('-', None)
+    """
+    if spec == "-" or os.path.exists(spec):
+        return spec, None
+    if ":" in spec:
+        path, name = spec.rsplit(":", 1)
+        if path and (os.path.exists(path) or path == "-") and name:
+            return path, name
+    return spec, None
+
+
+_stdin_cache: dict[str, str] = {}
+
+
+def local_path(path: str) -> str:
+    """A path OpenImageIO can open; ``-`` spools standard input to a temporary file once."""
+    if path != "-":
+        return path
+    if "-" not in _stdin_cache:
+        fd, tmp = tempfile.mkstemp(suffix=".exr", prefix="rgbaz-stdin-")
+        with os.fdopen(fd, "wb") as out:
+            shutil.copyfileobj(sys.stdin.buffer, out)
+        _stdin_cache["-"] = tmp
+    return _stdin_cache["-"]
+
+
+# --------------------------------------------------------------------------- opening
+
+def _oiio_error(oiio, path: str, fallback: str) -> InputError:
+    msg = (oiio.geterror() or fallback).strip().splitlines()
+    text = msg[0] if msg else fallback
+    # OpenImageIO quotes the file name in its messages; the path is already the prefix.
+    text = text.replace(f'"{path}"', "").replace("  ", " ").strip(" :")
+    return InputError(text or fallback, path)
+
+
+def open_input(path: str):
+    """Open ``path`` with OpenImageIO as an EXR, raising :class:`InputError` when it cannot be read."""
+    import OpenImageIO as oiio
+
+    configure_threads()
+    real = local_path(path)
+    if not os.path.exists(real):
+        raise InputError("no such file", path)
+    if os.path.isdir(real):
+        raise InputError("is a folder, not an EXR file", path)
+    with open(real, "rb") as fh:
+        magic = fh.read(4)
+    if magic != b"\x76\x2f\x31\x01":
+        raise InputError("not an OpenEXR file (bad magic number)", path)
+    inp = oiio.ImageInput.open(real)
+    if inp is None:
+        raise _oiio_error(oiio, real, "cannot be read")
+    return inp
+
+
+@dataclass
+class PartChoice:
+    subimage: int
+    prefix: str  # "" or "left." etc.
+    spec: object  # oiio.ImageSpec
+
+
+def _subimage_specs(inp) -> list:
+    specs = []
+    n = 0
+    while inp.seek_subimage(n, 0):
+        specs.append(inp.spec())
+        n += 1
+    return specs
+
+
+def choose_part(inp, path: str, name: str | None) -> PartChoice:
+    """Resolve NAME to a part (by part name) or a channel prefix inside a part."""
+    specs = _subimage_specs(inp)
+    if not specs:
+        raise InputError("no image parts", path)
+    if name is None:
+        return PartChoice(0, "", specs[0])
+    for i, s in enumerate(specs):
+        if s.getattribute("name") == name or s.getattribute("oiio:subimagename") == name:
+            return PartChoice(i, "", s)
+    pre = name if name.endswith(".") else name + "."
+    for i, s in enumerate(specs):
+        if any(c.startswith(pre) for c in s.channelnames):
+            return PartChoice(i, pre, s)
+    parts = [s.getattribute("name") for s in specs if s.getattribute("name")]
+    prefixes = sorted({c.rsplit(".", 1)[0] for s in specs for c in s.channelnames if "." in c})
+    hint = ", ".join(parts + prefixes) or "none"
+    raise InputError(f"no part or channel prefix named '{name}' (have: {hint})", path)
+
+
+def spec_windows(spec) -> tuple[Window, Window]:
+    data = Window(spec.x, spec.y, spec.x + spec.width - 1, spec.y + spec.height - 1)
+    disp = Window(spec.full_x, spec.full_y, spec.full_x + spec.full_width - 1,
+                  spec.full_y + spec.full_height - 1)
+    return data, disp
+
+
+def channel_type_name(typedesc) -> str:
+    t = str(typedesc)
+    return {"half": "half", "float": "float", "uint": "uint", "uint32": "uint"}.get(t, t)
+
+
+def spec_channel_types(spec) -> list[str]:
+    fmts = spec.channelformats
+    if fmts:
+        return [channel_type_name(f) for f in fmts]
+    return [channel_type_name(spec.format)] * spec.nchannels
+
+
+_MATRIX_ATTRS = ("worldToCamera", "worldToNDC")
+
+
+def spec_attributes(spec) -> dict:
+    """Header attributes worth carrying: camera matrices as 4x4 float64 arrays, others as plain values."""
+    out = {}
+    for a in spec.extra_attribs:
+        name = a.name
+        if name.startswith("oiio:") or name in ("compression",):
+            continue
+        value = a.value
+        if name in _MATRIX_ATTRS:
+            try:
+                value = np.asarray(value, dtype=np.float64).reshape(4, 4)
+            except (ValueError, TypeError):
+                continue
+        out[name] = value
+    return out
+
+
+# --------------------------------------------------------------------------- reading flat
+
+def _read_runs(inp, subimage: int, indices: list[int], types: list[str], path: str) -> dict[int, np.ndarray]:
+    """Read channels by runs of consecutive indices of one type; returns index -> (H, W) array.
+
+    Reading a run as its own type keeps half as half (no float copy) and
+    decodes each run once.
+    """
+    out: dict[int, np.ndarray] = {}
+    idx = sorted(set(indices))
+    runs: list[list[int]] = []
+    for i in idx:
+        if runs and i == runs[-1][-1] + 1 and types[i] == types[runs[-1][-1]]:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+    for run in runs:
+        t = types[run[0]]
+        fmt = "half" if t == "half" else "float"
+        data = inp.read_image(subimage, 0, run[0], run[-1] + 1, fmt)
+        if data is None:
+            import OpenImageIO as oiio
+            raise _oiio_error(oiio, path, "pixel data cannot be read (damaged file?)")
+        data = np.asarray(data)
+        if data.ndim == 2:
+            data = data[:, :, None]
+        for k, i in enumerate(run):
+            out[i] = data[:, :, k]
+    return out
+
+
+def read(spec_str: str, **kw) -> Layer | DeepLayer:
+    """Read a flat or deep layer; see :func:`read_layer` and :func:`rgbaz.io.deep.read_deep`."""
+    path, name = split_spec(spec_str)
+    inp = open_input(path)
+    try:
+        choice = choose_part(inp, path, name)
+        if choice.spec.deep:
+            inp.close()
+            from .deep import read_deep
+            return read_deep(spec_str, zero_is_inf=kw.get("zero_is_inf", False),
+                             unpremultiplied=kw.get("unpremultiplied", False))
+        return _read_flat(inp, path, choice, **kw)
+    finally:
+        inp.close()
+
+
+def read_layer(spec_str: str, *, require_z: bool = False, extra: tuple[str, ...] = (),
+               zero_is_inf: bool = False, unpremultiplied: bool = False,
+               colour: bool = True) -> Layer:
+    """Read a flat layer ``FILE[:NAME]`` into a :class:`Layer`.
+
+    Only the colour channels, Z/ZBack, per-channel alpha and the ``extra``
+    channels asked for are decoded.  A file without A is opaque (A = 1
+    where it has colour); missing R/G/B are 0.  Empty pixels (alpha 0 and
+    rgb 0) get Z = +inf; with ``zero_is_inf`` a stored Z of 0 also means
+    infinitely far.  ``unpremultiplied`` multiplies rgb by alpha once.
+    """
+    path, name = split_spec(spec_str)
+    inp = open_input(path)
+    try:
+        choice = choose_part(inp, path, name)
+        if choice.spec.deep:
+            raise InputError("is a deep image; this command needs a flat layer (flatten it first)", path)
+        return _read_flat(inp, path, choice, require_z=require_z, extra=extra,
+                          zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied, colour=colour)
+    finally:
+        inp.close()
+
+
+def _read_flat(inp, path, choice: PartChoice, *, require_z=False, extra=(), zero_is_inf=False,
+               unpremultiplied=False, colour=True) -> Layer:
+    spec = choice.spec
+    names = list(spec.channelnames)
+    types = spec_channel_types(spec)
+    pre = choice.prefix
+    lookup = {n: i for i, n in enumerate(names)}
+
+    def find(ch: str) -> int | None:
+        i = lookup.get(pre + ch)
+        if i is None and ch in ("R", "G", "B", "A") and pre == "":
+            return None
+        return i
+
+    wanted: dict[str, int] = {}
+    if colour:
+        for c in COLOUR + ("AR", "AG", "AB"):
+            i = find(c)
+            if i is not None:
+                wanted[c] = i
+        if not any(c in wanted for c in COLOUR):
+            y = find("Y")
+            if y is not None:
+                wanted["Y"] = y
+    for c in ("Z", "ZBack"):
+        i = find(c)
+        if i is not None:
+            wanted[c] = i
+    for e in extra:
+        i = lookup.get(e, lookup.get(pre + e))
+        if i is None:
+            raise InputError(f"has no channel '{e}' (have: {', '.join(names)})", path)
+        wanted[e] = i
+    if require_z and "Z" not in wanted:
+        have = ", ".join(names) if len(names) < 24 else f"{len(names)} channels"
+        raise InputError(f"has no {pre}Z channel, which this command needs (have: {have})", path)
+
+    data_w, disp_w = spec_windows(spec)
+    h, w = data_w.shape
+    arrays = _read_runs(inp, choice.subimage, list(wanted.values()), types, path) if wanted and h and w else {}
+
+    def get(c):
+        a = arrays.get(wanted[c]) if c in wanted else None
+        return a
+
+    ctypes = {c: types[i] for c, i in wanted.items()}
+    colour_types = [ctypes[c] for c in COLOUR + ("Y",) if c in ctypes]
+    cdtype = np.float16 if colour_types and all(t == "half" for t in colour_types) else np.float32
+    rgba = np.zeros((h, w, 4), dtype=cdtype)
+    if "Y" in wanted:
+        y = get("Y")
+        for k in range(3):
+            rgba[..., k] = y
+        ctypes.update({"R": ctypes["Y"], "G": ctypes["Y"], "B": ctypes["Y"]})
+    for k, c in enumerate(COLOUR):
+        a = get(c)
+        if a is not None:
+            rgba[..., k] = a
+    if colour and "A" not in wanted:
+        if any(c in wanted for c in ("R", "G", "B", "Y")):
+            rgba[..., 3] = 1.0  # an image without alpha is opaque
+        ctypes.setdefault("A", ctypes.get("R", ctypes.get("Y", "half")))
+
+    alpha_rgb = None
+    if all(c in wanted for c in ("AR", "AG", "AB")):
+        alpha_rgb = np.stack([get("AR"), get("AG"), get("AB")], axis=-1).astype(np.float32)
+
+    if unpremultiplied:
+        a = rgba[..., 3:4].astype(np.float32)
+        rgba[..., :3] = (rgba[..., :3].astype(np.float32) * a).astype(cdtype)
+
+    z = get("Z")
+    if z is not None:
+        z = np.array(z, dtype=np.float32)  # own copy: we edit it
+        if zero_is_inf:
+            z[z == 0] = np.inf
+        if colour:
+            empty = np.all(rgba == 0, axis=-1)
+            z[empty] = np.inf
+    zback = get("ZBack")
+    if zback is not None:
+        zback = np.array(zback, dtype=np.float32)
+        if zero_is_inf:
+            zback[zback == 0] = np.inf
+
+    extras = {e: np.asarray(get(e), dtype=np.float32) for e in extra}
+    return Layer(rgba=rgba, z=z, zback=zback, alpha_rgb=alpha_rgb, extra=extras,
+                 data_window=data_w, display_window=disp_w,
+                 channel_types={c: t for c, t in ctypes.items() if c not in ("Y",)},
+                 attributes=spec_attributes(spec), name=(path if not pre else f"{path}:{pre[:-1]}"))
+
+
+# --------------------------------------------------------------------------- writing
+
+def _compression(name: str):
+    import OpenEXR
+
+    key = (name or "zip").lower()
+    table = {
+        "none": OpenEXR.NO_COMPRESSION, "rle": OpenEXR.RLE_COMPRESSION,
+        "zips": OpenEXR.ZIPS_COMPRESSION, "zip": OpenEXR.ZIP_COMPRESSION,
+        "piz": OpenEXR.PIZ_COMPRESSION, "pxr24": OpenEXR.PXR24_COMPRESSION,
+        "b44": OpenEXR.B44_COMPRESSION, "b44a": OpenEXR.B44A_COMPRESSION,
+        "dwaa": OpenEXR.DWAA_COMPRESSION, "dwab": OpenEXR.DWAB_COMPRESSION,
+    }
+    if key not in table:
+        raise UsageError(f"unknown compression '{name}' (choose from {', '.join(COMPRESSIONS)})")
+    return table[key]
+
+
+def _box(w: Window):
+    return (np.array([w.x0, w.y0], dtype=np.int32), np.array([w.x1, w.y1], dtype=np.int32))
+
+
+def header_for(layer, compression: str = "zip", deep: bool = False) -> dict:
+    import OpenEXR
+
+    dw = layer.data_window
+    if dw.is_empty:
+        # EXR cannot store an empty data window; a 1x1 empty pixel at the display origin stands in.
+        dw = Window(layer.display_window.x0, layer.display_window.y0,
+                    layer.display_window.x0, layer.display_window.y0)
+    hdr = {
+        "compression": _compression(compression),
+        "dataWindow": _box(dw),
+        "displayWindow": _box(layer.display_window),
+        "type": OpenEXR.deepscanline if deep else OpenEXR.scanlineimage,
+    }
+    for k, v in (layer.attributes or {}).items():
+        if k in _MATRIX_ATTRS:
+            hdr[k] = np.asarray(v, dtype=np.float32).reshape(4, 4)
+        elif k in ("name", "view", "owner", "comments", "capDate", "software", "renderingTransform",
+                   "lookModTransform", "utcOffset", "longitude", "latitude", "altitude",
+                   "framesPerSecond", "pixelAspectRatio", "screenWindowWidth",
+                   "screenWindowCenter", "timeCode", "keyCode"):
+            continue
+        elif isinstance(v, str) and k[:1].islower() and ":" not in k and k not in hdr:
+            hdr[k] = v
+    return hdr
+
+
+def out_dtype(kind: str | None, source: str, default=np.float16):
+    """Output dtype for a colour channel: ``kind`` (half/float) if given, else the source's type."""
+    k = kind or source or ("half" if default == np.float16 else "float")
+    return np.float32 if k in ("float", "uint") else np.float16
+
+
+@dataclass
+class AtomicTarget:
+    """A temporary file beside ``path`` that becomes ``path`` on :meth:`commit`.
+
+    ``-`` writes to a temporary file that is copied to stdout on commit.
+    """
+
+    path: str
+    no_clobber: bool = False
+
+    def __post_init__(self):
+        if self.path != "-":
+            d = os.path.dirname(os.path.abspath(self.path))
+            if not os.path.isdir(d):
+                raise WorkError("cannot write: folder does not exist", self.path)
+            if self.no_clobber and os.path.exists(self.path):
+                raise UsageError("exists and --no-clobber was given", self.path)
+            fd, self.tmp = tempfile.mkstemp(prefix=".rgbaz-", suffix=".exr.tmp", dir=d)
+        else:
+            fd, self.tmp = tempfile.mkstemp(prefix="rgbaz-stdout-", suffix=".exr")
+        os.close(fd)
+
+    def commit(self):
+        if self.path == "-":
+            with open(self.tmp, "rb") as fh:
+                shutil.copyfileobj(fh, sys.stdout.buffer)
+            sys.stdout.buffer.flush()
+            os.unlink(self.tmp)
+        else:
+            os.chmod(self.tmp, 0o666 & ~_umask())
+            os.replace(self.tmp, self.path)
+
+    def abort(self):
+        try:
+            os.unlink(self.tmp)
+        except OSError:
+            pass
+
+
+def _umask() -> int:
+    m = os.umask(0)
+    os.umask(m)
+    return m
+
+
+def write_exr_file(path: str, header: dict, channels: dict, no_clobber: bool = False):
+    """Write one part atomically with the OpenEXR bindings."""
+    import OpenEXR
+
+    configure_threads()
+    target = AtomicTarget(path, no_clobber)
+    try:
+        OpenEXR.File(header, channels).write(target.tmp)
+        target.commit()
+    except OSError as e:
+        target.abort()
+        raise WorkError(f"cannot write: {e.strerror or e}", path) from None
+    except Exception as e:
+        target.abort()
+        raise WorkError(f"cannot write: {e}", path) from None
+
+
+def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_type: str | None = None,
+                no_clobber: bool = False, channels: tuple[str, ...] | None = None):
+    """Write a flat layer atomically.
+
+    Colour keeps the layer's precision unless ``colour_type`` is ``half``
+    or ``float``; Z and ZBack are always float32.  Pixels outside nothing:
+    the array must cover ``layer.data_window``; the display window is kept.
+    """
+    hdr = header_for(layer, compression)
+    ch = {}
+    if layer.data_window.is_empty:
+        rgba = np.zeros((1, 1, 4), np.float16)
+        z = np.full((1, 1), np.inf, np.float32) if layer.z is not None else None
+    else:
+        rgba, z = layer.rgba, layer.z
+    if colour_type:
+        dt = np.float16 if colour_type == "half" else np.float32
+    else:
+        dt = rgba.dtype if rgba.dtype in (np.float16, np.float32) else np.float32
+    for k, c in enumerate(COLOUR):
+        ch[c] = np.ascontiguousarray(rgba[..., k], dtype=dt)
+    if z is not None:
+        zz = np.ascontiguousarray(z, dtype=np.float32)
+        ch["Z"] = zz
+    if layer.zback is not None and not layer.data_window.is_empty:
+        ch["ZBack"] = np.ascontiguousarray(layer.zback, dtype=np.float32)
+    if layer.alpha_rgb is not None and not layer.data_window.is_empty:
+        for k, c in enumerate(("AR", "AG", "AB")):
+            ch[c] = np.ascontiguousarray(layer.alpha_rgb[..., k], dtype=dt)
+    for name, arr in (layer.extra or {}).items():
+        if not layer.data_window.is_empty:
+            ch[name] = np.ascontiguousarray(arr, dtype=np.float32)
+    if channels is not None:
+        ch = {k: v for k, v in ch.items() if k in channels}
+    write_exr_file(path, hdr, ch, no_clobber)

@@ -1,0 +1,159 @@
+"""The in-memory data model: flat :class:`Layer` and deep :class:`DeepLayer`.
+
+Conventions (see DESIGN.md):
+
+* colour is premultiplied by alpha;
+* ``Z`` is camera-space depth, float32, positive in front of the camera;
+  an *empty* pixel (alpha 0 and rgb 0) has its Z ignored (stored as +inf
+  after reading, whatever the file held);
+* windows are inclusive pixel boxes, as in the EXR header:
+  ``Window(x0, y0, x1, y1)`` covers ``x0..x1`` and ``y0..y1``;
+* pixel arrays cover exactly the *data window*: row 0 of ``rgba`` is
+  ``data_window.y0``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Optional
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Window:
+    """An inclusive integer pixel box ``[x0, x1] x [y0, y1]`` (EXR Box2i).
+
+    An empty window has ``x1 < x0`` or ``y1 < y0``.
+
+    >>> Window(0, 0, 3, 1).width, Window(0, 0, 3, 1).height
+    (4, 2)
+    >>> Window(0, 0, 3, 3).union(Window(2, 2, 5, 5))
+    Window(x0=0, y0=0, x1=5, y1=5)
+    """
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+
+    @property
+    def width(self) -> int:
+        return max(0, self.x1 - self.x0 + 1)
+
+    @property
+    def height(self) -> int:
+        return max(0, self.y1 - self.y0 + 1)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.height, self.width)
+
+    @property
+    def is_empty(self) -> bool:
+        return self.width == 0 or self.height == 0
+
+    def union(self, other: "Window") -> "Window":
+        if self.is_empty:
+            return other
+        if other.is_empty:
+            return self
+        return Window(min(self.x0, other.x0), min(self.y0, other.y0),
+                      max(self.x1, other.x1), max(self.y1, other.y1))
+
+    def intersect(self, other: "Window") -> "Window":
+        return Window(max(self.x0, other.x0), max(self.y0, other.y0),
+                      min(self.x1, other.x1), min(self.y1, other.y1))
+
+    def offset(self, dx: int, dy: int) -> "Window":
+        return Window(self.x0 + dx, self.y0 + dy, self.x1 + dx, self.y1 + dy)
+
+    def slices_in(self, outer: "Window") -> tuple[slice, slice]:
+        """Row and column slices of this window inside an array covering ``outer``."""
+        return (slice(self.y0 - outer.y0, self.y1 - outer.y0 + 1),
+                slice(self.x0 - outer.x0, self.x1 - outer.x0 + 1))
+
+    def as_list(self) -> list[int]:
+        return [self.x0, self.y0, self.x1, self.y1]
+
+
+def union_window(windows) -> Window:
+    out = Window(0, 0, -1, -1)
+    for w in windows:
+        out = out.union(w)
+    return out
+
+
+@dataclass
+class Layer:
+    """A flat layer: premultiplied RGBA, depth and windows.
+
+    ``rgba`` is ``(H, W, 4)`` in the file's colour precision (float16 or
+    float32; uint channels are converted to float32), ``z`` is ``(H, W)``
+    float32 or ``None`` when the file has no Z.  ``zback`` and
+    ``alpha_rgb`` (per-channel alpha ``AR, AG, AB``, ``(H, W, 3)``) are
+    optional.  ``extra`` holds other channels that were asked for by name
+    (motion vectors, masks) as float32 ``(H, W)`` arrays.
+
+    ``channel_types`` maps the *canonical* channel names (``R G B A Z``...)
+    to the type they had in the file: ``"half"``, ``"float"`` or ``"uint"``.
+    """
+
+    rgba: np.ndarray
+    z: Optional[np.ndarray]
+    data_window: Window
+    display_window: Window
+    zback: Optional[np.ndarray] = None
+    alpha_rgb: Optional[np.ndarray] = None
+    extra: dict = field(default_factory=dict)
+    channel_types: dict = field(default_factory=dict)
+    attributes: dict = field(default_factory=dict)
+    name: str = ""
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.data_window.shape
+
+    def with_window(self, data_window: Window) -> "Layer":
+        return replace(self, data_window=data_window)
+
+
+@dataclass
+class DeepLayer:
+    """A deep layer in a flat layout numba can use.
+
+    ``offsets`` has ``H * W + 1`` int64 entries; the samples of pixel
+    ``(row, col)`` are ``offsets[i] : offsets[i + 1]`` with ``i = row * W + col``
+    (rows of the data window, top to bottom).  Sample arrays are contiguous:
+    ``rgba`` ``(N, 4)`` float32 premultiplied, ``z`` and ``zback`` ``(N,)``
+    float32 (``zback == z`` for point samples; ``has_zback`` says whether the
+    file had a ZBack channel).  ``extra`` maps other channel names to ``(N,)``
+    float32 arrays.  ``tidy`` is True when samples are known to be sorted
+    and non-overlapping (OpenEXR ``deepImageState`` tidy).
+    """
+
+    offsets: np.ndarray
+    rgba: np.ndarray
+    z: np.ndarray
+    zback: np.ndarray
+    data_window: Window
+    display_window: Window
+    has_zback: bool = False
+    extra: dict = field(default_factory=dict)
+    channel_types: dict = field(default_factory=dict)
+    attributes: dict = field(default_factory=dict)
+    name: str = ""
+    tidy: bool = False
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.data_window.shape
+
+    @property
+    def counts(self) -> np.ndarray:
+        """Samples per pixel, ``(H, W)`` uint32."""
+        h, w = self.shape
+        return np.diff(self.offsets).astype(np.uint32).reshape(h, w)
+
+    @property
+    def total_samples(self) -> int:
+        return int(self.offsets[-1])

@@ -1,0 +1,1 @@
+"""Operations: validate and allocate, then call the kernels."""
