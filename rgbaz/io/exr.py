@@ -453,6 +453,9 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
     or ``float``; Z and ZBack are always float32.  Pixels outside nothing:
     the array must cover ``layer.data_window``; the display window is kept.
     """
+    if is_preview_path(path):
+        write_preview(layer, path, no_clobber=no_clobber)
+        return
     hdr = header_for(layer, compression)
     ch = {}
     if layer.data_window.is_empty:
@@ -480,3 +483,52 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
     if channels is not None:
         ch = {k: v for k, v in ch.items() if k in channels}
     write_exr_file(path, hdr, ch, no_clobber)
+
+
+# --------------------------------------------------------------------------- previews
+
+PREVIEW_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff")
+
+
+def is_preview_path(path: str) -> bool:
+    return path != "-" and path.lower().endswith(PREVIEW_EXTENSIONS)
+
+
+def srgb_encode(linear: np.ndarray) -> np.ndarray:
+    """Linear light to sRGB-encoded 0..1 (IEC 61966-2-1), clamped; NaN becomes 0."""
+    x = np.clip(np.nan_to_num(linear.astype(np.float32), nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def write_preview(layer: Layer, path: str, *, no_clobber: bool = False):
+    """An 8-bit sRGB picture of the display window over black (premultiplied colour, so no unpremultiply).
+
+    Written atomically like the EXRs; for looking at, not for compositing.
+    """
+    import OpenImageIO as oiio
+    from .threads import configure_threads
+
+    configure_threads()
+    disp = layer.display_window
+    full = disp.union(layer.data_window) if not layer.data_window.is_empty else disp
+    img = np.zeros(full.shape + (3,), np.float32)
+    if not layer.data_window.is_empty:
+        img[layer.data_window.slices_in(full)] = layer.rgba[..., :3]
+    img = img[disp.slices_in(full)]
+    px = (srgb_encode(img) * 255.0 + 0.5).astype(np.uint8)
+    ext = os.path.splitext(path)[1]
+    target = AtomicTarget(path, no_clobber)
+    tmp = target.tmp[: -len(".exr.tmp")] + ext
+    os.replace(target.tmp, tmp)
+    target.tmp = tmp
+    out = oiio.ImageOutput.create(tmp)
+    if out is None:
+        target.abort()
+        raise WorkError(f"cannot write preview: {oiio.geterror()}", path)
+    spec = oiio.ImageSpec(px.shape[1], px.shape[0], 3, "uint8")
+    ok = out.open(tmp, spec) and out.write_image(px)
+    out.close()
+    if not ok:
+        target.abort()
+        raise WorkError(f"cannot write preview: {oiio.geterror()}", path)
+    target.commit()
