@@ -92,7 +92,7 @@ class Layer:
     float32 or ``None`` when the file has no Z.  ``zback`` and
     ``alpha_rgb`` (per-channel alpha ``AR, AG, AB``, ``(H, W, 3)``) are
     optional.  ``extra`` holds other channels that were asked for by name
-    (motion vectors, masks) as float32 ``(H, W)`` arrays.
+    (motion vectors, masks) as float32 ``(H, W)`` arrays (uint32 for uint channels).
 
     ``channel_types`` maps the *canonical* channel names (``R G B A Z``...)
     to the type they had in the file: ``"half"``, ``"float"`` or ``"uint"``.

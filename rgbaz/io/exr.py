@@ -63,11 +63,15 @@ def local_path(path: str) -> str:
 
 # --------------------------------------------------------------------------- opening
 
-def _oiio_error(oiio, path: str, fallback: str) -> InputError:
-    msg = (oiio.geterror() or fallback).strip().splitlines()
+def _oiio_error(oiio, path: str, fallback: str, source=None, real: str | None = None) -> InputError:
+    """An InputError from OpenImageIO's message; ``source`` (an ImageInput) holds per-file errors."""
+    raw = (source.geterror() if source is not None else "") or oiio.geterror() or fallback
+    msg = raw.strip().splitlines()
     text = msg[0] if msg else fallback
     # OpenImageIO quotes the file name in its messages; the path is already the prefix.
-    text = text.replace(f'"{path}"', "").replace("  ", " ").strip(" :")
+    for name in {path, real or path}:
+        text = text.replace(f'"{name}"', "")
+    text = text.replace("  ", " ").strip(" :")
     return InputError(text or fallback, path)
 
 
@@ -87,7 +91,7 @@ def open_input(path: str):
         raise InputError("not an OpenEXR file (bad magic number)", path)
     inp = oiio.ImageInput.open(real)
     if inp is None:
-        raise _oiio_error(oiio, real, "cannot be read")
+        raise _oiio_error(oiio, path, "cannot be read", real=real)
     return inp
 
 
@@ -184,11 +188,12 @@ def _read_runs(inp, subimage: int, indices: list[int], types: list[str], path: s
             runs.append([i])
     for run in runs:
         t = types[run[0]]
-        fmt = "half" if t == "half" else "float"
+        # uint is read as uint: asking OpenImageIO for float would normalise it by 2^32 - 1.
+        fmt = t if t in ("half", "uint") else "float"
         data = inp.read_image(subimage, 0, run[0], run[-1] + 1, fmt)
         if data is None:
             import OpenImageIO as oiio
-            raise _oiio_error(oiio, path, "pixel data cannot be read (damaged file?)")
+            raise _oiio_error(oiio, path, "pixel data cannot be read (damaged file?)", inp)
         data = np.asarray(data)
         if data.ndim == 2:
             data = data[:, :, None]
@@ -321,7 +326,8 @@ def _read_flat(inp, path, choice: PartChoice, *, require_z=False, extra=(), zero
         if zero_is_inf:
             zback[zback == 0] = np.inf
 
-    extras = {e: np.asarray(get(e), dtype=np.float32) for e in extra}
+    # uint extras (object ids) stay uint32 so they survive a round trip exactly
+    extras = {e: np.asarray(get(e), dtype=np.uint32 if ctypes[e] == "uint" else np.float32) for e in extra}
     return Layer(rgba=rgba, z=z, zback=zback, alpha_rgb=alpha_rgb, extra=extras,
                  data_window=data_w, display_window=disp_w,
                  channel_types={c: t for c, t in ctypes.items() if c not in ("Y",)},
@@ -479,7 +485,7 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
             ch[c] = np.ascontiguousarray(layer.alpha_rgb[..., k], dtype=dt)
     for name, arr in (layer.extra or {}).items():
         if not layer.data_window.is_empty:
-            ch[name] = np.ascontiguousarray(arr, dtype=np.float32)
+            ch[name] = np.ascontiguousarray(arr, dtype=np.uint32 if arr.dtype == np.uint32 else np.float32)
     if channels is not None:
         ch = {k: v for k, v in ch.items() if k in channels}
     write_exr_file(path, hdr, ch, no_clobber)
