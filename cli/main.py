@@ -81,7 +81,10 @@ def main(argv=None):
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = _debug_wanted(argv)
     try:
-        cli.main(args=argv, prog_name="rgbaz", standalone_mode=False)
+        rv = cli.main(args=argv, prog_name="rgbaz", standalone_mode=False)
+        # without standalone mode click returns ctx.exit(N) / raise Exit(N) as N instead of exiting
+        if isinstance(rv, int) and not isinstance(rv, bool) and rv:
+            sys.exit(rv)
     except click.exceptions.Exit as e:
         sys.exit(e.exit_code)
     except click.Abort:

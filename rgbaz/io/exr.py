@@ -87,6 +87,8 @@ def open_input(path: str):
         raise InputError("is a folder, not an EXR file", path)
     with open(real, "rb") as fh:
         magic = fh.read(4)
+    if not magic:
+        raise InputError("is empty (0 bytes), not an OpenEXR file", path)
     if magic != b"\x76\x2f\x31\x01":
         raise InputError("not an OpenEXR file (bad magic number)", path)
     inp = oiio.ImageInput.open(real)
