@@ -1,0 +1,50 @@
+"""``rgbaz info FILE...``: describe EXR files (parts, channels, windows, Z, alpha and deep statistics)."""
+from __future__ import annotations
+
+import json
+
+import click
+
+from .options import common
+
+
+@click.command(name="info")
+@click.argument("files", nargs=-1, required=True, metavar="FILE...")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON document for all files.")
+@click.option("--header-only", is_flag=True, help="Read headers only: no value or deep sample statistics.")
+@click.option("--all-channels", is_flag=True,
+              help="Value statistics for every channel, not only depth (Z, ZBack) and alpha.")
+@common(output=False)
+def command(files, as_json, header_only, all_channels, run):
+    """Describe EXR files: parts, channels and their types, data and display
+    windows, compression, camera attributes, the range of Z and alpha (finite
+    min/max, NaN and inf counts) and, for deep parts, samples per pixel.
+
+    FILE may be '-' (standard input).  A file that cannot be read gives one
+    error line and exit status 2; the other files are still described.
+
+    \b
+    Examples:
+      rgbaz info render.exr
+      rgbaz info --json layers/*.exr > layers.json
+      cat render.exr | rgbaz info -
+    """
+    from rgbaz.errors import RgbazError
+    from rgbaz.info import describe, format_text
+
+    results, worst = [], 0
+    for path in files:
+        try:
+            desc = describe(path, stats=not header_only, all_channels=all_channels)
+        except RgbazError as e:
+            click.echo(f"rgbaz: error: {e}".replace("\n", " "), err=True)
+            worst = max(worst, e.exit_code)
+            results.append({"file": path, "error": e.message})
+            continue
+        results.append(desc)
+        if not as_json:
+            click.echo(format_text(desc))
+    if as_json:
+        click.echo(json.dumps({"files": results}, indent=2, allow_nan=False))
+    if worst:
+        raise click.exceptions.Exit(worst)

@@ -1,0 +1,336 @@
+"""What ``rgbaz info`` reports about an EXR file, as plain data.
+
+:func:`describe` opens a file with OpenImageIO (never numba, so ``rgbaz
+info`` starts fast) and returns a JSON-ready dict per file: its parts, the
+channels with their types, data and display windows, compression, the
+camera attributes (``worldToCamera``, ``worldToNDC``, screen window, pixel
+aspect), and, unless ``stats=False``, value statistics of the depth
+(``Z``, ``ZBack``) and alpha (``A``, ``AR``, ``AG``, ``AB``) channels of every
+layer (``left.Z`` too): finite min/max and counts of finite, NaN, +inf,
+-inf and zero values.  The values are the ones stored in the file (an empty
+pixel's Z is reported as written, not as the +inf rgbaz uses after reading).
+
+Deep parts add sample statistics from OpenImageIO's deep reader
+(``ImageInput.read_native_deep_image``; OpenEXR "Interpreting OpenEXR Deep
+Pixels"): total samples, max and mean samples per pixel, pixels with no
+sample, and a histogram of samples per pixel with bins 0, 1, 2, 3-4, 5-8,
+9-16, ... (powers of two).  The depth and alpha statistics of a deep part
+are over all of its samples.
+
+Example (one flat part; numbers abridged)::
+
+    >>> d = describe("beauty.exr")                      # doctest: +SKIP
+    >>> d["parts"][0]["data_window"], d["parts"][0]["stats"]["Z"]["max"]   # doctest: +SKIP
+    ([0, 0, 63, 47], 12.5)
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from .errors import InputError
+from .io.exr import (_read_runs, local_path, open_input, spec_channel_types,
+                     spec_windows)
+
+#: channel base names (after the last '.') whose values ``info`` summarises by default
+DEPTH_CHANNELS = ("Z", "ZBack")
+ALPHA_CHANNELS = ("A", "AR", "AG", "AB")
+
+#: header attributes shown under "camera" (OpenImageIO names on the left, EXR names on the right)
+_CAMERA_ATTRS = {
+    "worldToCamera": "worldToCamera", "worldtocamera": "worldToCamera",
+    "worldToNDC": "worldToNDC", "worldtoscreen": "worldToNDC", "worldtondc": "worldToNDC",
+    "screenWindowWidth": "screenWindowWidth", "screenWindowCenter": "screenWindowCenter",
+    "PixelAspectRatio": "pixelAspectRatio", "pixelAspectRatio": "pixelAspectRatio",
+}
+#: attributes already shown elsewhere in a part's description
+_SHOWN = {"compression", "name", "view", "oiio:subimagename", "oiio:subimages", "openexr:lineOrder",
+          "openexr:chunkCount", "oiio:RowsPerChunk"}
+
+
+# --------------------------------------------------------------------------- values
+
+def channel_stats(values: np.ndarray) -> dict:
+    """Counts and finite range of an array of channel values.
+
+    ``min``/``max`` are over the finite values (None when there are none).
+
+    >>> channel_stats(np.array([1.0, np.inf, np.nan, 0.0, -2.0], np.float32))
+    {'count': 5, 'finite': 3, 'nan': 1, 'posinf': 1, 'neginf': 0, 'zero': 1, 'min': -2.0, 'max': 1.0}
+    """
+    v = np.asarray(values).ravel()
+    if v.dtype.kind == "u":
+        finite = v
+        nan = posinf = neginf = 0
+    else:
+        fin_mask = np.isfinite(v)
+        finite = v[fin_mask]
+        nan = int(np.count_nonzero(np.isnan(v)))
+        posinf = int(np.count_nonzero(v == np.inf))
+        neginf = int(np.count_nonzero(v == -np.inf))
+    out = {"count": int(v.size), "finite": int(finite.size), "nan": nan, "posinf": posinf,
+           "neginf": neginf, "zero": int(np.count_nonzero(v == 0)),
+           "min": None, "max": None}
+    if finite.size:
+        out["min"] = _num(finite.min())
+        out["max"] = _num(finite.max())
+    return out
+
+
+def sample_histogram(counts: np.ndarray) -> list[dict]:
+    """Pixels per samples-per-pixel bin: 0, 1, 2, 3-4, 5-8, 9-16, ... up to the maximum.
+
+    >>> sample_histogram(np.array([0, 1, 1, 3, 4, 9]))
+    [{'min': 0, 'max': 0, 'pixels': 1}, {'min': 1, 'max': 1, 'pixels': 2}, {'min': 2, 'max': 2, 'pixels': 0}, {'min': 3, 'max': 4, 'pixels': 2}, {'min': 5, 'max': 8, 'pixels': 0}, {'min': 9, 'max': 16, 'pixels': 1}]
+    """
+    counts = np.asarray(counts, dtype=np.int64).ravel()
+    top = int(counts.max()) if counts.size else 0
+    bins = [(0, 0), (1, 1)]
+    lo = 2
+    while lo <= top:
+        hi = 2 * lo - 2 if lo > 2 else 2  # 2, 3-4, 5-8, 9-16: (2^k + 1) .. 2^(k+1)
+        bins.append((lo, hi))
+        lo = hi + 1
+    out = []
+    for lo, hi in bins:
+        n = int(np.count_nonzero((counts >= lo) & (counts <= hi)))
+        out.append({"min": lo, "max": hi, "pixels": n})
+    return out
+
+
+def _num(x):
+    """A JSON-safe number: Python int/float, None for NaN and infinities."""
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    f = float(x)
+    return f if math.isfinite(f) else None
+
+
+def _json_value(v):
+    """An OpenImageIO attribute value as JSON data (tuples become lists, matrices 4x4 lists)."""
+    if isinstance(v, (str, bool)) or v is None:
+        return v
+    if isinstance(v, (int, float, np.integer, np.floating)):
+        return _num(v)
+    if isinstance(v, np.ndarray):
+        return [_json_value(x) for x in v.tolist()]
+    if isinstance(v, (tuple, list)):
+        return [_json_value(x) for x in v]
+    return str(v)
+
+
+# --------------------------------------------------------------------------- parts
+
+def _base(channel: str) -> str:
+    return channel.rsplit(".", 1)[-1]
+
+
+def _layer_name(channel: str) -> str:
+    return channel.rsplit(".", 1)[0] if "." in channel else ""
+
+
+def _part_type(spec) -> str:
+    tiled = spec.tile_width > 0
+    if spec.deep:
+        return "deeptile" if tiled else "deepscanline"
+    return "tiledimage" if tiled else "scanlineimage"
+
+
+def _camera_and_attributes(spec) -> tuple[dict, dict]:
+    camera, other = {}, {}
+    for a in spec.extra_attribs:
+        name = a.name
+        if name in _SHOWN:
+            continue
+        value = _json_value(a.value)
+        if name in _CAMERA_ATTRS:
+            key = _CAMERA_ATTRS[name]
+            if key in ("worldToCamera", "worldToNDC"):
+                if isinstance(value, list) and len(value) == 16:
+                    value = [value[r * 4:(r + 1) * 4] for r in range(4)]
+            camera[key] = value
+        elif str(a.type) in ("matrix", "matrix44", "matrixd"):
+            # other 4x4 matrices are camera-like too (e.g. a renderer's worldToScreen)
+            if isinstance(value, list) and len(value) == 16:
+                value = [value[r * 4:(r + 1) * 4] for r in range(4)]
+            camera[name] = value
+        elif not name.startswith("oiio:"):
+            other[name] = value
+    return camera, other
+
+
+def _wanted_channels(names: list[str], all_channels: bool) -> list[int]:
+    if all_channels:
+        return list(range(len(names)))
+    return [i for i, n in enumerate(names) if _base(n) in DEPTH_CHANNELS + ALPHA_CHANNELS]
+
+
+def _flat_stats(inp, subimage: int, spec, path: str, all_channels: bool) -> dict:
+    names = list(spec.channelnames)
+    types = spec_channel_types(spec)
+    idx = _wanted_channels(names, all_channels)
+    if not idx or spec.width == 0 or spec.height == 0:
+        return {}
+    arrays = _read_runs(inp, subimage, idx, types, path)
+    return {names[i]: channel_stats(arrays[i]) for i in idx}
+
+
+def _deep_stats(inp, subimage: int, spec, path: str, all_channels: bool) -> tuple[dict, dict]:
+    import OpenImageIO as oiio
+
+    data = inp.read_native_deep_image(subimage, 0)
+    if data is None or not data.initialized:
+        msg = (inp.geterror() or oiio.geterror() or "").strip().splitlines()
+        raise InputError(msg[0] if msg and msg[0] else "deep pixel data cannot be read (damaged file?)",
+                         path)
+    npix = data.pixels
+    if npix != spec.width * spec.height:
+        raise InputError(f"deep data has {npix} pixels, the data window {spec.width * spec.height}", path)
+    counts = np.fromiter((data.samples(p) for p in range(npix)), dtype=np.int64, count=npix)
+    total = int(counts.sum())
+    samples = {
+        "total": total,
+        "max_per_pixel": int(counts.max()) if npix else 0,
+        "mean_per_pixel": total / npix if npix else 0.0,
+        "empty_pixels": int(np.count_nonzero(counts == 0)),
+        "histogram": sample_histogram(counts),
+    }
+    names = list(spec.channelnames)
+    types = spec_channel_types(spec)
+    stats = {}
+    nonempty = np.flatnonzero(counts)
+    for c in _wanted_channels(names, all_channels):
+        # DeepData has no bulk accessor in the Python bindings: one call per sample (~0.3 us each)
+        values = np.fromiter((data.deep_value(int(p), c, s) for p in nonempty for s in range(counts[p])),
+                             dtype=np.float32 if types[c] == "half" else np.float64, count=total)
+        stats[names[c]] = channel_stats(values)
+    return samples, stats
+
+
+def describe_part(inp, subimage: int, path: str, *, stats: bool = True, all_channels: bool = False) -> dict:
+    """One part (OpenImageIO subimage) of an open file as a dict; see :func:`describe`."""
+    if not inp.seek_subimage(subimage, 0):
+        raise InputError(f"part {subimage} cannot be read", path)
+    spec = inp.spec()
+    data_w, disp_w = spec_windows(spec)
+    names = list(spec.channelnames)
+    types = spec_channel_types(spec)
+    if len(types) != len(names):
+        raise InputError("channel list and channel types disagree (damaged header?)", path)
+    layers: dict[str, list[str]] = {}
+    for n in names:
+        layers.setdefault(_layer_name(n), []).append(_base(n))
+    camera, attributes = _camera_and_attributes(spec)
+    part = {
+        "index": subimage,
+        "name": spec.getattribute("name") or spec.getattribute("oiio:subimagename") or None,
+        "view": spec.getattribute("view") or None,
+        "type": _part_type(spec),
+        "deep": bool(spec.deep),
+        "compression": spec.getattribute("compression") or None,
+        "line_order": spec.getattribute("openexr:lineOrder") or None,
+        "tiles": [spec.tile_width, spec.tile_height] if spec.tile_width > 0 else None,
+        "data_window": data_w.as_list(),
+        "display_window": disp_w.as_list(),
+        "width": data_w.width,
+        "height": data_w.height,
+        "data_inside_display": data_w.intersect(disp_w) == data_w,
+        "channels": [{"name": n, "type": t} for n, t in zip(names, types)],
+        "layers": layers,
+        "camera": camera,
+        "attributes": attributes,
+    }
+    if stats:
+        if spec.deep:
+            part["samples"], part["stats"] = _deep_stats(inp, subimage, spec, path, all_channels)
+        else:
+            part["stats"] = _flat_stats(inp, subimage, spec, path, all_channels)
+    return part
+
+
+def describe(path: str, *, stats: bool = True, all_channels: bool = False) -> dict:
+    """Describe the EXR file ``path`` (``-`` = standard input) as a JSON-ready dict.
+
+    Keys: ``file``, ``bytes``, ``multipart``, ``deep`` (any part deep) and
+    ``parts`` (see the module docstring).  ``stats=False`` reads the headers
+    only; ``all_channels`` summarises every channel, not only depth and alpha.
+    Raises :class:`~rgbaz.errors.InputError` for unreadable or damaged files.
+    """
+    inp = open_input(path)
+    try:
+        parts = []
+        n = 0
+        while inp.seek_subimage(n, 0):
+            parts.append(describe_part(inp, n, path, stats=stats, all_channels=all_channels))
+            n += 1
+        if not parts:
+            raise InputError("no image parts", path)
+    finally:
+        inp.close()
+    return {
+        "file": path,
+        "bytes": os.path.getsize(local_path(path)),
+        "multipart": len(parts) > 1,
+        "deep": any(p["deep"] for p in parts),
+        "parts": parts,
+    }
+
+
+# --------------------------------------------------------------------------- text
+
+def _g(x) -> str:
+    return "-" if x is None else f"{x:.6g}"
+
+
+def _stats_line(name: str, s: dict) -> str:
+    rng = f"{_g(s['min'])} .. {_g(s['max'])}" if s["finite"] else "no finite values"
+    extra = [f"{k} {s[k]}" for k in ("nan", "posinf", "neginf") if s[k]]
+    tail = f" ({', '.join(extra)})" if extra else ""
+    return f"    {name}: {rng}, {s['finite']} finite of {s['count']}{tail}"
+
+
+def _window(w: list[int]) -> str:
+    return f"({w[0]},{w[1]})-({w[2]},{w[3]})"
+
+
+def format_text(desc: dict) -> str:
+    """A human-readable summary of one :func:`describe` result."""
+    parts = desc["parts"]
+    lines = [f"{desc['file']}: {len(parts)} part{'s' if len(parts) != 1 else ''}, {desc['bytes']} bytes"]
+    for p in parts:
+        title = f"  part {p['index']}"
+        if p["name"]:
+            title += f" '{p['name']}'"
+        if p["view"]:
+            title += f" (view {p['view']})"
+        tiles = f" {p['tiles'][0]}x{p['tiles'][1]} tiles," if p["tiles"] else ""
+        lines.append(f"{title}: {p['type']},{tiles} {p['compression']}, {p['width']}x{p['height']}")
+        outside = "" if p["data_inside_display"] else " (data outside display)"
+        lines.append(f"    data window {_window(p['data_window'])}, display window "
+                     f"{_window(p['display_window'])}{outside}")
+        chans = []
+        for layer, bases in p["layers"].items():
+            typed = [c for c in p["channels"] if _layer_name(c["name"]) == layer]
+            kinds = sorted({c["type"] for c in typed})
+            label = f"{layer}." if layer else ""
+            chans.append(f"{label}{{{','.join(bases)}}} {'/'.join(kinds)}" if layer
+                         else f"{' '.join(bases)} {'/'.join(kinds)}")
+        lines.append(f"    channels ({len(p['channels'])}): " + "; ".join(chans))
+        if "samples" in p:
+            s = p["samples"]
+            hist = ", ".join(f"{b['min']}{'' if b['min'] == b['max'] else '-' + str(b['max'])}: {b['pixels']}"
+                             for b in s["histogram"])
+            lines.append(f"    deep samples: {s['total']} total, max {s['max_per_pixel']}, mean "
+                         f"{s['mean_per_pixel']:.4g} per pixel, {s['empty_pixels']} empty pixels")
+            lines.append(f"    samples per pixel: {hist}")
+        for name, st in (p.get("stats") or {}).items():
+            lines.append(_stats_line(name, st))
+        for name, value in p["camera"].items():
+            if isinstance(value, list) and value and isinstance(value[0], list):
+                value = "[" + "; ".join(" ".join(_g(x) for x in row) for row in value) + "]"
+            lines.append(f"    {name}: {value}")
+    return "\n".join(lines)
