@@ -1,0 +1,1136 @@
+#!/usr/bin/env python3
+"""Generate the rgbaz sample layer stacks and their supersampled ground truth.
+
+Deterministic, numpy only (plus the OpenEXR bindings to write files; no rgbaz
+imports).  Every scene is ray traced analytically: each layer on its own with
+S x S stratified-jittered sub-samples per pixel, and the merged scene
+("truth") from the very same sub-samples, all layers' hits sorted by depth and
+composited with `over` per sub-sample, then box-filtered.
+
+    python sample_layers/generate.py [--out DIR] [--only SCENE ...]
+
+See sample_layers/README.md for the conventions and the files of each scene.
+"""
+
+import argparse
+import json
+import math
+import os
+import re
+import sys
+import time
+
+import numpy as np
+import OpenEXR
+
+WIDTH = HEIGHT = 128          # display window of every file
+S = 16                        # sub-samples per pixel = S x S
+SEED = 0x5EED1234             # seed of the sub-sample jitter hash
+BAND = 16                     # rows per rendering band (memory bound)
+TMIN = 1e-9                   # smallest ray parameter accepted as a hit
+INF = np.inf
+
+
+# --------------------------------------------------------------------------
+# Deterministic hashing (no numpy RNG: its streams may change between versions)
+# --------------------------------------------------------------------------
+
+def _hash32(x):
+    """lowbias32 integer hash (C. Wellons) on uint32 arrays."""
+    x = np.asarray(x, dtype=np.uint32).copy()
+    x ^= x >> np.uint32(16)
+    x *= np.uint32(0x7FEB352D)
+    x ^= x >> np.uint32(15)
+    x *= np.uint32(0x846CA68B)
+    x ^= x >> np.uint32(16)
+    return x
+
+
+def hash_unit(*keys):
+    """Float in [0, 1) from a tuple of integer keys (arrays broadcast)."""
+    h = _hash32(np.uint32(SEED & 0xFFFFFFFF))
+    for k in keys:
+        k = np.asarray(k).astype(np.uint32)
+        h = _hash32(h ^ k)
+    return (h >> np.uint32(8)).astype(np.float64) * (1.0 / (1 << 24))
+
+
+_PATTERN_CACHE = {}
+
+
+def subsample_positions(x0, y0, x1, y1, s=S, salt=0):
+    """Cached wrapper of _subsample_positions (the full frame is hashed once)."""
+    key = (s, salt)
+    if 0 <= x0 <= x1 <= WIDTH and 0 <= y0 <= y1 <= HEIGHT:
+        if key not in _PATTERN_CACHE:
+            _PATTERN_CACHE[key] = _subsample_positions(0, 0, WIDTH, HEIGHT, s, salt)
+        px, py = _PATTERN_CACHE[key]
+        return px[y0:y1, x0:x1], py[y0:y1, x0:x1]
+    return _subsample_positions(x0, y0, x1, y1, s, salt)
+
+
+def _subsample_positions(x0, y0, x1, y1, s=S, salt=0):
+    """Sub-sample positions in pixel units for the pixel rectangle [x0,x1)x[y0,y1).
+
+    Returns px, py of shape (rows, cols, s*s).  Sub-sample k = j*s + i of pixel
+    (x, y) lies in stratum (i, j): x + (i + jx)/s, y + (j + jy)/s with the
+    jitter (jx, jy) in [0,1) hashed from (x, y, k, salt).  A position depends
+    only on the pixel and k, so every layer of a scene, and the truth, use the
+    same sub-samples.
+    """
+    ys = np.arange(y0, y1)[:, None, None]
+    xs = np.arange(x0, x1)[None, :, None]
+    k = np.arange(s * s)[None, None, :]
+    i = k % s
+    j = k // s
+    pix = (ys + 4096) * 65536 + (xs + 4096)
+    jx = hash_unit(pix, k, 2 * salt)
+    jy = hash_unit(pix, k, 2 * salt + 1)
+    px = xs + (i + jx) / s
+    py = ys + (j + jy) / s
+    return px, py
+
+
+# --------------------------------------------------------------------------
+# Small vector helpers
+# --------------------------------------------------------------------------
+
+def vec(*a):
+    return np.array(a, dtype=np.float64)
+
+
+def normalize(v):
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.linalg.norm(v)
+
+
+def lerp3(c0, c1, s):
+    """(3, N) colour between c0 and c1 at s (N,)."""
+    c0 = np.asarray(c0, dtype=np.float64)[:, None]
+    c1 = np.asarray(c1, dtype=np.float64)[:, None]
+    return c0 + (c1 - c0) * s[None, :]
+
+
+def dot3(a, b):
+    """Dot product over axis 0 of (3,) or (3, N) arrays."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def col(v):
+    """(3,) -> (3, 1) for broadcasting against (3, N)."""
+    v = np.asarray(v, dtype=np.float64)
+    return v[:, None] if v.ndim == 1 else v
+
+
+def rotate(v, axis, angle):
+    """Rodrigues rotation of v about unit axis by angle (radians)."""
+    axis = normalize(axis)
+    return (v * math.cos(angle) + np.cross(axis, v) * math.sin(angle)
+            + axis * np.dot(axis, v) * (1.0 - math.cos(angle)))
+
+
+def plist(a, nd=9):
+    """JSON-friendly rounded list."""
+    return [round(float(x), nd) for x in np.ravel(a)]
+
+
+def mlist(m):
+    return [[float(np.float32(x)) for x in row] for row in np.asarray(m)]
+
+
+# --------------------------------------------------------------------------
+# Cameras
+# --------------------------------------------------------------------------
+
+class Camera:
+    """Pinhole (perspective) or orthographic camera.
+
+    Camera space is RenderMan's: +x right, +y up, +z forward (visible z > 0).
+    World space has the same handedness; worldToCamera is a rigid motion.
+    Matrices are Imath row-vector style: p_row @ M.
+    Perspective NDC: (x_ndc, y_ndc) = (xh/w, yh/w), (0,0) top-left,
+    (1,1) bottom-right of the display window, z_ndc = zh/w = 1/z_cam, w = z_cam.
+    Orthographic NDC: same x,y mapping of the window, z_ndc = z_cam, w = 1.
+    """
+
+    def __init__(self, position, look_at, up=(0.0, 1.0, 0.0), fov_x_deg=40.0,
+                 ortho_half_width=None, width=WIDTH, height=HEIGHT, name="camera"):
+        self.name = name
+        self.width, self.height = width, height
+        self.position = vec(*position)
+        self.look_at = vec(*look_at)
+        self.up_hint = vec(*up)
+        f = normalize(self.look_at - self.position)
+        r = normalize(np.cross(self.up_hint, f))
+        u = np.cross(f, r)
+        self.right, self.up, self.forward = r, u, f
+        self.R = np.stack([r, u, f], axis=1)       # world dir @ R = camera dir
+        M = np.eye(4)
+        M[:3, :3] = self.R
+        M[3, :3] = -self.position @ self.R
+        self.world_to_camera = M
+        self.fov_x_deg = fov_x_deg
+        self.ortho_half_width = ortho_half_width
+        if ortho_half_width is None:
+            self.tx = math.tan(math.radians(fov_x_deg) / 2.0)
+            self.ty = self.tx * height / width
+            P = np.array([[0.5 / self.tx, 0.0, 0.0, 0.0],
+                          [0.0, -0.5 / self.ty, 0.0, 0.0],
+                          [0.5, 0.5, 0.0, 1.0],
+                          [0.0, 0.0, 1.0, 0.0]])
+        else:
+            self.tx = float(ortho_half_width)
+            self.ty = self.tx * height / width
+            P = np.array([[0.5 / self.tx, 0.0, 0.0, 0.0],
+                          [0.0, -0.5 / self.ty, 0.0, 0.0],
+                          [0.0, 0.0, 1.0, 0.0],
+                          [0.5, 0.5, 0.0, 1.0]])
+        self.camera_to_ndc = P
+        self.world_to_ndc = M @ P
+
+    @property
+    def ortho(self):
+        return self.ortho_half_width is not None
+
+    def rays(self, px, py):
+        """World-space rays through pixel positions (pixel units).
+
+        Returns O, D of shape (N, 3); the ray parameter t of a hit equals the
+        camera-space z of the hit point (D has camera z component 1).
+        """
+        sx = (2.0 * np.ravel(px) / self.width - 1.0) * self.tx
+        sy = (1.0 - 2.0 * np.ravel(py) / self.height) * self.ty
+        r, u, f = self.right, self.up, self.forward
+        if self.ortho:
+            O = np.stack([self.position[i] + sx * r[i] + sy * u[i] for i in range(3)])
+            D = f.copy()
+        else:
+            O = self.position.copy()
+            D = np.stack([f[i] + sx * r[i] + sy * u[i] for i in range(3)])
+        return O, D
+
+    def project(self, p_world):
+        """World point(s) -> (pixel x, pixel y, camera z), using worldToNDC."""
+        p = np.atleast_2d(np.asarray(p_world, dtype=np.float64))
+        ph = np.concatenate([p, np.ones((p.shape[0], 1))], axis=1)
+        q = ph @ self.world_to_ndc
+        c = ph @ self.world_to_camera
+        x = q[:, 0] / q[:, 3] * self.width
+        y = q[:, 1] / q[:, 3] * self.height
+        return x, y, c[:, 2]
+
+    def pixel_size_at(self, z):
+        """World size of one pixel at camera depth z (perspective)."""
+        return 2.0 * self.tx * z / self.width
+
+    def to_json(self):
+        d = {"type": "orthographic" if self.ortho else "perspective",
+             "position": plist(self.position), "look_at": plist(self.look_at),
+             "up": plist(self.up_hint),
+             "right_axis_world": plist(self.right), "up_axis_world": plist(self.up),
+             "forward_axis_world": plist(self.forward),
+             "resolution": [self.width, self.height]}
+        if self.ortho:
+            d["ortho_half_width"] = float(self.ortho_half_width)
+            d["ortho_half_height"] = float(self.ty)
+        else:
+            d["fov_x_deg"] = float(self.fov_x_deg)
+            d["tan_half_fov_x"] = float(self.tx)
+            d["tan_half_fov_y"] = float(self.ty)
+        d["worldToCamera"] = mlist(self.world_to_camera)
+        d["worldToNDC"] = mlist(self.world_to_ndc)
+        return d
+
+
+# --------------------------------------------------------------------------
+# Textures (values in 0..1)
+# --------------------------------------------------------------------------
+
+class WavesTexture:
+    """Diagonal colour gradient modulated by a smooth sine 'checker'."""
+
+    def __init__(self, c0, c1, period=0.5, depth=0.35):
+        self.c0, self.c1 = vec(*c0), vec(*c1)
+        self.period, self.depth = period, depth
+
+    def __call__(self, u, v, a, b):
+        s = np.clip(0.5 + 0.25 * (u / a + v / b), 0.0, 1.0)
+        w = 2.0 * math.pi / self.period
+        m = 1.0 - self.depth * (0.5 + 0.5 * np.sin(w * u) * np.sin(w * v))
+        return lerp3(self.c0, self.c1, s) * m
+
+    def to_json(self):
+        return {"type": "waves", "colour0": plist(self.c0), "colour1": plist(self.c1),
+                "period": self.period, "depth": self.depth}
+
+
+class LogTexture:
+    """Gradient and stripes in log10 of the distance along u (wide depth)."""
+
+    def __init__(self, c0, c1, decades=(-2.0, 6.0), stripes_per_decade=3.0):
+        self.c0, self.c1 = vec(*c0), vec(*c1)
+        self.decades = decades
+        self.spd = stripes_per_decade
+
+    def __call__(self, u, v, a, b):
+        lu = np.log10(np.maximum(u, 1e-4))
+        lo, hi = self.decades
+        s = np.clip((lu - lo) / (hi - lo), 0.0, 1.0)
+        m = 0.75 + 0.25 * np.sin(2.0 * math.pi * self.spd * lu)
+        return lerp3(self.c0, self.c1, s) * m
+
+    def to_json(self):
+        return {"type": "log_stripes", "colour0": plist(self.c0), "colour1": plist(self.c1),
+                "decades": list(self.decades), "stripes_per_decade": self.spd}
+
+
+class SphereTexture:
+    """Gradient along the world up axis, longitude bands."""
+
+    def __init__(self, c0, c1, bands=8, depth=0.3):
+        self.c0, self.c1 = vec(*c0), vec(*c1)
+        self.bands, self.depth = bands, depth
+
+    def __call__(self, n):
+        s = 0.5 + 0.5 * n[1]
+        lon = np.arctan2(n[2], n[0])
+        m = 1.0 - self.depth * (0.5 + 0.5 * np.cos(self.bands * lon))
+        return lerp3(self.c0, self.c1, s) * m
+
+    def to_json(self):
+        return {"type": "sphere_bands", "colour0": plist(self.c0), "colour1": plist(self.c1),
+                "bands": self.bands, "depth": self.depth}
+
+
+# --------------------------------------------------------------------------
+# Primitives.  intersect(O, D, tm) -> t (inf on miss); shade(P, idx, tm) -> rgb
+# --------------------------------------------------------------------------
+
+class Plane:
+    """Bounded plane: a rectangle |u|<=a, |v|<=b around point + offset, or a
+    disc of radius `radius`, or unbounded (a = b = None).  u, v are measured
+    along e1 = normalize(up x n) (horizontal) and e2 = n x e1.  A disc may move:
+    its centre at time t is point + velocity * t."""
+
+    def __init__(self, name, point, normal, texture, opacity=1.0, half_size=None,
+                 radius=None, velocity=None, e1_hint=(0.0, 1.0, 0.0), max_u=None):
+        self.name = name
+        self.point = vec(*point)
+        self.normal = normalize(normal)
+        e1 = np.cross(vec(*e1_hint), self.normal)
+        if np.linalg.norm(e1) < 1e-6:
+            e1 = np.cross(vec(1.0, 0.0, 0.0), self.normal)
+        self.e1 = normalize(e1)
+        self.e2 = np.cross(self.normal, self.e1)
+        self.texture = texture
+        self.opacity = float(opacity)
+        self.half_size = half_size
+        self.radius = radius
+        self.velocity = None if velocity is None else vec(*velocity)
+
+    def centre(self, tm):
+        """(3,) centre, or (3, N) for an array of times."""
+        if self.velocity is None or tm is None:
+            return self.point
+        tm = np.asarray(tm, dtype=np.float64)
+        if tm.ndim == 0:
+            return self.point + self.velocity * float(tm)
+        return col(self.point) + col(self.velocity) * np.ravel(tm)[None, :]
+
+    def intersect(self, O, D, tm=None):
+        c = self.centre(tm)
+        w = (c - O) if (np.ndim(c) == 1 and np.ndim(O) == 1) else (col(c) - col(O))
+        denom = dot3(self.normal, D)
+        num = dot3(self.normal, w)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = num / denom
+        ok = np.isfinite(t) & (t > TMIN)
+        t = np.where(ok, t, 0.0)
+        u = t * dot3(self.e1, D) - dot3(self.e1, w)
+        v = t * dot3(self.e2, D) - dot3(self.e2, w)
+        if self.radius is not None:
+            ok &= u * u + v * v <= self.radius ** 2
+        elif self.half_size is not None:
+            a, b = self.half_size
+            ok &= (np.abs(u) <= a) & (np.abs(v) <= b)
+        return np.where(ok, t, INF)
+
+    def shade(self, P, tm=None):
+        rel = P - col(self.centre(tm))
+        u = dot3(self.e1, rel)
+        v = dot3(self.e2, rel)
+        if self.radius is not None:
+            a = b = self.radius
+        elif self.half_size is not None:
+            a, b = self.half_size
+        else:
+            a = b = 1.0
+        return self.texture(u, v, a, b)
+
+    def to_json(self):
+        d = {"name": self.name, "type": "disc" if self.radius is not None else "plane",
+             "point": plist(self.point), "normal": plist(self.normal),
+             "axis_u": plist(self.e1), "axis_v": plist(self.e2),
+             "opacity": self.opacity, "texture": self.texture.to_json()}
+        if self.radius is not None:
+            d["radius"] = self.radius
+        elif self.half_size is not None:
+            d["half_size_uv"] = list(self.half_size)
+        if self.velocity is not None:
+            d["velocity_per_frame"] = plist(self.velocity)
+        return d
+
+
+class Sphere:
+    def __init__(self, name, centre, radius, texture, opacity=1.0):
+        self.name = name
+        self.centre = vec(*centre)
+        self.radius = float(radius)
+        self.texture = texture
+        self.opacity = float(opacity)
+
+    def intersect(self, O, D, tm=None):
+        oc = (O - self.centre) if np.ndim(O) == 1 else (O - col(self.centre))
+        a = dot3(D, D)
+        b = dot3(oc, D)
+        c = dot3(oc, oc) - self.radius ** 2
+        disc = b * b - a * c
+        hit = disc >= 0.0
+        sq = np.sqrt(np.where(hit, disc, 0.0))
+        t0 = (-b - sq) / a
+        t1 = (-b + sq) / a
+        t = np.where(t0 > TMIN, t0, t1)
+        return np.where(hit & (t > TMIN), t, INF)
+
+    def shade(self, P, tm=None):
+        n = (P - col(self.centre)) / self.radius
+        return self.texture(n)
+
+    def to_json(self):
+        return {"name": self.name, "type": "sphere", "centre": plist(self.centre),
+                "radius": self.radius, "opacity": self.opacity,
+                "texture": self.texture.to_json()}
+
+
+# --------------------------------------------------------------------------
+# Sampling and reduction
+# --------------------------------------------------------------------------
+
+def trace_layer(prims, O, D, tm=None):
+    """Nearest hit of a layer (list of primitives).
+
+    Returns t (N,) (inf = miss), a (N,) = opacity where hit else 0,
+    rgb (N, 3) surface colour (not premultiplied; 0 on miss).
+    """
+    n = D.shape[1] if np.ndim(D) == 2 else O.shape[1]
+    t_best = None
+    which = np.zeros(n, dtype=np.int64)
+    for k, p in enumerate(prims):
+        t = p.intersect(O, D, tm)
+        if t_best is None:
+            t_best = t
+        else:
+            closer = t < t_best
+            t_best = np.where(closer, t, t_best)
+            which[closer] = k
+    rgb = np.zeros((3, n))
+    a = np.zeros(n)
+    hit = np.isfinite(t_best)
+    for k, p in enumerate(prims):
+        idx = np.nonzero(hit & (which == k))[0]
+        if idx.size == 0:
+            continue
+        Oi = O if np.ndim(O) == 1 else O[:, idx]
+        Di = D if np.ndim(D) == 1 else D[:, idx]
+        P = col(Oi) + t_best[idx][None, :] * col(Di)
+        tk = np.ravel(tm)[idx] if (tm is not None and np.ndim(tm) > 0) else tm
+        rgb[:, idx] = p.shade(P, tk)
+        a[idx] = p.opacity
+    return t_best, a, rgb
+
+
+def merge_over(hits):
+    """Per sub-sample: sort all layers' hits by z (stable: ties keep layer
+    order) and composite front to back with `over`.
+
+    hits: list of (t, a, rgb).  Returns t_min, alpha, premultiplied rgb."""
+    # Layer k is seen through every layer j in front of it (t_j < t_k, or
+    # t_j == t_k and j < k): weight_k = a_k * prod_j (1 - a_j).  Same result as
+    # sorting and compositing front to back, without fancy indexing.
+    K = len(hits)
+    rgb = 0.0
+    alpha = 0.0
+    for k in range(K):
+        tk, ak, ck = hits[k]
+        w = ak.copy()
+        for j in range(K):
+            if j == k:
+                continue
+            tj, aj, _ = hits[j]
+            front = (tj < tk) if j > k else (tj <= tk)
+            w *= np.where(front, 1.0 - aj, 1.0)
+        rgb = rgb + w[None, :] * ck
+        alpha = alpha + w
+    tmin = hits[0][0]
+    for h in hits[1:]:
+        tmin = np.minimum(tmin, h[0])
+    return tmin, alpha, rgb
+
+
+def reduce_pixels(t, a, rgb_premult, shape):
+    """Box filter (mean) colour and alpha, closest filter (min) Z over the
+    sub-samples with a > 0.  rgb_premult is already premultiplied."""
+    rows, cols, ss = shape
+    A = a.reshape(rows, cols, ss).mean(axis=2)
+    RGB = rgb_premult.reshape(3, rows, cols, ss).mean(axis=3)
+    Z = np.where(a > 0.0, t, INF).reshape(rows, cols, ss).min(axis=2)
+    return A, RGB, Z
+
+
+class Image:
+    """A full-display-window RGBA+Z image accumulated band by band."""
+
+    def __init__(self, w=WIDTH, h=HEIGHT):
+        self.A = np.zeros((h, w))
+        self.RGB = np.zeros((3, h, w))
+        self.Z = np.full((h, w), INF)
+        self.extra = {}
+
+    def put(self, y0, y1, x0, x1, A, RGB, Z):
+        self.A[y0:y1, x0:x1] = A
+        self.RGB[:, y0:y1, x0:x1] = RGB
+        self.Z[y0:y1, x0:x1] = Z
+
+
+def render_scene(cam, layers, rect=None, tm=None, s=S, confused=False, band=BAND):
+    """Render each layer (list of primitives) alone and the merged truth.
+
+    Returns (list of layer Images, truth Image, confused mask or None)."""
+    x0, y0, x1, y1 = rect if rect is not None else (0, 0, cam.width, cam.height)
+    imgs = [Image(cam.width, cam.height) for _ in layers]
+    truth = Image(cam.width, cam.height)
+    mask = np.zeros((cam.height, cam.width)) if confused else None
+    for by in range(y0, y1, band):
+        by1 = min(by + band, y1)
+        px, py = subsample_positions(x0, by, x1, by1, s)
+        shape = px.shape
+        O, D = cam.rays(px, py)
+        hits = [trace_layer(prims, O, D, tm) for prims in layers]
+        for img, (t, a, rgb) in zip(imgs, hits):
+            img.put(by, by1, x0, x1, *reduce_pixels(t, a, rgb * a[None, :], shape))
+        tt, ta, trgb = merge_over(hits)
+        truth.put(by, by1, x0, x1, *reduce_pixels(tt, ta, trgb, shape))
+        if confused:
+            mask[by:by1, x0:x1] = confused_mask(hits, shape)
+    return imgs, truth, mask
+
+
+def confused_mask(hits, shape):
+    """1 where, for some pair of layers, the sub-samples covered by both do not
+    all have the same front-most layer (the layers cross in depth inside the
+    pixel); 0 elsewhere."""
+    rows, cols, ss = shape
+    out = np.zeros((rows, cols), dtype=bool)
+    for i in range(len(hits)):
+        for j in range(i + 1, len(hits)):
+            ti, ai, _ = hits[i]
+            tj, aj, _ = hits[j]
+            both = (ai > 0) & (aj > 0)
+            i_front = (both & (ti < tj)).reshape(rows, cols, ss).any(axis=2)
+            j_front = (both & (tj < ti)).reshape(rows, cols, ss).any(axis=2)
+            out |= i_front & j_front
+    return out.astype(np.float64)
+
+
+# --------------------------------------------------------------------------
+# EXR writing
+# --------------------------------------------------------------------------
+
+def data_window(nonempty, margin=1):
+    """Bounding box (x0, y0, x1, y1 inclusive) of the non-empty pixels plus a
+    margin, clipped to the display window.  An all-empty image gets a 1x1
+    window at the origin."""
+    h, w = nonempty.shape
+    ys, xs = np.nonzero(nonempty)
+    if ys.size == 0:
+        return (0, 0, 0, 0)
+    return (max(int(xs.min()) - margin, 0), max(int(ys.min()) - margin, 0),
+            min(int(xs.max()) + margin, w - 1), min(int(ys.max()) + margin, h - 1))
+
+
+def write_exr(path, channels, window=None, cam=None, extra_attrs=None):
+    """channels: {name: (full-display (H, W) array, 'half'|'float')}."""
+    first = next(iter(channels.values()))[0]
+    h, w = first.shape
+    if window is None:
+        window = (0, 0, w - 1, h - 1)
+    x0, y0, x1, y1 = window
+    chans = {}
+    for name, (arr, kind) in channels.items():
+        dt = np.float16 if kind == "half" else np.float32
+        chans[name] = np.ascontiguousarray(arr[y0:y1 + 1, x0:x1 + 1].astype(dt))
+    header = {"compression": OpenEXR.ZIP_COMPRESSION,
+              "type": OpenEXR.scanlineimage,
+              "dataWindow": (np.array([x0, y0], dtype=np.int32), np.array([x1, y1], dtype=np.int32)),
+              "displayWindow": (np.array([0, 0], dtype=np.int32), np.array([w - 1, h - 1], dtype=np.int32))}
+    if cam is not None:
+        header["worldToCamera"] = cam.world_to_camera.astype(np.float32)
+        header["worldToNDC"] = cam.world_to_ndc.astype(np.float32)
+    if extra_attrs:
+        header.update(extra_attrs)
+    tmp = path + ".tmp.exr"
+    with OpenEXR.File(header, chans) as f:
+        f.write(tmp)
+    os.replace(tmp, path)
+
+
+def rgbaz_channels(img):
+    return {"R": (img.RGB[0], "half"), "G": (img.RGB[1], "half"),
+            "B": (img.RGB[2], "half"), "A": (img.A, "half"),
+            "Z": (img.Z, "float")}
+
+
+def nonempty_of(img):
+    return (img.A > 0) | np.isfinite(img.Z) | np.any(img.RGB != 0, axis=0)
+
+
+def write_layer(path, img, cam, full=False, extra=None):
+    win = None if full else data_window(nonempty_of(img))
+    ch = rgbaz_channels(img)
+    if extra:
+        ch.update(extra)
+    write_exr(path, ch, win, cam)
+
+
+def write_mask(path, mask, cam=None):
+    m = mask.astype(np.float64)
+    write_exr(path, {"R": (m, "half"), "G": (m, "half"), "B": (m, "half"), "A": (m, "half")},
+              None, cam)
+
+
+def _compact_lists(m):
+    return "[" + ", ".join(x.strip() for x in m.group(1).split(",")) + "]"
+
+
+def dumps_json(obj):
+    """Indented JSON with lists of numbers kept on one line."""
+    text = json.dumps(obj, indent=2, allow_nan=False)
+    return re.sub(r"\[\s*([-+0-9.eE,\s]+?)\s*\]", _compact_lists, text) + "\n"
+
+
+def write_json(path, obj):
+    with open(path + ".tmp", "w") as f:
+        f.write(dumps_json(obj))
+    os.replace(path + ".tmp", path)
+
+
+# --------------------------------------------------------------------------
+# Scenes
+# --------------------------------------------------------------------------
+
+def main_camera():
+    return Camera(position=(0.6, 1.0, -6.0), look_at=(0.0, 0.3, 0.0), fov_x_deg=40.0)
+
+
+def common_json(name, description, operator, kind, layers, cam, order, s=S):
+    return {"name": name, "description": description, "operator": operator, "kind": kind,
+            "layers": layers, "layer_order": order, "truth": "truth.exr",
+            "resolution": [WIDTH, HEIGHT],
+            "sampling": {"subsamples_per_axis": s, "pattern": "stratified-jitter",
+                         "seed": SEED, "filter": "box", "z_filter": "closest"},
+            "camera": cam.to_json()}
+
+
+def layer_stats(imgs, names):
+    out = {}
+    for img, n in zip(imgs, names):
+        zf = img.Z[np.isfinite(img.Z)]
+        out[n] = {"z_min": float(np.float32(zf.min())) if zf.size else None,
+                  "z_max": float(np.float32(zf.max())) if zf.size else None,
+                  "covered_pixels": int((img.A > 0).sum())}
+    return out
+
+
+def comp_scene(out, name, description, cam, layer_prims, kind="intersecting",
+               operator="comp", order="none", extra_json=None, confused=True):
+    d = os.path.join(out, name)
+    os.makedirs(d, exist_ok=True)
+    imgs, truth, mask = render_scene(cam, [[p] if not isinstance(p, list) else p for p in layer_prims],
+                                     confused=confused)
+    names = ["layer%d.exr" % i for i in range(len(imgs))]
+    for img, n in zip(imgs, names):
+        write_layer(os.path.join(d, n), img, cam)
+    write_layer(os.path.join(d, "truth.exr"), truth, cam, full=True)
+    js = common_json(name, description, operator, kind, names, cam, order)
+    objs = []
+    for n, p in zip(names, layer_prims):
+        for q in (p if isinstance(p, list) else [p]):
+            o = q.to_json()
+            o["layer"] = n
+            objs.append(o)
+    js["objects"] = objs
+    js["layer_stats"] = layer_stats(imgs, names)
+    if mask is not None:
+        write_mask(os.path.join(d, "mask_confused.exr"), mask, cam)
+        js["masks"] = {"confused": "mask_confused.exr"}
+        js["confused_pixels"] = int(mask.sum())
+    if extra_json:
+        js.update(extra_json)
+    write_json(os.path.join(d, "scene.json"), js)
+    return imgs, truth, mask
+
+
+def scene_crossing_planes(out):
+    cam = main_camera()
+    c = vec(0.0, 0.3, 0.0)
+    a = Plane("plane_a", c + cam.right * -0.25 + cam.up * 0.2, vec(0.6, -0.6, -1.0),
+              WavesTexture((0.9, 0.25, 0.1), (0.95, 0.85, 0.2), period=0.6), half_size=(1.55, 1.4))
+    b = Plane("plane_b", c + cam.right * 0.25 - cam.up * 0.2, vec(-0.6, 0.6, -1.0),
+              WavesTexture((0.1, 0.3, 0.9), (0.2, 0.9, 0.8), period=0.45), half_size=(1.45, 1.5))
+    # move the quads' centres back onto their planes
+    for p in (a, b):
+        p.point = p.point - np.dot(p.point - c, p.normal) * p.normal
+    comp_scene(out, "crossing_planes",
+               "Two tilted opaque textured quads intersecting along a diagonal line through "
+               "the frame centre; many confused pixels along the line.", cam, [a, b])
+
+
+def scene_sphere_plane(out):
+    cam = main_camera()
+    sph = Sphere("sphere", (0.1, 0.35, 0.1), 1.05,
+                 SphereTexture((0.15, 0.6, 0.2), (0.95, 0.95, 0.4), bands=10))
+    n = normalize(vec(0.25, 1.0, -0.55))
+    p0 = vec(0.0, 0.15, 0.0)
+    pl = Plane("plane", p0, n, WavesTexture((0.55, 0.2, 0.6), (0.95, 0.6, 0.3), period=0.5),
+               half_size=(1.9, 1.8))
+    comp_scene(out, "sphere_plane",
+               "An opaque banded sphere sunk part way through a tilted opaque textured quad; "
+               "the intersection is a curve (a circle on the plane).", cam, [sph, pl])
+
+
+def scene_translucent(out):
+    cam = main_camera()
+    sph = Sphere("sphere", (0.15, 0.3, 0.2), 1.0,
+                 SphereTexture((0.85, 0.35, 0.1), (0.95, 0.9, 0.75), bands=6))
+    pl = Plane("translucent_plane", (0.0, 0.3, 0.0), vec(-0.75, 0.3, -1.0),
+               WavesTexture((0.1, 0.45, 0.95), (0.6, 0.95, 0.95), period=0.55),
+               opacity=0.5, half_size=(1.5, 1.4))
+    comp_scene(out, "translucent",
+               "A translucent (opacity 0.5) textured quad cutting through an opaque banded "
+               "sphere.", cam, [pl, sph])
+
+
+def scene_silhouettes(out):
+    cam = main_camera()
+    s0 = Sphere("front_sphere", (0.55, 0.75, -2.2), 0.42,
+                SphereTexture((0.9, 0.2, 0.2), (1.0, 0.85, 0.6), bands=6))
+    d1 = Plane("middle_disc", (-0.25, 0.35, 0.0), vec(0.3, -0.2, -1.0),
+               WavesTexture((0.2, 0.8, 0.3), (0.9, 0.95, 0.3), period=0.4), radius=0.95)
+    s2 = Sphere("back_sphere", (0.6, -0.2, 2.5), 1.35,
+                SphereTexture((0.15, 0.25, 0.8), (0.7, 0.8, 1.0), bands=12))
+    imgs, truth, _ = comp_scene(out, "silhouettes",
+                                "Two spheres and a disc, disjoint in depth (front to back: small "
+                                "sphere, disc, large sphere), overlapping on screen over an empty "
+                                "background; anti-aliased edges.", cam, [s0, d1, s2],
+                                kind="disjoint", operator="over", order="front-to-back",
+                                confused=False)
+    for k in range(len(imgs) - 1):  # the stack really is disjoint in depth
+        zmax = imgs[k].Z[np.isfinite(imgs[k].Z)].max() + 0.5
+        zmin = imgs[k + 1].Z[np.isfinite(imgs[k + 1].Z)].min()
+        assert zmax < zmin, "silhouettes: layers not disjoint in depth"
+
+
+def scene_near_coplanar(out):
+    cam = main_camera()
+    c = vec(0.0, 0.3, 0.0)
+    na = normalize(vec(0.35, 0.25, -1.0))
+    diag = cam.right + cam.up
+    axis = normalize(diag - np.dot(diag, na) * na)     # in plane A, screen diagonal
+    angle = 2.5e-3
+    nb = rotate(na, axis, angle)
+    a = Plane("plane_a", c, na, WavesTexture((0.95, 0.45, 0.1), (0.9, 0.9, 0.3), period=0.5),
+              half_size=(1.45, 1.4))
+    b = Plane("plane_b", c, nb, WavesTexture((0.2, 0.25, 0.95), (0.3, 0.85, 0.95), period=0.7),
+              half_size=(1.4, 1.45))
+    a.point = c + (-0.15) * a.e1 + 0.1 * a.e2
+    b.point = c + 0.15 * b.e1 - 0.1 * b.e2
+    _, _, mask = comp_scene(out, "near_coplanar",
+                            "Two textured quads crossing at a very small angle (%.1e rad) along "
+                            "the screen diagonal: their depth difference is at most ~1e-3 of the "
+                            "depth across the frame, far less than one pixel's depth change." % angle,
+                            cam, [a, b], extra_json={"crossing_angle_rad": angle})
+
+
+def scene_wide_depth(out):
+    h = 0.003
+    cam = Camera(position=(0.0, h, 0.0), look_at=(0.0, h, 1.0), fov_x_deg=40.0)
+    far = 1.0e6
+    # ground y = 0 from z = -1 to z = 1e6; u axis = world +z (distance)
+    ground = Plane("ground", (0.0, 0.0, 0.0), vec(0.0, 1.0, 0.0),
+                   LogTexture((0.9, 0.4, 0.1), (0.3, 0.9, 0.4)), half_size=(far, far),
+                   e1_hint=(1.0, 0.0, 0.0))
+    # e1 = normalize(x cross y) = +z ; ground.u = world z. restrict to z in [-1, far]:
+    ground.half_size = (far / 2.0 + 0.5, far)
+    ground.point = vec(0.0, 0.0, far / 2.0 - 0.5)
+    ground.texture = _ShiftedTexture(ground.texture, far / 2.0 - 0.5)
+    # wall: vertical plane through x = -0.006 + 0.1 z, from y = -1 to y = 0.01
+    wdir = normalize(vec(0.1, 0.0, 1.0))
+    wn = normalize(np.cross(wdir, vec(0.0, 1.0, 0.0)))  # horizontal normal
+    if np.dot(wn, cam.position - vec(-0.006, 0.0, 0.0)) < 0:
+        wn = -wn
+    top, bottom = 0.01, -1.0
+    L = far
+    wall_centre = vec(-0.006, (top + bottom) / 2.0, 0.0) + wdir * (L / 2.0)
+    wall = Plane("wall", wall_centre, wn, LogTexture((0.2, 0.3, 0.95), (0.95, 0.3, 0.8),
+                                                     stripes_per_decade=2.0),
+                 half_size=(L / 2.0, (top - bottom) / 2.0))
+    # make u along the wall direction (e1 is horizontal = +/- wdir)
+    if np.dot(wall.e1, wdir) < 0:
+        wall.e1, wall.e2 = -wall.e1, -wall.e2
+    wall.texture = _ShiftedTexture(wall.texture, L / 2.0)
+    comp_scene(out, "wide_depth",
+               "Camera 3 mm above a ground plane that runs from ~1 cm to 1e6 units; a long "
+               "low wall crosses the ground, its intersection line running from ~1e-2 to 1e6 "
+               "units in depth. Both opaque, textured in log10 of distance.", cam, [wall, ground],
+               extra_json={"camera_height": h, "far": far})
+
+
+class _ShiftedTexture:
+    """Texture evaluated at u + shift (so u measures distance from a chosen origin)."""
+
+    def __init__(self, tex, shift):
+        self.tex, self.shift = tex, shift
+
+    def __call__(self, u, v, a, b):
+        return self.tex(u + self.shift, v, a, b)
+
+    def to_json(self):
+        d = self.tex.to_json()
+        d["u_shift"] = self.shift
+        return d
+
+
+# --- motion ---------------------------------------------------------------
+
+N_SUB = 64
+TIME_GROUPS = 32            # truth: each spatial sub-sample is seen at 32 times
+
+
+def disc_rect(cam, disc, t0, t1, margin=2):
+    """Pixel rectangle [x0,x1)x[y0,y1) containing the disc during [t0, t1]."""
+    xs, ys = [], []
+    for t in (t0, t1):
+        c = disc.centre(np.float64(t))
+        cx, cy, cz = cam.project(c)
+        rpx = disc.radius / cam.pixel_size_at(cz[0])
+        xs += [cx[0] - rpx, cx[0] + rpx]
+        ys += [cy[0] - rpx, cy[0] + rpx]
+    x0 = max(int(math.floor(min(xs))) - margin, 0)
+    y0 = max(int(math.floor(min(ys))) - margin, 0)
+    x1 = min(int(math.ceil(max(xs))) + margin + 1, cam.width)
+    y1 = min(int(math.ceil(max(ys))) + margin + 1, cam.height)
+    return x0, y0, x1, y1
+
+
+def scene_moving_disc(out):
+    name = "moving_disc"
+    d = os.path.join(out, name)
+    os.makedirs(d, exist_ok=True)
+    cam = main_camera()
+    bg = Plane("background", (0.0, 0.2, 1.0), vec(0.2, 0.15, -1.0),
+               WavesTexture((0.25, 0.3, 0.55), (0.85, 0.75, 0.4), period=0.5, depth=0.4),
+               half_size=(2.2, 1.7))
+    # disc facing the camera at camera depth z_d, centre at shutter centre near (64, 62) px
+    z_d = 4.0
+    px_size = cam.pixel_size_at(z_d)
+    radius_px = 5.0
+    motion_px = vec(60.0, 20.0)                       # (u right, v down) per frame
+    c_mid_px = vec(64.0, 62.0)
+    sx = (2.0 * c_mid_px[0] / WIDTH - 1.0) * cam.tx * z_d
+    sy = (1.0 - 2.0 * c_mid_px[1] / HEIGHT) * cam.ty * z_d
+    c_mid = cam.position + vec(sx, sy, z_d) @ cam.R.T
+    vel = (cam.right * motion_px[0] - cam.up * motion_px[1]) * px_size
+    c0 = c_mid - 0.5 * vel
+    disc = Plane("moving_disc", c0, -cam.forward,
+                 _DiscTexture((1.0, 0.9, 0.2), (0.9, 0.15, 0.35)),
+                 radius=radius_px * px_size, velocity=vel, e1_hint=cam.up)
+
+    # static background, rendered once
+    (static,), _, _ = render_scene(cam, [[bg]])
+    write_layer(os.path.join(d, "static.exr"), static, cam)
+
+    # sub-frames: the moving object alone at the centres of 64 equal slices of [0, 1)
+    sub_json = []
+    sub_imgs = []
+    for k in range(N_SUB):
+        t = (k + 0.5) / N_SUB
+        rect = disc_rect(cam, disc, t, t)
+        (img,), _, _ = render_scene(cam, [[disc]], rect=rect, tm=np.float64(t))
+        fn = "sub.%04d.exr" % (k + 1)
+        write_layer(os.path.join(d, fn), img, cam)
+        sub_imgs.append(img)
+        sub_json.append({"file": fn, "time": t, "weight": 1.0 / N_SUB})
+
+    # centre frame with motion vectors
+    (frame,), _, _ = render_scene(cam, [[disc]], rect=disc_rect(cam, disc, 0.5, 0.5),
+                                  tm=np.float64(0.5))
+    p_a = cam.project(disc.centre(np.float64(0.0)))
+    p_b = cam.project(disc.centre(np.float64(1.0)))
+    mu, mv = float(p_b[0][0] - p_a[0][0]), float(p_b[1][0] - p_a[1][0])
+    cov = frame.A > 0
+    mot = {"motion.u": (np.where(cov, mu, 0.0), "float"), "motion.v": (np.where(cov, mv, 0.0), "float")}
+    write_layer(os.path.join(d, "frame.exr"), frame, cam, extra=mot)
+
+    # truth: space-time supersampling inside the swept rectangle.  Each spatial
+    # sub-sample (the same positions as static.exr) is evaluated at
+    # TIME_GROUPS jittered times, one in each 1/TIME_GROUPS of the shutter;
+    # per pixel a permutation spreads the times so that the pixel's
+    # S*S*TIME_GROUPS times fall one in each stratum of the shutter.
+    x0, y0, x1, y1 = disc_rect(cam, disc, 0.0, 1.0, margin=3)
+    truth = Image()
+    moving = Image()
+    truth.A[:] = static.A
+    truth.RGB[:] = static.RGB
+    truth.Z[:] = static.Z
+    px, py = subsample_positions(x0, y0, x1, y1, S)
+    shape = px.shape
+    rows, cols, ss = shape
+    O, D = cam.rays(px, py)
+    tb, ab, rgbb = trace_layer([bg], O, D)
+    assert z_d < tb.min(), "moving disc must be in front of the background"
+    D4 = D.reshape(3, rows, cols, ss)
+    ys = np.arange(y0, y1)[:, None, None]
+    xs = np.arange(x0, x1)[None, :, None]
+    kk = np.arange(ss)[None, None, :]
+    pix = (ys + 4096) * 65536 + (xs + 4096)
+    offs = (hash_unit(pix, 7777) * ss).astype(np.int64)
+    sigma = (kk * 73 + offs) % ss                           # bijection of 0..ss-1
+    n_strata = ss * TIME_GROUPS
+    sumA = np.zeros(shape)                  # sum over times of disc alpha
+    sumC = np.zeros((3,) + shape)           # sum over times of disc alpha * colour
+    zmin_m = np.full(shape, INF)
+    for g in range(TIME_GROUPS):
+        gx0, gy0, gx1, gy1 = disc_rect(cam, disc, g / TIME_GROUPS, (g + 1) / TIME_GROUPS, margin=1)
+        gx0, gy0 = max(gx0, x0) - x0, max(gy0, y0) - y0
+        gx1, gy1 = min(gx1, x1) - x0, min(gy1, y1) - y0
+        if gx1 <= gx0 or gy1 <= gy0:
+            continue
+        blk = (slice(gy0, gy1), slice(gx0, gx1), slice(None))
+        jit = hash_unit(pix[gy0:gy1, gx0:gx1], kk, 100 + g)
+        tm = ((sigma[blk] + ss * g + jit) / n_strata).ravel()
+        Dg = D4[(slice(None),) + blk].reshape(3, -1)
+        td, ad, rgbd = trace_layer([disc], O, Dg, tm)
+        bshape = jit.shape
+        sumA[blk] += ad.reshape(bshape)
+        sumC[(slice(None),) + blk] += (ad[None, :] * rgbd).reshape((3,) + bshape)
+        zmin_m[blk] = np.minimum(zmin_m[blk], np.where(ad > 0, td, INF).reshape(bshape))
+    G = float(TIME_GROUPS)
+    sumA = sumA.ravel()
+    sumC = sumC.reshape(3, -1)
+    mA, mRGB, mZ = reduce_pixels(zmin_m.ravel(), sumA / G, sumC / G, shape)
+    moving.put(y0, y1, x0, x1, mA, mRGB, mZ)
+    # the disc is always in front: over per (sub-sample, time), summed over times
+    t_alpha = (sumA + (G - sumA) * ab) / G
+    t_rgb = (sumC + (G - sumA)[None, :] * (ab[None, :] * rgbb)) / G
+    tA, tRGB, _ = reduce_pixels(tb, t_alpha, t_rgb, shape)
+    passes = np.zeros((HEIGHT, WIDTH), dtype=bool)
+    passes[y0:y1, x0:x1] = mA > 0
+    for img in sub_imgs:
+        passes |= img.A > 0
+    sl = (slice(y0, y1), slice(x0, x1))
+    sel = passes[sl]
+    truth.A[sl] = np.where(sel, tA, static.A[sl])
+    truth.RGB[(slice(None),) + sl] = np.where(sel[None], tRGB, static.RGB[(slice(None),) + sl])
+    truth.Z[sl] = np.minimum(static.Z[sl], moving.Z[sl])
+    write_layer(os.path.join(d, "truth.exr"), truth, cam, full=True)
+    write_layer(os.path.join(d, "truth_moving_only.exr"), moving, cam)
+    write_mask(os.path.join(d, "mask_moving.exr"), passes, cam)
+
+    js = common_json(name, "A small disc (radius %.0f px) facing the camera moves %.0f px right and "
+                     "%.0f px down during a 360-degree box shutter [0, 1) over a static textured "
+                     "background; 64 sub-frames of the disc alone, the background once, and the "
+                     "densely time-integrated truth." % (radius_px, motion_px[0], motion_px[1]),
+                     "blur", "motion", ["frame.exr", "static.exr"], cam, "front-to-back")
+    js.update({
+        "static": "static.exr",
+        "frame": "frame.exr",
+        "frame_time": 0.5,
+        "subframes": sub_json,
+        "shutter": {"open": 0.0, "close": 1.0, "type": "box", "degrees": 360,
+                    "subframe_times": "centres of %d equal slices of [open, close)" % N_SUB},
+        "truth_moving_only": "truth_moving_only.exr",
+        "masks": {"moving": "mask_moving.exr"},
+        "motion_vectors": {"file": "frame.exr", "channels": ["motion.u", "motion.v"],
+                           "units": "pixels per frame (displacement over the whole shutter)",
+                           "u": mu, "v": mv,
+                           "convention": "u to the right (+x pixels), v down the rows (+y pixels); "
+                                         "position(t) = position(frame_time) + (t - frame_time) * (u, v)"},
+        "disc": {"radius_px": radius_px, "depth_camera_z": z_d,
+                 "centre_px_at_time_0": plist(p_a[0].tolist() + p_a[1].tolist()),
+                 "centre_px_at_time_1": plist(p_b[0].tolist() + p_b[1].tolist())},
+        "truth_sampling": {"spatial_subsamples_per_axis": S, "time_strata_per_pixel": n_strata,
+                           "times_per_spatial_subsample": TIME_GROUPS,
+                           "note": "each spatial sub-sample is evaluated at 32 jittered times, one "
+                                   "in each 1/32 of the shutter; per pixel the 8192 times are one "
+                                   "per stratum of 1/8192. Outside mask_moving truth == static."},
+        "objects": [dict(bg.to_json(), layer="static.exr"), dict(disc.to_json(), layer="sub.*.exr")],
+    })
+    write_json(os.path.join(d, "scene.json"), js)
+
+
+class _DiscTexture:
+    """Radial gradient with angular spokes, in the disc's own (moving) frame."""
+
+    def __init__(self, c0, c1):
+        self.c0, self.c1 = vec(*c0), vec(*c1)
+
+    def __call__(self, u, v, a, b):
+        r = np.sqrt(u * u + v * v) / a
+        s = np.clip(r, 0.0, 1.0)
+        m = 0.8 + 0.2 * np.cos(5.0 * np.arctan2(v, u))
+        return lerp3(self.c0, self.c1, s) * m
+
+    def to_json(self):
+        return {"type": "disc_radial_spokes", "colour0": plist(self.c0), "colour1": plist(self.c1)}
+
+
+# --- shadows --------------------------------------------------------------
+
+SHADOW_OPACITY = 0.7
+GROUND_HALF = (2.8, 3.4)        # ground quad half sizes along world x and z
+GROUND_CZ = 0.6                 # ground quad centre z
+
+
+def shadow_scene(out, name, light_dir, description):
+    d = os.path.join(out, name)
+    os.makedirs(d, exist_ok=True)
+    cam = Camera(position=(0.7, 2.1, -5.0), look_at=(0.0, 0.6, 0.2), fov_x_deg=40.0)
+    sphere = Sphere("caster_sphere", (0.0, 1.3, 0.3), 0.75,
+                    SphereTexture((0.8, 0.3, 0.15), (1.0, 0.9, 0.5), bands=8))
+    gx, gz = GROUND_HALF
+    ground = Plane("ground", (0.0, 0.0, GROUND_CZ), vec(0.0, 1.0, 0.0),
+                   WavesTexture((0.35, 0.55, 0.3), (0.8, 0.8, 0.55), period=0.7, depth=0.3),
+                   half_size=(gx, gz), e1_hint=(0.0, 0.0, 1.0))
+    L = normalize(light_dir)                        # direction of travel of the light
+    to_light = -L
+
+    # light camera: orthographic, looking along L, centred on the sphere
+    dist = 6.0
+    up_hint = vec(0.0, 0.0, 1.0) if abs(L[2]) < 0.9 else vec(0.0, 1.0, 0.0)
+    lcam = Camera(position=sphere.centre - L * dist, look_at=sphere.centre, up=up_hint,
+                  ortho_half_width=1.5 * sphere.radius, name="light")
+
+    imgs_shadow = [Image(), Image()]
+    truth = Image()
+    shadow = Image()
+    for by in range(0, HEIGHT, BAND):
+        by1 = min(by + BAND, HEIGHT)
+        px, py = subsample_positions(0, by, WIDTH, by1, S)
+        shape = px.shape
+        O, D = cam.rays(px, py)
+        hs = trace_layer([sphere], O, D)
+        hg = trace_layer([ground], O, D)
+        for img, (t, a, rgb) in zip(imgs_shadow, (hs, hg)):
+            img.put(by, by1, 0, WIDTH, *reduce_pixels(t, a, rgb * a[None, :], shape))
+        tg, ag, rgbg = hg
+        gi = np.nonzero(ag > 0)[0]
+        shadowed = np.zeros(tg.shape[0])
+        if gi.size:
+            P = col(O) + tg[gi][None, :] * D[:, gi]
+            ts = sphere.intersect(P, to_light)
+            shadowed[gi] = np.isfinite(ts).astype(np.float64)
+        sh_a = shadowed * ag
+        shadow.put(by, by1, 0, WIDTH, *reduce_pixels(np.where(sh_a > 0, tg, INF), sh_a,
+                                                     np.zeros((3, tg.shape[0])), shape))
+        dark = rgbg * (1.0 - SHADOW_OPACITY * shadowed)[None, :]
+        tt, ta, trgb = merge_over([hs, (tg, ag, dark)])
+        truth.put(by, by1, 0, WIDTH, *reduce_pixels(tt, ta, trgb, shape))
+    caster, grd = imgs_shadow
+    write_layer(os.path.join(d, "caster.exr"), caster, cam)
+    write_layer(os.path.join(d, "ground.exr"), grd, cam)
+    write_layer(os.path.join(d, "shadow_truth.exr"), shadow, cam)
+    write_layer(os.path.join(d, "truth.exr"), truth, cam, full=True)
+    (lv,), _, _ = render_scene(lcam, [[sphere]])
+    write_layer(os.path.join(d, "light_view.exr"), lv, lcam)
+
+    # where the shadow of the sphere centre falls on the ground (y = 0)
+    sc = sphere.centre + L * (sphere.centre[1] / -L[1])
+    scx, scy, scz = cam.project(sc)
+    js = common_json(name, description, "shadow", "shadow", ["caster.exr", "ground.exr"], cam,
+                     "front-to-back")
+    js.update({
+        "caster": "caster.exr",
+        "receiver": "ground.exr",
+        "light_view": "light_view.exr",
+        "shadow_truth": "shadow_truth.exr",
+        "shadow_opacity": SHADOW_OPACITY,
+        "light": {"type": "directional", "direction": plist(L),
+                  "direction_meaning": "world-space direction of travel of the light (from the "
+                                       "light towards the scene)",
+                  "towards_light": plist(to_light)},
+        "light_camera": lcam.to_json(),
+        "ground_plane": {"point": [0.0, 0.0, 0.0], "normal": [0.0, 1.0, 0.0],
+                         "extent_x": plist(ground.point[0] + np.array([-1, 1]) * gx),
+                         "extent_z": plist(ground.point[2] + np.array([-1, 1]) * gz)},
+        "shadow_of_sphere_centre": {"world": plist(sc), "pixel": plist([scx[0], scy[0]]),
+                                    "camera_z": float(scz[0])},
+        "truth_rule": "per sub-sample: ground_rgb * (1 - shadow_opacity * shadowed), then the "
+                      "caster over it (depth sorted), box filtered",
+        "shadow_truth_rule": "A = fraction of the pixel's S*S sub-samples that hit the ground and "
+                             "whose ray towards the light hits the sphere; RGB = 0; Z = ground "
+                             "closest Z where A > 0, +inf elsewhere",
+        "objects": [dict(sphere.to_json(), layer="caster.exr"), dict(ground.to_json(), layer="ground.exr")],
+    })
+    write_json(os.path.join(d, "scene.json"), js)
+
+
+def scene_shadow_sphere(out):
+    shadow_scene(out, "shadow_sphere", vec(-0.35, -1.0, -0.8),
+                 "An opaque sphere floating above a textured ground plane (world y = 0); a "
+                 "directional light from behind and above the sphere throws its shadow towards "
+                 "the camera.")
+
+
+def scene_shadow_sphere_frontlight(out):
+    cam = Camera(position=(0.7, 2.1, -5.0), look_at=(0.0, 0.6, 0.2), fov_x_deg=40.0)
+    L = normalize(cam.forward + 0.12 * cam.right - 0.10 * cam.up)
+    shadow_scene(out, "shadow_sphere_frontlight", L,
+                 "As shadow_sphere, but the light travels nearly along the camera's view "
+                 "direction, so the shadow lies mostly hidden behind the sphere and its visible "
+                 "outline is close to the sphere's outline.")
+
+
+SCENES = {
+    "crossing_planes": scene_crossing_planes,
+    "sphere_plane": scene_sphere_plane,
+    "translucent": scene_translucent,
+    "silhouettes": scene_silhouettes,
+    "near_coplanar": scene_near_coplanar,
+    "wide_depth": scene_wide_depth,
+    "moving_disc": scene_moving_disc,
+    "shadow_sphere": scene_shadow_sphere,
+    "shadow_sphere_frontlight": scene_shadow_sphere_frontlight,
+}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=os.path.dirname(os.path.abspath(__file__)),
+                    help="output folder (default: the sample_layers folder)")
+    ap.add_argument("--only", nargs="*", choices=sorted(SCENES), help="scenes to make")
+    ap.add_argument("-q", "--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    os.makedirs(args.out, exist_ok=True)
+    t_all = time.perf_counter()
+    for name in args.only or SCENES:
+        t0 = time.perf_counter()
+        SCENES[name](args.out)
+        if not args.quiet:
+            print("%-26s %6.2f s" % (name, time.perf_counter() - t0), file=sys.stderr)
+    if not args.quiet:
+        print("%-26s %6.2f s" % ("total", time.perf_counter() - t_all), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
