@@ -1,0 +1,597 @@
+"""Motion blur: a frame is an interval of time, not an instant (seed section A.3).
+
+Two ways in:
+
+* :func:`blur_subframes` accumulates sub-frame renders of one frame,
+  ``out = sum_i w_i rgba_i`` with normalised shutter weights ``w_i``, in
+  premultiplied colour and float64, streaming (one sub-frame in memory at a
+  time, one frame-sized accumulator covering the union of the data
+  windows, found from the headers before any pixel is read).  With box
+  weights the result is the mean of the inputs.  Output Z is the nearest Z
+  over the sub-frames.
+* :func:`blur_vectors` smears one frame along its motion-vector channels:
+  each pixel is scattered to ``p + t (u, v)`` for ``samples`` times ``t``
+  across the shutter, samples landing on a pixel are composited front to
+  back by Z (near fast objects smear over the far background, not the
+  other way round), and the slices are averaged with the shutter weights.
+
+A static layer (rendered once, seed A.2) joins either without being in
+every sub-frame.  ``over`` is linear in the front layer's premultiplied
+colour and alpha, so for normalised weights
+
+    sum_i w_i (M_i over S) = sum_i w_i (M_i + (1 - a_i) S) = (sum_i w_i M_i) over S
+
+exactly: the static layer is composited once, after accumulation
+(``static_op="over"``; likewise ``"under"``, ``S over M``).  When the static
+layer is in front of moving parts somewhere, the per-sub-frame result
+depends on Z pixel by pixel and is not linear; ``"zmin"`` composites every
+sub-frame with the static layer by depth (the nearer ``over`` the farther,
+Duff's zmin for opaque pixels) and accumulates that.  ``"auto"`` uses
+``"zmin"`` when the sub-frames and the static layer all have Z (it equals
+``"over"`` wherever the static layer is behind), else ``"over"``.
+
+Shutter (the names of renderers and Nuke's TimeBlur): an interval
+``[open, close]`` in frames relative to the frame's time, from
+``--shutter-angle`` (degrees; 360 = the whole frame interval) and
+``--offset start|centre|end`` or given directly.  Sub-frame times default
+to the centres of N equal slices of that interval.  Weights: ``box`` 1,
+``tent`` ``1 - |t - c| / (L / 2)``, ``gaussian`` ``exp(-(t - c)^2 / (2 (L/6)^2))``
+(centre ``c``, length ``L``; 0 outside the interval), normalised to sum 1.
+
+>>> s = make_shutter("box", angle=180, offset="start")
+>>> (s.open, s.close), s.slice_times(2).tolist()
+((0.0, 0.5), [0.125, 0.375])
+"""
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError, UsageError
+from ..model import Layer, Window, union_window
+
+SHAPES = ("box", "tent", "gaussian")
+OFFSETS = ("start", "centre", "end")
+STATIC_OPS = ("auto", "over", "under", "zmin")
+
+
+# --------------------------------------------------------------------------- shutter
+
+@dataclass(frozen=True)
+class Shutter:
+    """Shutter interval ``[open, close]`` (frames, relative to the frame time) and weight shape."""
+
+    open: float = -0.5
+    close: float = 0.5
+    shape: str = "box"
+
+    @property
+    def length(self) -> float:
+        return self.close - self.open
+
+    @property
+    def centre(self) -> float:
+        return 0.5 * (self.open + self.close)
+
+    def slice_times(self, n: int) -> np.ndarray:
+        """Centres of ``n`` equal slices of the interval."""
+        return self.open + (np.arange(n, dtype=np.float64) + 0.5) * (self.length / n)
+
+    def weight(self, t) -> np.ndarray:
+        """Un-normalised shutter function at times ``t`` (0 outside ``[open, close]``)."""
+        t = np.asarray(t, dtype=np.float64)
+        inside = (t >= self.open - 1e-12) & (t <= self.close + 1e-12)
+        if self.shape == "box":
+            w = np.ones_like(t)
+        elif self.shape == "tent":
+            half = 0.5 * self.length
+            w = np.clip(1.0 - np.abs(t - self.centre) / half, 0.0, None) if half > 0 else np.ones_like(t)
+        elif self.shape == "gaussian":
+            sigma = self.length / 6.0
+            w = np.exp(-0.5 * ((t - self.centre) / sigma) ** 2) if sigma > 0 else np.ones_like(t)
+        else:
+            raise UsageError(f"unknown shutter shape '{self.shape}' (choose from {', '.join(SHAPES)})")
+        return np.where(inside, w, 0.0)
+
+    def weights(self, times) -> np.ndarray:
+        """Normalised weights (sum 1) of samples at ``times``."""
+        w = self.weight(times)
+        total = w.sum()
+        if not total > 0:
+            raise UsageError(f"no sub-frame time lies inside the shutter [{self.open:g}, {self.close:g}] "
+                             f"with non-zero {self.shape} weight")
+        return w / total
+
+
+def make_shutter(shape: str = "box", angle: float | None = None, offset: str = "centre",
+                 open: float | None = None, close: float | None = None) -> Shutter:
+    """Shutter from a renderer's / TimeBlur's terms.
+
+    ``angle`` degrees (default 360) opens for ``angle / 360`` of a frame,
+    starting at the frame time (``start``), centred on it (``centre``) or
+    ending at it (``end``); ``open``/``close`` give the interval directly.
+    """
+    if shape not in SHAPES:
+        raise UsageError(f"unknown shutter shape '{shape}' (choose from {', '.join(SHAPES)})")
+    if (open is None) != (close is None):
+        raise UsageError("--open and --close go together")
+    if open is not None:
+        if angle is not None:
+            raise UsageError("give either --shutter-angle or --open/--close, not both")
+        if not close > open:
+            raise UsageError(f"--close ({close:g}) must be after --open ({open:g})")
+        return Shutter(float(open), float(close), shape)
+    angle = 360.0 if angle is None else float(angle)
+    if not angle > 0:
+        raise UsageError("--shutter-angle must be positive")
+    length = angle / 360.0
+    key = {"center": "centre", "centered": "centre", "centred": "centre"}.get(offset, offset)
+    if key == "start":
+        return Shutter(0.0, length, shape)
+    if key == "centre":
+        return Shutter(-0.5 * length, 0.5 * length, shape)
+    if key == "end":
+        return Shutter(-length, 0.0, shape)
+    raise UsageError(f"unknown shutter offset '{offset}' (choose from {', '.join(OFFSETS)})")
+
+
+def parse_times(text: str, n: int) -> np.ndarray:
+    """``--times``: a comma list of ``n`` times, or ``A:B`` for the centres of ``n`` slices of ``[A, B]``.
+
+    >>> parse_times("0:1", 4).tolist()
+    [0.125, 0.375, 0.625, 0.875]
+    """
+    text = str(text).strip()
+    try:
+        if ":" in text:
+            a, b = (float(x) for x in text.split(":"))
+            return Shutter(a, b).slice_times(n)
+        times = np.array([float(x) for x in text.split(",") if x.strip()], dtype=np.float64)
+    except ValueError:
+        raise UsageError(f"bad --times '{text}' (a comma list, or START:END)") from None
+    if len(times) != n:
+        raise UsageError(f"--times gives {len(times)} times for {n} sub-frames")
+    return times
+
+
+# --------------------------------------------------------------------------- results
+
+@dataclass
+class BlurResult:
+    """The blurred layer, warnings (strings) for stderr, the strobing analysis and facts for -v."""
+
+    layer: Layer
+    warnings: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+    analysis: dict | None = None
+    info: dict = field(default_factory=dict)
+
+
+@dataclass
+class _Header:
+    spec: str
+    path: str
+    data: Window
+    display: Window
+    has_z: bool
+    half: bool
+
+
+def read_header(spec_str: str) -> _Header:
+    """Windows and channel facts of ``FILE[:NAME]`` from its header only (no pixels are decoded)."""
+    from ..io.exr import choose_part, open_input, spec_channel_types, spec_windows, split_spec
+
+    path, name = split_spec(spec_str)
+    inp = open_input(path)
+    try:
+        choice = choose_part(inp, path, name)
+        spec = choice.spec
+        if spec.deep:
+            raise InputError("is a deep image; blur needs flat sub-frames (flatten it first)", path)
+        names = list(spec.channelnames)
+        types = spec_channel_types(spec)
+        pre = choice.prefix
+        colour = [types[names.index(pre + c)] for c in ("R", "G", "B", "A", "Y") if pre + c in names]
+        data, disp = spec_windows(spec)
+        return _Header(spec_str, path, data, disp, (pre + "Z") in names,
+                       bool(colour) and all(t == "half" for t in colour))
+    finally:
+        inp.close()
+
+
+def _colour_dtype(halves) -> type:
+    return np.float16 if all(halves) else np.float32
+
+
+def _nan_warning(name: str, count: int, what: str) -> str:
+    return f"{name}: {count} pixel(s) with NaN colour left out of the {what} at those pixels"
+
+
+# --------------------------------------------------------------------------- accumulation
+
+def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static: str | None = None,
+                   static_op: str = "auto", read_options: dict | None = None, analyse: bool = True,
+                   progress=None, alpha_threshold: float = 0.1) -> BlurResult:
+    """Accumulate sub-frames ``specs`` (in time order) into one motion-blurred frame.
+
+    ``out = sum_i w_i rgba_i`` with ``w = shutter.weights(times)`` (times
+    default to the centres of ``len(specs)`` slices of the shutter);
+    sub-frames with weight 0 are not read.  Colour is accumulated in
+    float64 and written in the inputs' precision; Z is the nearest over
+    the sub-frames (empty pixels are ignored).  A NaN colour in a sub-frame
+    pixel is left out there and the remaining weights are renormalised;
+    each such file is named in :attr:`BlurResult.warnings`.  ``static`` is a
+    layer rendered once, composited with ``static_op`` (see module doc).
+    ``progress(done, total)`` is called after each sub-frame.
+
+    Example: two sub-frames with alpha 1 and 0 at a pixel give alpha 0.5.
+    """
+    from ..io.exr import read_layer
+    from ..kernels.blur import accumulate_float, accumulate_half, finish_accumulation
+    from ..kernels.half import HALF_TO_FLOAT
+    from .align import pad_layer
+    from .strobe import StrobeAnalyser, report_messages
+
+    specs = list(specs)
+    if not specs:
+        raise UsageError("blur needs at least one sub-frame")
+    if static_op not in STATIC_OPS:
+        raise UsageError(f"unknown --static-op '{static_op}' (choose from {', '.join(STATIC_OPS)})")
+    shutter = shutter or Shutter()
+    n = len(specs)
+    times = shutter.slice_times(n) if times is None else np.asarray(times, dtype=np.float64)
+    if len(times) != n:
+        raise UsageError(f"{len(times)} times for {n} sub-frames")
+    if n > 1 and not np.all(np.diff(times) > 0):
+        raise UsageError("sub-frame times must increase (give the sub-frames in time order)")
+    weights = shutter.weights(times)
+    used = [i for i in range(n) if weights[i] > 0]
+    read_options = dict(read_options or {})
+
+    # headers first: the accumulator covers the union of the data windows
+    headers = [read_header(specs[i]) for i in used]
+    static_hdr = read_header(static) if static else None
+    windows = [h.data for h in headers] + ([static_hdr.data] if static_hdr else [])
+    union = union_window(windows)
+    display = headers[0].display
+    warnings: list[str] = []
+    odd = [h.spec for h in headers[1:] if h.display != display]
+    if odd:
+        warnings.append(f"{odd[0]}: display window differs from {headers[0].spec}'s "
+                        f"({len(odd)} sub-frame(s)); keeping the first")
+    all_z = all(h.has_z for h in headers)
+    op = static_op
+    if static_hdr is not None and op == "auto":
+        op = "zmin" if (all_z and static_hdr.has_z) else "over"
+    if static_hdr is not None and op == "zmin" and not (all_z and static_hdr.has_z):
+        missing = next((h.spec for h in headers + [static_hdr] if not h.has_z))
+        raise InputError("has no Z channel, which --static-op zmin needs", missing)
+    out_dtype = _colour_dtype([h.half for h in headers] + ([static_hdr.half] if static_hdr else []))
+
+    H, W = union.shape
+    acc = np.zeros((H, W, 4), dtype=np.float64)
+    zacc = np.full((H, W), np.inf, dtype=np.float32)
+    missing = np.zeros((H, W), dtype=np.float64)
+    srgba = np.zeros((1, 1, 4), dtype=np.float32)
+    sz = np.full((1, 1), np.inf, dtype=np.float32)
+    static_layer = None
+    if static_hdr is not None:
+        static_layer = pad_layer(read_layer(static, **read_options), union)
+        srgba = np.ascontiguousarray(static_layer.rgba, dtype=np.float32)
+        if static_layer.z is not None:
+            sz = np.ascontiguousarray(static_layer.z, dtype=np.float32)
+        elif op == "zmin":
+            sz = np.full((H, W), np.inf, dtype=np.float32)
+    depth_static = op == "zmin"
+    if not depth_static:
+        kernel_srgba, kernel_sz = np.zeros((1, 1, 4), np.float32), np.full((1, 1), np.inf, np.float32)
+    else:
+        kernel_srgba, kernel_sz = srgba, sz
+
+    analyser = StrobeAnalyser(shutter.length, alpha_threshold=alpha_threshold) if analyse and len(used) > 1 else None
+    dummy_z = np.zeros((1, 1), dtype=np.float32)
+    attributes = {}
+    nan_total = 0
+    for k, i in enumerate(used):
+        hdr = headers[k]
+        layer = read_layer(specs[i], **read_options)
+        if k == 0:
+            attributes = layer.attributes
+        dw = layer.data_window
+        if not dw.is_empty:
+            oy, ox = dw.y0 - union.y0, dw.x0 - union.x0
+            has_z = layer.z is not None and all_z
+            z = np.ascontiguousarray(layer.z) if has_z else dummy_z
+            nan_rows = np.zeros(dw.height, dtype=np.int64)
+            if layer.rgba.dtype == np.float16:
+                bits = np.ascontiguousarray(layer.rgba).view(np.uint16)
+                accumulate_half(acc, zacc, missing, bits, HALF_TO_FLOAT, z, has_z, float(weights[i]),
+                                oy, ox, depth_static, kernel_srgba, kernel_sz, nan_rows)
+            else:
+                rgba = np.ascontiguousarray(layer.rgba, dtype=np.float32)
+                accumulate_float(acc, zacc, missing, rgba, z, has_z, float(weights[i]),
+                                 oy, ox, depth_static, kernel_srgba, kernel_sz, nan_rows)
+            nans = int(nan_rows.sum())
+            if nans:
+                nan_total += nans
+                warnings.append(_nan_warning(hdr.spec, nans, "accumulation"))
+            if analyser is not None:
+                analyser.add(layer.rgba[..., 3], dw, display, float(times[i]), hdr.spec)
+        elif analyser is not None:
+            analyser.add(np.zeros((0, 0), np.float32), dw, display, float(times[i]), hdr.spec)
+        del layer
+        if progress is not None:
+            progress(k + 1, len(used))
+
+    out = np.empty((H, W, 4), dtype=np.float64)
+    finish_accumulation(acc, missing, depth_static, kernel_srgba if depth_static else srgba, out)
+    del acc
+    if static_layer is not None and op == "over":
+        s = srgba.astype(np.float64)
+        out += (1.0 - out[..., 3:4]) * s
+    elif static_layer is not None and op == "under":
+        s = srgba.astype(np.float64)
+        out = s + (1.0 - s[..., 3:4]) * out
+    z_out = None
+    if all_z:
+        z_out = zacc
+        if static_layer is not None and static_layer.z is not None:
+            z_out = np.fmin(zacc, static_layer.z)
+    channel_types = {c: ("half" if out_dtype == np.float16 else "float") for c in "RGBA"}
+    if z_out is not None:
+        channel_types["Z"] = "float"
+    layer = Layer(rgba=out.astype(out_dtype), z=z_out, data_window=union, display_window=display,
+                  channel_types=channel_types, attributes=attributes, name="blur")
+    notes: list[str] = []
+    analysis = None
+    if analyser is not None:
+        analysis = analyser.report()
+        w2, notes = report_messages(analysis)
+        warnings.extend(w2)
+    info = dict(mode="accumulate", subframes=n, read=len(used), skipped=n - len(used),
+                shutter=dict(open=shutter.open, close=shutter.close, shape=shutter.shape),
+                times=[float(t) for t in times], weights=[float(w) for w in weights],
+                static_op=(op if static_hdr else None), window=union.as_list(), nan_pixels=nan_total)
+    return BlurResult(layer, warnings, notes, analysis, info)
+
+
+# --------------------------------------------------------------------------- vector blur
+
+def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter | None = None,
+                samples: int = 16, static: Layer | None = None, static_op: str = "auto",
+                fill_holes: bool = True) -> tuple[Layer, dict]:
+    """Blur ``layer`` along per-pixel motion ``(u, v)`` (pixels per frame, v down the rows).
+
+    For each of ``samples`` times ``t`` (centres of equal slices of the
+    shutter, relative to the frame's time) every non-empty pixel moves to
+    ``round(p + t (u, v))``; the samples on each pixel are sorted by Z and
+    composited front to back with ``over`` (ties keep scan order), pixels
+    uncovered by an object that moved away take the nearest farther pixel
+    along its motion (see :func:`rgbaz.kernels.blur.fill_hole`), and the
+    slices are averaged with the shutter weights.  Without Z, faster pixels
+    count as nearer (moving objects over their background).  A static layer
+    is placed behind every sample (``over``) or among them by its Z
+    (``zmin``; ``auto`` = ``zmin`` when both have Z).  Returns the layer
+    and facts (window, largest step between samples in pixels).
+
+    Zero vectors give back the input: ``vector_blur(l, 0 * u, 0 * v)`` == ``l``.
+    """
+    from ..kernels.blur import bucket_samples, composite_slice
+    from .align import pad_layer
+
+    if samples < 1:
+        raise UsageError("--samples must be at least 1")
+    if static_op not in STATIC_OPS:
+        raise UsageError(f"unknown --static-op '{static_op}' (choose from {', '.join(STATIC_OPS)})")
+    shutter = shutter or Shutter()
+    times = shutter.slice_times(samples)
+    weights = shutter.weights(times)
+    rgba = np.ascontiguousarray(layer.rgba, dtype=np.float32)
+    u = np.ascontiguousarray(u, dtype=np.float32)
+    v = np.ascontiguousarray(v, dtype=np.float32)
+    nonempty = np.any(rgba != 0, axis=-1)
+    if layer.z is not None:
+        z = np.ascontiguousarray(layer.z, dtype=np.float32)
+    else:
+        z = np.ascontiguousarray(-np.hypot(u, v), dtype=np.float32)  # faster = nearer
+    src = layer.data_window
+    # output window: the source window grown by the furthest displacement
+    if nonempty.any() and not src.is_empty:
+        tmin, tmax = float(times.min()), float(times.max())
+        uu, vv = u[nonempty], v[nonempty]
+        ext = [np.floor(min(0.0, tmin * uu.max(), tmin * uu.min(), tmax * uu.max(), tmax * uu.min())),
+               np.floor(min(0.0, tmin * vv.max(), tmin * vv.min(), tmax * vv.max(), tmax * vv.min())),
+               np.ceil(max(0.0, tmin * uu.max(), tmin * uu.min(), tmax * uu.max(), tmax * uu.min())),
+               np.ceil(max(0.0, tmin * vv.max(), tmin * vv.min(), tmax * vv.max(), tmax * vv.min()))]
+        out_w = Window(src.x0 + int(ext[0]), src.y0 + int(ext[1]), src.x1 + int(ext[2]), src.y1 + int(ext[3]))
+        speed = float(np.hypot(uu, vv).max())
+    else:
+        out_w, speed = src, 0.0
+    op = static_op
+    if static is not None:
+        out_w = out_w.union(static.data_window)
+        if op == "auto":
+            op = "zmin" if (layer.z is not None and static.z is not None) else "over"
+        if op == "under":
+            raise UsageError("--static-op under is not offered with --vectors (use zmin with Z)")
+        if op == "zmin" and (layer.z is None or static.z is None):
+            raise InputError("has no Z channel, which --static-op zmin needs",
+                             layer.name if layer.z is None else static.name)
+    H, W = out_w.shape
+    acc = np.zeros((H, W, 4), dtype=np.float64)
+    zacc = np.full((H, W), np.inf, dtype=np.float32)
+    if static is not None:
+        sp = pad_layer(static, out_w)
+        srgba = np.ascontiguousarray(sp.rgba, dtype=np.float32)
+        sz = (np.ascontiguousarray(sp.z, dtype=np.float32) if sp.z is not None
+              else np.full((H, W), np.inf, np.float32))
+        static_mode = 2 if op == "zmin" else 1
+    else:
+        srgba, sz, static_mode = np.zeros((1, 1, 4), np.float32), np.full((1, 1), np.inf, np.float32), 0
+    h, w = src.shape
+    offsets = np.zeros(H * W + 1, dtype=np.int64)
+    order = np.zeros(max(1, h * w), dtype=np.int64)
+    target = np.zeros(max(1, h * w), dtype=np.int64)
+    scratch = np.zeros((H, 5), dtype=np.float64)
+    oy, ox = src.y0 - out_w.y0, src.x0 - out_w.x0
+    for t, wt in zip(times, weights):
+        if wt == 0:
+            continue
+        bucket_samples(rgba, z, u, v, float(t), oy, ox, H, W, offsets, order, target)
+        composite_slice(rgba, z, u, v, oy, ox, offsets, order, float(wt), static_mode, srgba, sz,
+                        bool(fill_holes), acc, zacc, scratch)
+    dtype = layer.rgba.dtype if static is None else _colour_dtype(
+        [layer.rgba.dtype == np.float16, static.rgba.dtype == np.float16])
+    dtype = dtype if dtype in (np.float16, np.float32) else np.float32
+    has_z = layer.z is not None or (static is not None and static.z is not None)
+    out = Layer(rgba=acc.astype(dtype), z=zacc if has_z else None, data_window=out_w,
+                display_window=layer.display_window,
+                channel_types={**{c: ("half" if dtype == np.float16 else "float") for c in "RGBA"},
+                               **({"Z": "float"} if has_z else {})},
+                attributes=layer.attributes, name="vector blur")
+    step = speed * shutter.length / samples
+    info = dict(mode="vectors", samples=samples, window=out_w.as_list(),
+                shutter=dict(open=shutter.open, close=shutter.close, shape=shutter.shape),
+                static_op=(op if static is not None else None), max_speed_px=speed,
+                max_step_px=step, smooth_samples=max(1, math.ceil(speed * shutter.length - 1e-9)))
+    return out, info
+
+
+def blur_vectors(spec: str, vectors: str = "motion", *, shutter: Shutter | None = None, samples: int = 16,
+                 vector_scale: float = 1.0, y_up: bool = False, static: str | None = None,
+                 static_op: str = "auto", read_options: dict | None = None,
+                 fill_holes: bool = True) -> BlurResult:
+    """Read ``FILE[:NAME]`` with channels ``VECTORS.u``/``VECTORS.v`` and :func:`vector_blur` it.
+
+    ``vector_scale`` multiplies the vectors (e.g. renderers that store
+    displacement per half frame, or per second: 1/fps); ``y_up`` flips v for
+    renderers whose v points up the image.  NaN vectors count as no motion
+    and NaN colours as empty; both are reported.
+    """
+    from ..io.exr import read_layer
+
+    read_options = dict(read_options or {})
+    names = (f"{vectors}.u", f"{vectors}.v")
+    layer = read_layer(spec, extra=names, **read_options)
+    u = layer.extra[names[0]] * np.float32(vector_scale)
+    v = layer.extra[names[1]] * np.float32(-vector_scale if y_up else vector_scale)
+    warnings = []
+    bad_vec = ~(np.isfinite(u) & np.isfinite(v))
+    if bad_vec.any():
+        warnings.append(f"{spec}: {int(bad_vec.sum())} pixel(s) with NaN or infinite motion vectors "
+                        "treated as not moving")
+        u = np.where(bad_vec, 0, u)
+        v = np.where(bad_vec, 0, v)
+    rgba = layer.rgba
+    bad_col = np.isnan(rgba).any(axis=-1)
+    if bad_col.any():
+        warnings.append(_nan_warning(spec, int(bad_col.sum()), "vector blur (treated as empty)"))
+        rgba = np.where(bad_col[..., None], 0, rgba).astype(layer.rgba.dtype)
+    from dataclasses import replace
+    layer = replace(layer, rgba=rgba, extra={})
+    static_layer = read_layer(static, **read_options) if static else None
+    out, info = vector_blur(layer, u, v, shutter=shutter, samples=samples, static=static_layer,
+                            static_op=static_op, fill_holes=fill_holes)
+    notes = [f"vector blur: {samples} samples are up to {info['max_step_px']:.2f} px apart at the fastest "
+             f"pixel; {info['smooth_samples']} samples give 1-pixel steps"]
+    if info["max_step_px"] > 1.0 and info["smooth_samples"] > samples:
+        notes.append("(raise --samples for a smoother smear)")
+    return BlurResult(out, warnings, notes, None, info)
+
+
+# --------------------------------------------------------------------------- speed against error
+
+def _errors(result: Layer, truth: Layer, mask: np.ndarray | None) -> dict:
+    from .align import pad_layer
+
+    r = pad_layer(result, truth.data_window).rgba.astype(np.float64)
+    t = truth.rgba.astype(np.float64)
+    d = r - t
+    rmse = float(np.sqrt(np.mean(d * d))) if d.size else 0.0
+    max_abs = float(np.max(np.abs(d))) if d.size else 0.0
+    if mask is not None and mask.any():
+        dm = d[mask]
+        rmse_moving = float(np.sqrt(np.mean(dm * dm)))
+    else:
+        rmse_moving = rmse
+    return dict(rmse=rmse, rmse_moving=rmse_moving, max_abs=max_abs)
+
+
+def evenly_chosen(total: int, n: int) -> list[int]:
+    """Indices of ``n`` of ``total`` time-ordered sub-frames closest to the centres of ``n`` equal slices.
+
+    >>> evenly_chosen(64, 4)
+    [8, 24, 40, 56]
+    """
+    if n >= total:
+        return list(range(total))
+    return sorted({min(total - 1, int(math.floor((k + 0.5) * total / n))) for k in range(n)})
+
+
+def speed_error_rows(scene_dir, subframe_counts=(4, 8, 16, 32, 64), sample_counts=(4, 8, 16, 32, 64),
+                     repeats: int = 1) -> list[dict]:
+    """Time and error of sub-frame accumulation and vector blur on a sample scene with ground truth.
+
+    ``scene_dir`` is a ``sample_layers`` motion scene (scene.json with
+    ``subframes``, ``static``, ``frame``, ``motion_vectors``, ``shutter``,
+    truth.exr and ``masks.moving``).  Accumulation uses N evenly chosen
+    sub-frames (:func:`evenly_chosen`) with a box shutter and the static
+    layer; vector blur uses the frame's vectors with the scene's shutter.
+    Rows: ``{method, settings, seconds, rmse, rmse_moving, max_abs}``, errors
+    over RGBA against truth.exr (``rmse_moving`` inside the moving mask),
+    seconds the best of ``repeats`` wall-clock runs including reading
+    (compilation is done by a warm-up run first).
+    """
+    import json
+    import os
+
+    from ..io.exr import read_layer
+
+    with open(os.path.join(scene_dir, "scene.json")) as fh:
+        scene = json.load(fh)
+    subs = scene["subframes"]
+    files = [os.path.join(scene_dir, s["file"]) for s in subs]
+    times = np.array([s["time"] for s in subs], dtype=np.float64)
+    sh = scene.get("shutter", {})
+    s_open, s_close = float(sh.get("open", 0.0)), float(sh.get("close", 1.0))
+    frame_time = float(scene.get("frame_time", 0.5 * (s_open + s_close)))
+    static = os.path.join(scene_dir, scene.get("static", "static.exr"))
+    truth = read_layer(os.path.join(scene_dir, scene.get("truth", "truth.exr")))
+    mask = None
+    mask_name = scene.get("masks", {}).get("moving")
+    if mask_name:
+        m = read_layer(os.path.join(scene_dir, mask_name))
+        from .align import pad_layer
+        mask = pad_layer(m, truth.data_window).rgba[..., 0] > 0.5
+
+    def timed(fn):
+        best, out = math.inf, None
+        for _ in range(max(1, repeats)):
+            t0 = _time.perf_counter()
+            out = fn()
+            best = min(best, _time.perf_counter() - t0)
+        return best, out
+
+    rows = []
+    shutter = Shutter(s_open, s_close, "box")
+    blur_subframes(files[:2], shutter=shutter, times=times[:2], static=static, analyse=False)  # warm-up
+    for n in subframe_counts:
+        idx = evenly_chosen(len(files), n)
+        sec, res = timed(lambda: blur_subframes([files[i] for i in idx], shutter=shutter, times=times[idx],
+                                                static=static, analyse=False))
+        rows.append(dict(method="accumulate", settings=f"subframes={len(idx)}", seconds=sec,
+                         **_errors(res.layer, truth, mask)))
+    mv = scene.get("motion_vectors")
+    if mv and scene.get("frame"):
+        frame = os.path.join(scene_dir, scene["frame"])
+        prefix = mv.get("channels", ["motion.u"])[0].rsplit(".", 1)[0]
+        vshutter = Shutter(s_open - frame_time, s_close - frame_time, "box")
+        blur_vectors(frame, prefix, shutter=vshutter, samples=2, static=static)  # warm-up
+        for s in sample_counts:
+            sec, res = timed(lambda: blur_vectors(frame, prefix, shutter=vshutter, samples=s, static=static))
+            rows.append(dict(method="vector", settings=f"samples={s}", seconds=sec,
+                             **_errors(res.layer, truth, mask)))
+    return rows
