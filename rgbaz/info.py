@@ -173,9 +173,11 @@ def _flat_stats(inp, subimage: int, spec, path: str, all_channels: bool) -> dict
     names = list(spec.channelnames)
     types = spec_channel_types(spec)
     idx = _wanted_channels(names, all_channels)
-    if not idx or spec.width == 0 or spec.height == 0:
+    if not names or spec.width == 0 or spec.height == 0:
         return {}
-    arrays = _read_runs(inp, subimage, idx, types, path)
+    # every channel is decoded, not only the summarised ones: info doubles as an integrity
+    # check (a file with damaged pixel chunks is an error, even when only RGB is damaged)
+    arrays = _read_runs(inp, subimage, list(range(len(names))), types, path)
     return {names[i]: channel_stats(arrays[i]) for i in idx}
 
 

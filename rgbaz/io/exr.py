@@ -91,6 +91,9 @@ def open_input(path: str):
         raise InputError("is empty (0 bytes), not an OpenEXR file", path)
     if magic != b"\x76\x2f\x31\x01":
         raise InputError("not an OpenEXR file (bad magic number)", path)
+    from .validate import check_file
+
+    check_file(real, path)  # headers and chunk tables, so damaged files fail with a reason, not in a decoder
     inp = oiio.ImageInput.open(real)
     if inp is None:
         raise _oiio_error(oiio, path, "cannot be read", real=real)
