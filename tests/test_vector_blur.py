@@ -1,0 +1,186 @@
+"""Vector blur: against a slow scatter reference, depth order, hole filling, convergence to accumulation."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import naive_blur as naive
+from conftest import TOL, exr_images
+from rgbaz.errors import InputError
+from rgbaz.io.exr import read_layer, write_layer
+from rgbaz.model import Layer, Window
+from rgbaz.ops.align import pad_layer
+from rgbaz.ops.blur import Shutter, blur_vectors, make_shutter, vector_blur
+
+DISPLAY = Window(0, 0, 63, 47)
+
+
+def on(layer, win):
+    return pad_layer(layer, win).rgba.astype(np.float64)
+
+
+def test_zero_vectors_leave_the_frame_unchanged():
+    rng = np.random.default_rng(1)
+    win = Window(3, 2, 20, 15)
+    a = rng.random(win.shape) * (rng.random(win.shape) > 0.3)
+    rgba = np.concatenate([rng.random(win.shape + (3,)) * a[..., None], a[..., None]], -1).astype(np.float32)
+    z = (rng.random(win.shape) * 5 + 1).astype(np.float32)
+    z[a == 0] = np.inf
+    layer = Layer(rgba=rgba, z=z, data_window=win, display_window=DISPLAY)
+    zero = np.zeros(win.shape, np.float32)
+    for shutter in (Shutter(), make_shutter("gaussian", angle=180, offset="start")):
+        out, info = vector_blur(layer, zero, zero, shutter=shutter, samples=7)
+        assert out.data_window == win
+        np.testing.assert_array_equal(out.rgba, rgba)
+        np.testing.assert_array_equal(out.z, z)
+
+
+@given(seed=st.integers(0, 2**31), samples=st.integers(1, 6), static_mode=st.sampled_from([0, 1, 2]))
+@settings(max_examples=25, deadline=None)
+def test_against_the_scatter_reference(seed, samples, static_mode):
+    rng = np.random.default_rng(seed)
+    win = Window(int(rng.integers(0, 5)), int(rng.integers(0, 5)), 0, 0)
+    win = Window(win.x0, win.y0, win.x0 + int(rng.integers(0, 9)), win.y0 + int(rng.integers(0, 7)))
+    h, w = win.shape
+    a = rng.choice([0.0, 0.5, 1.0], size=(h, w))
+    rgba = np.concatenate([rng.random((h, w, 3)) * a[..., None], a[..., None]], -1).astype(np.float32)
+    z = rng.choice([1.0, 2.0, 3.0], size=(h, w)).astype(np.float32)  # ties exercise the stable order
+    u = (rng.random((h, w)) * 8 - 4).astype(np.float32)
+    v = (rng.random((h, w)) * 6 - 3).astype(np.float32)
+    layer = Layer(rgba=rgba, z=z, data_window=win, display_window=DISPLAY)
+    static = None
+    if static_mode:
+        sw = Window(0, 0, 12, 10)
+        sa = rng.random(sw.shape).astype(np.float32)
+        static = Layer(rgba=np.concatenate([0.5 * sa[..., None].repeat(3, -1), sa[..., None]], -1)
+                       .astype(np.float32), z=rng.choice([1.5, 2.5], size=sw.shape).astype(np.float32),
+                       data_window=sw, display_window=DISPLAY)
+    shutter = Shutter(-0.5, 0.5, "tent")
+    out, _ = vector_blur(layer, u, v, shutter=shutter, samples=samples, static=static,
+                         static_op=("zmin" if static_mode == 2 else "over"), fill_holes=False)
+    times = shutter.slice_times(samples)
+    want, wwin = naive.vector_blur(layer, u, v, times, shutter.weights(times), static=static,
+                                   static_depth=(static_mode == 2))
+    both = out.data_window.union(wwin)
+    ref = on(Layer(rgba=want, z=None, data_window=wwin, display_window=DISPLAY), both)
+    np.testing.assert_allclose(on(out, both), ref, rtol=0, atol=TOL)
+
+
+def _scene(fast_in_front: bool):
+    """Uniform grey background (Z 10, still) and a red bar 4 px wide moving 12 px/frame right."""
+    win = Window(0, 0, 39, 9)
+    rgba = np.zeros(win.shape + (4,), np.float32)
+    rgba[...] = [0.2, 0.2, 0.2, 1.0]
+    z = np.full(win.shape, 10.0, np.float32)
+    u = np.zeros(win.shape, np.float32)
+    bar = (slice(2, 8), slice(16, 20))
+    rgba[bar] = [1.0, 0.0, 0.0, 1.0]
+    z[bar] = 1.0 if fast_in_front else 20.0
+    u[bar] = 12.0
+    return Layer(rgba=rgba, z=z, data_window=win, display_window=win), u, np.zeros_like(u), bar
+
+
+def test_near_fast_object_smears_over_the_far_background():
+    layer, u, v, bar = _scene(fast_in_front=True)
+    out, _ = vector_blur(layer, u, v, samples=12)
+    r = on(out, layer.data_window)
+    # truth: the bar at each time over the still background (uniform, so filling uncovered pixels is exact)
+    times = Shutter().slice_times(12)
+    truth = np.zeros_like(r)
+    for t in times:
+        img = np.array(layer.rgba, np.float64)
+        img[bar] = [0.2, 0.2, 0.2, 1.0]
+        x0 = int(np.floor(16 + t * 12 + 0.5))
+        img[2:8, x0:x0 + 4] = [1.0, 0.0, 0.0, 1.0]
+        truth += img / 12
+    np.testing.assert_allclose(r, truth, atol=TOL)
+    assert np.all(r[..., 3] == pytest.approx(1.0))  # no holes where the bar was
+    assert r[4, 11, 0] > 0.2  # red reaches 5 px left of the bar...
+    assert r[4, 25, 0] > 0.2  # ...and 6 px right of it
+
+
+def test_far_moving_object_does_not_smear_over_a_near_one():
+    layer, u, v, bar = _scene(fast_in_front=False)
+    # a near still block left of the bar, where the bar's smear passes
+    layer.rgba[2:8, 8:14] = [0.0, 0.0, 1.0, 1.0]
+    layer.z[2:8, 8:14] = 0.5
+    out, _ = vector_blur(layer, u, v, samples=12)
+    r = on(out, layer.data_window)
+    np.testing.assert_allclose(r[2:8, 8:14], np.broadcast_to([0, 0, 1, 1], (6, 6, 4)), atol=TOL)
+    # and over the far background the bar still smears
+    assert r[4, 22, 0] > 0.2 and r[4, 6, 0] == pytest.approx(0.2)
+
+
+def test_moving_only_layer_holes_stay_empty():
+    layer, u, v, bar = _scene(fast_in_front=True)
+    only = np.zeros_like(layer.rgba)
+    only[bar] = layer.rgba[bar]
+    moving = Layer(rgba=only, z=np.where(np.any(only != 0, -1), layer.z, np.inf).astype(np.float32),
+                   data_window=layer.data_window, display_window=layer.display_window)
+    a, _ = vector_blur(moving, u, v, samples=8, fill_holes=True)
+    b, _ = vector_blur(moving, u, v, samples=8, fill_holes=False)
+    np.testing.assert_array_equal(a.rgba, b.rgba)
+    # total coverage is conserved: 24 pixels of alpha 1 smeared, nothing invented
+    assert a.rgba[..., 3].astype(np.float64).sum() == pytest.approx(24.0)
+
+
+def _disc_frames(n_times, r=4.0, c=(0.9, 0.6, 0.2), motion=(14.0, 6.0), size=(32, 48)):
+    """Accumulated truth (n_times sub-frames over [-0.5, 0.5]) and the centre frame with vectors."""
+    h, w = size
+    cx, cy = 22.0, 15.0
+    times = Shutter().slice_times(n_times)
+    acc = np.zeros((h, w, 4))
+    for t in times:
+        a = naive.disc_alpha(h, w, cx + t * motion[0], cy + t * motion[1], r)
+        acc += np.concatenate([np.array(c) * a[..., None], a[..., None]], -1) / n_times
+    a = naive.disc_alpha(h, w, cx, cy, r)
+    rgba = np.concatenate([np.array(c) * a[..., None], a[..., None]], -1).astype(np.float32)
+    win = Window(0, 0, w - 1, h - 1)
+    frame = Layer(rgba=rgba, z=np.where(a > 0, 3.0, np.inf).astype(np.float32), data_window=win,
+                  display_window=win)
+    u = np.where(a > 0, motion[0], 0).astype(np.float32)
+    v = np.where(a > 0, motion[1], 0).astype(np.float32)
+    return acc, frame, u, v
+
+
+def test_translating_disc_approaches_accumulated_truth():
+    truth, frame, u, v = _disc_frames(256)
+    errs = []
+    for s in (2, 4, 8, 32):
+        out, _ = vector_blur(frame, u, v, samples=s)
+        d = on(out, frame.data_window) - truth
+        errs.append(float(np.sqrt(np.mean(d * d))))
+    assert errs == sorted(errs, reverse=True) and errs[0] > 3 * errs[-1], errs
+    assert errs[-1] < 0.01
+
+
+def test_file_interface_scale_y_up_and_nan_vectors(tmp_path):
+    _, frame, u, v = _disc_frames(4)
+    f1, f2 = str(tmp_path / "a.exr"), str(tmp_path / "b.exr")
+    write_layer(Layer(rgba=frame.rgba, z=frame.z, data_window=frame.data_window,
+                      display_window=frame.display_window, extra={"mv.u": u, "mv.v": v}), f1)
+    up = v.copy()
+    up[3, 3] = np.nan
+    write_layer(Layer(rgba=frame.rgba, z=frame.z, data_window=frame.data_window,
+                      display_window=frame.display_window, extra={"mv.u": 0.5 * u, "mv.v": -0.5 * up}), f2)
+    a = blur_vectors(f1, "mv", samples=8)
+    b = blur_vectors(f2, "mv", samples=8, vector_scale=2.0, y_up=True)
+    np.testing.assert_allclose(b.layer.rgba, a.layer.rgba, atol=TOL)
+    assert any("NaN or infinite motion" in w and f2 in w and " 1 pixel" in w for w in b.warnings)
+    assert not a.warnings
+    with pytest.raises(InputError):
+        blur_vectors(f1, "motion")
+
+
+def test_beachball_vectors():
+    path = exr_images("Beachball", "singlepart.0001.exr")
+    spec = f"{path}:left"
+    res = blur_vectors(spec, "forward.left", samples=4)
+    src = read_layer(spec)
+    out = res.layer
+    assert out.data_window.union(src.data_window) == out.data_window
+    rgba = out.rgba.astype(np.float64)
+    assert np.isfinite(rgba).all() and rgba[..., 3].max() <= 1 + 1e-3 and rgba[..., 3].min() >= 0
+    # blur spreads coverage but does not create or lose much of it (edges leave the data window: no)
+    assert rgba[..., 3].sum() == pytest.approx(src.rgba[..., 3].astype(np.float64).sum(), rel=0.05)
