@@ -1,0 +1,45 @@
+"""``rgbaz comp IN... -o OUT [--method ...]``: Duff's comp with corner-depth coverage."""
+from __future__ import annotations
+
+import click
+
+from .options import common, layer_input, output_format
+from .over import attachments
+
+
+@click.command(name="comp")
+@click.argument("inputs", nargs=-1, required=True, metavar="IN...")
+@click.option("--method", default="auto", show_default=True, metavar="auto|analytic|subsample:K",
+              help="auto: coverage only where layers overlap in depth inside a pixel, over in depth order "
+                   "elsewhere; analytic: the 16-case corner kernel on every pixel; subsample:K: K x K "
+                   "depth samples per pixel (any number of layers; the accuracy reference). auto and "
+                   "analytic sample pixels where three or more layers overlap (auto:K / analytic:K, "
+                   "default K = 4).")
+@click.option("--debug-coverage", metavar="FILE",
+              help="Also write where coverage was computed: R = beta (share of the pixel where IN[0] is in "
+                   "front), G = confused, B = examined, A = 1.")
+@attachments
+@layer_input
+@output_format
+@common()
+def command(inputs, method, debug_coverage, mattes, offsets, run):
+    """Depth-composite layers that may cross inside pixels (Duff 1985, c = beta (f over b) +
+    (1 - beta) (b over f)). Deep inputs are deep-merged and flattened.
+
+    \b
+    Examples:
+      rgbaz comp a.exr b.exr -o out.exr
+      rgbaz comp a.exr b.exr c.exr --method subsample:8 -o ref.exr
+      rgbaz comp a.exr b.exr --z-filter center --debug-coverage cov.exr -o out.exr
+    """
+    from rgbaz.io.exr import write_layer
+    from rgbaz.ops.composite import comp_files
+
+    result = comp_files(list(inputs), mattes=mattes, offsets=offsets, read_options=run.read_options(),
+                        method=method, z_filter=run.z_filter, with_coverage=bool(debug_coverage),
+                        log=run.log, warn=run.warn)
+    if debug_coverage:
+        result, coverage = result
+        write_layer(coverage.as_layer(), debug_coverage, compression=run.compression,
+                    no_clobber=run.no_clobber)
+    write_layer(result, run.output, **run.write_options())

@@ -1,0 +1,40 @@
+"""``rgbaz over IN... -o OUT``: Porter-Duff over, IN[0] front-most."""
+from __future__ import annotations
+
+import click
+
+from .options import common, layer_input, output_format
+
+
+def attachments(f):
+    """--matte and --offset, shared by over, zmin and comp."""
+    f = click.option("--offset", "offsets", multiple=True, metavar="[INDEX=]X,Y",
+                     help="Move input INDEX (0-based, default 0) by X,Y pixels (a sprite offset). "
+                          "Repeatable.")(f)
+    f = click.option("--matte", "mattes", multiple=True, metavar="[INDEX=]FILE[:CHANNEL]",
+                     help="Multiply input INDEX (0-based, default 0) by a one-bit or grey matte from "
+                          "another file (CHANNEL defaults to A, else Y, else R), in the input's own "
+                          "pixel coordinates (before --offset). Repeatable.")(f)
+    return f
+
+
+@click.command(name="over")
+@click.argument("inputs", nargs=-1, required=True, metavar="IN...")
+@attachments
+@layer_input
+@output_format
+@common()
+def command(inputs, mattes, offsets, run):
+    """Composite IN[0] over IN[1] over ... (premultiplied; Z of the front-most non-empty pixel).
+
+    \b
+    Examples:
+      rgbaz over fg.exr bg.exr -o out.exr
+      rgbaz over title.exr plate.exr --matte 0=title_key.exr:R --offset 0=120,64 -o out.exr
+    """
+    from rgbaz.io.exr import write_layer
+    from rgbaz.ops.composite import over_files
+
+    result = over_files(list(inputs), mattes=mattes, offsets=offsets, read_options=run.read_options(),
+                        log=run.log, warn=run.warn)
+    write_layer(result, run.output, **run.write_options())

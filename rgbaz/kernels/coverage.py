@@ -1,0 +1,598 @@
+"""Duff's ``comp``: corner-depth coverage of confused pixels, and sub-pixel sampling.
+
+References: T. Duff, "Compositing 3-D rendered images", SIGGRAPH 1985;
+seed section A.2.2 (equation A.8 and the 16 corner cases of figure A.8).
+
+Per pixel and layer a *local depth model* is estimated in reciprocal depth
+``w = 1/z``: for a plane, ``w`` is affine in screen space, so the model
+
+    w(x, y) = wc + gx * x + gy * y        x, y in [-1/2, 1/2] (pixel units, y down)
+
+is exact for planes and the zero crossing of ``w_f - w_b`` along a pixel
+edge, found by linear interpolation, is where the planes really meet.
+
+* ``gx``, ``gy`` come from one-sided differences with the pixel's own
+  neighbours (the central difference when both sides agree; across a depth
+  discontinuity only the side confirmed by the next pixel further out is
+  used).  A neighbour is used only if it is non-empty, has a real depth and
+  its alpha is at least ``ALPHA_REL`` times the pixel's own alpha: an
+  anti-aliased edge pixel with a sliver of coverage has the depth of the
+  sliver, not of its centre, so it would bend the slope; relative (not
+  absolute) so that uniformly translucent layers still have neighbours.
+* With ``--z-filter closest`` the stored depth is the minimum over the
+  pixel, i.e. the *largest* ``w`` over the pixel square, ``wc + (|gx| + |gy|)/2``,
+  so the centre estimate is the stored value minus that half footprint.
+* ``w`` is computed in float64 from the float32 Z; Z = +inf is ``w = 0`` (an
+  ordinary value), Z = 0 is ``w = +inf`` (in front of everything, never
+  interpolated), NaN or negative Z is "no depth" (behind every real depth,
+  in front of empty), empty pixels take no part.
+
+Confused pixels (Duff): the sign of ``w_f - w_b`` differs between corners.
+``beta`` (the fraction of the pixel where f is in front) follows the four
+classes of figure A.8: whole, corner ``s t / 2``, split ``(s + t) / 2`` and
+the two-opposite-corners saddle (axis-aligned quadrants from the averaged
+edge fractions).  A corner where both depths are equal counts as "f in
+front" (ties go to the earlier input).
+
+Work is spent only where needed: a cheap test on float32 ``W = 1/Z`` arrays
+bounds each layer's depth range over the pixel from its four neighbours;
+where no two ranges overlap the layers are composited with ``over`` in depth
+order.  Overlapping layers form *clusters* (chained by overlap, front to
+back): a cluster of two is composited with the analytic 16-case kernel, a
+cluster of three or more (``comp`` is not associative) by sampling the
+models at K x K points, sorting the layers per point, ``over`` front to back
+and averaging.  The clusters are then composited with ``over`` in depth
+order.
+
+Modes: ``MODE_AUTO`` as above; ``MODE_ANALYTIC`` every pixel with two or
+more layers of real depth is one cluster (the 16-case kernel for two
+layers); ``MODE_SUBSAMPLE`` every pixel is sampled with all its layers
+(the accuracy reference).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from .flat import copy_pixel, clear_pixel, load, local_index, pixel_empty, store
+from .jit import parallel, serial
+
+MODE_AUTO = 0
+MODE_ANALYTIC = 1
+MODE_SUBSAMPLE = 2
+
+#: a neighbour takes part in a slope estimate when its alpha >= ALPHA_REL * the pixel's alpha
+ALPHA_REL = 0.5
+#: two one-sided differences describe the same surface when they differ by at most this fraction
+AGREE = 0.5
+#: relative slack of the float32 W ranges used to find candidate pixels (float32 rounding is 6e-8)
+W_SLACK = 1e-6
+
+CLASS_EMPTY = 0
+CLASS_DEPTH = 1   # a real depth: 0 < z <= inf
+CLASS_NEAR = 2    # z == 0: at the eye, in front of everything
+CLASS_NODEPTH = 3  # z NaN or negative
+
+FLAG_EXAMINED = 1  # a cluster of two or more layers: coverage was computed
+FLAG_CONFUSED = 2  # the layers' order changes inside the pixel
+
+
+# --------------------------------------------------------------------------- W = 1/Z
+
+@serial
+def reciprocal_depth(z):
+    """float32 ``1/z`` with the conventions above: 0 -> +inf, inf -> 0, NaN/negative -> -inf."""
+    if z > 0.0:
+        return np.float32(1.0 / np.float64(z))
+    if z == 0.0:
+        return np.float32(np.inf)
+    return np.float32(-np.inf)
+
+
+@parallel
+def reciprocal_depth_rows(px, z, lut, out_w):
+    """``out_w = 1/z`` per pixel (see :func:`reciprocal_depth`), NaN where the pixel is empty."""
+    h, w = z.shape
+    for i in prange(h):
+        for j in range(w):
+            if pixel_empty(px, i, j):
+                out_w[i, j] = np.float32(np.nan)
+            else:
+                out_w[i, j] = reciprocal_depth(z[i, j])
+
+
+@serial
+def smaller_step(v, a, b, has_a, has_b):
+    """The smaller of |v - a| and |b - v| over the neighbours that exist and are finite."""
+    s = np.inf
+    if has_a:
+        u = np.float64(a)
+        if u >= 0.0 and u < np.inf:
+            s = abs(v - u)
+    if has_b:
+        u = np.float64(b)
+        if u >= 0.0 and u < np.inf:
+            s = min(s, abs(u - v))
+    return s if s < np.inf else 0.0
+
+
+@parallel
+def depth_extent_rows(wl, out_range):
+    """Per row of a W array: (smallest W, largest W, largest footprint) over non-empty pixels.
+
+    The footprint of a pixel is ``sum over axes of the smaller one-sided |dW|``
+    (a depth discontinuity on one side is not a slope).  W = +inf (Z = 0)
+    and -inf (no depth) are included in the range, so a layer holding them
+    is never "disjoint" from a layer it could be confused with.
+    """
+    h, w = wl.shape
+    for i in prange(h):
+        lo = np.inf
+        hi = -np.inf
+        step = 0.0
+        for j in range(w):
+            v = np.float64(wl[i, j])
+            if v != v:
+                continue
+            lo = min(lo, v)
+            hi = max(hi, v)
+            if v == np.inf or v == -np.inf:
+                continue
+            s = (smaller_step(v, wl[i, j - 1] if j > 0 else 0.0, wl[i, j + 1] if j + 1 < w else 0.0,
+                              j > 0, j + 1 < w)
+                 + smaller_step(v, wl[i - 1, j] if i > 0 else 0.0, wl[i + 1, j] if i + 1 < h else 0.0,
+                                i > 0, i + 1 < h))
+            step = max(step, s)
+        out_range[i, 0] = lo
+        out_range[i, 1] = hi
+        out_range[i, 2] = step
+
+
+# --------------------------------------------------------------------------- local depth model
+
+@serial
+def agree(a, b, scale):
+    return abs(a - b) <= AGREE * max(abs(a), abs(b)) + 1e-9 * scale
+
+
+@serial
+def axis_slope(w0, okm, dm, okmm, dmm, okp, dp, okpp, dpp):
+    """Slope of w along one axis from one-sided differences.
+
+    ``dm = w0 - w[-1]``, ``dmm = w[-1] - w[-2]``, ``dp = w[+1] - w0``,
+    ``dpp = w[+2] - w[+1]`` (``ok*`` say which exist).  Both sides agreeing:
+    their mean (exact for planes and second order for curved surfaces).
+    Disagreeing (a depth discontinuity on one side): the side confirmed by
+    the next difference further out; if both or neither are, the smaller
+    one (a jump is the larger).  One side only: that side.  None: 0.
+    """
+    if okm and okp:
+        if agree(dm, dp, w0):
+            return 0.5 * (dm + dp)
+        cm = okmm and agree(dm, dmm, w0)
+        cp = okpp and agree(dp, dpp, w0)
+        if cm and not cp:
+            return dm
+        if cp and not cm:
+            return dp
+        return dm if abs(dm) <= abs(dp) else dp
+    if okm:
+        return dm
+    if okp:
+        return dp
+    return 0.0
+
+
+@serial
+def neighbour_w(px, z, lut, r, c, alpha_min):
+    """(usable, w) of a neighbour: inside the layer, non-empty, real depth, alpha >= alpha_min."""
+    if r < 0 or c < 0 or r >= px.shape[0] or c >= px.shape[1]:
+        return False, 0.0
+    zn = z[r, c]
+    if not (zn > 0.0):
+        return False, 0.0
+    if pixel_empty(px, r, c):
+        return False, 0.0
+    if load(px[r, c, 3], lut) < alpha_min:
+        return False, 0.0
+    return True, 1.0 / np.float64(zn)
+
+
+@serial
+def layer_model(px, z, lut, r, c, closest):
+    """(wc, gx, gy): the local reciprocal-depth model of a layer at its pixel (r, c).
+
+    The pixel must have a real depth (0 < z <= inf).  See the module text.
+    """
+    w0 = 1.0 / np.float64(z[r, c])
+    amin = ALPHA_REL * load(px[r, c, 3], lut)
+    ok1, w1 = neighbour_w(px, z, lut, r, c - 1, amin)
+    ok2, w2 = neighbour_w(px, z, lut, r, c - 2, amin)
+    ok3, w3 = neighbour_w(px, z, lut, r, c + 1, amin)
+    ok4, w4 = neighbour_w(px, z, lut, r, c + 2, amin)
+    gx = axis_slope(w0, ok1, w0 - w1, ok1 and ok2, w1 - w2, ok3, w3 - w0, ok3 and ok4, w4 - w3)
+    ok1, w1 = neighbour_w(px, z, lut, r - 1, c, amin)
+    ok2, w2 = neighbour_w(px, z, lut, r - 2, c, amin)
+    ok3, w3 = neighbour_w(px, z, lut, r + 1, c, amin)
+    ok4, w4 = neighbour_w(px, z, lut, r + 2, c, amin)
+    gy = axis_slope(w0, ok1, w0 - w1, ok1 and ok2, w1 - w2, ok3, w3 - w0, ok3 and ok4, w4 - w3)
+    wc = w0
+    if closest:
+        wc = w0 - 0.5 * (abs(gx) + abs(gy))
+    return wc, gx, gy
+
+
+# --------------------------------------------------------------------------- the 16 cases
+
+@serial
+def edge_fraction(gp, gq):
+    """Where ``g`` crosses zero on the edge from P to Q, as a fraction from P (signs of gp, gq differ)."""
+    t = gp / (gp - gq)
+    if t < 0.0:
+        return 0.0
+    if t > 1.0:
+        return 1.0
+    return t
+
+
+@serial
+def corner_beta(g0, g1, g2, g3):
+    """Duff's beta from the corner differences ``g = w_f - w_b`` (TL, TR, BR, BL); returns (beta, mask).
+
+    Bit k of ``mask`` is set when f is in front at corner k (``g >= 0``).
+
+    * mask 0 / 15 (whole): 0 / 1;
+    * one f corner k: ``s t / 2``, s and t the crossing fractions on the two
+      edges at k measured from k; one b corner: ``1 - s t / 2`` likewise;
+    * two adjacent f corners (split): ``(s + t) / 2``, measured from the f
+      corners along the two crossed edges;
+    * two opposite f corners (saddle): X = mean crossing fraction of the top
+      and bottom edges (from the left), Y = mean of the left and right edges
+      (from the top); f holds the quadrants at its corners.
+
+    >>> round(corner_beta(1.0, -1.0, -1.0, -1.0)[0], 6)   # TL corner, s = t = 1/2
+    0.125
+    """
+    m = 0
+    if g0 >= 0.0:
+        m |= 1
+    if g1 >= 0.0:
+        m |= 2
+    if g2 >= 0.0:
+        m |= 4
+    if g3 >= 0.0:
+        m |= 8
+    if m == 0:
+        return 0.0, m
+    if m == 15:
+        return 1.0, m
+    # single corners: f corner (one bit) or b corner (three bits)
+    if m == 1 or m == 14:
+        v = 0.5 * edge_fraction(g0, g1) * edge_fraction(g0, g3)
+        return (v if m == 1 else 1.0 - v), m
+    if m == 2 or m == 13:
+        v = 0.5 * edge_fraction(g1, g0) * edge_fraction(g1, g2)
+        return (v if m == 2 else 1.0 - v), m
+    if m == 4 or m == 11:
+        v = 0.5 * edge_fraction(g2, g1) * edge_fraction(g2, g3)
+        return (v if m == 4 else 1.0 - v), m
+    if m == 8 or m == 7:
+        v = 0.5 * edge_fraction(g3, g2) * edge_fraction(g3, g0)
+        return (v if m == 8 else 1.0 - v), m
+    # splits: f on one side, fractions measured from the f corners
+    if m == 3:   # TL, TR: top
+        return 0.5 * (edge_fraction(g0, g3) + edge_fraction(g1, g2)), m
+    if m == 6:   # TR, BR: right
+        return 0.5 * (edge_fraction(g1, g0) + edge_fraction(g2, g3)), m
+    if m == 12:  # BR, BL: bottom
+        return 0.5 * (edge_fraction(g2, g1) + edge_fraction(g3, g0)), m
+    if m == 9:   # BL, TL: left
+        return 0.5 * (edge_fraction(g3, g2) + edge_fraction(g0, g1)), m
+    # saddles (5: TL+BR, 10: TR+BL)
+    x = 0.5 * (edge_fraction(g0, g1) + edge_fraction(g3, g2))
+    y = 0.5 * (edge_fraction(g0, g3) + edge_fraction(g1, g2))
+    if m == 5:
+        b = x * y + (1.0 - x) * (1.0 - y)
+    else:
+        b = (1.0 - x) * y + x * (1.0 - y)
+    return min(1.0, max(0.0, b)), m
+
+
+@serial
+def model_corners_beta(wcf, gxf, gyf, wcb, gxb, gyb):
+    """beta of f against b from their local models evaluated at the four corners."""
+    dc = wcf - wcb
+    dx = 0.5 * (gxf - gxb)
+    dy = 0.5 * (gyf - gyb)
+    return corner_beta(dc - dx - dy, dc + dx - dy, dc + dx + dy, dc - dx + dy)
+
+
+# --------------------------------------------------------------------------- the pixel
+
+@serial
+def over_acc(acc, trans, r, g, b, a):
+    """acc += trans * (r, g, b, a); returns the new transmittance trans * (1 - a)."""
+    acc[0] += trans * r
+    acc[1] += trans * g
+    acc[2] += trans * b
+    acc[3] += trans * a
+    return trans * (1.0 - a)
+
+
+@serial
+def comp_pixel(rgbas, zs, ws, offs, lut, closest, mode, k_sub, i, j,
+               out_rgba, out_z, debug, out_beta, out_flags,
+               cls, key, lo, hi, order, model, acc):
+    """Composite all layers at output pixel (i, j); scratch arrays are this row's (length N)."""
+    n = len(rgbas)
+    npresent = 0
+    for k in range(n):
+        px = rgbas[k]
+        r, c = local_index(px.shape[0], px.shape[1], offs, k, i, j)
+        cls[k] = CLASS_EMPTY
+        if r < 0 or pixel_empty(px, r, c):
+            continue
+        npresent += 1
+        wv = np.float64(ws[k][r, c])
+        if wv == np.inf:
+            cls[k] = CLASS_NEAR
+        elif wv == -np.inf:
+            cls[k] = CLASS_NODEPTH
+        else:
+            cls[k] = CLASS_DEPTH
+        key[k] = wv
+        lo[k] = wv
+        hi[k] = wv
+        if cls[k] == CLASS_DEPTH and mode == MODE_AUTO:
+            # depth range over the pixel bounded by the largest one-sided steps to the neighbours
+            wl = ws[k]
+            sx = 0.0
+            sy = 0.0
+            if c > 0:
+                u = np.float64(wl[r, c - 1])
+                if u >= 0.0 and u < np.inf:
+                    sx = max(sx, abs(wv - u))
+            if c + 1 < px.shape[1]:
+                u = np.float64(wl[r, c + 1])
+                if u >= 0.0 and u < np.inf:
+                    sx = max(sx, abs(wv - u))
+            if r > 0:
+                u = np.float64(wl[r - 1, c])
+                if u >= 0.0 and u < np.inf:
+                    sy = max(sy, abs(wv - u))
+            if r + 1 < px.shape[0]:
+                u = np.float64(wl[r + 1, c])
+                if u >= 0.0 and u < np.inf:
+                    sy = max(sy, abs(wv - u))
+            s = sx + sy
+            slack = W_SLACK * (wv + s) + 1e-300
+            if closest:
+                lo[k] = wv - s - slack
+                hi[k] = wv + slack
+            else:
+                lo[k] = wv - 0.5 * s - slack
+                hi[k] = wv + 0.5 * s + slack
+
+    if debug:
+        out_beta[i, j] = 0.0
+        out_flags[i, j] = 0
+    if npresent == 0:
+        clear_pixel(out_rgba, i, j)
+        out_z[i, j] = np.inf
+        return
+
+    # depth order: largest key (nearest) first, ties to the earlier input
+    m = 0
+    for k in range(n):
+        if cls[k] != CLASS_EMPTY:
+            order[m] = k
+            m += 1
+    for a_ in range(1, m):
+        v = order[a_]
+        b_ = a_ - 1
+        while b_ >= 0 and key[order[b_]] < key[v]:
+            order[b_ + 1] = order[b_]
+            b_ -= 1
+        order[b_ + 1] = v
+
+    front = order[0]
+    fpx = rgbas[front]
+    fr, fc = local_index(fpx.shape[0], fpx.shape[1], offs, front, i, j)
+    out_z[i, j] = zs[front][fr, fc]
+
+    acc[0] = 0.0
+    acc[1] = 0.0
+    acc[2] = 0.0
+    acc[3] = 0.0
+    trans = 1.0
+    single = -1
+    start = 0
+    while start < m and trans != 0.0:
+        # the cluster starting at `start`
+        end = start + 1
+        k0 = order[start]
+        if mode == MODE_SUBSAMPLE:
+            end = m
+        elif cls[k0] == CLASS_DEPTH:
+            cl = lo[k0]
+            while end < m and cls[order[end]] == CLASS_DEPTH:
+                ke = order[end]
+                if mode == MODE_AUTO and hi[ke] < cl:
+                    break
+                cl = min(cl, lo[ke])
+                end += 1
+        size = end - start
+        if size == 1:
+            px = rgbas[k0]
+            r, c = local_index(px.shape[0], px.shape[1], offs, k0, i, j)
+            trans = over_acc(acc, trans, load(px[r, c, 0], lut), load(px[r, c, 1], lut),
+                             load(px[r, c, 2], lut), load(px[r, c, 3], lut))
+            if single == -1:
+                single = k0
+            else:
+                single = -2
+            if debug and start == 0 and k0 == 0:
+                out_beta[i, j] = 1.0
+        else:
+            single = -2
+            for q in range(start, end):
+                kq = order[q]
+                if cls[kq] == CLASS_DEPTH:
+                    px = rgbas[kq]
+                    r, c = local_index(px.shape[0], px.shape[1], offs, kq, i, j)
+                    wc, gx, gy = layer_model(px, zs[kq], lut, r, c, closest)
+                    model[kq, 0] = wc
+                    model[kq, 1] = gx
+                    model[kq, 2] = gy
+                else:
+                    model[kq, 0] = key[kq]
+                    model[kq, 1] = 0.0
+                    model[kq, 2] = 0.0
+            if size == 2 and mode != MODE_SUBSAMPLE:
+                kf = min(order[start], order[start + 1])
+                kb = max(order[start], order[start + 1])
+                beta, msk = model_corners_beta(model[kf, 0], model[kf, 1], model[kf, 2],
+                                               model[kb, 0], model[kb, 1], model[kb, 2])
+                pf = rgbas[kf]
+                rf, cf = local_index(pf.shape[0], pf.shape[1], offs, kf, i, j)
+                pb = rgbas[kb]
+                rb, cb = local_index(pb.shape[0], pb.shape[1], offs, kb, i, j)
+                fr_ = load(pf[rf, cf, 0], lut)
+                fg_ = load(pf[rf, cf, 1], lut)
+                fb_ = load(pf[rf, cf, 2], lut)
+                fa_ = load(pf[rf, cf, 3], lut)
+                br_ = load(pb[rb, cb, 0], lut)
+                bg_ = load(pb[rb, cb, 1], lut)
+                bb_ = load(pb[rb, cb, 2], lut)
+                ba_ = load(pb[rb, cb, 3], lut)
+                # f over b, b over f, blended by beta (A.8); pure cases are not blended so
+                # that an inf colour in the hidden order cannot turn into 0 * inf = NaN
+                if beta >= 1.0:
+                    cr = fr_ + (1.0 - fa_) * br_
+                    cg = fg_ + (1.0 - fa_) * bg_
+                    cb_ = fb_ + (1.0 - fa_) * bb_
+                    ca = fa_ + (1.0 - fa_) * ba_
+                elif beta <= 0.0:
+                    cr = br_ + (1.0 - ba_) * fr_
+                    cg = bg_ + (1.0 - ba_) * fg_
+                    cb_ = bb_ + (1.0 - ba_) * fb_
+                    ca = ba_ + (1.0 - ba_) * fa_
+                else:
+                    nb = 1.0 - beta
+                    cr = beta * (fr_ + (1.0 - fa_) * br_) + nb * (br_ + (1.0 - ba_) * fr_)
+                    cg = beta * (fg_ + (1.0 - fa_) * bg_) + nb * (bg_ + (1.0 - ba_) * fg_)
+                    cb_ = beta * (fb_ + (1.0 - fa_) * bb_) + nb * (bb_ + (1.0 - ba_) * fb_)
+                    ca = beta * (fa_ + (1.0 - fa_) * ba_) + nb * (ba_ + (1.0 - ba_) * fa_)
+                trans = over_acc(acc, trans, cr, cg, cb_, ca)
+                if debug:
+                    if msk != 0 and msk != 15:
+                        out_flags[i, j] |= FLAG_CONFUSED
+                    out_flags[i, j] |= FLAG_EXAMINED
+                    if start == 0 and kf == 0:
+                        out_beta[i, j] = beta
+            else:
+                trans = sample_cluster(rgbas, offs, lut, order, start, end, model, k_sub, i, j,
+                                       acc, trans, debug, out_beta, out_flags)
+        start = end
+
+    if single == -1:
+        clear_pixel(out_rgba, i, j)
+    elif single >= 0:
+        px = rgbas[single]
+        r, c = local_index(px.shape[0], px.shape[1], offs, single, i, j)
+        copy_pixel(px, r, c, out_rgba, i, j)
+    else:
+        store(out_rgba, i, j, 0, acc[0])
+        store(out_rgba, i, j, 1, acc[1])
+        store(out_rgba, i, j, 2, acc[2])
+        store(out_rgba, i, j, 3, acc[3])
+
+
+@serial
+def sample_cluster(rgbas, offs, lut, order, start, end, model, k_sub, i, j,
+                   acc, trans, debug, out_beta, out_flags):
+    """Composite the cluster ``order[start:end]`` by K x K point sampling of the layer models.
+
+    At each point ``((a + 1/2)/K - 1/2, (b + 1/2)/K - 1/2)`` the layers are
+    ordered by model ``w`` (nearest first, ties to the earlier input) and
+    composited front to back with ``over``; the point results are averaged
+    and the average goes ``over`` onto ``acc``.  Returns the new transmittance.
+    """
+    sr = 0.0
+    sg = 0.0
+    sb = 0.0
+    sa = 0.0
+    first0 = 0
+    changed = False
+    first_prev = -1
+    inv = 1.0 / k_sub
+    for a_ in range(k_sub):
+        y = (a_ + 0.5) * inv - 0.5
+        for b_ in range(k_sub):
+            x = (b_ + 0.5) * inv - 0.5
+            used = np.int64(0)
+            t = 1.0
+            pr = 0.0
+            pg = 0.0
+            pb = 0.0
+            pa = 0.0
+            first = -1
+            for _step in range(start, end):
+                best = -1
+                bw = -np.inf
+                for q in range(start, end):
+                    kq = order[q]
+                    if used & (np.int64(1) << kq):
+                        continue
+                    wq = model[kq, 0] + model[kq, 1] * x + model[kq, 2] * y
+                    if best < 0 or wq > bw or (wq == bw and kq < best):
+                        best = kq
+                        bw = wq
+                used |= np.int64(1) << best
+                if first < 0:
+                    first = best
+                if t != 0.0:
+                    px = rgbas[best]
+                    r, c = local_index(px.shape[0], px.shape[1], offs, best, i, j)
+                    al = load(px[r, c, 3], lut)
+                    pr += t * load(px[r, c, 0], lut)
+                    pg += t * load(px[r, c, 1], lut)
+                    pb += t * load(px[r, c, 2], lut)
+                    pa += t * al
+                    t = t * (1.0 - al)
+            sr += pr
+            sg += pg
+            sb += pb
+            sa += pa
+            if first == 0:
+                first0 += 1
+            if first_prev >= 0 and first != first_prev:
+                changed = True
+            first_prev = first
+    nn = 1.0 / (k_sub * k_sub)
+    if debug:
+        out_flags[i, j] |= FLAG_EXAMINED
+        if changed:
+            out_flags[i, j] |= FLAG_CONFUSED
+        if start == 0:
+            out_beta[i, j] = first0 * nn
+    return over_acc(acc, trans, sr * nn, sg * nn, sb * nn, sa * nn)
+
+
+@parallel
+def comp_rows(rgbas, zs, ws, offs, lut, closest, mode, k_sub, out_rgba, out_z, debug,
+              out_beta, out_flags, s_cls, s_key, s_lo, s_hi, s_order, s_model, s_acc):
+    """Row-parallel driver of :func:`comp_pixel`; ``s_*`` are per-row scratch arrays (H, N[, 3|4])."""
+    h, w = out_rgba.shape[0], out_rgba.shape[1]
+    for i in prange(h):
+        cls = s_cls[i]
+        key = s_key[i]
+        lo = s_lo[i]
+        hi = s_hi[i]
+        order = s_order[i]
+        model = s_model[i]
+        acc = s_acc[i]
+        for j in range(w):
+            comp_pixel(rgbas, zs, ws, offs, lut, closest, mode, k_sub, i, j,
+                       out_rgba, out_z, debug, out_beta, out_flags,
+                       cls, key, lo, hi, order, model, acc)

@@ -1,0 +1,437 @@
+"""Flat compositing: ``over``, ``zmin`` and Duff's ``comp`` (seed A.2; Porter & Duff 1984; Duff 1985).
+
+The wrappers validate, put the inputs on one pixel grid (the union of their
+data windows; a layer is empty outside its own window, nothing is padded or
+cropped) and call the kernels in :mod:`rgbaz.kernels.flat` and
+:mod:`rgbaz.kernels.coverage`.
+
+* ``over(layers)``: ``layers[0] over layers[1] over ...`` (premultiplied,
+  A.6); Z is the depth of the front-most non-empty pixel.
+* ``zmin(layers)``: per pixel the rgbaz of the nearest non-empty input (A.7).
+* ``comp(layers, method=...)``: Duff's A.8.  Two layers: beta from the 16
+  corner cases wherever the layers' depth ranges over the pixel overlap,
+  ``over`` in depth order elsewhere.  N layers: per pixel the layers are
+  sorted by depth and grouped into clusters of overlapping depth ranges;
+  a cluster of two uses the analytic kernel, a cluster of three or more is
+  point-sampled (K x K), and the clusters are composited with ``over`` front
+  to back.  ``subsample:K`` samples every pixel (the accuracy reference).
+
+Colour keeps the inputs' precision (half when every input is half, else
+float; a mix is computed in float32 and written as float).  Z is float32.
+
+Inputs can carry a matte (Porter-Duff ``in``: rgba multiplied by the matte,
+seed A.2.1 one-bit and grey mattes) and a sprite offset (the data window
+moves, seed A.2.1 figure A.3); see :func:`load_inputs`.
+
+>>> import numpy as np
+>>> from rgbaz.model import Layer, Window
+>>> w = Window(0, 0, 0, 0)
+>>> f = Layer(np.array([[[0.5, 0, 0, 0.5]]], np.float32), np.array([[1.0]], np.float32), w, w)
+>>> b = Layer(np.array([[[0, 0, 1.0, 1.0]]], np.float32), np.array([[2.0]], np.float32), w, w)
+>>> over([f, b]).rgba[0, 0].tolist()
+[0.5, 0.0, 0.5, 1.0]
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..errors import InputError, UsageError
+from ..model import DeepLayer, Layer, Window, union_window
+from .align import display_mismatch, offset_layer, require_z
+
+METHODS = ("auto", "analytic", "subsample:K")
+DEFAULT_K = 4
+MAX_LAYERS = 63
+
+
+# --------------------------------------------------------------------------- grid
+
+@dataclass
+class Grid:
+    """The inputs laid out for a kernel (see :mod:`rgbaz.kernels.flat`)."""
+
+    window: Window
+    display: Window
+    rgbas: tuple
+    zs: tuple
+    has_z: np.ndarray
+    offs: np.ndarray
+    dtype: type
+    attributes: dict
+
+    def out_rgba(self):
+        rgba = np.empty(self.window.shape + (4,), dtype=self.dtype)
+        return rgba, (rgba.view(np.uint16) if self.dtype == np.float16 else rgba)
+
+
+def _grid(layers, warn=None) -> Grid:
+    if not layers:
+        raise UsageError("no input layers")
+    if len(layers) > MAX_LAYERS:
+        raise UsageError(f"at most {MAX_LAYERS} layers can be composited at once (got {len(layers)})")
+    for l in layers:
+        if isinstance(l, DeepLayer):
+            raise InputError("is a deep image; flatten it first or use 'rgbaz comp'", l.name)
+    window = union_window(l.data_window for l in layers)
+    mismatch = display_mismatch(layers)
+    if mismatch and warn:
+        warn(f"display windows differ from the first input's ({', '.join(mismatch)}); "
+             "the first input's display window is written")
+    half = all(l.rgba.dtype == np.float16 for l in layers)
+    dtype = np.float16 if half else np.float32
+    rgbas, zs = [], []
+    offs = np.zeros((len(layers), 2), np.int64)
+    has_z = np.zeros(len(layers), np.uint8)
+    for k, l in enumerate(layers):
+        a = l.rgba
+        if a.dtype != dtype:
+            a = a.astype(dtype)  # mixed precision: computed in float32
+        a = np.ascontiguousarray(a)
+        rgbas.append(a.view(np.uint16) if half else a)
+        if l.z is not None:
+            zs.append(np.ascontiguousarray(l.z, dtype=np.float32))
+            has_z[k] = 1
+        else:
+            zs.append(np.full((1, 1), np.inf, np.float32))
+        if not l.data_window.is_empty:
+            offs[k] = (l.data_window.y0 - window.y0, l.data_window.x0 - window.x0)
+    return Grid(window, layers[0].display_window, tuple(rgbas), tuple(zs), has_z, offs, dtype,
+                dict(layers[0].attributes or {}))
+
+
+def _lut():
+    from ..kernels.half import HALF_TO_FLOAT
+    return HALF_TO_FLOAT
+
+
+def _result(grid: Grid, rgba, z) -> Layer:
+    ctype = "half" if grid.dtype == np.float16 else "float"
+    types = {c: ctype for c in "RGBA"}
+    if z is not None:
+        types["Z"] = "float"
+    return Layer(rgba=rgba, z=z, data_window=grid.window, display_window=grid.display,
+                 channel_types=types, attributes=grid.attributes)
+
+
+# --------------------------------------------------------------------------- over, zmin
+
+def over(layers, *, warn=None) -> Layer:
+    """``layers[0] over layers[1] over ...`` (premultiplied Porter-Duff over, seed A.6).
+
+    rgb = rgb_f + (1 - a_f) rgb_b, a = a_f + (1 - a_f) a_b, associative, so
+    N layers are composited front to back in one pass.  Glow (alpha 0,
+    rgb > 0) adds its rgb.  Z (when any input has Z) is the depth of the
+    front-most non-empty pixel whose Z is not NaN.  Nothing behind an
+    exactly opaque pixel is read.
+    """
+    from ..kernels.flat import over_rows
+
+    grid = _grid(layers, warn)
+    rgba, view = grid.out_rgba()
+    with_z = bool(grid.has_z.any())
+    z = np.empty(grid.window.shape, np.float32) if with_z else np.empty((1, 1), np.float32)
+    over_rows(grid.rgbas, grid.zs, grid.has_z, grid.offs, _lut(), view, z, with_z)
+    return _result(grid, rgba, z if with_z else None)
+
+
+def zmin(layers, *, warn=None) -> Layer:
+    """Per pixel the rgbaz of the input with the smallest Z (Duff's zmin, seed A.7).
+
+    Empty pixels never win, a NaN Z loses to every real depth (but beats
+    empty), ties go to the earlier input.  Every input needs Z.
+    """
+    from ..kernels.flat import zmin_rows
+
+    require_z(layers, "zmin")
+    grid = _grid(layers, warn)
+    rgba, view = grid.out_rgba()
+    z = np.empty(grid.window.shape, np.float32)
+    zmin_rows(grid.rgbas, grid.zs, grid.offs, view, z)
+    return _result(grid, rgba, z)
+
+
+# --------------------------------------------------------------------------- comp
+
+def parse_method(method: str) -> tuple[int, int]:
+    """``auto[:K]``, ``analytic[:K]`` or ``subsample:K`` -> (kernel mode, K).
+
+    K is the sampling grid (K x K points per pixel) of ``subsample``; for
+    ``auto`` and ``analytic`` it is used only where three or more layers
+    overlap in one pixel.
+
+    >>> parse_method("subsample:8")
+    (2, 8)
+    """
+    from ..kernels.coverage import MODE_ANALYTIC, MODE_AUTO, MODE_SUBSAMPLE
+
+    m = re.fullmatch(r"(auto|analytic|subsample)(?::(\d+))?", (method or "auto").strip().lower())
+    if not m:
+        raise UsageError(f"unknown --method '{method}' (choose auto, analytic or subsample:K)")
+    k = int(m.group(2)) if m.group(2) else DEFAULT_K
+    if not 1 <= k <= 64:
+        raise UsageError(f"--method {method}: K must be between 1 and 64")
+    mode = {"auto": MODE_AUTO, "analytic": MODE_ANALYTIC, "subsample": MODE_SUBSAMPLE}[m.group(1)]
+    return mode, k
+
+
+@dataclass
+class Coverage:
+    """Where ``comp`` computed coverage: ``beta`` (fraction of the pixel where input 0 is in
+    front), ``examined`` (a cluster of two or more layers) and ``confused`` (the depth
+    order changes inside the pixel), all ``(H, W)`` over ``window``."""
+
+    beta: np.ndarray
+    examined: np.ndarray
+    confused: np.ndarray
+    window: Window
+    display: Window
+
+    def as_layer(self) -> Layer:
+        """R = beta, G = confused, B = examined, A = 1: an image to look at."""
+        rgba = np.empty(self.window.shape + (4,), np.float32)
+        rgba[..., 0] = self.beta
+        rgba[..., 1] = self.confused
+        rgba[..., 2] = self.examined
+        rgba[..., 3] = 1.0
+        return Layer(rgba=rgba, z=None, data_window=self.window, display_window=self.display,
+                     channel_types={c: "float" for c in "RGBA"})
+
+
+def depth_disjoint_order(ws, closest: bool):
+    """Global depth order of the layers when they are disjoint in depth over the whole image, else None.
+
+    Each layer's range of W = 1/Z over its non-empty pixels, widened by
+    twice its largest per-pixel footprint (the depth change across one
+    pixel), must not overlap any other's.  Layers without non-empty pixels
+    go last (they contribute nothing).
+    """
+    from ..kernels.coverage import depth_extent_rows
+
+    spans = []
+    empty = []
+    for k, wl in enumerate(ws):
+        if wl.size == 0:
+            empty.append(k)
+            continue
+        rng = np.empty((wl.shape[0], 3), np.float64)
+        depth_extent_rows(wl, rng)
+        lo, hi, step = rng[:, 0].min(), rng[:, 1].max(), rng[:, 2].max()
+        if lo > hi:
+            empty.append(k)
+            continue
+        margin = 2.0 * step
+        if closest:
+            spans.append((hi, lo - margin, k))
+        else:
+            spans.append((hi + 0.5 * margin, lo - 0.5 * margin, k))
+    spans.sort(key=lambda s: (-s[0], s[2]))
+    for (hi_a, lo_a, _), (hi_b, lo_b, _) in zip(spans, spans[1:]):
+        if not lo_a > hi_b:
+            return None
+    return [s[2] for s in spans] + empty
+
+
+def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_coverage: bool = False,
+         log=None, warn=None):
+    """Duff's ``comp`` of flat layers (seed A.8): see the module text and :mod:`rgbaz.kernels.coverage`.
+
+    ``z_filter`` says how the renderer filtered Z: ``closest`` (minimum over
+    the pixel) or ``center``.  Returns the composite :class:`Layer`, and a
+    :class:`Coverage` too when ``with_coverage``.
+    """
+    from ..kernels.coverage import MODE_AUTO, comp_rows, reciprocal_depth_rows
+
+    mode, k_sub = parse_method(method)
+    if z_filter not in ("closest", "center"):
+        raise UsageError(f"unknown --z-filter '{z_filter}' (closest or center)")
+    closest = z_filter == "closest"
+    require_z(layers, "comp")
+    grid = _grid(layers, warn)
+    lut = _lut()
+    ws = []
+    for px, z in zip(grid.rgbas, grid.zs):
+        wl = np.empty(z.shape, np.float32)
+        if z.size:
+            reciprocal_depth_rows(px, z, lut, wl)
+        ws.append(wl)
+    ws = tuple(ws)
+    h, w = grid.window.shape
+    n = len(layers)
+
+    if mode == MODE_AUTO and not with_coverage and n > 1:
+        order = depth_disjoint_order(ws, closest)
+        if order is not None:
+            if log:
+                log("comp: the layers are disjoint in depth; compositing with over in depth order "
+                    f"(front to back: {', '.join(layers[k].name or str(k) for k in order)})")
+            return over([layers[k] for k in order])
+
+    rgba, view = grid.out_rgba()
+    z = np.empty((h, w), np.float32)
+    beta = np.zeros((h, w) if with_coverage else (1, 1), np.float32)
+    flags = np.zeros((h, w) if with_coverage else (1, 1), np.uint8)
+    comp_rows(grid.rgbas, grid.zs, ws, grid.offs, lut, closest, mode, k_sub, view, z,
+              with_coverage, beta, flags,
+              np.zeros((h, n), np.int64), np.zeros((h, n), np.float64), np.zeros((h, n), np.float64),
+              np.zeros((h, n), np.float64), np.zeros((h, n), np.int64), np.zeros((h, n, 3), np.float64),
+              np.zeros((h, 4), np.float64))
+    out = _result(grid, rgba, z)
+    if not with_coverage:
+        return out
+    from ..kernels.coverage import FLAG_CONFUSED, FLAG_EXAMINED
+    cov = Coverage(beta, (flags & FLAG_EXAMINED) != 0, (flags & FLAG_CONFUSED) != 0,
+                   grid.window, grid.display)
+    if log:
+        log(f"comp: coverage computed on {int(cov.examined.sum())} pixels, "
+            f"{int(cov.confused.sum())} confused, of {h * w}")
+    return out, cov
+
+
+# --------------------------------------------------------------------------- inputs: mattes, offsets
+
+def parse_attachment(text: str, what: str, n_inputs: int) -> tuple[int, str]:
+    """``[INDEX=]VALUE`` -> (INDEX, VALUE); INDEX (0-based, default 0 = the front-most input).
+
+    >>> parse_attachment("1=matte.exr:A", "--matte", 2)
+    (1, 'matte.exr:A')
+    """
+    m = re.fullmatch(r"(\d+)=(.+)", text)
+    index, value = (int(m.group(1)), m.group(2)) if m else (0, text)
+    if not 0 <= index < n_inputs:
+        raise UsageError(f"{what} {text}: input index {index} out of range (0..{n_inputs - 1})")
+    return index, value
+
+
+def parse_offset(text: str) -> tuple[int, int]:
+    m = re.fullmatch(r"\s*([+-]?\d+)\s*,\s*([+-]?\d+)\s*", text)
+    if not m:
+        raise UsageError(f"--offset {text}: expected X,Y in whole pixels")
+    return int(m.group(1)), int(m.group(2))
+
+
+def read_matte(spec: str) -> tuple[np.ndarray, Window]:
+    """A matte ``FILE[:CHANNEL]`` as float32 (H, W) over its data window.
+
+    CHANNEL defaults to A, else Y, else R, else the file's only channel.
+    """
+    from ..io.exr import open_input, read_layer, split_spec
+
+    path, channel = split_spec(spec)
+    inp = open_input(path)
+    try:
+        names = list(inp.spec().channelnames)
+    finally:
+        inp.close()
+    if channel is None:
+        for c in ("A", "Y", "R"):
+            if c in names:
+                channel = c
+                break
+        else:
+            if len(names) != 1:
+                raise InputError(f"cannot tell which channel is the matte (have: {', '.join(names)}); "
+                                 "name it as FILE:CHANNEL", path)
+            channel = names[0]
+    if channel not in names:
+        raise InputError(f"has no channel '{channel}' for a matte (have: {', '.join(names)})", path)
+    layer = read_layer(path, extra=(channel,), colour=False)
+    return layer.extra[channel], layer.data_window
+
+
+def apply_matte(layer: Layer, matte: np.ndarray, window: Window) -> Layer:
+    """``layer in matte``: rgba (premultiplied) times the matte value; 0 outside the matte's window.
+
+    A one-bit matte (0/1) keeps or removes pixels; a grey matte scales them.
+    Pixels the matte empties get Z = +inf (empty pixels have no depth).
+    """
+    dw = layer.data_window
+    m = np.zeros(dw.shape, np.float32)
+    inter = dw.intersect(window)
+    if not inter.is_empty:
+        m[inter.slices_in(dw)] = matte[inter.slices_in(window)]
+    rgba = (layer.rgba.astype(np.float32) * m[..., None]).astype(layer.rgba.dtype)
+    z = layer.z
+    if z is not None:
+        z = z.copy()
+        z[np.all(rgba == 0, axis=-1)] = np.inf
+    return replace(layer, rgba=rgba, z=z)
+
+
+def load_inputs(specs, *, mattes=(), offsets=(), need_z: bool = False, allow_deep: bool = False,
+                read_options=None) -> list:
+    """Read ``specs`` (``FILE[:NAME]``) and attach mattes and sprite offsets.
+
+    ``mattes`` are ``[INDEX=]FILE[:CHANNEL]`` strings and ``offsets``
+    ``[INDEX=]X,Y`` strings; INDEX is the 0-based input position (default
+    0, the front-most input).  A matte is applied in the input's own pixel
+    coordinates, then the offset moves the input (with its matte) by X, Y
+    pixels.  With ``allow_deep`` deep inputs come back as :class:`DeepLayer`.
+    """
+    from ..io.exr import read, read_layer
+
+    opts = dict(read_options or {})
+    n = len(specs)
+    matte_of = {}
+    for text in mattes:
+        k, v = parse_attachment(text, "--matte", n)
+        if k in matte_of:
+            raise UsageError(f"--matte given twice for input {k}")
+        matte_of[k] = v
+    offset_of = {}
+    for text in offsets:
+        k, v = parse_attachment(text, "--offset", n)
+        if k in offset_of:
+            raise UsageError(f"--offset given twice for input {k}")
+        offset_of[k] = parse_offset(v)
+    layers = []
+    for k, spec in enumerate(specs):
+        if allow_deep:
+            layer = read(spec, require_z=need_z, **opts)
+        else:
+            layer = read_layer(spec, require_z=need_z, **opts)
+        if isinstance(layer, DeepLayer) and (k in matte_of or k in offset_of):
+            raise UsageError(f"--matte and --offset apply to flat inputs; input {k} ({spec}) is deep")
+        if k in matte_of:
+            layer = apply_matte(layer, *read_matte(matte_of[k]))
+        if k in offset_of:
+            layer = offset_layer(layer, *offset_of[k])
+        layers.append(layer)
+    return layers
+
+
+def over_files(specs, *, mattes=(), offsets=(), read_options=None, log=None, warn=None) -> Layer:
+    """Read, attach mattes/offsets, ``over`` (what ``rgbaz over`` runs)."""
+    return over(load_inputs(specs, mattes=mattes, offsets=offsets, read_options=read_options), warn=warn)
+
+
+def zmin_files(specs, *, mattes=(), offsets=(), read_options=None, log=None, warn=None) -> Layer:
+    """Read, attach mattes/offsets, ``zmin`` (what ``rgbaz zmin`` runs)."""
+    return zmin(load_inputs(specs, mattes=mattes, offsets=offsets, need_z=True,
+                            read_options=read_options), warn=warn)
+
+
+def comp_files(specs, *, mattes=(), offsets=(), read_options=None, method="auto", z_filter="closest",
+               with_coverage=False, log=None, warn=None):
+    """Read (flat or deep), attach mattes/offsets, ``comp`` (what ``rgbaz comp`` runs).
+
+    If any input is deep, all inputs are deep-merged and flattened by
+    :func:`rgbaz.ops.deep.merge_flatten` instead (the deep samples carry
+    their own depth order; no coverage estimate is needed).
+    """
+    layers = load_inputs(specs, mattes=mattes, offsets=offsets, need_z=True, allow_deep=True,
+                         read_options=read_options)
+    if any(isinstance(l, DeepLayer) for l in layers):
+        if with_coverage:
+            raise UsageError("--debug-coverage needs flat inputs (deep inputs are merged, not covered)")
+        try:
+            from .deep import merge_flatten
+        except ImportError:
+            deep = next(l for l in layers if isinstance(l, DeepLayer))
+            raise InputError("is a deep image; deep inputs to comp are not supported yet", deep.name) from None
+        if log:
+            log("comp: deep input(s): deep merge and flatten")
+        return merge_flatten(layers)
+    return comp(layers, method=method, z_filter=z_filter, with_coverage=with_coverage, log=log, warn=warn)
