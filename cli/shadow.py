@@ -1,0 +1,95 @@
+"""``rgbaz shadow CASTER... -o SHADOW.exr``: a drop-shadow layer (seed section A.4)."""
+from __future__ import annotations
+
+import click
+
+from .options import common, layer_input, output_format
+
+
+def _thickness(value: str):
+    if value in ("none", "mirror"):
+        return value
+    try:
+        return float(value)
+    except ValueError:
+        raise click.BadParameter("none, mirror or a depth (a number)", param_hint="--thickness") from None
+
+
+@click.command(name="shadow")
+@click.argument("casters", nargs=-1, required=True, metavar="CASTER...")
+@click.option("--method", type=click.Choice(["project", "flatten", "blob"]), default="project",
+              show_default=True,
+              help="project: along the light onto the plane; flatten: straight down the plane normal "
+                   "(exact for a light overhead); blob: an ellipse under each caster, softer with height.")
+@click.option("--thickness", default="mirror", show_default=True, metavar="none|mirror|DEPTH",
+              help="What the camera cannot see: none (visible surface only), mirror (back surface = "
+                   "front mirrored about the silhouette; right for round objects) or a constant depth.")
+@click.option("--light-view", metavar="LAYER.exr",
+              help="Depth layer rendered from the light (its own worldToCamera/worldToNDC): the "
+                   "classic shadow map; replaces the thickness model and makes the outline exact.")
+@click.option("--light-dir", metavar="X,Y,Z",
+              help="Directional light: the world-space direction the light travels (sun overhead: 0,-1,0).")
+@click.option("--light-pos", metavar="X,Y,Z", help="Point light at this world-space position.")
+@click.option("--plane", default="0,1,0,0", show_default=True, metavar="NX,NY,NZ,D",
+              help="Ground plane in world space: points p with n.p + D = 0; n points up.")
+@click.option("--camera-fov", type=float, metavar="DEG",
+              help="Horizontal field of view for files without worldToNDC (a pinhole camera).")
+@click.option("--camera-matrix", metavar="M00,...,M33",
+              help="worldToCamera (16 numbers, row-vector Imath order) for files without it.")
+@click.option("--opacity", type=float, default=0.7, show_default=True, help="Darkness of the full shadow.")
+@click.option("--softness", type=float, metavar="S",
+              help="Penumbra width per unit of height above the plane (0 = hard) [default: 0; blob 0.5].")
+@click.option("--color", default="0,0,0", show_default=True, metavar="R,G,B",
+              help="Shadow colour (premultiplied by its alpha): a tinted shadow.")
+@click.option("--receiver", metavar="FILE",
+              help="Only shadow pixels where this layer is visible and lies on the plane.")
+@click.option("--receiver-tolerance", type=float, default=1e-3, show_default=True,
+              help="Relative depth tolerance of 'lies on the plane', beyond the plane's depth range "
+                   "inside the pixel.")
+@click.option("--onto", metavar="GROUND.exr",
+              help="Write the composite (casters over shadow over GROUND) instead of the shadow layer.")
+@click.option("--samples", type=click.IntRange(1, 32), metavar="K",
+              help="K x K sub-samples per pixel [default: 4; 8 with softness].")
+@common()
+@layer_input
+@output_format
+def command(casters, method, thickness, light_view, light_dir, light_pos, plane, camera_fov, camera_matrix,
+            opacity, softness, color, receiver, receiver_tolerance, onto, samples, run):
+    """Make a drop-shadow layer: black, alpha = darkness, Z = the receiver's depth.
+
+    The camera comes from the casters' worldToCamera / worldToNDC header
+    attributes, caster positions from their Z.  Each ground pixel is
+    sampled K x K times; from each sub-sample a ray is marched towards the
+    light through the casters' depth intervals (gather: fractional coverage,
+    no holes).  Composite it with the ordinary operators.
+
+    \b
+    Examples:
+      rgbaz shadow caster.exr --light-dir -0.3,-1,-0.6 -o shadow.exr
+      rgbaz over caster.exr shadow.exr ground.exr -o comp.exr
+      rgbaz shadow caster.exr --light-view light.exr --receiver ground.exr -o shadow.exr
+      rgbaz shadow a.exr b.exr --method blob --softness 0.8 --onto ground.exr -o comp.exr
+      rgbaz shadow caster.exr --light-pos 0,5,0 --thickness 0.5 --softness 0.2 -o shadow.exr
+    """
+    from rgbaz.camera import parse_floats
+    from rgbaz.io.exr import read_layer, write_layer
+    from rgbaz.ops.shadow import ShadowOptions, drop_shadow, read_light_view
+
+    opts = ShadowOptions(
+        method=method, thickness=_thickness(thickness),
+        plane=tuple(parse_floats(plane, 4, "--plane")),
+        light_dir=tuple(parse_floats(light_dir, 3, "--light-dir")) if light_dir else None,
+        light_pos=tuple(parse_floats(light_pos, 3, "--light-pos")) if light_pos else None,
+        opacity=opacity, softness=softness, color=tuple(parse_floats(color, 3, "--color")),
+        samples=samples, receiver_tolerance=receiver_tolerance, z_filter=run.z_filter,
+        camera_fov=camera_fov,
+        camera_matrix=tuple(parse_floats(camera_matrix, 16, "--camera-matrix")) if camera_matrix else None)
+    opts.validate()
+    ro = run.read_options()
+    layers = [read_layer(c, require_z=True, **ro) for c in casters]
+    lv = read_light_view(light_view, **ro) if light_view else None
+    recv = read_layer(receiver, require_z=True, **ro) if receiver else None
+    ground = read_layer(onto, **ro) if onto else None
+    result = drop_shadow(layers, opts, light_view=lv, receiver=recv, onto=ground, warn=run.warn)
+    run.log(f"shadow: method {method}, window {result.data_window.as_list()}")
+    write_layer(result, run.output, **run.write_options())
