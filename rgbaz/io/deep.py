@@ -1,0 +1,850 @@
+"""Reading and writing deep EXR parts directly from the file's chunks.
+
+The OpenEXR Python bindings hand back one numpy object per pixel, which
+costs more than the decoding itself.  Deep data may only use NONE, RLE,
+ZIPS or ZIP compression ("OpenEXR File Layout"; the library refuses the
+others), all of which are zlib (standard library) or a byte-level run
+length code plus OpenEXR's byte predictor and interleave.  So this module
+parses the header and chunk offset table itself (:mod:`rgbaz.io.exrheader`),
+decodes every chunk with zlib + numpy, and scatters the samples into the
+flat :class:`~rgbaz.model.DeepLayer` layout: no per-pixel Python objects,
+no numba (so ``rgbaz info`` can use :func:`read_deep_counts`).
+
+Chunk layout of a deep part (scan lines; tiles have ``tx ty lx ly``
+instead of ``y``)::
+
+    [int32 part]  int32 y  uint64 packed_count_table  uint64 packed_data  uint64 unpacked_data
+    count table: per line, per pixel, int32 running count of samples (restarting each line)
+    sample data: per line, per channel (names sorted), that line's samples
+
+A table or data block whose packed size equals its unpacked size is
+stored uncompressed.  Every offset, size and count is checked against the
+file before it is used: a damaged file raises :class:`InputError`, it
+never reads out of bounds, allocates unbounded memory or loops forever.
+
+Anything valid but unusual (mip-mapped deep tiles, sub-sampled channels)
+is read through the OpenEXR bindings instead.
+"""
+from __future__ import annotations
+
+import struct
+import zlib
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError, UsageError, WorkError
+from ..model import DeepLayer, Window
+from . import exrheader as eh
+
+#: zlib never expands data by more than ~1032:1; a chunk claiming more is damaged
+MAX_INFLATE_RATIO = 1100
+COLOUR = ("R", "G", "B", "A")
+DEPTH = ("Z", "ZBack")
+
+
+# --------------------------------------------------------------------------- byte codecs
+
+def undo_predictor_interleave(t: np.ndarray) -> np.ndarray:
+    """Invert OpenEXR's ZIP/RLE preprocessing of one block (a new uint8 array).
+
+    The encoder splits the bytes into even- and odd-indexed halves (first
+    half = bytes 0, 2, 4, ...), then stores ``d[i] = t[i] - t[i-1] + 128``
+    (mod 256).  Decoding is a running sum mod 256 and a re-interleave.
+
+    >>> undo_predictor_interleave(np.array([1, 129, 129, 129], np.uint8)).tolist()
+    [1, 3, 2, 4]
+    """
+    n = t.size
+    d = t.copy()
+    if n > 1:
+        d[1:] += np.uint8(128)  # -128 == +128 (mod 256)
+    np.cumsum(d, dtype=np.uint8, out=d)
+    out = np.empty(n, np.uint8)
+    half = (n + 1) // 2
+    out[0::2] = d[:half]
+    out[1::2] = d[half:]
+    return out
+
+
+def apply_predictor_interleave(raw: np.ndarray) -> np.ndarray:
+    """The encoder side of :func:`undo_predictor_interleave`."""
+    n = raw.size
+    half = (n + 1) // 2
+    t = np.empty(n, np.uint8)
+    t[:half] = raw[0::2]
+    t[half:] = raw[1::2]
+    if n > 1:
+        d = t.copy()
+        d[1:] = t[1:] - t[:-1] + np.uint8(128)
+        return d
+    return t
+
+
+def rle_decode(src: bytes, expected, path: str) -> np.ndarray:
+    """OpenEXR run-length decoding: a signed count byte ``c``; ``c < 0`` copies
+    ``-c`` literal bytes, ``c >= 0`` repeats the next byte ``c + 1`` times."""
+    sizes = expected if isinstance(expected, tuple) else (expected,)
+    expected = max(sizes)
+    out = bytearray(expected)
+    i, o, n = 0, 0, len(src)
+    while i < n:
+        c = src[i]
+        if c > 127:
+            count = 256 - c
+            if i + 1 + count > n or o + count > expected:
+                raise InputError("damaged RLE data", path)
+            out[o:o + count] = src[i + 1:i + 1 + count]
+            i += 1 + count
+        else:
+            count = c + 1
+            if i + 1 >= n or o + count > expected:
+                raise InputError("damaged RLE data", path)
+            out[o:o + count] = bytes((src[i + 1],)) * count
+            i += 2
+        o += count
+    if o not in sizes:
+        raise InputError("damaged RLE data (short block)", path)
+    return np.frombuffer(bytes(out[:o]), np.uint8)
+
+
+def rle_encode(raw: np.ndarray) -> bytes:
+    """OpenEXR run-length encoding (runs of 3 or more equal bytes, at most 128 long)."""
+    data = raw.tobytes()
+    n = len(data)
+    out = bytearray()
+    i = 0
+    lit_start = 0
+    while i < n:
+        j = i + 1
+        b = data[i]
+        while j < n and j - i < 128 and data[j] == b:
+            j += 1
+        if j - i >= 3:
+            # flush literals before the run
+            k = lit_start
+            while k < i:
+                m = min(127, i - k)
+                out.append(256 - m)
+                out += data[k:k + m]
+                k += m
+            out.append(j - i - 1)
+            out.append(b)
+            i = j
+            lit_start = i
+        else:
+            i += 1
+    k = lit_start
+    while k < n:
+        m = min(127, n - k)
+        out.append(256 - m)
+        out += data[k:k + m]
+        k += m
+    return bytes(out)
+
+
+def _inflate(data, expected: tuple, path: str) -> bytes:
+    d = zlib.decompressobj()
+    try:
+        out = d.decompress(data, max(expected))
+    except zlib.error as e:
+        raise InputError(f"damaged compressed data ({e})", path) from None
+    if len(out) not in expected:
+        raise InputError(f"damaged compressed data ({len(out)} bytes where {max(expected)} were expected)", path)
+    return out
+
+
+def decode_block(data, expected, compression: str, path: str) -> np.ndarray:
+    """One packed block (count table or sample data) -> its raw bytes as uint8.
+
+    ``expected`` is the unpacked size, or a tuple of the sizes allowed (deep
+    tiles at the image edge store a count table of either the clipped or the
+    full tile size).
+    """
+    sizes = expected if isinstance(expected, tuple) else (expected,)
+    if len(data) in sizes:
+        return np.frombuffer(data, np.uint8)
+    if len(data) > max(sizes) or compression == "none":
+        raise InputError(f"damaged chunk: packed size {len(data)} does not fit unpacked size {max(sizes)}", path)
+    if max(sizes) > MAX_INFLATE_RATIO * len(data) + 4096:
+        raise InputError(f"damaged chunk: {len(data)} bytes cannot unpack to {max(sizes)}", path)
+    if compression in ("zip", "zips"):
+        t = np.frombuffer(_inflate(data, sizes, path), np.uint8)
+    elif compression == "rle":
+        t = rle_decode(bytes(data), sizes, path)
+    else:  # pragma: no cover - filtered before
+        raise InputError(f"compression '{compression}' is not allowed for deep data", path)
+    return undo_predictor_interleave(t)
+
+
+def encode_block(raw: np.ndarray, compression: str, level: int = 4) -> bytes:
+    """Pack one block; falls back to the raw bytes when packing does not make it smaller."""
+    raw = np.ascontiguousarray(raw).view(np.uint8).ravel()
+    if compression == "none" or raw.size == 0:
+        return raw.tobytes()
+    pre = apply_predictor_interleave(raw)
+    packed = zlib.compress(pre.tobytes(), level) if compression in ("zip", "zips") else rle_encode(pre)
+    if len(packed) >= raw.size:
+        return raw.tobytes()
+    return packed
+
+
+# --------------------------------------------------------------------------- part choice
+
+def _choose_part(f: eh.ExrFile, path: str, name: str | None) -> tuple[eh.Part, str]:
+    """Part by name, else channel prefix, like :func:`rgbaz.io.exr.choose_part`."""
+    if name is None:
+        return f.parts[0], ""
+    for p in f.parts:
+        if p.name == name:
+            return p, ""
+    pre = name if name.endswith(".") else name + "."
+    for p in f.parts:
+        if any(c.name.startswith(pre) for c in p.channels):
+            return p, pre
+    names = [p.name for p in f.parts if p.name]
+    prefixes = sorted({c.name.rsplit(".", 1)[0] for p in f.parts for c in p.channels if "." in c.name})
+    hint = ", ".join(names + prefixes) or "none"
+    raise InputError(f"no part or channel prefix named '{name}' (have: {hint})", path)
+
+
+def _open(spec: str):
+    from .exr import local_path, split_spec
+
+    path, name = split_spec(spec)
+    real = local_path(path)
+    buf = eh.read_file_bytes(real)
+    f = eh.parse(buf, path)
+    part, prefix = _choose_part(f, path, name)
+    if not part.deep:
+        raise InputError("is a flat image, not a deep one", path)
+    return path, real, buf, f, part, prefix
+
+
+def _supported(part: eh.Part) -> bool:
+    return (part.compression in eh.DEEP_COMPRESSIONS and part.level_mode == "one"
+            and all(c.x_sampling == 1 and c.y_sampling == 1 for c in part.channels))
+
+
+# --------------------------------------------------------------------------- chunk decoding
+
+@dataclass
+class _Chunk:
+    x0: int  # absolute pixel box of the chunk
+    y0: int
+    x1: int
+    y1: int
+    table_pos: int
+    table_size: int
+    data_pos: int
+    data_size: int
+    unpacked: int
+
+
+def _chunks(buf, f: eh.ExrFile, part: eh.Part, path: str) -> list[_Chunk]:
+    """Locate and bounds-check every chunk of ``part`` (no decompression)."""
+    dw = part.data_window
+    size = len(buf)
+    multi = f.multipart
+    if part.tiled:
+        xs, ys = part.tile_size
+        ntx = (dw.width + xs - 1) // xs
+        nty = (dw.height + ys - 1) // ys
+        expected = ntx * nty
+        head = struct.Struct("<" + ("i" if multi else "") + "iiiiQQQ")
+    else:
+        lpc = part.lines_per_chunk
+        expected = (dw.height + lpc - 1) // lpc
+        head = struct.Struct("<" + ("i" if multi else "") + "iQQQ")
+    if part.chunk_count != expected:
+        raise InputError(f"damaged header: chunkCount {part.chunk_count} where the data window "
+                         f"needs {expected}", path)
+    seen = np.zeros(expected, bool)
+    out: list[_Chunk] = []
+    for off in part.chunk_offsets.tolist():
+        if off < 8 or off + head.size > size:
+            raise InputError("damaged chunk table: offset outside the file (truncated file?)", path)
+        vals = head.unpack_from(buf, off)
+        if multi:
+            if vals[0] != part.index:
+                raise InputError(f"damaged chunk: belongs to part {vals[0]}, not {part.index}", path)
+            vals = vals[1:]
+        if part.tiled:
+            tx, ty, lx, ly, tsize, dsize, unpacked = vals
+            if lx != 0 or ly != 0 or not (0 <= tx < ntx) or not (0 <= ty < nty):
+                raise InputError(f"damaged chunk: tile ({tx}, {ty}, level {lx}, {ly}) is outside the image", path)
+            k = ty * ntx + tx
+            cx0, cy0 = dw.x0 + tx * xs, dw.y0 + ty * ys
+            cx1, cy1 = min(cx0 + xs - 1, dw.x1), min(cy0 + ys - 1, dw.y1)
+        else:
+            y, tsize, dsize, unpacked = vals
+            rel = y - dw.y0
+            if rel < 0 or rel % lpc or rel // lpc >= expected:
+                raise InputError(f"damaged chunk: scan line {y} is not a chunk start", path)
+            k = rel // lpc
+            cx0, cx1, cy0, cy1 = dw.x0, dw.x1, y, min(y + lpc - 1, dw.y1)
+        if seen[k]:
+            raise InputError("damaged chunk table: a chunk appears twice", path)
+        seen[k] = True
+        tpos = off + head.size
+        if tsize > size or dsize > size or tpos + tsize + dsize > size:
+            raise InputError("damaged chunk: data runs past the end of the file (truncated file?)", path)
+        if unpacked > MAX_INFLATE_RATIO * dsize + 4096:
+            raise InputError(f"damaged chunk: {dsize} bytes cannot unpack to {unpacked}", path)
+        out.append(_Chunk(cx0, cy0, cx1, cy1, tpos, tsize, tpos + tsize, dsize, unpacked))
+    return out
+
+
+def _decode_counts(buf, part: eh.Part, chunks: list[_Chunk], path: str) -> tuple[np.ndarray, list]:
+    """Samples per pixel ``(H, W)`` int64 and, per chunk, each row's sample total."""
+    dw = part.data_window
+    h, w = dw.shape
+    counts = np.zeros((h, w), np.int64)
+    row_totals = []
+    for c in chunks:
+        cw, ch = c.x1 - c.x0 + 1, c.y1 - c.y0 + 1
+        expected = (cw * ch * 4,)
+        if part.tiled:  # OpenEXR writes edge tiles' tables at the full tile size
+            expected += (part.tile_size[0] * part.tile_size[1] * 4,)
+        raw = decode_block(memoryview(buf)[c.table_pos:c.table_pos + c.table_size], expected,
+                           part.compression, path)
+        cum = raw[:cw * ch * 4].view("<i4").reshape(ch, cw).astype(np.int64)
+        per = np.diff(cum, axis=1, prepend=0)
+        if (per < 0).any():
+            raise InputError("damaged chunk: negative sample count", path)
+        counts[c.y0 - dw.y0:c.y1 - dw.y0 + 1, c.x0 - dw.x0:c.x1 - dw.x0 + 1] = per
+        row_totals.append(cum[:, -1])
+    return counts, row_totals
+
+
+def _decode_samples(buf, part: eh.Part, chunks, row_totals, offsets: np.ndarray, wanted: dict,
+                    path: str) -> dict:
+    """Raw sample arrays of the ``wanted`` channels (file name -> index in part.channels)."""
+    dw = part.data_window
+    w = dw.width
+    total = int(offsets[-1])
+    chans = part.channels
+    raw = {n: np.empty(total, eh.PIXEL_DTYPE[chans[i].type]) for n, i in wanted.items()}
+    sizes = [c.size for c in chans]
+    per_sample = sum(sizes)
+    want_index = {i: n for n, i in wanted.items()}
+
+    def unpack(k):
+        c = chunks[k]
+        rows = row_totals[k]
+        need = int(rows.sum()) * per_sample
+        if need > c.unpacked:
+            raise InputError("damaged chunk: sample counts need more data than the chunk holds", path)
+        if need == 0:
+            return k, None
+        data = decode_block(memoryview(buf)[c.data_pos:c.data_pos + c.data_size], c.unpacked,
+                            part.compression, path)
+        return k, data
+
+    def scatter(k, data):
+        c = chunks[k]
+        rows = row_totals[k].tolist()
+        pos = 0
+        for r, n in enumerate(rows):
+            if n == 0:
+                continue
+            start = int(offsets[(c.y0 - dw.y0 + r) * w + (c.x0 - dw.x0)])
+            for ci, sz in enumerate(sizes):
+                name = want_index.get(ci)
+                if name is not None:
+                    raw[name][start:start + n] = data[pos:pos + n * sz].view(raw[name].dtype)
+                pos += n * sz
+
+    from .threads import configured_threads
+
+    nthreads = configured_threads()
+    if nthreads > 1 and len(chunks) > 8:
+        # zlib releases the GIL: inflate in parallel, scatter in order on this thread
+        with ThreadPoolExecutor(nthreads) as pool:
+            for k, data in pool.map(unpack, range(len(chunks)), chunksize=16):
+                if data is not None:
+                    scatter(k, data)
+    else:
+        for k in range(len(chunks)):
+            _, data = unpack(k)
+            if data is not None:
+                scatter(k, data)
+    return raw
+
+
+def _inflate_blocks(buf, blocks, compression: str, path: str):
+    """Unpack many blocks: ``blocks`` is a list of ``(pos, size, allowed_sizes)``.
+
+    Returns the raw (still predicted) bytes of all blocks concatenated as
+    uint8, each block's start and length, and whether it needs the
+    predictor undone (it was compressed).  zlib releases the GIL, so the
+    blocks are inflated by a few threads, each taking a contiguous batch.
+    """
+    from .threads import configured_threads
+
+    mv = memoryview(buf)
+
+    def one(b):
+        pos, size, sizes = b
+        data = mv[pos:pos + size]
+        if size in sizes:
+            return bytes(data), False
+        if size > max(sizes) or compression == "none":
+            raise InputError(f"damaged chunk: packed size {size} does not fit unpacked size {max(sizes)}", path)
+        if max(sizes) > MAX_INFLATE_RATIO * size + 4096:
+            raise InputError(f"damaged chunk: {size} bytes cannot unpack to {max(sizes)}", path)
+        if compression == "rle":
+            return rle_decode(bytes(data), sizes, path).tobytes(), True
+        return _inflate(data, sizes, path), True
+
+    def batch(lo, hi):
+        return [one(b) for b in blocks[lo:hi]]
+
+    n = len(blocks)
+    nthreads = min(configured_threads(), max(1, n // 32))
+    if nthreads > 1:
+        bounds = np.linspace(0, n, nthreads + 1).astype(int)
+        with ThreadPoolExecutor(nthreads) as pool:
+            futs = [pool.submit(batch, bounds[i], bounds[i + 1]) for i in range(nthreads)]
+            results = [r for f in futs for r in f.result()]
+    else:
+        results = batch(0, n)
+    lens = np.fromiter((len(r[0]) for r in results), np.int64, n)
+    starts = np.zeros(n, np.int64)
+    if n > 1:
+        np.cumsum(lens[:-1], out=starts[1:])
+    predicted = np.fromiter((r[1] for r in results), np.uint8, n)
+    joined = np.frombuffer(b"".join(r[0] for r in results), np.uint8)
+    return joined, starts, lens, predicted
+
+
+def _read_fast(buf, f: eh.ExrFile, part: eh.Part, wanted: dict, path: str):
+    """Counts and raw sample columns through the numba kernels (see :mod:`rgbaz.kernels.deep`)."""
+    from ..kernels import deep as kd
+
+    dw = part.data_window
+    h, w = dw.shape
+    chunks = _chunks(buf, f, part, path)
+    nck = len(chunks)
+    cx0 = np.fromiter((c.x0 - dw.x0 for c in chunks), np.int64, nck)
+    cy0 = np.fromiter((c.y0 - dw.y0 for c in chunks), np.int64, nck)
+    cw = np.fromiter((c.x1 - c.x0 + 1 for c in chunks), np.int64, nck)
+    chh = np.fromiter((c.y1 - c.y0 + 1 for c in chunks), np.int64, nck)
+    full = part.tile_size[0] * part.tile_size[1] * 4 if part.tiled else None
+    tblocks = [(c.table_pos, c.table_size,
+                (int(cw[k] * chh[k] * 4),) + ((full,) if full else ())) for k, c in enumerate(chunks)]
+    src, starts, lens, pred = _inflate_blocks(buf, tblocks, part.compression, path)
+    tables = np.empty_like(src)
+    kd.unpredict_blocks(src, starts, lens, pred, tables)
+    row_start = np.zeros(nck, np.int64)
+    if nck > 1:
+        np.cumsum(chh[:-1], out=row_start[1:])
+    row_totals = np.empty(int(chh.sum()), np.int64)
+    counts = np.empty((h, w), np.int64)
+    kd.table_counts(tables.view("<i4"), starts // 4, cx0, cy0, cw, chh, row_start, counts, row_totals)
+    if counts.size and counts.min() < 0:
+        raise InputError("damaged chunk: negative sample count", path)
+    offsets = np.empty(h * w + 1, np.int64)
+    offsets[0] = 0
+    np.cumsum(counts.ravel(), out=offsets[1:])
+    chans = part.channels
+    sizes = np.array([c.size for c in chans], np.int64)
+    per_sample = int(sizes.sum())
+    chunk_samples = np.add.reduceat(row_totals, row_start) if nck else np.zeros(0, np.int64)
+    need = chunk_samples * per_sample
+    unpacked = np.fromiter((c.unpacked for c in chunks), np.int64, nck)
+    if (need > unpacked).any():
+        raise InputError("damaged chunk: sample counts need more data than the chunk holds", path)
+    live = np.nonzero(need > 0)[0]
+    dblocks = [(chunks[k].data_pos, chunks[k].data_size, (int(unpacked[k]),)) for k in live]
+    dsrc, dstarts, dlens, dpred = _inflate_blocks(buf, dblocks, part.compression, path)
+    data = np.empty_like(dsrc)
+    kd.unpredict_blocks(dsrc, dstarts, dlens, dpred, data)
+    total = int(offsets[-1])
+    group = np.zeros(len(chans), np.int64)
+    column = np.zeros(len(chans), np.int64)
+    n16 = n32 = 0
+    where = {}
+    for name, i in wanted.items():
+        if chans[i].size == 2:
+            group[i], column[i] = 2, n16
+            where[name] = ("16", n16)
+            n16 += 1
+        else:
+            group[i], column[i] = 4, n32
+            where[name] = ("32", n32)
+            n32 += 1
+    out16 = np.empty((total, max(n16, 1)), np.uint16)
+    out32 = np.empty((total, max(n32, 1)), np.uint32)
+    kd.scatter_samples(data, dstarts, cx0[live], cy0[live], chh[live], row_start[live], row_totals,
+                       offsets, w, sizes, group, column, out16, out32)
+    raw = {}
+    for name, (g, col) in where.items():
+        dt = eh.PIXEL_DTYPE[chans[wanted[name]].type]
+        raw[name] = (out16 if g == "16" else out32)[:, col].view(dt.newbyteorder("="))
+    return offsets, raw
+
+
+# --------------------------------------------------------------------------- public reading
+
+def read_deep_counts(spec: str) -> np.ndarray:
+    """Samples per pixel of a deep part, ``(H, W)`` uint32 over its data window.
+
+    Decodes only the sample count tables (pure numpy + zlib, no numba).
+
+    >>> read_deep_counts("Balls.exr").shape  # doctest: +SKIP
+    (406, 764)
+    """
+    path, real, buf, f, part, _ = _open(spec)
+    if not _supported(part):
+        return _read_with_bindings(real, path, part, "", False, False, ()).counts
+    try:
+        chunks = _chunks(buf, f, part, path)
+        counts, _ = _decode_counts(buf, part, chunks, path)
+    except (struct.error, ValueError, IndexError, OverflowError) as e:
+        raise InputError(f"damaged deep data ({e})", path) from None
+    return counts.astype(np.uint32)
+
+
+def _channel_map(part: eh.Part, prefix: str, extra: tuple, path: str = "") -> tuple[dict, dict]:
+    """canonical name -> channel index for the channels rgbaz uses, and their types."""
+    lookup = {c.name: i for i, c in enumerate(part.channels)}
+    found = {}
+    for c in COLOUR + DEPTH + ("Y",):
+        i = lookup.get(prefix + c)
+        if i is None and prefix and c in DEPTH:
+            i = lookup.get(c)  # Z/ZBack live in the base layer (OpenEXR deep rules)
+        if i is not None:
+            found[c] = i
+    for e in extra:
+        i = lookup.get(e, lookup.get(prefix + e))
+        if i is None:
+            raise InputError(f"has no channel '{e}' (have: {', '.join(lookup)})", path)
+        found[e] = i
+    types = {c: part.channels[i].type for c, i in found.items()}
+    return found, types
+
+
+def _to_float(a: np.ndarray) -> np.ndarray:
+    if a.dtype == np.float32:
+        return a
+    return a.astype(np.float32)
+
+
+def read_deep(spec: str, zero_is_inf: bool = False, unpremultiplied: bool = False,
+              extra: tuple = (), engine: str = "numba") -> DeepLayer:
+    """Read a deep part ``FILE[:PART]`` into the flat :class:`DeepLayer` layout.
+
+    ``PART`` is a part name or a channel prefix.  R, G, B, A, Z and ZBack
+    are read (plus the ``extra`` channels named); half becomes float32
+    exactly.  A part with colour but no A is opaque (A = 1); missing colour
+    is 0; without ZBack every sample is a point (``zback = z``).  With
+    ``zero_is_inf`` a stored depth of 0 means infinitely far;
+    ``unpremultiplied`` multiplies colour by alpha once.  ``tidy`` is
+    taken from the ``deepImageState`` attribute.  ``engine`` ``"numba"``
+    decodes with the kernels of :mod:`rgbaz.kernels.deep`, ``"numpy"``
+    chunk by chunk without numba (slower; same result).
+
+    >>> d = read_deep("Balls.exr")  # doctest: +SKIP
+    >>> d.offsets.shape, d.rgba.dtype  # doctest: +SKIP
+    ((310265,), dtype('float32'))
+    """
+    path, real, buf, f, part, prefix = _open(spec)
+    if not _supported(part):
+        return _read_with_bindings(real, path, part, prefix, zero_is_inf, unpremultiplied, extra)
+    found, types = _channel_map(part, prefix, tuple(extra), path)
+    if "Z" not in found:
+        names = ", ".join(c.name for c in part.channels)
+        raise InputError(f"deep part has no {prefix}Z channel (have: {names})", path)
+    try:
+        if engine == "numba":
+            offsets, raw = _read_fast(buf, f, part, found, path)
+        else:
+            chunks = _chunks(buf, f, part, path)
+            counts, row_totals = _decode_counts(buf, part, chunks, path)
+            offsets = np.empty(counts.size + 1, np.int64)
+            offsets[0] = 0
+            np.cumsum(counts.ravel(), out=offsets[1:])
+            raw = _decode_samples(buf, part, chunks, row_totals, offsets, found, path)
+    except (struct.error, ValueError, IndexError, OverflowError) as e:
+        raise InputError(f"damaged deep data ({e})", path) from None
+    except MemoryError:
+        raise InputError("deep data too large for memory (damaged header?)", path) from None
+    return _assemble(raw, types, offsets, part, path, prefix, zero_is_inf, unpremultiplied, extra)
+
+
+def _assemble(raw: dict, types: dict, offsets, part: eh.Part, path, prefix, zero_is_inf,
+              unpremultiplied, extra) -> DeepLayer:
+    n = int(offsets[-1])
+    rgba = np.zeros((n, 4), np.float32)
+    if "Y" in raw and not any(c in raw for c in ("R", "G", "B")):
+        y = _to_float(raw["Y"])
+        for k in range(3):
+            rgba[:, k] = y
+        types.update({"R": types["Y"], "G": types["Y"], "B": types["Y"]})
+    for k, c in enumerate(COLOUR):
+        if c in raw:
+            rgba[:, k] = raw[c]  # half -> float32 conversion is exact
+    if "A" not in raw:
+        if any(c in raw for c in ("R", "G", "B", "Y")):
+            rgba[:, 3] = 1.0  # colour without alpha is opaque
+        types.setdefault("A", types.get("R", "half"))
+    if unpremultiplied:
+        rgba[:, :3] *= rgba[:, 3:4]
+    z = np.array(raw["Z"], dtype=np.float32)
+    has_zback = "ZBack" in raw
+    zback = np.array(raw["ZBack"], dtype=np.float32) if has_zback else z.copy()
+    if zero_is_inf:
+        z[z == 0] = np.inf
+        zback[zback == 0] = np.inf
+    extras = {e: _to_float(raw[e]) for e in extra}
+    types.pop("Y", None)
+    attrs = {k: v for k, v in part.attributes.items()
+             if k not in ("channels", "compression", "dataWindow", "displayWindow", "chunkCount",
+                          "type", "version", "tiles", "lineOrder", "maxSamplesPerPixel",
+                          "deepImageState") and not isinstance(v, bytes)}
+    return DeepLayer(offsets=offsets, rgba=rgba, z=z, zback=zback,
+                     data_window=part.data_window, display_window=part.display_window,
+                     has_zback=has_zback, extra=extras, channel_types=types, attributes=attrs,
+                     name=path if not prefix else f"{path}:{prefix[:-1]}",
+                     tidy=part.deep_image_state == "tidy")
+
+
+def _read_with_bindings(real: str, path: str, part: eh.Part, prefix: str, zero_is_inf: bool,
+                        unpremultiplied: bool, extra: tuple) -> DeepLayer:
+    """Slow path through the OpenEXR bindings for valid parts the chunk decoder does not handle."""
+    import OpenEXR
+
+    from .threads import configure_threads
+
+    configure_threads()
+    try:
+        f = OpenEXR.File(real, separate_channels=True)
+        p = f.parts[part.index]
+    except Exception as e:  # the bindings raise plain RuntimeError for damaged files
+        raise InputError(f"cannot be read: {str(e).splitlines()[0] if str(e) else 'damaged file'}", path) from None
+    found, types = _channel_map(part, prefix, tuple(extra), path)
+    if "Z" not in found:
+        raise InputError(f"deep part has no {prefix}Z channel", path)
+    names = {c: part.channels[i].name for c, i in found.items()}
+    first = p.channels[names["Z"]].pixels
+    h, w = first.shape
+    counts = np.fromiter((0 if s is None else len(s) for s in first.flat), np.int64, h * w)
+    offsets = np.zeros(h * w + 1, np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    raw = {}
+    for c, fname in names.items():
+        px = p.channels[fname].pixels
+        parts = [np.asarray(s) for s in px.flat if s is not None and len(s)]
+        dt = eh.PIXEL_DTYPE[types[c]]
+        raw[c] = np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)
+    return _assemble(raw, types, offsets, part, path, prefix, zero_is_inf, unpremultiplied, extra)
+
+
+# --------------------------------------------------------------------------- writing
+
+def _attr(name: str, typ: str, data: bytes) -> bytes:
+    return name.encode("latin-1") + b"\0" + typ.encode() + b"\0" + struct.pack("<i", len(data)) + data
+
+
+def _encode_attribute(name: str, value):
+    """(type, bytes) for the attribute values rgbaz carries, None for ones it does not write."""
+    if isinstance(value, str):
+        return "string", value.encode("utf-8")
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, (int, np.integer)) and -2**31 <= int(value) < 2**31:
+        return "int", struct.pack("<i", int(value))
+    if isinstance(value, (float, np.floating)):
+        return "float", struct.pack("<f", float(value))
+    arr = np.asarray(value) if isinstance(value, (np.ndarray, list, tuple)) else None
+    if arr is not None and arr.dtype.kind in "fi":
+        if arr.shape in ((4, 4), (16,)):
+            return "m44f", arr.astype("<f4").tobytes()
+        if arr.shape in ((3, 3), (9,)):
+            return "m33f", arr.astype("<f4").tobytes()
+        if arr.shape == (2,) and arr.dtype.kind == "f":
+            return "v2f", arr.astype("<f4").tobytes()
+        if arr.shape == (3,) and arr.dtype.kind == "f":
+            return "v3f", arr.astype("<f4").tobytes()
+    return None
+
+
+#: what OpenEXR accepts for deep parts (its ``isValidDeepCompression``: not ZIP, whatever
+#: the 16-line ZIP chunks the reader can still decode)
+WRITE_COMPRESSIONS = ("none", "rle", "zips")
+
+#: attributes the writer sets itself
+_STRUCTURAL = {"channels", "compression", "dataWindow", "displayWindow", "lineOrder", "chunkCount",
+               "type", "version", "tiles", "maxSamplesPerPixel", "deepImageState", "name",
+               "pixelAspectRatio", "screenWindowCenter", "screenWindowWidth"}
+
+
+def _verify_tidy(layer: DeepLayer) -> bool:
+    """True when every pixel is sorted and non-overlapping (OpenEXR's definitions).
+
+    Checked on neighbouring samples: sorted means ``(Z, ZBack)`` strictly
+    increase, non-overlapping means each sample ends where the next begins
+    or before (a point at a volume's front is allowed by sorting).
+    """
+    off = layer.offsets
+    n = layer.total_samples
+    if n < 2:
+        return True
+    z, zb = layer.z.astype(np.float64), np.maximum(layer.zback, layer.z).astype(np.float64)
+    same_pixel = np.ones(n - 1, bool)
+    starts = off[1:-1][(off[1:-1] > 0) & (off[1:-1] < n)]
+    same_pixel[starts - 1] = False
+    z0, z1, b0 = z[:-1], z[1:], zb[:-1]
+    ok = (z0 < z1) | ((z0 == z1) & (b0 < zb[1:]))
+    ok &= (b0 <= z1) | ((z0 == z1) & (b0 == z0))
+    return bool(np.all(ok | ~same_pixel))
+
+
+def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour_type: str | None = None,
+               no_clobber: bool = False, extra: bool = True, level: int = 4,
+               image_state: str = "auto") -> None:
+    """Write ``layer`` as a single-part deep scan-line EXR, atomically.
+
+    Channels ``A B G R Z`` (+ ``ZBack`` when ``layer.has_zback``, + the
+    ``extra`` channels as float).  Colour is half when the layer came from
+    half (``channel_types``) unless ``colour_type`` says ``half``/``float``;
+    depth is always float.  ``compression`` is one of ``none rle zips``
+    (the only ones OpenEXR accepts for deep parts).
+
+    ``deepImageState``: with ``image_state="auto"`` it is written as
+    ``tidy`` when ``layer.tidy`` is set *and* the samples are verified to be
+    tidy, and left out otherwise (no attribute means messy, as the OpenEXR
+    deep document says).  Leaving it out when it says nothing keeps the
+    file readable by the OpenEXR 3.5 Python bindings, which reject the
+    attribute type.  ``"always"`` writes ``tidy`` or ``messy``, ``"never"``
+    never writes it.  An empty data window is written as one pixel with no
+    samples.
+    """
+    from .exr import AtomicTarget
+
+    comp = (compression or "zips").lower()
+    if comp not in WRITE_COMPRESSIONS:
+        raise UsageError(f"compression '{compression}' is not valid for deep images in OpenEXR "
+                         f"(choose from {', '.join(WRITE_COMPRESSIONS)})")
+    dw = layer.data_window
+    offsets, rgba, z, zback = layer.offsets, layer.rgba, layer.z, layer.zback
+    if dw.is_empty:
+        disp = layer.display_window
+        dw = Window(disp.x0, disp.y0, disp.x0, disp.y0)
+        offsets = np.zeros(2, np.int64)
+        rgba = np.zeros((0, 4), np.float32)
+        z = zback = np.zeros(0, np.float32)
+    h, w = dw.shape
+    if offsets.shape != (h * w + 1,):
+        raise WorkError(f"deep layer offsets have {offsets.size} entries for a {w}x{h} window", path)
+
+    def colour_kind(c):
+        if colour_type in ("half", "float"):
+            return colour_type
+        return "half" if layer.channel_types.get(c, "float") == "half" else "float"
+
+    # channel name -> (type, (N,) array); EXR wants them sorted by name
+    channels = {}
+    for k, c in enumerate(COLOUR):
+        kind = colour_kind(c)
+        channels[c] = (kind, np.ascontiguousarray(rgba[:, k], dtype=np.float16 if kind == "half" else np.float32))
+    channels["Z"] = ("float", np.ascontiguousarray(z, np.float32))
+    if layer.has_zback:
+        channels["ZBack"] = ("float", np.ascontiguousarray(zback, np.float32))
+    if extra:
+        for name, arr in (layer.extra or {}).items():
+            if name not in channels:
+                channels[name] = ("float", np.ascontiguousarray(arr, np.float32))
+    names = sorted(channels, key=lambda s: s.encode())
+    counts = np.diff(offsets)
+    tidy = layer.tidy and _verify_tidy(layer)
+
+    hdr = bytearray()
+    chl = bytearray()
+    for n in names:
+        chl += n.encode("latin-1") + b"\0" + struct.pack("<iB3xii", {"uint": 0, "half": 1, "float": 2}[channels[n][0]], 0, 1, 1)
+    chl += b"\0"
+    lpc = eh.LINES_PER_CHUNK[comp]
+    nchunks = (h + lpc - 1) // lpc
+    attrs = dict(layer.attributes or {})
+    long_names = any(len(n) > 31 for n in list(names) + list(attrs))
+    par = attrs.get("pixelAspectRatio", 1.0)
+    swc = attrs.get("screenWindowCenter", (0.0, 0.0))
+    sww = attrs.get("screenWindowWidth", 1.0)
+    fixed = [
+        ("channels", "chlist", bytes(chl)),
+        ("chunkCount", "int", struct.pack("<i", nchunks)),
+        ("compression", "compression", bytes((eh.COMPRESSION_NAMES.index(comp),))),
+        ("dataWindow", "box2i", struct.pack("<4i", dw.x0, dw.y0, dw.x1, dw.y1)),
+        ("displayWindow", "box2i", struct.pack("<4i", *layer.display_window.as_list())),
+        ("lineOrder", "lineOrder", b"\0"),
+        ("maxSamplesPerPixel", "int", struct.pack("<i", int(counts.max()) if counts.size else 0)),
+        ("pixelAspectRatio", "float", struct.pack("<f", float(par) if isinstance(par, (int, float)) else 1.0)),
+        ("screenWindowCenter", "v2f", struct.pack("<2f", *(tuple(swc) if len(tuple(swc)) == 2 else (0.0, 0.0)))),
+        ("screenWindowWidth", "float", struct.pack("<f", float(sww) if isinstance(sww, (int, float)) else 1.0)),
+        ("type", "string", b"deepscanline"),
+        ("version", "int", struct.pack("<i", 1)),
+    ]
+    if image_state == "always" or (image_state == "auto" and tidy):
+        fixed.insert(4, ("deepImageState", "deepImageState", bytes((3 if tidy else 0,))))
+    elif image_state not in ("auto", "never"):
+        raise UsageError(f"image_state must be auto, always or never, not '{image_state}'")
+    for name, typ, data in fixed:
+        hdr += _attr(name, typ, data)
+    for name in sorted(attrs):
+        if name in _STRUCTURAL or name.startswith("oiio:"):
+            continue
+        enc = _encode_attribute(name, attrs[name])
+        if enc is not None and len(name) < 256:
+            hdr += _attr(name, enc[0], enc[1])
+    hdr += b"\0"
+    flags = eh.FLAG_NON_IMAGE | (eh.FLAG_LONG_NAMES if long_names else 0)
+    head = eh.MAGIC + struct.pack("<I", 2 | flags) + bytes(hdr)
+
+    counts2d = counts.reshape(h, w)
+
+    def encode_chunk(k):
+        y0 = k * lpc
+        y1 = min(y0 + lpc, h)
+        cum = np.cumsum(counts2d[y0:y1], axis=1, dtype=np.int64)
+        if cum.size and cum.max() > 2**31 - 1:
+            raise WorkError("too many samples in one scan line for EXR", path)
+        table = cum.astype("<i4")
+        a, b = int(offsets[y0 * w]), int(offsets[y1 * w])
+        if b > a:
+            line_starts = offsets[np.arange(y0, y1 + 1) * w]
+            pieces = []
+            for r in range(y1 - y0):
+                s, e = int(line_starts[r]), int(line_starts[r + 1])
+                for n in names:
+                    pieces.append(channels[n][1][s:e].astype(channels[n][1].dtype.newbyteorder("<"), copy=False).tobytes())
+            raw = np.frombuffer(b"".join(pieces), np.uint8)
+        else:
+            raw = np.zeros(0, np.uint8)
+        ptable = encode_block(table, comp, level)
+        pdata = encode_block(raw, comp, level) if raw.size else b""
+        return struct.pack("<iQQQ", dw.y0 + y0, len(ptable), len(pdata), raw.size) + ptable + pdata
+
+    from .threads import configured_threads
+
+    with ThreadPoolExecutor(max(1, configured_threads())) as pool:
+        blocks = list(pool.map(encode_chunk, range(nchunks)))
+    table_pos = len(head)
+    pos = table_pos + 8 * nchunks
+    offs = []
+    for b in blocks:
+        offs.append(pos)
+        pos += len(b)
+    target = AtomicTarget(path, no_clobber)
+    try:
+        with open(target.tmp, "wb") as fh:
+            fh.write(head)
+            fh.write(np.asarray(offs, "<u8").tobytes())
+            for b in blocks:
+                fh.write(b)
+        target.commit()
+    except OSError as e:
+        target.abort()
+        raise WorkError(f"cannot write: {e.strerror or e}", path) from None
