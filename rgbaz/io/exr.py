@@ -468,6 +468,12 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
         write_preview(layer, path, no_clobber=no_clobber)
         return
     hdr = header_for(layer, compression)
+    write_exr_file(path, hdr, layer_channels(layer, colour_type, channels), no_clobber)
+
+
+def layer_channels(layer: Layer, colour_type: str | None = None,
+                   channels: tuple[str, ...] | None = None) -> dict:
+    """The channel arrays :func:`write_layer` writes for ``layer`` (name -> contiguous array)."""
     ch = {}
     if layer.data_window.is_empty:
         rgba = np.zeros((1, 1, 4), np.float16)
@@ -493,7 +499,39 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
             ch[name] = np.ascontiguousarray(arr, dtype=np.uint32 if arr.dtype == np.uint32 else np.float32)
     if channels is not None:
         ch = {k: v for k, v in ch.items() if k in channels}
-    write_exr_file(path, hdr, ch, no_clobber)
+    return ch
+
+
+def write_parts(layers: list, path: str, *, names: list[str] | None = None, compression: str = "zip",
+                colour_type: str | None = None, no_clobber: bool = False):
+    """Write flat layers as the parts of one multi-part EXR file, atomically.
+
+    Part ``i`` is named ``names[i]``, else the layer's ``name`` header
+    attribute, else ``part<i>``; names must be unique (they are how
+    ``FILE:NAME`` selects a part).  Each part keeps its own windows,
+    channels and types as :func:`write_layer` writes them.
+    """
+    import OpenEXR
+
+    if not layers:
+        raise UsageError("no layers to write", path)
+    if names is None:
+        names = [l.attributes.get("name") or f"part{i}" for i, l in enumerate(layers)]
+    if len(names) != len(layers) or len(set(names)) != len(names):
+        raise UsageError(f"part names must be unique, one per layer (got {names})", path)
+    configure_threads()
+    parts = [OpenEXR.Part(header_for(l, compression), layer_channels(l, colour_type), n)
+             for l, n in zip(layers, names)]
+    target = AtomicTarget(path, no_clobber)
+    try:
+        OpenEXR.File(parts).write(target.tmp)
+        target.commit()
+    except OSError as e:
+        target.abort()
+        raise WorkError(f"cannot write: {e.strerror or e}", path) from None
+    except Exception as e:
+        target.abort()
+        raise WorkError(f"cannot write: {e}", path) from None
 
 
 # --------------------------------------------------------------------------- previews
