@@ -106,7 +106,8 @@ def perpendicular_basis(dx, dy, dz):
 
 
 @serial
-def march_layer(gx, gy, gz, dx, dy, dz, t_hi, lc, ln, lwin, ox, oy, zf, zb, alpha, edge, bbox, step):
+def march_layer(gx, gy, gz, dx, dy, dz, t_hi, lc, ln, lwin, ox, oy, zf, zb, alpha, edge, bbox, step,
+                round_edges):
     """Occlusion (0..1) of the ray ``g + t d``, ``0 <= t <= t_hi``, by one occluder layer.
 
     ``g``, ``d`` are in the viewing camera's space; ``lc`` maps that space to
@@ -121,7 +122,12 @@ def march_layer(gx, gy, gz, dx, dy, dz, t_hi, lc, ln, lwin, ox, oy, zf, zb, alph
     covered when ``nx (fx - 1/2) + ny (fy - 1/2) >= c``.  Elsewhere the
     normal is 0 and the pixel occludes by its alpha.  Without it every ray
     through an outline pixel would be darkened by that pixel's alpha, which
-    grows the shadow outwards by up to a pixel.
+    grows the shadow outwards by up to a pixel.  With ``round_edges`` (the
+    mirror model, whose interval is symmetric about the silhouette) the
+    interval of an outline pixel also narrows towards the outline like the
+    ``sqrt`` profile of a round edge: full width at the pixel's inner side
+    (distance ``d1`` from the outline, where a closest-filtered Z was
+    taken), zero on the outline, ``sqrt(s / d1)`` of it in between.
     """
     # the ray in the layer's camera space (lc is affine: directions skip the translation row)
     px = gx * lc[0, 0] + gy * lc[1, 0] + gz * lc[2, 0] + lc[3, 0]
@@ -201,8 +207,18 @@ def march_layer(gx, gy, gz, dx, dy, dz, t_hi, lc, ln, lwin, ox, oy, zf, zb, alph
             continue
         nx = edge[row, col, 0]
         ny = edge[row, col, 1]
+        lo = zf[row, col]
+        hi = zb[row, col]
         if nx != 0.0 or ny != 0.0:
-            a = 1.0 if nx * (mx - fcol - 0.5) + ny * (my - frow - 0.5) >= edge[row, col, 2] else 0.0
+            s_in = nx * (mx - fcol - 0.5) + ny * (my - frow - 0.5) - edge[row, col, 2]
+            a = 1.0 if s_in >= 0.0 else 0.0
+            if round_edges and a > 0.0:
+                d1 = 0.5 * (abs(nx) + abs(ny)) - edge[row, col, 2]
+                if d1 > 0.0 and s_in < d1:
+                    mid = 0.5 * (lo + hi)
+                    half = 0.5 * (hi - lo) * math.sqrt(s_in / d1)
+                    lo = mid - half
+                    hi = mid + half
         if not (a > occ):
             continue
         la = i / n
@@ -213,7 +229,7 @@ def march_layer(gx, gy, gz, dx, dy, dz, t_hi, lc, ln, lwin, ox, oy, zf, zb, alph
         zz = pz + tb * qz
         zlo = min(za, zz)
         zhi = max(za, zz)
-        if zhi >= zf[row, col] and zlo <= zb[row, col]:
+        if zhi >= lo and zlo <= hi:
             occ = a
             if occ >= 1.0:
                 return 1.0
@@ -222,7 +238,7 @@ def march_layer(gx, gy, gz, dx, dy, dz, t_hi, lc, ln, lwin, ox, oy, zf, zb, alph
 
 @serial
 def shadow_pixel(row, col, ox, oy, c2n, win, plane, sub, jit, light_kind, light, lc, ln, lwin,
-                 lorig, zf, zb, alpha, edge, bbox, step):
+                 lorig, zf, zb, alpha, edge, bbox, step, round_edges):
     """Shadow coverage and plane-visible fraction of one output pixel (see module docstring)."""
     ns = sub.shape[0]
     nl = zf.shape[0]
@@ -259,7 +275,7 @@ def shadow_pixel(row, col, ox, oy, c2n, win, plane, sub, jit, light_kind, light,
         trans = 1.0
         for j in range(nl):
             occ = march_layer(gx, gy, gz, lx, ly, lz, t_hi, lc, ln, lwin, lorig[0], lorig[1],
-                              zf[j], zb[j], alpha[j], edge[j], bbox[j], step)
+                              zf[j], zb[j], alpha[j], edge[j], bbox[j], step, round_edges)
             trans *= 1.0 - occ
             if trans <= 0.0:
                 break
@@ -269,13 +285,13 @@ def shadow_pixel(row, col, ox, oy, c2n, win, plane, sub, jit, light_kind, light,
 
 @parallel
 def gather_shadow(out_cov, out_vis, ox, oy, c2n, win, plane, sub, jit, light_kind, light, lc, ln,
-                  lwin, lorig, zf, zb, alpha, edge, bbox, step):
+                  lwin, lorig, zf, zb, alpha, edge, bbox, step, round_edges):
     """Row-parallel driver of :func:`shadow_pixel` over the output window (preallocated outputs)."""
     h, w = out_cov.shape
     for row in prange(h):
         for col in range(w):
             c, v = shadow_pixel(row, col, ox, oy, c2n, win, plane, sub, jit, light_kind, light, lc,
-                                ln, lwin, lorig, zf, zb, alpha, edge, bbox, step)
+                                ln, lwin, lorig, zf, zb, alpha, edge, bbox, step, round_edges)
             out_cov[row, col] = c
             out_vis[row, col] = v
 

@@ -314,6 +314,7 @@ class Occluders:
     zf: np.ndarray
     zb: np.ndarray
     bbox: np.ndarray        # (N, 6) in occluder camera space
+    round_edges: bool = False  # intervals symmetric about the silhouette (mirror model)
 
     @property
     def count(self) -> int:
@@ -357,7 +358,8 @@ def caster_occluders(casters: list[Layer], camera: Camera, thickness, z_filter: 
                      lorig=np.array([window.x0, window.y0], np.int64),
                      alpha=np.ascontiguousarray(alphas), zf=np.ascontiguousarray(zfs),
                      edge=np.ascontiguousarray([outline_edges(a) for a in alphas]),
-                     zb=np.ascontiguousarray(zbs), bbox=np.ascontiguousarray(boxes))
+                     zb=np.ascontiguousarray(zbs), bbox=np.ascontiguousarray(boxes),
+                     round_edges=thickness == "mirror")
 
 
 def _corner_plane_depth(cam: Camera, window: Window, plane_world: np.ndarray):
@@ -601,7 +603,7 @@ def shadow_layer(casters: list[Layer], opts: ShadowOptions, *, light_view: Optio
             gather_shadow(cov, vis, window.x0, window.y0, c2n, win, plane_cam, sub, jit, light_kind,
                           np.ascontiguousarray(light_vec, np.float64), np.ascontiguousarray(occ.lc),
                           np.ascontiguousarray(occ.ln), occ.lwin, occ.lorig, occ.zf, occ.zb, occ.alpha,
-                          occ.edge, occ.bbox, float(opts.step))
+                          occ.edge, occ.bbox, float(opts.step), bool(occ.round_edges))
 
     pmin, _, centres = _corner_plane_depth(camera, window, plane)
     if receiver is not None:
