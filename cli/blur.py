@@ -63,7 +63,7 @@ def command(inputs, frames, shape, shutter_angle, offset, open_, close_, times, 
     layer).  A NaN colour is left out at its pixel and reported.  Sub-frames
     that jump further than a moving object's own length give a 'strobing'
     warning with the number of sub-frames the motion needs; when fewer would
-    do, -v says so.
+    do, a note says how many.
 
     Vector blur (--vectors NAME): each pixel of the one input is scattered
     along its vector at --samples times over the shutter (default: the whole
@@ -116,6 +116,9 @@ def command(inputs, frames, shape, shutter_angle, offset, open_, close_, times, 
     for w in result.warnings:
         run.warn(w)
     for n in result.notes:
+        if not run.quiet:
+            click.echo(f"rgbaz: {n}", err=True)
+    for n in result.details:
         run.log(n)
     info = result.info
     run.log(f"{info['mode']}: window {info['window']}, shutter [{info['shutter']['open']:g}, "

@@ -40,7 +40,7 @@ def test_fast_small_object_strobes_with_few_subframes():
     o = r["objects"][0]
     assert o["max_step_px"] == pytest.approx(10) and o["extent_px"] == pytest.approx(4)
     assert r["needed_subframes"] == 10 and r["smooth_subframes"] == 40
-    warnings, _ = report_messages(r)
+    warnings, _, _ = report_messages(r)
     assert len(warnings) == 1 and "strobing" in warnings[0] and "at least 10 sub-frames" in warnings[0]
 
 
@@ -51,7 +51,7 @@ def test_slow_motion_does_not_strobe_and_says_fewer_would_do():
     assert not r["strobing"]
     assert r["objects"][0]["max_step_px"] == pytest.approx(0.5, abs=0.02)
     assert r["fewer_would_do"] == 8
-    warnings, notes = report_messages(r)
+    warnings, notes, _ = report_messages(r)
     assert not warnings and "fewer sub-frames would do: 8" in notes[0]
 
 
@@ -64,7 +64,7 @@ def _edge_row(width, x0, w):
 def test_no_motion():
     r = analyse(lambda k, a: (square(a, 50, 50, 8), square(a, 120, 20, 3)), 8)
     assert r["motion"] == "none" and not r["strobing"] and r["fewer_would_do"] == 1
-    _, notes = report_messages(r)
+    _, notes, _ = report_messages(r)
     assert "no motion" in notes[0]
 
 
@@ -114,8 +114,8 @@ def test_objects_entering_the_frame_are_not_measured():
 def test_no_coverage_at_all():
     r = analyse(lambda k, a: None, 4)
     assert r["motion"] == "unknown" and r["tracked_objects"] == 0 and not r["strobing"]
-    _, notes = report_messages(r)
-    assert "no feature" in notes[0]
+    _, notes, details = report_messages(r)
+    assert not notes and "no feature" in details[0]
 
 
 def test_data_window_offsets_are_absolute():

@@ -161,11 +161,13 @@ def parse_times(text: str, n: int) -> np.ndarray:
 
 @dataclass
 class BlurResult:
-    """The blurred layer, warnings (strings) for stderr, the strobing analysis and facts for -v."""
+    """The blurred layer, messages for stderr (warnings; notes worth saying by default; details
+    for -v), the strobing analysis and facts."""
 
     layer: Layer
     warnings: list = field(default_factory=list)
     notes: list = field(default_factory=list)
+    details: list = field(default_factory=list)
     analysis: dict | None = None
     info: dict = field(default_factory=dict)
 
@@ -346,16 +348,17 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
     layer = Layer(rgba=out.astype(out_dtype), z=z_out, data_window=union, display_window=display,
                   channel_types=channel_types, attributes=attributes, name="blur")
     notes: list[str] = []
+    details: list[str] = []
     analysis = None
     if analyser is not None:
         analysis = analyser.report()
-        w2, notes = report_messages(analysis)
+        w2, notes, details = report_messages(analysis)
         warnings.extend(w2)
     info = dict(mode="accumulate", subframes=n, read=len(used), skipped=n - len(used),
                 shutter=dict(open=shutter.open, close=shutter.close, shape=shutter.shape),
                 times=[float(t) for t in times], weights=[float(w) for w in weights],
                 static_op=(op if static_hdr else None), window=union.as_list(), nan_pixels=nan_total)
-    return BlurResult(layer, warnings, notes, analysis, info)
+    return BlurResult(layer, warnings, notes, details, analysis, info)
 
 
 # --------------------------------------------------------------------------- vector blur
@@ -495,11 +498,9 @@ def blur_vectors(spec: str, vectors: str = "motion", *, shutter: Shutter | None 
     static_layer = read_layer(static, **read_options) if static else None
     out, info = vector_blur(layer, u, v, shutter=shutter, samples=samples, static=static_layer,
                             static_op=static_op, fill_holes=fill_holes)
-    notes = [f"vector blur: {samples} samples are up to {info['max_step_px']:.2f} px apart at the fastest "
-             f"pixel; {info['smooth_samples']} samples give 1-pixel steps"]
-    if info["max_step_px"] > 1.0 and info["smooth_samples"] > samples:
-        notes.append("(raise --samples for a smoother smear)")
-    return BlurResult(out, warnings, notes, None, info)
+    details = [f"vector blur: {samples} samples are up to {info['max_step_px']:.2f} px apart at the fastest "
+               f"pixel; {info['smooth_samples']} samples give 1-pixel steps"]
+    return BlurResult(out, warnings, [], details, None, info)
 
 
 # --------------------------------------------------------------------------- speed against error

@@ -211,9 +211,13 @@ class StrobeAnalyser:
             fewer_would_do=fewer, objects=objects)
 
 
-def report_messages(report: dict) -> tuple[list[str], list[str]]:
-    """(warnings, notes) in words for a report from :meth:`StrobeAnalyser.report`."""
-    warnings, notes = [], []
+def report_messages(report: dict) -> tuple[list[str], list[str], list[str]]:
+    """(warnings, notes, details) in words for a report from :meth:`StrobeAnalyser.report`.
+
+    Warnings: strobing; notes (worth saying by default): fewer sub-frames
+    would do; details (for -v): nothing could be measured.
+    """
+    warnings, notes, details = [], [], []
     n = report["subframes"]
     for o in report["objects"]:
         if o["strobing"]:
@@ -231,6 +235,6 @@ def report_messages(report: dict) -> tuple[list[str], list[str]]:
                          f"{report['max_step_criterion_px']:g} px (largest step now "
                          f"{max(o['max_step_px'] for o in report['objects']):.2f} px)")
     if report["motion"] == "unknown" and n > 1:
-        notes.append("strobing check: no feature could be followed between sub-frames "
-                     "(no alpha coverage, or only features crossing the frame edge)")
-    return warnings, notes
+        details.append("strobing check: no feature could be followed between sub-frames "
+                       "(no alpha coverage, or only features crossing the frame edge)")
+    return warnings, notes, details
