@@ -215,7 +215,7 @@ def report_messages(report: dict) -> tuple[list[str], list[str], list[str]]:
     """(warnings, notes, details) in words for a report from :meth:`StrobeAnalyser.report`.
 
     Warnings: strobing; notes (worth saying by default): fewer sub-frames
-    would do; details (for -v): nothing could be measured.
+    would do; details (for -v): steps above 1 px that do not strobe, nothing could be measured.
     """
     warnings, notes, details = [], [], []
     n = report["subframes"]
@@ -227,6 +227,11 @@ def report_messages(report: dict) -> tuple[list[str], list[str], list[str]]:
                 f"{o['max_step_px']:.1f} px between sub-frames: {n} sub-frames show separate images; "
                 f"the motion needs at least {o['needed_subframes']} sub-frames "
                 f"({o['smooth_subframes']} for steps of at most {report['max_step_criterion_px']:g} px)")
+        elif o["max_step_px"] > report["max_step_criterion_px"]:
+            details.append(
+                f"an object near ({o['end_px'][0]:.0f}, {o['end_px'][1]:.0f}) px steps {o['max_step_px']:.1f} px "
+                f"between sub-frames (less than its {o['extent_px']:.1f} px extent: no separate images, but "
+                f"stepped edges); {o['smooth_subframes']} sub-frames give 1-pixel steps")
     if report["fewer_would_do"] is not None:
         if report["motion"] == "none":
             notes.append(f"no motion between the {n} sub-frames: 1 sub-frame would do")
