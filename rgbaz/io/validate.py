@@ -146,7 +146,7 @@ def _read_header(r: _Reader, index: int, long_names: bool) -> PartHeader | None:
         start = r.tell()
         if start > MAX_HEADER_BYTES:
             r.fail(f"part {index}: header larger than {MAX_HEADER_BYTES >> 20} MiB")
-        name = r.cstring(limit, f"part {index} attribute name")
+        name = r.cstring(limit, f"part {index}: attribute name")
         if not name:
             if first:
                 return None
