@@ -129,7 +129,7 @@ def rotate(v, axis, angle):
             + axis * np.dot(axis, v) * (1.0 - math.cos(angle)))
 
 
-def plist(a, nd=9):
+def plist(a, nd=12):
     """JSON-friendly rounded list."""
     return [round(float(x), nd) for x in np.ravel(a)]
 
@@ -313,7 +313,8 @@ class Plane:
     its centre at time t is point + velocity * t."""
 
     def __init__(self, name, point, normal, texture, opacity=1.0, half_size=None,
-                 radius=None, velocity=None, e1_hint=(0.0, 1.0, 0.0), max_u=None):
+                 radius=None, velocity=None, e1_hint=(0.0, 1.0, 0.0), clip_cam=None,
+                 clip_rect_px=None, tex_size=(1.0, 1.0)):
         self.name = name
         self.point = vec(*point)
         self.normal = normalize(normal)
@@ -327,6 +328,11 @@ class Plane:
         self.half_size = half_size
         self.radius = radius
         self.velocity = None if velocity is None else vec(*velocity)
+        # optional screen-space bound: only rays of clip_cam (a perspective camera)
+        # whose pixel position lies in [x0, x1) x [y0, y1) hit the plane
+        self.clip_cam = clip_cam
+        self.clip_rect_px = clip_rect_px
+        self.tex_size = tex_size
 
     def centre(self, tm):
         """(3,) centre, or (3, N) for an array of times."""
@@ -353,6 +359,13 @@ class Plane:
         elif self.half_size is not None:
             a, b = self.half_size
             ok &= (np.abs(u) <= a) & (np.abs(v) <= b)
+        if self.clip_rect_px is not None:
+            cam = self.clip_cam
+            dz = dot3(cam.forward, D)
+            px = (dot3(cam.right, D) / dz / cam.tx + 1.0) * (0.5 * cam.width)
+            py = (1.0 - dot3(cam.up, D) / dz / cam.ty) * (0.5 * cam.height)
+            x0, y0, x1, y1 = self.clip_rect_px
+            ok &= (px >= x0) & (px < x1) & (py >= y0) & (py < y1)
         return np.where(ok, t, INF)
 
     def shade(self, P, tm=None):
@@ -364,7 +377,7 @@ class Plane:
         elif self.half_size is not None:
             a, b = self.half_size
         else:
-            a = b = 1.0
+            a, b = self.tex_size
         return self.texture(u, v, a, b)
 
     def to_json(self):
@@ -378,6 +391,9 @@ class Plane:
             d["half_size_uv"] = list(self.half_size)
         if self.velocity is not None:
             d["velocity_per_frame"] = plist(self.velocity)
+        if self.clip_rect_px is not None:
+            d["clip_rect_px"] = list(self.clip_rect_px)
+            d["tex_size_uv"] = plist(self.tex_size)
         return d
 
 
@@ -651,12 +667,35 @@ def layer_stats(imgs, names):
     return out
 
 
+def render_tiles(cam, n_layers, tiles, confused):
+    """render_scene over disjoint pixel rectangles, each with its own primitives
+    (tiles: list of (rect, per-layer primitive lists)); pixels outside every
+    rectangle are empty."""
+    imgs = [Image(cam.width, cam.height) for _ in range(n_layers)]
+    truth = Image(cam.width, cam.height)
+    mask = np.zeros((cam.height, cam.width)) if confused else None
+    for rect, layers in tiles:
+        x0, y0, x1, y1 = rect
+        ti, tt, tm = render_scene(cam, layers, rect=rect, confused=confused)
+        sl = (slice(y0, y1), slice(x0, x1))
+        for dst, src in zip(imgs + [truth], ti + [tt]):
+            dst.A[sl] = src.A[sl]
+            dst.RGB[(slice(None),) + sl] = src.RGB[(slice(None),) + sl]
+            dst.Z[sl] = src.Z[sl]
+        if confused:
+            mask[sl] = tm[sl]
+    return imgs, truth, mask
+
+
 def comp_scene(out, name, description, cam, layer_prims, kind="intersecting",
-               operator="comp", order="none", extra_json=None, confused=True):
+               operator="comp", order="none", extra_json=None, confused=True, tiles=None):
     d = os.path.join(out, name)
     os.makedirs(d, exist_ok=True)
-    imgs, truth, mask = render_scene(cam, [[p] if not isinstance(p, list) else p for p in layer_prims],
-                                     confused=confused)
+    if tiles is None:
+        imgs, truth, mask = render_scene(cam, [[p] if not isinstance(p, list) else p
+                                               for p in layer_prims], confused=confused)
+    else:
+        imgs, truth, mask = render_tiles(cam, len(layer_prims), tiles, confused)
     names = ["layer%d.exr" % i for i in range(len(imgs))]
     for img, n in zip(imgs, names):
         write_layer(os.path.join(d, n), img, cam)
@@ -761,53 +800,52 @@ def scene_near_coplanar(out):
                             cam, [a, b], extra_json={"crossing_angle_rad": angle})
 
 
+WIDE_SCALES = (1.0e-2, 0.3, 10.0, 300.0, 1.0e4, 1.0e6)
+
+
 def scene_wide_depth(out):
-    h = 0.003
-    cam = Camera(position=(0.0, h, 0.0), look_at=(0.0, h, 1.0), fov_x_deg=40.0)
-    far = 1.0e6
-    # ground y = 0 from z = -1 to z = 1e6; u axis = world +z (distance)
-    ground = Plane("ground", (0.0, 0.0, 0.0), vec(0.0, 1.0, 0.0),
-                   LogTexture((0.9, 0.4, 0.1), (0.3, 0.9, 0.4)), half_size=(far, far),
-                   e1_hint=(1.0, 0.0, 0.0))
-    # e1 = normalize(x cross y) = +z ; ground.u = world z. restrict to z in [-1, far]:
-    ground.half_size = (far / 2.0 + 0.5, far)
-    ground.point = vec(0.0, 0.0, far / 2.0 - 0.5)
-    ground.texture = _ShiftedTexture(ground.texture, far / 2.0 - 0.5)
-    # wall: vertical plane through x = -0.006 + 0.1 z, from y = -1 to y = 0.01
-    wdir = normalize(vec(0.1, 0.0, 1.0))
-    wn = normalize(np.cross(wdir, vec(0.0, 1.0, 0.0)))  # horizontal normal
-    if np.dot(wn, cam.position - vec(-0.006, 0.0, 0.0)) < 0:
-        wn = -wn
-    top, bottom = 0.01, -1.0
-    L = far
-    wall_centre = vec(-0.006, (top + bottom) / 2.0, 0.0) + wdir * (L / 2.0)
-    wall = Plane("wall", wall_centre, wn, LogTexture((0.2, 0.3, 0.95), (0.95, 0.3, 0.8),
-                                                     stripes_per_decade=2.0),
-                 half_size=(L / 2.0, (top - bottom) / 2.0))
-    # make u along the wall direction (e1 is horizontal = +/- wdir)
-    if np.dot(wall.e1, wdir) < 0:
-        wall.e1, wall.e2 = -wall.e1, -wall.e2
-    wall.texture = _ShiftedTexture(wall.texture, L / 2.0)
+    """Six tiles on screen, each a pair of crossing planes at its own depth
+    scale, 1e-2 .. 1e6.  (A single plane cannot span that range at pixel
+    resolution: 1/z is affine in screen space, so the pixel next to a plane's
+    horizon is only ~W times farther than the frame edge.)"""
+    cam = main_camera()
+    tiles = []
+    cols_px = (4, 44, 84, 124)            # tiles of a row touch; rows are apart
+    rows_px = ((16, 58), (70, 112))
+    k = 0
+    for r in range(2):
+        for c in range(3):
+            tiles.append((cols_px[c], rows_px[r][0], cols_px[c + 1], rows_px[r][1], WIDE_SCALES[k]))
+            k += 1
+    layer_a, layer_b = [], []
+    for k, (x0, y0, x1, y1, sc) in enumerate(tiles):
+        cx, cy = (x0 + x1) / 2.0, (y0 + y1) / 2.0
+        sx = (2.0 * cx / WIDTH - 1.0) * cam.tx
+        sy = (1.0 - 2.0 * cy / HEIGHT) * cam.ty
+        centre = cam.position + sc * (vec(sx, sy, 1.0) @ cam.R.T)
+        th = 0.7 * k
+        tilt = vec(math.cos(th), math.sin(th), 0.0) * 0.55
+        na = vec(tilt[0], tilt[1], -1.0) @ cam.R.T
+        nb = vec(-tilt[1], tilt[0], -1.0) @ cam.R.T     # tilted at right angles to na
+        size = sc * 0.15
+        ta = WavesTexture((0.95, 0.5, 0.1), (0.95, 0.9, 0.35), period=size * 0.9)
+        tb = WavesTexture((0.15, 0.3, 0.95), (0.35, 0.9, 0.85), period=size * 0.7)
+        layer_a.append(Plane("tile%d_a" % k, centre, na, ta, clip_cam=cam,
+                             clip_rect_px=(x0, y0, x1 - 3, y1), tex_size=(size, size)))
+        layer_b.append(Plane("tile%d_b" % k, centre, nb, tb, clip_cam=cam,
+                             clip_rect_px=(x0 + 3, y0, x1, y1 - 3), tex_size=(size, size)))
     comp_scene(out, "wide_depth",
-               "Camera 3 mm above a ground plane that runs from ~1 cm to 1e6 units; a long "
-               "low wall crosses the ground, its intersection line running from ~1e-2 to 1e6 "
-               "units in depth. Both opaque, textured in log10 of distance.", cam, [wall, ground],
-               extra_json={"camera_height": h, "far": far})
-
-
-class _ShiftedTexture:
-    """Texture evaluated at u + shift (so u measures distance from a chosen origin)."""
-
-    def __init__(self, tex, shift):
-        self.tex, self.shift = tex, shift
-
-    def __call__(self, u, v, a, b):
-        return self.tex(u + self.shift, v, a, b)
-
-    def to_json(self):
-        d = self.tex.to_json()
-        d["u_shift"] = self.shift
-        return d
+               "Six screen tiles (3 x 2, left to right, top to bottom; the tiles of a row touch), "
+               "each a pair of crossing "
+               "opaque textured planes centred at camera depth %s: one layer holds all the 'a' "
+               "planes, the other all the 'b' planes, so neighbouring tiles of a layer differ in "
+               "depth by factors of 30 to 100 and the whole stack spans 1e-2 .. 1e6."
+               % ", ".join("%g" % s for s in WIDE_SCALES),
+               cam, [layer_a, layer_b],
+               tiles=[((t[0], t[1], t[2], t[3]), [[pa], [pb]])
+                      for t, pa, pb in zip(tiles, layer_a, layer_b)],
+               extra_json={"tile_depths": list(WIDE_SCALES),
+                           "tiles_px": [list(t[:4]) for t in tiles]})
 
 
 # --- motion ---------------------------------------------------------------
@@ -1040,8 +1078,9 @@ def shadow_scene(out, name, light_dir, description):
             ts = sphere.intersect(P, to_light)
             shadowed[gi] = np.isfinite(ts).astype(np.float64)
         sh_a = shadowed * ag
-        shadow.put(by, by1, 0, WIDTH, *reduce_pixels(np.where(sh_a > 0, tg, INF), sh_a,
-                                                     np.zeros((3, tg.shape[0])), shape))
+        sA, sRGB, _ = reduce_pixels(tg, sh_a, np.zeros((3, tg.shape[0])), shape)
+        gZ = np.where(ag > 0, tg, INF).reshape(shape).min(axis=2)    # the receiver's closest Z
+        shadow.put(by, by1, 0, WIDTH, sA, sRGB, np.where(sA > 0, gZ, INF))
         dark = rgbg * (1.0 - SHADOW_OPACITY * shadowed)[None, :]
         tt, ta, trgb = merge_over([hs, (tg, ag, dark)])
         truth.put(by, by1, 0, WIDTH, *reduce_pixels(tt, ta, trgb, shape))
@@ -1077,8 +1116,9 @@ def shadow_scene(out, name, light_dir, description):
         "truth_rule": "per sub-sample: ground_rgb * (1 - shadow_opacity * shadowed), then the "
                       "caster over it (depth sorted), box filtered",
         "shadow_truth_rule": "A = fraction of the pixel's S*S sub-samples that hit the ground and "
-                             "whose ray towards the light hits the sphere; RGB = 0; Z = ground "
-                             "closest Z where A > 0, +inf elsewhere",
+                             "whose ray towards the light hits the sphere; RGB = 0; Z = the "
+                             "ground's (closest-filtered) Z, as in ground.exr, where A > 0, +inf "
+                             "elsewhere",
         "objects": [dict(sphere.to_json(), layer="caster.exr"), dict(ground.to_json(), layer="ground.exr")],
     })
     write_json(os.path.join(d, "scene.json"), js)
@@ -1113,22 +1153,45 @@ SCENES = {
 }
 
 
+def _run_scene(job):
+    name, out = job
+    t0 = time.perf_counter()
+    SCENES[name](out)
+    return name, time.perf_counter() - t0
+
+
+# rough cost order, most expensive first, so that a pool finishes early
+_COST_ORDER = ["shadow_sphere", "shadow_sphere_frontlight", "crossing_planes", "moving_disc",
+               "wide_depth", "near_coplanar", "sphere_plane", "translucent", "silhouettes"]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=os.path.dirname(os.path.abspath(__file__)),
                     help="output folder (default: the sample_layers folder)")
     ap.add_argument("--only", nargs="*", choices=sorted(SCENES), help="scenes to make")
+    ap.add_argument("-j", "--jobs", type=int, default=min(2, os.cpu_count() or 1),
+                    help="scenes rendered in parallel (default: 2, or 1 on a single core); "
+                         "the output does not depend on it")
     ap.add_argument("-q", "--quiet", action="store_true")
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
+    names = args.only or list(SCENES)
+    names = sorted(names, key=lambda n: _COST_ORDER.index(n) if n in _COST_ORDER else 0)
+    jobs = [(n, args.out) for n in names]
     t_all = time.perf_counter()
-    for name in args.only or SCENES:
-        t0 = time.perf_counter()
-        SCENES[name](args.out)
-        if not args.quiet:
-            print("%-26s %6.2f s" % (name, time.perf_counter() - t0), file=sys.stderr)
+    if args.jobs > 1 and len(jobs) > 1:
+        import multiprocessing as mp
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+        with ctx.Pool(min(args.jobs, len(jobs))) as pool:
+            results = pool.map(_run_scene, jobs, chunksize=1)
+    else:
+        results = [_run_scene(j) for j in jobs]
     if not args.quiet:
-        print("%-26s %6.2f s" % ("total", time.perf_counter() - t_all), file=sys.stderr)
+        for name, dt in results:
+            print("%-26s %6.2f s" % (name, dt), file=sys.stderr)
+        print("%-26s %6.2f s (%d jobs)" % ("total", time.perf_counter() - t_all, args.jobs),
+              file=sys.stderr)
     return 0
 
 
