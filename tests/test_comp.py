@@ -1,0 +1,254 @@
+"""comp: kernel against the naive reference, exactness for planes, symmetry, modes, hard cases."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from conftest import TOL
+from naive_flat import halfplane_area, naive_comp2, naive_subsample, on_grid
+from rgbaz.errors import UsageError
+from rgbaz.model import Layer, Window
+from rgbaz.ops import composite as C
+from test_over import mk
+
+H, W = 12, 14
+
+
+def plane_layer(a, bx, by, colour, h=H, w=W, closest=True, alpha=1.0, dtype=np.float32, x0=0, y0=0):
+    """An opaque plane with reciprocal depth w = a + bx x + by y at pixel centres (x, y in pixels)."""
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    xx += x0
+    yy += y0
+    wc = a + bx * xx + by * yy
+    stored = wc + 0.5 * (abs(bx) + abs(by)) if closest else wc  # closest filter: the max w over the pixel
+    rgba = np.zeros((h, w, 4))
+    rgba[..., :3] = np.asarray(colour) * alpha
+    rgba[..., 3] = alpha
+    return mk(rgba, 1.0 / stored, x0, y0, dtype=dtype)
+
+
+def exact_planes(pf, pb, cf, cb, h=H, w=W):
+    """Box-filtered truth of two opaque planes of constant colour: the exact half-plane areas."""
+    out = np.zeros((h, w, 4))
+    for i in range(h):
+        for j in range(w):
+            g = [(pf[0] - pb[0]) + (pf[1] - pb[1]) * (j - 0.5 + dx) + (pf[2] - pb[2]) * (i - 0.5 + dy)
+                 for dx, dy in ((0, 0), (1, 0), (1, 1), (0, 1))]
+            beta = halfplane_area(g)
+            out[i, j, :3] = beta * np.asarray(cf) + (1 - beta) * np.asarray(cb)
+            out[i, j, 3] = 1.0
+    return out
+
+
+PF, PB = (0.5, 0.01, 0.002), (0.58, -0.003, 0.001)   # cross along a slanted line
+RED, BLUE = (1.0, 0.2, 0.0), (0.0, 0.3, 1.0)
+
+
+@pytest.mark.parametrize("z_filter", ["closest", "center"])
+def test_exact_for_crossing_planes(z_filter):
+    closest = z_filter == "closest"
+    f = plane_layer(*PF, RED, closest=closest)
+    b = plane_layer(*PB, BLUE, closest=closest)
+    truth = exact_planes(PF, PB, RED, BLUE)
+    out, cov = C.comp([f, b], z_filter=z_filter, with_coverage=True)
+    assert cov.confused.sum() >= 8
+    np.testing.assert_allclose(out.rgba, truth, atol=2e-5)
+    zm = C.zmin([f, b])
+    assert np.abs(zm.rgba - truth)[cov.confused].max() > 0.05  # zmin is visibly wrong there
+
+
+def test_closest_filter_is_accounted_for():
+    """Reading closest-filtered Z as centre depth moves the crossing: the error is measurable."""
+    f = plane_layer(*PF, RED)
+    b = plane_layer(0.58, -0.02, 0.001, BLUE)
+    truth = exact_planes(PF, (0.58, -0.02, 0.001), RED, BLUE)
+    good = np.abs(C.comp([f, b], z_filter="closest").rgba - truth).max()
+    wrong = np.abs(C.comp([f, b], z_filter="center").rgba - truth).max()
+    assert good < 1e-4 < 0.05 < wrong
+
+
+def scene(rng, dtype=np.float32, noise=0.0):
+    """Two layers: tilted planes with a depth step, holes, soft edges and noise: exercises every branch."""
+    f = plane_layer(0.5, 0.02 * rng.standard_normal(), 0.02 * rng.standard_normal(), rng.random(3),
+                    dtype=np.float64)
+    b = plane_layer(0.5, 0.02 * rng.standard_normal(), 0.02 * rng.standard_normal(), rng.random(3),
+                    dtype=np.float64)
+    for l in (f, b):
+        l.z[:] = l.z * (1 + noise * rng.standard_normal(l.z.shape))
+        l.z[:, W // 2 + rng.integers(-3, 3):] *= rng.choice([1.0, 1.5, 0.7])   # a silhouette in the layer
+        hole = rng.random((H, W)) < 0.08
+        l.rgba[hole] = 0.0
+        l.z[hole] = np.inf
+        soft = rng.random((H, W)) < 0.15
+        l.rgba[soft] *= rng.random((soft.sum(), 1))
+    return [mk(l.rgba, l.z, dtype=dtype) for l in (f, b)]
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("z_filter", ["closest", "center"])
+def test_analytic_matches_naive(seed, z_filter):
+    rng = np.random.default_rng(seed)
+    layers = scene(rng, noise=0.002 * seed)
+    out, cov = C.comp(layers, method="analytic", z_filter=z_filter, with_coverage=True)
+    grid, _ = on_grid(layers)
+    ref, ref_z, ref_beta = naive_comp2(grid, closest=z_filter == "closest")
+    np.testing.assert_allclose(out.rgba, ref, atol=TOL)
+    np.testing.assert_array_equal(out.z, ref_z.astype(np.float32))
+    np.testing.assert_allclose(cov.beta, ref_beta, atol=TOL)
+    # auto does the same work where it matters and over elsewhere: the same bytes
+    auto = C.comp(layers, method="auto", z_filter=z_filter)
+    np.testing.assert_array_equal(auto.rgba, out.rgba)
+    np.testing.assert_array_equal(auto.z, out.z)
+
+
+def test_half_inputs():
+    rng = np.random.default_rng(7)
+    layers = scene(rng, dtype=np.float16)
+    out = C.comp(layers, method="analytic")
+    assert out.rgba.dtype == np.float16
+    grid, _ = on_grid(layers)
+    ref, _, _ = naive_comp2(grid)
+    np.testing.assert_allclose(out.rgba.astype(np.float64), ref, atol=2e-3)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_subsample_matches_naive(n):
+    rng = np.random.default_rng(20 + n)
+    layers = scene(rng)
+    if n == 3:
+        layers.append(plane_layer(0.52, 0.004, -0.003, (0.5, 0.5, 0.5), alpha=0.6))
+    out = C.comp(layers, method="subsample:3")
+    grid, _ = on_grid(layers)
+    np.testing.assert_allclose(out.rgba, naive_subsample(grid, 3), atol=TOL)
+
+
+def test_subsample_converges_to_analytic():
+    f, b = plane_layer(*PF, RED), plane_layer(*PB, BLUE)
+    truth = exact_planes(PF, PB, RED, BLUE)
+    errs = [np.abs(C.comp([f, b], method=f"subsample:{k}").rgba - truth).max() for k in (2, 8, 32)]
+    assert errs[0] > errs[1] > errs[2] and errs[2] < 0.02
+
+
+def test_swap_inputs_swaps_beta():
+    rng = np.random.default_rng(11)
+    f, b = scene(rng)
+    fb, cfb = C.comp([f, b], with_coverage=True)
+    bf, cbf = C.comp([b, f], with_coverage=True)
+    both = cfb.examined & cbf.examined
+    np.testing.assert_allclose(cfb.beta[both], 1.0 - cbf.beta[both], atol=1e-6)
+    np.testing.assert_allclose(fb.rgba, bf.rgba, atol=TOL)
+
+
+def test_three_layers_auto_clusters():
+    """Two crossing planes in front of a far backdrop: the pair uses the analytic kernel, then over."""
+    f, b = plane_layer(*PF, RED), plane_layer(*PB, BLUE)
+    back = plane_layer(0.1, 0.0, 0.0, (0.0, 1.0, 0.0))
+    f.rgba[:, :3] *= 0.5
+    f.rgba[:, :, 3] = 0.5  # translucent front plane lets the backdrop through
+    pair = C.comp([f, b], method="analytic")
+    want = C.over([pair, back]).rgba
+    got, cov = C.comp([f, back, b], with_coverage=True)
+    np.testing.assert_allclose(got.rgba, want, atol=TOL)
+    assert cov.confused.any()
+
+
+def test_disjoint_layers_use_over_and_say_so():
+    near = plane_layer(1.0, 0.001, 0.0, RED, alpha=0.5)
+    far = plane_layer(0.1, 0.0, 0.001, BLUE)
+    msgs = []
+    out = C.comp([far, near], log=msgs.append)
+    assert any("disjoint" in m for m in msgs)
+    np.testing.assert_array_equal(out.rgba, C.over([near, far]).rgba)
+
+
+def test_hard_depth_values_never_make_nan():
+    vals = [0.0, np.inf, np.nan, 1e10, 65504.0, 1e-2, 1e6, -1.0]
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        zs = [rng.choice(vals, size=(H, W)) for _ in range(2)]
+        layers = []
+        for z in zs:
+            rgba = np.zeros((H, W, 4))
+            rgba[..., 3] = rng.choice([0.0, 1.0, 0.5, np.nextafter(1.0, 0)], size=(H, W))
+            rgba[..., :3] = rgba[..., 3:4] * 0.5
+            rgba[..., 0] += rng.choice([0.0, 0.2], size=(H, W))  # some glow
+            layers.append(mk(rgba, z))
+        for method in ("auto", "analytic", "subsample:2"):
+            out, cov = C.comp(layers, method=method, with_coverage=True)
+            assert np.all(np.isfinite(out.rgba)), method
+            assert np.all((cov.beta >= 0) & (cov.beta <= 1))
+
+
+def test_zero_depth_is_in_front_and_equal_depths_tie_to_first():
+    a = mk(np.tile([1.0, 0, 0, 1.0], (3, 3, 1)), np.full((3, 3), 2.0))
+    b = mk(np.tile([0, 0, 1.0, 1.0], (3, 3, 1)), np.full((3, 3), 2.0))
+    np.testing.assert_array_equal(C.comp([a, b]).rgba, a.rgba)        # equal Z everywhere: a first
+    np.testing.assert_array_equal(C.comp([b, a]).rgba, b.rgba)
+    b.z[1, 1] = 0.0
+    out = C.comp([a, b], method="analytic")
+    np.testing.assert_array_equal(out.rgba[1, 1], b.rgba[1, 1])
+    assert out.z[1, 1] == 0.0
+
+
+@pytest.mark.parametrize("rel", [1e-6, 1e-4])
+def test_near_coplanar_planes(rel):
+    """Planes whose depths differ by ~rel (relative) and cross: float64 keeps the crossing."""
+    pf = (0.5, 0.5 * rel / 6, 0.0)
+    pb = (0.5 + 0.5 * rel * 4.3 / 3, -0.5 * rel / 6, 0.0)   # cross at x = 4.3, inside a pixel
+    f, b = plane_layer(*pf, RED), plane_layer(*pb, BLUE)
+    out = C.comp([f, b])
+    truth = exact_planes(pf, pb, RED, BLUE)
+    # float32 Z carries ~6e-8 relative: the crossing is found to a fraction of a pixel
+    assert np.abs(out.rgba - truth).max() < (0.2 if rel == 1e-6 else 1e-3)
+    assert np.abs(C.zmin([f, b]).rgba - truth).mean() > np.abs(out.rgba - truth).mean()
+
+
+def test_wide_depth_range():
+    """1e-2 .. 1e6 in one image: reciprocal depth keeps both ends exact."""
+    for a, s in ((100.0, 1.0), (1e-6, 1e-7)):
+        pf, pb = (a, s * 0.3, 0.0), (a * 1.5, -s * 0.3, 0.0)
+        f, b = plane_layer(*pf, RED), plane_layer(*pb, BLUE)
+        np.testing.assert_allclose(C.comp([f, b]).rgba, exact_planes(pf, pb, RED, BLUE), atol=1e-4)
+
+
+def test_tiny_and_empty_windows_and_offsets():
+    one = mk([[[0.5, 0, 0, 0.5]]], [[1.0]], x0=5, y0=5)
+    other = mk([[[0, 0, 0.5, 0.5]]], [[2.0]], x0=6, y0=5)
+    none = Layer(np.zeros((0, 0, 4), np.float32), np.zeros((0, 0), np.float32), Window(0, 0, -1, -1),
+                 Window(0, 0, 15, 15))
+    for method in ("auto", "analytic", "subsample:2"):
+        out = C.comp([one, none, other], method=method)
+        assert out.data_window == Window(5, 5, 6, 5)
+        np.testing.assert_allclose(out.rgba[0], [[0.5, 0, 0, 0.5], [0, 0, 0.5, 0.5]])
+        assert C.comp([none, none], method=method).rgba.shape == (0, 0, 4)
+
+
+def test_method_parsing():
+    assert C.parse_method("auto") == (0, 4)
+    assert C.parse_method("analytic:6") == (1, 6)
+    for bad in ("subsample:0", "fast", "subsample:x"):
+        with pytest.raises(UsageError):
+            C.parse_method(bad)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2 ** 31), st.sampled_from(["auto", "analytic", "subsample:3"]))
+def test_random_depth_fields(seed, method):
+    rng = np.random.default_rng(seed)
+    layers = []
+    for _ in range(2):
+        z = np.exp(rng.normal(1.0, 1.0, (6, 7)))
+        rgba = np.zeros((6, 7, 4))
+        rgba[..., 3] = rng.random((6, 7))
+        rgba[..., :3] = rng.random((6, 7, 3)) * rgba[..., 3:4]
+        layers.append(mk(rgba, z))
+    out, cov = C.comp(layers, method=method, with_coverage=True)
+    assert np.all(np.isfinite(out.rgba)) and np.all((cov.beta >= 0) & (cov.beta <= 1))
+    assert np.all(out.rgba[..., 3] <= 1 + 1e-6)
+    # the result lies between the two pure orders, channel by channel
+    fb = C.over(layers).rgba
+    bf = C.over(layers[::-1]).rgba
+    lo, hi = np.minimum(fb, bf) - 1e-6, np.maximum(fb, bf) + 1e-6
+    if method != "subsample:3":
+        assert np.all((out.rgba >= lo) & (out.rgba <= hi))
