@@ -66,10 +66,12 @@ def test_march_matches_reference(seed, round_edges, perspective_layer):
         step = float(rng.choice([0.25, 0.5, 1.0]))
         got = march_layer(g[0], g[1], g[2], d[0], d[1], d[2], t_hi, lc, ln, lwin, 0, 0, zf, zb, alpha, edge,
                           bbox, step, round_edges)
-        if round_edges:
-            continue  # the reference has no round-edge profile; checked below on its own
         want = naive_march(g, d, t_hi, lc, ln, lwin, (0, 0), zf, zb, alpha, edge, bbox, step)
-        assert abs(got - want) <= TOL
+        if round_edges:
+            # the round-edge profile only narrows outline intervals (checked exactly below)
+            assert got <= want + TOL
+        else:
+            assert abs(got - want) <= TOL
 
 
 def test_round_edges_only_narrow_outline_pixels():
