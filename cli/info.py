@@ -2,6 +2,9 @@
 from __future__ import annotations
 
 import json
+import os
+import sys
+import traceback
 
 import click
 
@@ -37,6 +40,8 @@ def command(files, as_json, header_only, all_channels, run):
         try:
             desc = describe(path, stats=not header_only, all_channels=all_channels)
         except RgbazError as e:
+            if os.environ.get("RGBAZ_DEBUG") == "1" or "--debug" in sys.argv[1:]:
+                traceback.print_exc()
             click.echo(f"rgbaz: error: {e}".replace("\n", " "), err=True)
             worst = max(worst, e.exit_code)
             results.append({"file": path, "error": e.message})
