@@ -1,0 +1,52 @@
+"""``rgbaz bench [--layers DIR] [--repeat N] [--out DIR]``: speed against error of every method."""
+from __future__ import annotations
+
+import shlex
+import sys
+
+import click
+
+from .options import common
+
+
+@click.command(name="bench")
+@click.option("--layers", metavar="DIR",
+              help="Scene folders with scene.json, layers and truth.exr (or one such folder) "
+                   "[default: ./sample_layers, else the one next to the rgbaz source].")
+@click.option("--repeat", type=click.IntRange(1), default=5, show_default=True,
+              help="Timed runs of each method (after one warm-up run); the median is reported.")
+@click.option("--out", metavar="DIR", help="Write bench.json, bench.csv, bench.md and bench.png here.")
+@click.option("--baseline", metavar="METHOD",
+              help="Take ratios against this method where a scene has it (e.g. 'comp auto') "
+                   "[default: zmin / over (input order) / accumulate 64 / shadow mirror / merge+flatten].")
+@click.option("--no-deep", is_flag=True, help="Leave out the deep images (../shared/exr-images).")
+@click.option("--no-processes", is_flag=True,
+              help="Leave out the whole-process timings next to oiiotool and the I/O floor.")
+@common(output=False)
+def command(layers, repeat, out, baseline, no_deep, no_processes, run):
+    """Time every method on scenes with ground truth and measure its error against the truth.
+
+    Prints a table: method, median time (min-max), RMSE against truth.exr
+    overall and on the confused / moving pixels, max error, and the ratios
+    of time and RMSE to the family's baseline.  Progress goes to stderr.
+
+    \b
+    Examples:
+      rgbaz bench
+      rgbaz bench --repeat 3 --out bench-out
+      rgbaz bench --layers sample_layers/crossing_planes --repeat 1 --no-processes
+    """
+    from rgbaz.bench import run_bench, summary_table, write_outputs
+
+    def progress(msg):
+        if not run.quiet:
+            click.echo(f"rgbaz bench: {msg}", err=True)
+
+    result = run_bench(layers, repeat=repeat, deep=not no_deep, processes=not no_processes, baseline=baseline,
+                       progress=progress, command="rgbaz " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    click.echo(summary_table(result))
+    for note in result["notes"]:
+        click.echo(f"note: {note}")
+    if out:
+        for p in write_outputs(result, out):
+            run.log(f"wrote {p}")
