@@ -36,7 +36,7 @@ def over_px(f, b):
 
 
 def naive_over(grid):
-    """A over B over C ...; Z of the front-most non-empty pixel with a real (not NaN) Z."""
+    """A over B over C ...; Z of the front-most non-empty pixel with a real Z (NaN if all are NaN)."""
     h, w = grid[0][0].shape[:2]
     rgba = np.zeros((h, w, 4))
     z = np.full((h, w), np.inf)
@@ -55,10 +55,9 @@ def naive_over(grid):
             for p, _ in reversed(visible):
                 acc = over_px(p, acc)
             rgba[i, j] = acc
-            for p, zz in visible:
-                if zz is not None and not math.isnan(zz[i, j]):
-                    z[i, j] = zz[i, j]
-                    break
+            zs = [zz[i, j] for _, zz in visible if zz is not None]
+            real = [v for v in zs if not math.isnan(v)]
+            z[i, j] = real[0] if real else (math.nan if zs else math.inf)
     return rgba, z
 
 

@@ -40,7 +40,7 @@ def check_against_naive(layers, tol):
     assert out.data_window == win
     np.testing.assert_allclose(out.rgba.astype(np.float64), ref_rgba, rtol=tol, atol=tol)
     if out.z is not None:
-        np.testing.assert_array_equal(out.z, ref_z.astype(np.float32))
+        np.testing.assert_array_equal(out.z, ref_z.astype(np.float32))  # NaN == NaN here
     return out
 
 
@@ -110,6 +110,7 @@ def test_z_front_most_non_empty_and_nan_skipped():
     b = mk([[[0.2, 0, 0, 0.5]]], [[3.0]])
     assert C.over([e, nanz, b]).z[0, 0] == 3.0
     assert C.over([e]).z[0, 0] == np.inf
+    assert np.isnan(C.over([e, nanz]).z[0, 0])
 
 
 def test_no_z_no_z_channel():

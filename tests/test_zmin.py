@@ -78,21 +78,23 @@ def test_commutative_and_associative(cols):
     b = layer_of([c[1] for c in cols])
     c = layer_of([c[2] for c in cols])
 
-    def best_is_tied(j):
-        keys = []
-        for l in (a, b, c):
-            if np.any(l.rgba[0, j] != 0):
-                zz = float(l.z[0, j])
-                keys.append((1, 0.0) if np.isnan(zz) else (0, zz))
-        return bool(keys) and keys.count(min(keys)) > 1
+    def tied(layers):
+        """Columns where the nearest of ``layers`` is an exact tie (either tied input may be kept)."""
+        out = []
+        for j in range(a.z.shape[1]):
+            keys = []
+            for l in layers:
+                if np.any(l.rgba[0, j] != 0):
+                    zz = float(l.z[0, j])
+                    keys.append((1, 0.0) if np.isnan(zz) else (0, zz))
+            out.append(bool(keys) and keys.count(min(keys)) > 1)
+        return np.array([out])
 
-    tie = np.array([[best_is_tied(j) for j in range(a.z.shape[1])]])
-
-    def same(x, y):
+    def same(x, y, layers):
         np.testing.assert_array_equal(x.z, y.z)
-        # an exact tie keeps the earlier of two equally near inputs: compare the other pixels
+        tie = tied(layers)
         np.testing.assert_array_equal(x.rgba[~tie], y.rgba[~tie])
 
-    same(C.zmin([a, b]), C.zmin([b, a]))
-    same(C.zmin([C.zmin([a, b]), c]), C.zmin([a, C.zmin([b, c])]))
-    same(C.zmin([a, b, c]), C.zmin([c, b, a]))
+    same(C.zmin([a, b]), C.zmin([b, a]), (a, b))
+    same(C.zmin([C.zmin([a, b]), c]), C.zmin([a, C.zmin([b, c])]), (a, b, c))
+    same(C.zmin([a, b, c]), C.zmin([c, b, a]), (a, b, c))

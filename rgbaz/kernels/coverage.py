@@ -54,7 +54,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .flat import copy_pixel, clear_pixel, load, local_index, pixel_empty, store
+from .flat import clear_pixel, copy_pixel, load, local_index, pixel_empty, pixel_kernel, store
 from .jit import parallel, serial
 
 MODE_AUTO = 0
@@ -319,7 +319,7 @@ def over_acc(acc, trans, r, g, b, a):
     return trans * (1.0 - a)
 
 
-@serial
+@pixel_kernel
 def comp_pixel(rgbas, zs, ws, offs, lut, closest, mode, k_sub, i, j,
                out_rgba, out_z, debug, out_beta, out_flags,
                cls, key, lo, hi, order, model, acc):

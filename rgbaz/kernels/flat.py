@@ -21,12 +21,17 @@ hidden) its bits are copied, which is exact and skips the half encoding.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 from llvmlite import ir
 from numba import prange, types
 from numba.extending import intrinsic, overload
 
-from .jit import parallel, serial
+from .jit import SERIAL, parallel, serial
+
+#: per-pixel functions that take the tuples of layer arrays: inlined into their driver at numba-IR
+#: level, because a real call per pixel copies every array struct of the tuples (4x slower)
+pixel_kernel = numba.njit(inline="always", **SERIAL)
 
 
 # --------------------------------------------------------------------------- half <-> float64
@@ -150,6 +155,22 @@ def _raw_is_zero_impl(v):
     return impl
 
 
+def raw_empty4(v0, v1, v2, v3):
+    """True when four raw stored values (half bits or float32) are all +-0."""
+    raise NotImplementedError
+
+
+@overload(raw_empty4, jit_options=dict(cache=True))
+def _raw_empty4_impl(v0, v1, v2, v3):
+    if isinstance(v0, types.Integer):
+        def impl(v0, v1, v2, v3):
+            return ((v0 | v1 | v2 | v3) & 0x7FFF) == 0
+    else:
+        def impl(v0, v1, v2, v3):
+            return v0 == 0.0 and v1 == 0.0 and v2 == 0.0 and v3 == 0.0
+    return impl
+
+
 @serial
 def pixel_empty(px, r, c):
     """True when the stored pixel is empty: alpha 0 and rgb 0 (Z is then ignored)."""
@@ -171,7 +192,7 @@ def clear_pixel(out, i, j):
 
 # --------------------------------------------------------------------------- over
 
-@serial
+@pixel_kernel
 def over_pixel(rgbas, zs, has_z, offs, lut, out_rgba, out_z, with_z, i, j):
     """Front-to-back ``over`` of every layer at output pixel (i, j).
 
@@ -179,7 +200,8 @@ def over_pixel(rgbas, zs, has_z, offs, lut, out_rgba, out_z, with_z, i, j):
     (seed A.6 applied left to right: A over (B over C) = (A over B) over C).
     Empty pixels are skipped and nothing behind an exactly opaque pixel
     (T = 0) is read, so a NaN hidden behind it cannot reach the output.
-    Z is the depth of the front-most non-empty pixel with a Z that is not NaN.
+    Z is the depth of the front-most non-empty pixel with a Z that is not
+    NaN (NaN if every non-empty pixel has a NaN Z, +inf if there is none).
     """
     n = len(rgbas)
     r0 = 0.0
@@ -191,21 +213,30 @@ def over_pixel(rgbas, zs, has_z, offs, lut, out_rgba, out_z, with_z, i, j):
     sr = 0
     sc = 0
     zval = np.inf
-    zfound = False
+    zstate = 0  # 0 no non-empty pixel yet, 1 only NaN depths so far, 2 found
     for k in range(n):
         px = rgbas[k]
         r, c = local_index(px.shape[0], px.shape[1], offs, k, i, j)
-        if r < 0 or pixel_empty(px, r, c):
+        if r < 0:
             continue
-        if with_z and not zfound and has_z[k]:
+        v0 = px[r, c, 0]
+        v1 = px[r, c, 1]
+        v2 = px[r, c, 2]
+        v3 = px[r, c, 3]
+        if raw_empty4(v0, v1, v2, v3):
+            continue
+        if with_z and zstate < 2 and has_z[k]:
             zk = zs[k][r, c]
             if zk == zk:
                 zval = zk
-                zfound = True
-        a = load(px[r, c, 3], lut)
-        r0 += trans * load(px[r, c, 0], lut)
-        g0 += trans * load(px[r, c, 1], lut)
-        b0 += trans * load(px[r, c, 2], lut)
+                zstate = 2
+            elif zstate == 0:
+                zval = zk
+                zstate = 1
+        a = load(v3, lut)
+        r0 += trans * load(v0, lut)
+        g0 += trans * load(v1, lut)
+        b0 += trans * load(v2, lut)
         a0 += trans * a
         if single == -1:
             single = k
@@ -240,17 +271,7 @@ def over_rows(rgbas, zs, has_z, offs, lut, out_rgba, out_z, with_z):
 
 # --------------------------------------------------------------------------- zmin
 
-@serial
-def depth_rank(empty, z):
-    """Rank class for ``zmin``: 0 a real depth (0..inf), 1 NaN (never wins over a depth), 2 empty."""
-    if empty:
-        return 2
-    if z != z:
-        return 1
-    return 0
-
-
-@serial
+@pixel_kernel
 def zmin_pixel(rgbas, zs, offs, out_rgba, out_z, i, j):
     """rgbaz of the nearest non-empty input at (i, j) (seed A.7).
 
@@ -270,15 +291,22 @@ def zmin_pixel(rgbas, zs, offs, out_rgba, out_z, i, j):
         if r < 0:
             continue
         z = zs[k][r, c]
-        rank = depth_rank(pixel_empty(px, r, c), z)
-        if rank == 2:
+        # cheap depth test first; emptiness is checked only for a would-be winner
+        if z == z:
+            if best_rank == 0 and not (z < best_z):
+                continue
+            rank = 0
+        else:
+            if best_rank <= 1:
+                continue
+            rank = 1
+        if pixel_empty(px, r, c):
             continue
-        if rank < best_rank or (rank == 0 and best_rank == 0 and z < best_z):
-            best = k
-            best_rank = rank
-            best_z = z
-            br = r
-            bc = c
+        best = k
+        best_rank = rank
+        best_z = z
+        br = r
+        bc = c
     if best < 0:
         clear_pixel(out_rgba, i, j)
         out_z[i, j] = np.inf
