@@ -1,0 +1,34 @@
+"""``rgbaz flatten IN -o OUT``: flatten a deep image front to back."""
+from __future__ import annotations
+
+import click
+
+from .options import common, layer_input, output_format
+
+
+@click.command(name="flatten")
+@click.argument("input", metavar="IN")
+@click.option("--z-rule", type=click.Choice(["front", "alpha-weighted", "opaque"]), default="front",
+              show_default=True,
+              help="Flattened Z: 'front' = Z of the front-most non-empty sample (a closest-filtered Z, as "
+                   "rgbaz assumes of flat Z); 'alpha-weighted' = depth averaged with the weights the "
+                   "samples get in the composite; 'opaque' = depth where accumulated alpha reaches 1 "
+                   "(inf if never). Empty pixels get Z = inf.")
+@click.option("--cull", type=float, default=None, metavar="ALPHA",
+              help="Stop compositing once accumulated alpha reaches ALPHA.")
+@layer_input
+@output_format
+@common()
+def command(input, z_rule, cull, run):
+    """Tidy a deep image (split, merge, sort) and composite its samples front to back with over.
+
+    \b
+    Examples:
+      rgbaz flatten merged.exr -o flat.exr
+      rgbaz flatten render_deep.exr --z-rule opaque --float -o flat.exr
+    """
+    from rgbaz.io.exr import write_layer
+    from rgbaz.ops.deep import flatten_file
+
+    result = flatten_file(input, z_rule=z_rule, cull=cull, read_options=run.read_options(), log=run.log)
+    write_layer(result, run.output, **run.write_options())

@@ -1,0 +1,362 @@
+"""Deep merge, tidy and flatten (OpenEXR "Interpreting OpenEXR Deep Pixels").
+
+Definitions (Kainz & Hillman, "Interpreting OpenEXR Deep Pixels"; Hillman,
+"The Theory of OpenEXR Deep Samples"):
+
+* a sample with ``ZBack > Z`` is a *volume* covering ``Z <= z < ZBack``,
+  otherwise a *point* at ``Z`` (a file without ZBack holds points);
+* **splitting** a volume at depth z gives the front fraction
+  ``x = (z - Z) / (ZBack - Z)`` an alpha ``1 - (1 - a)**x`` (computed as
+  ``-expm1(x log1p(-a))``) and colour scaled by the same ratio as alpha;
+  ``a = 1`` stays opaque with its colour, ``a < FLT_MIN`` scales linearly;
+* **merging** two coincident samples (same Z and ZBack) gives alpha
+  ``a1 + a2 - a1 a2`` and colour ``(c1 v1 + c2 v2) w`` with
+  ``u = -log1p(-a)``, ``v = u / a``, ``w = a_m / (u1 + u2)`` (the colour of
+  an opaque sample wins; two opaque samples average);
+* **tidy**: split partially overlapping samples at each other's
+  boundaries, merge coincident ones, sort by (Z, ZBack); point and volume
+  samples are never merged with each other;
+* **merge** of images: concatenate the pixels' samples, then tidy;
+* **flatten**: tidy, then composite front to back with ``over``.
+
+Ties: coincident samples are merged in input order (earlier input first,
+then file order), so results never depend on thread timing.
+
+Flattened Z (``z_rule``; the OpenEXR document lists these choices):
+
+* ``front`` (default): the Z of the front-most non-empty sample (alpha or
+  colour non-zero) — the nearest depth anything is seen at, which is what
+  rgbaz assumes of a flat Z everywhere else (a *closest*-filtered Z);
+* ``alpha-weighted``: depth flattened like a colour channel and divided by
+  the flattened alpha, ``sum(w_i z_i) / sum(w_i)`` with ``w_i = (1 - A_i) a_i``
+  and volumes at their mid-depth;
+* ``opaque``: the depth where accumulated alpha reaches 1 (an opaque
+  sample's front; the back of a sample that only gets there by rounding),
+  +inf if it never does.
+
+Empty pixels get Z = +inf with every rule.
+
+>>> import numpy as np
+>>> from rgbaz.model import Layer, Window
+>>> w = Window(0, 0, 0, 0)
+>>> fog = Layer(np.array([[[0.25, 0.25, 0.25, 0.5]]], np.float32), np.array([[1.0]], np.float32), w, w)
+>>> out = merge_flatten([fog])
+>>> out.rgba[0, 0].tolist(), float(out.z[0, 0])
+([0.25, 0.25, 0.25, 0.5], 1.0)
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError, UsageError
+from ..model import DeepLayer, Layer, Window, union_window
+
+Z_RULES = ("front", "alpha-weighted", "opaque")
+COLOUR = ("R", "G", "B", "A")
+
+
+# --------------------------------------------------------------------------- conversions
+
+def from_flat(layer: Layer) -> DeepLayer:
+    """A flat layer as a deep one: every non-empty pixel (alpha or rgb non-zero) is one
+    point sample at its Z; empty pixels have no samples.
+
+    A flat layer needs Z to take part in a deep merge (InputError otherwise).
+    A NaN Z is treated as +inf (behind everything).
+    """
+    if layer.z is None:
+        raise InputError("has no Z channel, which a deep merge needs", layer.name or None)
+    h, w = layer.shape
+    rgba = np.asarray(layer.rgba).reshape(h * w, 4)
+    keep = np.any(rgba != 0, axis=1)
+    counts = keep.astype(np.int64)
+    offsets = np.zeros(h * w + 1, np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    z = np.asarray(layer.z, np.float32).reshape(h * w)[keep]
+    z = np.where(np.isnan(z), np.float32(np.inf), z).astype(np.float32)
+    extra = {k: np.asarray(v, np.float32).reshape(h * w)[keep] for k, v in (layer.extra or {}).items()}
+    return DeepLayer(offsets=offsets, rgba=rgba[keep].astype(np.float32), z=z, zback=z.copy(),
+                     data_window=layer.data_window, display_window=layer.display_window,
+                     has_zback=False, extra=extra, channel_types=dict(layer.channel_types),
+                     attributes=dict(layer.attributes or {}), name=layer.name, tidy=False)
+
+
+def _as_deep(x) -> DeepLayer:
+    if isinstance(x, DeepLayer):
+        return x
+    if isinstance(x, Layer):
+        return from_flat(x)
+    raise TypeError(f"expected a Layer or DeepLayer, not {type(x).__name__}")
+
+
+def _sanitised_depths(d: DeepLayer) -> tuple[np.ndarray, np.ndarray]:
+    """Z with NaN -> +inf; ZBack with NaN or ZBack < Z -> Z (a point sample)."""
+    z = np.asarray(d.z, np.float32)
+    zb = np.asarray(d.zback if d.zback is not None else d.z, np.float32)
+    if np.isnan(z).any():
+        z = np.where(np.isnan(z), np.float32(np.inf), z)
+    bad = ~(zb >= z)  # also catches NaN
+    if bad.any():
+        zb = np.where(bad, z, zb)
+    return np.ascontiguousarray(z), np.ascontiguousarray(zb)
+
+
+def _padded_offsets(d: DeepLayer, window: Window, base: int) -> np.ndarray:
+    """Offsets of ``d`` on the grid of ``window`` (no samples outside its own data window)."""
+    if d.data_window == window:
+        return d.offsets + base if base else d.offsets
+    H, W = window.shape
+    counts = np.zeros((H, W), np.int64)
+    inter = d.data_window.intersect(window)
+    if not inter.is_empty:
+        counts[inter.slices_in(window)] = np.diff(d.offsets).reshape(d.shape)[inter.slices_in(d.data_window)]
+    out = np.empty(H * W + 1, np.int64)
+    out[0] = base
+    np.cumsum(counts.ravel(), out=out[1:])
+    if base:
+        out[1:] += base
+    return out
+
+
+def _merged_types(layers) -> dict:
+    types = {}
+    for c in COLOUR:
+        kinds = [l.channel_types.get(c, "half") for l in layers]
+        types[c] = "half" if all(k == "half" for k in kinds) else "float"
+    types["Z"] = "float"
+    if any(getattr(l, "has_zback", False) for l in layers):
+        types["ZBack"] = "float"
+    return types
+
+
+class _Stack:
+    """K deep inputs on one grid: offsets (K, P + 1) into stacked sample arrays."""
+
+    def __init__(self, layers: list[DeepLayer]):
+        if not layers:
+            raise UsageError("nothing to merge: no inputs")
+        self.layers = layers
+        self.window = union_window(l.data_window for l in layers)
+        self.display = layers[0].display_window
+        self.extra_names = []
+        for l in layers:
+            for k in l.extra:
+                if k not in self.extra_names:
+                    self.extra_names.append(k)
+        ncol = 4 + len(self.extra_names)
+        bases = np.cumsum([0] + [l.total_samples for l in layers])
+        self.offsets = np.stack([_padded_offsets(l, self.window, int(b)) for l, b in zip(layers, bases)])
+        if len(layers) == 1 and not self.extra_names:
+            self.z, self.zb = _sanitised_depths(layers[0])
+            self.col = np.ascontiguousarray(layers[0].rgba, np.float32)
+        else:
+            zs, zbs = zip(*(_sanitised_depths(l) for l in layers))
+            self.z = np.concatenate(zs)
+            self.zb = np.concatenate(zbs)
+            self.col = np.zeros((int(bases[-1]), ncol), np.float32)
+            for l, b in zip(layers, bases):
+                n = l.total_samples
+                self.col[b:b + n, :4] = l.rgba
+                for j, name in enumerate(self.extra_names):
+                    if name in l.extra:
+                        self.col[b:b + n, 4 + j] = l.extra[name]
+        self.width = self.window.width
+        self.pixels = self.window.width * self.window.height
+
+
+def _result(stack: _Stack, offsets, z, zb, col, tidy: bool) -> DeepLayer:
+    layers = stack.layers
+    extra = {name: np.ascontiguousarray(col[:, 4 + j]) for j, name in enumerate(stack.extra_names)}
+    rgba = col if col.shape[1] == 4 else np.ascontiguousarray(col[:, :4])
+    return DeepLayer(offsets=offsets, rgba=rgba, z=z, zback=zb, data_window=stack.window,
+                     display_window=stack.display, has_zback=any(l.has_zback for l in layers),
+                     extra=extra, channel_types=_merged_types(layers),
+                     attributes=dict(layers[0].attributes or {}),
+                     name=layers[0].name if len(layers) == 1 else "merge", tidy=tidy)
+
+
+# --------------------------------------------------------------------------- tidy / merge
+
+def _tidy_stack(stack: _Stack) -> tuple:
+    from ..kernels import deep as kd
+
+    P = stack.pixels
+    K = stack.offsets.shape[0]
+    totals = stack.offsets[:, 1:] - stack.offsets[:, :-1]
+    per_pixel = totals.sum(axis=0) if K > 1 else totals[0]
+    comb = np.zeros(P + 1, np.int64)
+    np.cumsum(per_pixel, out=comb[1:])
+    N = int(comb[-1])
+    bnd = np.empty(2 * N, np.float64)
+    slots = np.empty(4 * N, np.int32)
+    nbnd = np.zeros(P, np.int64)
+    out_counts = np.zeros(P, np.int64)
+    kd.tidy_count(stack.offsets, stack.z, stack.zb, comb, stack.width, bnd, nbnd, slots, out_counts)
+    out_off = np.zeros(P + 1, np.int64)
+    np.cumsum(out_counts, out=out_off[1:])
+    M = int(out_off[-1])
+    ncol = stack.col.shape[1]
+    out_z = np.empty(M, np.float32)
+    out_zb = np.empty(M, np.float32)
+    # slots accumulate in float64 and are rounded once: several merges into one slot must not
+    # round in between (0.25 merged with 1 - 2**-24 rounds to exactly opaque in float32)
+    out_col = np.empty((M, ncol), np.float64)
+    filled = np.zeros(M, np.uint8)
+    piece_rows = np.empty((max(stack.window.height, 1), ncol), np.float64)
+    kd.tidy_fill(stack.offsets, stack.z, stack.zb, stack.col, comb, stack.width, bnd, nbnd, slots,
+                 out_off, out_z, out_zb, out_col, filled, piece_rows)
+    return out_off, out_z, out_zb, out_col.astype(np.float32)
+
+
+def _cull(offsets, z, zb, col, width: int, threshold: float):
+    from ..kernels import deep as kd
+
+    P = offsets.size - 1
+    counts = np.zeros(P, np.int64)
+    kd.cull_count(offsets, col, float(threshold), width, counts)
+    out_off = np.zeros(P + 1, np.int64)
+    np.cumsum(counts, out=out_off[1:])
+    M = int(out_off[-1])
+    oz, ozb = np.empty(M, np.float32), np.empty(M, np.float32)
+    ocol = np.empty((M, col.shape[1]), np.float32)
+    kd.gather_samples(offsets, z, zb, col, out_off, width, oz, ozb, ocol)
+    return out_off, oz, ozb, ocol
+
+
+def _check_cull(cull):
+    if cull is not None and not (0.0 < float(cull) <= 1.0):
+        raise UsageError(f"--cull must be in (0, 1], not {cull}")
+
+
+def tidy(deep: DeepLayer) -> DeepLayer:
+    """Make every pixel tidy: split partial overlaps, merge coincident samples, sort by (Z, ZBack).
+
+    >>> import numpy as np
+    >>> from rgbaz.model import DeepLayer, Window
+    >>> w = Window(0, 0, 0, 0)
+    >>> d = DeepLayer(np.array([0, 2]), np.array([[0, 0, 0, .5], [1, 0, 0, 1]], np.float32),
+    ...               np.array([2, 1], np.float32), np.array([2, 1], np.float32), w, w)
+    >>> tidy(d).z.tolist()
+    [1.0, 2.0]
+    """
+    stack = _Stack([deep])
+    return _result(stack, *_tidy_stack(stack), tidy=True)
+
+
+def merge(inputs, cull: float | None = None) -> DeepLayer:
+    """Deep merge of deep and flat layers: concatenate every pixel's samples, then tidy.
+
+    Flat layers join as one point sample per non-empty pixel.  The output
+    covers the union of the data windows (display window of the first
+    input).  Channels missing from an input are 0 (colour, extras); a
+    missing ZBack is Z.  With ``cull`` (e.g. 0.999), samples behind the one
+    at which accumulated alpha reaches ``cull`` are dropped.
+    """
+    _check_cull(cull)
+    stack = _Stack([_as_deep(x) for x in inputs])
+    off, z, zb, col = _tidy_stack(stack)
+    if cull is not None:
+        off, z, zb, col = _cull(off, z, zb, col, stack.width, cull)
+    return _result(stack, off, z, zb, col, tidy=True)
+
+
+# --------------------------------------------------------------------------- flatten
+
+def _z_rule_code(z_rule: str) -> int:
+    if z_rule not in Z_RULES:
+        raise UsageError(f"unknown Z rule '{z_rule}' (choose from {', '.join(Z_RULES)})")
+    return Z_RULES.index(z_rule)
+
+
+def _flatten_tidy(deep: DeepLayer, col: np.ndarray, extra_names, z_rule: str, cull: float | None) -> Layer:
+    from ..kernels import deep as kd
+
+    code = _z_rule_code(z_rule)
+    h, w = deep.shape
+    P = h * w
+    z, zb = _sanitised_depths(deep)
+    out_col = np.zeros((P, col.shape[1]), np.float32)
+    out_z = np.full(P, np.inf, np.float32)
+    acc = np.empty((max(h, 1), col.shape[1]), np.float64)
+    kd.flatten_rows(deep.offsets, z, zb, col, code, 1.0 if cull is None else float(cull), w, out_col,
+                    out_z, acc)
+    types = {c: deep.channel_types.get(c, "float") for c in COLOUR}
+    dtype = np.float16 if all(t == "half" for t in types.values()) else np.float32
+    rgba = out_col[:, :4].reshape(h, w, 4).astype(dtype)
+    zz = out_z.reshape(h, w)  # empty pixels already have Z = +inf
+    extra = {name: out_col[:, 4 + j].reshape(h, w).copy() for j, name in enumerate(extra_names)}
+    types["Z"] = "float"
+    return Layer(rgba=rgba, z=zz, data_window=deep.data_window, display_window=deep.display_window,
+                 extra=extra, channel_types=types, attributes=dict(deep.attributes or {}), name=deep.name)
+
+
+def flatten(deep: DeepLayer, z_rule: str = "front", cull: float | None = None) -> Layer:
+    """Flatten a deep layer: tidy it (unless it is known to be tidy), then front-to-back ``over``.
+
+    rgb = sum (1 - A_i) c_i, A = sum (1 - A_i) a_i with A_i the alpha
+    accumulated in front of sample i; Z by ``z_rule`` (module docstring).
+    Colour is half when the deep colour was half.
+    """
+    _z_rule_code(z_rule)
+    _check_cull(cull)
+    if not deep.tidy:
+        deep = tidy(deep)
+    names = list(deep.extra)
+    col = deep.rgba if not names else np.concatenate(
+        [deep.rgba] + [np.asarray(deep.extra[n], np.float32)[:, None] for n in names], axis=1)
+    return _flatten_tidy(deep, np.ascontiguousarray(col, np.float32), names, z_rule, cull)
+
+
+def merge_flatten(inputs, *, z_rule: str = "front", cull: float | None = None) -> Layer:
+    """Merge deep and flat layers and flatten the result (what ``rgbaz comp`` does with deep inputs).
+
+    Equivalent to ``flatten(merge(inputs), z_rule)``; with ``cull`` the
+    compositing stops once accumulated alpha reaches it.
+    """
+    _z_rule_code(z_rule)
+    _check_cull(cull)
+    stack = _Stack([_as_deep(x) for x in inputs])
+    off, z, zb, col = _tidy_stack(stack)
+    merged = _result(stack, off, z, zb, col, tidy=True)
+    return _flatten_tidy(merged, col, stack.extra_names, z_rule, cull)
+
+
+# --------------------------------------------------------------------------- file-level (the CLI's one call)
+
+def read_inputs(specs, read_options=None) -> list:
+    """Read ``FILE[:NAME]`` specs as deep or flat layers (flat ones need Z)."""
+    from ..io.exr import read
+
+    opts = dict(read_options or {})
+    layers = []
+    for spec in specs:
+        layer = read(spec, **opts)
+        if isinstance(layer, Layer) and layer.z is None:
+            raise InputError("has no Z channel, which a deep merge needs", spec)
+        layers.append(layer)
+    return layers
+
+
+def merge_files(specs, *, cull: float | None = None, read_options=None, log=None) -> DeepLayer:
+    """Read and deep-merge files (what ``rgbaz merge`` runs)."""
+    _check_cull(cull)
+    layers = read_inputs(specs, read_options)
+    if log:
+        n = sum(l.total_samples if isinstance(l, DeepLayer) else 0 for l in layers)
+        log(f"merge: {len(layers)} input(s), {n} deep samples")
+    out = merge(layers, cull=cull)
+    if log:
+        log(f"merge: {out.total_samples} tidy samples over {out.data_window.width}x{out.data_window.height}")
+    return out
+
+
+def flatten_file(spec: str, *, z_rule: str = "front", cull: float | None = None, read_options=None,
+                 log=None) -> Layer:
+    """Read and flatten one file (what ``rgbaz flatten`` runs); a flat input passes through tidy unchanged."""
+    _z_rule_code(z_rule)
+    _check_cull(cull)
+    (layer,) = read_inputs([spec], read_options)
+    deep = _as_deep(layer)
+    if log:
+        log(f"flatten: {deep.total_samples} samples, {'tidy' if deep.tidy else 'tidying first'}, Z rule {z_rule}")
+    return flatten(deep, z_rule=z_rule, cull=cull)
