@@ -90,15 +90,23 @@ def reciprocal_depth(z):
 
 
 @parallel
-def reciprocal_depth_rows(px, z, lut, out_w):
-    """``out_w = 1/z`` per pixel (see :func:`reciprocal_depth`), NaN where the pixel is empty."""
+def reciprocal_depth_rows(px, z, lut, out_w, out_range):
+    """``out_w = 1/z`` per pixel (see :func:`reciprocal_depth`), NaN where the pixel is empty;
+    ``out_range[i] = (min, max)`` of the non-NaN W of row i (a cheap first disjointness test)."""
     h, w = z.shape
     for i in prange(h):
+        lo = np.inf
+        hi = -np.inf
         for j in range(w):
             if pixel_empty(px, i, j):
                 out_w[i, j] = np.float32(np.nan)
             else:
-                out_w[i, j] = reciprocal_depth(z[i, j])
+                v = reciprocal_depth(z[i, j])
+                out_w[i, j] = v
+                lo = min(lo, np.float64(v))
+                hi = max(hi, np.float64(v))
+        out_range[i, 0] = lo
+        out_range[i, 1] = hi
 
 
 @serial

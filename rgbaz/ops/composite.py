@@ -200,6 +200,12 @@ class Coverage:
                      channel_types={c: "float" for c in "RGBA"})
 
 
+def coarse_overlap(ranges) -> bool:
+    """True when some two layers' W ranges (min, max over non-empty pixels) overlap: not disjoint."""
+    spans = sorted((r for r in ranges if r[0] <= r[1]), key=lambda r: -r[1])
+    return any(not a[0] > b[1] for a, b in zip(spans, spans[1:]))
+
+
 def depth_disjoint_order(ws, closest: bool):
     """Global depth order of the layers when they are disjoint in depth over the whole image, else None.
 
@@ -251,17 +257,20 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
     require_z(layers, "comp")
     grid = _grid(layers, warn)
     lut = _lut()
-    ws = []
+    ws, ranges = [], []
     for px, z in zip(grid.rgbas, grid.zs):
         wl = np.empty(z.shape, np.float32)
         if z.size:
-            reciprocal_depth_rows(px, z, lut, wl)
+            rr = np.empty((z.shape[0], 2), np.float64)
+            reciprocal_depth_rows(px, z, lut, wl, rr)
+            ranges.append((rr[:, 0].min(), rr[:, 1].max()))
         ws.append(wl)
     ws = tuple(ws)
     h, w = grid.window.shape
     n = len(layers)
 
-    if mode == MODE_AUTO and not with_coverage and n > 1:
+    if mode == MODE_AUTO and not with_coverage and n > 1 and not coarse_overlap(ranges):
+        # the stored depths are disjoint; confirm with each layer's depth change across a pixel
         order = depth_disjoint_order(ws, closest)
         if order is not None:
             if log:
