@@ -739,6 +739,10 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
     h, w = dw.shape
     if offsets.shape != (h * w + 1,):
         raise WorkError(f"deep layer offsets have {offsets.size} entries for a {w}x{h} window", path)
+    n = int(offsets[-1])
+    if offsets[0] != 0 or np.any(np.diff(offsets) < 0) or not (rgba.shape[0] == z.shape[0] == zback.shape[0] == n):
+        raise WorkError(f"deep layer is inconsistent: offsets end at {n}, arrays hold "
+                        f"{rgba.shape[0]}/{z.shape[0]}/{zback.shape[0]} samples", path)
 
     def colour_kind(c):
         if colour_type in ("half", "float"):
