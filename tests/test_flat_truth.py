@@ -4,6 +4,10 @@ Run as a script to print the accuracy table (RMSE of comp, zmin and
 depth-ordered over on the confused pixels of each scene and overall):
 
     .venv/bin/python tests/test_flat_truth.py
+
+and with ``--speed`` a quick kernel timing (not a test: 1920x1080 half RGBA
++ float Z, two layers; over/zmin against a copy of the input bytes, comp
+against zmin with about 1% of the pixels examined).
 """
 from __future__ import annotations
 
@@ -147,5 +151,57 @@ def main():
               + f"  {ratio:8.1f}x")
 
 
+def speed():
+    import time
+
+    from rgbaz.model import Layer, Window
+    from rgbaz.ops import composite as C
+
+    h, w = 1080, 1920
+    win = Window(0, 0, w - 1, h - 1)
+    rng = np.random.default_rng(0)
+
+    def layer(opaque, z):
+        a = np.ones((h, w), np.float32) if opaque else rng.random((h, w)).astype(np.float32)
+        rgba = np.empty((h, w, 4), np.float32)
+        rgba[..., :3] = rng.random((h, w, 3)) * a[..., None]
+        rgba[..., 3] = a
+        return Layer(rgba.astype(np.float16), z.astype(np.float32), win, win)
+
+    def best(fn, n=7):
+        fn()
+        ts = []
+        for _ in range(n):
+            t = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t)
+        return min(ts)
+
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    zf = 10.0 + 0.001 * xx
+    zb = zf + 0.05 * np.sin(2 * np.pi * xx / 192.0) + 0.0001 * yy   # ~20 crossing curves
+    f, b = layer(False, zf), layer(False, zb)
+    fo, bo = layer(True, zf), layer(True, zb)
+    src = (f.rgba, f.z, b.rgba, b.z)
+    dst = [np.empty_like(a) for a in src]
+
+    def copy():
+        for d, s_ in zip(dst, src):
+            np.copyto(d, s_)
+
+    t_copy = best(copy)
+    t_zmin = best(lambda: C.zmin([f, b]))
+    print(f"copy of the input bytes (50 MB): {t_copy * 1e3:.1f} ms")
+    for name, fn in (("over translucent", lambda: C.over([f, b])), ("over opaque", lambda: C.over([fo, bo])),
+                     ("zmin", lambda: C.zmin([f, b]))):
+        t = best(fn)
+        print(f"{name:18} {t * 1e3:7.1f} ms = {t / t_copy:5.2f} x copy")
+    _, cov = C.comp([f, b], with_coverage=True)
+    print(f"comp: {cov.examined.mean() * 100:.2f}% examined, {cov.confused.mean() * 100:.2f}% confused")
+    for m in ("auto", "analytic", "subsample:4"):
+        t = best(lambda: C.comp([f, b], method=m), n=3)
+        print(f"comp {m:13} {t * 1e3:7.1f} ms = {t / t_zmin:5.2f} x zmin")
+
+
 if __name__ == "__main__":
-    main()
+    speed() if "--speed" in sys.argv else main()
