@@ -402,7 +402,10 @@ def _inflate_blocks(buf, blocks, compression: str, path: str):
         return [one(b) for b in blocks[lo:hi]]
 
     n = len(blocks)
-    nthreads = min(configured_threads(), max(1, n // 32))
+    # Threads only pay off for big blocks: each zlib call releases and re-takes the GIL, and two
+    # threads making many short calls mostly wait for each other (deep scan lines are ~10 KB).
+    mean_unpacked = sum(max(b[2]) for b in blocks) / max(n, 1)
+    nthreads = min(configured_threads(), max(1, n // 4)) if mean_unpacked >= 256 * 1024 else 1
     if nthreads > 1:
         bounds = np.linspace(0, n, nthreads + 1).astype(int)
         with ThreadPoolExecutor(nthreads) as pool:

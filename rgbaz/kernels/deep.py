@@ -3,9 +3,12 @@
 All blocks of a part are inflated by zlib into one concatenated buffer;
 these kernels then undo OpenEXR's byte predictor and interleave, turn the
 running per-line sample counts into per-pixel counts, and scatter each
-line's channel-by-channel samples into the flat sample arrays.  They run
-in parallel over blocks / chunks; validation (negative counts, sizes)
-is done by the numpy callers.
+line's channel-by-channel samples into the flat sample arrays.  They are
+serial on purpose: they are memory-bound and take a few milliseconds for
+an HD frame, less than a parallel region's start and barrier cost when the
+cores are shared (measured: 43 ms serial against 62 ms with two threads
+for v2/LeftView/Trunks.exr on a loaded 2-core machine).  Validation
+(negative counts, sizes) is done by the numpy callers.
 """
 from __future__ import annotations
 
@@ -37,11 +40,11 @@ def _unpredict_one(src, dst, start, n):
             dst[start + 2 * (i - half) + 1] = acc
 
 
-@parallel
+@serial
 def unpredict_blocks(src, starts, lens, predicted, dst):
     """For every block ``k``: ``dst[block] = undo_predictor_interleave(src[block])``
     when ``predicted[k]``, else a copy."""
-    for k in prange(starts.size):
+    for k in range(starts.size):
         s, n = starts[k], lens[k]
         if predicted[k]:
             _unpredict_one(src, dst, s, n)
@@ -50,7 +53,7 @@ def unpredict_blocks(src, starts, lens, predicted, dst):
                 dst[s + i] = src[s + i]
 
 
-@parallel
+@serial
 def table_counts(tables, table_starts, cx0, cy0, cw, ch, row_start, counts, row_totals):
     """Per-pixel counts from running per-row counts.
 
@@ -60,7 +63,7 @@ def table_counts(tables, table_starts, cx0, cy0, cw, ch, row_start, counts, row_
     the running count at the end of row ``r``.  Negative counts are written
     as they are; the caller rejects them.
     """
-    for k in prange(table_starts.size):
+    for k in range(table_starts.size):
         p = table_starts[k]
         for r in range(ch[k]):
             prev = 0
@@ -72,7 +75,7 @@ def table_counts(tables, table_starts, cx0, cy0, cw, ch, row_start, counts, row_
             row_totals[row_start[k] + r] = prev
 
 
-@parallel
+@serial
 def scatter_samples(data, data_starts, cx0, cy0, ch, row_start, row_totals, offsets, width,
                     sizes, group, column, out16, out32):
     """Copy each chunk's samples (per row, per channel) to their places in the flat layout.
@@ -82,7 +85,7 @@ def scatter_samples(data, data_starts, cx0, cy0, ch, row_start, row_totals, offs
     0 means it is skipped.
     """
     nch = sizes.size
-    for k in prange(data_starts.size):
+    for k in range(data_starts.size):
         pos = data_starts[k]
         for r in range(ch[k]):
             n = row_totals[row_start[k] + r]
@@ -159,6 +162,25 @@ def _tidy_count_pixel(p, offsets, z, zb, comb, bnd, nbnd, slots):
     """Boundaries and slot numbers of pixel p; returns its number of output samples."""
     K = offsets.shape[0]
     s2 = 2 * comb[p]
+    s4 = 4 * comb[p]
+    if comb[p + 1] - comb[p] == 1:
+        # one sample (the common case): nothing to split, merge or sort
+        for k in range(K):
+            if offsets[k, p + 1] > offsets[k, p]:
+                i = offsets[k, p]
+                bnd[s2] = z[i]
+                if zb[i] > z[i]:
+                    bnd[s2 + 1] = zb[i]
+                    nbnd[p] = 2
+                    slots[s4] = -1
+                    slots[s4 + 1] = 0
+                    slots[s4 + 2] = -1
+                    slots[s4 + 3] = -1
+                else:
+                    nbnd[p] = 1
+                    slots[s4] = 0
+                    slots[s4 + 1] = -1
+        return 1
     m = 0
     for k in range(K):
         for i in range(offsets[k, p], offsets[k, p + 1]):
@@ -177,7 +199,6 @@ def _tidy_count_pixel(p, offsets, z, zb, comb, bnd, nbnd, slots):
             bnd[s2 + u] = bnd[s2 + i]
             u += 1
     nbnd[p] = u
-    s4 = 4 * comb[p]
     for q in range(2 * u):
         slots[s4 + q] = 0
     for k in range(K):

@@ -101,21 +101,24 @@ def _sanitised_depths(d: DeepLayer) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(z), np.ascontiguousarray(zb)
 
 
-def _padded_offsets(d: DeepLayer, window: Window, base: int) -> np.ndarray:
-    """Offsets of ``d`` on the grid of ``window`` (no samples outside its own data window)."""
+def _padded_offsets(d: DeepLayer, window: Window, base: int, out: np.ndarray) -> None:
+    """Offsets of ``d`` on the grid of ``window`` plus ``base``, into ``out`` (H * W + 1,).
+
+    Row-major order inside a data window is row-major order inside any window
+    containing it, so only the offsets change, never the sample arrays.
+    """
     if d.data_window == window:
-        return d.offsets + base if base else d.offsets
+        np.add(d.offsets, base, out=out)
+        return
     H, W = window.shape
     counts = np.zeros((H, W), np.int64)
     inter = d.data_window.intersect(window)
     if not inter.is_empty:
         counts[inter.slices_in(window)] = np.diff(d.offsets).reshape(d.shape)[inter.slices_in(d.data_window)]
-    out = np.empty(H * W + 1, np.int64)
-    out[0] = base
+    out[0] = 0
     np.cumsum(counts.ravel(), out=out[1:])
     if base:
-        out[1:] += base
-    return out
+        out += base
 
 
 def _merged_types(layers) -> dict:
@@ -145,7 +148,9 @@ class _Stack:
                     self.extra_names.append(k)
         ncol = 4 + len(self.extra_names)
         bases = np.cumsum([0] + [l.total_samples for l in layers])
-        self.offsets = np.stack([_padded_offsets(l, self.window, int(b)) for l, b in zip(layers, bases)])
+        self.offsets = np.empty((len(layers), self.window.width * self.window.height + 1), np.int64)
+        for k, (l, b) in enumerate(zip(layers, bases)):
+            _padded_offsets(l, self.window, int(b), self.offsets[k])
         if len(layers) == 1 and not self.extra_names:
             self.z, self.zb = _sanitised_depths(layers[0])
             self.col = np.ascontiguousarray(layers[0].rgba, np.float32)
