@@ -177,6 +177,49 @@ def spec_attributes(spec) -> dict:
 
 # --------------------------------------------------------------------------- reading flat
 
+def _quiet_stdout(fn):
+    """Run ``fn`` with file descriptor 1 redirected; returns (result, bytes it printed)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 1)
+        try:
+            result = fn()
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+        sink.seek(0)
+        return result, sink.read()
+
+
+def _read_whole_part(path: str, names: list[str], indices: list[int]) -> dict[int, np.ndarray] | None:
+    """Decode a single-part flat file in one pass with the OpenEXR bindings.
+
+    About twice as fast as OpenImageIO's per-run reads on RGBA + Z layers,
+    and every channel keeps its stored type.  Only used when the wanted
+    channels are most of the file (it decodes every channel); None when
+    the bindings cannot serve the request, so the caller falls back.
+    """
+    import OpenEXR
+
+    try:
+        # The bindings report a damaged chunk by printing a warning on stdout and returning
+        # what they could decode; anything printed sends the read to OpenImageIO, which fails loudly.
+        f, printed = _quiet_stdout(lambda: OpenEXR.File(local_path(path), separate_channels=True))
+        if printed or len(f.parts) != 1:
+            return None
+        chans = f.parts[0].channels
+        out = {}
+        for i in indices:
+            c = chans.get(names[i])
+            if c is None or c.pixels is None or c.pixels.ndim != 2:
+                return None
+            out[i] = c.pixels
+        return out
+    except Exception:  # noqa: BLE001 - the OpenImageIO path reports the real error
+        return None
+
+
 def _read_runs(inp, subimage: int, indices: list[int], types: list[str], path: str) -> dict[int, np.ndarray]:
     """Read channels by runs of consecutive indices of one type; returns index -> (H, W) array.
 
@@ -285,7 +328,15 @@ def _read_flat(inp, path, choice: PartChoice, *, require_z=False, extra=(), zero
 
     data_w, disp_w = spec_windows(spec)
     h, w = data_w.shape
-    arrays = _read_runs(inp, choice.subimage, list(wanted.values()), types, path) if wanted and h and w else {}
+    arrays = {}
+    if wanted and h and w:
+        indices = list(wanted.values())
+        single = (spec.getattribute("oiio:subimages") or 1) == 1
+        whole = single and 2 * len(set(indices)) >= len(names)
+        if whole and not spec.tile_width:
+            arrays = _read_whole_part(path, names, indices) or {}
+        if not arrays:
+            arrays = _read_runs(inp, choice.subimage, indices, types, path)
 
     def get(c):
         a = arrays.get(wanted[c]) if c in wanted else None
