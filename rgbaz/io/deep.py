@@ -444,13 +444,14 @@ def _read_fast(buf, f: eh.ExrFile, part: eh.Part, wanted: dict, path: str):
     if nck > 1:
         np.cumsum(chh[:-1], out=row_start[1:])
     row_totals = np.empty(int(chh.sum()), np.int64)
-    counts = np.empty((h, w), np.int64)
+    # counts go straight into the offsets array, which becomes their running sum in place
+    offsets = np.empty(h * w + 1, np.int64)
+    offsets[0] = 0
+    counts = offsets[1:].reshape(h, w)
     kd.table_counts(tables.view("<i4"), starts // 4, cx0, cy0, cw, chh, row_start, counts, row_totals)
     if counts.size and counts.min() < 0:
         raise InputError("damaged chunk: negative sample count", path)
-    offsets = np.empty(h * w + 1, np.int64)
-    offsets[0] = 0
-    np.cumsum(counts.ravel(), out=offsets[1:])
+    np.cumsum(offsets, out=offsets)
     chans = part.channels
     sizes = np.array([c.size for c in chans], np.int64)
     per_sample = int(sizes.sum())

@@ -186,19 +186,19 @@ def _tidy_stack(stack: _Stack) -> tuple:
     from ..kernels import deep as kd
 
     P = stack.pixels
-    K = stack.offsets.shape[0]
-    totals = stack.offsets[:, 1:] - stack.offsets[:, :-1]
-    per_pixel = totals.sum(axis=0) if K > 1 else totals[0]
-    comb = np.zeros(P + 1, np.int64)
-    np.cumsum(per_pixel, out=comb[1:])
+    # samples of pixel p over all inputs start at comb[p]: every row of offsets is a running
+    # count from its input's base, so their sum minus the bases is the combined running count
+    # (fresh memory is costly in a short-lived process: no temporaries, no zero fills)
+    comb = stack.offsets.sum(axis=0)
+    comb -= comb[0]
     N = int(comb[-1])
     bnd = np.empty(2 * N, np.float64)
     slots = np.empty(4 * N, np.int32)
-    nbnd = np.zeros(P, np.int64)
-    out_counts = np.zeros(P, np.int64)
-    kd.tidy_count(stack.offsets, stack.z, stack.zb, comb, stack.width, bnd, nbnd, slots, out_counts)
-    out_off = np.zeros(P + 1, np.int64)
-    np.cumsum(out_counts, out=out_off[1:])
+    nbnd = np.empty(P, np.int64)
+    out_off = np.empty(P + 1, np.int64)
+    out_off[0] = 0
+    kd.tidy_count(stack.offsets, stack.z, stack.zb, comb, stack.width, bnd, nbnd, slots, out_off[1:])
+    np.cumsum(out_off, out=out_off)
     M = int(out_off[-1])
     ncol = stack.col.shape[1]
     out_z = np.empty(M, np.float32)
@@ -280,8 +280,8 @@ def _flatten_tidy(deep: DeepLayer, col: np.ndarray, extra_names, z_rule: str, cu
     h, w = deep.shape
     P = h * w
     z, zb = _sanitised_depths(deep)
-    out_col = np.zeros((P, col.shape[1]), np.float32)
-    out_z = np.full(P, np.inf, np.float32)
+    out_col = np.empty((P, col.shape[1]), np.float32)  # the kernel writes every pixel
+    out_z = np.empty(P, np.float32)
     acc = np.empty((max(h, 1), col.shape[1]), np.float64)
     kd.flatten_rows(deep.offsets, z, zb, col, code, 1.0 if cull is None else float(cull), w, out_col,
                     out_z, acc)
