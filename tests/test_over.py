@@ -69,6 +69,32 @@ def test_half_encoding_matches_numpy():
     assert np.all(np.isnan(out[0][nan].view(np.float16)))
 
 
+def test_half_decoding_matches_table_and_encoder_round_trips():
+    """half_to_f64 (bit arithmetic) equals HALF_TO_FLOAT for all 65536 patterns; half_bits inverts it."""
+    import numba
+
+    from rgbaz.kernels.half import HALF_TO_FLOAT, half_bits, half_to_f64
+
+    @numba.njit
+    def decode_encode(bits, values, back):
+        for i in range(bits.size):
+            values[i] = half_to_f64(bits[i])
+            back[i] = half_bits(values[i])
+
+    bits = np.arange(65536, dtype=np.uint64)
+    values = np.empty(bits.size)
+    back = np.empty(bits.size, np.uint16)
+    decode_encode(bits, values, back)
+    with np.errstate(invalid="ignore"):  # signalling NaN patterns
+        table = HALF_TO_FLOAT.astype(np.float64)
+    nan = np.isnan(values)
+    np.testing.assert_array_equal(nan, np.isnan(table))
+    np.testing.assert_array_equal(values[~nan].view(np.uint64), table[~nan].view(np.uint64))  # -0.0 too
+    np.testing.assert_array_equal(back[~nan], bits[~nan].astype(np.uint16))
+    assert np.all(np.isnan(back[nan].view(np.float16)))
+    assert int(half_bits(65519.99)) == 0x7BFF and int(half_bits(-1e300)) == 0xFC00
+
+
 def test_glow_survives():
     glow = mk([[[0.3, 0.2, 0.1, 0.0]]], [[1.0]])
     back = mk([[[0.1, 0.1, 0.1, 1.0]]], [[2.0]])

@@ -23,10 +23,10 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from llvmlite import ir
 from numba import prange, types
-from numba.extending import intrinsic, overload
+from numba.extending import overload
 
+from .half import half_bits
 from .jit import SERIAL, parallel, serial
 
 #: per-pixel functions that take the tuples of layer arrays: inlined into their driver at numba-IR
@@ -36,64 +36,8 @@ pixel_kernel = numba.njit(inline="always", **SERIAL)
 
 # --------------------------------------------------------------------------- half <-> float64
 
-@intrinsic
-def f64_bits(typingctx, v):
-    """The IEEE bits of a float64 as uint64 (an LLVM bitcast, no memory)."""
-    if not isinstance(v, types.Float) or v.bitwidth != 64:
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.IntType(64))
-    return types.uint64(types.float64), codegen
-
-
-@intrinsic
-def bits_f64(typingctx, v):
-    """The float64 with IEEE bits ``v`` (uint64)."""
-    if not isinstance(v, types.Integer) or v.bitwidth != 64:
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.DoubleType())
-    return types.float64(types.uint64), codegen
-
-
-_F64_INF = np.uint64(0x7FF0000000000000)
-_HALF_OVERFLOW = np.uint64((1023 + 16) << 52)   # |v| >= 65536: inf (or NaN)
-_HALF_NORMAL = np.uint64((1023 - 14) << 52)     # |v| >= 2**-14: half normal
-_SUBNORMAL_MAGIC = np.uint64(((1023 - 15) + (52 - 10) + 1) << 52)  # 2**28: ulp = 2**-24
-_REBIAS = np.uint64((1023 - 15) << 52)
-_ROUND = np.uint64((1 << 41) - 1)
-_SIGN = np.uint64(1 << 63)
-
-
-@serial
-def half_from_f64(v):
-    """The half bits nearest to float64 ``v`` (round half to even, overflow to inf, NaN -> 0x7E00).
-
-    Bit arithmetic on the float64 pattern (F. Giesen's float_to_half_fast3_rtne
-    widened to float64): the same results as :func:`rgbaz.kernels.half.half_bits`
-    and ``numpy.float16(v)``, about eight times faster than the frexp route,
-    which matters because ``over`` encodes every blended channel.
-
-    >>> int(half_from_f64(1.0)), int(half_from_f64(65520.0)), int(half_from_f64(2.0 ** -24))
-    (15360, 31744, 1)
-    """
-    u = f64_bits(np.float64(v))
-    sign = np.uint16((u >> np.uint64(48)) & np.uint64(0x8000))
-    u = u & ~_SIGN
-    if u >= _HALF_OVERFLOW:
-        o = np.uint16(0x7E00) if u > _F64_INF else np.uint16(0x7C00)
-    elif u < _HALF_NORMAL:
-        # adding 2**28 rounds to a multiple of 2**-24 (the half subnormal step), ties to even
-        f = bits_f64(u) + bits_f64(_SUBNORMAL_MAGIC)
-        o = np.uint16(f64_bits(f) - _SUBNORMAL_MAGIC)
-    else:
-        odd = (u >> np.uint64(42)) & np.uint64(1)
-        # re-bias the exponent and round the 42 dropped mantissa bits to nearest even;
-        # a carry out of the mantissa correctly bumps the exponent (65520 -> inf)
-        o = np.uint16((u - _REBIAS + _ROUND + odd) >> np.uint64(42))
-    return o | sign
+#: the half encoder (bit arithmetic, vectorisable; see :func:`rgbaz.kernels.half.half_bits`)
+half_from_f64 = half_bits
 
 
 def load(a, lut):

@@ -1,15 +1,25 @@
 """IEEE half floats inside numba kernels.
 
 numba has no float16 on the CPU, so half images travel into kernels as
-``uint16`` views.  Decoding is a 65536-entry float32 table (exact and a
-single load); encoding rounds to nearest, ties to even, arithmetically
-from the float64 value, which is exact for every float32 input.
+``uint16`` views (or, four channels at a time, as ``uint64`` views of a
+whole RGBA pixel).  Two ways to decode:
+
+* :data:`HALF_TO_FLOAT`, a 65536-entry float32 table: exact and one load,
+  the simplest choice in scalar code;
+* :func:`half_to_f64`, bit arithmetic without memory access: the same
+  values, and LLVM vectorises it (a table lookup is a gather), so the
+  streaming kernels use it.
+
+Encoding (:func:`half_bits`) rounds the float64 value to nearest, ties to
+even, directly (no double rounding through float32), by bit arithmetic on
+its IEEE pattern; written without branches so that it vectorises too.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 from .jit import serial
 
@@ -17,38 +27,114 @@ from .jit import serial
 HALF_TO_FLOAT = np.arange(65536, dtype=np.uint32).astype(np.uint16).view(np.float16).astype(np.float32)
 
 
+# --------------------------------------------------------------------------- bit casts (no memory)
+
+@intrinsic
+def f64_bits(typingctx, v):
+    """The IEEE bits of a float64 as uint64 (an LLVM bitcast)."""
+    if not isinstance(v, types.Float) or v.bitwidth != 64:
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+    return types.uint64(types.float64), codegen
+
+
+@intrinsic
+def bits_f64(typingctx, v):
+    """The float64 with IEEE bits ``v`` (uint64)."""
+    if not isinstance(v, types.Integer) or v.bitwidth != 64:
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+    return types.float64(types.uint64), codegen
+
+
+@intrinsic
+def bits_f32(typingctx, v):
+    """The float32 with IEEE bits ``v`` (the low 32 bits of an integer: numba widens uint32 sums)."""
+    if not isinstance(v, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        x = args[0]
+        if v.bitwidth > 32:
+            x = builder.trunc(x, ir.IntType(32))
+        elif v.bitwidth < 32:
+            x = builder.zext(x, ir.IntType(32))
+        return builder.bitcast(x, ir.FloatType())
+    return types.float32(v), codegen
+
+
+# --------------------------------------------------------------------------- encode
+
+_F64_INF = np.uint64(0x7FF0000000000000)
+_HALF_OVERFLOW = np.uint64((1023 + 16) << 52)   # |v| >= 65536: inf (or NaN)
+_HALF_NORMAL = np.uint64((1023 - 14) << 52)     # |v| >= 2**-14: half normal
+_SUBNORMAL_MAGIC = np.uint64(((1023 - 15) + (52 - 10) + 1) << 52)  # 2**28: ulp = 2**-24
+_REBIAS = np.uint64((1023 - 15) << 52)
+_ROUND = np.uint64((1 << 41) - 1)
+_SIGN = np.uint64(1 << 63)
+
+
 @serial
 def half_bits(v):
-    """The half bit pattern nearest to ``v`` (round half to even; overflow to inf; NaN kept).
+    """The half bit pattern nearest to float64 ``v`` (round half to even; overflow to inf; NaN -> quiet NaN).
 
-    >>> int(half_bits(1.0)), int(half_bits(-2.0)), int(half_bits(65520.0))
-    (15360, 49152, 31744)
+    F. Giesen's float_to_half_fast3_rtne widened to float64: the three
+    ranges (inf/NaN, subnormal, normal) are all computed and one is
+    selected, so a loop of encodings vectorises.  Bit-identical to
+    ``numpy.float16(v)`` (tests/test_over.py checks every half and every
+    midpoint), about 10x faster than a frexp route.
+
+    >>> int(half_bits(1.0)), int(half_bits(-2.0)), int(half_bits(65520.0)), int(half_bits(2.0 ** -24))
+    (15360, 49152, 31744, 1)
     """
-    if v != v:
-        return np.uint16(0x7E00)
-    sign = 0
-    if v < 0.0 or (v == 0.0 and math.copysign(1.0, v) < 0.0):
-        sign = 0x8000
-        v = -v
-    if v == math.inf:
-        return np.uint16(sign | 0x7C00)
-    if v == 0.0:
-        return np.uint16(sign)
-    m, e = math.frexp(v)  # v = m * 2**e, 0.5 <= m < 1
-    # half normal range: 2**-14 <= v < 65520 (rounds to inf at >= 65520)
-    if e >= -13:  # v >= 2**-14: normal
-        # mantissa with 11 significant bits: v = q * 2**(e-11), q in [1024, 2048)
-        q = np.rint(m * 2048.0)
-        if q >= 2048.0:
-            q = 1024.0
-            e += 1
-        hexp = e - 1 + 15
-        if hexp >= 31:
-            return np.uint16(sign | 0x7C00)
-        return np.uint16(sign | (hexp << 10) | (int(q) - 1024))
-    # subnormal: v = q * 2**-24
-    q = np.rint(v * 16777216.0)
-    return np.uint16(sign | int(q))
+    u = f64_bits(np.float64(v))
+    sign = (u >> np.uint64(48)) & np.uint64(0x8000)
+    u = u & ~_SIGN
+    special = np.uint64(0x7E00) if u > _F64_INF else np.uint64(0x7C00)
+    # adding 2**28 rounds to a multiple of 2**-24 (the half subnormal step), ties to even
+    subnormal = f64_bits(bits_f64(u) + bits_f64(_SUBNORMAL_MAGIC)) - _SUBNORMAL_MAGIC
+    # re-bias the exponent and round the 42 dropped mantissa bits to nearest even;
+    # a carry out of the mantissa correctly bumps the exponent (65520 -> inf)
+    odd = (u >> np.uint64(42)) & np.uint64(1)
+    normal = (u - _REBIAS + _ROUND + odd) >> np.uint64(42)
+    o = normal
+    o = subnormal if u < _HALF_NORMAL else o
+    o = special if u >= _HALF_OVERFLOW else o
+    return np.uint16(o | sign)
+
+
+# --------------------------------------------------------------------------- decode
+
+_F32_MAGIC = np.float32(2.0 ** -14)  # the value of the float32 pattern used for half subnormals
+
+
+@serial
+def half_to_f64(h):
+    """float64 value of half bits ``h`` (any unsigned integer type; only the low 16 bits are used).
+
+    The exponent is re-biased into a float32 pattern; inf/NaN get the
+    float32 all-ones exponent and subnormals are renormalised by one
+    subtraction (F. Giesen's half_to_float).  Exact: equal to
+    ``HALF_TO_FLOAT[h]`` for every pattern (NaN payloads kept).
+
+    >>> half_to_f64(15360), half_to_f64(1), half_to_f64(0xFC00)
+    (1.0, 5.960464477539063e-08, -inf)
+    """
+    hh = np.uint32(h) & np.uint32(0xFFFF)
+    u = (hh & np.uint32(0x7FFF)) << np.uint32(13)
+    e = u & np.uint32(0x0F800000)
+    u = u + np.uint32((127 - 15) << 23)
+    special = bits_f32(u + np.uint32((128 - 16) << 23))
+    subnormal = bits_f32(u + np.uint32(1 << 23)) - _F32_MAGIC
+    r = bits_f32(u)
+    r = special if e == np.uint32(0x0F800000) else r
+    r = subnormal if e == np.uint32(0) else r
+    v = np.float64(r)
+    return -v if (hh & np.uint32(0x8000)) != np.uint32(0) else v
 
 
 @serial
