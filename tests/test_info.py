@@ -237,7 +237,7 @@ def test_real_files_against_openexr_bindings():
             ref_channels = sorted(c.name for c in hdr["channels"])
             assert sorted(c["name"] for c in p["channels"]) == ref_channels, f
             # types from rgbaz's own header parser (the bindings give types only with pixels)
-            ref_types = {n: ("uint", "half", "float")[t] for n, t, _, _ in parsed[p["index"]].channels}
+            ref_types = {c.name: c.type for c in parsed[p["index"]].channels}
             assert {c["name"]: c["type"] for c in p["channels"]} == ref_types, f
             if "name" in hdr:
                 assert p["name"] == hdr["name"]

@@ -1,8 +1,9 @@
 """OpenEXR headers and chunk offset tables, parsed in pure Python.
 
-Used by the deep reader (:mod:`rgbaz.io.deep`) and by anything that wants
-header facts or deep sample counts without OpenImageIO, the OpenEXR
-bindings or numba.  Layout as in "OpenEXR File Layout" (openexr.com):
+The one parser of the file structure: the deep reader (:mod:`rgbaz.io.deep`)
+uses it, and so does :func:`rgbaz.io.validate.check_file`, which every file
+open runs first, adding checks of the chunks themselves.  No OpenImageIO,
+OpenEXR bindings or numba.  Layout as in "OpenEXR File Layout" (openexr.com):
 
 * magic ``76 2f 31 01``, then a 4-byte version field: version 2 in the low
   byte, flags 0x200 single-part tiled, 0x400 long names, 0x800 non-image
@@ -14,12 +15,19 @@ bindings or numba.  Layout as in "OpenEXR File Layout" (openexr.com):
   single-part files the count follows from the data window and the
   compression's lines per chunk, or the tile grid).
 
-Every offset and size is bounds-checked against the file; anything
-inconsistent raises :class:`~rgbaz.errors.InputError` naming the file.
+Anything the layout (or OpenEXR's ``Header::sanityCheck``) forbids raises
+:class:`~rgbaz.errors.InputError` naming the file with a precise reason:
+bad magic, version or flag bits; names, type names or sizes that run out of
+the file; required attributes missing or of the wrong type; channel lists
+with unknown pixel types, sampling < 1 or repeated names; windows with
+coordinates beyond +-2^30 or no pixels; tile sizes, compression, line order;
+a chunk count that disagrees with the windows; an offset table past the end.
+
+>>> parse_file("beauty.exr").parts[0].data_window  # doctest: +SKIP
+Window(x0=0, y0=0, x1=1919, y1=1079)
 """
 from __future__ import annotations
 
-import math
 import struct
 from dataclasses import dataclass, field
 
@@ -35,6 +43,7 @@ FLAG_LONG_NAMES = 0x400
 FLAG_NON_IMAGE = 0x800
 FLAG_MULTIPART = 0x1000
 
+#: by compression code (OpenEXR ImfCompression.h); 10/11 are HTJ2K (OpenEXR 3.4)
 COMPRESSION_NAMES = ("none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab",
                      "htj2k256", "htj2k32")
 #: scan lines per chunk of each compression (OpenEXR's ``getCompressionNumScanlines``)
@@ -47,11 +56,14 @@ PIXEL_TYPES = {0: "uint", 1: "half", 2: "float"}
 PIXEL_SIZE = {"uint": 4, "half": 2, "float": 4}
 PIXEL_DTYPE = {"uint": np.dtype("<u4"), "half": np.dtype("<f2"), "float": np.dtype("<f4")}
 
+PART_TYPES = ("scanlineimage", "tiledimage", "deepscanline", "deeptile")
 DEEP_IMAGE_STATES = ("messy", "sorted", "non_overlapping", "tidy")
 LEVEL_MODES = ("one", "mipmap", "ripmap")
 
-#: no EXR in practice comes near this; a header claiming more is damaged
-MAX_ATTRIBUTE_BYTES = 1 << 28
+#: OpenEXR rejects windows with coordinates beyond this (ImfHeader.cpp sanityCheck)
+MAX_COORD = 1 << 30
+#: header bytes we are willing to parse (real headers are kilobytes; previews can be larger)
+MAX_HEADER_BYTES = 64 << 20
 
 
 @dataclass
@@ -82,6 +94,7 @@ class Part:
     line_order: int = 0
     tile_size: tuple | None = None  # (xSize, ySize)
     level_mode: str = "one"
+    round_up: bool = False  # level sizes round up (else down)
     chunk_count: int = 0
     chunk_offsets: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint64))
 
@@ -114,6 +127,7 @@ class ExrFile:
     version: int
     flags: int
     parts: list
+    data_start: int = 0  # first byte after the headers and offset tables, where chunks may begin
 
     @property
     def multipart(self) -> bool:
@@ -122,8 +136,17 @@ class ExrFile:
 
 # --------------------------------------------------------------------------- primitives
 
+def _printable(name: bytes) -> str:
+    """A name from the file as one printable line (damaged files hold arbitrary bytes)."""
+    text = name.decode("latin-1")
+    if name.isascii() and text.isprintable():
+        return text
+    return "".join(ch if ch.isprintable() and ord(ch) < 127 else f"\\x{ord(ch):02x}"
+                   for ch in text)
+
+
 class _Reader:
-    """A bounds-checked cursor over the file's bytes."""
+    """A bounds-checked cursor over the file's bytes (``bytes`` or an ``mmap``)."""
 
     def __init__(self, buf, path: str, pos: int = 0):
         self.buf = buf
@@ -132,56 +155,49 @@ class _Reader:
         self.end = len(buf)
 
     def fail(self, msg: str):
-        raise InputError(f"damaged EXR header: {msg}", self.path)
+        raise InputError(f"damaged EXR file: {msg}", self.path)
 
-    def need(self, n: int):
-        if n < 0 or self.pos + n > self.end:
-            self.fail("unexpected end of file")
-
-    def cstring(self, limit: int) -> str:
-        start = self.pos
-        stop = min(self.end, start + limit + 1)
-        i = bytes(self.buf[start:stop]).find(b"\x00")
-        if i < 0:
-            self.fail("unterminated or over-long name")
-        self.pos = start + i + 1
-        return bytes(self.buf[start:start + i]).decode("latin-1")
-
-    def unpack(self, fmt: str):
-        n = struct.calcsize(fmt)
-        self.need(n)
-        v = struct.unpack_from(fmt, self.buf, self.pos)
-        self.pos += n
-        return v
-
-    def take(self, n: int) -> bytes:
-        self.need(n)
-        b = bytes(self.buf[self.pos:self.pos + n])
+    def take(self, n: int, what: str) -> bytes:
+        if self.pos + n > self.end:
+            self.fail(f"file ends inside {what} (truncated?)")
+        b = self.buf[self.pos:self.pos + n]
         self.pos += n
         return b
 
+    def cstring(self, limit: int, what: str) -> bytes:
+        """A NUL-terminated string of at most ``limit`` bytes."""
+        window = self.buf[self.pos:self.pos + limit + 1]
+        i = window.find(b"\x00")
+        if i < 0:
+            self.fail(f"file ends inside {what} (truncated?)" if len(window) <= limit
+                      else f"{what} longer than {limit} bytes")
+        self.pos += i + 1
+        return window[:i]
 
-def _decode_chlist(data: bytes, path: str) -> list:
-    out = []
-    pos = 0
+
+def _decode_chlist(r: _Reader, data: bytes, part: int) -> list:
+    out, pos = [], 0
     while True:
-        if pos >= len(data):
-            raise InputError("damaged EXR header: channel list not terminated", path)
-        if data[pos] == 0:
-            break
         end = data.find(b"\x00", pos)
-        if end < 0 or end + 17 > len(data):
-            raise InputError("damaged EXR header: truncated channel list", path)
-        name = data[pos:end].decode("latin-1")
-        ptype, linear, xs, ys = struct.unpack_from("<iB3xii", data, end + 1)
+        if end < 0:
+            r.fail(f"part {part}: channel list is not terminated")
+        if end == pos:
+            break
+        name = data[pos:end]
+        pos = end + 1
+        if pos + 16 > len(data):
+            r.fail(f"part {part}: channel list entry '{_printable(name)}' is cut short")
+        ptype, linear, xs, ys = struct.unpack_from("<iB3xii", data, pos)
+        pos += 16
         if ptype not in PIXEL_TYPES:
-            raise InputError(f"damaged EXR header: channel '{name}' has unknown pixel type {ptype}", path)
+            r.fail(f"part {part}: channel '{_printable(name)}' has unknown pixel type {ptype}")
         if xs < 1 or ys < 1:
-            raise InputError(f"damaged EXR header: channel '{name}' has sampling {xs}x{ys}", path)
-        out.append(Channel(name, PIXEL_TYPES[ptype], xs, ys, bool(linear)))
-        pos = end + 17
+            r.fail(f"part {part}: channel '{_printable(name)}' has sampling {xs}x{ys} (must be >= 1)")
+        out.append(Channel(name.decode("latin-1"), PIXEL_TYPES[ptype], xs, ys, bool(linear)))
     if not out:
-        raise InputError("damaged EXR header: no channels", path)
+        r.fail(f"part {part}: channel list is empty")
+    if len({c.name for c in out}) != len(out):
+        r.fail(f"part {part}: duplicate channel names")
     return out
 
 
@@ -242,161 +258,216 @@ def _decode_value(typ: str, data: bytes):
 
 # --------------------------------------------------------------------------- headers
 
+#: attributes every header has, with their types (OpenEXR "File Layout", required attributes)
+REQUIRED = {"channels": "chlist", "compression": "compression", "dataWindow": "box2i",
+            "displayWindow": "box2i", "lineOrder": "lineOrder"}
+
+
 def _read_header(r: _Reader, index: int, long_names: bool) -> Part | None:
     """One header; None when it is the empty header that ends a multi-part list."""
     limit = 255 if long_names else 31
-    attrs: dict = {}
-    types: dict = {}
     raw: dict = {}
-    first = True
+    types: dict = {}
     while True:
-        r.need(1)
-        if r.buf[r.pos] == 0:
-            r.pos += 1
-            if first:
+        if r.pos > MAX_HEADER_BYTES:
+            r.fail(f"part {index}: header larger than {MAX_HEADER_BYTES >> 20} MiB")
+        name = r.cstring(limit, f"part {index}: attribute name")
+        if not name:
+            if not raw:
                 return None
             break
-        first = False
-        name = r.cstring(limit)
-        typ = r.cstring(limit)
-        (size,) = r.unpack("<i")
-        if size < 0 or size > MAX_ATTRIBUTE_BYTES:
-            r.fail(f"attribute '{name}' has size {size}")
-        data = r.take(size)
-        raw[name] = data
-        types[name] = typ
-        attrs[name] = _decode_value(typ, data)
-    path = r.path
-    for req, typ in (("channels", "chlist"), ("compression", "compression"),
-                     ("dataWindow", "box2i"), ("displayWindow", "box2i")):
-        if req not in raw:
-            r.fail(f"missing required attribute '{req}'")
-        if types[req] != typ:
-            r.fail(f"attribute '{req}' has type '{types[req]}', not '{typ}'")
-    channels = _decode_chlist(raw["channels"], path)
-    comp = attrs["compression"]
-    if not isinstance(comp, str):
-        r.fail(f"unknown compression {comp}")
-    dw, disp = attrs["dataWindow"], attrs["displayWindow"]
-    if not isinstance(dw, tuple) or not isinstance(disp, tuple):
-        r.fail("bad data or display window")
-    data_window = Window(*dw)
-    display_window = Window(*disp)
-    if data_window.x1 < data_window.x0 or data_window.y1 < data_window.y0:
-        r.fail(f"empty or inverted data window {list(dw)}")
-    if display_window.x1 < display_window.x0 or display_window.y1 < display_window.y0:
-        r.fail(f"empty or inverted display window {list(disp)}")
-    # windows whose width or height overflows 32-bit arithmetic are damage, not images
-    if (data_window.x1 - data_window.x0 >= 2**31 - 1) or (data_window.y1 - data_window.y0 >= 2**31 - 1):
-        r.fail("data window too large")
-    storage = attrs.get("type")
-    tile_size = None
-    level_mode = "one"
+        n = _printable(name)
+        typ = r.cstring(limit, f"part {index} attribute type of '{n}'").decode("latin-1")
+        (size,) = struct.unpack("<i", r.take(4, "attribute size"))
+        if size < 0 or r.pos + size > r.end:
+            r.fail(f"part {index}: attribute '{n}' claims {size} bytes, beyond the end of the file")
+        if r.pos + size > MAX_HEADER_BYTES:
+            r.fail(f"part {index}: header larger than {MAX_HEADER_BYTES >> 20} MiB")
+        key = name.decode("latin-1")
+        raw[key] = r.take(size, f"attribute '{n}'")
+        types[key] = typ
+    return _interpret(r, index, raw, types)
+
+
+def _window(r: _Reader, data: bytes, what: str, part: int) -> Window:
+    if len(data) != 16:
+        r.fail(f"part {part}: {what} has size {len(data)}, not 16")
+    w = Window(*struct.unpack("<4i", data))
+    if any(abs(v) > MAX_COORD for v in (w.x0, w.y0, w.x1, w.y1)):
+        r.fail(f"part {part}: {what} {_box(w)} is out of range")
+    if w.x1 < w.x0 - 1 or w.y1 < w.y0 - 1:
+        r.fail(f"part {part}: {what} {_box(w)} has negative size")
+    return w
+
+
+def _box(w: Window) -> str:
+    return f"({w.x0},{w.y0})-({w.x1},{w.y1})"
+
+
+def _require_type(r: _Reader, index: int, name: str, typ: str, want: str):
+    if typ != want:
+        r.fail(f"part {index}: attribute '{name}' has type '{_printable(typ.encode('latin-1'))}', not '{want}'")
+
+
+def _interpret(r: _Reader, index: int, raw: dict, types: dict) -> Part:
+    """The structural attributes of one header, decoded and checked."""
+    for name, typ in REQUIRED.items():
+        if name not in raw:
+            r.fail(f"part {index}: required attribute '{name}' is missing")
+        _require_type(r, index, name, types[name], typ)
+    channels = _decode_chlist(r, raw["channels"], index)
+    comp = raw["compression"]
+    if len(comp) != 1 or comp[0] >= len(COMPRESSION_NAMES):
+        r.fail(f"part {index}: unknown compression {comp[0] if comp else '(empty)'}")
+    lo = raw["lineOrder"]
+    if len(lo) != 1 or lo[0] > 2:
+        r.fail(f"part {index}: unknown line order")
+    data_window = _window(r, raw["dataWindow"], "data window", index)
+    display_window = _window(r, raw["displayWindow"], "display window", index)
+    # OpenEXR's Header::sanityCheck: both windows hold at least one pixel
+    for what, w in (("data window", data_window), ("display window", display_window)):
+        if w.x1 < w.x0 or w.y1 < w.y0:
+            r.fail(f"part {index}: {what} {_box(w)} is empty")
+    storage = ""
+    if "type" in raw:
+        _require_type(r, index, "type", types["type"], "string")
+        storage = raw["type"].rstrip(b"\0").decode("latin-1")  # NUL padding tolerated: the name is what counts
+        if storage not in PART_TYPES:
+            r.fail(f"part {index}: unknown part type '{_printable(raw['type'])}'")
+    attrs = {name: _decode_value(types[name], data) for name, data in raw.items()}
+    tile_size, level_mode, round_up = None, "one", False
     if "tiles" in raw:
         if types["tiles"] != "tiledesc" or len(raw["tiles"]) != 9:
-            r.fail("bad tile description")
+            r.fail(f"part {index}: 'tiles' attribute is malformed")
         xs, ys, mode = struct.unpack("<IIB", raw["tiles"])
-        if xs < 1 or ys < 1 or xs > 2**31 - 1 or ys > 2**31 - 1:
-            r.fail(f"bad tile size {xs}x{ys}")
-        if (mode & 0xF) > 2:
-            r.fail(f"bad tile level mode {mode & 0xF}")
-        tile_size = (xs, ys)
-        level_mode = LEVEL_MODES[mode & 0xF]
-        attrs["tiles"] = (xs, ys, level_mode, "up" if mode >> 4 else "down")
-    chunk_count = attrs.get("chunkCount", 0)
-    if "chunkCount" in raw and (not isinstance(chunk_count, int) or chunk_count < 0):
-        r.fail(f"bad chunkCount {chunk_count}")
-    return Part(index=index, attributes=attrs, attr_types=types, channels=channels, compression=comp,
-                data_window=data_window, display_window=display_window, storage=storage or "",
-                line_order=attrs.get("lineOrder", 0) if isinstance(attrs.get("lineOrder", 0), int) else 0,
-                tile_size=tile_size, level_mode=level_mode,
-                chunk_count=chunk_count if "chunkCount" in raw else 0)
+        if xs < 1 or ys < 1 or xs > MAX_COORD or ys > MAX_COORD:
+            r.fail(f"part {index}: tile size {xs}x{ys} is invalid")
+        if (mode & 0x0F) > 2 or (mode >> 4) > 1:
+            r.fail(f"part {index}: unknown tile level or rounding mode")
+        tile_size, level_mode, round_up = (xs, ys), LEVEL_MODES[mode & 0x0F], bool(mode >> 4)
+        attrs["tiles"] = (xs, ys, level_mode, "up" if round_up else "down")
+    chunk_count = 0
+    if "chunkCount" in raw:
+        if types["chunkCount"] != "int" or len(raw["chunkCount"]) != 4:
+            r.fail(f"part {index}: 'chunkCount' attribute is malformed")
+        chunk_count = attrs["chunkCount"]
+        if chunk_count < 0:
+            r.fail(f"part {index}: negative chunk count")
+    return Part(index=index, attributes=attrs, attr_types=types, channels=channels,
+                compression=COMPRESSION_NAMES[comp[0]], data_window=data_window,
+                display_window=display_window, storage=storage, line_order=lo[0], tile_size=tile_size,
+                level_mode=level_mode, round_up=round_up, chunk_count=chunk_count)
 
 
-def _level_count(n: int, mode: str, rounding_up: bool) -> int:
-    if mode == "one":
-        return 1
-    levels = int(math.floor(math.log2(max(n, 1)))) if not rounding_up else int(math.ceil(math.log2(max(n, 1))))
-    return levels + 1
+# --------------------------------------------------------------------------- chunk counts
+
+def _round_log2(n: int, round_up: bool) -> int:
+    """floor(log2 n), or ceil(log2 n) when rounding up, as OpenEXR's ``roundLog2``."""
+    f = n.bit_length() - 1
+    return f + 1 if round_up and n != 1 << f else f
 
 
-def _tiles_in(n: int, size: int) -> int:
-    return (n + size - 1) // size
+def level_size(n: int, level: int, round_up: bool) -> int:
+    """Pixels along one axis at a mip/rip level (OpenEXR ImfTiledMisc ``levelSize``)."""
+    d = 1 << level
+    return max(1, (n + d - 1) // d if round_up else n // d)
 
 
-def expected_chunk_count(part: Part) -> int:
-    """Chunks a part has by its geometry (used when ``chunkCount`` is absent)."""
+def expected_chunk_count(part: Part) -> int | None:
+    """Chunks a part has by its geometry (OpenEXR ImfTiledMisc), None for deep scan lines.
+
+    A deep scan-line part must state its ``chunkCount``; every other part's
+    count follows from the data window and the lines per chunk or the tile
+    grid and levels.
+
+    >>> expected_chunk_count(parse_file("rgb_zip_40x23.exr").parts[0])  # doctest: +SKIP
+    2
+    """
     w, h = part.data_window.width, part.data_window.height
     if not part.tiled:
-        return (h + part.lines_per_chunk - 1) // part.lines_per_chunk
-    xs, ys = part.tile_size
-    up = part.attributes.get("tiles", (0, 0, "one", "down"))[3] == "up"
+        lpc = part.lines_per_chunk
+        return None if part.deep else (h + lpc - 1) // lpc
+    (xs, ys), up = part.tile_size, part.round_up
+
+    def tiles(n, size):
+        return (n + size - 1) // size
+
     if part.level_mode == "one":
-        return _tiles_in(w, xs) * _tiles_in(h, ys)
+        return tiles(w, xs) * tiles(h, ys)
+    if part.level_mode == "mipmap":  # x and y halve together
+        nl = _round_log2(max(w, h), up) + 1
+        return sum(tiles(level_size(w, l, up), xs) * tiles(level_size(h, l, up), ys) for l in range(nl))
+    nx, ny = _round_log2(w, up) + 1, _round_log2(h, up) + 1  # ripmap
+    return (sum(tiles(level_size(w, l, up), xs) for l in range(nx))
+            * sum(tiles(level_size(h, l, up), ys) for l in range(ny)))
 
-    def level_size(n, l):
-        s = n >> l if not up else (n + (1 << l) - 1) >> l
-        return max(s, 1)
 
-    if part.level_mode == "mipmap":
-        nl = _level_count(max(w, h), "mipmap", up)
-        return sum(_tiles_in(level_size(w, l), xs) * _tiles_in(level_size(h, l), ys) for l in range(nl))
-    nx, ny = _level_count(w, "ripmap", up), _level_count(h, "ripmap", up)
-    return sum(_tiles_in(level_size(w, lx), xs) for lx in range(nx)) * \
-        sum(_tiles_in(level_size(h, ly), ys) for ly in range(ny))
-
+# --------------------------------------------------------------------------- files
 
 def parse(buf, path: str) -> ExrFile:
     """Parse the headers and offset tables of the EXR file held in ``buf`` (bytes or mmap)."""
+    try:
+        return _parse(buf, path)
+    except (struct.error, ValueError, OverflowError) as e:  # a field no valid file can hold
+        raise InputError(f"damaged EXR file: header cannot be parsed ({e})", path) from None
+
+
+def _parse(buf, path: str) -> ExrFile:
     size = len(buf)
-    if size < 8 or bytes(buf[:4]) != MAGIC:
+    head = buf[:8]
+    if not head:
+        raise InputError("is empty (0 bytes), not an OpenEXR file", path)
+    if not MAGIC.startswith(head[:4]):
         raise InputError("not an OpenEXR file (bad magic number)", path)
-    (vfield,) = struct.unpack_from("<I", buf, 4)
+    r = _Reader(buf, path, 8)
+    if size < 8:
+        r.fail("file ends inside the file header (truncated?)")
+    (vfield,) = struct.unpack_from("<I", head, 4)
     version, flags = vfield & 0xFF, vfield & ~0xFF
     if version != 2:
-        raise InputError(f"unsupported OpenEXR file version {version}", path)
+        r.fail(f"unsupported file format version {version}")
     if flags & ~(FLAG_TILED | FLAG_LONG_NAMES | FLAG_NON_IMAGE | FLAG_MULTIPART):
-        raise InputError(f"damaged EXR header: unknown version flags 0x{flags:x}", path)
-    r = _Reader(buf, path, 8)
+        r.fail(f"unknown flags 0x{flags:x} in the version field")
+    multipart = bool(flags & FLAG_MULTIPART)
     long_names = bool(flags & FLAG_LONG_NAMES)
     parts: list[Part] = []
-    if flags & FLAG_MULTIPART:
-        while True:
-            if len(parts) > 100000:
-                r.fail("too many parts")
-            p = _read_header(r, len(parts), long_names)
-            if p is None:
-                break
-            parts.append(p)
-        if not parts:
-            r.fail("multi-part file without parts")
-    else:
-        p = _read_header(r, 0, long_names)
+    while True:
+        p = _read_header(r, len(parts), long_names)
         if p is None:
-            r.fail("empty header")
-        parts.append(p)
-    for p in parts:
-        if not p.storage:
-            if flags & FLAG_MULTIPART:
-                r.fail(f"part {p.index} has no 'type' attribute")
-            p.storage = "tiledimage" if flags & FLAG_TILED else "scanlineimage"
-        if p.storage not in ("scanlineimage", "tiledimage", "deepscanline", "deeptile"):
-            r.fail(f"part {p.index} has unknown type '{p.storage}'")
+            if not multipart or not parts:
+                r.fail("empty header")
+            break
+        if not multipart and flags & FLAG_TILED:
+            if p.tile_size is None:
+                r.fail("tiled file without a 'tiles' attribute")
+            p.storage = p.storage or "tiledimage"
+        p.storage = p.storage or "scanlineimage"
         if p.tiled and p.tile_size is None:
-            r.fail(f"tiled part {p.index} has no tile description")
-        if (flags & FLAG_MULTIPART or p.deep) and "chunkCount" not in p.attributes:
-            if flags & FLAG_MULTIPART:
-                r.fail(f"part {p.index} has no chunkCount")
-        if p.chunk_count == 0 and "chunkCount" not in p.attributes:
-            p.chunk_count = expected_chunk_count(p)
-    # offset tables
+            r.fail(f"part {p.index}: tiled part without a 'tiles' attribute")
+        parts.append(p)
+        if not multipart:
+            break
+        if len(parts) > 100000:
+            r.fail("too many parts")
     for p in parts:
+        if multipart or flags & FLAG_NON_IMAGE:
+            if "chunkCount" not in p.attributes or "type" not in p.attributes:
+                r.fail(f"part {p.index}: multi-part or deep file without 'chunkCount' and 'type'")
+            if multipart and "name" not in p.attributes:
+                r.fail(f"part {p.index}: part of a multi-part file without a name")
+    for p in parts:
+        want = expected_chunk_count(p)
+        if "chunkCount" not in p.attributes:
+            if want is None:
+                r.fail(f"part {p.index}: chunk count unknown")
+            p.chunk_count = want
+        elif want is not None and p.chunk_count != want:
+            r.fail(f"part {p.index}: chunk count {p.chunk_count} does not match the {want} chunks its windows need")
         n = p.chunk_count
-        if n * 8 > size - r.pos:
-            r.fail(f"chunk offset table of part {p.index} ({n} chunks) runs past the end of the file")
-        p.chunk_offsets = np.frombuffer(buf, dtype="<u8", count=n, offset=r.pos).copy()
-        r.pos += n * 8
-    return ExrFile(path=path, size=size, version=version, flags=flags, parts=parts)
+        if r.pos + 8 * n > size:
+            r.fail(f"part {p.index}: chunk offset table ({n} entries) runs past the end of the file")
+        p.chunk_offsets = np.frombuffer(r.take(8 * n, "chunk offset table"), dtype="<u8")
+    return ExrFile(path=path, size=size, version=version, flags=flags, parts=parts, data_start=r.pos)
 
 
 def read_file_bytes(path: str) -> bytes:
