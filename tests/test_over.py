@@ -175,6 +175,95 @@ def test_thread_count_does_not_change_bytes():
     np.testing.assert_array_equal(one, many)
 
 
+def hard_pair(rng, h, w, dtype, with_z=True):
+    """Two layers on one window with every special case: empty, -0, opaque, 1 - ulp, glow, NaN/inf colour,
+    NaN/inf/0/huge Z (the two-layer kernels' inputs)."""
+    layers = []
+    for _ in range(2):
+        l = random_layer(rng, h, w, dtype=np.float64)
+        rgba, z = l.rgba, l.z
+        rgba[rng.random((h, w)) < 0.05] = -0.0
+        rgba[rng.random((h, w)) < 0.05, 3] = np.nextafter(1.0, 0)
+        rgba[rng.random((h, w)) < 0.05, 3] = 0.0  # glow
+        bad = rng.random((h, w)) < 0.03
+        rgba[bad, rng.integers(0, 3)] = rng.choice([np.nan, np.inf, -np.inf, 70000.0, 1e-6], bad.sum())
+        odd = rng.random((h, w)) < 0.1
+        z[odd] = rng.choice([np.nan, np.inf, 0.0, 1e10, 65504.0, -1.0], odd.sum())
+        z[rng.random((h, w)) < 0.05] = z[0, 0]  # ties
+        with np.errstate(over="ignore"):  # 70000 is inf in half
+            layers.append(mk(rgba, z if with_z else None, dtype=dtype))
+    return layers
+
+
+def general_kernel(op, layers):
+    """``op`` ("over" or "zmin") through the N-layer kernel, whatever the layers (the reference for
+    the two-layer kernels: the same bytes)."""
+    from rgbaz.kernels import flat
+
+    grid = C._grid(layers)
+    rgba, view = grid.out_rgba()
+    z = np.empty(grid.window.shape, np.float32)
+    if op == "over":
+        with_z = bool(grid.has_z.any())
+        flat.over_rows(grid.rgbas, grid.zs, grid.has_z, grid.offs, C._lut(), view, z, with_z)
+        return rgba, (z if with_z else None)
+    flat.zmin_rows(grid.rgbas, grid.zs, grid.offs, view, z)
+    return rgba, z
+
+
+def same_bytes(a, b):
+    assert a.dtype == b.dtype and a.shape == b.shape
+    np.testing.assert_array_equal(a.view(np.uint8), b.view(np.uint8))
+
+
+@pytest.mark.parametrize("dtype", [np.float16, np.float32])
+@pytest.mark.parametrize("with_z", [True, False])
+@pytest.mark.parametrize("seed", range(3))
+def test_two_layer_kernel_equals_general_kernel_and_naive(dtype, with_z, seed):
+    rng = np.random.default_rng(100 + seed)
+    layers = hard_pair(rng, 9 + seed, 13, dtype, with_z)
+    with np.errstate(invalid="ignore", over="ignore"):
+        out = C.over(layers)
+        ref_rgba, ref_z = general_kernel("over", layers)
+        same_bytes(out.rgba, ref_rgba)
+        if with_z:
+            same_bytes(out.z, ref_z)
+        else:
+            assert out.z is None
+        grid, _ = on_grid(layers)
+        naive_rgba, naive_z = naive_over(grid)
+        tol = HALF_TOL if dtype == np.float16 else TOL
+        np.testing.assert_allclose(out.rgba.astype(np.float64), naive_rgba, rtol=tol, atol=tol)
+        if with_z:
+            np.testing.assert_array_equal(out.z, naive_z.astype(np.float32))
+
+
+def test_two_layers_one_without_z_use_the_general_kernel():
+    rng = np.random.default_rng(8)
+    a, b = hard_pair(rng, 5, 6, np.float16)
+    b = mk(b.rgba, None, dtype=np.float16)
+    out = C.over([a, b])
+    rgba, z = general_kernel("over", [a, b])
+    same_bytes(out.rgba, rgba)
+    same_bytes(out.z, z)
+
+
+def test_two_layer_thread_count_does_not_change_bytes():
+    import numba
+
+    rng = np.random.default_rng(9)
+    layers = hard_pair(rng, 67, 35, np.float16)
+    try:
+        numba.set_num_threads(1)
+        one = C.over(layers), C.zmin(layers)
+    finally:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    many = C.over(layers), C.zmin(layers)
+    for x, y in zip(one, many):
+        same_bytes(x.rgba, y.rgba)
+        same_bytes(x.z, y.z)
+
+
 def test_mixed_precision_is_float():
     a = mk([[[0.5, 0, 0, 0.5]]], dtype=np.float16)
     b = mk([[[0, 0, 0.5, 0.5]]], dtype=np.float32)

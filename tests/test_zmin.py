@@ -8,7 +8,7 @@ from hypothesis import given, settings, strategies as st
 from naive_flat import naive_zmin, on_grid
 from rgbaz.errors import InputError
 from rgbaz.ops import composite as C
-from test_over import mk, random_layer, rgba_channels, write_exr
+from test_over import general_kernel, hard_pair, mk, random_layer, rgba_channels, same_bytes, write_exr
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float16])
@@ -22,6 +22,21 @@ def test_zmin_matches_naive(dtype, n):
     grid, win = on_grid(layers)
     ref_rgba, ref_z = naive_zmin(grid)
     # zmin copies an input pixel: exact
+    np.testing.assert_array_equal(out.rgba.astype(np.float64), ref_rgba)
+    np.testing.assert_array_equal(out.z, ref_z.astype(np.float32))
+
+
+@pytest.mark.parametrize("dtype", [np.float16, np.float32])
+@pytest.mark.parametrize("seed", range(3))
+def test_two_layer_kernel_equals_general_kernel_and_naive(dtype, seed):
+    rng = np.random.default_rng(200 + seed)
+    layers = hard_pair(rng, 11, 8 + seed, dtype)
+    out = C.zmin(layers)
+    rgba, z = general_kernel("zmin", layers)
+    same_bytes(out.rgba, rgba)
+    same_bytes(out.z, z)
+    grid, _ = on_grid(layers)
+    ref_rgba, ref_z = naive_zmin(grid)
     np.testing.assert_array_equal(out.rgba.astype(np.float64), ref_rgba)
     np.testing.assert_array_equal(out.z, ref_z.astype(np.float32))
 

@@ -26,7 +26,7 @@ import numpy as np
 from numba import prange, types
 from numba.extending import overload
 
-from .half import half_bits
+from .half import half_bits, half_to_f64
 from .jit import SERIAL, parallel, serial
 
 #: per-pixel functions that take the tuples of layer arrays: inlined into their driver at numba-IR
@@ -274,3 +274,177 @@ def encode_half_rows(src, out):
     for i in prange(src.shape[0]):
         for j in range(src.shape[1]):
             out[i, j] = half_from_f64(src[i, j])
+
+
+# --------------------------------------------------------------------------- two layers on one grid
+#
+# The common case (two layers with the same data window) has kernels of its own: no tuples, no
+# window tests, one pass over contiguous rows, and every pixel computed by the same branch-free
+# sequence (all candidate results are formed and one is selected) so that LLVM vectorises the
+# row loop.  Half pixels travel as one uint64 (four channels: R in the low 16 bits, A in the top).
+# They give the same bytes as the general kernels above (tests/test_over.py, test_zmin.py).
+
+#: every bit of a packed half RGBA pixel but the four sign bits: zero <=> the pixel is empty
+_HALF4_NONSIGN = np.uint64(0x7FFF7FFF7FFF7FFF)
+_HALF_ONE = np.uint64(0x3C00)
+_M16 = np.uint64(0xFFFF)
+_S16 = np.uint64(16)
+_S32 = np.uint64(32)
+_S48 = np.uint64(48)
+
+
+@pixel_kernel
+def half4_empty(v):
+    """True when the packed half pixel ``v`` is empty (every channel +-0)."""
+    return (v & _HALF4_NONSIGN) == np.uint64(0)
+
+
+@pixel_kernel
+def over2_z(f_in, b_in, zf, zb):
+    """Z of ``over`` for two layers: the front-most contributing Z that is not NaN, else a NaN one, else inf.
+
+    ``f_in``/``b_in`` say which layers contribute (non-empty; b not behind an opaque f).
+    """
+    z = np.float32(np.inf)
+    z = zb if b_in else z
+    z = zf if f_in else z
+    z = zb if (b_in and zb == zb) else z
+    z = zf if (f_in and zf == zf) else z
+    return z
+
+
+@pixel_kernel
+def half4_over(fv, bv):
+    """``f over b`` of two packed half pixels, in float64, rounded to half once per channel."""
+    t = 1.0 - half_to_f64(fv >> _S48)
+    c0 = half_bits(half_to_f64(fv & _M16) + t * half_to_f64(bv & _M16))
+    c1 = half_bits(half_to_f64((fv >> _S16) & _M16) + t * half_to_f64((bv >> _S16) & _M16))
+    c2 = half_bits(half_to_f64((fv >> _S32) & _M16) + t * half_to_f64((bv >> _S32) & _M16))
+    c3 = half_bits(half_to_f64(fv >> _S48) + t * half_to_f64(bv >> _S48))
+    return (np.uint64(c0) | (np.uint64(c1) << _S16) | (np.uint64(c2) << _S32)
+            | (np.uint64(c3) << _S48))
+
+
+@pixel_kernel
+def half4_over_select(fv, bv):
+    """(pixel, f contributes, b contributes) of ``f over b`` with the copy rules of :func:`over_pixel`:
+    one contributing layer is copied bit for bit, none gives 0."""
+    fe = half4_empty(fv)
+    be = half4_empty(bv)
+    f_opaque = (fv >> _S48) == _HALF_ONE
+    v = half4_over(fv, bv)
+    v = fv if (be or f_opaque) else v
+    v = bv if fe else v
+    v = np.uint64(0) if (fe and be) else v
+    return v, not fe, (not be) and (fe or not f_opaque)
+
+
+@parallel
+def over2_half_rows(f, fz, b, bz, out, out_z, with_z):
+    """``f over b`` for two packed-half layers on the output grid (``(H, W)`` uint64, Z ``(H, W)``)."""
+    h, w = out.shape
+    for i in prange(h):
+        fr = f[i]
+        br = b[i]
+        orow = out[i]
+        if with_z:
+            fzr = fz[i]
+            bzr = bz[i]
+            ozr = out_z[i]
+            for j in range(w):
+                v, f_in, b_in = half4_over_select(fr[j], br[j])
+                orow[j] = v
+                ozr[j] = over2_z(f_in, b_in, fzr[j], bzr[j])
+        else:
+            for j in range(w):
+                v, _, _ = half4_over_select(fr[j], br[j])
+                orow[j] = v
+
+
+@pixel_kernel
+def f32x4_empty(p, j):
+    return (p[j, 0] == 0.0) & (p[j, 1] == 0.0) & (p[j, 2] == 0.0) & (p[j, 3] == 0.0)
+
+
+@parallel
+def over2_float_rows(f, fz, b, bz, out, out_z, with_z):
+    """``f over b`` for two float32 layers on the output grid (``(H, W, 4)``, Z ``(H, W)``)."""
+    h, w = out.shape[0], out.shape[1]
+    for i in prange(h):
+        fr = f[i]
+        br = b[i]
+        orow = out[i]
+        for j in range(w):
+            fe = f32x4_empty(fr, j)
+            be = f32x4_empty(br, j)
+            fa = np.float64(fr[j, 3])
+            f_opaque = fa == 1.0
+            t = 1.0 - fa
+            copy_f = be or f_opaque
+            for ch in range(4):
+                v = np.float32(np.float64(fr[j, ch]) + t * np.float64(br[j, ch]))
+                v = fr[j, ch] if copy_f else v
+                v = br[j, ch] if fe else v
+                v = np.float32(0.0) if (fe and be) else v
+                orow[j, ch] = v
+            if with_z:
+                out_z[i, j] = over2_z(not fe, (not be) and (fe or not f_opaque), fz[i, j], bz[i, j])
+
+
+@pixel_kernel
+def zmin2_b_wins(f_empty, b_empty, zf, zb):
+    """True when b is the zmin winner over f (see :func:`zmin_pixel`: real Z < NaN Z < empty, ties to f)."""
+    b_real = zb == zb
+    return (not b_empty) and ((b_real and (f_empty or not (zf == zf) or zb < zf))
+                              or (f_empty and not b_real))
+
+
+@parallel
+def zmin2_half_rows(f, fz, b, bz, out, out_z):
+    """zmin of two packed-half layers on the output grid."""
+    h, w = out.shape
+    for i in prange(h):
+        fr = f[i]
+        br = b[i]
+        fzr = fz[i]
+        bzr = bz[i]
+        orow = out[i]
+        ozr = out_z[i]
+        for j in range(w):
+            fv = fr[j]
+            bv = br[j]
+            zf = fzr[j]
+            zb = bzr[j]
+            fe = half4_empty(fv)
+            be = half4_empty(bv)
+            b_wins = zmin2_b_wins(fe, be, zf, zb)
+            none = fe and be
+            v = bv if b_wins else fv
+            orow[j] = np.uint64(0) if none else v
+            z = zb if b_wins else zf
+            ozr[j] = np.float32(np.inf) if none else z
+
+
+@parallel
+def zmin2_float_rows(f, fz, b, bz, out, out_z):
+    """zmin of two float32 layers on the output grid."""
+    h, w = out.shape[0], out.shape[1]
+    for i in prange(h):
+        fr = f[i]
+        br = b[i]
+        fzr = fz[i]
+        bzr = bz[i]
+        orow = out[i]
+        ozr = out_z[i]
+        for j in range(w):
+            zf = fzr[j]
+            zb = bzr[j]
+            fe = f32x4_empty(fr, j)
+            be = f32x4_empty(br, j)
+            b_wins = zmin2_b_wins(fe, be, zf, zb)
+            none = fe and be
+            for ch in range(4):
+                v = br[j, ch] if b_wins else fr[j, ch]
+                orow[j, ch] = np.float32(0.0) if none else v
+            z = zb if b_wins else zf
+            ozr[j] = np.float32(np.inf) if none else z

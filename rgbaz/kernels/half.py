@@ -16,12 +16,17 @@ its IEEE pattern; written without branches so that it vectorises too.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-from .jit import serial
+from .jit import SERIAL, serial
+
+#: tiny per-value functions are inlined into their callers at numba-IR level: a cached jitted
+#: function called from another one stays a real (indirect) call, which also stops vectorisation
+inlined = numba.njit(inline="always", **SERIAL)
 
 #: float32 value of every half bit pattern
 HALF_TO_FLOAT = np.arange(65536, dtype=np.uint32).astype(np.uint16).view(np.float16).astype(np.float32)
@@ -78,7 +83,7 @@ _ROUND = np.uint64((1 << 41) - 1)
 _SIGN = np.uint64(1 << 63)
 
 
-@serial
+@inlined
 def half_bits(v):
     """The half bit pattern nearest to float64 ``v`` (round half to even; overflow to inf; NaN -> quiet NaN).
 
@@ -112,7 +117,7 @@ def half_bits(v):
 _F32_MAGIC = np.float32(2.0 ** -14)  # the value of the float32 pattern used for half subnormals
 
 
-@serial
+@inlined
 def half_to_f64(h):
     """float64 value of half bits ``h`` (any unsigned integer type; only the low 16 bits are used).
 

@@ -102,6 +102,24 @@ def _grid(layers, warn=None) -> Grid:
                 dict(layers[0].attributes or {}))
 
 
+def _pair(grid: Grid):
+    """The two layers as whole-grid arrays for the two-layer kernels, or None when they do not both
+    cover the output window.  Half pixels are viewed as one uint64 each (R in the low bits)."""
+    shape = grid.window.shape
+    if len(grid.rgbas) != 2 or grid.offs.any() or any(a.shape[:2] != shape for a in grid.rgbas):
+        return None
+    if grid.dtype != np.float16:
+        return grid.rgbas
+    if any(a.ctypes.data % 8 for a in grid.rgbas):
+        return None  # an unaligned buffer (a slice of a file buffer): the general kernel reads it
+    return tuple(a.view(np.uint64).reshape(shape) for a in grid.rgbas)
+
+
+def _pixels(grid: Grid, view):
+    """The output view the two-layer kernels write (uint64 per pixel for half)."""
+    return view.view(np.uint64).reshape(grid.window.shape) if grid.dtype == np.float16 else view
+
+
 def _lut():
     from ..kernels.half import HALF_TO_FLOAT
     return HALF_TO_FLOAT
@@ -127,13 +145,18 @@ def over(layers, *, warn=None) -> Layer:
     front-most non-empty pixel whose Z is not NaN.  Nothing behind an
     exactly opaque pixel is read.
     """
-    from ..kernels.flat import over_rows
+    from ..kernels import flat
 
     grid = _grid(layers, warn)
     rgba, view = grid.out_rgba()
     with_z = bool(grid.has_z.any())
     z = np.empty(grid.window.shape, np.float32) if with_z else np.empty((1, 1), np.float32)
-    over_rows(grid.rgbas, grid.zs, grid.has_z, grid.offs, _lut(), view, z, with_z)
+    pair = _pair(grid)
+    if pair is not None and grid.has_z.all() == with_z:
+        rows = flat.over2_half_rows if grid.dtype == np.float16 else flat.over2_float_rows
+        rows(pair[0], grid.zs[0], pair[1], grid.zs[1], _pixels(grid, view), z, with_z)
+    else:
+        flat.over_rows(grid.rgbas, grid.zs, grid.has_z, grid.offs, _lut(), view, z, with_z)
     return _result(grid, rgba, z if with_z else None)
 
 
@@ -143,13 +166,18 @@ def zmin(layers, *, warn=None) -> Layer:
     Empty pixels never win, a NaN Z loses to every real depth (but beats
     empty), ties go to the earlier input.  Every input needs Z.
     """
-    from ..kernels.flat import zmin_rows
+    from ..kernels import flat
 
     require_z(layers, "zmin")
     grid = _grid(layers, warn)
     rgba, view = grid.out_rgba()
     z = np.empty(grid.window.shape, np.float32)
-    zmin_rows(grid.rgbas, grid.zs, grid.offs, view, z)
+    pair = _pair(grid)
+    if pair is not None:
+        rows = flat.zmin2_half_rows if grid.dtype == np.float16 else flat.zmin2_float_rows
+        rows(pair[0], grid.zs[0], pair[1], grid.zs[1], _pixels(grid, view), z)
+    else:
+        flat.zmin_rows(grid.rgbas, grid.zs, grid.offs, view, z)
     return _result(grid, rgba, z)
 
 
