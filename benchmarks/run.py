@@ -417,7 +417,15 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="bench-out", help="output folder (default bench-out)")
     ap.add_argument("--repeat", type=int, default=5, help="timed runs per measurement (>= 5 for processes)")
     ap.add_argument("--quick", action="store_true", help="no 4K, fewer layer counts (a smoke run)")
+    ap.add_argument("--threads", type=int, default=0,
+                    help="numba threads (the timed rgbaz processes inherit it) and in-process I/O threads "
+                         "(0 = all cores)")
     args = ap.parse_args(argv)
+    if args.threads:
+        # before numba is imported (the kernels are imported lazily); child processes inherit it
+        os.environ["NUMBA_NUM_THREADS"] = str(args.threads)
+        from rgbaz.io.threads import configure_threads
+        configure_threads(args.threads)
     repeat = max(1, args.repeat)
     t_start = time.perf_counter()
     out = Path(args.out)

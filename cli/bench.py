@@ -36,17 +36,17 @@ def command(layers, repeat, out, baseline, no_deep, no_processes, run):
       rgbaz bench --repeat 3 --out bench-out
       rgbaz bench --layers sample_layers/crossing_planes --repeat 1 --no-processes
     """
-    from rgbaz.bench import run_bench, summary_table, write_outputs
+    from rgbaz.bench import run_bench, summary_table
 
     def progress(msg):
         if not run.quiet:
             click.echo(f"rgbaz bench: {msg}", err=True)
 
     result = run_bench(layers, repeat=repeat, deep=not no_deep, processes=not no_processes, baseline=baseline,
-                       progress=progress, command="rgbaz " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+                       out=out, progress=progress,
+                       command="rgbaz " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     click.echo(summary_table(result))
     for note in result["notes"]:
         click.echo(f"note: {note}")
-    if out:
-        for p in write_outputs(result, out):
-            run.log(f"wrote {p}")
+    for path in result.get("files", []):
+        progress(f"wrote {path}")

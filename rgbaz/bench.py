@@ -138,6 +138,27 @@ def time_call(fn: Callable, repeat: int, warmup: bool = True):
     return secs, out
 
 
+def time_round_robin(jobs, repeat: int, progress=None) -> list:
+    """Time several methods in alternation: each runs once to warm up, then ``repeat`` rounds of all.
+
+    ``jobs`` is a list of (label, callable).  Alternating puts machine noise
+    (other processes on a shared machine) on every method alike, as
+    :func:`alternate` does for processes.  Returns [(seconds list, last
+    result)] in the order of ``jobs``.
+    """
+    results = []
+    for label, fn in jobs:
+        if progress:
+            progress(label)
+        results.append([[], fn()])
+    for _ in range(max(1, repeat)):
+        for (label, fn), slot in zip(jobs, results):
+            t0 = time.perf_counter()
+            slot[1] = fn()
+            slot[0].append(time.perf_counter() - t0)
+    return [tuple(r) for r in results]
+
+
 # --------------------------------------------------------------------------- errors
 
 def read_mask(path: Path):
@@ -274,10 +295,8 @@ def composite_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[
     dtype = "half" if all(l.rgba.dtype == np.float16 for l in layers) else "float"
     rows = []
     results = {}
-    for label, fn, note in jobs:
-        if progress:
-            progress(f"{scene.name}: {label}")
-        secs, res = time_call(fn, repeat)
+    timed = time_round_robin([(f"{scene.name}: {label}", fn) for label, fn, _ in jobs], repeat, progress)
+    for (label, fn, note), (secs, res) in zip(jobs, timed):
         results[label] = res
         row = Row(family, scene.name, label, error_vs="truth.exr RGBA",
                   note=note or (f"{dtype} colour in and out" if label.startswith("comp auto") else ""))
@@ -319,36 +338,33 @@ def motion_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[Row
     masks = {name: read_mask(scene / f) for name, f in (meta.get("masks") or {}).items()
              if (scene / f).exists()}
     shutter = Shutter(s_open, s_close, "box")
-    rows = []
-    timing = "in-process, includes reading the sub-frames"
+    jobs = []  # (label, callable, timing, note)
     for n in SUBFRAME_COUNTS:
         if n > len(files):
             continue
         idx = evenly_chosen(len(files), n)
-        if progress:
-            progress(f"{scene.name}: accumulate {len(idx)} sub-frames")
-        secs, res = time_call(lambda: blur_subframes([files[i] for i in idx], shutter=shutter,
-                                                     times=times[idx], static=static, analyse=False), repeat)
-        row = Row("motion", scene.name, f"accumulate {len(idx)}", timing=timing, error_vs="truth.exr RGBA",
-                  note=f"{len(idx)} of {len(files)} sub-frames, box shutter, static layer once")
-        row.set_times(secs)
-        row.set_errors(error_stats(res.layer, truth, masks))
-        rows.append(row)
+        jobs.append((f"accumulate {len(idx)}",
+                     lambda idx=idx: blur_subframes([files[i] for i in idx], shutter=shutter, times=times[idx],
+                                                    static=static, analyse=False),
+                     "in-process, includes reading the sub-frames",
+                     f"{len(idx)} of {len(files)} sub-frames, box shutter, static layer once"))
     mv = meta.get("motion_vectors")
     if mv and meta.get("frame"):
         frame = str(scene / meta["frame"])
         prefix = mv.get("channels", ["motion.u"])[0].rsplit(".", 1)[0]
         vshutter = Shutter(s_open - frame_time, s_close - frame_time, "box")
         for s in VECTOR_SAMPLES:
-            if progress:
-                progress(f"{scene.name}: vector blur {s} samples")
-            secs, res = time_call(lambda: blur_vectors(frame, prefix, shutter=vshutter, samples=s,
-                                                       static=static), repeat)
-            row = Row("motion", scene.name, f"vector {s}", timing="in-process, includes reading the frame",
-                      error_vs="truth.exr RGBA", note=f"one frame blurred along its vectors, {s} time samples")
-            row.set_times(secs)
-            row.set_errors(error_stats(res.layer, truth, masks))
-            rows.append(row)
+            jobs.append((f"vector {s}",
+                         lambda s=s: blur_vectors(frame, prefix, shutter=vshutter, samples=s, static=static),
+                         "in-process, includes reading the frame",
+                         f"one frame blurred along its vectors, {s} time samples"))
+    rows = []
+    timed = time_round_robin([(f"{scene.name}: {label}", fn) for label, fn, _, _ in jobs], repeat, progress)
+    for (label, _, timing, note), (secs, res) in zip(jobs, timed):
+        row = Row("motion", scene.name, label, timing=timing, error_vs="truth.exr RGBA", note=note)
+        row.set_times(secs)
+        row.set_errors(error_stats(res.layer, truth, masks))
+        rows.append(row)
     return rows
 
 
@@ -379,11 +395,11 @@ def shadow_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[Row
     if light_view is not None:
         models.append(("shadow light-view", dict(), light_view))
     rows = []
-    for label, kw, lv in models:
-        if progress:
-            progress(f"{scene.name}: {label}")
-        o = replace(opts, **kw)
-        secs, res = time_call(lambda: shadow_layer([caster], o, light_view=lv, receiver=ground), repeat)
+    timed = time_round_robin([(f"{scene.name}: {label}",
+                               lambda o=replace(opts, **kw), lv=lv: shadow_layer([caster], o, light_view=lv,
+                                                                                 receiver=ground))
+                              for label, kw, lv in models], repeat, progress)
+    for (label, _, _), (secs, res) in zip(models, timed):
         dark = replace(res, rgba=(res.rgba.astype(np.float32) * opacity).astype(res.rgba.dtype))
         composite = over([caster, dark, ground])
         comp_err = error_stats(composite, truth)
@@ -440,10 +456,8 @@ def deep_rows(deep_dir: Path, repeat: int, oiiotool: Optional[str], tmp: Path, p
             ("merge", do_merge, "tidy merge only (deep result)"),
             ("flatten", lambda: flatten(merged_holder["m"]), "flatten of the merged (tidy) image")]
     h, w = layers[0].shape
-    for label, fn, note in jobs:
-        if progress:
-            progress(f"deep: {label}")
-        secs, res = time_call(fn, repeat)
+    timed = time_round_robin([(f"deep: {label}", fn) for label, fn, _ in jobs], repeat, progress)
+    for (label, fn, note), (secs, res) in zip(jobs, timed):
         row = Row("deep", "LowResLeftView", label,
                   note=f"{note}; {len(layers)} inputs, {total} samples, {w}x{h}")
         row.set_times(secs)
@@ -929,9 +943,13 @@ def _clean(v):
 # --------------------------------------------------------------------------- the whole bench
 
 def run_bench(layers: str | os.PathLike | None = None, *, repeat: int = 5, deep: bool = True,
-              processes: bool = True, baseline: Optional[str] = None,
+              processes: bool = True, baseline: Optional[str] = None, out: str | os.PathLike | None = None,
               progress: Optional[Callable[[str], None]] = None, command: str = "rgbaz bench") -> dict:
     """Run every method on every scene with ground truth; return a JSON-ready dict.
+
+    With ``out`` the folder is made before any work (so a bad path fails
+    at once) and :func:`write_outputs` writes the four files into it; their
+    paths are in the result's ``"files"``.
 
     ``layers``: a folder of scene folders or one scene folder (default
     :func:`find_layers_dir`).  ``deep``: also bench the deep images when
@@ -943,6 +961,14 @@ def run_bench(layers: str | os.PathLike | None = None, *, repeat: int = 5, deep:
     if repeat < 1:
         raise UsageError(f"--repeat must be >= 1, got {repeat}")
     root = find_layers_dir(layers)
+    if out is not None:
+        out = Path(out)
+        if out.exists() and not out.is_dir():
+            raise UsageError(f"--out {out}: exists and is not a folder")
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise UsageError(f"--out {out}: cannot make the folder ({e.strerror})") from None
     scenes = scene_dirs(root)
     if not scenes:
         raise UsageError(f"no scene folders (with scene.json) in {root}")
@@ -1010,6 +1036,11 @@ def run_bench(layers: str | os.PathLike | None = None, *, repeat: int = 5, deep:
                          "writes one image (the first flat input; for deep inputs, the first input's front samples "
                          "as a flat image). I/O floor (oiiotool IN -o OUT): oiiotool reading the first input only and "
                          "writing it, the cheapest oiiotool process that touches the data.")
+    threads = machine().get("numba_threads")
+    if threads and threads > 1:
+        notes.append(f"numba ran with {threads} threads: on a busy machine a parallel kernel call can wait a "
+                     "scheduler slice (several ms) for a worker thread, which dominates the sub-millisecond "
+                     "kernels of the small scenes; rerun with --threads 1 to time the compute alone")
     notes += [f"skipped {s}" for s in skipped]
     result = {
         "machine": machine(),
@@ -1018,6 +1049,8 @@ def run_bench(layers: str | os.PathLike | None = None, *, repeat: int = 5, deep:
         "rows": [{k: _clean(v) for k, v in asdict(r).items()} for r in rows],
         "notes": notes,
     }
+    if out is not None:
+        result["files"] = [str(p) for p in write_outputs(result, out)]
     return result
 
 

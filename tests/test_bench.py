@@ -113,3 +113,11 @@ def test_pareto_front():
     # (3, 2) is beaten by (2, 1); (5, 0.499) is within 1% of (4, 0.5): not worth the time
     assert pareto_front(pts) == [0, 1, 3]
     assert pareto_front(pts, rel_tol=0.0) == [0, 1, 3, 4]
+
+
+def test_out_that_is_a_file_fails_before_any_work(tmp_path):
+    target = tmp_path / "file"
+    target.write_text("x")
+    proc = run_rgbaz("bench", "--layers", SCENE, "--repeat", 1, "--out", target, timeout=60)
+    assert proc.returncode == 2 and "is not a folder" in proc.stderr
+    assert "rgbaz bench:" not in proc.stderr  # no scene was run
