@@ -854,7 +854,7 @@ def family_points(rows: list[Row], family: str) -> list[tuple[str, float, float]
     return out
 
 
-def plot(rows: list[Row], path: Path) -> None:
+def plot(rows: list[Row], path: Path, caption: str = "") -> None:
     """bench.png: error (log) against time (log), a panel per family, Pareto front drawn and labelled.
 
     One marker per method (legend); the methods on the Pareto front are
@@ -908,7 +908,7 @@ def plot(rows: list[Row], path: Path) -> None:
         ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False,
                   title="* = Pareto front", title_fontsize=7)
     fig.suptitle("rgbaz bench: error against time, both logarithmic (lower left is better; "
-                 "red ring and line = Pareto front)", fontsize=12)
+                 "red ring and line = Pareto front)" + (f"\n{caption}" if caption else ""), fontsize=12)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -923,7 +923,9 @@ def write_outputs(result: dict, out: Path) -> list[Path]:
     paths[0].write_text(json.dumps(result, indent=1, allow_nan=False, default=_json_default) + "\n")
     write_csv(rows, paths[1])
     paths[2].write_text(markdown_report(result))
-    plot(rows, paths[3])
+    m = result.get("machine", {})
+    plot(rows, paths[3], f"{m.get('nproc')} CPUs ({m.get('cpu')}), numba threads {m.get('numba_threads')}, "
+                         f"median of {result['settings']['repeat']} runs")
     return paths
 
 
