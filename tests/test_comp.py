@@ -252,3 +252,74 @@ def test_random_depth_fields(seed, method):
     lo, hi = np.minimum(fb, bf) - 1e-6, np.maximum(fb, bf) + 1e-6
     if method != "subsample:3":
         assert np.all((out.rgba >= lo) & (out.rgba <= hi))
+
+
+def general_comp(layers, method, z_filter):
+    """comp through the N-layer kernel comp_rows whatever the layers (no disjoint shortcut): the
+    reference for the two-layer kernels, which must give the same bytes."""
+    from rgbaz.kernels.coverage import comp_rows, reciprocal_depth_rows
+
+    mode, k = C.parse_method(method)
+    grid = C._grid(layers)
+    h, w = grid.window.shape
+    n = len(layers)
+    ws = []
+    for px, z in zip(grid.rgbas, grid.zs):
+        wl = np.empty(z.shape, np.float32)
+        reciprocal_depth_rows(px, z, C._lut(), wl, np.empty((z.shape[0], 2)))
+        ws.append(wl)
+    rgba, view = grid.out_rgba()
+    z = np.empty((h, w), np.float32)
+    beta = np.zeros((h, w), np.float32)
+    flags = np.zeros((h, w), np.uint8)
+    comp_rows(grid.rgbas, grid.zs, tuple(ws), grid.offs, C._lut(), z_filter == "closest", mode, k, view, z,
+              True, beta, flags, np.zeros((h, n), np.int64), np.zeros((h, n)), np.zeros((h, n)),
+              np.zeros((h, n)), np.zeros((h, n), np.int64), np.zeros((h, n, 3)), np.zeros((h, 4)))
+    return rgba, z, beta, flags
+
+
+@pytest.mark.parametrize("dtype", [np.float16, np.float32])
+@pytest.mark.parametrize("method", ["auto", "analytic"])
+@pytest.mark.parametrize("z_filter", ["closest", "center"])
+def test_two_layer_kernels_equal_general_kernel(dtype, method, z_filter):
+    """Same window: the streaming two-layer comp (over in depth order + candidate list + analytic
+    kernel on the candidates) gives comp_rows' bytes, coverage included, on hard inputs."""
+    from test_over import hard_pair, same_bytes
+
+    for seed in range(3):
+        rng = np.random.default_rng(300 + seed)
+        layers = scene(rng, dtype=np.float64, noise=0.01 * seed)
+        extra = hard_pair(rng, H, W, np.float64)
+        for l, e in zip(layers, extra):  # sprinkle special values over the crossing planes
+            m = rng.random((H, W)) < 0.15
+            l.rgba[m] = e.rgba[m]
+            l.z[m] = e.z[m]
+        with np.errstate(over="ignore"):
+            layers = [mk(l.rgba, l.z, dtype=dtype) for l in layers]
+        out, cov = C.comp(layers, method=method, z_filter=z_filter, with_coverage=True)
+        rgba, z, beta, flags = general_comp(layers, method, z_filter)
+        same_bytes(out.rgba, rgba)
+        same_bytes(out.z, z)
+        same_bytes(cov.beta, beta)
+        np.testing.assert_array_equal(cov.examined, (flags & 1) != 0)
+        np.testing.assert_array_equal(cov.confused, (flags & 2) != 0)
+        assert cov.examined.any() and not cov.examined.all()
+        plain = C.comp(layers, method=method, z_filter=z_filter)
+        same_bytes(plain.rgba, rgba)
+
+
+def test_two_layer_comp_thread_count_does_not_change_bytes():
+    import numba
+
+    from test_over import same_bytes
+
+    layers = [plane_layer(*PF, RED, h=70, w=37, dtype=np.float16), plane_layer(*PB, BLUE, h=70, w=37,
+                                                                                dtype=np.float16)]
+    try:
+        numba.set_num_threads(1)
+        one = C.comp(layers)
+    finally:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    many = C.comp(layers)
+    same_bytes(one.rgba, many.rgba)
+    same_bytes(one.z, many.z)

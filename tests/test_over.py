@@ -70,21 +70,29 @@ def test_half_encoding_matches_numpy():
 
 
 def test_half_decoding_matches_table_and_encoder_round_trips():
-    """half_to_f64 (bit arithmetic) equals HALF_TO_FLOAT for all 65536 patterns; half_bits inverts it."""
+    """Both half decoders (bit arithmetic; F16C where the CPU has it) equal HALF_TO_FLOAT for all 65536
+    patterns; half_bits inverts them."""
     import numba
 
-    from rgbaz.kernels.half import HALF_TO_FLOAT, half_bits, half_to_f64
+    from rgbaz.kernels import half as H
 
-    @numba.njit
-    def decode_encode(bits, values, back):
-        for i in range(bits.size):
-            values[i] = half_to_f64(bits[i])
-            back[i] = half_bits(values[i])
+    HALF_TO_FLOAT, half_bits = H.HALF_TO_FLOAT, H.half_bits
+    decoders = [H.half_to_f64_arith] + ([H.half_to_f64_f16c] if H.target_has_f16c() else [])
+    for decode in decoders:
+        @numba.njit
+        def decode_encode(bits, values, back):
+            for i in range(bits.size):
+                values[i] = decode(bits[i])
+                back[i] = half_bits(values[i])
 
-    bits = np.arange(65536, dtype=np.uint64)
-    values = np.empty(bits.size)
-    back = np.empty(bits.size, np.uint16)
-    decode_encode(bits, values, back)
+        bits = np.arange(65536, dtype=np.uint64)
+        values = np.empty(bits.size)
+        back = np.empty(bits.size, np.uint16)
+        decode_encode(bits, values, back)
+        check_decoded(HALF_TO_FLOAT, half_bits, bits, values, back)
+
+
+def check_decoded(HALF_TO_FLOAT, half_bits, bits, values, back):
     with np.errstate(invalid="ignore"):  # signalling NaN patterns
         table = HALF_TO_FLOAT.astype(np.float64)
     nan = np.isnan(values)

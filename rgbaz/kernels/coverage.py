@@ -52,9 +52,12 @@ layers); ``MODE_SUBSAMPLE`` every pixel is sampled with all its layers
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
+from llvmlite import ir
+from numba import prange, types
+from numba.extending import intrinsic, overload
 
-from .flat import clear_pixel, copy_pixel, load, local_index, pixel_empty, pixel_kernel, store
+from .flat import (clear_pixel, copy_pixel, f32x4_empty, half4_empty, half4_over_select, load, local_index, pixel_empty,
+                   pixel_kernel, store)
 from .jit import parallel, serial
 
 MODE_AUTO = 0
@@ -158,12 +161,12 @@ def depth_extent_rows(wl, out_range):
 
 # --------------------------------------------------------------------------- local depth model
 
-@serial
+@pixel_kernel
 def agree(a, b, scale):
     return abs(a - b) <= AGREE * max(abs(a), abs(b)) + 1e-9 * scale
 
 
-@serial
+@pixel_kernel
 def axis_slope(w0, okm, dm, okmm, dmm, okp, dp, okpp, dpp):
     """Slope of w along one axis from one-sided differences.
 
@@ -191,7 +194,7 @@ def axis_slope(w0, okm, dm, okmm, dmm, okp, dp, okpp, dpp):
     return 0.0
 
 
-@serial
+@pixel_kernel
 def neighbour_w(px, z, lut, r, c, alpha_min):
     """(usable, w) of a neighbour: inside the layer, non-empty, real depth, alpha >= alpha_min."""
     if r < 0 or c < 0 or r >= px.shape[0] or c >= px.shape[1]:
@@ -230,9 +233,13 @@ def layer_model(px, z, lut, r, c, closest):
     return wc, gx, gy
 
 
+#: :func:`layer_model` inlined (phase 2 of the two-layer comp computes two per candidate pixel)
+layer_model_inlined = pixel_kernel(layer_model.py_func)
+
+
 # --------------------------------------------------------------------------- the 16 cases
 
-@serial
+@pixel_kernel
 def edge_fraction(gp, gq):
     """Where ``g`` crosses zero on the edge from P to Q, as a fraction from P (signs of gp, gq differ)."""
     t = gp / (gp - gq)
@@ -306,7 +313,7 @@ def corner_beta(g0, g1, g2, g3):
     return min(1.0, max(0.0, b)), m
 
 
-@serial
+@pixel_kernel
 def model_corners_beta(wcf, gxf, gyf, wcb, gxb, gyb):
     """beta of f against b from their local models evaluated at the four corners."""
     dc = wcf - wcb
@@ -325,6 +332,24 @@ def over_acc(acc, trans, r, g, b, a):
     acc[2] += trans * b
     acc[3] += trans * a
     return trans * (1.0 - a)
+
+
+@pixel_kernel
+def beta_blend(beta, fr, fg, fb, fa, br, bg, bb, ba):
+    """Duff's A.8: ``beta (f over b) + (1 - beta) (b over f)`` of two premultiplied pixels.
+
+    The pure cases are not blended, so that an inf colour in the hidden
+    order cannot turn into 0 * inf = NaN.
+    """
+    if beta >= 1.0:
+        return fr + (1.0 - fa) * br, fg + (1.0 - fa) * bg, fb + (1.0 - fa) * bb, fa + (1.0 - fa) * ba
+    if beta <= 0.0:
+        return br + (1.0 - ba) * fr, bg + (1.0 - ba) * fg, bb + (1.0 - ba) * fb, ba + (1.0 - ba) * fa
+    nb = 1.0 - beta
+    return (beta * (fr + (1.0 - fa) * br) + nb * (br + (1.0 - ba) * fr),
+            beta * (fg + (1.0 - fa) * bg) + nb * (bg + (1.0 - ba) * fg),
+            beta * (fb + (1.0 - fa) * bb) + nb * (bb + (1.0 - ba) * fb),
+            beta * (fa + (1.0 - fa) * ba) + nb * (ba + (1.0 - ba) * fa))
 
 
 @pixel_kernel
@@ -473,24 +498,7 @@ def comp_pixel(rgbas, zs, ws, offs, lut, closest, mode, k_sub, i, j,
                 bg_ = load(pb[rb, cb, 1], lut)
                 bb_ = load(pb[rb, cb, 2], lut)
                 ba_ = load(pb[rb, cb, 3], lut)
-                # f over b, b over f, blended by beta (A.8); pure cases are not blended so
-                # that an inf colour in the hidden order cannot turn into 0 * inf = NaN
-                if beta >= 1.0:
-                    cr = fr_ + (1.0 - fa_) * br_
-                    cg = fg_ + (1.0 - fa_) * bg_
-                    cb_ = fb_ + (1.0 - fa_) * bb_
-                    ca = fa_ + (1.0 - fa_) * ba_
-                elif beta <= 0.0:
-                    cr = br_ + (1.0 - ba_) * fr_
-                    cg = bg_ + (1.0 - ba_) * fg_
-                    cb_ = bb_ + (1.0 - ba_) * fb_
-                    ca = ba_ + (1.0 - ba_) * fa_
-                else:
-                    nb = 1.0 - beta
-                    cr = beta * (fr_ + (1.0 - fa_) * br_) + nb * (br_ + (1.0 - ba_) * fr_)
-                    cg = beta * (fg_ + (1.0 - fa_) * bg_) + nb * (bg_ + (1.0 - ba_) * fg_)
-                    cb_ = beta * (fb_ + (1.0 - fa_) * bb_) + nb * (bb_ + (1.0 - ba_) * fb_)
-                    ca = beta * (fa_ + (1.0 - fa_) * ba_) + nb * (ba_ + (1.0 - ba_) * fa_)
+                cr, cg, cb_, ca = beta_blend(beta, fr_, fg_, fb_, fa_, br_, bg_, bb_, ba_)
                 trans = over_acc(acc, trans, cr, cg, cb_, ca)
                 if debug:
                     if msk != 0 and msk != 15:
@@ -604,3 +612,309 @@ def comp_rows(rgbas, zs, ws, offs, lut, closest, mode, k_sub, out_rgba, out_z, d
             comp_pixel(rgbas, zs, ws, offs, lut, closest, mode, k_sub, i, j,
                        out_rgba, out_z, debug, out_beta, out_flags,
                        cls, key, lo, hi, order, model, acc)
+
+
+# --------------------------------------------------------------------------- two layers on one grid
+#
+# ``comp`` of two layers sharing the output window (the common case) in two phases:
+#
+# 1. one streaming pass (rows in parallel, in chunks that keep W = 1/Z of three rows of each layer
+#    in a ring buffer, so each Z is inverted once): ``over`` of the two layers in the per-pixel depth
+#    order (what every pixel that is not a candidate gets), the candidate test of comp_pixel (both
+#    layers of real depth and, with MODE_AUTO, overlapping W ranges over the pixel from the
+#    4-neighbours; a float32 superset first, the float64 test on the few pixels it lets through),
+#    a compact list of candidate columns per row, and each row's W range per layer;
+# 2. the analytic 16-case kernel on the listed candidates only (about 1% of a typical frame).
+#
+# Every row loop of phase 1 is branch-free so that it vectorises; the result has the same bytes as
+# comp_rows (tests/test_comp.py).
+
+@intrinsic
+def f32_as_i32(typingctx, v):
+    """The IEEE bits of a float32 as int32 (an LLVM bitcast)."""
+    if not isinstance(v, types.Float) or v.bitwidth != 32:
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(32))
+    return types.int32(types.float32), codegen
+
+
+@intrinsic
+def i32_as_f32(typingctx, v):
+    """The float32 with IEEE bits ``v`` (the low 32 bits of an integer)."""
+    if not isinstance(v, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        x = args[0]
+        if v.bitwidth > 32:
+            x = builder.trunc(x, ir.IntType(32))
+        return builder.bitcast(x, ir.FloatType())
+    return types.float32(v), codegen
+
+
+_I32_MAX = np.int32(2147483647)
+_I32_MIN = np.int32(-2147483648)
+_I32_MAG = np.int32(0x7FFFFFFF)
+
+
+@pixel_kernel
+def sortable_f32(v):
+    """An int32 that orders like the float32 ``v`` (not NaN): min/max reductions on it vectorise."""
+    b = f32_as_i32(v)
+    return b ^ ((b >> np.int32(31)) & _I32_MAG)
+
+
+def px_empty(prow, j):
+    """True when pixel j of a row (packed-half ``(W,)`` uint64 or float32 ``(W, 4)``) is empty."""
+    raise NotImplementedError
+
+
+@overload(px_empty, inline="always", jit_options=dict(cache=True))
+def _px_empty_impl(prow, j):
+    if prow.ndim == 1:
+        def impl(prow, j):
+            return half4_empty(prow[j])
+    else:
+        def impl(prow, j):
+            return f32x4_empty(prow, j)
+    return impl
+
+
+def over_in_order(frow, brow, j, swap, orow):
+    """``orow[j]`` = front over back (rows of packed-half ``(W,)`` uint64 or float32 ``(W, 4)`` arrays),
+    front = b when ``swap`` else f, with the copy rules of over_pixel."""
+    raise NotImplementedError
+
+
+@overload(over_in_order, inline="always", jit_options=dict(cache=True))
+def _over_in_order_impl(frow, brow, j, swap, orow):
+    if frow.ndim == 1:
+        def impl(frow, brow, j, swap, orow):
+            fv = frow[j]
+            bv = brow[j]
+            v, _, _ = half4_over_select(bv if swap else fv, fv if swap else bv)
+            orow[j] = v
+    else:
+        def impl(frow, brow, j, swap, orow):
+            fe = f32x4_empty(frow, j)
+            be = f32x4_empty(brow, j)
+            front_empty = be if swap else fe
+            back_empty = fe if swap else be
+            fa = np.float64(brow[j, 3] if swap else frow[j, 3])
+            t = 1.0 - fa
+            copy_front = back_empty or fa == 1.0
+            for ch in range(4):
+                x = brow[j, ch] if swap else frow[j, ch]
+                y = frow[j, ch] if swap else brow[j, ch]
+                v = np.float32(np.float64(x) + t * np.float64(y))
+                v = x if copy_front else v
+                v = y if front_empty else v
+                v = np.float32(0.0) if (front_empty and back_empty) else v
+                orow[j, ch] = v
+    return impl
+
+
+@pixel_kernel
+def fill_w_row(prow, zrow, wrow):
+    """``wrow[1 + j]`` = W of pixel j of a row (see :func:`reciprocal_depth`), NaN where empty; the
+    two padding entries are left alone (NaN: no neighbour)."""
+    for j in range(zrow.shape[0]):
+        zz = zrow[j]
+        v = np.float32(np.float32(1.0) / zz)  # = float32(1/float64(z)): one rounding either way
+        v = np.float32(np.inf) if zz == 0.0 else v
+        v = np.float32(-np.inf) if not (zz > 0.0 or zz == 0.0) else v
+        wrow[1 + j] = np.float32(np.nan) if px_empty(prow, j) else v
+
+
+@pixel_kernel
+def w_row_range(wrow, out):
+    """``out[0], out[1]`` = min and max of the non-NaN W of a row (inf, -inf when none)."""
+    lo = _I32_MAX
+    hi = _I32_MIN
+    for j in range(1, wrow.shape[0] - 1):
+        v = wrow[j]
+        k = sortable_f32(v)
+        lo = min(lo, k if v == v else _I32_MAX)
+        hi = max(hi, k if v == v else _I32_MIN)
+    out[0] = np.inf if lo == _I32_MAX else np.float64(i32_as_f32(lo ^ ((lo >> np.int32(31)) & _I32_MAG)))
+    out[1] = -np.inf if hi == _I32_MIN else np.float64(i32_as_f32(hi ^ ((hi >> np.int32(31)) & _I32_MAG)))
+
+
+@pixel_kernel
+def valid_step(v, u):
+    """|v - u| when the neighbour W ``u`` is a real depth (0 <= u < inf), else 0 (as in comp_pixel)."""
+    uu = np.float64(u)
+    return abs(v - uu) if (uu >= 0.0 and uu < np.inf) else 0.0
+
+
+@pixel_kernel
+def w_bounds(up, row, down, j, closest):
+    """(lo, hi): the W range of a layer over pixel j from its 4-neighbours (comp_pixel, MODE_AUTO)."""
+    wv = np.float64(row[j + 1])
+    sx = max(valid_step(wv, row[j]), valid_step(wv, row[j + 2]))
+    sy = max(valid_step(wv, up[j + 1]), valid_step(wv, down[j + 1]))
+    s = sx + sy
+    slack = W_SLACK * (wv + s) + 1e-300
+    if closest:
+        return wv - s - slack, wv + slack
+    return wv - 0.5 * s - slack, wv + 0.5 * s + slack
+
+
+@pixel_kernel
+def depth_order_row(fr, br, order):
+    """``order[j]``: 0 when f is in front (the larger W; ties and f alone go to f), 1 when b is, 2 when
+    both are empty (W NaN).  ``fr``, ``br`` are padded W rows."""
+    for j in range(order.shape[0]):
+        vf = fr[j + 1]
+        vb = br[j + 1]
+        o = np.uint8(1) if (vb == vb) and (not (vf == vf) or vb > vf) else np.uint8(0)
+        order[j] = np.uint8(2) if not (vf == vf or vb == vb) else o
+
+
+@serial
+def over_in_order_row(frow, brow, order, orow):
+    """One row of ``over`` in the per-pixel depth order (see :func:`over_in_order`)."""
+    for j in range(order.shape[0]):
+        over_in_order(frow, brow, j, order[j] == 1, orow)
+
+
+@pixel_kernel
+def front_z_row(fzrow, bzrow, order, ozrow):
+    """One row of Z: the front layer's Z, inf where both layers are empty."""
+    for j in range(order.shape[0]):
+        o = order[j]
+        z = bzrow[j] if o == 1 else fzrow[j]
+        ozrow[j] = np.float32(np.inf) if o == 2 else z
+
+
+@pixel_kernel
+def valid_step32(v, u):
+    """float32 :func:`valid_step`: |v - u| when the neighbour W ``u`` is a real depth, else 0."""
+    return abs(v - u) if (u >= 0.0 and u < np.inf) else np.float32(0.0)
+
+
+@serial
+def maybe_candidate_row(fu, fr, fd, bu, br, bd, every, flags):
+    """``flags[j]`` = 1 where pixel j may be a candidate: both layers of real depth and their W within
+    the sum of both footprints (plus margins far above float32 rounding) of each other.
+
+    A cheap float32 superset of :func:`is_candidate` (which needs float64): the exact test then runs
+    on the flagged pixels only.  W rows above, at and below, padded.
+    """
+    for j in range(flags.shape[0]):
+        vf = fr[j + 1]
+        vb = br[j + 1]
+        both_depth = (vf >= 0.0) & (vf < np.inf) & (vb >= 0.0) & (vb < np.inf)
+        sf = (max(valid_step32(vf, fr[j]), valid_step32(vf, fr[j + 2]))
+              + max(valid_step32(vf, fu[j + 1]), valid_step32(vf, fd[j + 1])))
+        sb = (max(valid_step32(vb, br[j]), valid_step32(vb, br[j + 2]))
+              + max(valid_step32(vb, bu[j + 1]), valid_step32(vb, bd[j + 1])))
+        s = sf + sb
+        near = abs(vf - vb) <= (s * np.float32(1.0001) + np.float32(4e-6) * (vf + vb + s)
+                                + np.float32(1e-37))
+        flags[j] = np.uint8(both_depth & (near | every))
+
+
+@serial
+def is_candidate(fu, fr, fd, bu, br, bd, j, closest, every):
+    """comp_pixel's test at pixel j (both layers of real depth, checked by the caller): coverage is
+    computed when the layers' W ranges over the pixel overlap (always when ``every``)."""
+    vf = fr[j + 1]
+    vb = br[j + 1]
+    lo_f, hi_f = w_bounds(fu, fr, fd, j, closest)
+    lo_b, hi_b = w_bounds(bu, br, bd, j, closest)
+    overlap = (hi_f >= lo_b) if vb > vf else (hi_b >= lo_f)
+    return every or overlap
+
+
+@parallel
+def comp2_rows(f, fz, b, bz, closest, mode, debug, rows_per_chunk, out, out_z, out_beta, out_flags,
+               ring, flag_rows, orders, cand, ncand, wrange):
+    """Phase 1 (see above).  ``f``, ``b`` packed-half ``(H, W)`` uint64 or float32 ``(H, W, 4)``;
+    ``ring`` ``(chunks, 2, 3, W + 2)`` float32 scratch; ``orders`` and ``flag_rows`` ``(chunks, W)`` uint8;
+    ``cand`` ``(H, W)`` int32 and ``ncand`` ``(H,)`` int64 receive the candidate columns;
+    ``wrange`` ``(H, 2, 2)`` float64 the (min, max) W of each row and layer."""
+    h, w = fz.shape
+    nchunks = ring.shape[0]
+    for ch in prange(nchunks):
+        i0 = ch * rows_per_chunk
+        i1 = min(h, i0 + rows_per_chunk)
+        wf = ring[ch, 0]
+        wb = ring[ch, 1]
+        flags = flag_rows[ch]
+        for slot in range(3):  # the padding columns: no neighbour beyond the window's edge
+            wf[slot, 0] = np.nan
+            wf[slot, w + 1] = np.nan
+            wb[slot, 0] = np.nan
+            wb[slot, w + 1] = np.nan
+        # W rows i0 - 1 .. i1 (row r into slot r % 3); row i is composited once row i + 1 is in
+        for r in range(i0 - 1, i1 + 1):
+            if i0 >= i1:
+                break
+            slot = (r + 3) % 3
+            if r >= 0 and r < h:
+                fill_w_row(f[r], fz[r], wf[slot])
+                fill_w_row(b[r], bz[r], wb[slot])
+            else:
+                wf[slot, :] = np.nan
+                wb[slot, :] = np.nan
+            i = r - 1
+            if i < i0:
+                continue
+            fu, fr, fd = wf[(i + 2) % 3], wf[i % 3], wf[(i + 1) % 3]
+            bu, br, bd = wb[(i + 2) % 3], wb[i % 3], wb[(i + 1) % 3]
+            w_row_range(fr, wrange[i, 0])
+            w_row_range(br, wrange[i, 1])
+            # separate loops with few arrays each: LLVM vectorises a loop only when it can check at
+            # run time that its arrays do not overlap, and gives up beyond about eight pairs; the two big
+            # row functions are real calls (once per row: free) so that each is compiled once
+            order = orders[ch]
+            depth_order_row(fr, br, order)
+            over_in_order_row(f[i], b[i], order, out[i])
+            front_z_row(fz[i], bz[i], order, out_z[i])
+            every = mode == MODE_ANALYTIC
+            maybe_candidate_row(fu, fr, fd, bu, br, bd, every, flags)
+            if debug:
+                for j in range(w):
+                    out_beta[i, j] = np.float32(1.0) if order[j] == 0 else np.float32(0.0)
+                    out_flags[i, j] = np.uint8(0)
+            n = 0
+            crow = cand[i]
+            for j in range(w):
+                if flags[j] and is_candidate(fu, fr, fd, bu, br, bd, j, closest, every):
+                    crow[n] = j
+                    n += 1
+            ncand[i] = n
+
+
+@parallel
+def comp2_candidates(pf, zf, pb, zb, lut, closest, cand, ncand, out, debug, out_beta, out_flags):
+    """Phase 2: the analytic kernel (comp_pixel's cluster of two) on the listed candidate pixels.
+
+    ``pf``, ``pb`` are the layers as ``(H, W, 4)`` (half bits or float32), ``out`` likewise; Z was
+    written by phase 1 (the front layer's Z does not depend on beta).
+    """
+    h = ncand.shape[0]
+    for i in prange(h):
+        for q in range(ncand[i]):
+            j = cand[i, q]
+            wcf, gxf, gyf = layer_model_inlined(pf, zf, lut, i, j, closest)
+            wcb, gxb, gyb = layer_model_inlined(pb, zb, lut, i, j, closest)
+            beta, msk = model_corners_beta(wcf, gxf, gyf, wcb, gxb, gyb)
+            cr, cg, cb, ca = beta_blend(beta, load(pf[i, j, 0], lut), load(pf[i, j, 1], lut),
+                                        load(pf[i, j, 2], lut), load(pf[i, j, 3], lut),
+                                        load(pb[i, j, 0], lut), load(pb[i, j, 1], lut),
+                                        load(pb[i, j, 2], lut), load(pb[i, j, 3], lut))
+            # over_acc onto an empty accumulator, as comp_pixel does
+            store(out, i, j, 0, 0.0 + 1.0 * cr)
+            store(out, i, j, 1, 0.0 + 1.0 * cg)
+            store(out, i, j, 2, 0.0 + 1.0 * cb)
+            store(out, i, j, 3, 0.0 + 1.0 * ca)
+            if debug:
+                fl = FLAG_EXAMINED
+                if msk != 0 and msk != 15:
+                    fl |= FLAG_CONFUSED
+                out_flags[i, j] = np.uint8(fl)
+                out_beta[i, j] = np.float32(beta)

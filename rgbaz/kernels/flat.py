@@ -317,12 +317,12 @@ def over2_z(f_in, b_in, zf, zb):
 def half4_over(fv, bv):
     """``f over b`` of two packed half pixels, in float64, rounded to half once per channel."""
     t = 1.0 - half_to_f64(fv >> _S48)
-    c0 = half_bits(half_to_f64(fv & _M16) + t * half_to_f64(bv & _M16))
-    c1 = half_bits(half_to_f64((fv >> _S16) & _M16) + t * half_to_f64((bv >> _S16) & _M16))
-    c2 = half_bits(half_to_f64((fv >> _S32) & _M16) + t * half_to_f64((bv >> _S32) & _M16))
-    c3 = half_bits(half_to_f64(fv >> _S48) + t * half_to_f64(bv >> _S48))
-    return (np.uint64(c0) | (np.uint64(c1) << _S16) | (np.uint64(c2) << _S32)
-            | (np.uint64(c3) << _S48))
+    v = np.uint64(0)
+    for c in range(4):  # one call site per helper: numba-IR inlining is slow to compile
+        sh = np.uint64(16 * c)
+        x = half_to_f64((fv >> sh) & _M16) + t * half_to_f64((bv >> sh) & _M16)
+        v |= np.uint64(half_bits(x)) << sh
+    return v
 
 
 @pixel_kernel

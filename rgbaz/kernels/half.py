@@ -6,9 +6,10 @@ whole RGBA pixel).  Two ways to decode:
 
 * :data:`HALF_TO_FLOAT`, a 65536-entry float32 table: exact and one load,
   the simplest choice in scalar code;
-* :func:`half_to_f64`, bit arithmetic without memory access: the same
-  values, and LLVM vectorises it (a table lookup is a gather), so the
-  streaming kernels use it.
+* :func:`half_to_f64`, the CPU's half conversion (x86 F16C) or, without
+  it, bit arithmetic: no memory access, the same values, and LLVM
+  vectorises it (a table lookup is a gather), so the streaming kernels
+  use it.
 
 Encoding (:func:`half_bits`) rounds the float64 value to nearest, ties to
 even, directly (no double rounding through float32), by bit arithmetic on
@@ -118,15 +119,15 @@ _F32_MAGIC = np.float32(2.0 ** -14)  # the value of the float32 pattern used for
 
 
 @inlined
-def half_to_f64(h):
+def half_to_f64_arith(h):
     """float64 value of half bits ``h`` (any unsigned integer type; only the low 16 bits are used).
 
     The exponent is re-biased into a float32 pattern; inf/NaN get the
     float32 all-ones exponent and subnormals are renormalised by one
     subtraction (F. Giesen's half_to_float).  Exact: equal to
-    ``HALF_TO_FLOAT[h]`` for every pattern (NaN payloads kept).
+    ``HALF_TO_FLOAT[h]`` for every pattern.
 
-    >>> half_to_f64(15360), half_to_f64(1), half_to_f64(0xFC00)
+    >>> half_to_f64_arith(15360), half_to_f64_arith(1), half_to_f64_arith(0xFC00)
     (1.0, 5.960464477539063e-08, -inf)
     """
     hh = np.uint32(h) & np.uint32(0xFFFF)
@@ -140,6 +141,46 @@ def half_to_f64(h):
     r = subnormal if e == np.uint32(0) else r
     v = np.float64(r)
     return -v if (hh & np.uint32(0x8000)) != np.uint32(0) else v
+
+
+@intrinsic
+def _fpext_half(typingctx, v):
+    """LLVM ``fpext half -> double`` of the low 16 bits of ``v`` (vcvtph2ps with F16C)."""
+    if not isinstance(v, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        x = args[0]
+        if v.bitwidth > 16:
+            x = builder.trunc(x, ir.IntType(16))
+        elif v.bitwidth < 16:
+            x = builder.zext(x, ir.IntType(16))
+        return builder.fpext(builder.bitcast(x, ir.HalfType()), ir.DoubleType())
+    return types.float64(v), codegen
+
+
+@inlined
+def half_to_f64_f16c(h):
+    """float64 value of half bits ``h`` by the CPU's half conversion (x86 F16C); only where it exists."""
+    return _fpext_half(h)
+
+
+def target_has_f16c() -> bool:
+    """True when numba compiles for a CPU with the F16C half conversions (without them LLVM would
+    call a runtime helper the JIT does not provide)."""
+    import llvmlite.binding as llvm
+    from numba.core import config
+
+    if config.CPU_NAME and config.CPU_NAME != "host":
+        features = config.CPU_FEATURES or ""
+    else:
+        features = llvm.get_host_cpu_features().flatten()
+    return "+f16c" in features.split(",")
+
+
+#: float64 value of half bits (any unsigned integer type, low 16 bits): the hardware conversion where
+#: the CPU has it (about 1.6x faster ``over``), else :func:`half_to_f64_arith`; both are exact
+half_to_f64 = half_to_f64_f16c if target_has_f16c() else half_to_f64_arith
 
 
 @serial

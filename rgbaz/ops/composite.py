@@ -276,7 +276,7 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
     the pixel) or ``center``.  Returns the composite :class:`Layer`, and a
     :class:`Coverage` too when ``with_coverage``.
     """
-    from ..kernels.coverage import MODE_AUTO, comp_rows, reciprocal_depth_rows
+    from ..kernels.coverage import MODE_AUTO, MODE_SUBSAMPLE, comp_rows, reciprocal_depth_rows
 
     mode, k_sub = parse_method(method)
     if z_filter not in ("closest", "center"):
@@ -285,6 +285,10 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
     require_z(layers, "comp")
     grid = _grid(layers, warn)
     lut = _lut()
+    pair = _pair(grid) if mode != MODE_SUBSAMPLE else None
+    if pair is not None and grid.window.shape[0] * grid.window.shape[1] > 0:
+        rgba, z, beta, flags = _comp_pair(layers, grid, pair, mode, closest, with_coverage, log)
+        return _comp_result(grid, rgba, z, beta, flags, with_coverage, log)
     ws, ranges = [], []
     for px, z in zip(grid.rgbas, grid.zs):
         wl = np.empty(z.shape, np.float32)
@@ -315,6 +319,57 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
               np.zeros((h, n), np.int64), np.zeros((h, n), np.float64), np.zeros((h, n), np.float64),
               np.zeros((h, n), np.float64), np.zeros((h, n), np.int64), np.zeros((h, n, 3), np.float64),
               np.zeros((h, 4), np.float64))
+    return _comp_result(grid, rgba, z, beta, flags, with_coverage, log)
+
+
+def _comp_pair(layers, grid, pair, mode, closest, with_coverage, log):
+    """comp of two layers sharing the output window: one streaming pass that composites every pixel
+    with ``over`` in its depth order and lists the candidates for coverage, then the analytic kernel
+    on the candidates (:func:`rgbaz.kernels.coverage.comp2_rows`).  The same bytes as comp_rows."""
+    from ..kernels.coverage import MODE_AUTO, comp2_candidates, comp2_rows
+
+    h, w = grid.window.shape
+    rows_per_chunk = max(4, -(-h // 32))  # a chunk re-inverts two rows of Z: a few % at 32 chunks
+    chunks = -(-h // rows_per_chunk)
+    rgba, view = grid.out_rgba()
+    z = np.empty((h, w), np.float32)
+    beta = np.empty((h, w) if with_coverage else (1, 1), np.float32)
+    flags = np.empty((h, w) if with_coverage else (1, 1), np.uint8)
+    cand = np.empty((h, w), np.int32)  # per row: the candidate columns (pages touched only as used)
+    ncand = np.empty(h, np.int64)
+    wrange = np.empty((h, 2, 2), np.float64)
+    comp2_rows(pair[0], grid.zs[0], pair[1], grid.zs[1], closest, mode, with_coverage, rows_per_chunk,
+               _pixels(grid, view), z, beta, flags, np.empty((chunks, 2, 3, w + 2), np.float32),
+               np.empty((chunks, w), np.uint8), np.empty((chunks, w), np.uint8), cand, ncand, wrange)
+    if mode == MODE_AUTO and not with_coverage:
+        ranges = [(wrange[:, k, 0].min(), wrange[:, k, 1].max()) for k in (0, 1)]
+        if not coarse_overlap(ranges):
+            order = depth_disjoint_order(_reciprocal_depths(grid), closest)
+            if order is not None:
+                # disjoint: over in the per-pixel depth order (phase 1) is over in this global order
+                if log:
+                    log("comp: the layers are disjoint in depth; compositing with over in depth order "
+                        f"(front to back: {', '.join(layers[k].name or str(k) for k in order)})")
+                return rgba, z, beta, flags
+    comp2_candidates(grid.rgbas[0], grid.zs[0], grid.rgbas[1], grid.zs[1], _lut(), closest, cand, ncand,
+                     view, with_coverage, beta, flags)
+    return rgba, z, beta, flags
+
+
+def _reciprocal_depths(grid):
+    """W = 1/Z of every layer (NaN where empty), as :func:`depth_disjoint_order` takes them."""
+    from ..kernels.coverage import reciprocal_depth_rows
+
+    ws = []
+    for px, z in zip(grid.rgbas, grid.zs):
+        wl = np.empty(z.shape, np.float32)
+        reciprocal_depth_rows(px, z, _lut(), wl, np.empty((z.shape[0], 2), np.float64))
+        ws.append(wl)
+    return tuple(ws)
+
+
+def _comp_result(grid, rgba, z, beta, flags, with_coverage, log):
+    h, w = grid.window.shape
     out = _result(grid, rgba, z)
     if not with_coverage:
         return out
