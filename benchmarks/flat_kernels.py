@@ -29,7 +29,6 @@ call of each kernel (numba dispatch and loading from the on-disk cache).
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import subprocess
 import sys
