@@ -323,3 +323,50 @@ def test_two_layer_comp_thread_count_does_not_change_bytes():
     many = C.comp(layers)
     same_bytes(one.rgba, many.rgba)
     same_bytes(one.z, many.z)
+
+
+def crossing_plane(rng, h, w, dtype=np.float64):
+    """A translucent tilted plane near w = 0.5 with holes: N of them overlap in depth everywhere."""
+    l = plane_layer(0.5 + 0.01 * rng.standard_normal(), 0.02 * rng.standard_normal(),
+                    0.02 * rng.standard_normal(), rng.random(3), h=h, w=w, alpha=0.3 + 0.6 * rng.random(),
+                    dtype=dtype)
+    hole = rng.random((h, w)) < 0.1
+    l.rgba[hole] = 0.0
+    l.z[hole] = np.inf
+    return l
+
+
+@pytest.mark.parametrize("n", [3, 5, 9])
+def test_n_layers_match_naive_padding_and_thread_count(n):
+    """N overlapping sprites through the stacked N-layer kernel (one compiled signature for every
+    N): subsample matches the naive N-layer reference; every method gives the same bytes with the
+    layers padded to the union window and on one thread."""
+    import numba
+    from rgbaz.ops.align import pad_layer
+    from test_over import same_bytes, sprites
+
+    rng = np.random.default_rng(600 + n)
+    layers = sprites(rng, n, np.float32, make=crossing_plane)
+    layers[1] = mk(layers[1].rgba, 2.0 + rng.random(layers[1].rgba.shape[:2]), x0=layers[1].data_window.x0,
+                   y0=layers[1].data_window.y0)  # comp needs Z everywhere
+    out = C.comp(layers, method="subsample:3")
+    grid, win = on_grid(layers)
+    assert out.data_window == win
+    np.testing.assert_allclose(out.rgba, naive_subsample(grid, 3), atol=TOL)
+    for dtype in (np.float32, np.float16):
+        typed = [mk(l.rgba, l.z, x0=l.data_window.x0, y0=l.data_window.y0, dtype=dtype) for l in layers]
+        padded = [pad_layer(l, win) for l in typed]
+        for method in ("auto", "analytic", "subsample:3"):
+            got, cov = C.comp(typed, method=method, with_coverage=True)
+            want, want_cov = C.comp(padded, method=method, with_coverage=True)
+            assert cov.examined.any()
+            for a, b in ((got.rgba, want.rgba), (got.z, want.z), (cov.beta, want_cov.beta),
+                         (cov.examined, want_cov.examined), (cov.confused, want_cov.confused)):
+                same_bytes(a, b)
+            try:
+                numba.set_num_threads(1)
+                one = C.comp(typed, method=method)
+            finally:
+                numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+            same_bytes(got.rgba, one.rgba)
+            same_bytes(got.z, one.z)

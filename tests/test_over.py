@@ -363,3 +363,37 @@ def test_unpremultiplied_inputs_premultiplied_once(tmp_path):
     write_exr(tmp_path / "u.exr", rgba_channels(rgba))
     out = C.over_files([str(tmp_path / "u.exr")], read_options={"unpremultiplied": True})
     np.testing.assert_allclose(out.rgba[0, 0].astype(np.float64), [0.5, 0.25, 0.0, 0.5])
+
+
+def sprites(rng, n, dtype, make=None):
+    """n layers of different sizes and data windows (sprite offsets), layer 1 without Z."""
+    layers = []
+    for k in range(n):
+        h, w = 7 + k % 3, 9 - k % 4
+        l = (make or random_layer)(rng, h, w, np.float64)
+        z = None if k == 1 else l.z
+        layers.append(mk(l.rgba, z, x0=k % 4 - 1, y0=-(k % 3), dtype=dtype))
+    return layers
+
+
+@pytest.mark.parametrize("dtype,tol", [(np.float16, HALF_TOL), (np.float32, TOL)])
+@pytest.mark.parametrize("n", [3, 5, 9])
+def test_n_layers_match_naive_padding_and_thread_count(dtype, tol, n):
+    """N layers go through one stacked kernel (one compiled signature for every N): the naive
+    reference; the same bytes with every layer padded to the union window and on one thread."""
+    import numba
+    from rgbaz.ops.align import pad_layer
+
+    rng = np.random.default_rng(400 + n)
+    layers = sprites(rng, n, dtype)
+    out = check_against_naive(layers, tol)
+    padded = C.over([pad_layer(l, out.data_window) for l in layers])
+    same_bytes(out.rgba, padded.rgba)
+    same_bytes(out.z, padded.z)
+    try:
+        numba.set_num_threads(1)
+        one = C.over(layers)
+    finally:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    same_bytes(out.rgba, one.rgba)
+    same_bytes(out.z, one.z)

@@ -113,3 +113,30 @@ def test_commutative_and_associative(cols):
     same(C.zmin([a, b]), C.zmin([b, a]), (a, b))
     same(C.zmin([C.zmin([a, b]), c]), C.zmin([a, C.zmin([b, c])]), (a, b, c))
     same(C.zmin([a, b, c]), C.zmin([c, b, a]), (a, b, c))
+
+
+@pytest.mark.parametrize("dtype", [np.float16, np.float32])
+@pytest.mark.parametrize("n", [3, 5, 9])
+def test_n_layers_equal_naive_and_pairwise_fold(dtype, n):
+    """zmin of N sprites (one stacked kernel for every N) is the naive reference exactly, and the
+    same bytes as folding zmin over the inputs two at a time (zmin is associative; ties keep the
+    earlier input either way)."""
+    from test_over import sprites
+
+    rng = np.random.default_rng(500 + n)
+    layers = sprites(rng, n, dtype)
+    layers[1] = mk(layers[1].rgba, np.full(layers[1].rgba.shape[:2], np.nan), x0=layers[1].data_window.x0,
+                   y0=layers[1].data_window.y0, dtype=dtype)  # NaN depths: behind every real one
+    layers[2].z[0, :2] = layers[0].z[1, 1:3]  # ties across layers
+    out = C.zmin(layers)
+    grid, win = on_grid(layers)
+    ref_rgba, ref_z = naive_zmin(grid)
+    assert out.data_window == win
+    np.testing.assert_array_equal(out.rgba.astype(np.float64), ref_rgba)
+    np.testing.assert_array_equal(out.z, ref_z.astype(np.float32))
+    fold = layers[0]
+    for l in layers[1:]:
+        fold = C.zmin([fold, l])
+    assert fold.data_window == win
+    same_bytes(out.rgba, fold.rgba)
+    same_bytes(out.z, fold.z)

@@ -3,14 +3,18 @@
 Layout every driver shares (the public wrappers in :mod:`rgbaz.ops.composite`
 build it):
 
-* ``rgbas`` a tuple of N ``(h_k, w_k, 4)`` colour arrays, all of one type:
+* ``rgbas`` the N layers' colour stacked in one ``(N, h, w, 4)`` array:
   ``uint16`` (the bits of half floats, decoded through ``lut`` =
-  :data:`rgbaz.kernels.half.HALF_TO_FLOAT`) or ``float32``;
-* ``zs`` a tuple of N ``(h_k, w_k)`` float32 depth arrays (``(1, 1)``
-  placeholders where ``has_z[k]`` is 0);
+  :data:`rgbaz.kernels.half.HALF_TO_FLOAT`) or ``float32``.  Layer k is
+  ``rgbas[k]``, its pixels at ``[:h_k, :w_k]`` and 0 (empty) beyond, which
+  reads exactly like "outside the layer's data window".  One array type for
+  every N: numba compiles each driver once, not once per layer count (a
+  tuple of N arrays is a new type for every N: 10 s to minutes of compile);
+* ``zs`` ``(N, h, w)`` float32 depths (+inf where a layer has no Z or no
+  pixel; ``(N, 1, 1)`` when no layer has Z and ``with_z`` is false);
 * ``offs`` ``(N, 2)`` int64: row and column of layer k's data window inside
-  the output window (sprites need no padded copy; outside its window a layer
-  is empty);
+  the output window (sprites need no copy padded to the output window;
+  outside its window a layer is empty);
 * ``out_rgba`` ``(H, W, 4)`` of the same type as the inputs, ``out_z``
   ``(H, W)`` float32.
 
@@ -29,8 +33,8 @@ from numba.extending import overload
 from .half import half_bits, half_to_f64
 from .jit import SERIAL, parallel, serial
 
-#: per-pixel functions that take the tuples of layer arrays: inlined into their driver at numba-IR
-#: level, because a real call per pixel copies every array struct of the tuples (4x slower)
+#: per-pixel functions that take the stacked layer arrays: inlined into their driver at numba-IR
+#: level (a real call per pixel passes every array struct; with tuples of arrays it was 4x slower)
 pixel_kernel = numba.njit(inline="always", **SERIAL)
 
 
@@ -278,8 +282,8 @@ def encode_half_rows(src, out):
 
 # --------------------------------------------------------------------------- two layers on one grid
 #
-# The common case (two layers with the same data window) has kernels of its own: no tuples, no
-# window tests, one pass over contiguous rows, and every pixel computed by the same branch-free
+# The common case (two layers with the same data window) has kernels of its own: no stacked copy,
+# no window tests, one pass over contiguous rows, and every pixel computed by the same branch-free
 # sequence (all candidate results are formed and one is selected) so that LLVM vectorises the
 # row loop.  Half pixels travel as one uint64 (four channels: R in the low 16 bits, A in the top).
 # They give the same bytes as the general kernels above (tests/test_over.py, test_zmin.py).

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -51,12 +52,17 @@ MAX_LAYERS = 63
 
 @dataclass
 class Grid:
-    """The inputs laid out for a kernel (see :mod:`rgbaz.kernels.flat`)."""
+    """The inputs laid out for a kernel (see :mod:`rgbaz.kernels.flat`).
+
+    The N-layer kernels take the layers stacked (:attr:`rgbas`, :attr:`zs`,
+    built on first use): one compiled signature serves every layer count.
+    The two-layer kernels take the layers' own arrays (:meth:`layer_arrays`),
+    so the common case copies nothing.
+    """
 
     window: Window
     display: Window
-    rgbas: tuple
-    zs: tuple
+    layers: tuple
     has_z: np.ndarray
     offs: np.ndarray
     dtype: type
@@ -65,6 +71,56 @@ class Grid:
     def out_rgba(self):
         rgba = np.empty(self.window.shape + (4,), dtype=self.dtype)
         return rgba, (rgba.view(np.uint16) if self.dtype == np.float16 else rgba)
+
+    @cached_property
+    def stack_shape(self) -> tuple:
+        """(H, W) of the stacked arrays: the largest layer height and width (each layer at [0, 0])."""
+        shapes = [l.rgba.shape[:2] for l in self.layers if not l.data_window.is_empty]
+        return (max((s[0] for s in shapes), default=0), max((s[1] for s in shapes), default=0))
+
+    @cached_property
+    def rgbas(self) -> np.ndarray:
+        """Colour of every layer, ``(N, H, W, 4)`` (:attr:`stack_shape`): uint16 half bits or float32.
+
+        Layer k fills ``[k, :h_k, :w_k]`` and the rest is 0 (empty), which the
+        kernels treat exactly as "outside the layer's data window".
+        """
+        n = len(self.layers)
+        h, w = self.stack_shape
+        full = all(l.rgba.shape[:2] == (h, w) for l in self.layers)
+        stack = (np.empty if full else np.zeros)((n, h, w, 4), self.dtype)
+        for k, l in enumerate(self.layers):
+            if not l.data_window.is_empty:
+                lh, lw = l.rgba.shape[:2]
+                stack[k, :lh, :lw] = l.rgba  # mixed precision: cast straight into the stack
+        return stack.view(np.uint16) if self.dtype == np.float16 else stack
+
+    @cached_property
+    def zs(self) -> np.ndarray:
+        """Z of every layer, ``(N, H, W)`` float32 (+inf where a layer has no Z or no pixel);
+        ``(N, 1, 1)`` placeholders when no layer has Z."""
+        n = len(self.layers)
+        if not self.has_z.any():
+            return np.full((n, 1, 1), np.inf, np.float32)
+        h, w = self.stack_shape
+        full = all(l.z is not None and l.z.shape == (h, w) for l in self.layers)
+        stack = np.empty((n, h, w), np.float32) if full else np.full((n, h, w), np.inf, np.float32)
+        for k, l in enumerate(self.layers):
+            if l.z is not None and not l.data_window.is_empty:
+                lh, lw = l.z.shape
+                stack[k, :lh, :lw] = l.z
+        return stack
+
+    def layer_arrays(self):
+        """(colours, depths): tuples of each layer's own arrays for the two-layer kernels (uint16
+        views of half; Z float32, ``(1, 1)`` placeholders for layers without Z)."""
+        rgbas, zs = [], []
+        for l in self.layers:
+            a = np.ascontiguousarray(l.rgba, dtype=self.dtype)  # mixed precision: float32
+            rgbas.append(a.view(np.uint16) if self.dtype == np.float16 else a)
+            zs.append(np.ascontiguousarray(l.z, dtype=np.float32) if l.z is not None
+                      else np.full((1, 1), np.inf, np.float32))
+        return tuple(rgbas), tuple(zs)
 
 
 def _grid(layers, warn=None) -> Grid:
@@ -82,37 +138,30 @@ def _grid(layers, warn=None) -> Grid:
              "the first input's display window is written")
     half = all(l.rgba.dtype == np.float16 for l in layers)
     dtype = np.float16 if half else np.float32
-    rgbas, zs = [], []
     offs = np.zeros((len(layers), 2), np.int64)
     has_z = np.zeros(len(layers), np.uint8)
     for k, l in enumerate(layers):
-        a = l.rgba
-        if a.dtype != dtype:
-            a = a.astype(dtype)  # mixed precision: computed in float32
-        a = np.ascontiguousarray(a)
-        rgbas.append(a.view(np.uint16) if half else a)
-        if l.z is not None:
-            zs.append(np.ascontiguousarray(l.z, dtype=np.float32))
-            has_z[k] = 1
-        else:
-            zs.append(np.full((1, 1), np.inf, np.float32))
+        has_z[k] = l.z is not None
         if not l.data_window.is_empty:
             offs[k] = (l.data_window.y0 - window.y0, l.data_window.x0 - window.x0)
-    return Grid(window, layers[0].display_window, tuple(rgbas), tuple(zs), has_z, offs, dtype,
+    return Grid(window, layers[0].display_window, tuple(layers), has_z, offs, dtype,
                 dict(layers[0].attributes or {}))
 
 
 def _pair(grid: Grid):
-    """The two layers as whole-grid arrays for the two-layer kernels, or None when they do not both
-    cover the output window.  Half pixels are viewed as one uint64 each (R in the low bits)."""
+    """The two layers' own arrays for the two-layer kernels, ((f, b) colour, (fz, bz)), or None when
+    they do not both cover the output window.  Half pixels are viewed as one uint64 each (R in the
+    low bits); the colours are returned also as (H, W, 4) arrays for :func:`comp2_candidates`."""
     shape = grid.window.shape
-    if len(grid.rgbas) != 2 or grid.offs.any() or any(a.shape[:2] != shape for a in grid.rgbas):
+    if (len(grid.layers) != 2 or grid.offs.any()
+            or any(l.rgba.shape[:2] != shape for l in grid.layers)):
         return None
+    rgbas, zs = grid.layer_arrays()
     if grid.dtype != np.float16:
-        return grid.rgbas
-    if any(a.ctypes.data % 8 for a in grid.rgbas):
+        return rgbas, zs, rgbas
+    if any(a.ctypes.data % 8 for a in rgbas):
         return None  # an unaligned buffer (a slice of a file buffer): the general kernel reads it
-    return tuple(a.view(np.uint64).reshape(shape) for a in grid.rgbas)
+    return tuple(a.view(np.uint64).reshape(shape) for a in rgbas), zs, rgbas
 
 
 def _pixels(grid: Grid, view):
@@ -154,7 +203,8 @@ def over(layers, *, warn=None) -> Layer:
     pair = _pair(grid)
     if pair is not None and grid.has_z.all() == with_z:
         rows = flat.over2_half_rows if grid.dtype == np.float16 else flat.over2_float_rows
-        rows(pair[0], grid.zs[0], pair[1], grid.zs[1], _pixels(grid, view), z, with_z)
+        (f, b), (fz, bz), _ = pair
+        rows(f, fz, b, bz, _pixels(grid, view), z, with_z)
     else:
         flat.over_rows(grid.rgbas, grid.zs, grid.has_z, grid.offs, _lut(), view, z, with_z)
     return _result(grid, rgba, z if with_z else None)
@@ -175,7 +225,8 @@ def zmin(layers, *, warn=None) -> Layer:
     pair = _pair(grid)
     if pair is not None:
         rows = flat.zmin2_half_rows if grid.dtype == np.float16 else flat.zmin2_float_rows
-        rows(pair[0], grid.zs[0], pair[1], grid.zs[1], _pixels(grid, view), z)
+        (f, b), (fz, bz), _ = pair
+        rows(f, fz, b, bz, _pixels(grid, view), z)
     else:
         flat.zmin_rows(grid.rgbas, grid.zs, grid.offs, view, z)
     return _result(grid, rgba, z)
@@ -289,15 +340,14 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
     if pair is not None and grid.window.shape[0] * grid.window.shape[1] > 0:
         rgba, z, beta, flags = _comp_pair(layers, grid, pair, mode, closest, with_coverage, log)
         return _comp_result(grid, rgba, z, beta, flags, with_coverage, log)
-    ws, ranges = [], []
-    for px, z in zip(grid.rgbas, grid.zs):
-        wl = np.empty(z.shape, np.float32)
+    rgbas, zs = grid.rgbas, grid.zs  # stacked: one kernel signature for every layer count
+    ws = np.empty(zs.shape, np.float32)  # W = 1/Z of every layer (NaN where empty)
+    ranges = []
+    for px, z, wl in zip(rgbas, zs, ws):
         if z.size:
             rr = np.empty((z.shape[0], 2), np.float64)
             reciprocal_depth_rows(px, z, lut, wl, rr)
             ranges.append((rr[:, 0].min(), rr[:, 1].max()))
-        ws.append(wl)
-    ws = tuple(ws)
     h, w = grid.window.shape
     n = len(layers)
 
@@ -305,6 +355,7 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
         # the stored depths are disjoint; confirm with each layer's depth change across a pixel
         order = depth_disjoint_order(ws, closest)
         if order is not None:
+            del grid, rgbas, zs, ws  # over stacks the layers again: never two stacked copies
             if log:
                 log("comp: the layers are disjoint in depth; compositing with over in depth order "
                     f"(front to back: {', '.join(layers[k].name or str(k) for k in order)})")
@@ -314,7 +365,7 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
     z = np.empty((h, w), np.float32)
     beta = np.zeros((h, w) if with_coverage else (1, 1), np.float32)
     flags = np.zeros((h, w) if with_coverage else (1, 1), np.uint8)
-    comp_rows(grid.rgbas, grid.zs, ws, grid.offs, lut, closest, mode, k_sub, view, z,
+    comp_rows(rgbas, zs, ws, grid.offs, lut, closest, mode, k_sub, view, z,
               with_coverage, beta, flags,
               np.zeros((h, n), np.int64), np.zeros((h, n), np.float64), np.zeros((h, n), np.float64),
               np.zeros((h, n), np.float64), np.zeros((h, n), np.int64), np.zeros((h, n, 3), np.float64),
@@ -338,30 +389,33 @@ def _comp_pair(layers, grid, pair, mode, closest, with_coverage, log):
     cand = np.empty((h, w), np.int32)  # per row: the candidate columns (pages touched only as used)
     ncand = np.empty(h, np.int64)
     wrange = np.empty((h, 2, 2), np.float64)
-    comp2_rows(pair[0], grid.zs[0], pair[1], grid.zs[1], closest, mode, with_coverage, rows_per_chunk,
+    (f, b), (fz, bz), (pf, pb) = pair
+    comp2_rows(f, fz, b, bz, closest, mode, with_coverage, rows_per_chunk,
                _pixels(grid, view), z, beta, flags, np.empty((chunks, 2, 3, w + 2), np.float32),
                np.empty((chunks, w), np.uint8), np.empty((chunks, w), np.uint8), cand, ncand, wrange)
     if mode == MODE_AUTO and not with_coverage:
         ranges = [(wrange[:, k, 0].min(), wrange[:, k, 1].max()) for k in (0, 1)]
         if not coarse_overlap(ranges):
-            order = depth_disjoint_order(_reciprocal_depths(grid), closest)
+            order = depth_disjoint_order(_reciprocal_depths(pair), closest)
             if order is not None:
                 # disjoint: over in the per-pixel depth order (phase 1) is over in this global order
                 if log:
                     log("comp: the layers are disjoint in depth; compositing with over in depth order "
                         f"(front to back: {', '.join(layers[k].name or str(k) for k in order)})")
                 return rgba, z, beta, flags
-    comp2_candidates(grid.rgbas[0], grid.zs[0], grid.rgbas[1], grid.zs[1], _lut(), closest, cand, ncand,
+    comp2_candidates(pf, fz, pb, bz, _lut(), closest, cand, ncand,
                      view, with_coverage, beta, flags)
     return rgba, z, beta, flags
 
 
-def _reciprocal_depths(grid):
-    """W = 1/Z of every layer (NaN where empty), as :func:`depth_disjoint_order` takes them."""
+def _reciprocal_depths(pair):
+    """W = 1/Z of both layers of a :func:`_pair` (NaN where empty), as :func:`depth_disjoint_order`
+    takes them."""
     from ..kernels.coverage import reciprocal_depth_rows
 
     ws = []
-    for px, z in zip(grid.rgbas, grid.zs):
+    _, zs, rgbas = pair
+    for px, z in zip(rgbas, zs):
         wl = np.empty(z.shape, np.float32)
         reciprocal_depth_rows(px, z, _lut(), wl, np.empty((z.shape[0], 2), np.float64))
         ws.append(wl)
