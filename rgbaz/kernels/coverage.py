@@ -52,12 +52,12 @@ layers); ``MODE_SUBSAMPLE`` every pixel is sampled with all its layers
 from __future__ import annotations
 
 import numpy as np
-from llvmlite import ir
-from numba import prange, types
-from numba.extending import intrinsic, overload
+from numba import prange
+from numba.extending import overload
 
 from .flat import (clear_pixel, copy_pixel, f32x4_empty, half4_empty, half4_over_select, load, local_index, pixel_empty,
                    pixel_kernel, store)
+from .half import bits_f32, f32_bits
 from .jit import parallel, serial
 
 MODE_AUTO = 0
@@ -633,31 +633,6 @@ def comp_rows(rgbas, zs, ws, offs, lut, closest, mode, k_sub, out_rgba, out_z, d
 # Every row loop of phase 1 is branch-free so that it vectorises; the result has the same bytes as
 # comp_rows (tests/test_comp.py).
 
-@intrinsic
-def f32_as_i32(typingctx, v):
-    """The IEEE bits of a float32 as int32 (an LLVM bitcast)."""
-    if not isinstance(v, types.Float) or v.bitwidth != 32:
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.IntType(32))
-    return types.int32(types.float32), codegen
-
-
-@intrinsic
-def i32_as_f32(typingctx, v):
-    """The float32 with IEEE bits ``v`` (the low 32 bits of an integer)."""
-    if not isinstance(v, types.Integer):
-        return None
-
-    def codegen(context, builder, signature, args):
-        x = args[0]
-        if v.bitwidth > 32:
-            x = builder.trunc(x, ir.IntType(32))
-        return builder.bitcast(x, ir.FloatType())
-    return types.float32(v), codegen
-
-
 _I32_MAX = np.int32(2147483647)
 _I32_MIN = np.int32(-2147483648)
 _I32_MAG = np.int32(0x7FFFFFFF)
@@ -666,7 +641,7 @@ _I32_MAG = np.int32(0x7FFFFFFF)
 @pixel_kernel
 def sortable_f32(v):
     """An int32 that orders like the float32 ``v`` (not NaN): min/max reductions on it vectorise."""
-    b = f32_as_i32(v)
+    b = f32_bits(v)
     return b ^ ((b >> np.int32(31)) & _I32_MAG)
 
 
@@ -742,8 +717,8 @@ def w_row_range(wrow, out):
         k = sortable_f32(v)
         lo = min(lo, k if v == v else _I32_MAX)
         hi = max(hi, k if v == v else _I32_MIN)
-    out[0] = np.inf if lo == _I32_MAX else np.float64(i32_as_f32(lo ^ ((lo >> np.int32(31)) & _I32_MAG)))
-    out[1] = -np.inf if hi == _I32_MIN else np.float64(i32_as_f32(hi ^ ((hi >> np.int32(31)) & _I32_MAG)))
+    out[0] = np.inf if lo == _I32_MAX else np.float64(bits_f32(lo ^ ((lo >> np.int32(31)) & _I32_MAG)))
+    out[1] = -np.inf if hi == _I32_MIN else np.float64(bits_f32(hi ^ ((hi >> np.int32(31)) & _I32_MAG)))
 
 
 @pixel_kernel

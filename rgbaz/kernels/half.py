@@ -58,6 +58,17 @@ def bits_f64(typingctx, v):
 
 
 @intrinsic
+def f32_bits(typingctx, v):
+    """The IEEE bits of a float32 as int32 (an LLVM bitcast)."""
+    if not isinstance(v, types.Float) or v.bitwidth != 32:
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(32))
+    return types.int32(types.float32), codegen
+
+
+@intrinsic
 def bits_f32(typingctx, v):
     """The float32 with IEEE bits ``v`` (the low 32 bits of an integer: numba widens uint32 sums)."""
     if not isinstance(v, types.Integer):
