@@ -3,8 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import common, layer_input, output_format
-from .over import attachments
+from .options import attachments, common, layer_input, output_format
 
 
 @click.command(name="comp")

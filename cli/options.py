@@ -2,7 +2,8 @@
 
 ``common`` adds -o/--output, -v/-q, --threads, --no-clobber, --debug;
 ``layer_input`` adds the reading flags (--zero-is-inf, --unpremultiplied,
---z-filter); ``output_format`` adds --compression and --half/--float.
+--z-filter); ``output_format`` adds --compression and --half/--float;
+``attachments`` adds --matte and --offset (over, zmin, comp).
 Commands receive them as a :class:`Run` object named ``run``.
 """
 from __future__ import annotations
@@ -115,4 +116,16 @@ def output_format(f):
     f = click.option("--float", "colour_type", flag_value="float", help="Write colour as float.")(f)
     f = click.option("--compression", type=click.Choice(COMPRESSIONS, case_sensitive=False),
                      default="zip", show_default=True, help="EXR compression of the output.")(f)
+    return f
+
+
+def attachments(f):
+    """--matte and --offset, shared by over, zmin and comp."""
+    f = click.option("--offset", "offsets", multiple=True, metavar="[INDEX=]X,Y",
+                     help="Move input INDEX (0-based, default 0) by X,Y pixels (a sprite offset). "
+                          "Repeatable.")(f)
+    f = click.option("--matte", "mattes", multiple=True, metavar="[INDEX=]FILE[:CHANNEL]",
+                     help="Multiply input INDEX (0-based, default 0) by a one-bit or grey matte from "
+                          "another file (CHANNEL defaults to A, else Y, else R), in the input's own "
+                          "pixel coordinates (before --offset). Repeatable.")(f)
     return f

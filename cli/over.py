@@ -3,19 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import common, layer_input, output_format
-
-
-def attachments(f):
-    """--matte and --offset, shared by over, zmin and comp."""
-    f = click.option("--offset", "offsets", multiple=True, metavar="[INDEX=]X,Y",
-                     help="Move input INDEX (0-based, default 0) by X,Y pixels (a sprite offset). "
-                          "Repeatable.")(f)
-    f = click.option("--matte", "mattes", multiple=True, metavar="[INDEX=]FILE[:CHANNEL]",
-                     help="Multiply input INDEX (0-based, default 0) by a one-bit or grey matte from "
-                          "another file (CHANNEL defaults to A, else Y, else R), in the input's own "
-                          "pixel coordinates (before --offset). Repeatable.")(f)
-    return f
+from .options import attachments, common, layer_input, output_format
 
 
 @click.command(name="over")
