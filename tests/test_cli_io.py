@@ -1,0 +1,114 @@
+"""The command-line I/O contract: stdin/stdout, --no-clobber, atomic writes, write failures."""
+from __future__ import annotations
+
+import os
+import subprocess
+
+import numpy as np
+import pytest
+
+from conftest import SAMPLES, rgbaz_cmd, run_rgbaz
+from rgbaz.errors import WorkError
+from rgbaz.io import exr
+from rgbaz.io.exr import read_layer, write_layer
+
+A = SAMPLES / "silhouettes" / "layer0.exr"
+B = SAMPLES / "silhouettes" / "layer1.exr"
+
+
+def _pixels(path):
+    l = read_layer(str(path))
+    return l.data_window, l.rgba.astype(np.float32), l.z
+
+
+def _same(p, q):
+    wa, ca, za = _pixels(p)
+    wb, cb, zb = _pixels(q)
+    assert wa == wb
+    np.testing.assert_array_equal(ca, cb)
+    np.testing.assert_array_equal(za, zb)
+
+
+def _leftovers(folder):
+    return [n for n in os.listdir(folder) if n.startswith(".rgbaz-")]
+
+
+def test_stdout_output_equals_file_output(tmp_path):
+    ref = tmp_path / "ref.exr"
+    assert run_rgbaz("over", A, B, "-o", ref).returncode == 0
+    proc = subprocess.run(rgbaz_cmd() + ["over", str(A), str(B), "-o", "-"], capture_output=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout[:4] == b"\x76\x2f\x31\x01"
+    out = tmp_path / "piped.exr"
+    out.write_bytes(proc.stdout)
+    _same(ref, out)
+
+
+def test_stdin_input_and_pipeline(tmp_path):
+    ref = tmp_path / "ref.exr"
+    assert run_rgbaz("over", A, B, "-o", ref).returncode == 0
+    out = tmp_path / "from_stdin.exr"
+    with open(A, "rb") as fh:
+        proc = subprocess.run(rgbaz_cmd() + ["over", "-", str(B), "-o", str(out)], stdin=fh,
+                              capture_output=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    _same(ref, out)
+    # over ... -o - | info -
+    first = subprocess.Popen(rgbaz_cmd() + ["over", str(A), str(B), "-o", "-"], stdout=subprocess.PIPE)
+    second = subprocess.run(rgbaz_cmd() + ["info", "-", "--json"], stdin=first.stdout, capture_output=True,
+                            timeout=120, text=True)
+    first.stdout.close()
+    assert first.wait(timeout=120) == 0
+    assert second.returncode == 0, second.stderr
+    assert '"files"' in second.stdout
+
+
+def test_no_clobber_refuses_and_keeps_the_file(tmp_path):
+    out = tmp_path / "out.exr"
+    out.write_bytes(b"precious")
+    proc = run_rgbaz("over", A, B, "-o", out, "--no-clobber")
+    assert proc.returncode == 2
+    assert proc.stderr.strip().startswith("rgbaz: error: ") and "no-clobber" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert out.read_bytes() == b"precious"
+    assert _leftovers(tmp_path) == []
+    # without the flag it overwrites, like oiiotool
+    assert run_rgbaz("over", A, B, "-o", out).returncode == 0
+    assert out.read_bytes()[:4] == b"\x76\x2f\x31\x01"
+
+
+def test_missing_output_folder_is_a_work_failure(tmp_path):
+    proc = run_rgbaz("over", A, B, "-o", tmp_path / "nope" / "out.exr")
+    assert proc.returncode == 1
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in proc.stderr
+
+
+def test_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch):
+    out = tmp_path / "out.exr"
+    out.write_bytes(b"old frame")
+    layer = read_layer(str(A))
+
+    import OpenEXR
+
+    class Exploding:
+        def __init__(self, *a, **k):
+            pass
+
+        def write(self, path):
+            with open(path, "wb") as fh:
+                fh.write(b"half a frame")  # a partial file, as a killed writer leaves it
+            raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(OpenEXR, "File", Exploding)
+    with pytest.raises(WorkError):
+        write_layer(layer, str(out))
+    assert out.read_bytes() == b"old frame"
+    assert _leftovers(tmp_path) == []
+
+
+def test_successful_write_leaves_no_temporary(tmp_path):
+    out = tmp_path / "out.exr"
+    write_layer(read_layer(str(A)), str(out))
+    assert out.exists() and _leftovers(tmp_path) == []
+    assert exr.is_preview_path("x.png") and not exr.is_preview_path("-")
