@@ -34,7 +34,7 @@ bench: $(STAMP)  ## speed against error and side-by-side timings (writes bench-o
 samples: $(STAMP)  ## regenerate sample_layers/ (deterministic)
 	$(PY) sample_layers/generate.py
 
-lint: $(STAMP)  ## byte-compile everything and show repeated code
+lint: $(STAMP)  ## byte-compile every module (syntax check)
 	$(PY) -m compileall -q rgbaz cli tests benchmarks sample_layers
 
 clean:  ## remove the venv and outputs

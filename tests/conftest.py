@@ -8,6 +8,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
+
+# numba compiles a kernel inside the first example that reaches it: no per-example deadline.
+# On CI the examples are derandomised, so a run is reproducible; locally they vary.
+settings.register_profile("rgbaz", deadline=None, suppress_health_check=[HealthCheck.too_slow],
+                          derandomize=bool(os.environ.get("CI")))
+settings.load_profile("rgbaz")
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLES = ROOT / "sample_layers"
