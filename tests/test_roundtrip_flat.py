@@ -135,3 +135,24 @@ def test_real_single_and_multi_part_round_trip(tmp_path):
     write_parts(parts, str(tmp_path / "multi.exr"), names=names)
     for n, e, p in zip(names, extras, parts):
         _same_layer(p, read_layer(f"{tmp_path / 'multi.exr'}:{n}", extra=e))
+
+
+def test_multipart_view_joins_colour_and_depth_parts():
+    """``multipart.exr:left`` reads the view's colour part and the Z of its depth part."""
+    from conftest import exr_images
+    import OpenEXR
+
+    path = exr_images("Beachball", "multipart.0001.exr")
+    layer = read_layer(f"{path}:left", require_z=True)
+    parts = {p.header["name"]: p for p in OpenEXR.File(str(path), separate_channels=True).parts}
+    rgba_part, depth_part = parts["rgba_left"], parts["depth_left"]
+    (x0, y0), _ = rgba_part.header["dataWindow"]
+    (dx0, dy0), (dx1, dy1) = depth_part.header["dataWindow"]
+    assert (layer.data_window.x0, layer.data_window.y0) == (x0, y0)
+    np.testing.assert_array_equal(layer.rgba[..., 0], rgba_part.channels["R"].pixels)
+    z = depth_part.channels["Z"].pixels.astype(np.float32)
+    sub = layer.z[dy0 - y0: dy1 - y0 + 1, dx0 - x0: dx1 - x0 + 1]
+    empty = np.all(layer.rgba[dy0 - y0: dy1 - y0 + 1, dx0 - x0: dx1 - x0 + 1] == 0, axis=-1)
+    np.testing.assert_array_equal(sub[~empty], z[~empty])
+    # a part chosen by name finds its view's depth part too
+    assert read_layer(f"{path}:rgba_left", require_z=True).z is not None

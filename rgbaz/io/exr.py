@@ -105,6 +105,10 @@ class PartChoice:
     subimage: int
     prefix: str  # "" or "left." etc.
     spec: object  # oiio.ImageSpec
+    #: another part of the same view that holds Z when this one does not (multi-part files
+    #: often keep a view's colour and depth in separate parts, e.g. rgba_left + depth_left)
+    depth_part: int | None = None
+    depth_spec: object = None
 
 
 def _subimage_specs(inp) -> list:
@@ -117,23 +121,46 @@ def _subimage_specs(inp) -> list:
 
 
 def choose_part(inp, path: str, name: str | None) -> PartChoice:
-    """Resolve NAME to a part (by part name) or a channel prefix inside a part."""
+    """Resolve NAME to a part (by part name), a view of a multi-part file, or a channel prefix.
+
+    A view name (``multipart.exr:left``) selects the view's colour part; if
+    the chosen part has no Z but another part of the same view has, its Z is
+    read with it.
+    """
     specs = _subimage_specs(inp)
     if not specs:
         raise InputError("no image parts", path)
+    choice = None
     if name is None:
-        return PartChoice(0, "", specs[0])
-    for i, s in enumerate(specs):
-        if s.getattribute("name") == name or s.getattribute("oiio:subimagename") == name:
-            return PartChoice(i, "", s)
-    pre = name if name.endswith(".") else name + "."
-    for i, s in enumerate(specs):
-        if any(c.startswith(pre) for c in s.channelnames):
-            return PartChoice(i, pre, s)
-    parts = [s.getattribute("name") for s in specs if s.getattribute("name")]
-    prefixes = sorted({c.rsplit(".", 1)[0] for s in specs for c in s.channelnames if "." in c})
-    hint = ", ".join(parts + prefixes) or "none"
-    raise InputError(f"no part or channel prefix named '{name}' (have: {hint})", path)
+        choice = PartChoice(0, "", specs[0])
+    else:
+        for i, s in enumerate(specs):
+            if s.getattribute("name") == name or s.getattribute("oiio:subimagename") == name:
+                choice = PartChoice(i, "", s)
+                break
+    if choice is None and len(specs) > 1:
+        in_view = [i for i, s in enumerate(specs) if s.getattribute("view") == name]
+        with_colour = [i for i in in_view if set(specs[i].channelnames) & {"R", "G", "B", "A", "Y"}]
+        if with_colour or in_view:
+            i = (with_colour or in_view)[0]
+            choice = PartChoice(i, "", specs[i])
+    if choice is None:
+        pre = name if name.endswith(".") else name + "."
+        for i, s in enumerate(specs):
+            if any(c.startswith(pre) for c in s.channelnames):
+                return PartChoice(i, pre, s)
+        parts = [s.getattribute("name") for s in specs if s.getattribute("name")]
+        views = sorted({s.getattribute("view") for s in specs if s.getattribute("view")} if len(specs) > 1 else set())
+        prefixes = sorted({c.rsplit(".", 1)[0] for s in specs for c in s.channelnames if "." in c})
+        hint = ", ".join(parts + [f"view {v}" for v in views] + prefixes) or "none"
+        raise InputError(f"no part, view or channel prefix named '{name}' (have: {hint})", path)
+    view = choice.spec.getattribute("view")
+    if "Z" not in choice.spec.channelnames and view and not choice.spec.deep:
+        for i, s in enumerate(specs):
+            if i != choice.subimage and s.getattribute("view") == view and "Z" in s.channelnames and not s.deep:
+                choice.depth_part, choice.depth_spec = i, s
+                break
+    return choice
 
 
 def spec_windows(spec) -> tuple[Window, Window]:
@@ -322,7 +349,20 @@ def _read_flat(inp, path, choice: PartChoice, *, require_z=False, extra=(), zero
         if i is None:
             raise InputError(f"has no channel '{e}' (have: {', '.join(names)})", path)
         wanted[e] = i
-    if require_z and "Z" not in wanted:
+    depth = {}
+    if "Z" not in wanted and choice.depth_part is not None and not pre:
+        dspec = choice.depth_spec
+        dnames = list(dspec.channelnames)
+        dtypes = spec_channel_types(dspec)
+        dwanted = {c: dnames.index(c) for c in ("Z", "ZBack") if c in dnames}
+        src_w, _ = spec_windows(dspec)
+        if not src_w.is_empty:
+            from ..ops.align import pad_array
+
+            got = _read_runs(inp, choice.depth_part, list(dwanted.values()), dtypes, path)
+            dst_w, _ = spec_windows(spec)
+            depth = {c: pad_array(got[i], src_w, dst_w, np.inf) for c, i in dwanted.items()}
+    if require_z and "Z" not in wanted and "Z" not in depth:
         have = ", ".join(names) if len(names) < 24 else f"{len(names)} channels"
         raise InputError(f"has no {pre}Z channel, which this command needs (have: {have})", path)
 
@@ -339,10 +379,12 @@ def _read_flat(inp, path, choice: PartChoice, *, require_z=False, extra=(), zero
             arrays = _read_runs(inp, choice.subimage, indices, types, path)
 
     def get(c):
-        a = arrays.get(wanted[c]) if c in wanted else None
-        return a
+        if c not in wanted:
+            return depth.get(c)
+        return arrays.get(wanted[c])
 
     ctypes = {c: types[i] for c, i in wanted.items()}
+    ctypes.update({c: "float" if a.dtype == np.float32 else "half" for c, a in depth.items()})
     colour_types = [ctypes[c] for c in COLOUR + ("Y",) if c in ctypes]
     cdtype = np.float16 if colour_types and all(t == "half" for t in colour_types) else np.float32
     rgba = np.zeros((h, w, 4), dtype=cdtype)
