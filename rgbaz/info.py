@@ -317,10 +317,17 @@ def format_text(desc: dict) -> str:
         chans = []
         for layer, bases in p["layers"].items():
             typed = [c for c in p["channels"] if _layer_name(c["name"]) == layer]
-            kinds = sorted({c["type"] for c in typed})
+            # runs of one type: "R G B A half, Z float" says which channel has which type
+            runs: list[tuple[str, list[str]]] = []
+            for base, c in zip(bases, typed):
+                if runs and runs[-1][0] == c["type"]:
+                    runs[-1][1].append(base)
+                else:
+                    runs.append((c["type"], [base]))
             label = f"{layer}." if layer else ""
-            chans.append(f"{label}{{{','.join(bases)}}} {'/'.join(kinds)}" if layer
-                         else f"{' '.join(bases)} {'/'.join(kinds)}")
+            sep = "," if layer else " "
+            body = ", ".join(f"{sep.join(names)} {kind}" for kind, names in runs)
+            chans.append(f"{label}{{{body}}}" if layer else body)
         lines.append(f"    channels ({len(p['channels'])}): " + "; ".join(chans))
         if "samples" in p:
             s = p["samples"]
