@@ -76,6 +76,10 @@ CLASS_DEPTH = 1   # a real depth: 0 < z <= inf
 CLASS_NEAR = 2    # z == 0: at the eye, in front of everything
 CLASS_NODEPTH = 3  # z NaN or negative
 
+#: the two-layer comp visits rows (phase 2) and chunks of rows (phase 1) in this many interleaved sets,
+#: so that each thread's share of the iterations spans the whole image (load balance)
+ROW_INTERLEAVE = 16
+
 FLAG_EXAMINED = 1  # a cluster of two or more layers: coverage was computed
 FLAG_CONFUSED = 2  # the layers' order changes inside the pixel
 
@@ -817,7 +821,11 @@ def comp2_rows(f, fz, b, bz, closest, mode, debug, rows_per_chunk, out, out_z, o
     ``wrange`` ``(H, 2, 2)`` float64 the (min, max) W of each row and layer."""
     h, w = fz.shape
     nchunks = ring.shape[0]
-    for ch in prange(nchunks):
+    mc = -(-nchunks // ROW_INTERLEAVE)
+    for k in prange(ROW_INTERLEAVE * mc):
+        ch = k // mc + ROW_INTERLEAVE * (k % mc)  # interleaved as in comp2_candidates
+        if ch >= nchunks:
+            continue
         i0 = ch * rows_per_chunk
         i1 = min(h, i0 + rows_per_chunk)
         wf = ring[ch, 0]
@@ -876,7 +884,14 @@ def comp2_candidates(pf, zf, pb, zb, lut, closest, cand, ncand, out, debug, out_
     written by phase 1 (the front layer's Z does not depend on beta).
     """
     h = ncand.shape[0]
-    for i in prange(h):
+    # prange hands each thread one contiguous block of iterations, and candidates often gather in a
+    # band of rows (a crossing in one half of the image): iteration k visits row q + P t (q = k // m,
+    # t = k % m), so that every block of iterations samples the whole height
+    m = -(-h // ROW_INTERLEAVE)
+    for k in prange(ROW_INTERLEAVE * m):
+        i = k // m + ROW_INTERLEAVE * (k % m)
+        if i >= h:
+            continue
         for q in range(ncand[i]):
             j = cand[i, q]
             wcf, gxf, gyf = layer_model_inlined(pf, zf, lut, i, j, closest)
