@@ -48,8 +48,8 @@ from rgbaz import bench as B  # noqa: E402
 from rgbaz.model import DeepLayer, Layer, Window  # noqa: E402
 
 SIZES = {"512x512": (512, 512), "2K 1920x1080": (1920, 1080), "4K 3840x2160": (3840, 2160)}
-#: 63 is rgbaz's limit, but compiling comp for 40 layers takes ~100 s here (it grows ~N^2), so stop at 32
-LAYER_COUNTS = (2, 4, 8, 16, 32)
+#: up to rgbaz's limit of 63 layers (every N > 2 shares one compiled signature: layers are stacked)
+LAYER_COUNTS = (2, 4, 8, 16, 32, 63)
 SAMPLES_PER_PIXEL = (1, 2, 4, 8, 16, 32)
 #: ripple period of layer 1 (pixels); ~3 / period of the pixels are confused
 RIPPLE_PERIOD = 260.0
@@ -374,9 +374,9 @@ def report(res: dict) -> str:
                                         ("vs_oiiotool", "vs oiiotool", ".2f"),
                                         ("peak_rss_mb", "peak MB", ".0f")]), ""]
     out += ["## Growth with the number of layers (512x512, translucent crossing planes)", "",
-            "First call: numba compiles the kernels once per number of layers (then loads them from its "
-            "on-disk cache); the median is of the calls after it.  rgbaz takes up to 63 layers; the sweep "
-            "stops at 32 because comp's compile time grows about as N^2.", "",
+            "First call: the first call at that layer count (the kernels for N > 2 layers share one "
+            "compiled signature, loaded from numba's on-disk cache); the median is of the calls after it.",
+            "",
             md_table(res["layer_counts"], [("layers", "layers", ""), ("op", "op", ""),
                                            ("first_call_s", "first call s", ".3f"),
                                            ("median_s", "median s", ".4f"), ("min_s", "min s", ".4f"),
