@@ -726,7 +726,7 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
     never writes it.  An empty data window is written as one pixel with no
     samples.
     """
-    from .exr import AtomicTarget
+    from .exr import atomic_write
 
     comp = (compression or "zips").lower()
     if comp not in WRITE_COMPRESSIONS:
@@ -845,14 +845,11 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
     for b in blocks:
         offs.append(pos)
         pos += len(b)
-    target = AtomicTarget(path, no_clobber)
-    try:
-        with open(target.tmp, "wb") as fh:
+    def fill(tmp):
+        with open(tmp, "wb") as fh:
             fh.write(head)
             fh.write(np.asarray(offs, "<u8").tobytes())
             for b in blocks:
                 fh.write(b)
-        target.commit()
-    except OSError as e:
-        target.abort()
-        raise WorkError(f"cannot write: {e.strerror or e}", path) from None
+
+    atomic_write(path, fill, no_clobber, wrap_errors=False)

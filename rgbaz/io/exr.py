@@ -532,21 +532,33 @@ def _umask() -> int:
     return m
 
 
-def write_exr_file(path: str, header: dict, channels: dict, no_clobber: bool = False):
-    """Write one part atomically with the OpenEXR bindings."""
-    import OpenEXR
+def atomic_write(path: str, fill, no_clobber: bool = False, wrap_errors: bool = True) -> None:
+    """Call ``fill(tmp)`` to write a temporary file beside ``path``, then rename it into place.
 
-    configure_threads()
+    On failure the temporary file is removed and the old ``path`` is left as
+    it was; OSError (and, with ``wrap_errors``, any other error of the
+    writer) becomes a :class:`WorkError` naming ``path``.
+    """
     target = AtomicTarget(path, no_clobber)
     try:
-        OpenEXR.File(header, channels).write(target.tmp)
+        fill(target.tmp)
         target.commit()
     except OSError as e:
         target.abort()
         raise WorkError(f"cannot write: {e.strerror or e}", path) from None
     except Exception as e:
         target.abort()
+        if not wrap_errors:
+            raise
         raise WorkError(f"cannot write: {e}", path) from None
+
+
+def write_exr_file(path: str, header: dict, channels: dict, no_clobber: bool = False):
+    """Write one part atomically with the OpenEXR bindings."""
+    import OpenEXR
+
+    configure_threads()
+    atomic_write(path, lambda tmp: OpenEXR.File(header, channels).write(tmp), no_clobber)
 
 
 def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_type: str | None = None,
@@ -615,16 +627,7 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None, comp
     configure_threads()
     parts = [OpenEXR.Part(header_for(l, compression), layer_channels(l, colour_type), n)
              for l, n in zip(layers, names)]
-    target = AtomicTarget(path, no_clobber)
-    try:
-        OpenEXR.File(parts).write(target.tmp)
-        target.commit()
-    except OSError as e:
-        target.abort()
-        raise WorkError(f"cannot write: {e.strerror or e}", path) from None
-    except Exception as e:
-        target.abort()
-        raise WorkError(f"cannot write: {e}", path) from None
+    atomic_write(path, lambda tmp: OpenEXR.File(parts).write(tmp), no_clobber)
 
 
 # --------------------------------------------------------------------------- previews
