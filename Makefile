@@ -4,6 +4,9 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 RGBAZ  := $(VENV)/bin/rgbaz
 STAMP  := $(VENV)/.installed
+# the ahead-of-time kernels (rgbaz/kernels/aot.py): rebuilt when a kernel source changes
+AOT    := rgbaz/kernels/_aot_kernels.json
+KERNEL_SOURCES := $(wildcard rgbaz/kernels/*.py)
 
 .DEFAULT_GOAL := help
 .PHONY: help setup demo test test-fast bench samples lint clean
@@ -17,18 +20,24 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[test,bench]'
 	@touch $(STAMP)
 
-setup: $(STAMP)  ## create .venv and install rgbaz with test and bench extras
+$(AOT): $(STAMP) $(KERNEL_SOURCES)
+	$(PY) -m rgbaz.kernels.aot
+	@# byte-compile now: an editable install is otherwise compiled on every run when
+	@# PYTHONDONTWRITEBYTECODE is set (about 35 ms of each command's start-up)
+	$(PY) -m compileall -q rgbaz cli
 
-demo: $(STAMP)  ## composite the sample stacks into demo/ (EXR + PNG previews)
+setup: $(STAMP) $(AOT)  ## create .venv, install rgbaz with test and bench extras, compile the kernels
+
+demo: $(STAMP) $(AOT)  ## composite the sample stacks into demo/ (EXR + PNG previews)
 	$(PY) -m rgbaz.demo sample_layers demo
 
-test: $(STAMP)  ## run the test suite
+test: $(STAMP) $(AOT)  ## run the test suite
 	$(PY) -m pytest -q
 
-test-fast: $(STAMP)  ## tests without the slow ones
+test-fast: $(STAMP) $(AOT)  ## tests without the slow ones
 	$(PY) -m pytest -q -m "not slow"
 
-bench: $(STAMP)  ## speed against error and side-by-side timings (writes bench-out/)
+bench: $(STAMP) $(AOT)  ## speed against error and side-by-side timings (writes bench-out/)
 	$(PY) benchmarks/run.py --out bench-out
 
 samples: $(STAMP)  ## regenerate sample_layers/ (deterministic)
@@ -38,4 +47,4 @@ lint: $(STAMP)  ## byte-compile every module (syntax check)
 	$(PY) -m compileall -q rgbaz cli tests benchmarks sample_layers
 
 clean:  ## remove the venv and outputs
-	rm -rf $(VENV) demo bench-out .pytest_cache
+	rm -rf $(VENV) demo bench-out .pytest_cache rgbaz/kernels/_aot_kernels*

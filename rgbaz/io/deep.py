@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, UsageError, WorkError
+from ..kernels.aot import kernels
 from ..model import DeepLayer, Window
 from . import exrheader as eh
 
@@ -424,7 +425,7 @@ def _inflate_blocks(buf, blocks, compression: str, path: str):
 
 def _read_fast(buf, f: eh.ExrFile, part: eh.Part, wanted: dict, path: str):
     """Counts and raw sample columns through the numba kernels (see :mod:`rgbaz.kernels.deep`)."""
-    from ..kernels import deep as kd
+    kd = kernels("deep")
 
     dw = part.data_window
     h, w = dw.shape

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, UsageError, WorkError
-from ..model import DeepLayer, Layer, Window
+from ..model import DeepLayer, Layer, Window, empty_pixels
 from .threads import configure_threads
 
 COLOUR = ("R", "G", "B", "A")
@@ -387,7 +387,8 @@ def _read_flat(inp, path, choice: PartChoice, *, require_z=False, extra=(), zero
     ctypes.update({c: "float" if a.dtype == np.float32 else "half" for c, a in depth.items()})
     colour_types = [ctypes[c] for c in COLOUR + ("Y",) if c in ctypes]
     cdtype = np.float16 if colour_types and all(t == "half" for t in colour_types) else np.float32
-    rgba = np.zeros((h, w, 4), dtype=cdtype)
+    every = all(get(c) is not None for c in COLOUR)  # every value is written below: no zero fill
+    rgba = (np.empty if every else np.zeros)((h, w, 4), dtype=cdtype)
     if "Y" in wanted:
         y = get("Y")
         for k in range(3):
@@ -416,8 +417,7 @@ def _read_flat(inp, path, choice: PartChoice, *, require_z=False, extra=(), zero
         if zero_is_inf:
             z[z == 0] = np.inf
         if colour:
-            empty = np.all(rgba == 0, axis=-1)
-            z[empty] = np.inf
+            z[empty_pixels(rgba)] = np.inf
     zback = get("ZBack")
     if zback is not None:
         zback = np.array(zback, dtype=np.float32)

@@ -60,9 +60,7 @@ from .flat import (clear_pixel, copy_pixel, f32x4_empty, half4_empty, half4_over
 from .half import bits_f32, f32_bits
 from .jit import parallel, serial
 
-MODE_AUTO = 0
-MODE_ANALYTIC = 1
-MODE_SUBSAMPLE = 2
+from .codes import FLAG_CONFUSED, FLAG_EXAMINED, MODE_ANALYTIC, MODE_AUTO, MODE_SUBSAMPLE  # noqa: F401
 
 #: a neighbour takes part in a slope estimate when its alpha >= ALPHA_REL * the pixel's alpha
 ALPHA_REL = 0.5
@@ -80,8 +78,6 @@ CLASS_NODEPTH = 3  # z NaN or negative
 #: so that each thread's share of the iterations spans the whole image (load balance)
 ROW_INTERLEAVE = 16
 
-FLAG_EXAMINED = 1  # a cluster of two or more layers: coverage was computed
-FLAG_CONFUSED = 2  # the layers' order changes inside the pixel
 
 
 # --------------------------------------------------------------------------- W = 1/Z
@@ -907,8 +903,6 @@ def comp2_candidates(pf, zf, pb, zb, lut, closest, cand, ncand, out, debug, out_
             store(out, i, j, 2, 0.0 + 1.0 * cb)
             store(out, i, j, 3, 0.0 + 1.0 * ca)
             if debug:
-                fl = FLAG_EXAMINED
-                if msk != 0 and msk != 15:
-                    fl |= FLAG_CONFUSED
-                out_flags[i, j] = np.uint8(fl)
+                confused = msk != 0 and msk != 15
+                out_flags[i, j] = np.uint8(FLAG_EXAMINED | FLAG_CONFUSED if confused else FLAG_EXAMINED)
                 out_beta[i, j] = np.float32(beta)

@@ -221,10 +221,9 @@ def _tidy_count_pixel(p, offsets, z, zb, comb, bnd, nbnd, slots):
 
 
 @parallel
-def tidy_count(offsets, z, zb, comb, width, bnd, nbnd, slots, out_counts):
-    """Pass 1 of tidying: output samples per pixel (rows in parallel)."""
-    height = out_counts.size // width if width > 0 else 0
-    for row in prange(height):
+def tidy_count(offsets, z, zb, comb, width, bnd, nbnd, slots, out_counts, row0, row1):
+    """Pass 1 of tidying: output samples per pixel of rows ``row0 .. row1 - 1`` (in parallel)."""
+    for row in prange(row0, row1):
         for x in range(width):
             p = row * width + x
             out_counts[p] = _tidy_count_pixel(p, offsets, z, zb, comb, bnd, nbnd, slots)
@@ -367,14 +366,14 @@ def _tidy_fill_pixel(p, offsets, z, zb, col, comb, bnd, nbnd, slots, out_offsets
 
 @parallel
 def tidy_fill(offsets, z, zb, col, comb, width, bnd, nbnd, slots, out_offsets, out_z, out_zb, out_col,
-              filled, piece_rows):
-    """Pass 2 of tidying: split, merge and write every pixel's output samples (rows in parallel).
+              filled, piece_rows, row0, row1):
+    """Pass 2 of tidying: split, merge and write the output samples of every pixel of rows
+    ``row0 .. row1 - 1`` (in parallel).
 
     ``filled`` (M,) uint8 zeros marks output samples already written;
     ``piece_rows`` is a (height, C) float64 scratch row per image row.
     """
-    height = (out_offsets.size - 1) // width if width > 0 else 0
-    for row in prange(height):
+    for row in prange(row0, row1):
         piece = piece_rows[row]
         for x in range(width):
             _tidy_fill_pixel(row * width + x, offsets, z, zb, col, comb, bnd, nbnd, slots, out_offsets,
@@ -415,9 +414,7 @@ def gather_samples(offsets, z, zb, col, out_offsets, width, out_z, out_zb, out_c
                     out_col[d, c] = col[src + k, c]
 
 
-Z_FRONT = 0
-Z_ALPHA_WEIGHTED = 1
-Z_OPAQUE = 2
+from .codes import Z_ALPHA_WEIGHTED, Z_FRONT, Z_OPAQUE  # noqa: E402,F401
 
 
 @pixel
@@ -468,15 +465,14 @@ def _flatten_pixel(p, offsets, z, zb, col, z_rule, cull, out_col, out_z, acc):
 
 
 @parallel
-def flatten_rows(offsets, z, zb, col, z_rule, cull, width, out_col, out_z, acc_rows):
-    """Front-to-back ``over`` of every pixel's (tidy) samples, rows in parallel.
+def flatten_rows(offsets, z, zb, col, z_rule, cull, width, out_col, out_z, acc_rows, row0, row1):
+    """Front-to-back ``over`` of every pixel's (tidy) samples, rows ``row0 .. row1 - 1`` in parallel.
 
     colour += (1 - A) c ;  A += (1 - A) a, in float64, stopping once A
     reaches ``cull`` (1.0 = composite everything).  Flattened Z by
     ``z_rule`` (see :mod:`rgbaz.ops.deep`).
     """
-    height = out_z.size // width if width > 0 else 0
-    for row in prange(height):
+    for row in prange(row0, row1):
         acc = acc_rows[row]
         for x in range(width):
             _flatten_pixel(row * width + x, offsets, z, zb, col, z_rule, cull, out_col, out_z, acc)

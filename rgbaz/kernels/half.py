@@ -29,8 +29,7 @@ from .jit import SERIAL, serial
 #: function called from another one stays a real (indirect) call, which also stops vectorisation
 inlined = numba.njit(inline="always", **SERIAL)
 
-#: float32 value of every half bit pattern
-HALF_TO_FLOAT = np.arange(65536, dtype=np.uint32).astype(np.uint16).view(np.float16).astype(np.float32)
+from .codes import HALF_TO_FLOAT  # noqa: F401  (re-exported: the kernels' table)
 
 
 # --------------------------------------------------------------------------- bit casts (no memory)

@@ -233,7 +233,7 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
     """
     from ..io.exr import read_layer
     from ..kernels.blur import accumulate_float, accumulate_half, finish_accumulation
-    from ..kernels.half import HALF_TO_FLOAT
+    from ..kernels.codes import HALF_TO_FLOAT
     from .align import pad_layer
     from .strobe import StrobeAnalyser, report_messages
 

@@ -40,7 +40,8 @@ from functools import cached_property
 import numpy as np
 
 from ..errors import InputError, UsageError
-from ..model import DeepLayer, Layer, Window, union_window
+from ..kernels.aot import kernels
+from ..model import DeepLayer, Layer, Window, empty_pixels, union_window
 from .align import display_mismatch, offset_layer, require_z
 
 METHODS = ("auto", "analytic", "subsample:K")
@@ -170,7 +171,7 @@ def _pixels(grid: Grid, view):
 
 
 def _lut():
-    from ..kernels.half import HALF_TO_FLOAT
+    from ..kernels.codes import HALF_TO_FLOAT
     return HALF_TO_FLOAT
 
 
@@ -194,7 +195,7 @@ def over(layers, *, warn=None) -> Layer:
     front-most non-empty pixel whose Z is not NaN.  Nothing behind an
     exactly opaque pixel is read.
     """
-    from ..kernels import flat
+    flat = kernels("flat")
 
     grid = _grid(layers, warn)
     rgba, view = grid.out_rgba()
@@ -216,7 +217,7 @@ def zmin(layers, *, warn=None) -> Layer:
     Empty pixels never win, a NaN Z loses to every real depth (but beats
     empty), ties go to the earlier input.  Every input needs Z.
     """
-    from ..kernels import flat
+    flat = kernels("flat")
 
     require_z(layers, "zmin")
     grid = _grid(layers, warn)
@@ -244,7 +245,7 @@ def parse_method(method: str) -> tuple[int, int]:
     >>> parse_method("subsample:8")
     (2, 8)
     """
-    from ..kernels.coverage import MODE_ANALYTIC, MODE_AUTO, MODE_SUBSAMPLE
+    from ..kernels.codes import MODE_ANALYTIC, MODE_AUTO, MODE_SUBSAMPLE
 
     m = re.fullmatch(r"(auto|analytic|subsample)(?::(\d+))?", (method or "auto").strip().lower())
     if not m:
@@ -293,7 +294,7 @@ def depth_disjoint_order(ws, closest: bool):
     pixel), must not overlap any other's.  Layers without non-empty pixels
     go last (they contribute nothing).
     """
-    from ..kernels.coverage import depth_extent_rows
+    depth_extent_rows = kernels("coverage").depth_extent_rows
 
     spans = []
     empty = []
@@ -327,7 +328,10 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
     the pixel) or ``center``.  Returns the composite :class:`Layer`, and a
     :class:`Coverage` too when ``with_coverage``.
     """
-    from ..kernels.coverage import MODE_AUTO, MODE_SUBSAMPLE, comp_rows, reciprocal_depth_rows
+    from ..kernels.codes import MODE_AUTO, MODE_SUBSAMPLE
+
+    comp_rows = kernels("coverage").comp_rows
+    reciprocal_depth_rows = kernels("coverage").reciprocal_depth_rows
 
     mode, k_sub = parse_method(method)
     if z_filter not in ("closest", "center"):
@@ -377,7 +381,10 @@ def _comp_pair(layers, grid, pair, mode, closest, with_coverage, log):
     """comp of two layers sharing the output window: one streaming pass that composites every pixel
     with ``over`` in its depth order and lists the candidates for coverage, then the analytic kernel
     on the candidates (:func:`rgbaz.kernels.coverage.comp2_rows`).  The same bytes as comp_rows."""
-    from ..kernels.coverage import MODE_AUTO, comp2_candidates, comp2_rows
+    from ..kernels.codes import MODE_AUTO
+
+    cov = kernels("coverage")
+    comp2_candidates, comp2_rows = cov.comp2_candidates, cov.comp2_rows
 
     h, w = grid.window.shape
     rows_per_chunk = max(4, -(-h // 32))  # a chunk re-inverts two rows of Z: a few % at 32 chunks
@@ -411,8 +418,7 @@ def _comp_pair(layers, grid, pair, mode, closest, with_coverage, log):
 def _reciprocal_depths(pair):
     """W = 1/Z of both layers of a :func:`_pair` (NaN where empty), as :func:`depth_disjoint_order`
     takes them."""
-    from ..kernels.coverage import reciprocal_depth_rows
-
+    reciprocal_depth_rows = kernels("coverage").reciprocal_depth_rows
     ws = []
     _, zs, rgbas = pair
     for px, z in zip(rgbas, zs):
@@ -427,7 +433,7 @@ def _comp_result(grid, rgba, z, beta, flags, with_coverage, log):
     out = _result(grid, rgba, z)
     if not with_coverage:
         return out
-    from ..kernels.coverage import FLAG_CONFUSED, FLAG_EXAMINED
+    from ..kernels.codes import FLAG_CONFUSED, FLAG_EXAMINED
     cov = Coverage(beta, (flags & FLAG_EXAMINED) != 0, (flags & FLAG_CONFUSED) != 0,
                    grid.window, grid.display)
     if log:
@@ -502,7 +508,7 @@ def apply_matte(layer: Layer, matte: np.ndarray, window: Window) -> Layer:
     z = layer.z
     if z is not None:
         z = z.copy()
-        z[np.all(rgba == 0, axis=-1)] = np.inf
+        z[empty_pixels(rgba)] = np.inf
     return replace(layer, rgba=rgba, z=z)
 
 

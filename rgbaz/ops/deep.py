@@ -49,6 +49,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError, UsageError
+from ..kernels.aot import kernels
 from ..model import DeepLayer, Layer, Window, union_window
 
 Z_RULES = ("front", "alpha-weighted", "opaque")
@@ -183,7 +184,7 @@ def _result(stack: _Stack, offsets, z, zb, col, tidy: bool) -> DeepLayer:
 # --------------------------------------------------------------------------- tidy / merge
 
 def _tidy_stack(stack: _Stack) -> tuple:
-    from ..kernels import deep as kd
+    kd = kernels("deep")
 
     P = stack.pixels
     # samples of pixel p over all inputs start at comb[p]: every row of offsets is a running
@@ -197,7 +198,8 @@ def _tidy_stack(stack: _Stack) -> tuple:
     nbnd = np.empty(P, np.int64)
     out_off = np.empty(P + 1, np.int64)
     out_off[0] = 0
-    kd.tidy_count(stack.offsets, stack.z, stack.zb, comb, stack.width, bnd, nbnd, slots, out_off[1:])
+    rows = P // stack.width if stack.width else 0
+    kd.tidy_count(stack.offsets, stack.z, stack.zb, comb, stack.width, bnd, nbnd, slots, out_off[1:], 0, rows)
     np.cumsum(out_off, out=out_off)
     M = int(out_off[-1])
     ncol = stack.col.shape[1]
@@ -209,12 +211,12 @@ def _tidy_stack(stack: _Stack) -> tuple:
     filled = np.zeros(M, np.uint8)
     piece_rows = np.empty((max(stack.window.height, 1), ncol), np.float64)
     kd.tidy_fill(stack.offsets, stack.z, stack.zb, stack.col, comb, stack.width, bnd, nbnd, slots,
-                 out_off, out_z, out_zb, out_col, filled, piece_rows)
+                 out_off, out_z, out_zb, out_col, filled, piece_rows, 0, rows)
     return out_off, out_z, out_zb, out_col.astype(np.float32)
 
 
 def _cull(offsets, z, zb, col, width: int, threshold: float):
-    from ..kernels import deep as kd
+    kd = kernels("deep")
 
     P = offsets.size - 1
     counts = np.zeros(P, np.int64)
@@ -274,7 +276,7 @@ def _z_rule_code(z_rule: str) -> int:
 
 
 def _flatten_tidy(deep: DeepLayer, col: np.ndarray, extra_names, z_rule: str, cull: float | None) -> Layer:
-    from ..kernels import deep as kd
+    kd = kernels("deep")
 
     code = _z_rule_code(z_rule)
     h, w = deep.shape
@@ -284,7 +286,7 @@ def _flatten_tidy(deep: DeepLayer, col: np.ndarray, extra_names, z_rule: str, cu
     out_z = np.empty(P, np.float32)
     acc = np.empty((max(h, 1), col.shape[1]), np.float64)
     kd.flatten_rows(deep.offsets, z, zb, col, code, 1.0 if cull is None else float(cull), w, out_col,
-                    out_z, acc)
+                    out_z, acc, 0, h if w else 0)
     types = {c: deep.channel_types.get(c, "float") for c in COLOUR}
     dtype = np.float16 if all(t == "half" for t in types.values()) else np.float32
     rgba = out_col[:, :4].reshape(h, w, 4).astype(dtype)

@@ -1,0 +1,378 @@
+"""Ahead-of-time compiled copies of the kernels a single command runs, so it need not load numba.
+
+Why: a command that composites one frame spends 5-30 ms in its kernels but
+about 0.4 s importing numba and loading its first cached kernel (numba
+rebuilds its typing and target contexts before it can run anything from
+its cache).  oiiotool starts in 20 ms.  So ``make setup`` compiles the
+kernels below once more, with numba's ahead-of-time compiler
+(``numba.pycc``), into an ordinary extension module next to this file
+(``_aot_kernels*.so``) that imports in under a millisecond.  They are the
+same Python functions as the jitted ones, compiled with the same fastmath
+flags (:mod:`rgbaz.kernels.jit`) for the same CPU features, so they give
+the same bytes; the tests check that.
+
+How a kernel is chosen (:func:`kernels`): the compiled copy when it exists,
+was built from the current kernel sources on a CPU with the same features,
+its argument types match, ``RGBAZ_KERNELS`` is not ``jit``, and numba is
+not already loaded (once it is, its parallel kernels cost nothing more to
+start).  Otherwise the numba dispatcher, exactly as before.  The compiled
+copies run serially (``prange`` is ``range`` there); the per-pixel kernels
+(``over``/``zmin`` of two layers) and the deep merge and flatten are split
+into row bands over threads, with the GIL released.
+
+Build: ``python -m rgbaz.kernels.aot`` (``make setup`` does it).
+``RGBAZ_KERNELS=jit`` forces numba; ``=aot`` uses the compiled copies even
+when numba is loaded and fails loudly when an exported kernel has no usable
+copy for its arguments (tests and benchmarks use both).
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib
+import itertools
+import json
+import os
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+MODULE = "_aot_kernels"
+STAMP = HERE / f"{MODULE}.json"
+
+_DTYPES = {"u8": "uint8", "u16": "uint16", "u32": "uint32", "u64": "uint64", "i32": "int32",
+           "i64": "int64", "f32": "float32", "f64": "float64"}
+_SCALARS = {"i64": "int64", "f64": "float64", "bool": "boolean"}
+
+#: how a compiled copy is split over threads: not at all, by slicing the arrays that have one row
+#: per image row (per-pixel kernels), or by its last two arguments, a row range (``row0, row1``)
+WHOLE, SLICE_ROWS, ROW_RANGE = "whole", "slice rows", "row range"
+
+#: kernel -> (module under rgbaz.kernels, how it is split, argument specs, one per compiled
+#: signature).  ``T:N`` is a C-contiguous N-d array of dtype T; ``i64``, ``f64``, ``bool`` scalars.
+EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
+    "over2_half_rows": ("flat", SLICE_ROWS, ("u64:2 f32:2 u64:2 f32:2 u64:2 f32:2 bool",)),
+    "over2_float_rows": ("flat", SLICE_ROWS, ("f32:3 f32:2 f32:3 f32:2 f32:3 f32:2 bool",)),
+    "zmin2_half_rows": ("flat", SLICE_ROWS, ("u64:2 f32:2 u64:2 f32:2 u64:2 f32:2",)),
+    "zmin2_float_rows": ("flat", SLICE_ROWS, ("f32:3 f32:2 f32:3 f32:2 f32:3 f32:2",)),
+    "over_rows": ("flat", WHOLE, ("u16:4 f32:3 u8:1 i64:2 f32:1 u16:3 f32:2 bool",
+                                  "f32:4 f32:3 u8:1 i64:2 f32:1 f32:3 f32:2 bool")),
+    "zmin_rows": ("flat", WHOLE, ("u16:4 f32:3 i64:2 u16:3 f32:2",
+                                  "f32:4 f32:3 i64:2 f32:3 f32:2")),
+    "comp2_rows": ("coverage", WHOLE, (
+        "u64:2 f32:2 u64:2 f32:2 bool i64 bool i64 u64:2 f32:2 f32:2 u8:2 f32:4 u8:2 u8:2 i32:2 i64:1 f64:3",
+        "f32:3 f32:2 f32:3 f32:2 bool i64 bool i64 f32:3 f32:2 f32:2 u8:2 f32:4 u8:2 u8:2 i32:2 i64:1 f64:3")),
+    "comp2_candidates": ("coverage", WHOLE, (
+        "u16:3 f32:2 u16:3 f32:2 f32:1 bool i32:2 i64:1 u16:3 bool f32:2 u8:2",
+        "f32:3 f32:2 f32:3 f32:2 f32:1 bool i32:2 i64:1 f32:3 bool f32:2 u8:2")),
+    "reciprocal_depth_rows": ("coverage", WHOLE, ("u16:3 f32:2 f32:1 f32:2 f64:2",
+                                                  "f32:3 f32:2 f32:1 f32:2 f64:2")),
+    "depth_extent_rows": ("coverage", WHOLE, ("f32:2 f64:2",)),
+    "unpredict_blocks": ("deep", WHOLE, ("u8:1 i64:1 i64:1 u8:1 u8:1",)),
+    "table_counts": ("deep", WHOLE, ("i32:1 i64:1 i64:1 i64:1 i64:1 i64:1 i64:1 i64:2 i64:1",)),
+    "scatter_samples": ("deep", WHOLE, (
+        "u8:1 i64:1 i64:1 i64:1 i64:1 i64:1 i64:1 i64:1 i64 i64:1 i64:1 i64:1 u16:2 u32:2",)),
+    "tidy_count": ("deep", ROW_RANGE, ("i64:2 f32:1 f32:1 i64:1 i64 f64:1 i64:1 i32:1 i64:1 i64 i64",)),
+    "tidy_fill": ("deep", ROW_RANGE, (
+        "i64:2 f32:1 f32:1 f32:2 i64:1 i64 f64:1 i64:1 i32:1 i64:1 f32:1 f32:1 f64:2 u8:1 f64:2 i64 i64",)),
+    "flatten_rows": ("deep", ROW_RANGE, ("i64:1 f32:1 f32:1 f32:2 i64 f64 i64 f32:2 f32:1 f64:2 i64 i64",)),
+    "cull_count": ("deep", WHOLE, ("i64:1 f32:2 f64 i64 i64:1",)),
+    "gather_samples": ("deep", WHOLE, ("i64:1 f32:1 f32:1 f32:2 i64:1 i64 f32:1 f32:1 f32:2",)),
+}
+
+#: calls served by the compiled copies and by numba (tests read these)
+counts = {"aot": 0, "jit": 0}
+
+
+def _symbol(name: str, k: int) -> str:
+    return f"{name}__{k}"
+
+
+def numba_signature(spec: str) -> str:
+    """``"u64:2 f32:2 bool"`` -> ``"void(uint64[:, ::1], float32[:, ::1], boolean)"``."""
+    args = []
+    for tok in spec.split():
+        if ":" in tok:
+            t, nd = tok.split(":")
+            args.append(f"{_DTYPES[t]}[{', '.join([':'] * (int(nd) - 1) + ['::1'])}]")
+        else:
+            args.append(_SCALARS[tok])
+    return f"void({', '.join(args)})"
+
+
+def _checker(spec: str):
+    """A function telling whether a call's arguments are exactly the types of ``spec``.
+
+    The compiled wrappers trust their declared types (a float32 array passed
+    as uint32 would be reinterpreted), so every call is checked.
+    """
+    want = []
+    for tok in spec.split():
+        if ":" in tok:
+            t, nd = tok.split(":")
+            want.append((np.dtype(_DTYPES[t]), int(nd)))
+        else:
+            want.append(tok)
+
+    def ok(args) -> bool:
+        if len(args) != len(want):
+            return False
+        for a, w in zip(args, want):
+            if isinstance(w, tuple):
+                if (type(a) is not np.ndarray or a.dtype != w[0] or a.ndim != w[1]
+                        or not a.flags.c_contiguous or not a.flags.aligned):
+                    return False
+            elif w == "bool":
+                if not isinstance(a, (bool, np.bool_)):
+                    return False
+            elif w == "i64":
+                if isinstance(a, (bool, np.bool_)) or not isinstance(a, (int, np.integer)):
+                    return False
+            elif not isinstance(a, (float, int, np.floating, np.integer)):
+                return False
+        return True
+    return ok
+
+
+# --------------------------------------------------------------------------- fingerprint
+
+def _cpu_flags() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return ""
+
+
+def fingerprint() -> dict:
+    """What the compiled module depends on: the kernel sources, Python, numpy and the CPU."""
+    h = hashlib.sha256()
+    for p in sorted(HERE.glob("*.py")):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return {"sources": h.hexdigest(), "python": sys.version.split()[0],
+            "numpy": np.__version__, "cpu": hashlib.sha256(_cpu_flags().encode()).hexdigest()}
+
+
+# --------------------------------------------------------------------------- choosing a kernel
+
+_lock = threading.Lock()
+_module = None      # the compiled module, False when unusable
+_why = ""           # why it is unusable
+
+
+def _load():
+    global _module, _why
+    with _lock:
+        if _module is not None:
+            return _module
+        try:
+            stamp = json.loads(STAMP.read_text())
+            if stamp.get("fingerprint") != fingerprint():
+                raise ImportError("it was built from other kernel sources or for another CPU "
+                                  "(rebuild: python -m rgbaz.kernels.aot)")
+            _module = importlib.import_module(f"rgbaz.kernels.{MODULE}")
+        except (OSError, ValueError, ImportError) as e:
+            _module, _why = False, f"no compiled kernels: {e}"
+        return _module
+
+
+def status() -> str:
+    """One line: whether the compiled kernels are in use, and why not."""
+    mode = os.environ.get("RGBAZ_KERNELS", "auto")
+    if mode == "jit":
+        return "numba (RGBAZ_KERNELS=jit)"
+    return "compiled ahead of time" if _load() else f"numba ({_why})"
+
+
+def _threads() -> int:
+    from ..io.threads import configured_threads
+    return configured_threads()
+
+
+def _split(fn, args, how: str):
+    """Run ``fn`` over row bands of ``args`` in threads (the compiled copies release the GIL).
+
+    ``SLICE_ROWS``: the arrays whose first axis is the image height (that of
+    the first argument) are sliced, 1-row placeholders and scalars passed
+    whole.  ``ROW_RANGE``: the last two arguments ``row0, row1`` are split.
+    The threads take bands from a shared counter (about 8 per thread), so
+    rows of uneven cost (deep pixels) still balance.
+    """
+    if how == SLICE_ROWS:
+        h, pixels = args[0].shape[0], args[0].size
+        r0, r1 = 0, h
+    else:
+        r0, r1 = int(args[-2]), int(args[-1])
+        h, pixels = r1 - r0, (r1 - r0) * 1024
+    n = min(_threads(), h, max(1, pixels // (1 << 15)))
+    if n <= 1:
+        fn(*args)
+        return
+    nb = min(h, 8 * n)
+    edges = [r0 + h * i // nb for i in range(nb + 1)]
+    take = itertools.count()  # next() on it is atomic under the GIL
+    errors = []
+
+    def band(a, b):
+        if how == SLICE_ROWS:
+            fn(*[x[a:b] if isinstance(x, np.ndarray) and x.ndim >= 2 and x.shape[0] == h else x
+                 for x in args])
+        else:
+            fn(*args[:-2], a, b)
+
+    def run():
+        try:
+            for i in iter(take.__next__, None):
+                if i >= nb or errors:
+                    return
+                band(edges[i], edges[i + 1])
+        except BaseException as e:  # re-raised on the calling thread
+            errors.append(e)
+
+    workers = [threading.Thread(target=run) for _ in range(n - 1)]
+    for t in workers:
+        t.start()
+    run()
+    for t in workers:
+        t.join()
+    if errors:
+        raise errors[0]
+
+
+class _Kernel:
+    """One kernel: its compiled copies (tried in order) and, lazily, numba's dispatcher."""
+
+    def __init__(self, module: str, name: str):
+        self.module, self.name = module, name
+        self.compiled = []
+        self.split = WHOLE
+        if name in EXPORTS and EXPORTS[name][0] == module:
+            self.split = EXPORTS[name][1]
+            self.compiled = [(_symbol(name, k), _checker(s)) for k, s in enumerate(EXPORTS[name][2])]
+
+    def jit(self):
+        return getattr(importlib.import_module(f"rgbaz.kernels.{self.module}"), self.name)
+
+    def __call__(self, *args):
+        mode = os.environ.get("RGBAZ_KERNELS", "auto")
+        if mode != "jit" and (mode == "aot" or "numba" not in sys.modules):
+            mod = _load() if self.compiled else False
+            if mod:
+                for symbol, ok in self.compiled:
+                    if ok(args):
+                        counts["aot"] += 1
+                        fn = getattr(mod, symbol)
+                        return fn(*args) if self.split == WHOLE else _split(fn, args, self.split)
+            if mode == "aot" and self.compiled:
+                from ..errors import WorkError
+                raise WorkError(f"kernel {self.name}: no compiled copy for these arguments "
+                                f"({status()})")
+        counts["jit"] += 1
+        return self.jit()(*args)
+
+
+class _Kernels:
+    def __init__(self, module: str):
+        self._module = module
+        self._cache = {}
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        k = self._cache.get(name)
+        if k is None:
+            k = self._cache[name] = _Kernel(self._module, name)
+        return k
+
+
+_sets: dict[str, _Kernels] = {}
+
+
+def kernels(module: str) -> _Kernels:
+    """The kernels of ``rgbaz.kernels.<module>``, each the compiled copy or numba's (see above).
+
+    >>> flat = kernels("flat")
+    >>> flat.over2_half_rows  # doctest: +ELLIPSIS
+    <rgbaz.kernels.aot._Kernel object at ...>
+    """
+    s = _sets.get(module)
+    if s is None:
+        s = _sets[module] = _Kernels(module)
+    return s
+
+
+# --------------------------------------------------------------------------- build
+
+def build(out_dir: Path = HERE, verbose: bool = True) -> Path:
+    """Compile every kernel of :data:`EXPORTS` with numba.pycc into ``out_dir`` and write the stamp."""
+    import warnings
+
+    import numba
+    from numba.core import codegen, compiler, cpu
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # pycc's pending-deprecation notice
+        import numba.pycc.compiler as pycc_compiler
+        from numba.pycc import CC
+
+    from .jit import FASTMATH
+
+    class Flags(compiler.Flags):
+        """pycc's flags plus what :mod:`rgbaz.kernels.jit` gives every kernel: the same fastmath
+        flags (the same bytes as the jitted kernels) and a wrapper that releases the GIL."""
+
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            self.fastmath = cpu.FastMathOptions(FASTMATH)
+            self.release_gil = True
+
+    saved = pycc_compiler.Flags, codegen.AOTCPUCodegen._customize_tm_features
+    pycc_compiler.Flags = Flags
+    # the host's own CPU features, as numba's JIT uses (not the CPU model's nominal set)
+    codegen.AOTCPUCodegen._customize_tm_features = lambda self: self._get_host_cpu_features()
+    try:
+        cc = CC(MODULE)
+        cc.output_dir = str(out_dir)
+        cc.target_cpu = "host"
+        cc.verbose = False
+        for name, (module, _, specs) in EXPORTS.items():
+            fn = getattr(importlib.import_module(f"rgbaz.kernels.{module}"), name).py_func
+            for k, spec in enumerate(specs):
+                cc.export(_symbol(name, k), numba_signature(spec))(fn)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cc.compile()
+    finally:
+        pycc_compiler.Flags, codegen.AOTCPUCodegen._customize_tm_features = saved
+    STAMP.write_text(json.dumps({"fingerprint": fingerprint(), "numba": numba.__version__,
+                                 "exports": sorted(EXPORTS)}, indent=1) + "\n")
+    path = next(out_dir.glob(f"{MODULE}*.so"), out_dir / MODULE)
+    if verbose:
+        n = sum(len(s) for _, _, s in EXPORTS.values())
+        print(f"rgbaz: compiled {n} kernel signatures ahead of time into {path.name}")
+    return path
+
+
+def main(argv=None) -> int:
+    import time
+
+    t = time.perf_counter()
+    STAMP.unlink(missing_ok=True)
+    try:
+        build()
+    except Exception as e:  # a failed build leaves numba's JIT in charge: slower start-up, same results
+        print(f"rgbaz: warning: the ahead-of-time kernels were not built ({type(e).__name__}: {e}); "
+              "commands will use numba's JIT", file=sys.stderr)
+        return 0
+    print(f"rgbaz: ahead-of-time build took {time.perf_counter() - t:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,207 @@
+"""The ahead-of-time kernels (rgbaz.kernels.aot) give the same bytes as numba's JIT, on every path
+a command takes, and let those commands run without loading numba."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rgbaz.kernels import aot
+from rgbaz.model import DeepLayer, Layer, Window
+from rgbaz.ops import composite as C
+from rgbaz.ops import deep as D
+
+from conftest import exr_images
+
+needs_aot = pytest.mark.skipif(not aot._load(), reason="ahead-of-time kernels not built (make setup)")
+
+
+def bits(a):
+    a = np.ascontiguousarray(a)
+    return a.view({2: np.uint16, 4: np.uint32, 8: np.uint64}[a.dtype.itemsize])
+
+
+def same_layer(a: Layer, b: Layer):
+    assert a.data_window == b.data_window
+    np.testing.assert_array_equal(bits(a.rgba), bits(b.rgba))
+    if a.z is None:
+        assert b.z is None
+    else:
+        np.testing.assert_array_equal(bits(a.z), bits(b.z))
+
+
+def both(monkeypatch, fn):
+    """fn() with the compiled copies (which must serve every exported kernel) and with numba."""
+    before = dict(aot.counts)
+    monkeypatch.setenv("RGBAZ_KERNELS", "aot")
+    a = fn()
+    used = aot.counts["aot"] - before["aot"]
+    monkeypatch.setenv("RGBAZ_KERNELS", "jit")
+    b = fn()
+    assert used > 0, "no compiled kernel ran"
+    return a, b
+
+
+def random_layers(n, h, w, dtype, seed=0, confused=True):
+    rng = np.random.default_rng(seed)
+    win = Window(0, 0, w - 1, h - 1)
+    out = []
+    yy, xx = np.mgrid[0:h, 0:w]
+    for k in range(n):
+        a = rng.random((h, w)).astype(np.float32)
+        a[rng.random((h, w)) < 0.1] = 0.0
+        a[rng.random((h, w)) < 0.2] = 1.0
+        rgba = np.empty((h, w, 4), np.float32)
+        rgba[..., :3] = rng.random((h, w, 3)) * a[..., None]
+        rgba[..., 3] = a
+        rgba[a == 0] = 0.0
+        z = (2.0 + k * (0.02 if confused else 5.0) + 0.3 * np.sin(xx / 5.0 + k) * (k % 2 * 2 - 1)
+             + 0.001 * yy).astype(np.float32)
+        z[rng.random((h, w)) < 0.01] = np.inf
+        out.append(Layer(rgba.astype(dtype), z, win, win, name=f"L{k}"))
+    return out
+
+
+def test_signatures_and_checker():
+    assert aot.numba_signature("u64:2 f32:1 bool i64 f64") == \
+        "void(uint64[:, ::1], float32[::1], boolean, int64, float64)"
+    ok = aot._checker("u16:3 f32:2 bool i64")
+    good = (np.zeros((2, 3, 4), np.uint16), np.zeros((2, 3), np.float32), True, 3)
+    assert ok(good)
+    assert not ok(good[:3])                                                   # arity
+    assert not ok((good[0].view(np.int16),) + good[1:])                       # dtype
+    assert not ok((good[0][:, ::2],) + good[1:])                              # not contiguous
+    assert not ok((good[0], good[1][None]) + good[2:])                        # ndim
+    assert not ok(good[:2] + (1, 3))                                          # int for bool
+    assert not ok(good[:3] + (True,))                                         # bool for int
+    for name, (module, how, specs) in aot.EXPORTS.items():
+        assert how in (aot.WHOLE, aot.SLICE_ROWS, aot.ROW_RANGE)
+        for s in specs:
+            aot.numba_signature(s)
+        if how == aot.ROW_RANGE:
+            assert all(s.split()[-2:] == ["i64", "i64"] for s in specs), name
+
+
+@needs_aot
+@pytest.mark.parametrize("dtype", [np.float16, np.float32])
+@pytest.mark.parametrize("n", [2, 3])
+def test_flat_ops_same_bytes(monkeypatch, dtype, n):
+    layers = random_layers(n, 37, 53, dtype)
+    for op in (C.over, C.zmin):
+        a, b = both(monkeypatch, lambda: op(layers))
+        same_layer(a, b)
+
+
+@needs_aot
+@pytest.mark.parametrize("dtype", [np.float16, np.float32])
+def test_comp_pair_same_bytes(monkeypatch, dtype):
+    layers = random_layers(2, 64, 96, dtype, seed=3)
+    (a, ca), (b, cb) = both(monkeypatch, lambda: C.comp(layers, with_coverage=True))
+    same_layer(a, b)
+    np.testing.assert_array_equal(bits(ca.beta), bits(cb.beta))
+    np.testing.assert_array_equal(ca.confused, cb.confused)
+    assert ca.confused.any()
+    a, b = both(monkeypatch, lambda: C.comp(layers))
+    same_layer(a, b)
+    disjoint = random_layers(2, 40, 40, dtype, seed=4, confused=False)
+    a, b = both(monkeypatch, lambda: C.comp(disjoint))  # the disjoint-depth test's kernels
+    same_layer(a, b)
+
+
+@needs_aot
+def test_row_bands_do_not_change_bytes(monkeypatch):
+    layers = random_layers(2, 301, 257, np.float16, seed=5)
+    monkeypatch.setenv("RGBAZ_KERNELS", "aot")
+    outs = []
+    for threads in (1, 2, 7):
+        monkeypatch.setattr(aot, "_threads", lambda t=threads: t)
+        outs.append((C.over(layers), C.zmin(layers)))
+    for o in outs[1:]:
+        same_layer(o[0], outs[0][0])
+        same_layer(o[1], outs[0][1])
+
+
+def _deep_inputs():
+    base = exr_images("v2", "LowResLeftView")
+    from rgbaz.io.exr import read
+    return [read(str(base / f"{n}.exr")) for n in ("Leaves", "Balls", "Trunks")]
+
+
+def same_deep(a: DeepLayer, b: DeepLayer):
+    np.testing.assert_array_equal(a.offsets, b.offsets)
+    np.testing.assert_array_equal(bits(a.z), bits(b.z))
+    np.testing.assert_array_equal(bits(a.rgba), bits(b.rgba))
+
+
+@needs_aot
+def test_deep_read_merge_flatten_same_bytes(monkeypatch):
+    la, lb = both(monkeypatch, _deep_inputs)
+    for x, y in zip(la, lb):
+        same_deep(x, y)
+    a, b = both(monkeypatch, lambda: D.merge(la))
+    same_deep(a, b)
+    a, b = both(monkeypatch, lambda: D.merge(la, cull=0.99))
+    same_deep(a, b)
+    for rule in ("front", "alpha-weighted", "opaque"):
+        a, b = both(monkeypatch, lambda: D.flatten(D.merge(la), z_rule=rule))
+        same_layer(a, b)
+    monkeypatch.setenv("RGBAZ_KERNELS", "aot")
+    flats = []
+    for threads in (1, 2, 5):
+        monkeypatch.setattr(aot, "_threads", lambda t=threads: t)
+        flats.append(D.flatten(D.merge(la)))
+    for f in flats[1:]:
+        same_layer(f, flats[0])
+
+
+def test_stale_build_is_not_used(monkeypatch):
+    monkeypatch.setattr(aot, "_module", None)
+    monkeypatch.setattr(aot, "fingerprint", lambda: {"sources": "something else"})
+    assert aot._load() is False
+    assert aot.status().startswith("numba (")
+    monkeypatch.delenv("RGBAZ_KERNELS", raising=False)
+    layers = random_layers(2, 8, 8, np.float16)
+    before = aot.counts["jit"]
+    C.over(layers)  # numba serves it
+    assert aot.counts["jit"] == before + 1
+
+
+CHECK = r'''
+import sys
+from rgbaz.cli.main import main
+try:
+    main(sys.argv[1:])
+except SystemExit as e:
+    code = e.code
+from rgbaz.kernels import aot
+print("numba" in sys.modules, code, aot.counts["aot"], file=sys.stderr)
+'''
+
+
+@needs_aot
+def test_commands_run_without_numba(tmp_path):
+    from rgbaz.io.exr import write_layer
+
+    paths = []
+    for k, l in enumerate(random_layers(2, 50, 70, np.float16, seed=7)):
+        paths.append(str(tmp_path / f"l{k}.exr"))
+        write_layer(l, paths[-1])
+    cases = [["over", *paths], ["zmin", *paths], ["comp", *paths]]
+    try:
+        base = exr_images("v2", "LowResLeftView")
+        deep = [str(base / f"{n}.exr") for n in ("Leaves", "Balls", "Trunks")]
+        cases += [["comp", *deep], ["merge", *deep[:2]]]
+    except pytest.skip.Exception:
+        pass
+    env = {k: v for k, v in __import__("os").environ.items() if k != "RGBAZ_KERNELS"}
+    for args in cases:
+        out = str(tmp_path / "out.exr")
+        proc = subprocess.run([sys.executable, "-c", CHECK, *args, "-o", out],
+                              capture_output=True, text=True, timeout=120, env=env)
+        numba_loaded, code, used = proc.stderr.strip().splitlines()[-1].split()
+        assert code in ("0", "None"), proc.stderr
+        assert numba_loaded == "False", f"rgbaz {args[0]} imported numba"
+        assert int(used) > 0
+        (tmp_path / "out.exr").unlink()
