@@ -175,7 +175,36 @@ def kernel_jobs(layers: list[Layer]):
         ("comp analytic", lambda: comp(layers, method="analytic"), arrays),
         ("blur accumulate step (1 half sub-frame into float64)", accumulate, [layers[0].rgba, z0]),
         ("deep merge+flatten (2 x 1 sample/pixel)", lambda: merge_flatten(deeps), deep_arrays),
-    ]
+    ] + [(f"{name} [{AOT_LABEL}]", aot(fn), arr) for name, fn, arr in (
+        ("over", lambda: over(layers), arrays),
+        ("zmin", lambda: zmin(layers), arrays),
+        ("comp auto", lambda: comp(layers, method="auto"), arrays),
+        ("deep merge+flatten (2 x 1 sample/pixel)", lambda: merge_flatten(deeps), deep_arrays),
+    ) if aot_built()]
+
+
+#: how the kernel table names the ahead-of-time copies that commands use (rgbaz.kernels.aot)
+AOT_LABEL = "ahead-of-time copy, as commands run it"
+
+
+def aot_built() -> bool:
+    from rgbaz.kernels import aot as A
+    return bool(A._load())
+
+
+def aot(fn):
+    """``fn`` run with the ahead-of-time kernels (RGBAZ_KERNELS=aot) although numba is loaded here."""
+    def run():
+        old = os.environ.get("RGBAZ_KERNELS")
+        os.environ["RGBAZ_KERNELS"] = "aot"
+        try:
+            return fn()
+        finally:
+            if old is None:
+                del os.environ["RGBAZ_KERNELS"]
+            else:
+                os.environ["RGBAZ_KERNELS"] = old
+    return run
 
 
 def confused_fraction(layers: list[Layer]) -> float:

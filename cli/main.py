@@ -55,8 +55,21 @@ def _not_built(name):
     return cmd
 
 
+def _print_version(ctx, param, value):
+    """--version: the package version and which kernels commands will run (a slow start-up's cause)."""
+    if not value or ctx.resilient_parsing:
+        return
+    from importlib.metadata import version
+
+    from rgbaz.kernels.aot import status
+
+    click.echo(f"rgbaz, version {version('rgbaz')}\nkernels: {status()}")
+    ctx.exit()
+
+
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(package_name="rgbaz", prog_name="rgbaz")
+@click.option("--version", is_flag=True, expose_value=False, is_eager=True, callback=_print_version,
+              help="Show the version and which kernels are in use, and exit.")
 @click.option("--debug", is_flag=True, help="Show tracebacks for errors.")
 @click.pass_context
 def cli(ctx, debug):

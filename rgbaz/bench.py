@@ -579,6 +579,11 @@ IO_FLOOR_DEEP = ("import sys\nimport numpy as np\nfrom rgbaz.io.exr import read,
                  " d.display_window), sys.argv[-1])\n")
 
 
+#: the same command with numba's JIT kernels instead of the ahead-of-time copies (rgbaz.kernels.aot)
+JIT_LABEL = "%s, numba JIT kernels"
+JIT_ENV = ["env", "RGBAZ_KERNELS=jit"]
+
+
 def flat_process_commands(layers: list[str], tmp: Path, oiiotool: Optional[str]) -> dict:
     """rgbaz over/zmin/comp, oiiotool --over/--zover and the two I/O floors on flat ``layers``."""
     rz = rgbaz_command()
@@ -587,6 +592,7 @@ def flat_process_commands(layers: list[str], tmp: Path, oiiotool: Optional[str])
         "rgbaz zmin": rz + ["zmin", *layers, "-o", str(tmp / "rgbaz-zmin.exr")],
         "rgbaz comp": rz + ["comp", *layers, "-o", str(tmp / "rgbaz-comp.exr")],
         IO_FLOOR: [sys.executable, "-c", IO_FLOOR_FLAT, *layers, str(tmp / "floor.exr")],
+        JIT_LABEL % "rgbaz over": [*JIT_ENV, *rz, "over", *layers, "-o", str(tmp / "rgbaz-over-jit.exr")],
     }
     if oiiotool:
         ov, zo = [layers[0]], [layers[0]]
@@ -604,6 +610,8 @@ def deep_process_commands(paths: list[str], tmp: Path, oiiotool: Optional[str]) 
     cmds = {
         "rgbaz comp (deep)": rgbaz_command() + ["comp", *paths, "-o", str(tmp / "rgbaz-deep.exr")],
         IO_FLOOR: [sys.executable, "-c", IO_FLOOR_DEEP, *paths, str(tmp / "floor-deep.exr")],
+        JIT_LABEL % "rgbaz comp (deep)": [*JIT_ENV, *rgbaz_command(), "comp", *paths, "-o",
+                                          str(tmp / "rgbaz-deep-jit.exr")],
     }
     if oiiotool:
         argv = [oiiotool, paths[0]]
@@ -628,9 +636,12 @@ OIIOTOOL_EQUIVALENT = {
     "rgbaz zmin": "oiiotool --zover",
     "rgbaz comp": "oiiotool --zover",
     "rgbaz comp (deep)": "oiiotool --deepmerge --flatten",
+    "rgbaz over, numba JIT kernels": "oiiotool --over",
+    "rgbaz comp (deep), numba JIT kernels": "oiiotool --deepmerge --flatten",
     "I/O floor (python, rgbaz.io)": "I/O floor (oiiotool IN -o OUT)",
     "start-up: rgbaz --version": "start-up: oiiotool --version",
     "start-up: python import rgbaz kernels": "start-up: oiiotool --version",
+    "start-up: python import rgbaz ahead-of-time kernels": "start-up: oiiotool --version",
 }
 
 
@@ -664,6 +675,8 @@ def startup_commands(oiiotool: Optional[str]) -> dict:
         "start-up: rgbaz --version": rgbaz_command() + ["--version"],
         "start-up: python import rgbaz kernels": [sys.executable, "-c",
                                                   "import rgbaz.kernels.flat, rgbaz.kernels.coverage"],
+        "start-up: python import rgbaz ahead-of-time kernels": [
+            sys.executable, "-c", "import rgbaz.kernels.aot as a; a._load()"],
     }
     if oiiotool:
         cmds["start-up: oiiotool --version"] = [oiiotool, "--version"]

@@ -122,3 +122,6 @@ def test_debug_shows_the_traceback(tmp_path):
 def test_version():
     proc = run_rgbaz("--version")
     assert proc.returncode == 0 and "rgbaz" in proc.stdout
+    assert "kernels: " in proc.stdout  # ahead-of-time or numba, and why
+    jit = run_rgbaz("--version", env={"RGBAZ_KERNELS": "jit"})
+    assert "kernels: numba (RGBAZ_KERNELS=jit)" in jit.stdout
