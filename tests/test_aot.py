@@ -59,7 +59,8 @@ def random_layers(n, h, w, dtype, seed=0, confused=True):
         rgba[a == 0] = 0.0
         z = (2.0 + k * (0.02 if confused else 5.0) + 0.3 * np.sin(xx / 5.0 + k) * (k % 2 * 2 - 1)
              + 0.001 * yy).astype(np.float32)
-        z[rng.random((h, w)) < 0.01] = np.inf
+        if confused:
+            z[rng.random((h, w)) < 0.01] = np.inf  # (a far pixel would make the layers' depths overlap)
         out.append(Layer(rgba.astype(dtype), z, win, win, name=f"L{k}"))
     return out
 
@@ -106,8 +107,10 @@ def test_comp_pair_same_bytes(monkeypatch, dtype):
     a, b = both(monkeypatch, lambda: C.comp(layers))
     same_layer(a, b)
     disjoint = random_layers(2, 40, 40, dtype, seed=4, confused=False)
-    a, b = both(monkeypatch, lambda: C.comp(disjoint))  # the disjoint-depth test's kernels
+    logs = []
+    a, b = both(monkeypatch, lambda: C.comp(disjoint, log=logs.append))  # the disjoint-depth test
     same_layer(a, b)
+    assert any("disjoint in depth" in m for m in logs)
 
 
 @needs_aot

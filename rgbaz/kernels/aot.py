@@ -82,6 +82,13 @@ EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "gather_samples": ("deep", WHOLE, ("i64:1 f32:1 f32:1 f32:2 i64:1 i64 f32:1 f32:1 f32:2",)),
 }
 
+#: kernels compiled through numba's parallel pipeline with its loops lowered in sequence (no thread
+#: pool: that would need numba at run time).  Without the parfor passes these run 2-5x slower than
+#: their jitted prange bodies; on comp2_rows and flatten_rows the pipeline changed results (row
+#: minima, flattened Z) with sequential lowering, so they keep the plain one.  tests/test_aot.py
+#: checks every kernel's bytes against the JIT.
+PARFOR_PIPELINE = frozenset({"comp2_candidates", "tidy_count", "tidy_fill"})
+
 #: calls served by the compiled copies and by numba (tests read these)
 counts = {"aot": 0, "jit": 0}
 
@@ -324,16 +331,30 @@ def build(out_dir: Path = HERE, verbose: bool = True) -> Path:
     from .jit import FASTMATH
 
     class Flags(compiler.Flags):
-        """pycc's flags plus what :mod:`rgbaz.kernels.jit` gives every kernel: the same fastmath
-        flags (the same bytes as the jitted kernels) and a wrapper that releases the GIL."""
+        """pycc's flags plus what numba gives a ``prange`` body: the fastmath flags of
+        :mod:`rgbaz.kernels.jit` (the same bytes) and numpy's error model (no zero-division
+        branches); and a wrapper that releases the GIL."""
 
         def __init__(self, *a, **k):
             super().__init__(*a, **k)
             self.fastmath = cpu.FastMathOptions(FASTMATH)
+            self.error_model = "numpy"
             self.release_gil = True
 
+    def compile_extra(typingctx, targetctx, func, args, return_type, flags, locals, **kw):
+        if func.__name__ in PARFOR_PIPELINE:
+            flags = flags.copy()
+            flags.auto_parallel = cpu.ParallelOptions(True)
+        return saved_compile(typingctx, targetctx, func, args, return_type, flags, locals, **kw)
+
+    import numba.parfors.parfor as parfor
+
     saved = pycc_compiler.Flags, codegen.AOTCPUCodegen._customize_tm_features
+    saved_lowering = parfor.sequential_parfor_lowering
+    saved_compile = pycc_compiler.compile_extra
     pycc_compiler.Flags = Flags
+    pycc_compiler.compile_extra = compile_extra
+    parfor.sequential_parfor_lowering = True
     # the host's own CPU features, as numba's JIT uses (not the CPU model's nominal set)
     codegen.AOTCPUCodegen._customize_tm_features = lambda self: self._get_host_cpu_features()
     try:
@@ -350,6 +371,8 @@ def build(out_dir: Path = HERE, verbose: bool = True) -> Path:
             cc.compile()
     finally:
         pycc_compiler.Flags, codegen.AOTCPUCodegen._customize_tm_features = saved
+        pycc_compiler.compile_extra = saved_compile
+        parfor.sequential_parfor_lowering = saved_lowering
     STAMP.write_text(json.dumps({"fingerprint": fingerprint(), "numba": numba.__version__,
                                  "exports": sorted(EXPORTS)}, indent=1) + "\n")
     path = next(out_dir.glob(f"{MODULE}*.so"), out_dir / MODULE)
