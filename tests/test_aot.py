@@ -120,10 +120,10 @@ def test_row_bands_do_not_change_bytes(monkeypatch):
     outs = []
     for threads in (1, 2, 7):
         monkeypatch.setattr(aot, "_threads", lambda t=threads: t)
-        outs.append((C.over(layers), C.zmin(layers)))
+        outs.append((C.over(layers), C.zmin(layers), C.comp(layers)))
     for o in outs[1:]:
-        same_layer(o[0], outs[0][0])
-        same_layer(o[1], outs[0][1])
+        for k in range(3):
+            same_layer(o[k], outs[0][k])
 
 
 def _deep_inputs():

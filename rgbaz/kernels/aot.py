@@ -61,12 +61,12 @@ EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
                                   "f32:4 f32:3 u8:1 i64:2 f32:1 f32:3 f32:2 bool")),
     "zmin_rows": ("flat", WHOLE, ("u16:4 f32:3 i64:2 u16:3 f32:2",
                                   "f32:4 f32:3 i64:2 f32:3 f32:2")),
-    "comp2_rows": ("coverage", WHOLE, (
-        "u64:2 f32:2 u64:2 f32:2 bool i64 bool i64 u64:2 f32:2 f32:2 u8:2 f32:4 u8:2 u8:2 i32:2 i64:1 f64:3",
-        "f32:3 f32:2 f32:3 f32:2 bool i64 bool i64 f32:3 f32:2 f32:2 u8:2 f32:4 u8:2 u8:2 i32:2 i64:1 f64:3")),
-    "comp2_candidates": ("coverage", WHOLE, (
-        "u16:3 f32:2 u16:3 f32:2 f32:1 bool i32:2 i64:1 u16:3 bool f32:2 u8:2",
-        "f32:3 f32:2 f32:3 f32:2 f32:1 bool i32:2 i64:1 f32:3 bool f32:2 u8:2")),
+    "comp2_rows": ("coverage", ROW_RANGE, (
+        "u64:2 f32:2 u64:2 f32:2 bool i64 bool i64 u64:2 f32:2 f32:2 u8:2 f32:4 u8:2 u8:2 i32:2 i64:1 f64:3 i64 i64",
+        "f32:3 f32:2 f32:3 f32:2 bool i64 bool i64 f32:3 f32:2 f32:2 u8:2 f32:4 u8:2 u8:2 i32:2 i64:1 f64:3 i64 i64")),
+    "comp2_candidates": ("coverage", ROW_RANGE, (
+        "u16:3 f32:2 u16:3 f32:2 f32:1 bool i32:2 i64:1 u16:3 bool f32:2 u8:2 i64 i64",
+        "f32:3 f32:2 f32:3 f32:2 f32:1 bool i32:2 i64:1 f32:3 bool f32:2 u8:2 i64 i64")),
     "reciprocal_depth_rows": ("coverage", WHOLE, ("u16:3 f32:2 f32:1 f32:2 f64:2",
                                                   "f32:3 f32:2 f32:1 f32:2 f64:2")),
     "depth_extent_rows": ("coverage", WHOLE, ("f32:2 f64:2",)),
@@ -214,9 +214,9 @@ def _split(fn, args, how: str):
     if how == SLICE_ROWS:
         h, pixels = args[0].shape[0], args[0].size
         r0, r1 = 0, h
-    else:
+    else:  # rows, chunks of rows or deep rows: enough work per iteration to share out
         r0, r1 = int(args[-2]), int(args[-1])
-        h, pixels = r1 - r0, (r1 - r0) * 1024
+        h, pixels = r1 - r0, (r1 - r0) << 15
     n = min(_threads(), h, max(1, pixels // (1 << 15)))
     if n <= 1:
         fn(*args)

@@ -23,3 +23,12 @@ FLAG_CONFUSED = 2  # the layers' order changes inside the pixel
 Z_FRONT = 0
 Z_ALPHA_WEIGHTED = 1
 Z_OPAQUE = 2
+
+#: the two-layer comp visits rows (phase 2) and chunks of rows (phase 1) in this many interleaved sets,
+#: so that each thread's share of the iterations spans the whole image (load balance)
+ROW_INTERLEAVE = 16
+
+
+def interleaved_iterations(n: int) -> int:
+    """How many loop iterations visit ``n`` rows (or chunks) in :data:`ROW_INTERLEAVE` interleaved sets."""
+    return ROW_INTERLEAVE * -(-n // ROW_INTERLEAVE)

@@ -60,7 +60,8 @@ from .flat import (clear_pixel, copy_pixel, f32x4_empty, half4_empty, half4_over
 from .half import bits_f32, f32_bits
 from .jit import parallel, serial
 
-from .codes import FLAG_CONFUSED, FLAG_EXAMINED, MODE_ANALYTIC, MODE_AUTO, MODE_SUBSAMPLE  # noqa: F401
+from .codes import (FLAG_CONFUSED, FLAG_EXAMINED, MODE_ANALYTIC, MODE_AUTO, MODE_SUBSAMPLE,  # noqa: F401
+                    ROW_INTERLEAVE)
 
 #: a neighbour takes part in a slope estimate when its alpha >= ALPHA_REL * the pixel's alpha
 ALPHA_REL = 0.5
@@ -74,9 +75,6 @@ CLASS_DEPTH = 1   # a real depth: 0 < z <= inf
 CLASS_NEAR = 2    # z == 0: at the eye, in front of everything
 CLASS_NODEPTH = 3  # z NaN or negative
 
-#: the two-layer comp visits rows (phase 2) and chunks of rows (phase 1) in this many interleaved sets,
-#: so that each thread's share of the iterations spans the whole image (load balance)
-ROW_INTERLEAVE = 16
 
 
 
@@ -810,15 +808,16 @@ def is_candidate(fu, fr, fd, bu, br, bd, j, closest, every):
 
 @parallel
 def comp2_rows(f, fz, b, bz, closest, mode, debug, rows_per_chunk, out, out_z, out_beta, out_flags,
-               ring, flag_rows, orders, cand, ncand, wrange):
+               ring, flag_rows, orders, cand, ncand, wrange, k0, k1):
     """Phase 1 (see above).  ``f``, ``b`` packed-half ``(H, W)`` uint64 or float32 ``(H, W, 4)``;
     ``ring`` ``(chunks, 2, 3, W + 2)`` float32 scratch; ``orders`` and ``flag_rows`` ``(chunks, W)`` uint8;
     ``cand`` ``(H, W)`` int32 and ``ncand`` ``(H,)`` int64 receive the candidate columns;
-    ``wrange`` ``(H, 2, 2)`` float64 the (min, max) W of each row and layer."""
+    ``wrange`` ``(H, 2, 2)`` float64 the (min, max) W of each row and layer.  Iterations ``k0 .. k1 - 1``
+    of :func:`~rgbaz.kernels.codes.interleaved_iterations` over the chunks (all: 0 and that count)."""
     h, w = fz.shape
     nchunks = ring.shape[0]
     mc = -(-nchunks // ROW_INTERLEAVE)
-    for k in prange(ROW_INTERLEAVE * mc):
+    for k in prange(k0, k1):
         ch = k // mc + ROW_INTERLEAVE * (k % mc)  # interleaved as in comp2_candidates
         if ch >= nchunks:
             continue
@@ -873,18 +872,19 @@ def comp2_rows(f, fz, b, bz, closest, mode, debug, rows_per_chunk, out, out_z, o
 
 
 @parallel
-def comp2_candidates(pf, zf, pb, zb, lut, closest, cand, ncand, out, debug, out_beta, out_flags):
+def comp2_candidates(pf, zf, pb, zb, lut, closest, cand, ncand, out, debug, out_beta, out_flags, k0, k1):
     """Phase 2: the analytic kernel (comp_pixel's cluster of two) on the listed candidate pixels.
 
     ``pf``, ``pb`` are the layers as ``(H, W, 4)`` (half bits or float32), ``out`` likewise; Z was
-    written by phase 1 (the front layer's Z does not depend on beta).
+    written by phase 1 (the front layer's Z does not depend on beta).  Iterations ``k0 .. k1 - 1`` of
+    :func:`~rgbaz.kernels.codes.interleaved_iterations` over the rows.
     """
     h = ncand.shape[0]
     # prange hands each thread one contiguous block of iterations, and candidates often gather in a
     # band of rows (a crossing in one half of the image): iteration k visits row q + P t (q = k // m,
     # t = k % m), so that every block of iterations samples the whole height
     m = -(-h // ROW_INTERLEAVE)
-    for k in prange(ROW_INTERLEAVE * m):
+    for k in prange(k0, k1):
         i = k // m + ROW_INTERLEAVE * (k % m)
         if i >= h:
             continue

@@ -381,7 +381,7 @@ def _comp_pair(layers, grid, pair, mode, closest, with_coverage, log):
     """comp of two layers sharing the output window: one streaming pass that composites every pixel
     with ``over`` in its depth order and lists the candidates for coverage, then the analytic kernel
     on the candidates (:func:`rgbaz.kernels.coverage.comp2_rows`).  The same bytes as comp_rows."""
-    from ..kernels.codes import MODE_AUTO
+    from ..kernels.codes import MODE_AUTO, interleaved_iterations
 
     cov = kernels("coverage")
     comp2_candidates, comp2_rows = cov.comp2_candidates, cov.comp2_rows
@@ -399,7 +399,8 @@ def _comp_pair(layers, grid, pair, mode, closest, with_coverage, log):
     (f, b), (fz, bz), (pf, pb) = pair
     comp2_rows(f, fz, b, bz, closest, mode, with_coverage, rows_per_chunk,
                _pixels(grid, view), z, beta, flags, np.empty((chunks, 2, 3, w + 2), np.float32),
-               np.empty((chunks, w), np.uint8), np.empty((chunks, w), np.uint8), cand, ncand, wrange)
+               np.empty((chunks, w), np.uint8), np.empty((chunks, w), np.uint8), cand, ncand, wrange,
+               0, interleaved_iterations(chunks))
     if mode == MODE_AUTO and not with_coverage:
         ranges = [(wrange[:, k, 0].min(), wrange[:, k, 1].max()) for k in (0, 1)]
         if not coarse_overlap(ranges):
@@ -411,7 +412,7 @@ def _comp_pair(layers, grid, pair, mode, closest, with_coverage, log):
                         f"(front to back: {', '.join(layers[k].name or str(k) for k in order)})")
                 return rgba, z, beta, flags
     comp2_candidates(pf, fz, pb, bz, _lut(), closest, cand, ncand,
-                     view, with_coverage, beta, flags)
+                     view, with_coverage, beta, flags, 0, interleaved_iterations(h))
     return rgba, z, beta, flags
 
 
