@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -90,9 +91,12 @@ def test_signatures_and_checker():
 @pytest.mark.parametrize("n", [2, 3])
 def test_flat_ops_same_bytes(monkeypatch, dtype, n):
     layers = random_layers(n, 37, 53, dtype)
-    for op in (C.over, C.zmin):
-        a, b = both(monkeypatch, lambda: op(layers))
-        same_layer(a, b)
+    # three layers, or two whose data windows differ, take the general N-layer kernels
+    shifted = [layers[0], replace(layers[1], data_window=Window(5, -3, 57, 33))]
+    for stack in (layers, shifted):
+        for op in (C.over, C.zmin, C.comp):
+            a, b = both(monkeypatch, lambda: op(stack))
+            same_layer(a, b)
 
 
 @needs_aot

@@ -274,7 +274,7 @@ def general_comp(layers, method, z_filter):
     flags = np.zeros((h, w), np.uint8)
     comp_rows(grid.rgbas, grid.zs, tuple(ws), grid.offs, C._lut(), z_filter == "closest", mode, k, view, z,
               True, beta, flags, np.zeros((h, n), np.int64), np.zeros((h, n)), np.zeros((h, n)),
-              np.zeros((h, n)), np.zeros((h, n), np.int64), np.zeros((h, n, 3)), np.zeros((h, 4)))
+              np.zeros((h, n)), np.zeros((h, n), np.int64), np.zeros((h, n, 3)), np.zeros((h, 4)), 0, h)
     return rgba, z, beta, flags
 
 

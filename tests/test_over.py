@@ -213,9 +213,9 @@ def general_kernel(op, layers):
     z = np.empty(grid.window.shape, np.float32)
     if op == "over":
         with_z = bool(grid.has_z.any())
-        flat.over_rows(grid.rgbas, grid.zs, grid.has_z, grid.offs, C._lut(), view, z, with_z)
+        flat.over_rows(grid.rgbas, grid.zs, grid.has_z, grid.offs, C._lut(), view, z, with_z, 0, view.shape[0])
         return rgba, (z if with_z else None)
-    flat.zmin_rows(grid.rgbas, grid.zs, grid.offs, view, z)
+    flat.zmin_rows(grid.rgbas, grid.zs, grid.offs, view, z, 0, view.shape[0])
     return rgba, z
 
 

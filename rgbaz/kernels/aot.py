@@ -57,10 +57,15 @@ EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "over2_float_rows": ("flat", SLICE_ROWS, ("f32:3 f32:2 f32:3 f32:2 f32:3 f32:2 bool",)),
     "zmin2_half_rows": ("flat", SLICE_ROWS, ("u64:2 f32:2 u64:2 f32:2 u64:2 f32:2",)),
     "zmin2_float_rows": ("flat", SLICE_ROWS, ("f32:3 f32:2 f32:3 f32:2 f32:3 f32:2",)),
-    "over_rows": ("flat", WHOLE, ("u16:4 f32:3 u8:1 i64:2 f32:1 u16:3 f32:2 bool",
-                                  "f32:4 f32:3 u8:1 i64:2 f32:1 f32:3 f32:2 bool")),
-    "zmin_rows": ("flat", WHOLE, ("u16:4 f32:3 i64:2 u16:3 f32:2",
-                                  "f32:4 f32:3 i64:2 f32:3 f32:2")),
+    "over_rows": ("flat", ROW_RANGE, ("u16:4 f32:3 u8:1 i64:2 f32:1 u16:3 f32:2 bool i64 i64",
+                                      "f32:4 f32:3 u8:1 i64:2 f32:1 f32:3 f32:2 bool i64 i64")),
+    "zmin_rows": ("flat", ROW_RANGE, ("u16:4 f32:3 i64:2 u16:3 f32:2 i64 i64",
+                                      "f32:4 f32:3 i64:2 f32:3 f32:2 i64 i64")),
+    "comp_rows": ("coverage", ROW_RANGE, (
+        "u16:4 f32:3 f32:3 i64:2 f32:1 bool i64 i64 u16:3 f32:2 bool f32:2 u8:2 "
+        "i64:2 f64:2 f64:2 f64:2 i64:2 f64:3 f64:2 i64 i64",
+        "f32:4 f32:3 f32:3 i64:2 f32:1 bool i64 i64 f32:3 f32:2 bool f32:2 u8:2 "
+        "i64:2 f64:2 f64:2 f64:2 i64:2 f64:3 f64:2 i64 i64")),
     "comp2_rows": ("coverage", ROW_RANGE, (
         "u64:2 f32:2 u64:2 f32:2 bool i64 bool i64 u64:2 f32:2 f32:2 u8:2 f32:4 u8:2 u8:2 i32:2 i64:1 f64:3 i64 i64",
         "f32:3 f32:2 f32:3 f32:2 bool i64 bool i64 f32:3 f32:2 f32:2 u8:2 f32:4 u8:2 u8:2 i32:2 i64:1 f64:3 i64 i64")),

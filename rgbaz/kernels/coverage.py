@@ -595,14 +595,15 @@ def sample_cluster(rgbas, offs, lut, order, start, end, model, k_sub, i, j,
 
 @parallel
 def comp_rows(rgbas, zs, ws, offs, lut, closest, mode, k_sub, out_rgba, out_z, debug,
-              out_beta, out_flags, s_cls, s_key, s_lo, s_hi, s_order, s_model, s_acc):
-    """Row-parallel driver of :func:`comp_pixel`; ``s_*`` are per-row scratch arrays (H, N[, 3|4]).
+              out_beta, out_flags, s_cls, s_key, s_lo, s_hi, s_order, s_model, s_acc, row0, row1):
+    """Row-parallel driver of :func:`comp_pixel` over output rows ``row0 .. row1 - 1``; ``s_*`` are
+    per-row scratch arrays (H, N[, 3|4]).
 
     ``rgbas``, ``zs``, ``offs`` as in :mod:`rgbaz.kernels.flat` (the layers stacked: one compiled
     signature for any N); ``ws`` ``(N, h, w)`` float32 W = 1/Z of each layer, NaN where empty.
     """
-    h, w = out_rgba.shape[0], out_rgba.shape[1]
-    for i in prange(h):
+    w = out_rgba.shape[1]
+    for i in prange(row0, row1):
         cls = s_cls[i]
         key = s_key[i]
         lo = s_lo[i]

@@ -209,10 +209,10 @@ def over_pixel(rgbas, zs, has_z, offs, lut, out_rgba, out_z, with_z, i, j):
 
 
 @parallel
-def over_rows(rgbas, zs, has_z, offs, lut, out_rgba, out_z, with_z):
-    """Row-parallel driver of :func:`over_pixel` over the whole output window."""
-    h, w = out_rgba.shape[0], out_rgba.shape[1]
-    for i in prange(h):
+def over_rows(rgbas, zs, has_z, offs, lut, out_rgba, out_z, with_z, row0, row1):
+    """Row-parallel driver of :func:`over_pixel` over output rows ``row0 .. row1 - 1``."""
+    w = out_rgba.shape[1]
+    for i in prange(row0, row1):
         for j in range(w):
             over_pixel(rgbas, zs, has_z, offs, lut, out_rgba, out_z, with_z, i, j)
 
@@ -264,10 +264,10 @@ def zmin_pixel(rgbas, zs, offs, out_rgba, out_z, i, j):
 
 
 @parallel
-def zmin_rows(rgbas, zs, offs, out_rgba, out_z):
-    """Row-parallel driver of :func:`zmin_pixel`."""
-    h, w = out_rgba.shape[0], out_rgba.shape[1]
-    for i in prange(h):
+def zmin_rows(rgbas, zs, offs, out_rgba, out_z, row0, row1):
+    """Row-parallel driver of :func:`zmin_pixel` over output rows ``row0 .. row1 - 1``."""
+    w = out_rgba.shape[1]
+    for i in prange(row0, row1):
         for j in range(w):
             zmin_pixel(rgbas, zs, offs, out_rgba, out_z, i, j)
 

@@ -207,7 +207,7 @@ def over(layers, *, warn=None) -> Layer:
         (f, b), (fz, bz), _ = pair
         rows(f, fz, b, bz, _pixels(grid, view), z, with_z)
     else:
-        flat.over_rows(grid.rgbas, grid.zs, grid.has_z, grid.offs, _lut(), view, z, with_z)
+        flat.over_rows(grid.rgbas, grid.zs, grid.has_z, grid.offs, _lut(), view, z, with_z, 0, view.shape[0])
     return _result(grid, rgba, z if with_z else None)
 
 
@@ -229,7 +229,7 @@ def zmin(layers, *, warn=None) -> Layer:
         (f, b), (fz, bz), _ = pair
         rows(f, fz, b, bz, _pixels(grid, view), z)
     else:
-        flat.zmin_rows(grid.rgbas, grid.zs, grid.offs, view, z)
+        flat.zmin_rows(grid.rgbas, grid.zs, grid.offs, view, z, 0, view.shape[0])
     return _result(grid, rgba, z)
 
 
@@ -373,7 +373,7 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
               with_coverage, beta, flags,
               np.zeros((h, n), np.int64), np.zeros((h, n), np.float64), np.zeros((h, n), np.float64),
               np.zeros((h, n), np.float64), np.zeros((h, n), np.int64), np.zeros((h, n, 3), np.float64),
-              np.zeros((h, 4), np.float64))
+              np.zeros((h, 4), np.float64), 0, h)
     return _comp_result(grid, rgba, z, beta, flags, with_coverage, log)
 
 
