@@ -8,17 +8,19 @@ kernels below once more, with numba's ahead-of-time compiler
 (``numba.pycc``), into an ordinary extension module next to this file
 (``_aot_kernels*.so``) that imports in under a millisecond.  They are the
 same Python functions as the jitted ones, compiled with the same fastmath
-flags (:mod:`rgbaz.kernels.jit`) for the same CPU features, so they give
-the same bytes; the tests check that.
+flags (:mod:`rgbaz.kernels.jit`), numba's error model for ``prange``
+bodies and the same CPU features, so they give the same bytes
+(``tests/test_aot.py`` checks every kernel against the JIT).
 
 How a kernel is chosen (:func:`kernels`): the compiled copy when it exists,
 was built from the current kernel sources on a CPU with the same features,
 its argument types match, ``RGBAZ_KERNELS`` is not ``jit``, and numba is
 not already loaded (once it is, its parallel kernels cost nothing more to
-start).  Otherwise the numba dispatcher, exactly as before.  The compiled
-copies run serially (``prange`` is ``range`` there); the per-pixel kernels
-(``over``/``zmin`` of two layers) and the deep merge and flatten are split
-into row bands over threads, with the GIL released.
+start).  Otherwise the numba dispatcher, exactly as before.  A compiled
+copy has no thread pool (``prange`` is ``range`` there), so the caller
+splits its rows (:data:`SLICE_ROWS`) or its row range (:data:`ROW_RANGE`)
+into bands that threads take in turn, with the GIL released: the same
+rows per thread as numba's own scheduling would give, the same bytes.
 
 Build: ``python -m rgbaz.kernels.aot`` (``make setup`` does it).
 ``RGBAZ_KERNELS=jit`` forces numba; ``=aot`` uses the compiled copies even
