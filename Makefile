@@ -4,12 +4,9 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 RGBAZ  := $(VENV)/bin/rgbaz
 STAMP  := $(VENV)/.installed
-# the ahead-of-time kernels (rgbaz/kernels/aot.py): rebuilt when a kernel source changes
-AOT    := rgbaz/kernels/_aot_kernels.json
-KERNEL_SOURCES := $(wildcard rgbaz/kernels/*.py)
 
 .DEFAULT_GOAL := help
-.PHONY: help setup demo test test-fast bench samples lint clean
+.PHONY: help setup aot demo test test-fast bench samples lint clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -17,27 +14,29 @@ help:  ## list the targets
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test,bench]'
+	$(PY) -m pip install -q -e '.[test,bench,aot]'
 	@touch $(STAMP)
 
-$(AOT): $(STAMP) $(KERNEL_SOURCES)
-	$(PY) -m rgbaz.kernels.aot
-	@# byte-compile now: an editable install is otherwise compiled on every run when
+# the ahead-of-time kernels (rgbaz/kernels/aot.py): the module itself decides whether its build is
+# stale (kernel sources, Python, numpy, numba, CPU), in about 0.2 s when it is not
+aot: $(STAMP)  ## build the ahead-of-time kernels if they are missing or stale
+	@$(PY) -m rgbaz.kernels.aot --if-stale
+	@# byte-compile: an editable install is otherwise compiled on every run when
 	@# PYTHONDONTWRITEBYTECODE is set (about 35 ms of each command's start-up)
-	$(PY) -m compileall -q rgbaz cli
+	@$(PY) -m compileall -q rgbaz cli
 
-setup: $(STAMP) $(AOT)  ## create .venv, install rgbaz with test and bench extras, compile the kernels
+setup: $(STAMP) aot  ## create .venv, install rgbaz with test and bench extras, compile the kernels
 
-demo: $(STAMP) $(AOT)  ## composite the sample stacks into demo/ (EXR + PNG previews)
+demo: $(STAMP) aot  ## composite the sample stacks into demo/ (EXR + PNG previews)
 	$(PY) -m rgbaz.demo sample_layers demo
 
-test: $(STAMP) $(AOT)  ## run the test suite
+test: $(STAMP) aot  ## run the test suite
 	$(PY) -m pytest -q
 
-test-fast: $(STAMP) $(AOT)  ## tests without the slow ones
+test-fast: $(STAMP) aot  ## tests without the slow ones
 	$(PY) -m pytest -q -m "not slow"
 
-bench: $(STAMP) $(AOT)  ## speed against error and side-by-side timings (writes bench-out/)
+bench: $(STAMP) aot  ## speed against error and side-by-side timings (writes bench-out/)
 	$(PY) benchmarks/run.py --out bench-out
 
 samples: $(STAMP)  ## regenerate sample_layers/ (deterministic)

@@ -163,6 +163,68 @@ def test_deep_read_merge_flatten_same_bytes(monkeypatch):
         same_layer(f, flats[0])
 
 
+def hard_layers(n, h, w, dtype, seed):
+    """Layers with every awkward value: NaN and inf colour, glow, Z NaN/0/inf/negative/65504/1e10."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for l in random_layers(n, h, w, np.float32, seed):
+        rgba, z = l.rgba.copy(), l.z.copy()
+        for mask_p, idx, value in ((0.05, 0, np.nan), (0.05, 1, np.inf), (0.05, 3, 0.0)):
+            rgba[rng.random((h, w)) < mask_p, idx] = value
+        for value in (np.nan, 0.0, np.inf, -1.0, 65504.0, 1e10):
+            z[rng.random((h, w)) < 0.02] = value
+        out.append(replace(l, rgba=rgba.astype(dtype), z=z))
+    return out
+
+
+@needs_aot
+@pytest.mark.parametrize("dtype", [np.float16, np.float32])
+@pytest.mark.parametrize("n, h, w", [(2, 1, 1), (2, 23, 17), (3, 23, 17), (2, 2, 300)])
+def test_hard_cases_same_bytes(monkeypatch, dtype, n, h, w):
+    layers = hard_layers(n, h, w, dtype, seed=h * w + n)
+    shifted = [layers[0], replace(layers[1], data_window=Window(3, -2, 3 + w - 1, -2 + h - 1))] + layers[2:]
+    for stack in (layers, shifted):
+        same_layer(*both(monkeypatch, lambda: C.over(stack)))
+        same_layer(*both(monkeypatch, lambda: C.zmin(stack)))
+        for method in ("auto", "analytic", "subsample:3"):
+            for z_filter in ("closest", "center"):
+                (a, ca), (b, cb) = both(monkeypatch, lambda: C.comp(stack, method=method, z_filter=z_filter,
+                                                                    with_coverage=True))
+                same_layer(a, b)
+                np.testing.assert_array_equal(bits(ca.beta), bits(cb.beta))
+                same_layer(*both(monkeypatch, lambda: C.comp(stack, method=method, z_filter=z_filter)))
+
+
+def synthetic_deep(h, w, seed, x0=0, y0=0):
+    """A deep layer with 0-5 samples per pixel: volumes, opaque, 1 - 2**-24 and zero alpha, Z NaN/inf/0,
+    ZBack in front of Z."""
+    rng = np.random.default_rng(seed)
+    counts = rng.integers(0, 6, h * w)
+    offsets = np.zeros(h * w + 1, np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    n = int(offsets[-1])
+    a = rng.random(n).astype(np.float32)
+    a[rng.random(n) < 0.2] = 1.0
+    a[rng.random(n) < 0.1] = 0.0
+    a[rng.random(n) < 0.05] = 1 - 2 ** -24
+    rgba = np.empty((n, 4), np.float32)
+    rgba[:, :3] = rng.random((n, 3)) * a[:, None]
+    rgba[:, 3] = a
+    z = rng.choice(np.array([1, 2, 2.5, 3, np.nan, np.inf, 0, 1e10], np.float32), n)
+    zb = (z + rng.choice(np.array([0, 0, 0.5, 1, np.inf, np.nan, -1], np.float32), n)).astype(np.float32)
+    win = Window(x0, y0, x0 + w - 1, y0 + h - 1)
+    return DeepLayer(offsets, rgba, z, zb, win, win, has_zback=True)
+
+
+@needs_aot
+def test_synthetic_deep_same_bytes(monkeypatch):
+    inputs = [synthetic_deep(13, 11, 1), synthetic_deep(13, 11, 2), synthetic_deep(7, 9, 3, x0=4, y0=-2)]
+    same_deep(*both(monkeypatch, lambda: D.merge(inputs)))
+    same_deep(*both(monkeypatch, lambda: D.merge(inputs, cull=0.9)))
+    for rule in ("front", "alpha-weighted", "opaque"):
+        same_layer(*both(monkeypatch, lambda: D.flatten(D.merge(inputs), z_rule=rule)))
+
+
 def test_stale_build_is_not_used(monkeypatch):
     monkeypatch.setattr(aot, "_module", None)
     monkeypatch.setattr(aot, "fingerprint", lambda: {"sources": "something else"})
@@ -173,6 +235,34 @@ def test_stale_build_is_not_used(monkeypatch):
     before = aot.counts["jit"]
     C.over(layers)  # numba serves it
     assert aot.counts["jit"] == before + 1
+
+
+@pytest.mark.parametrize("stamp, why", [
+    ([], "not built"),                                       # valid JSON, not a stamp
+    ({"failed": "no compiler"}, "the build failed"),
+    ({"fingerprint": "current", "library": ["other.so", 1, 2]}, "not the file the build wrote"),
+])
+def test_bad_stamps_are_not_used(monkeypatch, tmp_path, stamp, why):
+    import json
+
+    fake = tmp_path / "stamp.json"
+    fake.write_text(json.dumps(stamp))
+    monkeypatch.setattr(aot, "STAMP", fake)
+    monkeypatch.setattr(aot, "_module", None)
+    monkeypatch.setattr(aot, "fingerprint", lambda: "current")
+    monkeypatch.setattr(aot, "_library_file", lambda: tmp_path / "x.so")
+    (tmp_path / "x.so").write_bytes(b"")
+    monkeypatch.delenv("RGBAZ_KERNELS", raising=False)
+    assert aot._load() is False
+    assert why in aot.status()
+
+
+def test_unknown_kernel_mode_is_a_usage_error(monkeypatch):
+    from rgbaz.errors import UsageError
+
+    monkeypatch.setenv("RGBAZ_KERNELS", "fast")
+    with pytest.raises(UsageError, match="RGBAZ_KERNELS=fast"):
+        C.over(random_layers(2, 4, 4, np.float16))
 
 
 CHECK = r'''

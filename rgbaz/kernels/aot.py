@@ -15,12 +15,14 @@ bodies and the same CPU features, so they give the same bytes
 How a kernel is chosen (:func:`kernels`): the compiled copy when it exists,
 was built from the current kernel sources on a CPU with the same features,
 its argument types match, ``RGBAZ_KERNELS`` is not ``jit``, and numba is
-not already loaded (once it is, its parallel kernels cost nothing more to
-start).  Otherwise the numba dispatcher, exactly as before.  A compiled
-copy has no thread pool (``prange`` is ``range`` there), so the caller
-splits its rows (:data:`SLICE_ROWS`) or its row range (:data:`ROW_RANGE`)
-into bands that threads take in turn, with the GIL released: the same
-rows per thread as numba's own scheduling would give, the same bytes.
+not already loaded (once it is, the rest of numba's start-up is a cached
+dispatch per kernel, and its kernels have a thread pool).  Otherwise the
+numba dispatcher, exactly as before.  A compiled copy has no thread pool
+(``prange`` is ``range`` there), so the caller splits its rows
+(:data:`SLICE_ROWS`) or its row range (:data:`ROW_RANGE`) into about
+eight bands per thread, which the threads take in turn with the GIL
+released; rows are independent, so the bytes do not depend on the split.
+Kernels marked :data:`WHOLE` run on one thread.
 
 Build: ``python -m rgbaz.kernels.aot`` (``make setup`` does it).
 ``RGBAZ_KERNELS=jit`` forces numba; ``=aot`` uses the compiled copies even
@@ -163,14 +165,51 @@ def _cpu_flags() -> str:
     return ""
 
 
+def _compiler_versions() -> str:
+    """numba's and llvmlite's version files, read without importing either (importing numba is
+    what this module avoids; importlib.metadata costs about 45 ms)."""
+    import importlib.util
+
+    parts = []
+    for name in ("numba", "llvmlite"):
+        try:
+            spec = importlib.util.find_spec(name)
+            parts.append(Path(spec.origin).with_name("_version.py").read_text())
+        except (AttributeError, OSError, ValueError, ImportError, TypeError):
+            parts.append(f"{name}: not found")
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+
 def fingerprint() -> dict:
-    """What the compiled module depends on: the kernel sources, Python, numpy and the CPU."""
+    """What the compiled module depends on: the kernel sources, Python, numpy, the compiler (numba
+    and llvmlite) and the CPU (its flags, and numba's CPU overrides, which change code generation)."""
     h = hashlib.sha256()
     for p in sorted(HERE.glob("*.py")):
         h.update(p.name.encode())
         h.update(p.read_bytes())
-    return {"sources": h.hexdigest(), "python": sys.version.split()[0],
-            "numpy": np.__version__, "cpu": hashlib.sha256(_cpu_flags().encode()).hexdigest()}
+    cpu = "|".join([_cpu_flags(), os.environ.get("NUMBA_CPU_NAME", ""),
+                    os.environ.get("NUMBA_CPU_FEATURES", "")])
+    return {"sources": h.hexdigest(), "python": sys.version.split()[0], "numpy": np.__version__,
+            "compiler": _compiler_versions(), "cpu": hashlib.sha256(cpu.encode()).hexdigest()}
+
+
+def _library_file():
+    """The compiled module's file, or None."""
+    return next(iter(sorted(HERE.glob(f"{MODULE}.*.so")) + sorted(HERE.glob(f"{MODULE}.*.pyd"))), None)
+
+
+def _file_id(path: Path) -> list:
+    st = path.stat()
+    return [path.name, st.st_size, st.st_mtime_ns]
+
+
+def read_stamp() -> dict:
+    """The build stamp (``{}`` when missing or unreadable)."""
+    try:
+        stamp = json.loads(STAMP.read_text())
+    except (OSError, ValueError):
+        return {}
+    return stamp if isinstance(stamp, dict) else {}
 
 
 # --------------------------------------------------------------------------- choosing a kernel
@@ -186,19 +225,34 @@ def _load():
         if _module is not None:
             return _module
         try:
-            stamp = json.loads(STAMP.read_text())
+            stamp = read_stamp()
+            lib = _library_file()
+            if not stamp or lib is None:
+                raise ImportError("not built (python -m rgbaz.kernels.aot; make setup does it)")
+            if stamp.get("failed"):
+                raise ImportError(f"the build failed: {stamp['failed']}")
             if stamp.get("fingerprint") != fingerprint():
-                raise ImportError("it was built from other kernel sources or for another CPU "
-                                  "(rebuild: python -m rgbaz.kernels.aot)")
+                raise ImportError("built from other kernel sources, Python, numpy, numba or for "
+                                  "another CPU (rebuild: python -m rgbaz.kernels.aot)")
+            if stamp.get("library") != _file_id(lib):
+                raise ImportError(f"{lib.name} is not the file the build wrote (rebuild)")
             _module = importlib.import_module(f"rgbaz.kernels.{MODULE}")
-        except (OSError, ValueError, ImportError) as e:
+        except (OSError, ImportError) as e:
             _module, _why = False, f"no compiled kernels: {e}"
         return _module
 
 
+def _mode() -> str:
+    mode = os.environ.get("RGBAZ_KERNELS", "auto") or "auto"
+    if mode not in ("auto", "jit", "aot"):
+        from ..errors import UsageError
+        raise UsageError(f"RGBAZ_KERNELS={mode}: use auto, jit or aot")
+    return mode
+
+
 def status() -> str:
     """One line: whether the compiled kernels are in use, and why not."""
-    mode = os.environ.get("RGBAZ_KERNELS", "auto")
+    mode = _mode()
     if mode == "jit":
         return "numba (RGBAZ_KERNELS=jit)"
     return "compiled ahead of time" if _load() else f"numba ({_why})"
@@ -219,7 +273,8 @@ def _split(fn, args, how: str):
     rows of uneven cost (deep pixels) still balance.
     """
     if how == SLICE_ROWS:
-        h, pixels = args[0].shape[0], args[0].size
+        h = args[0].shape[0]
+        pixels = h * (args[0].shape[1] if args[0].ndim > 1 else 1)
         r0, r1 = 0, h
     else:  # rows, chunks of rows or deep rows: enough work per iteration to share out
         r0, r1 = int(args[-2]), int(args[-1])
@@ -274,7 +329,7 @@ class _Kernel:
         return getattr(importlib.import_module(f"rgbaz.kernels.{self.module}"), self.name)
 
     def __call__(self, *args):
-        mode = os.environ.get("RGBAZ_KERNELS", "auto")
+        mode = _mode()
         if mode != "jit" and (mode == "aot" or "numba" not in sys.modules):
             mod = _load() if self.compiled else False
             if mod:
@@ -323,8 +378,8 @@ def kernels(module: str) -> _Kernels:
 
 # --------------------------------------------------------------------------- build
 
-def build(out_dir: Path = HERE, verbose: bool = True) -> Path:
-    """Compile every kernel of :data:`EXPORTS` with numba.pycc into ``out_dir`` and write the stamp."""
+def build(verbose: bool = True) -> Path:
+    """Compile every kernel of :data:`EXPORTS` with numba.pycc next to this file and write the stamp."""
     import warnings
 
     import numba
@@ -334,27 +389,28 @@ def build(out_dir: Path = HERE, verbose: bool = True) -> Path:
         warnings.simplefilter("ignore")  # pycc's pending-deprecation notice
         import numba.pycc.compiler as pycc_compiler
         from numba.pycc import CC
+    import numba.parfors.parfor as parfor
 
-    from .jit import FASTMATH
+    from .jit import PARALLEL
+
+    before = fingerprint()
 
     class Flags(compiler.Flags):
-        """pycc's flags plus what numba gives a ``prange`` body: the fastmath flags of
-        :mod:`rgbaz.kernels.jit` (the same bytes) and numpy's error model (no zero-division
-        branches); and a wrapper that releases the GIL."""
+        """pycc's flags plus what :data:`rgbaz.kernels.jit.PARALLEL` gives the jitted drivers (its
+        fastmath flags, the GIL released) and numpy's error model, which numba uses for every
+        ``prange`` body (no zero-division branches): the same bytes as the JIT."""
 
         def __init__(self, *a, **k):
             super().__init__(*a, **k)
-            self.fastmath = cpu.FastMathOptions(FASTMATH)
+            self.fastmath = cpu.FastMathOptions(PARALLEL["fastmath"])
+            self.release_gil = PARALLEL["nogil"]
             self.error_model = "numpy"
-            self.release_gil = True
 
     def compile_extra(typingctx, targetctx, func, args, return_type, flags, locals, **kw):
         if func.__name__ in PARFOR_PIPELINE:
             flags = flags.copy()
             flags.auto_parallel = cpu.ParallelOptions(True)
         return saved_compile(typingctx, targetctx, func, args, return_type, flags, locals, **kw)
-
-    import numba.parfors.parfor as parfor
 
     saved = pycc_compiler.Flags, codegen.AOTCPUCodegen._customize_tm_features
     saved_lowering = parfor.sequential_parfor_lowering
@@ -365,8 +421,11 @@ def build(out_dir: Path = HERE, verbose: bool = True) -> Path:
     # the host's own CPU features, as numba's JIT uses (not the CPU model's nominal set)
     codegen.AOTCPUCodegen._customize_tm_features = lambda self: self._get_host_cpu_features()
     try:
+        for old in HERE.glob(f"{MODULE}.*"):
+            if old != STAMP:
+                old.unlink()
         cc = CC(MODULE)
-        cc.output_dir = str(out_dir)
+        cc.output_dir = str(HERE)
         cc.target_cpu = "host"
         cc.verbose = False
         for name, (module, _, specs) in EXPORTS.items():
@@ -380,24 +439,41 @@ def build(out_dir: Path = HERE, verbose: bool = True) -> Path:
         pycc_compiler.Flags, codegen.AOTCPUCodegen._customize_tm_features = saved
         pycc_compiler.compile_extra = saved_compile
         parfor.sequential_parfor_lowering = saved_lowering
-    STAMP.write_text(json.dumps({"fingerprint": fingerprint(), "numba": numba.__version__,
-                                 "exports": sorted(EXPORTS)}, indent=1) + "\n")
-    path = next(out_dir.glob(f"{MODULE}*.so"), out_dir / MODULE)
+    if fingerprint() != before:
+        raise RuntimeError("the kernel sources changed during the build; run it again")
+    lib = _library_file()
+    if lib is None:
+        raise RuntimeError(f"pycc wrote no {MODULE} module into {HERE}")
+    STAMP.write_text(json.dumps({"fingerprint": before, "library": _file_id(lib),
+                                 "numba": numba.__version__, "exports": sorted(EXPORTS)}, indent=1) + "\n")
     if verbose:
         n = sum(len(s) for _, _, s in EXPORTS.values())
-        print(f"rgbaz: compiled {n} kernel signatures ahead of time into {path.name}")
-    return path
+        print(f"rgbaz: compiled {n} kernel signatures ahead of time into {lib.name}")
+    return lib
 
 
 def main(argv=None) -> int:
+    """``python -m rgbaz.kernels.aot [--if-stale]``: build (``--if-stale``: only when the stamp is not
+    for the current sources, Python, numpy, numba and CPU; a failed build is not retried until one of
+    them changes).  A failure is a warning, not an error: commands then use numba's JIT."""
+    import argparse
     import time
 
+    args = argparse.ArgumentParser(prog="python -m rgbaz.kernels.aot").parse_known_args(argv)[1]
+    if "--if-stale" in args:
+        stamp = read_stamp()
+        lib = _library_file()
+        if stamp.get("fingerprint") == fingerprint() and (
+                stamp.get("failed") or (lib is not None and stamp.get("library") == _file_id(lib))):
+            return 0
     t = time.perf_counter()
     STAMP.unlink(missing_ok=True)
     try:
         build()
     except Exception as e:  # a failed build leaves numba's JIT in charge: slower start-up, same results
-        print(f"rgbaz: warning: the ahead-of-time kernels were not built ({type(e).__name__}: {e}); "
+        why = f"{type(e).__name__}: {e}".splitlines()[0][:300]
+        STAMP.write_text(json.dumps({"fingerprint": fingerprint(), "failed": why}, indent=1) + "\n")
+        print(f"rgbaz: warning: the ahead-of-time kernels were not built ({why}); "
               "commands will use numba's JIT", file=sys.stderr)
         return 0
     print(f"rgbaz: ahead-of-time build took {time.perf_counter() - t:.0f} s")

@@ -818,7 +818,8 @@ def comp2_rows(f, fz, b, bz, closest, mode, debug, rows_per_chunk, out, out_z, o
     h, w = fz.shape
     nchunks = ring.shape[0]
     mc = -(-nchunks // ROW_INTERLEAVE)
-    for k in prange(k0, k1):
+    # beyond the last iteration k would map onto a chunk again (and two bands could share its scratch)
+    for k in prange(k0, min(k1, ROW_INTERLEAVE * mc)):
         ch = k // mc + ROW_INTERLEAVE * (k % mc)  # interleaved as in comp2_candidates
         if ch >= nchunks:
             continue
@@ -885,7 +886,7 @@ def comp2_candidates(pf, zf, pb, zb, lut, closest, cand, ncand, out, debug, out_
     # band of rows (a crossing in one half of the image): iteration k visits row q + P t (q = k // m,
     # t = k % m), so that every block of iterations samples the whole height
     m = -(-h // ROW_INTERLEAVE)
-    for k in prange(k0, k1):
+    for k in prange(k0, min(k1, ROW_INTERLEAVE * m)):  # (no row twice, as in comp2_rows)
         i = k // m + ROW_INTERLEAVE * (k % m)
         if i >= h:
             continue
