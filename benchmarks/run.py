@@ -254,6 +254,38 @@ def section_processes(tmp: Path, repeat: int, oiiotool) -> tuple[list[dict], dic
     return _process_table(cmds, timings), facts
 
 
+#: image sizes of the start-up section (the 2K case is the processes section)
+SMALL_SIZES = {"8x8": (8, 8), "512x512": (512, 512), "1024x1024": (1024, 1024)}
+
+
+def section_sizes(tmp: Path, repeat: int, oiiotool) -> list[dict]:
+    """rgbaz over vs oiiotool --over as whole processes on small frames, where start-up decides;
+    plus the start-up commands alone (``rgbaz --version``, the kernel imports, ``oiiotool --version``)."""
+    from rgbaz.io.exr import write_layer
+
+    rows = []
+    for label, (w, h) in SMALL_SIZES.items():
+        files = []
+        for k, l in enumerate(crossing_layers(w, h)):
+            files.append(str(tmp / f"small{label}_{k}.exr"))
+            write_layer(l, files[-1], compression="zip")
+        cmds = {"rgbaz over": B.rgbaz_command() + ["over", *files, "-o", str(tmp / "small-rgbaz.exr")]}
+        if oiiotool:
+            cmds["oiiotool --over"] = [oiiotool, *files, "--over", "-o", str(tmp / "small-oiio.exr")]
+        timings = B.alternate(cmds, repeat, lambda m: say(f"sizes {label}: {m}"))
+        base = B.median_min_max(timings["oiiotool --over"]["seconds"])[0] if oiiotool else None
+        for name in cmds:
+            med, lo, hi = B.median_min_max(timings[name]["seconds"])
+            rows.append(dict(size=label, command=name, median_s=med, min_s=lo, max_s=hi,
+                             vs_oiiotool=med / base if base else None))
+    start = B.startup_commands(oiiotool)
+    timings = B.alternate(start, repeat, lambda m: say(f"start-up: {m}"))
+    for name in start:
+        med, lo, hi = B.median_min_max(timings[name]["seconds"])
+        rows.append(dict(size="-", command=name, median_s=med, min_s=lo, max_s=hi, vs_oiiotool=None))
+    return rows
+
+
 def _process_table(cmds: dict, timings: dict) -> list[dict]:
     floor = B.median_min_max(timings[B.IO_FLOOR]["seconds"])[0]
     out = []
@@ -402,6 +434,15 @@ def report(res: dict) -> str:
                                         ("vs_io_floor", "vs I/O floor", ".2f"),
                                         ("vs_oiiotool", "vs oiiotool", ".2f"),
                                         ("peak_rss_mb", "peak MB", ".0f")]), ""]
+    if res.get("sizes"):
+        out += ["## Whole processes on small frames, and start-up alone", "",
+                "rgbaz over and oiiotool --over on two half RGBA + float Z ZIP layers of each size, alternating "
+                "(one warm-up round); then the start-up commands alone: `rgbaz --version` (Python, click, "
+                "the kernel check), importing numba's kernels, importing the ahead-of-time kernels, "
+                "`oiiotool --version`.", "",
+                md_table(res["sizes"], [("size", "size", ""), ("command", "command", ""),
+                                        ("median_s", "median s", ".3f"), ("min_s", "min s", ".3f"),
+                                        ("max_s", "max s", ".3f"), ("vs_oiiotool", "vs oiiotool", ".2f")]), ""]
     out += ["## Growth with the number of layers (512x512, translucent crossing planes)", "",
             "First call: the first call at that layer count (the kernels for N > 2 layers share one "
             "compiled signature, loaded from numba's on-disk cache); the median is of the calls after it.",
@@ -475,6 +516,7 @@ def main(argv=None) -> int:
 
         res["kernels"] = run_section("kernels", section_kernels, repeat, args.quick)
         res["processes"], res["facts"] = run_section("processes", section_processes, tmp, proc_repeat, oiiotool)
+        res["sizes"] = run_section("sizes", section_sizes, tmp, proc_repeat, oiiotool)
         res["layer_counts"] = run_section("layer_counts", section_layer_counts, repeat, args.quick)
         res["deep_spp"] = run_section("deep_spp", section_deep_spp, repeat, args.quick)
         res["deep_files"] = run_section("deep_files", section_deep_files, tmp, proc_repeat, oiiotool)
