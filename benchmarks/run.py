@@ -302,7 +302,8 @@ def _process_table(cmds: dict, timings: dict) -> list[dict]:
 
 
 def section_layer_counts(repeat: int, quick: bool) -> list[dict]:
-    """over / zmin / comp auto with 2..32 layers at 512x512; the first call's time is kept apart.
+    """over / zmin / comp auto with 2..63 layers at 512x512 (numba's kernels and the ahead-of-time
+    copies that commands run); the first call's time is kept apart.
 
     numba compiles the flat kernels once per number of layers (the layers
     are a tuple of arrays, typed by its length) and caches the result on
@@ -314,8 +315,11 @@ def section_layer_counts(repeat: int, quick: bool) -> list[dict]:
     counts = LAYER_COUNTS if not quick else LAYER_COUNTS[:3]
     for n in counts:
         layers = many_layers(n, 512, 512)
-        for name, fn in (("over", lambda: over(layers)), ("zmin", lambda: zmin(layers)),
-                         ("comp auto", lambda: comp(layers, method="auto"))):
+        jobs = [("over", lambda: over(layers)), ("zmin", lambda: zmin(layers)),
+                ("comp auto", lambda: comp(layers, method="auto"))]
+        if aot_built():
+            jobs += [(f"{name} [ahead of time]", aot(fn)) for name, fn in jobs]
+        for name, fn in jobs:
             say(f"layers: {n} layers, {name}")
             t0 = time.perf_counter()
             fn()

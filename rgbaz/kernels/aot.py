@@ -93,9 +93,10 @@ EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
 
 #: kernels compiled through numba's parallel pipeline with its loops lowered in sequence (no thread
 #: pool: that would need numba at run time).  Without the parfor passes these run 2-5x slower than
-#: their jitted prange bodies; on comp2_rows and flatten_rows the pipeline changed results (row
-#: minima, flattened Z) with sequential lowering, so they keep the plain one.  tests/test_aot.py
-#: checks every kernel's bytes against the JIT.
+#: their jitted prange bodies.  On comp2_rows, flatten_rows and the N-layer over_rows, zmin_rows and
+#: comp_rows the pipeline with sequential lowering changed results (row minima, flattened Z,
+#: composites), so they keep the plain one, 1.4-2x slower per thread.  tests/test_aot.py checks every
+#: kernel's bytes against the JIT.
 PARFOR_PIPELINE = frozenset({"comp2_candidates", "tidy_count", "tidy_fill"})
 
 #: calls served by the compiled copies and by numba (tests read these)
