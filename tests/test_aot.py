@@ -78,6 +78,11 @@ def test_signatures_and_checker():
     assert not ok((good[0], good[1][None]) + good[2:])                        # ndim
     assert not ok(good[:2] + (1, 3))                                          # int for bool
     assert not ok(good[:3] + (True,))                                         # bool for int
+    frozen = good[1].copy()
+    frozen.flags.writeable = False
+    assert not ok((good[0], frozen) + good[2:])                               # read-only
+    assert aot._checker("u8:1r")((np.frombuffer(b"ab", np.uint8),))           # allowed read-only
+    assert aot.numba_signature("u8:1r") == "void(uint8[::1])"
     for name, (module, how, specs) in aot.EXPORTS.items():
         assert how in (aot.WHOLE, aot.SLICE_ROWS, aot.ROW_RANGE)
         for s in specs:

@@ -55,7 +55,8 @@ _SCALARS = {"i64": "int64", "f64": "float64", "bool": "boolean"}
 WHOLE, SLICE_ROWS, ROW_RANGE = "whole", "slice rows", "row range"
 
 #: kernel -> (module under rgbaz.kernels, how it is split, argument specs, one per compiled
-#: signature).  ``T:N`` is a C-contiguous N-d array of dtype T; ``i64``, ``f64``, ``bool`` scalars.
+#: signature).  ``T:N`` is a writeable C-contiguous N-d array of dtype T (``T:Nr``: may be read-only);
+#: ``i64``, ``f64``, ``bool`` scalars.
 EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "over2_half_rows": ("flat", SLICE_ROWS, ("u64:2 f32:2 u64:2 f32:2 u64:2 f32:2 bool",)),
     "over2_float_rows": ("flat", SLICE_ROWS, ("f32:3 f32:2 f32:3 f32:2 f32:3 f32:2 bool",)),
@@ -79,7 +80,7 @@ EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "reciprocal_depth_rows": ("coverage", WHOLE, ("u16:3 f32:2 f32:1 f32:2 f64:2",
                                                   "f32:3 f32:2 f32:1 f32:2 f64:2")),
     "depth_extent_rows": ("coverage", WHOLE, ("f32:2 f64:2",)),
-    "unpredict_blocks": ("deep", WHOLE, ("u8:1 i64:1 i64:1 u8:1 u8:1",)),
+    "unpredict_blocks": ("deep", WHOLE, ("u8:1r i64:1 i64:1 u8:1 u8:1",)),
     "table_counts": ("deep", WHOLE, ("i32:1 i64:1 i64:1 i64:1 i64:1 i64:1 i64:1 i64:2 i64:1",)),
     "scatter_samples": ("deep", WHOLE, (
         "u8:1 i64:1 i64:1 i64:1 i64:1 i64:1 i64:1 i64:1 i64 i64:1 i64:1 i64:1 u16:2 u32:2",)),
@@ -113,7 +114,8 @@ def numba_signature(spec: str) -> str:
     for tok in spec.split():
         if ":" in tok:
             t, nd = tok.split(":")
-            args.append(f"{_DTYPES[t]}[{', '.join([':'] * (int(nd) - 1) + ['::1'])}]")
+            nd = int(nd.rstrip("r"))
+            args.append(f"{_DTYPES[t]}[{', '.join([':'] * (nd - 1) + ['::1'])}]")
         else:
             args.append(_SCALARS[tok])
     return f"void({', '.join(args)})"
@@ -123,13 +125,15 @@ def _checker(spec: str):
     """A function telling whether a call's arguments are exactly the types of ``spec``.
 
     The compiled wrappers trust their declared types (a float32 array passed
-    as uint32 would be reinterpreted), so every call is checked.
+    as uint32 would be reinterpreted, a read-only one written), so every
+    call is checked.  Arrays must be writeable unless their spec ends in
+    ``r`` (an input that may be a read-only buffer).
     """
     want = []
     for tok in spec.split():
         if ":" in tok:
             t, nd = tok.split(":")
-            want.append((np.dtype(_DTYPES[t]), int(nd)))
+            want.append((np.dtype(_DTYPES[t]), int(nd.rstrip("r")), nd.endswith("r")))
         else:
             want.append(tok)
 
@@ -139,7 +143,8 @@ def _checker(spec: str):
         for a, w in zip(args, want):
             if isinstance(w, tuple):
                 if (type(a) is not np.ndarray or a.dtype != w[0] or a.ndim != w[1]
-                        or not a.flags.c_contiguous or not a.flags.aligned):
+                        or not a.flags.c_contiguous or not a.flags.aligned
+                        or not (w[2] or a.flags.writeable)):
                     return False
             elif w == "bool":
                 if not isinstance(a, (bool, np.bool_)):
