@@ -46,6 +46,9 @@ class Run:
         configure_threads(self.threads or None)
         if self.threads:
             os.environ.setdefault("NUMBA_NUM_THREADS", str(self.threads))
+        if self.verbose >= 2 and not self.quiet:  # why a command started slowly (numba instead)
+            from rgbaz.kernels.aot import status
+            self.log(f"kernels: {status()}", 2)
 
     def write_options(self) -> dict:
         return dict(compression=self.compression, colour_type=self.colour_type,

@@ -307,3 +307,16 @@ def test_commands_run_without_numba(tmp_path):
         assert numba_loaded == "False", f"rgbaz {args[0]} imported numba"
         assert int(used) > 0
         (tmp_path / "out.exr").unlink()
+
+
+def test_vv_says_which_kernels(tmp_path):
+    from conftest import run_rgbaz
+    from rgbaz.io.exr import write_layer
+
+    paths = []
+    for k, l in enumerate(random_layers(2, 6, 5, np.float16)):
+        paths.append(tmp_path / f"l{k}.exr")
+        write_layer(l, str(paths[-1]))
+    proc = run_rgbaz("over", *paths, "-o", tmp_path / "o.exr", "-vv", env={"RGBAZ_KERNELS": "jit"})
+    assert proc.returncode == 0, proc.stderr
+    assert "rgbaz: kernels: numba (RGBAZ_KERNELS=jit)" in proc.stderr
