@@ -278,14 +278,14 @@ def _split(fn, args, how: str):
     The threads take bands from a shared counter (about 8 per thread), so
     rows of uneven cost (deep pixels) still balance.
     """
-    if how == SLICE_ROWS:
+    if how == SLICE_ROWS:  # per-pixel work: a thread only pays for itself from about 32K pixels
         h = args[0].shape[0]
-        pixels = h * (args[0].shape[1] if args[0].ndim > 1 else 1)
         r0, r1 = 0, h
+        n = min(_threads(), h, max(1, h * (args[0].shape[1] if args[0].ndim > 1 else 1) >> 15))
     else:  # rows, chunks of rows or deep rows: enough work per iteration to share out
         r0, r1 = int(args[-2]), int(args[-1])
-        h, pixels = r1 - r0, (r1 - r0) << 15
-    n = min(_threads(), h, max(1, pixels // (1 << 15)))
+        h = r1 - r0
+        n = min(_threads(), h)
     if n <= 1:
         fn(*args)
         return
@@ -303,7 +303,7 @@ def _split(fn, args, how: str):
 
     def run():
         try:
-            for i in iter(take.__next__, None):
+            for i in take:
                 if i >= nb or errors:
                     return
                 band(edges[i], edges[i + 1])
@@ -402,19 +402,24 @@ def build(verbose: bool = True) -> Path:
     before = fingerprint()
 
     class Flags(compiler.Flags):
-        """pycc's flags plus what :data:`rgbaz.kernels.jit.PARALLEL` gives the jitted drivers (its
-        fastmath flags, the GIL released) and numpy's error model, which numba uses for every
-        ``prange`` body (no zero-division branches): the same bytes as the JIT."""
+        """pycc's flags plus what :data:`rgbaz.kernels.jit.PARALLEL` gives the jitted drivers: its
+        fastmath flags and the GIL released (the same bytes as the JIT)."""
 
         def __init__(self, *a, **k):
             super().__init__(*a, **k)
             self.fastmath = cpu.FastMathOptions(PARALLEL["fastmath"])
             self.release_gil = PARALLEL["nogil"]
-            self.error_model = "numpy"
+
+    # the error model each kernel has under the JIT: numba compiles every prange body with numpy's
+    # (no zero-division branches), a serial kernel keeps Python's (ZeroDivisionError)
+    prange_drivers = {name for name, (module, _, _) in EXPORTS.items()
+                      if getattr(importlib.import_module(f"rgbaz.kernels.{module}"), name)
+                      .targetoptions.get("parallel")}
 
     def compile_extra(typingctx, targetctx, func, args, return_type, flags, locals, **kw):
+        flags = flags.copy()
+        flags.error_model = "numpy" if func.__name__ in prange_drivers else "python"
         if func.__name__ in PARFOR_PIPELINE:
-            flags = flags.copy()
             flags.auto_parallel = cpu.ParallelOptions(True)
         return saved_compile(typingctx, targetctx, func, args, return_type, flags, locals, **kw)
 
@@ -465,8 +470,9 @@ def main(argv=None) -> int:
     import argparse
     import time
 
-    args = argparse.ArgumentParser(prog="python -m rgbaz.kernels.aot").parse_known_args(argv)[1]
-    if "--if-stale" in args:
+    ap = argparse.ArgumentParser(prog="python -m rgbaz.kernels.aot")
+    ap.add_argument("--if-stale", action="store_true", help="build only when the stamp is not current")
+    if ap.parse_args(argv).if_stale:
         stamp = read_stamp()
         lib = _library_file()
         if stamp.get("fingerprint") == fingerprint() and (
