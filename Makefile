@@ -14,7 +14,7 @@ help:  ## list the targets
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test,bench,aot]'
+	$(PY) -m pip install -q -e '.[test,bench,aot,lint]'
 	@touch $(STAMP)
 
 # the ahead-of-time kernels (rgbaz/kernels/aot.py): the module itself decides whether its build is
@@ -42,8 +42,8 @@ bench: $(STAMP) aot  ## speed against error and side-by-side timings (writes ben
 samples: $(STAMP)  ## regenerate sample_layers/ (deterministic)
 	$(PY) sample_layers/generate.py
 
-lint: $(STAMP)  ## byte-compile every module (syntax check)
-	$(PY) -m compileall -q rgbaz cli tests benchmarks sample_layers
+lint: $(STAMP)  ## ruff (pyflakes, pycodestyle, bugbear, pyupgrade; config in pyproject.toml)
+	$(VENV)/bin/ruff check .
 
 clean:  ## remove the venv and outputs
 	rm -rf $(VENV) demo bench-out .pytest_cache rgbaz/kernels/_aot_kernels*

@@ -363,7 +363,7 @@ def section_deep_files(tmp: Path, repeat: int, oiiotool) -> dict:
         import OpenEXR
 
         from rgbaz.io.deep import read_deep
-        from rgbaz.io.threads import configure_threads
+        from rgbaz.threads import configure_threads
 
         threads = configure_threads()
         say("deep read: rgbaz.io.deep.read_deep vs OpenEXR.File")
@@ -498,7 +498,7 @@ def main(argv=None) -> int:
     if args.threads:
         # before numba is imported (the kernels are imported lazily); child processes inherit it
         os.environ["NUMBA_NUM_THREADS"] = str(args.threads)
-        from rgbaz.io.threads import configure_threads
+        from rgbaz.threads import configure_threads
         configure_threads(args.threads)
     repeat = max(1, args.repeat)
     t_start = time.perf_counter()

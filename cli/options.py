@@ -42,7 +42,7 @@ class Run:
 
     def start(self):
         """Configure thread pools; called by commands before heavy work."""
-        from rgbaz.io.threads import configure_threads
+        from rgbaz.threads import configure_threads
         configure_threads(self.threads or None)
         if self.threads:
             os.environ.setdefault("NUMBA_NUM_THREADS", str(self.threads))

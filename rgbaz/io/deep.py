@@ -357,7 +357,7 @@ def _decode_samples(buf, part: eh.Part, chunks, row_totals, offsets: np.ndarray,
                     raw[name][start:start + n] = data[pos:pos + n * sz].view(raw[name].dtype)
                 pos += n * sz
 
-    from .threads import configured_threads
+    from ..threads import configured_threads
 
     nthreads = configured_threads()
     if nthreads > 1 and len(chunks) > 8:
@@ -382,7 +382,7 @@ def _inflate_blocks(buf, blocks, compression: str, path: str):
     predictor undone (it was compressed).  zlib releases the GIL, so the
     blocks are inflated by a few threads, each taking a contiguous batch.
     """
-    from .threads import configured_threads
+    from ..threads import configured_threads
 
     mv = memoryview(buf)
 
@@ -621,7 +621,7 @@ def _read_with_bindings(real: str, path: str, part: eh.Part, prefix: str, zero_i
     """Slow path through the OpenEXR bindings for valid parts the chunk decoder does not handle."""
     import OpenEXR
 
-    from .threads import configure_threads
+    from ..threads import configure_threads
 
     configure_threads()
     try:
@@ -836,7 +836,7 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
         pdata = encode_block(raw, comp, level) if raw.size else b""
         return struct.pack("<iQQQ", dw.y0 + y0, len(ptable), len(pdata), raw.size) + ptable + pdata
 
-    from .threads import configured_threads
+    from ..threads import configured_threads
 
     with ThreadPoolExecutor(max(1, configured_threads())) as pool:
         blocks = list(pool.map(encode_chunk, range(nchunks)))

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import InputError, UsageError, WorkError
 from ..model import DeepLayer, Layer, Window, empty_pixels
-from .threads import configure_threads
+from ..threads import configure_threads
 
 COLOUR = ("R", "G", "B", "A")
 COMPRESSIONS = ("none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
@@ -651,7 +651,7 @@ def write_preview(layer: Layer, path: str, *, no_clobber: bool = False):
     Written atomically like the EXRs; for looking at, not for compositing.
     """
     import OpenImageIO as oiio
-    from .threads import configure_threads
+    from ..threads import configure_threads
 
     configure_threads()
     disp = layer.display_window

@@ -265,7 +265,7 @@ def status() -> str:
 
 
 def _threads() -> int:
-    from ..io.threads import configured_threads
+    from ..threads import configured_threads
     return configured_threads()
 
 

@@ -1,4 +1,4 @@
-"""Thread pools of the I/O libraries.
+"""Thread pools: the I/O libraries' and the ahead-of-time kernels' bands.
 
 OpenEXR's Python bindings start with a global thread count of 0 (decoding
 and encoding on the calling thread only); OpenImageIO defaults to one
