@@ -34,25 +34,12 @@ class LazyGroup(click.Group):
         if name not in COMMANDS:
             return None
         module, _ = COMMANDS[name]
-        try:
-            mod = importlib.import_module(f"{__package__}.{module}")
-        except ModuleNotFoundError as e:
-            if e.name and e.name.endswith(f".{module}"):
-                return _not_built(name)
-            raise
-        return mod.command
+        return importlib.import_module(f"{__package__}.{module}").command
 
     def format_commands(self, ctx, formatter):
         rows = [(name, help_) for name, (_, help_) in COMMANDS.items()]
         with formatter.section("Commands"):
             formatter.write_dl(rows)
-
-
-def _not_built(name):
-    @click.command(name=name, help=f"{COMMANDS[name][1]} (not available in this build)")
-    def cmd():
-        raise click.UsageError(f"the '{name}' command is not available in this build")
-    return cmd
 
 
 def _print_version(ctx, param, value):

@@ -195,19 +195,19 @@ class Camera:
     def rays(self, px, py):
         """World-space rays through pixel positions (pixel units).
 
-        Returns O, D of shape (N, 3); the ray parameter t of a hit equals the
+        Returns orig, D of shape (N, 3); the ray parameter t of a hit equals the
         camera-space z of the hit point (D has camera z component 1).
         """
         sx = (2.0 * np.ravel(px) / self.width - 1.0) * self.tx
         sy = (1.0 - 2.0 * np.ravel(py) / self.height) * self.ty
         r, u, f = self.right, self.up, self.forward
         if self.ortho:
-            O = np.stack([self.position[i] + sx * r[i] + sy * u[i] for i in range(3)])
+            orig = np.stack([self.position[i] + sx * r[i] + sy * u[i] for i in range(3)])
             D = f.copy()
         else:
-            O = self.position.copy()
+            orig = self.position.copy()
             D = np.stack([f[i] + sx * r[i] + sy * u[i] for i in range(3)])
-        return O, D
+        return orig, D
 
     def project(self, p_world):
         """World point(s) -> (pixel x, pixel y, camera z), using worldToNDC."""
@@ -303,7 +303,7 @@ class SphereTexture:
 
 
 # --------------------------------------------------------------------------
-# Primitives.  intersect(O, D, tm) -> t (inf on miss); shade(P, idx, tm) -> rgb
+# Primitives.  intersect(orig, D, tm) -> t (inf on miss); shade(P, idx, tm) -> rgb
 # --------------------------------------------------------------------------
 
 class Plane:
@@ -343,9 +343,9 @@ class Plane:
             return self.point + self.velocity * float(tm)
         return col(self.point) + col(self.velocity) * np.ravel(tm)[None, :]
 
-    def intersect(self, O, D, tm=None):
+    def intersect(self, orig, D, tm=None):
         c = self.centre(tm)
-        w = (c - O) if (np.ndim(c) == 1 and np.ndim(O) == 1) else (col(c) - col(O))
+        w = (c - orig) if (np.ndim(c) == 1 and np.ndim(orig) == 1) else (col(c) - col(orig))
         denom = dot3(self.normal, D)
         num = dot3(self.normal, w)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -405,8 +405,8 @@ class Sphere:
         self.texture = texture
         self.opacity = float(opacity)
 
-    def intersect(self, O, D, tm=None):
-        oc = (O - self.centre) if np.ndim(O) == 1 else (O - col(self.centre))
+    def intersect(self, orig, D, tm=None):
+        oc = (orig - self.centre) if np.ndim(orig) == 1 else (orig - col(self.centre))
         a = dot3(D, D)
         b = dot3(oc, D)
         c = dot3(oc, oc) - self.radius ** 2
@@ -432,17 +432,17 @@ class Sphere:
 # Sampling and reduction
 # --------------------------------------------------------------------------
 
-def trace_layer(prims, O, D, tm=None):
+def trace_layer(prims, orig, D, tm=None):
     """Nearest hit of a layer (list of primitives).
 
     Returns t (N,) (inf = miss), a (N,) = opacity where hit else 0,
     rgb (N, 3) surface colour (not premultiplied; 0 on miss).
     """
-    n = D.shape[1] if np.ndim(D) == 2 else O.shape[1]
+    n = D.shape[1] if np.ndim(D) == 2 else orig.shape[1]
     t_best = None
     which = np.zeros(n, dtype=np.int64)
     for k, p in enumerate(prims):
-        t = p.intersect(O, D, tm)
+        t = p.intersect(orig, D, tm)
         if t_best is None:
             t_best = t
         else:
@@ -456,7 +456,7 @@ def trace_layer(prims, O, D, tm=None):
         idx = np.nonzero(hit & (which == k))[0]
         if idx.size == 0:
             continue
-        Oi = O if np.ndim(O) == 1 else O[:, idx]
+        Oi = orig if np.ndim(orig) == 1 else orig[:, idx]
         Di = D if np.ndim(D) == 1 else D[:, idx]
         P = col(Oi) + t_best[idx][None, :] * col(Di)
         tk = np.ravel(tm)[idx] if (tm is not None and np.ndim(tm) > 0) else tm
@@ -530,9 +530,9 @@ def render_scene(cam, layers, rect=None, tm=None, s=S, confused=False, band=BAND
         by1 = min(by + band, y1)
         px, py = subsample_positions(x0, by, x1, by1, s)
         shape = px.shape
-        O, D = cam.rays(px, py)
-        hits = [trace_layer(prims, O, D, tm) for prims in layers]
-        for img, (t, a, rgb) in zip(imgs, hits):
+        orig, D = cam.rays(px, py)
+        hits = [trace_layer(prims, orig, D, tm) for prims in layers]
+        for img, (t, a, rgb) in zip(imgs, hits, strict=True):
             img.put(by, by1, x0, x1, *reduce_pixels(t, a, rgb * a[None, :], shape))
         tt, ta, trgb = merge_over(hits)
         truth.put(by, by1, x0, x1, *reduce_pixels(tt, ta, trgb, shape))
@@ -659,7 +659,7 @@ def common_json(name, description, operator, kind, layers, cam, order, s=S):
 
 def layer_stats(imgs, names):
     out = {}
-    for img, n in zip(imgs, names):
+    for img, n in zip(imgs, names, strict=True):
         zf = img.Z[np.isfinite(img.Z)]
         out[n] = {"z_min": float(np.float32(zf.min())) if zf.size else None,
                   "z_max": float(np.float32(zf.max())) if zf.size else None,
@@ -678,7 +678,7 @@ def render_tiles(cam, n_layers, tiles, confused):
         x0, y0, x1, y1 = rect
         ti, tt, tm = render_scene(cam, layers, rect=rect, confused=confused)
         sl = (slice(y0, y1), slice(x0, x1))
-        for dst, src in zip(imgs + [truth], ti + [tt]):
+        for dst, src in zip(imgs + [truth], ti + [tt], strict=True):
             dst.A[sl] = src.A[sl]
             dst.RGB[(slice(None),) + sl] = src.RGB[(slice(None),) + sl]
             dst.Z[sl] = src.Z[sl]
@@ -696,13 +696,13 @@ def comp_scene(out, name, description, cam, layer_prims, kind="intersecting",
                                                for p in layer_prims], confused=confused)
     else:
         imgs, truth, mask = render_tiles(cam, len(layer_prims), tiles, confused)
-    names = ["layer%d.exr" % i for i in range(len(imgs))]
-    for img, n in zip(imgs, names):
+    names = [f"layer{i}.exr" for i in range(len(imgs))]
+    for img, n in zip(imgs, names, strict=True):
         write_layer(os.path.join(d, n), img, cam)
     write_layer(os.path.join(d, "truth.exr"), truth, cam, full=True)
     js = common_json(name, description, operator, kind, names, cam, order)
     objs = []
-    for n, p in zip(names, layer_prims):
+    for n, p in zip(names, layer_prims, strict=True):
         for q in (p if isinstance(p, list) else [p]):
             o = q.to_json()
             o["layer"] = n
@@ -794,9 +794,9 @@ def scene_near_coplanar(out):
     a.point = c + (-0.15) * a.e1 + 0.1 * a.e2
     b.point = c + 0.15 * b.e1 - 0.1 * b.e2
     _, _, mask = comp_scene(out, "near_coplanar",
-                            "Two textured quads crossing at a very small angle (%.1e rad) along "
+                            f"Two textured quads crossing at a very small angle ({angle:.1e} rad) along "
                             "the screen diagonal: their depth difference is at most ~1e-3 of the "
-                            "depth across the frame, far less than one pixel's depth change." % angle,
+                            "depth across the frame, far less than one pixel's depth change.",
                             cam, [a, b], extra_json={"crossing_angle_rad": angle})
 
 
@@ -830,20 +830,20 @@ def scene_wide_depth(out):
         size = sc * 0.15
         ta = WavesTexture((0.95, 0.5, 0.1), (0.95, 0.9, 0.35), period=size * 0.9)
         tb = WavesTexture((0.15, 0.3, 0.95), (0.35, 0.9, 0.85), period=size * 0.7)
-        layer_a.append(Plane("tile%d_a" % k, centre, na, ta, clip_cam=cam,
+        layer_a.append(Plane(f"tile{k}_a", centre, na, ta, clip_cam=cam,
                              clip_rect_px=(x0, y0, x1 - 3, y1), tex_size=(size, size)))
-        layer_b.append(Plane("tile%d_b" % k, centre, nb, tb, clip_cam=cam,
+        layer_b.append(Plane(f"tile{k}_b", centre, nb, tb, clip_cam=cam,
                              clip_rect_px=(x0 + 3, y0, x1, y1 - 3), tex_size=(size, size)))
     comp_scene(out, "wide_depth",
                "Six screen tiles (3 x 2, left to right, top to bottom; the tiles of a row touch), "
                "each a pair of crossing "
-               "opaque textured planes centred at camera depth %s: one layer holds all the 'a' "
+               "opaque textured planes centred at camera depth {}: one layer holds all the 'a' "
                "planes, the other all the 'b' planes, so neighbouring tiles of a layer differ in "
                "depth by factors of 30 to 100 and the whole stack spans 1e-2 .. 1e6."
-               % ", ".join("%g" % s for s in WIDE_SCALES),
+               .format(", ".join(f"{s:g}" for s in WIDE_SCALES)),
                cam, [layer_a, layer_b],
                tiles=[((t[0], t[1], t[2], t[3]), [[pa], [pb]])
-                      for t, pa, pb in zip(tiles, layer_a, layer_b)],
+                      for t, pa, pb in zip(tiles, layer_a, layer_b, strict=True)],
                extra_json={"tile_depths": list(WIDE_SCALES),
                            "tiles_px": [list(t[:4]) for t in tiles]})
 
@@ -904,7 +904,7 @@ def scene_moving_disc(out):
         t = (k + 0.5) / N_SUB
         rect = disc_rect(cam, disc, t, t)
         (img,), _, _ = render_scene(cam, [[disc]], rect=rect, tm=np.float64(t))
-        fn = "sub.%04d.exr" % (k + 1)
+        fn = f"sub.{k + 1:04d}.exr"
         write_layer(os.path.join(d, fn), img, cam)
         sub_imgs.append(img)
         sub_json.append({"file": fn, "time": t, "weight": 1.0 / N_SUB})
@@ -933,8 +933,8 @@ def scene_moving_disc(out):
     px, py = subsample_positions(x0, y0, x1, y1, S)
     shape = px.shape
     rows, cols, ss = shape
-    O, D = cam.rays(px, py)
-    tb, ab, rgbb = trace_layer([bg], O, D)
+    orig, D = cam.rays(px, py)
+    tb, ab, rgbb = trace_layer([bg], orig, D)
     assert z_d < tb.min(), "moving disc must be in front of the background"
     D4 = D.reshape(3, rows, cols, ss)
     ys = np.arange(y0, y1)[:, None, None]
@@ -957,7 +957,7 @@ def scene_moving_disc(out):
         jit = hash_unit(pix[gy0:gy1, gx0:gx1], kk, 100 + g)
         tm = ((sigma[blk] + ss * g + jit) / n_strata).ravel()
         Dg = D4[(slice(None),) + blk].reshape(3, -1)
-        td, ad, rgbd = trace_layer([disc], O, Dg, tm)
+        td, ad, rgbd = trace_layer([disc], orig, Dg, tm)
         bshape = jit.shape
         sumA[blk] += ad.reshape(bshape)
         sumC[(slice(None),) + blk] += (ad[None, :] * rgbd).reshape((3,) + bshape)
@@ -984,10 +984,11 @@ def scene_moving_disc(out):
     write_layer(os.path.join(d, "truth_moving_only.exr"), moving, cam)
     write_mask(os.path.join(d, "mask_moving.exr"), passes, cam)
 
-    js = common_json(name, "A small disc (radius %.0f px) facing the camera moves %.0f px right and "
-                     "%.0f px down during a 360-degree box shutter [0, 1) over a static textured "
-                     "background; 64 sub-frames of the disc alone, the background once, and the "
-                     "densely time-integrated truth." % (radius_px, motion_px[0], motion_px[1]),
+    js = common_json(name, f"A small disc (radius {radius_px:.0f} px) facing the camera moves "
+                     f"{motion_px[0]:.0f} px right and {motion_px[1]:.0f} px down during a "
+                     "360-degree box shutter [0, 1) over a static textured background; 64 "
+                     "sub-frames of the disc alone, the background once, and the densely "
+                     "time-integrated truth.",
                      "blur", "motion", ["frame.exr", "static.exr"], cam, "front-to-back")
     js.update({
         "static": "static.exr",
@@ -995,7 +996,7 @@ def scene_moving_disc(out):
         "frame_time": 0.5,
         "subframes": sub_json,
         "shutter": {"open": 0.0, "close": 1.0, "type": "box", "degrees": 360,
-                    "subframe_times": "centres of %d equal slices of [open, close)" % N_SUB},
+                    "subframe_times": f"centres of {N_SUB} equal slices of [open, close)"},
         "truth_moving_only": "truth_moving_only.exr",
         "masks": {"moving": "mask_moving.exr"},
         "motion_vectors": {"file": "frame.exr", "channels": ["motion.u", "motion.v"],
@@ -1065,16 +1066,16 @@ def shadow_scene(out, name, light_dir, description):
         by1 = min(by + BAND, HEIGHT)
         px, py = subsample_positions(0, by, WIDTH, by1, S)
         shape = px.shape
-        O, D = cam.rays(px, py)
-        hs = trace_layer([sphere], O, D)
-        hg = trace_layer([ground], O, D)
-        for img, (t, a, rgb) in zip(imgs_shadow, (hs, hg)):
+        orig, D = cam.rays(px, py)
+        hs = trace_layer([sphere], orig, D)
+        hg = trace_layer([ground], orig, D)
+        for img, (t, a, rgb) in zip(imgs_shadow, (hs, hg), strict=True):
             img.put(by, by1, 0, WIDTH, *reduce_pixels(t, a, rgb * a[None, :], shape))
         tg, ag, rgbg = hg
         gi = np.nonzero(ag > 0)[0]
         shadowed = np.zeros(tg.shape[0])
         if gi.size:
-            P = col(O) + tg[gi][None, :] * D[:, gi]
+            P = col(orig) + tg[gi][None, :] * D[:, gi]
             ts = sphere.intersect(P, to_light)
             shadowed[gi] = np.isfinite(ts).astype(np.float64)
         sh_a = shadowed * ag
@@ -1189,8 +1190,8 @@ def main(argv=None):
         results = [_run_scene(j) for j in jobs]
     if not args.quiet:
         for name, dt in results:
-            print("%-26s %6.2f s" % (name, dt), file=sys.stderr)
-        print("%-26s %6.2f s (%d jobs)" % ("total", time.perf_counter() - t_all, args.jobs),
+            print(f"{name:<26} {dt:6.2f} s", file=sys.stderr)
+        print(f"{'total':<26} {time.perf_counter() - t_all:6.2f} s ({args.jobs} jobs)",
               file=sys.stderr)
     return 0
 

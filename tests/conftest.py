@@ -1,6 +1,14 @@
-"""Shared test fixtures and the one tolerance constant."""
+"""Shared test fixtures, the one tolerance constant, and the real-files marker.
+
+Tests that read OpenEXR's sample images (``../shared/exr-images``, or
+``$RGBAZ_EXR_IMAGES``) get the ``realfiles`` marker automatically (their
+source calls :func:`exr_images` or uses :data:`EXR_IMAGES`), so
+``-m "not realfiles"`` leaves them out; when the folder is absent they
+skip, and the summary says how many did.
+"""
 from __future__ import annotations
 
+import inspect
 import os
 import shutil
 import subprocess
@@ -25,12 +33,48 @@ EXR_IMAGES = Path(os.environ.get("RGBAZ_EXR_IMAGES", ROOT.parent / "shared" / "e
 TOL = 1e-5
 
 
+_REAL_SKIPS: list[str] = []
+
+
 def exr_images(*parts) -> Path:
-    """Path inside ../shared/exr-images; skips the test when the folder is absent."""
+    """Path inside ../shared/exr-images; skips the test when the folder (or the file) is absent."""
     p = EXR_IMAGES.joinpath(*parts)
     if not p.exists():
-        pytest.skip(f"{p} not present")
+        _REAL_SKIPS.append(os.environ.get("PYTEST_CURRENT_TEST", "?").split(" ")[0])
+        pytest.skip(f"real files: {p} not present")
     return p
+
+
+def _uses_real_files(item) -> bool:
+    fn = getattr(item, "function", None)
+    if fn is None:
+        return False
+    try:
+        src = inspect.getsource(fn)
+    except (OSError, TypeError):
+        return False
+    params = getattr(item, "callspec", None)
+    in_params = params is not None and any(str(EXR_IMAGES) in str(v) for v in params.params.values())
+    return in_params or "exr_images(" in src or "EXR_IMAGES" in src
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.get_closest_marker("realfiles") is None and _uses_real_files(item):
+            item.add_marker(pytest.mark.realfiles)
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    marked = sum(1 for i in terminalreporter.stats.get("passed", []) + terminalreporter.stats.get("failed", [])
+                 if "realfiles" in getattr(i, "keywords", {}))
+    skipped = [r for r in terminalreporter.stats.get("skipped", [])
+               if "realfiles" in getattr(r, "keywords", {}) or "real files:" in str(r.longrepr)]
+    if skipped:
+        terminalreporter.write_line(
+            f"real files: {len(skipped)} tests skipped because {EXR_IMAGES} is absent or incomplete "
+            "(set RGBAZ_EXR_IMAGES to OpenEXR's sample images)", yellow=True)
+    elif marked:
+        terminalreporter.write_line(f"real files: {marked} tests ran on {EXR_IMAGES}")
 
 
 def oiiotool_path() -> str | None:

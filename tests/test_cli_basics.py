@@ -6,7 +6,6 @@ measured in ``test_startup_imports`` and printed with ``-s``.
 """
 from __future__ import annotations
 
-import importlib
 import subprocess
 import sys
 import time
@@ -19,19 +18,6 @@ from conftest import run_rgbaz
 OpenEXR = pytest.importorskip("OpenEXR")
 
 from rgbaz.cli.main import COMMANDS  # noqa: E402
-
-
-def _built_commands():
-    out = []
-    for name, (module, _) in COMMANDS.items():
-        try:
-            importlib.import_module(f"rgbaz.cli.{module}")
-        except ModuleNotFoundError as e:
-            if e.name == f"rgbaz.cli.{module}":
-                continue
-            raise
-        out.append(name)
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +38,7 @@ def test_top_level_help_lists_every_command():
     assert "Example" in proc.stdout
 
 
-@pytest.mark.parametrize("name", _built_commands())
+@pytest.mark.parametrize("name", list(COMMANDS))
 def test_command_help(name):
     proc = run_rgbaz(name, "--help")
     assert proc.returncode == 0, proc.stderr

@@ -26,10 +26,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import EXR_IMAGES, ROOT, SAMPLES
+from conftest import EXR_IMAGES, SAMPLES
 
 GOLDEN = Path(__file__).parent / "golden"
 CASES = sorted(p.name for p in GOLDEN.iterdir() if (p / "cmd").exists()) if GOLDEN.exists() else []
+
+
+def _case(name):
+    """A case whose commands read ``$EXR`` (the real sample images) carries the realfiles marker."""
+    uses_real = "$EXR" in (GOLDEN / name / "cmd").read_text()
+    return pytest.param(name, marks=[pytest.mark.realfiles] if uses_real else [])
 
 
 def _read_all(path):
@@ -55,14 +61,14 @@ def _windows(spec):
             (spec.full_x, spec.full_y, spec.full_width, spec.full_height), tuple(spec.channelnames))
 
 
-@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("case", [_case(c) for c in CASES])
 def test_golden(case, tmp_path):
     src = GOLDEN / case
     work = tmp_path / case
     shutil.copytree(src, work)
-    lines = [l for l in (src / "cmd").read_text().splitlines() if l.strip() and not l.startswith("#")]
-    if any("$EXR" in l for l in lines) and not EXR_IMAGES.exists():
-        pytest.skip("../shared/exr-images not present")
+    lines = [line for line in (src / "cmd").read_text().splitlines() if line.strip() and not line.startswith("#")]
+    if any("$EXR" in line for line in lines) and not EXR_IMAGES.exists():
+        pytest.skip(f"real files: {EXR_IMAGES} not present")
     env = dict(os.environ, SAMPLES=str(SAMPLES), EXR=str(EXR_IMAGES),
                PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
     env.pop("RGBAZ_DEBUG", None)
@@ -89,7 +95,7 @@ def test_golden(case, tmp_path):
         assert _windows(rs) == _windows(os_)
         if isinstance(rp, tuple):
             assert np.array_equal(rp[1], op[1])
-            for a, b in zip(rp[2], op[2]):
+            for a, b in zip(rp[2], op[2], strict=True):
                 np.testing.assert_allclose(b, a, rtol=0, atol=tol)
         else:
             np.testing.assert_allclose(op, rp, rtol=0, atol=tol, equal_nan=True)
