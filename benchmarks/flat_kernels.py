@@ -83,7 +83,7 @@ def in_process(args):
     nbytes = sum(a.nbytes for a in src)
 
     def floor():
-        for d, s in zip(dst, src):
+        for d, s in zip(dst, src, strict=True):
             np.copyto(d, s)
 
     jobs = {

@@ -44,6 +44,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))  # run from a checkout without installing
 
+import harness as H  # noqa: E402
 from rgbaz import bench as B  # noqa: E402
 from rgbaz.model import DeepLayer, Layer, Window  # noqa: E402
 
@@ -138,7 +139,7 @@ def memory_floor(arrays, repeat: int) -> dict:
     dsts = [np.empty_like(a) for a in arrays]
 
     def copy():
-        for d, a in zip(dsts, arrays):
+        for d, a in zip(dsts, arrays, strict=True):
             np.copyto(d, a)
     r = timed(copy, repeat)
     r["bytes"] = int(sum(a.nbytes for a in arrays))
@@ -152,7 +153,7 @@ def kernel_jobs(layers: list[Layer]):
     from rgbaz.ops.composite import comp, over, zmin
     from rgbaz.ops.deep import from_flat, merge_flatten
 
-    arrays = [a for l in layers for a in (l.rgba, l.z)]
+    arrays = [a for layer in layers for a in (layer.rgba, layer.z)]
     h, w = layers[0].shape
     acc = np.zeros((h, w, 4), np.float64)
     zacc = np.full((h, w), np.inf, np.float32)
@@ -161,7 +162,7 @@ def kernel_jobs(layers: list[Layer]):
     z0 = layers[0].z
     nan_rows = np.zeros(h, np.int64)
     s_rgba, s_z = np.zeros((1, 1, 4), np.float32), np.full((1, 1), np.inf, np.float32)
-    deeps = [from_flat(l) for l in layers]
+    deeps = [from_flat(layer) for layer in layers]
     deep_arrays = [a for d in deeps for a in (d.offsets, d.rgba, d.z, d.zback)]
 
     def accumulate():
@@ -242,15 +243,15 @@ def section_processes(tmp: Path, repeat: int, oiiotool) -> tuple[list[dict], dic
     say("processes: writing 2K half RGBA + float Z ZIP layers")
     layers = crossing_layers(1920, 1080)
     files = []
-    for k, l in enumerate(layers):
+    for k, layer in enumerate(layers):
         p = tmp / f"layer{k}.exr"
-        write_layer(l, str(p), compression="zip")
+        write_layer(layer, str(p), compression="zip")
         files.append(str(p))
     facts = dict(confused_fraction=confused_fraction(layers), files=[os.path.getsize(f) for f in files])
-    cmds = B.flat_process_commands(files, tmp, oiiotool)
-    cmds["rgbaz comp --method analytic"] = B.rgbaz_command() + ["comp", *files, "--method", "analytic",
+    cmds = H.flat_process_commands(files, tmp, oiiotool)
+    cmds["rgbaz comp --method analytic"] = H.rgbaz_command() + ["comp", *files, "--method", "analytic",
                                                                 "-o", str(tmp / "rgbaz-comp-analytic.exr")]
-    timings = B.alternate(cmds, repeat, lambda m: say(f"processes 2K: {m}"))
+    timings = H.alternate(cmds, repeat, lambda m: say(f"processes 2K: {m}"))
     return _process_table(cmds, timings), facts
 
 
@@ -266,20 +267,20 @@ def section_sizes(tmp: Path, repeat: int, oiiotool) -> list[dict]:
     rows = []
     for label, (w, h) in SMALL_SIZES.items():
         files = []
-        for k, l in enumerate(crossing_layers(w, h)):
+        for k, layer in enumerate(crossing_layers(w, h)):
             files.append(str(tmp / f"small{label}_{k}.exr"))
-            write_layer(l, files[-1], compression="zip")
-        cmds = {"rgbaz over": B.rgbaz_command() + ["over", *files, "-o", str(tmp / "small-rgbaz.exr")]}
+            write_layer(layer, files[-1], compression="zip")
+        cmds = {"rgbaz over": H.rgbaz_command() + ["over", *files, "-o", str(tmp / "small-rgbaz.exr")]}
         if oiiotool:
             cmds["oiiotool --over"] = [oiiotool, *files, "--over", "-o", str(tmp / "small-oiio.exr")]
-        timings = B.alternate(cmds, repeat, lambda m: say(f"sizes {label}: {m}"))
+        timings = H.alternate(cmds, repeat, lambda m, label=label: say(f"sizes {label}: {m}"))
         base = B.median_min_max(timings["oiiotool --over"]["seconds"])[0] if oiiotool else None
         for name in cmds:
             med, lo, hi = B.median_min_max(timings[name]["seconds"])
             rows.append(dict(size=label, command=name, median_s=med, min_s=lo, max_s=hi,
                              vs_oiiotool=med / base if base else None))
-    start = B.startup_commands(oiiotool)
-    timings = B.alternate(start, repeat, lambda m: say(f"start-up: {m}"))
+    start = H.startup_commands(oiiotool)
+    timings = H.alternate(start, repeat, lambda m: say(f"start-up: {m}"))
     for name in start:
         med, lo, hi = B.median_min_max(timings[name]["seconds"])
         rows.append(dict(size="-", command=name, median_s=med, min_s=lo, max_s=hi, vs_oiiotool=None))
@@ -287,11 +288,11 @@ def section_sizes(tmp: Path, repeat: int, oiiotool) -> list[dict]:
 
 
 def _process_table(cmds: dict, timings: dict) -> list[dict]:
-    floor = B.median_min_max(timings[B.IO_FLOOR]["seconds"])[0]
+    floor = B.median_min_max(timings[H.IO_FLOOR]["seconds"])[0]
     out = []
     for label in cmds:
         med, lo, hi = B.median_min_max(timings[label]["seconds"])
-        eq = B.OIIOTOOL_EQUIVALENT.get(label)
+        eq = H.OIIOTOOL_EQUIVALENT.get(label)
         if label == "rgbaz comp --method analytic":
             eq = "oiiotool --zover"
         eq_med = B.median_min_max(timings[eq]["seconds"])[0] if eq in timings else None
@@ -315,8 +316,8 @@ def section_layer_counts(repeat: int, quick: bool) -> list[dict]:
     counts = LAYER_COUNTS if not quick else LAYER_COUNTS[:3]
     for n in counts:
         layers = many_layers(n, 512, 512)
-        jobs = [("over", lambda: over(layers)), ("zmin", lambda: zmin(layers)),
-                ("comp auto", lambda: comp(layers, method="auto"))]
+        jobs = [("over", lambda layers=layers: over(layers)), ("zmin", lambda layers=layers: zmin(layers)),
+                ("comp auto", lambda layers=layers: comp(layers, method="auto"))]
         if aot_built():
             jobs += [(f"{name} [ahead of time]", aot(fn)) for name, fn in jobs]
         for name, fn in jobs:
@@ -339,7 +340,7 @@ def section_deep_spp(repeat: int, quick: bool) -> list[dict]:
         say(f"deep samples: {spp} per pixel per input")
         inputs = [deep_layer(512, 512, spp, seed) for seed in (1, 2)]
         total = sum(d.total_samples for d in inputs)
-        r = timed(lambda: merge_flatten(inputs), max(3, repeat - 2))
+        r = timed(lambda inputs=inputs: merge_flatten(inputs), max(3, repeat - 2))
         rows.append(dict(samples_per_pixel=2 * spp, total_samples=total, median_s=r["median_s"], min_s=r["min_s"],
                          max_s=r["max_s"], ns_per_sample=1e9 * r["median_s"] / total))
     return rows
@@ -347,18 +348,18 @@ def section_deep_spp(repeat: int, quick: bool) -> list[dict]:
 
 def section_deep_files(tmp: Path, repeat: int, oiiotool) -> dict:
     out = {}
-    deep_dir = B.find_deep_dir()
+    deep_dir = H.find_deep_dir()
     if deep_dir is not None:
-        paths = [str(deep_dir / f) for f in B.DEEP_FILES]
-        cmds = B.deep_process_commands(paths, tmp, oiiotool)
-        timings = B.alternate(cmds, repeat, lambda m: say(f"deep processes: {m}"))
+        paths = [str(deep_dir / f) for f in H.DEEP_FILES]
+        cmds = H.deep_process_commands(paths, tmp, oiiotool)
+        timings = H.alternate(cmds, repeat, lambda m: say(f"deep processes: {m}"))
         out["processes"] = _process_table(cmds, timings)
         if oiiotool and (tmp / "oiio-deep.exr").exists():
             from rgbaz.io.exr import read_layer
             e = B.error_stats(read_layer(str(tmp / "rgbaz-deep.exr")), read_layer(str(tmp / "oiio-deep.exr")))
             out["rgbaz_vs_oiiotool_rmse"] = e["rmse"]
             out["rgbaz_vs_oiiotool_max"] = e["max_abs"]
-    trunks = B.exr_images_dir() / "v2" / "LeftView" / "Trunks.exr"
+    trunks = H.exr_images_dir() / "v2" / "LeftView" / "Trunks.exr"
     if trunks.is_file() and trunks.stat().st_size:
         import OpenEXR
 
@@ -397,7 +398,10 @@ def md_table(rows: list[dict], cols: list[tuple[str, str, str]]) -> str:
     head = [h for _, h, _ in cols]
     body = [[cell(r.get(k), f) for k, _, f in cols] for r in rows]
     widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
-    line = lambda cs: "| " + " | ".join(c.ljust(w) for c, w in zip(cs, widths)) + " |"
+
+    def line(cs):
+        return "| " + " | ".join(c.ljust(w) for c, w in zip(cs, widths, strict=True)) + " |"
+
     return "\n".join([line(head), "|" + "|".join("-" * (w + 2) for w in widths) + "|"] + [line(b) for b in body])
 
 
@@ -504,7 +508,7 @@ def main(argv=None) -> int:
     t_start = time.perf_counter()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    oiiotool, oiio_desc = B.find_oiiotool()
+    oiiotool, oiio_desc = H.find_oiiotool()
     res = dict(command="python benchmarks/run.py " + " ".join(argv if argv is not None else sys.argv[1:]),
                oiiotool=oiio_desc, repeat=repeat)
     with tempfile.TemporaryDirectory(prefix="rgbaz-benchmarks-") as tmpdir:
@@ -526,7 +530,7 @@ def main(argv=None) -> int:
         res["deep_files"] = run_section("deep_files", section_deep_files, tmp, proc_repeat, oiiotool)
     res["machine"] = B.machine()
     res["elapsed_s"] = time.perf_counter() - t_start
-    (out / "benchmarks.json").write_text(json.dumps(res, indent=1, default=B._json_default) + "\n")
+    (out / "benchmarks.json").write_text(json.dumps(res, indent=1, default=B.json_default) + "\n")
     text = report(res)
     (out / "benchmarks.md").write_text(text)
     print(text)

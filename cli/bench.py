@@ -12,29 +12,30 @@ from .options import common
 @click.command(name="bench")
 @click.option("--layers", metavar="DIR",
               help="Scene folders with scene.json, layers and truth.exr (or one such folder) "
-                   "[default: ./sample_layers, else the one next to the rgbaz source].")
+                   "[default: ./sample_layers, else the sample_layers/ of the source checkout rgbaz "
+                   "runs from; an installed rgbaz needs --layers].")
 @click.option("--repeat", type=click.IntRange(1), default=5, show_default=True,
               help="Timed runs of each method (after one warm-up run); the median is reported.")
-@click.option("--out", metavar="DIR", help="Write bench.json, bench.csv, bench.md and bench.png here.")
+@click.option("--out", metavar="DIR",
+              help="Write bench.json, bench.csv, bench.md and bench.png (with matplotlib) here.")
 @click.option("--baseline", metavar="METHOD",
               help="Take ratios against this method where a scene has it (e.g. 'comp auto') "
-                   "[default: zmin / over (input order) / accumulate 64 / shadow mirror / merge+flatten].")
-@click.option("--no-deep", is_flag=True, help="Leave out the deep images (../shared/exr-images).")
-@click.option("--no-processes", is_flag=True,
-              help="Leave out the whole-process timings next to oiiotool and the I/O floor.")
+                   "[default: zmin / over (input order) / accumulate 64 / shadow mirror].")
 @common(output=False)
-def command(layers, repeat, out, baseline, no_deep, no_processes, run):
+def command(layers, repeat, out, baseline, run):
     """Time every method on scenes with ground truth and measure its error against the truth.
 
     Prints a table: method, median time (min-max), RMSE against truth.exr
     overall and on the confused / moving pixels, max error, and the ratios
     of time and RMSE to the family's baseline.  Progress goes to stderr.
+    Whole-process timings next to oiiotool and the deep sample images are
+    in the source tree's benchmarks (benchmarks/speed_error.py).
 
     \b
     Examples:
       rgbaz bench
       rgbaz bench --repeat 3 --out bench-out
-      rgbaz bench --layers sample_layers/crossing_planes --repeat 1 --no-processes
+      rgbaz bench --layers sample_layers/crossing_planes --repeat 1
     """
     from rgbaz.bench import run_bench, summary_table
 
@@ -42,8 +43,7 @@ def command(layers, repeat, out, baseline, no_deep, no_processes, run):
         if not run.quiet:
             click.echo(f"rgbaz bench: {msg}", err=True)
 
-    result = run_bench(layers, repeat=repeat, deep=not no_deep, processes=not no_processes, baseline=baseline,
-                       out=out, progress=progress,
+    result = run_bench(layers, repeat=repeat, baseline=baseline, out=out, progress=progress,
                        command="rgbaz " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     click.echo(summary_table(result))
     for note in result["notes"]:

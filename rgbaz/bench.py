@@ -19,50 +19,43 @@ supersampled ``truth.exr``), timed in-process and measured against the truth:
 * ratios: time and RMSE of each method divided by the scene family's
   named **baseline** method (``zmin`` for intersecting layers, ``over`` in
   input order for depth-disjoint layers, 64-sub-frame accumulation for
-  motion, the ``mirror`` thickness model for shadows, merge+flatten for
-  deep images).
+  motion, the ``mirror`` thickness model for shadows).
 
-Side by side with ``oiiotool`` (when it is installed), the same work is
-run as whole processes, alternating the commands round by round so that
-machine noise hits all of them alike, with the I/O floor (a Python process
-that only reads the inputs and writes one image with :mod:`rgbaz.io`, and
-``oiiotool IN -o OUT``) and the per-process peak memory (GNU time's ``%M``).
-Each rgbaz command's time is divided by the I/O floor's and by its
-oiiotool equivalent's (:data:`OIIOTOOL_EQUIVALENT`).
+Results go to ``bench.json``, ``bench.csv``, ``bench.md`` and, when
+matplotlib is installed (the ``bench`` extra), ``bench.png`` (error against
+time, both logarithmic, one panel per scene family, the Pareto front --
+methods no other method beats on both time and error -- drawn and labelled).
 
-Results go to ``bench.json``, ``bench.csv``, ``bench.md`` and ``bench.png``
-(error against time, both logarithmic, one panel per scene family, the
-Pareto front -- methods no other method beats on both time and error --
-drawn and labelled).
+Whole-process timings next to oiiotool and the deep sample images are not
+here: they need programs and files that an installed package does not
+have, so they live with the benchmarks of the source tree, which add their
+rows through :func:`run_bench`'s ``extra``.
 
 >>> median_min_max([3.0, 1.0, 2.0])
 (2.0, 1.0, 3.0)
 >>> pareto_front([(1.0, 5.0), (2.0, 1.0), (3.0, 2.0)])
 [0, 1]
+>>> evenly_chosen(64, 4)
+[8, 24, 40, 56]
 """
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
 import os
 import platform
-import shutil
 import statistics
-import subprocess
-import sys
-import tempfile
 import time
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Optional
 
 import numpy as np
 
 from .errors import UsageError
 from .metrics import COLOUR, diff_layers
-from .model import Layer, Window
+from .model import Layer
 
 #: the method each family's ratios are taken against
 BASELINES = {
@@ -70,13 +63,10 @@ BASELINES = {
     "disjoint": "over (input order)",
     "motion": "accumulate 64",
     "shadow": "shadow mirror",
-    "deep": "merge+flatten",
 }
 SUBSAMPLE_KS = (2, 4, 8, 16)
 SUBFRAME_COUNTS = (4, 8, 16, 32, 64)
 VECTOR_SAMPLES = (4, 8, 16, 32, 64)
-#: the deep sample images (in exr-images/v2/LowResLeftView)
-DEEP_FILES = ("Leaves.exr", "Balls.exr", "Trunks.exr")
 #: RMSE below this is drawn at this value on the log axis (exact results)
 PLOT_FLOOR = 1e-7
 
@@ -85,26 +75,30 @@ PLOT_FLOOR = 1e-7
 
 @dataclass
 class Row:
-    """One method on one scene: timing, error against the truth, ratios to the baseline."""
+    """One method on one scene: timing, error against the truth, ratios to the baseline.
+
+    ``peak_rss_mb`` and ``vs_oiiotool`` are filled only by whole-process
+    rows (the source tree's benchmarks); tables leave out empty columns.
+    """
 
     family: str
     scene: str
     method: str
     timing: str = "in-process, layers in memory"
     seconds: list = field(default_factory=list)
-    median_s: Optional[float] = None
-    min_s: Optional[float] = None
-    max_s: Optional[float] = None
-    peak_rss_mb: Optional[float] = None
-    rmse: Optional[float] = None
-    rmse_confused: Optional[float] = None
-    rmse_moving: Optional[float] = None
-    max_abs: Optional[float] = None
+    median_s: float | None = None
+    min_s: float | None = None
+    max_s: float | None = None
+    peak_rss_mb: float | None = None
+    rmse: float | None = None
+    rmse_confused: float | None = None
+    rmse_moving: float | None = None
+    max_abs: float | None = None
     error_vs: str = ""
     baseline: str = ""
-    time_ratio: Optional[float] = None
-    rmse_ratio: Optional[float] = None
-    vs_oiiotool: Optional[float] = None
+    time_ratio: float | None = None
+    rmse_ratio: float | None = None
+    vs_oiiotool: float | None = None
     note: str = ""
 
     def set_times(self, seconds):
@@ -142,9 +136,8 @@ def time_round_robin(jobs, repeat: int, progress=None) -> list:
     """Time several methods in alternation: each runs once to warm up, then ``repeat`` rounds of all.
 
     ``jobs`` is a list of (label, callable).  Alternating puts machine noise
-    (other processes on a shared machine) on every method alike, as
-    :func:`alternate` does for processes.  Returns [(seconds list, last
-    result)] in the order of ``jobs``.
+    (other processes on a shared machine) on every method alike.  Returns
+    [(seconds list, last result)] in the order of ``jobs``.
     """
     results = []
     for label, fn in jobs:
@@ -152,7 +145,7 @@ def time_round_robin(jobs, repeat: int, progress=None) -> list:
             progress(label)
         results.append([[], fn()])
     for _ in range(max(1, repeat)):
-        for (label, fn), slot in zip(jobs, results):
+        for (_, fn), slot in zip(jobs, results, strict=True):
             t0 = time.perf_counter()
             slot[1] = fn()
             slot[0].append(time.perf_counter() - t0)
@@ -191,38 +184,51 @@ def error_stats(result: Layer, truth: Layer, masks: dict | None = None, channels
 
 def as_float32(layer: Layer) -> Layer:
     """The layer with float32 colour (exact for half)."""
-    from dataclasses import replace
-
     return replace(layer, rgba=layer.rgba.astype(np.float32),
                    channel_types={**layer.channel_types, **{c: "float" for c in COLOUR}})
 
 
 def rounded_to_half(layer: Layer) -> Layer:
     """The layer with its colour rounded to half (what writing it with ``--half`` stores)."""
-    from dataclasses import replace
-
     return replace(layer, rgba=layer.rgba.astype(np.float16),
                    channel_types={**layer.channel_types, **{c: "half" for c in COLOUR}})
 
 
 # --------------------------------------------------------------------------- scenes
 
-def repo_root() -> Path:
-    """The folder holding this package's source tree (where ``sample_layers/`` lives in a checkout)."""
-    return Path(__file__).resolve().parent.parent
+def checkout_root() -> Path | None:
+    """The rgbaz source checkout this package runs from (an editable install), or None.
+
+    A checkout is the package's parent folder when it also holds
+    ``pyproject.toml`` and ``sample_layers/``; an installed package sits in
+    ``site-packages``, which has neither.
+    """
+    root = Path(__file__).resolve().parent.parent
+    if (root / "pyproject.toml").is_file() and (root / "sample_layers").is_dir():
+        return root
+    return None
 
 
 def find_layers_dir(explicit: str | os.PathLike | None = None) -> Path:
-    """``explicit``, else ``./sample_layers``, else ``sample_layers/`` next to the package's source."""
+    """``explicit``, else ``./sample_layers``, else the ``sample_layers/`` of the checkout rgbaz runs from.
+
+    Without either (an installed rgbaz run outside a checkout) the scenes
+    must be named: a :class:`~rgbaz.errors.UsageError` says so.
+    """
     if explicit is not None:
         p = Path(explicit)
         if not p.is_dir():
             raise UsageError(f"--layers {p}: not a folder")
         return p
-    for p in (Path.cwd() / "sample_layers", repo_root() / "sample_layers"):
+    candidates = [Path.cwd() / "sample_layers"]
+    root = checkout_root()
+    if root is not None:
+        candidates.append(root / "sample_layers")
+    for p in candidates:
         if p.is_dir():
             return p
-    raise UsageError("no sample_layers/ folder here or next to the rgbaz package; give --layers DIR")
+    raise UsageError("no sample_layers/ folder in the current folder and rgbaz is not running from its "
+                     "source checkout: give --layers DIR (scene folders with scene.json and truth.exr)")
 
 
 def scene_dirs(root: Path) -> list[Path]:
@@ -231,20 +237,6 @@ def scene_dirs(root: Path) -> list[Path]:
     if (root / "scene.json").exists():
         return [root]
     return sorted(p for p in root.iterdir() if p.is_dir() and (p / "scene.json").exists())
-
-
-def exr_images_dir() -> Path:
-    """``$RGBAZ_EXR_IMAGES``, else ``../shared/exr-images`` next to the checkout (as the tests find it)."""
-    env = os.environ.get("RGBAZ_EXR_IMAGES")
-    return Path(env) if env else repo_root().parent / "shared" / "exr-images"
-
-
-def find_deep_dir() -> Optional[Path]:
-    """The folder with Leaves/Balls/Trunks.exr (``exr-images/v2/LowResLeftView``), or None."""
-    d = exr_images_dir() / "v2" / "LowResLeftView"
-    if all((d / f).is_file() and (d / f).stat().st_size > 0 for f in DEEP_FILES):
-        return d
-    return None
 
 
 def scene_family(meta: dict) -> str:
@@ -275,9 +267,9 @@ def composite_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[
     truth = read_layer(str(scene / meta.get("truth", "truth.exr")))
     masks = {name: read_mask(scene / f) for name, f in (meta.get("masks") or {}).items()
              if (scene / f).exists()}
-    has_z = all(l.z is not None for l in layers)
+    has_z = all(layer.z is not None for layer in layers)
     sorted_layers = sorted(layers, key=_median_depth)
-    f32_layers = [as_float32(l) for l in layers]
+    f32_layers = [as_float32(layer) for layer in layers]
     jobs: list[tuple[str, Callable, str]] = [("over (input order)", lambda: over(layers), "")]
     if has_z:
         jobs += [
@@ -292,11 +284,11 @@ def composite_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[
                          f"{k}x{k} depth samples per pixel"))
         jobs.append(("comp auto float32", lambda: comp(f32_layers, method="auto"),
                      "inputs converted to float32: float32 arithmetic and output"))
-    dtype = "half" if all(l.rgba.dtype == np.float16 for l in layers) else "float"
+    dtype = "half" if all(layer.rgba.dtype == np.float16 for layer in layers) else "float"
     rows = []
     results = {}
     timed = time_round_robin([(f"{scene.name}: {label}", fn) for label, fn, _ in jobs], repeat, progress)
-    for (label, fn, note), (secs, res) in zip(jobs, timed):
+    for (label, _, note), (secs, res) in zip(jobs, timed, strict=True):
         results[label] = res
         row = Row(family, scene.name, label, error_vs="truth.exr RGBA",
                   note=note or (f"{dtype} colour in and out" if label.startswith("comp auto") else ""))
@@ -311,21 +303,31 @@ def composite_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[
         row = Row(family, scene.name, "comp auto float32->half", error_vs="truth.exr RGBA",
                   note=f"float32 result rounded to half: rounding alone changes it by RMSE {rnd['rmse']:.2e} "
                        f"(max {rnd['max_abs']:.2e})")
-        row.set_times([s + t for s, t in zip(base.seconds, secs)])
+        row.set_times([s + t for s, t in zip(base.seconds, secs, strict=True)])
         row.set_errors(error_stats(half, truth, masks))
         rows.append(row)
     return rows
 
 
-def motion_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[Row]:
+def evenly_chosen(total: int, n: int) -> list[int]:
+    """Indices of ``n`` of ``total`` time-ordered sub-frames closest to the centres of ``n`` equal slices."""
+    if n >= total:
+        return list(range(total))
+    return sorted({min(total - 1, int(math.floor((k + 0.5) * total / n))) for k in range(n)})
+
+
+def motion_rows(scene: Path, meta: dict, repeat: int, progress=None, *, subframe_counts=SUBFRAME_COUNTS,
+                sample_counts=VECTOR_SAMPLES) -> list[Row]:
     """Sub-frame accumulation with N of the scene's sub-frames, vector blur with S samples.
 
-    The same settings as :func:`rgbaz.ops.blur.speed_error_rows` (N evenly
-    chosen sub-frames, box shutter, the static layer; the frame's vectors with
-    the scene's shutter), timed as medians and measured with :func:`error_stats`.
+    Accumulation uses N of the scene's sub-frames (:func:`evenly_chosen`)
+    for each N in ``subframe_counts`` with a box shutter and the static
+    layer; vector blur blurs the scene's frame along its vectors with the
+    scene's shutter, for each S in ``sample_counts``.  Both are timed as
+    medians, reading included, and measured with :func:`error_stats`.
     """
     from .io.exr import read_layer
-    from .ops.blur import Shutter, blur_subframes, blur_vectors, evenly_chosen
+    from .ops.blur import Shutter, blur_subframes, blur_vectors
 
     subs = meta["subframes"]
     files = [str(scene / s["file"]) for s in subs]
@@ -339,7 +341,7 @@ def motion_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[Row
              if (scene / f).exists()}
     shutter = Shutter(s_open, s_close, "box")
     jobs = []  # (label, callable, timing, note)
-    for n in SUBFRAME_COUNTS:
+    for n in subframe_counts:
         if n > len(files):
             continue
         idx = evenly_chosen(len(files), n)
@@ -353,14 +355,14 @@ def motion_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[Row
         frame = str(scene / meta["frame"])
         prefix = mv.get("channels", ["motion.u"])[0].rsplit(".", 1)[0]
         vshutter = Shutter(s_open - frame_time, s_close - frame_time, "box")
-        for s in VECTOR_SAMPLES:
+        for s in sample_counts:
             jobs.append((f"vector {s}",
                          lambda s=s: blur_vectors(frame, prefix, shutter=vshutter, samples=s, static=static),
                          "in-process, includes reading the frame",
                          f"one frame blurred along its vectors, {s} time samples"))
     rows = []
     timed = time_round_robin([(f"{scene.name}: {label}", fn) for label, fn, _, _ in jobs], repeat, progress)
-    for (label, _, timing, note), (secs, res) in zip(jobs, timed):
+    for (label, _, timing, note), (secs, res) in zip(jobs, timed, strict=True):
         row = Row("motion", scene.name, label, timing=timing, error_vs="truth.exr RGBA", note=note)
         row.set_times(secs)
         row.set_errors(error_stats(res.layer, truth, masks))
@@ -377,8 +379,6 @@ def shadow_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[Row
     composite (casters over shadow at the scene's opacity over the ground)
     against ``truth.exr`` is in the note.
     """
-    from dataclasses import replace
-
     from .io.exr import read_layer
     from .ops.composite import over
     from .ops.shadow import ShadowOptions, read_light_view, shadow_layer
@@ -394,12 +394,15 @@ def shadow_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[Row
               ("shadow none", dict(thickness="none"), None)]
     if light_view is not None:
         models.append(("shadow light-view", dict(), light_view))
+
+    def model(kw, lv):
+        o = replace(opts, **kw)
+        return lambda: shadow_layer([caster], o, light_view=lv, receiver=ground)
+
     rows = []
-    timed = time_round_robin([(f"{scene.name}: {label}",
-                               lambda o=replace(opts, **kw), lv=lv: shadow_layer([caster], o, light_view=lv,
-                                                                                 receiver=ground))
-                              for label, kw, lv in models], repeat, progress)
-    for (label, _, _), (secs, res) in zip(models, timed):
+    timed = time_round_robin([(f"{scene.name}: {label}", model(kw, lv)) for label, kw, lv in models],
+                             repeat, progress)
+    for (label, _, _), (secs, res) in zip(models, timed, strict=True):
         dark = replace(res, rgba=(res.rgba.astype(np.float32) * opacity).astype(res.rgba.dtype))
         composite = over([caster, dark, ground])
         comp_err = error_stats(composite, truth)
@@ -417,288 +420,33 @@ def shadow_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[Row
     return rows
 
 
-def deep_rows(deep_dir: Path, repeat: int, oiiotool: Optional[str], tmp: Path, progress=None) -> list[Row]:
-    """Deep merge, flatten and merge+flatten of Leaves/Balls/Trunks (in memory).
-
-    Error: against oiiotool's ``--deepmerge --flatten`` of the same files
-    (RGBA; oiiotool's flattened Z follows another rule, so Z is not
-    compared) when oiiotool is there, and against ``composited.exr`` on
-    the pixels the three layers cover opaquely (the folder's Ground.exr,
-    which composited.exr also holds, is missing, so elsewhere it is not a
-    meaningful truth).
-    """
-    from dataclasses import replace
-
-    from .io.deep import read_deep
-    from .io.exr import read_layer
-    from .ops.deep import flatten, merge, merge_flatten
-
-    paths = [str(deep_dir / f) for f in DEEP_FILES]
-    if progress:
-        progress("deep: reading " + ", ".join(DEEP_FILES))
-    read_secs, layers = time_call(lambda: [read_deep(p) for p in paths], repeat)
-    total = sum(l.total_samples for l in layers)
-    ref = None
-    if oiiotool:
-        target = tmp / "oiiotool-deep-flat.exr"
-        subprocess.run([oiiotool, paths[0], paths[1], "--deepmerge", paths[2], "--deepmerge", "--flatten",
-                        "-o", str(target)], check=True, capture_output=True)
-        ref = read_layer(str(target))
-    comp_path = deep_dir / "composited.exr"
-    rows = []
-    merged_holder = {}
-
-    def do_merge():
-        merged_holder["m"] = merge(layers)
-        return merged_holder["m"]
-
-    jobs = [("merge+flatten", lambda: merge_flatten(layers), "tidy merge then front-to-back over"),
-            ("merge", do_merge, "tidy merge only (deep result)"),
-            ("flatten", lambda: flatten(merged_holder["m"]), "flatten of the merged (tidy) image")]
-    h, w = layers[0].shape
-    timed = time_round_robin([(f"deep: {label}", fn) for label, fn, _ in jobs], repeat, progress)
-    for (label, fn, note), (secs, res) in zip(jobs, timed):
-        row = Row("deep", "LowResLeftView", label,
-                  note=f"{note}; {len(layers)} inputs, {total} samples, {w}x{h}")
-        row.set_times(secs)
-        if label == "merge+flatten":
-            if ref is not None:
-                row.error_vs = "oiiotool --deepmerge --flatten RGBA"
-                row.set_errors(error_stats(res, ref))
-            if comp_path.exists():
-                c = read_layer(str(comp_path))
-                from .ops.align import pad_layer
-                opaque = pad_layer(res, c.display_window).rgba[..., 3].astype(np.float32) >= 1.0
-                e = error_stats(res, c, {"opaque": (opaque.astype(np.float32), c.display_window)})
-                if "rmse_opaque" in e:
-                    row.note += (f"; vs composited.exr on the {int(opaque.sum())} opaque pixels: "
-                                 f"RMSE {e['rmse_opaque']:.2e}")
-        rows.append(row)
-    row = Row("deep", "LowResLeftView", "read_deep x3", timing="in-process, reading",
-              note=f"rgbaz.io.deep.read_deep of the three inputs ({total} samples)")
-    row.set_times(read_secs)
-    rows.append(row)
-    return rows
-
-
-# --------------------------------------------------------------------------- processes
-
-def rgbaz_command() -> list[str]:
-    """argv prefix that runs the installed ``rgbaz`` (or ``python -m rgbaz.cli.main``)."""
-    exe = Path(sys.executable).with_name("rgbaz")
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "rgbaz.cli.main"]
-
-
-def find_oiiotool() -> tuple[Optional[str], str]:
-    """(path of the oiiotool to time, what it is).
-
-    The OpenImageIO wheel installs ``oiiotool`` as a small Python launcher
-    that starts the native binary shipped inside the package; the native
-    binary is timed (the launcher only adds Python start-up), and the
-    description says so.
-    """
-    launcher = Path(sys.executable).with_name("oiiotool")
-    path = str(launcher) if launcher.exists() else shutil.which("oiiotool")
-    if not path:
-        return None, "oiiotool not found"
-    try:
-        head = Path(path).read_bytes()[:200]
-    except OSError:
-        head = b""
-    if head.startswith(b"#!") and b"python" in head:
-        try:
-            import OpenImageIO
-
-            native = Path(OpenImageIO.__file__).parent / "bin" / "oiiotool"
-            if native.exists():
-                return str(native), f"{native} (native binary of the OpenImageIO wheel; {path} is its Python launcher)"
-        except ImportError:
-            pass
-    return path, path
-
-
-def run_process(argv: list[str]) -> tuple[float, Optional[float], int, str]:
-    """Run ``argv``; (wall seconds, peak resident memory in MB or None, exit status, stderr).
-
-    Peak memory is GNU time's ``%M`` (``/usr/bin/time``), whose own small
-    process is the one that forks the command: ``ru_maxrss`` of a child
-    forked straight from this (large) Python process would start at this
-    process's size, because Linux carries the high-water mark across exec.
-    """
-    gnu_time = shutil.which("time", path="/usr/bin:/bin")
-    fd, rss_file = tempfile.mkstemp(prefix="rgbaz-bench-rss-")
-    os.close(fd)
-    try:
-        full = [gnu_time, "-f", "%M", "-o", rss_file, *argv] if gnu_time else argv
-        t0 = time.perf_counter()
-        proc = subprocess.run(full, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        seconds = time.perf_counter() - t0
-        rss = None
-        if gnu_time:
-            lines = Path(rss_file).read_text().split()
-            rss = int(lines[-1]) / 1024.0 if lines and lines[-1].isdigit() else None  # KiB -> MiB
-    finally:
-        os.unlink(rss_file)
-    return seconds, rss, proc.returncode, proc.stderr.decode(errors="replace")
-
-
-def alternate(commands: dict, repeat: int, progress=None) -> dict:
-    """Time whole processes in alternation: one warm-up round, then ``repeat`` rounds of every command.
-
-    ``commands`` maps a label to an argv.  Returns label -> dict(seconds
-    (list), peak_rss_mb (max over the runs)).  A command that fails raises
-    RuntimeError with its stderr.
-    """
-    out = {k: dict(seconds=[], peak_rss_mb=None) for k in commands}
-    for rnd in range(max(1, repeat) + 1):
-        if progress:
-            progress(f"processes: round {rnd}/{repeat}" + (" (warm-up)" if rnd == 0 else ""))
-        for label, argv in commands.items():
-            sec, rss, rc, err = run_process(argv)
-            if rc != 0:
-                raise RuntimeError(f"{label}: exit {rc}: {err.strip()}")
-            if rnd:
-                out[label]["seconds"].append(sec)
-                if rss is not None:
-                    out[label]["peak_rss_mb"] = max(out[label]["peak_rss_mb"] or 0.0, rss)
-    return out
-
-
-IO_FLOOR = "I/O floor (python, rgbaz.io)"
-#: a Python process that reads inputs with rgbaz.io and writes the first one: the I/O floor
-IO_FLOOR_FLAT = ("import sys\nfrom rgbaz.io.exr import read_layer, write_layer\n"
-                 "layers = [read_layer(p) for p in sys.argv[1:-1]]\nwrite_layer(layers[0], sys.argv[-1])\n")
-#: the deep I/O floor: read the deep inputs, write the first input's front samples as a flat image
-IO_FLOOR_DEEP = ("import sys\nimport numpy as np\nfrom rgbaz.io.exr import read, write_layer\n"
-                 "from rgbaz.model import Layer\n"
-                 "ds = [read(p) for p in sys.argv[1:-1]]\nd = ds[0]\nh, w = d.shape\n"
-                 "first = d.offsets[:-1]\nhas = np.diff(d.offsets) > 0\n"
-                 "rgba = np.zeros((h * w, 4), np.float32)\nz = np.full(h * w, np.inf, np.float32)\n"
-                 "rgba[has] = d.rgba[first[has]]\nz[has] = d.z[first[has]]\n"
-                 "write_layer(Layer(rgba.reshape(h, w, 4).astype(np.float16), z.reshape(h, w), d.data_window,"
-                 " d.display_window), sys.argv[-1])\n")
-
-
-#: the same command with numba's JIT kernels instead of the ahead-of-time copies (rgbaz.kernels.aot)
-JIT_LABEL = "%s, numba JIT kernels"
-JIT_ENV = ["env", "RGBAZ_KERNELS=jit"]
-
-
-def flat_process_commands(layers: list[str], tmp: Path, oiiotool: Optional[str]) -> dict:
-    """rgbaz over/zmin/comp, oiiotool --over/--zover and the two I/O floors on flat ``layers``."""
-    rz = rgbaz_command()
-    cmds = {
-        "rgbaz over": rz + ["over", *layers, "-o", str(tmp / "rgbaz-over.exr")],
-        "rgbaz zmin": rz + ["zmin", *layers, "-o", str(tmp / "rgbaz-zmin.exr")],
-        "rgbaz comp": rz + ["comp", *layers, "-o", str(tmp / "rgbaz-comp.exr")],
-        IO_FLOOR: [sys.executable, "-c", IO_FLOOR_FLAT, *layers, str(tmp / "floor.exr")],
-        JIT_LABEL % "rgbaz over": [*JIT_ENV, *rz, "over", *layers, "-o", str(tmp / "rgbaz-over-jit.exr")],
-    }
-    if oiiotool:
-        ov, zo = [layers[0]], [layers[0]]
-        for l in layers[1:]:
-            ov += [l, "--over"]
-            zo += [l, "--zover"]
-        cmds["oiiotool --over"] = [oiiotool, *ov, "-o", str(tmp / "oiio-over.exr")]
-        cmds["oiiotool --zover"] = [oiiotool, *zo, "-o", str(tmp / "oiio-zover.exr")]
-        cmds["I/O floor (oiiotool IN -o OUT)"] = [oiiotool, layers[0], "-o", str(tmp / "oiio-floor.exr")]
-    return cmds
-
-
-def deep_process_commands(paths: list[str], tmp: Path, oiiotool: Optional[str]) -> dict:
-    """rgbaz comp of deep inputs vs oiiotool --deepmerge ... --flatten, and the I/O floors."""
-    cmds = {
-        "rgbaz comp (deep)": rgbaz_command() + ["comp", *paths, "-o", str(tmp / "rgbaz-deep.exr")],
-        IO_FLOOR: [sys.executable, "-c", IO_FLOOR_DEEP, *paths, str(tmp / "floor-deep.exr")],
-        JIT_LABEL % "rgbaz comp (deep)": [*JIT_ENV, *rgbaz_command(), "comp", *paths, "-o",
-                                          str(tmp / "rgbaz-deep-jit.exr")],
-    }
-    if oiiotool:
-        argv = [oiiotool, paths[0]]
-        for p in paths[1:]:
-            argv += [p, "--deepmerge"]
-        cmds["oiiotool --deepmerge --flatten"] = argv + ["--flatten", "-o", str(tmp / "oiio-deep.exr")]
-        cmds["I/O floor (oiiotool IN -o OUT)"] = [oiiotool, paths[0], "-o", str(tmp / "oiio-deep-floor.exr")]
-    return cmds
-
-
-#: which process output is compared with what, per label
-_PROCESS_OUTPUTS = {
-    "rgbaz over": "rgbaz-over.exr", "rgbaz zmin": "rgbaz-zmin.exr", "rgbaz comp": "rgbaz-comp.exr",
-    "oiiotool --over": "oiio-over.exr", "oiiotool --zover": "oiio-zover.exr",
-    "rgbaz comp (deep)": "rgbaz-deep.exr", "oiiotool --deepmerge --flatten": "oiio-deep.exr",
-}
-
-
-#: the oiiotool command doing the same work as an rgbaz one (comp: zover is the nearest oiiotool has)
-OIIOTOOL_EQUIVALENT = {
-    "rgbaz over": "oiiotool --over",
-    "rgbaz zmin": "oiiotool --zover",
-    "rgbaz comp": "oiiotool --zover",
-    "rgbaz comp (deep)": "oiiotool --deepmerge --flatten",
-    "rgbaz over, numba JIT kernels": "oiiotool --over",
-    "rgbaz comp (deep), numba JIT kernels": "oiiotool --deepmerge --flatten",
-    "I/O floor (python, rgbaz.io)": "I/O floor (oiiotool IN -o OUT)",
-    "start-up: rgbaz --version": "start-up: oiiotool --version",
-    "start-up: python import rgbaz kernels": "start-up: oiiotool --version",
-    "start-up: python import rgbaz ahead-of-time kernels": "start-up: oiiotool --version",
-}
-
-
-def process_rows(family: str, scene: str, commands: dict, timings: dict, baseline: str, tmp: Path,
-                 truth: Optional[Layer], error_vs: str, masks=None) -> list[Row]:
-    from .io.exr import read_layer
-
-    rows = []
-    for label in commands:
-        t = timings[label]
-        row = Row(family, scene, label, timing="whole process (alternating runs)",
-                  peak_rss_mb=None if t["peak_rss_mb"] is None else round(t["peak_rss_mb"], 1),
-                  baseline=baseline)
-        row.set_times(t["seconds"])
-        out = _PROCESS_OUTPUTS.get(label)
-        if truth is not None and out and (tmp / out).exists():
-            row.error_vs = error_vs
-            row.set_errors(error_stats(read_layer(str(tmp / out)), truth, masks))
-        rows.append(row)
-    by_label = {r.method: r for r in rows}
-    for r in rows:
-        other = by_label.get(OIIOTOOL_EQUIVALENT.get(r.method, ""))
-        if other is not None and other.median_s and r.median_s:
-            r.vs_oiiotool = r.median_s / other.median_s
-    return rows
-
-
-def startup_commands(oiiotool: Optional[str]) -> dict:
-    """Start-up costs alone: Python + rgbaz's CLI, the numba kernels loaded from cache, oiiotool."""
-    cmds = {
-        "start-up: rgbaz --version": rgbaz_command() + ["--version"],
-        "start-up: python import rgbaz kernels": [sys.executable, "-c",
-                                                  "import rgbaz.kernels.flat, rgbaz.kernels.coverage"],
-        "start-up: python import rgbaz ahead-of-time kernels": [
-            sys.executable, "-c", "import rgbaz.kernels.aot as a; a._load()"],
-    }
-    if oiiotool:
-        cmds["start-up: oiiotool --version"] = [oiiotool, "--version"]
-        launcher = Path(sys.executable).with_name("oiiotool")
-        if launcher.exists() and str(launcher) != oiiotool:
-            cmds["start-up: .venv/bin/oiiotool launcher --version"] = [str(launcher), "--version"]
-    return cmds
-
-
 # --------------------------------------------------------------------------- ratios, machine
 
-def add_ratios(rows: list[Row], baseline: Optional[str] = None) -> None:
-    """Fill ``time_ratio`` and ``rmse_ratio`` against the baseline of each (family, scene, timing kind)."""
+#: how a row's ``timing`` starts when it times a whole process (a group of its own, with its own baseline)
+WHOLE_PROCESS = "whole process"
+
+
+def is_whole_process(row: Row) -> bool:
+    return row.timing.startswith(WHOLE_PROCESS)
+
+
+def add_ratios(rows: list[Row], baseline: str | None = None, baselines: dict | None = None) -> None:
+    """Fill ``time_ratio`` and ``rmse_ratio`` against the baseline of each (family, scene, timing kind).
+
+    In-process groups take ``baseline`` where the group has it, else their
+    family's entry in ``baselines`` (default :data:`BASELINES`), else their
+    first method; whole-process groups keep the baseline their rows name.
+    """
+    baselines = BASELINES if baselines is None else baselines
     groups: dict = {}
     for r in rows:
-        groups.setdefault((r.family, r.scene, r.timing.startswith("whole process")), []).append(r)
+        groups.setdefault((r.family, r.scene, is_whole_process(r)), []).append(r)
     for (family, _, proc), group in groups.items():
         labels = [r.method for r in group]
         if proc:
             name = group[0].baseline
         else:
-            name = baseline if baseline in labels else BASELINES.get(family, labels[0])
+            name = baseline if baseline in labels else baselines.get(family, labels[0])
         base = next((r for r in group if r.method == name), None)
         for r in group:
             r.baseline = name if base is not None else ""
@@ -720,7 +468,8 @@ def machine() -> dict:
                 break
     except OSError:
         cpu = platform.processor()
-    info = {"nproc": os.cpu_count(), "cpus_available": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+    affinity = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+    info = {"nproc": os.cpu_count(), "cpus_available": affinity,
             "cpu": cpu, "python": platform.python_version(), "platform": platform.platform()}
     try:
         import numba
@@ -786,13 +535,16 @@ def table(rows: list[Row], columns=None) -> str:
     body = [_cells(r, keys) for r in rows]
     heads = [h for _, h in columns]
     widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(heads)]
-    line = lambda cells: "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths)) + " |"
+    def line(cells):
+        return "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)) + " |"
+
     out = [line(heads), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
     out += [line(b) for b in body]
     return "\n".join(out)
 
 
-def markdown_report(result: dict) -> str:
+def markdown_report(result: dict, sections: Callable[[list[Row], dict], list[str]] | None = None) -> str:
+    """bench.md: a section per in-process family, then ``sections(rows, result)`` (markdown lines), the notes."""
     rows = [Row(**r) for r in result["rows"]]
     m = result["machine"]
     parts = ["# rgbaz bench", "",
@@ -800,8 +552,9 @@ def markdown_report(result: dict) -> str:
              f"{m.get('numba')} with {m.get('numba_threads')} threads ({m.get('numba_threading_layer')}), "
              f"OpenImageIO {m.get('openimageio')}.  Repeats: {result['settings']['repeat']} "
              f"(median, after one warm-up run).  Command: `{result['settings']['command']}`", ""]
-    for family in dict.fromkeys(r.family for r in rows if not r.timing.startswith("whole process")):
-        fam = [r for r in rows if r.family == family and not r.timing.startswith("whole process")]
+    in_process = [r for r in rows if not is_whole_process(r)]
+    for family in dict.fromkeys(r.family for r in in_process):
+        fam = [r for r in in_process if r.family == family]
         base = next((r.baseline for r in fam if r.baseline), "")
         vs = "; ".join(dict.fromkeys(r.error_vs for r in fam if r.error_vs))
         timing = "; ".join(dict.fromkeys(r.timing for r in fam if r.timing != "-"))
@@ -810,15 +563,8 @@ def markdown_report(result: dict) -> str:
         notes = [f"- {r.scene} / {r.method}: {r.note}" for r in fam if r.note]
         if notes:
             parts += ["Notes:", ""] + list(dict.fromkeys(notes)) + [""]
-    proc = [r for r in rows if r.timing.startswith("whole process")]
-    if proc:
-        parts += ["## Whole processes, side by side", "",
-                  "Each command runs as its own process; rounds alternate the commands (one warm-up round "
-                  "first).  Ratios are to the baseline named per group.  oiiotool: "
-                  f"{result['settings'].get('oiiotool')}.", ""]
-        for scene in dict.fromkeys(r.scene for r in proc):
-            grp = [r for r in proc if r.scene == scene]
-            parts += [f"### {scene} (baseline: {grp[0].baseline})", "", table(grp), ""]
+    if sections is not None:
+        parts += sections(rows, result)
     for n in result.get("notes", []):
         parts.append(f"- {n}")
     return "\n".join(parts) + "\n"
@@ -854,7 +600,7 @@ def family_points(rows: list[Row], family: str) -> list[tuple[str, float, float]
 
     Only methods with a time and an RMSE on every scene of the family count.
     """
-    fam = [r for r in rows if r.family == family and not r.timing.startswith("whole process")]
+    fam = [r for r in rows if r.family == family and not is_whole_process(r)]
     scenes = list(dict.fromkeys(r.scene for r in fam))
     out = []
     for method in dict.fromkeys(r.method for r in fam):
@@ -867,22 +613,41 @@ def family_points(rows: list[Row], family: str) -> list[tuple[str, float, float]
     return out
 
 
-def plot(rows: list[Row], path: Path, caption: str = "") -> None:
+#: the note when bench.png cannot be drawn
+NO_MATPLOTLIB = "bench.png not written: matplotlib is not installed (pip install 'rgbaz[bench]')"
+
+
+def pyplot():
+    """matplotlib.pyplot drawing to files only, or None when matplotlib is not installed.
+
+    Imported here, not at the top: the bench's tables need no plotting
+    library, and matplotlib is an optional extra.
+    """
+    try:
+        import matplotlib
+    except ImportError:
+        return None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot(rows: list[Row], path: Path, caption: str = "") -> bool:
     """bench.png: error (log) against time (log), a panel per family, Pareto front drawn and labelled.
 
     One marker per method (legend); the methods on the Pareto front are
     ringed, joined by the red step line and named next to their marker.
     Families with fewer than two methods that have both a time and an error
-    get no panel.
+    get no panel.  Returns whether a file was written (no panel, no file;
+    no matplotlib, no file).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
+    if plt is None:
+        return False
     families = [f for f in dict.fromkeys(r.family for r in rows) if len(family_points(rows, f)) >= 2]
     if not families:
-        return
+        return False
     ncol = 2 if len(families) in (2, 4) else min(3, len(families))
     nrow = math.ceil(len(families) / ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(7.4 * ncol, 5.0 * nrow), squeeze=False)
@@ -890,10 +655,10 @@ def plot(rows: list[Row], path: Path, caption: str = "") -> None:
         ax.axis("off")
     markers = "os^vDP*Xh<>p"
     colours = plt.get_cmap("tab20").colors
-    for ax, family in zip(axes.flat, families):
+    for ax, family in zip(axes.flat, families, strict=False):  # axes may have a spare panel
         pts = family_points(rows, family)
         front = pareto_front([(t, e) for _, t, e in pts])
-        fam = [r for r in rows if r.family == family and not r.timing.startswith("whole process")]
+        fam = [r for r in rows if r.family == family and not is_whole_process(r)]
         nscenes = len(dict.fromkeys(r.scene for r in fam))
         vs = next((r.error_vs for r in fam if r.error_vs), "truth")
         for i, (name, t, e) in enumerate(pts):
@@ -925,24 +690,36 @@ def plot(rows: list[Row], path: Path, caption: str = "") -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+    return True
 
 
-def write_outputs(result: dict, out: Path) -> list[Path]:
-    """bench.json, bench.csv, bench.md and bench.png in ``out``."""
+def write_outputs(result: dict, out: Path, sections: Callable[[list[Row], dict], list[str]] | None = None
+                  ) -> list[Path]:
+    """bench.json, bench.csv, bench.md and bench.png in ``out``; returns the paths written.
+
+    Without matplotlib there is no bench.png, and :data:`NO_MATPLOTLIB` is
+    added to ``result["notes"]`` first (so the JSON and markdown say so too).
+    ``sections`` adds markdown to bench.md (:func:`markdown_report`).
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    can_plot = pyplot() is not None
+    if not can_plot and NO_MATPLOTLIB not in result.setdefault("notes", []):
+        result["notes"].append(NO_MATPLOTLIB)
     rows = [Row(**r) for r in result["rows"]]
-    paths = [out / "bench.json", out / "bench.csv", out / "bench.md", out / "bench.png"]
-    paths[0].write_text(json.dumps(result, indent=1, allow_nan=False, default=_json_default) + "\n")
+    paths = [out / "bench.json", out / "bench.csv", out / "bench.md"]
+    paths[0].write_text(json.dumps(result, indent=1, allow_nan=False, default=json_default) + "\n")
     write_csv(rows, paths[1])
-    paths[2].write_text(markdown_report(result))
+    paths[2].write_text(markdown_report(result, sections))
     m = result.get("machine", {})
-    plot(rows, paths[3], f"{m.get('nproc')} CPUs ({m.get('cpu')}), numba threads {m.get('numba_threads')}, "
-                         f"median of {result['settings']['repeat']} runs")
+    png = out / "bench.png"
+    if can_plot and plot(rows, png, f"{m.get('nproc')} CPUs ({m.get('cpu')}), numba threads "
+                                    f"{m.get('numba_threads')}, median of {result['settings']['repeat']} runs"):
+        paths.append(png)
     return paths
 
 
-def _json_default(v):
+def json_default(v):
     if isinstance(v, (np.floating, np.integer)):
         return v.item()
     raise TypeError(type(v).__name__)
@@ -957,21 +734,38 @@ def _clean(v):
 
 # --------------------------------------------------------------------------- the whole bench
 
-def run_bench(layers: str | os.PathLike | None = None, *, repeat: int = 5, deep: bool = True,
-              processes: bool = True, baseline: Optional[str] = None, out: str | os.PathLike | None = None,
-              progress: Optional[Callable[[str], None]] = None, command: str = "rgbaz bench") -> dict:
+@dataclass
+class Extra:
+    """What a caller of :func:`run_bench` adds: rows, notes, settings, family baselines, markdown.
+
+    The source tree's benchmarks use it for the whole-process timings next
+    to oiiotool and the deep sample images.  ``sections(rows, result)``
+    returns markdown lines for bench.md, after the in-process families.
+    """
+
+    rows: list[Row] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    settings: dict = field(default_factory=dict)
+    baselines: dict = field(default_factory=dict)
+    sections: Callable[[list[Row], dict], list[str]] | None = None
+
+
+def run_bench(layers: str | os.PathLike | None = None, *, repeat: int = 5, baseline: str | None = None,
+              out: str | os.PathLike | None = None, progress: Callable[[str], None] | None = None,
+              command: str = "rgbaz bench",
+              extra: Callable[[list[Path], int, Callable[[str], None]], Extra] | None = None) -> dict:
     """Run every method on every scene with ground truth; return a JSON-ready dict.
 
     With ``out`` the folder is made before any work (so a bad path fails
-    at once) and :func:`write_outputs` writes the four files into it; their
+    at once) and :func:`write_outputs` writes the files into it; their
     paths are in the result's ``"files"``.
 
     ``layers``: a folder of scene folders or one scene folder (default
-    :func:`find_layers_dir`).  ``deep``: also bench the deep images when
-    they are present (:func:`find_deep_dir`).  ``processes``: also time the
-    commands as whole processes next to oiiotool.  ``baseline``: a method
-    label to take ratios against where a scene has it (default per family,
-    :data:`BASELINES`).  ``progress(msg)`` is called as work proceeds.
+    :func:`find_layers_dir`).  ``baseline``: a method label to take ratios
+    against where a scene has it (default per family, :data:`BASELINES`).
+    ``progress(msg)`` is called as work proceeds.  ``extra(scenes, repeat,
+    progress)``, when given, runs after the scenes and returns an
+    :class:`Extra` whose rows join the result (ratios included).
     """
     if repeat < 1:
         raise UsageError(f"--repeat must be >= 1, got {repeat}")
@@ -988,69 +782,28 @@ def run_bench(layers: str | os.PathLike | None = None, *, repeat: int = 5, deep:
     if not scenes:
         raise UsageError(f"no scene folders (with scene.json) in {root}")
     say = progress or (lambda m: None)
-    oiiotool, oiio_desc = find_oiiotool()
     rows: list[Row] = []
-    notes = []
     skipped = []
-    with tempfile.TemporaryDirectory(prefix="rgbaz-bench-") as tmpdir:
-        tmp = Path(tmpdir)
-        for scene in scenes:
-            meta = json.loads((scene / "scene.json").read_text())
-            op = meta.get("operator")
-            truth_name = meta.get("truth", "truth.exr")
-            if not (scene / truth_name).exists():
-                skipped.append(f"{scene.name}: no {truth_name}")
-                continue
-            if op in ("comp", "over", "zmin") and meta.get("layers"):
-                rows += composite_rows(scene, meta, repeat, say)
-            elif op == "blur" and meta.get("subframes"):
-                rows += motion_rows(scene, meta, repeat, say)
-            elif op == "shadow" and meta.get("shadow_truth"):
-                rows += shadow_rows(scene, meta, repeat, say)
-            else:
-                skipped.append(f"{scene.name}: operator {op!r} has no bench")
-        deep_dir = find_deep_dir() if deep else None
-        if deep_dir is not None:
-            rows += deep_rows(deep_dir, repeat, oiiotool, tmp, say)
-        elif deep:
-            skipped.append("deep: Leaves/Balls/Trunks.exr not found (../shared/exr-images)")
-        add_ratios(rows, baseline)
-
-        if processes:
-            from .io.exr import read_layer
-
-            flat = next((s for s in scenes if _is_flat_pair(s)), None)
-            proc_rows = []
-            if flat is not None:
-                meta = json.loads((flat / "scene.json").read_text())
-                files = [str(flat / f) for f in meta["layers"]]
-                cmds = flat_process_commands(files, tmp, oiiotool)
-                timings = alternate(cmds, repeat, lambda m: say(f"{flat.name}: {m}"))
-                masks = {n: read_mask(flat / f) for n, f in (meta.get("masks") or {}).items() if (flat / f).exists()}
-                proc_rows += process_rows(_family_of(flat), flat.name, cmds, timings, IO_FLOOR, tmp,
-                                          read_layer(str(flat / meta.get("truth", "truth.exr"))),
-                                          "truth.exr RGBA", masks)
-            if deep_dir is not None:
-                paths = [str(deep_dir / f) for f in DEEP_FILES]
-                cmds = deep_process_commands(paths, tmp, oiiotool)
-                timings = alternate(cmds, repeat, lambda m: say(f"deep: {m}"))
-                ref = None
-                if oiiotool and (tmp / "oiio-deep.exr").exists():
-                    ref = read_layer(str(tmp / "oiio-deep.exr"))
-                proc_rows += process_rows("deep", "LowResLeftView (processes)", cmds, timings, IO_FLOOR, tmp, ref,
-                                          "oiiotool --deepmerge --flatten RGBA")
-            cmds = startup_commands(oiiotool)
-            timings = alternate(cmds, repeat, lambda m: say(f"start-up: {m}"))
-            proc_rows += process_rows("start-up", "start-up", cmds, timings, "start-up: rgbaz --version",
-                                      tmp, None, "")
-            add_ratios(proc_rows)
-            rows += proc_rows
-            if not oiiotool:
-                notes.append("oiiotool is not on PATH: no side-by-side timings")
-            notes.append("I/O floor (python, rgbaz.io): a Python process that reads every input with rgbaz.io and "
-                         "writes one image (the first flat input; for deep inputs, the first input's front samples "
-                         "as a flat image). I/O floor (oiiotool IN -o OUT): oiiotool reading the first input only and "
-                         "writing it, the cheapest oiiotool process that touches the data.")
+    for scene in scenes:
+        meta = json.loads((scene / "scene.json").read_text())
+        op = meta.get("operator")
+        truth_name = meta.get("truth", "truth.exr")
+        if not (scene / truth_name).exists():
+            skipped.append(f"{scene.name}: no {truth_name}")
+            continue
+        if op in ("comp", "over", "zmin") and meta.get("layers"):
+            rows += composite_rows(scene, meta, repeat, say)
+        elif op == "blur" and meta.get("subframes"):
+            rows += motion_rows(scene, meta, repeat, say)
+        elif op == "shadow" and meta.get("shadow_truth"):
+            rows += shadow_rows(scene, meta, repeat, say)
+        else:
+            skipped.append(f"{scene.name}: operator {op!r} has no bench")
+    more = extra(scenes, repeat, say) if extra is not None else Extra()
+    rows += more.rows
+    baselines = {**BASELINES, **more.baselines}
+    add_ratios(rows, baseline, baselines)
+    notes = list(more.notes)
     threads = machine().get("numba_threads")
     if threads and threads > 1:
         notes.append(f"numba ran with {threads} threads: on a busy machine a parallel kernel call can wait a "
@@ -1059,27 +812,14 @@ def run_bench(layers: str | os.PathLike | None = None, *, repeat: int = 5, deep:
     notes += [f"skipped {s}" for s in skipped]
     result = {
         "machine": machine(),
-        "settings": {"layers": str(root), "repeat": repeat, "oiiotool": oiio_desc, "command": command,
-                     "baselines": BASELINES if baseline is None else {**BASELINES, "override": baseline}},
+        "settings": {"layers": str(root), "repeat": repeat, **more.settings, "command": command,
+                     "baselines": baselines if baseline is None else {**baselines, "override": baseline}},
         "rows": [{k: _clean(v) for k, v in asdict(r).items()} for r in rows],
         "notes": notes,
     }
     if out is not None:
-        result["files"] = [str(p) for p in write_outputs(result, out)]
+        result["files"] = [str(p) for p in write_outputs(result, out, more.sections)]
     return result
-
-
-def _is_flat_pair(scene: Path) -> bool:
-    try:
-        meta = json.loads((scene / "scene.json").read_text())
-    except (OSError, ValueError):
-        return False
-    return meta.get("operator") == "comp" and len(meta.get("layers", [])) >= 2 and \
-        (scene / meta.get("truth", "truth.exr")).exists()
-
-
-def _family_of(scene: Path) -> str:
-    return scene_family(json.loads((scene / "scene.json").read_text()))
 
 
 def summary_table(result: dict) -> str:

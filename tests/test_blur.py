@@ -9,12 +9,12 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import naive_blur as naive
-from conftest import SAMPLES, TOL, run_rgbaz
+from conftest import TOL, run_rgbaz
 from rgbaz.errors import InputError, UsageError
 from rgbaz.io.exr import read_layer, write_layer
 from rgbaz.model import Layer, Window
-from rgbaz.ops.blur import (Shutter, blur_subframes, evenly_chosen, make_shutter, parse_times,
-                            speed_error_rows)
+from rgbaz.bench import evenly_chosen
+from rgbaz.ops.blur import Shutter, blur_subframes, make_shutter, parse_times
 from rgbaz.sequence import expand_inputs, expand_pattern, parse_frames
 
 DISPLAY = Window(0, 0, 31, 23)
@@ -284,21 +284,6 @@ def test_streaming_memory_does_not_grow_with_subframes(tmp_path):
 
 
 # --------------------------------------------------------------------------- sample scene and CLI
-
-def test_speed_error_rows_on_the_sample_scene():
-    scene = SAMPLES / "moving_disc"
-    if not (scene / "scene.json").exists():
-        pytest.skip("sample_layers/moving_disc not generated")
-    rows = speed_error_rows(scene, subframe_counts=(4, 16, 64), sample_counts=(4, 32))
-    assert [r["method"] for r in rows] == ["accumulate"] * 3 + ["vector"] * 2
-    for r in rows:
-        assert set(r) == {"method", "settings", "seconds", "rmse", "rmse_moving", "max_abs"}
-        assert r["seconds"] > 0 and r["rmse"] <= r["rmse_moving"]
-    acc = [r["rmse_moving"] for r in rows[:3]]
-    assert acc[0] > acc[1] > acc[2]  # error falls with more sub-frames
-    assert rows[2]["max_abs"] < 5e-3  # 64 sub-frames: the truth's own sampling
-    assert rows[3]["rmse_moving"] > rows[4]["rmse_moving"]
-
 
 def test_cli_pattern_json_and_errors(tmp_path):
     rng = np.random.default_rng(13)

@@ -45,7 +45,6 @@ to the centres of N equal slices of that interval.  Weights: ``box`` 1,
 from __future__ import annotations
 
 import math
-import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -501,98 +500,3 @@ def blur_vectors(spec: str, vectors: str = "motion", *, shutter: Shutter | None 
     details = [f"vector blur: {samples} samples are up to {info['max_step_px']:.2f} px apart at the fastest "
                f"pixel; {info['smooth_samples']} samples give 1-pixel steps"]
     return BlurResult(out, warnings, [], details, None, info)
-
-
-# --------------------------------------------------------------------------- speed against error
-
-def _errors(result: Layer, truth: Layer, mask: np.ndarray | None) -> dict:
-    from .align import pad_layer
-
-    r = pad_layer(result, truth.data_window).rgba.astype(np.float64)
-    t = truth.rgba.astype(np.float64)
-    d = r - t
-    rmse = float(np.sqrt(np.mean(d * d))) if d.size else 0.0
-    max_abs = float(np.max(np.abs(d))) if d.size else 0.0
-    if mask is not None and mask.any():
-        dm = d[mask]
-        rmse_moving = float(np.sqrt(np.mean(dm * dm)))
-    else:
-        rmse_moving = rmse
-    return dict(rmse=rmse, rmse_moving=rmse_moving, max_abs=max_abs)
-
-
-def evenly_chosen(total: int, n: int) -> list[int]:
-    """Indices of ``n`` of ``total`` time-ordered sub-frames closest to the centres of ``n`` equal slices.
-
-    >>> evenly_chosen(64, 4)
-    [8, 24, 40, 56]
-    """
-    if n >= total:
-        return list(range(total))
-    return sorted({min(total - 1, int(math.floor((k + 0.5) * total / n))) for k in range(n)})
-
-
-def speed_error_rows(scene_dir, subframe_counts=(4, 8, 16, 32, 64), sample_counts=(4, 8, 16, 32, 64),
-                     repeats: int = 1) -> list[dict]:
-    """Time and error of sub-frame accumulation and vector blur on a sample scene with ground truth.
-
-    ``scene_dir`` is a ``sample_layers`` motion scene (scene.json with
-    ``subframes``, ``static``, ``frame``, ``motion_vectors``, ``shutter``,
-    truth.exr and ``masks.moving``).  Accumulation uses N evenly chosen
-    sub-frames (:func:`evenly_chosen`) with a box shutter and the static
-    layer; vector blur uses the frame's vectors with the scene's shutter.
-    Rows: ``{method, settings, seconds, rmse, rmse_moving, max_abs}``, errors
-    over RGBA against truth.exr (``rmse_moving`` inside the moving mask),
-    seconds the best of ``repeats`` wall-clock runs including reading
-    (compilation is done by a warm-up run first).
-    """
-    import json
-    import os
-
-    from ..io.exr import read_layer
-
-    with open(os.path.join(scene_dir, "scene.json")) as fh:
-        scene = json.load(fh)
-    subs = scene["subframes"]
-    files = [os.path.join(scene_dir, s["file"]) for s in subs]
-    times = np.array([s["time"] for s in subs], dtype=np.float64)
-    sh = scene.get("shutter", {})
-    s_open, s_close = float(sh.get("open", 0.0)), float(sh.get("close", 1.0))
-    frame_time = float(scene.get("frame_time", 0.5 * (s_open + s_close)))
-    static = os.path.join(scene_dir, scene.get("static", "static.exr"))
-    truth = read_layer(os.path.join(scene_dir, scene.get("truth", "truth.exr")))
-    mask = None
-    mask_name = scene.get("masks", {}).get("moving")
-    if mask_name:
-        m = read_layer(os.path.join(scene_dir, mask_name))
-        from .align import pad_layer
-        mask = pad_layer(m, truth.data_window).rgba[..., 0] > 0.5
-
-    def timed(fn):
-        best, out = math.inf, None
-        for _ in range(max(1, repeats)):
-            t0 = _time.perf_counter()
-            out = fn()
-            best = min(best, _time.perf_counter() - t0)
-        return best, out
-
-    rows = []
-    shutter = Shutter(s_open, s_close, "box")
-    blur_subframes(files[:2], shutter=shutter, times=times[:2], static=static, analyse=False)  # warm-up
-    for n in subframe_counts:
-        idx = evenly_chosen(len(files), n)
-        sec, res = timed(lambda: blur_subframes([files[i] for i in idx], shutter=shutter, times=times[idx],
-                                                static=static, analyse=False))
-        rows.append(dict(method="accumulate", settings=f"subframes={len(idx)}", seconds=sec,
-                         **_errors(res.layer, truth, mask)))
-    mv = scene.get("motion_vectors")
-    if mv and scene.get("frame"):
-        frame = os.path.join(scene_dir, scene["frame"])
-        prefix = mv.get("channels", ["motion.u"])[0].rsplit(".", 1)[0]
-        vshutter = Shutter(s_open - frame_time, s_close - frame_time, "box")
-        blur_vectors(frame, prefix, shutter=vshutter, samples=2, static=static)  # warm-up
-        for s in sample_counts:
-            sec, res = timed(lambda: blur_vectors(frame, prefix, shutter=vshutter, samples=s, static=static))
-            rows.append(dict(method="vector", settings=f"samples={s}", seconds=sec,
-                             **_errors(res.layer, truth, mask)))
-    return rows
