@@ -73,8 +73,8 @@ def test_writes_the_four_files(bench_out):
     assert {r["method"] for r in rows} >= expected
     assert "comp subsample:16" in proc.stdout and "comp subsample:16" in (out / "bench.md").read_text()
     assert "rgbaz bench:" in proc.stderr  # progress goes to stderr
-    assert sorted(result["files"]) == sorted(str(out / n) for n in ("bench.json", "bench.csv", "bench.md",
-                                                                     "bench.png"))
+    wrote = [line.split("wrote ", 1)[1] for line in proc.stderr.splitlines() if "rgbaz bench: wrote " in line]
+    assert sorted(wrote) == sorted(str(out / n) for n in ("bench.json", "bench.csv", "bench.md", "bench.png"))
 
 
 def _row(out, method):
@@ -122,6 +122,7 @@ def test_rgbaz_bench_runs_no_processes(bench_out):
     assert "Whole processes" not in (out / "bench.md").read_text()
 
 
+@pytest.mark.slow  # the harness times whole processes: about a minute
 def test_whole_process_rows_when_oiiotool_is_there(harness_out, oiiotool):
     out, _ = harness_out
     result = json.loads((out / "bench.json").read_text())
@@ -138,6 +139,7 @@ def test_whole_process_rows_when_oiiotool_is_there(harness_out, oiiotool):
     assert result["settings"]["oiiotool"] != "oiiotool not found"
 
 
+@pytest.mark.slow  # the harness times whole processes: about a minute
 def test_harness_has_rgbaz_bench_rows(harness_out, bench_out):
     """The harness is rgbaz bench plus rows: the same methods, the same errors (deterministic)."""
     h_out, _ = harness_out
