@@ -36,7 +36,7 @@ test: $(STAMP) aot  ## run the test suite
 test-fast: $(STAMP) aot  ## tests without the slow ones
 	$(PY) -m pytest -q -m "not slow"
 
-bench: $(STAMP) aot  ## speed against error and side-by-side timings (writes bench-out/)
+bench: $(STAMP) aot  ## kernels against the memory floor, whole processes next to oiiotool (writes bench-out/)
 	$(PY) benchmarks/run.py --out bench-out
 
 samples: $(STAMP)  ## regenerate sample_layers/ (deterministic)
