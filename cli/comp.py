@@ -31,7 +31,7 @@ def command(inputs, method, debug_coverage, mattes, offsets, run):
       rgbaz comp a.exr b.exr c.exr --method subsample:8 -o ref.exr
       rgbaz comp a.exr b.exr --z-filter center --debug-coverage cov.exr -o out.exr
     """
-    from rgbaz.io.exr import write_layer
+    from rgbaz.io import write_layer
     from rgbaz.ops.composite import comp_files
 
     result = comp_files(list(inputs), mattes=mattes, offsets=offsets, read_options=run.read_options(),

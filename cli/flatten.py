@@ -27,7 +27,7 @@ def command(input, z_rule, cull, run):
       rgbaz flatten merged.exr -o flat.exr
       rgbaz flatten render_deep.exr --z-rule opaque --float -o flat.exr
     """
-    from rgbaz.io.exr import write_layer
+    from rgbaz.io import write_layer
     from rgbaz.ops.deep import flatten_file
 
     result = flatten_file(input, z_rule=z_rule, cull=cull, read_options=run.read_options(), log=run.log)

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import click
 
-from .options import common, layer_input
+from rgbaz.io import DEEP_WRITE_COMPRESSIONS
 
-DEEP_COMPRESSIONS = ("none", "rle", "zips")
+from .options import common, layer_input
 
 
 @click.command(name="merge")
@@ -13,7 +13,7 @@ DEEP_COMPRESSIONS = ("none", "rle", "zips")
 @click.option("--cull", type=float, default=None, metavar="ALPHA",
               help="Occlusion culling: drop the samples behind the one at which accumulated alpha "
                    "reaches ALPHA (e.g. 0.999). Default: keep everything.")
-@click.option("--compression", type=click.Choice(DEEP_COMPRESSIONS, case_sensitive=False), default="zips",
+@click.option("--compression", type=click.Choice(DEEP_WRITE_COMPRESSIONS, case_sensitive=False), default="zips",
               show_default=True, help="EXR compression of the deep output (OpenEXR allows only these for deep).")
 @click.option("--half", "colour_type", flag_value="half", help="Write colour as half (default: as the inputs).")
 @click.option("--float", "colour_type", flag_value="float", help="Write colour as float.")
@@ -33,7 +33,7 @@ def command(inputs, cull, run):
       rgbaz merge Leaves.exr Balls.exr Trunks.exr -o merged.exr
       rgbaz merge fog.exr plate.exr --cull 0.999 -o merged.exr
     """
-    from rgbaz.io.deep import write_deep
+    from rgbaz.io import write_deep
     from rgbaz.ops.deep import merge_files
 
     result = merge_files(list(inputs), cull=cull, read_options=run.read_options(), log=run.log)

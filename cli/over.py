@@ -20,7 +20,7 @@ def command(inputs, mattes, offsets, run):
       rgbaz over fg.exr bg.exr -o out.exr
       rgbaz over title.exr plate.exr --matte 0=title_key.exr:R --offset 0=120,64 -o out.exr
     """
-    from rgbaz.io.exr import write_layer
+    from rgbaz.io import write_layer
     from rgbaz.ops.composite import over_files
 
     result = over_files(list(inputs), mattes=mattes, offsets=offsets, read_options=run.read_options(),

@@ -21,7 +21,7 @@ def command(inputs, mattes, offsets, run):
       rgbaz zmin a.exr b.exr c.exr -o out.exr
       rgbaz zmin --zero-is-inf a.exr b.exr -o out.exr
     """
-    from rgbaz.io.exr import write_layer
+    from rgbaz.io import write_layer
     from rgbaz.ops.composite import zmin_files
 
     result = zmin_files(list(inputs), mattes=mattes, offsets=offsets, read_options=run.read_options(),

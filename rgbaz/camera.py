@@ -44,7 +44,8 @@ def parse_floats(text: str, n: int | tuple[int, ...], what: str) -> np.ndarray:
     try:
         vals = np.array([float(p) for p in parts], dtype=np.float64)
     except ValueError:
-        raise UsageError(f"{what} wants {' or '.join(map(str, counts))} comma-separated numbers, got '{text}'") from None
+        raise UsageError(f"{what} wants {' or '.join(map(str, counts))} comma-separated numbers, "
+                         f"got '{text}'") from None
     if vals.size not in counts:
         raise UsageError(f"{what} wants {' or '.join(map(str, counts))} comma-separated numbers, got {vals.size}")
     if not np.all(np.isfinite(vals)):
@@ -79,12 +80,12 @@ class Camera:
     # ------------------------------------------------------------------ construction
 
     @classmethod
-    def from_fov(cls, fov_x_deg: float, world_to_camera: np.ndarray, display: Window) -> "Camera":
+    def from_fov(cls, fov_x_deg: float, world_to_camera: np.ndarray, display: Window) -> Camera:
         w2c = np.asarray(world_to_camera, np.float64).reshape(4, 4)
         return cls(w2c, w2c @ perspective_camera_to_ndc(fov_x_deg, display), display)
 
     @classmethod
-    def of_layer(cls, layer, *, fov: float | None = None, matrix: np.ndarray | None = None) -> "Camera":
+    def of_layer(cls, layer, *, fov: float | None = None, matrix: np.ndarray | None = None) -> Camera:
         """The camera of ``layer`` from its header attributes, overridden by the flag values.
 
         ``matrix`` (``--camera-matrix``, 16 numbers, worldToCamera) replaces
@@ -122,7 +123,7 @@ class Camera:
         if self.display_window.is_empty:
             raise InputError("empty display window", path)
 
-    def same_as(self, other: "Camera", rtol: float = 1e-5) -> bool:
+    def same_as(self, other: Camera, rtol: float = 1e-5) -> bool:
         scale = max(1.0, float(np.abs(self.world_to_ndc).max()), float(np.abs(self.world_to_camera).max()))
         return (self.display_window == other.display_window
                 and np.allclose(self.world_to_camera, other.world_to_camera, rtol=0, atol=rtol * scale)

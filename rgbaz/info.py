@@ -31,8 +31,7 @@ import os
 import numpy as np
 
 from .errors import InputError
-from .io.exr import (_read_runs, local_path, open_input, spec_channel_types,
-                     spec_windows)
+from .io import local_path, open_input, read_channels, spec_channel_types, spec_windows
 
 #: channel base names (after the last '.') whose values ``info`` summarises by default
 DEPTH_CHANNELS = ("Z", "ZBack")
@@ -82,8 +81,8 @@ def channel_stats(values: np.ndarray) -> dict:
 def sample_histogram(counts: np.ndarray) -> list[dict]:
     """Pixels per samples-per-pixel bin: 0, 1, 2, 3-4, 5-8, 9-16, ... up to the maximum.
 
-    >>> sample_histogram(np.array([0, 1, 1, 3, 4, 9]))
-    [{'min': 0, 'max': 0, 'pixels': 1}, {'min': 1, 'max': 1, 'pixels': 2}, {'min': 2, 'max': 2, 'pixels': 0}, {'min': 3, 'max': 4, 'pixels': 2}, {'min': 5, 'max': 8, 'pixels': 0}, {'min': 9, 'max': 16, 'pixels': 1}]
+    >>> [(b["min"], b["max"], b["pixels"]) for b in sample_histogram(np.array([0, 1, 1, 3, 4, 9]))]
+    [(0, 0, 1), (1, 1, 2), (2, 2, 0), (3, 4, 2), (5, 8, 0), (9, 16, 1)]
     """
     counts = np.asarray(counts, dtype=np.int64).ravel()
     top = int(counts.max()) if counts.size else 0
@@ -177,7 +176,7 @@ def _flat_stats(inp, subimage: int, spec, path: str, all_channels: bool) -> dict
         return {}
     # every channel is decoded, not only the summarised ones: info doubles as an integrity
     # check (a file with damaged pixel chunks is an error, even when only RGB is damaged)
-    arrays = _read_runs(inp, subimage, list(range(len(names))), types, path)
+    arrays = read_channels(inp, subimage, list(range(len(names))), types, path)
     return {names[i]: channel_stats(arrays[i]) for i in idx}
 
 
@@ -241,7 +240,7 @@ def describe_part(inp, subimage: int, path: str, *, stats: bool = True, all_chan
         "width": data_w.width,
         "height": data_w.height,
         "data_inside_display": data_w.intersect(disp_w) == data_w,
-        "channels": [{"name": n, "type": t} for n, t in zip(names, types)],
+        "channels": [{"name": n, "type": t} for n, t in zip(names, types, strict=True)],
         "layers": layers,
         "camera": camera,
         "attributes": attributes,
@@ -319,7 +318,7 @@ def format_text(desc: dict) -> str:
             typed = [c for c in p["channels"] if _layer_name(c["name"]) == layer]
             # runs of one type: "R G B A half, Z float" says which channel has which type
             runs: list[tuple[str, list[str]]] = []
-            for base, c in zip(bases, typed):
+            for base, c in zip(bases, typed, strict=True):
                 if runs and runs[-1][0] == c["type"]:
                     runs[-1][1].append(base)
                 else:

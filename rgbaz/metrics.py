@@ -41,11 +41,8 @@ import math
 import numpy as np
 
 from .errors import InputError, UsageError
-from .model import Layer, Window, union_window
-
-COLOUR = ("R", "G", "B", "A")
-DEPTH = ("Z", "ZBack")
-ALPHA_RGB = ("AR", "AG", "AB")
+from .io import read_layer
+from .model import ALPHA_RGB, COLOUR, DEPTH, Layer, Window, pad_array, union_window
 
 
 # --------------------------------------------------------------------------- one channel
@@ -114,14 +111,6 @@ def layer_channel(layer: Layer, name: str) -> np.ndarray | None:
     return layer.extra.get(name)
 
 
-def _padded(arr: np.ndarray, src: Window, dst: Window, fill: float) -> np.ndarray:
-    out = np.full(dst.shape, fill, dtype=np.float64)
-    inter = src.intersect(dst)
-    if not inter.is_empty:
-        out[inter.slices_in(dst)] = arr[inter.slices_in(src)]
-    return out
-
-
 def default_channels(a: Layer, b: Layer) -> list[str]:
     """R, G, B, A, then Z and ZBack when both images have them."""
     out = list(COLOUR)
@@ -149,7 +138,7 @@ def diff_layers(a: Layer, b: Layer, channels=None, *, mask: np.ndarray | None = 
     selected = None
     if mask is not None:
         window = union_window([window, mask_window])
-        selected = _padded(mask, mask_window, window, 0.0) > 0.5
+        selected = pad_array(mask, mask_window, window, 0) > 0.5
     notes = []
     if a.display_window != b.display_window:
         notes.append("display windows differ")
@@ -166,7 +155,7 @@ def diff_layers(a: Layer, b: Layer, channels=None, *, mask: np.ndarray | None = 
             if arr is None:
                 raise InputError(f"has no channel '{c}' to compare", layer.name)
             fill = np.inf if c in DEPTH else 0.0
-            arrays.append(_padded(arr, layer.data_window, window, fill))
+            arrays.append(np.asarray(pad_array(arr, layer.data_window, window, fill), np.float64))
         per_channel[c] = compare_channel(arrays[0], arrays[1], selected, tolerance=tolerance,
                                          peak=None if c in DEPTH else peak)
         d = differing_mask(arrays[0], arrays[1], tolerance)
@@ -195,8 +184,6 @@ def diff_files(spec_a: str, spec_b: str, channels=None, *, mask: str | None = No
     image whose ``mask_channel`` (default A) > 0.5 selects the pixels compared.
     The result adds ``mask`` (the mask's name or None) to :func:`diff_layers`'.
     """
-    from .io.exr import read_layer
-
     canonical = set(COLOUR + DEPTH + ALPHA_RGB)
     chans = None
     if channels:

@@ -14,10 +14,15 @@ Conventions (see DESIGN.md):
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Optional
 
 import numpy as np
 
+
+#: the columns of ``Layer.rgba`` and ``DeepLayer.rgba``, in order
+COLOUR = ("R", "G", "B", "A")
+#: per-channel alpha (``Layer.alpha_rgb`` columns)
+ALPHA_RGB = ("AR", "AG", "AB")
+DEPTH = ("Z", "ZBack")
 
 _NO_SIGN = {2: np.uint64(0x7FFF7FFF7FFF7FFF), 4: np.uint64(0x7FFFFFFF7FFFFFFF)}
 
@@ -77,7 +82,7 @@ class Window:
     def is_empty(self) -> bool:
         return self.width == 0 or self.height == 0
 
-    def union(self, other: "Window") -> "Window":
+    def union(self, other: Window) -> Window:
         if self.is_empty:
             return other
         if other.is_empty:
@@ -85,14 +90,14 @@ class Window:
         return Window(min(self.x0, other.x0), min(self.y0, other.y0),
                       max(self.x1, other.x1), max(self.y1, other.y1))
 
-    def intersect(self, other: "Window") -> "Window":
+    def intersect(self, other: Window) -> Window:
         return Window(max(self.x0, other.x0), max(self.y0, other.y0),
                       min(self.x1, other.x1), min(self.y1, other.y1))
 
-    def offset(self, dx: int, dy: int) -> "Window":
+    def offset(self, dx: int, dy: int) -> Window:
         return Window(self.x0 + dx, self.y0 + dy, self.x1 + dx, self.y1 + dy)
 
-    def slices_in(self, outer: "Window") -> tuple[slice, slice]:
+    def slices_in(self, outer: Window) -> tuple[slice, slice]:
         """Row and column slices of this window inside an array covering ``outer``."""
         return (slice(self.y0 - outer.y0, self.y1 - outer.y0 + 1),
                 slice(self.x0 - outer.x0, self.x1 - outer.x0 + 1))
@@ -105,6 +110,26 @@ def union_window(windows) -> Window:
     out = Window(0, 0, -1, -1)
     for w in windows:
         out = out.union(w)
+    return out
+
+
+def pad_array(a: np.ndarray | None, src: Window, dst: Window, fill) -> np.ndarray | None:
+    """``a`` (covering ``src``) on the grid of ``dst``: ``fill`` outside ``src``, cropped outside ``dst``.
+
+    Returns ``a`` itself when the windows are equal (no copy), None for None.
+    Trailing axes (colour channels) are kept.
+
+    >>> pad_array(np.array([[1, 2]]), Window(1, 0, 2, 0), Window(0, 0, 2, 0), 0).tolist()
+    [[0, 1, 2]]
+    """
+    if a is None:
+        return None
+    if src == dst:
+        return a
+    out = np.full(dst.shape + a.shape[2:], fill, dtype=a.dtype)
+    inter = src.intersect(dst)
+    if not inter.is_empty:
+        out[inter.slices_in(dst)] = a[inter.slices_in(src)]
     return out
 
 
@@ -124,11 +149,11 @@ class Layer:
     """
 
     rgba: np.ndarray
-    z: Optional[np.ndarray]
+    z: np.ndarray | None
     data_window: Window
     display_window: Window
-    zback: Optional[np.ndarray] = None
-    alpha_rgb: Optional[np.ndarray] = None
+    zback: np.ndarray | None = None
+    alpha_rgb: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
     channel_types: dict = field(default_factory=dict)
     attributes: dict = field(default_factory=dict)
@@ -138,7 +163,7 @@ class Layer:
     def shape(self) -> tuple[int, int]:
         return self.data_window.shape
 
-    def with_window(self, data_window: Window) -> "Layer":
+    def with_window(self, data_window: Window) -> Layer:
         return replace(self, data_window=data_window)
 
 

@@ -123,7 +123,7 @@ def tidy_pixel(samples):
             if o[0] == s[0] and o[1] == s[1]:
                 cols = []
                 am = o[3]
-                for c1, c2 in zip(o[2], s[2]):
+                for c1, c2 in zip(o[2], s[2], strict=True):
                     am, cm = merge_pair(o[3], c1, s[3], c2)
                     cols.append(cm)
                 if not o[2]:

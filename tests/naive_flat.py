@@ -18,10 +18,10 @@ from rgbaz.model import union_window
 
 def on_grid(layers):
     """Layers padded to their union data window: list of (rgba float64, z float64 or None)."""
-    win = union_window(l.data_window for l in layers)
+    win = union_window(layer.data_window for layer in layers)
     out = []
-    for l in layers:
-        p = pad_layer(l, win)
+    for layer in layers:
+        p = pad_layer(layer, win)
         out.append((p.rgba.astype(np.float64), None if p.z is None else p.z.astype(np.float64)))
     return out, win
 
@@ -99,8 +99,12 @@ def naive_beta(g):
     """
     f = [v >= 0 for v in g]
     nf = sum(f)
-    nxt = lambda k: (k + 1) % 4
-    prv = lambda k: (k + 3) % 4
+    def nxt(k):
+        return (k + 1) % 4
+
+    def prv(k):
+        return (k + 3) % 4
+
     if nf == 4:
         return 1.0
     if nf == 0:
@@ -113,7 +117,7 @@ def naive_beta(g):
         x = (edge_t(g[0], g[1]) + edge_t(g[3], g[2])) / 2.0
         y = (edge_t(g[0], g[3]) + edge_t(g[1], g[2])) / 2.0
         quad = [x * y, (1 - x) * y, (1 - x) * (1 - y), x * (1 - y)]  # TL, TR, BR, BL
-        return sum(q for q, fk in zip(quad, f) if fk)
+        return sum(q for q, fk in zip(quad, f, strict=True) if fk)
     # split: the two f corners are adjacent; measure from each along its edge to its b neighbour
     ks = [k for k in range(4) if f[k]]
     total = 0.0

@@ -99,7 +99,7 @@ def test_sample_scene_camera_matches_its_json():
     d = SAMPLES / "shadow_sphere"
     if not (d / "scene.json").exists():
         pytest.skip("sample_layers/shadow_sphere not generated")
-    from rgbaz.io.exr import read_layer
+    from rgbaz.io import read_layer
 
     scene = json.loads((d / "scene.json").read_text())
     cam = Camera.of_layer(read_layer(str(d / "caster.exr")))

@@ -9,16 +9,15 @@ import pytest
 
 from conftest import SAMPLES, rgbaz_cmd, run_rgbaz
 from rgbaz.errors import WorkError
-from rgbaz.io import exr
-from rgbaz.io.exr import read_layer, write_layer
+from rgbaz.io import is_preview_path, read_layer, write_layer
 
 A = SAMPLES / "silhouettes" / "layer0.exr"
 B = SAMPLES / "silhouettes" / "layer1.exr"
 
 
 def _pixels(path):
-    l = read_layer(str(path))
-    return l.data_window, l.rgba.astype(np.float32), l.z
+    layer = read_layer(str(path))
+    return layer.data_window, layer.rgba.astype(np.float32), layer.z
 
 
 def _same(p, q):
@@ -111,4 +110,4 @@ def test_successful_write_leaves_no_temporary(tmp_path):
     out = tmp_path / "out.exr"
     write_layer(read_layer(str(A)), str(out))
     assert out.exists() and _leftovers(tmp_path) == []
-    assert exr.is_preview_path("x.png") and not exr.is_preview_path("-")
+    assert is_preview_path("x.png") and not is_preview_path("-")

@@ -74,15 +74,15 @@ def scene(rng, dtype=np.float32, noise=0.0):
                     dtype=np.float64)
     b = plane_layer(0.5, 0.02 * rng.standard_normal(), 0.02 * rng.standard_normal(), rng.random(3),
                     dtype=np.float64)
-    for l in (f, b):
-        l.z[:] = l.z * (1 + noise * rng.standard_normal(l.z.shape))
-        l.z[:, W // 2 + rng.integers(-3, 3):] *= rng.choice([1.0, 1.5, 0.7])   # a silhouette in the layer
+    for layer in (f, b):
+        layer.z[:] = layer.z * (1 + noise * rng.standard_normal(layer.z.shape))
+        layer.z[:, W // 2 + rng.integers(-3, 3):] *= rng.choice([1.0, 1.5, 0.7])   # a silhouette in the layer
         hole = rng.random((H, W)) < 0.08
-        l.rgba[hole] = 0.0
-        l.z[hole] = np.inf
+        layer.rgba[hole] = 0.0
+        layer.z[hole] = np.inf
         soft = rng.random((H, W)) < 0.15
-        l.rgba[soft] *= rng.random((soft.sum(), 1))
-    return [mk(l.rgba, l.z, dtype=dtype) for l in (f, b)]
+        layer.rgba[soft] *= rng.random((soft.sum(), 1))
+    return [mk(layer.rgba, layer.z, dtype=dtype) for layer in (f, b)]
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -264,7 +264,7 @@ def general_comp(layers, method, z_filter):
     h, w = grid.window.shape
     n = len(layers)
     ws = []
-    for px, z in zip(grid.rgbas, grid.zs):
+    for px, z in zip(grid.rgbas, grid.zs, strict=True):
         wl = np.empty(z.shape, np.float32)
         reciprocal_depth_rows(px, z, C._lut(), wl, np.empty((z.shape[0], 2)))
         ws.append(wl)
@@ -290,12 +290,12 @@ def test_two_layer_kernels_equal_general_kernel(dtype, method, z_filter):
         rng = np.random.default_rng(300 + seed)
         layers = scene(rng, dtype=np.float64, noise=0.01 * seed)
         extra = hard_pair(rng, H, W, np.float64)
-        for l, e in zip(layers, extra):  # sprinkle special values over the crossing planes
+        for layer, e in zip(layers, extra, strict=True):  # sprinkle special values over the crossing planes
             m = rng.random((H, W)) < 0.15
-            l.rgba[m] = e.rgba[m]
-            l.z[m] = e.z[m]
+            layer.rgba[m] = e.rgba[m]
+            layer.z[m] = e.z[m]
         with np.errstate(over="ignore"):
-            layers = [mk(l.rgba, l.z, dtype=dtype) for l in layers]
+            layers = [mk(layer.rgba, layer.z, dtype=dtype) for layer in layers]
         out, cov = C.comp(layers, method=method, z_filter=z_filter, with_coverage=True)
         rgba, z, beta, flags = general_comp(layers, method, z_filter)
         same_bytes(out.rgba, rgba)
@@ -327,13 +327,13 @@ def test_two_layer_comp_thread_count_does_not_change_bytes():
 
 def crossing_plane(rng, h, w, dtype=np.float64):
     """A translucent tilted plane near w = 0.5 with holes: N of them overlap in depth everywhere."""
-    l = plane_layer(0.5 + 0.01 * rng.standard_normal(), 0.02 * rng.standard_normal(),
+    layer = plane_layer(0.5 + 0.01 * rng.standard_normal(), 0.02 * rng.standard_normal(),
                     0.02 * rng.standard_normal(), rng.random(3), h=h, w=w, alpha=0.3 + 0.6 * rng.random(),
                     dtype=dtype)
     hole = rng.random((h, w)) < 0.1
-    l.rgba[hole] = 0.0
-    l.z[hole] = np.inf
-    return l
+    layer.rgba[hole] = 0.0
+    layer.z[hole] = np.inf
+    return layer
 
 
 @pytest.mark.parametrize("n", [3, 5, 9])
@@ -354,8 +354,9 @@ def test_n_layers_match_naive_padding_and_thread_count(n):
     assert out.data_window == win
     np.testing.assert_allclose(out.rgba, naive_subsample(grid, 3), atol=TOL)
     for dtype in (np.float32, np.float16):
-        typed = [mk(l.rgba, l.z, x0=l.data_window.x0, y0=l.data_window.y0, dtype=dtype) for l in layers]
-        padded = [pad_layer(l, win) for l in typed]
+        typed = [mk(layer.rgba, layer.z, x0=layer.data_window.x0, y0=layer.data_window.y0, dtype=dtype)
+                 for layer in layers]
+        padded = [pad_layer(layer, win) for layer in typed]
         for method in ("auto", "analytic", "subsample:3"):
             got, cov = C.comp(typed, method=method, with_coverage=True)
             want, want_cov = C.comp(padded, method=method, with_coverage=True)

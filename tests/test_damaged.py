@@ -3,7 +3,7 @@
 A damaged file may crash or hang a decoder, so the files are read in worker
 subprocesses (two, in parallel): each worker runs ``rgbaz info FILE``,
 ``rgbaz diff FILE FILE`` (through the CLI's ``main``, in process) and the
-library call ``rgbaz.io.exr.read(FILE)`` for one file after another and
+library call ``rgbaz.io.read(FILE)`` for one file after another and
 reports one JSON line per file.  A worker that dies or stops answering is
 restarted on the files after the one it was reading, and that file is
 reported as a crash or hang.
@@ -44,7 +44,7 @@ def cli(*args):
     return {"rc": code, "stderr": err.getvalue(), "stdout_len": len(out.getvalue())}
 
 def library(path):
-    from rgbaz.io.exr import read
+    from rgbaz.io import read
     try:
         layer = read(path)
         return {"ok": True, "what": type(layer).__name__}
@@ -119,7 +119,7 @@ def _agrees_with_openexr(path: str) -> str | None:
     ours = describe(path, stats=False)
     if len(ours["parts"]) != len(ref.parts):
         return "part count differs from the OpenEXR bindings"
-    for p, rp in zip(ours["parts"], ref.parts):
+    for p, rp in zip(ours["parts"], ref.parts, strict=True):
         dw = rp.header["dataWindow"]
         if p["data_window"] != [*map(int, dw[0]), *map(int, dw[1])]:
             return "data window differs from the OpenEXR bindings"

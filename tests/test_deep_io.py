@@ -11,8 +11,8 @@ import pytest
 from conftest import EXR_IMAGES, exr_images
 from rgbaz.errors import InputError, UsageError
 from rgbaz.io import exrheader as eh
-from rgbaz.io.deep import read_deep, read_deep_counts, undo_predictor_interleave, apply_predictor_interleave, \
-    rle_decode, rle_encode, write_deep
+from rgbaz.io import read_deep, read_deep_counts, write_deep
+from rgbaz.io.deep import apply_predictor_interleave, rle_decode, rle_encode, undo_predictor_interleave
 from rgbaz.model import DeepLayer, Window
 
 WETA_LOWRES = ["Balls.exr", "Leaves.exr", "Trunks.exr"]
@@ -37,7 +37,9 @@ def assert_same_as_bindings(path, spec=None, part=0, prefix=""):
     d = read_deep(spec or str(path), extra=tuple(n for n in _other_channels(path, part, prefix)))
     counts, values = bindings_deep(path, part)
     assert np.array_equal(np.diff(d.offsets), counts)
-    bits = lambda a: np.asarray(a, np.float32).view(np.uint32)
+    def bits(a):
+        return np.asarray(a, np.float32).view(np.uint32)
+
     for k, c in enumerate("RGBA"):
         if prefix + c in values:
             assert np.array_equal(bits(d.rgba[:, k]), bits(values[prefix + c].astype(np.float32))), c
@@ -165,7 +167,7 @@ def test_reader_bit_identical_on_hd_trunks():
 
 
 def test_read_dispatch_from_exr_read():
-    from rgbaz.io.exr import read
+    from rgbaz.io import read
 
     d = read(str(exr_images("v2", "LowResLeftView", "Trunks.exr")), zero_is_inf=True)
     assert isinstance(d, DeepLayer) and d.total_samples == 49152

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from conftest import exr_images
-from rgbaz.io.deep import read_deep
+from rgbaz.io import read_deep
 from rgbaz.kernels.deep import merge_colour
 from rgbaz.ops.deep import flatten, merge, merge_flatten
 
@@ -103,7 +103,7 @@ def test_merge_flatten_matches_oiiotool(weta):
 
 def test_cli_merge_then_flatten_equals_library(weta, tmp_path):
     from conftest import run_rgbaz
-    from rgbaz.io.exr import read_layer
+    from rgbaz.io import read_layer
 
     inputs, _, _ = weta
     paths = [str(exr_images("v2", "LowResLeftView", f"{n}.exr")) for n in NAMES]

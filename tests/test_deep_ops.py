@@ -18,7 +18,10 @@ from rgbaz.ops import deep as od
 ONE_MINUS_ULP = float(np.nextafter(np.float32(1), np.float32(0)))
 
 
-def make_deep(pixels, window=Window(0, 0, 0, 0), zback=True, extra=None, types=None):
+ONE_PIXEL = Window(0, 0, 0, 0)
+
+
+def make_deep(pixels, window=ONE_PIXEL, zback=True, extra=None, types=None):
     """DeepLayer from per-pixel lists of (z, zb, (r, g, b), a)."""
     counts = [len(p) for p in pixels]
     assert len(counts) == window.width * window.height
@@ -159,7 +162,8 @@ HARD_PIXELS = {
     "zero-thickness volume is a point": [(1, 1, (0.1, 0.1, 0.1), 0.5), (1, 1, (0.2, 0.2, 0.2), 0.5)],
     "unsorted overlapping volumes": [(3, 6, (0.1, 0, 0), 0.4), (0, 4, (0, 0.2, 0), 0.3), (2, 5, (0, 0, 0.3), 0.6)],
     "identical Z ties": [(2, 2, (1, 0, 0), 1.0), (2, 2, (0, 1, 0), 1.0), (2, 2, (0, 0, 1), 1.0)],
-    "point at a volume's front and back": [(1, 1, (0.1, 0, 0), 0.2), (1, 3, (0, 0.3, 0), 0.5), (3, 3, (0, 0, 0.4), 0.6)],
+    "point at a volume's front and back": [(1, 1, (0.1, 0, 0), 0.2), (1, 3, (0, 0.3, 0), 0.5),
+                                           (3, 3, (0, 0, 0.4), 0.6)],
     "infinitely deep volume": [(1, math.inf, (0.3, 0.3, 0.3), 0.6), (2, 2, (0.5, 0, 0), 0.5)],
     "nested volumes": [(0, 10, (0.1, 0.1, 0.1), 0.5), (2, 3, (0.2, 0, 0), 0.5), (2.5, 2.5, (0, 0.3, 0), 0.7)],
 }
@@ -267,7 +271,6 @@ def test_flat_without_z_is_an_input_error():
 
 
 def test_different_channel_sets_merge():
-    w = Window(0, 0, 0, 0)
     a = make_deep([[(1, 1, (0.2, 0.2, 0.2), 0.5)]], zback=False, extra={"id": np.array([7.0], np.float32)})
     b = make_deep([[(0.5, 2, (0.1, 0.0, 0.0), 0.4)]], zback=True)
     out = od.merge([a, b])

@@ -201,7 +201,7 @@ def test_files_with_different_windows_and_half(pair):
     got = diff_files(pa, pb)
     assert got["window"] == [0, 0, 11, 9]
     # the reference sees the layers as read (Z = inf at empty pixels, as read_layer gives it)
-    from rgbaz.io.exr import read_layer
+    from rgbaz.io import read_layer
     assert_matches(got, naive_diff(read_layer(pa), read_layer(pb), "RGBAZ"))
 
 
@@ -246,7 +246,7 @@ def test_mask_file_and_mask_channel(pair, tmp_path):
     m = rng.uniform(0, 1, mw.shape).astype(np.float32)
     mask_path = write(tmp_path / "mask.exr", Layer(rgba=np.stack([m] * 4, -1), z=None, data_window=mw,
                                                    display_window=mw), extra={"sel": m})
-    from rgbaz.io.exr import read_layer
+    from rgbaz.io import read_layer
     ra, rb = read_layer(pa), read_layer(pb)
     sel = lambda x, y: mw.x0 <= x <= mw.x1 and mw.y0 <= y <= mw.y1 and m[y - mw.y0, x - mw.x0] > 0.5  # noqa: E731
     want = naive_diff(ra, rb, "RGBAZ", sel)

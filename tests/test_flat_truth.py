@@ -26,7 +26,7 @@ ALL = CROSSING + ["silhouettes"]
 
 
 def load_scene(name):
-    from rgbaz.io.exr import read_layer
+    from rgbaz.io import read_layer
     from rgbaz.ops.align import pad_layer
 
     d = SAMPLES / name
@@ -62,7 +62,8 @@ def depth_ordered_over(layers):
     """``over`` in the order of each layer's median depth (what a compositor without comp does)."""
     from rgbaz.ops.composite import over
 
-    med = [float(np.median(l.z[np.isfinite(l.z)])) if np.isfinite(l.z).any() else np.inf for l in layers]
+    med = [float(np.median(layer.z[np.isfinite(layer.z)])) if np.isfinite(layer.z).any() else np.inf
+           for layer in layers]
     return over([layers[k] for k in np.argsort(med, kind="stable")])
 
 
@@ -121,7 +122,7 @@ def test_comp_equals_over_where_layers_do_not_cross():
     meta, layers, truth, mask = load_scene("sphere_plane")
     c, cov = comp(layers, with_coverage=True)
     win = c.data_window
-    grid = [pad_layer(l, win) for l in layers]
+    grid = [pad_layer(layer, win) for layer in layers]
     zf, zb = grid[0].z, grid[1].z
     fb, bf = over(grid).rgba, over(grid[::-1]).rgba
     want = np.where((zf <= zb)[..., None], fb, bf)
@@ -186,7 +187,7 @@ def speed():
     dst = [np.empty_like(a) for a in src]
 
     def copy():
-        for d, s_ in zip(dst, src):
+        for d, s_ in zip(dst, src, strict=True):
             np.copyto(d, s_)
 
     t_copy = best(copy)
@@ -199,7 +200,7 @@ def speed():
     _, cov = C.comp([f, b], with_coverage=True)
     print(f"comp: {cov.examined.mean() * 100:.2f}% examined, {cov.confused.mean() * 100:.2f}% confused")
     for m in ("auto", "analytic", "subsample:4"):
-        t = best(lambda: C.comp([f, b], method=m), n=3)
+        t = best(lambda m=m: C.comp([f, b], method=m), n=3)
         print(f"comp {m:13} {t * 1e3:7.1f} ms = {t / t_zmin:5.2f} x zmin")
 
 

@@ -17,7 +17,7 @@ from conftest import EXR_IMAGES, exr_images, run_rgbaz
 OpenEXR = pytest.importorskip("OpenEXR")
 
 from rgbaz.info import channel_stats, describe, sample_histogram  # noqa: E402
-from rgbaz.io.validate import check_file  # noqa: E402
+from rgbaz.io import check_file, read_deep_counts  # noqa: E402
 
 
 def _write(path, channels, **header):
@@ -60,7 +60,7 @@ def test_sample_histogram_bins_cover_every_pixel():
     assert sum(b["pixels"] for b in hist) == counts.size
     assert hist[0] == {"min": 0, "max": 0, "pixels": int((counts == 0).sum())}
     assert hist[-1]["min"] <= counts.max() <= hist[-1]["max"]
-    for lo, hi in zip(hist, hist[1:]):
+    for lo, hi in zip(hist, hist[1:], strict=False):
         assert hi["min"] == lo["max"] + 1
     for b in hist:
         assert b["pixels"] == int(((counts >= b["min"]) & (counts <= b["max"])).sum())
@@ -229,7 +229,7 @@ def test_real_files_against_openexr_bindings():
         ref = OpenEXR.File(str(f), separate_channels=True, header_only=True)
         parsed = check_file(str(f))
         assert len(d["parts"]) == len(ref.parts), f
-        for p, rp in zip(d["parts"], ref.parts):
+        for p, rp in zip(d["parts"], ref.parts, strict=True):
             hdr = rp.header
             dw, disp = hdr["dataWindow"], hdr["displayWindow"]
             assert p["data_window"] == [*map(int, dw[0]), *map(int, dw[1])], f
@@ -260,10 +260,7 @@ def test_real_deep_counts_against_openexr_bindings(rel):
     assert p["samples"]["histogram"] == sample_histogram(counts)
     zs = np.concatenate([v for v in zobj.ravel() if v is not None])
     assert p["stats"]["Z"] == _ref_stats(zs)
-    try:  # the numba-free count reader of rgbaz.io.deep, when it exists, must agree
-        from rgbaz.io.deep import read_deep_counts
-    except ImportError:
-        return
+    # the numba-free count reader of rgbaz.io.deep must agree
     assert np.array_equal(read_deep_counts(str(path)).ravel(), counts)
 
 

@@ -78,13 +78,16 @@ def test_half_decoding_matches_table_and_encoder_round_trips():
 
     HALF_TO_FLOAT, half_bits = H.HALF_TO_FLOAT, H.half_bits
     decoders = [H.half_to_f64_arith] + ([H.half_to_f64_f16c] if H.target_has_f16c() else [])
-    for decode in decoders:
+    def round_trip(decode):
         @numba.njit
         def decode_encode(bits, values, back):
             for i in range(bits.size):
                 values[i] = decode(bits[i])
                 back[i] = half_bits(values[i])
+        return decode_encode
 
+    for decode in decoders:
+        decode_encode = round_trip(decode)
         bits = np.arange(65536, dtype=np.uint64)
         values = np.empty(bits.size)
         back = np.empty(bits.size, np.uint16)
@@ -188,8 +191,8 @@ def hard_pair(rng, h, w, dtype, with_z=True):
     NaN/inf/0/huge Z (the two-layer kernels' inputs)."""
     layers = []
     for _ in range(2):
-        l = random_layer(rng, h, w, dtype=np.float64)
-        rgba, z = l.rgba, l.z
+        layer = random_layer(rng, h, w, dtype=np.float64)
+        rgba, z = layer.rgba, layer.z
         rgba[rng.random((h, w)) < 0.05] = -0.0
         rgba[rng.random((h, w)) < 0.05, 3] = np.nextafter(1.0, 0)
         rgba[rng.random((h, w)) < 0.05, 3] = 0.0  # glow
@@ -267,7 +270,7 @@ def test_two_layer_thread_count_does_not_change_bytes():
     finally:
         numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     many = C.over(layers), C.zmin(layers)
-    for x, y in zip(one, many):
+    for x, y in zip(one, many, strict=True):
         same_bytes(x.rgba, y.rgba)
         same_bytes(x.z, y.z)
 
@@ -326,8 +329,10 @@ def rgba_channels(rgba, z=None, dtype=np.float16):
 
 
 def test_matte_and_offset_attach_to_inputs(tmp_path):
-    fg = np.zeros((2, 3, 4)); fg[...] = [0.5, 0.5, 0.5, 1.0]
-    bg = np.zeros((4, 4, 4)); bg[...] = [0.0, 0.0, 1.0, 1.0]
+    fg = np.zeros((2, 3, 4))
+    fg[...] = [0.5, 0.5, 0.5, 1.0]
+    bg = np.zeros((4, 4, 4))
+    bg[...] = [0.0, 0.0, 1.0, 1.0]
     write_exr(tmp_path / "fg.exr", rgba_channels(fg))
     write_exr(tmp_path / "bg.exr", rgba_channels(bg))
     key = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 1.0]], np.float32)
@@ -370,9 +375,9 @@ def sprites(rng, n, dtype, make=None):
     layers = []
     for k in range(n):
         h, w = 7 + k % 3, 9 - k % 4
-        l = (make or random_layer)(rng, h, w, np.float64)
-        z = None if k == 1 else l.z
-        layers.append(mk(l.rgba, z, x0=k % 4 - 1, y0=-(k % 3), dtype=dtype))
+        layer = (make or random_layer)(rng, h, w, np.float64)
+        z = None if k == 1 else layer.z
+        layers.append(mk(layer.rgba, z, x0=k % 4 - 1, y0=-(k % 3), dtype=dtype))
     return layers
 
 
@@ -387,7 +392,7 @@ def test_n_layers_match_naive_padding_and_thread_count(dtype, tol, n):
     rng = np.random.default_rng(400 + n)
     layers = sprites(rng, n, dtype)
     out = check_against_naive(layers, tol)
-    padded = C.over([pad_layer(l, out.data_window) for l in layers])
+    padded = C.over([pad_layer(layer, out.data_window) for layer in layers])
     same_bytes(out.rgba, padded.rgba)
     same_bytes(out.z, padded.z)
     try:

@@ -14,9 +14,8 @@ from conftest import exr_images
 
 OpenEXR = pytest.importorskip("OpenEXR")
 
-from rgbaz.io.exr import read_layer, write_layer, write_parts  # noqa: E402
+from rgbaz.io import check_file, read_layer, write_layer, write_parts  # noqa: E402
 from rgbaz.model import Layer, Window  # noqa: E402
-from rgbaz.io.validate import check_file  # noqa: E402
 
 LOSSLESS = ("none", "rle", "zips", "zip", "piz")
 
@@ -25,7 +24,10 @@ def _box(w: Window):
     return (np.array([w.x0, w.y0], np.int32), np.array([w.x1, w.y1], np.int32))
 
 
-def _source(path, colour_dtype, window=Window(3, -2, 12, 5), display=Window(0, 0, 9, 9)):
+SOURCE_WINDOW, SOURCE_DISPLAY = Window(3, -2, 12, 5), Window(0, 0, 9, 9)
+
+
+def _source(path, colour_dtype, window=SOURCE_WINDOW, display=SOURCE_DISPLAY):
     h, w = window.shape
     rng = np.random.default_rng(11)
     ch = {c: rng.uniform(-1, 4, (h, w)).astype(colour_dtype) for c in ("R", "G", "B")}
@@ -100,11 +102,11 @@ def test_multi_part_round_trip(tmp_path):
     write_parts(layers, str(tmp_path / "multi.exr"), names=names, compression="piz")
     assert len(check_file(str(tmp_path / "multi.exr"))) == 3
     again = [read_layer(f"{tmp_path / 'multi.exr'}:{n}", extra=("id", "motion.u")) for n in names]
-    for a, b in zip(layers, again):
+    for a, b in zip(layers, again, strict=True):
         _same_layer(a, b)
     # and once more through write_parts: still identical
     write_parts(again, str(tmp_path / "multi2.exr"), names=names)
-    for n, a in zip(names, layers):
+    for n, a in zip(names, layers, strict=True):
         _same_layer(a, read_layer(f"{tmp_path / 'multi2.exr'}:{n}", extra=("id", "motion.u")))
 
 
@@ -131,9 +133,9 @@ def test_real_single_and_multi_part_round_trip(tmp_path):
     _same_layer(left, read_layer(str(tmp_path / "left.exr")))
     names = ["rgba_right", "depth_left", "forward_left"]
     extras = [(), (), ("forward.u", "forward.v")]
-    parts = [read_layer(f"{multi}:{n}", extra=e) for n, e in zip(names, extras)]
+    parts = [read_layer(f"{multi}:{n}", extra=e) for n, e in zip(names, extras, strict=True)]
     write_parts(parts, str(tmp_path / "multi.exr"), names=names)
-    for n, e, p in zip(names, extras, parts):
+    for n, e, p in zip(names, extras, parts, strict=True):
         _same_layer(p, read_layer(f"{tmp_path / 'multi.exr'}:{n}", extra=e))
 
 

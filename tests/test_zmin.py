@@ -98,9 +98,9 @@ def test_commutative_and_associative(cols):
         out = []
         for j in range(a.z.shape[1]):
             keys = []
-            for l in layers:
-                if np.any(l.rgba[0, j] != 0):
-                    zz = float(l.z[0, j])
+            for layer in layers:
+                if np.any(layer.rgba[0, j] != 0):
+                    zz = float(layer.z[0, j])
                     keys.append((1, 0.0) if np.isnan(zz) else (0, zz))
             out.append(bool(keys) and keys.count(min(keys)) > 1)
         return np.array([out])
@@ -135,8 +135,8 @@ def test_n_layers_equal_naive_and_pairwise_fold(dtype, n):
     np.testing.assert_array_equal(out.rgba.astype(np.float64), ref_rgba)
     np.testing.assert_array_equal(out.z, ref_z.astype(np.float32))
     fold = layers[0]
-    for l in layers[1:]:
-        fold = C.zmin([fold, l])
+    for layer in layers[1:]:
+        fold = C.zmin([fold, layer])
     assert fold.data_window == win
     same_bytes(out.rgba, fold.rgba)
     same_bytes(out.z, fold.z)

@@ -1,0 +1,31 @@
+"""EXR input and output: what the operations and the command line read and write with.
+
+* :func:`read` reads any layer ``FILE[:NAME]``, flat (a :class:`~rgbaz.model.Layer`)
+  or deep (a :class:`~rgbaz.model.DeepLayer`); :func:`read_layer` only flat,
+  :func:`read_deep` only deep.
+* :func:`write_layer`, :func:`write_parts` and :func:`write_deep` write
+  atomically (:mod:`rgbaz.io.atomic`).
+
+Inside the package, modules depend one way: :mod:`~rgbaz.io.exr` (flat,
+through OpenImageIO and the OpenEXR bindings) uses :mod:`~rgbaz.io.deep`
+(deep, from the file's chunks), and both use :mod:`~rgbaz.io.paths`,
+:mod:`~rgbaz.io.atomic`, :mod:`~rgbaz.io.channels` and the header parser
+:mod:`~rgbaz.io.exrheader`.
+"""
+from .atomic import AtomicTarget, atomic_write
+from .channels import ChannelPlan, plan_channels
+from .deep import DEEP_WRITE_COMPRESSIONS, read_deep, read_deep_counts, write_deep
+from .exr import (COMPRESSIONS, PartChoice, choose_part, is_preview_path, layer_channels, open_input,
+                  read, read_channels, read_layer, spec_attributes, spec_channel_types, spec_windows,
+                  write_layer, write_parts, write_preview)
+from .exrheader import DEEP_READ_COMPRESSIONS
+from .paths import local_path, split_spec
+from .validate import check_file
+
+__all__ = [
+    "AtomicTarget", "COMPRESSIONS", "ChannelPlan", "DEEP_READ_COMPRESSIONS", "DEEP_WRITE_COMPRESSIONS",
+    "PartChoice", "atomic_write", "check_file", "choose_part", "is_preview_path", "layer_channels",
+    "local_path", "open_input", "plan_channels", "read", "read_channels", "read_deep", "read_deep_counts",
+    "read_layer", "spec_attributes", "spec_channel_types", "spec_windows", "split_spec", "write_deep",
+    "write_layer", "write_parts", "write_preview",
+]

@@ -6,9 +6,12 @@ ZIPS or ZIP compression ("OpenEXR File Layout"; the library refuses the
 others), all of which are zlib (standard library) or a byte-level run
 length code plus OpenEXR's byte predictor and interleave.  So this module
 parses the header and chunk offset table itself (:mod:`rgbaz.io.exrheader`),
-decodes every chunk with zlib + numpy, and scatters the samples into the
-flat :class:`~rgbaz.model.DeepLayer` layout: no per-pixel Python objects,
-no numba (so ``rgbaz info`` can use :func:`read_deep_counts`).
+inflates every chunk with zlib (on a few threads: zlib releases the GIL),
+and scatters the samples into the flat :class:`~rgbaz.model.DeepLayer`
+layout with the kernels of :mod:`rgbaz.kernels.deep`: no per-pixel Python
+objects.  A numpy-only decoder does the same without numba
+(``read_deep(..., engine="numpy")``), and :func:`read_deep_counts` uses it,
+so counting samples never starts numba.
 
 Chunk layout of a deep part (scan lines; tiles have ``tx ty lx ly``
 instead of ``y``)::
@@ -36,13 +39,15 @@ import numpy as np
 
 from ..errors import InputError, UsageError, WorkError
 from ..kernels.aot import kernels
-from ..model import DeepLayer, Window
+from ..model import COLOUR, DeepLayer, Window
+from ..threads import configure_threads, configured_threads
 from . import exrheader as eh
+from .atomic import atomic_write
+from .channels import ChannelPlan, fill_colour, plan_channels
+from .paths import local_path, split_spec
 
 #: zlib never expands data by more than ~1032:1; a chunk claiming more is damaged
 MAX_INFLATE_RATIO = 1100
-COLOUR = ("R", "G", "B", "A")
-DEPTH = ("Z", "ZBack")
 
 
 # --------------------------------------------------------------------------- byte codecs
@@ -211,8 +216,6 @@ def _choose_part(f: eh.ExrFile, path: str, name: str | None) -> tuple[eh.Part, s
 
 
 def _open(spec: str):
-    from .exr import local_path, split_spec
-
     path, name = split_spec(spec)
     real = local_path(path)
     buf = eh.read_file_bytes(real)
@@ -224,7 +227,7 @@ def _open(spec: str):
 
 
 def _supported(part: eh.Part) -> bool:
-    return (part.compression in eh.DEEP_COMPRESSIONS and part.level_mode == "one"
+    return (part.compression in eh.DEEP_READ_COMPRESSIONS and part.level_mode == "one"
             and all(c.x_sampling == 1 and c.y_sampling == 1 for c in part.channels))
 
 
@@ -357,8 +360,6 @@ def _decode_samples(buf, part: eh.Part, chunks, row_totals, offsets: np.ndarray,
                     raw[name][start:start + n] = data[pos:pos + n * sz].view(raw[name].dtype)
                 pos += n * sz
 
-    from ..threads import configured_threads
-
     nthreads = configured_threads()
     if nthreads > 1 and len(chunks) > 8:
         # zlib releases the GIL: inflate in parallel, scatter in order on this thread
@@ -382,8 +383,6 @@ def _inflate_blocks(buf, blocks, compression: str, path: str):
     predictor undone (it was compressed).  zlib releases the GIL, so the
     blocks are inflated by a few threads, each taking a contiguous batch.
     """
-    from ..threads import configured_threads
-
     mv = memoryview(buf)
 
     def one(b):
@@ -512,23 +511,11 @@ def read_deep_counts(spec: str) -> np.ndarray:
     return counts.astype(np.uint32)
 
 
-def _channel_map(part: eh.Part, prefix: str, extra: tuple, path: str = "") -> tuple[dict, dict]:
-    """canonical name -> channel index for the channels rgbaz uses, and their types."""
-    lookup = {c.name: i for i, c in enumerate(part.channels)}
-    found = {}
-    for c in COLOUR + DEPTH + ("Y",):
-        i = lookup.get(prefix + c)
-        if i is None and prefix and c in DEPTH:
-            i = lookup.get(c)  # Z/ZBack live in the base layer (OpenEXR deep rules)
-        if i is not None:
-            found[c] = i
-    for e in extra:
-        i = lookup.get(e, lookup.get(prefix + e))
-        if i is None:
-            raise InputError(f"has no channel '{e}' (have: {', '.join(lookup)})", path)
-        found[e] = i
-    types = {c: part.channels[i].type for c, i in found.items()}
-    return found, types
+def _plan(part: eh.Part, prefix: str, extra: tuple, path: str = "") -> ChannelPlan:
+    """The channels rgbaz reads from a deep part (:mod:`rgbaz.io.channels`); Z and ZBack may come
+    from the base layer, where deep files keep the one depth of all their layers."""
+    return plan_channels([c.name for c in part.channels], [c.type for c in part.channels], prefix,
+                         depth_from_base=True, extra=tuple(extra), path=path)
 
 
 def _to_float(a: np.ndarray) -> np.ndarray:
@@ -551,14 +538,23 @@ def read_deep(spec: str, zero_is_inf: bool = False, unpremultiplied: bool = Fals
     decodes with the kernels of :mod:`rgbaz.kernels.deep`, ``"numpy"``
     chunk by chunk without numba (slower; same result).
 
-    >>> d = read_deep("Balls.exr")  # doctest: +SKIP
-    >>> d.offsets.shape, d.rgba.dtype  # doctest: +SKIP
-    ((310265,), dtype('float32'))
+    A round trip of two pixels, the first with two samples, the second with none:
+
+    >>> import os, tempfile
+    >>> w = Window(0, 0, 1, 0)
+    >>> d = DeepLayer(np.array([0, 2, 2]), np.array([[0, 0, .5, .5], [1, 0, 0, 1]], np.float32),
+    ...               np.array([1, 2], np.float32), np.array([1, 2], np.float32), w, w)
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     write_deep(d, os.path.join(tmp, "deep.exr"))
+    ...     back = read_deep(os.path.join(tmp, "deep.exr"))
+    >>> back.offsets.tolist(), back.z.tolist(), back.rgba[0].tolist()
+    ([0, 2, 2], [1.0, 2.0], [0.0, 0.0, 0.5, 0.5])
     """
     path, real, buf, f, part, prefix = _open(spec)
     if not _supported(part):
         return _read_with_bindings(real, path, part, prefix, zero_is_inf, unpremultiplied, extra)
-    found, types = _channel_map(part, prefix, tuple(extra), path)
+    plan = _plan(part, prefix, extra, path)
+    found = plan.sources
     if "Z" not in found:
         names = ", ".join(c.name for c in part.channels)
         raise InputError(f"deep part has no {prefix}Z channel (have: {names})", path)
@@ -576,25 +572,15 @@ def read_deep(spec: str, zero_is_inf: bool = False, unpremultiplied: bool = Fals
         raise InputError(f"damaged deep data ({e})", path) from None
     except MemoryError:
         raise InputError("deep data too large for memory (damaged header?)", path) from None
-    return _assemble(raw, types, offsets, part, path, prefix, zero_is_inf, unpremultiplied, extra)
+    return _assemble(raw, plan, offsets, part, path, prefix, zero_is_inf, unpremultiplied, extra)
 
 
-def _assemble(raw: dict, types: dict, offsets, part: eh.Part, path, prefix, zero_is_inf,
+def _assemble(raw: dict, plan: ChannelPlan, offsets, part: eh.Part, path, prefix, zero_is_inf,
               unpremultiplied, extra) -> DeepLayer:
     n = int(offsets[-1])
     rgba = np.zeros((n, 4), np.float32)
-    if "Y" in raw and not any(c in raw for c in ("R", "G", "B")):
-        y = _to_float(raw["Y"])
-        for k in range(3):
-            rgba[:, k] = y
-        types.update({"R": types["Y"], "G": types["Y"], "B": types["Y"]})
-    for k, c in enumerate(COLOUR):
-        if c in raw:
-            rgba[:, k] = raw[c]  # half -> float32 conversion is exact
-    if "A" not in raw:
-        if any(c in raw for c in ("R", "G", "B", "Y")):
-            rgba[:, 3] = 1.0  # colour without alpha is opaque
-        types.setdefault("A", types.get("R", "half"))
+    fill_colour(rgba, raw, plan)  # half -> float32 conversion is exact
+    types = plan.channel_types
     if unpremultiplied:
         rgba[:, :3] *= rgba[:, 3:4]
     z = np.array(raw["Z"], dtype=np.float32)
@@ -604,7 +590,6 @@ def _assemble(raw: dict, types: dict, offsets, part: eh.Part, path, prefix, zero
         z[z == 0] = np.inf
         zback[zback == 0] = np.inf
     extras = {e: _to_float(raw[e]) for e in extra}
-    types.pop("Y", None)
     attrs = {k: v for k, v in part.attributes.items()
              if k not in ("channels", "compression", "dataWindow", "displayWindow", "chunkCount",
                           "type", "version", "tiles", "lineOrder", "maxSamplesPerPixel",
@@ -621,18 +606,16 @@ def _read_with_bindings(real: str, path: str, part: eh.Part, prefix: str, zero_i
     """Slow path through the OpenEXR bindings for valid parts the chunk decoder does not handle."""
     import OpenEXR
 
-    from ..threads import configure_threads
-
     configure_threads()
     try:
         f = OpenEXR.File(real, separate_channels=True)
         p = f.parts[part.index]
     except Exception as e:  # the bindings raise plain RuntimeError for damaged files
         raise InputError(f"cannot be read: {str(e).splitlines()[0] if str(e) else 'damaged file'}", path) from None
-    found, types = _channel_map(part, prefix, tuple(extra), path)
-    if "Z" not in found:
+    plan = _plan(part, prefix, extra, path)
+    if "Z" not in plan.sources:
         raise InputError(f"deep part has no {prefix}Z channel", path)
-    names = {c: part.channels[i].name for c, i in found.items()}
+    names = {c: part.channels[i].name for c, i in plan.sources.items()}
     first = p.channels[names["Z"]].pixels
     h, w = first.shape
     counts = np.fromiter((0 if s is None else len(s) for s in first.flat), np.int64, h * w)
@@ -642,9 +625,9 @@ def _read_with_bindings(real: str, path: str, part: eh.Part, prefix: str, zero_i
     for c, fname in names.items():
         px = p.channels[fname].pixels
         parts = [np.asarray(s) for s in px.flat if s is not None and len(s)]
-        dt = eh.PIXEL_DTYPE[types[c]]
+        dt = eh.PIXEL_DTYPE[plan.stored[c]]
         raw[c] = np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)
-    return _assemble(raw, types, offsets, part, path, prefix, zero_is_inf, unpremultiplied, extra)
+    return _assemble(raw, plan, offsets, part, path, prefix, zero_is_inf, unpremultiplied, extra)
 
 
 # --------------------------------------------------------------------------- writing
@@ -676,9 +659,9 @@ def _encode_attribute(name: str, value):
     return None
 
 
-#: what OpenEXR accepts for deep parts (its ``isValidDeepCompression``: not ZIP, whatever
-#: the 16-line ZIP chunks the reader can still decode)
-WRITE_COMPRESSIONS = ("none", "rle", "zips")
+#: what OpenEXR accepts when it writes deep parts (its ``isValidDeepCompression``): not ZIP,
+#: whose 16-line chunks the reader still decodes (``exrheader.DEEP_READ_COMPRESSIONS``)
+DEEP_WRITE_COMPRESSIONS = ("none", "rle", "zips")
 
 #: attributes the writer sets itself
 _STRUCTURAL = {"channels", "compression", "dataWindow", "displayWindow", "lineOrder", "chunkCount",
@@ -716,7 +699,8 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
     ``extra`` channels as float).  Colour is half when the layer came from
     half (``channel_types``) unless ``colour_type`` says ``half``/``float``;
     depth is always float.  ``compression`` is one of ``none rle zips``
-    (the only ones OpenEXR accepts for deep parts).
+    (:data:`DEEP_WRITE_COMPRESSIONS`, the only ones OpenEXR accepts for deep
+    parts).
 
     ``deepImageState``: with ``image_state="auto"`` it is written as
     ``tidy`` when ``layer.tidy`` is set *and* the samples are verified to be
@@ -727,58 +711,90 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
     never writes it.  An empty data window is written as one pixel with no
     samples.
     """
-    from .exr import atomic_write
-
     comp = (compression or "zips").lower()
-    if comp not in WRITE_COMPRESSIONS:
+    if comp not in DEEP_WRITE_COMPRESSIONS:
         raise UsageError(f"compression '{compression}' is not valid for deep images in OpenEXR "
-                         f"(choose from {', '.join(WRITE_COMPRESSIONS)})")
-    dw = layer.data_window
-    offsets, rgba, z, zback = layer.offsets, layer.rgba, layer.z, layer.zback
-    if dw.is_empty:
-        disp = layer.display_window
-        dw = Window(disp.x0, disp.y0, disp.x0, disp.y0)
-        offsets = np.zeros(2, np.int64)
-        rgba = np.zeros((0, 4), np.float32)
-        z = zback = np.zeros(0, np.float32)
-    h, w = dw.shape
-    if offsets.shape != (h * w + 1,):
-        raise WorkError(f"deep layer offsets have {offsets.size} entries for a {w}x{h} window", path)
-    n = int(offsets[-1])
-    if offsets[0] != 0 or np.any(np.diff(offsets) < 0) or not (rgba.shape[0] == z.shape[0] == zback.shape[0] == n):
-        raise WorkError(f"deep layer is inconsistent: offsets end at {n}, arrays hold "
-                        f"{rgba.shape[0]}/{z.shape[0]}/{zback.shape[0]} samples", path)
+                         f"(choose from {', '.join(DEEP_WRITE_COMPRESSIONS)})")
+    if image_state not in ("auto", "always", "never"):
+        raise UsageError(f"image_state must be auto, always or never, not '{image_state}'")
+    samples = _DeepSamples.of(layer, path)
+    channels = _sample_channels(layer, samples, colour_type, extra)
+    names = sorted(channels, key=lambda s: s.encode())  # EXR stores channels sorted by name
+    tidy = image_state != "never" and layer.tidy and _verify_tidy(layer)
+    state = None if image_state == "never" or (image_state == "auto" and not tidy) else tidy
+    lpc = eh.LINES_PER_CHUNK[comp]
+    nchunks = (samples.window.height + lpc - 1) // lpc
+    head = _deep_header(layer, samples, names, {n: channels[n][0] for n in names}, comp, nchunks, state)
+    columns = [channels[n][1] for n in names]
+    with ThreadPoolExecutor(max(1, configured_threads())) as pool:
+        blocks = list(pool.map(lambda k: _encode_chunk(samples, columns, k, lpc, comp, level, path),
+                               range(nchunks)))
+    atomic_write(path, lambda tmp: _write_chunks(tmp, head, blocks), no_clobber, wrap_errors=False)
 
-    def colour_kind(c):
-        if colour_type in ("half", "float"):
-            return colour_type
-        return "half" if layer.channel_types.get(c, "float") == "half" else "float"
 
-    # channel name -> (type, (N,) array); EXR wants them sorted by name
+@dataclass
+class _DeepSamples:
+    """The sample layout :func:`write_deep` writes: the data window (one pixel for an empty one),
+    the offsets and sample arrays over it, checked to agree, and the samples per pixel ``(H, W)``."""
+
+    window: Window
+    offsets: np.ndarray
+    rgba: np.ndarray
+    z: np.ndarray
+    zback: np.ndarray
+    counts: np.ndarray
+
+    @classmethod
+    def of(cls, layer: DeepLayer, path: str) -> _DeepSamples:
+        dw = layer.data_window
+        offsets, rgba, z, zback = layer.offsets, layer.rgba, layer.z, layer.zback
+        if dw.is_empty:
+            disp = layer.display_window
+            dw = Window(disp.x0, disp.y0, disp.x0, disp.y0)
+            offsets = np.zeros(2, np.int64)
+            rgba = np.zeros((0, 4), np.float32)
+            z = zback = np.zeros(0, np.float32)
+        h, w = dw.shape
+        if offsets.shape != (h * w + 1,):
+            raise WorkError(f"deep layer offsets have {offsets.size} entries for a {w}x{h} window", path)
+        n = int(offsets[-1])
+        if (offsets[0] != 0 or np.any(np.diff(offsets) < 0)
+                or not (rgba.shape[0] == z.shape[0] == zback.shape[0] == n)):
+            raise WorkError(f"deep layer is inconsistent: offsets end at {n}, arrays hold "
+                            f"{rgba.shape[0]}/{z.shape[0]}/{zback.shape[0]} samples", path)
+        return cls(dw, offsets, rgba, z, zback, np.diff(offsets).reshape(h, w))
+
+
+def _sample_channels(layer: DeepLayer, samples: _DeepSamples, colour_type: str | None,
+                     extra: bool) -> dict:
+    """Channel name -> (EXR type, contiguous ``(N,)`` array) of everything :func:`write_deep` writes."""
     channels = {}
     for k, c in enumerate(COLOUR):
-        kind = colour_kind(c)
-        channels[c] = (kind, np.ascontiguousarray(rgba[:, k], dtype=np.float16 if kind == "half" else np.float32))
-    channels["Z"] = ("float", np.ascontiguousarray(z, np.float32))
+        kind = colour_type if colour_type in ("half", "float") else (
+            "half" if layer.channel_types.get(c, "float") == "half" else "float")
+        channels[c] = (kind, np.ascontiguousarray(samples.rgba[:, k],
+                                                  dtype=np.float16 if kind == "half" else np.float32))
+    channels["Z"] = ("float", np.ascontiguousarray(samples.z, np.float32))
     if layer.has_zback:
-        channels["ZBack"] = ("float", np.ascontiguousarray(zback, np.float32))
+        channels["ZBack"] = ("float", np.ascontiguousarray(samples.zback, np.float32))
     if extra:
         for name, arr in (layer.extra or {}).items():
             if name not in channels:
                 channels[name] = ("float", np.ascontiguousarray(arr, np.float32))
-    names = sorted(channels, key=lambda s: s.encode())
-    counts = np.diff(offsets)
-    tidy = layer.tidy and _verify_tidy(layer)
+    return channels
 
-    hdr = bytearray()
+
+def _deep_header(layer: DeepLayer, samples: _DeepSamples, names: list[str], types: dict, comp: str,
+                 nchunks: int, state: bool | None) -> bytes:
+    """Magic, version and header of the deep part; ``state``: deepImageState tidy (True), messy
+    (False) or none written (None)."""
+    dw = samples.window
     chl = bytearray()
     for n in names:
-        chl += n.encode("latin-1") + b"\0" + struct.pack("<iB3xii", {"uint": 0, "half": 1, "float": 2}[channels[n][0]], 0, 1, 1)
+        chl += n.encode("latin-1") + b"\0" + struct.pack("<iB3xii", eh.PIXEL_CODES[types[n]], 0, 1, 1)
     chl += b"\0"
-    lpc = eh.LINES_PER_CHUNK[comp]
-    nchunks = (h + lpc - 1) // lpc
+    counts = samples.counts
     attrs = dict(layer.attributes or {})
-    long_names = any(len(n) > 31 for n in list(names) + list(attrs))
     par = attrs.get("pixelAspectRatio", 1.0)
     swc = attrs.get("screenWindowCenter", (0.0, 0.0))
     sww = attrs.get("screenWindowWidth", 1.0)
@@ -796,10 +812,9 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
         ("type", "string", b"deepscanline"),
         ("version", "int", struct.pack("<i", 1)),
     ]
-    if image_state == "always" or (image_state == "auto" and tidy):
-        fixed.insert(4, ("deepImageState", "deepImageState", bytes((3 if tidy else 0,))))
-    elif image_state not in ("auto", "never"):
-        raise UsageError(f"image_state must be auto, always or never, not '{image_state}'")
+    if state is not None:
+        fixed.insert(4, ("deepImageState", "deepImageState", bytes((3 if state else 0,))))
+    hdr = bytearray()
     for name, typ, data in fixed:
         hdr += _attr(name, typ, data)
     for name in sorted(attrs):
@@ -809,48 +824,43 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
         if enc is not None and len(name) < 256:
             hdr += _attr(name, enc[0], enc[1])
     hdr += b"\0"
+    long_names = any(len(n) > 31 for n in list(names) + list(attrs))
     flags = eh.FLAG_NON_IMAGE | (eh.FLAG_LONG_NAMES if long_names else 0)
-    head = eh.MAGIC + struct.pack("<I", 2 | flags) + bytes(hdr)
+    return eh.MAGIC + struct.pack("<I", 2 | flags) + bytes(hdr)
 
-    counts2d = counts.reshape(h, w)
 
-    def encode_chunk(k):
-        y0 = k * lpc
-        y1 = min(y0 + lpc, h)
-        cum = np.cumsum(counts2d[y0:y1], axis=1, dtype=np.int64)
-        if cum.size and cum.max() > 2**31 - 1:
-            raise WorkError("too many samples in one scan line for EXR", path)
-        table = cum.astype("<i4")
-        a, b = int(offsets[y0 * w]), int(offsets[y1 * w])
-        if b > a:
-            line_starts = offsets[np.arange(y0, y1 + 1) * w]
-            pieces = []
-            for r in range(y1 - y0):
-                s, e = int(line_starts[r]), int(line_starts[r + 1])
-                for n in names:
-                    pieces.append(channels[n][1][s:e].astype(channels[n][1].dtype.newbyteorder("<"), copy=False).tobytes())
-            raw = np.frombuffer(b"".join(pieces), np.uint8)
-        else:
-            raw = np.zeros(0, np.uint8)
-        ptable = encode_block(table, comp, level)
-        pdata = encode_block(raw, comp, level) if raw.size else b""
-        return struct.pack("<iQQQ", dw.y0 + y0, len(ptable), len(pdata), raw.size) + ptable + pdata
+def _encode_chunk(samples: _DeepSamples, columns: list, k: int, lpc: int, comp: str, level: int,
+                  path: str) -> bytes:
+    """Chunk ``k`` (scan lines ``k * lpc ...``): its header, packed count table and packed samples
+    (per line, per channel in ``columns`` order, that line's samples, little-endian)."""
+    offsets = samples.offsets
+    h, w = samples.window.shape
+    y0 = k * lpc
+    y1 = min(y0 + lpc, h)
+    cum = np.cumsum(samples.counts[y0:y1], axis=1, dtype=np.int64)
+    if cum.size and cum.max() > 2**31 - 1:
+        raise WorkError("too many samples in one scan line for EXR", path)
+    table = cum.astype("<i4")
+    if offsets[y1 * w] > offsets[y0 * w]:
+        line_starts = offsets[np.arange(y0, y1 + 1) * w]
+        pieces = []
+        for r in range(y1 - y0):
+            s, e = int(line_starts[r]), int(line_starts[r + 1])
+            for col in columns:
+                pieces.append(col[s:e].astype(col.dtype.newbyteorder("<"), copy=False).tobytes())
+        raw = np.frombuffer(b"".join(pieces), np.uint8)
+    else:
+        raw = np.zeros(0, np.uint8)
+    ptable = encode_block(table, comp, level)
+    pdata = encode_block(raw, comp, level) if raw.size else b""
+    return struct.pack("<iQQQ", samples.window.y0 + y0, len(ptable), len(pdata), raw.size) + ptable + pdata
 
-    from ..threads import configured_threads
 
-    with ThreadPoolExecutor(max(1, configured_threads())) as pool:
-        blocks = list(pool.map(encode_chunk, range(nchunks)))
-    table_pos = len(head)
-    pos = table_pos + 8 * nchunks
-    offs = []
-    for b in blocks:
-        offs.append(pos)
-        pos += len(b)
-    def fill(tmp):
-        with open(tmp, "wb") as fh:
-            fh.write(head)
-            fh.write(np.asarray(offs, "<u8").tobytes())
-            for b in blocks:
-                fh.write(b)
-
-    atomic_write(path, fill, no_clobber, wrap_errors=False)
+def _write_chunks(tmp: str, head: bytes, blocks: list[bytes]) -> None:
+    """The file: header, chunk offset table, chunks."""
+    offsets = np.cumsum([len(head) + 8 * len(blocks)] + [len(b) for b in blocks[:-1]], dtype=np.int64)
+    with open(tmp, "wb") as fh:
+        fh.write(head)
+        fh.write(offsets.astype("<u8").tobytes() if blocks else b"")
+        for b in blocks:
+            fh.write(b)

@@ -1,17 +1,18 @@
-"""Reading and writing flat EXR layers.
+"""Reading and writing flat EXR layers, and :func:`read` for any layer (flat or deep).
 
 Reading goes through OpenImageIO (it reads one part and a channel range
 without decoding the rest of a multi-part file); writing goes through the
 OpenEXR bindings (each channel keeps its own type without an interleaved
-conversion buffer).  Deep parts are handed to :mod:`rgbaz.io.deep`.
+conversion buffer).  Deep parts are read and written by :mod:`rgbaz.io.deep`.
 
-A layer is named ``FILE`` or ``FILE:NAME``: NAME is a part name of a
-multi-part file or a channel prefix (``left`` selects ``left.R`` ...).
+A layer is named ``FILE`` or ``FILE:NAME`` (:mod:`rgbaz.io.paths`): NAME
+is a part name of a multi-part file, a view, or a channel prefix (``left``
+selects ``left.R`` ...).  Which channels are read is planned by
+:mod:`rgbaz.io.channels`.
 """
 from __future__ import annotations
 
 import os
-import shutil
 import sys
 import tempfile
 from dataclasses import dataclass
@@ -19,46 +20,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, UsageError, WorkError
-from ..model import DeepLayer, Layer, Window, empty_pixels
+from ..model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pixels, pad_array
 from ..threads import configure_threads
+from .atomic import AtomicTarget, atomic_write
+from .channels import ChannelPlan, fill_colour, plan_channels
+from .deep import read_deep
+from .paths import local_path, split_spec
+from .validate import check_file
 
-COLOUR = ("R", "G", "B", "A")
+#: the compressions a flat EXR can be written with (OpenEXR's names, lower case)
 COMPRESSIONS = ("none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
-
-
-# --------------------------------------------------------------------------- naming
-
-def split_spec(spec: str) -> tuple[str, str | None]:
-    """Split ``FILE:NAME`` into its path and NAME (None if there is none).
-
-    A colon is only a separator when the whole string is not an existing
-    file and the part before the last colon is (paths with colons work).
-
-    >>> split_spec("-")
-    ('-', None)
-    """
-    if spec == "-" or os.path.exists(spec):
-        return spec, None
-    if ":" in spec:
-        path, name = spec.rsplit(":", 1)
-        if path and (os.path.exists(path) or path == "-") and name:
-            return path, name
-    return spec, None
-
-
-_stdin_cache: dict[str, str] = {}
-
-
-def local_path(path: str) -> str:
-    """A path OpenImageIO can open; ``-`` spools standard input to a temporary file once."""
-    if path != "-":
-        return path
-    if "-" not in _stdin_cache:
-        fd, tmp = tempfile.mkstemp(suffix=".exr", prefix="rgbaz-stdin-")
-        with os.fdopen(fd, "wb") as out:
-            shutil.copyfileobj(sys.stdin.buffer, out)
-        _stdin_cache["-"] = tmp
-    return _stdin_cache["-"]
 
 
 # --------------------------------------------------------------------------- opening
@@ -91,8 +62,6 @@ def open_input(path: str):
         raise InputError("is empty (0 bytes), not an OpenEXR file", path)
     if magic != b"\x76\x2f\x31\x01":
         raise InputError("not an OpenEXR file (bad magic number)", path)
-    from .validate import check_file
-
     check_file(real, path)  # headers and chunk tables, so damaged files fail with a reason, not in a decoder
     inp = oiio.ImageInput.open(real)
     if inp is None:
@@ -140,7 +109,7 @@ def choose_part(inp, path: str, name: str | None) -> PartChoice:
                 break
     if choice is None and len(specs) > 1:
         in_view = [i for i, s in enumerate(specs) if s.getattribute("view") == name]
-        with_colour = [i for i in in_view if set(specs[i].channelnames) & {"R", "G", "B", "A", "Y"}]
+        with_colour = [i for i in in_view if set(specs[i].channelnames) & {*COLOUR, "Y"}]
         if with_colour or in_view:
             i = (with_colour or in_view)[0]
             choice = PartChoice(i, "", specs[i])
@@ -164,6 +133,7 @@ def choose_part(inp, path: str, name: str | None) -> PartChoice:
 
 
 def spec_windows(spec) -> tuple[Window, Window]:
+    """The data and display windows of an OpenImageIO ImageSpec."""
     data = Window(spec.x, spec.y, spec.x + spec.width - 1, spec.y + spec.height - 1)
     disp = Window(spec.full_x, spec.full_y, spec.full_x + spec.full_width - 1,
                   spec.full_y + spec.full_height - 1)
@@ -176,6 +146,7 @@ def channel_type_name(typedesc) -> str:
 
 
 def spec_channel_types(spec) -> list[str]:
+    """The type (``half``, ``float``, ``uint``) of every channel of an OpenImageIO ImageSpec."""
     fmts = spec.channelformats
     if fmts:
         return [channel_type_name(f) for f in fmts]
@@ -247,11 +218,13 @@ def _read_whole_part(path: str, names: list[str], indices: list[int]) -> dict[in
         return None
 
 
-def _read_runs(inp, subimage: int, indices: list[int], types: list[str], path: str) -> dict[int, np.ndarray]:
-    """Read channels by runs of consecutive indices of one type; returns index -> (H, W) array.
+def read_channels(inp, subimage: int, indices: list[int], types: list[str], path: str) -> dict[int, np.ndarray]:
+    """Pixels of channels ``indices`` of part ``subimage`` of an open file: index -> (H, W) array.
 
-    Reading a run as its own type keeps half as half (no float copy) and
-    decodes each run once.
+    ``types`` are the part's channel types (:func:`spec_channel_types`).
+    Channels are read by runs of consecutive indices of one type: a run is
+    decoded once and keeps its stored type (half stays half, uint stays
+    uint), so nothing is converted.
     """
     out: dict[int, np.ndarray] = {}
     idx = sorted(set(indices))
@@ -278,14 +251,17 @@ def _read_runs(inp, subimage: int, indices: list[int], types: list[str], path: s
 
 
 def read(spec_str: str, **kw) -> Layer | DeepLayer:
-    """Read a flat or deep layer; see :func:`read_layer` and :func:`rgbaz.io.deep.read_deep`."""
+    """Read a flat or deep layer ``FILE[:NAME]``: a :class:`Layer` or a :class:`DeepLayer`.
+
+    The keywords are :func:`read_layer`'s; a deep part takes ``zero_is_inf``
+    and ``unpremultiplied`` (see :func:`rgbaz.io.deep.read_deep`).
+    """
     path, name = split_spec(spec_str)
     inp = open_input(path)
     try:
         choice = choose_part(inp, path, name)
         if choice.spec.deep:
             inp.close()
-            from .deep import read_deep
             return read_deep(spec_str, zero_is_inf=kw.get("zero_is_inf", False),
                              unpremultiplied=kw.get("unpremultiplied", False))
         return _read_flat(inp, path, choice, **kw)
@@ -300,9 +276,11 @@ def read_layer(spec_str: str, *, require_z: bool = False, extra: tuple[str, ...]
 
     Only the colour channels, Z/ZBack, per-channel alpha and the ``extra``
     channels asked for are decoded.  A file without A is opaque (A = 1
-    where it has colour); missing R/G/B are 0.  Empty pixels (alpha 0 and
-    rgb 0) get Z = +inf; with ``zero_is_inf`` a stored Z of 0 also means
-    infinitely far.  ``unpremultiplied`` multiplies rgb by alpha once.
+    where it has colour), one with Y and no R, G, B is grey; missing R/G/B
+    are 0 (:mod:`rgbaz.io.channels`).  Empty pixels (alpha 0 and rgb 0) get
+    Z = +inf; with ``zero_is_inf`` a stored Z of 0 also means infinitely
+    far.  ``unpremultiplied`` multiplies rgb by alpha once.  ``colour=False``
+    reads only depth and the extras.
     """
     path, name = split_spec(spec_str)
     inp = open_input(path)
@@ -322,114 +300,89 @@ def _read_flat(inp, path, choice: PartChoice, *, require_z=False, extra=(), zero
     names = list(spec.channelnames)
     types = spec_channel_types(spec)
     pre = choice.prefix
-    lookup = {n: i for i, n in enumerate(names)}
-
-    def find(ch: str) -> int | None:
-        i = lookup.get(pre + ch)
-        if i is None and ch in ("R", "G", "B", "A") and pre == "":
-            return None
-        return i
-
-    wanted: dict[str, int] = {}
-    if colour:
-        for c in COLOUR + ("AR", "AG", "AB"):
-            i = find(c)
-            if i is not None:
-                wanted[c] = i
-        if not any(c in wanted for c in COLOUR):
-            y = find("Y")
-            if y is not None:
-                wanted["Y"] = y
-    for c in ("Z", "ZBack"):
-        i = find(c)
-        if i is not None:
-            wanted[c] = i
-    for e in extra:
-        i = lookup.get(e, lookup.get(pre + e))
-        if i is None:
-            raise InputError(f"has no channel '{e}' (have: {', '.join(names)})", path)
-        wanted[e] = i
+    plan = plan_channels(names, types, pre, colour=colour, alpha_rgb=True, extra=tuple(extra), path=path)
     depth = {}
-    if "Z" not in wanted and choice.depth_part is not None and not pre:
-        dspec = choice.depth_spec
-        dnames = list(dspec.channelnames)
-        dtypes = spec_channel_types(dspec)
-        dwanted = {c: dnames.index(c) for c in ("Z", "ZBack") if c in dnames}
-        src_w, _ = spec_windows(dspec)
-        if not src_w.is_empty:
-            from ..ops.align import pad_array
-
-            got = _read_runs(inp, choice.depth_part, list(dwanted.values()), dtypes, path)
-            dst_w, _ = spec_windows(spec)
-            depth = {c: pad_array(got[i], src_w, dst_w, np.inf) for c, i in dwanted.items()}
-    if require_z and "Z" not in wanted and "Z" not in depth:
+    if "Z" not in plan.sources and choice.depth_part is not None and not pre:
+        depth = _depth_of_view(inp, choice, path)
+    if require_z and "Z" not in plan.sources and "Z" not in depth:
         have = ", ".join(names) if len(names) < 24 else f"{len(names)} channels"
         raise InputError(f"has no {pre}Z channel, which this command needs (have: {have})", path)
-
     data_w, disp_w = spec_windows(spec)
-    h, w = data_w.shape
-    arrays = {}
-    if wanted and h and w:
-        indices = list(wanted.values())
-        single = (spec.getattribute("oiio:subimages") or 1) == 1
-        whole = single and 2 * len(set(indices)) >= len(names)
-        if whole and not spec.tile_width:
-            arrays = _read_whole_part(path, names, indices) or {}
-        if not arrays:
-            arrays = _read_runs(inp, choice.subimage, indices, types, path)
+    raw = {**depth, **_decode_planned(inp, path, choice, plan, names, types, data_w.shape)}
+    channel_types = plan.channel_types
+    channel_types.update({c: "float" if a.dtype == np.float32 else "half" for c, a in depth.items()})
+    return _assemble_flat(raw, plan, channel_types, zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied,
+                          extra=extra, data_window=data_w, display_window=disp_w,
+                          attributes=spec_attributes(spec), name=(path if not pre else f"{path}:{pre[:-1]}"))
 
-    def get(c):
-        if c not in wanted:
-            return depth.get(c)
-        return arrays.get(wanted[c])
 
-    ctypes = {c: types[i] for c, i in wanted.items()}
-    ctypes.update({c: "float" if a.dtype == np.float32 else "half" for c, a in depth.items()})
-    colour_types = [ctypes[c] for c in COLOUR + ("Y",) if c in ctypes]
+def _depth_of_view(inp, choice: PartChoice, path: str) -> dict[str, np.ndarray]:
+    """Z and ZBack from the other part of the chosen part's view (:attr:`PartChoice.depth_part`),
+    on the chosen part's data window (+inf outside the depth part's)."""
+    dspec = choice.depth_spec
+    dnames = list(dspec.channelnames)
+    wanted = {c: dnames.index(c) for c in DEPTH if c in dnames}
+    src_w, _ = spec_windows(dspec)
+    if src_w.is_empty:
+        return {}
+    got = read_channels(inp, choice.depth_part, list(wanted.values()), spec_channel_types(dspec), path)
+    dst_w, _ = spec_windows(choice.spec)
+    return {c: pad_array(got[i], src_w, dst_w, np.inf) for c, i in wanted.items()}
+
+
+def _decode_planned(inp, path: str, choice: PartChoice, plan: ChannelPlan, names: list[str],
+                    types: list[str], shape: tuple[int, int]) -> dict[str, np.ndarray]:
+    """The planned channels' pixels: name -> (H, W) array in its stored type (nothing when the
+    window or the plan is empty)."""
+    h, w = shape
+    if not plan.sources or not (h and w):
+        return {}
+    spec = choice.spec
+    indices = list(plan.sources.values())
+    arrays = None
+    single = (spec.getattribute("oiio:subimages") or 1) == 1
+    if single and 2 * len(set(indices)) >= len(names) and not spec.tile_width:
+        arrays = _read_whole_part(path, names, indices)
+    if not arrays:
+        arrays = read_channels(inp, choice.subimage, indices, types, path)
+    return {c: arrays[i] for c, i in plan.sources.items()}
+
+
+def _assemble_flat(raw: dict, plan: ChannelPlan, channel_types: dict, *, zero_is_inf: bool,
+                   unpremultiplied: bool, extra, **fields) -> Layer:
+    """A :class:`Layer` from the decoded channels (``raw``: name -> (H, W) array) by ``plan``."""
+    h, w = fields["data_window"].shape
+    colour_types = plan.colour_types
     cdtype = np.float16 if colour_types and all(t == "half" for t in colour_types) else np.float32
-    every = all(get(c) is not None for c in COLOUR)  # every value is written below: no zero fill
-    rgba = (np.empty if every else np.zeros)((h, w, 4), dtype=cdtype)
-    if "Y" in wanted:
-        y = get("Y")
-        for k in range(3):
-            rgba[..., k] = y
-        ctypes.update({"R": ctypes["Y"], "G": ctypes["Y"], "B": ctypes["Y"]})
-    for k, c in enumerate(COLOUR):
-        a = get(c)
-        if a is not None:
-            rgba[..., k] = a
-    if colour and "A" not in wanted:
-        if any(c in wanted for c in ("R", "G", "B", "Y")):
-            rgba[..., 3] = 1.0  # an image without alpha is opaque
-        ctypes.setdefault("A", ctypes.get("R", ctypes.get("Y", "half")))
+    rgba = (np.empty if plan.colour_complete else np.zeros)((h, w, 4), dtype=cdtype)
+    fill_colour(rgba, raw, plan)
 
     alpha_rgb = None
-    if all(c in wanted for c in ("AR", "AG", "AB")):
-        alpha_rgb = np.stack([get("AR"), get("AG"), get("AB")], axis=-1).astype(np.float32)
+    if all(c in raw for c in ALPHA_RGB):
+        alpha_rgb = np.stack([raw[c] for c in ALPHA_RGB], axis=-1).astype(np.float32)
 
     if unpremultiplied:
         a = rgba[..., 3:4].astype(np.float32)
         rgba[..., :3] = (rgba[..., :3].astype(np.float32) * a).astype(cdtype)
 
-    z = get("Z")
+    z = raw.get("Z")
     if z is not None:
-        z = np.array(z, dtype=np.float32)  # own copy: we edit it
+        z = np.array(z, dtype=np.float32)  # own copy: it is edited
         if zero_is_inf:
             z[z == 0] = np.inf
-        if colour:
+        if plan.colour:
             z[empty_pixels(rgba)] = np.inf
-    zback = get("ZBack")
+    zback = raw.get("ZBack")
     if zback is not None:
         zback = np.array(zback, dtype=np.float32)
         if zero_is_inf:
             zback[zback == 0] = np.inf
 
     # uint extras (object ids) stay uint32 so they survive a round trip exactly
-    extras = {e: np.asarray(get(e), dtype=np.uint32 if ctypes[e] == "uint" else np.float32) for e in extra}
+    extras = {e: np.asarray(raw.get(e), dtype=np.uint32 if plan.stored[e] == "uint" else np.float32)
+              for e in extra}
     return Layer(rgba=rgba, z=z, zback=zback, alpha_rgb=alpha_rgb, extra=extras,
-                 data_window=data_w, display_window=disp_w,
-                 channel_types={c: t for c, t in ctypes.items() if c not in ("Y",)},
-                 attributes=spec_attributes(spec), name=(path if not pre else f"{path}:{pre[:-1]}"))
+                 channel_types=channel_types, **fields)
 
 
 # --------------------------------------------------------------------------- writing
@@ -451,10 +404,12 @@ def _compression(name: str):
 
 
 def _box(w: Window):
+    """An EXR box2i header value."""
     return (np.array([w.x0, w.y0], dtype=np.int32), np.array([w.x1, w.y1], dtype=np.int32))
 
 
 def header_for(layer, compression: str = "zip", deep: bool = False) -> dict:
+    """The OpenEXR bindings' header of ``layer``: windows, compression and the attributes rgbaz carries."""
     import OpenEXR
 
     dw = layer.data_window
@@ -481,78 +436,6 @@ def header_for(layer, compression: str = "zip", deep: bool = False) -> dict:
     return hdr
 
 
-def out_dtype(kind: str | None, source: str, default=np.float16):
-    """Output dtype for a colour channel: ``kind`` (half/float) if given, else the source's type."""
-    k = kind or source or ("half" if default == np.float16 else "float")
-    return np.float32 if k in ("float", "uint") else np.float16
-
-
-@dataclass
-class AtomicTarget:
-    """A temporary file beside ``path`` that becomes ``path`` on :meth:`commit`.
-
-    ``-`` writes to a temporary file that is copied to stdout on commit.
-    """
-
-    path: str
-    no_clobber: bool = False
-
-    def __post_init__(self):
-        if self.path != "-":
-            d = os.path.dirname(os.path.abspath(self.path))
-            if not os.path.isdir(d):
-                raise WorkError("cannot write: folder does not exist", self.path)
-            if self.no_clobber and os.path.exists(self.path):
-                raise UsageError("exists and --no-clobber was given", self.path)
-            fd, self.tmp = tempfile.mkstemp(prefix=".rgbaz-", suffix=".exr.tmp", dir=d)
-        else:
-            fd, self.tmp = tempfile.mkstemp(prefix="rgbaz-stdout-", suffix=".exr")
-        os.close(fd)
-
-    def commit(self):
-        if self.path == "-":
-            with open(self.tmp, "rb") as fh:
-                shutil.copyfileobj(fh, sys.stdout.buffer)
-            sys.stdout.buffer.flush()
-            os.unlink(self.tmp)
-        else:
-            os.chmod(self.tmp, 0o666 & ~_umask())
-            os.replace(self.tmp, self.path)
-
-    def abort(self):
-        try:
-            os.unlink(self.tmp)
-        except OSError:
-            pass
-
-
-def _umask() -> int:
-    m = os.umask(0)
-    os.umask(m)
-    return m
-
-
-def atomic_write(path: str, fill, no_clobber: bool = False, wrap_errors: bool = True) -> None:
-    """Call ``fill(tmp)`` to write a temporary file beside ``path``, then rename it into place.
-
-    On failure the temporary file is removed and the old ``path`` is left as
-    it was; OSError (and, with ``wrap_errors``, any other error of the
-    writer) becomes a :class:`WorkError` naming ``path``.
-    """
-    target = AtomicTarget(path, no_clobber)
-    try:
-        fill(target.tmp)
-        target.commit()
-    except OSError as e:
-        target.abort()
-        raise WorkError(f"cannot write: {e.strerror or e}", path) from None
-    except Exception as e:
-        target.abort()
-        if not wrap_errors:
-            raise
-        raise WorkError(f"cannot write: {e}", path) from None
-
-
 def write_exr_file(path: str, header: dict, channels: dict, no_clobber: bool = False):
     """Write one part atomically with the OpenEXR bindings."""
     import OpenEXR
@@ -566,8 +449,11 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
     """Write a flat layer atomically.
 
     Colour keeps the layer's precision unless ``colour_type`` is ``half``
-    or ``float``; Z and ZBack are always float32.  Pixels outside nothing:
-    the array must cover ``layer.data_window``; the display window is kept.
+    or ``float``; Z and ZBack are always float32.  The arrays must cover
+    exactly ``layer.data_window``, which is written as the data window (an
+    empty one as a single empty pixel); the display window is kept.  A
+    ``.png``/``.jpg``/``.tif`` path writes an 8-bit preview instead
+    (:func:`write_preview`).
     """
     if is_preview_path(path):
         write_preview(layer, path, no_clobber=no_clobber)
@@ -621,12 +507,12 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None, comp
     if not layers:
         raise UsageError("no layers to write", path)
     if names is None:
-        names = [l.attributes.get("name") or f"part{i}" for i, l in enumerate(layers)]
+        names = [layer.attributes.get("name") or f"part{i}" for i, layer in enumerate(layers)]
     if len(names) != len(layers) or len(set(names)) != len(names):
         raise UsageError(f"part names must be unique, one per layer (got {names})", path)
     configure_threads()
-    parts = [OpenEXR.Part(header_for(l, compression), layer_channels(l, colour_type), n)
-             for l, n in zip(layers, names)]
+    parts = [OpenEXR.Part(header_for(layer, compression), layer_channels(layer, colour_type), n)
+             for layer, n in zip(layers, names, strict=True)]
     atomic_write(path, lambda tmp: OpenEXR.File(parts).write(tmp), no_clobber)
 
 
@@ -651,7 +537,6 @@ def write_preview(layer: Layer, path: str, *, no_clobber: bool = False):
     Written atomically like the EXRs; for looking at, not for compositing.
     """
     import OpenImageIO as oiio
-    from ..threads import configure_threads
 
     configure_threads()
     disp = layer.display_window

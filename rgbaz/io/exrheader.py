@@ -49,10 +49,12 @@ COMPRESSION_NAMES = ("none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a"
 #: scan lines per chunk of each compression (OpenEXR's ``getCompressionNumScanlines``)
 LINES_PER_CHUNK = {"none": 1, "rle": 1, "zips": 1, "zip": 16, "piz": 32, "pxr24": 16, "b44": 32,
                    "b44a": 32, "dwaa": 32, "dwab": 256, "htj2k256": 256, "htj2k32": 32}
-#: the only compressions deep data may use
-DEEP_COMPRESSIONS = ("none", "rle", "zips", "zip")
+#: the compressions deep data may be stored with ("OpenEXR File Layout"): what the deep reader
+#: decodes; writing is narrower (``rgbaz.io.deep.DEEP_WRITE_COMPRESSIONS``)
+DEEP_READ_COMPRESSIONS = ("none", "rle", "zips", "zip")
 
 PIXEL_TYPES = {0: "uint", 1: "half", 2: "float"}
+PIXEL_CODES = {name: code for code, name in PIXEL_TYPES.items()}
 PIXEL_SIZE = {"uint": 4, "half": 2, "float": 4}
 PIXEL_DTYPE = {"uint": np.dtype("<u4"), "half": np.dtype("<f2"), "float": np.dtype("<f4")}
 
@@ -396,10 +398,10 @@ def expected_chunk_count(part: Part) -> int | None:
         return tiles(w, xs) * tiles(h, ys)
     if part.level_mode == "mipmap":  # x and y halve together
         nl = _round_log2(max(w, h), up) + 1
-        return sum(tiles(level_size(w, l, up), xs) * tiles(level_size(h, l, up), ys) for l in range(nl))
+        return sum(tiles(level_size(w, lev, up), xs) * tiles(level_size(h, lev, up), ys) for lev in range(nl))
     nx, ny = _round_log2(w, up) + 1, _round_log2(h, up) + 1  # ripmap
-    return (sum(tiles(level_size(w, l, up), xs) for l in range(nx))
-            * sum(tiles(level_size(h, l, up), ys) for l in range(ny)))
+    return (sum(tiles(level_size(w, lev, up), xs) for lev in range(nx))
+            * sum(tiles(level_size(h, lev, up), ys) for lev in range(ny)))
 
 
 # --------------------------------------------------------------------------- files

@@ -40,9 +40,11 @@ from functools import cached_property
 import numpy as np
 
 from ..errors import InputError, UsageError
+from ..io import open_input, read, read_layer, split_spec
 from ..kernels.aot import kernels
 from ..model import DeepLayer, Layer, Window, empty_pixels, union_window
 from .align import display_mismatch, offset_layer, require_z
+from .deep import merge_flatten
 
 METHODS = ("auto", "analytic", "subsample:K")
 DEFAULT_K = 4
@@ -76,7 +78,7 @@ class Grid:
     @cached_property
     def stack_shape(self) -> tuple:
         """(H, W) of the stacked arrays: the largest layer height and width (each layer at [0, 0])."""
-        shapes = [l.rgba.shape[:2] for l in self.layers if not l.data_window.is_empty]
+        shapes = [layer.rgba.shape[:2] for layer in self.layers if not layer.data_window.is_empty]
         return (max((s[0] for s in shapes), default=0), max((s[1] for s in shapes), default=0))
 
     @cached_property
@@ -88,12 +90,12 @@ class Grid:
         """
         n = len(self.layers)
         h, w = self.stack_shape
-        full = all(l.rgba.shape[:2] == (h, w) for l in self.layers)
+        full = all(layer.rgba.shape[:2] == (h, w) for layer in self.layers)
         stack = (np.empty if full else np.zeros)((n, h, w, 4), self.dtype)
-        for k, l in enumerate(self.layers):
-            if not l.data_window.is_empty:
-                lh, lw = l.rgba.shape[:2]
-                stack[k, :lh, :lw] = l.rgba  # mixed precision: cast straight into the stack
+        for k, layer in enumerate(self.layers):
+            if not layer.data_window.is_empty:
+                lh, lw = layer.rgba.shape[:2]
+                stack[k, :lh, :lw] = layer.rgba  # mixed precision: cast straight into the stack
         return stack.view(np.uint16) if self.dtype == np.float16 else stack
 
     @cached_property
@@ -104,22 +106,22 @@ class Grid:
         if not self.has_z.any():
             return np.full((n, 1, 1), np.inf, np.float32)
         h, w = self.stack_shape
-        full = all(l.z is not None and l.z.shape == (h, w) for l in self.layers)
+        full = all(layer.z is not None and layer.z.shape == (h, w) for layer in self.layers)
         stack = np.empty((n, h, w), np.float32) if full else np.full((n, h, w), np.inf, np.float32)
-        for k, l in enumerate(self.layers):
-            if l.z is not None and not l.data_window.is_empty:
-                lh, lw = l.z.shape
-                stack[k, :lh, :lw] = l.z
+        for k, layer in enumerate(self.layers):
+            if layer.z is not None and not layer.data_window.is_empty:
+                lh, lw = layer.z.shape
+                stack[k, :lh, :lw] = layer.z
         return stack
 
     def layer_arrays(self):
         """(colours, depths): tuples of each layer's own arrays for the two-layer kernels (uint16
         views of half; Z float32, ``(1, 1)`` placeholders for layers without Z)."""
         rgbas, zs = [], []
-        for l in self.layers:
-            a = np.ascontiguousarray(l.rgba, dtype=self.dtype)  # mixed precision: float32
+        for layer in self.layers:
+            a = np.ascontiguousarray(layer.rgba, dtype=self.dtype)  # mixed precision: float32
             rgbas.append(a.view(np.uint16) if self.dtype == np.float16 else a)
-            zs.append(np.ascontiguousarray(l.z, dtype=np.float32) if l.z is not None
+            zs.append(np.ascontiguousarray(layer.z, dtype=np.float32) if layer.z is not None
                       else np.full((1, 1), np.inf, np.float32))
         return tuple(rgbas), tuple(zs)
 
@@ -129,22 +131,22 @@ def _grid(layers, warn=None) -> Grid:
         raise UsageError("no input layers")
     if len(layers) > MAX_LAYERS:
         raise UsageError(f"at most {MAX_LAYERS} layers can be composited at once (got {len(layers)})")
-    for l in layers:
-        if isinstance(l, DeepLayer):
-            raise InputError("is a deep image; flatten it first or use 'rgbaz comp'", l.name)
-    window = union_window(l.data_window for l in layers)
+    for layer in layers:
+        if isinstance(layer, DeepLayer):
+            raise InputError("is a deep image; flatten it first or use 'rgbaz comp'", layer.name)
+    window = union_window(layer.data_window for layer in layers)
     mismatch = display_mismatch(layers)
     if mismatch and warn:
         warn(f"display windows differ from the first input's ({', '.join(mismatch)}); "
              "the first input's display window is written")
-    half = all(l.rgba.dtype == np.float16 for l in layers)
+    half = all(layer.rgba.dtype == np.float16 for layer in layers)
     dtype = np.float16 if half else np.float32
     offs = np.zeros((len(layers), 2), np.int64)
     has_z = np.zeros(len(layers), np.uint8)
-    for k, l in enumerate(layers):
-        has_z[k] = l.z is not None
-        if not l.data_window.is_empty:
-            offs[k] = (l.data_window.y0 - window.y0, l.data_window.x0 - window.x0)
+    for k, layer in enumerate(layers):
+        has_z[k] = layer.z is not None
+        if not layer.data_window.is_empty:
+            offs[k] = (layer.data_window.y0 - window.y0, layer.data_window.x0 - window.x0)
     return Grid(window, layers[0].display_window, tuple(layers), has_z, offs, dtype,
                 dict(layers[0].attributes or {}))
 
@@ -155,7 +157,7 @@ def _pair(grid: Grid):
     low bits); the colours are returned also as (H, W, 4) arrays for :func:`comp2_candidates`."""
     shape = grid.window.shape
     if (len(grid.layers) != 2 or grid.offs.any()
-            or any(l.rgba.shape[:2] != shape for l in grid.layers)):
+            or any(layer.rgba.shape[:2] != shape for layer in grid.layers)):
         return None
     rgbas, zs = grid.layer_arrays()
     if grid.dtype != np.float16:
@@ -283,7 +285,7 @@ class Coverage:
 def coarse_overlap(ranges) -> bool:
     """True when some two layers' W ranges (min, max over non-empty pixels) overlap: not disjoint."""
     spans = sorted((r for r in ranges if r[0] <= r[1]), key=lambda r: -r[1])
-    return any(not a[0] > b[1] for a, b in zip(spans, spans[1:]))
+    return any(not a[0] > b[1] for a, b in zip(spans, spans[1:], strict=False))
 
 
 def depth_disjoint_order(ws, closest: bool):
@@ -314,7 +316,7 @@ def depth_disjoint_order(ws, closest: bool):
         else:
             spans.append((hi + 0.5 * margin, lo - 0.5 * margin, k))
     spans.sort(key=lambda s: (-s[0], s[2]))
-    for (hi_a, lo_a, _), (hi_b, lo_b, _) in zip(spans, spans[1:]):
+    for (_, lo_a, _), (hi_b, _, _) in zip(spans, spans[1:], strict=False):
         if not lo_a > hi_b:
             return None
     return [s[2] for s in spans] + empty
@@ -347,7 +349,7 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
     rgbas, zs = grid.rgbas, grid.zs  # stacked: one kernel signature for every layer count
     ws = np.empty(zs.shape, np.float32)  # W = 1/Z of every layer (NaN where empty)
     ranges = []
-    for px, z, wl in zip(rgbas, zs, ws):
+    for px, z, wl in zip(rgbas, zs, ws, strict=True):
         if z.size:
             rr = np.empty((z.shape[0], 2), np.float64)
             reciprocal_depth_rows(px, z, lut, wl, rr)
@@ -422,7 +424,7 @@ def _reciprocal_depths(pair):
     reciprocal_depth_rows = kernels("coverage").reciprocal_depth_rows
     ws = []
     _, zs, rgbas = pair
-    for px, z in zip(rgbas, zs):
+    for px, z in zip(rgbas, zs, strict=True):
         wl = np.empty(z.shape, np.float32)
         reciprocal_depth_rows(px, z, _lut(), wl, np.empty((z.shape[0], 2), np.float64))
         ws.append(wl)
@@ -470,8 +472,6 @@ def read_matte(spec: str) -> tuple[np.ndarray, Window]:
 
     CHANNEL defaults to A, else Y, else R, else the file's only channel.
     """
-    from ..io.exr import open_input, read_layer, split_spec
-
     path, channel = split_spec(spec)
     inp = open_input(path)
     try:
@@ -523,8 +523,6 @@ def load_inputs(specs, *, mattes=(), offsets=(), need_z: bool = False, allow_dee
     coordinates, then the offset moves the input (with its matte) by X, Y
     pixels.  With ``allow_deep`` deep inputs come back as :class:`DeepLayer`.
     """
-    from ..io.exr import read, read_layer
-
     opts = dict(read_options or {})
     n = len(specs)
     matte_of = {}
@@ -576,14 +574,9 @@ def comp_files(specs, *, mattes=(), offsets=(), read_options=None, method="auto"
     """
     layers = load_inputs(specs, mattes=mattes, offsets=offsets, need_z=True, allow_deep=True,
                          read_options=read_options)
-    if any(isinstance(l, DeepLayer) for l in layers):
+    if any(isinstance(layer, DeepLayer) for layer in layers):
         if with_coverage:
             raise UsageError("--debug-coverage needs flat inputs (deep inputs are merged, not covered)")
-        try:
-            from .deep import merge_flatten
-        except ImportError:
-            deep = next(l for l in layers if isinstance(l, DeepLayer))
-            raise InputError("is a deep image; deep inputs to comp are not supported yet", deep.name) from None
         if log:
             log("comp: deep input(s): deep merge and flatten")
         return merge_flatten(layers)

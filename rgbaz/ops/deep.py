@@ -49,11 +49,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError, UsageError
+from ..io import read
 from ..kernels.aot import kernels
-from ..model import DeepLayer, Layer, Window, union_window
+from ..model import COLOUR, DeepLayer, Layer, Window, union_window
 
 Z_RULES = ("front", "alpha-weighted", "opaque")
-COLOUR = ("R", "G", "B", "A")
 
 
 # --------------------------------------------------------------------------- conversions
@@ -125,10 +125,10 @@ def _padded_offsets(d: DeepLayer, window: Window, base: int, out: np.ndarray) ->
 def _merged_types(layers) -> dict:
     types = {}
     for c in COLOUR:
-        kinds = [l.channel_types.get(c, "half") for l in layers]
+        kinds = [layer.channel_types.get(c, "half") for layer in layers]
         types[c] = "half" if all(k == "half" for k in kinds) else "float"
     types["Z"] = "float"
-    if any(getattr(l, "has_zback", False) for l in layers):
+    if any(getattr(layer, "has_zback", False) for layer in layers):
         types["ZBack"] = "float"
     return types
 
@@ -140,32 +140,32 @@ class _Stack:
         if not layers:
             raise UsageError("nothing to merge: no inputs")
         self.layers = layers
-        self.window = union_window(l.data_window for l in layers)
+        self.window = union_window(layer.data_window for layer in layers)
         self.display = layers[0].display_window
         self.extra_names = []
-        for l in layers:
-            for k in l.extra:
+        for layer in layers:
+            for k in layer.extra:
                 if k not in self.extra_names:
                     self.extra_names.append(k)
         ncol = 4 + len(self.extra_names)
-        bases = np.cumsum([0] + [l.total_samples for l in layers])
+        bases = np.cumsum([0] + [layer.total_samples for layer in layers])
         self.offsets = np.empty((len(layers), self.window.width * self.window.height + 1), np.int64)
-        for k, (l, b) in enumerate(zip(layers, bases)):
-            _padded_offsets(l, self.window, int(b), self.offsets[k])
+        for k, (layer, b) in enumerate(zip(layers, bases, strict=False)):
+            _padded_offsets(layer, self.window, int(b), self.offsets[k])
         if len(layers) == 1 and not self.extra_names:
             self.z, self.zb = _sanitised_depths(layers[0])
             self.col = np.ascontiguousarray(layers[0].rgba, np.float32)
         else:
-            zs, zbs = zip(*(_sanitised_depths(l) for l in layers))
+            zs, zbs = zip(*(_sanitised_depths(layer) for layer in layers), strict=True)
             self.z = np.concatenate(zs)
             self.zb = np.concatenate(zbs)
             self.col = np.zeros((int(bases[-1]), ncol), np.float32)
-            for l, b in zip(layers, bases):
-                n = l.total_samples
-                self.col[b:b + n, :4] = l.rgba
+            for layer, b in zip(layers, bases, strict=False):
+                n = layer.total_samples
+                self.col[b:b + n, :4] = layer.rgba
                 for j, name in enumerate(self.extra_names):
-                    if name in l.extra:
-                        self.col[b:b + n, 4 + j] = l.extra[name]
+                    if name in layer.extra:
+                        self.col[b:b + n, 4 + j] = layer.extra[name]
         self.width = self.window.width
         self.pixels = self.window.width * self.window.height
 
@@ -175,7 +175,7 @@ def _result(stack: _Stack, offsets, z, zb, col, tidy: bool) -> DeepLayer:
     extra = {name: np.ascontiguousarray(col[:, 4 + j]) for j, name in enumerate(stack.extra_names)}
     rgba = col if col.shape[1] == 4 else np.ascontiguousarray(col[:, :4])
     return DeepLayer(offsets=offsets, rgba=rgba, z=z, zback=zb, data_window=stack.window,
-                     display_window=stack.display, has_zback=any(l.has_zback for l in layers),
+                     display_window=stack.display, has_zback=any(layer.has_zback for layer in layers),
                      extra=extra, channel_types=_merged_types(layers),
                      attributes=dict(layers[0].attributes or {}),
                      name=layers[0].name if len(layers) == 1 else "merge", tidy=tidy)
@@ -332,8 +332,6 @@ def merge_flatten(inputs, *, z_rule: str = "front", cull: float | None = None) -
 
 def read_inputs(specs, read_options=None) -> list:
     """Read ``FILE[:NAME]`` specs as deep or flat layers (flat ones need Z)."""
-    from ..io.exr import read
-
     opts = dict(read_options or {})
     layers = []
     for spec in specs:
@@ -349,7 +347,7 @@ def merge_files(specs, *, cull: float | None = None, read_options=None, log=None
     _check_cull(cull)
     layers = read_inputs(specs, read_options)
     if log:
-        n = sum(l.total_samples if isinstance(l, DeepLayer) else 0 for l in layers)
+        n = sum(layer.total_samples if isinstance(layer, DeepLayer) else 0 for layer in layers)
         log(f"merge: {len(layers)} input(s), {n} deep samples")
     out = merge(layers, cull=cull)
     if log:
