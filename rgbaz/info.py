@@ -32,10 +32,11 @@ import numpy as np
 
 from .errors import InputError
 from .io import local_path, open_input, read_channels, spec_channel_types, spec_windows
+from .model import ALPHA_RGB, DEPTH
 
 #: channel base names (after the last '.') whose values ``info`` summarises by default
-DEPTH_CHANNELS = ("Z", "ZBack")
-ALPHA_CHANNELS = ("A", "AR", "AG", "AB")
+DEPTH_CHANNELS = DEPTH
+ALPHA_CHANNELS = ("A",) + ALPHA_RGB
 
 #: header attributes shown under "camera" (OpenImageIO names on the left, EXR names on the right)
 _CAMERA_ATTRS = {

@@ -32,13 +32,11 @@ from __future__ import annotations
 
 import struct
 import zlib
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import InputError, UsageError, WorkError
-from ..kernels.aot import kernels
 from ..model import COLOUR, DeepLayer, Window
 from ..threads import configure_threads, configured_threads
 from . import exrheader as eh
@@ -48,6 +46,18 @@ from .paths import local_path, split_spec
 
 #: zlib never expands data by more than ~1032:1; a chunk claiming more is damaged
 MAX_INFLATE_RATIO = 1100
+
+
+def _pool(threads: int):
+    """A pool of ``threads`` threads for zlib, which releases the GIL.
+
+    concurrent.futures (with logging and queue) and the kernels are imported
+    where they are used, not with the module: ``rgbaz info`` imports
+    :mod:`rgbaz.io` and needs neither.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    return ThreadPoolExecutor(threads)
 
 
 # --------------------------------------------------------------------------- byte codecs
@@ -363,7 +373,7 @@ def _decode_samples(buf, part: eh.Part, chunks, row_totals, offsets: np.ndarray,
     nthreads = configured_threads()
     if nthreads > 1 and len(chunks) > 8:
         # zlib releases the GIL: inflate in parallel, scatter in order on this thread
-        with ThreadPoolExecutor(nthreads) as pool:
+        with _pool(nthreads) as pool:
             for k, data in pool.map(unpack, range(len(chunks)), chunksize=16):
                 if data is not None:
                     scatter(k, data)
@@ -408,7 +418,7 @@ def _inflate_blocks(buf, blocks, compression: str, path: str):
     nthreads = min(configured_threads(), max(1, n // 4)) if mean_unpacked >= 256 * 1024 else 1
     if nthreads > 1:
         bounds = np.linspace(0, n, nthreads + 1).astype(int)
-        with ThreadPoolExecutor(nthreads) as pool:
+        with _pool(nthreads) as pool:
             futs = [pool.submit(batch, bounds[i], bounds[i + 1]) for i in range(nthreads)]
             results = [r for f in futs for r in f.result()]
     else:
@@ -424,6 +434,8 @@ def _inflate_blocks(buf, blocks, compression: str, path: str):
 
 def _read_fast(buf, f: eh.ExrFile, part: eh.Part, wanted: dict, path: str):
     """Counts and raw sample columns through the numba kernels (see :mod:`rgbaz.kernels.deep`)."""
+    from ..kernels.aot import kernels  # not at the top: see _pool
+
     kd = kernels("deep")
 
     dw = part.data_window
@@ -726,7 +738,7 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
     nchunks = (samples.window.height + lpc - 1) // lpc
     head = _deep_header(layer, samples, names, {n: channels[n][0] for n in names}, comp, nchunks, state)
     columns = [channels[n][1] for n in names]
-    with ThreadPoolExecutor(max(1, configured_threads())) as pool:
+    with _pool(max(1, configured_threads())) as pool:
         blocks = list(pool.map(lambda k: _encode_chunk(samples, columns, k, lpc, comp, level, path),
                                range(nchunks)))
     atomic_write(path, lambda tmp: _write_chunks(tmp, head, blocks), no_clobber, wrap_errors=False)

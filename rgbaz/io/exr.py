@@ -483,7 +483,7 @@ def layer_channels(layer: Layer, colour_type: str | None = None,
     if layer.zback is not None and not layer.data_window.is_empty:
         ch["ZBack"] = np.ascontiguousarray(layer.zback, dtype=np.float32)
     if layer.alpha_rgb is not None and not layer.data_window.is_empty:
-        for k, c in enumerate(("AR", "AG", "AB")):
+        for k, c in enumerate(ALPHA_RGB):
             ch[c] = np.ascontiguousarray(layer.alpha_rgb[..., k], dtype=dt)
     for name, arr in (layer.extra or {}).items():
         if not layer.data_window.is_empty:

@@ -42,7 +42,9 @@ import numpy as np
 from ..errors import InputError, UsageError
 from ..io import open_input, read, read_layer, split_spec
 from ..kernels.aot import kernels
-from ..model import DeepLayer, Layer, Window, empty_pixels, union_window
+from ..kernels.codes import (FLAG_CONFUSED, FLAG_EXAMINED, HALF_TO_FLOAT, MODE_ANALYTIC, MODE_AUTO, MODE_SUBSAMPLE,
+                             interleaved_iterations)
+from ..model import COLOUR, DeepLayer, Layer, Window, empty_pixels, union_window
 from .align import display_mismatch, offset_layer, require_z
 from .deep import merge_flatten
 
@@ -173,13 +175,13 @@ def _pixels(grid: Grid, view):
 
 
 def _lut():
-    from ..kernels.codes import HALF_TO_FLOAT
+    """float32 of every half bit pattern, the table the kernels decode half colour with."""
     return HALF_TO_FLOAT
 
 
 def _result(grid: Grid, rgba, z) -> Layer:
     ctype = "half" if grid.dtype == np.float16 else "float"
-    types = {c: ctype for c in "RGBA"}
+    types = {c: ctype for c in COLOUR}
     if z is not None:
         types["Z"] = "float"
     return Layer(rgba=rgba, z=z, data_window=grid.window, display_window=grid.display,
@@ -247,8 +249,6 @@ def parse_method(method: str) -> tuple[int, int]:
     >>> parse_method("subsample:8")
     (2, 8)
     """
-    from ..kernels.codes import MODE_ANALYTIC, MODE_AUTO, MODE_SUBSAMPLE
-
     m = re.fullmatch(r"(auto|analytic|subsample)(?::(\d+))?", (method or "auto").strip().lower())
     if not m:
         raise UsageError(f"unknown --method '{method}' (choose auto, analytic or subsample:K)")
@@ -279,7 +279,7 @@ class Coverage:
         rgba[..., 2] = self.examined
         rgba[..., 3] = 1.0
         return Layer(rgba=rgba, z=None, data_window=self.window, display_window=self.display,
-                     channel_types={c: "float" for c in "RGBA"})
+                     channel_types={c: "float" for c in COLOUR})
 
 
 def coarse_overlap(ranges) -> bool:
@@ -330,8 +330,6 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
     the pixel) or ``center``.  Returns the composite :class:`Layer`, and a
     :class:`Coverage` too when ``with_coverage``.
     """
-    from ..kernels.codes import MODE_AUTO, MODE_SUBSAMPLE
-
     comp_rows = kernels("coverage").comp_rows
     reciprocal_depth_rows = kernels("coverage").reciprocal_depth_rows
 
@@ -383,8 +381,6 @@ def _comp_pair(layers, grid, pair, mode, closest, with_coverage, log):
     """comp of two layers sharing the output window: one streaming pass that composites every pixel
     with ``over`` in its depth order and lists the candidates for coverage, then the analytic kernel
     on the candidates (:func:`rgbaz.kernels.coverage.comp2_rows`).  The same bytes as comp_rows."""
-    from ..kernels.codes import MODE_AUTO, interleaved_iterations
-
     cov = kernels("coverage")
     comp2_candidates, comp2_rows = cov.comp2_candidates, cov.comp2_rows
 
@@ -436,7 +432,6 @@ def _comp_result(grid, rgba, z, beta, flags, with_coverage, log):
     out = _result(grid, rgba, z)
     if not with_coverage:
         return out
-    from ..kernels.codes import FLAG_CONFUSED, FLAG_EXAMINED
     cov = Coverage(beta, (flags & FLAG_EXAMINED) != 0, (flags & FLAG_CONFUSED) != 0,
                    grid.window, grid.display)
     if log:
