@@ -350,7 +350,8 @@ def _decode_planned(inp, path: str, choice: PartChoice, plan: ChannelPlan, names
 
 def _assemble_flat(raw: dict, plan: ChannelPlan, channel_types: dict, *, zero_is_inf: bool,
                    unpremultiplied: bool, extra, **fields) -> Layer:
-    """A :class:`Layer` from the decoded channels (``raw``: name -> (H, W) array) by ``plan``."""
+    """A :class:`Layer` from the decoded channels (``raw``: name -> (H, W) array) by ``plan``;
+    ``fields`` are the Layer's windows, attributes and name."""
     h, w = fields["data_window"].shape
     colour_types = plan.colour_types
     cdtype = np.float16 if colour_types and all(t == "half" for t in colour_types) else np.float32
