@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from rgbaz.io import DEEP_WRITE_COMPRESSIONS
+from rgbaz.formats import DEEP_WRITE_COMPRESSIONS
 
 from .options import common, layer_input
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import click
 
-COMPRESSIONS = ("none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
+from rgbaz.formats import COMPRESSIONS
 
 
 @dataclass

@@ -54,8 +54,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import UsageError
-from .metrics import COLOUR, diff_layers
-from .model import Layer
+from .metrics import diff_layers
+from .model import COLOUR, Layer
 
 #: the method each family's ratios are taken against
 BASELINES = {

@@ -1,6 +1,6 @@
 """The in-memory data model: flat :class:`Layer` and deep :class:`DeepLayer`.
 
-Conventions (see DESIGN.md):
+Conventions (docs/design.md has them in full):
 
 * colour is premultiplied by alpha;
 * ``Z`` is camera-space depth, float32, positive in front of the camera;

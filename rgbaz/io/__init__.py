@@ -12,13 +12,13 @@ through OpenImageIO and the OpenEXR bindings) uses :mod:`~rgbaz.io.deep`
 :mod:`~rgbaz.io.atomic`, :mod:`~rgbaz.io.channels` and the header parser
 :mod:`~rgbaz.io.exrheader`.
 """
+from ..formats import COMPRESSIONS, DEEP_READ_COMPRESSIONS, DEEP_WRITE_COMPRESSIONS
 from .atomic import AtomicTarget, atomic_write
 from .channels import ChannelPlan, plan_channels
-from .deep import DEEP_WRITE_COMPRESSIONS, read_deep, read_deep_counts, write_deep
-from .exr import (COMPRESSIONS, PartChoice, choose_part, is_preview_path, layer_channels, open_input,
+from .deep import read_deep, read_deep_counts, write_deep
+from .exr import (PartChoice, choose_part, is_preview_path, layer_channels, open_input,
                   read, read_channels, read_layer, spec_attributes, spec_channel_types, spec_windows,
                   write_layer, write_parts, write_preview)
-from .exrheader import DEEP_READ_COMPRESSIONS
 from .paths import local_path, split_spec
 from .validate import check_file
 

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, UsageError, WorkError
+from ..formats import DEEP_READ_COMPRESSIONS, DEEP_WRITE_COMPRESSIONS
 from ..model import COLOUR, DeepLayer, Window
 from ..threads import configure_threads, configured_threads
 from . import exrheader as eh
@@ -237,7 +238,7 @@ def _open(spec: str):
 
 
 def _supported(part: eh.Part) -> bool:
-    return (part.compression in eh.DEEP_READ_COMPRESSIONS and part.level_mode == "one"
+    return (part.compression in DEEP_READ_COMPRESSIONS and part.level_mode == "one"
             and all(c.x_sampling == 1 and c.y_sampling == 1 for c in part.channels))
 
 
@@ -671,9 +672,6 @@ def _encode_attribute(name: str, value):
     return None
 
 
-#: what OpenEXR accepts when it writes deep parts (its ``isValidDeepCompression``): not ZIP,
-#: whose 16-line chunks the reader still decodes (``exrheader.DEEP_READ_COMPRESSIONS``)
-DEEP_WRITE_COMPRESSIONS = ("none", "rle", "zips")
 
 #: attributes the writer sets itself
 _STRUCTURAL = {"channels", "compression", "dataWindow", "displayWindow", "lineOrder", "chunkCount",

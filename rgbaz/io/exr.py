@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, UsageError, WorkError
+from ..formats import COMPRESSIONS
 from ..model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pixels, pad_array
 from ..threads import configure_threads
 from .atomic import AtomicTarget, atomic_write
@@ -29,7 +30,6 @@ from .paths import local_path, split_spec
 from .validate import check_file
 
 #: the compressions a flat EXR can be written with (OpenEXR's names, lower case)
-COMPRESSIONS = ("none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
 
 
 # --------------------------------------------------------------------------- opening

@@ -49,9 +49,6 @@ COMPRESSION_NAMES = ("none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a"
 #: scan lines per chunk of each compression (OpenEXR's ``getCompressionNumScanlines``)
 LINES_PER_CHUNK = {"none": 1, "rle": 1, "zips": 1, "zip": 16, "piz": 32, "pxr24": 16, "b44": 32,
                    "b44a": 32, "dwaa": 32, "dwab": 256, "htj2k256": 256, "htj2k32": 32}
-#: the compressions deep data may be stored with ("OpenEXR File Layout"): what the deep reader
-#: decodes; writing is narrower (``rgbaz.io.deep.DEEP_WRITE_COMPRESSIONS``)
-DEEP_READ_COMPRESSIONS = ("none", "rle", "zips", "zip")
 
 PIXEL_TYPES = {0: "uint", 1: "half", 2: "float"}
 PIXEL_CODES = {name: code for code, name in PIXEL_TYPES.items()}
