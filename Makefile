@@ -17,10 +17,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[test,bench,aot,lint]'
 	@touch $(STAMP)
 
-# the ahead-of-time kernels (rgbaz/kernels/aot.py): the module itself decides whether its build is
-# stale (kernel sources, Python, numpy, numba, CPU), in about 0.2 s when it is not
+# the ahead-of-time kernels (rgbaz/kernels/aot_build.py): the build itself decides whether it is
+# stale (kernel sources, Python, numpy, numba, CPU), in about 0.2 s when it is not.  A failed build
+# is a warning (commands use numba's JIT) unless RGBAZ_REQUIRE_AOT=1, which makes it an error (CI)
 aot: $(STAMP)  ## build the ahead-of-time kernels if they are missing or stale
-	@$(PY) -m rgbaz.kernels.aot --if-stale
+	@$(PY) -m rgbaz.kernels.aot_build --if-stale
 	@# byte-compile: an editable install is otherwise compiled on every run when
 	@# PYTHONDONTWRITEBYTECODE is set (about 35 ms of each command's start-up)
 	@$(PY) -m compileall -q rgbaz cli

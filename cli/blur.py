@@ -5,11 +5,9 @@ import json
 
 import click
 
-from .options import common, layer_input, output_format
+from rgbaz.ops.blur import OFFSETS, SHAPES, STATIC_OPS
 
-SHAPES = ("box", "tent", "gaussian")
-OFFSETS = ("start", "centre", "center", "end")
-STATIC_OPS = ("auto", "over", "under", "zmin")
+from .options import common, layer_input, output_format
 
 
 @click.command(name="blur")
@@ -21,8 +19,8 @@ STATIC_OPS = ("auto", "over", "under", "zmin")
                    "gaussian sigma = 1/6 of the interval).")
 @click.option("--shutter-angle", type=float, metavar="DEG",
               help="Open for DEG/360 of a frame [default: 360].")
-@click.option("--offset", type=click.Choice(OFFSETS), default="centre", show_default=True,
-              help="Where the open interval sits relative to the frame time (as Nuke's TimeBlur).")
+@click.option("--shutter-offset", type=click.Choice(OFFSETS), default="centre", show_default=True,
+              help="Where the open interval sits relative to the frame time (Nuke's shutter offset).")
 @click.option("--open", "open_", type=float, metavar="T", help="Shutter open time in frames (with --close).")
 @click.option("--close", "close_", type=float, metavar="T", help="Shutter close time in frames (with --open).")
 @click.option("--times", metavar="LIST",
@@ -51,7 +49,7 @@ STATIC_OPS = ("auto", "over", "under", "zmin")
 @common()
 @layer_input
 @output_format
-def command(inputs, frames, shape, shutter_angle, offset, open_, close_, times, static, static_op,
+def command(inputs, frames, shape, shutter_angle, shutter_offset, open_, close_, times, static, static_op,
             vectors, samples, vector_scale, vector_y_up, no_fill, no_strobe_check, as_json, report, run):
     """Motion-blur one frame from its sub-frame renders, or from motion vectors.
 
@@ -86,7 +84,7 @@ def command(inputs, frames, shape, shutter_angle, offset, open_, close_, times, 
     if as_json and run.output == "-":
         raise UsageError("--json prints to stdout, which -o - already uses: give --report FILE instead")
     specs = expand_inputs(inputs, frames)
-    shutter = make_shutter(shape, angle=shutter_angle, offset=offset, open=open_, close=close_)
+    shutter = make_shutter(shape, angle=shutter_angle, offset=shutter_offset, open=open_, close=close_)
     if vectors:
         if len(specs) != 1:
             raise UsageError(f"--vectors blurs one frame; got {len(specs)} inputs")

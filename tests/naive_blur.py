@@ -47,8 +47,8 @@ def over(f, b):
 def accumulate(layers, weights, static: Layer | None = None, static_op: str = "over"):
     """Per pixel: ``sum_i w_i C_i / sum_valid w_i`` where C_i is sub-frame i (composited with the static
     layer per sub-frame: over, under, or nearer-over-farther by Z); NaN colours are left out."""
-    win = union_window([l.data_window for l in layers] + ([static.data_window] if static else []))
-    subs = [pad(l, win) for l in layers]
+    win = union_window([layer.data_window for layer in layers] + ([static.data_window] if static else []))
+    subs = [pad(layer, win) for layer in layers]
     srgba, sz = pad(static, win) if static else (None, None)
     H, W = win.shape
     out = np.zeros((H, W, 4))
@@ -56,7 +56,7 @@ def accumulate(layers, weights, static: Layer | None = None, static_op: str = "o
     for y in range(H):
         for x in range(W):
             total, wsum = np.zeros(4), 0.0
-            for (rgba, z), w in zip(subs, weights):
+            for (rgba, z), w in zip(subs, weights, strict=True):
                 m = rgba[y, x]
                 if np.isnan(m).any():
                     continue
@@ -100,7 +100,7 @@ def vector_blur(layer: Layer, u, v, times, weights, static: Layer | None = None,
     srgba, sz = pad(static, win) if static is not None else (None, None)
     H, W = win.shape
     out = np.zeros((H, W, 4))
-    for t, wt in zip(times, weights):
+    for t, wt in zip(times, weights, strict=True):
         buckets = {}
         for i in range(h):
             for j in range(w):

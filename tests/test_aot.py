@@ -9,14 +9,29 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from rgbaz.kernels import aot
+from rgbaz.kernels import aot, aot_build
 from rgbaz.model import DeepLayer, Layer, Window
 from rgbaz.ops import composite as C
 from rgbaz.ops import deep as D
 
 from conftest import exr_images
 
-needs_aot = pytest.mark.skipif(not aot._load(), reason="ahead-of-time kernels not built (make setup)")
+
+def require_compiled():
+    """Skip when the ahead-of-time kernels are not built, or fail where they must be (RGBAZ_REQUIRE_AOT=1)."""
+    if aot._load():
+        return
+    if aot_build.required():
+        pytest.fail(f"{aot_build.REQUIRE_ENV} is set but the ahead-of-time kernels are unusable: {aot.status()}")
+    pytest.skip(f"ahead-of-time kernels not built (make aot): {aot.status()}")
+
+
+@pytest.fixture
+def compiled():
+    require_compiled()
+
+
+needs_aot = pytest.mark.usefixtures("compiled")
 
 
 def bits(a):
@@ -67,7 +82,7 @@ def random_layers(n, h, w, dtype, seed=0, confused=True):
 
 
 def test_signatures_and_checker():
-    assert aot.numba_signature("u64:2 f32:1 bool i64 f64") == \
+    assert aot_build.numba_signature("u64:2 f32:1 bool i64 f64") == \
         "void(uint64[:, ::1], float32[::1], boolean, int64, float64)"
     ok = aot._checker("u16:3 f32:2 bool i64")
     good = (np.zeros((2, 3, 4), np.uint16), np.zeros((2, 3), np.float32), True, 3)
@@ -82,11 +97,11 @@ def test_signatures_and_checker():
     frozen.flags.writeable = False
     assert not ok((good[0], frozen) + good[2:])                               # read-only
     assert aot._checker("u8:1r")((np.frombuffer(b"ab", np.uint8),))           # allowed read-only
-    assert aot.numba_signature("u8:1r") == "void(uint8[::1])"
-    for name, (module, how, specs) in aot.EXPORTS.items():
+    assert aot_build.numba_signature("u8:1r") == "void(uint8[::1])"
+    for name, (_, how, specs) in aot.EXPORTS.items():
         assert how in (aot.WHOLE, aot.SLICE_ROWS, aot.ROW_RANGE)
         for s in specs:
-            aot.numba_signature(s)
+            aot_build.numba_signature(s)
         if how == aot.ROW_RANGE:
             assert all(s.split()[-2:] == ["i64", "i64"] for s in specs), name
 
@@ -100,7 +115,7 @@ def test_flat_ops_same_bytes(monkeypatch, dtype, n):
     shifted = [layers[0], replace(layers[1], data_window=Window(5, -3, 57, 33))]
     for stack in (layers, shifted):
         for op in (C.over, C.zmin, C.comp):
-            a, b = both(monkeypatch, lambda: op(stack))
+            a, b = both(monkeypatch, lambda op=op, stack=stack: op(stack))
             same_layer(a, b)
 
 
@@ -150,14 +165,14 @@ def same_deep(a: DeepLayer, b: DeepLayer):
 @needs_aot
 def test_deep_read_merge_flatten_same_bytes(monkeypatch):
     la, lb = both(monkeypatch, _deep_inputs)
-    for x, y in zip(la, lb):
+    for x, y in zip(la, lb, strict=True):
         same_deep(x, y)
     a, b = both(monkeypatch, lambda: D.merge(la))
     same_deep(a, b)
     a, b = both(monkeypatch, lambda: D.merge(la, cull=0.99))
     same_deep(a, b)
     for rule in ("front", "alpha-weighted", "opaque"):
-        a, b = both(monkeypatch, lambda: D.flatten(D.merge(la), z_rule=rule))
+        a, b = both(monkeypatch, lambda rule=rule: D.flatten(D.merge(la), z_rule=rule))
         same_layer(a, b)
     monkeypatch.setenv("RGBAZ_KERNELS", "aot")
     flats = []
@@ -172,13 +187,13 @@ def hard_layers(n, h, w, dtype, seed):
     """Layers with every awkward value: NaN and inf colour, glow, Z NaN/0/inf/negative/65504/1e10."""
     rng = np.random.default_rng(seed)
     out = []
-    for l in random_layers(n, h, w, np.float32, seed):
-        rgba, z = l.rgba.copy(), l.z.copy()
+    for layer in random_layers(n, h, w, np.float32, seed):
+        rgba, z = layer.rgba.copy(), layer.z.copy()
         for mask_p, idx, value in ((0.05, 0, np.nan), (0.05, 1, np.inf), (0.05, 3, 0.0)):
             rgba[rng.random((h, w)) < mask_p, idx] = value
         for value in (np.nan, 0.0, np.inf, -1.0, 65504.0, 1e10):
             z[rng.random((h, w)) < 0.02] = value
-        out.append(replace(l, rgba=rgba.astype(dtype), z=z))
+        out.append(replace(layer, rgba=rgba.astype(dtype), z=z))
     return out
 
 
@@ -189,15 +204,16 @@ def test_hard_cases_same_bytes(monkeypatch, dtype, n, h, w):
     layers = hard_layers(n, h, w, dtype, seed=h * w + n)
     shifted = [layers[0], replace(layers[1], data_window=Window(3, -2, 3 + w - 1, -2 + h - 1))] + layers[2:]
     for stack in (layers, shifted):
-        same_layer(*both(monkeypatch, lambda: C.over(stack)))
-        same_layer(*both(monkeypatch, lambda: C.zmin(stack)))
+        same_layer(*both(monkeypatch, lambda stack=stack: C.over(stack)))
+        same_layer(*both(monkeypatch, lambda stack=stack: C.zmin(stack)))
         for method in ("auto", "analytic", "subsample:3"):
             for z_filter in ("closest", "center"):
-                (a, ca), (b, cb) = both(monkeypatch, lambda: C.comp(stack, method=method, z_filter=z_filter,
-                                                                    with_coverage=True))
+                (a, ca), (b, cb) = both(monkeypatch, lambda stack=stack, method=method, z_filter=z_filter:
+                                        C.comp(stack, method=method, z_filter=z_filter, with_coverage=True))
                 same_layer(a, b)
                 np.testing.assert_array_equal(bits(ca.beta), bits(cb.beta))
-                same_layer(*both(monkeypatch, lambda: C.comp(stack, method=method, z_filter=z_filter)))
+                same_layer(*both(monkeypatch, lambda stack=stack, method=method, z_filter=z_filter:
+                                 C.comp(stack, method=method, z_filter=z_filter)))
 
 
 def synthetic_deep(h, w, seed, x0=0, y0=0):
@@ -227,7 +243,7 @@ def test_synthetic_deep_same_bytes(monkeypatch):
     same_deep(*both(monkeypatch, lambda: D.merge(inputs)))
     same_deep(*both(monkeypatch, lambda: D.merge(inputs, cull=0.9)))
     for rule in ("front", "alpha-weighted", "opaque"):
-        same_layer(*both(monkeypatch, lambda: D.flatten(D.merge(inputs), z_rule=rule)))
+        same_layer(*both(monkeypatch, lambda rule=rule: D.flatten(D.merge(inputs), z_rule=rule)))
 
 
 def test_stale_build_is_not_used(monkeypatch):
@@ -255,7 +271,7 @@ def test_bad_stamps_are_not_used(monkeypatch, tmp_path, stamp, why):
     monkeypatch.setattr(aot, "STAMP", fake)
     monkeypatch.setattr(aot, "_module", None)
     monkeypatch.setattr(aot, "fingerprint", lambda: "current")
-    monkeypatch.setattr(aot, "_library_file", lambda: tmp_path / "x.so")
+    monkeypatch.setattr(aot, "library_file", lambda: tmp_path / "x.so")
     (tmp_path / "x.so").write_bytes(b"")
     monkeypatch.delenv("RGBAZ_KERNELS", raising=False)
     assert aot._load() is False
@@ -287,9 +303,9 @@ def test_commands_run_without_numba(tmp_path):
     from rgbaz.io.exr import write_layer
 
     paths = []
-    for k, l in enumerate(random_layers(2, 50, 70, np.float16, seed=7)):
+    for k, layer in enumerate(random_layers(2, 50, 70, np.float16, seed=7)):
         paths.append(str(tmp_path / f"l{k}.exr"))
-        write_layer(l, paths[-1])
+        write_layer(layer, paths[-1])
     cases = [["over", *paths], ["zmin", *paths], ["comp", *paths]]
     try:
         base = exr_images("v2", "LowResLeftView")
@@ -314,9 +330,67 @@ def test_vv_says_which_kernels(tmp_path):
     from rgbaz.io.exr import write_layer
 
     paths = []
-    for k, l in enumerate(random_layers(2, 6, 5, np.float16)):
+    for k, layer in enumerate(random_layers(2, 6, 5, np.float16)):
         paths.append(tmp_path / f"l{k}.exr")
-        write_layer(l, str(paths[-1]))
+        write_layer(layer, str(paths[-1]))
     proc = run_rgbaz("over", *paths, "-o", tmp_path / "o.exr", "-vv", env={"RGBAZ_KERNELS": "jit"})
     assert proc.returncode == 0, proc.stderr
     assert "rgbaz: kernels: numba (RGBAZ_KERNELS=jit)" in proc.stderr
+
+
+def test_required_kernels_fail_instead_of_skipping(monkeypatch):
+    monkeypatch.setattr(aot, "_module", False)
+    monkeypatch.delenv(aot_build.REQUIRE_ENV, raising=False)
+    with pytest.raises(pytest.skip.Exception):
+        require_compiled()
+    monkeypatch.setenv(aot_build.REQUIRE_ENV, "1")
+    with pytest.raises(pytest.fail.Exception, match=aot_build.REQUIRE_ENV):
+        require_compiled()
+    monkeypatch.setenv(aot_build.REQUIRE_ENV, "0")
+    with pytest.raises(pytest.skip.Exception):
+        require_compiled()
+
+
+def test_failed_build_exits_nonzero_only_when_required(monkeypatch, tmp_path, capsys):
+    def no_compiler(verbose=True):
+        raise RuntimeError("no C compiler")
+
+    monkeypatch.setattr(aot, "STAMP", tmp_path / "stamp.json")
+    monkeypatch.setattr(aot_build, "build", no_compiler)
+    monkeypatch.delenv(aot_build.REQUIRE_ENV, raising=False)
+    assert aot_build.main([]) == 0
+    assert "warning: the ahead-of-time kernels were not built (RuntimeError: no C compiler)" in \
+        capsys.readouterr().err
+    assert aot.read_stamp()["failed"] == "RuntimeError: no C compiler"
+    assert aot_build.main(["--if-stale"]) == 0          # a current failed build is not retried
+    monkeypatch.setenv(aot_build.REQUIRE_ENV, "1")
+    assert aot_build.main(["--if-stale"]) == 1          # ... but is an error where the kernels are required
+    assert f"{aot_build.REQUIRE_ENV} is set" in capsys.readouterr().err
+    assert aot_build.main([]) == 1
+    assert "error: the ahead-of-time kernels were not built" in capsys.readouterr().err
+
+
+def test_run_time_does_not_import_numba():
+    code = ("import sys\n"
+            "import rgbaz.kernels.aot, rgbaz.kernels.aot_build, rgbaz.ops.blur, rgbaz.ops.shadow, rgbaz.ops.strobe\n"
+            "print('numba' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "False"
+
+
+def test_blur_shadow_and_strobe_reach_kernels_through_the_facade(monkeypatch):
+    from rgbaz.ops.blur import vector_blur
+    from rgbaz.ops.shadow import silhouette_depth
+    from rgbaz.ops.strobe import find_features
+
+    monkeypatch.setenv("RGBAZ_KERNELS", "jit")
+    layer = random_layers(1, 6, 7, np.float32)[0]
+    calls = []
+    for run in (lambda: vector_blur(layer, np.ones((6, 7), np.float32), np.zeros((6, 7), np.float32), samples=2),
+                lambda: silhouette_depth(layer.z, layer.rgba[..., 3], True),
+                lambda: find_features(layer.rgba[..., 3], layer.data_window, layer.display_window)):
+        before = aot.counts["jit"]
+        run()
+        calls.append(aot.counts["jit"] - before)
+    assert calls[0] >= 4 and calls[1] >= 2 and calls[2] >= 2, calls

@@ -34,9 +34,9 @@ def random_layer(rng, window, *, half=False, z=True, nan=0, display=DISPLAY):
 
 def write_all(tmp_path, layers, stem="sub"):
     files = []
-    for k, l in enumerate(layers):
+    for k, layer in enumerate(layers):
         f = str(tmp_path / f"{stem}.{k + 1:04d}.exr")
-        write_layer(l, f)
+        write_layer(layer, f)
         files.append(f)
     return files
 
@@ -124,11 +124,11 @@ def test_box_accumulation_is_the_mean(tmp_path, n):
     layers = [random_layer(rng, win) for _ in range(n)]
     files = write_all(tmp_path, layers)
     res = blur_subframes(files, analyse=False)
-    mean = np.mean([l.rgba.astype(np.float64) for l in layers], axis=0)
+    mean = np.mean([layer.rgba.astype(np.float64) for layer in layers], axis=0)
     assert res.layer.data_window == win and res.layer.rgba.dtype == np.float32
     # float32 rounding of the exact mean
     np.testing.assert_array_equal(res.layer.rgba, mean.astype(np.float32))
-    zmin = np.min([np.where(np.all(l.rgba == 0, -1), np.inf, l.z) for l in layers], axis=0)
+    zmin = np.min([np.where(np.all(layer.rgba == 0, -1), np.inf, layer.z) for layer in layers], axis=0)
     np.testing.assert_array_equal(res.layer.z, zmin)
 
 
@@ -153,7 +153,7 @@ def test_all_half_inputs_give_half_output(tmp_path):
     layers = [random_layer(rng, Window(0, 0, 7, 5), half=True) for _ in range(3)]
     res = blur_subframes(write_all(tmp_path, layers), analyse=False)
     assert res.layer.rgba.dtype == np.float16
-    want = np.mean([l.rgba.astype(np.float64) for l in layers], axis=0)
+    want = np.mean([layer.rgba.astype(np.float64) for layer in layers], axis=0)
     np.testing.assert_array_equal(res.layer.rgba, want.astype(np.float16))
 
 
@@ -241,7 +241,7 @@ def test_subframes_outside_the_shutter_are_not_read(tmp_path):
     broken.write_bytes(b"not an exr")
     res = blur_subframes(files + [str(broken)], shutter=Shutter(0, 1), times=[0.2, 0.6, 1.5], analyse=False)
     assert res.info["read"] == 2 and res.info["skipped"] == 1
-    want = np.mean([l.rgba.astype(np.float64) for l in layers], axis=0)
+    want = np.mean([layer.rgba.astype(np.float64) for layer in layers], axis=0)
     np.testing.assert_allclose(res.layer.rgba, want, atol=TOL)
 
 
@@ -309,7 +309,7 @@ def test_cli_pattern_json_and_errors(tmp_path):
     assert p.returncode == 0, p.stderr
     doc = json.loads(p.stdout)
     assert doc["analysis"]["subframes"] == 3 and doc["info"]["read"] == 3
-    want = np.mean([l.rgba.astype(np.float64) for l in layers], axis=0)
+    want = np.mean([layer.rgba.astype(np.float64) for layer in layers], axis=0)
     np.testing.assert_allclose(read_layer(str(out)).rgba, want, atol=TOL)
     p = run_rgbaz("blur", tmp_path / "sub.%04d.exr", "--frames", "1-4", "-o", out)
     assert p.returncode == 2 and "sub.0004.exr: no such file" in p.stderr
@@ -318,3 +318,19 @@ def test_cli_pattern_json_and_errors(tmp_path):
     assert p.returncode == 2 and "rgbaz: error:" in p.stderr
     p = run_rgbaz("blur", "--help")
     assert p.returncode == 0 and "nearest Z" in p.stdout
+
+
+def test_cli_shutter_offset(tmp_path):
+    rng = np.random.default_rng(14)
+    write_all(tmp_path, [random_layer(rng, Window(0, 0, 5, 5)) for _ in range(2)])
+    out = tmp_path / "out.exr"
+    for where, (t0, t1) in (("start", (0.0, 0.5)), ("center", (-0.25, 0.25)), ("end", (-0.5, 0.0))):
+        p = run_rgbaz("blur", tmp_path / "sub.####.exr", "--frames", "1-2", "--shutter-angle", "180",
+                      "--shutter-offset", where, "--json", "-o", out)
+        assert p.returncode == 0, p.stderr
+        shutter = json.loads(p.stdout)["info"]["shutter"]
+        assert (shutter["open"], shutter["close"]) == (t0, t1)
+    # --offset is the sprite offset of over, zmin and comp; blur does not take it
+    p = run_rgbaz("blur", tmp_path / "sub.####.exr", "--frames", "1-2", "--offset", "start", "-o", out)
+    assert p.returncode == 2 and "--offset" in p.stderr
+    assert "--shutter-offset [start|centre|center|end]" in run_rgbaz("blur", "--help").stdout

@@ -3,11 +3,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from conftest import TOL
 from naive_flat import halfplane_area, naive_beta
 from rgbaz.kernels.coverage import corner_beta
 

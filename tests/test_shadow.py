@@ -171,7 +171,7 @@ def test_sample_layers(name, min_iou):
     from rgbaz.ops.shadow import read_light_view
 
     scene = json.loads((d / "scene.json").read_text())
-    full = lambda l: pad_layer(l, l.display_window)  # noqa: E731
+    full = lambda layer: pad_layer(layer, layer.display_window)  # noqa: E731
     caster, ground = read_layer(str(d / "caster.exr")), read_layer(str(d / "ground.exr"))
     truth = full(read_layer(str(d / "shadow_truth.exr"))).rgba[..., 3].astype(np.float64)
     truth_comp = full(read_layer(str(d / "truth.exr"))).rgba.astype(np.float64)

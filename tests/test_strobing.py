@@ -162,7 +162,7 @@ def test_labelling_against_flood_fill(h, w, density, seed):
     labels = np.zeros((h, w), np.int32)
     ws = int(mask.sum()) + 1
     n = label_components(mask, labels, np.zeros(ws, np.int64), np.zeros(ws, np.int64))
-    got = {frozenset(zip(*np.nonzero(labels == l))) for l in range(1, n + 1)}
+    got = {frozenset(zip(*np.nonzero(labels == lab), strict=True)) for lab in range(1, n + 1)}
     got = {frozenset((int(y), int(x)) for y, x in c) for c in got}
     assert got == _flood_labels(mask) and len(got) == n
     assert (labels > 0).sum() == mask.sum()
@@ -181,9 +181,9 @@ def test_blur_subframes_warns(tmp_path):
     for k in range(4):
         rgba = np.zeros((6, 6, 4), np.float32)
         rgba[1:5, 1:5] = [0.5, 0.5, 0.5, 1.0]
-        l = Layer(rgba=rgba, z=None, data_window=Window(20 + 15 * k, 30, 25 + 15 * k, 35), display_window=DISPLAY)
+        layer = Layer(rgba=rgba, z=None, data_window=Window(20 + 15 * k, 30, 25 + 15 * k, 35), display_window=DISPLAY)
         files.append(str(tmp_path / f"s{k}.exr"))
-        write_layer(l, files[-1])
+        write_layer(layer, files[-1])
     res = blur_subframes(files)
     assert any("strobing" in w and "at least 15 sub-frames" in w for w in res.warnings), res.warnings
     assert res.analysis["strobing"]

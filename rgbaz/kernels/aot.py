@@ -1,10 +1,14 @@
 """Ahead-of-time compiled copies of the kernels a single command runs, so it need not load numba.
 
+This module is the run time: which copy serves a call (the stamp check, the
+per-call type check, the thread bands, :func:`kernels`); it never imports
+numba.  The build is :mod:`rgbaz.kernels.aot_build`.
+
 Why: a command that composites one frame spends 5-30 ms in its kernels but
 about 0.4 s importing numba and loading its first cached kernel (numba
 rebuilds its typing and target contexts before it can run anything from
 its cache).  oiiotool starts in 20 ms.  So ``make setup`` compiles the
-kernels below once more, with numba's ahead-of-time compiler
+kernels of :data:`EXPORTS` once more, with numba's ahead-of-time compiler
 (``numba.pycc``), into an ordinary extension module next to this file
 (``_aot_kernels*.so``) that imports in under a millisecond.  They are the
 same Python functions as the jitted ones, compiled with the same fastmath
@@ -16,15 +20,15 @@ How a kernel is chosen (:func:`kernels`): the compiled copy when it exists,
 was built from the current kernel sources on a CPU with the same features,
 its argument types match, ``RGBAZ_KERNELS`` is not ``jit``, and numba is
 not already loaded (once it is, the rest of numba's start-up is a cached
-dispatch per kernel, and its kernels have a thread pool).  Otherwise the
-numba dispatcher, exactly as before.  A compiled copy has no thread pool
+dispatch per kernel, and its kernels have a thread pool).  Otherwise, and
+for every kernel without a compiled copy, numba's dispatcher.  A compiled copy has no thread pool
 (``prange`` is ``range`` there), so the caller splits its rows
 (:data:`SLICE_ROWS`) or its row range (:data:`ROW_RANGE`) into about
 eight bands per thread, which the threads take in turn with the GIL
 released; rows are independent, so the bytes do not depend on the split.
 Kernels marked :data:`WHOLE` run on one thread.
 
-Build: ``python -m rgbaz.kernels.aot`` (``make setup`` does it).
+Build: ``python -m rgbaz.kernels.aot_build`` (``make aot``; ``make setup`` does it).
 ``RGBAZ_KERNELS=jit`` forces numba; ``=aot`` uses the compiled copies even
 when numba is loaded and fails loudly when an exported kernel has no usable
 copy for its arguments (tests and benchmarks use both).
@@ -46,9 +50,9 @@ HERE = Path(__file__).resolve().parent
 MODULE = "_aot_kernels"
 STAMP = HERE / f"{MODULE}.json"
 
-_DTYPES = {"u8": "uint8", "u16": "uint16", "u32": "uint32", "u64": "uint64", "i32": "int32",
-           "i64": "int64", "f32": "float32", "f64": "float64"}
-_SCALARS = {"i64": "int64", "f64": "float64", "bool": "boolean"}
+#: array dtypes of the argument specs of :data:`EXPORTS`
+DTYPES = {"u8": "uint8", "u16": "uint16", "u32": "uint32", "u64": "uint64", "i32": "int32",
+          "i64": "int64", "f32": "float32", "f64": "float64"}
 
 #: how a compiled copy is split over threads: not at all, by slicing the arrays that have one row
 #: per image row (per-pixel kernels), or by its last two arguments, a row range (``row0, row1``)
@@ -92,33 +96,13 @@ EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "gather_samples": ("deep", WHOLE, ("i64:1 f32:1 f32:1 f32:2 i64:1 i64 f32:1 f32:1 f32:2",)),
 }
 
-#: kernels compiled through numba's parallel pipeline with its loops lowered in sequence (no thread
-#: pool: that would need numba at run time).  Without the parfor passes these run 2-5x slower than
-#: their jitted prange bodies.  On comp2_rows, flatten_rows and the N-layer over_rows, zmin_rows and
-#: comp_rows the pipeline with sequential lowering changed results (row minima, flattened Z,
-#: composites), so they keep the plain one, 1.4-2x slower per thread.  tests/test_aot.py checks every
-#: kernel's bytes against the JIT.
-PARFOR_PIPELINE = frozenset({"comp2_candidates", "tidy_count", "tidy_fill"})
-
 #: calls served by the compiled copies and by numba (tests read these)
 counts = {"aot": 0, "jit": 0}
 
 
-def _symbol(name: str, k: int) -> str:
+def symbol(name: str, k: int) -> str:
+    """The compiled module's name for signature ``k`` of kernel ``name``."""
     return f"{name}__{k}"
-
-
-def numba_signature(spec: str) -> str:
-    """``"u64:2 f32:2 bool"`` -> ``"void(uint64[:, ::1], float32[:, ::1], boolean)"``."""
-    args = []
-    for tok in spec.split():
-        if ":" in tok:
-            t, nd = tok.split(":")
-            nd = int(nd.rstrip("r"))
-            args.append(f"{_DTYPES[t]}[{', '.join([':'] * (nd - 1) + ['::1'])}]")
-        else:
-            args.append(_SCALARS[tok])
-    return f"void({', '.join(args)})"
 
 
 def _checker(spec: str):
@@ -133,14 +117,14 @@ def _checker(spec: str):
     for tok in spec.split():
         if ":" in tok:
             t, nd = tok.split(":")
-            want.append((np.dtype(_DTYPES[t]), int(nd.rstrip("r")), nd.endswith("r")))
+            want.append((np.dtype(DTYPES[t]), int(nd.rstrip("r")), nd.endswith("r")))
         else:
             want.append(tok)
 
     def ok(args) -> bool:
         if len(args) != len(want):
             return False
-        for a, w in zip(args, want):
+        for a, w in zip(args, want, strict=True):
             if isinstance(w, tuple):
                 if (type(a) is not np.ndarray or a.dtype != w[0] or a.ndim != w[1]
                         or not a.flags.c_contiguous or not a.flags.aligned
@@ -199,12 +183,13 @@ def fingerprint() -> dict:
             "compiler": _compiler_versions(), "cpu": hashlib.sha256(cpu.encode()).hexdigest()}
 
 
-def _library_file():
+def library_file():
     """The compiled module's file, or None."""
     return next(iter(sorted(HERE.glob(f"{MODULE}.*.so")) + sorted(HERE.glob(f"{MODULE}.*.pyd"))), None)
 
 
-def _file_id(path: Path) -> list:
+def file_id(path: Path) -> list:
+    """What identifies the module file the build wrote (name, size, modification time)."""
     st = path.stat()
     return [path.name, st.st_size, st.st_mtime_ns]
 
@@ -232,15 +217,15 @@ def _load():
             return _module
         try:
             stamp = read_stamp()
-            lib = _library_file()
+            lib = library_file()
             if not stamp or lib is None:
-                raise ImportError("not built (python -m rgbaz.kernels.aot; make setup does it)")
+                raise ImportError("not built (python -m rgbaz.kernels.aot_build; make aot does it)")
             if stamp.get("failed"):
                 raise ImportError(f"the build failed: {stamp['failed']}")
             if stamp.get("fingerprint") != fingerprint():
                 raise ImportError("built from other kernel sources, Python, numpy, numba or for "
-                                  "another CPU (rebuild: python -m rgbaz.kernels.aot)")
-            if stamp.get("library") != _file_id(lib):
+                                  "another CPU (rebuild: make aot)")
+            if stamp.get("library") != file_id(lib):
                 raise ImportError(f"{lib.name} is not the file the build wrote (rebuild)")
             _module = importlib.import_module(f"rgbaz.kernels.{MODULE}")
         except (OSError, ImportError) as e:
@@ -329,7 +314,7 @@ class _Kernel:
         self.split = WHOLE
         if name in EXPORTS and EXPORTS[name][0] == module:
             self.split = EXPORTS[name][1]
-            self.compiled = [(_symbol(name, k), _checker(s)) for k, s in enumerate(EXPORTS[name][2])]
+            self.compiled = [(symbol(name, k), _checker(s)) for k, s in enumerate(EXPORTS[name][2])]
 
     def jit(self):
         return getattr(importlib.import_module(f"rgbaz.kernels.{self.module}"), self.name)
@@ -380,117 +365,3 @@ def kernels(module: str) -> _Kernels:
     if s is None:
         s = _sets[module] = _Kernels(module)
     return s
-
-
-# --------------------------------------------------------------------------- build
-
-def build(verbose: bool = True) -> Path:
-    """Compile every kernel of :data:`EXPORTS` with numba.pycc next to this file and write the stamp."""
-    import warnings
-
-    import numba
-    from numba.core import codegen, compiler, cpu
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # pycc's pending-deprecation notice
-        import numba.pycc.compiler as pycc_compiler
-        from numba.pycc import CC
-    import numba.parfors.parfor as parfor
-
-    from .jit import PARALLEL
-
-    before = fingerprint()
-
-    class Flags(compiler.Flags):
-        """pycc's flags plus what :data:`rgbaz.kernels.jit.PARALLEL` gives the jitted drivers: its
-        fastmath flags and the GIL released (the same bytes as the JIT)."""
-
-        def __init__(self, *a, **k):
-            super().__init__(*a, **k)
-            self.fastmath = cpu.FastMathOptions(PARALLEL["fastmath"])
-            self.release_gil = PARALLEL["nogil"]
-
-    # the error model each kernel has under the JIT: numba compiles every prange body with numpy's
-    # (no zero-division branches), a serial kernel keeps Python's (ZeroDivisionError)
-    prange_drivers = {name for name, (module, _, _) in EXPORTS.items()
-                      if getattr(importlib.import_module(f"rgbaz.kernels.{module}"), name)
-                      .targetoptions.get("parallel")}
-
-    def compile_extra(typingctx, targetctx, func, args, return_type, flags, locals, **kw):
-        flags = flags.copy()
-        flags.error_model = "numpy" if func.__name__ in prange_drivers else "python"
-        if func.__name__ in PARFOR_PIPELINE:
-            flags.auto_parallel = cpu.ParallelOptions(True)
-        return saved_compile(typingctx, targetctx, func, args, return_type, flags, locals, **kw)
-
-    saved = pycc_compiler.Flags, codegen.AOTCPUCodegen._customize_tm_features
-    saved_lowering = parfor.sequential_parfor_lowering
-    saved_compile = pycc_compiler.compile_extra
-    pycc_compiler.Flags = Flags
-    pycc_compiler.compile_extra = compile_extra
-    parfor.sequential_parfor_lowering = True
-    # the host's own CPU features, as numba's JIT uses (not the CPU model's nominal set)
-    codegen.AOTCPUCodegen._customize_tm_features = lambda self: self._get_host_cpu_features()
-    try:
-        for old in HERE.glob(f"{MODULE}.*"):
-            if old != STAMP:
-                old.unlink()
-        cc = CC(MODULE)
-        cc.output_dir = str(HERE)
-        cc.target_cpu = "host"
-        cc.verbose = False
-        for name, (module, _, specs) in EXPORTS.items():
-            fn = getattr(importlib.import_module(f"rgbaz.kernels.{module}"), name).py_func
-            for k, spec in enumerate(specs):
-                cc.export(_symbol(name, k), numba_signature(spec))(fn)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            cc.compile()
-    finally:
-        pycc_compiler.Flags, codegen.AOTCPUCodegen._customize_tm_features = saved
-        pycc_compiler.compile_extra = saved_compile
-        parfor.sequential_parfor_lowering = saved_lowering
-    if fingerprint() != before:
-        raise RuntimeError("the kernel sources changed during the build; run it again")
-    lib = _library_file()
-    if lib is None:
-        raise RuntimeError(f"pycc wrote no {MODULE} module into {HERE}")
-    STAMP.write_text(json.dumps({"fingerprint": before, "library": _file_id(lib),
-                                 "numba": numba.__version__, "exports": sorted(EXPORTS)}, indent=1) + "\n")
-    if verbose:
-        n = sum(len(s) for _, _, s in EXPORTS.values())
-        print(f"rgbaz: compiled {n} kernel signatures ahead of time into {lib.name}")
-    return lib
-
-
-def main(argv=None) -> int:
-    """``python -m rgbaz.kernels.aot [--if-stale]``: build (``--if-stale``: only when the stamp is not
-    for the current sources, Python, numpy, numba and CPU; a failed build is not retried until one of
-    them changes).  A failure is a warning, not an error: commands then use numba's JIT."""
-    import argparse
-    import time
-
-    ap = argparse.ArgumentParser(prog="python -m rgbaz.kernels.aot")
-    ap.add_argument("--if-stale", action="store_true", help="build only when the stamp is not current")
-    if ap.parse_args(argv).if_stale:
-        stamp = read_stamp()
-        lib = _library_file()
-        if stamp.get("fingerprint") == fingerprint() and (
-                stamp.get("failed") or (lib is not None and stamp.get("library") == _file_id(lib))):
-            return 0
-    t = time.perf_counter()
-    STAMP.unlink(missing_ok=True)
-    try:
-        build()
-    except Exception as e:  # a failed build leaves numba's JIT in charge: slower start-up, same results
-        why = f"{type(e).__name__}: {e}".splitlines()[0][:300]
-        STAMP.write_text(json.dumps({"fingerprint": fingerprint(), "failed": why}, indent=1) + "\n")
-        print(f"rgbaz: warning: the ahead-of-time kernels were not built ({why}); "
-              "commands will use numba's JIT", file=sys.stderr)
-        return 0
-    print(f"rgbaz: ahead-of-time build took {time.perf_counter() - t:.0f} s")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

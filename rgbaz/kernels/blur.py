@@ -25,10 +25,20 @@ import math
 import numpy as np
 from numba import prange
 
-from .jit import parallel, serial
+from .jit import inline, parallel, serial
 
 
 # --------------------------------------------------------------------------- accumulation
+
+
+@inline
+def add_weighted(acc, y, x, w, r, g, b, a):
+    """``acc[y, x] += w * (r, g, b, a)``."""
+    acc[y, x, 0] += w * r
+    acc[y, x, 1] += w * g
+    acc[y, x, 2] += w * b
+    acc[y, x, 3] += w * a
+
 
 @serial
 def accumulate_pixel(acc, zacc, missing, y, x, r, g, b, a, z, w, depth_static, srgba, sz):
@@ -51,23 +61,12 @@ def accumulate_pixel(acc, zacc, missing, y, x, r, g, b, a, z, w, depth_static, s
         sa = np.float64(srgba[y, x, 3])
         if z <= sz[y, x] or sz[y, x] != sz[y, x]:
             # moving over static: C - S = M - a S
-            k = a
-            acc[y, x, 0] += w * (r - k * sr)
-            acc[y, x, 1] += w * (g - k * sg)
-            acc[y, x, 2] += w * (b - k * sb)
-            acc[y, x, 3] += w * (a - k * sa)
+            add_weighted(acc, y, x, w, r - a * sr, g - a * sg, b - a * sb, a - a * sa)
         else:
             # static over moving: C - S = (1 - a_S) M
-            k = 1.0 - sa
-            acc[y, x, 0] += w * k * r
-            acc[y, x, 1] += w * k * g
-            acc[y, x, 2] += w * k * b
-            acc[y, x, 3] += w * k * a
+            add_weighted(acc, y, x, w * (1.0 - sa), r, g, b, a)
     else:
-        acc[y, x, 0] += w * r
-        acc[y, x, 1] += w * g
-        acc[y, x, 2] += w * b
-        acc[y, x, 3] += w * a
+        add_weighted(acc, y, x, w, r, g, b, a)
     return 0
 
 
@@ -213,6 +212,14 @@ def fill_hole(rgba, z, u, v, si, sj, out_px):
     return False
 
 
+@inline
+def over_behind(cr, cg, cb, ca, px):
+    """The front-to-back ``over`` step: the running result ``(cr, cg, cb, ca)`` over the pixel ``px``
+    (4 values, premultiplied) behind it."""
+    t = 1.0 - ca
+    return cr + t * px[0], cg + t * px[1], cb + t * px[2], ca + t * px[3]
+
+
 @parallel
 def composite_slice(rgba, z, u, v, oy, ox, offsets, order, weight, static_mode, srgba, sz,
                     fill_holes, acc, zacc, scratch):
@@ -249,19 +256,11 @@ def composite_slice(rgba, z, u, v, oy, ox, offsets, order, weight, static_mode, 
                         if fill_hole(rgba, z, u, v, si, sj, scratch[y]):
                             fz = scratch[y, 4]
                             if not static_done and zs < fz:
-                                t = 1.0 - ca
-                                cr += t * srgba[y, x, 0]
-                                cg += t * srgba[y, x, 1]
-                                cb += t * srgba[y, x, 2]
-                                ca += t * srgba[y, x, 3]
+                                cr, cg, cb, ca = over_behind(cr, cg, cb, ca, srgba[y, x])
                                 if zs < zmin:
                                     zmin = zs
                                 static_done = True
-                            t = 1.0 - ca
-                            cr += t * scratch[y, 0]
-                            cg += t * scratch[y, 1]
-                            cb += t * scratch[y, 2]
-                            ca += t * scratch[y, 3]
+                            cr, cg, cb, ca = over_behind(cr, cg, cb, ca, scratch[y])
                             if fz < zmin:
                                 zmin = fz
             for m in range(a0, a1):
@@ -270,27 +269,15 @@ def composite_slice(rgba, z, u, v, oy, ox, offsets, order, weight, static_mode, 
                 j = s % wd
                 zz = z[i, j]
                 if not static_done and zs < zz:
-                    t = 1.0 - ca
-                    cr += t * srgba[y, x, 0]
-                    cg += t * srgba[y, x, 1]
-                    cb += t * srgba[y, x, 2]
-                    ca += t * srgba[y, x, 3]
+                    cr, cg, cb, ca = over_behind(cr, cg, cb, ca, srgba[y, x])
                     if zs < zmin:
                         zmin = zs
                     static_done = True
-                t = 1.0 - ca
-                cr += t * rgba[i, j, 0]
-                cg += t * rgba[i, j, 1]
-                cb += t * rgba[i, j, 2]
-                ca += t * rgba[i, j, 3]
+                cr, cg, cb, ca = over_behind(cr, cg, cb, ca, rgba[i, j])
                 if zz < zmin:
                     zmin = zz
             if not static_done:
-                t = 1.0 - ca
-                cr += t * srgba[y, x, 0]
-                cg += t * srgba[y, x, 1]
-                cb += t * srgba[y, x, 2]
-                ca += t * srgba[y, x, 3]
+                cr, cg, cb, ca = over_behind(cr, cg, cb, ca, srgba[y, x])
                 if static_mode == 2 and zs < zmin:
                     zmin = zs
             acc[y, x, 0] += weight * cr
@@ -334,14 +321,14 @@ def label_components(mask, labels, parent, newlab):
                 x = j + dj
                 if y < 0 or x < 0 or x >= w:
                     continue
-                l = labels[y, x]
-                if l == 0:
+                lab = labels[y, x]
+                if lab == 0:
                     continue
                 if best == 0:
-                    best = l
+                    best = lab
                 else:
                     ra = _find(parent, best)
-                    rb = _find(parent, l)
+                    rb = _find(parent, lab)
                     if ra != rb:
                         if ra < rb:
                             parent[rb] = ra
@@ -354,13 +341,13 @@ def label_components(mask, labels, parent, newlab):
             labels[i, j] = best
     # consecutive labels: a root is the smallest label of its set, so it is renumbered first
     n = 0
-    for l in range(1, nxt):
-        r = _find(parent, l)
-        if r == l:
+    for lab in range(1, nxt):
+        r = _find(parent, lab)
+        if r == lab:
             n += 1
-            newlab[l] = n
+            newlab[lab] = n
         else:
-            newlab[l] = newlab[r]
+            newlab[lab] = newlab[r]
     for i in range(h):
         for j in range(w):
             if labels[i, j] != 0:
@@ -378,29 +365,29 @@ def component_stats(labels, alpha, n, ox, oy, dirs, stats):
     pixel coordinates (the array's origin is ``(ox, oy)``).
     """
     nd = dirs.shape[0]
-    for l in range(n):
-        stats[l, 0] = 0.0
-        stats[l, 1] = 0.0
-        stats[l, 2] = 0.0
-        stats[l, 3] = 0.0
+    for lab in range(n):
+        stats[lab, 0] = 0.0
+        stats[lab, 1] = 0.0
+        stats[lab, 2] = 0.0
+        stats[lab, 3] = 0.0
         for k in range(nd):
-            stats[l, 4 + 2 * k] = np.inf
-            stats[l, 5 + 2 * k] = -np.inf
+            stats[lab, 4 + 2 * k] = np.inf
+            stats[lab, 5 + 2 * k] = -np.inf
     for i in range(labels.shape[0]):
         for j in range(labels.shape[1]):
-            l = labels[i, j] - 1
-            if l < 0:
+            lab = labels[i, j] - 1
+            if lab < 0:
                 continue
             a = np.float64(alpha[i, j])
             x = j + ox + 0.5
             y = i + oy + 0.5
-            stats[l, 0] += 1.0
-            stats[l, 1] += a
-            stats[l, 2] += a * x
-            stats[l, 3] += a * y
+            stats[lab, 0] += 1.0
+            stats[lab, 1] += a
+            stats[lab, 2] += a * x
+            stats[lab, 3] += a * y
             for k in range(nd):
                 d = x * dirs[k, 0] + y * dirs[k, 1]
-                if d < stats[l, 4 + 2 * k]:
-                    stats[l, 4 + 2 * k] = d
-                if d > stats[l, 5 + 2 * k]:
-                    stats[l, 5 + 2 * k] = d
+                if d < stats[lab, 4 + 2 * k]:
+                    stats[lab, 4 + 2 * k] = d
+                if d > stats[lab, 5 + 2 * k]:
+                    stats[lab, 5 + 2 * k] = d

@@ -55,13 +55,11 @@ import numpy as np
 from numba import prange
 from numba.extending import overload
 
-from .flat import (clear_pixel, copy_pixel, f32x4_empty, half4_empty, half4_over_select, load, local_index, pixel_empty,
-                   pixel_kernel, store)
+from .codes import FLAG_CONFUSED, FLAG_EXAMINED, MODE_ANALYTIC, MODE_AUTO, MODE_SUBSAMPLE, ROW_INTERLEAVE
+from .flat import (clear_pixel, copy_pixel, f32x4_empty, half4_empty, half4_over_select, load, local_index,
+                   pixel_empty, store)
 from .half import bits_f32, f32_bits
-from .jit import parallel, serial
-
-from .codes import (FLAG_CONFUSED, FLAG_EXAMINED, MODE_ANALYTIC, MODE_AUTO, MODE_SUBSAMPLE,  # noqa: F401
-                    ROW_INTERLEAVE)
+from .jit import inline, parallel, serial
 
 #: a neighbour takes part in a slope estimate when its alpha >= ALPHA_REL * the pixel's alpha
 ALPHA_REL = 0.5
@@ -110,18 +108,38 @@ def reciprocal_depth_rows(px, z, lut, out_w, out_range):
         out_range[i, 1] = hi
 
 
+@inline
+def w_step(v, u, other):
+    """``|v - u|`` when the neighbour's W ``u`` is a real depth (``0 <= u < inf``), else ``other``.
+
+    The one test of which neighbours bound a pixel's depth range: an empty
+    (NaN), no-depth (-inf) or at-the-eye (+inf) neighbour is a discontinuity,
+    not a slope.  float64 ``v`` gives the float64 step; float32 ``v`` and
+    ``u`` (and ``other``) the float32 one.
+    """
+    return abs(v - u) if (u >= 0.0 and u < np.inf) else other
+
+
+@inline
+def w_range(wv, sx, sy, closest):
+    """(lo, hi): the W range over a pixel of W ``wv`` whose largest steps to its neighbours are ``sx``
+    along the row and ``sy`` down the column, widened by a float rounding margin.
+
+    With ``closest`` the stored W is the pixel's largest (its nearest depth), so the range is below it.
+    """
+    s = sx + sy
+    slack = W_SLACK * (wv + s) + 1e-300
+    if closest:
+        return wv - s - slack, wv + slack
+    return wv - 0.5 * s - slack, wv + 0.5 * s + slack
+
+
 @serial
 def smaller_step(v, a, b, has_a, has_b):
-    """The smaller of |v - a| and |b - v| over the neighbours that exist and are finite."""
-    s = np.inf
-    if has_a:
-        u = np.float64(a)
-        if u >= 0.0 and u < np.inf:
-            s = abs(v - u)
+    """The smaller of |v - a| and |b - v| over the neighbours that exist and are real depths."""
+    s = w_step(v, a, np.inf) if has_a else np.inf
     if has_b:
-        u = np.float64(b)
-        if u >= 0.0 and u < np.inf:
-            s = min(s, abs(u - v))
+        s = min(s, w_step(v, b, np.inf))
     return s if s < np.inf else 0.0
 
 
@@ -159,12 +177,12 @@ def depth_extent_rows(wl, out_range):
 
 # --------------------------------------------------------------------------- local depth model
 
-@pixel_kernel
+@inline
 def agree(a, b, scale):
     return abs(a - b) <= AGREE * max(abs(a), abs(b)) + 1e-9 * scale
 
 
-@pixel_kernel
+@inline
 def axis_slope(w0, okm, dm, okmm, dmm, okp, dp, okpp, dpp):
     """Slope of w along one axis from one-sided differences.
 
@@ -192,7 +210,7 @@ def axis_slope(w0, okm, dm, okmm, dmm, okp, dp, okpp, dpp):
     return 0.0
 
 
-@pixel_kernel
+@inline
 def neighbour_w(px, z, lut, r, c, alpha_min):
     """(usable, w) of a neighbour: inside the layer, non-empty, real depth, alpha >= alpha_min."""
     if r < 0 or c < 0 or r >= px.shape[0] or c >= px.shape[1]:
@@ -232,12 +250,12 @@ def layer_model(px, z, lut, r, c, closest):
 
 
 #: :func:`layer_model` inlined (phase 2 of the two-layer comp computes two per candidate pixel)
-layer_model_inlined = pixel_kernel(layer_model.py_func)
+layer_model_inlined = inline(layer_model.py_func)
 
 
 # --------------------------------------------------------------------------- the 16 cases
 
-@pixel_kernel
+@inline
 def edge_fraction(gp, gq):
     """Where ``g`` crosses zero on the edge from P to Q, as a fraction from P (signs of gp, gq differ)."""
     t = gp / (gp - gq)
@@ -311,7 +329,7 @@ def corner_beta(g0, g1, g2, g3):
     return min(1.0, max(0.0, b)), m
 
 
-@pixel_kernel
+@inline
 def model_corners_beta(wcf, gxf, gyf, wcb, gxb, gyb):
     """beta of f against b from their local models evaluated at the four corners."""
     dc = wcf - wcb
@@ -332,7 +350,7 @@ def over_acc(acc, trans, r, g, b, a):
     return trans * (1.0 - a)
 
 
-@pixel_kernel
+@inline
 def beta_blend(beta, fr, fg, fb, fa, br, bg, bb, ba):
     """Duff's A.8: ``beta (f over b) + (1 - beta) (b over f)`` of two premultiplied pixels.
 
@@ -350,14 +368,31 @@ def beta_blend(beta, fr, fg, fb, fa, br, bg, bb, ba):
             beta * (fa + (1.0 - fa) * ba) + nb * (ba + (1.0 - ba) * fa))
 
 
-@pixel_kernel
-def comp_pixel(rgbas, zs, ws, offs, lut, closest, mode, k_sub, i, j,
-               out_rgba, out_z, debug, out_beta, out_flags,
-               cls, key, lo, hi, order, model, acc):
-    """Composite all layers at output pixel (i, j); scratch arrays are this row's (length N)."""
-    n = len(rgbas)
+@inline
+def layer_w_range(wl, r, c, closest):
+    """(lo, hi): the W range of a layer over its pixel (r, c), which has a real depth, bounded by the
+    largest one-sided step to a neighbour of real depth along each axis (:func:`w_step`)."""
+    wv = np.float64(wl[r, c])
+    sx = 0.0
+    sy = 0.0
+    if c > 0:
+        sx = w_step(wv, wl[r, c - 1], 0.0)
+    if c + 1 < wl.shape[1]:
+        sx = max(sx, w_step(wv, wl[r, c + 1], 0.0))
+    if r > 0:
+        sy = w_step(wv, wl[r - 1, c], 0.0)
+    if r + 1 < wl.shape[0]:
+        sy = max(sy, w_step(wv, wl[r + 1, c], 0.0))
+    return w_range(wv, sx, sy, closest)
+
+
+@inline
+def classify_layers(rgbas, ws, offs, closest, mode, i, j, cls, key, lo, hi):
+    """Per layer k at output pixel (i, j): its class ``cls[k]``, its W ``key[k]`` and its W range over
+    the pixel ``lo[k] .. hi[k]`` (the W itself but for a real depth with MODE_AUTO).  Returns how many
+    layers are present (not empty there)."""
     npresent = 0
-    for k in range(n):
+    for k in range(len(rgbas)):
         px = rgbas[k]
         r, c = local_index(px.shape[0], px.shape[1], offs, k, i, j)
         cls[k] = CLASS_EMPTY
@@ -375,140 +410,104 @@ def comp_pixel(rgbas, zs, ws, offs, lut, closest, mode, k_sub, i, j,
         lo[k] = wv
         hi[k] = wv
         if cls[k] == CLASS_DEPTH and mode == MODE_AUTO:
-            # depth range over the pixel bounded by the largest one-sided steps to the neighbours
-            wl = ws[k]
-            sx = 0.0
-            sy = 0.0
-            if c > 0:
-                u = np.float64(wl[r, c - 1])
-                if u >= 0.0 and u < np.inf:
-                    sx = max(sx, abs(wv - u))
-            if c + 1 < px.shape[1]:
-                u = np.float64(wl[r, c + 1])
-                if u >= 0.0 and u < np.inf:
-                    sx = max(sx, abs(wv - u))
-            if r > 0:
-                u = np.float64(wl[r - 1, c])
-                if u >= 0.0 and u < np.inf:
-                    sy = max(sy, abs(wv - u))
-            if r + 1 < px.shape[0]:
-                u = np.float64(wl[r + 1, c])
-                if u >= 0.0 and u < np.inf:
-                    sy = max(sy, abs(wv - u))
-            s = sx + sy
-            slack = W_SLACK * (wv + s) + 1e-300
-            if closest:
-                lo[k] = wv - s - slack
-                hi[k] = wv + slack
-            else:
-                lo[k] = wv - 0.5 * s - slack
-                hi[k] = wv + 0.5 * s + slack
+            a, b = layer_w_range(ws[k], r, c, closest)
+            lo[k] = a
+            hi[k] = b
+    return npresent
 
-    if debug:
-        out_beta[i, j] = 0.0
-        out_flags[i, j] = 0
-    if npresent == 0:
-        clear_pixel(out_rgba, i, j)
-        out_z[i, j] = np.inf
-        return
 
-    # depth order: largest key (nearest) first, ties to the earlier input
+@inline
+def depth_order(cls, key, order):
+    """``order[:m]`` = the present layers, the largest key (nearest) first, ties to the earlier input
+    (an insertion sort: a pixel has few layers); returns m."""
     m = 0
-    for k in range(n):
+    for k in range(len(cls)):
         if cls[k] != CLASS_EMPTY:
             order[m] = k
             m += 1
-    for a_ in range(1, m):
-        v = order[a_]
-        b_ = a_ - 1
-        while b_ >= 0 and key[order[b_]] < key[v]:
-            order[b_ + 1] = order[b_]
-            b_ -= 1
-        order[b_ + 1] = v
+    for a in range(1, m):
+        v = order[a]
+        b = a - 1
+        while b >= 0 and key[order[b]] < key[v]:
+            order[b + 1] = order[b]
+            b -= 1
+        order[b + 1] = v
+    return m
 
-    front = order[0]
-    fpx = rgbas[front]
-    fr, fc = local_index(fpx.shape[0], fpx.shape[1], offs, front, i, j)
-    out_z[i, j] = zs[front][fr, fc]
 
-    acc[0] = 0.0
-    acc[1] = 0.0
-    acc[2] = 0.0
-    acc[3] = 0.0
-    trans = 1.0
-    single = -1
-    start = 0
-    while start < m and trans != 0.0:
-        # the cluster starting at `start`
-        end = start + 1
-        k0 = order[start]
-        if mode == MODE_SUBSAMPLE:
-            end = m
-        elif cls[k0] == CLASS_DEPTH:
-            cl = lo[k0]
-            while end < m and cls[order[end]] == CLASS_DEPTH:
-                ke = order[end]
-                if mode == MODE_AUTO and hi[ke] < cl:
-                    break
-                cl = min(cl, lo[ke])
-                end += 1
-        size = end - start
-        if size == 1:
-            px = rgbas[k0]
-            r, c = local_index(px.shape[0], px.shape[1], offs, k0, i, j)
-            trans = over_acc(acc, trans, load(px[r, c, 0], lut), load(px[r, c, 1], lut),
-                             load(px[r, c, 2], lut), load(px[r, c, 3], lut))
-            if single == -1:
-                single = k0
-            else:
-                single = -2
-            if debug and start == 0 and k0 == 0:
-                out_beta[i, j] = 1.0
+@inline
+def cluster_end(cls, lo, hi, order, start, m, mode):
+    """End (exclusive, in ``order``) of the cluster that starts at ``order[start]``: the layers of real
+    depth behind it whose W ranges chain by overlap (every one with MODE_ANALYTIC, every layer with
+    MODE_SUBSAMPLE); any other layer is a cluster of its own."""
+    end = start + 1
+    k0 = order[start]
+    if mode == MODE_SUBSAMPLE:
+        end = m
+    elif cls[k0] == CLASS_DEPTH:
+        cl = lo[k0]
+        while end < m and cls[order[end]] == CLASS_DEPTH:
+            ke = order[end]
+            if mode == MODE_AUTO and hi[ke] < cl:
+                break
+            cl = min(cl, lo[ke])
+            end += 1
+    return end
+
+
+@inline
+def layer_pixel(rgbas, offs, lut, k, i, j):
+    """(r, g, b, a) float64 of layer k at output pixel (i, j), which it covers."""
+    px = rgbas[k]
+    r, c = local_index(px.shape[0], px.shape[1], offs, k, i, j)
+    return load(px[r, c, 0], lut), load(px[r, c, 1], lut), load(px[r, c, 2], lut), load(px[r, c, 3], lut)
+
+
+@inline
+def cluster_models(rgbas, zs, offs, lut, cls, key, order, start, end, closest, i, j, model):
+    """``model[k]`` = (wc, gx, gy) for each layer k of the cluster ``order[start:end]``: its local depth
+    model (:func:`layer_model`) for a real depth, its constant W otherwise."""
+    for q in range(start, end):
+        k = order[q]
+        if cls[k] == CLASS_DEPTH:
+            px = rgbas[k]
+            r, c = local_index(px.shape[0], px.shape[1], offs, k, i, j)
+            wc, gx, gy = layer_model(px, zs[k], lut, r, c, closest)
+            model[k, 0] = wc
+            model[k, 1] = gx
+            model[k, 2] = gy
         else:
-            single = -2
-            for q in range(start, end):
-                kq = order[q]
-                if cls[kq] == CLASS_DEPTH:
-                    px = rgbas[kq]
-                    r, c = local_index(px.shape[0], px.shape[1], offs, kq, i, j)
-                    wc, gx, gy = layer_model(px, zs[kq], lut, r, c, closest)
-                    model[kq, 0] = wc
-                    model[kq, 1] = gx
-                    model[kq, 2] = gy
-                else:
-                    model[kq, 0] = key[kq]
-                    model[kq, 1] = 0.0
-                    model[kq, 2] = 0.0
-            if size == 2 and mode != MODE_SUBSAMPLE:
-                kf = min(order[start], order[start + 1])
-                kb = max(order[start], order[start + 1])
-                beta, msk = model_corners_beta(model[kf, 0], model[kf, 1], model[kf, 2],
-                                               model[kb, 0], model[kb, 1], model[kb, 2])
-                pf = rgbas[kf]
-                rf, cf = local_index(pf.shape[0], pf.shape[1], offs, kf, i, j)
-                pb = rgbas[kb]
-                rb, cb = local_index(pb.shape[0], pb.shape[1], offs, kb, i, j)
-                fr_ = load(pf[rf, cf, 0], lut)
-                fg_ = load(pf[rf, cf, 1], lut)
-                fb_ = load(pf[rf, cf, 2], lut)
-                fa_ = load(pf[rf, cf, 3], lut)
-                br_ = load(pb[rb, cb, 0], lut)
-                bg_ = load(pb[rb, cb, 1], lut)
-                bb_ = load(pb[rb, cb, 2], lut)
-                ba_ = load(pb[rb, cb, 3], lut)
-                cr, cg, cb_, ca = beta_blend(beta, fr_, fg_, fb_, fa_, br_, bg_, bb_, ba_)
-                trans = over_acc(acc, trans, cr, cg, cb_, ca)
-                if debug:
-                    if msk != 0 and msk != 15:
-                        out_flags[i, j] |= FLAG_CONFUSED
-                    out_flags[i, j] |= FLAG_EXAMINED
-                    if start == 0 and kf == 0:
-                        out_beta[i, j] = beta
-            else:
-                trans = sample_cluster(rgbas, offs, lut, order, start, end, model, k_sub, i, j,
-                                       acc, trans, debug, out_beta, out_flags)
-        start = end
+            model[k, 0] = key[k]
+            model[k, 1] = 0.0
+            model[k, 2] = 0.0
 
+
+@inline
+def comp_pair(rgbas, offs, lut, ka, kb, model, i, j, acc, trans, debug, first, out_beta, out_flags):
+    """A cluster of two layers (Duff's 16 cases, :func:`beta_blend`) ``over`` onto ``acc``; returns the
+    new transmittance.  ``f`` is the earlier input of the two; ``first``: the pixel's front cluster
+    (whose beta the debug output shows)."""
+    kf = min(ka, kb)
+    kb = max(ka, kb)
+    beta, msk = model_corners_beta(model[kf, 0], model[kf, 1], model[kf, 2],
+                                   model[kb, 0], model[kb, 1], model[kb, 2])
+    fr, fg, fb, fa = layer_pixel(rgbas, offs, lut, kf, i, j)
+    br, bg, bb, ba = layer_pixel(rgbas, offs, lut, kb, i, j)
+    cr, cg, cb, ca = beta_blend(beta, fr, fg, fb, fa, br, bg, bb, ba)
+    trans = over_acc(acc, trans, cr, cg, cb, ca)
+    if debug:
+        if msk != 0 and msk != 15:
+            out_flags[i, j] |= FLAG_CONFUSED
+        out_flags[i, j] |= FLAG_EXAMINED
+        if first and kf == 0:
+            out_beta[i, j] = beta
+    return trans
+
+
+@inline
+def write_composite(rgbas, offs, single, acc, out_rgba, i, j):
+    """``out_rgba[i, j]``: 0 when nothing contributed (``single`` -1), the one contributing layer's
+    pixel bit for bit (``single`` >= 0), else the accumulated colour."""
     if single == -1:
         clear_pixel(out_rgba, i, j)
     elif single >= 0:
@@ -520,6 +519,57 @@ def comp_pixel(rgbas, zs, ws, offs, lut, closest, mode, k_sub, i, j,
         store(out_rgba, i, j, 1, acc[1])
         store(out_rgba, i, j, 2, acc[2])
         store(out_rgba, i, j, 3, acc[3])
+
+
+@inline
+def comp_pixel(rgbas, zs, ws, offs, lut, closest, mode, k_sub, i, j,
+               out_rgba, out_z, debug, out_beta, out_flags,
+               cls, key, lo, hi, order, model, acc):
+    """Composite all layers at output pixel (i, j); scratch arrays are this row's (length N).
+
+    The present layers in depth order form clusters (:func:`cluster_end`), which go ``over`` the
+    result front to back: a lone layer as it is, two by Duff's 16 cases, more by sampling their
+    models.  Z is the front layer's.
+    """
+    npresent = classify_layers(rgbas, ws, offs, closest, mode, i, j, cls, key, lo, hi)
+    if debug:
+        out_beta[i, j] = 0.0
+        out_flags[i, j] = 0
+    if npresent == 0:
+        clear_pixel(out_rgba, i, j)
+        out_z[i, j] = np.inf
+        return
+    m = depth_order(cls, key, order)
+    front = order[0]
+    fpx = rgbas[front]
+    fr, fc = local_index(fpx.shape[0], fpx.shape[1], offs, front, i, j)
+    out_z[i, j] = zs[front][fr, fc]
+
+    for ch in range(4):
+        acc[ch] = 0.0
+    trans = 1.0
+    single = -1  # the one layer contributing unchanged, -2 when a cluster or several layers do
+    start = 0
+    while start < m and trans != 0.0:
+        end = cluster_end(cls, lo, hi, order, start, m, mode)
+        k0 = order[start]
+        if end - start == 1:
+            cr, cg, cb, ca = layer_pixel(rgbas, offs, lut, k0, i, j)
+            trans = over_acc(acc, trans, cr, cg, cb, ca)
+            single = k0 if single == -1 else -2
+            if debug and start == 0 and k0 == 0:
+                out_beta[i, j] = 1.0
+        else:
+            single = -2
+            cluster_models(rgbas, zs, offs, lut, cls, key, order, start, end, closest, i, j, model)
+            if end - start == 2 and mode != MODE_SUBSAMPLE:
+                trans = comp_pair(rgbas, offs, lut, order[start], order[start + 1], model, i, j, acc, trans,
+                                  debug, start == 0, out_beta, out_flags)
+            else:
+                trans = sample_cluster(rgbas, offs, lut, order, start, end, model, k_sub, i, j,
+                                       acc, trans, debug, out_beta, out_flags)
+        start = end
+    write_composite(rgbas, offs, single, acc, out_rgba, i, j)
 
 
 @serial
@@ -637,7 +687,7 @@ _I32_MIN = np.int32(-2147483648)
 _I32_MAG = np.int32(0x7FFFFFFF)
 
 
-@pixel_kernel
+@inline
 def sortable_f32(v):
     """An int32 that orders like the float32 ``v`` (not NaN): min/max reductions on it vectorise."""
     b = f32_bits(v)
@@ -694,7 +744,7 @@ def _over_in_order_impl(frow, brow, j, swap, orow):
     return impl
 
 
-@pixel_kernel
+@inline
 def fill_w_row(prow, zrow, wrow):
     """``wrow[1 + j]`` = W of pixel j of a row (see :func:`reciprocal_depth`), NaN where empty; the
     two padding entries are left alone (NaN: no neighbour)."""
@@ -706,7 +756,7 @@ def fill_w_row(prow, zrow, wrow):
         wrow[1 + j] = np.float32(np.nan) if px_empty(prow, j) else v
 
 
-@pixel_kernel
+@inline
 def w_row_range(wrow, out):
     """``out[0], out[1]`` = min and max of the non-NaN W of a row (inf, -inf when none)."""
     lo = _I32_MAX
@@ -720,27 +770,17 @@ def w_row_range(wrow, out):
     out[1] = -np.inf if hi == _I32_MIN else np.float64(bits_f32(hi ^ ((hi >> np.int32(31)) & _I32_MAG)))
 
 
-@pixel_kernel
-def valid_step(v, u):
-    """|v - u| when the neighbour W ``u`` is a real depth (0 <= u < inf), else 0 (as in comp_pixel)."""
-    uu = np.float64(u)
-    return abs(v - uu) if (uu >= 0.0 and uu < np.inf) else 0.0
-
-
-@pixel_kernel
+@inline
 def w_bounds(up, row, down, j, closest):
-    """(lo, hi): the W range of a layer over pixel j from its 4-neighbours (comp_pixel, MODE_AUTO)."""
+    """(lo, hi): the W range of a layer over pixel j from its 4-neighbours (:func:`layer_w_range` on
+    padded rows)."""
     wv = np.float64(row[j + 1])
-    sx = max(valid_step(wv, row[j]), valid_step(wv, row[j + 2]))
-    sy = max(valid_step(wv, up[j + 1]), valid_step(wv, down[j + 1]))
-    s = sx + sy
-    slack = W_SLACK * (wv + s) + 1e-300
-    if closest:
-        return wv - s - slack, wv + slack
-    return wv - 0.5 * s - slack, wv + 0.5 * s + slack
+    sx = max(w_step(wv, row[j], 0.0), w_step(wv, row[j + 2], 0.0))
+    sy = max(w_step(wv, up[j + 1], 0.0), w_step(wv, down[j + 1], 0.0))
+    return w_range(wv, sx, sy, closest)
 
 
-@pixel_kernel
+@inline
 def depth_order_row(fr, br, order):
     """``order[j]``: 0 when f is in front (the larger W; ties and f alone go to f), 1 when b is, 2 when
     both are empty (W NaN).  ``fr``, ``br`` are padded W rows."""
@@ -758,19 +798,13 @@ def over_in_order_row(frow, brow, order, orow):
         over_in_order(frow, brow, j, order[j] == 1, orow)
 
 
-@pixel_kernel
+@inline
 def front_z_row(fzrow, bzrow, order, ozrow):
     """One row of Z: the front layer's Z, inf where both layers are empty."""
     for j in range(order.shape[0]):
         o = order[j]
         z = bzrow[j] if o == 1 else fzrow[j]
         ozrow[j] = np.float32(np.inf) if o == 2 else z
-
-
-@pixel_kernel
-def valid_step32(v, u):
-    """float32 :func:`valid_step`: |v - u| when the neighbour W ``u`` is a real depth, else 0."""
-    return abs(v - u) if (u >= 0.0 and u < np.inf) else np.float32(0.0)
 
 
 @serial
@@ -785,10 +819,11 @@ def maybe_candidate_row(fu, fr, fd, bu, br, bd, every, flags):
         vf = fr[j + 1]
         vb = br[j + 1]
         both_depth = (vf >= 0.0) & (vf < np.inf) & (vb >= 0.0) & (vb < np.inf)
-        sf = (max(valid_step32(vf, fr[j]), valid_step32(vf, fr[j + 2]))
-              + max(valid_step32(vf, fu[j + 1]), valid_step32(vf, fd[j + 1])))
-        sb = (max(valid_step32(vb, br[j]), valid_step32(vb, br[j + 2]))
-              + max(valid_step32(vb, bu[j + 1]), valid_step32(vb, bd[j + 1])))
+        zero = np.float32(0.0)
+        sf = (max(w_step(vf, fr[j], zero), w_step(vf, fr[j + 2], zero))
+              + max(w_step(vf, fu[j + 1], zero), w_step(vf, fd[j + 1], zero)))
+        sb = (max(w_step(vb, br[j], zero), w_step(vb, br[j + 2], zero))
+              + max(w_step(vb, bu[j + 1], zero), w_step(vb, bd[j + 1], zero)))
         s = sf + sb
         near = abs(vf - vb) <= (s * np.float32(1.0001) + np.float32(4e-6) * (vf + vb + s)
                                 + np.float32(1e-37))

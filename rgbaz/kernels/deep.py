@@ -12,15 +12,11 @@ for v2/LeftView/Trunks.exr on a loaded 2-core machine).  Validation
 """
 from __future__ import annotations
 
-import numba
 import numpy as np
 from numba import prange
 
-from .jit import SERIAL, parallel, serial
-
-#: per-pixel functions that take many arrays: inlined into their row drivers (numba IR inlining),
-#: since a call per pixel that passes ten array structs costs more than the pixel's work
-pixel = numba.njit(inline="always", **SERIAL)
+from .codes import Z_ALPHA_WEIGHTED, Z_FRONT
+from .jit import inline, parallel, serial
 
 
 @serial
@@ -157,7 +153,7 @@ def _find(b, s, u, v):
     return lo
 
 
-@pixel
+@inline
 def _tidy_count_pixel(p, offsets, z, zb, comb, bnd, nbnd, slots):
     """Boundaries and slot numbers of pixel p; returns its number of output samples."""
     K = offsets.shape[0]
@@ -303,7 +299,7 @@ def _put(slot_out, filled, acol, ncol, out_col, piece, pa):
     out_col[slot_out, acol] = merge_alpha(a1, a2)
 
 
-@pixel
+@inline
 def _tidy_fill_pixel(p, offsets, z, zb, col, comb, bnd, nbnd, slots, out_offsets, out_z, out_zb,
                      out_col, filled, piece):
     K = offsets.shape[0]
@@ -414,10 +410,7 @@ def gather_samples(offsets, z, zb, col, out_offsets, width, out_z, out_zb, out_c
                     out_col[d, c] = col[src + k, c]
 
 
-from .codes import Z_ALPHA_WEIGHTED, Z_FRONT, Z_OPAQUE  # noqa: E402,F401
-
-
-@pixel
+@inline
 def _flatten_pixel(p, offsets, z, zb, col, z_rule, cull, out_col, out_z, acc):
     ncol = col.shape[1]
     for c in range(ncol):

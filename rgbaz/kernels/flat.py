@@ -25,17 +25,12 @@ hidden) its bits are copied, which is exact and skips the half encoding.
 """
 from __future__ import annotations
 
-import numba
 import numpy as np
 from numba import prange, types
 from numba.extending import overload
 
 from .half import half_bits, half_to_f64
-from .jit import SERIAL, parallel, serial
-
-#: per-pixel functions that take the stacked layer arrays: inlined into their driver at numba-IR
-#: level (a real call per pixel passes every array struct; with tuples of arrays it was 4x slower)
-pixel_kernel = numba.njit(inline="always", **SERIAL)
+from .jit import inline, parallel, serial
 
 
 # --------------------------------------------------------------------------- half <-> float64
@@ -140,7 +135,7 @@ def clear_pixel(out, i, j):
 
 # --------------------------------------------------------------------------- over
 
-@pixel_kernel
+@inline
 def over_pixel(rgbas, zs, has_z, offs, lut, out_rgba, out_z, with_z, i, j):
     """Front-to-back ``over`` of every layer at output pixel (i, j).
 
@@ -219,7 +214,7 @@ def over_rows(rgbas, zs, has_z, offs, lut, out_rgba, out_z, with_z, row0, row1):
 
 # --------------------------------------------------------------------------- zmin
 
-@pixel_kernel
+@inline
 def zmin_pixel(rgbas, zs, offs, out_rgba, out_z, i, j):
     """rgbaz of the nearest non-empty input at (i, j) (seed A.7).
 
@@ -274,7 +269,8 @@ def zmin_rows(rgbas, zs, offs, out_rgba, out_z, row0, row1):
 
 @parallel
 def encode_half_rows(src, out):
-    """``out`` (uint16) = half bits of float64/float32 ``src``; used by tests and wrappers."""
+    """``out`` (uint16) = half bits of float64/float32 ``src`` (the encoder the kernels use, over an
+    array: tests check it against numpy)."""
     for i in prange(src.shape[0]):
         for j in range(src.shape[1]):
             out[i, j] = half_from_f64(src[i, j])
@@ -297,13 +293,13 @@ _S32 = np.uint64(32)
 _S48 = np.uint64(48)
 
 
-@pixel_kernel
+@inline
 def half4_empty(v):
     """True when the packed half pixel ``v`` is empty (every channel +-0)."""
     return (v & _HALF4_NONSIGN) == np.uint64(0)
 
 
-@pixel_kernel
+@inline
 def over2_z(f_in, b_in, zf, zb):
     """Z of ``over`` for two layers: the front-most contributing Z that is not NaN, else a NaN one, else inf.
 
@@ -317,7 +313,7 @@ def over2_z(f_in, b_in, zf, zb):
     return z
 
 
-@pixel_kernel
+@inline
 def half4_over(fv, bv):
     """``f over b`` of two packed half pixels, in float64, rounded to half once per channel."""
     t = 1.0 - half_to_f64(fv >> _S48)
@@ -329,7 +325,7 @@ def half4_over(fv, bv):
     return v
 
 
-@pixel_kernel
+@inline
 def half4_over_select(fv, bv):
     """(pixel, f contributes, b contributes) of ``f over b`` with the copy rules of :func:`over_pixel`:
     one contributing layer is copied bit for bit, none gives 0."""
@@ -365,7 +361,7 @@ def over2_half_rows(f, fz, b, bz, out, out_z, with_z):
                 orow[j] = v
 
 
-@pixel_kernel
+@inline
 def f32x4_empty(p, j):
     return (p[j, 0] == 0.0) & (p[j, 1] == 0.0) & (p[j, 2] == 0.0) & (p[j, 3] == 0.0)
 
@@ -395,7 +391,7 @@ def over2_float_rows(f, fz, b, bz, out, out_z, with_z):
                 out_z[i, j] = over2_z(not fe, (not be) and (fe or not f_opaque), fz[i, j], bz[i, j])
 
 
-@pixel_kernel
+@inline
 def zmin2_b_wins(f_empty, b_empty, zf, zb):
     """True when b is the zmin winner over f (see :func:`zmin_pixel`: real Z < NaN Z < empty, ties to f)."""
     b_real = zb == zb

@@ -17,19 +17,13 @@ its IEEE pattern; written without branches so that it vectorises too.
 """
 from __future__ import annotations
 
-import numba
 import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-from .jit import SERIAL, serial
-
-#: tiny per-value functions are inlined into their callers at numba-IR level: a cached jitted
-#: function called from another one stays a real (indirect) call, which also stops vectorisation
-inlined = numba.njit(inline="always", **SERIAL)
-
 from .codes import HALF_TO_FLOAT  # noqa: F401  (re-exported: the kernels' table)
+from .jit import inline
 
 
 # --------------------------------------------------------------------------- bit casts (no memory)
@@ -94,7 +88,7 @@ _ROUND = np.uint64((1 << 41) - 1)
 _SIGN = np.uint64(1 << 63)
 
 
-@inlined
+@inline
 def half_bits(v):
     """The half bit pattern nearest to float64 ``v`` (round half to even; overflow to inf; NaN -> quiet NaN).
 
@@ -128,7 +122,7 @@ def half_bits(v):
 _F32_MAGIC = np.float32(2.0 ** -14)  # the value of the float32 pattern used for half subnormals
 
 
-@inlined
+@inline
 def half_to_f64_arith(h):
     """float64 value of half bits ``h`` (any unsigned integer type; only the low 16 bits are used).
 
@@ -169,7 +163,7 @@ def _fpext_half(typingctx, v):
     return types.float64(v), codegen
 
 
-@inlined
+@inline
 def half_to_f64_f16c(h):
     """float64 value of half bits ``h`` by the CPU's half conversion (x86 F16C); only where it exists."""
     return _fpext_half(h)
@@ -191,8 +185,3 @@ def target_has_f16c() -> bool:
 #: float64 value of half bits (any unsigned integer type, low 16 bits): the hardware conversion where
 #: the CPU has it (about 1.6x faster ``over``), else :func:`half_to_f64_arith`; both are exact
 half_to_f64 = half_to_f64_f16c if target_has_f16c() else half_to_f64_arith
-
-
-@serial
-def half_value(bits, lut):
-    return lut[bits]

@@ -12,7 +12,7 @@ import numba
 
 FASTMATH = {"nsz", "arcp", "contract"}
 
-#: options for per-pixel (serial) functions, inlined into drivers
+#: options for per-pixel (serial) functions called from the drivers
 SERIAL = dict(nogil=True, cache=True, fastmath=FASTMATH)
 #: options for row-parallel drivers (``prange`` over rows)
 PARALLEL = dict(nogil=True, cache=True, fastmath=FASTMATH, parallel=True)
@@ -20,8 +20,8 @@ PARALLEL = dict(nogil=True, cache=True, fastmath=FASTMATH, parallel=True)
 serial = numba.njit(**SERIAL)
 parallel = numba.njit(**PARALLEL)
 
-
-def set_threads(n: int | None) -> None:
-    """Use ``n`` numba threads (None/0 = all available)."""
-    if n:
-        numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+#: a serial function inlined into its callers at numba-IR level.  A cached jitted function called
+#: from another stays a real (indirect) call: per pixel that passes every array struct (with tuples
+#: of arrays it was 4x slower) and it stops LLVM vectorising the caller's loop.  Each inlined call
+#: site adds compile time, so it is for small per-value and per-pixel functions.
+inline = numba.njit(inline="always", **SERIAL)

@@ -33,7 +33,7 @@ Duff's zmin for opaque pixels) and accumulates that.  ``"auto"`` uses
 Shutter (the names of renderers and Nuke's TimeBlur): an interval
 ``[open, close]`` in frames relative to the frame's time, from
 ``--shutter-angle`` (degrees; 360 = the whole frame interval) and
-``--offset start|centre|end`` or given directly.  Sub-frame times default
+``--shutter-offset start|centre|end`` or given directly.  Sub-frame times default
 to the centres of N equal slices of that interval.  Weights: ``box`` 1,
 ``tent`` ``1 - |t - c| / (L / 2)``, ``gaussian`` ``exp(-(t - c)^2 / (2 (L/6)^2))``
 (centre ``c``, length ``L``; 0 outside the interval), normalised to sum 1.
@@ -51,10 +51,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError, UsageError
+from ..kernels.aot import kernels
+from ..kernels.codes import HALF_TO_FLOAT
 from ..model import Layer, Window, union_window
 
+#: shutter weight shapes (``--shutter``)
 SHAPES = ("box", "tent", "gaussian")
-OFFSETS = ("start", "centre", "end")
+#: where the open interval sits relative to the frame time (``--shutter-offset``; centre = center)
+OFFSETS = ("start", "centre", "center", "end")
+#: how a static layer joins the moving ones (``--static-op``)
 STATIC_OPS = ("auto", "over", "under", "zmin")
 
 
@@ -135,7 +140,7 @@ def make_shutter(shape: str = "box", angle: float | None = None, offset: str = "
         return Shutter(-0.5 * length, 0.5 * length, shape)
     if key == "end":
         return Shutter(-length, 0.0, shape)
-    raise UsageError(f"unknown shutter offset '{offset}' (choose from {', '.join(OFFSETS)})")
+    raise UsageError(f"unknown --shutter-offset '{offset}' (choose from {', '.join(OFFSETS)})")
 
 
 def parse_times(text: str, n: int) -> np.ndarray:
@@ -214,6 +219,124 @@ def _nan_warning(name: str, count: int, what: str) -> str:
 
 # --------------------------------------------------------------------------- accumulation
 
+def _times_and_weights(shutter: Shutter, times, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``n`` sub-frame times (default: the centres of ``n`` slices of the shutter) and their
+    normalised weights."""
+    times = shutter.slice_times(n) if times is None else np.asarray(times, dtype=np.float64)
+    if len(times) != n:
+        raise UsageError(f"{len(times)} times for {n} sub-frames")
+    if n > 1 and not np.all(np.diff(times) > 0):
+        raise UsageError("sub-frame times must increase (give the sub-frames in time order)")
+    return times, shutter.weights(times)
+
+
+@dataclass
+class _Plan:
+    """What the headers decide before any pixel is read."""
+
+    headers: list            # of the sub-frames that are read (weight > 0), in time order
+    static: _Header | None
+    union: Window            # the accumulator's window: the union of every data window
+    op: str                  # the static op, ``auto`` resolved
+    all_z: bool              # every sub-frame has Z (the output has Z)
+    dtype: type              # the output colour type
+    warnings: list
+
+
+def _plan(specs, used, static: str | None, static_op: str) -> _Plan:
+    headers = [read_header(specs[i]) for i in used]
+    static_hdr = read_header(static) if static else None
+    union = union_window([h.data for h in headers] + ([static_hdr.data] if static_hdr else []))
+    warnings = []
+    odd = [h.spec for h in headers[1:] if h.display != headers[0].display]
+    if odd:
+        warnings.append(f"{odd[0]}: display window differs from {headers[0].spec}'s "
+                        f"({len(odd)} sub-frame(s)); keeping the first")
+    all_z = all(h.has_z for h in headers)
+    op = static_op
+    if static_hdr is not None and op == "auto":
+        op = "zmin" if (all_z and static_hdr.has_z) else "over"
+    if static_hdr is not None and op == "zmin" and not (all_z and static_hdr.has_z):
+        missing = next(h.spec for h in headers + [static_hdr] if not h.has_z)
+        raise InputError("has no Z channel, which --static-op zmin needs", missing)
+    dtype = _colour_dtype([h.half for h in headers] + ([static_hdr.half] if static_hdr else []))
+    return _Plan(headers, static_hdr, union, op, all_z, dtype, warnings)
+
+
+class _Accumulator:
+    """``sum_i w_i rgba_i`` in float64 over the union window, the nearest Z and the weight left out
+    at each pixel (NaN colour), filled by :mod:`rgbaz.kernels.blur`.
+
+    With ``depth_static`` each sub-frame is composited with the static layer by depth as it is added
+    (``static_op="zmin"``), so the kernels get the static pixels; otherwise they get 1-pixel dummies.
+    """
+
+    def __init__(self, union: Window, depth_static: bool, srgba: np.ndarray, sz: np.ndarray):
+        h, w = union.shape
+        self.union = union
+        self.acc = np.zeros((h, w, 4), dtype=np.float64)
+        self.zacc = np.full((h, w), np.inf, dtype=np.float32)
+        self.missing = np.zeros((h, w), dtype=np.float64)
+        self.depth_static = depth_static
+        if depth_static:
+            self.srgba, self.sz = srgba, sz
+        else:
+            self.srgba, self.sz = np.zeros((1, 1, 4), np.float32), np.full((1, 1), np.inf, np.float32)
+
+    def add(self, layer: Layer, weight: float, with_z: bool) -> int:
+        """Add ``weight`` times a sub-frame (a non-empty data window inside the union); returns how
+        many of its pixels have a NaN colour (left out)."""
+        kb = kernels("blur")
+        dw = layer.data_window
+        oy, ox = dw.y0 - self.union.y0, dw.x0 - self.union.x0
+        has_z = layer.z is not None and with_z
+        z = np.ascontiguousarray(layer.z) if has_z else np.zeros((1, 1), dtype=np.float32)
+        nan_rows = np.zeros(dw.height, dtype=np.int64)
+        if layer.rgba.dtype == np.float16:
+            bits = np.ascontiguousarray(layer.rgba).view(np.uint16)
+            kb.accumulate_half(self.acc, self.zacc, self.missing, bits, HALF_TO_FLOAT, z, has_z, weight,
+                               oy, ox, self.depth_static, self.srgba, self.sz, nan_rows)
+        else:
+            rgba = np.ascontiguousarray(layer.rgba, dtype=np.float32)
+            kb.accumulate_float(self.acc, self.zacc, self.missing, rgba, z, has_z, weight,
+                                oy, ox, self.depth_static, self.srgba, self.sz, nan_rows)
+        return int(nan_rows.sum())
+
+    def finish(self) -> np.ndarray:
+        """The accumulated colour renormalised where weight was left out (``+ S`` with a static layer
+        composited by depth); the accumulator is released."""
+        out = np.empty(self.acc.shape, dtype=np.float64)
+        kernels("blur").finish_accumulation(self.acc, self.missing, self.depth_static, self.srgba, out)
+        self.acc = None
+        return out
+
+
+def _read_static(spec: str, union: Window, op: str, read_options: dict):
+    """The static layer padded to the union window, its colour and its Z as the kernels take them."""
+    from ..io.exr import read_layer
+    from .align import pad_layer
+
+    layer = pad_layer(read_layer(spec, **read_options), union)
+    srgba = np.ascontiguousarray(layer.rgba, dtype=np.float32)
+    if layer.z is not None:
+        sz = np.ascontiguousarray(layer.z, dtype=np.float32)
+    elif op == "zmin":
+        sz = np.full(union.shape, np.inf, dtype=np.float32)
+    else:
+        sz = np.full((1, 1), np.inf, dtype=np.float32)
+    return layer, srgba, sz
+
+
+def _with_static(out: np.ndarray, srgba: np.ndarray, op: str) -> np.ndarray:
+    """The accumulated moving layers ``M`` and the static layer ``S`` composited once (exact for a
+    normalised shutter, see the module text): ``M over S`` or ``S over M``."""
+    s = srgba.astype(np.float64)
+    if op == "over":
+        out += (1.0 - out[..., 3:4]) * s
+        return out
+    return s + (1.0 - s[..., 3:4]) * out
+
+
 def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static: str | None = None,
                    static_op: str = "auto", read_options: dict | None = None, analyse: bool = True,
                    progress=None, alpha_threshold: float = 0.1) -> BlurResult:
@@ -232,9 +355,6 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
     Example: two sub-frames with alpha 1 and 0 at a pixel give alpha 0.5.
     """
     from ..io.exr import read_layer
-    from ..kernels.blur import accumulate_float, accumulate_half, finish_accumulation
-    from ..kernels.codes import HALF_TO_FLOAT
-    from .align import pad_layer
     from .strobe import StrobeAnalyser, report_messages
 
     specs = list(specs)
@@ -244,108 +364,52 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
         raise UsageError(f"unknown --static-op '{static_op}' (choose from {', '.join(STATIC_OPS)})")
     shutter = shutter or Shutter()
     n = len(specs)
-    times = shutter.slice_times(n) if times is None else np.asarray(times, dtype=np.float64)
-    if len(times) != n:
-        raise UsageError(f"{len(times)} times for {n} sub-frames")
-    if n > 1 and not np.all(np.diff(times) > 0):
-        raise UsageError("sub-frame times must increase (give the sub-frames in time order)")
-    weights = shutter.weights(times)
+    times, weights = _times_and_weights(shutter, times, n)
     used = [i for i in range(n) if weights[i] > 0]
     read_options = dict(read_options or {})
 
-    # headers first: the accumulator covers the union of the data windows
-    headers = [read_header(specs[i]) for i in used]
-    static_hdr = read_header(static) if static else None
-    windows = [h.data for h in headers] + ([static_hdr.data] if static_hdr else [])
-    union = union_window(windows)
-    display = headers[0].display
-    warnings: list[str] = []
-    odd = [h.spec for h in headers[1:] if h.display != display]
-    if odd:
-        warnings.append(f"{odd[0]}: display window differs from {headers[0].spec}'s "
-                        f"({len(odd)} sub-frame(s)); keeping the first")
-    all_z = all(h.has_z for h in headers)
-    op = static_op
-    if static_hdr is not None and op == "auto":
-        op = "zmin" if (all_z and static_hdr.has_z) else "over"
-    if static_hdr is not None and op == "zmin" and not (all_z and static_hdr.has_z):
-        missing = next((h.spec for h in headers + [static_hdr] if not h.has_z))
-        raise InputError("has no Z channel, which --static-op zmin needs", missing)
-    out_dtype = _colour_dtype([h.half for h in headers] + ([static_hdr.half] if static_hdr else []))
-
-    H, W = union.shape
-    acc = np.zeros((H, W, 4), dtype=np.float64)
-    zacc = np.full((H, W), np.inf, dtype=np.float32)
-    missing = np.zeros((H, W), dtype=np.float64)
-    srgba = np.zeros((1, 1, 4), dtype=np.float32)
-    sz = np.full((1, 1), np.inf, dtype=np.float32)
+    plan = _plan(specs, used, static, static_op)  # headers first: the accumulator covers every window
+    union, display, op = plan.union, plan.headers[0].display, plan.op
+    warnings = list(plan.warnings)
     static_layer = None
-    if static_hdr is not None:
-        static_layer = pad_layer(read_layer(static, **read_options), union)
-        srgba = np.ascontiguousarray(static_layer.rgba, dtype=np.float32)
-        if static_layer.z is not None:
-            sz = np.ascontiguousarray(static_layer.z, dtype=np.float32)
-        elif op == "zmin":
-            sz = np.full((H, W), np.inf, dtype=np.float32)
-    depth_static = op == "zmin"
-    if not depth_static:
-        kernel_srgba, kernel_sz = np.zeros((1, 1, 4), np.float32), np.full((1, 1), np.inf, np.float32)
-    else:
-        kernel_srgba, kernel_sz = srgba, sz
-
-    analyser = StrobeAnalyser(shutter.length, alpha_threshold=alpha_threshold) if analyse and len(used) > 1 else None
-    dummy_z = np.zeros((1, 1), dtype=np.float32)
+    srgba, sz = np.zeros((1, 1, 4), np.float32), np.full((1, 1), np.inf, np.float32)
+    if plan.static is not None:
+        static_layer, srgba, sz = _read_static(static, union, op, read_options)
+    accumulator = _Accumulator(union, op == "zmin", srgba, sz)
+    analyser = (StrobeAnalyser(shutter.length, alpha_threshold=alpha_threshold)
+                if analyse and len(used) > 1 else None)
     attributes = {}
     nan_total = 0
     for k, i in enumerate(used):
-        hdr = headers[k]
+        hdr = plan.headers[k]
         layer = read_layer(specs[i], **read_options)
         if k == 0:
             attributes = layer.attributes
         dw = layer.data_window
         if not dw.is_empty:
-            oy, ox = dw.y0 - union.y0, dw.x0 - union.x0
-            has_z = layer.z is not None and all_z
-            z = np.ascontiguousarray(layer.z) if has_z else dummy_z
-            nan_rows = np.zeros(dw.height, dtype=np.int64)
-            if layer.rgba.dtype == np.float16:
-                bits = np.ascontiguousarray(layer.rgba).view(np.uint16)
-                accumulate_half(acc, zacc, missing, bits, HALF_TO_FLOAT, z, has_z, float(weights[i]),
-                                oy, ox, depth_static, kernel_srgba, kernel_sz, nan_rows)
-            else:
-                rgba = np.ascontiguousarray(layer.rgba, dtype=np.float32)
-                accumulate_float(acc, zacc, missing, rgba, z, has_z, float(weights[i]),
-                                 oy, ox, depth_static, kernel_srgba, kernel_sz, nan_rows)
-            nans = int(nan_rows.sum())
+            nans = accumulator.add(layer, float(weights[i]), plan.all_z)
             if nans:
                 nan_total += nans
                 warnings.append(_nan_warning(hdr.spec, nans, "accumulation"))
-            if analyser is not None:
-                analyser.add(layer.rgba[..., 3], dw, display, float(times[i]), hdr.spec)
-        elif analyser is not None:
-            analyser.add(np.zeros((0, 0), np.float32), dw, display, float(times[i]), hdr.spec)
+        if analyser is not None:
+            alpha = layer.rgba[..., 3] if not dw.is_empty else np.zeros((0, 0), np.float32)
+            analyser.add(alpha, dw, display, float(times[i]), hdr.spec)
         del layer
         if progress is not None:
             progress(k + 1, len(used))
 
-    out = np.empty((H, W, 4), dtype=np.float64)
-    finish_accumulation(acc, missing, depth_static, kernel_srgba if depth_static else srgba, out)
-    del acc
-    if static_layer is not None and op == "over":
-        s = srgba.astype(np.float64)
-        out += (1.0 - out[..., 3:4]) * s
-    elif static_layer is not None and op == "under":
-        s = srgba.astype(np.float64)
-        out = s + (1.0 - s[..., 3:4]) * out
+    out = accumulator.finish()
+    if static_layer is not None and op in ("over", "under"):
+        out = _with_static(out, srgba, op)
     z_out = None
-    if all_z:
-        z_out = zacc
+    if plan.all_z:
+        z_out = accumulator.zacc
         if static_layer is not None and static_layer.z is not None:
-            z_out = np.fmin(zacc, static_layer.z)
-    channel_types = {c: ("half" if out_dtype == np.float16 else "float") for c in "RGBA"}
+            z_out = np.fmin(z_out, static_layer.z)
+    channel_types = {c: ("half" if plan.dtype == np.float16 else "float") for c in "RGBA"}
     if z_out is not None:
         channel_types["Z"] = "float"
-    layer = Layer(rgba=out.astype(out_dtype), z=z_out, data_window=union, display_window=display,
+    layer = Layer(rgba=out.astype(plan.dtype), z=z_out, data_window=union, display_window=display,
                   channel_types=channel_types, attributes=attributes, name="blur")
     notes: list[str] = []
     details: list[str] = []
@@ -357,7 +421,7 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
     info = dict(mode="accumulate", subframes=n, read=len(used), skipped=n - len(used),
                 shutter=dict(open=shutter.open, close=shutter.close, shape=shutter.shape),
                 times=[float(t) for t in times], weights=[float(w) for w in weights],
-                static_op=(op if static_hdr else None), window=union.as_list(), nan_pixels=nan_total)
+                static_op=(op if plan.static else None), window=union.as_list(), nan_pixels=nan_total)
     return BlurResult(layer, warnings, notes, details, analysis, info)
 
 
@@ -382,7 +446,6 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
 
     Zero vectors give back the input: ``vector_blur(l, 0 * u, 0 * v)`` == ``l``.
     """
-    from ..kernels.blur import bucket_samples, composite_slice
     from .align import pad_layer
 
     if samples < 1:
@@ -440,12 +503,13 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
     target = np.zeros(max(1, h * w), dtype=np.int64)
     scratch = np.zeros((H, 5), dtype=np.float64)
     oy, ox = src.y0 - out_w.y0, src.x0 - out_w.x0
-    for t, wt in zip(times, weights):
+    kb = kernels("blur")
+    for t, wt in zip(times, weights, strict=True):
         if wt == 0:
             continue
-        bucket_samples(rgba, z, u, v, float(t), oy, ox, H, W, offsets, order, target)
-        composite_slice(rgba, z, u, v, oy, ox, offsets, order, float(wt), static_mode, srgba, sz,
-                        bool(fill_holes), acc, zacc, scratch)
+        kb.bucket_samples(rgba, z, u, v, float(t), oy, ox, H, W, offsets, order, target)
+        kb.composite_slice(rgba, z, u, v, oy, ox, offsets, order, float(wt), static_mode, srgba, sz,
+                           bool(fill_holes), acc, zacc, scratch)
     dtype = layer.rgba.dtype if static is None else _colour_dtype(
         [layer.rgba.dtype == np.float16, static.rgba.dtype == np.float16])
     dtype = dtype if dtype in (np.float16, np.float32) else np.float32

@@ -44,14 +44,15 @@ nearest plane depth inside the pixel, or the centre's.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
-from typing import Callable, Optional
+from dataclasses import dataclass, replace
+from collections.abc import Callable
 
 import numpy as np
 
-from ..camera import (Camera, normalize_plane, plane_depth_lines, plane_to_camera,
-                      world_to_camera_dirs, world_to_camera_points, camera_to_world_points)
+from ..camera import (Camera, normalize_plane, plane_to_camera,
+                      world_to_camera_dirs, world_to_camera_points)
 from ..errors import InputError, UsageError
+from ..kernels.aot import kernels
 from ..model import Layer, Window, union_window
 from .align import pad_layer, require_z
 
@@ -82,16 +83,16 @@ class ShadowOptions:
     method: str = "project"
     thickness: str | float = "mirror"
     plane: tuple = (0.0, 1.0, 0.0, 0.0)
-    light_dir: Optional[tuple] = None
-    light_pos: Optional[tuple] = None
+    light_dir: tuple | None = None
+    light_pos: tuple | None = None
     opacity: float = 0.7
-    softness: Optional[float] = None
+    softness: float | None = None
     color: tuple = (0.0, 0.0, 0.0)
-    samples: Optional[int] = None
+    samples: int | None = None
     receiver_tolerance: float = 1e-3
     z_filter: str = "closest"
-    camera_fov: Optional[float] = None
-    camera_matrix: Optional[tuple] = None
+    camera_fov: float | None = None
+    camera_matrix: tuple | None = None
     step: float = 0.5
 
     def validate(self) -> None:
@@ -182,7 +183,7 @@ def local_depth_span(z: np.ndarray, covered: np.ndarray) -> np.ndarray:
     return np.where(covered, span, 0.0)
 
 
-def sight_directions(camera: Optional[Camera], window: Window):
+def sight_directions(camera: Camera | None, window: Window):
     """Per-pixel sight-line directions per unit depth (bx, by) and whether all lines meet at the eye.
 
     Without a camera (or for an orthographic one) the mirror surface is
@@ -206,8 +207,7 @@ def silhouette_depth(z: np.ndarray, alpha: np.ndarray, closest: bool, bx=None, b
     The mean of the row-run and column-run estimates
     (:func:`rgbaz.kernels.shadow.silhouette_runs`) where each exists.
     """
-    from ..kernels.shadow import silhouette_rows
-
+    silhouette_rows = kernels("shadow").silhouette_rows
     z = np.ascontiguousarray(z, np.float64)
     alpha = np.ascontiguousarray(alpha, np.float64)
     bx = np.zeros_like(z) if bx is None else np.ascontiguousarray(bx, np.float64)
@@ -226,7 +226,7 @@ def silhouette_depth(z: np.ndarray, alpha: np.ndarray, closest: bool, bx=None, b
     return np.where(wsum > 0, zs, z), wsum > 0
 
 
-def caster_interval(layer: Layer, thickness, z_filter: str = "closest", camera: Optional[Camera] = None):
+def caster_interval(layer: Layer, thickness, z_filter: str = "closest", camera: Camera | None = None):
     """``(alpha, zf, zb)`` float64 arrays of one caster layer under a thickness model.
 
     ``camera`` gives the lines of sight the mirror model mirrors along
@@ -340,7 +340,7 @@ def _bbox(points: np.ndarray) -> np.ndarray:
     return np.array([lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad, lo[2] - pad, hi[2] + pad])
 
 
-def caster_occluders(casters: list[Layer], camera: Camera, thickness, z_filter: str) -> Optional[Occluders]:
+def caster_occluders(casters: list[Layer], camera: Camera, thickness, z_filter: str) -> Occluders | None:
     """The casters seen by the camera as occluders (None when none of them covers a pixel)."""
     window = union_window(c.data_window for c in casters)
     alphas, zfs, zbs, boxes = [], [], [], []
@@ -376,7 +376,7 @@ def _corner_plane_depth(cam: Camera, window: Window, plane_world: np.ndarray):
 
 
 def light_view_occluders(light_view: Layer, light_cam: Camera, view_cam: Camera,
-                         plane_world: np.ndarray) -> Optional[Occluders]:
+                         plane_world: np.ndarray) -> Occluders | None:
     """A depth layer rendered from the light as occluder: its surface down to the plane is in shadow.
 
     Pixels of the light view that lie on (or under) the plane are the ground
@@ -434,8 +434,7 @@ def blob_parameters(casters: list[Layer], camera: Camera, plane: np.ndarray, lig
     ramp width is ``softness * height``, height being the region's mean
     height above the plane, so higher casters give larger, softer blobs.
     """
-    from ..kernels.shadow import label_components
-
+    label_components = kernels("shadow").label_components
     n = plane[:3]
     e1, e2 = _plane_basis(n)
     w2c = camera.world_to_camera
@@ -494,7 +493,7 @@ def blob_parameters(casters: list[Layer], camera: Camera, plane: np.ndarray, lig
 
 # --------------------------------------------------------------------------- the pass
 
-def resolve_light(opts: ShadowOptions, plane: np.ndarray, light_cam: Optional[Camera]) -> Light:
+def resolve_light(opts: ShadowOptions, plane: np.ndarray, light_cam: Camera | None) -> Light:
     if opts.method == "flatten":
         return Light("directional", -plane[:3].copy())
     if opts.light_dir is not None:
@@ -519,8 +518,8 @@ def _empty_shadow(window: Window, display: Window, dtype, attributes) -> Layer:
                  channel_types={c: ("half" if dtype == np.float16 else "float") for c in "RGBA"})
 
 
-def shadow_layer(casters: list[Layer], opts: ShadowOptions, *, light_view: Optional[Layer] = None,
-                 receiver: Optional[Layer] = None, warn: Callable[[str], None] = lambda m: None) -> Layer:
+def shadow_layer(casters: list[Layer], opts: ShadowOptions, *, light_view: Layer | None = None,
+                 receiver: Layer | None = None, warn: Callable[[str], None] = lambda m: None) -> Layer:
     """The shadow pass of ``casters`` as a layer: rgb = color * alpha, alpha = darkness, Z = receiver depth.
 
     ``alpha = opacity * (fraction of the pixel's sub-samples that see the
@@ -532,8 +531,7 @@ def shadow_layer(casters: list[Layer], opts: ShadowOptions, *, light_view: Optio
     Example: a unit sphere at height 2 under a light overhead casts a disc
     of radius 1 on y = 0, alpha 0.7 inside it.
     """
-    from ..kernels.shadow import gather_blobs, gather_shadow
-
+    ks = kernels("shadow")
     opts.validate()
     if not casters:
         raise UsageError("give at least one caster layer")
@@ -592,7 +590,7 @@ def shadow_layer(casters: list[Layer], opts: ShadowOptions, *, light_view: Optio
     if opts.method == "blob":
         blobs = blob_parameters(casters, camera, plane, light, opts.thickness, opts.z_filter, softness)
         if len(blobs):
-            gather_blobs(cov, vis, window.x0, window.y0, c2n, win, plane_cam, sub, blobs)
+            ks.gather_blobs(cov, vis, window.x0, window.y0, c2n, win, plane_cam, sub, blobs)
     else:
         if light_view is not None:
             occ = light_view_occluders(light_view, light_cam, camera, plane)
@@ -600,7 +598,7 @@ def shadow_layer(casters: list[Layer], opts: ShadowOptions, *, light_view: Optio
             occ = caster_occluders(casters, camera, opts.thickness, opts.z_filter)
         if occ is not None:
             jit = light_offsets(k, softness)
-            gather_shadow(cov, vis, window.x0, window.y0, c2n, win, plane_cam, sub, jit, light_kind,
+            ks.gather_shadow(cov, vis, window.x0, window.y0, c2n, win, plane_cam, sub, jit, light_kind,
                           np.ascontiguousarray(light_vec, np.float64), np.ascontiguousarray(occ.lc),
                           np.ascontiguousarray(occ.ln), occ.lwin, occ.lorig, occ.zf, occ.zb, occ.alpha,
                           occ.edge, occ.bbox, float(opts.step), bool(occ.round_edges))
@@ -630,8 +628,8 @@ def shadow_layer(casters: list[Layer], opts: ShadowOptions, *, light_view: Optio
                  channel_types={c: ("half" if dtype == np.float16 else "float") for c in "RGBA"})
 
 
-def drop_shadow(casters: list[Layer], opts: ShadowOptions, *, light_view: Optional[Layer] = None,
-                receiver: Optional[Layer] = None, onto: Optional[Layer] = None,
+def drop_shadow(casters: list[Layer], opts: ShadowOptions, *, light_view: Layer | None = None,
+                receiver: Layer | None = None, onto: Layer | None = None,
                 warn: Callable[[str], None] = lambda m: None) -> Layer:
     """What ``rgbaz shadow`` writes: the shadow layer, or with ``onto`` casters over shadow over ground.
 

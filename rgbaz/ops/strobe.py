@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..kernels.aot import kernels
 from ..model import Window
 
 #: unit directions (cos, sin) every 22.5 degrees over half a turn
@@ -69,8 +70,7 @@ class Feature:
 def find_features(alpha: np.ndarray, window: Window, display: Window,
                   alpha_threshold: float = 0.1, min_area: int = 1) -> list[Feature]:
     """Features of one sub-frame's alpha (``(H, W)`` covering ``window``)."""
-    from ..kernels.blur import component_stats, label_components
-
+    kb = kernels("blur")
     mask = np.asarray(alpha) > alpha_threshold
     if not mask.any():
         return []
@@ -83,10 +83,10 @@ def find_features(alpha: np.ndarray, window: Window, display: Window,
     nfg = int(sub.sum()) + 1
     parent = np.zeros(nfg, dtype=np.int64)
     newlab = np.zeros(nfg, dtype=np.int64)
-    n = label_components(sub, labels, parent, newlab)
+    n = kb.label_components(sub, labels, parent, newlab)
     stats = np.zeros((n, 4 + 2 * len(DIRECTIONS)), dtype=np.float64)
     ox, oy = window.x0 + c0, window.y0 + r0
-    component_stats(labels, asub, n, float(ox), float(oy), DIRECTIONS, stats)
+    kb.component_stats(labels, asub, n, float(ox), float(oy), DIRECTIONS, stats)
     out = []
     for row in stats:
         area, asum = row[0], row[1]
