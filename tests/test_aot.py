@@ -338,6 +338,11 @@ def test_vv_says_which_kernels(tmp_path):
     assert "rgbaz: kernels: numba (RGBAZ_KERNELS=jit)" in proc.stderr
 
 
+def test_build_options_name_exported_kernels():
+    assert aot_build.PARFOR_PIPELINE <= set(aot.EXPORTS)
+    assert aot_build.REFCOUNTED <= set(aot.EXPORTS)
+
+
 def test_required_kernels_fail_instead_of_skipping(monkeypatch):
     monkeypatch.setattr(aot, "_module", False)
     monkeypatch.delenv(aot_build.REQUIRE_ENV, raising=False)

@@ -11,8 +11,9 @@ about 0.2 s).
 pycc compiles with its own flags, so the build adjusts numba for its
 duration (and restores it): each kernel gets the fastmath flags and the GIL
 release of :data:`rgbaz.kernels.jit.PARALLEL`, the error model it has under
-the JIT, the host's own CPU features, and the kernels of
-:data:`PARFOR_PIPELINE` numba's parallel pipeline with sequential lowering.
+the JIT, the host's own CPU features, no reference counting (but in
+:data:`REFCOUNTED`), and the kernels of :data:`PARFOR_PIPELINE` numba's
+parallel pipeline with sequential lowering.
 
 A failed build leaves numba's JIT in charge (slower start-up, the same
 results): it writes a stamp saying why, warns and exits 0, so a machine
@@ -40,6 +41,13 @@ REQUIRE_ENV = "RGBAZ_REQUIRE_AOT"
 #: composites), so they keep the plain one, 1.4-2x slower per thread.  tests/test_aot.py checks every
 #: kernel's bytes against the JIT.
 PARFOR_PIPELINE = frozenset({"comp2_candidates", "tidy_count", "tidy_fill"})
+
+#: kernels whose compiled copies keep numba's reference counting (NRT).  The others allocate nothing
+#: (arrays come in preallocated), so their copies go without: under the plain pipeline every array
+#: passed into an inlined helper is an alias whose count is raised and lowered with an atomic call,
+#: per pixel (comp_rows ran 3x slower with it).  tidy_count sorts long runs with numba's sort,
+#: which allocates.
+REFCOUNTED = frozenset({"tidy_count"})
 
 _SCALARS = {"i64": "int64", "f64": "float64", "bool": "boolean"}
 
@@ -106,6 +114,7 @@ def build(verbose: bool = True) -> Path:
     def compile_extra(typingctx, targetctx, func, args, return_type, flags, locals, **kw):
         flags = flags.copy()
         flags.error_model = "numpy" if func.__name__ in prange_drivers else "python"
+        flags.nrt = func.__name__ in REFCOUNTED
         if func.__name__ in PARFOR_PIPELINE:
             flags.auto_parallel = cpu.ParallelOptions(True)
         return saved_compile(typingctx, targetctx, func, args, return_type, flags, locals, **kw)
