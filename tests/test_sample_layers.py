@@ -118,7 +118,8 @@ def plane_depth(cam, plane, px, py):
     p0 = np.array(plane["point"], float)
     with np.errstate(divide="ignore", invalid="ignore"):
         z = ((p0 - o) @ n) / (d @ n)
-    return np.where(np.isfinite(z) & (z > 0), z, np.inf)   # no hit in front: infinitely far     # = camera z, since d has camera z 1
+    # no hit in front: infinitely far; t is camera z, since d has camera z 1
+    return np.where(np.isfinite(z) & (z > 0), z, np.inf)
 
 
 def nonempty(ch):
@@ -154,7 +155,7 @@ def test_scene_folder_complete(name):
     if name == "moving_disc":
         assert len(js["subframes"]) == 64
         for k, s in enumerate(js["subframes"]):
-            assert s["file"] == "sub.%04d.exr" % (k + 1) and (d / s["file"]).is_file()
+            assert s["file"] == f"sub.{k + 1:04d}.exr" and (d / s["file"]).is_file()
             assert s["time"] == pytest.approx((k + 0.5) / 64)
         assert sum(s["weight"] for s in js["subframes"]) == pytest.approx(1.0)
         for f in (js["static"], js["frame"], js["truth_moving_only"]):
@@ -177,7 +178,8 @@ def test_channels_types_windows(name):
         assert (spec.full_x, spec.full_y, spec.full_width, spec.full_height) == (0, 0, W, H), path
         assert spec.getattribute("compression") == "zip", path
         names = list(spec.channelnames)
-        formats = dict(zip(names, [str(t) for t in spec.channelformats] or [str(spec.format)] * len(names)))
+        types = [str(t) for t in spec.channelformats] or [str(spec.format)] * len(names)
+        formats = dict(zip(names, types, strict=True))
         for c in ("R", "G", "B", "A"):
             assert formats[c] == "half", (path, c)
         if path.name.startswith("mask_"):
@@ -235,7 +237,7 @@ def _spheres(name):
 
 @pytest.mark.parametrize("name", ["sphere_plane", "translucent", "silhouettes"] + SHADOW_SCENES)
 def test_world_to_ndc_projects_sphere_centre(name):
-    for obj, js in _spheres(name):
+    for obj, _js in _spheres(name):
         ch, spec = read(SAMPLES / name / obj["layer"])
         x, y = project(matrix(spec, "worldToNDC"), obj["centre"])
         cz = (np.append(obj["centre"], 1.0) @ matrix(spec, "worldToCamera"))[2]
@@ -275,20 +277,20 @@ def test_truth_z_is_closest_of_layers(name):
     js = scene(name)
     layers = [read(SAMPLES / name / f)[0] for f in js["layers"]]
     truth, _ = read(SAMPLES / name / js["truth"])
-    zmin = np.minimum.reduce([l["Z"] for l in layers])
+    zmin = np.minimum.reduce([layer["Z"] for layer in layers])
     assert np.array_equal(truth["Z"], zmin)
     # where exactly one layer is non-empty, truth is that layer
-    ne = [nonempty(l) for l in layers]
+    ne = [nonempty(layer) for layer in layers]
     count = sum(m.astype(int) for m in ne)
     unshadowed = np.ones((H, W), dtype=bool)
     if name in SHADOW_SCENES:   # the truth's ground is darkened where it is in shadow
         unshadowed = read(SAMPLES / name / js["shadow_truth"])[0]["A"] == 0
     n_only = 0
-    for l, m in zip(layers, ne):
+    for layer, m in zip(layers, ne, strict=True):
         only = m & (count == 1) & unshadowed
         n_only += only.sum()
-        assert np.array_equal(truth["Z"][only], l["Z"][only])
-        assert np.allclose(rgba(truth)[only], rgba(l)[only], atol=1e-3), name
+        assert np.array_equal(truth["Z"][only], layer["Z"][only])
+        assert np.allclose(rgba(truth)[only], rgba(layer)[only], atol=1e-3), name
     assert n_only > 100
 
 
@@ -355,7 +357,7 @@ def test_confused_mask_follows_plane_intersection(name):
     yy, xx = np.mgrid[0:H, 0:W].astype(float)
     crossing = np.zeros((H, W), dtype=bool)
     region = np.zeros((H, W), dtype=bool)
-    for pa, pb in zip(objs_a, objs_b):       # the k-th plane of one layer crosses the k-th of the other
+    for pa, pb in zip(objs_a, objs_b, strict=True):       # the k-th plane of one layer crosses the k-th of the other
         with np.errstate(invalid="ignore"):     # inf - inf (both planes missed at a corner): no sign
             signs = np.stack([np.nan_to_num(np.sign(plane_depth(cam, pa, xx + dx, yy + dy)
                                                     - plane_depth(cam, pb, xx + dx, yy + dy)), nan=0.0)
@@ -377,15 +379,15 @@ def test_silhouettes_depth_sorted_over_matches_truth():
     layers = [read(SAMPLES / "silhouettes" / f)[0] for f in js["layers"]]
     truth = rgba(read(SAMPLES / "silhouettes" / js["truth"])[0])
     comp = rgba(layers[-1])
-    for l in reversed(layers[:-1]):
-        comp = over(rgba(l), comp)
+    for layer in reversed(layers[:-1]):
+        comp = over(rgba(layer), comp)
     err = np.abs(comp - truth).max(axis=-1)
-    fractional = sum(((l["A"] > 0) & (l["A"] < 1)).astype(int) for l in layers)
+    fractional = sum(((layer["A"] > 0) & (layer["A"] < 1)).astype(int) for layer in layers)
     assert err[fractional == 0].max() <= 2e-3        # only half rounding
     assert err[fractional <= 1].max() <= 0.03        # edge over a textured interior
     assert np.sqrt((err ** 2).mean()) < 2e-3
     # and the layers really are disjoint in depth, in the listed order
-    for f, b in zip(layers, layers[1:]):
+    for f, b in zip(layers, layers[1:], strict=False):
         assert f["Z"][np.isfinite(f["Z"])].max() < b["Z"][np.isfinite(b["Z"])].min()
 
 
