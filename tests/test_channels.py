@@ -139,3 +139,14 @@ def test_io_modules_import_one_way():
         deps = {m.split(".")[2] for m in _imports(RGBAZ / "io" / f"{name}.py") if m.startswith("rgbaz.io.")}
         later = deps & set(order[k:])
         assert not later, f"io/{name}.py imports {sorted(later)}, which come after it"
+
+
+def test_kernels_and_ops_import_nothing_above_them():
+    """kernels use only errors, threads, formats and each other; ops never reach the command line."""
+    allowed = ("rgbaz.kernels", "rgbaz.errors", "rgbaz.threads", "rgbaz.formats")
+    for path in sorted((RGBAZ / "kernels").glob("*.py")):
+        bad = sorted(m for m in _imports(path) if not m.startswith(allowed))
+        assert not bad, f"kernels/{path.name} imports {bad}"
+    for path in sorted((RGBAZ / "ops").glob("*.py")):
+        bad = sorted(m for m in _imports(path) if m.startswith("rgbaz.cli"))
+        assert not bad, f"ops/{path.name} imports {bad}"
