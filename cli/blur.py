@@ -1,11 +1,9 @@
 """``rgbaz blur``: motion blur from sub-frames (accumulation) or from motion-vector channels."""
 from __future__ import annotations
 
-import json
-
 import click
 
-from .options import common, layer_input, output_format
+from .options import common, layer_input, output_format, shot_options
 
 SHAPES = ("box", "tent", "gaussian")
 OFFSETS = ("start", "centre", "center", "end")
@@ -14,8 +12,11 @@ STATIC_OPS = ("auto", "over", "under", "zmin")
 
 @click.command(name="blur")
 @click.argument("inputs", nargs=-1, required=True, metavar="SUBFRAME...")
-@click.option("--frames", metavar="LIST",
-              help="Frame numbers for patterned inputs (sub.####.exr, sub.%04d.exr): 1-64, 1-64x2, 1,3,5.")
+@click.option("--subframes", metavar="LIST|N",
+              help="With -o a frame pattern (a shot of blurred frames): the sub-frames of each output frame. "
+                   "Inputs with two tokens (sub.####.@@.exr: frame, sub-frame index): the indices, e.g. 1-8 "
+                   "[default: those on disk]. Inputs with one token: N, sub-frames of frame F numbered "
+                   "F*N ... F*N+N-1 (rendered at N times the frame rate).")
 @click.option("--shutter", "shape", type=click.Choice(SHAPES), default="box", show_default=True,
               help="Shutter weight over the open interval (tent and gaussian peak at its centre; "
                    "gaussian sigma = 1/6 of the interval).")
@@ -51,7 +52,8 @@ STATIC_OPS = ("auto", "over", "under", "zmin")
 @common()
 @layer_input
 @output_format
-def command(inputs, frames, shape, shutter_angle, offset, open_, close_, times, static, static_op,
+@shot_options
+def command(inputs, subframes, shape, shutter_angle, offset, open_, close_, times, static, static_op,
             vectors, samples, vector_scale, vector_y_up, no_fill, no_strobe_check, as_json, report, run):
     """Motion-blur one frame from its sub-frame renders, or from motion vectors.
 
@@ -70,68 +72,60 @@ def command(inputs, frames, shape, shutter_angle, offset, open_, close_, times, 
     frame interval centred on the frame, -0.5..+0.5 of the vector) and
     composited by Z, so near fast objects smear over the far background.
 
+    Shots: with -o a plain file, --frames lists the sub-frames of the one
+    output frame (default: the sub-frames on disk).  With -o a frame
+    pattern, --frames lists the output frames, and each frame's
+    sub-frames are named by a second token (sub.####.@@.exr, frame then
+    sub-frame index) or by --subframes N (sub-frame numbers F*N ...
+    F*N+N-1 for frame F).
+
     \b
     Examples:
       rgbaz blur sub.####.exr --frames 1-64 --static bg.exr -o blurred.exr
       rgbaz blur sub.*.exr --shutter-angle 180 --shutter tent -o blurred.exr
       rgbaz blur sub.%04d.exr --frames 1-8 --json -o out.exr > strobe.json
+      rgbaz blur sub.####.@@.exr --subframes 1-8 --frames 1001-1100 -o blurred.####.exr
+      rgbaz blur sub.####.exr --subframes 8 --frames 1001-1100 --static bg.exr -o blurred.####.exr
       rgbaz blur --vectors motion frame.exr --samples 32 -o blurred.exr
       rgbaz blur --vectors forward.left render.exr:left -o blurred.exr
     """
     from rgbaz.errors import UsageError
-    from rgbaz.io.exr import write_layer
-    from rgbaz.ops.blur import blur_subframes, blur_vectors, make_shutter, parse_times
-    from rgbaz.sequence import expand_inputs
+    from rgbaz.ops.blur import make_shutter
+    from rgbaz.sequence import is_pattern
+    from rgbaz.shot import ShotRequest
 
     if as_json and run.output == "-":
         raise UsageError("--json prints to stdout, which -o - already uses: give --report FILE instead")
-    specs = expand_inputs(inputs, frames)
-    shutter = make_shutter(shape, angle=shutter_angle, offset=offset, open=open_, close=close_)
-    if vectors:
-        if len(specs) != 1:
-            raise UsageError(f"--vectors blurs one frame; got {len(specs)} inputs")
-        if times:
-            raise UsageError("--times is for sub-frame accumulation, not --vectors")
-        result = blur_vectors(specs[0], vectors, shutter=shutter, samples=samples, vector_scale=vector_scale,
-                              y_up=vector_y_up, static=static, static_op=static_op,
-                              read_options=run.read_options(), fill_holes=not no_fill)
-    else:
-        t = parse_times(times, len(specs)) if times else None
-        bar = None
-        progress = None
-        if run.progress() and len(specs) > 1:
-            bar = click.progressbar(length=len(specs), label="rgbaz blur", file=click.get_text_stream("stderr"))
-            bar.__enter__()
+    make_shutter(shape, angle=shutter_angle, offset=offset, open=open_, close=close_)  # bad usage before any work
+    options = dict(shape=shape, shutter_angle=shutter_angle, offset=offset, open=open_, close=close_, times=times,
+                   static_op=static_op, vectors=vectors, samples=samples, vector_scale=vector_scale,
+                   vector_y_up=vector_y_up, no_fill=no_fill, no_strobe_check=no_strobe_check, as_json=as_json,
+                   read_options=run.read_options(), write_options=run.write_options())
+    bar = _SubframeBar() if run.progress() and not vectors and not is_pattern(run.output) else None
+    if bar is not None:
+        options["progress"] = bar
+    try:
+        run.shot(ShotRequest("blur", list(inputs), run.output, files=dict(static=static, report=report),
+                             options=options, subframes=subframes))
+    finally:
+        if bar is not None:
+            bar.close()
 
-            def progress(done, total):
-                bar.length = total
-                bar.update(1)
-        try:
-            result = blur_subframes(specs, shutter=shutter, times=t, static=static, static_op=static_op,
-                                    read_options=run.read_options(), analyse=not no_strobe_check,
-                                    progress=progress)
-        finally:
-            if bar is not None:
-                bar.__exit__(None, None, None)
-    for w in result.warnings:
-        run.warn(w)
-    for n in result.notes:
-        if not run.quiet:
-            click.echo(f"rgbaz: {n}", err=True)
-    for n in result.details:
-        run.log(n)
-    info = result.info
-    run.log(f"{info['mode']}: window {info['window']}, shutter [{info['shutter']['open']:g}, "
-            f"{info['shutter']['close']:g}] {info['shutter']['shape']}"
-            + (f", static-op {info['static_op']}" if info.get("static_op") else ""), 2)
-    write_layer(result.layer, run.output, **run.write_options())
-    if as_json or report:
-        doc = json.dumps(dict(analysis=result.analysis, info=info), indent=2, allow_nan=False)
-        if report:
-            from rgbaz.io.exr import AtomicTarget
-            target = AtomicTarget(report)
-            with open(target.tmp, "w") as fh:
-                fh.write(doc + "\n")
-            target.commit()
-        if as_json:
-            click.echo(doc)
+
+class _SubframeBar:
+    """The progress bar over one frame's sub-frames (a plain run on a terminal)."""
+
+    def __init__(self):
+        self.bar = None
+
+    def __call__(self, done, total):
+        if self.bar is None:
+            if total < 2:
+                return
+            self.bar = click.progressbar(length=total, label="rgbaz blur", file=click.get_text_stream("stderr"))
+            self.bar.__enter__()
+        self.bar.update(1)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.__exit__(None, None, None)

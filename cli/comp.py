@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import attachments, common, layer_input, output_format
+from .options import attachments, common, layer_input, output_format, shot_options
 
 
 @click.command(name="comp")
@@ -20,6 +20,7 @@ from .options import attachments, common, layer_input, output_format
 @attachments
 @layer_input
 @output_format
+@shot_options
 @common()
 def command(inputs, method, debug_coverage, mattes, offsets, run):
     """Depth-composite layers that may cross inside pixels (Duff 1985, c = beta (f over b) +
@@ -30,15 +31,11 @@ def command(inputs, method, debug_coverage, mattes, offsets, run):
       rgbaz comp a.exr b.exr -o out.exr
       rgbaz comp a.exr b.exr c.exr --method subsample:8 -o ref.exr
       rgbaz comp a.exr b.exr --z-filter center --debug-coverage cov.exr -o out.exr
+      rgbaz comp a.####.exr b.####.exr --frames 1001-1010 --skip-existing -o out.####.exr
     """
-    from rgbaz.io.exr import write_layer
-    from rgbaz.ops.composite import comp_files
+    from rgbaz.shot import ShotRequest
 
-    result = comp_files(list(inputs), mattes=mattes, offsets=offsets, read_options=run.read_options(),
-                        method=method, z_filter=run.z_filter, with_coverage=bool(debug_coverage),
-                        log=run.log, warn=run.warn)
-    if debug_coverage:
-        result, coverage = result
-        write_layer(coverage.as_layer(), debug_coverage, compression=run.compression,
-                    no_clobber=run.no_clobber)
-    write_layer(result, run.output, **run.write_options())
+    run.shot(ShotRequest("comp", list(inputs), run.output,
+                         files=dict(mattes=list(mattes), debug_coverage=debug_coverage),
+                         options=dict(offsets=list(offsets), method=method, z_filter=run.z_filter,
+                                      read_options=run.read_options(), write_options=run.write_options())))

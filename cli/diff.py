@@ -1,11 +1,9 @@
 """``rgbaz diff A B``: per-channel RMSE, max abs error, PSNR and differing pixels of two flat images."""
 from __future__ import annotations
 
-import json
-
 import click
 
-from .options import common, layer_input
+from .options import common, layer_input, shot_options
 
 
 @click.command(name="diff")
@@ -22,8 +20,10 @@ from .options import common, layer_input
 @click.option("--tolerance", type=float, default=0.0, show_default=True,
               help="A pixel differs when |a - b| > this.")
 @click.option("--peak", type=float, default=1.0, show_default=True, help="Peak value for PSNR.")
-@click.option("--json", "as_json", is_flag=True, help="Print the result as one JSON document.")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the result as one JSON document (a shot: one JSON object per line and frame).")
 @layer_input
+@shot_options
 @common(output=False)
 def command(a, b, channels, mask, mask_channel, fail, tolerance, peak, as_json, run):
     """Compare two flat images over the union of their data windows.
@@ -38,20 +38,11 @@ def command(a, b, channels, mask, mask_channel, fail, tolerance, peak, as_json, 
       rgbaz diff out.exr truth.exr
       rgbaz diff out.exr truth.exr --channels R,G,B,A --fail 0.01
       rgbaz diff out.exr truth.exr --mask edges.exr --json
+      rgbaz diff out.####.exr truth.####.exr --fail 0.01 --json-log diff.jsonl
     """
-    from rgbaz.errors import WorkError
-    from rgbaz.metrics import diff_files, fail_reason, format_text, json_ready
+    from rgbaz.shot import ShotRequest
 
-    result = diff_files(a, b, channels.split(",") if channels is not None else None, mask=mask,
-                        mask_channel=mask_channel, tolerance=tolerance, peak=peak,
-                        **run.read_options())
-    reason = fail_reason(result, fail) if fail is not None else None
-    if as_json:
-        out = json_ready(result)
-        out["fail"] = fail
-        out["failed"] = reason is not None
-        click.echo(json.dumps(out, indent=2, allow_nan=False))
-    else:
-        click.echo(format_text(result))
-    if reason:
-        raise WorkError(reason, b)
+    run.shot(ShotRequest("diff", [a, b], None, files=dict(mask=mask),
+                         options=dict(channels=channels.split(",") if channels is not None else None,
+                                      mask_channel=mask_channel, tolerance=tolerance, peak=peak, fail=fail,
+                                      as_json=as_json, read_options=run.read_options())))

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import common, layer_input, output_format
+from .options import common, layer_input, output_format, shot_options
 
 
 @click.command(name="flatten")
@@ -18,6 +18,7 @@ from .options import common, layer_input, output_format
               help="Stop compositing once accumulated alpha reaches ALPHA.")
 @layer_input
 @output_format
+@shot_options
 @common()
 def command(input, z_rule, cull, run):
     """Tidy a deep image (split, merge, sort) and composite its samples front to back with over.
@@ -26,9 +27,10 @@ def command(input, z_rule, cull, run):
     Examples:
       rgbaz flatten merged.exr -o flat.exr
       rgbaz flatten render_deep.exr --z-rule opaque --float -o flat.exr
+      rgbaz flatten deep.%04d.exr -o flat.%04d.exr --json-log flatten.jsonl
     """
-    from rgbaz.io.exr import write_layer
-    from rgbaz.ops.deep import flatten_file
+    from rgbaz.shot import ShotRequest
 
-    result = flatten_file(input, z_rule=z_rule, cull=cull, read_options=run.read_options(), log=run.log)
-    write_layer(result, run.output, **run.write_options())
+    run.shot(ShotRequest("flatten", [input], run.output,
+                         options=dict(z_rule=z_rule, cull=cull, read_options=run.read_options(),
+                                      write_options=run.write_options())))

@@ -8,7 +8,7 @@ import traceback
 
 import click
 
-from .options import common
+from .options import common, shot_options
 
 
 @click.command(name="info")
@@ -17,26 +17,42 @@ from .options import common
 @click.option("--header-only", is_flag=True, help="Read headers only: no value or deep sample statistics.")
 @click.option("--all-channels", is_flag=True,
               help="Value statistics for every channel, not only depth (Z, ZBack) and alpha.")
+@shot_options(listing=True)
 @common(output=False)
 def command(files, as_json, header_only, all_channels, run):
     """Describe EXR files: parts, channels and their types, data and display
     windows, compression, camera attributes, the range of Z and alpha (finite
     min/max, NaN and inf counts) and, for deep parts, samples per pixel.
 
-    FILE may be '-' (standard input).  A file that cannot be read gives one
-    error line and exit status 2; the other files are still described.
+    FILE may be '-' (standard input) or a frame pattern (every frame on
+    disk, or --frames; a frame missing from the range is an error line).
+    A file that cannot be read gives one error line and exit status 2; the
+    other files are still described.
 
     \b
     Examples:
       rgbaz info render.exr
       rgbaz info --json layers/*.exr > layers.json
       cat render.exr | rgbaz info -
+      rgbaz info --header-only render.####.exr --frames 1001-1100
     """
     from rgbaz.errors import RgbazError
     from rgbaz.info import describe, format_text
+    from rgbaz.shot.plan import listing
 
     results, worst = [], 0
-    for path in files:
+    names = []
+    for path, problem in listing(list(files), run.frames, run.missing):
+        if problem is None:
+            names.append(path)
+            continue
+        if run.missing == "skip":
+            run.log(f"{path}: {problem} (--missing skip)")
+            continue
+        click.echo(f"rgbaz: error: {path}: {problem}", err=True)
+        worst = 2
+        results.append({"file": path, "error": problem})
+    for path in names:
         try:
             desc = describe(path, stats=not header_only, all_channels=all_channels)
         except RgbazError as e:

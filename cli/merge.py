@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import common, layer_input
+from .options import common, layer_input, shot_options
 
 DEEP_COMPRESSIONS = ("none", "rle", "zips")
 
@@ -18,6 +18,7 @@ DEEP_COMPRESSIONS = ("none", "rle", "zips")
 @click.option("--half", "colour_type", flag_value="half", help="Write colour as half (default: as the inputs).")
 @click.option("--float", "colour_type", flag_value="float", help="Write colour as float.")
 @layer_input
+@shot_options
 @common()
 def command(inputs, cull, run):
     """Deep-merge deep and flat layers into one tidy deep image.
@@ -32,10 +33,10 @@ def command(inputs, cull, run):
     Examples:
       rgbaz merge Leaves.exr Balls.exr Trunks.exr -o merged.exr
       rgbaz merge fog.exr plate.exr --cull 0.999 -o merged.exr
+      rgbaz merge fx.####.exr static_set.exr --frames 1-100 -o merged.####.exr
     """
-    from rgbaz.io.deep import write_deep
-    from rgbaz.ops.deep import merge_files
+    from rgbaz.shot import ShotRequest
 
-    result = merge_files(list(inputs), cull=cull, read_options=run.read_options(), log=run.log)
     # common() collects --compression and --half/--float into run
-    write_deep(result, run.output, run.compression, colour_type=run.colour_type, no_clobber=run.no_clobber)
+    run.shot(ShotRequest("merge", list(inputs), run.output,
+                         options=dict(cull=cull, read_options=run.read_options(), write_options=run.write_options())))

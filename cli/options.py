@@ -3,7 +3,9 @@
 ``common`` adds -o/--output, -v/-q, --threads, --no-clobber, --debug;
 ``layer_input`` adds the reading flags (--zero-is-inf, --unpremultiplied,
 --z-filter); ``output_format`` adds --compression and --half/--float;
-``attachments`` adds --matte and --offset (over, zmin, comp).
+``attachments`` adds --matte and --offset (over, zmin, comp);
+``shot_options`` adds the frame-sequence flags (--frames, --missing,
+--skip-existing, --json-log, --parallel, --scheduler).
 Commands receive them as a :class:`Run` object named ``run``.
 """
 from __future__ import annotations
@@ -30,6 +32,12 @@ class Run:
     z_filter: str = "closest"
     compression: str = "zip"
     colour_type: str | None = None
+    frames: str | None = None
+    missing: str = "error"
+    skip_existing: bool = False
+    json_log: str | None = None
+    parallel: int = 0
+    scheduler: str | None = None
 
     def log(self, msg: str, level: int = 1):
         """Print ``msg`` on stderr when -v was given ``level`` times (never with -q)."""
@@ -61,6 +69,23 @@ class Run:
         """True when a progress bar may be drawn (stderr is a terminal and not -q)."""
         return not self.quiet and sys.stderr.isatty()
 
+    def shot(self, request):
+        """Run ``request`` (a :class:`rgbaz.shot.ShotRequest`) as one frame or a shot of frames and
+        exit with its status (see ``shot_options``)."""
+        from rgbaz.shot import ShotSettings, run_shot
+
+        request.frames = self.frames
+        request.missing = self.missing
+        request.skip_existing = self.skip_existing
+        settings = ShotSettings(parallel=self.parallel, scheduler=self.scheduler, threads=self.threads,
+                                quiet=self.quiet, verbose=self.verbose, bar=self.progress(),
+                                json_log=self.json_log, no_clobber=self.no_clobber, warn=self.warn,
+                                log=self.log, echo=click.echo,
+                                err=lambda line: click.echo(line, err=True), out=click.echo)
+        code = run_shot(request, settings)
+        if code:
+            raise click.exceptions.Exit(code)
+
 
 def _collect(kwargs, names):
     return {n: kwargs.pop(n) for n in names if n in kwargs}
@@ -74,7 +99,7 @@ def common(output: bool = True, output_required: bool = True):
         def wrapper(*args, **kwargs):
             vals = _collect(kwargs, ("output", "verbose", "quiet", "threads", "no_clobber",
                                      "zero_is_inf", "unpremultiplied", "z_filter",
-                                     "compression", "colour_type", "debug"))
+                                     "compression", "colour_type", "debug", *SHOT_FIELDS))
             vals.pop("debug", None)
             run = Run(**{k: v for k, v in vals.items() if v is not None})
             run.start()
@@ -119,6 +144,42 @@ def output_format(f):
     f = click.option("--float", "colour_type", flag_value="float", help="Write colour as float.")(f)
     f = click.option("--compression", type=click.Choice(COMPRESSIONS, case_sensitive=False),
                      default="zip", show_default=True, help="EXR compression of the output.")(f)
+    return f
+
+
+SHOT_FIELDS = ("frames", "missing", "skip_existing", "json_log", "parallel", "scheduler")
+
+
+def shot_options(f=None, *, listing: bool = False):
+    """Decorator: frame sequences (rgbaz.shot).  Any input or -o may be a frame pattern.
+
+    ``listing=True`` (info) gives only --frames and --missing: the command lists files, it makes none.
+    """
+    if f is None:
+        return functools.partial(shot_options, listing=listing)
+    if not listing:
+        f = click.option("--scheduler", metavar="ADDRESS",
+                         help="Send each frame as a task to this Dask distributed scheduler (tcp://host:8786); "
+                              "its workers must see the same files. Needs rgbaz[dask].")(f)
+        f = click.option("--parallel", type=click.IntRange(0), default=0, metavar="N",
+                         help="Run frames in N worker processes on this machine [default: this process, "
+                              "reading ahead and writing behind].")(f)
+        f = click.option("--json-log", metavar="FILE",
+                         help="Write one JSON line per frame: frame, inputs, output, seconds, warnings, "
+                              "status.")(f)
+        f = click.option("--skip-existing", is_flag=True,
+                         help="Skip frames whose output exists (a re-run after a kill does only what is "
+                              "left).")(f)
+    f = click.option("--missing", type=click.Choice(["error", "skip", "black"] if not listing else ["error", "skip"]),
+                     default="error", show_default=True,
+                     help="A missing input frame: error (report it, go on, exit 2), skip (report it, "
+                          "exit 0)" + ("" if listing else " or black (an empty layer, as oiiotool's "
+                                                          "--missingfile black)") + ".")(f)
+    f = click.option("--frames", metavar="LIST",
+                     help="Frames: 1001-1100, 1001-1100x2,1200 [default: first to last on disk; gaps are "
+                          "reported]. Patterns: #### or @@@@ = one digit each (a single # is one digit, "
+                          "where oiiotool reads four), %04d, $F4, inline fg.1001-1100#.exr"
+                          + ("." if listing else "; an input without one is read once for every frame."))(f)
     return f
 
 

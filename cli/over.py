@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import attachments, common, layer_input, output_format
+from .options import attachments, common, layer_input, output_format, shot_options
 
 
 @click.command(name="over")
@@ -11,6 +11,7 @@ from .options import attachments, common, layer_input, output_format
 @attachments
 @layer_input
 @output_format
+@shot_options
 @common()
 def command(inputs, mattes, offsets, run):
     """Composite IN[0] over IN[1] over ... (premultiplied; Z of the front-most non-empty pixel).
@@ -19,10 +20,10 @@ def command(inputs, mattes, offsets, run):
     Examples:
       rgbaz over fg.exr bg.exr -o out.exr
       rgbaz over title.exr plate.exr --matte 0=title_key.exr:R --offset 0=120,64 -o out.exr
+      rgbaz over fg.####.exr plate.exr --frames 1001-1100 -o comp.####.exr
     """
-    from rgbaz.io.exr import write_layer
-    from rgbaz.ops.composite import over_files
+    from rgbaz.shot import ShotRequest
 
-    result = over_files(list(inputs), mattes=mattes, offsets=offsets, read_options=run.read_options(),
-                        log=run.log, warn=run.warn)
-    write_layer(result, run.output, **run.write_options())
+    run.shot(ShotRequest("over", list(inputs), run.output, files=dict(mattes=list(mattes)),
+                         options=dict(offsets=list(offsets), read_options=run.read_options(),
+                                      write_options=run.write_options())))

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import common, layer_input, output_format
+from .options import common, layer_input, output_format, shot_options
 
 
 def _thickness(value: str):
@@ -53,6 +53,7 @@ def _thickness(value: str):
 @common()
 @layer_input
 @output_format
+@shot_options
 def command(casters, method, thickness, light_view, light_dir, light_pos, plane, camera_fov, camera_matrix,
             opacity, softness, color, receiver, receiver_tolerance, onto, samples, run):
     """Make a drop-shadow layer: black, alpha = darkness, Z = the receiver's depth.
@@ -70,10 +71,11 @@ def command(casters, method, thickness, light_view, light_dir, light_pos, plane,
       rgbaz shadow caster.exr --light-view light.exr --receiver ground.exr -o shadow.exr
       rgbaz shadow a.exr b.exr --method blob --softness 0.8 --onto ground.exr -o comp.exr
       rgbaz shadow caster.exr --light-pos 0,5,0 --thickness 0.5 --softness 0.2 -o shadow.exr
+      rgbaz shadow caster.####.exr --light-dir 0,-1,0 --onto ground.exr -o comp.####.exr
     """
     from rgbaz.camera import parse_floats
-    from rgbaz.io.exr import read_layer, write_layer
-    from rgbaz.ops.shadow import ShadowOptions, drop_shadow, read_light_view
+    from rgbaz.ops.shadow import ShadowOptions
+    from rgbaz.shot import ShotRequest
 
     opts = ShadowOptions(
         method=method, thickness=_thickness(thickness),
@@ -85,11 +87,7 @@ def command(casters, method, thickness, light_view, light_dir, light_pos, plane,
         camera_fov=camera_fov,
         camera_matrix=tuple(parse_floats(camera_matrix, 16, "--camera-matrix")) if camera_matrix else None)
     opts.validate()
-    ro = run.read_options()
-    layers = [read_layer(c, require_z=True, **ro) for c in casters]
-    lv = read_light_view(light_view, **ro) if light_view else None
-    recv = read_layer(receiver, require_z=True, **ro) if receiver else None
-    ground = read_layer(onto, **ro) if onto else None
-    result = drop_shadow(layers, opts, light_view=lv, receiver=recv, onto=ground, warn=run.warn)
-    run.log(f"shadow: method {method}, window {result.data_window.as_list()}")
-    write_layer(result, run.output, **run.write_options())
+    run.shot(ShotRequest("shadow", list(casters), run.output,
+                         files=dict(light_view=light_view, receiver=receiver, onto=onto),
+                         options=dict(shadow_options=opts, read_options=run.read_options(),
+                                      write_options=run.write_options())))

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import attachments, common, layer_input, output_format
+from .options import attachments, common, layer_input, output_format, shot_options
 
 
 @click.command(name="zmin")
@@ -11,6 +11,7 @@ from .options import attachments, common, layer_input, output_format
 @attachments
 @layer_input
 @output_format
+@shot_options
 @common()
 def command(inputs, mattes, offsets, run):
     """Per pixel, the rgbaz of the input with the smallest Z (empty pixels and NaN Z never win; ties go to
@@ -20,10 +21,10 @@ def command(inputs, mattes, offsets, run):
     Examples:
       rgbaz zmin a.exr b.exr c.exr -o out.exr
       rgbaz zmin --zero-is-inf a.exr b.exr -o out.exr
+      rgbaz zmin a.####.exr b.####.exr -o out.####.exr --parallel 2
     """
-    from rgbaz.io.exr import write_layer
-    from rgbaz.ops.composite import zmin_files
+    from rgbaz.shot import ShotRequest
 
-    result = zmin_files(list(inputs), mattes=mattes, offsets=offsets, read_options=run.read_options(),
-                        log=run.log, warn=run.warn)
-    write_layer(result, run.output, **run.write_options())
+    run.shot(ShotRequest("zmin", list(inputs), run.output, files=dict(mattes=list(mattes)),
+                         options=dict(offsets=list(offsets), read_options=run.read_options(),
+                                      write_options=run.write_options())))

@@ -1,73 +1,220 @@
-"""Frame-numbered file patterns: ``sub.####.exr``, ``sub.%04d.exr``, ``sub.@.exr``.
+"""Frame-numbered file patterns and frame lists, parsed with ``fileseq``.
 
 Renderers and farms write one file per (sub-)frame; a pattern names them
-all.  ``#`` and ``@`` each stand for one digit of zero-padded frame number
-(Nuke's ``####``), ``%0Nd`` is printf style.  A frame list is ``1-64``,
-``1-64x2`` (every second), ``1,5,9-12`` or a single number; negative frames
-are written ``-3--1``.
+all.  A frame token is
+
+* ``####`` or ``@@@@``: one zero-padded digit per character, as Nuke and
+  Houdini users write it (``fg.####.exr`` is ``fg.0007.exr`` for frame 7);
+  a single ``#`` is therefore *one* digit, unpadded (``fg.#.exr`` is
+  ``fg.7.exr``).  oiiotool and fileseq's default read a single ``#`` as
+  four digits: write ``####`` for that.
+* ``%04d`` (printf style; ``%d`` is unpadded) or Houdini's ``$F4``;
+* any of these after an inline frame list, ``fg.1001-1100#.exr``, which
+  also says which frames the input has.
+
+A frame list is ``1001-1100``, ``1001-1100x2`` (every second),
+``1,5,9-12``, ``10-1`` (descending) or one number; negative frames are
+``-3--1``; the syntax is the one oiiotool, Nuke and fileseq share.  Frame
+numbers are formatted with the sign outside the padding (``@@`` of -3 is
+``-03``).  An input without a token is not a pattern: it is the same file
+for every frame.
 
 >>> expand_pattern("sub.####.exr", parse_frames("1-3"))
 ['sub.0001.exr', 'sub.0002.exr', 'sub.0003.exr']
 >>> expand_pattern("sub.%03d.exr", [7])
 ['sub.007.exr']
+>>> find_pattern("fg.1001-1100#.exr").path(1005), find_pattern("plate.exr")
+('fg.1005.exr', None)
 """
 from __future__ import annotations
 
 import os
 import re
+from dataclasses import dataclass
+
+import fileseq
 
 from .errors import UsageError
 
-_TOKEN = re.compile(r"%0?(\d*)d|#+|@+")
-_RANGE = re.compile(r"^(-?\d+)(?:-(-?\d+)(?:x(\d+))?)?$")
+#: ``#`` is one digit (Nuke, Houdini), not fileseq's default of four
+PAD_STYLE = fileseq.PAD_STYLE_HASH1
+#: the most frames one run takes; a longer list is a mistake to report before anything is expanded
+MAX_FRAMES = 100_000
+
+# a frame token in a file name; fileseq knows one token per name, this finds a second one (blur's
+# sub-frame index) and tells a token from digits that merely look like a frame number
+_TOKEN = re.compile(r"%0?(\d*)d|#+|@+|\$F\d*")
+
+
+def _has_token(text: str) -> bool:
+    return _TOKEN.search(text) is not None
 
 
 def is_pattern(name: str) -> bool:
-    """True when ``name`` holds a frame-number token (``#``, ``@`` or ``%0Nd``)."""
-    return _TOKEN.search(name) is not None
+    """True when ``name`` holds a frame-number token (``#``, ``@``, ``%0Nd`` or ``$F``)."""
+    return _has_token(name)
 
 
-def parse_frames(text: str) -> list[int]:
+# --------------------------------------------------------------------------- frame lists
+
+def frame_set(text: str, what: str = "--frames") -> fileseq.FrameSet:
+    """The frames of ``text`` as a :class:`fileseq.FrameSet`, which holds ranges, not lists:
+    ``1-99999999`` costs nothing until it is iterated (callers check ``len`` first).  Order is kept,
+    a repeated frame counts once."""
+    text = str(text).replace(" ", "")
+    try:
+        if not text or not fileseq.FrameSet.isFrameRange(text):
+            raise fileseq.ParseException(text)
+        fs = fileseq.FrameSet(text)
+    except fileseq.MaxSizeException:
+        raise UsageError(f"{what} {text}: more than {MAX_FRAMES} frames in one run") from None
+    except fileseq.ParseException:
+        raise UsageError(f"bad frame list '{text}' (use e.g. 1001-1100, 1001-1100x2 or 1,3,5)") from None
+    if fs.hasSubFrames():
+        raise UsageError(f"{what} {text}: frame numbers are whole numbers")
+    return fs
+
+
+def parse_frames(text: str, limit: int = MAX_FRAMES) -> list[int]:
     """Frame numbers of ``1-64``, ``1-64x2``, ``10-1`` (descending), ``1,3,5-9``; order kept.
 
     >>> parse_frames("1-7x3,10")
     [1, 4, 7, 10]
     """
-    frames: list[int] = []
-    for part in str(text).replace(" ", "").split(","):
-        m = _RANGE.match(part)
-        if not m:
-            raise UsageError(f"bad frame list '{text}' (use e.g. 1-64, 1-64x2 or 1,3,5)")
-        a = int(m.group(1))
-        b = int(m.group(2)) if m.group(2) is not None else a
-        step = int(m.group(3) or 1)
-        if step < 1:
-            raise UsageError(f"bad frame step in '{text}'")
-        frames.extend(range(a, b + 1, step) if b >= a else range(a, b - 1, -step))
-    return frames
+    fs = frame_set(text)
+    if len(fs) > limit:
+        raise UsageError(f"frame list '{text}' has {len(fs)} frames, more than {limit} in one run")
+    return [int(f) for f in fs]
+
+
+def frame_ranges(frames) -> str:
+    """``[1, 2, 3, 5, 9, 10]`` -> ``'1-3,5,9-10'`` (for messages)."""
+    frames = sorted(set(int(f) for f in frames))
+    return fileseq.FrameSet.framesToFrameRange(frames, sort=False, compress=True) if frames else "none"
+
+
+# --------------------------------------------------------------------------- patterns
+
+@dataclass(frozen=True)
+class Pattern:
+    """One frame token in a name: ``head + frame + tail``, the ``:NAME`` selector kept apart, and
+    the inline frame list if the name had one."""
+
+    text: str
+    head: str
+    width: int
+    tail: str
+    selector: str = ""
+    inline: str | None = None
+
+    def file(self, frame: int) -> str:
+        """The file of ``frame`` (without a ``:NAME`` selector)."""
+        f = int(frame)
+        return f"{self.head}{'-' if f < 0 else ''}{abs(f):0{self.width}d}{self.tail}"
+
+    def path(self, frame: int) -> str:
+        """The input spec of ``frame``: its file and the selector."""
+        return self.file(frame) + self.selector
+
+    @property
+    def display(self) -> str:
+        """The pattern as the user wrote it, without an inline frame list."""
+        return self.text if not self.inline else self.text.replace(self.inline, "", 1)
+
+    def frames_on_disk(self) -> list[int]:
+        """Every frame whose file exists, ascending: one directory listing, nothing expanded.
+
+        A file counts only if formatting its number gives its name back
+        (``fg.7.exr`` is not frame 7 of ``fg.####.exr``).
+        """
+        folder, head_name = os.path.split(self.head)
+        name_rx = re.compile(re.escape(head_name) + r"(-?\d+)" + re.escape(self.tail) + r"\Z")
+        try:
+            entries = os.listdir(folder or ".")
+        except OSError:
+            return []
+        frames = []
+        for e in entries:
+            m = name_rx.match(e)
+            if m and os.path.basename(self.file(int(m.group(1)))) == e:
+                frames.append(int(m.group(1)))
+        return sorted(frames)
+
+
+def _split_part(name: str) -> tuple[str, str]:
+    """``fg.####.exr:left`` -> (``fg.####.exr``, ``:left``): the part/prefix selector stays outside."""
+    base, sep, sel = name.rpartition(":")
+    if sep and base and sel and "/" not in sel and _has_token(base) and not _has_token(sel):
+        return base, ":" + sel
+    return name, ""
+
+
+def find_pattern(name: str) -> Pattern | None:
+    """The frame pattern of ``name``, or None for a plain file name.
+
+    ``FILE:NAME`` keeps NAME outside the pattern.  A file that exists under
+    its literal name is never a pattern.
+    """
+    if not _has_token(name) or os.path.exists(name):
+        return None
+    path, selector = _split_part(name)
+    try:
+        seq = fileseq.FileSequence(path, pad_style=PAD_STYLE)
+    except fileseq.FileSeqException:
+        seq = None
+    pad = seq.padding() if seq is not None else ""
+    if seq is None or not pad or pad not in path or _has_token(seq.dirname()) or _has_token(seq.basename()):
+        tokens = _TOKEN.findall(path)
+        raise UsageError(f"'{name}': cannot tell which part is the frame number "
+                         f"({'one frame token, in the file name' if tokens else 'no frame token'} is needed)")
+    if "." in pad:
+        raise UsageError(f"'{name}': sub-frame numbers ({pad}) are not frame tokens; name sub-frames by an "
+                         "index (see rgbaz blur --help)")
+    if pad.startswith("%") and not re.fullmatch(r"%0?\d*d", pad):
+        raise UsageError(f"'{name}': bad printf token {pad}")
+    width = fileseq.getPaddingNum(pad, pad_style=PAD_STYLE)
+    inline = seq.frameRange() or None
+    if inline:
+        frame_set(inline, what=f"'{name}':")  # a bad inline list is bad usage, said before any work
+    if "/" in seq.extension() or os.sep in seq.extension():
+        raise UsageError(f"'{name}': the frame token must be in the file name, not in a folder name")
+    return Pattern(name, seq.dirname() + seq.basename(), width, seq.extension(), selector, inline)
 
 
 def expand_pattern(pattern: str, frames) -> list[str]:
-    """One file name per frame; the (last) frame token of ``pattern`` is replaced."""
+    """One file name per frame; the frame token of ``pattern`` is replaced."""
+    p = _last_token_pattern(pattern)
+    return [p.path(f) for f in frames]
+
+
+def _last_token_pattern(pattern: str) -> Pattern:
     matches = list(_TOKEN.finditer(pattern))
     if not matches:
         raise UsageError(f"'{pattern}' has no frame token (#, @ or %04d)")
     m = matches[-1]
     tok = m.group(0)
-    width = int(m.group(1) or 0) if tok.startswith("%") else len(tok)
-    head, tail = pattern[:m.start()], pattern[m.end():]
-    out = []
-    for f in frames:
-        digits = str(abs(int(f))).zfill(width)
-        out.append(f"{head}{'-' if f < 0 else ''}{digits}{tail}")
-    return out
+    width = fileseq.getPaddingNum(tok, pad_style=PAD_STYLE)
+    return Pattern(pattern, pattern[:m.start()], width, pattern[m.end():])
+
+
+def split_two_tokens(pattern: str) -> tuple[Pattern, str] | None:
+    """A name with two frame tokens (``sub.####.@@.exr``: frame, then sub-frame index) ->
+    (the sub-frame-index pattern of a frame with its frame token kept, the frame token's text);
+    None when there are fewer than two.  Used by ``rgbaz blur`` shots."""
+    matches = list(_TOKEN.finditer(pattern))
+    if len(matches) < 2:
+        return None
+    if len(matches) > 2:
+        raise UsageError(f"'{pattern}': at most two frame tokens (frame, sub-frame index)")
+    return _last_token_pattern(pattern), matches[0].group(0)
 
 
 def expand_inputs(names, frames: str | None) -> list[str]:
     """File names with patterns expanded over ``frames``; plain names are kept as they are.
 
     A pattern without ``frames`` (or ``frames`` without any pattern) is a
-    usage error: guessing which frames exist would silently skip missing ones.
+    usage error: the caller decides which frames exist (see
+    :mod:`rgbaz.shot`), this function only names them.
     """
     names = list(names)
     # a file that exists under its literal name is never a pattern

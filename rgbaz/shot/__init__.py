@@ -1,0 +1,133 @@
+"""Shots: every command over frame sequences, in a pipeline, in worker processes or on a Dask cluster.
+
+A command line becomes a :class:`~rgbaz.shot.plan.ShotRequest`;
+:func:`~rgbaz.shot.plan.plan` turns it into one picklable
+:class:`~rgbaz.shot.task.FrameTask` per frame (or an outcome already known:
+output exists, input missing); each task runs the command's read, compute
+and write stages (:mod:`rgbaz.shot.commands`), scheduled by
+:mod:`rgbaz.shot.runner`.  A command with no frame pattern anywhere is a
+shot of one frame run by the same stages, so a frame of a shot is the same
+bytes as the single-frame command.
+
+>>> from rgbaz.shot.plan import ShotRequest, plan
+>>> plan(ShotRequest("over", ["a.exr", "b.exr"], "out.exr")).shot
+False
+"""
+from __future__ import annotations
+
+import os
+import uuid
+from dataclasses import dataclass
+
+from ..errors import UsageError
+from .plan import Plan, ShotRequest, plan
+from .report import PROGRESS_RE, Reporter
+from .runner import SCHEDULERS, run_items, run_task
+from .task import DONE, FAILED, MISSING, SKIPPED, FrameTask, Messages, Outcome
+
+__all__ = ["ShotRequest", "ShotSettings", "Plan", "plan", "run_shot", "run_items", "run_task", "FrameTask",
+           "Outcome", "Messages", "Reporter", "PROGRESS_RE", "SCHEDULERS", "DONE", "SKIPPED", "MISSING",
+           "FAILED"]
+
+
+@dataclass
+class ShotSettings:
+    """How to run a shot: where frames run and what is said about them."""
+
+    parallel: int = 0  # worker processes (0 or 1: this process, pipelined)
+    scheduler: object = None  # a Dask scheduler address (or a distributed.Client)
+    threads: int = 0
+    quiet: bool = False
+    verbose: int = 0
+    bar: bool = False  # a progress bar (stderr is a terminal)
+    json_log: str | None = None
+    no_clobber: bool = False
+    pipeline: bool = True  # False: the serial loop (for measuring)
+    warn: object = None  # plain runs: print a warning / a -v line / stdout now
+    log: object = None
+    echo: object = None
+    err: object = None  # shots: how a line reaches stderr / stdout (default: print)
+    out: object = None
+
+
+def _which(settings: ShotSettings) -> str:
+    if settings.scheduler is not None:
+        if settings.parallel and settings.parallel > 1:
+            raise UsageError("--parallel runs frames on this machine, --scheduler on a Dask cluster: give one")
+        return "dask"
+    if settings.parallel and settings.parallel > 1:
+        return "processes"
+    return "pipeline" if settings.pipeline else "serial"
+
+
+def run_plain(task: FrameTask, settings: ShotSettings):
+    """A plain single-frame run: the same stages, messages printed at once, errors raised as they are."""
+    from .commands import StaticCache, stages
+
+    read, compute, write = stages(task.command)
+    msgs = Messages(settings.warn, settings.log, settings.echo)
+    result = compute(task, read(task, StaticCache()), msgs)
+    write(task, result, msgs)
+
+
+def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
+    """Plan and run ``req``; returns the exit status (0, 1 or 2, see :mod:`rgbaz.shot.report`).
+
+    A plain run (no frame pattern) raises its error as the single-frame
+    command always did; a shot reports each frame and goes on.
+    """
+    settings = settings or ShotSettings()
+    req.no_clobber = req.no_clobber or settings.no_clobber
+    scheduler = _which(settings)
+    p = plan(req)
+    for note in p.notes:
+        if settings.warn and note.startswith("warning: "):
+            settings.warn(note[len("warning: "):])
+    if not p.shot:
+        item = p.items[0]
+        if isinstance(item, Outcome):
+            return 0
+        if req.skip_existing and item.output not in (None, "-") and os.path.exists(item.output):
+            if settings.log:
+                settings.log(f"skipped: {item.output} exists (--skip-existing)", 1)
+            return 0
+        if scheduler == "pipeline" or scheduler == "serial":
+            run_plain(item, settings)
+            return 0
+        # one frame on a cluster: still one frame, reported like a shot
+        p = Plan([item], shot=True)
+    shot_id = uuid.uuid4().hex
+    items = [i if isinstance(i, Outcome) else _with_shot_id(i, shot_id) for i in p.items]
+    log_file = None
+    if settings.json_log:
+        if settings.no_clobber and os.path.exists(settings.json_log):
+            raise UsageError("exists and --no-clobber was given", settings.json_log)
+        try:
+            log_file = open(settings.json_log, "w", encoding="utf-8")
+        except OSError as e:
+            raise UsageError(f"cannot write the JSON log: {e.strerror or e}", settings.json_log) from None
+    reporter = Reporter(req.command, len(items), quiet=settings.quiet, verbose=settings.verbose,
+                        bar=settings.bar, json_log=log_file, err=settings.err, out=settings.out)
+    try:
+        run_items(items, reporter, scheduler=scheduler, workers=settings.parallel, threads=settings.threads,
+                  address=settings.scheduler)
+    finally:
+        reporter.close()
+        if log_file is not None:
+            log_file.close()
+    code = reporter.exit_code()
+    if not settings.quiet or code:
+        (settings.err or _stderr)(reporter.summary())
+    return code
+
+
+def _stderr(line: str):
+    import sys
+    print(line, file=sys.stderr, flush=True)
+
+
+def _with_shot_id(task: FrameTask, shot_id: str) -> FrameTask:
+    opts = dict(task.options)
+    opts["shot_id"] = shot_id
+    from dataclasses import replace
+    return replace(task, options=opts)

@@ -1,0 +1,393 @@
+"""Each command as three stages of one frame: read, compute, write.
+
+``STAGES[name]`` is ``(read, compute, write)``:
+
+* ``read(task, cache) -> payload`` decodes the frame's inputs (static
+  inputs come from ``cache``: read once per process, reused by every
+  frame);
+* ``compute(task, payload, msgs) -> result`` runs the library operation;
+* ``write(task, result, msgs)`` writes the output atomically (or prints,
+  for ``diff``).
+
+A plain single-frame command runs the same three stages in turn, so a shot
+of frames gives the bytes the single-frame command gives, by construction.
+Commands that stream their inputs (``blur`` reads one sub-frame at a time,
+``flatten`` and ``diff`` read inside the library call) do their reading in
+``compute``; the pipeline then overlaps only their writing.
+"""
+from __future__ import annotations
+
+import json
+import os
+import threading
+
+import numpy as np
+
+from ..errors import InputError, UsageError, WorkError
+
+# --------------------------------------------------------------------------- static inputs
+
+
+class StaticCache:
+    """Layers of the inputs that are the same file on every frame, read once per process.
+
+    Keyed by what was read and how, and by the file's size and modification
+    time, so a long-lived (Dask) worker never reuses a layer of a file that
+    has changed since.
+    """
+
+    def __init__(self):
+        self._items: dict = {}
+        self._lock = threading.Lock()
+        self.reads = 0
+        self.hits = 0
+
+    def get(self, key, path: str, load):
+        try:
+            st = os.stat(path)
+            key = (key, st.st_size, st.st_mtime_ns)
+        except OSError:
+            return load()  # the loader reports the missing file
+        with self._lock:
+            if key in self._items:
+                self.hits += 1
+                return self._items[key]
+        value = load()
+        with self._lock:
+            self._items[key] = value
+            self.reads += 1
+        return value
+
+    def clear(self):
+        with self._lock:
+            self._items.clear()
+
+
+def _path_of(spec: str) -> str:
+    from ..io.exr import split_spec
+    return split_spec(spec)[0]
+
+
+def empty_like(spec: str, name: str, need_z: bool = False):
+    """An empty flat layer shaped like ``spec``'s display window and channel types: what a missing
+    input frame is with ``--missing black`` (as oiiotool's ``--missingfile black``)."""
+    from ..io.exr import choose_part, open_input, spec_channel_types, spec_windows, split_spec
+    from ..model import Layer, Window
+
+    path, part = split_spec(spec)
+    inp = open_input(path)
+    try:
+        choice = choose_part(inp, path, part)
+        names = list(choice.spec.channelnames)
+        types = spec_channel_types(choice.spec)
+        _, disp = spec_windows(choice.spec)
+    finally:
+        inp.close()
+    pre = choice.prefix
+    colour = [types[names.index(pre + c)] for c in "RGBA" if pre + c in names]
+    half = bool(colour) and all(t == "half" for t in colour) and not choice.spec.deep
+    dtype = np.float16 if half else np.float32
+    has_z = need_z or (pre + "Z") in names or choice.spec.deep
+    ctypes = {c: ("half" if half else "float") for c in "RGBA"}
+    if has_z:
+        ctypes["Z"] = "float"
+    return Layer(rgba=np.zeros((0, 0, 4), dtype), z=np.zeros((0, 0), np.float32) if has_z else None,
+                 data_window=Window(disp.x0, disp.y0, disp.x0 - 1, disp.y0 - 1), display_window=disp,
+                 channel_types=ctypes, name=name)
+
+
+def _layer(task, cache, spec: str, key, load, need_z=False):
+    if spec in task.black:
+        return empty_like(task.black[spec], spec, need_z)
+    if spec in task.static:
+        return cache.get(key, _path_of(spec), load)
+    return load()
+
+
+# --------------------------------------------------------------------------- over, zmin, comp
+
+def _attachments(task):
+    from ..ops.composite import parse_attachment, parse_offset
+
+    n = len(task.inputs)
+    matte_of, offset_of = {}, {}
+    for text in task.files.get("mattes") or ():
+        k, v = parse_attachment(text, "--matte", n)
+        if k in matte_of:
+            raise UsageError(f"--matte given twice for input {k}")
+        matte_of[k] = v
+    for text in task.options.get("offsets") or ():
+        k, v = parse_attachment(text, "--offset", n)
+        if k in offset_of:
+            raise UsageError(f"--offset given twice for input {k}")
+        parse_offset(v)
+        offset_of[k] = v
+    return matte_of, offset_of
+
+
+def _read_layers(task, cache, need_z: bool, allow_deep: bool):
+    """The inputs with their mattes and sprite offsets, each input read on its own so that a static
+    one (with a static matte) is read once for the whole shot."""
+    from ..ops.composite import load_inputs
+
+    ro = dict(task.options.get("read_options") or {})
+    matte_of, offset_of = _attachments(task)
+    layers = []
+    for k, spec in enumerate(task.inputs):
+        mattes = (f"0={matte_of[k]}",) if k in matte_of else ()
+        offsets = (f"0={offset_of[k]}",) if k in offset_of else ()
+
+        def load(spec=spec, mattes=mattes, offsets=offsets):
+            return load_inputs([spec], mattes=mattes, offsets=offsets, need_z=need_z, allow_deep=allow_deep,
+                               read_options=ro)[0]
+
+        matte_static = k not in matte_of or matte_of[k] in task.static
+        key = ("layer", spec, mattes, offsets, need_z, allow_deep, tuple(sorted(ro.items())))
+        if spec in task.static and not matte_static:
+            layers.append(load())
+        else:
+            layers.append(_layer(task, cache, spec, key, load, need_z))
+    return layers
+
+
+def read_over(task, cache):
+    return _read_layers(task, cache, need_z=False, allow_deep=False)
+
+
+def read_zmin(task, cache):
+    return _read_layers(task, cache, need_z=True, allow_deep=False)
+
+
+def read_comp(task, cache):
+    return _read_layers(task, cache, need_z=True, allow_deep=True)
+
+
+def compute_over(task, layers, msgs):
+    from ..ops.composite import over
+    return over(layers, warn=msgs.warn)
+
+
+def compute_zmin(task, layers, msgs):
+    from ..ops.composite import zmin
+    return zmin(layers, warn=msgs.warn)
+
+
+def compute_comp(task, layers, msgs):
+    from ..model import DeepLayer
+    from ..ops.composite import comp
+
+    o = task.options
+    with_coverage = bool(task.files.get("debug_coverage"))
+    if any(isinstance(layer, DeepLayer) for layer in layers):
+        if with_coverage:
+            raise UsageError("--debug-coverage needs flat inputs (deep inputs are merged, not covered)")
+        from ..ops.deep import merge_flatten
+        msgs.log("comp: deep input(s): deep merge and flatten")
+        return merge_flatten(layers), None
+    out = comp(layers, method=o.get("method", "auto"), z_filter=o.get("z_filter", "closest"),
+               with_coverage=with_coverage, log=msgs.log, warn=msgs.warn)
+    return out if with_coverage else (out, None)
+
+
+def write_flat(task, layer, msgs):
+    from ..io.exr import write_layer
+    write_layer(layer, task.output, **task.options.get("write_options", {}))
+
+
+def write_comp(task, result, msgs):
+    from ..io.exr import write_layer
+
+    layer, coverage = result
+    if coverage is not None:
+        wo = task.options.get("write_options", {})
+        write_layer(coverage.as_layer(), task.files["debug_coverage"], compression=wo.get("compression", "zip"),
+                    no_clobber=wo.get("no_clobber", False))
+    write_flat(task, layer, msgs)
+
+
+# --------------------------------------------------------------------------- merge, flatten
+
+def read_merge(task, cache):
+    from ..ops.deep import read_inputs
+
+    ro = dict(task.options.get("read_options") or {})
+    key_ro = tuple(sorted(ro.items()))
+    return [_layer(task, cache, spec, ("deep-or-flat", spec, key_ro),
+                   lambda spec=spec: read_inputs([spec], ro)[0], need_z=True) for spec in task.inputs]
+
+
+def compute_merge(task, layers, msgs):
+    from ..model import DeepLayer
+    from ..ops.deep import merge
+
+    n = sum(x.total_samples if isinstance(x, DeepLayer) else 0 for x in layers)
+    msgs.log(f"merge: {len(layers)} input(s), {n} deep samples")
+    out = merge(layers, cull=task.options.get("cull"))
+    msgs.log(f"merge: {out.total_samples} tidy samples over {out.data_window.width}x{out.data_window.height}")
+    return out
+
+
+def write_merge(task, layer, msgs):
+    from ..io.deep import write_deep
+
+    wo = task.options.get("write_options", {})
+    write_deep(layer, task.output, wo.get("compression", "zips"), colour_type=wo.get("colour_type"),
+               no_clobber=wo.get("no_clobber", False))
+
+
+def read_nothing(task, cache):
+    return None
+
+
+def compute_flatten(task, _, msgs):
+    from ..ops.deep import flatten_file
+
+    o = task.options
+    return flatten_file(task.inputs[0], z_rule=o.get("z_rule", "front"), cull=o.get("cull"),
+                        read_options=o.get("read_options"), log=msgs.log)
+
+
+# --------------------------------------------------------------------------- blur
+
+def compute_blur(task, _, msgs):
+    from ..ops.blur import blur_subframes, blur_vectors, make_shutter, parse_times
+
+    o = task.options
+    specs = list(task.inputs)
+    shutter = make_shutter(o.get("shape", "box"), angle=o.get("shutter_angle"), offset=o.get("offset", "centre"),
+                           open=o.get("open"), close=o.get("close"))
+    static = task.files.get("static")
+    ro = o.get("read_options")
+    if o.get("vectors"):
+        if len(specs) != 1:
+            raise UsageError(f"--vectors blurs one frame; got {len(specs)} inputs")
+        if o.get("times"):
+            raise UsageError("--times is for sub-frame accumulation, not --vectors")
+        result = blur_vectors(specs[0], o["vectors"], shutter=shutter, samples=o.get("samples", 16),
+                              vector_scale=o.get("vector_scale", 1.0), y_up=o.get("vector_y_up", False),
+                              static=static, static_op=o.get("static_op", "auto"), read_options=ro,
+                              fill_holes=not o.get("no_fill", False))
+    else:
+        t = parse_times(o["times"], len(specs)) if o.get("times") else None
+        result = blur_subframes(specs, shutter=shutter, times=t, static=static, static_op=o.get("static_op", "auto"),
+                                read_options=ro, analyse=not o.get("no_strobe_check", False),
+                                progress=o.get("progress"))
+    for w in result.warnings:
+        msgs.warn(w)
+    for n in result.notes:
+        msgs.log(n, 0)
+    for n in result.details:
+        msgs.log(n)
+    info = result.info
+    msgs.log(f"{info['mode']}: window {info['window']}, shutter [{info['shutter']['open']:g}, "
+             f"{info['shutter']['close']:g}] {info['shutter']['shape']}"
+             + (f", static-op {info['static_op']}" if info.get("static_op") else ""), 2)
+    return result
+
+
+def write_blur(task, result, msgs):
+    from ..io.exr import AtomicTarget
+
+    write_flat(task, result.layer, msgs)
+    report = task.files.get("report")
+    if task.options.get("as_json") or report:
+        doc = json.dumps(dict(analysis=result.analysis, info=result.info), indent=2, allow_nan=False)
+        if report:
+            target = AtomicTarget(report)
+            with open(target.tmp, "w") as fh:
+                fh.write(doc + "\n")
+            target.commit()
+        if task.options.get("as_json"):
+            msgs.echo(doc)
+
+
+# --------------------------------------------------------------------------- shadow
+
+def read_shadow(task, cache):
+    from ..io.exr import read_layer
+    from ..ops.shadow import read_light_view
+
+    ro = dict(task.options.get("read_options") or {})
+    key_ro = tuple(sorted(ro.items()))
+
+    def flat(spec, require_z):
+        return _layer(task, cache, spec, ("flat", spec, require_z, key_ro),
+                      lambda: read_layer(spec, require_z=require_z, **ro), need_z=require_z)
+
+    f = task.files
+    casters = [flat(c, True) for c in task.inputs]
+    lv = (cache.get(("light-view", f["light_view"], key_ro), _path_of(f["light_view"]),
+                    lambda: read_light_view(f["light_view"], **ro))
+          if f.get("light_view") in task.static else
+          read_light_view(f["light_view"], **ro) if f.get("light_view") else None)
+    recv = flat(f["receiver"], True) if f.get("receiver") else None
+    ground = flat(f["onto"], False) if f.get("onto") else None
+    return casters, lv, recv, ground
+
+
+def compute_shadow(task, payload, msgs):
+    from ..ops.shadow import drop_shadow
+
+    casters, lv, recv, ground = payload
+    opts = task.options["shadow_options"]
+    result = drop_shadow(casters, opts, light_view=lv, receiver=recv, onto=ground, warn=msgs.warn)
+    msgs.log(f"shadow: method {opts.method}, window {result.data_window.as_list()}")
+    return result
+
+
+# --------------------------------------------------------------------------- diff
+
+def compute_diff(task, _, msgs):
+    from ..metrics import diff_files, fail_reason
+
+    o = task.options
+    a, b = task.inputs
+    result = diff_files(a, b, o.get("channels"), mask=task.files.get("mask"), mask_channel=o.get("mask_channel", "A"),
+                        tolerance=o.get("tolerance", 0.0), peak=o.get("peak", 1.0), **(o.get("read_options") or {}))
+    fail = o.get("fail")
+    return result, (fail_reason(result, fail) if fail is not None else None)
+
+
+def write_diff(task, payload, msgs):
+    from ..metrics import format_text, json_ready
+
+    result, reason = payload
+    fail = task.options.get("fail")
+    if task.options.get("as_json"):
+        out = json_ready(result)
+        out["fail"] = fail
+        out["failed"] = reason is not None
+        if task.frame is not None:
+            out = dict(frame=task.frame, **out)
+        # a shot prints one JSON document per line, a plain run the indented document it always did
+        msgs.echo(json.dumps(out, indent=None if task.frame is not None else 2, allow_nan=False))
+    else:
+        text = format_text(result)
+        msgs.echo(text if task.frame is None else f"frame {task.frame}: {task.inputs[0]} vs {task.inputs[1]}\n{text}")
+    if reason:
+        raise WorkError(reason, task.inputs[1])
+
+
+STAGES = {
+    "over": (read_over, compute_over, write_flat),
+    "zmin": (read_zmin, compute_zmin, write_flat),
+    "comp": (read_comp, compute_comp, write_comp),
+    "merge": (read_merge, compute_merge, write_merge),
+    "flatten": (read_nothing, compute_flatten, write_flat),
+    "blur": (read_nothing, compute_blur, write_blur),
+    "shadow": (read_shadow, compute_shadow, write_flat),
+    "diff": (read_nothing, compute_diff, write_diff),
+}
+
+#: commands whose positional inputs may stand in as empty layers (--missing black)
+BLACK_OK = ("over", "zmin", "comp", "merge", "shadow")
+
+
+def stages(command: str):
+    try:
+        return STAGES[command]
+    except KeyError:
+        raise UsageError(f"'{command}' does not run frames") from None
+
+
+__all__ = ["STAGES", "StaticCache", "stages", "empty_like", "InputError"]

@@ -1,0 +1,412 @@
+"""From a command line to the frames of a shot: which frames, which files each reads, what is missing.
+
+Every input (positional or a file option such as ``--matte``) is either a
+frame pattern or static.  The frames are ``--frames`` if given, else the
+inline list of a pattern (``fg.1001-1100#.exr``), else every frame from the
+first to the last on disk of any patterned input; a frame missing inside
+that range (a gap) is reported as missing, never skipped silently.  The
+disk is listed once per pattern before any frame list is expanded, so a
+mistyped ``--frames 1-99999999`` is a one-line error, not a list of a
+hundred million names.
+"""
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass, field
+
+from ..errors import InputError, UsageError
+from ..sequence import (MAX_FRAMES, Pattern, find_pattern, frame_ranges, frame_set, parse_frames,
+                        split_two_tokens)
+from .commands import BLACK_OK
+from .task import FAILED, MISSING, SKIPPED, FrameTask, Outcome
+
+MISSING_POLICIES = ("error", "skip", "black")
+
+
+@dataclass
+class ShotRequest:
+    """What a command line asks for; the CLI builds it, :func:`plan` turns it into frames."""
+
+    command: str
+    inputs: list
+    output: str | None = None
+    files: dict = field(default_factory=dict)  # option name -> None, a spec or a list of specs
+    options: dict = field(default_factory=dict)
+    frames: str | None = None
+    missing: str = "error"
+    skip_existing: bool = False
+    no_clobber: bool = False
+    subframes: str | None = None  # blur: sub-frames of each output frame (LIST with two tokens, or N)
+
+
+@dataclass
+class Plan:
+    """The frames in order: each a :class:`FrameTask` to run or an :class:`Outcome` already known
+    (output exists, input missing)."""
+
+    items: list
+    shot: bool  # False: a plain single-frame run (no pattern anywhere): errors are raised as they are
+    frames: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+
+    @property
+    def tasks(self) -> list[FrameTask]:
+        return [i for i in self.items if isinstance(i, FrameTask)]
+
+
+_INDEX = re.compile(r"(\d+=)(.*)\Z", re.S)
+
+
+@dataclass
+class _Ref:
+    """One file-naming string: where it came from, its ``INDEX=`` prefix (mattes) and its pattern."""
+
+    where: str  # "input" or the option name
+    position: int
+    raw: str
+    prefix: str
+    pattern: Pattern | None
+
+    def spec(self, frame) -> str:
+        return self.raw if self.pattern is None else self.prefix + self.pattern.path(frame)
+
+    def file(self, frame) -> str:
+        from ..io.exr import split_spec
+        if self.pattern is None:
+            return split_spec(self.raw[len(self.prefix):])[0]
+        return self.pattern.file(frame)
+
+
+def _ref(where: str, position: int, raw: str) -> _Ref:
+    prefix = ""
+    if where == "mattes":
+        m = _INDEX.match(raw)
+        if m:
+            prefix = m.group(1)
+    return _Ref(where, position, raw, prefix, find_pattern(raw[len(prefix):]))
+
+
+def _refs(req: ShotRequest, with_inputs: bool = True) -> list[_Ref]:
+    refs = [_ref("input", k, s) for k, s in enumerate(req.inputs)] if with_inputs else []
+    for name, value in req.files.items():
+        if value is None:
+            continue
+        for k, s in enumerate([value] if isinstance(value, str) else value):
+            refs.append(_ref(name, k, s))
+    return refs
+
+
+def _disk_summary(patterns) -> str:
+    return "; ".join(f"{p.display} has {frame_ranges(p.frames_on_disk())}" for p in patterns)
+
+
+def _frame_list(req: ShotRequest, patterns: list[Pattern], what: str = "--frames") -> list[int]:
+    """The frames to make: --frames, else an inline list, else first to last on disk."""
+    if req.frames is not None:
+        fs = frame_set(req.frames)
+        if len(fs) > MAX_FRAMES:
+            raise UsageError(f"--frames {req.frames} is {len(fs)} frames, more than {MAX_FRAMES} in one run; "
+                             f"on disk: {_disk_summary(patterns) or 'no pattern'}")
+        return [int(f) for f in fs]
+    for p in patterns:
+        if p.inline:
+            return parse_frames(p.inline)
+    on_disk = set()
+    for p in patterns:
+        on_disk.update(p.frames_on_disk())
+    if not on_disk:
+        raise InputError("no frames of it on disk", patterns[0].display if patterns else None)
+    lo, hi = min(on_disk), max(on_disk)
+    if hi - lo + 1 > MAX_FRAMES:
+        raise UsageError(f"the frames on disk span {lo}-{hi}, more than {MAX_FRAMES} in one run: give --frames")
+    return list(range(lo, hi + 1))
+
+
+def _check_output(req: ShotRequest, out: Pattern | None, frames: list, refs: list[_Ref]):
+    if req.output is None or req.output == "-":
+        if req.output == "-" and len(frames) > 1:
+            raise UsageError(f"-o -: {len(frames)} frames cannot all go to standard output")
+        return
+    if out is None and len(frames) > 1:
+        raise UsageError(f"{len(frames)} frames would all be written to one file: give -o a frame pattern "
+                         "(e.g. out.####.exr)", req.output)
+    f0 = frames[0] if frames else 0
+    first = os.path.abspath(out.file(f0) if out else req.output)
+    for r in refs:
+        if os.path.abspath(r.file(f0)) == first:
+            raise UsageError("is an input too: writing it would overwrite the input", req.output)
+
+
+def _nearest(frame: int, on_disk: list[int]) -> int | None:
+    return min(on_disk, key=lambda g: (abs(g - frame), g)) if on_disk else None
+
+
+def plan(req: ShotRequest) -> Plan:
+    """The frames of ``req``: a plain single task when nothing is a pattern."""
+    if req.missing not in MISSING_POLICIES:
+        raise UsageError(f"unknown --missing '{req.missing}' (choose from {', '.join(MISSING_POLICIES)})")
+    if req.command == "blur" and not req.options.get("vectors"):
+        return _plan_blur(req)
+    refs = _refs(req)
+    patterns = [r.pattern for r in refs if r.pattern is not None]
+    out = find_pattern(req.output) if req.output not in (None, "-") else None
+    if not patterns and req.frames is None and out is None:
+        return Plan([_task(req, None, 1, 1, list(req.inputs), _plain_files(req), req.output, frozenset())],
+                    shot=False)
+    if not patterns and req.frames is None:
+        raise UsageError("-o is a frame pattern but no input is: give --frames", req.output)
+    if req.missing == "black" and req.command not in BLACK_OK:
+        raise UsageError(f"--missing black makes empty layers; {req.command} takes error or skip")
+    frames = _frame_list(req, patterns)
+    _check_output(req, out, frames, refs)
+    _check_static(refs)
+    disk = {id(p): set(p.frames_on_disk()) for p in patterns}
+    sorted_disk = {id(p): sorted(disk[id(p)]) for p in patterns}
+    static = frozenset(r.raw[len(r.prefix):] for r in refs if r.pattern is None)
+    items = []
+    total = len(frames)
+    for i, f in enumerate(frames, 1):
+        specs = [r.spec(f) for r in refs]
+        output = out.path(f) if out is not None else req.output
+        missing = [r for r in refs if r.pattern is not None and f not in disk[id(r.pattern)]]
+        inputs = [r.spec(f) for r in refs if r.where == "input"]
+        files = _frame_files(req, refs, f)
+        if req.skip_existing and output not in (None, "-") and os.path.exists(output):
+            items.append(Outcome(f, i, total, SKIPPED, specs, output, reason="output exists"))
+            continue
+        black = {}
+        if missing:
+            names = ", ".join(r.pattern.file(f) for r in missing)
+            if req.missing == "skip":
+                items.append(Outcome(f, i, total, SKIPPED, specs, output, reason=f"missing input {names}"))
+                continue
+            if req.missing == "black" and all(r.where == "input" for r in missing):
+                for r in missing:
+                    like = _nearest(f, sorted_disk[id(r.pattern)])
+                    if like is None:
+                        break
+                    black[r.spec(f)] = r.pattern.path(like)
+            if len(black) != len(missing):
+                items.append(Outcome(f, i, total, MISSING, specs, output, error=f"{names}: no such file",
+                                     exit_code=2))
+                continue
+        if req.no_clobber and output not in (None, "-") and os.path.exists(output):
+            items.append(Outcome(f, i, total, FAILED, specs, output,
+                                 error=f"{output}: exists and --no-clobber was given", exit_code=2))
+            continue
+        items.append(_task(req, f, i, total, inputs, files, output, static, black))
+    return Plan(items, shot=True, frames=frames)
+
+
+def _check_static(refs: list[_Ref]):
+    """A static input that does not exist fails every frame: say so once, before any frame runs."""
+    for r in refs:
+        if r.pattern is None:
+            path = r.file(0)
+            if path != "-" and not os.path.exists(path):
+                raise InputError("no such file", path)
+
+
+def _plain_files(req: ShotRequest) -> dict:
+    return {k: (tuple(v) if isinstance(v, list) else v) for k, v in req.files.items()}
+
+
+def _frame_files(req: ShotRequest, refs: list[_Ref], frame) -> dict:
+    files = {}
+    for name, value in req.files.items():
+        if value is None:
+            files[name] = None
+            continue
+        mine = [r.spec(frame) for r in refs if r.where == name]
+        files[name] = mine[0] if isinstance(value, str) else tuple(mine)
+    return files
+
+
+def _task(req, frame, index, total, inputs, files, output, static, black=None) -> FrameTask:
+    return FrameTask(req.command, frame, index, total, tuple(inputs), output, files, dict(req.options),
+                     static, dict(black or {}))
+
+
+# --------------------------------------------------------------------------- blur
+
+def _subframe_mode(req: ShotRequest, pats: list) -> tuple:
+    """How an output frame's sub-frames are named: ("index", LIST or None) for inputs with two
+    tokens (frame, sub-frame index), ("step", N) for one token counting sub-frames."""
+    two = [split_two_tokens(s) for s in req.inputs]
+    if any(t is not None for t in two):
+        if not all(t is not None for t in two):
+            raise UsageError("give every sub-frame input the same two tokens (frame, then sub-frame index)")
+        return "index", (req.subframes if req.subframes is not None else None)
+    if req.subframes is None:
+        raise UsageError("-o is a frame pattern: say how each frame's sub-frames are named, with a second "
+                         "token (sub.####.@@.exr: frame, sub-frame index) or --subframes N (sub-frames "
+                         "numbered N per frame)")
+    try:
+        n = int(req.subframes)
+    except ValueError:
+        raise UsageError(f"--subframes {req.subframes}: with one frame token it is a count N (sub-frames of "
+                         "frame F are numbered F*N ... F*N+N-1)") from None
+    if n < 1:
+        raise UsageError("--subframes N: N must be at least 1")
+    return "step", n
+
+
+def _two_token_rx(text: str) -> re.Pattern:
+    from ..sequence import _TOKEN
+    parts, last = [], 0
+    for m in _TOKEN.finditer(os.path.basename(text)):
+        parts.append(re.escape(os.path.basename(text)[last:m.start()]))
+        parts.append(r"(-?\d+)")
+        last = m.end()
+    parts.append(re.escape(os.path.basename(text)[last:]))
+    return re.compile("".join(parts) + r"\Z")
+
+
+def _plan_blur(req: ShotRequest) -> Plan:
+    out = find_pattern(req.output) if req.output not in (None, "-") else None
+    file_refs = _refs(req, with_inputs=False)
+    if req.missing == "black":
+        raise UsageError("--missing black makes empty layers; blur takes error or skip")
+    if out is None:
+        return _plan_blur_single(req, file_refs)
+    mode, arg = _subframe_mode(req, req.inputs)
+    _check_static(file_refs)
+    if mode == "index":
+        frame_pats = []
+        for s in req.inputs:
+            sub, token = split_two_tokens(s)
+            # the frame token: the first one; what follows it (with the sub-frame token) is its tail
+            first = s.index(token)
+            frame_pats.append(Pattern(s, s[:first], find_token_width(token), s[first + len(token):]))
+        if req.frames is not None:
+            frames = _frame_list(req, [])
+        else:
+            seen = set()
+            for s in req.inputs:
+                rx = _two_token_rx(s)
+                folder = os.path.dirname(s) or "."
+                try:
+                    names = os.listdir(folder)
+                except OSError:
+                    names = []
+                seen.update(int(m.group(1)) for m in map(rx.match, names) if m)
+            if not seen:
+                raise InputError("no sub-frames of it on disk", req.inputs[0])
+            frames = list(range(min(seen), max(seen) + 1))
+    else:
+        pats = [find_pattern(s) for s in req.inputs]
+        if any(p is None for p in pats):
+            raise UsageError("--subframes N needs every sub-frame input to be a frame pattern")
+        if req.frames is not None:
+            frames = _frame_list(req, pats)
+        else:
+            on = set()
+            for p in pats:
+                on.update(g // arg for g in p.frames_on_disk())
+            if not on:
+                raise InputError("no sub-frames of it on disk", pats[0].display)
+            frames = list(range(min(on), max(on) + 1))
+    _check_output(req, out, frames, [])
+    static = frozenset(r.raw for r in file_refs if r.pattern is None)
+    items, total = [], len(frames)
+    for i, f in enumerate(frames, 1):
+        if mode == "index":
+            specs = []
+            for fp in frame_pats:
+                sub = find_pattern(fp.path(f))
+                idx = parse_frames(arg) if arg is not None else sub.frames_on_disk()
+                specs.extend(sub.path(k) for k in idx)
+        else:
+            specs = [p.path(f * arg + k) for p in pats for k in range(arg)]
+        output = out.path(f)
+        files = _frame_files(req, file_refs, f)
+        all_specs = specs + [s for s in files.values() if isinstance(s, str)]
+        if req.skip_existing and os.path.exists(output):
+            items.append(Outcome(f, i, total, SKIPPED, all_specs, output, reason="output exists"))
+            continue
+        from ..io.exr import split_spec
+        missing = [s for s in specs if not os.path.exists(split_spec(s)[0])]
+        missing += [r.file(f) for r in file_refs if r.pattern is not None and not os.path.exists(r.file(f))]
+        if not specs:
+            missing.append(f"the sub-frames of frame {f}")
+        if missing:
+            names = ", ".join(missing[:3]) + (f" and {len(missing) - 3} more" if len(missing) > 3 else "")
+            if req.missing == "skip":
+                items.append(Outcome(f, i, total, SKIPPED, all_specs, output, reason=f"missing input {names}"))
+            else:
+                items.append(Outcome(f, i, total, MISSING, all_specs, output, error=f"{names}: no such file",
+                                     exit_code=2))
+            continue
+        if req.no_clobber and os.path.exists(output):
+            items.append(Outcome(f, i, total, FAILED, all_specs, output,
+                                 error=f"{output}: exists and --no-clobber was given", exit_code=2))
+            continue
+        items.append(_task(req, f, i, total, specs, files, output, static))
+    return Plan(items, shot=True, frames=frames)
+
+
+def find_token_width(token: str) -> int:
+    import fileseq
+
+    from ..sequence import PAD_STYLE
+    return fileseq.getPaddingNum(token, pad_style=PAD_STYLE)
+
+
+def _plan_blur_single(req: ShotRequest, file_refs) -> Plan:
+    """One blurred frame from sub-frames: patterned inputs are expanded over --frames (the sub-frame
+    numbers), or over the sub-frames on disk; a missing sub-frame is an error (or, with
+    --missing skip, left out with a warning)."""
+    from ..io.exr import split_spec
+
+    if any(r.pattern is not None for r in file_refs):
+        raise UsageError("a frame pattern in a file option needs -o to be a frame pattern too")
+    pats = {s: find_pattern(s) for s in req.inputs}
+    patterned = [p for p in pats.values() if p is not None]
+    if req.frames is not None and not patterned:
+        raise UsageError("--frames was given but no input is a frame pattern (e.g. sub.####.exr)")
+    notes = []
+    specs = list(req.inputs)
+    if patterned:
+        frames = _frame_list(req, patterned)
+        specs = []
+        for s in req.inputs:
+            p = pats[s]
+            specs.extend([s] if p is None else [p.path(f) for f in frames])
+        missing = [s for s in specs if s != "-" and not os.path.exists(split_spec(s)[0])]
+        if missing:
+            what = f"{len(missing)} sub-frame(s) missing: {', '.join(missing[:3])}" + (
+                f" and {len(missing) - 3} more" if len(missing) > 3 else "")
+            if req.missing != "skip":
+                raise InputError(f"{what} (--missing skip leaves them out)", patterned[0].display)
+            notes.append(f"warning: {what}; left out (--missing skip)")
+            specs = [s for s in specs if s not in set(missing)]
+            if not specs:
+                raise InputError("no sub-frames on disk", patterned[0].display)
+    return Plan([_task(req, None, 1, 1, specs, _plain_files(req), req.output, frozenset())], shot=False,
+                notes=notes)
+
+
+# --------------------------------------------------------------------------- listing (info)
+
+def listing(names, frames: str | None = None, missing: str = "error") -> list[tuple[str, str | None]]:
+    """Files named by ``names`` (patterns expanded over ``frames`` or the frames on disk), each with
+    None or what is wrong with it ("no such file" for a frame missing from the range)."""
+    pats = {n: find_pattern(n) for n in names}
+    patterned = [p for p in pats.values() if p is not None]
+    if frames is not None and not patterned:
+        raise UsageError("--frames was given but no file is a frame pattern (e.g. render.####.exr)")
+    out = []
+    for n in names:
+        p = pats[n]
+        if p is None:
+            out.append((n, None))
+            continue
+        if frames is not None:
+            req = ShotRequest("info", [n], frames=frames)
+            wanted = _frame_list(req, [p])
+        else:
+            wanted = _frame_list(ShotRequest("info", [n]), [p])
+        on = set(p.frames_on_disk())
+        out.extend((p.path(f), None if f in on else "no such file") for f in wanted)
+    return out
