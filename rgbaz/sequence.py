@@ -57,6 +57,10 @@ def is_pattern(name: str) -> bool:
 
 # --------------------------------------------------------------------------- frame lists
 
+class TooManyFrames(UsageError):
+    """A frame list longer than one run takes (:data:`MAX_FRAMES`)."""
+
+
 def frame_set(text: str, what: str = "--frames") -> fileseq.FrameSet:
     """The frames of ``text`` as a :class:`fileseq.FrameSet`, which holds ranges, not lists:
     ``1-99999999`` costs nothing until it is iterated (callers check ``len`` first).  Order is kept,
@@ -67,7 +71,7 @@ def frame_set(text: str, what: str = "--frames") -> fileseq.FrameSet:
             raise fileseq.ParseException(text)
         fs = fileseq.FrameSet(text)
     except fileseq.MaxSizeException:
-        raise UsageError(f"{what} {text}: more than {MAX_FRAMES} frames in one run") from None
+        raise TooManyFrames(f"{what} {text}: more than {MAX_FRAMES} frames in one run") from None
     except fileseq.ParseException:
         raise UsageError(f"bad frame list '{text}' (use e.g. 1001-1100, 1001-1100x2 or 1,3,5)") from None
     if fs.hasSubFrames():
@@ -83,7 +87,7 @@ def parse_frames(text: str, limit: int = MAX_FRAMES) -> list[int]:
     """
     fs = frame_set(text)
     if len(fs) > limit:
-        raise UsageError(f"frame list '{text}' has {len(fs)} frames, more than {limit} in one run")
+        raise TooManyFrames(f"frame list '{text}' has {len(fs)} frames, more than {limit} in one run")
     return [int(f) for f in fs]
 
 
@@ -197,16 +201,23 @@ def _last_token_pattern(pattern: str) -> Pattern:
     return Pattern(pattern, pattern[:m.start()], width, pattern[m.end():])
 
 
-def split_two_tokens(pattern: str) -> tuple[Pattern, str] | None:
-    """A name with two frame tokens (``sub.####.@@.exr``: frame, then sub-frame index) ->
-    (the sub-frame-index pattern of a frame with its frame token kept, the frame token's text);
-    None when there are fewer than two.  Used by ``rgbaz blur`` shots."""
-    matches = list(_TOKEN.finditer(pattern))
+def split_two_tokens(pattern: str) -> Pattern | None:
+    """A name with two frame tokens (``sub.####.@@.exr``: the frame, then a sub-frame index) -> the
+    pattern of its first token, whose :meth:`Pattern.path` is the one-token pattern of that frame's
+    sub-frames (``sub.1001.@@.exr``); None when there are fewer than two.  Used by ``rgbaz blur``.
+
+    >>> split_two_tokens("sub.####.@@.exr").path(1001)
+    'sub.1001.@@.exr'
+    """
+    folder = len(os.path.dirname(pattern))
+    matches = list(_TOKEN.finditer(pattern, folder))
     if len(matches) < 2:
         return None
     if len(matches) > 2:
         raise UsageError(f"'{pattern}': at most two frame tokens (frame, sub-frame index)")
-    return _last_token_pattern(pattern), matches[0].group(0)
+    m = matches[0]
+    width = fileseq.getPaddingNum(m.group(0), pad_style=PAD_STYLE)
+    return Pattern(pattern, pattern[:m.start()], width, pattern[m.end():])
 
 
 def expand_inputs(names, frames: str | None) -> list[str]:

@@ -16,7 +16,7 @@ import re
 from dataclasses import dataclass, field
 
 from ..errors import InputError, UsageError
-from ..sequence import (MAX_FRAMES, Pattern, find_pattern, frame_ranges, frame_set, parse_frames,
+from ..sequence import (MAX_FRAMES, Pattern, TooManyFrames, find_pattern, frame_ranges, frame_set, parse_frames,
                         split_two_tokens)
 from .commands import BLACK_OK
 from .task import FAILED, MISSING, SKIPPED, FrameTask, Outcome
@@ -104,10 +104,12 @@ def _disk_summary(patterns) -> str:
 def _frame_list(req: ShotRequest, patterns: list[Pattern], what: str = "--frames") -> list[int]:
     """The frames to make: --frames, else an inline list, else first to last on disk."""
     if req.frames is not None:
-        fs = frame_set(req.frames)
-        if len(fs) > MAX_FRAMES:
-            raise UsageError(f"--frames {req.frames} is {len(fs)} frames, more than {MAX_FRAMES} in one run; "
-                             f"on disk: {_disk_summary(patterns) or 'no pattern'}")
+        try:
+            fs = frame_set(req.frames)
+            if len(fs) > MAX_FRAMES:
+                raise TooManyFrames(f"--frames {req.frames} is {len(fs)} frames, more than {MAX_FRAMES} in one run")
+        except TooManyFrames as e:
+            raise UsageError(f"{e.message}; on disk: {_disk_summary(patterns) or 'no frame pattern'}") from None
         return [int(f) for f in fs]
     for p in patterns:
         if p.inline:
@@ -273,12 +275,7 @@ def _plan_blur(req: ShotRequest) -> Plan:
     mode, arg = _subframe_mode(req, req.inputs)
     _check_static(file_refs)
     if mode == "index":
-        frame_pats = []
-        for s in req.inputs:
-            sub, token = split_two_tokens(s)
-            # the frame token: the first one; what follows it (with the sub-frame token) is its tail
-            first = s.index(token)
-            frame_pats.append(Pattern(s, s[:first], find_token_width(token), s[first + len(token):]))
+        frame_pats = [split_two_tokens(s) for s in req.inputs]
         if req.frames is not None:
             frames = _frame_list(req, [])
         else:
@@ -346,13 +343,6 @@ def _plan_blur(req: ShotRequest) -> Plan:
     return Plan(items, shot=True, frames=frames)
 
 
-def find_token_width(token: str) -> int:
-    import fileseq
-
-    from ..sequence import PAD_STYLE
-    return fileseq.getPaddingNum(token, pad_style=PAD_STYLE)
-
-
 def _plan_blur_single(req: ShotRequest, file_refs) -> Plan:
     """One blurred frame from sub-frames: patterned inputs are expanded over --frames (the sub-frame
     numbers), or over the sub-frames on disk; a missing sub-frame is an error (or, with
@@ -375,11 +365,11 @@ def _plan_blur_single(req: ShotRequest, file_refs) -> Plan:
             specs.extend([s] if p is None else [p.path(f) for f in frames])
         missing = [s for s in specs if s != "-" and not os.path.exists(split_spec(s)[0])]
         if missing:
-            what = f"{len(missing)} sub-frame(s) missing: {', '.join(missing[:3])}" + (
-                f" and {len(missing) - 3} more" if len(missing) > 3 else "")
+            more = f", {len(missing) - 1} more sub-frame(s) missing too" if len(missing) > 1 else ""
             if req.missing != "skip":
-                raise InputError(f"{what} (--missing skip leaves them out)", patterned[0].display)
-            notes.append(f"warning: {what}; left out (--missing skip)")
+                raise InputError(f"no such file{more} (--missing skip leaves missing sub-frames out)", missing[0])
+            notes.append(f"warning: {len(missing)} sub-frame(s) missing, left out (--missing skip): "
+                         f"{', '.join(missing[:3])}" + (f" and {len(missing) - 3} more" if len(missing) > 3 else ""))
             specs = [s for s in specs if s not in set(missing)]
             if not specs:
                 raise InputError("no sub-frames on disk", patterned[0].display)

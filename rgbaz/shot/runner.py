@@ -117,8 +117,11 @@ def run_serial(items, on_outcome, cache: StaticCache):
 
 
 class _Failed:
+    """A stage's error, carried to the writer thread in frame order.  Its traceback is dropped: it
+    holds the failed stage's locals, i.e. a frame's buffers, which must be freed now."""
+
     def __init__(self, error):
-        self.error = error
+        self.error = error.with_traceback(None)
 
 
 def run_pipeline(items, on_outcome, cache: StaticCache, buffers: int = BUFFERS):
