@@ -268,7 +268,7 @@ def dask_task(task: FrameTask, staging: str) -> Outcome:
     return run_task(task, None, staging)
 
 
-def run_dask(items, on_outcome, address, staging: str, timeout: float = 30.0):
+def run_dask(items, on_outcome, address, staging: str, timeout: float = 10.0):
     """``--scheduler ADDRESS``: each frame is a task on an existing Dask cluster.  ``address`` may
     also be a ``distributed.Client`` (tests, scripts)."""
     try:
