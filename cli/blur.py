@@ -105,7 +105,8 @@ def command(inputs, subframes, shape, shutter_angle, offset, open_, close_, time
     if bar is not None:
         options["progress"] = bar
     try:
-        run.shot(ShotRequest("blur", list(inputs), run.output, files=dict(static=static, report=report),
+        run.shot(ShotRequest("blur", list(inputs), run.output, files=dict(static=static),
+                             side_outputs=dict(report=report),
                              options=options, subframes=subframes))
     finally:
         if bar is not None:

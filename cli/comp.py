@@ -36,6 +36,6 @@ def command(inputs, method, debug_coverage, mattes, offsets, run):
     from rgbaz.shot import ShotRequest
 
     run.shot(ShotRequest("comp", list(inputs), run.output,
-                         files=dict(mattes=list(mattes), debug_coverage=debug_coverage),
+                         files=dict(mattes=list(mattes)), side_outputs=dict(debug_coverage=debug_coverage),
                          options=dict(offsets=list(offsets), method=method, z_filter=run.z_filter,
                                       read_options=run.read_options(), write_options=run.write_options())))

@@ -185,6 +185,21 @@ def test_usage_errors(shot, capsys):
     assert code == 2 and "5 failed" in err
 
 
+def test_side_outputs_and_plain_json_log(shot, capsys):
+    d, fg, bg = shot
+    code, _, err = cli(capsys, "comp", fg, bg, "--debug-coverage", d / "cov.####.exr", "-o", d / "o.####.exr")
+    assert code == 0, err
+    assert sorted(p.name for p in d.glob("cov.*")) == [f"cov.{f:04d}.exr" for f in range(1, 6)]
+    code, _, err = cli(capsys, "comp", fg, bg, "--debug-coverage", d / "cov.exr", "-o", d / "o.####.exr")
+    assert code == 2 and "--debug-coverage" in err and not (d / "cov.exr").exists()
+    code, _, err = cli(capsys, "over", d / "fg.0001.exr", bg, "-o", d / "one.exr", "--json-log", d / "one.jsonl")
+    assert code == 0 and err == ""
+    (rec,) = [json.loads(line) for line in open(d / "one.jsonl")]
+    assert rec["status"] == "done" and rec["output"] == str(d / "one.exr") and rec["frame"] is None
+    code, _, err = cli(capsys, "over", d / "nope.exr", bg, "-o", d / "two.exr", "--json-log", d / "two.jsonl")
+    assert code == 2 and json.loads(open(d / "two.jsonl").read())["status"] == "failed"
+
+
 def test_outputs_identical_whatever_the_threads_and_workers(shot, capsys):
     d, fg, bg = shot
     runs = [("t1", ("--threads", "1")), ("t2", ("--threads", "2")), ("p2", ("--parallel", "2"))]

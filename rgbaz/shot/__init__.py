@@ -15,7 +15,9 @@ False
 """
 from __future__ import annotations
 
+import json
 import os
+import time
 import uuid
 from dataclasses import dataclass
 
@@ -66,8 +68,28 @@ def run_plain(task: FrameTask, settings: ShotSettings):
 
     read, compute, write = stages(task.command)
     msgs = Messages(settings.warn, settings.log, settings.echo)
-    result = compute(task, read(task, StaticCache()), msgs)
-    write(task, result, msgs)
+    t = time.perf_counter()
+    try:
+        result = compute(task, read(task, StaticCache()), msgs)
+        write(task, result, msgs)
+    except Exception as e:
+        _plain_record(task, settings, msgs, t, e)
+        raise
+    _plain_record(task, settings, msgs, t, None)
+
+
+def _plain_record(task: FrameTask, settings: ShotSettings, msgs: Messages, t: float, error):
+    """``--json-log`` of a plain run: its one line."""
+    if not settings.json_log:
+        return
+    from .runner import describe_error
+
+    o = Outcome(None, 1, 1, FAILED if error else DONE, task.all_inputs(), task.output,
+                seconds=time.perf_counter() - t, warnings=list(msgs.warnings))
+    if error is not None:
+        o.error, o.exit_code = describe_error(error)
+    with open(settings.json_log, "w", encoding="utf-8") as fh:
+        fh.write(json.dumps(o.record(), allow_nan=False) + "\n")
 
 
 def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
@@ -79,6 +101,8 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     settings = settings or ShotSettings()
     req.no_clobber = req.no_clobber or settings.no_clobber
     scheduler = _which(settings)
+    if settings.json_log and settings.no_clobber and os.path.exists(settings.json_log):
+        raise UsageError("exists and --no-clobber was given", settings.json_log)
     p = plan(req)
     for note in p.notes:
         if settings.warn and note.startswith("warning: "):
@@ -100,8 +124,6 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     items = [i if isinstance(i, Outcome) else _with_shot_id(i, shot_id) for i in p.items]
     log_file = None
     if settings.json_log:
-        if settings.no_clobber and os.path.exists(settings.json_log):
-            raise UsageError("exists and --no-clobber was given", settings.json_log)
         try:
             log_file = open(settings.json_log, "w", encoding="utf-8")
         except OSError as e:

@@ -31,7 +31,8 @@ class ShotRequest:
     command: str
     inputs: list
     output: str | None = None
-    files: dict = field(default_factory=dict)  # option name -> None, a spec or a list of specs
+    files: dict = field(default_factory=dict)  # option name -> None, a spec or a list of specs (read)
+    side_outputs: dict = field(default_factory=dict)  # option name -> None or a path (written, e.g. a report)
     options: dict = field(default_factory=dict)
     frames: str | None = None
     missing: str = "error"
@@ -162,6 +163,7 @@ def plan(req: ShotRequest) -> Plan:
         raise UsageError(f"--missing black makes empty layers; {req.command} takes error or skip")
     frames = _frame_list(req, patterns)
     _check_output(req, out, frames, refs)
+    _check_side_outputs(req, frames)
     _check_static(refs)
     disk = {id(p): set(p.frames_on_disk()) for p in patterns}
     sorted_disk = {id(p): sorted(disk[id(p)]) for p in patterns}
@@ -225,7 +227,23 @@ def _frame_files(req: ShotRequest, refs: list[_Ref], frame) -> dict:
     return files
 
 
+def _check_side_outputs(req: ShotRequest, frames: list):
+    for name, path in req.side_outputs.items():
+        if path not in (None, "-") and find_pattern(path) is None and len(frames) > 1:
+            raise UsageError(f"{len(frames)} frames would all write this one file: give it a frame pattern "
+                             f"too (--{name.replace('_', '-')})", path)
+
+
+def _side_outputs(req: ShotRequest, frame) -> dict:
+    out = {}
+    for name, path in req.side_outputs.items():
+        p = find_pattern(path) if path not in (None, "-") and frame is not None else None
+        out[name] = p.path(frame) if p is not None else path
+    return out
+
+
 def _task(req, frame, index, total, inputs, files, output, static, black=None) -> FrameTask:
+    files = {**files, **_side_outputs(req, frame)}
     return FrameTask(req.command, frame, index, total, tuple(inputs), output, files, dict(req.options),
                      static, dict(black or {}))
 
@@ -305,6 +323,7 @@ def _plan_blur(req: ShotRequest) -> Plan:
                 raise InputError("no sub-frames of it on disk", pats[0].display)
             frames = list(range(min(on), max(on) + 1))
     _check_output(req, out, frames, [])
+    _check_side_outputs(req, frames)
     static = frozenset(r.raw for r in file_refs if r.pattern is None)
     items, total = [], len(frames)
     for i, f in enumerate(frames, 1):
