@@ -32,18 +32,26 @@ import os
 import re
 from dataclasses import dataclass
 
-import fileseq
-
 from .errors import UsageError
 
-#: ``#`` is one digit (Nuke, Houdini), not fileseq's default of four
-PAD_STYLE = fileseq.PAD_STYLE_HASH1
 #: the most frames one run takes; a longer list is a mistake to report before anything is expanded
 MAX_FRAMES = 100_000
 
 # a frame token in a file name; fileseq knows one token per name, this finds a second one (blur's
 # sub-frame index) and tells a token from digits that merely look like a frame number
 _TOKEN = re.compile(r"%0?(\d*)d|#+|@+|\$F\d*")
+
+
+def _fileseq():
+    """fileseq, imported when a name has a frame token (its parser costs start-up time a plain
+    single-frame command should not pay)."""
+    import fileseq
+    return fileseq
+
+
+def pad_style():
+    """``#`` is one digit (Nuke, Houdini), not fileseq's default of four."""
+    return _fileseq().PAD_STYLE_HASH1
 
 
 def _has_token(text: str) -> bool:
@@ -61,10 +69,11 @@ class TooManyFrames(UsageError):
     """A frame list longer than one run takes (:data:`MAX_FRAMES`)."""
 
 
-def frame_set(text: str, what: str = "--frames") -> fileseq.FrameSet:
+def frame_set(text: str, what: str = "--frames"):
     """The frames of ``text`` as a :class:`fileseq.FrameSet`, which holds ranges, not lists:
     ``1-99999999`` costs nothing until it is iterated (callers check ``len`` first).  Order is kept,
     a repeated frame counts once."""
+    fileseq = _fileseq()
     text = str(text).replace(" ", "")
     try:
         if not text or not fileseq.FrameSet.isFrameRange(text):
@@ -94,7 +103,7 @@ def parse_frames(text: str, limit: int = MAX_FRAMES) -> list[int]:
 def frame_ranges(frames) -> str:
     """``[1, 2, 3, 5, 9, 10]`` -> ``'1-3,5,9-10'`` (for messages)."""
     frames = sorted(set(int(f) for f in frames))
-    return fileseq.FrameSet.framesToFrameRange(frames, sort=False, compress=True) if frames else "none"
+    return _fileseq().FrameSet.framesToFrameRange(frames, sort=False, compress=True) if frames else "none"
 
 
 # --------------------------------------------------------------------------- patterns
@@ -161,9 +170,10 @@ def find_pattern(name: str) -> Pattern | None:
     """
     if not _has_token(name) or os.path.exists(name):
         return None
+    fileseq = _fileseq()
     path, selector = _split_part(name)
     try:
-        seq = fileseq.FileSequence(path, pad_style=PAD_STYLE)
+        seq = fileseq.FileSequence(path, pad_style=pad_style())
     except fileseq.FileSeqException:
         seq = None
     pad = seq.padding() if seq is not None else ""
@@ -176,7 +186,7 @@ def find_pattern(name: str) -> Pattern | None:
                          "index (see rgbaz blur --help)")
     if pad.startswith("%") and not re.fullmatch(r"%0?\d*d", pad):
         raise UsageError(f"'{name}': bad printf token {pad}")
-    width = fileseq.getPaddingNum(pad, pad_style=PAD_STYLE)
+    width = fileseq.getPaddingNum(pad, pad_style=pad_style())
     inline = seq.frameRange() or None
     if inline:
         frame_set(inline, what=f"'{name}':")  # a bad inline list is bad usage, said before any work
@@ -197,7 +207,7 @@ def _last_token_pattern(pattern: str) -> Pattern:
         raise UsageError(f"'{pattern}' has no frame token (#, @ or %04d)")
     m = matches[-1]
     tok = m.group(0)
-    width = fileseq.getPaddingNum(tok, pad_style=PAD_STYLE)
+    width = _fileseq().getPaddingNum(tok, pad_style=pad_style())
     return Pattern(pattern, pattern[:m.start()], width, pattern[m.end():])
 
 
@@ -216,7 +226,7 @@ def split_two_tokens(pattern: str) -> Pattern | None:
     if len(matches) > 2:
         raise UsageError(f"'{pattern}': at most two frame tokens (frame, sub-frame index)")
     m = matches[0]
-    width = fileseq.getPaddingNum(m.group(0), pad_style=PAD_STYLE)
+    width = _fileseq().getPaddingNum(m.group(0), pad_style=pad_style())
     return Pattern(pattern, pattern[:m.start()], width, pattern[m.end():])
 
 
