@@ -176,6 +176,7 @@ def test_usage_errors(shot, capsys):
         (("over", fg, bg, "--parallel", "2", "--scheduler", "tcp://127.0.0.1:1", "-o", d / "o.####.exr"),
          "give one"),
         (("diff", fg, bg, "--missing", "black"), "error or skip"),
+        (("over", bg, bg, "--frames", "1-3", "-o", d / "o.exr"), "no input or -o is a frame pattern"),
     ]:
         code, _, err = cli(capsys, *args)
         assert code == 2 and err.count("\n") == 1 and what in err, (args, err)

@@ -159,6 +159,8 @@ def plan(req: ShotRequest) -> Plan:
                     shot=False)
     if not patterns and req.frames is None:
         raise UsageError("-o is a frame pattern but no input is: give --frames", req.output)
+    if not patterns and out is None:
+        raise UsageError("--frames was given but no input or -o is a frame pattern (e.g. fg.####.exr)")
     if req.missing == "black" and req.command not in BLACK_OK:
         raise UsageError(f"--missing black makes empty layers; {req.command} takes error or skip")
     frames = _frame_list(req, patterns)
