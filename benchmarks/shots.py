@@ -89,45 +89,50 @@ def make_sequence(folder: Path, n: int, w: int, h: int):
 
 # --------------------------------------------------------------------------- timings
 
-def request(folder: Path, out: str, bg: str = "bg.####.exr") -> ShotRequest:
+def request(folder: Path, out: str, bg: str = "bg.####.exr", frames: str | None = None) -> ShotRequest:
     return ShotRequest("over", [str(folder / "fg.####.exr"), str(folder / bg)], str(folder / out),
-                       options=dict(offsets=[], read_options={}, write_options={}), files=dict(mattes=[]))
+                       options=dict(offsets=[], read_options={}, write_options={}), files=dict(mattes=[]),
+                       frames=frames)
 
 
-def clean(folder: Path, stem: str):
-    for p in folder.glob(f"{stem}.*.exr"):
-        p.unlink()
+def in_process(scheduler: str, bg="bg.####.exr", **kw):
+    """A timed run of the chunk ``frames`` through :func:`rgbaz.shot.run_items`."""
+    def run(folder: Path, stem: str, frames: range) -> float:
+        items = plan(request(folder, f"{stem}.####.exr", bg, f"{frames[0]}-{frames[-1]}")).items
+        bad = []
+        t = time.perf_counter()
+        run_items(items, lambda o: bad.append(o) if o.status != "done" else None, scheduler=scheduler, **kw)
+        dt = time.perf_counter() - t
+        if bad:
+            raise SystemExit(f"bench: {stem}: frame {bad[0].frame} {bad[0].status}: {bad[0].error}")
+        return dt
+    return run
 
 
-def in_process(folder: Path, stem: str, scheduler: str, bg="bg.####.exr", **kw) -> float:
-    clean(folder, stem)
-    items = plan(request(folder, f"{stem}.####.exr", bg)).items
-    bad = []
-    t = time.perf_counter()
-    run_items(items, lambda o: bad.append(o) if o.status != "done" else None, scheduler=scheduler, **kw)
-    dt = time.perf_counter() - t
-    if bad:
-        raise SystemExit(f"bench: {stem}: frame {bad[0].frame} {bad[0].status}: {bad[0].error}")
-    return dt
+def io_floor(write: bool = True):
+    def run(folder: Path, stem: str, frames: range) -> float:
+        t = time.perf_counter()
+        for f in frames:
+            a = read_layer(str(folder / f"fg.{f:04d}.exr"))
+            read_layer(str(folder / f"bg.{f:04d}.exr"))
+            if write:
+                write_layer(a, str(folder / f"{stem}.{f:04d}.exr"))
+        return time.perf_counter() - t
+    return run
 
 
-def io_floor(folder: Path, n: int, write: bool = True) -> float:
-    t = time.perf_counter()
-    for f in range(1, n + 1):
-        a = read_layer(str(folder / f"fg.{f:04d}.exr"))
-        read_layer(str(folder / f"bg.{f:04d}.exr"))
-        if write:
-            write_layer(a, str(folder / f"floor.{f:04d}.exr"))
-    return time.perf_counter() - t
-
-
-def process(cmd: list[str], cwd: Path) -> float:
-    t = time.perf_counter()
-    p = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
-    dt = time.perf_counter() - t
-    if p.returncode != 0:
-        raise SystemExit(f"bench: {' '.join(cmd)} failed: {p.stderr.strip()[-400:]}")
-    return dt
+def process(*cmd: str):
+    """A whole command over the chunk; FIRST and LAST in ``cmd`` are replaced by the chunk's frames."""
+    def run(folder: Path, stem: str, frames: range) -> float:
+        args = [c.replace("FIRST", str(frames[0])).replace("LAST", str(frames[-1])).replace("STEM", stem)
+                for c in cmd]
+        t = time.perf_counter()
+        p = subprocess.run(args, cwd=folder, capture_output=True, text=True)
+        dt = time.perf_counter() - t
+        if p.returncode != 0:
+            raise SystemExit(f"bench: {' '.join(args)} failed: {p.stderr.strip()[-400:]}")
+        return dt
+    return run
 
 
 def digests(folder: Path, stem: str, n: int) -> list[str]:
@@ -162,24 +167,33 @@ def peak_rss(folder: Path, n: int, scheduler: str) -> tuple[float, float]:
     return base, peak
 
 
-def dask_run(folder: Path, stem: str, workers: int) -> float | None:
+def dask_clusters(workers_list, stack):
+    """Running LocalClusters with 1 and 2 single-threaded workers (None when distributed is missing)."""
     try:
         import distributed
     except ImportError:
-        return None
-    with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                                  silence_logs=40) as c, distributed.Client(c) as client:
+        return {}
+    out = {}
+    for n in workers_list:
+        c = stack.enter_context(distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                                         dashboard_address=None, silence_logs=40))
+        client = stack.enter_context(distributed.Client(c))
         client.run(lambda: __import__("rgbaz.shot.commands"))
-        in_process(folder, f"{stem}warm", "dask", address=client)  # every worker's first frame: imports
-        return in_process(folder, stem, "dask", address=client)
+        out[n] = client
+    return out
 
 
 # --------------------------------------------------------------------------- main
 
 def main(argv=None):
+    import contextlib
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, help="Write shots.md and shots.json here.")
     ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--chunk", type=int, default=20,
+                    help="Frames per timed run; the runs of every way alternate, chunk after chunk, so "
+                         "the load of a shared machine falls on all of them alike.")
     ap.add_argument("--size", default="2048x1080")
     ap.add_argument("--no-dask", action="store_true")
     args = ap.parse_args(argv)
@@ -188,45 +202,49 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rgbaz, oiiotool = exe("rgbaz"), exe("oiiotool")
-    rows = []
-    with tempfile.TemporaryDirectory(prefix="rgbaz-shots-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="rgbaz-shots-") as tmp, contextlib.ExitStack() as stack:
         d = Path(tmp)
         say(f"writing {n} frames of fg and bg, {w}x{h} half RGBA + float Z, ZIP")
         make_sequence(d, n, w, h)
         frame_mb = (2 * (w * h * (8 + 4)) + w * h * (8 + 4)) / 2**20  # two inputs and one output, in memory
-
-        warm = plan(ShotRequest("over", [str(d / "fg.####.exr"), str(d / "bg.####.exr")], str(d / "warm.####.exr"),
-                                options=dict(read_options={}, write_options={}), frames="1-2")).items
-        run_items(warm, lambda o: None, scheduler="serial")
-
-        def row(name, seconds, note=""):
-            rows.append(dict(how=name, seconds=seconds, per_frame=seconds / n if seconds else None, note=note))
-            say(f"{name}: {seconds / n:.3f} s/frame" if seconds else f"{name}: not run")
-
-        row("I/O floor: read fg + bg, write one (in process, serial)", io_floor(d, n))
-        row("reading fg + bg only (in process)", io_floor(d, n, write=False))
-        row("serial in-process loop", in_process(d, "serial", "serial"))
-        row("pipeline, in process (rgbaz.shot)", in_process(d, "pipe", "pipeline"))
-        row("pipeline, static bg.exr (read once)", in_process(d, "static", "pipeline", bg="bg.exr"))
-        row("serial, static bg.exr (read once)", in_process(d, "sstatic", "serial", bg="bg.exr"))
+        ways = {
+            "I/O floor: read fg + bg, write one (in process, serial)": ("floor", io_floor()),
+            "reading fg + bg only (in process)": ("read", io_floor(write=False)),
+            "serial in-process loop": ("serial", in_process("serial")),
+            "pipeline, in process": ("pipe", in_process("pipeline")),
+            "pipeline, static bg.exr (read once)": ("static", in_process("pipeline", bg="bg.exr")),
+            "serial loop, static bg.exr": ("sstatic", in_process("serial", bg="bg.exr")),
+        }
         if rgbaz:
-            clean(d, "cli")
-            row("rgbaz over fg.####.exr bg.####.exr -o out.####.exr (whole process)",
-                process([rgbaz, "over", "fg.####.exr", "bg.####.exr", "-o", "cli.####.exr", "-q"], d))
-            clean(d, "par")
-            row("the same with --parallel 2",
-                process([rgbaz, "over", "fg.####.exr", "bg.####.exr", "-o", "par.####.exr", "-q",
-                         "--parallel", "2"], d))
+            ways["rgbaz over fg.####.exr bg.####.exr --frames A-B -o out.####.exr (whole process)"] = (
+                "cli", process(rgbaz, "over", "fg.####.exr", "bg.####.exr", "--frames", "FIRST-LAST",
+                               "-o", "STEM.####.exr", "-q"))
+            ways["the same with --parallel 2"] = (
+                "par", process(rgbaz, "over", "fg.####.exr", "bg.####.exr", "--frames", "FIRST-LAST",
+                               "-o", "STEM.####.exr", "-q", "--parallel", "2"))
         if oiiotool:
-            row("oiiotool --frames 1-N fg.#.exr bg.#.exr --over -o out.#.exr",
-                process([oiiotool, "--frames", f"1-{n}", "fg.#.exr", "bg.#.exr", "--over", "-o", "oiio.#.exr"], d))
-            row("the same with --parallel-frames",
-                process([oiiotool, "--frames", f"1-{n}", "--parallel-frames", "fg.#.exr", "bg.#.exr", "--over",
-                         "-o", "oiiop.#.exr"], d))
-        if not args.no_dask:
-            row("Dask LocalCluster, 1 worker (1 thread)", dask_run(d, "dask1", 1))
-            row("Dask LocalCluster, 2 workers (1 thread each)", dask_run(d, "dask2", 2))
-
+            ways["oiiotool --frames A-B fg.#.exr bg.#.exr --over -o out.#.exr"] = (
+                "oiio", process(oiiotool, "--frames", "FIRST-LAST", "fg.#.exr", "bg.#.exr", "--over",
+                                "-o", "STEM.#.exr"))
+            ways["the same with --parallel-frames"] = (
+                "oiiop", process(oiiotool, "--frames", "FIRST-LAST", "--parallel-frames", "fg.#.exr", "bg.#.exr",
+                                 "--over", "-o", "STEM.#.exr"))
+        clients = {} if args.no_dask else dask_clusters((1, 2), stack)
+        for k, client in clients.items():
+            ways[f"Dask LocalCluster, {k} worker{'s' if k > 1 else ''} (1 thread each)"] = (
+                f"dask{k}", in_process("dask", address=client))
+        say("warming up: one frame each way")
+        for stem, fn in ways.values():
+            fn(d, f"warm{stem}", range(1, 2))
+        chunks = [range(a, min(a + args.chunk, n + 1)) for a in range(1, n + 1, args.chunk)]
+        per_frame = {name: [] for name in ways}
+        names = list(ways)
+        for i, frames in enumerate(chunks):
+            order = names[i % len(names):] + names[:i % len(names)]  # rotate: no way always runs first
+            for name in order:
+                stem, fn = ways[name]
+                per_frame[name].append(fn(d, stem, frames) / len(frames))
+            say(f"frames {frames[0]}-{frames[-1]}: " + ", ".join(f"{ways[k][0]} {per_frame[k][-1]:.3f}" for k in names))
         ref = digests(d, "serial", n)
         same = {stem: digests(d, stem, n) == ref for stem in ("pipe", "cli", "par", "dask1", "dask2")
                 if (d / f"{stem}.0001.exr").exists()}
@@ -235,30 +253,32 @@ def main(argv=None):
         base_n, peak_n = peak_rss(d, n, "pipeline")
         base_serial, peak_serial = peak_rss(d, n, "serial")
 
-    by = {r["how"]: r for r in rows}
+    rows = []
+    for name in names:
+        v = sorted(per_frame[name])
+        rows.append(dict(how=name, per_frame=float(np.median(v)), min=v[0], max=v[-1], runs=len(v)))
+    by = {r["how"]: r["per_frame"] for r in rows}
 
     def pf(key):
-        r = next((v for k, v in by.items() if k.startswith(key)), None)
-        return r["per_frame"] if r else None
+        return next((v for k, v in by.items() if k.startswith(key)), None)
 
     pipe, floor, oiio = pf("pipeline, in process"), pf("I/O floor"), pf("oiiotool --frames")
-    cli = pf("rgbaz over")
     summary = dict(
-        frames=n, size=f"{w}x{h}", frame_buffers_mb=frame_mb,
+        frames=n, chunk=args.chunk, size=f"{w}x{h}", frame_buffers_mb=frame_mb,
         pipeline_vs_io_floor=pipe / floor, pipeline_vs_oiiotool=(pipe / oiio) if oiio else None,
-        command_vs_oiiotool=(cli / oiio) if (oiio and cli) else None,
+        command_vs_oiiotool=(pf("rgbaz over") / oiio) if (oiio and pf("rgbaz over")) else None,
         pipeline_vs_serial=pipe / pf("serial in-process"),
-        static_saving_s_per_frame=pf("pipeline, in process") - pf("pipeline, static"),
-        static_saving_serial_s_per_frame=pf("serial in-process") - pf("serial, static"),
+        static_saving_s_per_frame=pipe - pf("pipeline, static"),
+        static_saving_serial_s_per_frame=pf("serial in-process") - pf("serial loop, static"),
+        dask_2_vs_1=(pf("Dask LocalCluster, 2") / pf("Dask LocalCluster, 1")) if clients else None,
         rss_mb=dict(before=base_n, pipeline_1_frame=peak1 - base1, pipeline_n_frames=peak_n - base_n,
                     serial_n_frames=peak_serial - base_serial),
         same_bytes=same, load_average=os.getloadavg(), cpus=os.cpu_count())
     md = [f"## Shots: `over` of {n} distinct {w}x{h} frames (half RGBA + float Z, ZIP), {os.cpu_count()} cores",
-          "", "| how | s per frame | vs oiiotool --frames | vs I/O floor |", "|---|---|---|---|"]
+          "", f"Median seconds per frame over {len(chunks)} alternating runs of {args.chunk} frames (min-max).", "",
+          "| how | s per frame | vs oiiotool --frames | vs I/O floor |", "|---|---|---|---|"]
     for r in rows:
-        if r["per_frame"] is None:
-            continue
-        md.append(f"| {r['how']} | {r['per_frame']:.3f} | "
+        md.append(f"| {r['how']} | {r['per_frame']:.3f} ({r['min']:.3f}-{r['max']:.3f}) | "
                   + (f"{r['per_frame'] / oiio:.2f}x" if oiio else "-") + f" | {r['per_frame'] / floor:.2f}x |")
     rss = summary["rss_mb"]
     md += ["", "Targets: pipeline <= 0.4x oiiotool --frames per frame (measured "
@@ -270,7 +290,7 @@ def main(argv=None):
            f"{rss['pipeline_1_frame']:.0f} MB for 1 frame, "
            f"{rss['pipeline_n_frames']:.0f} MB for {n} frames; serial loop {rss['serial_n_frames']:.0f} MB; "
            f"one frame's buffers (2 inputs + output) are {frame_mb:.0f} MB.",
-           f"Same bytes as the serial loop: {same}. Load average during the run: "
+           f"Same bytes as the serial loop: {same}. Load average at the end: "
            + ", ".join(f"{v:.1f}" for v in summary["load_average"]) + "."]
     text = "\n".join(md)
     (out / "shots.md").write_text(text + "\n")
