@@ -118,8 +118,9 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
         if scheduler == "pipeline" or scheduler == "serial":
             run_plain(item, settings)
             return 0
-        # one frame on a cluster: still one frame, reported like a shot
-        p = Plan([item], shot=True)
+        # one frame on a cluster: still one frame, reported like a shot; callbacks stay here
+        from dataclasses import replace
+        p = Plan([replace(item, options={k: v for k, v in item.options.items() if k != "progress"})], shot=True)
     shot_id = uuid.uuid4().hex
     items = [i if isinstance(i, Outcome) else _with_shot_id(i, shot_id) for i in p.items]
     log_file = None
