@@ -42,7 +42,9 @@ def write_seq(folder, stem, frames, seed=0, **kw):
 
 
 def cli(capsys, *args):
-    """Run rgbaz in this process: (exit status, stdout, stderr)."""
+    """Run rgbaz in this process: (exit status, stdout, stderr).  --threads changes the process's thread
+    settings for good: those runs go through :func:`run_rgbaz` instead."""
+    assert "--threads" not in args
     capsys.readouterr()
     try:
         main([str(a) for a in args])
@@ -205,8 +207,8 @@ def test_outputs_identical_whatever_the_threads_and_workers(shot, capsys):
     d, fg, bg = shot
     runs = [("t1", ("--threads", "1")), ("t2", ("--threads", "2")), ("p2", ("--parallel", "2"))]
     for name, extra in runs:
-        code, _, err = cli(capsys, "comp", fg, bg, "-o", d / f"{name}.####.exr", *extra)
-        assert code == 0, err
+        p = run_rgbaz("comp", fg, bg, "-o", d / f"{name}.####.exr", *extra)
+        assert p.returncode == 0, p.stderr
     for f in range(1, 6):
         blobs = {data(d / f"{name}.{f:04d}.exr") for name, _ in runs}
         assert len(blobs) == 1

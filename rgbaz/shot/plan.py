@@ -386,9 +386,9 @@ def _plan_blur_single(req: ShotRequest, file_refs) -> Plan:
             specs.extend([s] if p is None else [p.path(f) for f in frames])
         missing = [s for s in specs if s != "-" and not os.path.exists(split_spec(s)[0])]
         if missing:
-            more = f", {len(missing) - 1} more sub-frame(s) missing too" if len(missing) > 1 else ""
+            more = f" ({len(missing) - 1} more sub-frame(s) missing too)" if len(missing) > 1 else ""
             if req.missing != "skip":
-                raise InputError(f"no such file{more} (--missing skip leaves missing sub-frames out)", missing[0])
+                raise InputError(f"no such file{more}", missing[0])
             notes.append(f"warning: {len(missing)} sub-frame(s) missing, left out (--missing skip): "
                          f"{', '.join(missing[:3])}" + (f" and {len(missing) - 3} more" if len(missing) > 3 else ""))
             specs = [s for s in specs if s not in set(missing)]
