@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import run_rgbaz
-from rgbaz.io.exr import write_layer
+from rgbaz.io import write_layer
 from test_shot import data, layer, write_seq
 
 distributed = pytest.importorskip("distributed")

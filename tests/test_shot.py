@@ -12,7 +12,7 @@ import pytest
 
 from conftest import run_rgbaz
 from rgbaz.cli.main import main
-from rgbaz.io.exr import write_layer
+from rgbaz.io import write_layer
 from rgbaz.model import Layer, Window
 from rgbaz.shot import PROGRESS_RE, ShotRequest, plan, run_items
 from rgbaz.shot import commands as shot_commands

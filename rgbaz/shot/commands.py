@@ -64,14 +64,14 @@ class StaticCache:
 
 
 def _path_of(spec: str) -> str:
-    from ..io.exr import split_spec
+    from ..io import split_spec
     return split_spec(spec)[0]
 
 
 def empty_like(spec: str, name: str, need_z: bool = False):
     """An empty flat layer shaped like ``spec``'s display window and channel types: what a missing
     input frame is with ``--missing black`` (as oiiotool's ``--missingfile black``)."""
-    from ..io.exr import choose_part, open_input, spec_channel_types, spec_windows, split_spec
+    from ..io import choose_part, open_input, spec_channel_types, spec_windows, split_spec
     from ..model import Layer, Window
 
     path, part = split_spec(spec)
@@ -190,12 +190,12 @@ def compute_comp(task, layers, msgs):
 
 
 def write_flat(task, layer, msgs):
-    from ..io.exr import write_layer
+    from ..io import write_layer
     write_layer(layer, task.output, **task.options.get("write_options", {}))
 
 
 def write_comp(task, result, msgs):
-    from ..io.exr import write_layer
+    from ..io import write_layer
 
     layer, coverage = result
     if coverage is not None:
@@ -228,7 +228,7 @@ def compute_merge(task, layers, msgs):
 
 
 def write_merge(task, layer, msgs):
-    from ..io.deep import write_deep
+    from ..io import write_deep
 
     wo = task.options.get("write_options", {})
     write_deep(layer, task.output, wo.get("compression", "zips"), colour_type=wo.get("colour_type"),
@@ -286,7 +286,7 @@ def compute_blur(task, _, msgs):
 
 
 def write_blur(task, result, msgs):
-    from ..io.exr import AtomicTarget
+    from ..io import AtomicTarget
 
     write_flat(task, result.layer, msgs)
     report = task.files.get("report")
@@ -304,7 +304,7 @@ def write_blur(task, result, msgs):
 # --------------------------------------------------------------------------- shadow
 
 def read_shadow(task, cache):
-    from ..io.exr import read_layer
+    from ..io import read_layer
     from ..ops.shadow import read_light_view
 
     ro = dict(task.options.get("read_options") or {})

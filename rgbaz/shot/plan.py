@@ -73,7 +73,7 @@ class _Ref:
         return self.raw if self.pattern is None else self.prefix + self.pattern.path(frame)
 
     def file(self, frame) -> str:
-        from ..io.exr import split_spec
+        from ..io import split_spec
         if self.pattern is None:
             return split_spec(self.raw[len(self.prefix):])[0]
         return self.pattern.file(frame)
@@ -343,7 +343,7 @@ def _plan_blur(req: ShotRequest) -> Plan:
         if req.skip_existing and os.path.exists(output):
             items.append(Outcome(f, i, total, SKIPPED, all_specs, output, reason="output exists"))
             continue
-        from ..io.exr import split_spec
+        from ..io import split_spec
         missing = [s for s in specs if not os.path.exists(split_spec(s)[0])]
         missing += [r.file(f) for r in file_refs if r.pattern is not None and not os.path.exists(r.file(f))]
         if not specs:
@@ -368,7 +368,7 @@ def _plan_blur_single(req: ShotRequest, file_refs) -> Plan:
     """One blurred frame from sub-frames: patterned inputs are expanded over --frames (the sub-frame
     numbers), or over the sub-frames on disk; a missing sub-frame is an error (or, with
     --missing skip, left out with a warning)."""
-    from ..io.exr import split_spec
+    from ..io import split_spec
 
     if any(r.pattern is not None for r in file_refs):
         raise UsageError("a frame pattern in a file option needs -o to be a frame pattern too")
