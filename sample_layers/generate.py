@@ -17,8 +17,10 @@ import json
 import math
 import os
 import re
+import struct
 import sys
 import time
+import zlib
 
 import numpy as np
 import OpenEXR
@@ -1141,6 +1143,424 @@ def scene_shadow_sphere_frontlight(out):
                  "outline is close to the sphere's outline.")
 
 
+# --- cards (billboards, seed A.5) ------------------------------------------
+#
+# A card is a textured quad: centre c, unit axes right r, up u (normal n = the
+# side it is seen from), size W x H.  Texture position (s, t) in [0, 1]^2 has
+# t = 0 along the top edge: the point is c + (s - 0.5) W r + (0.5 - t) H u.
+# The texture is a continuous function: bilinear interpolation of the linear,
+# premultiplied texels (texel centres at (i + 0.5) / w, clamped at the edges),
+# the reconstruction `rgbaz card` magnifies with; the truth box-filters it
+# over each pixel with the same 16 x 16 sub-samples as every other scene.
+
+CARD_W, CARD_H = 128, 96          # frame of the card scenes
+
+
+def card_axes(normal, up=(0.0, 1.0, 0.0), roll_deg=0.0):
+    """Axes (r, u, n) of a card facing `normal`: up as close to `up` as possible, r = n x u
+    (right as seen from the front), then turned counter-clockwise (seen from the front) by roll."""
+    n = normalize(normal)
+    up = vec(*up)
+    u = normalize(up - np.dot(up, n) * n)
+    r = np.cross(n, u)
+    th = math.radians(roll_deg)
+    r, u = math.cos(th) * r + math.sin(th) * u, math.cos(th) * u - math.sin(th) * r
+    return r, u, n
+
+
+class TexCard:
+    """A textured quad; `texels` (h, w, 4) linear premultiplied RGBA, float64."""
+
+    def __init__(self, name, centre, axes, size, texels):
+        self.name = name
+        self.centre = vec(*centre)
+        self.right, self.up, self.normal = axes
+        self.width, self.height = size
+        self.texels = np.asarray(texels, dtype=np.float64)
+        self.planes = [np.ascontiguousarray(self.texels[..., c]).ravel() for c in range(4)]
+
+    def corner(self):
+        return self.centre - 0.5 * self.width * self.right + 0.5 * self.height * self.up
+
+    def hit(self, orig, D):
+        """Ray parameter (inf on a miss) and texture position of each ray."""
+        o = col(orig) if np.ndim(orig) == 1 else orig
+        w = col(self.centre) - o
+        denom = dot3(self.normal, D)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = dot3(self.normal, w) / denom
+        ok = np.isfinite(t) & (t > TMIN)
+        t = np.where(ok, t, 0.0)
+        P = o + t[None, :] * D
+        rel = P - col(self.corner())
+        s = dot3(self.right, rel) / self.width
+        tt = -dot3(self.up, rel) / self.height
+        ok &= (s >= 0.0) & (s <= 1.0) & (tt >= 0.0) & (tt <= 1.0)
+        return np.where(ok, t, INF), s, tt
+
+    def sample(self, s, t):
+        """Bilinear premultiplied RGBA (N, 4) at texture positions (s, t)."""
+        h, w, _ = self.texels.shape
+        u = s * w - 0.5
+        v = t * h - 0.5
+        i0 = np.floor(u)
+        j0 = np.floor(v)
+        fu = u - i0
+        fv = v - j0
+        i0 = i0.astype(np.int64)
+        j0 = j0.astype(np.int64)
+        i1 = np.clip(i0 + 1, 0, w - 1)
+        j1 = np.clip(j0 + 1, 0, h - 1)
+        i0 = np.clip(i0, 0, w - 1)
+        j0 = np.clip(j0, 0, h - 1)
+        taps = ((j0 * w + i0, (1 - fu) * (1 - fv)), (j0 * w + i1, fu * (1 - fv)),
+                (j1 * w + i0, (1 - fu) * fv), (j1 * w + i1, fu * fv))
+        out = np.zeros((s.shape[0], 4))
+        for c in range(4):
+            plane = self.planes[c]
+            out[:, c] = sum(wt * plane.take(idx) for idx, wt in taps)
+        return out
+
+    def trace(self, orig, D):
+        """(t, a, straight rgb (3, N)) as trace_layer returns them; alpha comes from the texture."""
+        t, s, tt = self.hit(orig, D)
+        n = t.shape[0]
+        a = np.zeros(n)
+        rgb = np.zeros((3, n))
+        idx = np.nonzero(np.isfinite(t))[0]
+        if idx.size:
+            px = self.sample(s[idx], tt[idx])
+            a[idx] = px[:, 3]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rgb[:, idx] = np.where(px[:, 3] > 0, px[:, :3].T / px[:, 3], 0.0)
+        return t, a, rgb
+
+    def to_json(self):
+        return {"name": self.name, "type": "card", "centre": plist(self.centre),
+                "axis_right": plist(self.right), "axis_up": plist(self.up), "normal": plist(self.normal),
+                "size": [self.width, self.height],
+                "texture_size": [int(self.texels.shape[1]), int(self.texels.shape[0])]}
+
+
+CARD_FINE = 32                    # sub-samples per axis where a card scene's pixel is not smooth
+CARD_CHUNK = 64                   # refined pixels traced at once (memory bound)
+
+
+def pixel_subsamples(xs, ys, s, salt=0):
+    """_subsample_positions for a list of pixels: (M, s*s) positions of pixels (xs[m], ys[m])."""
+    k = np.arange(s * s)[None, :]
+    i, j = k % s, k // s
+    pix = (ys[:, None] + 4096) * 65536 + (xs[:, None] + 4096)
+    jx = hash_unit(pix, k, 2 * salt)
+    jy = hash_unit(pix, k, 2 * salt + 1)
+    return xs[:, None] + (i + jx) / s, ys[:, None] + (j + jy) / s
+
+
+def _rough(hits, shape):
+    """Pixels whose sub-samples disagree: a layer's coverage or alpha is mixed, its premultiplied
+    colour varies by more than 0.05, or two layers cross.  Only there does the box filter need more
+    than S x S samples to reach 1e-4."""
+    rows, cols, ss = shape
+    out = np.zeros((rows, cols), dtype=bool)
+    for t, a, rgb in hits:
+        hit = (np.isfinite(t) & (a > 0)).reshape(rows, cols, ss)
+        out |= hit.any(axis=2) & ~hit.all(axis=2)
+        pm = np.concatenate([(rgb * a[None, :]), a[None, :]]).reshape(4, rows, cols, ss)
+        out |= (pm.max(axis=3) - pm.min(axis=3)).max(axis=0) > 0.05
+    return out
+
+
+def render_tracers(cam, tracers, s=S, fine=CARD_FINE, band=BAND, confused=False):
+    """render_scene for layers given as tracer functions (orig, D) -> (t, a, straight rgb).
+
+    Every pixel gets s x s sub-samples; pixels where they disagree (edges, alpha
+    edges, fine texture, crossings) are rendered again with fine x fine
+    sub-samples, for every layer and the truth alike.  Returns the images, the
+    truth, the confused mask and the refined mask."""
+    imgs = [Image(cam.width, cam.height) for _ in tracers]
+    truth = Image(cam.width, cam.height)
+    mask = np.zeros((cam.height, cam.width)) if confused else None
+    rough = np.zeros((cam.height, cam.width), dtype=bool)
+
+    def shade(orig, D, shape, put):
+        hits = [tr(orig, D) for tr in tracers]
+        for img, (t, a, rgb) in zip(imgs, hits, strict=True):
+            put(img, reduce_pixels(t, a, rgb * a[None, :], shape))
+        tt, ta, trgb = merge_over(hits)
+        put(truth, reduce_pixels(tt, ta, trgb, shape))
+        return hits
+
+    for by in range(0, cam.height, band):
+        by1 = min(by + band, cam.height)
+        px, py = subsample_positions(0, by, cam.width, by1, s)
+        shape = px.shape
+        orig, D = cam.rays(px, py)
+        hits = shade(orig, D, shape, lambda img, r, by=by, by1=by1: img.put(by, by1, 0, cam.width, *r))
+        rough[by:by1] = _rough(hits, shape)
+        if confused:
+            mask[by:by1] = confused_mask(hits, shape)
+    ys, xs = np.nonzero(rough)
+    for c0 in range(0, ys.size, CARD_CHUNK):
+        cy, cx = ys[c0:c0 + CARD_CHUNK], xs[c0:c0 + CARD_CHUNK]
+        px, py = pixel_subsamples(cx, cy, fine)
+        shape = (1, cx.size, fine * fine)
+        orig, D = cam.rays(px, py)
+
+        def put(img, r, cy=cy, cx=cx):
+            A, RGB, Z = r
+            img.A[cy, cx] = A[0]
+            img.RGB[:, cy, cx] = RGB[:, 0]
+            img.Z[cy, cx] = Z[0]
+
+        hits = shade(orig, D, shape, put)
+        if confused:
+            mask[cy, cx] = confused_mask(hits, shape)[0]
+    return imgs, truth, mask, rough
+
+
+def srgb_decode(v):
+    v = np.asarray(v, dtype=np.float64)
+    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+
+
+def write_png(path, rgba8):
+    """8-bit RGBA PNG (unassociated alpha, sRGB chunk), zlib only."""
+    h, w, _ = rgba8.shape
+    raw = b"".join(b"\x00" + np.ascontiguousarray(rgba8[y], dtype=np.uint8).tobytes() for y in range(h))
+
+    def chunk(tag, data):
+        return (struct.pack(">I", len(data)) + tag + data
+                + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF))
+
+    png = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 6, 0, 0, 0))
+           + chunk(b"sRGB", b"\x00") + chunk(b"IDAT", zlib.compress(raw, 9)) + chunk(b"IEND", b""))
+    tmp = path + ".tmp"
+    with open(tmp, "wb") as f:
+        f.write(png)
+    os.replace(tmp, path)
+
+
+def png_texels(rgba8):
+    """What a reader makes of an 8-bit sRGB PNG: linear colour, premultiplied by alpha."""
+    v = rgba8.astype(np.float64) / 255.0
+    out = np.empty_like(v)
+    out[..., 3] = v[..., 3]
+    out[..., :3] = srgb_decode(v[..., :3]) * v[..., 3:4]
+    return out
+
+
+def write_texture_exr(path, texels):
+    """A premultiplied half RGBA texture (display window = data window = the texture)."""
+    ch = {c: (texels[..., k], "half") for k, c in enumerate("RGBA")}
+    write_exr(path, ch)
+    # what the reader gets back is the half-rounded texels
+    return np.stack([texels[..., k].astype(np.float16).astype(np.float64) for k in range(4)], axis=-1)
+
+
+def _soft_step(d, width):
+    """0 outside, 1 inside, a linear ramp `width` wide across d = 0 (d > 0 inside)."""
+    return np.clip(0.5 + d / width, 0.0, 1.0)
+
+
+def leaf_texture_png(w, h):
+    """A detailed sprite: a rounded blob with a hole, diagonal stripes (period ~5 texels), a checker
+    (16 texels) and a colour gradient; soft alpha edges (~2 texels)."""
+    y, x = np.mgrid[0:h, 0:w] + 0.5
+    s, t = x / w, y / h
+    px = 2.0 / w
+    r = (np.abs(2 * s - 1) ** 3 + np.abs(2 * t - 1) ** 3) ** (1 / 3)
+    hole = np.hypot(s - 0.36, t - 0.40)
+    alpha = _soft_step(0.96 - r, 2 * px) * _soft_step(hole - 0.12, 2 * px)
+    stripes = 0.5 + 0.5 * np.sin(2 * math.pi * (x + 0.6 * y) / 5.3)
+    checker = ((x // 16 + y // 16) % 2).astype(np.float64)
+    red = 0.25 + 0.55 * s + 0.2 * stripes
+    green = 0.2 + 0.5 * t * (0.6 + 0.4 * checker)
+    blue = 0.85 - 0.6 * s * t + 0.1 * stripes
+    rgba = np.stack([red, green, blue, alpha], axis=-1)
+    return np.clip(np.round(rgba * 255.0), 0, 255).astype(np.uint8)
+
+
+def mosaic_texture(w, h, salt):
+    """Texel-level contrast (a hashed mosaic) and fractional alpha: magnified 4:1 it shows every
+    bilinear ramp.  Linear premultiplied float64."""
+    y, x = np.mgrid[0:h, 0:w]
+    k = y * 997 + x
+    base = np.stack([hash_unit(k, salt + c) for c in range(3)], axis=-1)
+    rgb = 0.15 + 0.8 * base
+    alpha = np.ones((h, w))
+    alpha[(x + y) % 5 == 0] = 0.5
+    alpha[0, 0] = alpha[0, -1] = alpha[-1, 0] = alpha[-1, -1] = 0.0
+    return np.concatenate([rgb * alpha[..., None], alpha[..., None]], axis=-1)
+
+
+def tree_texture_png(w, h):
+    """A tree sprite: an opaque trunk reaching the bottom edge and a crown of overlapping discs."""
+    y, x = np.mgrid[0:h, 0:w] + 0.5
+    s, t = x / w, y / h
+    px = 1.0 / w
+    trunk_half = 0.07 + 0.04 * t
+    trunk = _soft_step(trunk_half - np.abs(s - 0.5), 1.5 * px) * _soft_step(t - 0.45, 1.5 / h)
+    discs = [(0.50, 0.30, 0.28), (0.30, 0.42, 0.20), (0.70, 0.40, 0.22), (0.42, 0.16, 0.17),
+             (0.62, 0.20, 0.16), (0.50, 0.55, 0.18)]
+    crown = np.zeros((h, w))
+    for cx, cy, rad in discs:
+        crown = np.maximum(crown, _soft_step(rad - np.hypot((s - cx) * w / h, t - cy) * 1.0, 1.5 / h))
+    shade = 0.75 + 0.25 * np.sin(2 * math.pi * (3.1 * s + 2.3 * t)) * np.cos(2 * math.pi * 4.7 * t)
+    crown_rgb = np.stack([0.12 + 0.1 * shade, 0.35 + 0.3 * shade, 0.1 + 0.08 * shade], axis=-1)
+    bark = 0.8 + 0.2 * np.sin(2 * math.pi * 9 * s)
+    trunk_rgb = np.stack([0.42 * bark, 0.27 * bark, 0.15 * bark], axis=-1)
+    a = np.maximum(crown, trunk)
+    wc = np.where(a > 0, crown / np.maximum(a, 1e-9), 0.0)
+    rgb = wc[..., None] * crown_rgb + (1 - wc[..., None]) * trunk_rgb
+    rgba = np.concatenate([rgb, a[..., None]], axis=-1)
+    return np.clip(np.round(rgba * 255.0), 0, 255).astype(np.uint8)
+
+
+def card_entry(card, image, facing, at, anchor="center", normal=None, roll=0.0, size=None):
+    """The card as a `rgbaz cards` list entry (the options of `rgbaz card`)."""
+    e = {"name": card.name, "image": image, "at": plist(at), "size": size or [card.width, card.height],
+         "anchor": anchor, "facing": facing}
+    if normal is not None:
+        e["normal"] = plist(normal)
+    if roll:
+        e["roll"] = roll
+    return e
+
+
+def card_pixel_box(img, margin=0):
+    x0, y0, x1, y1 = data_window(nonempty_of(img), margin)
+    return [x0, y0, x1, y1]
+
+
+def card_scene_json(name, description, cam, files, extra, rough):
+    js = common_json(name, description, "card", "card", files, cam, "none")
+    js["resolution"] = [cam.width, cam.height]
+    js["sampling"]["refined"] = {"subsamples_per_axis": CARD_FINE, "pixels": int(rough.sum()),
+                                 "where": "pixels whose 16 x 16 sub-samples disagree (a layer's coverage "
+                                          "or alpha mixed, its colour varying by more than 0.05, or two "
+                                          "layers crossing), rendered again for every layer and the truth"}
+    js.update(extra)
+    return js
+
+
+def scene_card_oblique(out):
+    name = "card_oblique"
+    d = os.path.join(out, name)
+    os.makedirs(d, exist_ok=True)
+    cam = Camera(position=(0.0, 0.5, -6.0), look_at=(0.0, 0.5, 0.0), fov_x_deg=40.0,
+                 width=CARD_W, height=CARD_H)
+    px6 = cam.pixel_size_at(6.0)
+    # magnified: a 12 x 16 mosaic, 64 px tall on screen (4 px per texel), turned 50 degrees
+    mag_tex = write_texture_exr(os.path.join(d, "mosaic.exr"), mosaic_texture(12, 16, 31))
+    h_a = 64 * px6
+    n_a = vec(math.sin(math.radians(50)), 0.15, -math.cos(math.radians(50)))
+    a_at = vec(-1.15, 0.5, 0.0)
+    mag = TexCard("magnified", a_at, card_axes(n_a), (h_a * 12 / 16, h_a), mag_tex)
+    # minified: a 128 x 128 detailed sprite, 32 px tall (4 texels per px), turned and rolled
+    leaf8 = leaf_texture_png(128, 128)
+    write_png(os.path.join(d, "leaf.png"), leaf8)
+    h_b = 32 * px6
+    n_b = vec(-math.sin(math.radians(40)), -0.2, -math.cos(math.radians(40)))
+    b_at = vec(0.95, 0.45, 0.0)
+    roll_b = 25.0
+    mini = TexCard("minified", b_at, card_axes(n_b, roll_deg=roll_b), (h_b, h_b), png_texels(leaf8))
+    (ia, ib), truth, _, rough = render_tracers(cam, [mag.trace, mini.trace])
+    write_layer(os.path.join(d, "truth.exr"), truth, cam, full=True)
+    box_a, box_b = card_pixel_box(ia, 2), card_pixel_box(ib, 2)
+    assert box_a[2] + 2 < box_b[0], "card_oblique: the two cards must be apart on screen"
+    entries = [card_entry(mag, "mosaic.exr", "fixed", a_at, normal=n_a),
+               card_entry(mini, "leaf.png", "fixed", b_at, normal=n_b, roll=roll_b)]
+    write_json(os.path.join(d, "cards.json"), {"cards": entries})
+    js = card_scene_json(name, "Two textured cards at oblique angles, apart on screen: 'magnified' "
+                         "(a 12 x 16 texel mosaic EXR, about 4 px per texel) and 'minified' (a 128 x 128 "
+                         "8-bit sRGB PNG with fine stripes and soft alpha, about 4 texels per px, rolled "
+                         "25 degrees).", cam, [], {
+                             "cards": entries, "card_list": "cards.json",
+                             "pixel_boxes": {"magnified": box_a, "minified": box_b},
+                             "objects": [mag.to_json(), mini.to_json()],
+                             "texture_rule": "bilinear interpolation of the linear premultiplied texels "
+                                             "(8-bit PNG: sRGB-decoded, then premultiplied)"}, rough)
+    write_json(os.path.join(d, "scene.json"), js)
+
+
+def scene_card_tree(out):
+    name = "card_tree"
+    d = os.path.join(out, name)
+    os.makedirs(d, exist_ok=True)
+    cam = Camera(position=(0.4, 1.5, -5.0), look_at=(0.0, 0.75, 0.5), fov_x_deg=40.0,
+                 width=CARD_W, height=CARD_H)
+    ground = Plane("ground", (0.0, 0.0, 1.5), vec(0.0, 1.0, 0.0),
+                   WavesTexture((0.35, 0.5, 0.25), (0.75, 0.7, 0.45), period=0.8, depth=0.3),
+                   half_size=(4.0, 4.5), e1_hint=(0.0, 0.0, 1.0))
+    tree8 = tree_texture_png(64, 96)
+    write_png(os.path.join(d, "tree.png"), tree8)
+    width = 1.3
+    height = width * 96 / 64
+    base = vec(0.15, -0.12, 0.6)                    # the trunk is sunk 0.12 into the ground
+    toward = cam.position - base
+    n = normalize(vec(toward[0], 0.0, toward[2]))   # cylindrical: horizontal, towards the camera
+    axes = card_axes(n)
+    tree = TexCard("tree", base + 0.5 * height * axes[1], axes, (width, height), png_texels(tree8))
+    (ig, it), truth, mask, rough = render_tracers(cam, [lambda o, D: trace_layer([ground], o, D), tree.trace],
+                                                  confused=True)
+    write_layer(os.path.join(d, "ground.exr"), ig, cam)
+    write_layer(os.path.join(d, "tree_truth.exr"), it, cam)
+    write_layer(os.path.join(d, "truth.exr"), truth, cam, full=True)
+    write_mask(os.path.join(d, "mask_confused.exr"), mask, cam)
+    entry = card_entry(tree, "tree.png", "cylindrical", base, anchor="bottom", size=[width])
+    write_json(os.path.join(d, "cards.json"), {"cards": [entry]})
+    js = card_scene_json(name, "A cylindrical tree card (a 64 x 96 8-bit sRGB PNG sprite, anchored at "
+                         "its base, which is sunk 0.12 below the ground) standing on a textured ground "
+                         "plane rendered separately; the ground cuts the trunk.", cam,
+                         ["ground.exr"], {
+                             "cards": [entry], "card_list": "cards.json", "card_truth": "tree_truth.exr",
+                             "masks": {"confused": "mask_confused.exr"},
+                             "confused_pixels": int(mask.sum()),
+                             "objects": [dict(ground.to_json(), layer="ground.exr"),
+                                         dict(tree.to_json(), layer="tree_truth.exr")]}, rough)
+    write_json(os.path.join(d, "scene.json"), js)
+
+
+def scene_card_pair(out):
+    name = "card_pair"
+    d = os.path.join(out, name)
+    os.makedirs(d, exist_ok=True)
+    cam = Camera(position=(0.3, 1.1, -5.0), look_at=(0.0, 0.6, 0.0), fov_x_deg=40.0,
+                 width=CARD_W, height=CARD_H)
+    # card a: an opaque frame around a translucent (alpha 0.6) centre; card b: striped, alpha 0.85
+    y, x = np.mgrid[0:24, 0:24] + 0.5
+    ring = np.maximum(np.abs(x - 12), np.abs(y - 12)) > 7
+    a_alpha = np.where(ring, 1.0, 0.6)
+    a_rgb = np.stack([0.9 - 0.02 * y, 0.45 + 0.015 * x, 0.1 + 0.01 * (x + y)], axis=-1)
+    tex_a = write_texture_exr(os.path.join(d, "frame.exr"),
+                              np.concatenate([a_rgb * a_alpha[..., None], a_alpha[..., None]], axis=-1))
+    y, x = np.mgrid[0:48, 0:48] + 0.5
+    stripes = 0.5 + 0.5 * np.sin(2 * math.pi * (x - 0.5 * y) / 9.0)
+    b8 = np.stack([40 + 60 * stripes, 90 + 100 * stripes, 200 + 40 * stripes, np.full_like(x, 217.0)], axis=-1)
+    b8 = np.clip(np.round(b8), 0, 255).astype(np.uint8)
+    write_png(os.path.join(d, "stripes.png"), b8)
+    n_a = vec(0.55, 0.1, -1.0)
+    n_b = vec(-0.6, -0.15, -1.0)
+    a_at, b_at = vec(-0.15, 0.6, 0.0), vec(0.15, 0.55, 0.05)
+    ca = TexCard("frame", a_at, card_axes(n_a), (1.7, 1.7), tex_a)
+    cb = TexCard("stripes", b_at, card_axes(n_b, roll_deg=-10.0), (1.6, 1.6), png_texels(b8))
+    (ia, ib), truth, mask, rough = render_tracers(cam, [ca.trace, cb.trace], confused=True)
+    write_layer(os.path.join(d, "truth.exr"), truth, cam, full=True)
+    write_mask(os.path.join(d, "mask_confused.exr"), mask, cam)
+    entries = [card_entry(ca, "frame.exr", "fixed", a_at, normal=n_a),
+               card_entry(cb, "stripes.png", "fixed", b_at, normal=n_b, roll=-10.0)]
+    write_json(os.path.join(d, "cards.json"), {"cards": entries})
+    js = card_scene_json(name, "Two translucent textured cards that intersect along a line: where one "
+                         "is in front the deep merge of `rgbaz cards --deep` must order them exactly.",
+                         cam, [], {
+                             "cards": entries, "card_list": "cards.json",
+                             "masks": {"confused": "mask_confused.exr"},
+                             "confused_pixels": int(mask.sum()),
+                             "covered_by_both": int(((ia.A > 0) & (ib.A > 0)).sum()),
+                             "objects": [ca.to_json(), cb.to_json()]}, rough)
+    write_json(os.path.join(d, "scene.json"), js)
+
+
 SCENES = {
     "crossing_planes": scene_crossing_planes,
     "sphere_plane": scene_sphere_plane,
@@ -1151,6 +1571,9 @@ SCENES = {
     "moving_disc": scene_moving_disc,
     "shadow_sphere": scene_shadow_sphere,
     "shadow_sphere_frontlight": scene_shadow_sphere_frontlight,
+    "card_oblique": scene_card_oblique,
+    "card_tree": scene_card_tree,
+    "card_pair": scene_card_pair,
 }
 
 

@@ -1,0 +1,449 @@
+"""numba kernels of billboard cards (seed section A.5): rasterising textured quads into layers.
+
+A card arrives here as one row of a parameter table (built by
+:mod:`rgbaz.ops.cards`, layout ``P_*`` below):
+
+* a 3x3 homography from continuous pixel position to texture position,
+  ``(s', t', q') = H (x, y, 1)``, ``s = s'/q'``, ``t = t'/q'`` (exact for
+  perspective and orthographic cameras: a plane maps to the image plane
+  by a projective map);
+* camera depth as an affine function of texture position, ``z = D . (s, t, 1)``;
+* the card's visible outline on screen, a convex polygon of up to
+  ``MAX_EDGES`` edges as half-planes ``a x + b y + c >= 0`` (the quad,
+  clipped at the near plane in camera space by the caller);
+* its pixel bounding box, colour multipliers and its texture pyramid.
+
+Per pixel (:func:`card_pixel`):
+
+* **coverage** is the exact area of the pixel square clipped by the
+  outline's half-planes (Sutherland-Hodgman), not a count of samples;
+* **Z** is the closest depth over the covered part: depth along a plane is
+  monotonic along any screen line, so its minimum over the convex covered
+  polygon is at one of the polygon's vertices (the closest filter of
+  rendered layers, exactly);
+* **colour** is the texture integrated over the covered part: ``Kx x Ky``
+  sample positions on a regular grid in the pixel are mapped through the
+  homography (perspective-correct) and looked up bilinearly in a mip level
+  chosen from the pixel's footprint in texture space along each screen axis
+  (anisotropic: ``Kx`` follows the footprint along x, ``Ky`` along y), and the
+  samples that fall on the card are averaged.  The result is multiplied by
+  the coverage, so an edge pixel gets the exact covered area times the
+  texture's mean over the covered part.
+
+The drivers composite every card covering a pixel in depth order
+(:func:`render_rows`): each row's fragments are gathered, grouped by pixel
+with a stable counting sort, ordered by Z with a stable insertion sort (ties:
+the earlier card wins) and either composited front to back with ``over``
+(flat output), counted (deep, pass 1), or written as deep samples (pass 2).
+Rows are handled by interleaved chunks, each with its own scratch
+(preallocated by the caller), so the work is parallel and the memory bounded
+by one row's fragments per chunk.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import prange
+
+from .jit import SERIAL, parallel, serial
+
+#: the per-pixel function takes many arrays: inlined into the row driver (numba IR inlining), as
+#: in :mod:`rgbaz.kernels.deep`, since a call per fragment passing the tables costs more than its work
+pixel = numba.njit(inline="always", **SERIAL)
+
+MAX_EDGES = 5          # a quad clipped by the near plane has at most five edges
+MAX_POLY = 16          # the pixel square clipped by five half-planes has at most nine vertices
+
+# layout of one row of the card parameter table
+P_H = 0                # 9: homography pixel -> texture (row-major)
+P_D = 9                # 3: z = D0 s + D1 t + D2
+P_NE = 12              # number of outline edges
+P_E = 13               # 3 * MAX_EDGES: a, b, c of each edge (inside: a x + b y + c >= 0)
+P_BOX = 28             # 4: x0, y0, x1, y1 (inclusive pixel box)
+P_MUL = 32             # 4: multipliers of r, g, b, a (colour x opacity, opacity)
+P_LEV = 36             # first row of the card's texture in the level table
+P_NLEV = 37            # number of mip levels
+P_ZNEAR = 38           # samples nearer than this camera depth are off the card
+P_ZN = 40              # 3: camera depth as a ratio of affine functions, z = (ZN . (x, y, 1)) / q'
+NPARAM = 44
+
+MODE_FLAT = 0
+MODE_COUNT = 1
+MODE_DEEP = 2
+
+# fragment record in the row scratch
+F_Z = 0
+F_R = 1
+F_A = 4
+F_CARD = 5
+F_X = 6
+NFRAG = 7
+
+
+@serial
+def bilinear(atlas, off, w, h, s, t):
+    """Premultiplied RGBA at texture position (s, t) in [0, 1]^2 of one level (texel centres at
+    ``(i + 0.5) / w``), clamped to the edge texels.  The weights are float32 like the texels: the
+    sums of at most a few hundred samples need no more."""
+    u = s * w - 0.5
+    v = t * h - 0.5
+    fi = math.floor(u)
+    fj = math.floor(v)
+    fu = np.float32(u - fi)
+    fv = np.float32(v - fj)
+    i0 = int(fi)
+    j0 = int(fj)
+    i1 = i0 + 1
+    j1 = j0 + 1
+    # (s, t) is inside [0, 1]^2, so only these two clamps can apply at each end
+    if i0 < 0:
+        i0 = 0
+    if j0 < 0:
+        j0 = 0
+    if i1 > w - 1:
+        i1 = w - 1
+    if j1 > h - 1:
+        j1 = h - 1
+    one = np.float32(1.0)
+    w00 = (one - fu) * (one - fv)
+    w10 = fu * (one - fv)
+    w01 = (one - fu) * fv
+    w11 = fu * fv
+    a00 = off + j0 * w + i0
+    a10 = off + j0 * w + i1
+    a01 = off + j1 * w + i0
+    a11 = off + j1 * w + i1
+    r = w00 * atlas[a00, 0] + w10 * atlas[a10, 0] + w01 * atlas[a01, 0] + w11 * atlas[a11, 0]
+    g = w00 * atlas[a00, 1] + w10 * atlas[a10, 1] + w01 * atlas[a01, 1] + w11 * atlas[a11, 1]
+    b = w00 * atlas[a00, 2] + w10 * atlas[a10, 2] + w01 * atlas[a01, 2] + w11 * atlas[a11, 2]
+    a = w00 * atlas[a00, 3] + w10 * atlas[a10, 3] + w01 * atlas[a01, 3] + w11 * atlas[a11, 3]
+    return r, g, b, a
+
+
+@serial
+def clip_polygon(src, n, dst, a, b, c):
+    """Sutherland-Hodgman: the part of polygon ``src[:, :n]`` where ``a x + b y + c >= 0``, into ``dst``."""
+    m = 0
+    if n == 0:
+        return 0
+    px = src[0, n - 1]
+    py = src[1, n - 1]
+    pe = a * px + b * py + c
+    for i in range(n):
+        qx = src[0, i]
+        qy = src[1, i]
+        qe = a * qx + b * qy + c
+        if qe >= 0.0:
+            if pe < 0.0:
+                f = pe / (pe - qe)
+                dst[0, m] = px + f * (qx - px)
+                dst[1, m] = py + f * (qy - py)
+                m += 1
+            dst[0, m] = qx
+            dst[1, m] = qy
+            m += 1
+        elif pe >= 0.0:
+            f = pe / (pe - qe)
+            dst[0, m] = px + f * (qx - px)
+            dst[1, m] = py + f * (qy - py)
+            m += 1
+        px = qx
+        py = qy
+        pe = qe
+    return m
+
+
+@serial
+def texture_at(P, c, x, y):
+    """Texture position (s, t) and camera depth at continuous pixel position (x, y); ok False where
+    the line of sight is parallel to the card."""
+    q = P[c, 6] * x + P[c, 7] * y + P[c, 8]
+    if q == 0.0:
+        return 0.0, 0.0, 0.0, False
+    inv = 1.0 / q
+    s = (P[c, 0] * x + P[c, 1] * y + P[c, 2]) * inv
+    t = (P[c, 3] * x + P[c, 4] * y + P[c, 5]) * inv
+    z = (P[c, P_ZN] * x + P[c, P_ZN + 1] * y + P[c, P_ZN + 2]) * inv
+    return s, t, z, True
+
+
+@serial
+def depth_at(P, c, x, y):
+    """Camera depth of the card's plane at continuous pixel position (x, y) (+inf if parallel)."""
+    q = P[c, 6] * x + P[c, 7] * y + P[c, 8]
+    if q == 0.0:
+        return np.inf
+    return (P[c, P_ZN] * x + P[c, P_ZN + 1] * y + P[c, P_ZN + 2]) / q
+
+
+@serial
+def footprint(P, c, x, y, w0, h0):
+    """Texels of level 0 spanned by one pixel step along screen x and along screen y at (x, y)."""
+    q = P[c, 6] * x + P[c, 7] * y + P[c, 8]
+    if q == 0.0:
+        return 0.0, 0.0
+    s = (P[c, 0] * x + P[c, 1] * y + P[c, 2]) / q
+    t = (P[c, 3] * x + P[c, 4] * y + P[c, 5]) / q
+    dsx = (P[c, 0] - s * P[c, 6]) / q * w0
+    dtx = (P[c, 3] - t * P[c, 6]) / q * h0
+    dsy = (P[c, 1] - s * P[c, 7]) / q * w0
+    dty = (P[c, 4] - t * P[c, 7]) / q * h0
+    return math.sqrt(dsx * dsx + dtx * dtx), math.sqrt(dsy * dsy + dty * dty)
+
+
+@serial
+def sampling(fx, fy, nlev, kmin, kmax, density):
+    """Mip level and samples per axis for a footprint of (fx, fy) level-0 texels per pixel.
+
+    At most ``kmax`` samples per axis, at least ``kmin``; ``density`` samples
+    per texel of the chosen level, which is the finest level that needs no
+    more than ``kmax`` samples along the longer axis.
+    """
+    nx = fx * density
+    ny = fy * density
+    big = max(nx, ny)
+    level = 0
+    if big > kmax:
+        level = int(math.ceil(math.log2(big / kmax) - 1e-9))
+        if level > nlev - 1:
+            level = nlev - 1
+    scale = 1.0 / (1 << level)
+    kx = int(math.ceil(nx * scale - 1e-9))
+    ky = int(math.ceil(ny * scale - 1e-9))
+    kx = min(max(kx, kmin), kmax)
+    ky = min(max(ky, kmin), kmax)
+    return level, kx, ky
+
+
+@pixel
+def card_pixel(P, c, levels, atlas, x, y, kmin, kmax, density, poly):
+    """Premultiplied (r, g, b, a), closest Z and ok (False: the card leaves pixel (x, y) empty).
+
+    ``poly`` is ``(2, 2, MAX_POLY)`` float64 scratch for the clipped polygon.
+    """
+    ne = int(P[c, P_NE])
+    fx = float(x)
+    fy = float(y)
+    # the outline's half-planes in pixel-local coordinates (corner (0, 0) at (x, y))
+    full = True
+    for k in range(ne):
+        a = P[c, P_E + 3 * k]
+        b = P[c, P_E + 3 * k + 1]
+        cl = P[c, P_E + 3 * k + 2] + a * fx + b * fy
+        e00 = cl
+        e10 = cl + a
+        e01 = cl + b
+        e11 = cl + a + b
+        if e00 < 0.0 and e10 < 0.0 and e01 < 0.0 and e11 < 0.0:
+            return 0.0, 0.0, 0.0, 0.0, np.inf, False
+        if e00 < 0.0 or e10 < 0.0 or e01 < 0.0 or e11 < 0.0:
+            full = False
+    if full:
+        cover = 1.0
+        cx = 0.5
+        cy = 0.5
+        # depth along the plane is monotonic along screen lines: the nearest point is a corner
+        zmin = min(min(depth_at(P, c, fx, fy), depth_at(P, c, fx + 1.0, fy)),
+                   min(depth_at(P, c, fx, fy + 1.0), depth_at(P, c, fx + 1.0, fy + 1.0)))
+    else:
+        src = poly[0]
+        dst = poly[1]
+        src[0, 0] = 0.0
+        src[1, 0] = 0.0
+        src[0, 1] = 1.0
+        src[1, 1] = 0.0
+        src[0, 2] = 1.0
+        src[1, 2] = 1.0
+        src[0, 3] = 0.0
+        src[1, 3] = 1.0
+        n = 4
+        for k in range(ne):
+            a = P[c, P_E + 3 * k]
+            b = P[c, P_E + 3 * k + 1]
+            cl = P[c, P_E + 3 * k + 2] + a * fx + b * fy
+            n = clip_polygon(src, n, dst, a, b, cl)
+            tmp = src
+            src = dst
+            dst = tmp
+            if n < 3:
+                return 0.0, 0.0, 0.0, 0.0, np.inf, False
+        area2 = 0.0
+        mx = 0.0
+        my = 0.0
+        for i in range(n):
+            j = i + 1 if i + 1 < n else 0
+            cr = src[0, i] * src[1, j] - src[0, j] * src[1, i]
+            area2 += cr
+            mx += (src[0, i] + src[0, j]) * cr
+            my += (src[1, i] + src[1, j]) * cr
+        cover = 0.5 * abs(area2)
+        if cover > 1.0:
+            cover = 1.0
+        if cover <= 0.0:
+            return 0.0, 0.0, 0.0, 0.0, np.inf, False
+        if abs(area2) > 1e-12:
+            cx = mx / (3.0 * area2)
+            cy = my / (3.0 * area2)
+        else:
+            cx = 0.0
+            cy = 0.0
+            for i in range(n):
+                cx += src[0, i]
+                cy += src[1, i]
+            cx /= n
+            cy /= n
+        zmin = np.inf
+        for i in range(n):
+            zmin = min(zmin, depth_at(P, c, fx + src[0, i], fy + src[1, i]))
+    # texture: a regular grid of samples, those on the card averaged
+    lev0 = int(P[c, P_LEV])
+    nlev = int(P[c, P_NLEV])
+    w0 = levels[lev0, 1]
+    h0 = levels[lev0, 2]
+    zn = P[c, P_ZNEAR]
+    ftx, fty = footprint(P, c, fx + cx, fy + cy, w0, h0)
+    level, kx, ky = sampling(ftx, fty, nlev, kmin, kmax, density)
+    off = levels[lev0 + level, 0]
+    lw = levels[lev0 + level, 1]
+    lh = levels[lev0 + level, 2]
+    sr = 0.0
+    sg = 0.0
+    sb = 0.0
+    sa = 0.0
+    m = 0
+    for j in range(ky):
+        py = fy + (j + 0.5) / ky
+        for i in range(kx):
+            px = fx + (i + 0.5) / kx
+            s, t, z, ok = texture_at(P, c, px, py)
+            if ok and z > zn and s >= 0.0 and s <= 1.0 and t >= 0.0 and t <= 1.0:
+                r, g, b, a = bilinear(atlas, off, lw, lh, s, t)
+                sr += r
+                sg += g
+                sb += b
+                sa += a
+                m += 1
+    if m == 0:
+        # a sliver between the samples: the texture at the covered part's centroid
+        s, t, z, ok = texture_at(P, c, fx + cx, fy + cy)
+        s = min(max(s, 0.0), 1.0)
+        t = min(max(t, 0.0), 1.0)
+        sr, sg, sb, sa = bilinear(atlas, off, lw, lh, s, t)
+        m = 1
+    k = cover / m
+    r = sr * k * P[c, P_MUL]
+    g = sg * k * P[c, P_MUL + 1]
+    b = sb * k * P[c, P_MUL + 2]
+    a = sa * k * P[c, P_MUL + 3]
+    if r == 0.0 and g == 0.0 and b == 0.0 and a == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, np.inf, False
+    return r, g, b, a, zmin, True
+
+
+@serial
+def sort_pixel(frag, perm, lo, hi):
+    """Stable insertion sort of ``perm[lo:hi]`` by fragment Z (few fragments per pixel)."""
+    for i in range(lo + 1, hi):
+        p = perm[i]
+        z = frag[p, F_Z]
+        j = i - 1
+        while j >= lo and frag[perm[j], F_Z] > z:
+            perm[j + 1] = perm[j]
+            j -= 1
+        perm[j + 1] = p
+
+
+@parallel
+def render_rows(P, levels, atlas, wx0, wy0, width, height, kmin, kmax, density, mode,
+                frag, perm, starts, poly, out_rgba, out_z, counts, offsets, deep_rgba, deep_z):
+    """Render every card of ``P`` into the window (wx0, wy0, width x height) and composite per pixel.
+
+    ``mode``: :data:`MODE_FLAT` writes ``out_rgba`` ``(H, W, 4)`` float32 and
+    ``out_z`` ``(H, W)`` (front-to-back ``over`` in Z order, Z of the nearest
+    fragment); :data:`MODE_COUNT` writes the number of fragments of each
+    pixel into ``counts`` ``(H * W,)``; :data:`MODE_DEEP` writes them, sorted
+    by Z, at ``offsets`` into ``deep_rgba`` ``(N, 4)`` and ``deep_z`` ``(N,)``.
+    Scratch per chunk: ``frag`` ``(chunks, cap, NFRAG)`` float64, ``perm``
+    ``(chunks, cap)`` int64, ``starts`` ``(chunks, W + 1)`` int64 and ``poly``
+    ``(chunks, 2, 2, MAX_POLY)``; ``cap`` bounds one row's fragments.  Chunk
+    ``k`` handles rows ``k, k + chunks, ...``.
+    """
+    nchunks = frag.shape[0]
+    ncards = P.shape[0]
+    for ch in prange(nchunks):
+        fr = frag[ch]
+        pm = perm[ch]
+        st = starts[ch]
+        pl = poly[ch]
+        for row in range(ch, height, nchunks):
+            y = wy0 + row
+            nf = 0
+            for c in range(ncards):
+                if y < P[c, P_BOX + 1] or y > P[c, P_BOX + 3]:
+                    continue
+                x0 = max(int(P[c, P_BOX]), wx0)
+                x1 = min(int(P[c, P_BOX + 2]), wx0 + width - 1)
+                for x in range(x0, x1 + 1):
+                    r, g, b, a, z, ok = card_pixel(P, c, levels, atlas, x, y, kmin, kmax, density, pl)
+                    if ok:
+                        fr[nf, F_Z] = z
+                        fr[nf, F_R] = r
+                        fr[nf, F_R + 1] = g
+                        fr[nf, F_R + 2] = b
+                        fr[nf, F_A] = a
+                        fr[nf, F_CARD] = c
+                        fr[nf, F_X] = x - wx0
+                        nf += 1
+            # group by pixel (stable counting sort), then order each pixel's fragments by Z
+            for i in range(width + 1):
+                st[i] = 0
+            for f in range(nf):
+                st[int(fr[f, F_X]) + 1] += 1
+            for i in range(width):
+                st[i + 1] += st[i]
+            for f in range(nf):
+                xi = int(fr[f, F_X])
+                pm[st[xi]] = f
+                st[xi] += 1
+            # st[i] is now the end of pixel i's run; its start is st[i - 1] (0 for i = 0)
+            lo = 0
+            for xi in range(width):
+                hi = st[xi]
+                if hi - lo > 1:
+                    sort_pixel(fr, pm, lo, hi)
+                pix = row * width + xi
+                if mode == MODE_FLAT:
+                    ar = 0.0
+                    ag = 0.0
+                    ab = 0.0
+                    aa = 0.0
+                    zf = np.inf
+                    for i in range(lo, hi):
+                        f = pm[i]
+                        tr = 1.0 - aa
+                        ar += tr * fr[f, F_R]
+                        ag += tr * fr[f, F_R + 1]
+                        ab += tr * fr[f, F_R + 2]
+                        aa += tr * fr[f, F_A]
+                        if i == lo:
+                            zf = fr[f, F_Z]
+                    out_rgba[row, xi, 0] = ar
+                    out_rgba[row, xi, 1] = ag
+                    out_rgba[row, xi, 2] = ab
+                    out_rgba[row, xi, 3] = aa
+                    out_z[row, xi] = zf
+                elif mode == MODE_COUNT:
+                    counts[pix] = hi - lo
+                else:
+                    o = offsets[pix]
+                    for i in range(lo, hi):
+                        f = pm[i]
+                        deep_rgba[o, 0] = fr[f, F_R]
+                        deep_rgba[o, 1] = fr[f, F_R + 1]
+                        deep_rgba[o, 2] = fr[f, F_R + 2]
+                        deep_rgba[o, 3] = fr[f, F_A]
+                        deep_z[o] = fr[f, F_Z]
+                        o += 1
+                lo = hi

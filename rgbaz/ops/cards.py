@@ -1,0 +1,1173 @@
+"""Billboards and cards (seed section A.5): textured quads placed in world space, made into layers.
+
+A card is a planar, partly transparent, textured quad standing in for a
+complex object (a tree, a cloud, fire).  It becomes an ordinary rgbaz layer
+(premultiplied colour, coverage alpha, Z the camera depth of the card's plane,
+closest-filtered), so ``comp`` joins it to rendered layers and anti-aliases
+where it crosses them.  The camera and the windows come from a reference
+layer's header (``worldToCamera`` / ``worldToNDC``, :class:`rgbaz.camera.Camera`).
+
+Placement (:func:`card_frame`): the card's centre, or its base with
+``anchor="bottom"``, is at ``at``; it is ``W x H`` world units; it faces
+
+* ``camera``: its normal points from its centre towards the camera (along the
+  line of sight, so an orthographic camera gives the view direction), its up
+  as close to world up as possible;
+* ``cylindrical``: it turns only about world up (trees): its normal is the
+  horizontal part of the direction to the camera and its up is world up;
+* ``view-plane``: parallel to the image plane, its axes the image's right and
+  up (least distortion at the image's sides);
+* ``fixed``: a given normal, up as close to world up as possible.
+
+``roll`` then turns it counter-clockwise (as seen from the front) about the
+anchor point.  The texture's top row lies along the card's upper edge and its
+left column on the left as seen from the front (the side the normal points
+to), so a camera in front sees the image unmirrored, whatever the handedness
+of the camera's matrices.
+
+Textures (:func:`read_texture`): EXR, PNG, TIFF or anything OpenImageIO
+reads.  Colour is made linear and premultiplied once on read: a texture
+stored as 8- or 16-bit integers is taken as sRGB-encoded unless its header
+names a linear colour space, a float texture as linear unless its header
+says sRGB (``colorspace`` overrides); the sRGB curve is applied to
+unpremultiplied colour, and unassociated alpha (PNG, TIFF with unassociated
+alpha) is premultiplied after it.  A texture without alpha is opaque.
+Sampling is mip-mapped (levels are exact area averages, any size) and
+anisotropic; see :mod:`rgbaz.kernels.card`.
+
+Animation: a sprite loop (:class:`Loop`) picks the texture by frame,
+wrapping around; keyframed positions (:class:`Keyframes`) are interpolated
+linearly, also at fractional times (sub-frames for ``rgbaz blur``).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..camera import Camera, parse_floats
+from ..errors import InputError, RgbazError, UsageError, WorkError
+from ..model import DeepLayer, Layer, Window
+
+FACINGS = ("camera", "cylindrical", "view-plane", "fixed")
+ANCHORS = ("center", "bottom")
+COLORSPACES = ("auto", "linear", "srgb")
+
+#: sampling of the texture per pixel: at least KMIN and at most KMAX samples per screen axis,
+#: DENSITY samples per texel of the mip level used
+KMIN, KMAX, DENSITY = 2, 8, 1.0
+
+#: the near plane of the clip, relative to the card's largest camera depth
+NEAR_FRACTION = 1e-6
+
+
+# --------------------------------------------------------------------------- cards as specified
+
+@dataclass
+class CardSpec:
+    """One card as the user gives it (``rgbaz card`` flags, or one entry of a card list)."""
+
+    image: str | None = None
+    loop: str | None = None
+    loop_offset: int = 0
+    at: tuple | None = None
+    path: Keyframes | None = None
+    size: tuple = (1.0, None)
+    anchor: str = "center"
+    facing: str = "camera"
+    normal: tuple | None = None
+    up: tuple = (0.0, 1.0, 0.0)
+    roll: float = 0.0
+    color: tuple = (1.0, 1.0, 1.0)
+    opacity: float = 1.0
+    colorspace: str = "auto"
+    label: str = "card"
+
+    def validate(self) -> None:
+        where = f"{self.label}: " if self.label != "card" else ""
+        if (self.image is None) == (self.loop is None):
+            raise UsageError(f"{where}give an image or a loop pattern (one of them)")
+        if self.at is None and self.path is None:
+            raise UsageError(f"{where}give a position (--at X,Y,Z) or keyframes (--path FILE)")
+        if self.anchor == "centre":
+            self.anchor = "center"
+        if self.anchor not in ANCHORS:
+            raise UsageError(f"{where}unknown anchor '{self.anchor}' (choose from {', '.join(ANCHORS)})")
+        if self.facing not in FACINGS:
+            raise UsageError(f"{where}unknown facing '{self.facing}' (choose from {', '.join(FACINGS)})")
+        if self.facing == "fixed" and self.normal is None:
+            raise UsageError(f"{where}facing 'fixed' needs a normal (--normal X,Y,Z)")
+        if self.normal is not None and not np.linalg.norm(self.normal) > 0:
+            raise UsageError(f"{where}the normal must not be zero")
+        if not np.linalg.norm(self.up) > 0:
+            raise UsageError(f"{where}the up axis must not be zero")
+        w, h = self.size
+        if not (math.isfinite(w) and w > 0) or (h is not None and not (math.isfinite(h) and h > 0)):
+            raise UsageError(f"{where}the size must be positive (got {w}{'' if h is None else f',{h}'}): "
+                             "a card of zero size covers nothing")
+        if not math.isfinite(self.roll):
+            raise UsageError(f"{where}the roll must be a finite angle")
+        if not (0.0 <= self.opacity <= 1.0):
+            raise UsageError(f"{where}the opacity must be between 0 and 1, got {self.opacity}")
+        if len(self.color) != 3 or not all(math.isfinite(c) for c in self.color):
+            raise UsageError(f"{where}the color wants three finite numbers R,G,B")
+        if self.colorspace not in COLORSPACES:
+            raise UsageError(f"{where}unknown texture colour space '{self.colorspace}' "
+                             f"(choose from {', '.join(COLORSPACES)})")
+
+    @property
+    def animated(self) -> bool:
+        return self.loop is not None or self.path is not None
+
+    def texture_at(self, time: float) -> str:
+        if self.loop is None:
+            return self.image
+        return Loop.of(self.loop).file_at(frame_of(time), self.loop_offset)
+
+    def position_at(self, time: float) -> np.ndarray:
+        if self.path is not None:
+            return self.path.at(time)
+        return np.asarray(self.at, np.float64)
+
+
+def frame_of(time: float) -> int:
+    """The frame whose interval ``[F - 0.5, F + 0.5)`` holds ``time`` (sub-frames use their frame's sprite)."""
+    return int(math.floor(time + 0.5))
+
+
+# --------------------------------------------------------------------------- keyframes and loops
+
+@dataclass
+class Keyframes:
+    """Keyframed world positions, linearly interpolated; held constant before the first and after the last key."""
+
+    frames: np.ndarray
+    points: np.ndarray
+    source: str = ""
+
+    def at(self, time: float) -> np.ndarray:
+        return np.array([np.interp(float(time), self.frames, self.points[:, k]) for k in range(3)])
+
+    @classmethod
+    def from_rows(cls, rows, source: str) -> Keyframes:
+        if not rows:
+            raise InputError("no keyframes (want lines of frame,x,y,z)", source)
+        arr = np.asarray(rows, np.float64)
+        if arr.ndim != 2 or arr.shape[1] != 4 or not np.all(np.isfinite(arr)):
+            raise InputError("keyframes must be finite frame,x,y,z", source)
+        order = np.argsort(arr[:, 0], kind="stable")
+        arr = arr[order]
+        if np.any(np.diff(arr[:, 0]) == 0):
+            dup = arr[1:, 0][np.diff(arr[:, 0]) == 0][0]
+            raise InputError(f"frame {dup:g} is keyed twice", source)
+        return cls(arr[:, 0].copy(), arr[:, 1:].copy(), source)
+
+    @classmethod
+    def read(cls, path: str) -> Keyframes:
+        """CSV (``frame,x,y,z`` per line; ``#`` comments and a header line are skipped) or JSON."""
+        try:
+            with open(path) as fh:
+                text = fh.read()
+        except OSError as e:
+            raise InputError(f"cannot read keyframes: {e.strerror or e}", path) from None
+        if path.lower().endswith(".json") or text.lstrip()[:1] in ("[", "{"):
+            try:
+                data = json.loads(text)
+            except json.JSONDecodeError as e:
+                raise InputError(f"not valid JSON: {e}", path) from None
+            return cls.from_json(data, path)
+        rows = []
+        for n, line in enumerate(text.splitlines(), 1):
+            line = line.split("#", 1)[0].strip()
+            if not line:
+                continue
+            parts = [p for p in re.split(r"[,;\s]+", line) if p]
+            try:
+                vals = [float(p) for p in parts]
+            except ValueError:
+                if not rows:
+                    continue  # a header line
+                raise InputError(f"line {n}: not numbers: '{line}'", path) from None
+            if len(vals) != 4:
+                raise InputError(f"line {n}: want frame,x,y,z, got {len(vals)} values", path)
+            rows.append(vals)
+        return cls.from_rows(rows, path)
+
+    @classmethod
+    def from_json(cls, data, source: str) -> Keyframes:
+        """``[[f, x, y, z], ...]``, ``[{"frame": f, "x": .., "y": .., "z": ..} | {"frame": f, "at": [..]}]``,
+        or either under a ``"keys"`` member."""
+        if isinstance(data, dict):
+            data = data.get("keys", data.get("path"))
+        if not isinstance(data, list):
+            raise InputError("keyframes JSON wants a list of [frame, x, y, z] or {frame, x, y, z}", source)
+        rows = []
+        for k, e in enumerate(data):
+            try:
+                if isinstance(e, dict):
+                    p = e["at"] if "at" in e else [e["x"], e["y"], e["z"]]
+                    rows.append([float(e["frame"])] + [float(v) for v in p])
+                else:
+                    rows.append([float(v) for v in e])
+            except (KeyError, TypeError, ValueError):
+                raise InputError(f"keyframe {k}: want [frame, x, y, z] or {{frame, x, y, z}}", source) from None
+        return cls.from_rows(rows, source)
+
+
+_TOKEN = re.compile(r"%0?(\d*)d|#+|@+")
+
+
+@dataclass
+class Loop:
+    """A sprite loop: the files of a frame pattern (``fire.####.png``) that exist, in frame order."""
+
+    pattern: str
+    numbers: list
+    files: list
+
+    @classmethod
+    def of(cls, pattern: str) -> Loop:
+        hit = _LOOPS.get(pattern)
+        if hit is None:
+            hit = _LOOPS[pattern] = cls.scan(pattern)
+        return hit
+
+    @classmethod
+    def scan(cls, pattern: str) -> Loop:
+        """The existing files of ``pattern``.  The one place that lists a pattern's files on disk
+        (:mod:`rgbaz.sequence` has no such function yet)."""
+        folder, base = os.path.split(pattern)
+        matches = list(_TOKEN.finditer(base))
+        if not matches:
+            raise UsageError(f"loop '{pattern}' has no frame token (#, @ or %04d)")
+        m = matches[-1]
+        tok = m.group(0)
+        width = int(m.group(1) or 0) if tok.startswith("%") else len(tok)
+        rx = re.compile(re.escape(base[:m.start()]) + r"(-?\d+)" + re.escape(base[m.end():]) + r"\Z")
+        found = []
+        try:
+            names = os.listdir(folder or ".")
+        except OSError as e:
+            raise InputError(f"cannot list the loop's folder: {e.strerror or e}", pattern) from None
+        for name in names:
+            hit = rx.match(name)
+            if hit and len(hit.group(1).lstrip("-")) >= width:
+                found.append((int(hit.group(1)), os.path.join(folder, name)))
+        if not found:
+            raise InputError("no files match this loop pattern", pattern)
+        found.sort()
+        nums = [n for n, _ in found]
+        if len(set(nums)) != len(nums):
+            raise InputError("two files of the loop have the same frame number", pattern)
+        return cls(pattern, nums, [f for _, f in found])
+
+    def index(self, frame: int, offset: int = 0) -> int:
+        """Position in the loop of output frame ``frame``: frame ``first`` shows the first sprite
+        (shifted by ``offset``), wrapping around after the last."""
+        return (int(frame) + int(offset) - self.numbers[0]) % len(self.files)
+
+    def file_at(self, frame: int, offset: int = 0) -> str:
+        return self.files[self.index(frame, offset)]
+
+
+_LOOPS: dict = {}
+
+
+# --------------------------------------------------------------------------- textures
+
+@dataclass
+class Texture:
+    """A premultiplied linear RGBA texture and its mip levels (float32 ``(h, w, 4)`` each, finest first)."""
+
+    levels: list
+    source: str = ""
+    has_alpha: bool = True
+
+    @property
+    def width(self) -> int:
+        return self.levels[0].shape[1]
+
+    @property
+    def height(self) -> int:
+        return self.levels[0].shape[0]
+
+
+def srgb_to_linear(v: np.ndarray) -> np.ndarray:
+    """The sRGB decoding curve (IEC 61966-2-1), applied to encoded values in [0, 1]."""
+    v = np.asarray(v, np.float32)
+    return np.where(v <= 0.04045, v / 12.92, ((np.maximum(v, 0.04045) + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def _area_weights(n_in: int, n_out: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices and weights (``(n_out, taps)``) of an exact box (area) resampling from n_in to n_out texels."""
+    f = n_in / n_out
+    taps = int(math.ceil(f)) + 1
+    j = np.arange(n_out)[:, None]
+    lo = np.floor(j * f).astype(np.int64)
+    idx = lo + np.arange(taps)[None, :]
+    left = np.maximum(idx, j * f)
+    right = np.minimum(idx + 1, (j + 1) * f)
+    w = np.clip(right - left, 0.0, None) / f
+    return np.clip(idx, 0, n_in - 1), w
+
+
+def _downsample(img: np.ndarray, h: int, w: int) -> np.ndarray:
+    iy, wy = _area_weights(img.shape[0], h)
+    ix, wx = _area_weights(img.shape[1], w)
+    rows = np.zeros((h, img.shape[1], 4), np.float64)
+    for k in range(iy.shape[1]):
+        rows += wy[:, k, None, None] * img[iy[:, k]]
+    out = np.zeros((h, w, 4), np.float64)
+    for k in range(ix.shape[1]):
+        out += wx[None, :, k, None] * rows[:, ix[:, k]]
+    return out.astype(np.float32)
+
+
+def mip_levels(img: np.ndarray) -> list:
+    """Level 0 and its area averages, halving (rounding up) to 1 x 1; any size, not only powers of two."""
+    levels = [np.ascontiguousarray(img, np.float32)]
+    while levels[-1].shape[0] > 1 or levels[-1].shape[1] > 1:
+        h, w = levels[-1].shape[:2]
+        levels.append(_downsample(levels[-1], max(1, (h + 1) // 2), max(1, (w + 1) // 2)))
+    return levels
+
+
+def _is_linear_name(cs: str) -> bool:
+    c = cs.lower()
+    return "lin" in c or c in ("raw", "scene_linear", "acescg", "aces2065-1")
+
+
+def _is_srgb_name(cs: str) -> bool:
+    c = cs.lower()
+    return "srgb" in c and "lin" not in c or c in ("gamma22", "rec709", "g22_rec709")
+
+
+def texture_from_array(pixels: np.ndarray, *, unassociated: bool, encoded: bool, source: str = "") -> Texture:
+    """A :class:`Texture` from ``(h, w, 4)`` values: linearised when ``encoded`` (sRGB), premultiplied
+    when ``unassociated``; colour stored premultiplied by an associated alpha is decoded unpremultiplied."""
+    px = np.array(pixels, np.float32)
+    if px.ndim != 3 or px.shape[2] != 4 or px.shape[0] < 1 or px.shape[1] < 1:
+        raise InputError("a texture must be a non-empty (h, w, 4) image", source)
+    a = px[..., 3:4]
+    if encoded:
+        if unassociated:
+            px[..., :3] = srgb_to_linear(px[..., :3])
+        else:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                straight = np.where(a > 0, px[..., :3] / a, px[..., :3])
+            px[..., :3] = np.where(a > 0, srgb_to_linear(straight) * a, srgb_to_linear(px[..., :3]))
+    if unassociated:
+        px[..., :3] *= a
+    return Texture(mip_levels(px), source)
+
+
+def read_texture(path: str, colorspace: str = "auto", warn: Callable | None = None) -> Texture:
+    """Read an image with OpenImageIO into a linear premultiplied :class:`Texture` (see the module notes).
+
+    The texture covers the image's display window; for an EXR whose data
+    window is smaller, the rest is transparent.  Channels: R G B A (or Y, or
+    Y A; an alpha-only image is white with that alpha); no alpha: opaque.
+    """
+    import OpenImageIO as oiio
+
+    from ..threads import configure_threads
+
+    configure_threads()
+    if not os.path.exists(path):
+        raise InputError("no such texture file", path)
+    if os.path.isdir(path):
+        raise InputError("is a folder, not an image", path)
+    with open(path, "rb") as fh:
+        is_exr = fh.read(4) == b"\x76\x2f\x31\x01"
+    if is_exr:
+        from ..io.validate import check_file
+        check_file(path, path)
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)  # we premultiply ourselves, after linearising
+    inp = oiio.ImageInput.open(path, config)
+    if inp is None:
+        msg = (oiio.geterror() or "cannot be read as an image").strip().splitlines()
+        raise InputError(f"cannot read texture: {msg[0] if msg else 'unknown format'}", path)
+    try:
+        spec = inp.spec()
+        if spec.deep:
+            raise InputError("is a deep image; a texture must be flat", path)
+        data = inp.read_image(0, 0, 0, spec.nchannels, "float")
+        if data is None:
+            raise InputError(f"cannot read texture: {inp.geterror() or 'read failed'}", path)
+    finally:
+        inp.close()
+    data = np.asarray(data, np.float32).reshape(spec.height, spec.width, spec.nchannels)
+    names = [n.split(".")[-1] for n in spec.channelnames]
+    lookup = {n.upper(): i for i, n in enumerate(names)}
+    ai = spec.alpha_channel if spec.alpha_channel >= 0 else lookup.get("A")
+    ci = [lookup.get(c) for c in "RGB"]
+    rgba = np.zeros((spec.height, spec.width, 4), np.float32)
+    if all(i is not None for i in ci):
+        for k, i in enumerate(ci):
+            rgba[..., k] = data[..., i]
+    else:
+        grey = lookup.get("Y")
+        if grey is None:
+            grey = next((i for i in range(spec.nchannels) if i != ai), None)
+        if grey is None:
+            rgba[..., :3] = 1.0  # alpha only: white, shaped by its alpha
+        else:
+            rgba[..., :3] = data[..., grey, None]
+    has_alpha = ai is not None
+    if has_alpha:
+        rgba[..., 3] = data[..., ai]
+    else:
+        rgba[..., 3] = 1.0
+        if warn:
+            warn(f"{path}: the texture has no alpha channel: the card is opaque")
+    unassociated = has_alpha and bool(spec.get_int_attribute("oiio:UnassociatedAlpha", 0))
+    fmt = str(spec.format)
+    integer = fmt.startswith("uint") or fmt.startswith("int")
+    cs = spec.get_string_attribute("oiio:ColorSpace", "")
+    if colorspace == "auto":
+        encoded = (integer and not _is_linear_name(cs)) or (not integer and bool(cs) and _is_srgb_name(cs))
+    else:
+        encoded = colorspace == "srgb"
+    # the image's display window is the texture; pixels of the data window outside it are dropped
+    fw, fh = max(1, spec.full_width), max(1, spec.full_height)
+    if (spec.x, spec.y, spec.width, spec.height) != (spec.full_x, spec.full_y, fw, fh):
+        canvas = np.zeros((fh, fw, 4), np.float32)
+        ox, oy = spec.x - spec.full_x, spec.y - spec.full_y
+        x0, y0 = max(ox, 0), max(oy, 0)
+        x1, y1 = min(ox + spec.width, fw), min(oy + spec.height, fh)
+        if x1 > x0 and y1 > y0:
+            canvas[y0:y1, x0:x1] = rgba[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
+        rgba = canvas
+    tex = texture_from_array(rgba, unassociated=unassociated, encoded=encoded, source=path)
+    tex.has_alpha = has_alpha
+    return tex
+
+
+class TextureCache:
+    """Textures by (path, colour space), read once per process (a forest shares a few images)."""
+
+    def __init__(self, warn: Callable | None = None):
+        self._items: dict = {}
+        self.warn = warn
+
+    def get(self, path: str, colorspace: str = "auto") -> Texture:
+        key = (os.path.abspath(path), colorspace)
+        if key not in self._items:
+            self._items[key] = read_texture(path, colorspace, self.warn)
+        return self._items[key]
+
+
+# --------------------------------------------------------------------------- the reference camera
+
+@dataclass
+class Reference:
+    """What a card layer takes from its reference layer: the camera, the windows and the camera attributes."""
+
+    camera: Camera
+    display_window: Window
+    data_window: Window
+    attributes: dict
+    name: str = ""
+
+    @property
+    def region(self) -> Window:
+        """Where cards are rendered: the display window and the reference's data window (overscan)."""
+        return self.display_window.union(self.data_window)
+
+
+@dataclass
+class _HeaderOnly:
+    attributes: dict
+    display_window: Window
+    name: str
+
+
+def read_reference(spec: str, *, fov: float | None = None, matrix=None) -> Reference:
+    """The camera and windows of ``FILE[:NAME]`` from its header alone (no pixels are decoded).
+
+    A missing ``worldToCamera`` or ``worldToNDC`` is an :class:`InputError`
+    naming the attribute (and the flags that can stand in for it).
+    """
+    from ..io.exr import choose_part, open_input, spec_attributes, spec_windows, split_spec
+
+    path, name = split_spec(spec)
+    inp = open_input(path)
+    try:
+        choice = choose_part(inp, path, name)
+        data_w, disp_w = spec_windows(choice.spec)
+        attrs = spec_attributes(choice.spec)
+    finally:
+        inp.close()
+    cam = Camera.of_layer(_HeaderOnly(attrs, disp_w, path), fov=fov, matrix=matrix)
+    keep = {"worldToCamera": cam.world_to_camera, "worldToNDC": cam.world_to_ndc}
+    return Reference(cam, disp_w, data_w, keep, path)
+
+
+# --------------------------------------------------------------------------- placement
+
+def _unit(v) -> np.ndarray:
+    v = np.asarray(v, np.float64)
+    n = math.sqrt(float(v @ v))
+    return v / n if n > 0 else v * np.nan
+
+
+def _cross(a, b) -> np.ndarray:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+class View:
+    """A camera's matrices, computed once, and the world directions of its image.
+
+    ``forward`` is normal to the image plane, into the scene; ``right`` and
+    ``up`` are the directions that appear to the right and up on screen;
+    ``hand`` is +1 when right x up = forward.  They come from the projection,
+    so cameras whose matrices flip an axis still give upright, unmirrored cards.
+    """
+
+    def __init__(self, cam: Camera):
+        self.camera = cam
+        self.w2c = np.asarray(cam.world_to_camera, np.float64)
+        self.c2w = np.linalg.inv(self.w2c)
+        self.w2n = np.asarray(cam.world_to_ndc, np.float64)
+        self.c2n = self.c2w @ self.w2n
+        d = cam.display_window
+        self.win = (float(d.x0), float(d.y0), float(d.width), float(d.height))
+        self.forward = _unit(self.w2c[:3, 2])  # the gradient of camera depth: normal to the image plane
+
+        def pixel(p):
+            q = np.append(p, 1.0) @ self.c2n
+            return np.array([self.win[0] + self.win[2] * q[0] / q[3], self.win[1] + self.win[3] * q[1] / q[3]])
+
+        p0 = np.array([0.0, 0.0, 1.0])
+        eps = 1e-6
+        with np.errstate(divide="ignore", invalid="ignore"):
+            j = np.stack([(pixel(p0 + [eps, 0, 0]) - pixel(p0)) / eps,
+                          (pixel(p0 + [0, eps, 0]) - pixel(p0)) / eps], axis=1)
+        if not np.all(np.isfinite(j)) or abs(np.linalg.det(j)) < 1e-12:
+            raise InputError("the camera's projection is degenerate (no image axes)", None)
+        jinv = np.linalg.inv(j)
+        right = np.append(jinv @ [1.0, 0.0], 0.0) @ self.c2w[:3, :3]
+        up = np.append(jinv @ [0.0, -1.0], 0.0) @ self.c2w[:3, :3]
+        f = self.forward
+        self.right = _unit(right - (right @ f) * f)
+        up = up - (up @ f) * f - (up @ self.right) * self.right
+        self.up = _unit(up)
+        self.hand = 1.0 if _cross(self.right, self.up) @ f > 0 else -1.0
+
+    def to_camera(self, p) -> np.ndarray:
+        return np.asarray(p, np.float64) @ self.w2c[:3, :3] + self.w2c[3, :3]
+
+    def toward_camera(self, point) -> np.ndarray:
+        """Unit world direction from ``point`` back along its line of sight (towards a perspective
+        camera's position; against the view direction of an orthographic one)."""
+        q = np.append(point, 1.0) @ self.w2n
+        m = self.c2n
+        if q[3] == 0:
+            raise UsageError("the card is at the camera's position: it has no direction to face")
+        u, v = q[0] / q[3], q[1] / q[3]
+        # the sight line's direction (camera z = 1 per unit), as in rgbaz.camera.sight_lines_ndc
+        a11, a12 = m[0, 0] - u * m[0, 3], m[1, 0] - u * m[1, 3]
+        a21, a22 = m[0, 1] - v * m[0, 3], m[1, 1] - v * m[1, 3]
+        det = a11 * a22 - a12 * a21
+        s1, s2 = -(m[2, 0] - u * m[2, 3]), -(m[2, 1] - v * m[2, 3])
+        if det == 0 or not math.isfinite(det):
+            raise UsageError("the card is at the camera's position: it has no direction to face")
+        b = np.array([(s1 * a22 - a12 * s2) / det, (a11 * s2 - s1 * a21) / det, 1.0])
+        return -_unit(b @ self.c2w[:3, :3])
+
+
+@dataclass
+class CardFrame:
+    """A placed card: centre, unit axes (right, up, normal towards the front) and size in world units."""
+
+    centre: np.ndarray
+    right: np.ndarray
+    up: np.ndarray
+    normal: np.ndarray
+    width: float
+    height: float
+
+    def corners(self) -> np.ndarray:
+        """World corners at texture (s, t) = (0, 0), (1, 0), (1, 1), (0, 1): top-left first, clockwise
+        as seen from the front."""
+        r = self.right * (self.width / 2)
+        u = self.up * (self.height / 2)
+        c = self.centre
+        return np.stack([c - r + u, c + r + u, c + r - u, c - r - u])
+
+
+def _perpendicular_up(n: np.ndarray, hint: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    for h in (hint, fallback):
+        u = h - (h @ n) * n
+        if math.sqrt(float(u @ u)) > 1e-9 * max(1.0, math.sqrt(float(h @ h))):
+            return _unit(u)
+    raise UsageError("the card's up axis is parallel to its normal: give another --up")
+
+
+def card_frame(cam, at, width: float, height: float, *, anchor: str = "center",
+               facing: str = "camera", normal=None, up=(0.0, 1.0, 0.0), roll: float = 0.0) -> CardFrame:
+    """Place a card (see the module notes): its axes from ``facing``, then ``roll`` degrees about the anchor.
+
+    ``cam`` is a :class:`rgbaz.camera.Camera` or a :class:`View` of one.
+
+    >>> from rgbaz.model import Window
+    >>> cam = Camera.from_fov(90.0, np.eye(4), Window(0, 0, 99, 99))
+    >>> f = card_frame(cam, (0, 0, 5), 2.0, 1.0)
+    >>> f.normal.round(6).tolist(), f.right.round(6).tolist(), f.up.round(6).tolist()
+    ([-0.0, -0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    """
+    view = cam if isinstance(cam, View) else View(cam)
+    at = np.asarray(at, np.float64)
+    world_up = _unit(up)
+    theta = math.radians(roll)
+    cr, sr = math.cos(theta), math.sin(theta)
+
+    def axes(centre):
+        if facing == "view-plane":
+            n = -view.forward
+            r, u = view.right, view.up
+        else:
+            if facing == "fixed":
+                n = _unit(normal)
+            elif facing == "camera":
+                n = view.toward_camera(centre)
+            else:  # cylindrical
+                t = view.toward_camera(centre)
+                n = t - (t @ world_up) * world_up
+                if math.sqrt(float(n @ n)) < 1e-9:
+                    f = -view.forward
+                    n = f - (f @ world_up) * world_up
+                    if math.sqrt(float(n @ n)) < 1e-9:
+                        raise UsageError("the camera looks straight along the up axis: a cylindrical "
+                                         "card has no horizontal direction to face")
+                n = _unit(n)
+            u = world_up if facing == "cylindrical" else _perpendicular_up(n, world_up, view.up)
+            r = view.hand * _cross(n, u)
+        r, u = cr * r + sr * u, cr * u - sr * r
+        return _unit(r), _unit(u), n
+
+    def centre_of(u):
+        return at + (height / 2) * u if anchor == "bottom" else at
+
+    guess = centre_of(world_up)
+    r, u, n = axes(guess)
+    if facing in ("camera", "cylindrical"):
+        # the normal depends on the centre, which (bottom anchor, roll) depends on the axes
+        for _ in range(8):
+            c = centre_of(u)
+            if np.abs(c - guess).max() <= 1e-12 * max(1.0, float(np.abs(c).max())):
+                break
+            guess = c
+            r, u, n = axes(guess)
+    return CardFrame(centre_of(u), r, u, n, float(width), float(height))
+
+
+# --------------------------------------------------------------------------- to kernel parameters
+
+def _clip_near(poly: np.ndarray, znear: float) -> np.ndarray:
+    """The part of a camera-space polygon ``(n, 3)`` with z >= znear (Sutherland-Hodgman)."""
+    out = []
+    n = len(poly)
+    for i in range(n):
+        p, q = poly[i - 1], poly[i]
+        pin, qin = p[2] >= znear, q[2] >= znear
+        if qin:
+            if not pin:
+                f = (znear - p[2]) / (q[2] - p[2])
+                out.append(p + f * (q - p))
+            out.append(q)
+        elif pin:
+            f = (znear - p[2]) / (q[2] - p[2])
+            out.append(p + f * (q - p))
+    return np.array(out).reshape(-1, 3)
+
+
+@dataclass
+class Placed:
+    """A card at one time: where it is, and its texture."""
+
+    frame: CardFrame
+    texture: Texture
+    color: tuple = (1.0, 1.0, 1.0)
+    opacity: float = 1.0
+    label: str = "card"
+
+
+def behind_camera(view: View, frame: CardFrame) -> bool:
+    return not float(view.to_camera(frame.corners())[:, 2].max()) > 0
+
+
+def card_params(cam, placed: Placed, region: Window, level_row: int):
+    """One row of the kernel's parameter table (:mod:`rgbaz.kernels.card`) and the card's pixel box, or
+    None when the card covers no pixel of ``region`` (behind the camera, edge-on or off screen)."""
+    from ..kernels import card as K
+
+    view = cam if isinstance(cam, View) else View(cam)
+    fr = placed.frame
+    corners = fr.corners()
+    cam_pts = view.to_camera(corners)
+    zmax = float(cam_pts[:, 2].max())
+    if not zmax > 0:
+        return None  # wholly behind the camera
+    znear = NEAR_FRACTION * zmax
+    vis = cam_pts if float(cam_pts[:, 2].min()) >= znear else _clip_near(cam_pts, znear)
+    if len(vis) < 3:
+        return None
+    x0w, y0w, ww, hw = view.win
+    q = np.concatenate([vis, np.ones((len(vis), 1))], axis=1) @ view.c2n
+    with np.errstate(divide="ignore", invalid="ignore"):
+        px = x0w + ww * (q[:, 0] / q[:, 3])
+        py = y0w + hw * (q[:, 1] / q[:, 3])
+    if not (np.all(np.isfinite(px)) and np.all(np.isfinite(py))):
+        return None
+    area2 = float(np.sum(px * np.roll(py, -1) - np.roll(px, -1) * py))
+    if not abs(area2) > 1e-12:
+        return None  # edge-on: the card is a line on screen
+    sign = 1.0 if area2 > 0 else -1.0
+    x0, y0 = math.floor(float(px.min())), math.floor(float(py.min()))
+    x1, y1 = math.ceil(float(px.max())) - 1, math.ceil(float(py.max())) - 1
+    box = Window(max(x0, region.x0), max(y0, region.y0), min(x1, region.x1), min(y1, region.y1))
+    if box.is_empty:
+        return None
+    # texture (s, t, 1) -> world -> homogeneous NDC -> homogeneous pixel position
+    es = fr.right * fr.width
+    et = -fr.up * fr.height
+    origin = corners[0]
+    w2n = view.w2n
+    cols = np.stack([es @ w2n[:3], et @ w2n[:3], origin @ w2n[:3] + w2n[3]])  # rows: s, t, 1
+    m = np.stack([x0w * cols[:, 3] + ww * cols[:, 0], y0w * cols[:, 3] + hw * cols[:, 1], cols[:, 3]])
+    try:
+        h = np.linalg.inv(m)
+    except np.linalg.LinAlgError:
+        return None
+    if not np.all(np.isfinite(h)):
+        return None
+    h /= np.abs(h).max()
+    w2c = view.w2c
+    dz = np.array([es @ w2c[:3, 2], et @ w2c[:3, 2], origin @ w2c[:3, 2] + w2c[3, 2]])
+    p = np.zeros(K.NPARAM)
+    p[K.P_H:K.P_H + 9] = h.ravel()
+    p[K.P_D:K.P_D + 3] = dz
+    p[K.P_ZN:K.P_ZN + 3] = dz[0] * h[0] + dz[1] * h[1] + dz[2] * h[2]
+    n = len(px)
+    if n > K.MAX_EDGES:
+        raise WorkError(f"internal: a card outline with {n} edges")
+    p[K.P_NE] = n
+    for i in range(n):
+        ax, ay = px[i - 1], py[i - 1]
+        bx, by = px[i], py[i]
+        ea, eb = -(by - ay) * sign, (bx - ax) * sign
+        norm = math.hypot(ea, eb)
+        if norm == 0:
+            ea, eb, ec = 0.0, 0.0, 0.0  # a repeated vertex: an edge that excludes nothing
+        else:
+            ea, eb = ea / norm, eb / norm
+            ec = -(ea * ax + eb * ay)
+        p[K.P_E + 3 * i:K.P_E + 3 * i + 3] = (ea, eb, ec)
+    p[K.P_BOX:K.P_BOX + 4] = (box.x0, box.y0, box.x1, box.y1)
+    col = np.asarray(placed.color, np.float64) * placed.opacity
+    p[K.P_MUL:K.P_MUL + 4] = (col[0], col[1], col[2], placed.opacity)
+    p[K.P_LEV] = level_row
+    p[K.P_NLEV] = len(placed.texture.levels)
+    p[K.P_ZNEAR] = znear
+    return p, box
+
+
+class Atlas:
+    """Every level of every texture in one float32 ``(N, 4)`` array and a level table ``(L, 3)``
+    (offset, width, height), the layout the kernels read."""
+
+    def __init__(self):
+        self._rows: dict = {}
+        self._chunks: list = []
+        self._table: list = []
+        self._size = 0
+
+    def add(self, tex: Texture) -> int:
+        key = id(tex)
+        if key not in self._rows:
+            self._rows[key] = len(self._table)
+            for lev in tex.levels:
+                h, w = lev.shape[:2]
+                self._table.append((self._size, w, h))
+                self._chunks.append(lev.reshape(-1, 4))
+                self._size += w * h
+        return self._rows[key]
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        atlas = np.concatenate(self._chunks) if self._chunks else np.zeros((1, 4), np.float32)
+        table = np.array(self._table, np.int64).reshape(-1, 3)
+        return np.ascontiguousarray(atlas, np.float32), table
+
+
+# --------------------------------------------------------------------------- rendering
+
+@dataclass
+class Quality:
+    """Texture sampling per pixel (see :mod:`rgbaz.kernels.card`)."""
+
+    kmin: int = KMIN
+    kmax: int = KMAX
+    density: float = DENSITY
+
+
+def _chunks(height: int) -> int:
+    import numba
+
+    return max(1, min(height, 4 * numba.get_num_threads()))
+
+
+def _row_capacity(boxes: list, window: Window) -> int:
+    """Most fragments one row of ``window`` can receive: the sum of the cards' box widths on that row."""
+    acc = np.zeros(window.height + 1, np.int64)
+    for b in boxes:
+        bb = b.intersect(window)
+        if bb.is_empty:
+            continue
+        acc[bb.y0 - window.y0] += bb.width
+        acc[bb.y1 - window.y0 + 1] -= bb.width
+    return max(1, int(np.cumsum(acc).max()))
+
+
+def _scratch(window: Window, boxes: list):
+    from ..kernels import card as K
+
+    n = _chunks(window.height)
+    cap = _row_capacity(boxes, window)
+    return (np.zeros((n, cap, K.NFRAG)), np.zeros((n, cap), np.int64),
+            np.zeros((n, window.width + 1), np.int64), np.zeros((n, 2, 2, K.MAX_POLY)))
+
+
+def _nonempty_box(mask: np.ndarray, window: Window) -> Window:
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return Window(0, 0, -1, -1)
+    return Window(window.x0 + int(cols[0]), window.y0 + int(rows[0]),
+                  window.x0 + int(cols[-1]), window.y0 + int(rows[-1]))
+
+
+def _empty_flat(ref: Reference) -> Layer:
+    return Layer(np.zeros((0, 0, 4), np.float32), np.zeros((0, 0), np.float32), Window(0, 0, -1, -1),
+                 ref.display_window, attributes=dict(ref.attributes),
+                 channel_types={c: "float" for c in "RGBAZ"})
+
+
+def _empty_deep(ref: Reference) -> DeepLayer:
+    z = np.zeros(0, np.float32)
+    return DeepLayer(np.zeros(1, np.int64), np.zeros((0, 4), np.float32), z, z.copy(), Window(0, 0, -1, -1),
+                     ref.display_window, attributes=dict(ref.attributes), tidy=True,
+                     channel_types={c: "float" for c in "RGBAZ"})
+
+
+def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality | None = None,
+           log: Callable | None = None):
+    """Render cards into one layer: a flat :class:`Layer` (cards composited per pixel in depth order with
+    ``over``) or, with ``deep``, a :class:`DeepLayer` with one point sample per card per covered pixel.
+
+    The data window is the bounding box of the non-empty pixels (inside the
+    reference's display and data windows); cards that cover nothing there
+    (behind the camera, edge-on, off screen) are left out.
+    """
+    from ..kernels import card as K
+
+    q = quality or Quality()
+    view = View(ref.camera)
+    atlas = Atlas()
+    rows, boxes = [], []
+    for pc in placed:
+        got = card_params(view, pc, ref.region, atlas.add(pc.texture))
+        if got is None:
+            if log:
+                log(f"{pc.label}: covers no pixel (behind the camera, edge-on or off screen)")
+            continue
+        rows.append(got[0])
+        boxes.append(got[1])
+    if not rows:
+        return _empty_deep(ref) if deep else _empty_flat(ref)
+    P = np.ascontiguousarray(np.stack(rows))
+    tex, table = atlas.arrays()
+    window = boxes[0]
+    for b in boxes[1:]:
+        window = window.union(b)
+    frag, perm, starts, poly = _scratch(window, boxes)
+    h, w = window.shape
+    args = (P, table, tex, window.x0, window.y0, w, h, q.kmin, q.kmax, q.density)
+    none_f = np.zeros((1, 1, 4), np.float32)
+    none_z = np.zeros((1, 1), np.float32)
+    none_i = np.zeros(1, np.int64)
+    if not deep:
+        rgba = np.zeros((h, w, 4), np.float32)
+        z = np.full((h, w), np.inf, np.float32)
+        K.render_rows(*args, K.MODE_FLAT, frag, perm, starts, poly, rgba, z, none_i, none_i,
+                      none_f[0], none_z[0])
+        box = _nonempty_box(np.isfinite(z), window)
+        if box.is_empty:
+            return _empty_flat(ref)
+        ys, xs = box.slices_in(window)
+        return Layer(np.ascontiguousarray(rgba[ys, xs]), np.ascontiguousarray(z[ys, xs]), box,
+                     ref.display_window, attributes=dict(ref.attributes),
+                     channel_types={c: "float" for c in "RGBAZ"})
+    counts = np.zeros(h * w, np.int64)
+    K.render_rows(*args, K.MODE_COUNT, frag, perm, starts, poly, none_f, none_z, counts, none_i,
+                  none_f[0], none_z[0])
+    box = _nonempty_box(counts.reshape(h, w) > 0, window)
+    if box.is_empty:
+        return _empty_deep(ref)
+    ys, xs = box.slices_in(window)
+    sub = counts.reshape(h, w)[ys, xs]
+    offsets = np.zeros(sub.size + 1, np.int64)
+    np.cumsum(sub.ravel(), out=offsets[1:])
+    n = int(offsets[-1])
+    drgba = np.zeros((n, 4), np.float32)
+    dz = np.zeros(n, np.float32)
+    frag, perm, starts, poly = _scratch(box, boxes)
+    K.render_rows(P, table, tex, box.x0, box.y0, box.width, box.height, q.kmin, q.kmax, q.density,
+                  K.MODE_DEEP, frag, perm, starts, poly, none_f, none_z, none_i, offsets, drgba, dz)
+    return DeepLayer(offsets, drgba, dz, dz.copy(), box, ref.display_window, has_zback=False,
+                     attributes=dict(ref.attributes), tidy=True,
+                     channel_types={c: "float" for c in "RGBAZ"})
+
+
+# --------------------------------------------------------------------------- cards at a time
+
+def place(spec: CardSpec, view: View, time: float, textures: TextureCache) -> Placed:
+    """``spec`` at ``time``: its sprite, its (interpolated) position and its frame."""
+    tex = textures.get(spec.texture_at(time), spec.colorspace)
+    w, h = spec.size
+    if h is None:
+        h = w * tex.height / tex.width
+    frame = card_frame(view, spec.position_at(time), w, h, anchor=spec.anchor, facing=spec.facing,
+                       normal=spec.normal, up=spec.up, roll=spec.roll)
+    return Placed(frame, tex, tuple(spec.color), float(spec.opacity), spec.label)
+
+
+def render_cards(specs: list, ref: Reference, time: float = 0.0, *, deep: bool = False,
+                 textures: TextureCache | None = None, quality: Quality | None = None,
+                 log: Callable | None = None, warn: Callable | None = None):
+    """Render card specifications at ``time`` against the reference camera (see :func:`render`).
+
+    A card wholly behind the camera leaves the layer empty (with a warning).
+    """
+    textures = textures or TextureCache(warn)
+    view = View(ref.camera)
+    placed = [place(s, view, time, textures) for s in specs]
+    if warn:
+        for pc in placed:
+            if behind_camera(view, pc.frame):
+                cz = float(view.to_camera(pc.frame.centre)[2])
+                warn(f"{pc.label}: the card is behind the camera (camera z {cz:.4g}): it covers nothing")
+    return render(placed, ref, deep=deep, quality=quality, log=log)
+
+
+# --------------------------------------------------------------------------- card lists
+
+_LIST_KEYS = {"image", "loop", "loop_offset", "at", "path", "size", "anchor", "facing", "normal", "up",
+              "roll", "color", "colour", "opacity", "colorspace", "name"}
+
+
+def _vector(value, n, what, where) -> tuple:
+    if isinstance(value, str):
+        return tuple(parse_floats(value, n, what))
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and n == 1:
+        return (float(value),)
+    try:
+        vals = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} wants {n} numbers", where) from None
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise InputError(f"{what} wants {n} finite numbers, got {list(value)}", where)
+    return vals
+
+
+def parse_size(value, where: str = "--size") -> tuple:
+    """``W`` or ``W,H`` (a number, a string or a list) -> (W, H or None)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return (float(value), None)
+    if isinstance(value, str):
+        vals = parse_floats(value, (1, 2), where)
+    else:
+        try:
+            vals = [float(v) for v in value]
+        except (TypeError, ValueError):
+            raise UsageError(f"{where} wants W or W,H") from None
+        if len(vals) not in (1, 2):
+            raise UsageError(f"{where} wants W or W,H")
+    return (float(vals[0]), float(vals[1]) if len(vals) == 2 else None)
+
+
+def spec_from_entry(entry: dict, base_dir: str, label: str, defaults: dict | None = None) -> CardSpec:
+    """One card of a card list (see :func:`read_card_list`); relative file names are relative to the list."""
+    where = label
+    if not isinstance(entry, dict):
+        raise InputError("a card must be a JSON object", where)
+    merged = dict(defaults or {})
+    merged.update(entry)
+    unknown = sorted(set(merged) - _LIST_KEYS)
+    if unknown:
+        raise InputError(f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} "
+                         f"(known: {', '.join(sorted(_LIST_KEYS))})", where)
+
+    def rel(p):
+        return p if os.path.isabs(p) else os.path.join(base_dir, p)
+
+    spec = CardSpec(label=merged.get("name", label))
+    try:
+        if "image" in merged:
+            spec.image = rel(str(merged["image"]))
+        if "loop" in merged:
+            spec.loop = rel(str(merged["loop"]))
+        spec.loop_offset = int(merged.get("loop_offset", 0))
+        if "at" in merged:
+            spec.at = _vector(merged["at"], 3, "at", where)
+        if "path" in merged:
+            p = merged["path"]
+            spec.path = Keyframes.read(rel(p)) if isinstance(p, str) else Keyframes.from_json(p, where)
+        if "size" in merged:
+            spec.size = parse_size(merged["size"], f"{where}: size")
+        spec.anchor = str(merged.get("anchor", spec.anchor))
+        spec.facing = str(merged.get("facing", spec.facing))
+        if "normal" in merged:
+            spec.normal = _vector(merged["normal"], 3, "normal", where)
+        if "up" in merged:
+            spec.up = _vector(merged["up"], 3, "up", where)
+        spec.roll = float(merged.get("roll", 0.0))
+        col = merged.get("color", merged.get("colour"))
+        if col is not None:
+            spec.color = _vector(col, 3, "color", where)
+        spec.opacity = float(merged.get("opacity", 1.0))
+        spec.colorspace = str(merged.get("colorspace", "auto"))
+    except (TypeError, ValueError) as e:
+        raise InputError(f"bad value: {e}", where) from None
+    except UsageError as e:
+        raise InputError(e.message, where) from None
+    try:
+        spec.validate()
+    except UsageError as e:
+        raise InputError(e.message.removeprefix(f"{spec.label}: "), where) from None
+    return spec
+
+
+def read_card_list(path: str) -> list:
+    """A card list: ``[card, ...]`` or ``{"defaults": {...}, "cards": [card, ...]}``, each card a JSON
+    object with the keys of ``rgbaz card``'s options (``image`` or ``loop``, ``at`` or ``path``,
+    ``size``, ``anchor``, ``facing``, ``normal``, ``up``, ``roll``, ``color``, ``opacity``,
+    ``loop_offset``, ``colorspace``, ``name``)."""
+    try:
+        with open(path) as fh:
+            data = json.load(fh)
+    except OSError as e:
+        raise InputError(f"cannot read the card list: {e.strerror or e}", path) from None
+    except json.JSONDecodeError as e:
+        raise InputError(f"not valid JSON: {e}", path) from None
+    defaults = {}
+    if isinstance(data, dict):
+        defaults = data.get("defaults", {})
+        if not isinstance(defaults, dict):
+            raise InputError("'defaults' must be an object", path)
+        extra = sorted(set(data) - {"defaults", "cards"})
+        if extra:
+            raise InputError(f"unknown top-level key {', '.join(extra)} (want 'cards' and 'defaults')", path)
+        data = data.get("cards")
+    if not isinstance(data, list):
+        raise InputError("a card list is a JSON list of cards, or an object with a 'cards' list", path)
+    base = os.path.dirname(os.path.abspath(path))
+    return [spec_from_entry(e, base, f"{path}: card {k}", defaults) for k, e in enumerate(data)]
+
+
+# --------------------------------------------------------------------------- shots
+
+@dataclass
+class Job:
+    """One output file: the time the cards are evaluated at, the frame whose reference camera is used."""
+
+    time: float
+    frame: int
+    output: str
+
+
+def plan_jobs(output: str, *, frames: str | None = None, time: float | None = None,
+              subframes: int | None = None, animated: bool = False) -> list:
+    """The files a card command writes (kept in one function for rgbaz.sequence's successor).
+
+    * ``frames``: one file per frame through the output pattern (``card.####.exr``);
+    * ``time``: one file at that (fractional) time;
+    * ``subframes N`` with one frame or time ``T``: N files numbered 1..N through the
+      pattern, at the centres of N equal slices of ``[T - 0.5, T + 0.5)`` (what
+      ``rgbaz blur OUT.####.exr --frames 1-N`` takes with its default shutter).
+
+    An animated card (a loop or a path) needs a time; a still one is rendered at time 0.
+    """
+    from ..sequence import expand_pattern, is_pattern, parse_frames
+
+    if frames is not None and time is not None:
+        raise UsageError("give --frames or --time, not both")
+    if subframes is not None:
+        if subframes < 1:
+            raise UsageError("--subframes must be at least 1")
+        if frames is not None:
+            nums = parse_frames(frames)
+            if len(nums) != 1:
+                raise UsageError("--subframes renders the sub-frames of one frame: give one frame or --time")
+            time = float(nums[0])
+        if time is None:
+            raise UsageError("--subframes needs the frame time: give --time T or --frames F")
+        if not is_pattern(output):
+            raise UsageError(f"--subframes writes {subframes} files: -o must be a pattern (e.g. sub.####.exr)")
+        times = [time - 0.5 + (k + 0.5) / subframes for k in range(subframes)]
+        names = expand_pattern(output, range(1, subframes + 1))
+        return [Job(t, frame_of(time), n) for t, n in zip(times, names, strict=True)]
+    if frames is not None:
+        nums = parse_frames(frames)
+        if not is_pattern(output):
+            if len(nums) != 1:
+                raise UsageError("--frames with several frames needs an output pattern (e.g. card.####.exr)")
+            return [Job(float(nums[0]), nums[0], output)]
+        return [Job(float(f), f, n) for f, n in zip(nums, expand_pattern(output, nums), strict=True)]
+    if time is not None:
+        if not math.isfinite(time):
+            raise UsageError("--time must be a finite number")
+        return [Job(float(time), frame_of(time), output)]
+    if animated:
+        raise UsageError("an animated card (--loop or --path) needs --frames or --time")
+    return [Job(0.0, 0, output)]
+
+
+def reference_for(like: str, frame: int, cache: dict, **camera_flags) -> Reference:
+    """The reference of ``like`` at ``frame``: a pattern (``render.####.exr``) names one file per frame."""
+    from ..sequence import expand_pattern, is_pattern
+
+    name = like
+    if is_pattern(like) and not os.path.exists(like):
+        name = expand_pattern(like, [frame])[0]
+    if name not in cache:
+        cache[name] = read_reference(name, **camera_flags)
+    return cache[name]
+
+
+def run_jobs(jobs: list, render_one: Callable, write_one: Callable, warn: Callable | None = None) -> int:
+    """Render and write every job; a failed frame does not stop the others, and one error at the end
+    names them all.  Returns the number written."""
+    failed = []
+    first = None
+    for job in jobs:
+        try:
+            write_one(render_one(job), job)
+        except RgbazError as e:
+            if len(jobs) == 1:
+                raise
+            failed.append(job)
+            first = first or e
+            if warn:
+                warn(f"{job.output}: {e}")
+    if failed:
+        names = ", ".join(j.output for j in failed)
+        err = type(first)(f"{len(failed)} of {len(jobs)} frames failed: {names} (first: {first})")
+        raise err
+    return len(jobs)
