@@ -20,6 +20,8 @@ COMMANDS = {
     "flatten": ("flatten", "Flatten a deep image front to back."),
     "blur": ("blur", "Motion blur: accumulate sub-frames or blur along motion vectors."),
     "shadow": ("shadow", "Drop-shadow layer from caster layers, a light and a ground plane."),
+    "card": ("card", "Billboard card: a textured quad placed in a layer's world, as a layer."),
+    "cards": ("cards", "Many billboard cards from a JSON list into one layer (flat or deep)."),
     "info": ("info", "Describe EXR files: parts, channels, windows, Z and deep statistics."),
     "diff": ("diff", "Per-channel error between two images (RMSE, max, PSNR)."),
     "bench": ("bench", "Speed against error of every method on scenes with ground truth."),

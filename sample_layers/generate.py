@@ -1243,7 +1243,8 @@ class TexCard:
 
 
 CARD_FINE = 32                    # sub-samples per axis where a card scene's pixel is not smooth
-CARD_CHUNK = 64                   # refined pixels traced at once (memory bound)
+CARD_EDGE = 64                    # ... and where an edge crosses it
+CARD_CHUNK = 32                   # refined pixels traced at once (memory bound)
 
 
 def pixel_subsamples(xs, ys, s, salt=0):
@@ -1257,30 +1258,33 @@ def pixel_subsamples(xs, ys, s, salt=0):
 
 
 def _rough(hits, shape):
-    """Pixels whose sub-samples disagree: a layer's coverage or alpha is mixed, its premultiplied
-    colour varies by more than 0.05, or two layers cross.  Only there does the box filter need more
-    than S x S samples to reach 1e-4."""
+    """Sub-sample resolution each pixel needs: 2 where a layer's coverage is mixed (an edge: stratified
+    sampling of a step is the noisiest case), 1 where a layer's premultiplied colour or alpha varies by
+    more than 0.05 (fine texture, soft alpha), 0 where S x S samples are plenty."""
     rows, cols, ss = shape
-    out = np.zeros((rows, cols), dtype=bool)
+    out = np.zeros((rows, cols), dtype=np.int8)
     for t, a, rgb in hits:
         hit = (np.isfinite(t) & (a > 0)).reshape(rows, cols, ss)
-        out |= hit.any(axis=2) & ~hit.all(axis=2)
+        edge = hit.any(axis=2) & ~hit.all(axis=2)
         pm = np.concatenate([(rgb * a[None, :]), a[None, :]]).reshape(4, rows, cols, ss)
-        out |= (pm.max(axis=3) - pm.min(axis=3)).max(axis=0) > 0.05
+        varied = (pm.max(axis=3) - pm.min(axis=3)).max(axis=0) > 0.05
+        out = np.maximum(out, np.where(edge, 2, np.where(varied, 1, 0)).astype(np.int8))
     return out
 
 
-def render_tracers(cam, tracers, s=S, fine=CARD_FINE, band=BAND, confused=False):
+def render_tracers(cam, tracers, s=S, band=BAND, confused=False):
     """render_scene for layers given as tracer functions (orig, D) -> (t, a, straight rgb).
 
-    Every pixel gets s x s sub-samples; pixels where they disagree (edges, alpha
-    edges, fine texture, crossings) are rendered again with fine x fine
-    sub-samples, for every layer and the truth alike.  Returns the images, the
-    truth, the confused mask and the refined mask."""
+    Every pixel gets s x s sub-samples; pixels where they disagree are
+    rendered again, for every layer and the truth alike, with CARD_FINE^2
+    sub-samples (fine texture, soft alpha) or CARD_EDGE^2 (an edge or a
+    crossing), so that the truth's own sampling error stays near 1e-4 where a
+    card is measured against it.  Returns the images, the truth, the confused
+    mask and the refinement level of each pixel (0, 1, 2)."""
     imgs = [Image(cam.width, cam.height) for _ in tracers]
     truth = Image(cam.width, cam.height)
     mask = np.zeros((cam.height, cam.width)) if confused else None
-    rough = np.zeros((cam.height, cam.width), dtype=bool)
+    rough = np.zeros((cam.height, cam.width), dtype=np.int8)
 
     def shade(orig, D, shape, put):
         hits = [tr(orig, D) for tr in tracers]
@@ -1299,22 +1303,24 @@ def render_tracers(cam, tracers, s=S, fine=CARD_FINE, band=BAND, confused=False)
         rough[by:by1] = _rough(hits, shape)
         if confused:
             mask[by:by1] = confused_mask(hits, shape)
-    ys, xs = np.nonzero(rough)
-    for c0 in range(0, ys.size, CARD_CHUNK):
-        cy, cx = ys[c0:c0 + CARD_CHUNK], xs[c0:c0 + CARD_CHUNK]
-        px, py = pixel_subsamples(cx, cy, fine)
-        shape = (1, cx.size, fine * fine)
-        orig, D = cam.rays(px, py)
+            rough[by:by1] = np.maximum(rough[by:by1], 2 * (mask[by:by1] > 0))
+    for level, fine in ((1, CARD_FINE), (2, CARD_EDGE)):
+        ys, xs = np.nonzero(rough == level)
+        for c0 in range(0, ys.size, CARD_CHUNK):
+            cy, cx = ys[c0:c0 + CARD_CHUNK], xs[c0:c0 + CARD_CHUNK]
+            px, py = pixel_subsamples(cx, cy, fine)
+            shape = (1, cx.size, fine * fine)
+            orig, D = cam.rays(px, py)
 
-        def put(img, r, cy=cy, cx=cx):
-            A, RGB, Z = r
-            img.A[cy, cx] = A[0]
-            img.RGB[:, cy, cx] = RGB[:, 0]
-            img.Z[cy, cx] = Z[0]
+            def put(img, r, cy=cy, cx=cx):
+                A, RGB, Z = r
+                img.A[cy, cx] = A[0]
+                img.RGB[:, cy, cx] = RGB[:, 0]
+                img.Z[cy, cx] = Z[0]
 
-        hits = shade(orig, D, shape, put)
-        if confused:
-            mask[cy, cx] = confused_mask(hits, shape)[0]
+            hits = shade(orig, D, shape, put)
+            if confused:
+                mask[cy, cx] = confused_mask(hits, shape)[0]
     return imgs, truth, mask, rough
 
 
@@ -1435,10 +1441,14 @@ def card_pixel_box(img, margin=0):
 def card_scene_json(name, description, cam, files, extra, rough):
     js = common_json(name, description, "card", "card", files, cam, "none")
     js["resolution"] = [cam.width, cam.height]
-    js["sampling"]["refined"] = {"subsamples_per_axis": CARD_FINE, "pixels": int(rough.sum()),
-                                 "where": "pixels whose 16 x 16 sub-samples disagree (a layer's coverage "
-                                          "or alpha mixed, its colour varying by more than 0.05, or two "
-                                          "layers crossing), rendered again for every layer and the truth"}
+    js["sampling"]["refined"] = {
+        "textured": {"subsamples_per_axis": CARD_FINE, "pixels": int((rough == 1).sum()),
+                     "where": "a layer's premultiplied colour or alpha varies by more than 0.05 over the "
+                              "pixel's 16 x 16 sub-samples"},
+        "edges": {"subsamples_per_axis": CARD_EDGE, "pixels": int((rough == 2).sum()),
+                  "where": "a layer covers some of the pixel's 16 x 16 sub-samples but not all, or two "
+                           "layers cross"},
+        "note": "these pixels are rendered again, for every layer and the truth alike"}
     js.update(extra)
     return js
 

@@ -197,31 +197,50 @@ def footprint(P, c, x, y, w0, h0):
 def sampling(fx, fy, nlev, kmin, kmax, density):
     """Mip level and samples per axis for a footprint of (fx, fy) level-0 texels per pixel.
 
-    At most ``kmax`` samples per axis, at least ``kmin``; ``density`` samples
-    per texel of the chosen level, which is the finest level that needs no
-    more than ``kmax`` samples along the longer axis.
+    The level is the finest one on which ``kmax`` samples per axis are no
+    further apart than a texel (level 0 up to ``kmax`` texels per pixel);
+    ``density`` samples per texel of that level, at least ``kmin`` and at
+    most ``kmax`` per axis.
     """
-    nx = fx * density
-    ny = fy * density
-    big = max(nx, ny)
+    big = max(fx, fy)
     level = 0
     if big > kmax:
         level = int(math.ceil(math.log2(big / kmax) - 1e-9))
         if level > nlev - 1:
             level = nlev - 1
-    scale = 1.0 / (1 << level)
-    kx = int(math.ceil(nx * scale - 1e-9))
-    ky = int(math.ceil(ny * scale - 1e-9))
+    scale = density / (1 << level)
+    kx = int(math.ceil(fx * scale - 1e-9))
+    ky = int(math.ceil(fy * scale - 1e-9))
     kx = min(max(kx, kmin), kmax)
     ky = min(max(ky, kmin), kmax)
     return level, kx, ky
 
 
+@serial
+def roughness(levels, rough, lev0, nlev, s, t, big):
+    """How much the texture varies around (s, t) within ``big`` level-0 texels: the bound stored for the
+    texel of the first level whose texels are at least that big (see rgbaz.ops.cards.rough_levels)."""
+    lv = 0
+    if big > 1.0:
+        lv = int(math.ceil(math.log2(big) - 1e-9))
+        if lv > nlev - 1:
+            lv = nlev - 1
+    off = levels[lev0 + lv, 0]
+    w = levels[lev0 + lv, 1]
+    h = levels[lev0 + lv, 2]
+    i = min(max(int(s * w), 0), w - 1)
+    j = min(max(int(t * h), 0), h - 1)
+    return rough[off + j * w + i]
+
+
 @pixel
-def card_pixel(P, c, levels, atlas, x, y, kmin, kmax, density, poly):
+def card_pixel(P, c, levels, atlas, rough, x, y, kmin, kmax, density, flat, smooth, poly):
     """Premultiplied (r, g, b, a), closest Z and ok (False: the card leaves pixel (x, y) empty).
 
-    ``poly`` is ``(2, 2, MAX_POLY)`` float64 scratch for the clipped polygon.
+    Where the texture's roughness bound around the pixel is at most ``flat``
+    one sample is taken, at most ``smooth`` 2 x 2, else as
+    :func:`sampling` says.  ``poly`` is ``(2, 2, MAX_POLY)`` float64 scratch
+    for the clipped polygon.
     """
     ne = int(P[c, P_NE])
     fx = float(x)
@@ -305,6 +324,14 @@ def card_pixel(P, c, levels, atlas, x, y, kmin, kmax, density, poly):
     zn = P[c, P_ZNEAR]
     ftx, fty = footprint(P, c, fx + cx, fy + cy, w0, h0)
     level, kx, ky = sampling(ftx, fty, nlev, kmin, kmax, density)
+    sc, tc, zc, okc = texture_at(P, c, fx + cx, fy + cy)
+    rv = roughness(levels, rough, lev0, nlev, sc, tc, max(ftx, fty))
+    if rv <= flat:
+        kx = 1
+        ky = 1
+    elif rv <= smooth:
+        kx = min(kx, 2)
+        ky = min(ky, 2)
     off = levels[lev0 + level, 0]
     lw = levels[lev0 + level, 1]
     lh = levels[lev0 + level, 2]
@@ -356,7 +383,7 @@ def sort_pixel(frag, perm, lo, hi):
 
 
 @parallel
-def render_rows(P, levels, atlas, wx0, wy0, width, height, kmin, kmax, density, mode,
+def render_rows(P, levels, atlas, rough, wx0, wy0, width, height, kmin, kmax, density, flat, smooth, mode,
                 frag, perm, starts, poly, out_rgba, out_z, counts, offsets, deep_rgba, deep_z):
     """Render every card of ``P`` into the window (wx0, wy0, width x height) and composite per pixel.
 
@@ -386,7 +413,8 @@ def render_rows(P, levels, atlas, wx0, wy0, width, height, kmin, kmax, density, 
                 x0 = max(int(P[c, P_BOX]), wx0)
                 x1 = min(int(P[c, P_BOX + 2]), wx0 + width - 1)
                 for x in range(x0, x1 + 1):
-                    r, g, b, a, z, ok = card_pixel(P, c, levels, atlas, x, y, kmin, kmax, density, pl)
+                    r, g, b, a, z, ok = card_pixel(P, c, levels, atlas, rough, x, y, kmin, kmax,
+                                                   density, flat, smooth, pl)
                     if ok:
                         fr[nf, F_Z] = z
                         fr[nf, F_R] = r

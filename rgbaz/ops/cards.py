@@ -58,9 +58,10 @@ FACINGS = ("camera", "cylindrical", "view-plane", "fixed")
 ANCHORS = ("center", "bottom")
 COLORSPACES = ("auto", "linear", "srgb")
 
-#: sampling of the texture per pixel: at least KMIN and at most KMAX samples per screen axis,
-#: DENSITY samples per texel of the mip level used
-KMIN, KMAX, DENSITY = 2, 8, 1.0
+#: sampling of the texture per pixel where it varies (see rgbaz.kernels.card): at least KMIN and at
+#: most KMAX samples per screen axis, DENSITY samples per texel of the mip level used; one sample
+#: where it varies by at most FLAT around the pixel, 2 x 2 where by at most SMOOTH
+KMIN, KMAX, DENSITY, FLAT, SMOOTH = 2, 8, 2.0, 1.0 / 1024, 0.03
 
 #: the near plane of the clip, relative to the card's largest camera depth
 NEAR_FRACTION = 1e-6
@@ -282,9 +283,11 @@ _LOOPS: dict = {}
 
 @dataclass
 class Texture:
-    """A premultiplied linear RGBA texture and its mip levels (float32 ``(h, w, 4)`` each, finest first)."""
+    """A premultiplied linear RGBA texture: its mip levels (float32 ``(h, w, 4)`` each, finest first)
+    and, per level, a bound on how much it varies around each texel (:func:`rough_levels`)."""
 
     levels: list
+    rough: list
     source: str = ""
     has_alpha: bool = True
 
@@ -328,6 +331,49 @@ def _downsample(img: np.ndarray, h: int, w: int) -> np.ndarray:
     return out.astype(np.float32)
 
 
+def _dilate(a: np.ndarray, op) -> np.ndarray:
+    """``op`` (np.maximum or np.minimum) over each element's 3 x 3 neighbourhood (edges replicated)."""
+    p = np.pad(a, [(1, 1), (1, 1)] + [(0, 0)] * (a.ndim - 2), mode="edge")
+    h, w = a.shape[:2]
+    out = a.copy()
+    for dy in range(3):
+        for dx in range(3):
+            out = op(out, p[dy:dy + h, dx:dx + w])
+    return out
+
+
+def _block_max(a: np.ndarray, h: int, w: int) -> np.ndarray:
+    """Maximum over the texels each texel of an (h, w) level covers (the area resampling's support)."""
+    iy, wy = _area_weights(a.shape[0], h)
+    ix, wx = _area_weights(a.shape[1], w)
+    rows = np.full((h, a.shape[1]), -np.inf, np.float32)
+    for k in range(iy.shape[1]):
+        rows = np.where(wy[:, k, None] > 0, np.maximum(rows, a[iy[:, k]]), rows)
+    out = np.full((h, w), -np.inf, np.float32)
+    for k in range(ix.shape[1]):
+        out = np.where(wx[None, :, k] > 0, np.maximum(out, rows[:, ix[:, k]]), out)
+    return out
+
+
+def rough_levels(levels: list) -> list:
+    """Per mip level, for each texel, an upper bound on how much the finest level's bilinear texture
+    varies (largest max - min over the channels) over that texel and its eight neighbours.
+
+    The kernel reads it at the level whose texels are as big as a pixel's
+    footprint, so the bound holds over the whole footprint: where the texture
+    is flat it takes one sample, where it is smooth 2 x 2, elsewhere as many
+    as the footprint needs.
+    """
+    base = levels[0]
+    spread = (_dilate(base, np.maximum) - _dilate(base, np.minimum)).max(axis=-1).astype(np.float32)
+    out = [_dilate(spread, np.maximum)]
+    block = spread
+    for lev in levels[1:]:
+        block = _block_max(block, lev.shape[0], lev.shape[1])
+        out.append(_dilate(block, np.maximum))
+    return out
+
+
 def mip_levels(img: np.ndarray) -> list:
     """Level 0 and its area averages, halving (rounding up) to 1 x 1; any size, not only powers of two."""
     levels = [np.ascontiguousarray(img, np.float32)]
@@ -363,7 +409,8 @@ def texture_from_array(pixels: np.ndarray, *, unassociated: bool, encoded: bool,
             px[..., :3] = np.where(a > 0, srgb_to_linear(straight) * a, srgb_to_linear(px[..., :3]))
     if unassociated:
         px[..., :3] *= a
-    return Texture(mip_levels(px), source)
+    levels = mip_levels(px)
+    return Texture(levels, rough_levels(levels), source)
 
 
 def read_texture(path: str, colorspace: str = "auto", warn: Callable | None = None) -> Texture:
@@ -786,6 +833,7 @@ class Atlas:
     def __init__(self):
         self._rows: dict = {}
         self._chunks: list = []
+        self._rough: list = []
         self._table: list = []
         self._size = 0
 
@@ -793,17 +841,21 @@ class Atlas:
         key = id(tex)
         if key not in self._rows:
             self._rows[key] = len(self._table)
-            for lev in tex.levels:
+            for lev, rough in zip(tex.levels, tex.rough, strict=True):
                 h, w = lev.shape[:2]
                 self._table.append((self._size, w, h))
                 self._chunks.append(lev.reshape(-1, 4))
+                self._rough.append(rough.reshape(-1))
                 self._size += w * h
         return self._rows[key]
 
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        atlas = np.concatenate(self._chunks) if self._chunks else np.zeros((1, 4), np.float32)
-        table = np.array(self._table, np.int64).reshape(-1, 3)
-        return np.ascontiguousarray(atlas, np.float32), table
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(texels ``(N, 4)`` float32, roughness bounds ``(N,)`` float32, level table ``(L, 3)`` int64)."""
+        if not self._chunks:
+            return np.zeros((1, 4), np.float32), np.zeros(1, np.float32), np.zeros((0, 3), np.int64)
+        atlas = np.ascontiguousarray(np.concatenate(self._chunks), np.float32)
+        rough = np.ascontiguousarray(np.concatenate(self._rough), np.float32)
+        return atlas, rough, np.array(self._table, np.int64).reshape(-1, 3)
 
 
 # --------------------------------------------------------------------------- rendering
@@ -815,6 +867,20 @@ class Quality:
     kmin: int = KMIN
     kmax: int = KMAX
     density: float = DENSITY
+    flat: float = FLAT
+    smooth: float = SMOOTH
+
+    @classmethod
+    def named(cls, name: str) -> Quality:
+        """``draft`` (few samples), ``normal`` (the default) or ``high`` (dense everywhere: slow)."""
+        table = {"draft": cls(1, 4, 1.0, 1.0 / 256, 0.1), "normal": cls(),
+                 "high": cls(4, 16, 4.0, 0.0, 0.0)}
+        if name not in table:
+            raise UsageError(f"unknown quality '{name}' (choose from {', '.join(table)})")
+        return table[name]
+
+    def args(self) -> tuple:
+        return (self.kmin, self.kmax, self.density, self.flat, self.smooth)
 
 
 def _chunks(height: int) -> int:
@@ -892,13 +958,13 @@ def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality
     if not rows:
         return _empty_deep(ref) if deep else _empty_flat(ref)
     P = np.ascontiguousarray(np.stack(rows))
-    tex, table = atlas.arrays()
+    tex, rough, table = atlas.arrays()
     window = boxes[0]
     for b in boxes[1:]:
         window = window.union(b)
     frag, perm, starts, poly = _scratch(window, boxes)
     h, w = window.shape
-    args = (P, table, tex, window.x0, window.y0, w, h, q.kmin, q.kmax, q.density)
+    args = (P, table, tex, rough, window.x0, window.y0, w, h) + q.args()
     none_f = np.zeros((1, 1, 4), np.float32)
     none_z = np.zeros((1, 1), np.float32)
     none_i = np.zeros(1, np.int64)
@@ -928,7 +994,7 @@ def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality
     drgba = np.zeros((n, 4), np.float32)
     dz = np.zeros(n, np.float32)
     frag, perm, starts, poly = _scratch(box, boxes)
-    K.render_rows(P, table, tex, box.x0, box.y0, box.width, box.height, q.kmin, q.kmax, q.density,
+    K.render_rows(P, table, tex, rough, box.x0, box.y0, box.width, box.height, *q.args(),
                   K.MODE_DEEP, frag, perm, starts, poly, none_f, none_z, none_i, offsets, drgba, dz)
     return DeepLayer(offsets, drgba, dz, dz.copy(), box, ref.display_window, has_zback=False,
                      attributes=dict(ref.attributes), tidy=True,
@@ -1171,3 +1237,53 @@ def run_jobs(jobs: list, render_one: Callable, write_one: Callable, warn: Callab
         err = type(first)(f"{len(failed)} of {len(jobs)} frames failed: {names} (first: {first})")
         raise err
     return len(jobs)
+
+
+def write_result(layer, path: str, *, deep: bool, compression: str = "zip", colour_type: str | None = None,
+                 no_clobber: bool = False) -> None:
+    """Write a card layer: flat EXR (or a PNG/TIFF preview) or, with ``deep``, a deep EXR.
+
+    Colour is written as half unless ``colour_type`` says ``float``; Z is
+    float.  A deep file takes ``zips`` where the flat default ``zip`` was
+    asked for (OpenEXR allows only none, rle and zips for deep parts).
+    """
+    from ..io.exr import write_layer
+
+    kind = colour_type or "half"
+    if deep:
+        from ..io.deep import write_deep
+
+        write_deep(layer, path, "zips" if compression == "zip" else compression, colour_type=kind,
+                   no_clobber=no_clobber)
+    else:
+        write_layer(layer, path, compression=compression, colour_type=kind, no_clobber=no_clobber)
+
+
+def render_to_files(specs: list, like: str, output: str, *, frames: str | None = None,
+                    time: float | None = None, subframes: int | None = None, deep: bool = False,
+                    quality: Quality | None = None, camera_fov: float | None = None, camera_matrix=None,
+                    write_options: dict | None = None, log: Callable | None = None,
+                    warn: Callable | None = None) -> int:
+    """What ``rgbaz card`` and ``rgbaz cards`` run: every output file of :func:`plan_jobs`, each the
+    cards at its time against ``like`` (a frame pattern gives each frame its own camera).
+    Returns the number of files written."""
+    jobs = plan_jobs(output, frames=frames, time=time, subframes=subframes,
+                     animated=any(s.animated for s in specs))
+    refs: dict = {}
+    textures = TextureCache(warn)
+    opts = dict(write_options or {})
+
+    def render_one(job):
+        ref = reference_for(like, job.frame, refs, fov=camera_fov, matrix=camera_matrix)
+        layer = render_cards(specs, ref, job.time, deep=deep, textures=textures, quality=quality,
+                             log=log, warn=warn)
+        if log:
+            n = layer.total_samples if deep else int(np.count_nonzero(np.isfinite(layer.z))) if layer.z.size else 0
+            log(f"{job.output}: time {job.time:g}, {len(specs)} card{'s' if len(specs) != 1 else ''}, "
+                f"window {layer.data_window.as_list()}, {n} {'samples' if deep else 'pixels'}")
+        return layer
+
+    def write_one(layer, job):
+        write_result(layer, job.output, deep=deep, **opts)
+
+    return run_jobs(jobs, render_one, write_one, warn)
