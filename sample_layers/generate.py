@@ -1400,11 +1400,12 @@ def mosaic_texture(w, h, salt):
 
 
 def tree_texture_png(w, h):
-    """A tree sprite: an opaque trunk reaching the bottom edge and a crown of overlapping discs."""
+    """A tree sprite: an opaque trunk flaring into roots at the bottom edge and a crown of overlapping
+    discs."""
     y, x = np.mgrid[0:h, 0:w] + 0.5
     s, t = x / w, y / h
     px = 1.0 / w
-    trunk_half = 0.07 + 0.04 * t
+    trunk_half = 0.09 + 0.05 * t + 0.14 * np.clip((t - 0.8) / 0.2, 0.0, 1.0) ** 2
     trunk = _soft_step(trunk_half - np.abs(s - 0.5), 1.5 * px) * _soft_step(t - 0.45, 1.5 / h)
     discs = [(0.50, 0.30, 0.28), (0.30, 0.42, 0.20), (0.70, 0.40, 0.22), (0.42, 0.16, 0.17),
              (0.62, 0.20, 0.16), (0.50, 0.55, 0.18)]
@@ -1506,7 +1507,7 @@ def scene_card_tree(out):
     write_png(os.path.join(d, "tree.png"), tree8)
     width = 1.3
     height = width * 96 / 64
-    base = vec(0.15, -0.12, 0.6)                    # the trunk is sunk 0.12 into the ground
+    base = vec(0.15, -0.1, 0.6)                     # the trunk is sunk 0.1 into the ground
     toward = cam.position - base
     n = normalize(vec(toward[0], 0.0, toward[2]))   # cylindrical: horizontal, towards the camera
     axes = card_axes(n)
@@ -1520,7 +1521,7 @@ def scene_card_tree(out):
     entry = card_entry(tree, "tree.png", "cylindrical", base, anchor="bottom", size=[width])
     write_json(os.path.join(d, "cards.json"), {"cards": [entry]})
     js = card_scene_json(name, "A cylindrical tree card (a 64 x 96 8-bit sRGB PNG sprite, anchored at "
-                         "its base, which is sunk 0.12 below the ground) standing on a textured ground "
+                         "its base, which is sunk 0.1 below the ground) standing on a textured ground "
                          "plane rendered separately; the ground cuts the trunk.", cam,
                          ["ground.exr"], {
                              "cards": [entry], "card_list": "cards.json", "card_truth": "tree_truth.exr",

@@ -85,14 +85,14 @@ NFRAG = 7
 @serial
 def bilinear(atlas, off, w, h, s, t):
     """Premultiplied RGBA at texture position (s, t) in [0, 1]^2 of one level (texel centres at
-    ``(i + 0.5) / w``), clamped to the edge texels.  The weights are float32 like the texels: the
-    sums of at most a few hundred samples need no more."""
+    ``(i + 0.5) / w``), clamped to the edge texels.  The weights are float64, so that they sum to
+    exactly 1 after rounding: an opaque texture gives alpha 1, not 1 - ulp."""
     u = s * w - 0.5
     v = t * h - 0.5
     fi = math.floor(u)
     fj = math.floor(v)
-    fu = np.float32(u - fi)
-    fv = np.float32(v - fj)
+    fu = u - fi
+    fv = v - fj
     i0 = int(fi)
     j0 = int(fj)
     i1 = i0 + 1
@@ -106,10 +106,9 @@ def bilinear(atlas, off, w, h, s, t):
         i1 = w - 1
     if j1 > h - 1:
         j1 = h - 1
-    one = np.float32(1.0)
-    w00 = (one - fu) * (one - fv)
-    w10 = fu * (one - fv)
-    w01 = (one - fu) * fv
+    w00 = (1.0 - fu) * (1.0 - fv)
+    w10 = fu * (1.0 - fv)
+    w01 = (1.0 - fu) * fv
     w11 = fu * fv
     a00 = off + j0 * w + i0
     a10 = off + j0 * w + i1

@@ -61,7 +61,7 @@ COLORSPACES = ("auto", "linear", "srgb")
 #: sampling of the texture per pixel where it varies (see rgbaz.kernels.card): at least KMIN and at
 #: most KMAX samples per screen axis, DENSITY samples per texel of the mip level used; one sample
 #: where it varies by at most FLAT around the pixel, 2 x 2 where by at most SMOOTH
-KMIN, KMAX, DENSITY, FLAT, SMOOTH = 2, 8, 2.0, 1.0 / 1024, 0.03
+KMIN, KMAX, DENSITY, FLAT, SMOOTH = 4, 8, 1.5, 1.0 / 1024, 0.03
 
 #: the near plane of the clip, relative to the card's largest camera depth
 NEAR_FRACTION = 1e-6
@@ -356,13 +356,16 @@ def _block_max(a: np.ndarray, h: int, w: int) -> np.ndarray:
 
 
 def rough_levels(levels: list) -> list:
-    """Per mip level, for each texel, an upper bound on how much the finest level's bilinear texture
-    varies (largest max - min over the channels) over that texel and its eight neighbours.
+    """Per mip level, for each texel, a bound on the finest level's local roughness there: the largest
+    spread (max - min, over the channels) of any 3 x 3 block of finest texels within that texel and
+    its eight neighbours.
 
     The kernel reads it at the level whose texels are as big as a pixel's
-    footprint, so the bound holds over the whole footprint: where the texture
-    is flat it takes one sample, where it is smooth 2 x 2, elsewhere as many
-    as the footprint needs.
+    footprint, so the bound holds over the whole footprint.  Where the
+    texture is flat (no texel differs from its neighbours by more than
+    ``flat``) one sample is exact, where it is smooth (locally almost
+    linear) 2 x 2 samples are; elsewhere it takes as many as the footprint
+    needs.
     """
     base = levels[0]
     spread = (_dilate(base, np.maximum) - _dilate(base, np.minimum)).max(axis=-1).astype(np.float32)
