@@ -311,16 +311,20 @@ def test_mip_levels_are_area_averages_of_any_size():
     assert [lv.shape[:2] for lv in levels] == [(5, 7), (3, 4), (2, 2), (1, 1)]
     for lv in levels:
         np.testing.assert_allclose(lv.mean(axis=(0, 1)), img.mean(axis=(0, 1)), rtol=1e-5)
-    rough = C.rough_levels(levels)
-    assert [r.shape for r in rough] == [lv.shape[:2] for lv in levels]
+    bounds = C.bound_levels(levels)
+    assert [b.shape for b in bounds] == [lv.shape[:2] + (2,) for lv in levels]
+    rough = [b[..., 0] for b in bounds]
     # the coarsest bound is the largest 3 x 3 spread of the finest level anywhere
     pad = np.pad(img, [(1, 1), (1, 1), (0, 0)], mode="edge")
     spreads = [np.ptp(pad[y:y + 3, x:x + 3], axis=(0, 1)).max() for y in range(5) for x in range(7)]
     assert rough[-1][0, 0] == pytest.approx(max(spreads), rel=1e-6)
     assert rough[0][2, 3] == pytest.approx(max(spreads[(y * 7 + x)] for y in (1, 2, 3) for x in (2, 3, 4)),
                                            rel=1e-6)
-    flat = C.rough_levels(C.mip_levels(np.ones((4, 4, 4), np.float32)))
-    assert all(float(r.max()) == 0.0 for r in flat)
+    assert bounds[-1][0, 0, 1] == pytest.approx(float(img.max()))          # the peak
+    flat = C.bound_levels(C.mip_levels(np.ones((4, 4, 4), np.float32)))
+    assert all(float(b[..., 0].max()) == 0.0 and float(b[..., 1].min()) == 1.0 for b in flat)
+    empty = C.bound_levels(C.mip_levels(np.pad(np.ones((2, 2, 4), np.float32), [(6, 0), (6, 0), (0, 0)])))
+    assert empty[0][0, 0, 1] == 0.0 and empty[0][5, 5, 1] == 1.0
 
 
 def test_png_is_linearised_and_premultiplied(tmp_path):

@@ -67,7 +67,8 @@ P_LEV = 36             # first row of the card's texture in the level table
 P_NLEV = 37            # number of mip levels
 P_ZNEAR = 38           # samples nearer than this camera depth are off the card
 P_ZN = 40              # 3: camera depth as a ratio of affine functions, z = (ZN . (x, y, 1)) / q'
-NPARAM = 44
+P_RECT = 43            # 4: s0, t0, s1, t1: the part of the texture the outline covers
+NPARAM = 48
 
 MODE_FLAT = 0
 MODE_COUNT = 1
@@ -178,18 +179,31 @@ def depth_at(P, c, x, y):
 
 
 @serial
-def footprint(P, c, x, y, w0, h0):
-    """Texels of level 0 spanned by one pixel step along screen x and along screen y at (x, y)."""
+def texel_footprint(P, c, x, y, w0, h0):
+    """Texture position (s, t) at pixel position (x, y) and the level-0 texels spanned by one pixel
+    step along screen x and along screen y there; ok False where the sight line is parallel."""
     q = P[c, 6] * x + P[c, 7] * y + P[c, 8]
     if q == 0.0:
-        return 0.0, 0.0
-    s = (P[c, 0] * x + P[c, 1] * y + P[c, 2]) / q
-    t = (P[c, 3] * x + P[c, 4] * y + P[c, 5]) / q
-    dsx = (P[c, 0] - s * P[c, 6]) / q * w0
-    dtx = (P[c, 3] - t * P[c, 6]) / q * h0
-    dsy = (P[c, 1] - s * P[c, 7]) / q * w0
-    dty = (P[c, 4] - t * P[c, 7]) / q * h0
-    return math.sqrt(dsx * dsx + dtx * dtx), math.sqrt(dsy * dsy + dty * dty)
+        return 0.0, 0.0, 0.0, 0.0, False
+    inv = 1.0 / q
+    s = (P[c, 0] * x + P[c, 1] * y + P[c, 2]) * inv
+    t = (P[c, 3] * x + P[c, 4] * y + P[c, 5]) * inv
+    dsx = (P[c, 0] - s * P[c, 6]) * inv * w0
+    dtx = (P[c, 3] - t * P[c, 6]) * inv * h0
+    dsy = (P[c, 1] - s * P[c, 7]) * inv * w0
+    dty = (P[c, 4] - t * P[c, 7]) * inv * h0
+    return s, t, math.sqrt(dsx * dsx + dtx * dtx), math.sqrt(dsy * dsy + dty * dty), True
+
+
+@serial
+def level_for(size, nlev):
+    """The first mip level whose texels are at least ``size`` level-0 texels (levels halve)."""
+    lv = 0
+    span = 1.0
+    while span < size and lv < nlev - 1:
+        span *= 2.0
+        lv += 1
+    return lv
 
 
 @serial
@@ -201,12 +215,7 @@ def sampling(fx, fy, nlev, kmin, kmax, density):
     ``density`` samples per texel of that level, at least ``kmin`` and at
     most ``kmax`` per axis.
     """
-    big = max(fx, fy)
-    level = 0
-    if big > kmax:
-        level = int(math.ceil(math.log2(big / kmax) - 1e-9))
-        if level > nlev - 1:
-            level = nlev - 1
+    level = level_for(max(fx, fy) / kmax, nlev)
     scale = density / (1 << level)
     kx = int(math.ceil(fx * scale - 1e-9))
     ky = int(math.ceil(fy * scale - 1e-9))
@@ -216,30 +225,29 @@ def sampling(fx, fy, nlev, kmin, kmax, density):
 
 
 @serial
-def roughness(levels, rough, lev0, nlev, s, t, big):
-    """How much the texture varies around (s, t) within ``big`` level-0 texels: the bound stored for the
-    texel of the first level whose texels are at least that big (see rgbaz.ops.cards.rough_levels)."""
-    lv = 0
-    if big > 1.0:
-        lv = int(math.ceil(math.log2(big) - 1e-9))
-        if lv > nlev - 1:
-            lv = nlev - 1
+def texel_bounds(levels, bounds, lev0, nlev, s, t, size):
+    """(roughness, peak) stored for the texel at (s, t) of the first level whose texels are at least
+    ``size`` level-0 texels: bounds over a footprint of that size around (s, t) (see
+    rgbaz.ops.cards.bound_levels)."""
+    lv = level_for(size, nlev)
     off = levels[lev0 + lv, 0]
     w = levels[lev0 + lv, 1]
     h = levels[lev0 + lv, 2]
     i = min(max(int(s * w), 0), w - 1)
     j = min(max(int(t * h), 0), h - 1)
-    return rough[off + j * w + i]
+    k = off + j * w + i
+    return bounds[k, 0], bounds[k, 1]
 
 
 @pixel
-def card_pixel(P, c, levels, atlas, rough, x, y, kmin, kmax, density, flat, smooth, poly):
+def card_pixel(P, c, levels, atlas, bounds, x, y, kmin, kmax, density, flat, smooth, poly):
     """Premultiplied (r, g, b, a), closest Z and ok (False: the card leaves pixel (x, y) empty).
 
-    Where the texture's roughness bound around the pixel is at most ``flat``
-    one sample is taken, at most ``smooth`` 2 x 2, else as
-    :func:`sampling` says.  ``poly`` is ``(2, 2, MAX_POLY)`` float64 scratch
-    for the clipped polygon.
+    Where the texture is zero all around the pixel's footprint the pixel is
+    empty at once; where its roughness bound there is at most ``flat`` one
+    sample is taken, at most ``smooth`` 2 x 2, else as :func:`sampling`
+    says.  ``poly`` is ``(2, 2, MAX_POLY)`` float64 scratch for the clipped
+    polygon.
     """
     ne = int(P[c, P_NE])
     fx = float(x)
@@ -258,6 +266,19 @@ def card_pixel(P, c, levels, atlas, rough, x, y, kmin, kmax, density, flat, smoo
             return 0.0, 0.0, 0.0, 0.0, np.inf, False
         if e00 < 0.0 or e10 < 0.0 or e01 < 0.0 or e11 < 0.0:
             full = False
+    # the texture's bounds over the pixel's footprint: nothing there, or how many samples it needs
+    lev0 = int(P[c, P_LEV])
+    nlev = int(P[c, P_NLEV])
+    w0 = levels[lev0, 1]
+    h0 = levels[lev0, 2]
+    sc, tc, ftx, fty, okc = texel_footprint(P, c, fx + 0.5, fy + 0.5, w0, h0)
+    if not okc:
+        return 0.0, 0.0, 0.0, 0.0, np.inf, False
+    sc = min(max(sc, 0.0), 1.0)
+    tc = min(max(tc, 0.0), 1.0)
+    rv, peak = texel_bounds(levels, bounds, lev0, nlev, sc, tc, max(ftx, fty))
+    if peak == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, np.inf, False
     if full:
         cover = 1.0
         cx = 0.5
@@ -316,15 +337,7 @@ def card_pixel(P, c, levels, atlas, rough, x, y, kmin, kmax, density, flat, smoo
         for i in range(n):
             zmin = min(zmin, depth_at(P, c, fx + src[0, i], fy + src[1, i]))
     # texture: a regular grid of samples, those on the card averaged
-    lev0 = int(P[c, P_LEV])
-    nlev = int(P[c, P_NLEV])
-    w0 = levels[lev0, 1]
-    h0 = levels[lev0, 2]
-    zn = P[c, P_ZNEAR]
-    ftx, fty = footprint(P, c, fx + cx, fy + cy, w0, h0)
     level, kx, ky = sampling(ftx, fty, nlev, kmin, kmax, density)
-    sc, tc, zc, okc = texture_at(P, c, fx + cx, fy + cy)
-    rv = roughness(levels, rough, lev0, nlev, sc, tc, max(ftx, fty))
     if rv <= flat:
         kx = 1
         ky = 1
@@ -334,6 +347,16 @@ def card_pixel(P, c, levels, atlas, rough, x, y, kmin, kmax, density, flat, smoo
     off = levels[lev0 + level, 0]
     lw = levels[lev0 + level, 1]
     lh = levels[lev0 + level, 2]
+    zn = P[c, P_ZNEAR]
+    s0 = P[c, P_RECT]
+    t0 = P[c, P_RECT + 1]
+    s1 = P[c, P_RECT + 2]
+    t1 = P[c, P_RECT + 3]
+    # the homography is affine in (x, y) before the division: step it along each sample row
+    h0_ = P[c, 0]
+    h3_ = P[c, 3]
+    h6_ = P[c, 6]
+    dx = 1.0 / kx
     sr = 0.0
     sg = 0.0
     sb = 0.0
@@ -341,21 +364,32 @@ def card_pixel(P, c, levels, atlas, rough, x, y, kmin, kmax, density, flat, smoo
     m = 0
     for j in range(ky):
         py = fy + (j + 0.5) / ky
-        for i in range(kx):
-            px = fx + (i + 0.5) / kx
-            s, t, z, ok = texture_at(P, c, px, py)
-            if ok and z > zn and s >= 0.0 and s <= 1.0 and t >= 0.0 and t <= 1.0:
-                r, g, b, a = bilinear(atlas, off, lw, lh, s, t)
-                sr += r
-                sg += g
-                sb += b
-                sa += a
-                m += 1
+        px = fx + 0.5 * dx
+        sp = P[c, 0] * px + P[c, 1] * py + P[c, 2]
+        tp = P[c, 3] * px + P[c, 4] * py + P[c, 5]
+        qp = P[c, 6] * px + P[c, 7] * py + P[c, 8]
+        zp = P[c, P_ZN] * px + P[c, P_ZN + 1] * py + P[c, P_ZN + 2]
+        for _ in range(kx):
+            if qp != 0.0:
+                inv = 1.0 / qp
+                s = sp * inv
+                t = tp * inv
+                if zp * inv > zn and s >= s0 and s <= s1 and t >= t0 and t <= t1:
+                    r, g, b, a = bilinear(atlas, off, lw, lh, s, t)
+                    sr += r
+                    sg += g
+                    sb += b
+                    sa += a
+                    m += 1
+            sp += h0_ * dx
+            tp += h3_ * dx
+            qp += h6_ * dx
+            zp += P[c, P_ZN] * dx
     if m == 0:
         # a sliver between the samples: the texture at the covered part's centroid
         s, t, z, ok = texture_at(P, c, fx + cx, fy + cy)
-        s = min(max(s, 0.0), 1.0)
-        t = min(max(t, 0.0), 1.0)
+        s = min(max(s, s0), s1)
+        t = min(max(t, t0), t1)
         sr, sg, sb, sa = bilinear(atlas, off, lw, lh, s, t)
         m = 1
     k = cover / m
@@ -382,7 +416,7 @@ def sort_pixel(frag, perm, lo, hi):
 
 
 @parallel
-def render_rows(P, levels, atlas, rough, wx0, wy0, width, height, kmin, kmax, density, flat, smooth, mode,
+def render_rows(P, levels, atlas, bounds, wx0, wy0, width, height, kmin, kmax, density, flat, smooth, mode,
                 frag, perm, starts, poly, out_rgba, out_z, counts, offsets, deep_rgba, deep_z):
     """Render every card of ``P`` into the window (wx0, wy0, width x height) and composite per pixel.
 
@@ -412,7 +446,7 @@ def render_rows(P, levels, atlas, rough, wx0, wy0, width, height, kmin, kmax, de
                 x0 = max(int(P[c, P_BOX]), wx0)
                 x1 = min(int(P[c, P_BOX + 2]), wx0 + width - 1)
                 for x in range(x0, x1 + 1):
-                    r, g, b, a, z, ok = card_pixel(P, c, levels, atlas, rough, x, y, kmin, kmax,
+                    r, g, b, a, z, ok = card_pixel(P, c, levels, atlas, bounds, x, y, kmin, kmax,
                                                    density, flat, smooth, pl)
                     if ok:
                         fr[nf, F_Z] = z

@@ -41,6 +41,7 @@ linearly, also at fractional times (sub-frames for ``rgbaz blur``).
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -284,12 +285,25 @@ _LOOPS: dict = {}
 @dataclass
 class Texture:
     """A premultiplied linear RGBA texture: its mip levels (float32 ``(h, w, 4)`` each, finest first)
-    and, per level, a bound on how much it varies around each texel (:func:`rough_levels`)."""
+    and, per level, bounds on how much it varies and how large it is around each texel
+    (:func:`bound_levels`)."""
 
     levels: list
-    rough: list
+    bounds: list
     source: str = ""
     has_alpha: bool = True
+
+    @functools.cached_property
+    def extent(self) -> tuple:
+        """(s0, t0, s1, t1): the texture rectangle outside which every texel is zero (all of it if none is)."""
+        ne = self.bounds[0][..., 1] > 0
+        rows, cols = np.flatnonzero(ne.any(axis=1)), np.flatnonzero(ne.any(axis=0))
+        if rows.size == 0:
+            return (0.0, 0.0, 1.0, 1.0)
+        h, w = ne.shape
+        # bounds[0] is dilated by a texel, and bilinear reaches half a texel further
+        return (max(0.0, (cols[0] - 0.5) / w), max(0.0, (rows[0] - 0.5) / h),
+                min(1.0, (cols[-1] + 1.5) / w), min(1.0, (rows[-1] + 1.5) / h))
 
     @property
     def width(self) -> int:
@@ -355,25 +369,28 @@ def _block_max(a: np.ndarray, h: int, w: int) -> np.ndarray:
     return out
 
 
-def rough_levels(levels: list) -> list:
-    """Per mip level, for each texel, a bound on the finest level's local roughness there: the largest
-    spread (max - min, over the channels) of any 3 x 3 block of finest texels within that texel and
-    its eight neighbours.
+def bound_levels(levels: list) -> list:
+    """Per mip level, for each texel, two bounds on the finest level around it (float32 ``(h, w, 2)``):
 
-    The kernel reads it at the level whose texels are as big as a pixel's
-    footprint, so the bound holds over the whole footprint.  Where the
-    texture is flat (no texel differs from its neighbours by more than
-    ``flat``) one sample is exact, where it is smooth (locally almost
-    linear) 2 x 2 samples are; elsewhere it takes as many as the footprint
-    needs.
+    * roughness: the largest spread (max - min, over the channels) of any
+      3 x 3 block of finest texels within the texel and its eight neighbours;
+    * peak: the largest absolute value of any channel there.
+
+    The kernel reads them at the level whose texels are as big as a pixel's
+    footprint, so they hold over the whole footprint.  Where the peak is 0
+    the pixel is empty; where the texture is flat (no texel differs from its
+    neighbours by more than ``flat``) one sample is exact, where it is
+    smooth (locally almost linear) 2 x 2 samples are; elsewhere it takes as
+    many as the footprint needs.
     """
     base = levels[0]
     spread = (_dilate(base, np.maximum) - _dilate(base, np.minimum)).max(axis=-1).astype(np.float32)
-    out = [_dilate(spread, np.maximum)]
-    block = spread
+    peak = np.abs(base).max(axis=-1).astype(np.float32)
+    out = [np.stack([_dilate(spread, np.maximum), _dilate(peak, np.maximum)], axis=-1)]
     for lev in levels[1:]:
-        block = _block_max(block, lev.shape[0], lev.shape[1])
-        out.append(_dilate(block, np.maximum))
+        spread = _block_max(spread, lev.shape[0], lev.shape[1])
+        peak = _block_max(peak, lev.shape[0], lev.shape[1])
+        out.append(np.stack([_dilate(spread, np.maximum), _dilate(peak, np.maximum)], axis=-1))
     return out
 
 
@@ -413,7 +430,7 @@ def texture_from_array(pixels: np.ndarray, *, unassociated: bool, encoded: bool,
     if unassociated:
         px[..., :3] *= a
     levels = mip_levels(px)
-    return Texture(levels, rough_levels(levels), source)
+    return Texture(levels, bound_levels(levels), source)
 
 
 def read_texture(path: str, colorspace: str = "auto", warn: Callable | None = None) -> Texture:
@@ -643,13 +660,14 @@ class CardFrame:
     width: float
     height: float
 
-    def corners(self) -> np.ndarray:
+    def corners(self, rect=(0.0, 0.0, 1.0, 1.0)) -> np.ndarray:
         """World corners at texture (s, t) = (0, 0), (1, 0), (1, 1), (0, 1): top-left first, clockwise
-        as seen from the front."""
-        r = self.right * (self.width / 2)
-        u = self.up * (self.height / 2)
-        c = self.centre
-        return np.stack([c - r + u, c + r + u, c + r - u, c - r - u])
+        as seen from the front; of the texture rectangle ``rect`` = (s0, t0, s1, t1) if given."""
+        s0, t0, s1, t1 = rect
+        o = self.centre - self.right * (self.width / 2) + self.up * (self.height / 2)
+        es, et = self.right * self.width, -self.up * self.height
+        return np.stack([o + s0 * es + t0 * et, o + s1 * es + t0 * et, o + s1 * es + t1 * et,
+                         o + s0 * es + t1 * et])
 
 
 def _perpendicular_up(n: np.ndarray, hint: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -761,7 +779,8 @@ def card_params(cam, placed: Placed, region: Window, level_row: int):
     view = cam if isinstance(cam, View) else View(cam)
     fr = placed.frame
     corners = fr.corners()
-    cam_pts = view.to_camera(corners)
+    # only the part of the texture that is not empty can cover anything: outline that part
+    cam_pts = view.to_camera(fr.corners(placed.texture.extent))
     zmax = float(cam_pts[:, 2].max())
     if not zmax > 0:
         return None  # wholly behind the camera
@@ -826,6 +845,7 @@ def card_params(cam, placed: Placed, region: Window, level_row: int):
     p[K.P_LEV] = level_row
     p[K.P_NLEV] = len(placed.texture.levels)
     p[K.P_ZNEAR] = znear
+    p[K.P_RECT:K.P_RECT + 4] = placed.texture.extent
     return p, box
 
 
@@ -836,7 +856,7 @@ class Atlas:
     def __init__(self):
         self._rows: dict = {}
         self._chunks: list = []
-        self._rough: list = []
+        self._bounds: list = []
         self._table: list = []
         self._size = 0
 
@@ -844,21 +864,24 @@ class Atlas:
         key = id(tex)
         if key not in self._rows:
             self._rows[key] = len(self._table)
-            for lev, rough in zip(tex.levels, tex.rough, strict=True):
+            for lev, bounds in zip(tex.levels, tex.bounds, strict=True):
                 h, w = lev.shape[:2]
                 self._table.append((self._size, w, h))
                 self._chunks.append(lev.reshape(-1, 4))
-                self._rough.append(rough.reshape(-1))
+                self._bounds.append(bounds.reshape(-1, 2))
                 self._size += w * h
         return self._rows[key]
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(texels ``(N, 4)`` float32, roughness bounds ``(N,)`` float32, level table ``(L, 3)`` int64)."""
+        """(texels ``(N, 4)`` float64, or float32 when large, bounds ``(N, 2)`` float32, level table
+        ``(L, 3)`` int64)."""
         if not self._chunks:
-            return np.zeros((1, 4), np.float32), np.zeros(1, np.float32), np.zeros((0, 3), np.int64)
-        atlas = np.ascontiguousarray(np.concatenate(self._chunks), np.float32)
-        rough = np.ascontiguousarray(np.concatenate(self._rough), np.float32)
-        return atlas, rough, np.array(self._table, np.int64).reshape(-1, 3)
+            return np.zeros((1, 4), np.float32), np.zeros((1, 2), np.float32), np.zeros((0, 3), np.int64)
+        # float64 texels read faster (no conversion per tap) while they fit in 256 MB
+        kind = np.float64 if self._size <= (8 << 20) else np.float32
+        atlas = np.ascontiguousarray(np.concatenate(self._chunks), kind)
+        bounds = np.ascontiguousarray(np.concatenate(self._bounds), np.float32)
+        return atlas, bounds, np.array(self._table, np.int64).reshape(-1, 3)
 
 
 # --------------------------------------------------------------------------- rendering
@@ -961,13 +984,13 @@ def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality
     if not rows:
         return _empty_deep(ref) if deep else _empty_flat(ref)
     P = np.ascontiguousarray(np.stack(rows))
-    tex, rough, table = atlas.arrays()
+    tex, bounds, table = atlas.arrays()
     window = boxes[0]
     for b in boxes[1:]:
         window = window.union(b)
     frag, perm, starts, poly = _scratch(window, boxes)
     h, w = window.shape
-    args = (P, table, tex, rough, window.x0, window.y0, w, h) + q.args()
+    args = (P, table, tex, bounds, window.x0, window.y0, w, h) + q.args()
     none_f = np.zeros((1, 1, 4), np.float32)
     none_z = np.zeros((1, 1), np.float32)
     none_i = np.zeros(1, np.int64)
@@ -997,7 +1020,7 @@ def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality
     drgba = np.zeros((n, 4), np.float32)
     dz = np.zeros(n, np.float32)
     frag, perm, starts, poly = _scratch(box, boxes)
-    K.render_rows(P, table, tex, rough, box.x0, box.y0, box.width, box.height, *q.args(),
+    K.render_rows(P, table, tex, bounds, box.x0, box.y0, box.width, box.height, *q.args(),
                   K.MODE_DEEP, frag, perm, starts, poly, none_f, none_z, none_i, offsets, drgba, dz)
     return DeepLayer(offsets, drgba, dz, dz.copy(), box, ref.display_window, has_zback=False,
                      attributes=dict(ref.attributes), tidy=True,
