@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import Camera, parse_floats
-from ..errors import InputError, RgbazError, UsageError, WorkError
+from ..errors import InputError, RgbazError, UsageError
 from ..model import DeepLayer, Layer, Window
 
 FACINGS = ("camera", "cylindrical", "view-plane", "fixed")
@@ -62,7 +62,7 @@ COLORSPACES = ("auto", "linear", "srgb")
 #: sampling of the texture per pixel where it varies (see rgbaz.kernels.card): at least KMIN and at
 #: most KMAX samples per screen axis, DENSITY samples per texel of the mip level used; one sample
 #: where it varies by at most FLAT around the pixel, 2 x 2 where by at most SMOOTH
-KMIN, KMAX, DENSITY, FLAT, SMOOTH = 4, 8, 1.5, 1.0 / 1024, 0.03
+KMIN, KMAX, DENSITY, FLAT, SMOOTH = 4, 8, 1.25, 1.0 / 1024, 0.03
 
 #: the near plane of the clip, relative to the card's largest camera depth
 NEAR_FRACTION = 1e-6
@@ -630,23 +630,32 @@ class View:
     def to_camera(self, p) -> np.ndarray:
         return np.asarray(p, np.float64) @ self.w2c[:3, :3] + self.w2c[3, :3]
 
-    def toward_camera(self, point) -> np.ndarray:
-        """Unit world direction from ``point`` back along its line of sight (towards a perspective
-        camera's position; against the view direction of an orthographic one)."""
-        q = np.append(point, 1.0) @ self.w2n
+    def toward_camera(self, points) -> np.ndarray:
+        """Unit world directions from ``points`` (..., 3) back along their lines of sight (towards a
+        perspective camera's position; against the view direction of an orthographic one).  NaN
+        where a point has no line of sight (it is at the camera's position)."""
+        p = np.asarray(points, np.float64)
+        q = p @ self.w2n[:3] + self.w2n[3]
         m = self.c2n
-        if q[3] == 0:
-            raise UsageError("the card is at the camera's position: it has no direction to face")
-        u, v = q[0] / q[3], q[1] / q[3]
-        # the sight line's direction (camera z = 1 per unit), as in rgbaz.camera.sight_lines_ndc
-        a11, a12 = m[0, 0] - u * m[0, 3], m[1, 0] - u * m[1, 3]
-        a21, a22 = m[0, 1] - v * m[0, 3], m[1, 1] - v * m[1, 3]
-        det = a11 * a22 - a12 * a21
-        s1, s2 = -(m[2, 0] - u * m[2, 3]), -(m[2, 1] - v * m[2, 3])
-        if det == 0 or not math.isfinite(det):
-            raise UsageError("the card is at the camera's position: it has no direction to face")
-        b = np.array([(s1 * a22 - a12 * s2) / det, (a11 * s2 - s1 * a21) / det, 1.0])
-        return -_unit(b @ self.c2w[:3, :3])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u, v = q[..., 0] / q[..., 3], q[..., 1] / q[..., 3]
+            # the sight line's direction (camera z = 1 per unit), as in rgbaz.camera.sight_lines_ndc
+            a11, a12 = m[0, 0] - u * m[0, 3], m[1, 0] - u * m[1, 3]
+            a21, a22 = m[0, 1] - v * m[0, 3], m[1, 1] - v * m[1, 3]
+            det = a11 * a22 - a12 * a21
+            s1, s2 = -(m[2, 0] - u * m[2, 3]), -(m[2, 1] - v * m[2, 3])
+            b = np.stack([(s1 * a22 - a12 * s2) / det, (a11 * s2 - s1 * a21) / det, np.ones_like(u)], axis=-1)
+        return -_units(b @ self.c2w[:3, :3])
+
+
+def _units(v: np.ndarray) -> np.ndarray:
+    """Rows of ``v`` (..., 3) scaled to length 1 (NaN where zero)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return v / np.sqrt((v * v).sum(axis=-1))[..., None]
+
+
+def _dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a * b).sum(axis=-1)
 
 
 @dataclass
@@ -663,26 +672,100 @@ class CardFrame:
     def corners(self, rect=(0.0, 0.0, 1.0, 1.0)) -> np.ndarray:
         """World corners at texture (s, t) = (0, 0), (1, 0), (1, 1), (0, 1): top-left first, clockwise
         as seen from the front; of the texture rectangle ``rect`` = (s0, t0, s1, t1) if given."""
-        s0, t0, s1, t1 = rect
-        o = self.centre - self.right * (self.width / 2) + self.up * (self.height / 2)
-        es, et = self.right * self.width, -self.up * self.height
-        return np.stack([o + s0 * es + t0 * et, o + s1 * es + t0 * et, o + s1 * es + t1 * et,
-                         o + s0 * es + t1 * et])
+        return corner_points(self.centre[None], self.right[None], self.up[None], np.array([self.width]),
+                             np.array([self.height]), np.asarray(rect, np.float64)[None])[0]
 
 
-def _perpendicular_up(n: np.ndarray, hint: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    for h in (hint, fallback):
-        u = h - (h @ n) * n
-        if math.sqrt(float(u @ u)) > 1e-9 * max(1.0, math.sqrt(float(h @ h))):
-            return _unit(u)
-    raise UsageError("the card's up axis is parallel to its normal: give another --up")
+def corner_points(centre, right, up, width, height, rect) -> np.ndarray:
+    """(N, 4, 3) world corners of the texture rectangles ``rect`` (N, 4) = (s0, t0, s1, t1) of N cards."""
+    o = centre - right * (width / 2)[:, None] + up * (height / 2)[:, None]
+    es = right * width[:, None]
+    et = -up * height[:, None]
+    s = rect[:, [0, 2, 2, 0]]
+    t = rect[:, [1, 1, 3, 3]]
+    return o[:, None] + s[..., None] * es[:, None] + t[..., None] * et[:, None]
+
+
+FACING_CODES = {name: k for k, name in enumerate(FACINGS)}
+
+
+def card_frames(view: View, at, width, height, *, bottom, facing, normal, up, roll, labels=None) -> list:
+    """Place N cards at once (see the module notes): their axes from ``facing`` (codes of
+    :data:`FACING_CODES`), then ``roll`` degrees about the anchor (``bottom``: the base is at ``at``).
+
+    All arguments are arrays over the cards (``normal`` NaN where unused).
+    Returns a list of :class:`CardFrame`.
+    """
+    at = np.asarray(at, np.float64).reshape(-1, 3)
+    n_cards = len(at)
+    width = np.broadcast_to(np.asarray(width, np.float64), (n_cards,))
+    height = np.broadcast_to(np.asarray(height, np.float64), (n_cards,))
+    bottom = np.broadcast_to(np.asarray(bottom, bool), (n_cards,))
+    facing = np.broadcast_to(np.asarray(facing, np.int64), (n_cards,))
+    world_up = _units(np.broadcast_to(np.asarray(up, np.float64), (n_cards, 3)))
+    normal = np.broadcast_to(np.asarray(normal, np.float64), (n_cards, 3))
+    theta = np.radians(np.broadcast_to(np.asarray(roll, np.float64), (n_cards,)))
+    cr, sr = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    labels = labels or [f"card {k}" for k in range(n_cards)]
+    vp, cyl, fixed = (facing == FACING_CODES[f] for f in ("view-plane", "cylindrical", "fixed"))
+    cam_facing = facing == FACING_CODES["camera"]
+
+    def fail(mask, msg):
+        k = int(np.flatnonzero(mask)[0])
+        raise UsageError(f"{labels[k]}: {msg}" if labels[k] != "card" else msg)
+
+    def axes(centre):
+        t = view.toward_camera(centre)
+        if np.any((cam_facing | cyl) & ~np.all(np.isfinite(t), axis=1)):
+            fail((cam_facing | cyl) & ~np.all(np.isfinite(t), axis=1),
+                 "the card is at the camera's position: it has no direction to face")
+        n = np.where(fixed[:, None], _units(np.where(np.isfinite(normal), normal, 1.0)), t)
+        horiz = t - _dots(t, world_up)[:, None] * world_up
+        flat = np.sqrt(_dots(horiz, horiz)) < 1e-9
+        if np.any(cyl & flat):
+            f = -view.forward
+            alt = f - _dots(f[None], world_up)[:, None] * world_up
+            horiz = np.where(flat[:, None], alt, horiz)
+            if np.any(cyl & (np.sqrt(_dots(horiz, horiz)) < 1e-9)):
+                fail(cyl & (np.sqrt(_dots(horiz, horiz)) < 1e-9), "the camera looks straight along the up "
+                     "axis: a cylindrical card has no horizontal direction to face")
+        n = np.where(cyl[:, None], _units(horiz), n)
+        n = np.where(vp[:, None], -view.forward, n)
+        # up as close to world up as possible (the image's up where world up is along the normal)
+        u = world_up - _dots(world_up, n)[:, None] * n
+        weak = np.sqrt(_dots(u, u)) <= 1e-9
+        if np.any(weak & ~cyl & ~vp):
+            u2 = view.up[None] - _dots(view.up[None], n)[:, None] * n
+            u = np.where(weak[:, None], u2, u)
+            if np.any(~cyl & ~vp & (np.sqrt(_dots(u, u)) <= 1e-9)):
+                fail(~cyl & ~vp & (np.sqrt(_dots(u, u)) <= 1e-9),
+                     "the card's up axis is parallel to its normal: give another --up")
+        u = np.where(cyl[:, None], world_up, _units(u))
+        u = np.where(vp[:, None], view.up, u)
+        r = np.where(vp[:, None], view.right, view.hand * np.cross(n, u))
+        r, u = cr * r + sr * u, cr * u - sr * r
+        return _units(r), _units(u), n
+
+    def centre_of(u):
+        return np.where(bottom[:, None], at + (height / 2)[:, None] * u, at)
+
+    guess = centre_of(world_up)
+    r, u, n = axes(guess)
+    moving = cam_facing | cyl
+    # the normal depends on the centre, which (bottom anchor, roll) depends on the axes
+    for _ in range(8):
+        c = centre_of(u)
+        if not np.any(moving) or np.all(np.abs(c - guess) <= 1e-12 * np.maximum(1.0, np.abs(c))):
+            break
+        guess = c
+        r, u, n = axes(guess)
+    c = centre_of(u)
+    return [CardFrame(c[k], r[k], u[k], n[k], float(width[k]), float(height[k])) for k in range(n_cards)]
 
 
 def card_frame(cam, at, width: float, height: float, *, anchor: str = "center",
                facing: str = "camera", normal=None, up=(0.0, 1.0, 0.0), roll: float = 0.0) -> CardFrame:
-    """Place a card (see the module notes): its axes from ``facing``, then ``roll`` degrees about the anchor.
-
-    ``cam`` is a :class:`rgbaz.camera.Camera` or a :class:`View` of one.
+    """Place one card (see :func:`card_frames`); ``cam`` is a :class:`rgbaz.camera.Camera` or a :class:`View`.
 
     >>> from rgbaz.model import Window
     >>> cam = Camera.from_fov(90.0, np.eye(4), Window(0, 0, 99, 99))
@@ -691,49 +774,13 @@ def card_frame(cam, at, width: float, height: float, *, anchor: str = "center",
     ([-0.0, -0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
     """
     view = cam if isinstance(cam, View) else View(cam)
-    at = np.asarray(at, np.float64)
-    world_up = _unit(up)
-    theta = math.radians(roll)
-    cr, sr = math.cos(theta), math.sin(theta)
-
-    def axes(centre):
-        if facing == "view-plane":
-            n = -view.forward
-            r, u = view.right, view.up
-        else:
-            if facing == "fixed":
-                n = _unit(normal)
-            elif facing == "camera":
-                n = view.toward_camera(centre)
-            else:  # cylindrical
-                t = view.toward_camera(centre)
-                n = t - (t @ world_up) * world_up
-                if math.sqrt(float(n @ n)) < 1e-9:
-                    f = -view.forward
-                    n = f - (f @ world_up) * world_up
-                    if math.sqrt(float(n @ n)) < 1e-9:
-                        raise UsageError("the camera looks straight along the up axis: a cylindrical "
-                                         "card has no horizontal direction to face")
-                n = _unit(n)
-            u = world_up if facing == "cylindrical" else _perpendicular_up(n, world_up, view.up)
-            r = view.hand * _cross(n, u)
-        r, u = cr * r + sr * u, cr * u - sr * r
-        return _unit(r), _unit(u), n
-
-    def centre_of(u):
-        return at + (height / 2) * u if anchor == "bottom" else at
-
-    guess = centre_of(world_up)
-    r, u, n = axes(guess)
-    if facing in ("camera", "cylindrical"):
-        # the normal depends on the centre, which (bottom anchor, roll) depends on the axes
-        for _ in range(8):
-            c = centre_of(u)
-            if np.abs(c - guess).max() <= 1e-12 * max(1.0, float(np.abs(c).max())):
-                break
-            guess = c
-            r, u, n = axes(guess)
-    return CardFrame(centre_of(u), r, u, n, float(width), float(height))
+    if facing not in FACING_CODES:
+        raise UsageError(f"unknown facing '{facing}' (choose from {', '.join(FACINGS)})")
+    nrm = np.full(3, np.nan) if normal is None else np.asarray(normal, np.float64)
+    if facing == "fixed" and not np.all(np.isfinite(nrm)):
+        raise UsageError("facing 'fixed' needs a normal (--normal X,Y,Z)")
+    return card_frames(view, [at], width, height, bottom=anchor == "bottom", facing=FACING_CODES[facing],
+                       normal=nrm, up=up, roll=roll, labels=["card"])[0]
 
 
 # --------------------------------------------------------------------------- to kernel parameters
@@ -771,82 +818,107 @@ def behind_camera(view: View, frame: CardFrame) -> bool:
     return not float(view.to_camera(frame.corners())[:, 2].max()) > 0
 
 
-def card_params(cam, placed: Placed, region: Window, level_row: int):
-    """One row of the kernel's parameter table (:mod:`rgbaz.kernels.card`) and the card's pixel box, or
-    None when the card covers no pixel of ``region`` (behind the camera, edge-on or off screen)."""
+def _outline_rows(view: View, polys: np.ndarray, origin, es, et, rects, region: Window, mults, level_rows,
+                  nlevs, znear):
+    """Kernel parameter rows of N cards whose visible outlines are the camera-space polygons ``polys``
+    (N, V, 3) (all in front of the near plane); None where a card covers no pixel of ``region``."""
     from ..kernels import card as K
 
-    view = cam if isinstance(cam, View) else View(cam)
-    fr = placed.frame
-    corners = fr.corners()
-    # only the part of the texture that is not empty can cover anything: outline that part
-    cam_pts = view.to_camera(fr.corners(placed.texture.extent))
-    zmax = float(cam_pts[:, 2].max())
-    if not zmax > 0:
-        return None  # wholly behind the camera
-    znear = NEAR_FRACTION * zmax
-    vis = cam_pts if float(cam_pts[:, 2].min()) >= znear else _clip_near(cam_pts, znear)
-    if len(vis) < 3:
-        return None
+    n_cards, nv = polys.shape[:2]
     x0w, y0w, ww, hw = view.win
-    q = np.concatenate([vis, np.ones((len(vis), 1))], axis=1) @ view.c2n
+    q = polys @ view.c2n[:3] + view.c2n[3]
     with np.errstate(divide="ignore", invalid="ignore"):
-        px = x0w + ww * (q[:, 0] / q[:, 3])
-        py = y0w + hw * (q[:, 1] / q[:, 3])
-    if not (np.all(np.isfinite(px)) and np.all(np.isfinite(py))):
-        return None
-    area2 = float(np.sum(px * np.roll(py, -1) - np.roll(px, -1) * py))
-    if not abs(area2) > 1e-12:
-        return None  # edge-on: the card is a line on screen
-    sign = 1.0 if area2 > 0 else -1.0
-    x0, y0 = math.floor(float(px.min())), math.floor(float(py.min()))
-    x1, y1 = math.ceil(float(px.max())) - 1, math.ceil(float(py.max())) - 1
-    box = Window(max(x0, region.x0), max(y0, region.y0), min(x1, region.x1), min(y1, region.y1))
-    if box.is_empty:
-        return None
+        px = x0w + ww * (q[..., 0] / q[..., 3])
+        py = y0w + hw * (q[..., 1] / q[..., 3])
+    ok = np.all(np.isfinite(px) & np.isfinite(py), axis=1)
+    area2 = np.sum(px * np.roll(py, -1, axis=1) - np.roll(px, -1, axis=1) * py, axis=1)
+    ok &= np.abs(area2) > 1e-12          # edge-on: the card is a line on screen
+    with np.errstate(invalid="ignore"):
+        bx0 = np.maximum(np.floor(np.nanmin(px, axis=1)), region.x0)
+        by0 = np.maximum(np.floor(np.nanmin(py, axis=1)), region.y0)
+        bx1 = np.minimum(np.ceil(np.nanmax(px, axis=1)) - 1, region.x1)
+        by1 = np.minimum(np.ceil(np.nanmax(py, axis=1)) - 1, region.y1)
+    ok &= (bx1 >= bx0) & (by1 >= by0)
     # texture (s, t, 1) -> world -> homogeneous NDC -> homogeneous pixel position
-    es = fr.right * fr.width
-    et = -fr.up * fr.height
-    origin = corners[0]
     w2n = view.w2n
-    cols = np.stack([es @ w2n[:3], et @ w2n[:3], origin @ w2n[:3] + w2n[3]])  # rows: s, t, 1
-    m = np.stack([x0w * cols[:, 3] + ww * cols[:, 0], y0w * cols[:, 3] + hw * cols[:, 1], cols[:, 3]])
-    try:
-        h = np.linalg.inv(m)
-    except np.linalg.LinAlgError:
-        return None
-    if not np.all(np.isfinite(h)):
-        return None
-    h /= np.abs(h).max()
+    cols = np.stack([es @ w2n[:3], et @ w2n[:3], origin @ w2n[:3] + w2n[3]], axis=1)   # (N, 3, 4)
+    m = np.stack([x0w * cols[..., 3] + ww * cols[..., 0], y0w * cols[..., 3] + hw * cols[..., 1],
+                  cols[..., 3]], axis=1)                                                  # (N, 3, 3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        det = np.linalg.det(np.where(ok[:, None, None], m, np.eye(3)))
+        ok &= np.isfinite(det) & (np.abs(det) > 0)
+        h = np.linalg.inv(np.where(ok[:, None, None], m, np.eye(3)))
+    ok &= np.all(np.isfinite(h), axis=(1, 2))
+    h = h / np.abs(h).max(axis=(1, 2))[:, None, None]
     w2c = view.w2c
-    dz = np.array([es @ w2c[:3, 2], et @ w2c[:3, 2], origin @ w2c[:3, 2] + w2c[3, 2]])
-    p = np.zeros(K.NPARAM)
-    p[K.P_H:K.P_H + 9] = h.ravel()
-    p[K.P_D:K.P_D + 3] = dz
-    p[K.P_ZN:K.P_ZN + 3] = dz[0] * h[0] + dz[1] * h[1] + dz[2] * h[2]
-    n = len(px)
-    if n > K.MAX_EDGES:
-        raise WorkError(f"internal: a card outline with {n} edges")
-    p[K.P_NE] = n
-    for i in range(n):
-        ax, ay = px[i - 1], py[i - 1]
-        bx, by = px[i], py[i]
-        ea, eb = -(by - ay) * sign, (bx - ax) * sign
-        norm = math.hypot(ea, eb)
-        if norm == 0:
-            ea, eb, ec = 0.0, 0.0, 0.0  # a repeated vertex: an edge that excludes nothing
-        else:
-            ea, eb = ea / norm, eb / norm
-            ec = -(ea * ax + eb * ay)
-        p[K.P_E + 3 * i:K.P_E + 3 * i + 3] = (ea, eb, ec)
-    p[K.P_BOX:K.P_BOX + 4] = (box.x0, box.y0, box.x1, box.y1)
-    col = np.asarray(placed.color, np.float64) * placed.opacity
-    p[K.P_MUL:K.P_MUL + 4] = (col[0], col[1], col[2], placed.opacity)
-    p[K.P_LEV] = level_row
-    p[K.P_NLEV] = len(placed.texture.levels)
-    p[K.P_ZNEAR] = znear
-    p[K.P_RECT:K.P_RECT + 4] = placed.texture.extent
-    return p, box
+    dz = np.stack([es @ w2c[:3, 2], et @ w2c[:3, 2], origin @ w2c[:3, 2] + w2c[3, 2]], axis=1)
+    p = np.zeros((n_cards, K.NPARAM))
+    p[:, K.P_H:K.P_H + 9] = h.reshape(n_cards, 9)
+    p[:, K.P_D:K.P_D + 3] = dz
+    p[:, K.P_ZN:K.P_ZN + 3] = (dz[:, :, None] * h).sum(axis=1)
+    p[:, K.P_NE] = nv
+    sign = np.where(area2 > 0, 1.0, -1.0)[:, None]
+    ax, ay = np.roll(px, 1, axis=1), np.roll(py, 1, axis=1)       # edge k runs from vertex k-1 to k
+    ea, eb = -(py - ay) * sign, (px - ax) * sign
+    norm = np.hypot(ea, eb)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ea, eb = np.where(norm > 0, ea / norm, 0.0), np.where(norm > 0, eb / norm, 0.0)
+    ec = np.where(norm > 0, -(ea * ax + eb * ay), 0.0)      # a repeated vertex: an edge excluding nothing
+    p[:, K.P_E:K.P_E + 3 * nv] = np.stack([ea, eb, ec], axis=-1).reshape(n_cards, 3 * nv)
+    p[:, K.P_BOX:K.P_BOX + 4] = np.stack([bx0, by0, bx1, by1], axis=1)
+    p[:, K.P_MUL:K.P_MUL + 4] = mults
+    p[:, K.P_LEV] = level_rows
+    p[:, K.P_NLEV] = nlevs
+    p[:, K.P_ZNEAR] = znear
+    p[:, K.P_RECT:K.P_RECT + 4] = rects
+    return p, ok
+
+
+def card_table(view: View, placed: list, region: Window, atlas: Atlas):
+    """The kernel's parameter table (:mod:`rgbaz.kernels.card`) of the cards that cover some pixel of
+    ``region`` (left out: behind the camera, edge-on, off screen): (rows (M, NPARAM), their pixel
+    boxes, their indices in ``placed``)."""
+    from ..kernels import card as K
+
+    n_cards = len(placed)
+    if n_cards == 0:
+        return np.zeros((0, K.NPARAM)), [], []
+    centre = np.stack([pc.frame.centre for pc in placed])
+    right = np.stack([pc.frame.right for pc in placed])
+    up = np.stack([pc.frame.up for pc in placed])
+    width = np.array([pc.frame.width for pc in placed])
+    height = np.array([pc.frame.height for pc in placed])
+    rects = np.array([pc.texture.extent for pc in placed], np.float64)
+    full = np.tile([0.0, 0.0, 1.0, 1.0], (n_cards, 1))
+    corners = corner_points(centre, right, up, width, height, full)
+    origin, es, et = corners[:, 0], right * width[:, None], -up * height[:, None]
+    # only the part of the texture that is not empty can cover anything: outline that part
+    cam_pts = view.to_camera(corner_points(centre, right, up, width, height, rects))
+    zmax = cam_pts[..., 2].max(axis=1)
+    znear = NEAR_FRACTION * zmax
+    level_rows = np.array([atlas.add(pc.texture) for pc in placed])
+    nlevs = np.array([len(pc.texture.levels) for pc in placed])
+    mults = np.array([list(np.asarray(pc.color, np.float64) * pc.opacity) + [pc.opacity] for pc in placed])
+    front = zmax > 0
+    whole = front & (cam_pts[..., 2].min(axis=1) >= znear)
+    rows = np.zeros((n_cards, K.NPARAM))
+    keep = np.zeros(n_cards, bool)
+    idx = np.flatnonzero(whole)
+    if idx.size:
+        p, ok = _outline_rows(view, cam_pts[idx], origin[idx], es[idx], et[idx], rects[idx], region,
+                              mults[idx], level_rows[idx], nlevs[idx], znear[idx])
+        rows[idx], keep[idx] = p, ok
+    for k in np.flatnonzero(front & ~whole):
+        # crossing the camera plane: the part in front of the near plane, up to five edges
+        vis = _clip_near(cam_pts[k], znear[k])
+        if len(vis) < 3 or len(vis) > K.MAX_EDGES:
+            continue
+        p, ok = _outline_rows(view, vis[None], origin[k:k + 1], es[k:k + 1], et[k:k + 1], rects[k:k + 1],
+                              region, mults[k:k + 1], level_rows[k:k + 1], nlevs[k:k + 1], znear[k:k + 1])
+        rows[k], keep[k] = p[0], ok[0]
+    kept = np.flatnonzero(keep)
+    boxes = [Window(*(int(v) for v in rows[k, K.P_BOX:K.P_BOX + 4])) for k in kept]
+    return np.ascontiguousarray(rows[kept]), boxes, [int(k) for k in kept]
 
 
 class Atlas:
@@ -972,18 +1044,12 @@ def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality
     q = quality or Quality()
     view = View(ref.camera)
     atlas = Atlas()
-    rows, boxes = [], []
-    for pc in placed:
-        got = card_params(view, pc, ref.region, atlas.add(pc.texture))
-        if got is None:
-            if log:
-                log(f"{pc.label}: covers no pixel (behind the camera, edge-on or off screen)")
-            continue
-        rows.append(got[0])
-        boxes.append(got[1])
-    if not rows:
+    P, boxes, kept = card_table(view, placed, ref.region, atlas)
+    if log:
+        for k in sorted(set(range(len(placed))) - set(kept)):
+            log(f"{placed[k].label}: covers no pixel (behind the camera, edge-on or off screen)")
+    if not kept:
         return _empty_deep(ref) if deep else _empty_flat(ref)
-    P = np.ascontiguousarray(np.stack(rows))
     tex, bounds, table = atlas.arrays()
     window = boxes[0]
     for b in boxes[1:]:
@@ -1029,15 +1095,28 @@ def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality
 
 # --------------------------------------------------------------------------- cards at a time
 
+def place_all(specs: list, view: View, time: float, textures: TextureCache) -> list:
+    """The cards of ``specs`` at ``time``: their sprites, (interpolated) positions and frames."""
+    if not specs:
+        return []
+    texs = [textures.get(s.texture_at(time), s.colorspace) for s in specs]
+    widths = np.array([s.size[0] for s in specs], np.float64)
+    heights = np.array([s.size[1] if s.size[1] is not None else s.size[0] * t.height / t.width
+                        for s, t in zip(specs, texs, strict=True)], np.float64)
+    frames = card_frames(
+        view, np.stack([s.position_at(time) for s in specs]), widths, heights,
+        bottom=np.array([s.anchor == "bottom" for s in specs]),
+        facing=np.array([FACING_CODES[s.facing] for s in specs]),
+        normal=np.array([s.normal if s.normal is not None else (np.nan,) * 3 for s in specs], np.float64),
+        up=np.array([s.up for s in specs], np.float64), roll=np.array([s.roll for s in specs], np.float64),
+        labels=[s.label for s in specs])
+    return [Placed(f, t, tuple(s.color), float(s.opacity), s.label)
+            for s, t, f in zip(specs, texs, frames, strict=True)]
+
+
 def place(spec: CardSpec, view: View, time: float, textures: TextureCache) -> Placed:
     """``spec`` at ``time``: its sprite, its (interpolated) position and its frame."""
-    tex = textures.get(spec.texture_at(time), spec.colorspace)
-    w, h = spec.size
-    if h is None:
-        h = w * tex.height / tex.width
-    frame = card_frame(view, spec.position_at(time), w, h, anchor=spec.anchor, facing=spec.facing,
-                       normal=spec.normal, up=spec.up, roll=spec.roll)
-    return Placed(frame, tex, tuple(spec.color), float(spec.opacity), spec.label)
+    return place_all([spec], view, time, textures)[0]
 
 
 def render_cards(specs: list, ref: Reference, time: float = 0.0, *, deep: bool = False,
@@ -1049,7 +1128,7 @@ def render_cards(specs: list, ref: Reference, time: float = 0.0, *, deep: bool =
     """
     textures = textures or TextureCache(warn)
     view = View(ref.camera)
-    placed = [place(s, view, time, textures) for s in specs]
+    placed = place_all(specs, view, time, textures)
     if warn:
         for pc in placed:
             if behind_camera(view, pc.frame):
