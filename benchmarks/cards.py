@@ -124,14 +124,23 @@ def forest(cam, n: int, size_px: float, seed: int = 7) -> list:
     return cards
 
 
-def median_time(fn, repeat: int) -> float:
+def median_time(fn, repeat: int) -> tuple[float, float]:
+    """Median wall and CPU seconds of ``fn`` (CPU: this process's threads and its children), after a
+    warm-up.  On a shared machine the CPU time is the steadier measure of the work."""
+    import resource
+
+    def cpu():
+        me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+        return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
     fn()
-    ts = []
+    walls, cpus = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        c0, t0 = cpu(), time.perf_counter()
         fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+        walls.append(time.perf_counter() - t0)
+        cpus.append(cpu() - c0)
+    return float(np.median(walls)), float(np.median(cpus))
 
 
 def rgbaz_cmd() -> list:
@@ -154,36 +163,44 @@ def run(out: Path, repeat: int, quick: bool) -> list:
         lst.write_text(json.dumps({"cards": forest(cam, n, size)}))
         specs = C.read_card_list(str(lst))
         say(f"{n} cards of ~{size} px")
-        t_flat = median_time(lambda s=specs: C.render_cards(s, ref, textures=textures), repeat)
+        t_flat, c_flat = median_time(lambda s=specs: C.render_cards(s, ref, textures=textures), repeat)
         deep = C.render_cards(specs, ref, textures=textures, deep=True)
-        t_deep = median_time(lambda s=specs: C.render_cards(s, ref, textures=textures, deep=True), repeat)
+        t_deep, c_deep = median_time(lambda s=specs: C.render_cards(s, ref, textures=textures, deep=True),
+                                     repeat)
         frags = int(deep.total_samples)
         row = {"cards": n, "size_px": size, "fragments": frags, "render_flat_s": t_flat,
-               "render_deep_s": t_deep, "ns_per_fragment": 1e9 * t_flat / max(frags, 1)}
+               "render_flat_cpu_s": c_flat, "render_deep_s": t_deep, "render_deep_cpu_s": c_deep,
+               "cpu_ns_per_fragment": 1e9 * c_flat / max(frags, 1)}
         if (n, size) == (TARGET_CARDS, TARGET_SIZE) or (quick and n == TARGET_CARDS):
             cmd = rgbaz_cmd() + ["cards", str(lst), "--like", str(ref_path), "-o", str(out / "forest.exr")]
-            row["command_s"] = median_time(lambda c=cmd: subprocess.run(c, check=True), repeat)
+            row["command_s"], row["command_cpu_s"] = median_time(lambda c=cmd: subprocess.run(c, check=True),
+                                                                 repeat)
             cmdd = cmd[:-1] + [str(out / "forest_deep.exr"), "--deep"]
-            row["command_deep_s"] = median_time(lambda c=cmdd: subprocess.run(c, check=True), repeat)
+            row["command_deep_s"], row["command_deep_cpu_s"] = median_time(
+                lambda c=cmdd: subprocess.run(c, check=True), repeat)
         rows.append(row)
     return rows
 
 
 def table(rows: list) -> str:
-    lines = ["| cards | size (px) | fragments | render flat (s) | render deep (s) | ns / fragment | command (s) |",
+    lines = ["| cards | size (px) | fragments | render flat: wall / CPU (s) | render deep: wall / CPU (s) | "
+             "CPU ns / fragment | command flat, deep: wall / CPU (s) |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
-        cmd = f"{r['command_s']:.2f} (deep {r['command_deep_s']:.2f})" if "command_s" in r else ""
-        lines.append(f"| {r['cards']} | {r['size_px']} | {r['fragments']:,} | {r['render_flat_s']:.3f} | "
-                     f"{r['render_deep_s']:.3f} | {r['ns_per_fragment']:.0f} | {cmd} |")
+        cmd = (f"{r['command_s']:.2f} / {r['command_cpu_s']:.2f}, {r['command_deep_s']:.2f} / "
+               f"{r['command_deep_cpu_s']:.2f}" if "command_s" in r else "")
+        lines.append(f"| {r['cards']} | {r['size_px']} | {r['fragments']:,} | {r['render_flat_s']:.3f} / "
+                     f"{r['render_flat_cpu_s']:.3f} | {r['render_deep_s']:.3f} / {r['render_deep_cpu_s']:.3f} | "
+                     f"{r['cpu_ns_per_fragment']:.0f} | {cmd} |")
     target = [r for r in rows if "command_s" in r]
     if target:
         t = target[0]
         ok = "met" if t["command_s"] <= TARGET_SECONDS else "missed"
         lines.append("")
         lines.append(f"Target ({TARGET_CARDS} cards of {TEX}x{TEX} textures on a {W}x{H} frame in "
-                     f"{TARGET_SECONDS:g} s): whole command {t['command_s']:.2f} s, render "
-                     f"{t['render_flat_s']:.2f} s: {ok}.")
+                     f"{TARGET_SECONDS:g} s): whole command {t['command_s']:.2f} s wall "
+                     f"({t['command_cpu_s']:.2f} s CPU), render {t['render_flat_s']:.2f} s wall "
+                     f"({t['render_flat_cpu_s']:.2f} s CPU): {ok}.")
     try:
         load = os.getloadavg()
         lines.append(f"Load average during the run: {load[0]:.1f} ({os.cpu_count()} cores).")

@@ -317,7 +317,19 @@ class Texture:
 def srgb_to_linear(v: np.ndarray) -> np.ndarray:
     """The sRGB decoding curve (IEC 61966-2-1), applied to encoded values in [0, 1]."""
     v = np.asarray(v, np.float32)
+    if v.size > 4096:
+        k = np.round(v * np.float32(255.0))
+        if np.all((np.abs(v * np.float32(255.0) - k) < 1e-3) & (k >= 0) & (k <= 255)):
+            # 8-bit values (most sRGB textures): one table look-up each
+            return _SRGB_LUT[k.astype(np.uint8)]
+    return _srgb_curve(v)
+
+
+def _srgb_curve(v):
     return np.where(v <= 0.04045, v / 12.92, ((np.maximum(v, 0.04045) + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+_SRGB_LUT = _srgb_curve(np.arange(256, dtype=np.float32) / np.float32(255.0))
 
 
 def _area_weights(n_in: int, n_out: int) -> tuple[np.ndarray, np.ndarray]:
@@ -334,6 +346,9 @@ def _area_weights(n_in: int, n_out: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _downsample(img: np.ndarray, h: int, w: int) -> np.ndarray:
+    if img.shape[0] == 2 * h and img.shape[1] == 2 * w:  # exact halving: the common case, 2 x 2 means
+        a = img.astype(np.float64)
+        return (0.25 * (a[0::2, 0::2] + a[1::2, 0::2] + a[0::2, 1::2] + a[1::2, 1::2])).astype(np.float32)
     iy, wy = _area_weights(img.shape[0], h)
     ix, wx = _area_weights(img.shape[1], w)
     rows = np.zeros((h, img.shape[1], 4), np.float64)
@@ -346,13 +361,14 @@ def _downsample(img: np.ndarray, h: int, w: int) -> np.ndarray:
 
 
 def _dilate(a: np.ndarray, op) -> np.ndarray:
-    """``op`` (np.maximum or np.minimum) over each element's 3 x 3 neighbourhood (edges replicated)."""
-    p = np.pad(a, [(1, 1), (1, 1)] + [(0, 0)] * (a.ndim - 2), mode="edge")
-    h, w = a.shape[:2]
+    """``op`` (np.maximum or np.minimum) over each element's 3 x 3 neighbourhood (edges replicated),
+    as two passes of three."""
     out = a.copy()
-    for dy in range(3):
-        for dx in range(3):
-            out = op(out, p[dy:dy + h, dx:dx + w])
+    out[1:] = op(out[1:], a[:-1])
+    out[:-1] = op(out[:-1], a[1:])
+    rows = out.copy()
+    out[:, 1:] = op(out[:, 1:], rows[:, :-1])
+    out[:, :-1] = op(out[:, :-1], rows[:, 1:])
     return out
 
 
