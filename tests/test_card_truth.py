@@ -135,6 +135,7 @@ def _plane_order(meta, cam, window):
 def pair_errors():
     """Deep cards flattened, flat cards and a deep merge of the two cards rendered apart, against truth."""
     from rgbaz.ops import cards as C
+    from rgbaz.ops.composite import comp
     from rgbaz.ops.deep import flatten, merge
 
     d, meta, specs, ref, truth = load("card_pair")
@@ -163,8 +164,9 @@ def pair_errors():
         if not np.isclose(front_z, flat_singles[want][1][y, x], rtol=1e-6):
             wrong += 1
     res = {}
+    layers = [C.render_cards([s], ref) for s in specs]
     for key, layer in (("deep", flatten(deep)), ("merge", flatten(merge(singles))),
-                       ("flat", C.render_cards(specs, ref))):
+                       ("flat", C.render_cards(specs, ref)), ("comp", comp(layers))):
         out = grid(layer, win)[0]
         res[key] = (rmse(out, t, clear), rmse(out, t, conf), rmse(out, t),
                     float(np.abs(out - t)[clear].max()))
@@ -201,8 +203,10 @@ def test_pair_deep_merge_has_no_order_errors():
         # the largest errors left are where both cards' edges cross one pixel (edge correlation: no
         # per-pixel operator can tell disjoint from overlapping partial coverage)
         assert clear_rmse < 1e-3 and clear_max < 0.05, (key, res[key])
-    # the flat output orders each pixel by Z too: the same where the order is clear
+    # the flat output orders each pixel by Z too: the same where the order is clear; comp of the cards
+    # as separate flat layers resolves the crossing inside the pixels better than any point sample
     assert res["flat"][0] < 1e-3
+    assert res["comp"][1] < res["deep"][1] / 2
 
 
 def main():
@@ -224,6 +228,9 @@ def main():
     print()
     print(f"card_pair ({n_clear} pixels covered by both cards with one clearly in front, {n_conf} confused; "
           f"deep samples in the wrong order: {wrong}):")
+    print()
+    print("deep: rgbaz cards --deep, flattened; merge: the two cards rendered deep apart, merged and flattened; "
+          "flat: rgbaz cards (flat); comp: rgbaz comp of the two cards rendered flat apart")
     print()
     print("| output | RMSE clear-order | RMSE confused | RMSE all | max clear-order |")
     print("| --- | --- | --- | --- | --- |")

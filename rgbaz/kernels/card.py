@@ -7,11 +7,15 @@ A card arrives here as one row of a parameter table (built by
   ``(s', t', q') = H (x, y, 1)``, ``s = s'/q'``, ``t = t'/q'`` (exact for
   perspective and orthographic cameras: a plane maps to the image plane
   by a projective map);
-* camera depth as an affine function of texture position, ``z = D . (s, t, 1)``;
+* camera depth as an affine function of texture position, ``z = D . (s, t, 1)``,
+  and so as a ratio of affine functions of pixel position;
 * the card's visible outline on screen, a convex polygon of up to
-  ``MAX_EDGES`` edges as half-planes ``a x + b y + c >= 0`` (the quad,
-  clipped at the near plane in camera space by the caller);
-* its pixel bounding box, colour multipliers and its texture pyramid.
+  ``MAX_EDGES`` edges as half-planes ``a x + b y + c >= 0`` (the part of the
+  quad whose texture is not empty, clipped at the near plane in camera space
+  by the caller), and that texture rectangle;
+* its pixel bounding box, colour multipliers and its texture pyramid (each
+  level's texels, and per texel two bounds: the texture's peak and its local
+  roughness around it, see ``rgbaz.ops.cards.bound_levels``).
 
 Per pixel (:func:`card_pixel`):
 
@@ -28,7 +32,11 @@ Per pixel (:func:`card_pixel`):
   (anisotropic: ``Kx`` follows the footprint along x, ``Ky`` along y), and the
   samples that fall on the card are averaged.  The result is multiplied by
   the coverage, so an edge pixel gets the exact covered area times the
-  texture's mean over the covered part.
+  texture's mean over the covered part.  (A regular grid, not a jittered or
+  n-rooks one: its tensor-product midpoint rule integrates the bilinear
+  texture's patches best, measured against the supersampled reference.)
+  The texture bounds at the pixel's footprint decide first: no value there,
+  the pixel is empty; flat, one sample; smooth, 2 x 2.
 
 The drivers composite every card covering a pixel in depth order
 (:func:`render_rows`): each row's fragments are gathered, grouped by pixel
@@ -69,6 +77,10 @@ P_ZNEAR = 38           # samples nearer than this camera depth are off the card
 P_ZN = 40              # 3: camera depth as a ratio of affine functions, z = (ZN . (x, y, 1)) / q'
 P_RECT = 43            # 4: s0, t0, s1, t1: the part of the texture the outline covers
 NPARAM = 48
+
+#: relative change of the homography's denominator across a pixel below which sample positions are
+#: stepped affinely (their error is about its square: 1e-6 of the footprint)
+AFFINE_BEND = 1e-3
 
 MODE_FLAT = 0
 MODE_COUNT = 1
@@ -179,20 +191,22 @@ def depth_at(P, c, x, y):
 
 
 @serial
-def texel_footprint(P, c, x, y, w0, h0):
-    """Texture position (s, t) at pixel position (x, y) and the level-0 texels spanned by one pixel
-    step along screen x and along screen y there; ok False where the sight line is parallel."""
+def texture_jacobian(P, c, x, y):
+    """Texture position (s, t) at pixel position (x, y), its derivatives along screen x and y, and
+    the relative change of the homography's denominator over one pixel (how far from affine the map
+    is there); ok False where the sight line is parallel."""
     q = P[c, 6] * x + P[c, 7] * y + P[c, 8]
     if q == 0.0:
-        return 0.0, 0.0, 0.0, 0.0, False
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.inf, False
     inv = 1.0 / q
     s = (P[c, 0] * x + P[c, 1] * y + P[c, 2]) * inv
     t = (P[c, 3] * x + P[c, 4] * y + P[c, 5]) * inv
-    dsx = (P[c, 0] - s * P[c, 6]) * inv * w0
-    dtx = (P[c, 3] - t * P[c, 6]) * inv * h0
-    dsy = (P[c, 1] - s * P[c, 7]) * inv * w0
-    dty = (P[c, 4] - t * P[c, 7]) * inv * h0
-    return s, t, math.sqrt(dsx * dsx + dtx * dtx), math.sqrt(dsy * dsy + dty * dty), True
+    dsx = (P[c, 0] - s * P[c, 6]) * inv
+    dtx = (P[c, 3] - t * P[c, 6]) * inv
+    dsy = (P[c, 1] - s * P[c, 7]) * inv
+    dty = (P[c, 4] - t * P[c, 7]) * inv
+    bend = (abs(P[c, 6]) + abs(P[c, 7])) * abs(inv)
+    return s, t, dsx, dtx, dsy, dty, bend, True
 
 
 @serial
@@ -271,11 +285,13 @@ def card_pixel(P, c, levels, atlas, bounds, x, y, kmin, kmax, density, flat, smo
     nlev = int(P[c, P_NLEV])
     w0 = levels[lev0, 1]
     h0 = levels[lev0, 2]
-    sc, tc, ftx, fty, okc = texel_footprint(P, c, fx + 0.5, fy + 0.5, w0, h0)
+    sm, tm, dsx, dtx, dsy, dty, bend, okc = texture_jacobian(P, c, fx + 0.5, fy + 0.5)
     if not okc:
         return 0.0, 0.0, 0.0, 0.0, np.inf, False
-    sc = min(max(sc, 0.0), 1.0)
-    tc = min(max(tc, 0.0), 1.0)
+    ftx = math.sqrt((dsx * w0) ** 2 + (dtx * h0) ** 2)
+    fty = math.sqrt((dsy * w0) ** 2 + (dty * h0) ** 2)
+    sc = min(max(sm, 0.0), 1.0)
+    tc = min(max(tm, 0.0), 1.0)
     rv, peak = texel_bounds(levels, bounds, lev0, nlev, sc, tc, max(ftx, fty))
     if peak == 0.0:
         return 0.0, 0.0, 0.0, 0.0, np.inf, False
@@ -347,49 +363,66 @@ def card_pixel(P, c, levels, atlas, bounds, x, y, kmin, kmax, density, flat, smo
     off = levels[lev0 + level, 0]
     lw = levels[lev0 + level, 1]
     lh = levels[lev0 + level, 2]
-    zn = P[c, P_ZNEAR]
-    s0 = P[c, P_RECT]
-    t0 = P[c, P_RECT + 1]
-    s1 = P[c, P_RECT + 2]
-    t1 = P[c, P_RECT + 3]
-    # the homography is affine in (x, y) before the division: step it along each sample row
-    h0_ = P[c, 0]
-    h3_ = P[c, 3]
-    h6_ = P[c, 6]
-    dx = 1.0 / kx
     sr = 0.0
     sg = 0.0
     sb = 0.0
     sa = 0.0
     m = 0
-    for j in range(ky):
-        py = fy + (j + 0.5) / ky
-        px = fx + 0.5 * dx
-        sp = P[c, 0] * px + P[c, 1] * py + P[c, 2]
-        tp = P[c, 3] * px + P[c, 4] * py + P[c, 5]
-        qp = P[c, 6] * px + P[c, 7] * py + P[c, 8]
-        zp = P[c, P_ZN] * px + P[c, P_ZN + 1] * py + P[c, P_ZN + 2]
-        for _ in range(kx):
-            if qp != 0.0:
-                inv = 1.0 / qp
-                s = sp * inv
-                t = tp * inv
-                if zp * inv > zn and s >= s0 and s <= s1 and t >= t0 and t <= t1:
-                    r, g, b, a = bilinear(atlas, off, lw, lh, s, t)
-                    sr += r
-                    sg += g
-                    sb += b
-                    sa += a
-                    m += 1
-            sp += h0_ * dx
-            tp += h3_ * dx
-            qp += h6_ * dx
-            zp += P[c, P_ZN] * dx
+    dx = 1.0 / kx
+    if full and bend < AFFINE_BEND:
+        # inside the card and the map affine to within 1e-6 across the pixel: texture positions by
+        # steps from the centre, no division and no test per sample
+        for j in range(ky):
+            oy = (j + 0.5) / ky - 0.5
+            s = sm + dsx * (0.5 * dx - 0.5) + dsy * oy
+            t = tm + dtx * (0.5 * dx - 0.5) + dty * oy
+            for _ in range(kx):
+                r, g, b, a = bilinear(atlas, off, lw, lh, s, t)
+                sr += r
+                sg += g
+                sb += b
+                sa += a
+                s += dsx * dx
+                t += dtx * dx
+        m = kx * ky
+    else:
+        zn = P[c, P_ZNEAR]
+        s0 = P[c, P_RECT]
+        t0 = P[c, P_RECT + 1]
+        s1 = P[c, P_RECT + 2]
+        t1 = P[c, P_RECT + 3]
+        # the homography is affine in (x, y) before the division: step it along each sample row
+        h0_ = P[c, 0]
+        h3_ = P[c, 3]
+        h6_ = P[c, 6]
+        for j in range(ky):
+            py = fy + (j + 0.5) / ky
+            px = fx + 0.5 * dx
+            sp = P[c, 0] * px + P[c, 1] * py + P[c, 2]
+            tp = P[c, 3] * px + P[c, 4] * py + P[c, 5]
+            qp = P[c, 6] * px + P[c, 7] * py + P[c, 8]
+            zp = P[c, P_ZN] * px + P[c, P_ZN + 1] * py + P[c, P_ZN + 2]
+            for _ in range(kx):
+                if qp != 0.0:
+                    inv = 1.0 / qp
+                    s = sp * inv
+                    t = tp * inv
+                    if zp * inv > zn and s >= s0 and s <= s1 and t >= t0 and t <= t1:
+                        r, g, b, a = bilinear(atlas, off, lw, lh, s, t)
+                        sr += r
+                        sg += g
+                        sb += b
+                        sa += a
+                        m += 1
+                sp += h0_ * dx
+                tp += h3_ * dx
+                qp += h6_ * dx
+                zp += P[c, P_ZN] * dx
     if m == 0:
         # a sliver between the samples: the texture at the covered part's centroid
         s, t, z, ok = texture_at(P, c, fx + cx, fy + cy)
-        s = min(max(s, s0), s1)
-        t = min(max(t, t0), t1)
+        s = min(max(s, P[c, P_RECT]), P[c, P_RECT + 2])
+        t = min(max(t, P[c, P_RECT + 1]), P[c, P_RECT + 3])
         sr, sg, sb, sa = bilinear(atlas, off, lw, lh, s, t)
         m = 1
     k = cover / m
