@@ -11,7 +11,7 @@ COLORSPACES = ("auto", "linear", "srgb")
 QUALITIES = ("draft", "normal", "high")
 
 
-def shot_options(f):
+def card_options(f):
     """The options ``card`` and ``cards`` share: reference camera, times, output kind."""
     f = click.option("--camera-matrix", metavar="M00,...,M33",
                      help="worldToCamera (16 numbers, row-vector Imath order) for a reference without it.")(f)
@@ -64,7 +64,7 @@ def shot_options(f):
               help="Sprite loop instead of IMAGE (fire.####.png): the frames that exist, in order, wrapping.")
 @click.option("--loop-offset", type=int, default=0, show_default=True, metavar="K",
               help="Start the loop K sprites later.")
-@shot_options
+@card_options
 @common()
 @output_format
 def command(image, at, path_file, size, anchor, facing, normal, up, roll, color, opacity, loop, loop_offset,

@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import click
 
-from .card import shot_options
+from .card import card_options
 from .options import common, output_format
 
 
 @click.command(name="cards")
 @click.argument("card_list", metavar="LIST.json")
-@shot_options
+@card_options
 @common()
 @output_format
 def command(card_list, like, frames, time_, subframes, texture_colorspace, quality, deep, camera_fov,
