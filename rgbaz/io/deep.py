@@ -43,6 +43,7 @@ from ..threads import configure_threads, configured_threads
 from . import exrheader as eh
 from .atomic import atomic_write
 from .channels import ChannelPlan, fill_colour, plan_channels
+from .exrwrite import SHARED, PartBytes, attribute, write_file
 from .paths import local_path, split_spec
 
 #: zlib never expands data by more than ~1032:1; a chunk claiming more is damaged
@@ -645,8 +646,7 @@ def _read_with_bindings(real: str, path: str, part: eh.Part, prefix: str, zero_i
 
 # --------------------------------------------------------------------------- writing
 
-def _attr(name: str, typ: str, data: bytes) -> bytes:
-    return name.encode("latin-1") + b"\0" + typ.encode() + b"\0" + struct.pack("<i", len(data)) + data
+_attr = attribute
 
 
 def _encode_attribute(name: str, value):
@@ -702,8 +702,9 @@ def _verify_tidy(layer: DeepLayer) -> bool:
 
 def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour_type: str | None = None,
                no_clobber: bool = False, extra: bool = True, level: int = 4,
-               image_state: str = "auto") -> None:
-    """Write ``layer`` as a single-part deep scan-line EXR, atomically.
+               image_state: str = "auto", tile: tuple[int, int] | None = None) -> None:
+    """Write ``layer`` as a single-part deep EXR, atomically: scan lines, or tiles of
+    ``tile = (width, height)`` pixels.
 
     Channels ``A B G R Z`` (+ ``ZBack`` when ``layer.has_zback``, + the
     ``extra`` channels as float).  Colour is half when the layer came from
@@ -719,27 +720,64 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
     file readable by the OpenEXR 3.5 Python bindings, which reject the
     attribute type.  ``"always"`` writes ``tidy`` or ``messy``, ``"never"``
     never writes it.  An empty data window is written as one pixel with no
-    samples.
+    samples.  Several parts in one file: :func:`rgbaz.io.write_parts`.
     """
+    part = deep_part(layer, compression, colour_type=colour_type, extra=extra, level=level,
+                     image_state=image_state, tile=tile, path=path)
+    atomic_write(path, lambda tmp: write_file(tmp, [part]), no_clobber, wrap_errors=False)
+
+
+def check_tile(tile, path: str = "") -> tuple[int, int] | None:
+    """``tile`` as ``(width, height)``, None for scan lines; UsageError unless both are 1 .. 2^30."""
+    if tile is None:
+        return None
+    try:
+        tw, th = (int(v) for v in tile)
+    except (TypeError, ValueError):
+        raise UsageError(f"tile size must be two whole numbers WIDTH,HEIGHT, not {tile!r}", path) from None
+    if not (1 <= tw <= eh.MAX_COORD and 1 <= th <= eh.MAX_COORD):
+        raise UsageError(f"tile size {tw}x{th} is not valid (each side 1 .. 2^30 pixels)", path)
+    return tw, th
+
+
+def deep_part(layer: DeepLayer, compression: str = "zips", *, colour_type: str | None = None,
+              extra: bool = True, level: int = 4, image_state: str = "auto",
+              tile: tuple[int, int] | None = None, name: str | None = None, view: str | None = None,
+              path: str = "") -> PartBytes:
+    """``layer`` encoded as one deep part (what :func:`write_deep` writes; the keywords are its),
+    with a ``name`` and ``view`` attribute when given (a part of a multi-part file needs a name)."""
     comp = (compression or "zips").lower()
     if comp not in DEEP_WRITE_COMPRESSIONS:
         raise UsageError(f"compression '{compression}' is not valid for deep images in OpenEXR "
                          f"(choose from {', '.join(DEEP_WRITE_COMPRESSIONS)})")
     if image_state not in ("auto", "always", "never"):
         raise UsageError(f"image_state must be auto, always or never, not '{image_state}'")
+    tile = check_tile(tile, path)
     samples = _DeepSamples.of(layer, path)
     channels = _sample_channels(layer, samples, colour_type, extra)
     names = sorted(channels, key=lambda s: s.encode())  # EXR stores channels sorted by name
     tidy = image_state != "never" and layer.tidy and _verify_tidy(layer)
     state = None if image_state == "never" or (image_state == "auto" and not tidy) else tidy
-    lpc = eh.LINES_PER_CHUNK[comp]
-    nchunks = (samples.window.height + lpc - 1) // lpc
-    head = _deep_header(layer, samples, names, {n: channels[n][0] for n in names}, comp, nchunks, state)
+    boxes = _chunk_boxes(samples.window, tile, eh.LINES_PER_CHUNK[comp])
+    storage = "deeptile" if tile else "deepscanline"
+    head, long_names, shared = _deep_header(layer, samples, names, {n: channels[n][0] for n in names}, comp,
+                                            len(boxes), state, storage=storage, tile=tile, name=name,
+                                            view=view)
     columns = [channels[n][1] for n in names]
     with _pool(max(1, configured_threads())) as pool:
-        blocks = list(pool.map(lambda k: _encode_chunk(samples, columns, k, lpc, comp, level, path),
-                               range(nchunks)))
-    atomic_write(path, lambda tmp: _write_chunks(tmp, head, blocks), no_clobber, wrap_errors=False)
+        chunks = list(pool.map(lambda b: _encode_chunk(samples, columns, b, comp, level, path), boxes))
+    return PartBytes(head, chunks, storage, long_names, shared)
+
+
+def _chunk_boxes(window: Window, tile: tuple[int, int] | None, lpc: int) -> list[tuple]:
+    """The chunks of a part in offset-table order: ``(x0, y0, x1, y1, tx, ty)`` relative to the
+    data window (inclusive; ``tx`` is None for scan-line chunks)."""
+    h, w = window.shape
+    if tile is None:
+        return [(0, y, w - 1, min(y + lpc, h) - 1, None, None) for y in range(0, h, lpc)]
+    tw, th = tile
+    return [(tx * tw, ty * th, min((tx + 1) * tw, w) - 1, min((ty + 1) * th, h) - 1, tx, ty)
+            for ty in range((h + th - 1) // th) for tx in range((w + tw - 1) // tw)]
 
 
 @dataclass
@@ -795,9 +833,12 @@ def _sample_channels(layer: DeepLayer, samples: _DeepSamples, colour_type: str |
 
 
 def _deep_header(layer: DeepLayer, samples: _DeepSamples, names: list[str], types: dict, comp: str,
-                 nchunks: int, state: bool | None) -> bytes:
-    """Magic, version and header of the deep part; ``state``: deepImageState tidy (True), messy
-    (False) or none written (None)."""
+                 nchunks: int, state: bool | None, *, storage: str = "deepscanline",
+                 tile: tuple[int, int] | None = None, name: str | None = None,
+                 view: str | None = None) -> tuple[bytes, bool, dict]:
+    """The deep part's header attributes, whether it needs long names, and the raw values of the
+    attributes the parts of a multi-part file share (:data:`rgbaz.io.exrwrite.SHARED`);
+    ``state``: deepImageState tidy (True), messy (False) or none written (None)."""
     dw = samples.window
     chl = bytearray()
     for n in names:
@@ -805,6 +846,8 @@ def _deep_header(layer: DeepLayer, samples: _DeepSamples, names: list[str], type
     chl += b"\0"
     counts = samples.counts
     attrs = dict(layer.attributes or {})
+    if view is not None:  # the part's own view replaces the one the layer was read with
+        attrs.pop("view", None)
     par = attrs.get("pixelAspectRatio", 1.0)
     swc = attrs.get("screenWindowCenter", (0.0, 0.0))
     sww = attrs.get("screenWindowWidth", 1.0)
@@ -819,11 +862,16 @@ def _deep_header(layer: DeepLayer, samples: _DeepSamples, names: list[str], type
         ("pixelAspectRatio", "float", struct.pack("<f", float(par) if isinstance(par, (int, float)) else 1.0)),
         ("screenWindowCenter", "v2f", struct.pack("<2f", *(tuple(swc) if len(tuple(swc)) == 2 else (0.0, 0.0)))),
         ("screenWindowWidth", "float", struct.pack("<f", float(sww) if isinstance(sww, (int, float)) else 1.0)),
-        ("type", "string", b"deepscanline"),
+        ("type", "string", storage.encode()),
         ("version", "int", struct.pack("<i", 1)),
     ]
     if state is not None:
         fixed.insert(4, ("deepImageState", "deepImageState", bytes((3 if state else 0,))))
+    if tile is not None:  # one level, rounding down: the only layout rgbaz writes
+        fixed.insert(-2, ("tiles", "tiledesc", struct.pack("<IIB", tile[0], tile[1], 0)))
+    for key, value in (("name", name), ("view", view)):
+        if value is not None:
+            fixed.append((key, "string", value.encode("utf-8")))
     hdr = bytearray()
     for name, typ, data in fixed:
         hdr += _attr(name, typ, data)
@@ -833,29 +881,32 @@ def _deep_header(layer: DeepLayer, samples: _DeepSamples, names: list[str], type
         enc = _encode_attribute(name, attrs[name])
         if enc is not None and len(name) < 256:
             hdr += _attr(name, enc[0], enc[1])
-    hdr += b"\0"
     long_names = any(len(n) > 31 for n in list(names) + list(attrs))
-    flags = eh.FLAG_NON_IMAGE | (eh.FLAG_LONG_NAMES if long_names else 0)
-    return eh.MAGIC + struct.pack("<I", 2 | flags) + bytes(hdr)
+    shared = {n: d for n, _, d in fixed if n in SHARED}
+    return bytes(hdr), long_names, shared
 
 
-def _encode_chunk(samples: _DeepSamples, columns: list, k: int, lpc: int, comp: str, level: int,
+def _encode_chunk(samples: _DeepSamples, columns: list, box: tuple, comp: str, level: int,
                   path: str) -> bytes:
-    """Chunk ``k`` (scan lines ``k * lpc ...``): its header, packed count table and packed samples
-    (per line, per channel in ``columns`` order, that line's samples, little-endian)."""
+    """The chunk of ``box`` (:func:`_chunk_boxes`): its header, packed count table and packed samples
+    (per line, per channel in ``columns`` order, that line's samples, little-endian).
+
+    The count table of a tile clipped by the data window holds the clipped tile's counts only:
+    OpenEXR's decoder unpacks tables to that size (its writer stores uncompressed tables of edge
+    tiles at the full tile size, which the readers also accept).
+    """
     offsets = samples.offsets
-    h, w = samples.window.shape
-    y0 = k * lpc
-    y1 = min(y0 + lpc, h)
-    cum = np.cumsum(samples.counts[y0:y1], axis=1, dtype=np.int64)
+    w = samples.window.width
+    x0, y0, x1, y1, tx, ty = box
+    cum = np.cumsum(samples.counts[y0:y1 + 1, x0:x1 + 1], axis=1, dtype=np.int64)
     if cum.size and cum.max() > 2**31 - 1:
         raise WorkError("too many samples in one scan line for EXR", path)
-    table = cum.astype("<i4")
-    if offsets[y1 * w] > offsets[y0 * w]:
-        line_starts = offsets[np.arange(y0, y1 + 1) * w]
+    table = cum.astype("<i4").ravel()
+    rows = np.arange(y0, y1 + 1) * w
+    line_starts, line_ends = offsets[rows + x0], offsets[rows + x1 + 1]
+    if (line_ends > line_starts).any():
         pieces = []
-        for r in range(y1 - y0):
-            s, e = int(line_starts[r]), int(line_starts[r + 1])
+        for s, e in zip(line_starts.tolist(), line_ends.tolist(), strict=True):
             for col in columns:
                 pieces.append(col[s:e].astype(col.dtype.newbyteorder("<"), copy=False).tobytes())
         raw = np.frombuffer(b"".join(pieces), np.uint8)
@@ -863,14 +914,8 @@ def _encode_chunk(samples: _DeepSamples, columns: list, k: int, lpc: int, comp: 
         raw = np.zeros(0, np.uint8)
     ptable = encode_block(table, comp, level)
     pdata = encode_block(raw, comp, level) if raw.size else b""
-    return struct.pack("<iQQQ", samples.window.y0 + y0, len(ptable), len(pdata), raw.size) + ptable + pdata
-
-
-def _write_chunks(tmp: str, head: bytes, blocks: list[bytes]) -> None:
-    """The file: header, chunk offset table, chunks."""
-    offsets = np.cumsum([len(head) + 8 * len(blocks)] + [len(b) for b in blocks[:-1]], dtype=np.int64)
-    with open(tmp, "wb") as fh:
-        fh.write(head)
-        fh.write(offsets.astype("<u8").tobytes() if blocks else b"")
-        for b in blocks:
-            fh.write(b)
+    if tx is None:
+        head = struct.pack("<iQQQ", samples.window.y0 + y0, len(ptable), len(pdata), raw.size)
+    else:
+        head = struct.pack("<iiiiQQQ", tx, ty, 0, 0, len(ptable), len(pdata), raw.size)
+    return head + ptable + pdata

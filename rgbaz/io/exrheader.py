@@ -96,6 +96,8 @@ class Part:
     round_up: bool = False  # level sizes round up (else down)
     chunk_count: int = 0
     chunk_offsets: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint64))
+    #: name -> the attribute's bytes as stored (what a writer copies a header from)
+    raw_attributes: dict = field(default_factory=dict, repr=False)
 
     @property
     def name(self) -> str | None:
@@ -355,7 +357,7 @@ def _interpret(r: _Reader, index: int, raw: dict, types: dict) -> Part:
     return Part(index=index, attributes=attrs, attr_types=types, channels=channels,
                 compression=COMPRESSION_NAMES[comp[0]], data_window=data_window,
                 display_window=display_window, storage=storage, line_order=lo[0], tile_size=tile_size,
-                level_mode=level_mode, round_up=round_up, chunk_count=chunk_count)
+                level_mode=level_mode, round_up=round_up, chunk_count=chunk_count, raw_attributes=raw)
 
 
 # --------------------------------------------------------------------------- chunk counts
