@@ -10,9 +10,9 @@ layer (``left.Z`` too): finite min/max and counts of finite, NaN, +inf,
 -inf and zero values.  The values are the ones stored in the file (an empty
 pixel's Z is reported as written, not as the +inf rgbaz uses after reading).
 
-Deep parts add sample statistics from OpenImageIO's deep reader
-(``ImageInput.read_native_deep_image``; OpenEXR "Interpreting OpenEXR Deep
-Pixels"): total samples, max and mean samples per pixel, pixels with no
+Deep parts add sample statistics, decoded by rgbaz's own deep reader
+(:func:`rgbaz.io.deep.read_deep_values`, numpy and zlib; OpenEXR
+"Interpreting OpenEXR Deep Pixels"): total samples, max and mean samples per pixel, pixels with no
 sample, and a histogram of samples per pixel with bins 0, 1, 2, 3-4, 5-8,
 9-16, ... (powers of two).  The depth and alpha statistics of a deep part
 are over all of its samples.
@@ -182,6 +182,38 @@ def _flat_stats(inp, subimage: int, spec, path: str, all_channels: bool) -> dict
 
 
 def _deep_stats(inp, subimage: int, spec, path: str, all_channels: bool) -> tuple[dict, dict]:
+    """Sample counts and value statistics of a deep part, decoded by rgbaz's own deep reader
+    (numpy and zlib: no numba, no per-sample calls); OpenImageIO's reader for the layouts that
+    one does not decode (mip-mapped deep tiles, sub-sampled channels)."""
+    from .io.deep import read_deep_values
+
+    names = list(spec.channelnames)
+    wanted = [names[c] for c in _wanted_channels(names, all_channels)]
+    got = read_deep_values(path, subimage, wanted)
+    if got is None:
+        return _deep_stats_oiio(inp, subimage, spec, path, all_channels)
+    counts, values = got
+    if counts.size != spec.width * spec.height:
+        raise InputError(f"deep data has {counts.size} pixels, the data window {spec.width * spec.height}", path)
+    # half is summarised as float32, uint as uint (as in flat parts; OpenImageIO's deep_value gives a
+    # uint channel's values as tiny floats, so the old per-sample path reported those)
+    stats = {n: channel_stats(v.astype(np.float32) if v.dtype == np.float16 else v) for n, v in values.items()}
+    return _sample_summary(counts), stats
+
+
+def _sample_summary(counts: np.ndarray) -> dict:
+    npix = counts.size
+    total = int(counts.sum())
+    return {
+        "total": total,
+        "max_per_pixel": int(counts.max()) if npix else 0,
+        "mean_per_pixel": total / npix if npix else 0.0,
+        "empty_pixels": int(np.count_nonzero(counts == 0)),
+        "histogram": sample_histogram(counts),
+    }
+
+
+def _deep_stats_oiio(inp, subimage: int, spec, path: str, all_channels: bool) -> tuple[dict, dict]:
     import OpenImageIO as oiio
 
     data = inp.read_native_deep_image(subimage, 0)
@@ -194,13 +226,6 @@ def _deep_stats(inp, subimage: int, spec, path: str, all_channels: bool) -> tupl
         raise InputError(f"deep data has {npix} pixels, the data window {spec.width * spec.height}", path)
     counts = np.fromiter((data.samples(p) for p in range(npix)), dtype=np.int64, count=npix)
     total = int(counts.sum())
-    samples = {
-        "total": total,
-        "max_per_pixel": int(counts.max()) if npix else 0,
-        "mean_per_pixel": total / npix if npix else 0.0,
-        "empty_pixels": int(np.count_nonzero(counts == 0)),
-        "histogram": sample_histogram(counts),
-    }
     names = list(spec.channelnames)
     types = spec_channel_types(spec)
     stats = {}
@@ -210,7 +235,7 @@ def _deep_stats(inp, subimage: int, spec, path: str, all_channels: bool) -> tupl
         values = np.fromiter((data.deep_value(int(p), c, s) for p in nonempty for s in range(counts[p])),
                              dtype=np.float32 if types[c] == "half" else np.float64, count=total)
         stats[names[c]] = channel_stats(values)
-    return samples, stats
+    return _sample_summary(counts), stats
 
 
 def describe_part(inp, subimage: int, path: str, *, stats: bool = True, all_channels: bool = False) -> dict:

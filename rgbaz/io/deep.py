@@ -211,19 +211,26 @@ def encode_block(raw: np.ndarray, compression: str, level: int = 4) -> bytes:
 # --------------------------------------------------------------------------- part choice
 
 def _choose_part(f: eh.ExrFile, path: str, name: str | None) -> tuple[eh.Part, str]:
-    """Part by name, else channel prefix, like :func:`rgbaz.io.exr.choose_part`."""
+    """Part by name, else the first deep part of that view, else channel prefix, like
+    :func:`rgbaz.io.exr.choose_part`."""
     if name is None:
         return f.parts[0], ""
     for p in f.parts:
         if p.name == name:
             return p, ""
+    if len(f.parts) > 1:
+        in_view = [p for p in f.parts if p.attributes.get("view") == name]
+        if in_view:
+            return next((p for p in in_view if p.deep), in_view[0]), ""
     pre = name if name.endswith(".") else name + "."
     for p in f.parts:
         if any(c.name.startswith(pre) for c in p.channels):
             return p, pre
     names = [p.name for p in f.parts if p.name]
+    views = sorted({p.attributes["view"] for p in f.parts if isinstance(p.attributes.get("view"), str)}
+                   if len(f.parts) > 1 else set())
     prefixes = sorted({c.name.rsplit(".", 1)[0] for p in f.parts for c in p.channels if "." in c.name})
-    hint = ", ".join(names + prefixes) or "none"
+    hint = ", ".join(names + [f"view {v}" for v in views] + prefixes) or "none"
     raise InputError(f"no part or channel prefix named '{name}' (have: {hint})", path)
 
 
@@ -434,12 +441,213 @@ def _inflate_blocks(buf, blocks, compression: str, path: str):
     return joined, starts, lens, predicted
 
 
-def _read_fast(buf, f: eh.ExrFile, part: eh.Part, wanted: dict, path: str):
-    """Counts and raw sample columns through the numba kernels (see :mod:`rgbaz.kernels.deep`)."""
-    from ..kernels.aot import kernels  # not at the top: see _pool
+# --------------------------------------------------------------------------- numpy twins of the kernels
 
-    kd = kernels("deep")
+#: unpacked sample bytes :func:`read_deep_values` handles at a time (its index arrays are 8 bytes
+#: per byte or sample, so this bounds its working memory, not its result)
+_VALUES_BATCH = 4 << 20
 
+
+def _exclusive_cumsum(a: np.ndarray) -> np.ndarray:
+    out = np.zeros(a.size, np.int64)
+    if a.size > 1:
+        np.cumsum(a[:-1], out=out[1:])
+    return out
+
+
+def _ranges(lengths: np.ndarray) -> np.ndarray:
+    """Each ``i`` in ``range(lengths[k])`` for every ``k``, concatenated (0 1 2 0 1 0 1 2 3 ...),
+    in the type of ``lengths``."""
+    out = np.arange(int(lengths.sum()), dtype=lengths.dtype)
+    out -= np.repeat(_exclusive_cumsum(lengths).astype(lengths.dtype), lengths)
+    return out
+
+
+def _np_unpredict_blocks(src: np.ndarray, starts: np.ndarray, lens: np.ndarray,
+                         predicted: np.ndarray) -> np.ndarray:
+    """:func:`rgbaz.kernels.deep.unpredict_blocks` in whole-array numpy (a new array): the
+    predictor's running sum restarts at each block and the halves re-interleave per block."""
+    if src.size == 0:
+        return src.copy()
+    if np.all(lens == lens[0]):  # e.g. the count tables of scan lines: one matrix, no index arrays
+        n = int(lens[0])
+        run = src.reshape(-1, n).copy()
+        run[:, 1:] += np.uint8(128)
+        np.cumsum(run, axis=1, dtype=np.uint8, out=run)
+        out = np.empty_like(run)
+        half = (n + 1) // 2
+        out[:, 0::2] = run[:, :half]
+        out[:, 1::2] = run[:, half:]
+        out = out.reshape(-1)
+    else:
+        # blocks are back to back in src, as _inflate_blocks joins them
+        idx = np.int32 if src.size < 2**31 else np.int64
+        rel = _ranges(lens.astype(idx))
+        d = src.copy()
+        d[rel > 0] += np.uint8(128)
+        run = np.cumsum(d, dtype=np.uint8)  # mod 256: a block's sum is its run less the run before it
+        before = np.zeros(starts.size, np.uint8)
+        inner = starts > 0
+        before[inner] = run[starts[inner] - 1]
+        run -= np.repeat(before, lens)
+        take = rel >> 1
+        take += (rel & 1) * np.repeat(((lens + 1) // 2).astype(idx), lens)
+        take += np.repeat(starts.astype(idx), lens)
+        out = run[take]
+    for k in np.flatnonzero(predicted == 0):
+        out[starts[k]:starts[k] + lens[k]] = src[starts[k]:starts[k] + lens[k]]
+    return out
+
+
+def _np_table_counts(tables, table_starts, cx0, cy0, cw, ch, row_start, counts, row_totals) -> None:
+    """:func:`rgbaz.kernels.deep.table_counts` in whole-array numpy (same arguments)."""
+    h, w = counts.shape
+    npix = cw * ch
+    if (cw == w).all() and (table_starts == _exclusive_cumsum(npix)).all():
+        # scan lines: the tables are whole rows back to back, placed by their first line
+        cum = tables[:int(npix.sum())].astype(np.int64).reshape(-1, w)
+        per = np.diff(cum, axis=1, prepend=0)
+        row_totals[:] = cum[:, -1]
+        counts[np.repeat(cy0, ch) + _ranges(ch)] = per
+        return
+    cum = tables[np.repeat(table_starts, npix) + _ranges(npix)].astype(np.int64)
+    row_len = np.repeat(cw, ch)
+    first = _exclusive_cumsum(row_len)
+    per = cum.copy()
+    per[1:] -= cum[:-1]
+    per[first] = cum[first]
+    row_totals[:] = cum[first + row_len - 1]
+    y = np.repeat(cy0, ch) + _ranges(ch)
+    pixel = np.repeat(y * w + np.repeat(cx0, ch), row_len) + _ranges(row_len)
+    counts.reshape(-1)[pixel] = per
+
+
+def read_deep_values(spec: str, part: int | None = None,
+                     channels: list[str] | None = None) -> tuple[np.ndarray, dict] | None:
+    """Samples per pixel and the stored sample values of a deep part, decoded with numpy and zlib.
+
+    The part is ``FILE[:PART]`` (:func:`read_deep`), or part number
+    ``part`` of ``FILE``.  Returns ``(counts, values)``: counts ``(H, W)``
+    int64 over the data window, and for each channel named in ``channels``
+    (all by default; file names such as ``left.R``) every sample's value in
+    its stored type, in chunk order (pixel order for scan lines).  No numba,
+    no channel planning: what ``rgbaz info`` summarises.  None when the
+    part's layout is one only the OpenEXR bindings read (mip-mapped deep
+    tiles, sub-sampled channels).
+    """
+    if part is None:
+        path, _, buf, f, p, _ = _open(spec)
+    else:
+        path = spec
+        buf = eh.read_file_bytes(local_path(path))
+        f = eh.parse(buf, path)
+        if not 0 <= part < len(f.parts):
+            raise InputError(f"has no part {part}", path)
+        p = f.parts[part]
+        if not p.deep:
+            raise InputError(f"part {part} is a flat image, not a deep one", path)
+    if not _supported(p):
+        return None
+    index = {c.name: i for i, c in enumerate(p.channels)}
+    names = list(index) if channels is None else list(channels)
+    missing = [n for n in names if n not in index]
+    if missing:
+        raise InputError(f"deep part has no channel {', '.join(missing)}", path)
+    try:
+        cc = _count_pass(buf, f, p, path)
+        values = _np_values(buf, p, cc, [(n, index[n]) for n in names], path)
+    except (struct.error, ValueError, IndexError, OverflowError) as e:
+        raise InputError(f"damaged deep data ({e})", path) from None
+    except MemoryError:
+        raise InputError("deep data too large for memory (damaged header?)", path) from None
+    return np.diff(cc.offsets).reshape(p.data_window.shape), values
+
+
+def _np_running_sums(src: np.ndarray, starts: np.ndarray, lens: np.ndarray,
+                     predicted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The predictor undone but not the interleave: ``run`` holds the running sums (mod 256) over
+    all of ``src``, so byte ``i`` of a predicted block is ``run[i] - before[block]``; the bytes of a
+    block stored as it is are copied, with ``before`` 0."""
+    before = np.zeros(starts.size, np.uint8)
+    if not predicted.any():
+        return src, before
+    run = src + np.uint8(128)
+    run[starts[lens > 0]] -= np.uint8(128)
+    np.cumsum(run, dtype=np.uint8, out=run)
+    inner = (starts > 0) & (predicted != 0)
+    before[inner] = run[starts[inner] - 1]
+    for k in np.flatnonzero(predicted == 0):
+        run[starts[k]:starts[k] + lens[k]] = src[starts[k]:starts[k] + lens[k]]
+    return run, before
+
+
+def _np_values(buf, part: eh.Part, cc: _Counts, wanted: list, path: str) -> dict:
+    """The ``wanted`` channels' ``(name, index)`` samples in chunk order, batch by batch of chunks.
+
+    Only the wanted channels' bytes are un-interleaved: each is gathered straight from the
+    predictor's running sums (byte ``j`` of a block of ``L`` bytes was stored at ``j // 2``, or
+    at ``(L + 1) // 2 + j // 2`` for odd ``j``), so ``rgbaz info`` pays for Z and alpha, not RGB.
+    """
+    sizes = np.array([c.size for c in part.channels], np.int64)
+    before_ch = _exclusive_cumsum(sizes)  # bytes of a row's earlier channels, per sample
+    per_sample = int(sizes.sum())
+    dtypes = {n: eh.PIXEL_DTYPE[part.channels[i].type].newbyteorder("=") for n, i in wanted}
+    pieces: dict = {n: [] for n, _ in wanted}
+    live, blocks = _live_data_blocks(part, cc, path)
+    rows_n = [cc.row_totals[cc.row_start[k]:cc.row_start[k] + cc.ch[k]] for k in live]
+    sizes_unpacked = np.fromiter((b[2][0] for b in blocks), np.int64, live.size)
+    idx = np.int32 if sizes_unpacked.sum() < 2**31 - _VALUES_BATCH else np.int64
+    batch_of = np.cumsum(sizes_unpacked) // _VALUES_BATCH
+    for b in np.unique(batch_of):
+        ks = np.flatnonzero(batch_of == b)
+        src, starts, lens, pred = _inflate_blocks(buf, [blocks[k] for k in ks], part.compression, path)
+        run, before = _np_running_sums(src, starts, lens, pred)
+        n = np.concatenate([rows_n[k] for k in ks]).astype(idx)
+        per_chunk = np.fromiter((rows_n[k].size for k in ks), np.int64, ks.size)
+        row_bytes = n * per_sample
+        # where each row starts inside its chunk's block
+        offset = (_exclusive_cumsum(row_bytes)
+                  - np.repeat(_exclusive_cumsum(row_bytes)[_exclusive_cumsum(per_chunk)], per_chunk)).astype(idx)
+        start = np.repeat(starts, per_chunk).astype(idx)
+        half = np.repeat((lens + 1) // 2, per_chunk).astype(idx)
+        shuffled = np.repeat(pred != 0, per_chunk)
+        base = np.repeat(before, per_chunk)
+        keep = n > 0
+        n, offset, start, half, shuffled, base = (a[keep] for a in (n, offset, start, half, shuffled, base))
+        mixed = not shuffled.all()
+        for name, i in wanted:
+            count = n * idx(sizes[i])
+            # 2 * (the block's start) + (byte j of the row's channel block): keeps j's parity and
+            # halves to start + j // 2, so one repeat serves where three would
+            j = np.arange(int(count.sum()), dtype=idx)
+            j += np.repeat(2 * start + offset + n * idx(before_ch[i]) - _exclusive_cumsum(count).astype(idx),
+                           count)
+            at = (j >> 1) + (j & 1) * np.repeat(half, count)
+            if mixed:
+                at = np.where(np.repeat(shuffled, count), at, j - np.repeat(start, count))
+            got = run[at]
+            got -= np.repeat(base, count)
+            pieces[name].append(got)
+    return {n: (np.concatenate(p) if p else np.zeros(0, np.uint8)).view(dtypes[n]) for n, p in pieces.items()}
+
+
+@dataclass
+class _Counts:
+    """What the count tables of a part say: its chunks and their pixel boxes (relative to the data
+    window), the sample offsets of every pixel (row-major) and each chunk row's sample total."""
+
+    chunks: list
+    cx0: np.ndarray
+    cy0: np.ndarray
+    cw: np.ndarray
+    ch: np.ndarray
+    row_start: np.ndarray  # first row of chunk k in row_totals
+    row_totals: np.ndarray
+    offsets: np.ndarray
+
+
+def _count_pass(buf, f: eh.ExrFile, part: eh.Part, path: str, kd=None) -> _Counts:
+    """Locate the chunks and decode every count table, with the numba kernels ``kd`` or numpy."""
     dw = part.data_window
     h, w = dw.shape
     chunks = _chunks(buf, f, part, path)
@@ -452,8 +660,6 @@ def _read_fast(buf, f: eh.ExrFile, part: eh.Part, wanted: dict, path: str):
     tblocks = [(c.table_pos, c.table_size,
                 (int(cw[k] * chh[k] * 4),) + ((full,) if full else ())) for k, c in enumerate(chunks)]
     src, starts, lens, pred = _inflate_blocks(buf, tblocks, part.compression, path)
-    tables = np.empty_like(src)
-    kd.unpredict_blocks(src, starts, lens, pred, tables)
     row_start = np.zeros(nck, np.int64)
     if nck > 1:
         np.cumsum(chh[:-1], out=row_start[1:])
@@ -462,20 +668,44 @@ def _read_fast(buf, f: eh.ExrFile, part: eh.Part, wanted: dict, path: str):
     offsets = np.empty(h * w + 1, np.int64)
     offsets[0] = 0
     counts = offsets[1:].reshape(h, w)
-    kd.table_counts(tables.view("<i4"), starts // 4, cx0, cy0, cw, chh, row_start, counts, row_totals)
+    if kd is not None:
+        tables = np.empty_like(src)
+        kd.unpredict_blocks(src, starts, lens, pred, tables)
+        kd.table_counts(tables.view("<i4"), starts // 4, cx0, cy0, cw, chh, row_start, counts, row_totals)
+    else:
+        tables = _np_unpredict_blocks(src, starts, lens, pred)
+        _np_table_counts(tables.view("<i4"), starts // 4, cx0, cy0, cw, chh, row_start, counts, row_totals)
     if counts.size and counts.min() < 0:
         raise InputError("damaged chunk: negative sample count", path)
     np.cumsum(offsets, out=offsets)
-    chans = part.channels
-    sizes = np.array([c.size for c in chans], np.int64)
-    per_sample = int(sizes.sum())
-    chunk_samples = np.add.reduceat(row_totals, row_start) if nck else np.zeros(0, np.int64)
+    return _Counts(chunks, cx0, cy0, cw, chh, row_start, row_totals, offsets)
+
+
+def _live_data_blocks(part: eh.Part, cc: _Counts, path: str) -> tuple[np.ndarray, list]:
+    """The chunks that hold samples and their data blocks for :func:`_inflate_blocks`, after
+    checking that each chunk's counts fit the data it says it holds."""
+    nck = len(cc.chunks)
+    per_sample = sum(c.size for c in part.channels)
+    chunk_samples = np.add.reduceat(cc.row_totals, cc.row_start) if nck else np.zeros(0, np.int64)
     need = chunk_samples * per_sample
-    unpacked = np.fromiter((c.unpacked for c in chunks), np.int64, nck)
+    unpacked = np.fromiter((c.unpacked for c in cc.chunks), np.int64, nck)
     if (need > unpacked).any():
         raise InputError("damaged chunk: sample counts need more data than the chunk holds", path)
     live = np.nonzero(need > 0)[0]
-    dblocks = [(chunks[k].data_pos, chunks[k].data_size, (int(unpacked[k]),)) for k in live]
+    return live, [(cc.chunks[k].data_pos, cc.chunks[k].data_size, (int(unpacked[k]),)) for k in live]
+
+
+def _read_fast(buf, f: eh.ExrFile, part: eh.Part, wanted: dict, path: str):
+    """Counts and raw sample columns through the numba kernels (see :mod:`rgbaz.kernels.deep`)."""
+    from ..kernels.aot import kernels  # not at the top: see _pool
+
+    kd = kernels("deep")
+    cc = _count_pass(buf, f, part, path, kd)
+    w = part.data_window.width
+    offsets, row_totals, row_start, cx0, cy0, chh = cc.offsets, cc.row_totals, cc.row_start, cc.cx0, cc.cy0, cc.ch
+    live, dblocks = _live_data_blocks(part, cc, path)
+    chans = part.channels
+    sizes = np.array([c.size for c in chans], np.int64)
     dsrc, dstarts, dlens, dpred = _inflate_blocks(buf, dblocks, part.compression, path)
     data = np.empty_like(dsrc)
     kd.unpredict_blocks(dsrc, dstarts, dlens, dpred, data)
@@ -518,11 +748,10 @@ def read_deep_counts(spec: str) -> np.ndarray:
     if not _supported(part):
         return _read_with_bindings(real, path, part, "", False, False, ()).counts
     try:
-        chunks = _chunks(buf, f, part, path)
-        counts, _ = _decode_counts(buf, part, chunks, path)
+        offsets = _count_pass(buf, f, part, path).offsets
     except (struct.error, ValueError, IndexError, OverflowError) as e:
         raise InputError(f"damaged deep data ({e})", path) from None
-    return counts.astype(np.uint32)
+    return np.diff(offsets).astype(np.uint32).reshape(part.data_window.shape)
 
 
 def _plan(part: eh.Part, prefix: str, extra: tuple, path: str = "") -> ChannelPlan:

@@ -25,7 +25,8 @@ from ..model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pi
 from ..threads import configure_threads
 from .atomic import AtomicTarget, atomic_write
 from .channels import ChannelPlan, fill_colour, plan_channels
-from .deep import read_deep
+from .deep import check_tile, deep_part, read_deep
+from .exrwrite import PartBytes, check_shared, part_from_file, write_file
 from .paths import local_path, split_spec
 from .validate import check_file
 
@@ -445,21 +446,34 @@ def write_exr_file(path: str, header: dict, channels: dict, no_clobber: bool = F
     atomic_write(path, lambda tmp: OpenEXR.File(header, channels).write(tmp), no_clobber)
 
 
+def _tiled(header: dict, tile: tuple[int, int] | None) -> dict:
+    """``header`` made tiled (one level) when ``tile`` is ``(width, height)``."""
+    import OpenEXR
+
+    if tile is not None:
+        td = OpenEXR.TileDescription()
+        td.xSize, td.ySize, td.mode = int(tile[0]), int(tile[1]), OpenEXR.ONE_LEVEL
+        header = {**header, "type": OpenEXR.tiledimage, "tiles": td}
+    return header
+
+
 def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_type: str | None = None,
-                no_clobber: bool = False, channels: tuple[str, ...] | None = None):
+                no_clobber: bool = False, channels: tuple[str, ...] | None = None,
+                tile: tuple[int, int] | None = None):
     """Write a flat layer atomically.
 
     Colour keeps the layer's precision unless ``colour_type`` is ``half``
     or ``float``; Z and ZBack are always float32.  The arrays must cover
     exactly ``layer.data_window``, which is written as the data window (an
-    empty one as a single empty pixel); the display window is kept.  A
+    empty one as a single empty pixel); the display window is kept.
+    ``tile = (width, height)`` writes tiles instead of scan lines.  A
     ``.png``/``.jpg``/``.tif`` path writes an 8-bit preview instead
     (:func:`write_preview`).
     """
     if is_preview_path(path):
         write_preview(layer, path, no_clobber=no_clobber)
         return
-    hdr = header_for(layer, compression)
+    hdr = _tiled(header_for(layer, compression), check_tile(tile, path))
     write_exr_file(path, hdr, layer_channels(layer, colour_type, channels), no_clobber)
 
 
@@ -494,27 +508,61 @@ def layer_channels(layer: Layer, colour_type: str | None = None,
     return ch
 
 
-def write_parts(layers: list, path: str, *, names: list[str] | None = None, compression: str = "zip",
-                colour_type: str | None = None, no_clobber: bool = False):
-    """Write flat layers as the parts of one multi-part EXR file, atomically.
+def write_parts(layers: list, path: str, *, names: list[str] | None = None,
+                views: list[str | None] | None = None, compression: str = "zip",
+                deep_compression: str = "zips", colour_type: str | None = None, no_clobber: bool = False,
+                tile: tuple[int, int] | None = None):
+    """Write flat and deep layers as the parts of one multi-part EXR file, atomically.
 
     Part ``i`` is named ``names[i]``, else the layer's ``name`` header
     attribute, else ``part<i>``; names must be unique (they are how
-    ``FILE:NAME`` selects a part).  Each part keeps its own windows,
-    channels and types as :func:`write_layer` writes them.
+    ``FILE:NAME`` selects a part).  ``views[i]``, when given, becomes the
+    part's ``view`` attribute (``FILE:VIEW`` selects a view's parts).  A
+    flat layer (:class:`Layer`) keeps its windows, channels and types as
+    :func:`write_layer` writes them, with ``compression``; a deep one
+    (:class:`DeepLayer`) is written as :func:`~rgbaz.io.deep.write_deep`
+    writes it, with ``deep_compression``.  ``tile = (width, height)`` tiles
+    every part.  OpenEXR requires the parts of a file to share the display
+    window and pixel aspect ratio; a UsageError says when they do not.
     """
-    import OpenEXR
-
     if not layers:
         raise UsageError("no layers to write", path)
     if names is None:
-        names = [layer.attributes.get("name") or f"part{i}" for i, layer in enumerate(layers)]
+        names = [(layer.attributes or {}).get("name") or f"part{i}" for i, layer in enumerate(layers)]
     if len(names) != len(layers) or len(set(names)) != len(names):
         raise UsageError(f"part names must be unique, one per layer (got {names})", path)
+    if views is None:
+        views = [None] * len(layers)
+    if len(views) != len(layers):
+        raise UsageError(f"one view (or None) per layer, not {len(views)} for {len(layers)} layers", path)
+    tile = check_tile(tile, path)
     configure_threads()
-    parts = [OpenEXR.Part(header_for(layer, compression), layer_channels(layer, colour_type), n)
-             for layer, n in zip(layers, names, strict=True)]
-    atomic_write(path, lambda tmp: OpenEXR.File(parts).write(tmp), no_clobber)
+    parts = []
+    with tempfile.TemporaryDirectory(prefix="rgbaz-parts-") as tmp:
+        for i, (layer, name, view) in enumerate(zip(layers, names, views, strict=True)):
+            if isinstance(layer, DeepLayer):
+                parts.append(deep_part(layer, deep_compression, colour_type=colour_type, tile=tile,
+                                       name=name, view=view, path=path))
+            else:
+                parts.append(_flat_part(layer, os.path.join(tmp, f"{i}.exr"), compression, colour_type,
+                                        tile, name, view, path))
+    check_shared(parts, path)
+    atomic_write(path, lambda tmp: write_file(tmp, parts), no_clobber)
+
+
+def _flat_part(layer: Layer, scratch: str, compression: str, colour_type: str | None,
+               tile: tuple[int, int] | None, name: str, view: str | None, path: str) -> PartBytes:
+    """``layer`` encoded by the OpenEXR library (into the single-part file ``scratch``) as one part."""
+    import OpenEXR
+
+    hdr = _tiled(header_for(layer, compression), tile)
+    try:
+        OpenEXR.File(hdr, layer_channels(layer, colour_type)).write(scratch)
+        with open(scratch, "rb") as fh:
+            buf = fh.read()
+    except Exception as e:  # the bindings raise plain RuntimeError
+        raise WorkError(f"cannot write part '{name}': {e}", path) from None
+    return part_from_file(buf, path, name=name, view=view)
 
 
 # --------------------------------------------------------------------------- previews
