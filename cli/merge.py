@@ -8,34 +8,87 @@ from rgbaz.formats import DEEP_WRITE_COMPRESSIONS
 from .options import common, layer_input
 
 
+class TileSize(click.ParamType):
+    """``W,H`` (or ``W``: square tiles) as ``(W, H)``."""
+
+    name = "W,H"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, tuple):
+            return value
+        parts = str(value).replace("x", ",").split(",")
+        try:
+            w, h = (int(p) for p in (parts * 2 if len(parts) == 1 else parts))
+        except ValueError:
+            self.fail(f"'{value}' is not a tile size WIDTH,HEIGHT (e.g. 64,64)", param, ctx)
+        if w < 1 or h < 1:
+            self.fail(f"tile size {w}x{h} must be at least 1x1", param, ctx)
+        return w, h
+
+
 @click.command(name="merge")
 @click.argument("inputs", nargs=-1, required=True, metavar="IN...")
 @click.option("--cull", type=float, default=None, metavar="ALPHA",
               help="Occlusion culling: drop the samples behind the one at which accumulated alpha "
                    "reaches ALPHA (e.g. 0.999). Default: keep everything.")
 @click.option("--compression", type=click.Choice(DEEP_WRITE_COMPRESSIONS, case_sensitive=False), default="zips",
-              show_default=True, help="EXR compression of the deep output (OpenEXR allows only these for deep).")
+              show_default=True, help="EXR compression of the output (OpenEXR allows only these for deep).")
 @click.option("--half", "colour_type", flag_value="half", help="Write colour as half (default: as the inputs).")
 @click.option("--float", "colour_type", flag_value="float", help="Write colour as float.")
+@click.option("--tile", type=TileSize(), default=None,
+              help="Write tiles of W x H pixels instead of scan lines (every part).")
+@click.option("--views", default=None, metavar="V1,V2,...",
+              help="Merge each view apart and write one deep part per view (named deep.V, with a view "
+                   "attribute). An input with %V (or %v) in its name is that view's file; one without "
+                   "is read as IN:V when it holds that view, else shared by every view.")
+@click.option("--with-flat", is_flag=True,
+              help="Also write the flattened image (front Z) as a flat part beside each deep part "
+                   "(named flat, or flat.V with --views): a multi-part file.")
 @layer_input
 @common()
-def command(inputs, cull, run):
+def command(inputs, cull, tile, views, with_flat, run):
     """Deep-merge deep and flat layers into one tidy deep image.
 
     Samples are concatenated, partially overlapping volume samples split at
     each other's boundaries, coincident samples merged (OpenEXR's rule) and
     sorted by (Z, ZBack), ties in input order. A flat pixel that is not empty
     becomes one point sample at its Z. Inputs may have different channels
-    (missing colour = 0, missing ZBack = Z). The output is deep (scan lines).
+    (missing colour = 0, missing ZBack = Z). The output is deep, in scan
+    lines or tiles; with --views or --with-flat it has one part per view
+    and kind (deep.V, flat.V), which FILE:NAME and FILE:V select.
 
     \b
     Examples:
       rgbaz merge Leaves.exr Balls.exr Trunks.exr -o merged.exr
-      rgbaz merge fog.exr plate.exr --cull 0.999 -o merged.exr
+      rgbaz merge fog.exr plate.exr --cull 0.999 --tile 64,64 -o merged.exr
+      rgbaz merge --views left,right %V/Balls.exr %V/Trunks.exr --with-flat -o stereo.exr
     """
-    from rgbaz.io import write_deep
-    from rgbaz.ops.deep import merge_files
+    from rgbaz.io import view_spec, write_deep, write_parts
+    from rgbaz.ops.deep import flatten, merge_files
 
-    result = merge_files(list(inputs), cull=cull, read_options=run.read_options(), log=run.log)
     # common() collects --compression and --half/--float into run
-    write_deep(result, run.output, run.compression, colour_type=run.colour_type, no_clobber=run.no_clobber)
+    view_list = [v.strip() for v in views.split(",") if v.strip()] if views else []
+    if not view_list and not with_flat:
+        result = merge_files(list(inputs), cull=cull, read_options=run.read_options(), log=run.log)
+        write_deep(result, run.output, run.compression, colour_type=run.colour_type, no_clobber=run.no_clobber,
+                   tile=tile)
+        return
+    if len(set(view_list)) != len(view_list):
+        raise click.BadParameter(f"views repeat: {views}", param_hint="--views")
+    layers, names, part_views = [], [], []
+    for view in view_list or [None]:
+        specs = [view_spec(s, view) for s in inputs] if view else list(inputs)
+        if view:
+            run.log(f"merge: view {view}: {' '.join(specs)}")
+        deep = merge_files(specs, cull=cull, read_options=run.read_options(), log=run.log)
+        suffix = f".{view}" if view else ""
+        layers.append(deep)
+        names.append("deep" + suffix)
+        part_views.append(view)
+        if with_flat:
+            layers.append(flatten(deep))
+            names.append("flat" + suffix)
+            part_views.append(view)
+    write_parts(layers, run.output, names=names, views=part_views, compression=run.compression,
+                deep_compression=run.compression, colour_type=run.colour_type, no_clobber=run.no_clobber,
+                tile=tile)

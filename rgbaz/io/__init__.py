@@ -3,8 +3,9 @@
 * :func:`read` reads any layer ``FILE[:NAME]``, flat (a :class:`~rgbaz.model.Layer`)
   or deep (a :class:`~rgbaz.model.DeepLayer`); :func:`read_layer` only flat,
   :func:`read_deep` only deep.
-* :func:`write_layer`, :func:`write_parts` and :func:`write_deep` write
-  atomically (:mod:`rgbaz.io.atomic`).
+* :func:`write_layer`, :func:`write_parts` (several flat and deep parts in
+  one file) and :func:`write_deep` write atomically (:mod:`rgbaz.io.atomic`);
+  the file layout is put together by :mod:`~rgbaz.io.exrwrite`.
 
 Inside the package, modules depend one way: :mod:`~rgbaz.io.exr` (flat,
 through OpenImageIO and the OpenEXR bindings) uses :mod:`~rgbaz.io.deep`
@@ -19,13 +20,13 @@ from .deep import read_deep, read_deep_counts, write_deep
 from .exr import (PartChoice, choose_part, is_preview_path, layer_channels, open_input,
                   read, read_channels, read_layer, spec_attributes, spec_channel_types, spec_windows,
                   write_layer, write_parts, write_preview)
-from .paths import local_path, split_spec
+from .paths import local_path, split_spec, view_spec
 from .validate import check_file
 
 __all__ = [
     "AtomicTarget", "COMPRESSIONS", "ChannelPlan", "DEEP_READ_COMPRESSIONS", "DEEP_WRITE_COMPRESSIONS",
     "PartChoice", "atomic_write", "check_file", "choose_part", "is_preview_path", "layer_channels",
     "local_path", "open_input", "plan_channels", "read", "read_channels", "read_deep", "read_deep_counts",
-    "read_layer", "spec_attributes", "spec_channel_types", "spec_windows", "split_spec", "write_deep",
-    "write_layer", "write_parts", "write_preview",
+    "read_layer", "spec_attributes", "spec_channel_types", "spec_windows", "split_spec", "view_spec",
+    "write_deep", "write_layer", "write_parts", "write_preview",
 ]

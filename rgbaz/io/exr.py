@@ -516,8 +516,9 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None,
 
     Part ``i`` is named ``names[i]``, else the layer's ``name`` header
     attribute, else ``part<i>``; names must be unique (they are how
-    ``FILE:NAME`` selects a part).  ``views[i]``, when given, becomes the
-    part's ``view`` attribute (``FILE:VIEW`` selects a view's parts).  A
+    ``FILE:NAME`` selects a part).  ``views[i]`` (else the layer's own
+    ``view`` attribute) becomes the part's ``view`` attribute (``FILE:VIEW``
+    selects a view's parts).  A
     flat layer (:class:`Layer`) keeps its windows, channels and types as
     :func:`write_layer` writes them, with ``compression``; a deep one
     (:class:`DeepLayer`) is written as :func:`~rgbaz.io.deep.write_deep`
@@ -540,6 +541,8 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None,
     parts = []
     with tempfile.TemporaryDirectory(prefix="rgbaz-parts-") as tmp:
         for i, (layer, name, view) in enumerate(zip(layers, names, views, strict=True)):
+            if view is None and isinstance((layer.attributes or {}).get("view"), str):
+                view = layer.attributes["view"]  # the view the layer was read from, flat or deep
             if isinstance(layer, DeepLayer):
                 parts.append(deep_part(layer, deep_compression, colour_type=colour_type, tile=tile,
                                        name=name, view=view, path=path))

@@ -51,3 +51,43 @@ def local_path(path: str) -> str:
             shutil.copyfileobj(sys.stdin.buffer, out)
         _stdin_cache["-"] = tmp
     return _stdin_cache["-"]
+
+
+def view_spec(spec: str, view: str) -> str:
+    """The layer spec that reads view ``view`` of the input ``spec`` (``rgbaz merge --views``).
+
+    ``%V`` in ``spec`` is replaced by the view name and ``%v`` by its first
+    letter (Nuke's convention: ``renders/%V/beauty.exr``, ``beauty_%v.exr``).
+    Otherwise a spec that names no part is read as ``FILE:VIEW`` when the
+    file has parts of that view or name or channels prefixed ``VIEW.``, and as
+    ``FILE`` when its one part is of that view or the file says nothing of
+    views (a layer every view shares).  A file of other views only is an
+    InputError; ``FILE:NAME`` is used as it is.
+
+    >>> view_spec("renders/%V/beauty.exr", "left"), view_spec("beauty_%v.exr", "right")
+    ('renders/left/beauty.exr', 'beauty_r.exr')
+    """
+    if "%V" in spec or "%v" in spec:
+        return spec.replace("%V", view).replace("%v", view[:1])
+    path, name = split_spec(spec)
+    if name is not None or path == "-":
+        return spec
+    import mmap
+
+    from ..errors import InputError
+    from .exrheader import parse
+
+    try:
+        with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+            parts = parse(buf, path).parts
+    except (OSError, ValueError):
+        return spec  # the reader says what is wrong with it
+    views = {p.attributes.get("view") for p in parts} - {None}
+    prefixes = {c.name.split(".", 1)[0] for p in parts for c in p.channels if "." in c.name}
+    if len(parts) == 1 and views == {view}:
+        return spec
+    if view in views or view in prefixes or view in {p.name for p in parts}:
+        return f"{spec}:{view}"
+    if views:
+        raise InputError(f"has no view '{view}' (has: {', '.join(sorted(views))})", path)
+    return spec
