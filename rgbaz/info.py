@@ -12,9 +12,9 @@ pixel's Z is reported as written, not as the +inf rgbaz uses after reading).
 
 Deep parts add sample statistics, decoded by rgbaz's own deep reader
 (:func:`rgbaz.io.deep.read_deep_values`, numpy and zlib; OpenEXR
-"Interpreting OpenEXR Deep Pixels"): total samples, max and mean samples per pixel, pixels with no
-sample, and a histogram of samples per pixel with bins 0, 1, 2, 3-4, 5-8,
-9-16, ... (powers of two).  The depth and alpha statistics of a deep part
+"Interpreting OpenEXR Deep Pixels"): total samples, max and mean samples
+per pixel, pixels with no sample, and a histogram of samples per pixel with
+bins 0, 1, 2, 3-4, 5-8, 9-16, ... (powers of two).  The depth and alpha statistics of a deep part
 are over all of its samples.
 
 Example (one flat part; numbers abridged)::
@@ -214,6 +214,7 @@ def _sample_summary(counts: np.ndarray) -> dict:
 
 
 def _deep_stats_oiio(inp, subimage: int, spec, path: str, all_channels: bool) -> tuple[dict, dict]:
+    """:func:`_deep_stats` through OpenImageIO's deep reader, one call per sample."""
     import OpenImageIO as oiio
 
     data = inp.read_native_deep_image(subimage, 0)

@@ -26,7 +26,12 @@ file before it is used: a damaged file raises :class:`InputError`, it
 never reads out of bounds, allocates unbounded memory or loops forever.
 
 Anything valid but unusual (mip-mapped deep tiles, sub-sampled channels)
-is read through the OpenEXR bindings instead.
+is read through the OpenEXR bindings instead.  :func:`read_deep_values`
+decodes counts and raw channel values with numpy alone (``rgbaz info``).
+
+Writing (:func:`write_deep`, :func:`deep_part`) encodes scan-line or tiled
+parts chunk by chunk on a few threads; :mod:`rgbaz.io.exrwrite` lays them
+out as a single- or multi-part file.
 """
 from __future__ import annotations
 
@@ -596,7 +601,7 @@ def _np_values(buf, part: eh.Part, cc: _Counts, wanted: list, path: str) -> dict
     live, blocks = _live_data_blocks(part, cc, path)
     rows_n = [cc.row_totals[cc.row_start[k]:cc.row_start[k] + cc.ch[k]] for k in live]
     sizes_unpacked = np.fromiter((b[2][0] for b in blocks), np.int64, live.size)
-    idx = np.int32 if sizes_unpacked.sum() < 2**31 - _VALUES_BATCH else np.int64
+    idx = np.int32 if 2 * sizes_unpacked.sum() < 2**31 else np.int64  # j below reaches twice a batch
     batch_of = np.cumsum(sizes_unpacked) // _VALUES_BATCH
     for b in np.unique(batch_of):
         ks = np.flatnonzero(batch_of == b)
@@ -617,8 +622,8 @@ def _np_values(buf, part: eh.Part, cc: _Counts, wanted: list, path: str) -> dict
         mixed = not shuffled.all()
         for name, i in wanted:
             count = n * idx(sizes[i])
-            # 2 * (the block's start) + (byte j of the row's channel block): keeps j's parity and
-            # halves to start + j // 2, so one repeat serves where three would
+            # j = 2 * (block start) + (byte offset in the block): it has the offset's parity and
+            # j >> 1 = start + offset // 2, so one repeat gives both
             j = np.arange(int(count.sum()), dtype=idx)
             j += np.repeat(2 * start + offset + n * idx(before_ch[i]) - _exclusive_cumsum(count).astype(idx),
                            count)
@@ -875,7 +880,7 @@ def _read_with_bindings(real: str, path: str, part: eh.Part, prefix: str, zero_i
 
 # --------------------------------------------------------------------------- writing
 
-_attr = attribute
+_attr = attribute  # one encoder of attribute records for every part rgbaz writes
 
 
 def _encode_attribute(name: str, value):

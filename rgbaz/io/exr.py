@@ -3,7 +3,9 @@
 Reading goes through OpenImageIO (it reads one part and a channel range
 without decoding the rest of a multi-part file); writing goes through the
 OpenEXR bindings (each channel keeps its own type without an interleaved
-conversion buffer).  Deep parts are read and written by :mod:`rgbaz.io.deep`.
+conversion buffer).  Deep parts are read and written by :mod:`rgbaz.io.deep`;
+:func:`write_parts` puts flat and deep parts in one file with
+:mod:`rgbaz.io.exrwrite`.
 
 A layer is named ``FILE`` or ``FILE:NAME`` (:mod:`rgbaz.io.paths`): NAME
 is a part name of a multi-part file, a view, or a channel prefix (``left``
