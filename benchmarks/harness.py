@@ -173,9 +173,11 @@ def flat_process_commands(layers: list[str], tmp: Path, oiiotool: str | None) ->
 
 
 def deep_process_commands(paths: list[str], tmp: Path, oiiotool: str | None) -> dict:
-    """rgbaz comp of deep inputs vs oiiotool --deepmerge ... --flatten, and the I/O floors."""
+    """rgbaz comp of deep inputs vs oiiotool --deepmerge ... --flatten, the I/O floors, and the deep
+    statistics of the first (largest) input: rgbaz info vs oiiotool --stats."""
     cmds = {
         "rgbaz comp (deep)": rgbaz_command() + ["comp", *paths, "-o", str(tmp / "rgbaz-deep.exr")],
+        "rgbaz info (deep)": rgbaz_command() + ["info", paths[0]],
         IO_FLOOR: [sys.executable, "-c", IO_FLOOR_DEEP, *paths, str(tmp / "floor-deep.exr")],
         JIT_LABEL % "rgbaz comp (deep)": [*JIT_ENV, *rgbaz_command(), "comp", *paths, "-o",
                                           str(tmp / "rgbaz-deep-jit.exr")],
@@ -186,6 +188,7 @@ def deep_process_commands(paths: list[str], tmp: Path, oiiotool: str | None) -> 
             argv += [p, "--deepmerge"]
         cmds["oiiotool --deepmerge --flatten"] = argv + ["--flatten", "-o", str(tmp / "oiio-deep.exr")]
         cmds["I/O floor (oiiotool IN -o OUT)"] = [oiiotool, paths[0], "-o", str(tmp / "oiio-deep-floor.exr")]
+        cmds["oiiotool --stats"] = [oiiotool, "--stats", paths[0]]
     return cmds
 
 
@@ -203,6 +206,7 @@ OIIOTOOL_EQUIVALENT = {
     "rgbaz zmin": "oiiotool --zover",
     "rgbaz comp": "oiiotool --zover",
     "rgbaz comp (deep)": "oiiotool --deepmerge --flatten",
+    "rgbaz info (deep)": "oiiotool --stats",
     "rgbaz over, numba JIT kernels": "oiiotool --over",
     "rgbaz comp (deep), numba JIT kernels": "oiiotool --deepmerge --flatten",
     "I/O floor (python, rgbaz.io)": "I/O floor (oiiotool IN -o OUT)",

@@ -570,28 +570,35 @@ def read_deep_values(spec: str, part: int | None = None,
 
 def _np_running_sums(src: np.ndarray, starts: np.ndarray, lens: np.ndarray,
                      predicted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The predictor undone but not the interleave: ``run`` holds the running sums (mod 256) over
-    all of ``src``, so byte ``i`` of a predicted block is ``run[i] - before[block]``; the bytes of a
-    block stored as it is are copied, with ``before`` 0."""
+    """The predictor undone but not the interleave, for every block of ``src``: ``run`` holds the
+    running sums (mod 256) over all of it, so byte ``i`` of a block is ``run[i] - before[block]``
+    in the block's interleaved order (its even bytes, then its odd ones).  A block stored as it
+    is (not predicted) is interleaved here, with ``before`` 0, so every block reads alike."""
     before = np.zeros(starts.size, np.uint8)
-    if not predicted.any():
-        return src, before
-    run = src + np.uint8(128)
-    run[starts[lens > 0]] -= np.uint8(128)
-    np.cumsum(run, dtype=np.uint8, out=run)
-    inner = (starts > 0) & (predicted != 0)
-    before[inner] = run[starts[inner] - 1]
+    if predicted.any():
+        run = src + np.uint8(128)
+        run[starts[lens > 0]] -= np.uint8(128)
+        np.cumsum(run, dtype=np.uint8, out=run)
+        inner = (starts > 0) & (predicted != 0)
+        before[inner] = run[starts[inner] - 1]
+    else:
+        run = np.empty_like(src)
     for k in np.flatnonzero(predicted == 0):
-        run[starts[k]:starts[k] + lens[k]] = src[starts[k]:starts[k] + lens[k]]
+        s, n = int(starts[k]), int(lens[k])
+        half = (n + 1) // 2
+        run[s:s + half] = src[s:s + n:2]
+        run[s + half:s + n] = src[s + 1:s + n:2]
     return run, before
 
 
 def _np_values(buf, part: eh.Part, cc: _Counts, wanted: list, path: str) -> dict:
     """The ``wanted`` channels' ``(name, index)`` samples in chunk order, batch by batch of chunks.
 
-    Only the wanted channels' bytes are un-interleaved: each is gathered straight from the
-    predictor's running sums (byte ``j`` of a block of ``L`` bytes was stored at ``j // 2``, or
-    at ``(L + 1) // 2 + j // 2`` for odd ``j``), so ``rgbaz info`` pays for Z and alpha, not RGB.
+    Only the wanted channels' bytes are un-interleaved, straight from the predictor's running
+    sums: a block of ``L`` bytes stores its byte ``j`` at ``j // 2`` when ``j`` is even and at
+    ``(L + 1) // 2 + j // 2`` when odd, so the bytes of a row's channel (an even count) are two
+    contiguous runs, one for the channel's even positions and one for its odd ones.  ``rgbaz
+    info`` pays for Z and alpha, not for RGB.
     """
     sizes = np.array([c.size for c in part.channels], np.int64)
     before_ch = _exclusive_cumsum(sizes)  # bytes of a row's earlier channels, per sample
@@ -601,7 +608,7 @@ def _np_values(buf, part: eh.Part, cc: _Counts, wanted: list, path: str) -> dict
     live, blocks = _live_data_blocks(part, cc, path)
     rows_n = [cc.row_totals[cc.row_start[k]:cc.row_start[k] + cc.ch[k]] for k in live]
     sizes_unpacked = np.fromiter((b[2][0] for b in blocks), np.int64, live.size)
-    idx = np.int32 if 2 * sizes_unpacked.sum() < 2**31 else np.int64  # j below reaches twice a batch
+    idx = np.int32 if sizes_unpacked.sum() < 2**31 else np.int64
     batch_of = np.cumsum(sizes_unpacked) // _VALUES_BATCH
     for b in np.unique(batch_of):
         ks = np.flatnonzero(batch_of == b)
@@ -615,23 +622,23 @@ def _np_values(buf, part: eh.Part, cc: _Counts, wanted: list, path: str) -> dict
                   - np.repeat(_exclusive_cumsum(row_bytes)[_exclusive_cumsum(per_chunk)], per_chunk)).astype(idx)
         start = np.repeat(starts, per_chunk).astype(idx)
         half = np.repeat((lens + 1) // 2, per_chunk).astype(idx)
-        shuffled = np.repeat(pred != 0, per_chunk)
         base = np.repeat(before, per_chunk)
         keep = n > 0
-        n, offset, start, half, shuffled, base = (a[keep] for a in (n, offset, start, half, shuffled, base))
-        mixed = not shuffled.all()
+        n, offset, start, half, base = (a[keep] for a in (n, offset, start, half, base))
         for name, i in wanted:
-            count = n * idx(sizes[i])
-            # j = 2 * (block start) + (byte offset in the block): it has the offset's parity and
-            # j >> 1 = start + offset // 2, so one repeat gives both
-            j = np.arange(int(count.sum()), dtype=idx)
-            j += np.repeat(2 * start + offset + n * idx(before_ch[i]) - _exclusive_cumsum(count).astype(idx),
-                           count)
-            at = (j >> 1) + (j & 1) * np.repeat(half, count)
-            if mixed:
-                at = np.where(np.repeat(shuffled, count), at, j - np.repeat(start, count))
-            got = run[at]
-            got -= np.repeat(base, count)
+            pairs = n * idx(sizes[i] // 2)  # the channel's bytes of a row: pairs (even, odd position)
+            o = offset + n * idx(before_ch[i])  # its first byte in the block
+            odd = (o & 1).astype(bool)
+            evens = start + np.where(odd, (o + 1) >> 1, o >> 1)  # where its even-position bytes are
+            odds = start + half + (o >> 1)
+            first, second = np.where(odd, odds, evens), np.where(odd, evens, odds)
+            skip = np.repeat(_exclusive_cumsum(pairs).astype(idx), pairs)
+            got = np.empty(2 * int(pairs.sum()), np.uint8)
+            for k, at in ((0, first), (1, second)):
+                where = np.arange(got.size // 2, dtype=idx)
+                where += np.repeat(at, pairs) - skip
+                got[k::2] = run[where]
+            got -= np.repeat(base, 2 * pairs)
             pieces[name].append(got)
     return {n: (np.concatenate(p) if p else np.zeros(0, np.uint8)).view(dtypes[n]) for n, p in pieces.items()}
 
