@@ -26,7 +26,12 @@ file before it is used: a damaged file raises :class:`InputError`, it
 never reads out of bounds, allocates unbounded memory or loops forever.
 
 Anything valid but unusual (mip-mapped deep tiles, sub-sampled channels)
-is read through the OpenEXR bindings instead.
+is read through the OpenEXR bindings instead.  :func:`read_deep_values`
+decodes counts and raw channel values with numpy alone (``rgbaz info``).
+
+Writing (:func:`write_deep`, :func:`deep_part`) encodes scan-line or tiled
+parts chunk by chunk on a few threads; :mod:`rgbaz.io.exrwrite` lays them
+out as a single- or multi-part file.
 """
 from __future__ import annotations
 
@@ -43,6 +48,7 @@ from ..threads import configure_threads, configured_threads
 from . import exrheader as eh
 from .atomic import atomic_write
 from .channels import ChannelPlan, fill_colour, plan_channels
+from .exrwrite import SHARED, PartBytes, attribute, write_file
 from .paths import local_path, split_spec
 
 #: zlib never expands data by more than ~1032:1; a chunk claiming more is damaged
@@ -210,19 +216,26 @@ def encode_block(raw: np.ndarray, compression: str, level: int = 4) -> bytes:
 # --------------------------------------------------------------------------- part choice
 
 def _choose_part(f: eh.ExrFile, path: str, name: str | None) -> tuple[eh.Part, str]:
-    """Part by name, else channel prefix, like :func:`rgbaz.io.exr.choose_part`."""
+    """Part by name, else the first deep part of that view, else channel prefix, like
+    :func:`rgbaz.io.exr.choose_part`."""
     if name is None:
         return f.parts[0], ""
     for p in f.parts:
         if p.name == name:
             return p, ""
+    if len(f.parts) > 1:
+        in_view = [p for p in f.parts if p.attributes.get("view") == name]
+        if in_view:
+            return next((p for p in in_view if p.deep), in_view[0]), ""
     pre = name if name.endswith(".") else name + "."
     for p in f.parts:
         if any(c.name.startswith(pre) for c in p.channels):
             return p, pre
     names = [p.name for p in f.parts if p.name]
+    views = sorted({p.attributes["view"] for p in f.parts if isinstance(p.attributes.get("view"), str)}
+                   if len(f.parts) > 1 else set())
     prefixes = sorted({c.name.rsplit(".", 1)[0] for p in f.parts for c in p.channels if "." in c.name})
-    hint = ", ".join(names + prefixes) or "none"
+    hint = ", ".join(names + [f"view {v}" for v in views] + prefixes) or "none"
     raise InputError(f"no part or channel prefix named '{name}' (have: {hint})", path)
 
 
@@ -433,12 +446,220 @@ def _inflate_blocks(buf, blocks, compression: str, path: str):
     return joined, starts, lens, predicted
 
 
-def _read_fast(buf, f: eh.ExrFile, part: eh.Part, wanted: dict, path: str):
-    """Counts and raw sample columns through the numba kernels (see :mod:`rgbaz.kernels.deep`)."""
-    from ..kernels.aot import kernels  # not at the top: see _pool
+# --------------------------------------------------------------------------- numpy twins of the kernels
 
-    kd = kernels("deep")
+#: unpacked sample bytes :func:`read_deep_values` handles at a time (its index arrays are 8 bytes
+#: per byte or sample, so this bounds its working memory, not its result)
+_VALUES_BATCH = 4 << 20
 
+
+def _exclusive_cumsum(a: np.ndarray) -> np.ndarray:
+    out = np.zeros(a.size, np.int64)
+    if a.size > 1:
+        np.cumsum(a[:-1], out=out[1:])
+    return out
+
+
+def _ranges(lengths: np.ndarray) -> np.ndarray:
+    """Each ``i`` in ``range(lengths[k])`` for every ``k``, concatenated (0 1 2 0 1 0 1 2 3 ...),
+    in the type of ``lengths``."""
+    out = np.arange(int(lengths.sum()), dtype=lengths.dtype)
+    out -= np.repeat(_exclusive_cumsum(lengths).astype(lengths.dtype), lengths)
+    return out
+
+
+def _np_unpredict_blocks(src: np.ndarray, starts: np.ndarray, lens: np.ndarray,
+                         predicted: np.ndarray) -> np.ndarray:
+    """:func:`rgbaz.kernels.deep.unpredict_blocks` in whole-array numpy (a new array): the
+    predictor's running sum restarts at each block and the halves re-interleave per block."""
+    if src.size == 0:
+        return src.copy()
+    if np.all(lens == lens[0]):  # e.g. the count tables of scan lines: one matrix, no index arrays
+        n = int(lens[0])
+        run = src.reshape(-1, n).copy()
+        run[:, 1:] += np.uint8(128)
+        np.cumsum(run, axis=1, dtype=np.uint8, out=run)
+        out = np.empty_like(run)
+        half = (n + 1) // 2
+        out[:, 0::2] = run[:, :half]
+        out[:, 1::2] = run[:, half:]
+        out = out.reshape(-1)
+    else:
+        # blocks are back to back in src, as _inflate_blocks joins them
+        idx = np.int32 if src.size < 2**31 else np.int64
+        rel = _ranges(lens.astype(idx))
+        d = src.copy()
+        d[rel > 0] += np.uint8(128)
+        run = np.cumsum(d, dtype=np.uint8)  # mod 256: a block's sum is its run less the run before it
+        before = np.zeros(starts.size, np.uint8)
+        inner = starts > 0
+        before[inner] = run[starts[inner] - 1]
+        run -= np.repeat(before, lens)
+        take = rel >> 1
+        take += (rel & 1) * np.repeat(((lens + 1) // 2).astype(idx), lens)
+        take += np.repeat(starts.astype(idx), lens)
+        out = run[take]
+    for k in np.flatnonzero(predicted == 0):
+        out[starts[k]:starts[k] + lens[k]] = src[starts[k]:starts[k] + lens[k]]
+    return out
+
+
+def _np_table_counts(tables, table_starts, cx0, cy0, cw, ch, row_start, counts, row_totals) -> None:
+    """:func:`rgbaz.kernels.deep.table_counts` in whole-array numpy (same arguments)."""
+    h, w = counts.shape
+    npix = cw * ch
+    if (cw == w).all() and (table_starts == _exclusive_cumsum(npix)).all():
+        # scan lines: the tables are whole rows back to back, placed by their first line
+        cum = tables[:int(npix.sum())].astype(np.int64).reshape(-1, w)
+        per = np.diff(cum, axis=1, prepend=0)
+        row_totals[:] = cum[:, -1]
+        counts[np.repeat(cy0, ch) + _ranges(ch)] = per
+        return
+    cum = tables[np.repeat(table_starts, npix) + _ranges(npix)].astype(np.int64)
+    row_len = np.repeat(cw, ch)
+    first = _exclusive_cumsum(row_len)
+    per = cum.copy()
+    per[1:] -= cum[:-1]
+    per[first] = cum[first]
+    row_totals[:] = cum[first + row_len - 1]
+    y = np.repeat(cy0, ch) + _ranges(ch)
+    pixel = np.repeat(y * w + np.repeat(cx0, ch), row_len) + _ranges(row_len)
+    counts.reshape(-1)[pixel] = per
+
+
+def read_deep_values(spec: str, part: int | None = None,
+                     channels: list[str] | None = None) -> tuple[np.ndarray, dict] | None:
+    """Samples per pixel and the stored sample values of a deep part, decoded with numpy and zlib.
+
+    The part is ``FILE[:PART]`` (:func:`read_deep`), or part number
+    ``part`` of ``FILE``.  Returns ``(counts, values)``: counts ``(H, W)``
+    int64 over the data window, and for each channel named in ``channels``
+    (all by default; file names such as ``left.R``) every sample's value in
+    its stored type, in chunk order (pixel order for scan lines).  No numba,
+    no channel planning: what ``rgbaz info`` summarises.  None when the
+    part's layout is one only the OpenEXR bindings read (mip-mapped deep
+    tiles, sub-sampled channels).
+    """
+    if part is None:
+        path, _, buf, f, p, _ = _open(spec)
+    else:
+        path = spec
+        buf = eh.read_file_bytes(local_path(path))
+        f = eh.parse(buf, path)
+        if not 0 <= part < len(f.parts):
+            raise InputError(f"has no part {part}", path)
+        p = f.parts[part]
+        if not p.deep:
+            raise InputError(f"part {part} is a flat image, not a deep one", path)
+    if not _supported(p):
+        return None
+    index = {c.name: i for i, c in enumerate(p.channels)}
+    names = list(index) if channels is None else list(channels)
+    missing = [n for n in names if n not in index]
+    if missing:
+        raise InputError(f"deep part has no channel {', '.join(missing)}", path)
+    try:
+        cc = _count_pass(buf, f, p, path)
+        values = _np_values(buf, p, cc, [(n, index[n]) for n in names], path)
+    except (struct.error, ValueError, IndexError, OverflowError) as e:
+        raise InputError(f"damaged deep data ({e})", path) from None
+    except MemoryError:
+        raise InputError("deep data too large for memory (damaged header?)", path) from None
+    return np.diff(cc.offsets).reshape(p.data_window.shape), values
+
+
+def _np_running_sums(src: np.ndarray, starts: np.ndarray, lens: np.ndarray,
+                     predicted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The predictor undone but not the interleave, for every block of ``src``: ``run`` holds the
+    running sums (mod 256) over all of it, so byte ``i`` of a block is ``run[i] - before[block]``
+    in the block's interleaved order (its even bytes, then its odd ones).  A block stored as it
+    is (not predicted) is interleaved here, with ``before`` 0, so every block reads alike."""
+    before = np.zeros(starts.size, np.uint8)
+    if predicted.any():
+        run = src + np.uint8(128)
+        run[starts[lens > 0]] -= np.uint8(128)
+        np.cumsum(run, dtype=np.uint8, out=run)
+        inner = (starts > 0) & (predicted != 0)
+        before[inner] = run[starts[inner] - 1]
+    else:
+        run = np.empty_like(src)
+    for k in np.flatnonzero(predicted == 0):
+        s, n = int(starts[k]), int(lens[k])
+        half = (n + 1) // 2
+        run[s:s + half] = src[s:s + n:2]
+        run[s + half:s + n] = src[s + 1:s + n:2]
+    return run, before
+
+
+def _np_values(buf, part: eh.Part, cc: _Counts, wanted: list, path: str) -> dict:
+    """The ``wanted`` channels' ``(name, index)`` samples in chunk order, batch by batch of chunks.
+
+    Only the wanted channels' bytes are un-interleaved, straight from the predictor's running
+    sums: a block of ``L`` bytes stores its byte ``j`` at ``j // 2`` when ``j`` is even and at
+    ``(L + 1) // 2 + j // 2`` when odd, so the bytes of a row's channel (an even count) are two
+    contiguous runs, one for the channel's even positions and one for its odd ones.  ``rgbaz
+    info`` pays for Z and alpha, not for RGB.
+    """
+    sizes = np.array([c.size for c in part.channels], np.int64)
+    before_ch = _exclusive_cumsum(sizes)  # bytes of a row's earlier channels, per sample
+    per_sample = int(sizes.sum())
+    dtypes = {n: eh.PIXEL_DTYPE[part.channels[i].type].newbyteorder("=") for n, i in wanted}
+    pieces: dict = {n: [] for n, _ in wanted}
+    live, blocks = _live_data_blocks(part, cc, path)
+    rows_n = [cc.row_totals[cc.row_start[k]:cc.row_start[k] + cc.ch[k]] for k in live]
+    sizes_unpacked = np.fromiter((b[2][0] for b in blocks), np.int64, live.size)
+    idx = np.int32 if sizes_unpacked.sum() < 2**31 else np.int64
+    batch_of = np.cumsum(sizes_unpacked) // _VALUES_BATCH
+    for b in np.unique(batch_of):
+        ks = np.flatnonzero(batch_of == b)
+        src, starts, lens, pred = _inflate_blocks(buf, [blocks[k] for k in ks], part.compression, path)
+        run, before = _np_running_sums(src, starts, lens, pred)
+        n = np.concatenate([rows_n[k] for k in ks]).astype(idx)
+        per_chunk = np.fromiter((rows_n[k].size for k in ks), np.int64, ks.size)
+        row_bytes = n * per_sample
+        # where each row starts inside its chunk's block
+        offset = (_exclusive_cumsum(row_bytes)
+                  - np.repeat(_exclusive_cumsum(row_bytes)[_exclusive_cumsum(per_chunk)], per_chunk)).astype(idx)
+        start = np.repeat(starts, per_chunk).astype(idx)
+        half = np.repeat((lens + 1) // 2, per_chunk).astype(idx)
+        base = np.repeat(before, per_chunk)
+        keep = n > 0
+        n, offset, start, half, base = (a[keep] for a in (n, offset, start, half, base))
+        for name, i in wanted:
+            pairs = n * idx(sizes[i] // 2)  # the channel's bytes of a row: pairs (even, odd position)
+            o = offset + n * idx(before_ch[i])  # its first byte in the block
+            odd = (o & 1).astype(bool)
+            evens = start + np.where(odd, (o + 1) >> 1, o >> 1)  # where its even-position bytes are
+            odds = start + half + (o >> 1)
+            first, second = np.where(odd, odds, evens), np.where(odd, evens, odds)
+            skip = np.repeat(_exclusive_cumsum(pairs).astype(idx), pairs)
+            got = np.empty(2 * int(pairs.sum()), np.uint8)
+            for k, at in ((0, first), (1, second)):
+                where = np.arange(got.size // 2, dtype=idx)
+                where += np.repeat(at, pairs) - skip
+                got[k::2] = run[where]
+            got -= np.repeat(base, 2 * pairs)
+            pieces[name].append(got)
+    return {n: (np.concatenate(p) if p else np.zeros(0, np.uint8)).view(dtypes[n]) for n, p in pieces.items()}
+
+
+@dataclass
+class _Counts:
+    """What the count tables of a part say: its chunks and their pixel boxes (relative to the data
+    window), the sample offsets of every pixel (row-major) and each chunk row's sample total."""
+
+    chunks: list
+    cx0: np.ndarray
+    cy0: np.ndarray
+    cw: np.ndarray
+    ch: np.ndarray
+    row_start: np.ndarray  # first row of chunk k in row_totals
+    row_totals: np.ndarray
+    offsets: np.ndarray
+
+
+def _count_pass(buf, f: eh.ExrFile, part: eh.Part, path: str, kd=None) -> _Counts:
+    """Locate the chunks and decode every count table, with the numba kernels ``kd`` or numpy."""
     dw = part.data_window
     h, w = dw.shape
     chunks = _chunks(buf, f, part, path)
@@ -451,8 +672,6 @@ def _read_fast(buf, f: eh.ExrFile, part: eh.Part, wanted: dict, path: str):
     tblocks = [(c.table_pos, c.table_size,
                 (int(cw[k] * chh[k] * 4),) + ((full,) if full else ())) for k, c in enumerate(chunks)]
     src, starts, lens, pred = _inflate_blocks(buf, tblocks, part.compression, path)
-    tables = np.empty_like(src)
-    kd.unpredict_blocks(src, starts, lens, pred, tables)
     row_start = np.zeros(nck, np.int64)
     if nck > 1:
         np.cumsum(chh[:-1], out=row_start[1:])
@@ -461,20 +680,44 @@ def _read_fast(buf, f: eh.ExrFile, part: eh.Part, wanted: dict, path: str):
     offsets = np.empty(h * w + 1, np.int64)
     offsets[0] = 0
     counts = offsets[1:].reshape(h, w)
-    kd.table_counts(tables.view("<i4"), starts // 4, cx0, cy0, cw, chh, row_start, counts, row_totals)
+    if kd is not None:
+        tables = np.empty_like(src)
+        kd.unpredict_blocks(src, starts, lens, pred, tables)
+        kd.table_counts(tables.view("<i4"), starts // 4, cx0, cy0, cw, chh, row_start, counts, row_totals)
+    else:
+        tables = _np_unpredict_blocks(src, starts, lens, pred)
+        _np_table_counts(tables.view("<i4"), starts // 4, cx0, cy0, cw, chh, row_start, counts, row_totals)
     if counts.size and counts.min() < 0:
         raise InputError("damaged chunk: negative sample count", path)
     np.cumsum(offsets, out=offsets)
-    chans = part.channels
-    sizes = np.array([c.size for c in chans], np.int64)
-    per_sample = int(sizes.sum())
-    chunk_samples = np.add.reduceat(row_totals, row_start) if nck else np.zeros(0, np.int64)
+    return _Counts(chunks, cx0, cy0, cw, chh, row_start, row_totals, offsets)
+
+
+def _live_data_blocks(part: eh.Part, cc: _Counts, path: str) -> tuple[np.ndarray, list]:
+    """The chunks that hold samples and their data blocks for :func:`_inflate_blocks`, after
+    checking that each chunk's counts fit the data it says it holds."""
+    nck = len(cc.chunks)
+    per_sample = sum(c.size for c in part.channels)
+    chunk_samples = np.add.reduceat(cc.row_totals, cc.row_start) if nck else np.zeros(0, np.int64)
     need = chunk_samples * per_sample
-    unpacked = np.fromiter((c.unpacked for c in chunks), np.int64, nck)
+    unpacked = np.fromiter((c.unpacked for c in cc.chunks), np.int64, nck)
     if (need > unpacked).any():
         raise InputError("damaged chunk: sample counts need more data than the chunk holds", path)
     live = np.nonzero(need > 0)[0]
-    dblocks = [(chunks[k].data_pos, chunks[k].data_size, (int(unpacked[k]),)) for k in live]
+    return live, [(cc.chunks[k].data_pos, cc.chunks[k].data_size, (int(unpacked[k]),)) for k in live]
+
+
+def _read_fast(buf, f: eh.ExrFile, part: eh.Part, wanted: dict, path: str):
+    """Counts and raw sample columns through the numba kernels (see :mod:`rgbaz.kernels.deep`)."""
+    from ..kernels.aot import kernels  # not at the top: see _pool
+
+    kd = kernels("deep")
+    cc = _count_pass(buf, f, part, path, kd)
+    w = part.data_window.width
+    offsets, row_totals, row_start, cx0, cy0, chh = cc.offsets, cc.row_totals, cc.row_start, cc.cx0, cc.cy0, cc.ch
+    live, dblocks = _live_data_blocks(part, cc, path)
+    chans = part.channels
+    sizes = np.array([c.size for c in chans], np.int64)
     dsrc, dstarts, dlens, dpred = _inflate_blocks(buf, dblocks, part.compression, path)
     data = np.empty_like(dsrc)
     kd.unpredict_blocks(dsrc, dstarts, dlens, dpred, data)
@@ -517,11 +760,10 @@ def read_deep_counts(spec: str) -> np.ndarray:
     if not _supported(part):
         return _read_with_bindings(real, path, part, "", False, False, ()).counts
     try:
-        chunks = _chunks(buf, f, part, path)
-        counts, _ = _decode_counts(buf, part, chunks, path)
+        offsets = _count_pass(buf, f, part, path).offsets
     except (struct.error, ValueError, IndexError, OverflowError) as e:
         raise InputError(f"damaged deep data ({e})", path) from None
-    return counts.astype(np.uint32)
+    return np.diff(offsets).astype(np.uint32).reshape(part.data_window.shape)
 
 
 def _plan(part: eh.Part, prefix: str, extra: tuple, path: str = "") -> ChannelPlan:
@@ -645,8 +887,7 @@ def _read_with_bindings(real: str, path: str, part: eh.Part, prefix: str, zero_i
 
 # --------------------------------------------------------------------------- writing
 
-def _attr(name: str, typ: str, data: bytes) -> bytes:
-    return name.encode("latin-1") + b"\0" + typ.encode() + b"\0" + struct.pack("<i", len(data)) + data
+_attr = attribute  # one encoder of attribute records for every part rgbaz writes
 
 
 def _encode_attribute(name: str, value):
@@ -702,8 +943,9 @@ def _verify_tidy(layer: DeepLayer) -> bool:
 
 def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour_type: str | None = None,
                no_clobber: bool = False, extra: bool = True, level: int = 4,
-               image_state: str = "auto") -> None:
-    """Write ``layer`` as a single-part deep scan-line EXR, atomically.
+               image_state: str = "auto", tile: tuple[int, int] | None = None) -> None:
+    """Write ``layer`` as a single-part deep EXR, atomically: scan lines, or tiles of
+    ``tile = (width, height)`` pixels.
 
     Channels ``A B G R Z`` (+ ``ZBack`` when ``layer.has_zback``, + the
     ``extra`` channels as float).  Colour is half when the layer came from
@@ -719,27 +961,64 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
     file readable by the OpenEXR 3.5 Python bindings, which reject the
     attribute type.  ``"always"`` writes ``tidy`` or ``messy``, ``"never"``
     never writes it.  An empty data window is written as one pixel with no
-    samples.
+    samples.  Several parts in one file: :func:`rgbaz.io.write_parts`.
     """
+    part = deep_part(layer, compression, colour_type=colour_type, extra=extra, level=level,
+                     image_state=image_state, tile=tile, path=path)
+    atomic_write(path, lambda tmp: write_file(tmp, [part]), no_clobber, wrap_errors=False)
+
+
+def check_tile(tile, path: str = "") -> tuple[int, int] | None:
+    """``tile`` as ``(width, height)``, None for scan lines; UsageError unless both are 1 .. 2^30."""
+    if tile is None:
+        return None
+    try:
+        tw, th = (int(v) for v in tile)
+    except (TypeError, ValueError):
+        raise UsageError(f"tile size must be two whole numbers WIDTH,HEIGHT, not {tile!r}", path) from None
+    if not (1 <= tw <= eh.MAX_COORD and 1 <= th <= eh.MAX_COORD):
+        raise UsageError(f"tile size {tw}x{th} is not valid (each side 1 .. 2^30 pixels)", path)
+    return tw, th
+
+
+def deep_part(layer: DeepLayer, compression: str = "zips", *, colour_type: str | None = None,
+              extra: bool = True, level: int = 4, image_state: str = "auto",
+              tile: tuple[int, int] | None = None, name: str | None = None, view: str | None = None,
+              path: str = "") -> PartBytes:
+    """``layer`` encoded as one deep part (what :func:`write_deep` writes; the keywords are its),
+    with a ``name`` and ``view`` attribute when given (a part of a multi-part file needs a name)."""
     comp = (compression or "zips").lower()
     if comp not in DEEP_WRITE_COMPRESSIONS:
         raise UsageError(f"compression '{compression}' is not valid for deep images in OpenEXR "
                          f"(choose from {', '.join(DEEP_WRITE_COMPRESSIONS)})")
     if image_state not in ("auto", "always", "never"):
         raise UsageError(f"image_state must be auto, always or never, not '{image_state}'")
+    tile = check_tile(tile, path)
     samples = _DeepSamples.of(layer, path)
     channels = _sample_channels(layer, samples, colour_type, extra)
     names = sorted(channels, key=lambda s: s.encode())  # EXR stores channels sorted by name
     tidy = image_state != "never" and layer.tidy and _verify_tidy(layer)
     state = None if image_state == "never" or (image_state == "auto" and not tidy) else tidy
-    lpc = eh.LINES_PER_CHUNK[comp]
-    nchunks = (samples.window.height + lpc - 1) // lpc
-    head = _deep_header(layer, samples, names, {n: channels[n][0] for n in names}, comp, nchunks, state)
+    boxes = _chunk_boxes(samples.window, tile, eh.LINES_PER_CHUNK[comp])
+    storage = "deeptile" if tile else "deepscanline"
+    head, long_names, shared = _deep_header(layer, samples, names, {n: channels[n][0] for n in names}, comp,
+                                            len(boxes), state, storage=storage, tile=tile, name=name,
+                                            view=view)
     columns = [channels[n][1] for n in names]
     with _pool(max(1, configured_threads())) as pool:
-        blocks = list(pool.map(lambda k: _encode_chunk(samples, columns, k, lpc, comp, level, path),
-                               range(nchunks)))
-    atomic_write(path, lambda tmp: _write_chunks(tmp, head, blocks), no_clobber, wrap_errors=False)
+        chunks = list(pool.map(lambda b: _encode_chunk(samples, columns, b, comp, level, path), boxes))
+    return PartBytes(head, chunks, storage, long_names, shared)
+
+
+def _chunk_boxes(window: Window, tile: tuple[int, int] | None, lpc: int) -> list[tuple]:
+    """The chunks of a part in offset-table order: ``(x0, y0, x1, y1, tx, ty)`` relative to the
+    data window (inclusive; ``tx`` is None for scan-line chunks)."""
+    h, w = window.shape
+    if tile is None:
+        return [(0, y, w - 1, min(y + lpc, h) - 1, None, None) for y in range(0, h, lpc)]
+    tw, th = tile
+    return [(tx * tw, ty * th, min((tx + 1) * tw, w) - 1, min((ty + 1) * th, h) - 1, tx, ty)
+            for ty in range((h + th - 1) // th) for tx in range((w + tw - 1) // tw)]
 
 
 @dataclass
@@ -795,9 +1074,12 @@ def _sample_channels(layer: DeepLayer, samples: _DeepSamples, colour_type: str |
 
 
 def _deep_header(layer: DeepLayer, samples: _DeepSamples, names: list[str], types: dict, comp: str,
-                 nchunks: int, state: bool | None) -> bytes:
-    """Magic, version and header of the deep part; ``state``: deepImageState tidy (True), messy
-    (False) or none written (None)."""
+                 nchunks: int, state: bool | None, *, storage: str = "deepscanline",
+                 tile: tuple[int, int] | None = None, name: str | None = None,
+                 view: str | None = None) -> tuple[bytes, bool, dict]:
+    """The deep part's header attributes, whether it needs long names, and the raw values of the
+    attributes the parts of a multi-part file share (:data:`rgbaz.io.exrwrite.SHARED`);
+    ``state``: deepImageState tidy (True), messy (False) or none written (None)."""
     dw = samples.window
     chl = bytearray()
     for n in names:
@@ -805,6 +1087,8 @@ def _deep_header(layer: DeepLayer, samples: _DeepSamples, names: list[str], type
     chl += b"\0"
     counts = samples.counts
     attrs = dict(layer.attributes or {})
+    if view is not None:  # the part's own view replaces the one the layer was read with
+        attrs.pop("view", None)
     par = attrs.get("pixelAspectRatio", 1.0)
     swc = attrs.get("screenWindowCenter", (0.0, 0.0))
     sww = attrs.get("screenWindowWidth", 1.0)
@@ -819,11 +1103,16 @@ def _deep_header(layer: DeepLayer, samples: _DeepSamples, names: list[str], type
         ("pixelAspectRatio", "float", struct.pack("<f", float(par) if isinstance(par, (int, float)) else 1.0)),
         ("screenWindowCenter", "v2f", struct.pack("<2f", *(tuple(swc) if len(tuple(swc)) == 2 else (0.0, 0.0)))),
         ("screenWindowWidth", "float", struct.pack("<f", float(sww) if isinstance(sww, (int, float)) else 1.0)),
-        ("type", "string", b"deepscanline"),
+        ("type", "string", storage.encode()),
         ("version", "int", struct.pack("<i", 1)),
     ]
     if state is not None:
         fixed.insert(4, ("deepImageState", "deepImageState", bytes((3 if state else 0,))))
+    if tile is not None:  # one level, rounding down: the only layout rgbaz writes
+        fixed.insert(-2, ("tiles", "tiledesc", struct.pack("<IIB", tile[0], tile[1], 0)))
+    for key, value in (("name", name), ("view", view)):
+        if value is not None:
+            fixed.append((key, "string", value.encode("utf-8")))
     hdr = bytearray()
     for name, typ, data in fixed:
         hdr += _attr(name, typ, data)
@@ -833,29 +1122,32 @@ def _deep_header(layer: DeepLayer, samples: _DeepSamples, names: list[str], type
         enc = _encode_attribute(name, attrs[name])
         if enc is not None and len(name) < 256:
             hdr += _attr(name, enc[0], enc[1])
-    hdr += b"\0"
     long_names = any(len(n) > 31 for n in list(names) + list(attrs))
-    flags = eh.FLAG_NON_IMAGE | (eh.FLAG_LONG_NAMES if long_names else 0)
-    return eh.MAGIC + struct.pack("<I", 2 | flags) + bytes(hdr)
+    shared = {n: d for n, _, d in fixed if n in SHARED}
+    return bytes(hdr), long_names, shared
 
 
-def _encode_chunk(samples: _DeepSamples, columns: list, k: int, lpc: int, comp: str, level: int,
+def _encode_chunk(samples: _DeepSamples, columns: list, box: tuple, comp: str, level: int,
                   path: str) -> bytes:
-    """Chunk ``k`` (scan lines ``k * lpc ...``): its header, packed count table and packed samples
-    (per line, per channel in ``columns`` order, that line's samples, little-endian)."""
+    """The chunk of ``box`` (:func:`_chunk_boxes`): its header, packed count table and packed samples
+    (per line, per channel in ``columns`` order, that line's samples, little-endian).
+
+    The count table of a tile clipped by the data window holds the clipped tile's counts only:
+    OpenEXR's decoder unpacks tables to that size (its writer stores uncompressed tables of edge
+    tiles at the full tile size, which the readers also accept).
+    """
     offsets = samples.offsets
-    h, w = samples.window.shape
-    y0 = k * lpc
-    y1 = min(y0 + lpc, h)
-    cum = np.cumsum(samples.counts[y0:y1], axis=1, dtype=np.int64)
+    w = samples.window.width
+    x0, y0, x1, y1, tx, ty = box
+    cum = np.cumsum(samples.counts[y0:y1 + 1, x0:x1 + 1], axis=1, dtype=np.int64)
     if cum.size and cum.max() > 2**31 - 1:
         raise WorkError("too many samples in one scan line for EXR", path)
-    table = cum.astype("<i4")
-    if offsets[y1 * w] > offsets[y0 * w]:
-        line_starts = offsets[np.arange(y0, y1 + 1) * w]
+    table = cum.astype("<i4").ravel()
+    rows = np.arange(y0, y1 + 1) * w
+    line_starts, line_ends = offsets[rows + x0], offsets[rows + x1 + 1]
+    if (line_ends > line_starts).any():
         pieces = []
-        for r in range(y1 - y0):
-            s, e = int(line_starts[r]), int(line_starts[r + 1])
+        for s, e in zip(line_starts.tolist(), line_ends.tolist(), strict=True):
             for col in columns:
                 pieces.append(col[s:e].astype(col.dtype.newbyteorder("<"), copy=False).tobytes())
         raw = np.frombuffer(b"".join(pieces), np.uint8)
@@ -863,14 +1155,8 @@ def _encode_chunk(samples: _DeepSamples, columns: list, k: int, lpc: int, comp: 
         raw = np.zeros(0, np.uint8)
     ptable = encode_block(table, comp, level)
     pdata = encode_block(raw, comp, level) if raw.size else b""
-    return struct.pack("<iQQQ", samples.window.y0 + y0, len(ptable), len(pdata), raw.size) + ptable + pdata
-
-
-def _write_chunks(tmp: str, head: bytes, blocks: list[bytes]) -> None:
-    """The file: header, chunk offset table, chunks."""
-    offsets = np.cumsum([len(head) + 8 * len(blocks)] + [len(b) for b in blocks[:-1]], dtype=np.int64)
-    with open(tmp, "wb") as fh:
-        fh.write(head)
-        fh.write(offsets.astype("<u8").tobytes() if blocks else b"")
-        for b in blocks:
-            fh.write(b)
+    if tx is None:
+        head = struct.pack("<iQQQ", samples.window.y0 + y0, len(ptable), len(pdata), raw.size)
+    else:
+        head = struct.pack("<iiiiQQQ", tx, ty, 0, 0, len(ptable), len(pdata), raw.size)
+    return head + ptable + pdata

@@ -355,6 +355,38 @@ def merge_files(specs, *, cull: float | None = None, read_options=None, log=None
     return out
 
 
+def merge_views(specs, views=None, *, with_flat: bool = False, cull: float | None = None, read_options=None,
+                log=None) -> tuple[list, list[str], list]:
+    """The parts of ``rgbaz merge --views V1,V2 [--with-flat]``: ``(layers, part names, part views)``.
+
+    Each view's inputs (:func:`rgbaz.io.view_spec`: ``%V``/``%v`` in a name,
+    else ``FILE:VIEW`` when the file holds that view, else the file shared by
+    every view) are merged apart into a part ``deep.V``; ``with_flat`` adds
+    the flattened image (front Z) as a part ``flat.V`` beside each one.
+    Without views there is one part, ``deep`` (and ``flat``).
+    """
+    from ..io import view_spec
+
+    view_list = list(views or [])
+    if len(set(view_list)) != len(view_list):
+        raise UsageError(f"--views repeats a view: {','.join(view_list)}")
+    layers, names, part_views = [], [], []
+    for view in view_list or [None]:
+        view_specs = [view_spec(s, view) for s in specs] if view else list(specs)
+        if view and log:
+            log(f"merge: view {view}: {' '.join(view_specs)}")
+        deep = merge_files(view_specs, cull=cull, read_options=read_options, log=log)
+        suffix = f".{view}" if view else ""
+        layers.append(deep)
+        names.append("deep" + suffix)
+        part_views.append(view)
+        if with_flat:
+            layers.append(flatten(deep))
+            names.append("flat" + suffix)
+            part_views.append(view)
+    return layers, names, part_views
+
+
 def flatten_file(spec: str, *, z_rule: str = "front", cull: float | None = None, read_options=None,
                  log=None) -> Layer:
     """Read and flatten one file (what ``rgbaz flatten`` runs); a flat input passes through tidy unchanged."""

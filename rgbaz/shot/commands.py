@@ -210,15 +210,27 @@ def write_comp(task, result, msgs):
 def read_merge(task, cache):
     from ..ops.deep import read_inputs
 
+    if _merge_parts(task):
+        return None  # each view reads its own inputs (ops.deep.merge_views)
+
     ro = dict(task.options.get("read_options") or {})
     key_ro = tuple(sorted(ro.items()))
     return [_layer(task, cache, spec, ("deep-or-flat", spec, key_ro),
                    lambda spec=spec: read_inputs([spec], ro)[0], need_z=True) for spec in task.inputs]
 
 
+def _merge_parts(task) -> bool:
+    return bool(task.options.get("views") or task.options.get("with_flat"))
+
+
 def compute_merge(task, layers, msgs):
     from ..model import DeepLayer
-    from ..ops.deep import merge
+    from ..ops.deep import merge, merge_views
+
+    if _merge_parts(task):
+        return merge_views(task.inputs, task.options.get("views"), with_flat=task.options.get("with_flat", False),
+                           cull=task.options.get("cull"), read_options=task.options.get("read_options"),
+                           log=msgs.log)
 
     n = sum(x.total_samples if isinstance(x, DeepLayer) else 0 for x in layers)
     msgs.log(f"merge: {len(layers)} input(s), {n} deep samples")
@@ -227,12 +239,19 @@ def compute_merge(task, layers, msgs):
     return out
 
 
-def write_merge(task, layer, msgs):
-    from ..io import write_deep
+def write_merge(task, result, msgs):
+    from ..io import write_deep, write_parts
 
     wo = task.options.get("write_options", {})
-    write_deep(layer, task.output, wo.get("compression", "zips"), colour_type=wo.get("colour_type"),
-               no_clobber=wo.get("no_clobber", False))
+    compression, tile = wo.get("compression", "zips"), task.options.get("tile")
+    if isinstance(result, tuple):
+        layers, names, views = result
+        write_parts(layers, task.output, names=names, views=views, compression=compression,
+                    deep_compression=compression, colour_type=wo.get("colour_type"),
+                    no_clobber=wo.get("no_clobber", False), tile=tile)
+        return
+    write_deep(result, task.output, compression, colour_type=wo.get("colour_type"),
+               no_clobber=wo.get("no_clobber", False), tile=tile)
 
 
 def read_nothing(task, cache):
