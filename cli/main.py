@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import signal
 import sys
 
 import click
@@ -76,10 +77,115 @@ def _debug_wanted(argv) -> bool:
     return "--debug" in argv or os.environ.get("RGBAZ_DEBUG") == "1"
 
 
+class _ClosedStream:
+    """Stands in for a standard stream that was closed when rgbaz started (``rgbaz info x.exr >&-``):
+    writing to it is an error, not a silent no-op (its descriptor now points at /dev/null, so
+    no file opened later can take its number and receive the output)."""
+
+    rgbaz_closed = True
+
+    def __init__(self, what: str):
+        self.what = what
+
+    def _fail(self, *args, **kwargs):
+        from rgbaz.errors import WorkError
+
+        raise WorkError(f"{self.what} is closed: nothing can be written to it")
+
+    write = writelines = read = readline = _fail
+
+    @property
+    def buffer(self):
+        self._fail()
+
+    def flush(self):
+        pass
+
+    def isatty(self):
+        return False
+
+    def fileno(self):
+        self._fail()
+
+
+def _guard_std_fds():
+    """Give closed descriptors 0-2 /dev/null, so a file rgbaz opens never becomes 'stdout'."""
+    closed = []
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            closed.append(fd)
+    for fd in closed:
+        null = os.open(os.devnull, os.O_RDWR)
+        if null != fd:
+            os.dup2(null, fd)
+            os.close(null)
+    if 1 in closed or sys.stdout is None:
+        sys.stdout = _ClosedStream("standard output")
+    if 0 in closed or sys.stdin is None:
+        sys.stdin = _ClosedStream("standard input")
+    if 2 in closed or sys.stderr is None:
+        sys.stderr = open(os.devnull, "w")  # noqa: SIM115 - for the life of the process
+
+
+def _on_signal(signum, frame):
+    from rgbaz.errors import Interrupted
+
+    # one clean-up per run: a second signal while unwinding must not interrupt the clean-up
+    for s in _SIGNALS:
+        signal.signal(s, signal.SIG_IGN)
+    raise Interrupted(signum)
+
+
+_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+
+def _install_signal_handlers():
+    for s in _SIGNALS:
+        try:
+            if signal.getsignal(s) is signal.SIG_IGN and s != signal.SIGINT:
+                continue  # nohup and friends: an ignored signal stays ignored
+            signal.signal(s, _on_signal)
+        except (ValueError, OSError):  # not the main thread (rgbaz called from a library)
+            pass
+
+
+_quiet = False
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """Every warning (rgbaz's own and the libraries') as one line: ``rgbaz: warning: ...``."""
+    from rgbaz.errors import RgbazWarning
+
+    if _quiet:
+        return
+    text = " ".join(str(message).split()) or category.__name__
+    if not issubclass(category, RgbazWarning):
+        text = f"{text} ({category.__name__})"
+    try:
+        click.echo(f"rgbaz: warning: {text}", err=True)
+    except (OSError, ValueError):
+        pass
+
+
+def _error(text: str):
+    click.echo(f"rgbaz: error: {text}".replace("\n", " "), err=True)
+
+
 def main(argv=None):
     """Entry point: run the group, turn every error into one line and an exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = _debug_wanted(argv)
+    _guard_std_fds()
+    _install_signal_handlers()
+    import warnings
+
+    global _quiet
+    _quiet = "-q" in argv or "--quiet" in argv
+    warnings.showwarning = _show_warning
+    from rgbaz.errors import Interrupted, RgbazError
+
     try:
         rv = cli.main(args=argv, prog_name="rgbaz", standalone_mode=False)
         # without standalone mode click returns ctx.exit(N) / raise Exit(N) as N instead of exiting
@@ -87,39 +193,36 @@ def main(argv=None):
             sys.exit(rv)
     except click.exceptions.Exit as e:
         sys.exit(e.exit_code)
-    except click.Abort:
-        click.echo("rgbaz: error: interrupted", err=True)
+    except Interrupted as e:
+        _error(f"{'interrupted' if e.name == 'SIGINT' else 'terminated'} ({e.name}); "
+               "no partial output was left")
+        sys.exit(e.exit_code)
+    except (click.Abort, KeyboardInterrupt):
+        _error("interrupted (SIGINT); no partial output was left")
         sys.exit(130)
     except click.ClickException as e:
         if debug:
             import traceback
             traceback.print_exc()
-        msg = e.format_message().replace("\n", " ")
-        click.echo(f"rgbaz: error: {msg}", err=True)
+        _error(e.format_message())
         sys.exit(2 if isinstance(e, click.UsageError) else e.exit_code)
-    except KeyboardInterrupt:
-        click.echo("rgbaz: error: interrupted", err=True)
-        sys.exit(130)
     except BrokenPipeError:
         sys.exit(1)
     except Exception as e:  # noqa: BLE001 - the one place errors become messages
-        from rgbaz.errors import RgbazError
-
         if debug:
             import traceback
             traceback.print_exc()
         if isinstance(e, RgbazError):
-            click.echo(f"rgbaz: error: {e}".replace("\n", " "), err=True)
+            _error(str(e))
             sys.exit(e.exit_code)
         if isinstance(e, MemoryError):
-            click.echo("rgbaz: error: out of memory", err=True)
+            _error("out of memory (a smaller --max-pixels refuses such inputs before they are read)")
             sys.exit(1)
         if isinstance(e, OSError):
             where = f"{e.filename}: " if getattr(e, "filename", None) else ""
-            click.echo(f"rgbaz: error: {where}{e.strerror or e}", err=True)
+            _error(f"{where}{e.strerror or e}")
             sys.exit(1)
-        click.echo(f"rgbaz: error: internal error: {type(e).__name__}: {e} (run with --debug for a traceback)"
-                   .replace("\n", " "), err=True)
+        _error(f"internal error: {type(e).__name__}: {e} (run with --debug for a traceback)")
         sys.exit(1)
     sys.exit(0)
 

@@ -15,8 +15,8 @@ from .options import common, layer_input
                    "reaches ALPHA (e.g. 0.999). Default: keep everything.")
 @click.option("--compression", type=click.Choice(DEEP_WRITE_COMPRESSIONS, case_sensitive=False), default="zips",
               show_default=True, help="EXR compression of the deep output (OpenEXR allows only these for deep).")
-@click.option("--half", "colour_type", flag_value="half", help="Write colour as half (default: as the inputs).")
-@click.option("--float", "colour_type", flag_value="float", help="Write colour as float.")
+@click.option("--half", "colour_half", is_flag=True, help="Write colour as half (default: as the inputs).")
+@click.option("--float", "colour_float", is_flag=True, help="Write colour as float.")
 @layer_input
 @common()
 def command(inputs, cull, run):

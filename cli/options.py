@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import click
 
 from rgbaz.formats import COMPRESSIONS
+from rgbaz.limits import DEFAULT_MAX_PIXELS, MAX_THREADS
 
 
 @dataclass
@@ -74,17 +75,30 @@ def common(output: bool = True, output_required: bool = True):
         def wrapper(*args, **kwargs):
             vals = _collect(kwargs, ("output", "verbose", "quiet", "threads", "no_clobber",
                                      "zero_is_inf", "unpremultiplied", "z_filter",
-                                     "compression", "colour_type", "debug"))
+                                     "compression", "colour_half", "colour_float", "debug", "max_pixels"))
             vals.pop("debug", None)
+            half, flt = vals.pop("colour_half", False), vals.pop("colour_float", False)
+            if half and flt:  # not "the last one wins"
+                raise click.UsageError("--half and --float contradict each other: give one of them")
+            vals["colour_type"] = "half" if half else "float" if flt else None
+            from rgbaz.limits import set_max_pixels
+            set_max_pixels(vals.pop("max_pixels", None))
             run = Run(**{k: v for k, v in vals.items() if v is not None})
+            if output:
+                from rgbaz.io.atomic import resolve_output
+                resolve_output(run.output, run.no_clobber)  # refused before any work, not after it
             run.start()
             return f(*args, run=run, **kwargs)
 
         opts = [
             click.option("-v", "--verbose", count=True, help="Say more on stderr (repeat for more)."),
             click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors."),
-            click.option("--threads", type=click.IntRange(0), default=0, show_default=True,
-                         help="Worker threads (0 = all cores)."),
+            click.option("--threads", type=click.IntRange(0, MAX_THREADS), default=0, show_default=True,
+                         help=f"Worker threads (0 = all cores; at most {MAX_THREADS})."),
+            click.option("--max-pixels", type=click.IntRange(0), default=None, metavar="N",
+                         help="Refuse inputs and results with more than N pixels (deep: samples), before "
+                              f"reading them [default: $RGBAZ_MAX_PIXELS, else {DEFAULT_MAX_PIXELS}; 0 = no "
+                              "limit]."),
             click.option("--debug", is_flag=True, help="Show a traceback on error."),
         ]
         if output:
@@ -114,9 +128,9 @@ def layer_input(f):
 
 def output_format(f):
     """Decorator: --compression and --half/--float for the written EXR."""
-    f = click.option("--half", "colour_type", flag_value="half",
+    f = click.option("--half", "colour_half", is_flag=True,
                      help="Write colour as half (default: the inputs' precision).")(f)
-    f = click.option("--float", "colour_type", flag_value="float", help="Write colour as float.")(f)
+    f = click.option("--float", "colour_float", is_flag=True, help="Write colour as float.")(f)
     f = click.option("--compression", type=click.Choice(COMPRESSIONS, case_sensitive=False),
                      default="zip", show_default=True, help="EXR compression of the output.")(f)
     return f

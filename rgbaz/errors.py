@@ -38,3 +38,27 @@ class WorkError(RgbazError):
     """A failure while working, e.g. a write that failed (exit 1)."""
 
     exit_code = 1
+
+
+class RgbazWarning(UserWarning):
+    """Something the user should know about a result that is still written: the CLI prints it as
+    one line, ``rgbaz: warning: what``."""
+
+
+class Interrupted(BaseException):
+    """SIGINT, SIGTERM or SIGHUP arrived (raised by the CLI's signal handler, so that every
+    ``finally`` and the atomic writer's clean-up run; exit status 128 + the signal number).
+
+    A BaseException, like KeyboardInterrupt: ``except Exception`` must not swallow it.
+    """
+
+    def __init__(self, signum: int):
+        import signal
+
+        super().__init__(signum)
+        self.signum = signum
+        try:
+            self.name = signal.Signals(signum).name
+        except ValueError:
+            self.name = f"signal {signum}"
+        self.exit_code = 128 + signum

@@ -42,7 +42,8 @@ import numpy as np
 
 from .errors import InputError, UsageError
 from .io import read_layer
-from .model import ALPHA_RGB, COLOUR, DEPTH, Layer, Window, pad_array, union_window
+from .limits import check_union
+from .model import ALPHA_RGB, COLOUR, DEPTH, Layer, Window, pad_array
 
 
 # --------------------------------------------------------------------------- one channel
@@ -134,10 +135,10 @@ def diff_layers(a: Layer, b: Layer, channels=None, *, mask: np.ndarray | None = 
     if not peak > 0:
         raise UsageError(f"--peak must be > 0, got {peak}")
     chans = list(channels) if channels else default_channels(a, b)
-    window = union_window([a.data_window, b.data_window])
+    window = check_union([a.data_window, b.data_window], [a.name, b.name], bytes_per_pixel=32)
     selected = None
     if mask is not None:
-        window = union_window([window, mask_window])
+        window = check_union([window, mask_window], [None, "--mask"], bytes_per_pixel=33)
         selected = pad_array(mask, mask_window, window, 0) > 0.5
     notes = []
     if a.display_window != b.display_window:

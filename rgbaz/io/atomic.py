@@ -1,58 +1,415 @@
-"""Atomic output: write a temporary file beside the target, then rename it into place.
+"""Atomic output: write a temporary file beside the target, check it, then rename it into place.
 
-A reader never sees a half-written frame, and a failed or killed run leaves
-the old file as it was.  ``-`` (standard output) is written to a temporary
-file first too, and copied out only once it is complete.
+What a run promises about its output (docs/reliability.md):
+
+* **complete or untouched**: the temporary file is flushed and fsync'ed, its
+  size read back and its structure checked (an EXR's headers and chunk
+  tables with :func:`rgbaz.io.validate.check_file`, another format by
+  reading it back with OpenImageIO) before it is renamed over the output.
+  A full disk, a quota or an I/O error is a :class:`~rgbaz.errors.WorkError`
+  naming the output (exit 1), and the old file stays as it was;
+* **the path is what it says**: a symlink is written through (its target
+  gets the atomic write); a character device or a FIFO is streamed to (the
+  complete file is made first, then copied; never replaced by a regular
+  file); a folder, block device or socket is refused; ``-`` is standard
+  output, refused when it is a terminal or closed; an empty path is refused;
+* ``no_clobber`` creates the output with a hard link, which fails if the
+  name exists, so of two concurrent runs exactly one wins (the other gets a
+  :class:`~rgbaz.errors.UsageError`, exit 2);
+* **nothing left behind**: every temporary file this process made is removed
+  on failure, on exit and on SIGINT/SIGTERM (the CLI turns those into
+  exceptions that unwind through here).  Temporary files are named
+  ``.rgbaz-HOST-PID-XXXXXXXX.tmp.EXT``; after a SIGKILL the next run writing
+  into that folder removes the ones whose process is gone (same host, PID
+  not alive) and that are older than :data:`STALE_SECONDS`.
+
+``RGBAZ_TEST_COMMIT_DELAY=SECONDS`` (for tests only) sleeps after the
+temporary file is complete and checked, before the rename: the moment a
+signal test wants to hit.
 """
 from __future__ import annotations
 
+import atexit
+import errno
 import os
-import shutil
+import re
+import socket
+import stat
 import sys
 import tempfile
-from dataclasses import dataclass
+import time
 
-from ..errors import UsageError, WorkError
+from ..errors import InputError, RgbazError, UsageError, WorkError
+
+#: a dead process's temporary file is removed once it is this old (seconds)
+STALE_SECONDS = 300
+TEMP_PREFIX = ".rgbaz-"
+_STALE_NAME = re.compile(r"^\.?rgbaz-(?P<host>[A-Za-z0-9_]*)-(?P<pid>\d+)-[^/]*\.tmp")
+
+#: temporary files of this process that are not yet renamed into place or removed
+_live: set[str] = set()
 
 
-@dataclass
-class AtomicTarget:
-    """A temporary file beside ``path`` that becomes ``path`` on :meth:`commit`.
+def _remove_live_temps() -> None:
+    for p in list(_live):
+        try:
+            os.unlink(p)
+        except OSError:
+            pass
+        _live.discard(p)
 
-    ``-`` writes to a temporary file that is copied to stdout on commit.
+
+atexit.register(_remove_live_temps)
+
+
+def _host_tag() -> str:
+    return re.sub(r"[^A-Za-z0-9]", "_", socket.gethostname() or "host")[:32]
+
+
+def temp_prefix(dotted: bool = True) -> str:
+    """``.rgbaz-HOST-PID-``: what every temporary file of this process is named with."""
+    return f"{TEMP_PREFIX if dotted else TEMP_PREFIX[1:]}{_host_tag()}-{os.getpid()}-"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, someone else's
+        return True
+    except OSError:
+        return True
+    return True
+
+
+def clean_stale(folder: str, now: float | None = None) -> list[str]:
+    """Remove rgbaz temporary files in ``folder`` left by killed runs; returns the names removed.
+
+    Only files of this host whose PID is not alive and that were last
+    modified :data:`STALE_SECONDS` or more ago: a run writing on another
+    machine (a shared folder) or still alive is never touched.
     """
+    removed = []
+    host = _host_tag()
+    now = time.time() if now is None else now
+    try:
+        entries = os.scandir(folder)
+    except OSError:
+        return removed
+    with entries:
+        for e in entries:
+            if not e.name.startswith((TEMP_PREFIX, TEMP_PREFIX[1:])):
+                continue
+            m = _STALE_NAME.match(e.name)
+            if not m or m["host"] != host or _pid_alive(int(m["pid"])):
+                continue
+            try:
+                if not e.is_file(follow_symlinks=False) or now - e.stat(follow_symlinks=False).st_mtime < STALE_SECONDS:
+                    continue
+                os.unlink(e.path)
+                removed.append(e.name)
+            except OSError:
+                pass
+    return removed
 
-    path: str
-    no_clobber: bool = False
 
-    def __post_init__(self):
-        if self.path != "-":
-            d = os.path.dirname(os.path.abspath(self.path))
-            if not os.path.isdir(d):
-                raise WorkError("cannot write: folder does not exist", self.path)
-            if self.no_clobber and os.path.exists(self.path):
-                raise UsageError("exists and --no-clobber was given", self.path)
-            fd, self.tmp = tempfile.mkstemp(prefix=".rgbaz-", suffix=".exr.tmp", dir=d)
-        else:
-            fd, self.tmp = tempfile.mkstemp(prefix="rgbaz-stdout-", suffix=".exr")
+def anonymous_file(prefix: str = "rgbaz-") -> tuple[int, str]:
+    """A read-write temporary file that leaves nothing behind: ``(fd, path to open it by)``.
+
+    On Linux the file is unlinked at once and opened through
+    ``/proc/self/fd/N`` (even SIGKILL leaves no copy); elsewhere it keeps a
+    name in ``$TMPDIR`` that is removed at exit.  The fd stays open for the
+    life of the process, or until :func:`close_anonymous`.
+    """
+    folder = tempfile.gettempdir()
+    clean_stale(folder)
+    fd, name = tempfile.mkstemp(prefix=temp_prefix(dotted=False) + prefix, suffix=".tmp", dir=folder)
+    proc = f"/proc/self/fd/{fd}"
+    if os.path.exists(proc):
+        os.unlink(name)
+        return fd, proc
+    _live.add(name)
+    return fd, name
+
+
+def close_anonymous(fd: int, path: str) -> None:
+    try:
+        os.close(fd)
+    except OSError:
+        pass
+    if not path.startswith("/proc/"):
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+        _live.discard(path)
+
+
+# --------------------------------------------------------------------------- the output path
+
+#: how an output path is written
+FILE, STDOUT, STREAM = "file", "stdout", "stream"
+
+
+def _stdout_closed() -> bool:
+    out = sys.stdout
+    return out is None or getattr(out, "rgbaz_closed", False)
+
+
+def resolve_output(path: str, no_clobber: bool = False) -> tuple[str, str]:
+    """``(kind, where)`` for an output path, or the error that refuses it.
+
+    kind :data:`FILE` (``where``: the regular file to replace, symlinks
+    resolved), :data:`STDOUT` or :data:`STREAM` (a character device or FIFO,
+    written in place).  Checked before any work is done, and again when the
+    output is written.
+    """
+    if path is None or path == "":
+        raise UsageError("the output path is empty (-o '')")
+    if path == "-":
+        if _stdout_closed():
+            raise WorkError("standard output is closed: nothing can be written to it", "-")
+        try:
+            tty = sys.stdout.isatty()
+        except (ValueError, OSError):
+            tty = False
+        if tty:
+            raise UsageError("standard output is a terminal: redirect it (-o - > out.exr) or give a file name",
+                             "-")
+        return STDOUT, "-"
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        st = None
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise UsageError("is a symlink loop", path) from None
+        if e.errno == errno.ENOTDIR:
+            raise WorkError("cannot write: a part of the path is not a folder", path) from None
+        raise WorkError(f"cannot write: {e.strerror or e}", path) from None
+    if st is not None:
+        mode = st.st_mode
+        if stat.S_ISDIR(mode):
+            raise UsageError("is a folder, not a file name", path)
+        if stat.S_ISCHR(mode):
+            _refuse_terminal(path)
+            return STREAM, path
+        if stat.S_ISFIFO(mode):
+            return STREAM, path
+        if not stat.S_ISREG(mode):
+            kind = "block device" if stat.S_ISBLK(mode) else "socket" if stat.S_ISSOCK(mode) else "special file"
+            raise UsageError(f"is a {kind}; rgbaz writes regular files, character devices and FIFOs only", path)
+    real = os.path.realpath(path) if os.path.islink(path) else path
+    folder = os.path.dirname(os.path.abspath(real))
+    if not os.path.isdir(folder):
+        raise WorkError("cannot write: folder does not exist", path)
+    if no_clobber and st is not None:
+        raise UsageError("exists and --no-clobber was given", path)
+    return FILE, real
+
+
+def _refuse_terminal(path: str) -> None:
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_NONBLOCK | os.O_NOCTTY)
+    except OSError as e:
+        raise WorkError(f"cannot write: {e.strerror or e}", path) from None
+    try:
+        if os.isatty(fd):
+            raise UsageError("is a terminal; redirect the output to a file", path)
+    finally:
         os.close(fd)
 
-    def commit(self):
-        if self.path == "-":
-            with open(self.tmp, "rb") as fh:
-                shutil.copyfileobj(fh, sys.stdout.buffer)
-            sys.stdout.buffer.flush()
-            os.unlink(self.tmp)
-        else:
-            # mkstemp creates the file 0600; a finished output gets the mode any new file would
-            os.chmod(self.tmp, 0o666 & ~_umask())
-            os.replace(self.tmp, self.path)
 
-    def abort(self):
+def same_output(a: str | None, b: str | None) -> bool:
+    """True when two output paths name the same file (after symlinks), or are both ``-``."""
+    if not a or not b:
+        return False
+    if a == "-" or b == "-":
+        return a == b
+    ra, rb = os.path.realpath(a), os.path.realpath(b)
+    if ra == rb:
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+# --------------------------------------------------------------------------- checking what was written
+
+def check_exr(tmp: str, path: str) -> None:
+    """The written EXR's headers and chunk tables are complete (every chunk inside the file)."""
+    from .validate import check_file
+
+    try:
+        check_file(tmp, path)
+    except InputError as e:
+        raise WorkError(f"cannot write: the written file is incomplete ({e.message}); is the disk full?",
+                        path) from None
+
+
+def check_image(tmp: str, path: str) -> None:
+    """Another image format: OpenImageIO can open and read back every pixel of it."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(tmp)
+    if inp is None:
+        oiio.geterror()
+        raise WorkError("cannot write: the written file cannot be read back; is the disk full?", path)
+    try:
+        ok = inp.read_image("uint8") is not None
+        inp.geterror()
+    finally:
+        inp.close()
+    if not ok:
+        raise WorkError("cannot write: the written file is incomplete; is the disk full?", path)
+
+
+CHECKS = {"exr": check_exr, "image": check_image, None: None}
+
+
+def _sync_and_size(fd: int, path: str) -> int:
+    try:
+        os.fsync(fd)
+    except OSError as e:
+        if e.errno not in (errno.EINVAL, errno.ENOTSUP, errno.EROFS):  # a file system without fsync
+            raise WorkError(f"cannot write: {e.strerror or e}", path) from None
+    return os.fstat(fd).st_size
+
+
+def _test_delay() -> None:
+    delay = os.environ.get("RGBAZ_TEST_COMMIT_DELAY")
+    if delay:
+        time.sleep(float(delay))
+
+
+# --------------------------------------------------------------------------- the target
+
+class AtomicTarget:
+    """A temporary file that becomes ``path`` on :meth:`commit` (see the module text).
+
+    ``tmp`` is the name the writer writes to; ``check`` is ``"exr"``,
+    ``"image"``, None (only flushed, and not empty) or a function
+    ``check(tmp, path)`` raising :class:`WorkError`.  ``suffix`` is the
+    temporary file's extension (default: the output's), for writers that
+    choose the format by the name.
+    """
+
+    def __init__(self, path: str, no_clobber: bool = False, check=None, suffix: str | None = None):
+        self.path = path
+        self.no_clobber = no_clobber
+        self.check = CHECKS.get(check, check) if not callable(check) else check
+        self.kind, self.real = resolve_output(path, no_clobber)
+        ext = suffix if suffix is not None else (os.path.splitext(path)[1] if self.kind == FILE else ".exr")
+        if self.kind == FILE:
+            folder = os.path.dirname(os.path.abspath(self.real))
+            clean_stale(folder)
+            try:
+                fd, self.tmp = tempfile.mkstemp(prefix=temp_prefix(), suffix=".tmp" + ext, dir=folder)
+            except OSError as e:
+                raise WorkError(f"cannot write: {e.strerror or e}", path) from None
+            _live.add(self.tmp)
+            os.close(fd)
+            self._fd = None
+        else:
+            self._fd, self.tmp = anonymous_file("out-")
+
+    # the streaming kinds write the finished file to the stream
+    def _stream_out(self, fd: int) -> None:
+        if self.kind == STDOUT:
+            if _stdout_closed():
+                raise WorkError("standard output is closed: nothing can be written to it", "-")
+            out = sys.stdout.buffer
+            _copy_fd(fd, out.write)
+            out.flush()
+            return
+        dest = os.open(self.real, os.O_WRONLY | os.O_NOCTTY)  # a FIFO: waits for its reader
+        try:
+            _copy_fd(fd, lambda b: _write_all(dest, b))
+        finally:
+            os.close(dest)
+
+    def commit(self) -> None:
+        """Check the finished temporary file and put it in place (or stream it out)."""
+        try:
+            fd = os.open(self.tmp, os.O_RDONLY) if self._fd is None else os.dup(self._fd)
+        except OSError as e:
+            raise WorkError(f"cannot write: {e.strerror or e}", self.path) from None
+        try:
+            size = _sync_and_size(fd, self.path)
+            if size == 0:
+                raise WorkError("cannot write: nothing was written (0 bytes); is the disk full?", self.path)
+            if self.check is not None:
+                self.check(self.tmp, self.path)
+            _test_delay()
+            if self.kind != FILE:
+                os.lseek(fd, 0, os.SEEK_SET)
+                try:
+                    self._stream_out(fd)
+                except OSError as e:
+                    raise WorkError(f"cannot write: {e.strerror or e}", self.path) from None
+                self.abort()
+                return
+        finally:
+            os.close(fd)
+        # mkstemp creates the file 0600; a finished output gets the mode any new file would
+        os.chmod(self.tmp, 0o666 & ~_umask())
+        if self.no_clobber:
+            self._link_new()
+        else:
+            try:
+                os.replace(self.tmp, self.real)
+            except IsADirectoryError:
+                raise UsageError("is a folder, not a file name", self.path) from None
+        _live.discard(self.tmp)
+
+    def _link_new(self) -> None:
+        """Give the temporary file the output's name only if that name does not exist (no race)."""
+        try:
+            os.link(self.tmp, self.real)
+        except FileExistsError:
+            raise UsageError("exists and --no-clobber was given (another run wrote it meanwhile)",
+                             self.path) from None
+        except OSError as e:
+            if e.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV, errno.EMLINK):
+                raise
+            # a file system without hard links: claim the name exclusively, then rename over the claim
+            try:
+                os.close(os.open(self.real, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            except FileExistsError:
+                raise UsageError("exists and --no-clobber was given (another run wrote it meanwhile)",
+                                 self.path) from None
+            os.replace(self.tmp, self.real)
+            return
+        os.unlink(self.tmp)
+
+    def abort(self) -> None:
+        """Remove the temporary file (the output is left as it was)."""
+        if self._fd is not None:
+            close_anonymous(self._fd, self.tmp)
+            self._fd = None
+            return
         try:
             os.unlink(self.tmp)
         except OSError:
             pass
+        _live.discard(self.tmp)
+
+
+def _write_all(fd: int, data) -> None:
+    view = memoryview(data)
+    while view:
+        n = os.write(fd, view)
+        view = view[n:]
+
+
+def _copy_fd(fd: int, write) -> None:
+    while True:
+        block = os.read(fd, 1 << 20)
+        if not block:
+            return
+        write(block)
 
 
 def _umask() -> int:
@@ -61,12 +418,15 @@ def _umask() -> int:
     return m
 
 
-def atomic_write(path: str, fill, no_clobber: bool = False, wrap_errors: bool = True) -> None:
-    """Call ``fill(tmp)`` to write a temporary file beside ``path``, then rename it into place.
+def atomic_write(path: str, fill, no_clobber: bool = False, wrap_errors: bool = True, check=None,
+                 suffix: str | None = None) -> None:
+    """Call ``fill(tmp)`` to write a temporary file, check it, then rename it to ``path``.
 
-    On failure the temporary file is removed and the old ``path`` is left as
+    On any failure (and on SIGINT/SIGTERM, which the CLI raises as
+    exceptions) the temporary file is removed and the old ``path`` is left as
     it was; OSError (and, with ``wrap_errors``, any other error of the
-    writer) becomes a :class:`WorkError` naming ``path``.
+    writer) becomes a :class:`WorkError` naming ``path``.  ``check`` and
+    ``suffix``: see :class:`AtomicTarget`.
 
     >>> import os, tempfile
     >>> def fill(tmp):
@@ -78,15 +438,19 @@ def atomic_write(path: str, fill, no_clobber: bool = False, wrap_errors: bool = 
     ...         print(fh.read(), os.listdir(d))
     done ['a.txt']
     """
-    target = AtomicTarget(path, no_clobber)
+    target = AtomicTarget(path, no_clobber, check=check, suffix=suffix)
     try:
-        fill(target.tmp)
-        target.commit()
-    except OSError as e:
-        target.abort()
-        raise WorkError(f"cannot write: {e.strerror or e}", path) from None
-    except Exception as e:
-        target.abort()
-        if not wrap_errors:
+        try:
+            fill(target.tmp)
+        except OSError as e:
+            raise WorkError(f"cannot write: {e.strerror or e}", path) from None
+        except RgbazError:
             raise
-        raise WorkError(f"cannot write: {e}", path) from None
+        except Exception as e:
+            if not wrap_errors:
+                raise
+            raise WorkError(f"cannot write: {e}", path) from None
+        target.commit()
+    except BaseException:
+        target.abort()
+        raise

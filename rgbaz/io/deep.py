@@ -38,6 +38,7 @@ import numpy as np
 
 from ..errors import InputError, UsageError, WorkError
 from ..formats import DEEP_READ_COMPRESSIONS, DEEP_WRITE_COMPRESSIONS
+from ..limits import check_samples, check_window
 from ..model import COLOUR, DeepLayer, Window
 from ..threads import configure_threads, configured_threads
 from . import exrheader as eh
@@ -466,6 +467,7 @@ def _read_fast(buf, f: eh.ExrFile, part: eh.Part, wanted: dict, path: str):
         raise InputError("damaged chunk: negative sample count", path)
     np.cumsum(offsets, out=offsets)
     chans = part.channels
+    check_samples(int(offsets[-1]), dw, path, bytes_per_sample=2 * sum(c.size for c in chans) + 24)
     sizes = np.array([c.size for c in chans], np.int64)
     per_sample = int(sizes.sum())
     chunk_samples = np.add.reduceat(row_totals, row_start) if nck else np.zeros(0, np.int64)
@@ -514,6 +516,7 @@ def read_deep_counts(spec: str) -> np.ndarray:
     (406, 764)
     """
     path, real, buf, f, part, _ = _open(spec)
+    check_window(part.data_window, path, bytes_per_pixel=8)
     if not _supported(part):
         return _read_with_bindings(real, path, part, "", False, False, ()).counts
     try:
@@ -564,6 +567,7 @@ def read_deep(spec: str, zero_is_inf: bool = False, unpremultiplied: bool = Fals
     ([0, 2, 2], [1.0, 2.0], [0.0, 0.0, 0.5, 0.5])
     """
     path, real, buf, f, part, prefix = _open(spec)
+    check_window(part.data_window, path, bytes_per_pixel=8)  # the offsets, before any is decoded
     if not _supported(part):
         return _read_with_bindings(real, path, part, prefix, zero_is_inf, unpremultiplied, extra)
     plan = _plan(part, prefix, extra, path)
@@ -580,6 +584,7 @@ def read_deep(spec: str, zero_is_inf: bool = False, unpremultiplied: bool = Fals
             offsets = np.empty(counts.size + 1, np.int64)
             offsets[0] = 0
             np.cumsum(counts.ravel(), out=offsets[1:])
+            check_samples(int(offsets[-1]), part.data_window, path)
             raw = _decode_samples(buf, part, chunks, row_totals, offsets, found, path)
     except (struct.error, ValueError, IndexError, OverflowError) as e:
         raise InputError(f"damaged deep data ({e})", path) from None
@@ -739,7 +744,8 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
     with _pool(max(1, configured_threads())) as pool:
         blocks = list(pool.map(lambda k: _encode_chunk(samples, columns, k, lpc, comp, level, path),
                                range(nchunks)))
-    atomic_write(path, lambda tmp: _write_chunks(tmp, head, blocks), no_clobber, wrap_errors=False)
+    atomic_write(path, lambda tmp: _write_chunks(tmp, head, blocks), no_clobber, wrap_errors=False,
+                 check="exr")
 
 
 @dataclass

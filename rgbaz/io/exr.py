@@ -13,20 +13,20 @@ selects ``left.R`` ...).  Which channels are read is planned by
 from __future__ import annotations
 
 import os
-import sys
-import tempfile
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import InputError, UsageError, WorkError
 from ..formats import COMPRESSIONS
+from ..limits import check_window
 from ..model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pixels, pad_array
 from ..threads import configure_threads
-from .atomic import AtomicTarget, atomic_write
+from .atomic import AtomicTarget, atomic_write  # noqa: F401 - AtomicTarget: cli/blur.py takes it from here
 from .channels import ChannelPlan, fill_colour, plan_channels
 from .deep import read_deep
 from .paths import local_path, split_spec
+from .quiet import library_output, library_warning
 from .validate import check_file
 
 #: the compressions a flat EXR can be written with (OpenEXR's names, lower case)
@@ -63,7 +63,8 @@ def open_input(path: str):
     if magic != b"\x76\x2f\x31\x01":
         raise InputError("not an OpenEXR file (bad magic number)", path)
     check_file(real, path)  # headers and chunk tables, so damaged files fail with a reason, not in a decoder
-    inp = oiio.ImageInput.open(real)
+    with library_output():
+        inp = oiio.ImageInput.open(real)
     if inp is None:
         raise _oiio_error(oiio, path, "cannot be read", real=real)
     return inp
@@ -175,20 +176,7 @@ def spec_attributes(spec) -> dict:
 
 # --------------------------------------------------------------------------- reading flat
 
-def _quiet_stdout(fn):
-    """Run ``fn`` with file descriptor 1 redirected; returns (result, bytes it printed)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    with tempfile.TemporaryFile() as sink:
-        os.dup2(sink.fileno(), 1)
-        try:
-            result = fn()
-        finally:
-            os.dup2(saved, 1)
-            os.close(saved)
-        sink.seek(0)
-        return result, sink.read()
-
+_TYPE_BYTES = {"half": 2, "float": 4, "uint": 4}
 
 def _read_whole_part(path: str, names: list[str], indices: list[int]) -> dict[int, np.ndarray] | None:
     """Decode a single-part flat file in one pass with the OpenEXR bindings.
@@ -203,8 +191,9 @@ def _read_whole_part(path: str, names: list[str], indices: list[int]) -> dict[in
     try:
         # The bindings report a damaged chunk by printing a warning on stdout and returning
         # what they could decode; anything printed sends the read to OpenImageIO, which fails loudly.
-        f, printed = _quiet_stdout(lambda: OpenEXR.File(local_path(path), separate_channels=True))
-        if printed or len(f.parts) != 1:
+        with library_output() as said:
+            f = OpenEXR.File(local_path(path), separate_channels=True)
+        if said.text or len(f.parts) != 1:
             return None
         chans = f.parts[0].channels
         out = {}
@@ -238,10 +227,17 @@ def read_channels(inp, subimage: int, indices: list[int], types: list[str], path
         t = types[run[0]]
         # uint is read as uint: asking OpenImageIO for float would normalise it by 2^32 - 1.
         fmt = t if t in ("half", "uint") else "float"
-        data = inp.read_image(subimage, 0, run[0], run[-1] + 1, fmt)
+        with library_output() as said:
+            data = inp.read_image(subimage, 0, run[0], run[-1] + 1, fmt)
         if data is None:
             import OpenImageIO as oiio
-            raise _oiio_error(oiio, path, "pixel data cannot be read (damaged file?)", inp)
+            err = _oiio_error(oiio, path, "pixel data cannot be read (damaged file?)", inp)
+            lib = said.first_line(path, local_path(path))
+            if lib and lib not in err.message:
+                err.message = f"{err.message} ({lib})"
+            raise err
+        if said.text:
+            library_warning(said, path, local_path(path))
         data = np.asarray(data)
         if data.ndim == 2:
             data = data[:, :, None]
@@ -308,6 +304,8 @@ def _read_flat(inp, path, choice: PartChoice, *, require_z=False, extra=(), zero
         have = ", ".join(names) if len(names) < 24 else f"{len(names)} channels"
         raise InputError(f"has no {pre}Z channel, which this command needs (have: {have})", path)
     data_w, disp_w = spec_windows(spec)
+    # before decoding: the decoded channels and the layer's float copies of colour and depth
+    check_window(data_w, path, bytes_per_pixel=sum(_TYPE_BYTES.get(t, 4) for t in plan.stored.values()) + 20)
     raw = {**depth, **_decode_planned(inp, path, choice, plan, names, types, data_w.shape)}
     channel_types = plan.channel_types
     channel_types.update({c: "float" if a.dtype == np.float32 else "half" for c, a in depth.items()})
@@ -325,6 +323,7 @@ def _depth_of_view(inp, choice: PartChoice, path: str) -> dict[str, np.ndarray]:
     src_w, _ = spec_windows(dspec)
     if src_w.is_empty:
         return {}
+    check_window(src_w, path, what="depth part's data window", bytes_per_pixel=8)
     got = read_channels(inp, choice.depth_part, list(wanted.values()), spec_channel_types(dspec), path)
     dst_w, _ = spec_windows(choice.spec)
     return {c: pad_array(got[i], src_w, dst_w, np.inf) for c, i in wanted.items()}
@@ -442,7 +441,7 @@ def write_exr_file(path: str, header: dict, channels: dict, no_clobber: bool = F
     import OpenEXR
 
     configure_threads()
-    atomic_write(path, lambda tmp: OpenEXR.File(header, channels).write(tmp), no_clobber)
+    atomic_write(path, lambda tmp: OpenEXR.File(header, channels).write(tmp), no_clobber, check="exr")
 
 
 def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_type: str | None = None,
@@ -514,7 +513,7 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None, comp
     configure_threads()
     parts = [OpenEXR.Part(header_for(layer, compression), layer_channels(layer, colour_type), n)
              for layer, n in zip(layers, names, strict=True)]
-    atomic_write(path, lambda tmp: OpenEXR.File(parts).write(tmp), no_clobber)
+    atomic_write(path, lambda tmp: OpenEXR.File(parts).write(tmp), no_clobber, check="exr")
 
 
 # --------------------------------------------------------------------------- previews
@@ -541,25 +540,20 @@ def write_preview(layer: Layer, path: str, *, no_clobber: bool = False):
 
     configure_threads()
     disp = layer.display_window
-    full = disp.union(layer.data_window) if not layer.data_window.is_empty else disp
-    img = np.zeros(full.shape + (3,), np.float32)
-    if not layer.data_window.is_empty:
-        img[layer.data_window.slices_in(full)] = layer.rgba[..., :3]
-    img = img[disp.slices_in(full)]
+    img = np.zeros(disp.shape + (3,), np.float32)
+    inside = layer.data_window.intersect(disp)  # only what is seen: a far-away window costs nothing
+    if not inside.is_empty:
+        img[inside.slices_in(disp)] = layer.rgba[inside.slices_in(layer.data_window) + (slice(0, 3),)]
     px = (srgb_encode(img) * 255.0 + 0.5).astype(np.uint8)
-    ext = os.path.splitext(path)[1]
-    target = AtomicTarget(path, no_clobber)
-    tmp = target.tmp[: -len(".exr.tmp")] + ext
-    os.replace(target.tmp, tmp)
-    target.tmp = tmp
-    out = oiio.ImageOutput.create(tmp)
-    if out is None:
-        target.abort()
-        raise WorkError(f"cannot write preview: {oiio.geterror()}", path)
     spec = oiio.ImageSpec(px.shape[1], px.shape[0], 3, "uint8")
-    ok = out.open(tmp, spec) and out.write_image(px)
-    out.close()
-    if not ok:
-        target.abort()
-        raise WorkError(f"cannot write preview: {oiio.geterror()}", path)
-    target.commit()
+
+    def fill(tmp):
+        out = oiio.ImageOutput.create(tmp)
+        if out is None:
+            raise WorkError(f"cannot write preview: {oiio.geterror()}", path)
+        ok = out.open(tmp, spec) and out.write_image(px)
+        ok = out.close() and ok  # the last bytes reach the file on close
+        if not ok:
+            raise WorkError(f"cannot write preview: {out.geterror() or oiio.geterror()}", path)
+
+    atomic_write(path, fill, no_clobber, check="image")

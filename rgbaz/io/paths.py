@@ -1,15 +1,24 @@
 """Layer specs and the paths behind them.
 
 A layer is named ``FILE`` or ``FILE:NAME`` (NAME is a part name, a view or
-a channel prefix; the readers resolve it).  ``-`` is standard input, which
-is spooled to a temporary file once, because both readers need to seek.
+a channel prefix; the readers resolve it).  The readers open a file more
+than once and seek in it, so an input that can be read only once is spooled
+into a temporary file first, once per run: ``-`` (standard input), a named
+FIFO, a character device such as ``/dev/stdin``, or a process substitution
+(``<(cat a.exr)``).  The spool is unlinked as soon as it is made (on Linux;
+elsewhere removed at exit), so no copy is ever left behind.
 """
 from __future__ import annotations
 
 import os
-import shutil
+import stat
 import sys
-import tempfile
+
+from ..errors import InputError
+from .atomic import anonymous_file
+
+#: bytes every EXR file starts with
+EXR_MAGIC = b"\x76\x2f\x31\x01"
 
 
 def split_spec(spec: str) -> tuple[str, str | None]:
@@ -34,20 +43,63 @@ def split_spec(spec: str) -> tuple[str, str | None]:
     return spec, None
 
 
-_stdin_cache: dict[str, str] = {}
+#: path -> the spool it was read into (kept open for the life of the process)
+_spooled: dict[str, str] = {}
+
+
+def _read_once(path: str) -> bool:
+    """True for inputs that can be read only once: stdin, FIFOs, character devices, sockets."""
+    if path == "-":
+        return True
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return stat.S_ISFIFO(mode) or stat.S_ISCHR(mode) or stat.S_ISSOCK(mode)
+
+
+def _spool(path: str) -> str:
+    if path == "-":
+        src = sys.stdin.buffer if sys.stdin is not None else None
+        if src is None or getattr(sys.stdin, "rgbaz_closed", False):
+            raise InputError("standard input is closed", "-")
+        close = False
+    else:
+        try:
+            src = open(path, "rb")
+        except OSError as e:
+            raise InputError(f"cannot be opened: {e.strerror or e}", path) from None
+        close = True
+    fd, real = anonymous_file("in-")
+    try:
+        # not an EXR: keep only the first bytes, so /dev/zero or a text stream is refused at once
+        head = src.read(len(EXR_MAGIC))
+        os.write(fd, head)
+        if head == EXR_MAGIC:
+            while True:
+                block = src.read(1 << 20)
+                if not block:
+                    break
+                view = memoryview(block)
+                while view:
+                    view = view[os.write(fd, view):]
+    except OSError as e:
+        raise InputError(f"cannot be read: {e.strerror or e}", path) from None
+    finally:
+        if close:
+            src.close()
+    return real
 
 
 def local_path(path: str) -> str:
-    """A path the readers can open; ``-`` spools standard input to a temporary file once.
+    """A path the readers can open and seek in; an input that can be read only once is spooled once.
 
     >>> local_path("beauty.exr")
     'beauty.exr'
     """
-    if path != "-":
+    if path in _spooled:
+        return _spooled[path]
+    if not _read_once(path):
         return path
-    if "-" not in _stdin_cache:
-        fd, tmp = tempfile.mkstemp(suffix=".exr", prefix="rgbaz-stdin-")
-        with os.fdopen(fd, "wb") as out:
-            shutil.copyfileobj(sys.stdin.buffer, out)
-        _stdin_cache["-"] = tmp
-    return _stdin_cache["-"]
+    _spooled[path] = _spool(path)
+    return _spooled[path]

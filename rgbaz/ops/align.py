@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, UsageError
 from ..model import Layer, Window, pad_array
 
 
@@ -37,8 +37,18 @@ def pad_layer(layer: Layer, window: Window) -> Layer:
 
 
 def offset_layer(layer: Layer, dx: int, dy: int) -> Layer:
-    """Move a layer's data window by (dx, dy) pixels (a sprite offset, seed A.2.1, figure A.3)."""
-    return replace(layer, data_window=layer.data_window.offset(dx, dy))
+    """Move a layer's data window by (dx, dy) pixels (a sprite offset, seed A.2.1, figure A.3).
+
+    The moved window must stay inside the coordinates an EXR file can hold (+-2^30).
+    """
+    from ..io.exrheader import MAX_COORD
+
+    moved = layer.data_window.offset(dx, dy)
+    if max(abs(moved.x0), abs(moved.y0), abs(moved.x1), abs(moved.y1)) > MAX_COORD:
+        w = moved
+        raise UsageError(f"--offset {dx},{dy} moves the data window to ({w.x0},{w.y0})-({w.x1},{w.y1}), "
+                         f"beyond the +-{MAX_COORD} coordinates an EXR file can hold", layer.name)
+    return replace(layer, data_window=moved)
 
 
 def require_z(layers, what: str):

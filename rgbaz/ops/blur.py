@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError, UsageError
+from ..limits import check_union, check_window
 from ..model import Layer, Window, union_window
 
 SHAPES = ("box", "tent", "gaussian")
@@ -256,7 +257,8 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
     headers = [read_header(specs[i]) for i in used]
     static_hdr = read_header(static) if static else None
     windows = [h.data for h in headers] + ([static_hdr.data] if static_hdr else [])
-    union = union_window(windows)
+    union = check_union(windows, [h.spec for h in headers] + ([static] if static_hdr else []),
+                        bytes_per_pixel=60)  # float64 accumulators, Z, weights, the output
     display = headers[0].display
     warnings: list[str] = []
     odd = [h.spec for h in headers[1:] if h.display != display]
@@ -415,6 +417,7 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
     op = static_op
     if static is not None:
         out_w = out_w.union(static.data_window)
+    check_window(out_w, layer.name, what="the window the vectors smear into", bytes_per_pixel=60)
         if op == "auto":
             op = "zmin" if (layer.z is not None and static.z is not None) else "over"
         if op == "under":

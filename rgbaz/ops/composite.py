@@ -44,7 +44,8 @@ from ..io import open_input, read, read_layer, split_spec
 from ..kernels.aot import kernels
 from ..kernels.codes import (FLAG_CONFUSED, FLAG_EXAMINED, HALF_TO_FLOAT, MODE_ANALYTIC, MODE_AUTO, MODE_SUBSAMPLE,
                              interleaved_iterations)
-from ..model import COLOUR, DeepLayer, Layer, Window, empty_pixels, union_window
+from ..limits import check_union
+from ..model import COLOUR, DeepLayer, Layer, Window, empty_pixels
 from .align import display_mismatch, offset_layer, require_z
 from .deep import merge_flatten
 
@@ -136,7 +137,9 @@ def _grid(layers, warn=None) -> Grid:
     for layer in layers:
         if isinstance(layer, DeepLayer):
             raise InputError("is a deep image; flatten it first or use 'rgbaz comp'", layer.name)
-    window = union_window(layer.data_window for layer in layers)
+    # output colour + Z, and the N-layer kernels' stacked copies of the inputs
+    window = check_union([layer.data_window for layer in layers], [layer.name for layer in layers],
+                         bytes_per_pixel=24 + 20 * len(layers))
     mismatch = display_mismatch(layers)
     if mismatch and warn:
         warn(f"display windows differ from the first input's ({', '.join(mismatch)}); "

@@ -51,7 +51,8 @@ import numpy as np
 from ..errors import InputError, UsageError
 from ..io import read
 from ..kernels.aot import kernels
-from ..model import COLOUR, DeepLayer, Layer, Window, union_window
+from ..limits import check_union
+from ..model import COLOUR, DeepLayer, Layer, Window
 
 Z_RULES = ("front", "alpha-weighted", "opaque")
 
@@ -140,7 +141,9 @@ class _Stack:
         if not layers:
             raise UsageError("nothing to merge: no inputs")
         self.layers = layers
-        self.window = union_window(layer.data_window for layer in layers)
+        # the offsets of every input over the union, and the flattened or tidied result
+        self.window = check_union([layer.data_window for layer in layers], [layer.name for layer in layers],
+                                  bytes_per_pixel=8 * len(layers) + 40)
         self.display = layers[0].display_window
         self.extra_names = []
         for layer in layers:

@@ -52,6 +52,7 @@ import numpy as np
 from ..camera import (Camera, normalize_plane, plane_depth_lines, plane_to_camera,
                       world_to_camera_dirs, world_to_camera_points, camera_to_world_points)
 from ..errors import InputError, UsageError
+from ..limits import check_union
 from ..model import Layer, Window, union_window
 from .align import pad_layer, require_z
 
@@ -557,7 +558,8 @@ def shadow_layer(casters: list[Layer], opts: ShadowOptions, *, light_view: Optio
     k = opts.samples or (4 if softness == 0 else 8)
 
     display = camera.display_window
-    window = union_window([display] + [c.data_window for c in casters])
+    window = check_union([display] + [c.data_window for c in casters], [None] + [c.name for c in casters],
+                         bytes_per_pixel=40)
     if receiver is not None:
         window = window.intersect(receiver.data_window)
         if window.is_empty:
