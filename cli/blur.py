@@ -85,6 +85,9 @@ def command(inputs, frames, shape, shutter_angle, offset, open_, close_, times, 
 
     if as_json and run.output == "-":
         raise UsageError("--json prints to stdout, which -o - already uses: give --report FILE instead")
+    from rgbaz.io.atomic import same_output
+    if same_output(report, run.output):
+        raise UsageError(f"--report {report} and -o {run.output} name the same file")
     specs = expand_inputs(inputs, frames)
     shutter = make_shutter(shape, angle=shutter_angle, offset=offset, open=open_, close=close_)
     if vectors:

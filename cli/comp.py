@@ -31,9 +31,16 @@ def command(inputs, method, debug_coverage, mattes, offsets, run):
       rgbaz comp a.exr b.exr c.exr --method subsample:8 -o ref.exr
       rgbaz comp a.exr b.exr --z-filter center --debug-coverage cov.exr -o out.exr
     """
+    from rgbaz.errors import UsageError
     from rgbaz.io import write_layer
+    from rgbaz.io.atomic import resolve_output, same_output
     from rgbaz.ops.composite import comp_files
 
+    if debug_coverage:
+        if same_output(debug_coverage, run.output):
+            raise UsageError(f"--debug-coverage {debug_coverage} and -o {run.output} name the same file: "
+                             "one would overwrite the other")
+        resolve_output(debug_coverage, run.no_clobber)
     result = comp_files(list(inputs), mattes=mattes, offsets=offsets, read_options=run.read_options(),
                         method=method, z_filter=run.z_filter, with_coverage=bool(debug_coverage),
                         log=run.log, warn=run.warn)

@@ -40,8 +40,10 @@ def command(a, b, channels, mask, mask_channel, fail, tolerance, peak, as_json, 
       rgbaz diff out.exr truth.exr --mask edges.exr --json
     """
     from rgbaz.errors import WorkError
-    from rgbaz.metrics import diff_files, fail_reason, format_text, json_ready
+    from rgbaz.metrics import check_threshold, diff_files, fail_reason, format_text, json_ready
 
+    if fail is not None:
+        check_threshold(fail)  # before the images are read
     result = diff_files(a, b, channels.split(",") if channels is not None else None, mask=mask,
                         mask_channel=mask_channel, tolerance=tolerance, peak=peak,
                         **run.read_options())

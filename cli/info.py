@@ -17,8 +17,11 @@ from .options import common
 @click.option("--header-only", is_flag=True, help="Read headers only: no value or deep sample statistics.")
 @click.option("--all-channels", is_flag=True,
               help="Value statistics for every channel, not only depth (Z, ZBack) and alpha.")
+@click.option("--full-stats", is_flag=True,
+              help="Statistics from every row of large parts too (by default a part above 16.7 million "
+                   "pixels is summarised from evenly spaced rows, and the output says so).")
 @common(output=False)
-def command(files, as_json, header_only, all_channels, run):
+def command(files, as_json, header_only, all_channels, full_stats, run):
     """Describe EXR files: parts, channels and their types, data and display
     windows, compression, camera attributes, the range of Z and alpha (finite
     min/max, NaN and inf counts) and, for deep parts, samples per pixel.
@@ -33,12 +36,13 @@ def command(files, as_json, header_only, all_channels, run):
       cat render.exr | rgbaz info -
     """
     from rgbaz.errors import RgbazError
-    from rgbaz.info import describe, format_text
+    from rgbaz.info import STATS_PIXELS, describe, format_text
 
     results, worst = [], 0
     for path in files:
         try:
-            desc = describe(path, stats=not header_only, all_channels=all_channels)
+            desc = describe(path, stats=not header_only, all_channels=all_channels,
+                            stats_pixels=None if full_stats else STATS_PIXELS)
         except RgbazError as e:
             if os.environ.get("RGBAZ_DEBUG") == "1" or "--debug" in sys.argv[1:]:
                 traceback.print_exc()

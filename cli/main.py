@@ -144,8 +144,8 @@ _SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if 
 def _install_signal_handlers():
     for s in _SIGNALS:
         try:
-            if signal.getsignal(s) is signal.SIG_IGN and s != signal.SIGINT:
-                continue  # nohup and friends: an ignored signal stays ignored
+            if signal.getsignal(s) is signal.SIG_IGN:
+                continue  # nohup, a shell's background job: an ignored signal stays ignored
             signal.signal(s, _on_signal)
         except (ValueError, OSError):  # not the main thread (rgbaz called from a library)
             pass

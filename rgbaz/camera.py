@@ -256,10 +256,26 @@ def world_to_camera_dirs(d_world, world_to_camera) -> np.ndarray:
     return np.asarray(d_world, np.float64) @ np.asarray(world_to_camera, np.float64)[:3, :3]
 
 
+def unit_vector(v, what: str) -> np.ndarray:
+    """``v / |v|`` without overflow: 1e308,1e308,1e308 is a direction like any other.
+
+    >>> unit_vector((1e308, 1e308, 1e308), "--light-dir").round(6).tolist()
+    [0.57735, 0.57735, 0.57735]
+    """
+    d = np.asarray(v, np.float64)
+    scale = float(np.max(np.abs(d))) if d.size else 0.0
+    if not (scale > 0 and np.isfinite(scale)):
+        raise UsageError(f"{what} must be a finite, non-zero vector")
+    d = d / scale  # largest component +-1: the norm below cannot overflow or underflow
+    return d / float(np.linalg.norm(d))
+
+
 def normalize_plane(plane) -> np.ndarray:
     """``--plane NX,NY,NZ,D`` scaled so |n| = 1 (the signed distance is then ``n.p + D``)."""
     p = np.asarray(plane, np.float64).reshape(4)
-    norm = float(np.linalg.norm(p[:3]))
-    if not norm > 0:
+    scale = float(np.max(np.abs(p[:3])))
+    if not (scale > 0 and np.isfinite(scale)):
         raise UsageError("--plane needs a non-zero normal NX,NY,NZ")
+    p = p / scale
+    norm = float(np.linalg.norm(p[:3]))
     return p / norm

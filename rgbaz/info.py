@@ -9,6 +9,9 @@ aspect), and, unless ``stats=False``, value statistics of the depth
 layer (``left.Z`` too): finite min/max and counts of finite, NaN, +inf,
 -inf and zero values.  The values are the ones stored in the file (an empty
 pixel's Z is reported as written, not as the +inf rgbaz uses after reading).
+Statistics never cost more than a bounded read: a part with more than
+:data:`STATS_PIXELS` pixels is summarised from evenly spaced bands of rows
+(``stats_rows`` says how many of how many), unless every row is asked for.
 
 Deep parts add sample statistics from OpenImageIO's deep reader
 (``ImageInput.read_native_deep_image``; OpenEXR "Interpreting OpenEXR Deep
@@ -32,7 +35,12 @@ import numpy as np
 
 from .errors import InputError
 from .io import local_path, open_input, read_channels, spec_channel_types, spec_windows
+from .limits import check_window
 from .model import ALPHA_RGB, DEPTH
+
+#: a part with more pixels than this gets statistics from evenly spaced rows (about 0.3 s of
+#: decoding), not from every row: ``info`` must not take minutes and gigabytes to print a header
+STATS_PIXELS = 1 << 24
 
 #: channel base names (after the last '.') whose values ``info`` summarises by default
 DEPTH_CHANNELS = DEPTH
@@ -169,7 +177,67 @@ def _wanted_channels(names: list[str], all_channels: bool) -> list[int]:
     return [i for i, n in enumerate(names) if _base(n) in DEPTH_CHANNELS + ALPHA_CHANNELS]
 
 
-def _flat_stats(inp, subimage: int, spec, path: str, all_channels: bool) -> dict:
+def row_bands(spec, budget: int | None) -> list[tuple[int, int]] | None:
+    """The rows ``info`` reads for statistics: None for all of them (the part has at most ``budget``
+    pixels, or ``budget`` is None), else evenly spaced bands ``[y0, y1)`` of whole chunks with at
+    most ``budget`` pixels in all (at least one band; [] when one band alone is 4x the budget).
+
+    >>> class Spec: y, width, height, tile_height = 0, 1000, 1000, 1
+    ...
+    >>> row_bands(Spec, 10**6) is None, row_bands(Spec, 100000)[:3]
+    (True, [(0, 1), (10, 11), (20, 21)])
+    """
+    h, w = spec.height, spec.width
+    if budget is None or h * w <= budget:
+        return None
+    step = spec.tile_height or _rows_per_chunk(spec)
+    if w * step > 4 * budget:
+        return []
+    nbands = -(-h // step)
+    want = max(1, budget // (w * step))
+    picks = sorted({round(k * (nbands - 1) / max(want - 1, 1)) for k in range(want)}) if want > 1 else [0]
+    return [(spec.y + k * step, min(spec.y + (k + 1) * step, spec.y + h)) for k in picks]
+
+
+def _rows_per_chunk(spec) -> int:
+    n = spec.getattribute("oiio:RowsPerChunk")
+    if isinstance(n, int) and n > 0:
+        return n
+    from .io.exrheader import LINES_PER_CHUNK
+
+    return LINES_PER_CHUNK.get(str(spec.getattribute("compression") or "").split(":")[0], 1)
+
+
+def _read_band(inp, subimage: int, spec, y0: int, y1: int, types: list[str], path: str) -> list[np.ndarray]:
+    """Every channel of rows ``[y0, y1)``, each in its stored type (runs of one type are read at once)."""
+    from .io.quiet import library_output
+
+    out: list[np.ndarray | None] = [None] * len(types)
+    i = 0
+    while i < len(types):
+        j = i
+        while j + 1 < len(types) and types[j + 1] == types[i]:
+            j += 1
+        fmt = types[i] if types[i] in ("half", "uint") else "float"
+        with library_output():
+            if spec.tile_width:
+                data = inp.read_tiles(subimage, 0, spec.x, spec.x + spec.width, y0, y1, 0, 1, i, j + 1, fmt)
+            else:
+                data = inp.read_scanlines(subimage, 0, y0, y1, 0, i, j + 1, fmt)
+        if data is None:
+            import OpenImageIO as oiio
+
+            msg = (inp.geterror() or oiio.geterror() or "").strip().splitlines()
+            raise InputError(msg[0] if msg and msg[0] else "pixel data cannot be read (damaged file?)", path)
+        data = np.asarray(data).reshape(y1 - y0, spec.width, j + 1 - i)
+        for k in range(i, j + 1):
+            out[k] = data[:, :, k - i]
+        i = j + 1
+    return out
+
+
+def _flat_stats(inp, subimage: int, spec, path: str, all_channels: bool,
+                bands: list[tuple[int, int]] | None) -> dict:
     names = list(spec.channelnames)
     types = spec_channel_types(spec)
     idx = _wanted_channels(names, all_channels)
@@ -177,22 +245,42 @@ def _flat_stats(inp, subimage: int, spec, path: str, all_channels: bool) -> dict
         return {}
     # every channel is decoded, not only the summarised ones: info doubles as an integrity
     # check (a file with damaged pixel chunks is an error, even when only RGB is damaged)
-    arrays = read_channels(inp, subimage, list(range(len(names))), types, path)
+    if bands is None:
+        arrays = read_channels(inp, subimage, list(range(len(names))), types, path)
+    else:
+        read = [_read_band(inp, subimage, spec, y0, y1, types, path) for y0, y1 in bands]
+        arrays = {i: np.concatenate([b[i].ravel() for b in read]) if read else np.zeros(0)
+                  for i in range(len(names))}
     return {names[i]: channel_stats(arrays[i]) for i in idx}
 
 
-def _deep_stats(inp, subimage: int, spec, path: str, all_channels: bool) -> tuple[dict, dict]:
+def _deep_data(inp, subimage: int, spec, path: str, y0: int | None = None, y1: int | None = None):
     import OpenImageIO as oiio
 
-    data = inp.read_native_deep_image(subimage, 0)
+    from .io.quiet import library_output
+
+    with library_output():
+        if y0 is None:
+            data = inp.read_native_deep_image(subimage, 0)
+        else:
+            data = inp.read_native_deep_scanlines(subimage, 0, y0, y1, 0, 0, spec.nchannels)
     if data is None or not data.initialized:
         msg = (inp.geterror() or oiio.geterror() or "").strip().splitlines()
         raise InputError(msg[0] if msg and msg[0] else "deep pixel data cannot be read (damaged file?)",
                          path)
-    npix = data.pixels
-    if npix != spec.width * spec.height:
-        raise InputError(f"deep data has {npix} pixels, the data window {spec.width * spec.height}", path)
-    counts = np.fromiter((data.samples(p) for p in range(npix)), dtype=np.int64, count=npix)
+    rows = spec.height if y0 is None else y1 - y0
+    if data.pixels != spec.width * rows:
+        raise InputError(f"deep data has {data.pixels} pixels, the data window {spec.width * rows}", path)
+    return data
+
+
+def _deep_stats(inp, subimage: int, spec, path: str, all_channels: bool,
+                bands: list[tuple[int, int]] | None) -> tuple[dict, dict]:
+    chunks = [_deep_data(inp, subimage, spec, path)] if bands is None else \
+        [_deep_data(inp, subimage, spec, path, y0, y1) for y0, y1 in bands]
+    per = [np.fromiter((d.samples(p) for p in range(d.pixels)), dtype=np.int64, count=d.pixels) for d in chunks]
+    counts = np.concatenate(per) if per else np.zeros(0, np.int64)
+    npix = counts.size
     total = int(counts.sum())
     samples = {
         "total": total,
@@ -204,16 +292,17 @@ def _deep_stats(inp, subimage: int, spec, path: str, all_channels: bool) -> tupl
     names = list(spec.channelnames)
     types = spec_channel_types(spec)
     stats = {}
-    nonempty = np.flatnonzero(counts)
     for c in _wanted_channels(names, all_channels):
         # DeepData has no bulk accessor in the Python bindings: one call per sample (~0.3 us each)
-        values = np.fromiter((data.deep_value(int(p), c, s) for p in nonempty for s in range(counts[p])),
+        values = np.fromiter((d.deep_value(int(p), c, s) for d, n in zip(chunks, per, strict=True)
+                              for p in np.flatnonzero(n) for s in range(n[p])),
                              dtype=np.float32 if types[c] == "half" else np.float64, count=total)
         stats[names[c]] = channel_stats(values)
     return samples, stats
 
 
-def describe_part(inp, subimage: int, path: str, *, stats: bool = True, all_channels: bool = False) -> dict:
+def describe_part(inp, subimage: int, path: str, *, stats: bool = True, all_channels: bool = False,
+                  stats_pixels: int | None = STATS_PIXELS) -> dict:
     """One part (OpenImageIO subimage) of an open file as a dict; see :func:`describe`."""
     if not inp.seek_subimage(subimage, 0):
         raise InputError(f"part {subimage} cannot be read", path)
@@ -247,19 +336,33 @@ def describe_part(inp, subimage: int, path: str, *, stats: bool = True, all_chan
         "attributes": attributes,
     }
     if stats:
-        if spec.deep:
-            part["samples"], part["stats"] = _deep_stats(inp, subimage, spec, path, all_channels)
+        bands = row_bands(spec, stats_pixels)
+        if bands is None:
+            check_window(data_w, path, bytes_per_pixel=sum(4 for _ in names) * 2)
+        elif bands:
+            part["stats_rows"] = {"read": sum(y1 - y0 for y0, y1 in bands), "of": data_w.height}
         else:
-            part["stats"] = _flat_stats(inp, subimage, spec, path, all_channels)
+            part["stats_rows"] = {"read": 0, "of": data_w.height}
+        if bands == []:
+            part["stats"] = {}
+        elif spec.deep:
+            part["samples"], part["stats"] = _deep_stats(inp, subimage, spec, path, all_channels, bands)
+        else:
+            part["stats"] = _flat_stats(inp, subimage, spec, path, all_channels, bands)
     return part
 
 
-def describe(path: str, *, stats: bool = True, all_channels: bool = False) -> dict:
+def describe(path: str, *, stats: bool = True, all_channels: bool = False,
+             stats_pixels: int | None = STATS_PIXELS) -> dict:
     """Describe the EXR file ``path`` (``-`` = standard input) as a JSON-ready dict.
 
     Keys: ``file``, ``bytes``, ``multipart``, ``deep`` (any part deep) and
     ``parts`` (see the module docstring).  ``stats=False`` reads the headers
     only; ``all_channels`` summarises every channel, not only depth and alpha.
+    A part with more than ``stats_pixels`` pixels gets its statistics from
+    evenly spaced bands of rows (:func:`row_bands`; the part's
+    ``stats_rows`` says how many were read); None reads every row (within
+    :func:`rgbaz.limits.max_pixels`).
     Raises :class:`~rgbaz.errors.InputError` for unreadable or damaged files.
     """
     inp = open_input(path)
@@ -267,7 +370,8 @@ def describe(path: str, *, stats: bool = True, all_channels: bool = False) -> di
         parts = []
         n = 0
         while inp.seek_subimage(n, 0):
-            parts.append(describe_part(inp, n, path, stats=stats, all_channels=all_channels))
+            parts.append(describe_part(inp, n, path, stats=stats, all_channels=all_channels,
+                                       stats_pixels=stats_pixels))
             n += 1
         if not parts:
             raise InputError("no image parts", path)
@@ -338,6 +442,10 @@ def format_text(desc: dict) -> str:
             lines.append(f"    samples per pixel: {hist}")
         for name, st in (p.get("stats") or {}).items():
             lines.append(_stats_line(name, st))
+        if p.get("stats_rows"):
+            r = p["stats_rows"]
+            lines.append(f"    statistics from {r['read']} of {r['of']} rows, evenly spaced (--full-stats: all rows)"
+                         if r["read"] else "    statistics: none (a row is too wide to sample; --full-stats reads all)")
         for name, value in p["camera"].items():
             if isinstance(value, list) and value and isinstance(value[0], list):
                 value = "[" + "; ".join(" ".join(_g(x) for x in row) for row in value) + "]"

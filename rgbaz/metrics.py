@@ -130,8 +130,8 @@ def diff_layers(a: Layer, b: Layer, channels=None, *, mask: np.ndarray | None = 
     window are 0 (not compared).  Returns a JSON-ready dict (see
     :func:`diff_files`).
     """
-    if tolerance < 0:
-        raise UsageError(f"--tolerance must be >= 0, got {tolerance}")
+    if not tolerance >= 0:  # also NaN, which no difference would ever exceed
+        raise UsageError(f"--tolerance must be a number >= 0, got {tolerance}")
     if not peak > 0:
         raise UsageError(f"--peak must be > 0, got {peak}")
     chans = list(channels) if channels else default_channels(a, b)
@@ -212,8 +212,15 @@ def diff_files(spec_a: str, spec_b: str, channels=None, *, mask: str | None = No
     return result
 
 
+def check_threshold(threshold: float) -> None:
+    """``--fail`` takes an RMSE >= 0 (inf: fail only on non-finite mismatches); NaN would never fail."""
+    if not threshold >= 0:
+        raise UsageError(f"--fail must be an RMSE >= 0, got {threshold}")
+
+
 def fail_reason(result: dict, threshold: float) -> str | None:
     """Why ``result`` fails ``--fail threshold`` (a channel's rmse above it, or a non-finite mismatch), or None."""
+    check_threshold(threshold)
     for name, c in result["channels"].items():
         if c["nonfinite_mismatch"]:
             return f"channel {name}: {c['nonfinite_mismatch']} pixels finite in one image only (infinite error)"

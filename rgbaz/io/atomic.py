@@ -412,6 +412,13 @@ def _copy_fd(fd: int, write) -> None:
         write(block)
 
 
+def _without(msg: str, tmp: str) -> str:
+    """A library's message without the temporary file's name (the error already names the output)."""
+    for name in (f' "{tmp}"', f" '{tmp}'", f" {tmp}", tmp, f' "{os.path.abspath(tmp)}"', os.path.abspath(tmp)):
+        msg = msg.replace(name, "")
+    return " ".join(msg.split()) or "write failed"
+
+
 def _umask() -> int:
     m = os.umask(0)
     os.umask(m)
@@ -443,13 +450,13 @@ def atomic_write(path: str, fill, no_clobber: bool = False, wrap_errors: bool = 
         try:
             fill(target.tmp)
         except OSError as e:
-            raise WorkError(f"cannot write: {e.strerror or e}", path) from None
+            raise WorkError(f"cannot write: {_without(e.strerror or str(e), target.tmp)}", path) from None
         except RgbazError:
             raise
         except Exception as e:
             if not wrap_errors:
                 raise
-            raise WorkError(f"cannot write: {e}", path) from None
+            raise WorkError(f"cannot write: {_without(str(e), target.tmp)}", path) from None
         target.commit()
     except BaseException:
         target.abort()

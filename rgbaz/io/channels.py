@@ -105,6 +105,8 @@ def plan_channels(names, types, prefix: str = "", *, colour: bool = True, alpha_
             take(c)
         if not any(c in sources for c in "RGB"):
             take(GREY)
+    if colour and not any(c in sources for c in COLOUR + (GREY,)):
+        _refuse_colour_elsewhere(names, prefix, path)
     grey = GREY in sources  # before the extras: Y asked for by name is not grey colour
     for c in DEPTH:
         take(c, base=depth_from_base)
@@ -115,6 +117,18 @@ def plan_channels(names, types, prefix: str = "", *, colour: bool = True, alpha_
         sources[e] = i
     opaque = colour and "A" not in sources and (grey or any(c in sources for c in "RGB"))
     return ChannelPlan(sources, {c: types[i] for c, i in sources.items()}, grey, opaque, colour)
+
+
+def _refuse_colour_elsewhere(names, prefix: str, path: str) -> None:
+    """A part whose colour is all under other layer names (``rgba.R`` ...) is not an empty layer:
+    say which layers there are instead of reading nothing."""
+    bases = set(COLOUR + (GREY,))
+    layers = sorted({n.rsplit(".", 1)[0] for n in names
+                     if "." in n and n.rsplit(".", 1)[1] in bases and not (prefix and n.startswith(prefix))})
+    if layers:
+        where = f"under '{prefix[:-1]}'" if prefix else "at the top level"
+        raise InputError(f"no R, G, B, A or Y channel {where}; layers in this file: {', '.join(layers)} "
+                         f"(use {path or 'FILE'}:{layers[0]})", path)
 
 
 def fill_colour(rgba, raw: dict, plan: ChannelPlan) -> None:

@@ -476,7 +476,7 @@ def layer_channels(layer: Layer, colour_type: str | None = None,
     else:
         dt = rgba.dtype if rgba.dtype in (np.float16, np.float32) else np.float32
     for k, c in enumerate(COLOUR):
-        ch[c] = np.ascontiguousarray(rgba[..., k], dtype=dt)
+        ch[c] = _colour_channel(rgba[..., k], dt, c)
     if z is not None:
         zz = np.ascontiguousarray(z, dtype=np.float32)
         ch["Z"] = zz
@@ -491,6 +491,24 @@ def layer_channels(layer: Layer, colour_type: str | None = None,
     if channels is not None:
         ch = {k: v for k, v in ch.items() if k in channels}
     return ch
+
+
+def _colour_channel(a: np.ndarray, dt, name: str) -> np.ndarray:
+    """``a`` as a contiguous ``dt`` array; float colour forced to half (--half) that overflows to inf
+    gets one warning naming the channel, not numpy's anonymous 'overflow encountered in cast'."""
+    if dt != np.float16 or a.dtype == np.float16:
+        return np.ascontiguousarray(a, dtype=dt)
+    with np.errstate(over="ignore"):
+        out = np.ascontiguousarray(a, dtype=dt)
+    if out.size and int(out.view(np.uint16).max()) >= 0x7C00:
+        n = int(np.count_nonzero(np.isinf(out) & np.isfinite(a)))
+        if n:
+            import warnings
+
+            from ..errors import RgbazWarning
+            warnings.warn(RgbazWarning(f"--half: {n} value(s) of {name} exceed the half range (65504) and are "
+                                       "written as inf"), stacklevel=4)
+    return out
 
 
 def write_parts(layers: list, path: str, *, names: list[str] | None = None, compression: str = "zip",

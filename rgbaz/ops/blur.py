@@ -266,6 +266,10 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
         warnings.append(f"{odd[0]}: display window differs from {headers[0].spec}'s "
                         f"({len(odd)} sub-frame(s)); keeping the first")
     all_z = all(h.has_z for h in headers)
+    no_z = [h.spec for h in headers if not h.has_z]
+    if no_z and len(no_z) < len(headers):
+        warnings.append(f"{no_z[0]}: no Z channel ({len(no_z)} of {len(headers)} sub-frames have none); "
+                        "the output has no Z")
     op = static_op
     if static_hdr is not None and op == "auto":
         op = "zmin" if (all_z and static_hdr.has_z) else "over"

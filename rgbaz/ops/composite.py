@@ -193,6 +193,43 @@ def _result(grid: Grid, rgba, z) -> Layer:
 
 # --------------------------------------------------------------------------- over, zmin
 
+# --------------------------------------------------------------------------- half that overflows
+
+def half_overflow(result: Layer, layers) -> list[str]:
+    """Colour channels of a half ``result`` that are +-inf although no input is infinite there: a
+    sum of half values above 65504, which half cannot hold.
+
+    One pass over the result's bits in the common case (every value finite and >= 0).
+    """
+    rgba = result.rgba
+    if rgba.dtype != np.float16 or not rgba.size or int(rgba.view(np.uint16).max()) < 0x7C00:
+        return []
+    return [c for k, c in enumerate(COLOUR)
+            if np.isinf(rgba[..., k]).any()
+            and not any(np.isinf(layer.rgba[..., k]).any() for layer in layers if layer.rgba.size)]
+
+
+def _as_float(layers) -> list:
+    return [replace(layer, rgba=layer.rgba.astype(np.float32)) if layer.rgba.dtype == np.float16 else layer
+            for layer in layers]
+
+
+def _overflow_message(what: str, channels) -> str:
+    return (f"{what}: {', '.join(channels)} exceed{'s' if len(channels) == 1 else ''} the half range "
+            "(65504) in the result; computed and written as float instead of inf")
+
+
+def warn_or_warning(warn, msg: str) -> None:
+    """``warn(msg)`` when the caller gave a callback, else a :class:`~rgbaz.errors.RgbazWarning`."""
+    if warn is not None:
+        warn(msg)
+    else:
+        import warnings
+
+        from ..errors import RgbazWarning
+        warnings.warn(RgbazWarning(msg), stacklevel=3)
+
+
 def over(layers, *, warn=None) -> Layer:
     """``layers[0] over layers[1] over ...`` (premultiplied Porter-Duff over, seed A.6).
 
@@ -200,8 +237,19 @@ def over(layers, *, warn=None) -> Layer:
     N layers are composited front to back in one pass.  Glow (alpha 0,
     rgb > 0) adds its rgb.  Z (when any input has Z) is the depth of the
     front-most non-empty pixel whose Z is not NaN.  Nothing behind an
-    exactly opaque pixel is read.
+    exactly opaque pixel is read.  Half inputs give a half result, unless
+    a channel of it would overflow half: then it is computed again in
+    float (with a warning naming the channel), never written as inf.
     """
+    out = _over(layers, warn)
+    lost = half_overflow(out, layers)
+    if lost:
+        warn_or_warning(warn, _overflow_message("over", lost))
+        out = _over(_as_float(layers), None)
+    return out
+
+
+def _over(layers, warn) -> Layer:
     flat = kernels("flat")
 
     grid = _grid(layers, warn)
@@ -331,8 +379,19 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
 
     ``z_filter`` says how the renderer filtered Z: ``closest`` (minimum over
     the pixel) or ``center``.  Returns the composite :class:`Layer`, and a
-    :class:`Coverage` too when ``with_coverage``.
+    :class:`Coverage` too when ``with_coverage``.  A half result that would
+    overflow is computed in float instead, as in :func:`over`.
     """
+    kw = dict(method=method, z_filter=z_filter, with_coverage=with_coverage, log=log)
+    out = _comp(layers, warn=warn, **kw)
+    lost = half_overflow(out[0] if with_coverage else out, layers)
+    if lost:
+        warn_or_warning(warn, _overflow_message("comp", lost))
+        out = _comp(_as_float(layers), warn=None, **kw)
+    return out
+
+
+def _comp(layers, *, method, z_filter, with_coverage, log, warn):
     comp_rows = kernels("coverage").comp_rows
     reciprocal_depth_rows = kernels("coverage").reciprocal_depth_rows
 
@@ -366,7 +425,7 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
             if log:
                 log("comp: the layers are disjoint in depth; compositing with over in depth order "
                     f"(front to back: {', '.join(layers[k].name or str(k) for k in order)})")
-            return over([layers[k] for k in order])
+            return over([layers[k] for k in order], warn=warn)
 
     rgba, view = grid.out_rgba()
     z = np.empty((h, w), np.float32)

@@ -292,12 +292,42 @@ def _flatten_tidy(deep: DeepLayer, col: np.ndarray, extra_names, z_rule: str, cu
                     out_z, acc, 0, h if w else 0)
     types = {c: deep.channel_types.get(c, "float") for c in COLOUR}
     dtype = np.float16 if all(t == "half" for t in types.values()) else np.float32
+    if dtype == np.float16:
+        lost = beyond_half(out_col[:, :4])
+        if lost:
+            import warnings
+
+            from ..errors import RgbazWarning
+            warnings.warn(RgbazWarning(f"flatten: {', '.join(COLOUR[k] for k in lost)} exceed the half range "
+                                       "(65504) in the result; written as float instead of inf"), stacklevel=3)
+            dtype = np.float32
+            types = dict.fromkeys(COLOUR, "float")
     rgba = out_col[:, :4].reshape(h, w, 4).astype(dtype)
     zz = out_z.reshape(h, w)  # empty pixels already have Z = +inf
     extra = {name: out_col[:, 4 + j].reshape(h, w).copy() for j, name in enumerate(extra_names)}
     types["Z"] = "float"
     return Layer(rgba=rgba, z=zz, data_window=deep.data_window, display_window=deep.display_window,
                  extra=extra, channel_types=types, attributes=dict(deep.attributes or {}), name=deep.name)
+
+
+HALF_MAX = 65504.0
+
+
+def beyond_half(col: np.ndarray) -> list[int]:
+    """Columns of a float ``(N, K)`` array holding finite values that half cannot (|x| > 65504).
+
+    >>> beyond_half(np.array([[1.0, 7e4, np.inf, np.nan]], np.float32))
+    [1]
+    """
+    if not col.size:
+        return []
+    hi, lo = np.fmax.reduce(col, axis=0), np.fmin.reduce(col, axis=0)  # NaN ignored
+    out = []
+    for k in np.flatnonzero((hi > HALF_MAX) | (lo < -HALF_MAX)).tolist():
+        c = col[:, k]
+        if np.any(np.isfinite(c) & (np.abs(c) > HALF_MAX)):
+            out.append(k)
+    return out
 
 
 def flatten(deep: DeepLayer, z_rule: str = "front", cull: float | None = None) -> Layer:

@@ -49,7 +49,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from ..camera import (Camera, normalize_plane, plane_depth_lines, plane_to_camera,
+from ..camera import (Camera, normalize_plane, unit_vector, plane_depth_lines, plane_to_camera,
                       world_to_camera_dirs, world_to_camera_points, camera_to_world_points)
 from ..errors import InputError, UsageError
 from ..limits import check_union
@@ -499,11 +499,7 @@ def resolve_light(opts: ShadowOptions, plane: np.ndarray, light_cam: Optional[Ca
     if opts.method == "flatten":
         return Light("directional", -plane[:3].copy())
     if opts.light_dir is not None:
-        d = np.asarray(opts.light_dir, np.float64)
-        norm = float(np.linalg.norm(d))
-        if not norm > 0:
-            raise UsageError("--light-dir must not be the zero vector")
-        return Light("directional", d / norm)
+        return Light("directional", unit_vector(opts.light_dir, "--light-dir"))
     if opts.light_pos is not None:
         return Light("point", np.asarray(opts.light_pos, np.float64))
     if light_cam is not None:

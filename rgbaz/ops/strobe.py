@@ -78,7 +78,9 @@ def find_features(alpha: np.ndarray, window: Window, display: Window,
     cols = np.flatnonzero(mask.any(axis=0))
     r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
     sub = np.ascontiguousarray(mask[r0:r1, c0:c1])
-    asub = np.ascontiguousarray(alpha[r0:r1, c0:c1], dtype=np.float32)
+    # weights of the centroid: an infinite alpha counts as full coverage, not as inf / inf = NaN
+    asub = np.nan_to_num(np.ascontiguousarray(alpha[r0:r1, c0:c1], dtype=np.float32), nan=0.0, posinf=1.0,
+                         neginf=0.0)
     labels = np.zeros(sub.shape, dtype=np.int32)
     nfg = int(sub.sum()) + 1
     parent = np.zeros(nfg, dtype=np.int64)
