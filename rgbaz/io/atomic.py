@@ -4,7 +4,7 @@ What a run promises about its output (docs/reliability.md):
 
 * **complete or untouched**: the temporary file is flushed and fsync'ed, its
   size read back and its structure checked (an EXR's headers and chunk
-  tables with :func:`rgbaz.io.validate.check_file`, another format by
+  tables with :func:`rgbaz.io.validate.check_written`, another format by
   reading it back with OpenImageIO) before it is renamed over the output.
   A full disk, a quota or an I/O error is a :class:`~rgbaz.errors.WorkError`
   naming the output (exit 1), and the old file stays as it was;
@@ -29,122 +29,15 @@ signal test wants to hit.
 """
 from __future__ import annotations
 
-import atexit
 import errno
 import os
-import re
-import socket
 import stat
 import sys
 import tempfile
 import time
 
-from ..errors import InputError, RgbazError, UsageError, WorkError
-
-#: a dead process's temporary file is removed once it is this old (seconds)
-STALE_SECONDS = 300
-TEMP_PREFIX = ".rgbaz-"
-_STALE_NAME = re.compile(r"^\.?rgbaz-(?P<host>[A-Za-z0-9_]*)-(?P<pid>\d+)-[^/]*\.tmp")
-
-#: temporary files of this process that are not yet renamed into place or removed
-_live: set[str] = set()
-
-
-def _remove_live_temps() -> None:
-    for p in list(_live):
-        try:
-            os.unlink(p)
-        except OSError:
-            pass
-        _live.discard(p)
-
-
-atexit.register(_remove_live_temps)
-
-
-def _host_tag() -> str:
-    return re.sub(r"[^A-Za-z0-9]", "_", socket.gethostname() or "host")[:32]
-
-
-def temp_prefix(dotted: bool = True) -> str:
-    """``.rgbaz-HOST-PID-``: what every temporary file of this process is named with."""
-    return f"{TEMP_PREFIX if dotted else TEMP_PREFIX[1:]}{_host_tag()}-{os.getpid()}-"
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # alive, someone else's
-        return True
-    except OSError:
-        return True
-    return True
-
-
-def clean_stale(folder: str, now: float | None = None) -> list[str]:
-    """Remove rgbaz temporary files in ``folder`` left by killed runs; returns the names removed.
-
-    Only files of this host whose PID is not alive and that were last
-    modified :data:`STALE_SECONDS` or more ago: a run writing on another
-    machine (a shared folder) or still alive is never touched.
-    """
-    removed = []
-    host = _host_tag()
-    now = time.time() if now is None else now
-    try:
-        entries = os.scandir(folder)
-    except OSError:
-        return removed
-    with entries:
-        for e in entries:
-            if not e.name.startswith((TEMP_PREFIX, TEMP_PREFIX[1:])):
-                continue
-            m = _STALE_NAME.match(e.name)
-            if not m or m["host"] != host or _pid_alive(int(m["pid"])):
-                continue
-            try:
-                if not e.is_file(follow_symlinks=False) or now - e.stat(follow_symlinks=False).st_mtime < STALE_SECONDS:
-                    continue
-                os.unlink(e.path)
-                removed.append(e.name)
-            except OSError:
-                pass
-    return removed
-
-
-def anonymous_file(prefix: str = "rgbaz-") -> tuple[int, str]:
-    """A read-write temporary file that leaves nothing behind: ``(fd, path to open it by)``.
-
-    On Linux the file is unlinked at once and opened through
-    ``/proc/self/fd/N`` (even SIGKILL leaves no copy); elsewhere it keeps a
-    name in ``$TMPDIR`` that is removed at exit.  The fd stays open for the
-    life of the process, or until :func:`close_anonymous`.
-    """
-    folder = tempfile.gettempdir()
-    clean_stale(folder)
-    fd, name = tempfile.mkstemp(prefix=temp_prefix(dotted=False) + prefix, suffix=".tmp", dir=folder)
-    proc = f"/proc/self/fd/{fd}"
-    if os.path.exists(proc):
-        os.unlink(name)
-        return fd, proc
-    _live.add(name)
-    return fd, name
-
-
-def close_anonymous(fd: int, path: str) -> None:
-    try:
-        os.close(fd)
-    except OSError:
-        pass
-    if not path.startswith("/proc/"):
-        try:
-            os.unlink(path)
-        except OSError:
-            pass
-        _live.discard(path)
-
+from ..errors import RgbazError, UsageError, WorkError
+from .tempfiles import live_temps, anonymous_file, clean_stale, close_anonymous, temp_prefix
 
 # --------------------------------------------------------------------------- the output path
 
@@ -238,17 +131,6 @@ def same_output(a: str | None, b: str | None) -> bool:
 
 # --------------------------------------------------------------------------- checking what was written
 
-def check_exr(tmp: str, path: str) -> None:
-    """The written EXR's headers and chunk tables are complete (every chunk inside the file)."""
-    from .validate import check_file
-
-    try:
-        check_file(tmp, path)
-    except InputError as e:
-        raise WorkError(f"cannot write: the written file is incomplete ({e.message}); is the disk full?",
-                        path) from None
-
-
 def check_image(tmp: str, path: str) -> None:
     """Another image format: OpenImageIO can open and read back every pixel of it."""
     import OpenImageIO as oiio
@@ -266,7 +148,7 @@ def check_image(tmp: str, path: str) -> None:
         raise WorkError("cannot write: the written file is incomplete; is the disk full?", path)
 
 
-CHECKS = {"exr": check_exr, "image": check_image, None: None}
+CHECKS = {"image": check_image, None: None}
 
 
 def _sync_and_size(fd: int, path: str) -> int:
@@ -289,9 +171,10 @@ def _test_delay() -> None:
 class AtomicTarget:
     """A temporary file that becomes ``path`` on :meth:`commit` (see the module text).
 
-    ``tmp`` is the name the writer writes to; ``check`` is ``"exr"``,
-    ``"image"``, None (only flushed, and not empty) or a function
-    ``check(tmp, path)`` raising :class:`WorkError`.  ``suffix`` is the
+    ``tmp`` is the name the writer writes to; ``check`` is a function
+    ``check(tmp, path)`` raising :class:`WorkError` (the EXR writers pass
+    :func:`rgbaz.io.validate.check_written`), ``"image"`` (read it back with
+    OpenImageIO) or None (only flushed, and not empty).  ``suffix`` is the
     temporary file's extension (default: the output's), for writers that
     choose the format by the name.
     """
@@ -309,7 +192,7 @@ class AtomicTarget:
                 fd, self.tmp = tempfile.mkstemp(prefix=temp_prefix(), suffix=".tmp" + ext, dir=folder)
             except OSError as e:
                 raise WorkError(f"cannot write: {e.strerror or e}", path) from None
-            _live.add(self.tmp)
+            live_temps.add(self.tmp)
             os.close(fd)
             self._fd = None
         else:
@@ -362,7 +245,7 @@ class AtomicTarget:
                 os.replace(self.tmp, self.real)
             except IsADirectoryError:
                 raise UsageError("is a folder, not a file name", self.path) from None
-        _live.discard(self.tmp)
+        live_temps.discard(self.tmp)
 
     def _link_new(self) -> None:
         """Give the temporary file the output's name only if that name does not exist (no race)."""
@@ -394,7 +277,7 @@ class AtomicTarget:
             os.unlink(self.tmp)
         except OSError:
             pass
-        _live.discard(self.tmp)
+        live_temps.discard(self.tmp)
 
 
 def _write_all(fd: int, data) -> None:

@@ -45,6 +45,7 @@ from . import exrheader as eh
 from .atomic import atomic_write
 from .channels import ChannelPlan, fill_colour, plan_channels
 from .paths import local_path, split_spec
+from .validate import check_written
 
 #: zlib never expands data by more than ~1032:1; a chunk claiming more is damaged
 MAX_INFLATE_RATIO = 1100
@@ -745,7 +746,7 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
         blocks = list(pool.map(lambda k: _encode_chunk(samples, columns, k, lpc, comp, level, path),
                                range(nchunks)))
     atomic_write(path, lambda tmp: _write_chunks(tmp, head, blocks), no_clobber, wrap_errors=False,
-                 check="exr")
+                 check=check_written)
 
 
 @dataclass

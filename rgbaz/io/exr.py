@@ -27,7 +27,7 @@ from .channels import ChannelPlan, fill_colour, plan_channels
 from .deep import read_deep
 from .paths import local_path, split_spec
 from .quiet import library_output, library_warning
-from .validate import check_file
+from .validate import check_file, check_written
 
 #: the compressions a flat EXR can be written with (OpenEXR's names, lower case)
 
@@ -441,7 +441,7 @@ def write_exr_file(path: str, header: dict, channels: dict, no_clobber: bool = F
     import OpenEXR
 
     configure_threads()
-    atomic_write(path, lambda tmp: OpenEXR.File(header, channels).write(tmp), no_clobber, check="exr")
+    atomic_write(path, lambda tmp: OpenEXR.File(header, channels).write(tmp), no_clobber, check=check_written)
 
 
 def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_type: str | None = None,
@@ -531,7 +531,7 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None, comp
     configure_threads()
     parts = [OpenEXR.Part(header_for(layer, compression), layer_channels(layer, colour_type), n)
              for layer, n in zip(layers, names, strict=True)]
-    atomic_write(path, lambda tmp: OpenEXR.File(parts).write(tmp), no_clobber, check="exr")
+    atomic_write(path, lambda tmp: OpenEXR.File(parts).write(tmp), no_clobber, check=check_written)
 
 
 # --------------------------------------------------------------------------- previews

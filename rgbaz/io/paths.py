@@ -15,7 +15,7 @@ import stat
 import sys
 
 from ..errors import InputError
-from .atomic import anonymous_file
+from .tempfiles import anonymous_file
 
 #: bytes every EXR file starts with
 EXR_MAGIC = b"\x76\x2f\x31\x01"

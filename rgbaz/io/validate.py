@@ -30,7 +30,7 @@ import struct
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, WorkError
 from .exrheader import ExrFile, Part, level_size, parse
 
 
@@ -61,6 +61,16 @@ def check_file(path: str, display: str | None = None) -> list[Part]:
             if isinstance(buf, mmap.mmap):
                 buf.close()
     return f.parts
+
+
+def check_written(tmp: str, path: str) -> None:
+    """A file rgbaz just wrote is complete: its headers parse and every chunk lies inside it
+    (:class:`WorkError` naming the output ``path`` otherwise: a full disk truncates silently)."""
+    try:
+        check_file(tmp, path)
+    except InputError as e:
+        raise WorkError(f"cannot write: the written file is incomplete ({e.message}); is the disk full?",
+                        path) from None
 
 
 def _fail(f: ExrFile, msg: str):

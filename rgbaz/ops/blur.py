@@ -421,7 +421,6 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
     op = static_op
     if static is not None:
         out_w = out_w.union(static.data_window)
-    check_window(out_w, layer.name, what="the window the vectors smear into", bytes_per_pixel=60)
         if op == "auto":
             op = "zmin" if (layer.z is not None and static.z is not None) else "over"
         if op == "under":
@@ -429,6 +428,7 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
         if op == "zmin" and (layer.z is None or static.z is None):
             raise InputError("has no Z channel, which --static-op zmin needs",
                              layer.name if layer.z is None else static.name)
+    check_window(out_w, layer.name, what="the window the vectors smear into", bytes_per_pixel=60)
     H, W = out_w.shape
     acc = np.zeros((H, W, 4), dtype=np.float64)
     zacc = np.full((H, W), np.inf, dtype=np.float32)
