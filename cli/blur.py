@@ -94,6 +94,9 @@ def command(inputs, subframes, shape, shutter_angle, shutter_offset, open_, clos
 
     if as_json and run.output == "-":
         raise UsageError("--json prints to stdout, which -o - already uses: give --report FILE instead")
+    from rgbaz.io.atomic import same_output
+    if same_output(report, run.output):
+        raise UsageError(f"--report {report} and -o {run.output} name the same file")
     make_shutter(shape, angle=shutter_angle, offset=shutter_offset, open=open_, close=close_)  # bad usage first
     options = dict(shape=shape, shutter_angle=shutter_angle, shutter_offset=shutter_offset, open=open_, close=close_,
                    times=times,

@@ -40,8 +40,11 @@ def command(a, b, channels, mask, mask_channel, fail, tolerance, peak, as_json, 
       rgbaz diff out.exr truth.exr --mask edges.exr --json
       rgbaz diff out.####.exr truth.####.exr --fail 0.01 --json-log diff.jsonl
     """
+    from rgbaz.metrics import check_threshold
     from rgbaz.shot import ShotRequest
 
+    if fail is not None:
+        check_threshold(fail)  # before the images are read
     run.shot(ShotRequest("diff", [a, b], None, files=dict(mask=mask),
                          options=dict(channels=channels.split(",") if channels is not None else None,
                                       mask_channel=mask_channel, tolerance=tolerance, peak=peak, fail=fail,

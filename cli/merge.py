@@ -33,8 +33,8 @@ class TileSize(click.ParamType):
                    "reaches ALPHA (e.g. 0.999). Default: keep everything.")
 @click.option("--compression", type=click.Choice(DEEP_WRITE_COMPRESSIONS, case_sensitive=False), default="zips",
               show_default=True, help="EXR compression of the output (OpenEXR allows only these for deep).")
-@click.option("--half", "colour_type", flag_value="half", help="Write colour as half (default: as the inputs).")
-@click.option("--float", "colour_type", flag_value="float", help="Write colour as float.")
+@click.option("--half", "colour_half", is_flag=True, help="Write colour as half (default: as the inputs).")
+@click.option("--float", "colour_float", is_flag=True, help="Write colour as float.")
 @click.option("--tile", type=TileSize(), default=None,
               help="Write tiles of W x H pixels instead of scan lines (every part).")
 @click.option("--views", default=None, metavar="V1,V2,...",

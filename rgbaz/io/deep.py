@@ -43,6 +43,7 @@ import numpy as np
 
 from ..errors import InputError, UsageError, WorkError
 from ..formats import DEEP_READ_COMPRESSIONS, DEEP_WRITE_COMPRESSIONS
+from ..limits import check_samples, check_window
 from ..model import COLOUR, DeepLayer, Window
 from ..threads import configure_threads, configured_threads
 from . import exrheader as eh
@@ -50,6 +51,7 @@ from .atomic import atomic_write
 from .channels import ChannelPlan, fill_colour, plan_channels
 from .exrwrite import SHARED, PartBytes, attribute, write_file
 from .paths import local_path, split_spec
+from .validate import check_written
 
 #: zlib never expands data by more than ~1032:1; a chunk claiming more is damaged
 MAX_INFLATE_RATIO = 1100
@@ -698,6 +700,7 @@ def _live_data_blocks(part: eh.Part, cc: _Counts, path: str) -> tuple[np.ndarray
     checking that each chunk's counts fit the data it says it holds."""
     nck = len(cc.chunks)
     per_sample = sum(c.size for c in part.channels)
+    check_samples(int(cc.offsets[-1]), part.data_window, path, bytes_per_sample=2 * per_sample + 24)
     chunk_samples = np.add.reduceat(cc.row_totals, cc.row_start) if nck else np.zeros(0, np.int64)
     need = chunk_samples * per_sample
     unpacked = np.fromiter((c.unpacked for c in cc.chunks), np.int64, nck)
@@ -757,6 +760,7 @@ def read_deep_counts(spec: str) -> np.ndarray:
     (406, 764)
     """
     path, real, buf, f, part, _ = _open(spec)
+    check_window(part.data_window, path, bytes_per_pixel=8)
     if not _supported(part):
         return _read_with_bindings(real, path, part, "", False, False, ()).counts
     try:
@@ -806,6 +810,7 @@ def read_deep(spec: str, zero_is_inf: bool = False, unpremultiplied: bool = Fals
     ([0, 2, 2], [1.0, 2.0], [0.0, 0.0, 0.5, 0.5])
     """
     path, real, buf, f, part, prefix = _open(spec)
+    check_window(part.data_window, path, bytes_per_pixel=8)  # the offsets, before any is decoded
     if not _supported(part):
         return _read_with_bindings(real, path, part, prefix, zero_is_inf, unpremultiplied, extra)
     plan = _plan(part, prefix, extra, path)
@@ -822,6 +827,7 @@ def read_deep(spec: str, zero_is_inf: bool = False, unpremultiplied: bool = Fals
             offsets = np.empty(counts.size + 1, np.int64)
             offsets[0] = 0
             np.cumsum(counts.ravel(), out=offsets[1:])
+            check_samples(int(offsets[-1]), part.data_window, path)
             raw = _decode_samples(buf, part, chunks, row_totals, offsets, found, path)
     except (struct.error, ValueError, IndexError, OverflowError) as e:
         raise InputError(f"damaged deep data ({e})", path) from None
@@ -965,7 +971,7 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
     """
     part = deep_part(layer, compression, colour_type=colour_type, extra=extra, level=level,
                      image_state=image_state, tile=tile, path=path)
-    atomic_write(path, lambda tmp: write_file(tmp, [part]), no_clobber, wrap_errors=False)
+    atomic_write(path, lambda tmp: write_file(tmp, [part]), no_clobber, wrap_errors=False, check=check_written)
 
 
 def check_tile(tile, path: str = "") -> tuple[int, int] | None:

@@ -49,10 +49,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..camera import (Camera, normalize_plane, plane_to_camera,
+from ..camera import (Camera, normalize_plane, unit_vector, plane_to_camera,
                       world_to_camera_dirs, world_to_camera_points)
 from ..errors import InputError, UsageError
 from ..kernels.aot import kernels
+from ..limits import check_union
 from ..model import Layer, Window, union_window
 from .align import pad_layer, require_z
 
@@ -497,11 +498,7 @@ def resolve_light(opts: ShadowOptions, plane: np.ndarray, light_cam: Camera | No
     if opts.method == "flatten":
         return Light("directional", -plane[:3].copy())
     if opts.light_dir is not None:
-        d = np.asarray(opts.light_dir, np.float64)
-        norm = float(np.linalg.norm(d))
-        if not norm > 0:
-            raise UsageError("--light-dir must not be the zero vector")
-        return Light("directional", d / norm)
+        return Light("directional", unit_vector(opts.light_dir, "--light-dir"))
     if opts.light_pos is not None:
         return Light("point", np.asarray(opts.light_pos, np.float64))
     if light_cam is not None:
@@ -555,7 +552,8 @@ def shadow_layer(casters: list[Layer], opts: ShadowOptions, *, light_view: Layer
     k = opts.samples or (4 if softness == 0 else 8)
 
     display = camera.display_window
-    window = union_window([display] + [c.data_window for c in casters])
+    window = check_union([display] + [c.data_window for c in casters], [None] + [c.name for c in casters],
+                         bytes_per_pixel=40)
     if receiver is not None:
         window = window.intersect(receiver.data_window)
         if window.is_empty:
