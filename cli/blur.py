@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from rgbaz.ops.blur import OFFSETS, SHAPES, STATIC_OPS
+from rgbaz.ops.blur import OFFSETS, SHAPES, STATIC_OPS, VECTOR_DIRECTIONS
 
 from .options import common, layer_input, output_format, shot_options
 
@@ -35,15 +35,19 @@ from .options import common, layer_input, output_format, shot_options
                    "auto: zmin when every input has Z, else over.")
 @click.option("--vectors", metavar="NAME",
               help="Vector blur: smear the one input along channels NAME.u / NAME.v (pixels per frame, "
-                   "v down the rows).")
+                   "v down the rows unless --vector-y-up, forward unless --vector-direction backward).")
 @click.option("--samples", type=click.IntRange(1), default=16, show_default=True,
               help="Vector blur: time samples across the shutter.")
 @click.option("--vector-scale", type=float, default=1.0, show_default=True,
               help="Vector blur: multiply the vectors (e.g. 2 for vectors stored per half frame).")
-@click.option("--vector-y-up", is_flag=True, help="Vector blur: v points up the image (negate it).")
+@click.option("--vector-y-up", is_flag=True,
+              help="Vector blur: v points up the image (negate it); Nuke's and most renderers' vectors do.")
+@click.option("--vector-direction", type=click.Choice(VECTOR_DIRECTIONS), default="forward", show_default=True,
+              help="Vector blur: forward vectors point to where the pixel is a frame later, backward ones "
+                   "to where it was a frame earlier (Nuke's forward/backward layers).")
 @click.option("--no-fill", is_flag=True,
               help="Vector blur: leave pixels uncovered by moving objects empty instead of filling them "
-                   "from the farther neighbours along the motion.")
+                   "with the background the object leaves behind (--static fills them when given).")
 @click.option("--no-strobe-check", is_flag=True, help="Skip the strobing analysis of the sub-frames.")
 @click.option("--json", "as_json", is_flag=True, help="Print the strobing analysis as JSON on stdout.")
 @click.option("--report", metavar="FILE", help="Write the strobing analysis as JSON to FILE.")
@@ -52,7 +56,8 @@ from .options import common, layer_input, output_format, shot_options
 @output_format
 @shot_options
 def command(inputs, subframes, shape, shutter_angle, shutter_offset, open_, close_, times, static, static_op,
-            vectors, samples, vector_scale, vector_y_up, no_fill, no_strobe_check, as_json, report, run):
+            vectors, samples, vector_scale, vector_y_up, vector_direction, no_fill, no_strobe_check, as_json,
+            report, run):
     """Motion-blur one frame from its sub-frame renders, or from motion vectors.
 
     Accumulation: the sub-frames (given in time order) are weighted by the
@@ -101,7 +106,8 @@ def command(inputs, subframes, shape, shutter_angle, shutter_offset, open_, clos
     options = dict(shape=shape, shutter_angle=shutter_angle, shutter_offset=shutter_offset, open=open_, close=close_,
                    times=times,
                    static_op=static_op, vectors=vectors, samples=samples, vector_scale=vector_scale,
-                   vector_y_up=vector_y_up, no_fill=no_fill, no_strobe_check=no_strobe_check, as_json=as_json,
+                   vector_y_up=vector_y_up, vector_direction=vector_direction, no_fill=no_fill,
+                   no_strobe_check=no_strobe_check, as_json=as_json,
                    read_options=run.read_options(), write_options=run.write_options())
     bar = _SubframeBar() if run.progress() and not vectors and not is_pattern(run.output) else None
     if bar is not None:

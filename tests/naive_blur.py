@@ -77,50 +77,70 @@ def accumulate(layers, weights, static: Layer | None = None, static_op: str = "o
     return out, zout, win
 
 
+def footprint(y, x):
+    """The pixels a unit box with top-left corner (y, x) overlaps, with the overlap areas: [((Y, X), area)]."""
+    out = []
+    for Y in (math.floor(y), math.floor(y) + 1):
+        for X in (math.floor(x), math.floor(x) + 1):
+            ay = max(0.0, min(y + 1, Y + 1) - max(y, Y))
+            ax = max(0.0, min(x + 1, X + 1) - max(x, X))
+            if ay * ax > 0:
+                out.append(((Y, X), ay * ax))
+    return out
+
+
+def area_composite(fragments):
+    """Front to back (given in order) over fragments (area w, premultiplied rgba): each takes the pixel area
+    nothing nearer has covered first and shows through the nearer ones' mean transparency for the rest."""
+    c, free = np.zeros(4), 1.0
+    for w, px in fragments:
+        in_free = min(w, free)
+        under = w - in_free
+        covered = 1.0 - free
+        tau = min(1.0, max(0.0, 1.0 - c[3] / covered)) if covered > 0 else 1.0
+        c = c + (in_free + under * tau) * px
+        free -= in_free
+    return c
+
+
 def vector_blur(layer: Layer, u, v, times, weights, static: Layer | None = None, static_depth=False):
-    """Scatter each non-empty pixel to round(p + t (u, v)), sort each target's samples by Z (stable),
-    composite front to back, average over times. No hole filling. Output covers ``out_win``."""
+    """Move each non-empty pixel's unit box to p + t (u, v), split it over the pixels it overlaps by area,
+    sort each pixel's fragments by Z (stable in source order), composite them by area front to back,
+    average over times.  No hole filling."""
     src = layer.data_window
     rgba = layer.rgba.astype(np.float64)
     z = layer.z.astype(np.float64)
-    # every target any sample reaches, plus the source window (and the static layer's)
-    pts = []
     h, w = src.shape
-    for t in times:
+    hits = []  # (t index, target (y, x) absolute, area, z, source index, rgba)
+    for k, t in enumerate(times):
         for i in range(h):
             for j in range(w):
                 if np.any(rgba[i, j] != 0):
-                    pts.append((math.floor(src.y0 + i + t * v[i, j] + 0.5), math.floor(src.x0 + j + t * u[i, j] + 0.5)))
+                    for tgt, area in footprint(src.y0 + i + t * v[i, j], src.x0 + j + t * u[i, j]):
+                        hits.append((k, tgt, area, z[i, j], i * w + j, rgba[i, j]))
     win = src
-    if pts:
-        ys, xs = [p[0] for p in pts], [p[1] for p in pts]
+    if hits:
+        ys, xs = [hh[1][0] for hh in hits], [hh[1][1] for hh in hits]
         win = win.union(Window(min(xs), min(ys), max(xs), max(ys)))
     if static is not None:
         win = win.union(static.data_window)
     srgba, sz = pad(static, win) if static is not None else (None, None)
     H, W = win.shape
     out = np.zeros((H, W, 4))
-    for t, wt in zip(times, weights, strict=True):
+    for k, wt in enumerate(weights):
         buckets = {}
-        for i in range(h):
-            for j in range(w):
-                if not np.any(rgba[i, j] != 0):
-                    continue
-                ty = math.floor(src.y0 + i + t * v[i, j] + 0.5) - win.y0
-                tx = math.floor(src.x0 + j + t * u[i, j] + 0.5) - win.x0
-                buckets.setdefault((ty, tx), []).append((z[i, j], i * w + j, rgba[i, j]))
+        for kk, (ty, tx), area, zz, s, px in hits:
+            if kk == k:
+                buckets.setdefault((ty - win.y0, tx - win.x0), []).append((zz, s, area, px))
         for y in range(H):
             for x in range(W):
-                samples = sorted(buckets.get((y, x), []), key=lambda s: (s[0], s[1]))
+                frags = sorted(buckets.get((y, x), []), key=lambda f: (f[0], f[1]))
                 if static is not None:
                     zs = sz[y, x] if static_depth else np.inf
-                    # static goes before the first sample it is strictly nearer than
-                    k = next((n for n, s in enumerate(samples) if zs < s[0]), len(samples))
-                    samples.insert(k, (zs, -1, srgba[y, x]))
-                c = np.zeros(4)
-                for s in samples:
-                    c = c + (1.0 - c[3]) * s[2]
-                out[y, x] += wt * c
+                    # static goes before the first fragment it is strictly nearer than
+                    n = next((n for n, f in enumerate(frags) if zs < f[0]), len(frags))
+                    frags.insert(n, (zs, -1, 1.0, srgba[y, x]))
+                out[y, x] += wt * area_composite([(f[2], f[3]) for f in frags])
     return out, win
 
 

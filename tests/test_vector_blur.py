@@ -85,14 +85,17 @@ def test_near_fast_object_smears_over_the_far_background():
     layer, u, v, bar = _scene(fast_in_front=True)
     out, _ = vector_blur(layer, u, v, samples=12)
     r = on(out, layer.data_window)
-    # truth: the bar at each time over the still background (uniform, so filling uncovered pixels is exact)
+    # truth: the bar at each time (at sub-pixel positions: half-pixel steps here) over the still
+    # background, by exact area; the background is uniform, so filling uncovered pixels is exact too
     times = Shutter().slice_times(12)
     truth = np.zeros_like(r)
+    cols = np.arange(r.shape[1], dtype=np.float64)
     for t in times:
+        x0 = 16 + t * 12
+        cov = np.clip(np.minimum(cols + 1, x0 + 4) - np.maximum(cols, x0), 0, 1)
         img = np.array(layer.rgba, np.float64)
         img[bar] = [0.2, 0.2, 0.2, 1.0]
-        x0 = int(np.floor(16 + t * 12 + 0.5))
-        img[2:8, x0:x0 + 4] = [1.0, 0.0, 0.0, 1.0]
+        img[2:8] = cov[None, :, None] * [1.0, 0.0, 0.0, 1.0] + (1 - cov[None, :, None]) * img[2:8]
         truth += img / 12
     np.testing.assert_allclose(r, truth, atol=TOL)
     assert np.all(r[..., 3] == pytest.approx(1.0))  # no holes where the bar was

@@ -10,10 +10,15 @@ depth per sub-frame, the accumulator holds ``sum w_i (C_i - S)`` where
 layer ``S``; ``C_i - S`` is 0 wherever the sub-frame is empty, so only the
 sub-frame's own data window is visited.
 
-Vector blur scatters every pixel of one frame to ``p + t (u, v)`` for each
-time slice ``t``, sorts the samples landing on a pixel by Z and composites
-them front to back (``over``), so a near fast object smears over the far
-background and not the other way round.
+Vector blur moves every pixel of one frame, as a unit box, to ``p + t (u, v)``
+for each time slice ``t`` and splits it over the (up to four) output pixels
+it overlaps by area (bilinear weights), so the result is a continuous
+function of the motion and its error keeps falling as slices are added
+(nearest-pixel splatting stops improving once the slices are closer than a
+pixel).  The footprints landing on a pixel are sorted by Z and composited
+front to back by area (:func:`area_over`): footprints of one surface tile
+the pixel and add up, a nearer one hides what lies under it, so a near fast
+object smears over the far background and not the other way round.
 
 Half images come in as ``uint16`` views decoded through
 :data:`rgbaz.kernels.half.HALF_TO_FLOAT`.
@@ -123,69 +128,96 @@ def finish_accumulation(acc, missing, add_static, srgba, out):
 # --------------------------------------------------------------------------- vector blur
 
 @serial
-def bucket_samples(rgba, z, u, v, t, oy, ox, out_h, out_w, offsets, order, target):
-    """Scatter pass of one time slice: counting sort of the source pixels by target pixel, then by Z.
+def bucket_samples(rgba, z, u, v, t, oy, ox, out_h, out_w, offsets, order, target, wts, cover):
+    """Scatter pass of one time slice: each source pixel's box footprint split over the output pixels.
 
-    Source pixel ``(i, j)`` lands on ``round(i + t v), round(j + t u)``
-    (in output coordinates, source origin at ``(oy, ox)``).  Empty pixels
-    and pixels landing outside the output are left out (``target = -1``).
-    ``offsets`` (``out_h * out_w + 1``) and ``order`` (source indices)
-    describe the samples of every output pixel, nearest Z first; equal Z
-    keeps source order (deterministic).
+    Source pixel ``(i, j)`` (the unit box ``[j, j+1] x [i, i+1]``) moves to
+    ``(i + t v, j + t u)`` (output coordinates, source origin at ``(oy, ox)``)
+    and overlaps up to four output pixels; entry ``4 s + k`` (source index
+    ``s``, corner ``k``) gets the overlap area in ``wts`` (bilinear weights,
+    summing to 1) and its output pixel in ``target`` (-1: empty source,
+    outside the output, or zero overlap).  ``cover`` gets every source
+    pixel's overlap, empty ones included (what moved onto each output
+    pixel: less than 1 where an object left and nothing took its place).
+    ``offsets`` (``out_h * out_w + 1``) and ``order`` (entries) describe the
+    entries of every output pixel, nearest Z first; equal Z keeps source
+    order (deterministic).
     """
     h = rgba.shape[0]
     wd = rgba.shape[1]
     npx = out_h * out_w
     for k in range(npx + 1):
         offsets[k] = 0
+    for k in range(npx):
+        cover[k] = 0.0
     for i in range(h):
         for j in range(wd):
             s = i * wd + j
-            target[s] = -1
-            if (rgba[i, j, 0] == 0.0 and rgba[i, j, 1] == 0.0 and rgba[i, j, 2] == 0.0
-                    and rgba[i, j, 3] == 0.0):
+            for k in range(4):
+                target[4 * s + k] = -1
+                wts[4 * s + k] = 0.0
+            fy = i + oy + t * v[i, j]
+            fx = j + ox + t * u[i, j]
+            if fy != fy or fx != fx:
                 continue
-            ty = math.floor(i + oy + t * v[i, j] + 0.5)
-            tx = math.floor(j + ox + t * u[i, j] + 0.5)
-            if ty != ty or tx != tx or ty < 0 or tx < 0 or ty >= out_h or tx >= out_w:
-                continue
-            p = int(ty) * out_w + int(tx)
-            target[s] = p
-            offsets[p + 1] += 1
+            y0 = math.floor(fy)
+            x0 = math.floor(fx)
+            dy = fy - y0
+            dx = fx - x0
+            empty = (rgba[i, j, 0] == 0.0 and rgba[i, j, 1] == 0.0 and rgba[i, j, 2] == 0.0
+                     and rgba[i, j, 3] == 0.0)
+            for k in range(4):
+                ty = int(y0) + (k >> 1)
+                tx = int(x0) + (k & 1)
+                wy = dy if (k >> 1) else 1.0 - dy
+                wx = dx if (k & 1) else 1.0 - dx
+                wk = wy * wx
+                if not wk > 0.0 or ty < 0 or tx < 0 or ty >= out_h or tx >= out_w:
+                    continue
+                p = ty * out_w + tx
+                cover[p] += wk
+                if empty:
+                    continue
+                target[4 * s + k] = p
+                wts[4 * s + k] = wk
+                offsets[p + 1] += 1
     for k in range(npx):
         offsets[k + 1] += offsets[k]
     # fill, using offsets[p] as a cursor, then restore it
-    for s in range(h * wd):
-        p = target[s]
+    for e in range(4 * h * wd):
+        p = target[e]
         if p >= 0:
-            order[offsets[p]] = s
+            order[offsets[p]] = e
             offsets[p] += 1
     for k in range(npx, 0, -1):
         offsets[k] = offsets[k - 1]
     offsets[0] = 0
-    # insertion sort of each bucket by Z (buckets are small: a few overlapping samples)
+    # insertion sort of each bucket by Z (buckets are small: a few overlapping footprints)
     for p in range(npx):
         a0 = offsets[p]
         a1 = offsets[p + 1]
         for m in range(a0 + 1, a1):
-            s = order[m]
+            e = order[m]
+            s = e >> 2
             zs = z[s // wd, s % wd]
             q = m - 1
-            while q >= a0 and z[order[q] // wd, order[q] % wd] > zs:
+            while q >= a0 and z[(order[q] >> 2) // wd, (order[q] >> 2) % wd] > zs:
                 order[q + 1] = order[q]
                 q -= 1
-            order[q + 1] = s
+            order[q + 1] = e
 
 
 @serial
-def fill_hole(rgba, z, u, v, si, sj, out_px):
-    """Colour for an output pixel that no sample reached although its source pixel was not empty.
+def fill_hole(rgba, z, u, v, si, sj, ahead, out_px):
+    """Colour for the part of an output pixel that nothing moved onto although its source pixel was not empty.
 
-    The object that was there has moved away; what was behind it is
-    unknown, so the nearest farther (or empty) source pixel along that
-    object's motion, on either side, stands in for the uncovered
-    background.  Writes rgba and Z into ``out_px``; returns False when no
-    such pixel is found within the motion's length.
+    The object that was there has moved on; what it uncovered is the
+    background it leaves behind, so the nearest farther (or empty) source
+    pixel is looked for from ``(si, sj)`` against the direction the object
+    went (``ahead`` = +1 when it moved along its vector, -1 when against
+    it, i.e. at times before the frame's), then, failing that, the other
+    way.  Writes rgba and Z into ``out_px``; returns False when no such
+    pixel is found within the motion's length.
     """
     h = rgba.shape[0]
     wd = rgba.shape[1]
@@ -196,12 +228,12 @@ def fill_hole(rgba, z, u, v, si, sj, out_px):
         return False
     zp = z[si, sj]
     steps = int(math.ceil(n)) + 2
-    for k in range(1, steps + 1):
-        for sign in (1.0, -1.0):
+    for sign in (-ahead, ahead):
+        for k in range(1, steps + 1):
             y = int(math.floor(si + sign * k * dv / n + 0.5))
             x = int(math.floor(sj + sign * k * du / n + 0.5))
             if y < 0 or x < 0 or y >= h or x >= wd:
-                continue
+                break
             empty = (rgba[y, x, 0] == 0.0 and rgba[y, x, 1] == 0.0 and rgba[y, x, 2] == 0.0
                      and rgba[y, x, 3] == 0.0)
             if empty or z[y, x] > zp:
@@ -213,21 +245,41 @@ def fill_hole(rgba, z, u, v, si, sj, out_px):
 
 
 @inline
-def over_behind(cr, cg, cb, ca, px):
-    """The front-to-back ``over`` step: the running result ``(cr, cg, cb, ca)`` over the pixel ``px``
-    (4 values, premultiplied) behind it."""
-    t = 1.0 - ca
-    return cr + t * px[0], cg + t * px[1], cb + t * px[2], ca + t * px[3]
+def area_over(cr, cg, cb, ca, free, px, w):
+    """Front-to-back step for a footprint covering area ``w`` of the pixel with premultiplied ``px``.
+
+    ``free`` is the area no nearer footprint has covered yet.  The footprint
+    takes free area first (footprints of one surface tile the pixel, so
+    they add up); whatever of it is left lies under the nearer ones and
+    shows through their mean transparency there.  With ``w = 1`` this is
+    ``over``; footprints that do not overlap simply add.
+    """
+    f = min(w, free)
+    g = w - f
+    k = f
+    if g > 0.0:
+        covered = 1.0 - free
+        tau = 1.0 - ca / covered if covered > 0.0 else 1.0
+        if tau < 0.0:
+            tau = 0.0
+        elif tau > 1.0:
+            tau = 1.0
+        k += g * tau
+    return cr + k * px[0], cg + k * px[1], cb + k * px[2], ca + k * px[3], free - f
 
 
 @parallel
-def composite_slice(rgba, z, u, v, oy, ox, offsets, order, weight, static_mode, srgba, sz,
+def composite_slice(rgba, z, u, v, ahead, oy, ox, offsets, order, wts, cover, weight, static_mode, srgba, sz,
                     fill_holes, acc, zacc, scratch):
-    """Front-to-back ``over`` of each output pixel's samples of one slice, added with ``weight``.
+    """Area-weighted front-to-back composite of each output pixel's footprints of one slice, added with ``weight``.
 
-    ``static_mode`` 0: no static layer; 1: the static pixel is behind every
-    sample (``over``); 2: it is placed among the samples by its Z.  ``scratch``
-    is ``(out_h, 5)`` float64 workspace for hole filling (one row per thread's row).
+    ``static_mode`` 0: no static layer; 1: the static pixel (area 1) is
+    behind every footprint (``over``); 2: it is placed among them by its Z.
+    With ``fill_holes`` and no static layer, the area nothing moved onto
+    (``1 - cover``) of a pixel whose source was not empty is filled from
+    :func:`fill_hole` at that pixel's Z; with a static layer the static
+    layer is what shows there.  ``scratch`` is ``(out_h, 5)`` float64
+    workspace (one row per output row).
     """
     out_h = acc.shape[0]
     out_w = acc.shape[1]
@@ -240,6 +292,7 @@ def composite_slice(rgba, z, u, v, oy, ox, offsets, order, weight, static_mode, 
             cg = 0.0
             cb = 0.0
             ca = 0.0
+            free = 1.0
             zmin = np.inf
             static_done = static_mode == 0
             zs = np.inf
@@ -247,37 +300,42 @@ def composite_slice(rgba, z, u, v, oy, ox, offsets, order, weight, static_mode, 
                 zs = sz[y, x]
             a0 = offsets[p]
             a1 = offsets[p + 1]
-            if a0 == a1 and fill_holes:
+            hole = 0.0
+            fz = np.inf
+            if fill_holes and static_mode == 0 and cover[p] < 1.0:
                 si = y - oy
                 sj = x - ox
                 if si >= 0 and sj >= 0 and si < h and sj < wd:
                     if not (rgba[si, sj, 0] == 0.0 and rgba[si, sj, 1] == 0.0
                             and rgba[si, sj, 2] == 0.0 and rgba[si, sj, 3] == 0.0):
-                        if fill_hole(rgba, z, u, v, si, sj, scratch[y]):
+                        if fill_hole(rgba, z, u, v, si, sj, ahead, scratch[y]):
+                            hole = 1.0 - cover[p]
                             fz = scratch[y, 4]
-                            if not static_done and zs < fz:
-                                cr, cg, cb, ca = over_behind(cr, cg, cb, ca, srgba[y, x])
-                                if zs < zmin:
-                                    zmin = zs
-                                static_done = True
-                            cr, cg, cb, ca = over_behind(cr, cg, cb, ca, scratch[y])
-                            if fz < zmin:
-                                zmin = fz
             for m in range(a0, a1):
-                s = order[m]
+                e = order[m]
+                s = e >> 2
                 i = s // wd
                 j = s % wd
                 zz = z[i, j]
+                if hole > 0.0 and fz < zz:
+                    cr, cg, cb, ca, free = area_over(cr, cg, cb, ca, free, scratch[y], hole)
+                    if fz < zmin:
+                        zmin = fz
+                    hole = 0.0
                 if not static_done and zs < zz:
-                    cr, cg, cb, ca = over_behind(cr, cg, cb, ca, srgba[y, x])
+                    cr, cg, cb, ca, free = area_over(cr, cg, cb, ca, free, srgba[y, x], 1.0)
                     if zs < zmin:
                         zmin = zs
                     static_done = True
-                cr, cg, cb, ca = over_behind(cr, cg, cb, ca, rgba[i, j])
+                cr, cg, cb, ca, free = area_over(cr, cg, cb, ca, free, rgba[i, j], wts[e])
                 if zz < zmin:
                     zmin = zz
+            if hole > 0.0:
+                cr, cg, cb, ca, free = area_over(cr, cg, cb, ca, free, scratch[y], hole)
+                if fz < zmin:
+                    zmin = fz
             if not static_done:
-                cr, cg, cb, ca = over_behind(cr, cg, cb, ca, srgba[y, x])
+                cr, cg, cb, ca, free = area_over(cr, cg, cb, ca, free, srgba[y, x], 1.0)
                 if static_mode == 2 and zs < zmin:
                     zmin = zs
             acc[y, x, 0] += weight * cr

@@ -61,6 +61,8 @@ SHAPES = ("box", "tent", "gaussian")
 OFFSETS = ("start", "centre", "center", "end")
 #: how a static layer joins the moving ones (``--static-op``)
 STATIC_OPS = ("auto", "over", "under", "zmin")
+#: which way motion vectors point (``--vector-direction``): to the next frame, or to the previous one
+VECTOR_DIRECTIONS = ("forward", "backward")
 
 
 # --------------------------------------------------------------------------- shutter
@@ -439,12 +441,16 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
     """Blur ``layer`` along per-pixel motion ``(u, v)`` (pixels per frame, v down the rows).
 
     For each of ``samples`` times ``t`` (centres of equal slices of the
-    shutter, relative to the frame's time) every non-empty pixel moves to
-    ``round(p + t (u, v))``; the samples on each pixel are sorted by Z and
-    composited front to back with ``over`` (ties keep scan order), pixels
-    uncovered by an object that moved away take the nearest farther pixel
-    along its motion (see :func:`rgbaz.kernels.blur.fill_hole`), and the
-    slices are averaged with the shutter weights.  Without Z, faster pixels
+    shutter, relative to the frame's time) every non-empty pixel's unit box
+    moves to ``p + t (u, v)`` and is split over the pixels it overlaps by
+    area (bilinear weights); the footprints on each pixel are sorted by Z
+    and composited front to back by area (ties keep scan order; see
+    :func:`rgbaz.kernels.blur.area_over`).  The part of a pixel nothing moved
+    onto after its object moved away is the background that object leaves
+    behind: with a static layer, the static layer; otherwise the nearest
+    farther (or empty) pixel behind the object along its motion (see
+    :func:`rgbaz.kernels.blur.fill_hole`).  The slices are averaged with the
+    shutter weights.  Without Z, faster pixels
     count as nearer (moving objects over their background).  A static layer
     is placed behind every sample (``over``) or among them by its Z
     (``zmin``; ``auto`` = ``zmin`` when both have Z).  Returns the layer
@@ -506,17 +512,20 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
         srgba, sz, static_mode = np.zeros((1, 1, 4), np.float32), np.full((1, 1), np.inf, np.float32), 0
     h, w = src.shape
     offsets = np.zeros(H * W + 1, dtype=np.int64)
-    order = np.zeros(max(1, h * w), dtype=np.int64)
-    target = np.zeros(max(1, h * w), dtype=np.int64)
+    entries = max(1, 4 * h * w)  # a footprint overlaps at most four output pixels
+    order = np.zeros(entries, dtype=np.int64)
+    target = np.zeros(entries, dtype=np.int64)
+    wts = np.zeros(entries, dtype=np.float64)
+    cover = np.zeros(H * W, dtype=np.float64)
     scratch = np.zeros((H, 5), dtype=np.float64)
     oy, ox = src.y0 - out_w.y0, src.x0 - out_w.x0
     kb = kernels("blur")
     for t, wt in zip(times, weights, strict=True):
         if wt == 0:
             continue
-        kb.bucket_samples(rgba, z, u, v, float(t), oy, ox, H, W, offsets, order, target)
-        kb.composite_slice(rgba, z, u, v, oy, ox, offsets, order, float(wt), static_mode, srgba, sz,
-                           bool(fill_holes), acc, zacc, scratch)
+        kb.bucket_samples(rgba, z, u, v, float(t), oy, ox, H, W, offsets, order, target, wts, cover)
+        kb.composite_slice(rgba, z, u, v, 1.0 if t >= 0 else -1.0, oy, ox, offsets, order, wts, cover,
+                           float(wt), static_mode, srgba, sz, bool(fill_holes), acc, zacc, scratch)
     dtype = layer.rgba.dtype if static is None else _colour_dtype(
         [layer.rgba.dtype == np.float16, static.rgba.dtype == np.float16])
     dtype = dtype if dtype in (np.float16, np.float32) else np.float32
@@ -535,23 +544,30 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
 
 
 def blur_vectors(spec: str, vectors: str = "motion", *, shutter: Shutter | None = None, samples: int = 16,
-                 vector_scale: float = 1.0, y_up: bool = False, static: str | None = None,
-                 static_op: str = "auto", read_options: dict | None = None,
+                 vector_scale: float = 1.0, y_up: bool = False, direction: str = "forward",
+                 static: str | None = None, static_op: str = "auto", read_options: dict | None = None,
                  fill_holes: bool = True) -> BlurResult:
     """Read ``FILE[:NAME]`` with channels ``VECTORS.u``/``VECTORS.v`` and :func:`vector_blur` it.
 
-    ``vector_scale`` multiplies the vectors (e.g. renderers that store
-    displacement per half frame, or per second: 1/fps); ``y_up`` flips v for
-    renderers whose v points up the image.  NaN vectors count as no motion
-    and NaN colours as empty; both are reported.
+    Vectors are pixels per frame.  ``vector_scale`` multiplies them (e.g.
+    renderers that store displacement per half frame, or per second:
+    1/fps); ``y_up`` flips v for vectors whose v points up the image (Nuke's
+    and most renderers' convention: their y axis points up); ``direction``
+    ``backward`` negates both for vectors that point to where the pixel was
+    a frame earlier (Nuke's ``backward`` layer) rather than to where it will
+    be a frame later (``forward``, the default).  NaN vectors count as no
+    motion and NaN colours as empty; both are reported.
     """
     from ..io.exr import read_layer
 
+    if direction not in VECTOR_DIRECTIONS:
+        raise UsageError(f"unknown vector direction '{direction}' (choose from {', '.join(VECTOR_DIRECTIONS)})")
     read_options = dict(read_options or {})
     names = (f"{vectors}.u", f"{vectors}.v")
     layer = read_layer(spec, extra=names, **read_options)
-    u = layer.extra[names[0]] * np.float32(vector_scale)
-    v = layer.extra[names[1]] * np.float32(-vector_scale if y_up else vector_scale)
+    su = np.float32(vector_scale if direction == "forward" else -vector_scale)
+    u = layer.extra[names[0]] * su
+    v = layer.extra[names[1]] * (-su if y_up else su)
     warnings = []
     bad_vec = ~(np.isfinite(u) & np.isfinite(v))
     if bad_vec.any():

@@ -284,6 +284,7 @@ def compute_blur(task, _, msgs):
             raise UsageError("--times is for sub-frame accumulation, not --vectors")
         result = blur_vectors(specs[0], o["vectors"], shutter=shutter, samples=o.get("samples", 16),
                               vector_scale=o.get("vector_scale", 1.0), y_up=o.get("vector_y_up", False),
+                              direction=o.get("vector_direction", "forward"),
                               static=static, static_op=o.get("static_op", "auto"), read_options=ro,
                               fill_holes=not o.get("no_fill", False))
     else:
