@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 
 import naive_blur as naive
 from conftest import TOL, exr_images
-from rgbaz.errors import InputError
+from rgbaz.errors import InputError, UsageError
 from rgbaz.io.exr import read_layer, write_layer
 from rgbaz.model import Layer, Window
 from rgbaz.ops.align import pad_layer
@@ -187,3 +187,79 @@ def test_beachball_vectors():
     assert np.isfinite(rgba).all() and rgba[..., 3].max() <= 1 + 1e-3 and rgba[..., 3].min() >= 0
     # blur spreads coverage but does not create or lose much of it (edges leave the data window: no)
     assert rgba[..., 3].sum() == pytest.approx(src.rgba[..., 3].astype(np.float64).sum(), rel=0.05)
+
+
+def _split_background_bar():
+    """A red bar (x 16..19, Z 1) moving 12 px/frame right over a still background that is blue left of
+    x = 18 and green from x = 18 on (Z 10): the background hidden by the bar is unknown, the bar's two
+    halves sit in front of different colours."""
+    layer, u, v, bar = _scene(fast_in_front=True)
+    layer.rgba[:, :18] = [0.0, 0.0, 0.8, 1.0]
+    layer.rgba[:, 18:] = [0.0, 0.8, 0.0, 1.0]
+    layer.rgba[bar] = [1.0, 0.0, 0.0, 1.0]
+    return layer, u, v, bar
+
+
+def test_holes_take_the_background_the_object_leaves_behind():
+    layer, u, v, bar = _split_background_bar()
+    # one slice at t = +0.25: the bar is 3 px right of its frame position and has uncovered x 16..18,
+    # which lie behind it (to its left): the background there is the blue it left behind, even at x 18,
+    # nearer to the green on its other side
+    late, _ = vector_blur(layer, u, v, shutter=Shutter(0.0, 0.5), samples=1)
+    r = on(late, layer.data_window)
+    np.testing.assert_allclose(r[2:8, 16:19], np.broadcast_to([0, 0, 0.8, 1], (6, 3, 4)), atol=TOL)
+    np.testing.assert_allclose(r[2:8, 19:23], np.broadcast_to([1, 0, 0, 1], (6, 4, 4)), atol=TOL)
+    # at t = -0.25 the bar went left, so the pixels it uncovered (x 17..19) take the green on its right
+    early, _ = vector_blur(layer, u, v, shutter=Shutter(-0.5, 0.0), samples=1)
+    r = on(early, layer.data_window)
+    np.testing.assert_allclose(r[2:8, 17:20], np.broadcast_to([0, 0.8, 0, 1], (6, 3, 4)), atol=TOL)
+
+
+def test_holes_at_sub_pixel_positions_are_partly_filled():
+    layer, u, v, bar = _split_background_bar()
+    # t = +0.125: 1.5 px right; x 16 is uncovered, x 17 half covered by the bar's trailing edge
+    out, _ = vector_blur(layer, u, v, shutter=Shutter(0.0, 0.25), samples=1)
+    r = on(out, layer.data_window)
+    np.testing.assert_allclose(r[4, 16], [0, 0, 0.8, 1], atol=TOL)
+    np.testing.assert_allclose(r[4, 17], [0.5, 0, 0.4, 1], atol=TOL)
+    np.testing.assert_allclose(r[4, 21], [0.5, 0.4, 0, 1], atol=TOL)  # leading edge half over the green
+
+
+def test_static_layer_fills_the_holes():
+    layer, u, v, bar = _split_background_bar()
+    sw = layer.data_window
+    static = Layer(rgba=np.broadcast_to(np.float32([0.3, 0.3, 0.3, 1.0]), sw.shape + (4,)).copy(),
+                   z=np.full(sw.shape, 50.0, np.float32), data_window=sw, display_window=sw)
+    out, _ = vector_blur(layer, u, v, shutter=Shutter(0.0, 0.5), samples=1, static=static, static_op="over")
+    r = on(out, sw)
+    np.testing.assert_allclose(r[2:8, 16:19], np.broadcast_to([0.3, 0.3, 0.3, 1], (6, 3, 4)), atol=TOL)
+    np.testing.assert_allclose(r[:, :16], layer.rgba[:, :16], atol=TOL)  # elsewhere the frame covers it
+
+
+def test_backward_vectors_and_nuke_y_up(tmp_path):
+    _, frame, u, v = _disc_frames(4)
+    f1, f2 = str(tmp_path / "fwd.exr"), str(tmp_path / "bwd.exr")
+    write_layer(Layer(rgba=frame.rgba, z=frame.z, data_window=frame.data_window,
+                      display_window=frame.display_window, extra={"forward.u": u, "forward.v": v}), f1)
+    # Nuke's backward layer, y up: points to where the pixel was a frame earlier, v up the image
+    write_layer(Layer(rgba=frame.rgba, z=frame.z, data_window=frame.data_window,
+                      display_window=frame.display_window, extra={"backward.u": -u, "backward.v": v}), f2)
+    a = blur_vectors(f1, "forward", samples=8, shutter=Shutter(0.0, 1.0))
+    b = blur_vectors(f2, "backward", samples=8, shutter=Shutter(0.0, 1.0), direction="backward", y_up=True)
+    np.testing.assert_allclose(b.layer.rgba, a.layer.rgba, atol=TOL)
+    c = blur_vectors(f2, "backward", samples=8, shutter=Shutter(0.0, 1.0))  # read as forward: the other way
+    assert c.layer.data_window != a.layer.data_window
+    with pytest.raises(UsageError):
+        blur_vectors(f1, "forward", direction="sideways")
+
+
+def test_error_keeps_falling_past_the_nearest_pixel_floor():
+    # 40 px/frame: from 32 samples on the slices are closer than 2 px, where nearest-pixel splatting
+    # stopped improving; area splatting keeps getting closer to the accumulated truth
+    truth, frame, u, v = _disc_frames(512, motion=(40.0, 13.0), size=(40, 72))
+    errs = {}
+    for s in (8, 16, 32):
+        out, _ = vector_blur(frame, u, v, samples=s)
+        d = on(out, frame.data_window) - truth
+        errs[s] = float(np.sqrt(np.mean(d * d)))
+    assert errs[8] > 2 * errs[16] > 4 * errs[32] * 0.9, errs
