@@ -16,6 +16,7 @@ one-line error (or warning).
 """
 from __future__ import annotations
 
+import functools
 import os
 import re
 import sys
@@ -44,14 +45,23 @@ class Said:
         return ""
 
 
-def _flush_c_stdio() -> None:
-    """Flush the C library's stdout buffer into the scratch file, not into the real stdout later."""
+@functools.cache
+def _c_fflush():
+    """libc's ``fflush``, looked up once (each ``ctypes.CDLL`` makes new function classes: memory that
+    grew with every read), or None where there is no libc to ask."""
     try:
         import ctypes
 
-        ctypes.CDLL(None).fflush(None)
-    except (OSError, AttributeError, ImportError):  # pragma: no cover - no libc to ask
-        pass
+        return ctypes.CDLL(None).fflush
+    except (OSError, AttributeError, ImportError):  # pragma: no cover
+        return None
+
+
+def _flush_c_stdio() -> None:
+    """Flush the C library's stdout buffer into the scratch file, not into the real stdout later."""
+    fflush = _c_fflush()
+    if fflush is not None:
+        fflush(None)
 
 
 @contextmanager
