@@ -1,0 +1,334 @@
+"""Issue 12: every subcommand over damaged files, checked for one-line errors and bounded cost.
+
+Inputs: OpenEXR's damaged sample set (``Damaged/``, via conftest.exr_images)
+and deterministic mutations of the sample layers (bit flips, truncations,
+header field edits, chunk table edits; fixed seed).  Every input goes
+through ``info``, ``diff``, ``over``, ``zmin``, ``comp``, ``merge``,
+``flatten``, ``blur`` and ``shadow``.  A run passes when it
+
+* exits 0 (the input was readable after all) or 2 (a bad input), never 1
+  (an internal error, out of memory) and never with an exception;
+* prints only ``rgbaz: ...`` lines on stderr, with exactly one
+  ``rgbaz: error:`` line, the last, when it fails; nothing from a C++
+  library on stdout or stderr, no traceback;
+* takes at most :data:`SECONDS` and keeps the worker under :data:`RSS_MB`.
+
+Commands run in worker processes (``main()`` in-process, stdout and stderr
+captured at the file-descriptor level, so what OpenEXR prints is seen); a
+worker that crashes or stops answering is restarted after the input it was
+on, which is reported.  ``RGBAZ_FUZZ_MUTANTS=N`` (default 240) sets how many
+mutated files are made; ``RGBAZ_FUZZ_ALL=1`` runs every command on every
+mutant (by default each mutant gets ``info`` and three of the others, in
+turn), which is the bigger run.
+"""
+from __future__ import annotations
+
+import json
+import os
+import select
+import struct
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import SAMPLES, exr_images
+
+#: a command that takes longer than this (on a loaded 2-core machine) is a failure
+SECONDS = 30.0
+#: and a worker whose peak resident memory grows beyond this
+RSS_MB = 2500.0
+HANG_SECONDS = 120.0
+
+VALID = SAMPLES / "moving_disc" / "sub.0001.exr"
+COMMANDS = ("info", "diff", "over", "zmin", "comp", "merge", "flatten", "blur", "shadow")
+
+WORKER = r'''
+import json, os, resource, sys, tempfile, time
+proto = os.fdopen(os.dup(1), "w")
+from rgbaz.cli.main import main
+
+sinks = [tempfile.TemporaryFile(), tempfile.TemporaryFile()]
+
+def run(args):
+    for f in sinks:
+        f.seek(0)
+        f.truncate()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    os.dup2(sinks[0].fileno(), 1)
+    os.dup2(sinks[1].fileno(), 2)
+    code = 0
+    try:
+        main(list(args))
+    except SystemExit as e:
+        code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    except BaseException as e:
+        code = f"escaped {type(e).__name__}: {e}"
+    finally:
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except Exception:
+            pass
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        os.close(saved[0])
+        os.close(saved[1])
+    texts = []
+    for f in sinks:
+        f.seek(0)
+        texts.append(f.read(1 << 14).decode("utf-8", "replace"))
+    return code, texts[0], texts[1]
+
+for line in sys.stdin:
+    job = json.loads(line)
+    t0 = time.time()
+    code, out, err = run(job["args"])
+    proto.write(json.dumps({"id": job["id"], "rc": code, "stdout": out, "stderr": err,
+                            "seconds": time.time() - t0,
+                            "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}) + "\n")
+    proto.flush()
+'''
+
+
+def _args(command: str, path: str, out: str) -> list[str]:
+    valid = str(VALID)
+    return {
+        "info": ["info", path],
+        "diff": ["diff", path, valid],
+        "over": ["over", path, valid, "-o", out],
+        "zmin": ["zmin", path, valid, "-o", out],
+        "comp": ["comp", path, valid, "-o", out],
+        "merge": ["merge", path, "-o", out],
+        "flatten": ["flatten", path, "-o", out],
+        "blur": ["blur", path, valid, "-o", out],
+        "shadow": ["shadow", path, "-o", out],
+    }[command]
+
+
+def _run_jobs(jobs: list[dict]) -> list[dict]:
+    """Run ``jobs`` in one worker, restarting it after a crash or hang (that job is reported)."""
+    results: list[dict] = []
+    todo = list(jobs)
+    env = dict(os.environ)
+    env.pop("RGBAZ_DEBUG", None)
+    while todo:
+        proc = subprocess.Popen([sys.executable, "-c", WORKER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                stderr=subprocess.DEVNULL, text=True, env=env)
+        while todo:
+            # one job at a time: writing them all at once fills both pipes (jobs in, results out) and
+            # deadlocks once they hold more than a pipe buffer
+            try:
+                proc.stdin.write(json.dumps(todo[0]) + "\n")
+                proc.stdin.flush()
+            except BrokenPipeError:  # the worker died after its last answer: its exit code says why
+                ready, line = True, None
+            else:
+                ready, _, _ = select.select([proc.stdout], [], [], HANG_SECONDS)
+                line = proc.stdout.readline() if ready else None
+            if not line:
+                proc.kill()
+                proc.wait()
+                results.append({**todo.pop(0), "crash": "hang" if not ready else f"exit {proc.returncode}"})
+                break
+            rec = json.loads(line)
+            job = todo.pop(0)
+            assert rec["id"] == job["id"]
+            results.append({**job, **rec})
+        else:
+            proc.stdin.close()
+            proc.stdout.close()
+            proc.wait()
+    return results
+
+
+def _problem(r: dict) -> str | None:
+    """What is wrong with one result, or None."""
+    if "crash" in r:
+        return f"worker {r['crash']}"
+    rc, err, out = r["rc"], r["stderr"], r["stdout"]
+    if not isinstance(rc, int):
+        return rc
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    if rc not in (0, 2):
+        return f"exit {rc}: {err.strip()[:300]}"
+    if "Traceback" in err or any(not ln.startswith("rgbaz: ") for ln in lines):
+        return f"stray stderr: {err.strip()[:400]}"
+    errors = [ln for ln in lines if ln.startswith("rgbaz: error: ")]
+    if rc == 2 and (len(errors) != 1 or lines[-1] != errors[0]):
+        return f"not one error line: {err.strip()[:400]}"
+    if rc == 0 and errors:
+        return f"exit 0 with an error line: {errors[0]}"
+    if out and (r["args"][0] not in ("info", "diff") or rc != 0):
+        return f"stray stdout: {out.strip()[:300]}"
+    if r["seconds"] > SECONDS:
+        return f"took {r['seconds']:.1f} s"
+    if r["rss_mb"] > RSS_MB:
+        return f"worker memory reached {r['rss_mb']:.0f} MB"
+    return None
+
+
+def _check(files: list[Path], commands_for, tmp_path) -> tuple[int, float]:
+    jobs = []
+    for k, f in enumerate(files):
+        for c in commands_for(k):
+            out = str(tmp_path / f"out{k}_{c}.exr")
+            jobs.append({"id": len(jobs), "file": str(f), "args": _args(c, str(f), out)})
+    halves = [jobs[0::2], jobs[1::2]]
+    t0 = time.time()
+    with ThreadPoolExecutor(2) as pool:
+        results = [r for batch in pool.map(_run_jobs, halves) for r in batch]
+    elapsed = time.time() - t0
+    assert len(results) == len(jobs)
+    problems = []
+    for r in results:
+        why = _problem(r)
+        if why:
+            problems.append(f"rgbaz {' '.join(r['args'][:1])} {r['file']}: {why}")
+    assert not problems, f"{len(problems)} of {len(jobs)} runs:\n" + "\n".join(problems[:40])
+    return len(jobs), elapsed
+
+
+# --------------------------------------------------------------------------- mutants
+
+def _header_end(data: bytes) -> int:
+    """Where the (first) header ends: the chunk offset table starts there."""
+    try:
+        from rgbaz.io import exrheader
+
+        return exrheader.parse(data, "x").data_start
+    except Exception:  # noqa: BLE001 - a mutant's source is valid; this is only a guess for it
+        return min(len(data), 400)
+
+
+def _attr_value(data: bytearray, name: bytes) -> tuple[int, int] | None:
+    """(offset, size) of attribute ``name``'s value in the first header, or None."""
+    i = data.find(name + b"\0")
+    if i < 0:
+        return None
+    j = data.find(b"\0", i + len(name) + 1)
+    if j < 0 or j + 5 > len(data):
+        return None
+    size = struct.unpack_from("<i", data, j + 1)[0]
+    return j + 5, size
+
+
+_INTS = [0, 1, -1, 2, 255, 2**30, -(2**30), 2**31 - 1, -(2**31), 1_000_000_000, -1_000_000_000, 20000, 65535]
+
+
+def mutate(data: bytes, rng: np.random.Generator) -> tuple[bytes, str]:
+    """One deterministic mutation of an EXR file: (bytes, what was done)."""
+    b = bytearray(data)
+    n = len(b)
+    head = _header_end(data)
+    kind = rng.choice(["flip", "header_flip", "truncate", "field", "offsets", "zero", "append"])
+    if kind == "flip":
+        for _ in range(int(rng.integers(1, 9))):
+            b[int(rng.integers(0, n))] ^= 1 << int(rng.integers(0, 8))
+    elif kind == "header_flip":
+        for _ in range(int(rng.integers(1, 4))):
+            b[int(rng.integers(0, head))] ^= 1 << int(rng.integers(0, 8))
+    elif kind == "truncate":
+        b = b[: int(rng.integers(0, n))]
+    elif kind == "field":
+        name = rng.choice([b"dataWindow", b"displayWindow", b"compression", b"channels", b"lineOrder",
+                           b"chunkCount", b"tiles"])
+        where = _attr_value(b, bytes(name))
+        if where is None:
+            kind = "field (absent)"
+        else:
+            pos, size = where
+            if name in (b"dataWindow", b"displayWindow"):
+                k = int(rng.integers(0, 4))
+                struct.pack_into("<i", b, pos + 4 * k, int(rng.choice(_INTS)))
+                kind = f"{name.decode()}[{k}]"
+            elif name == b"channels":
+                # a pixel type or a sampling rate of one channel
+                names_end = [i for i in range(pos, min(pos + size, n)) if b[i] == 0]
+                if names_end:
+                    i = int(rng.choice(names_end))
+                    field = int(rng.choice([0, 8, 12]))
+                    if i + 1 + field + 4 <= n:
+                        struct.pack_into("<i", b, i + 1 + field, int(rng.choice(_INTS)))
+                kind = "channels"
+            elif size >= 1 and pos < n:
+                b[pos] = int(rng.integers(0, 256))
+                kind = name.decode()
+    elif kind == "offsets":
+        if head + 8 <= n:
+            k = int(rng.integers(0, max(1, (n - head) // 8)))
+            pos = min(head + 8 * k, n - 8)
+            struct.pack_into("<Q", b, pos, int(rng.choice([0, 1, n - 1, n + 100, 2**63, int(rng.integers(0, n))])))
+    elif kind == "zero":
+        lo = int(rng.integers(head, n)) if head < n else 0
+        hi = min(n, lo + int(rng.integers(1, 256)))
+        b[lo:hi] = bytes(hi - lo)
+    else:
+        b += rng.integers(0, 256, int(rng.integers(1, 64)), dtype=np.uint8).tobytes()
+    return bytes(b), str(kind)
+
+
+def _sources(tmp_path) -> list[Path]:
+    """The sample layers, plus a small deep file and a multi-part file made here."""
+    from rgbaz.io import write_deep, write_parts
+    from rgbaz.model import DeepLayer, Layer, Window
+
+    files = sorted(SAMPLES.glob("*/*.exr"))
+    w = Window(0, 0, 5, 3)
+    counts = np.arange(24) % 3
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    n = int(offsets[-1])
+    deep = DeepLayer(offsets, np.full((n, 4), 0.25, np.float32), np.linspace(1, 5, n).astype(np.float32),
+                     np.linspace(1.5, 6, n).astype(np.float32), w, w, has_zback=True)
+    write_deep(deep, str(tmp_path / "deep.exr"))
+    flat = Layer(np.full((4, 6, 4), 0.5, np.float16), np.ones((4, 6), np.float32), w, w)
+    write_parts([flat, flat], str(tmp_path / "parts.exr"), names=["left", "right"])
+    return files + [tmp_path / "deep.exr", tmp_path / "parts.exr"]
+
+
+def test_every_command_on_mutated_samples(tmp_path):
+    count = int(os.environ.get("RGBAZ_FUZZ_MUTANTS", "240"))
+    every = os.environ.get("RGBAZ_FUZZ_ALL") == "1"
+    rng = np.random.default_rng(1212)
+    sources = _sources(tmp_path)
+    data = {p: p.read_bytes() for p in sources}
+    folder = tmp_path / "mutants"
+    folder.mkdir()
+    files = []
+    for k in range(count):
+        src = sources[k % len(sources)]
+        b, kind = mutate(data[src], rng)
+        path = folder / f"m{k:04d}_{src.parent.name}_{src.stem}.exr"
+        path.write_bytes(b)
+        files.append(path)
+    others = [c for c in COMMANDS if c != "info"]
+
+    def commands_for(k):
+        if every:
+            return COMMANDS
+        return ("info",) + tuple(others[(3 * k + j) % len(others)] for j in range(3))
+
+    n, elapsed = _check(files, commands_for, tmp_path)
+    print(f"{n} runs over {len(files)} mutants in {elapsed:.1f} s")
+
+
+@pytest.mark.realfiles
+def test_every_command_on_the_damaged_set(tmp_path):
+    folder = exr_images("Damaged")
+    files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.endswith((".rst", ".md")))
+    assert len(files) > 100
+    n, elapsed = _check(files, lambda k: COMMANDS, tmp_path)
+    print(f"{n} runs over {len(files)} damaged files in {elapsed:.1f} s")
+
+
+def test_mutations_are_deterministic():
+    src = VALID.read_bytes()
+    a = [mutate(src, np.random.default_rng(5)) for _ in range(3)]
+    b = [mutate(src, np.random.default_rng(5)) for _ in range(3)]
+    assert a == b and any(m != src for m, _ in a)
