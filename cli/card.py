@@ -68,7 +68,7 @@ def card_options(f):
 @common()
 @output_format
 def command(image, at, path_file, size, anchor, facing, normal, up, roll, color, opacity, loop, loop_offset,
-            like, frames, time_, subframes, texture_colorspace, quality, deep, camera_fov, camera_matrix, run):
+            like, time_, subframes, texture_colorspace, quality, deep, camera_fov, camera_matrix, run):
     """Make a layer of one textured card placed in the reference layer's world.
 
     The card is a quad of --size world units at --at, facing the camera (or
@@ -102,7 +102,8 @@ def command(image, at, path_file, size, anchor, facing, normal, up, roll, color,
         label=image or loop)
     spec.validate()
     n = render_to_files(
-        [spec], like, run.output, frames=frames, time=time_, subframes=subframes, deep=deep,
+        # common() collects --frames into run, as it does for every command
+        [spec], like, run.output, frames=run.frames, time=time_, subframes=subframes, deep=deep,
         quality=Quality.named(quality), camera_fov=camera_fov,
         camera_matrix=tuple(parse_floats(camera_matrix, 16, "--camera-matrix")) if camera_matrix else None,
         write_options=run.write_options(), log=run.log, warn=run.warn)

@@ -12,7 +12,7 @@ from .options import common, output_format
 @card_options
 @common()
 @output_format
-def command(card_list, like, frames, time_, subframes, texture_colorspace, quality, deep, camera_fov,
+def command(card_list, like, time_, subframes, texture_colorspace, quality, deep, camera_fov,
             camera_matrix, run):
     """Render a list of cards (a forest, a cloud bank, a parallax set) into one layer.
 
@@ -40,7 +40,7 @@ def command(card_list, like, frames, time_, subframes, texture_colorspace, quali
             if s.colorspace == "auto":
                 s.colorspace = texture_colorspace
     n = render_to_files(
-        specs, like, run.output, frames=frames, time=time_, subframes=subframes, deep=deep,
+        specs, like, run.output, frames=run.frames, time=time_, subframes=subframes, deep=deep,
         quality=Quality.named(quality), camera_fov=camera_fov,
         camera_matrix=_matrix(camera_matrix), write_options=run.write_options(), log=run.log, warn=run.warn)
     run.log(f"cards: {len(specs)} card{'s' if len(specs) != 1 else ''}, {n} file{'s' if n != 1 else ''} written")
