@@ -153,7 +153,7 @@ def test_failed_frames_do_not_stop_the_run(shot, capsys):
     d, fg, bg = shot
     with open(d / "fg.0002.exr", "r+b") as fh:  # damaged: bad input, exit 2
         fh.truncate(200)
-    os.mkdir(d / "o.0004.exr")  # cannot be replaced by a file: a failure while working
+    os.mkdir(d / "o.0004.exr")  # a folder where the frame's output goes: a bad output name (exit 2)
     code, _, err = cli(capsys, "over", fg, bg, "-o", d / "o.####.exr")
     assert code == 2
     summary = err.strip().splitlines()[-1]
@@ -161,8 +161,13 @@ def test_failed_frames_do_not_stop_the_run(shot, capsys):
     assert err.count("rgbaz: error: frame 2:") == 1 and err.count("rgbaz: error: frame 4:") == 1
     os.replace(d / "fg.0001.exr", d / "keep.exr")
     os.replace(d / "fg.0003.exr", d / "fg.0002.exr")
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full to fail a write with")
+    os.rmdir(d / "o.0004.exr")
+    os.symlink("/dev/full", d / "o.0004.exr")  # written through to a full device: a failure while working
     code, _, err = cli(capsys, "over", fg, bg, "--frames", "2,4-5", "-o", d / "o.####.exr")
     assert code == 1, err  # only the write failed: exit 1
+    assert "frame 4:" in err and os.path.islink(d / "o.0004.exr")
     assert not [p for p in d.iterdir() if p.name.startswith(".rgbaz")]  # nothing half-written left
 
 
