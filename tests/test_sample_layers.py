@@ -519,8 +519,9 @@ def _compare_trees(a: Path, b: Path):
 @pytest.mark.slow
 def test_generator_is_deterministic(tmp_path):
     out = tmp_path / "regen"
+    # the card scenes' edge-refined ray tracing makes this the slowest test (about 4 min under load)
     subprocess.run([sys.executable, str(SAMPLES / "generate.py"), "--out", str(out), "-q"],
-                   check=True, timeout=300)
+                   check=True, timeout=900)
     _compare_trees(SAMPLES, out)
     # byte-for-byte on the same machine run twice
     out2 = tmp_path / "regen2"
