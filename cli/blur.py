@@ -8,6 +8,7 @@ import click
 from rgbaz.ops.blur import OFFSETS, SHAPES, STATIC_OPS
 
 from .options import common, layer_input, output_format
+from .progress import Progress
 
 
 @click.command(name="blur")
@@ -90,27 +91,16 @@ def command(inputs, frames, shape, shutter_angle, shutter_offset, open_, close_,
             raise UsageError(f"--vectors blurs one frame; got {len(specs)} inputs")
         if times:
             raise UsageError("--times is for sub-frame accumulation, not --vectors")
-        result = blur_vectors(specs[0], vectors, shutter=shutter, samples=samples, vector_scale=vector_scale,
-                              y_up=vector_y_up, static=static, static_op=static_op,
-                              read_options=run.read_options(), fill_holes=not no_fill)
+        with Progress(run, "blur", "time samples") as progress:
+            result = blur_vectors(specs[0], vectors, shutter=shutter, samples=samples, vector_scale=vector_scale,
+                                  y_up=vector_y_up, static=static, static_op=static_op,
+                                  read_options=run.read_options(), fill_holes=not no_fill, progress=progress)
     else:
         t = parse_times(times, len(specs)) if times else None
-        bar = None
-        progress = None
-        if run.progress() and len(specs) > 1:
-            bar = click.progressbar(length=len(specs), label="rgbaz blur", file=click.get_text_stream("stderr"))
-            bar.__enter__()
-
-            def progress(done, total):
-                bar.length = total
-                bar.update(1)
-        try:
+        with Progress(run, "blur", "sub-frames") as progress:
             result = blur_subframes(specs, shutter=shutter, times=t, static=static, static_op=static_op,
                                     read_options=run.read_options(), analyse=not no_strobe_check,
                                     progress=progress)
-        finally:
-            if bar is not None:
-                bar.__exit__(None, None, None)
     for w in result.warnings:
         run.warn(w)
     for n in result.notes:

@@ -5,6 +5,10 @@
 --z-filter); ``output_format`` adds --compression and --half/--float;
 ``attachments`` adds --matte and --offset (over, zmin, comp).
 Commands receive them as a :class:`Run` object named ``run``.
+
+Defaults can be set in the environment: :data:`ENV` is the one table of
+``RGBAZ_*`` variables (click's ``envvar``; an option given on the command
+line wins, and a bad value is a usage error like a bad option).
 """
 from __future__ import annotations
 
@@ -16,6 +20,19 @@ from dataclasses import dataclass
 import click
 
 from rgbaz.formats import COMPRESSIONS
+
+#: option -> the environment variable that sets its default (docs/install.md lists them with the others)
+ENV = {
+    "threads": "RGBAZ_THREADS",
+    "compression": "RGBAZ_COMPRESSION",
+    "z_filter": "RGBAZ_Z_FILTER",
+    "zero_is_inf": "RGBAZ_ZERO_IS_INF",
+    "no_clobber": "RGBAZ_NO_CLOBBER",
+}
+
+
+def _env(name: str) -> dict:
+    return dict(envvar=ENV[name], show_envvar=True)
 
 
 @dataclass
@@ -84,14 +101,15 @@ def common(output: bool = True, output_required: bool = True):
             click.option("-v", "--verbose", count=True, help="Say more on stderr (repeat for more)."),
             click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors."),
             click.option("--threads", type=click.IntRange(0), default=0, show_default=True,
-                         help="Worker threads (0 = all cores)."),
+                         help="Worker threads (0 = all cores).", **_env("threads")),
             click.option("--debug", is_flag=True, help="Show a traceback on error."),
         ]
         if output:
             opts += [
                 click.option("-o", "--output", required=output_required, metavar="FILE",
                              help="Output EXR ('-' = stdout)."),
-                click.option("--no-clobber", is_flag=True, help="Refuse to overwrite an existing output."),
+                click.option("--no-clobber", is_flag=True, help="Refuse to overwrite an existing output.",
+                             **_env("no_clobber")),
             ]
         for o in reversed(opts):
             wrapper = o(wrapper)
@@ -103,12 +121,13 @@ def common(output: bool = True, output_required: bool = True):
 def layer_input(f):
     """Decorator: the flags that say how input layers are read."""
     f = click.option("--z-filter", type=click.Choice(["closest", "center"]), default="closest",
-                     show_default=True,
+                     show_default=True, **_env("z_filter"),
                      help="How the renderer filtered Z: 'closest' (min over the pixel, the production "
                           "default) or 'center' (point-sampled at the pixel centre).")(f)
     f = click.option("--unpremultiplied", is_flag=True,
                      help="Inputs hold unpremultiplied colour: premultiply once on read.")(f)
-    f = click.option("--zero-is-inf", is_flag=True, help="Treat Z = 0 as infinitely far (empty).")(f)
+    f = click.option("--zero-is-inf", is_flag=True, help="Treat Z = 0 as infinitely far (empty).",
+                     **_env("zero_is_inf"))(f)
     return f
 
 
@@ -118,7 +137,8 @@ def output_format(f):
                      help="Write colour as half (default: the inputs' precision).")(f)
     f = click.option("--float", "colour_type", flag_value="float", help="Write colour as float.")(f)
     f = click.option("--compression", type=click.Choice(COMPRESSIONS, case_sensitive=False),
-                     default="zip", show_default=True, help="EXR compression of the output.")(f)
+                     default="zip", show_default=True, help="EXR compression of the output.",
+                     **_env("compression"))(f)
     return f
 
 

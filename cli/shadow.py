@@ -4,6 +4,7 @@ from __future__ import annotations
 import click
 
 from .options import common, layer_input, output_format
+from .progress import Progress
 
 
 def _thickness(value: str):
@@ -90,6 +91,8 @@ def command(casters, method, thickness, light_view, light_dir, light_pos, plane,
     lv = read_light_view(light_view, **ro) if light_view else None
     recv = read_layer(receiver, require_z=True, **ro) if receiver else None
     ground = read_layer(onto, **ro) if onto else None
-    result = drop_shadow(layers, opts, light_view=lv, receiver=recv, onto=ground, warn=run.warn)
+    with Progress(run, "shadow", "rows") as progress:
+        result = drop_shadow(layers, opts, light_view=lv, receiver=recv, onto=ground, warn=run.warn,
+                             progress=progress)
     run.log(f"shadow: method {method}, window {result.data_window.as_list()}")
     write_layer(result, run.output, **run.write_options())

@@ -1,37 +1,50 @@
 """Ahead-of-time compiled copies of the kernels a single command runs, so it need not load numba.
 
 This module is the run time: which copy serves a call (the stamp check, the
-per-call type check, the thread bands, :func:`kernels`); it never imports
+choice of CPU target, the per-call type check, the thread bands,
+:func:`kernels`, the notice when numba has to compile); it never imports
 numba.  The build is :mod:`rgbaz.kernels.aot_build`.
 
 Why: a command that composites one frame spends 5-30 ms in its kernels but
 about 0.4 s importing numba and loading its first cached kernel (numba
 rebuilds its typing and target contexts before it can run anything from
-its cache).  oiiotool starts in 20 ms.  So ``make setup`` compiles the
+its cache), and 5-15 s compiling them when its cache is empty (a fresh farm
+node, a new install).  oiiotool starts in 20 ms.  So the build compiles the
 kernels of :data:`EXPORTS` once more, with numba's ahead-of-time compiler
-(``numba.pycc``), into an ordinary extension module next to this file
-(``_aot_kernels*.so``) that imports in under a millisecond.  They are the
-same Python functions as the jitted ones, compiled with the same fastmath
-flags (:mod:`rgbaz.kernels.jit`), numba's error model for ``prange``
-bodies and the same CPU features, so they give the same bytes
-(``tests/test_aot.py`` checks every kernel against the JIT).
+(``numba.pycc``), into ordinary extension modules next to this file
+(``_aot_kernels_<target>*.so``) that import in under a millisecond.  They
+are the same Python functions as the jitted ones, compiled with the same
+fastmath flags (:mod:`rgbaz.kernels.jit`) and numba's error model for
+``prange`` bodies, so on the CPU they are compiled for they give the same
+bytes as the JIT there (``tests/test_aot.py`` checks every kernel).
 
-How a kernel is chosen (:func:`kernels`): the compiled copy when it exists,
-was built from the current kernel sources on a CPU with the same features,
-its argument types match, ``RGBAZ_KERNELS`` is not ``jit``, and numba is
+Targets (:data:`TARGETS`): ``host`` is compiled for the build machine's
+exact CPU and runs only on a CPU with the same flags; the portable levels
+(``x86-64-v2`` ...) run on any CPU that has their features, so one install
+(a wheel, a shared network folder) serves a farm of mixed CPUs.  Run time
+takes the first usable copy in :data:`TARGETS` order (``RGBAZ_AOT_TARGET``
+names one).  A copy is usable when it was built from the current kernel
+sources for this Python (major.minor) and numpy (major) and this CPU has
+what it was compiled for (:func:`unusable`).
+
+How a kernel is chosen (:func:`kernels`): the compiled copy when one is
+usable, its argument types match, ``RGBAZ_KERNELS`` is not ``jit``, and numba is
 not already loaded (once it is, the rest of numba's start-up is a cached
 dispatch per kernel, and its kernels have a thread pool).  Otherwise, and
-for every kernel without a compiled copy, numba's dispatcher.  A compiled copy has no thread pool
+for every kernel without a compiled copy, numba's dispatcher; when numba
+is about to compile rather than load from its cache, one line on stderr
+says so (:data:`notify`).  A compiled copy has no thread pool
 (``prange`` is ``range`` there), so the caller splits its rows
 (:data:`SLICE_ROWS`) or its row range (:data:`ROW_RANGE`) into about
 eight bands per thread, which the threads take in turn with the GIL
 released; rows are independent, so the bytes do not depend on the split.
 Kernels marked :data:`WHOLE` run on one thread.
 
-Build: ``python -m rgbaz.kernels.aot_build`` (``make aot``; ``make setup`` does it).
-``RGBAZ_KERNELS=jit`` forces numba; ``=aot`` uses the compiled copies even
-when numba is loaded and fails loudly when an exported kernel has no usable
-copy for its arguments (tests and benchmarks use both).
+Build: ``python -m rgbaz.kernels.aot_build`` (``make aot``; ``make setup``
+and a wheel build do it).  ``RGBAZ_KERNELS=jit`` forces numba; ``=aot`` uses
+the compiled copies even when numba is loaded and fails loudly when an
+exported kernel has no usable copy for its arguments (tests and benchmarks
+use both).
 """
 from __future__ import annotations
 
@@ -42,13 +55,14 @@ import json
 import os
 import sys
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+#: the compiled modules are ``_aot_kernels_<target>`` (:class:`Target`), each with a ``.json`` stamp
 MODULE = "_aot_kernels"
-STAMP = HERE / f"{MODULE}.json"
 
 #: array dtypes of the argument specs of :data:`EXPORTS`
 DTYPES = {"u8": "uint8", "u16": "uint16", "u32": "uint32", "u64": "uint64", "i32": "int32",
@@ -142,6 +156,58 @@ def _checker(spec: str):
     return ok
 
 
+# --------------------------------------------------------------------------- targets
+
+@dataclass(frozen=True)
+class Target:
+    """One compiled copy: the CPU it is compiled for and what a CPU must have to run it.
+
+    ``host`` is the build machine's own CPU (all its features; only a CPU
+    with exactly the same flags runs it).  The others are portable levels
+    (LLVM's CPU names): any CPU whose ``/proc/cpuinfo`` flags include
+    :attr:`requires` runs them.
+    """
+
+    name: str
+    #: the LLVM CPU name given to pycc
+    cpu: str
+    #: the /proc/cpuinfo flags a CPU must have to run this copy (unused for host: exact match)
+    requires: frozenset = frozenset()
+
+    @property
+    def module(self) -> str:
+        return f"{MODULE}_{self.name.replace('-', '_')}"
+
+    @property
+    def portable(self) -> bool:
+        return self.name != "host"
+
+    def stamp(self, where: Path | None = None) -> Path:
+        return (where or HERE) / f"{self.module}.json"
+
+    def library_file(self, where: Path | None = None) -> Path | None:
+        """The compiled module's file in ``where`` (default: next to the kernels), or None."""
+        d = where or HERE
+        return next(iter(sorted(d.glob(f"{self.module}.*.so")) + sorted(d.glob(f"{self.module}.*.pyd"))), None)
+
+
+_V2 = frozenset({"cx16", "lahf_lm", "popcnt", "pni", "sse4_1", "sse4_2", "ssse3"})
+_V3 = _V2 | {"avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe", "xsave"}
+
+#: every copy a build can make on this kind of machine, best first: run time takes the first usable one
+TARGETS: dict[str, Target] = {t.name: t for t in (
+    [Target("host", "host"), Target("x86-64-v3", "x86-64-v3", _V3), Target("x86-64-v2", "x86-64-v2", _V2),
+     Target("x86-64", "x86-64")] if os.uname().machine in ("x86_64", "AMD64")
+    else [Target("host", "host"), Target("generic", "generic")])}
+
+#: what ``make setup`` and a wheel build compile (``RGBAZ_AOT_TARGETS`` or ``--targets`` choose others):
+#: this machine's own CPU, and a portable baseline every other node of a farm can run
+DEFAULT_TARGETS = ("host", "x86-64-v2") if "x86-64-v2" in TARGETS else ("host", "generic")
+
+#: environment variable naming the one copy to use (tests, benchmarks); unset: the best usable one
+TARGET_ENV = "RGBAZ_AOT_TARGET"
+
+
 # --------------------------------------------------------------------------- fingerprint
 
 def _cpu_flags() -> str:
@@ -170,66 +236,121 @@ def _compiler_versions() -> str:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()
 
 
+#: the modules compiled into the copies besides those of :data:`EXPORTS`: what they import and the build
+COMPILED_WITH = ("codes", "half", "jit", "aot_build")
+
+
+def compiled_sources() -> list[Path]:
+    """The source files whose text the compiled copies depend on (editing another one, such as this
+    module or the JIT-only kernels, does not make them stale)."""
+    return [HERE / f"{m}.py" for m in sorted({m for m, _, _ in EXPORTS.values()} | set(COMPILED_WITH))]
+
+
 def fingerprint() -> dict:
-    """What the compiled module depends on: the kernel sources, Python, numpy, the compiler (numba
-    and llvmlite) and the CPU (its flags, and numba's CPU overrides, which change code generation)."""
-    h = hashlib.sha256()
-    for p in sorted(HERE.glob("*.py")):
+    """What every compiled copy depends on: the kernel sources and the table of exports, Python, numpy and
+    the compiler (numba and llvmlite).  The CPU is checked per copy (:func:`cpu_fingerprint`,
+    :attr:`Target.requires`)."""
+    h = hashlib.sha256(json.dumps(EXPORTS, sort_keys=True).encode())
+    for p in compiled_sources():
         h.update(p.name.encode())
         h.update(p.read_bytes())
-    cpu = "|".join([_cpu_flags(), os.environ.get("NUMBA_CPU_NAME", ""),
-                    os.environ.get("NUMBA_CPU_FEATURES", "")])
     return {"sources": h.hexdigest(), "python": sys.version.split()[0], "numpy": np.__version__,
-            "compiler": _compiler_versions(), "cpu": hashlib.sha256(cpu.encode()).hexdigest()}
+            "compiler": _compiler_versions()}
 
 
-def library_file():
-    """The compiled module's file, or None."""
-    return next(iter(sorted(HERE.glob(f"{MODULE}.*.so")) + sorted(HERE.glob(f"{MODULE}.*.pyd"))), None)
+def cpu_fingerprint() -> str:
+    """This CPU for the host copy: its flags and numba's CPU overrides (which change code generation)."""
+    cpu = "|".join([_cpu_flags(), os.environ.get("NUMBA_CPU_NAME", ""), os.environ.get("NUMBA_CPU_FEATURES", "")])
+    return hashlib.sha256(cpu.encode()).hexdigest()
 
 
 def file_id(path: Path) -> list:
-    """What identifies the module file the build wrote (name, size, modification time)."""
-    st = path.stat()
-    return [path.name, st.st_size, st.st_mtime_ns]
+    """What identifies the module file the build wrote (name, size, SHA-256: an installed wheel does not
+    keep modification times)."""
+    return [path.name, path.stat().st_size, hashlib.sha256(path.read_bytes()).hexdigest()]
 
 
-def read_stamp() -> dict:
-    """The build stamp (``{}`` when missing or unreadable)."""
+def read_stamp(target: Target, where: Path | None = None) -> dict:
+    """The build stamp of ``target`` (``{}`` when missing or unreadable)."""
     try:
-        stamp = json.loads(STAMP.read_text())
+        stamp = json.loads(target.stamp(where).read_text())
     except (OSError, ValueError):
         return {}
     return stamp if isinstance(stamp, dict) else {}
 
 
+def _major(version, parts: int) -> str:
+    return ".".join(str(version).split(".")[:parts])
+
+
+def unusable(target: Target, stamp: dict, lib: Path | None, fp: dict | None = None) -> str:
+    """Why this CPU and environment cannot run ``target``'s copy ("" when it can).
+
+    The compiled module needs the same kernel sources, Python (major.minor:
+    the extension ABI), numpy (major: its C ABI) and a CPU that has what it
+    was compiled for.  Another numba release does not stop it (the module does
+    not load numba); ``make aot`` rebuilds on one so the copies keep matching the JIT.
+    """
+    if not stamp or lib is None:
+        return "not built"
+    if stamp.get("failed"):
+        return f"the build failed: {stamp['failed']}"
+    built, now = stamp.get("fingerprint"), fp if fp is not None else fingerprint()
+    if not isinstance(built, dict) or not isinstance(now, dict) or built.get("sources") != now.get("sources"):
+        return "built from other kernel sources (rebuild: make aot)"
+    if _major(built.get("python"), 2) != _major(now.get("python"), 2):
+        return f"built for Python {built.get('python')}"
+    if _major(built.get("numpy"), 1) != _major(now.get("numpy"), 1):
+        return f"built for numpy {built.get('numpy')}"
+    if target.portable:
+        missing = sorted(set(stamp.get("requires", ["?"])) - set(_cpu_flags().split()))
+        if missing:
+            return f"this CPU lacks {', '.join(missing)}"
+    elif stamp.get("cpu") != cpu_fingerprint():
+        return "built on another CPU"
+    if stamp.get("library") != file_id(lib):
+        return f"{lib.name} is not the file the build wrote (rebuild)"
+    return ""
+
+
 # --------------------------------------------------------------------------- choosing a kernel
 
 _lock = threading.Lock()
-_module = None      # the compiled module, False when unusable
-_why = ""           # why it is unusable
+_module = None      # the compiled module in use, False when none is usable
+_target: Target | None = None
+_why = ""           # why the copies not in use are not (or why none is)
 
 
 def _load():
-    global _module, _why
+    global _module, _why, _target
     with _lock:
         if _module is not None:
             return _module
-        try:
-            stamp = read_stamp()
-            lib = library_file()
-            if not stamp or lib is None:
-                raise ImportError("not built (python -m rgbaz.kernels.aot_build; make aot does it)")
-            if stamp.get("failed"):
-                raise ImportError(f"the build failed: {stamp['failed']}")
-            if stamp.get("fingerprint") != fingerprint():
-                raise ImportError("built from other kernel sources, Python, numpy, numba or for "
-                                  "another CPU (rebuild: make aot)")
-            if stamp.get("library") != file_id(lib):
-                raise ImportError(f"{lib.name} is not the file the build wrote (rebuild)")
-            _module = importlib.import_module(f"rgbaz.kernels.{MODULE}")
-        except (OSError, ImportError) as e:
-            _module, _why = False, f"no compiled kernels: {e}"
+        wanted = os.environ.get(TARGET_ENV, "")
+        if wanted and wanted not in TARGETS:
+            from ..errors import UsageError
+            raise UsageError(f"{TARGET_ENV}={wanted}: use one of {', '.join(TARGETS)}")
+        reasons = []
+        fp = fingerprint()
+        for t in TARGETS.values():
+            if wanted and t.name != wanted:
+                continue
+            stamp, lib = read_stamp(t), t.library_file()
+            if not stamp and lib is None and not wanted:
+                continue
+            why = unusable(t, stamp, lib, fp)
+            if not why:
+                try:
+                    _module, _target = importlib.import_module(f"rgbaz.kernels.{t.module}"), t
+                    break
+                except ImportError as e:
+                    why = f"cannot be loaded: {e}"
+            reasons.append(f"{t.name}: {why}")
+        else:
+            _module = False
+        if not reasons and not _module:
+            reasons.append("not built (python -m rgbaz.kernels.aot_build; make aot does it)")
+        _why = "; ".join(reasons)
         return _module
 
 
@@ -241,12 +362,71 @@ def _mode() -> str:
     return mode
 
 
+#: the modules whose kernels :func:`kernels` serves (half.py holds helpers inlined into them)
+KERNEL_MODULES = ("flat", "coverage", "deep", "blur", "shadow")
+
+
+def jit_only_modules() -> list[str]:
+    """The kernel modules none of whose kernels has a compiled copy (numba compiles or loads them)."""
+    compiled = {m for m, _, _ in EXPORTS.values()}
+    return [m for m in KERNEL_MODULES if m not in compiled]
+
+
 def status() -> str:
-    """One line: whether the compiled kernels are in use, and why not."""
+    """One line: which kernels commands run (the compiled copy and for which CPU, or numba, and why)."""
     mode = _mode()
     if mode == "jit":
         return "numba (RGBAZ_KERNELS=jit)"
-    return "compiled ahead of time" if _load() else f"numba ({_why})"
+    if not _load():
+        return f"numba (no compiled kernels: {_why})"
+    others = f"; not used: {_why}" if _why else ""
+    return (f"compiled ahead of time ({_target.name} copy, {len(EXPORTS)} kernels of "
+            f"{', '.join(sorted({m for m, _, _ in EXPORTS.values()}))}{others}); numba for the "
+            f"{', '.join(jit_only_modules())} kernels")
+
+
+# --------------------------------------------------------------------------- when numba has to compile
+
+#: seconds numba took to compile each kernel module with an empty cache on the development machine
+#: (2 cores, see docs/install.md); the one-line notice quotes them
+COMPILE_SECONDS = {"flat": 6, "coverage": 14, "deep": 6, "blur": 5, "shadow": 6}
+
+
+def _note(msg: str) -> None:
+    print(f"rgbaz: {msg}", file=sys.stderr, flush=True)
+
+
+#: where the one-line "numba is compiling" notice goes (``None``: nowhere; the command line's -q sets that)
+notify = _note
+_compiling_said = False
+
+
+def _cache_state(dispatcher):
+    """(True when numba's cache holds this kernel for this CPU, the cache's folder); (True, "") when
+    it cannot be told (then nothing is said)."""
+    try:
+        cache = dispatcher._cache
+        index = cache._cache_file._load_index()
+        magic = dispatcher.targetctx.codegen().magic_tuple()
+        return any(key[1] == magic for key in index), cache._cache_path
+    except Exception:  # noqa: BLE001 - numba's private cache API: when it changes, say nothing
+        return True, ""
+
+
+def _say_compiling(kernel: _Kernel, dispatcher) -> None:
+    """Once per process, when numba will compile (not load) a kernel: say so, how long, and why."""
+    global _compiling_said
+    if _compiling_said or notify is None or dispatcher.overloads:
+        return
+    cached, where = _cache_state(dispatcher)
+    if cached:
+        return
+    _compiling_said = True
+    why = ("RGBAZ_KERNELS=jit" if _mode() == "jit" else
+           "no compiled copy of these kernels" if not kernel.compiled else f"no compiled copy: {_why}")
+    secs = COMPILE_SECONDS.get(kernel.module, 10)
+    notify(f"numba is compiling the {kernel.module} kernels ({why}): about {secs} s, once; later runs load "
+           f"them from numba's cache in {where} (NUMBA_CACHE_DIR moves it; docs/install.md)")
 
 
 def _threads() -> int:
@@ -311,13 +491,18 @@ class _Kernel:
     def __init__(self, module: str, name: str):
         self.module, self.name = module, name
         self.compiled = []
+        self.said = False   # whether the compile notice was considered for this kernel
         self.split = WHOLE
         if name in EXPORTS and EXPORTS[name][0] == module:
             self.split = EXPORTS[name][1]
             self.compiled = [(symbol(name, k), _checker(s)) for k, s in enumerate(EXPORTS[name][2])]
 
     def jit(self):
-        return getattr(importlib.import_module(f"rgbaz.kernels.{self.module}"), self.name)
+        fn = getattr(importlib.import_module(f"rgbaz.kernels.{self.module}"), self.name)
+        if not self.said:
+            self.said = True
+            _say_compiling(self, fn)
+        return fn
 
     def __call__(self, *args):
         mode = _mode()

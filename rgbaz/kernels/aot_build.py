@@ -1,17 +1,23 @@
-"""Build the ahead-of-time kernels of :mod:`rgbaz.kernels.aot` (development time only).
+"""Build the ahead-of-time kernels of :mod:`rgbaz.kernels.aot` (build time only).
 
-``python -m rgbaz.kernels.aot_build [--if-stale]`` (``make aot``; ``make
-setup`` runs it) compiles every kernel of :data:`~rgbaz.kernels.aot.EXPORTS`
-with numba's ahead-of-time compiler (``numba.pycc``) into an extension
-module next to the kernels and writes the stamp that run time checks.  This
-is the only part of the ahead-of-time machinery that imports numba, and it
-does so only when it builds (``--if-stale`` on a current build answers in
-about 0.2 s).
+``python -m rgbaz.kernels.aot_build [--if-stale] [--targets host,x86-64-v2] [--out DIR]``
+(``make aot``; ``make setup`` and a wheel build run it) compiles every kernel of
+:data:`~rgbaz.kernels.aot.EXPORTS` with numba's ahead-of-time compiler
+(``numba.pycc``) once per target CPU (:data:`~rgbaz.kernels.aot.TARGETS`: the
+build machine's own, ``host``, and portable levels such as ``x86-64-v2``)
+into an extension module ``_aot_kernels_<target>`` next to the kernels, and
+writes the stamp that run time checks.  This is the only part of the
+ahead-of-time machinery that imports numba, and it does so only when it
+builds (``--if-stale`` on a current build answers in about 0.2 s).  Several
+targets are built in parallel processes, one per core.  Building into another
+folder (``--out``, the wheel's build folder) copies a current build from the
+package folder instead of compiling it again.
 
 pycc compiles with its own flags, so the build adjusts numba for its
 duration (and restores it): each kernel gets the fastmath flags and the GIL
 release of :data:`rgbaz.kernels.jit.PARALLEL`, the error model it has under
-the JIT, the host's own CPU features, no reference counting (but in
+the JIT, for ``host`` the host's own CPU features (for a portable target
+those of the named CPU level), no reference counting (but in
 :data:`REFCOUNTED`), and the kernels of :data:`PARFOR_PIPELINE` numba's
 parallel pipeline with sequential lowering.
 
@@ -26,13 +32,22 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import shutil
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 from . import aot
 
 #: set to 1 where the compiled kernels must exist (CI): a failed build exits 1, tests needing them fail
 REQUIRE_ENV = "RGBAZ_REQUIRE_AOT"
+#: the targets to build, comma-separated (default :data:`rgbaz.kernels.aot.DEFAULT_TARGETS`; empty: none)
+TARGETS_ENV = "RGBAZ_AOT_TARGETS"
+
+#: the one warning filtered while pycc is used: numba announces on importing numba.pycc that it is pending
+#: deprecation (rgbaz uses it while numba has it); every other warning, numba's too, is shown
+PYCC_WARNING = r"The 'pycc' module is pending deprecation"
 
 #: kernels compiled through numba's parallel pipeline with its loops lowered in sequence (no thread
 #: pool: that would need numba at run time).  Without the parfor passes these run 2-5x slower than
@@ -78,18 +93,18 @@ def _kernel(module: str, name: str):
     return getattr(importlib.import_module(f"rgbaz.kernels.{module}"), name)
 
 
-def build(verbose: bool = True) -> Path:
-    """Compile every kernel of :data:`~rgbaz.kernels.aot.EXPORTS` next to the kernels; write the stamp."""
+def build(target: aot.Target | None = None, out: Path | None = None, verbose: bool = True) -> Path:
+    """Compile every kernel of :data:`~rgbaz.kernels.aot.EXPORTS` for ``target`` (default: host) into
+    ``out`` (default: next to the kernels); write its stamp."""
     import warnings
 
-    import numba
-    from numba.core import codegen, compiler, cpu
-    from numba.core.errors import NumbaPendingDeprecationWarning
-
+    target = target or aot.TARGETS["host"]
+    out = Path(out or aot.HERE)
     with warnings.catch_warnings():
-        # numba.pycc announces on import that it will be removed (rgbaz uses it while numba has it)
-        warnings.simplefilter("ignore", NumbaPendingDeprecationWarning)
+        warnings.filterwarnings("ignore", message=PYCC_WARNING)
+        import numba
         import numba.pycc.compiler as pycc_compiler
+        from numba.core import codegen, compiler, cpu
         from numba.pycc import CC
     import numba.parfors.parfor as parfor
 
@@ -125,22 +140,24 @@ def build(verbose: bool = True) -> Path:
     pycc_compiler.Flags = Flags
     pycc_compiler.compile_extra = compile_extra
     parfor.sequential_parfor_lowering = True
-    # the host's own CPU features, as numba's JIT uses (not the CPU model's nominal set)
-    codegen.AOTCPUCodegen._customize_tm_features = lambda self: self._get_host_cpu_features()
+    if not target.portable:
+        # the host's own CPU features, as numba's JIT uses (not the CPU model's nominal set); a portable
+        # target keeps pycc's default, the named CPU level's own features
+        codegen.AOTCPUCodegen._customize_tm_features = lambda self: self._get_host_cpu_features()
     try:
-        for old in aot.HERE.glob(f"{aot.MODULE}.*"):
-            if old != aot.STAMP:
-                old.unlink()
-        cc = CC(aot.MODULE)
-        cc.output_dir = str(aot.HERE)
-        cc.target_cpu = "host"
+        out.mkdir(parents=True, exist_ok=True)
+        for old in out.glob(f"{target.module}.*"):
+            old.unlink()
+        cc = CC(target.module)
+        cc.output_dir = str(out)
+        cc.target_cpu = target.cpu
         cc.verbose = False
         for name, (module, _, specs) in aot.EXPORTS.items():
             fn = _kernel(module, name).py_func
             for k, spec in enumerate(specs):
                 cc.export(aot.symbol(name, k), numba_signature(spec))(fn)
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", NumbaPendingDeprecationWarning)
+            warnings.filterwarnings("ignore", message=PYCC_WARNING)
             cc.compile()
     finally:
         pycc_compiler.Flags, codegen.AOTCPUCodegen._customize_tm_features = saved
@@ -148,59 +165,141 @@ def build(verbose: bool = True) -> Path:
         parfor.sequential_parfor_lowering = saved_lowering
     if aot.fingerprint() != before:
         raise RuntimeError("the kernel sources changed during the build; run it again")
-    lib = aot.library_file()
+    lib = target.library_file(out)
     if lib is None:
-        raise RuntimeError(f"pycc wrote no {aot.MODULE} module into {aot.HERE}")
-    aot.STAMP.write_text(json.dumps({"fingerprint": before, "library": aot.file_id(lib),
-                                     "numba": numba.__version__, "exports": sorted(aot.EXPORTS)},
-                                    indent=1) + "\n")
+        raise RuntimeError(f"pycc wrote no {target.module} module into {out}")
+    target.stamp(out).write_text(json.dumps(_stamp(target, before, lib) | {"numba": numba.__version__},
+                                            indent=1) + "\n")
     if verbose:
         n = sum(len(s) for _, _, s in aot.EXPORTS.values())
-        print(f"rgbaz: compiled {n} kernel signatures ahead of time into {lib.name}")
+        print(f"rgbaz: compiled {n} kernel signatures ahead of time for {target.name} into {lib.name}")
     return lib
 
 
-def _current(stamp: dict) -> bool:
-    """True when ``stamp`` is for the current sources, Python, numpy, numba and CPU, and either records
-    a failure or names the module file that is there."""
-    lib = aot.library_file()
-    return stamp.get("fingerprint") == aot.fingerprint() and bool(
-        stamp.get("failed") or (lib is not None and stamp.get("library") == aot.file_id(lib)))
+def _stamp(target: aot.Target, fp: dict, lib: Path | None) -> dict:
+    """The stamp of ``target``: what it was built from, for which CPU, and the module file (None: failed)."""
+    stamp = {"target": target.name, "fingerprint": fp,
+             "cpu": None if target.portable else aot.cpu_fingerprint(), "requires": sorted(target.requires)}
+    if lib is not None:
+        stamp |= {"library": aot.file_id(lib), "exports": sorted(aot.EXPORTS)}
+    return stamp
+
+
+def _current(target: aot.Target, where: Path) -> bool:
+    """True when ``target``'s stamp in ``where`` is for the current sources, Python, numpy, numba and (host)
+    CPU, and either records a failure or names the module file that is there."""
+    stamp = aot.read_stamp(target, where)
+    if not stamp or stamp.get("fingerprint") != aot.fingerprint() or stamp.get("requires") != sorted(target.requires):
+        return False
+    if not target.portable and stamp.get("cpu") != aot.cpu_fingerprint():
+        return False
+    lib = target.library_file(where)
+    return bool(stamp.get("failed") or (lib is not None and stamp.get("library") == aot.file_id(lib)))
+
+
+def default_targets() -> list[str]:
+    """:data:`TARGETS_ENV` or :data:`rgbaz.kernels.aot.DEFAULT_TARGETS`."""
+    env = os.environ.get(TARGETS_ENV)
+    if env is None:
+        return list(aot.DEFAULT_TARGETS)
+    return [t.strip() for t in env.split(",") if t.strip()]
+
+
+def _build_one(target: aot.Target, out: Path) -> str:
+    """Build ``target`` into ``out`` in this process; "" or why it failed (recorded in its stamp)."""
+    t = time.perf_counter()
+    target.stamp(out).unlink(missing_ok=True)
+    try:
+        build(target, out)
+    except Exception as e:  # a failed build leaves numba's JIT in charge: slower start-up, same results
+        why = f"{type(e).__name__}: {e}".splitlines()[0][:300]
+        out.mkdir(parents=True, exist_ok=True)
+        target.stamp(out).write_text(json.dumps(_stamp(target, aot.fingerprint(), None) | {"failed": why},
+                                                indent=1) + "\n")
+        return why
+    print(f"rgbaz: ahead-of-time build for {target.name} took {time.perf_counter() - t:.0f} s")
+    return ""
+
+
+def _reuse(target: aot.Target, out: Path) -> bool:
+    """Copy a current, successful build of ``target`` from the package folder into ``out`` (a wheel build
+    of a tree where ``make aot`` has run: the same sources, Python, numpy, numba and CPU give the same module)."""
+    if out.resolve() == aot.HERE or not _current(target, aot.HERE) or aot.read_stamp(target).get("failed"):
+        return False
+    out.mkdir(parents=True, exist_ok=True)
+    for old in out.glob(f"{target.module}.*"):
+        old.unlink()
+    shutil.copy2(target.library_file(), out)
+    shutil.copy2(target.stamp(), out)
+    print(f"rgbaz: reused the current ahead-of-time build for {target.name} ({target.library_file().name})")
+    return True
 
 
 def main(argv=None) -> int:
-    """``python -m rgbaz.kernels.aot_build [--if-stale]``: build (``--if-stale``: only when the stamp is
-    not current; a failed build is not retried until something it depends on changes).  Exit status
-    0, or 1 for a failed build (a current failed one with ``--if-stale``) when :func:`required`."""
+    """``python -m rgbaz.kernels.aot_build [--if-stale] [--targets T,...] [--out DIR] [--jobs N]``: build
+    (``--if-stale``: only the targets whose stamp is not current; a failed build is not retried until
+    something it depends on changes).  Exit status 0, or 1 when a build failed (or, with ``--if-stale``,
+    a current failed one is there) and :func:`required`."""
     import argparse
-    import time
 
     ap = argparse.ArgumentParser(prog="python -m rgbaz.kernels.aot_build")
-    ap.add_argument("--if-stale", action="store_true", help="build only when the stamp is not current")
-    if ap.parse_args(argv).if_stale:
-        stamp = aot.read_stamp()
-        if _current(stamp):
-            if stamp.get("failed") and required():
-                print(f"rgbaz: error: the ahead-of-time kernels were not built ({stamp['failed']}) and "
-                      f"{REQUIRE_ENV} is set", file=sys.stderr)
-                return 1
-            return 0
-    t = time.perf_counter()
-    aot.STAMP.unlink(missing_ok=True)
-    try:
-        build()
-    except Exception as e:  # a failed build leaves numba's JIT in charge: slower start-up, same results
-        why = f"{type(e).__name__}: {e}".splitlines()[0][:300]
-        aot.STAMP.write_text(json.dumps({"fingerprint": aot.fingerprint(), "failed": why}, indent=1) + "\n")
-        if required():
-            print(f"rgbaz: error: the ahead-of-time kernels were not built ({why}) and {REQUIRE_ENV} is set",
-                  file=sys.stderr)
-            return 1
-        print(f"rgbaz: warning: the ahead-of-time kernels were not built ({why}); "
-              "commands will use numba's JIT", file=sys.stderr)
-        return 0
-    print(f"rgbaz: ahead-of-time build took {time.perf_counter() - t:.0f} s")
-    return 0
+    ap.add_argument("--if-stale", action="store_true", help="build only the targets whose stamp is not current")
+    ap.add_argument("--targets", help=f"comma-separated, best first, from {', '.join(aot.TARGETS)} "
+                                      f"(default: ${TARGETS_ENV} or {','.join(aot.DEFAULT_TARGETS)})")
+    ap.add_argument("--out", type=Path, default=aot.HERE, help="where to write the modules (default: the package)")
+    ap.add_argument("--jobs", type=int, default=0, help="parallel builds (default: one per core)")
+    ap.add_argument("--no-reuse", action="store_true", help="with --out: compile even when the package "
+                                                            "folder holds a current build")
+    args = ap.parse_args(argv)
+    names = [t.strip() for t in args.targets.split(",") if t.strip()] if args.targets is not None \
+        else default_targets()
+    unknown = [n for n in names if n not in aot.TARGETS]
+    if unknown:
+        print(f"rgbaz: error: unknown ahead-of-time target {', '.join(unknown)} (known: "
+              f"{', '.join(aot.TARGETS)})", file=sys.stderr)
+        return 2
+    out = args.out.resolve()
+    todo, failed_before = [], []
+    for name in names:
+        target = aot.TARGETS[name]
+        if args.if_stale and _current(target, out):
+            if aot.read_stamp(target, out).get("failed"):
+                failed_before.append(name)
+            continue
+        if not args.no_reuse and _reuse(target, out):
+            continue
+        todo.append(target)
+    jobs = args.jobs or len(os.sched_getaffinity(0))
+    if len(todo) == 1 or jobs <= 1:
+        for target in todo:
+            why = _build_one(target, out)
+            if why:
+                _report(target.name, why)
+    elif todo:  # one process per target (each adjusts numba's globals for its own CPU); each reports itself
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            [str(aot.HERE.parents[1])] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else [])))
+        running = []
+        for target in todo:
+            while sum(p.poll() is None for p in running) >= jobs:
+                time.sleep(0.5)
+            running.append(subprocess.Popen([sys.executable, "-m", "rgbaz.kernels.aot_build", "--targets",
+                                             target.name, "--out", str(out), "--no-reuse", "--jobs", "1"], env=env))
+        for p in running:
+            p.wait()
+    if required():
+        for name in failed_before:  # not retried (nothing changed), but an error where the kernels must exist
+            _report(name, aot.read_stamp(aot.TARGETS[name], out)["failed"])
+    stamps = [aot.read_stamp(aot.TARGETS[n], out) for n in names]
+    return 1 if required() and any(not st or st.get("failed") for st in stamps) else 0
+
+
+def _report(name: str, why: str) -> None:
+    if required():
+        print(f"rgbaz: error: the ahead-of-time kernels for {name} were not built ({why}) and {REQUIRE_ENV} "
+              "is set", file=sys.stderr)
+    else:
+        print(f"rgbaz: warning: the ahead-of-time kernels for {name} were not built ({why}); commands will "
+              "use another copy or numba's JIT", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -428,7 +428,7 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
 
 def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter | None = None,
                 samples: int = 16, static: Layer | None = None, static_op: str = "auto",
-                fill_holes: bool = True) -> tuple[Layer, dict]:
+                fill_holes: bool = True, progress=None) -> tuple[Layer, dict]:
     """Blur ``layer`` along per-pixel motion ``(u, v)`` (pixels per frame, v down the rows).
 
     For each of ``samples`` times ``t`` (centres of equal slices of the
@@ -442,6 +442,7 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
     is placed behind every sample (``over``) or among them by its Z
     (``zmin``; ``auto`` = ``zmin`` when both have Z).  Returns the layer
     and facts (window, largest step between samples in pixels).
+    ``progress(done, total)`` is called after each time sample.
 
     Zero vectors give back the input: ``vector_blur(l, 0 * u, 0 * v)`` == ``l``.
     """
@@ -503,12 +504,13 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
     scratch = np.zeros((H, 5), dtype=np.float64)
     oy, ox = src.y0 - out_w.y0, src.x0 - out_w.x0
     kb = kernels("blur")
-    for t, wt in zip(times, weights, strict=True):
-        if wt == 0:
-            continue
-        kb.bucket_samples(rgba, z, u, v, float(t), oy, ox, H, W, offsets, order, target)
-        kb.composite_slice(rgba, z, u, v, oy, ox, offsets, order, float(wt), static_mode, srgba, sz,
-                           bool(fill_holes), acc, zacc, scratch)
+    for k, (t, wt) in enumerate(zip(times, weights, strict=True)):
+        if wt != 0:
+            kb.bucket_samples(rgba, z, u, v, float(t), oy, ox, H, W, offsets, order, target)
+            kb.composite_slice(rgba, z, u, v, oy, ox, offsets, order, float(wt), static_mode, srgba, sz,
+                               bool(fill_holes), acc, zacc, scratch)
+        if progress is not None:
+            progress(k + 1, len(times))
     dtype = layer.rgba.dtype if static is None else _colour_dtype(
         [layer.rgba.dtype == np.float16, static.rgba.dtype == np.float16])
     dtype = dtype if dtype in (np.float16, np.float32) else np.float32
@@ -529,13 +531,13 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
 def blur_vectors(spec: str, vectors: str = "motion", *, shutter: Shutter | None = None, samples: int = 16,
                  vector_scale: float = 1.0, y_up: bool = False, static: str | None = None,
                  static_op: str = "auto", read_options: dict | None = None,
-                 fill_holes: bool = True) -> BlurResult:
+                 fill_holes: bool = True, progress=None) -> BlurResult:
     """Read ``FILE[:NAME]`` with channels ``VECTORS.u``/``VECTORS.v`` and :func:`vector_blur` it.
 
     ``vector_scale`` multiplies the vectors (e.g. renderers that store
     displacement per half frame, or per second: 1/fps); ``y_up`` flips v for
     renderers whose v points up the image.  NaN vectors count as no motion
-    and NaN colours as empty; both are reported.
+    and NaN colours as empty; both are reported.  ``progress`` as for :func:`vector_blur`.
     """
     from ..io.exr import read_layer
 
@@ -560,7 +562,7 @@ def blur_vectors(spec: str, vectors: str = "motion", *, shutter: Shutter | None 
     layer = replace(layer, rgba=rgba, extra={})
     static_layer = read_layer(static, **read_options) if static else None
     out, info = vector_blur(layer, u, v, shutter=shutter, samples=samples, static=static_layer,
-                            static_op=static_op, fill_holes=fill_holes)
+                            static_op=static_op, fill_holes=fill_holes, progress=progress)
     details = [f"vector blur: {samples} samples are up to {info['max_step_px']:.2f} px apart at the fastest "
                f"pixel; {info['smooth_samples']} samples give 1-pixel steps"]
     return BlurResult(out, warnings, [], details, None, info)

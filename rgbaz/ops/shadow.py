@@ -321,6 +321,20 @@ class Occluders:
         return self.alpha.shape[0]
 
 
+#: how many bands of rows a shadow pass is run (and its progress reported) in
+PROGRESS_STEPS = 20
+
+
+def row_bands(h: int, steps: int = PROGRESS_STEPS) -> list[tuple[int, int]]:
+    """``steps`` (or fewer) consecutive ``(row0, row1)`` bands covering ``h`` rows.
+
+    >>> row_bands(10, 4)
+    [(0, 3), (3, 6), (6, 9), (9, 10)]
+    """
+    size = max(1, -(-h // steps))
+    return [(a, min(h, a + size)) for a in range(0, h, size)]
+
+
 def _corner_points(cam: Camera, window: Window, mask: np.ndarray, depths) -> np.ndarray:
     """Camera points on the sight lines through the four corners of the masked pixels, at each depth."""
     rows, cols = np.nonzero(mask)
@@ -519,14 +533,16 @@ def _empty_shadow(window: Window, display: Window, dtype, attributes) -> Layer:
 
 
 def shadow_layer(casters: list[Layer], opts: ShadowOptions, *, light_view: Layer | None = None,
-                 receiver: Layer | None = None, warn: Callable[[str], None] = lambda m: None) -> Layer:
+                 receiver: Layer | None = None, warn: Callable[[str], None] = lambda m: None,
+                 progress: Callable[[int, int], None] | None = None) -> Layer:
     """The shadow pass of ``casters`` as a layer: rgb = color * alpha, alpha = darkness, Z = receiver depth.
 
     ``alpha = opacity * (fraction of the pixel's sub-samples that see the
     plane and whose ray towards the light is blocked)``; with a receiver the
     fraction is taken of the plane-visible sub-samples and multiplied by the
     receiver's alpha, and pixels where the receiver is not on the plane get
-    0.  See the module docstring for the geometry.
+    0.  See the module docstring for the geometry.  ``progress(done, total)``
+    is called after each band of output rows (:data:`PROGRESS_STEPS` of them).
 
     Example: a unit sphere at height 2 under a light overhead casts a disc
     of radius 1 on y = 0, alpha 0.7 inside it.
@@ -587,10 +603,12 @@ def shadow_layer(casters: list[Layer], opts: ShadowOptions, *, light_view: Layer
     vis = np.zeros(window.shape, np.float32)
     c2n = np.ascontiguousarray(camera.camera_to_ndc)
     win = camera.window_params
+    gather = None
     if opts.method == "blob":
         blobs = blob_parameters(casters, camera, plane, light, opts.thickness, opts.z_filter, softness)
         if len(blobs):
-            ks.gather_blobs(cov, vis, window.x0, window.y0, c2n, win, plane_cam, sub, blobs)
+            def gather(a, b):
+                ks.gather_blobs(cov[a:b], vis[a:b], window.x0, window.y0 + a, c2n, win, plane_cam, sub, blobs)
     else:
         if light_view is not None:
             occ = light_view_occluders(light_view, light_cam, camera, plane)
@@ -598,10 +616,20 @@ def shadow_layer(casters: list[Layer], opts: ShadowOptions, *, light_view: Layer
             occ = caster_occluders(casters, camera, opts.thickness, opts.z_filter)
         if occ is not None:
             jit = light_offsets(k, softness)
-            ks.gather_shadow(cov, vis, window.x0, window.y0, c2n, win, plane_cam, sub, jit, light_kind,
-                          np.ascontiguousarray(light_vec, np.float64), np.ascontiguousarray(occ.lc),
-                          np.ascontiguousarray(occ.ln), occ.lwin, occ.lorig, occ.zf, occ.zb, occ.alpha,
-                          occ.edge, occ.bbox, float(opts.step), bool(occ.round_edges))
+            lvec = np.ascontiguousarray(light_vec, np.float64)
+            lc, ln = np.ascontiguousarray(occ.lc), np.ascontiguousarray(occ.ln)
+
+            def gather(a, b):
+                ks.gather_shadow(cov[a:b], vis[a:b], window.x0, window.y0 + a, c2n, win, plane_cam, sub, jit,
+                                 light_kind, lvec, lc, ln, occ.lwin, occ.lorig, occ.zf, occ.zb, occ.alpha,
+                                 occ.edge, occ.bbox, float(opts.step), bool(occ.round_edges))
+    if gather is not None:
+        # in bands of rows so that a long pass (a soft shadow of a large frame) can report progress;
+        # rows are independent, so the bands do not change a byte
+        for a, b in row_bands(window.shape[0]):
+            gather(a, b)
+            if progress is not None:
+                progress(b, window.shape[0])
 
     pmin, _, centres = _corner_plane_depth(camera, window, plane)
     if receiver is not None:
@@ -630,13 +658,14 @@ def shadow_layer(casters: list[Layer], opts: ShadowOptions, *, light_view: Layer
 
 def drop_shadow(casters: list[Layer], opts: ShadowOptions, *, light_view: Layer | None = None,
                 receiver: Layer | None = None, onto: Layer | None = None,
-                warn: Callable[[str], None] = lambda m: None) -> Layer:
+                warn: Callable[[str], None] = lambda m: None,
+                progress: Callable[[int, int], None] | None = None) -> Layer:
     """What ``rgbaz shadow`` writes: the shadow layer, or with ``onto`` casters over shadow over ground.
 
     The composite is :func:`rgbaz.ops.composite.over` of the casters (in the
     order given, front-most first), the shadow and the ground.
     """
-    shadow = shadow_layer(casters, opts, light_view=light_view, receiver=receiver, warn=warn)
+    shadow = shadow_layer(casters, opts, light_view=light_view, receiver=receiver, warn=warn, progress=progress)
     if onto is None:
         return shadow
     from .composite import over
