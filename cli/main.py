@@ -42,15 +42,28 @@ class LazyGroup(click.Group):
             formatter.write_dl(rows)
 
 
+#: the distributions ``--version`` names (read from their metadata: importing numba would cost 0.4 s)
+VERSION_OF = ("numpy", "numba", "llvmlite", "OpenEXR", "OpenImageIO", "click")
+
+
 def _print_version(ctx, param, value):
-    """--version: the package version and which kernels commands will run (a slow start-up's cause)."""
+    """--version: rgbaz's, Python's and the libraries' versions, and which kernels commands will run."""
     if not value or ctx.resilient_parsing:
         return
-    from importlib.metadata import version
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
 
+    from rgbaz import __version__
     from rgbaz.kernels.aot import status
 
-    click.echo(f"rgbaz, version {version('rgbaz')}\nkernels: {status()}")
+    def of(name):
+        try:
+            return version(name)
+        except PackageNotFoundError:
+            return "not installed"
+
+    click.echo(f"rgbaz, version {__version__} (Python {platform.python_version()})\n"
+               + ", ".join(f"{name} {of(name)}" for name in VERSION_OF) + f"\nkernels: {status()}")
     ctx.exit()
 
 
