@@ -42,7 +42,8 @@ import numpy as np
 
 from .errors import InputError, UsageError
 from .io import read_layer
-from .model import ALPHA_RGB, COLOUR, DEPTH, Layer, Window, pad_array, union_window
+from .limits import check_union
+from .model import ALPHA_RGB, COLOUR, DEPTH, Layer, Window, pad_array
 
 
 # --------------------------------------------------------------------------- one channel
@@ -129,15 +130,15 @@ def diff_layers(a: Layer, b: Layer, channels=None, *, mask: np.ndarray | None = 
     window are 0 (not compared).  Returns a JSON-ready dict (see
     :func:`diff_files`).
     """
-    if tolerance < 0:
-        raise UsageError(f"--tolerance must be >= 0, got {tolerance}")
+    if not tolerance >= 0:  # also NaN, which no difference would ever exceed
+        raise UsageError(f"--tolerance must be a number >= 0, got {tolerance}")
     if not peak > 0:
         raise UsageError(f"--peak must be > 0, got {peak}")
     chans = list(channels) if channels else default_channels(a, b)
-    window = union_window([a.data_window, b.data_window])
+    window = check_union([a.data_window, b.data_window], [a.name, b.name], bytes_per_pixel=32)
     selected = None
     if mask is not None:
-        window = union_window([window, mask_window])
+        window = check_union([window, mask_window], [None, "--mask"], bytes_per_pixel=33)
         selected = pad_array(mask, mask_window, window, 0) > 0.5
     notes = []
     if a.display_window != b.display_window:
@@ -211,8 +212,15 @@ def diff_files(spec_a: str, spec_b: str, channels=None, *, mask: str | None = No
     return result
 
 
+def check_threshold(threshold: float) -> None:
+    """``--fail`` takes an RMSE >= 0 (inf: fail only on non-finite mismatches); NaN would never fail."""
+    if not threshold >= 0:
+        raise UsageError(f"--fail must be an RMSE >= 0, got {threshold}")
+
+
 def fail_reason(result: dict, threshold: float) -> str | None:
     """Why ``result`` fails ``--fail threshold`` (a channel's rmse above it, or a non-finite mismatch), or None."""
+    check_threshold(threshold)
     for name, c in result["channels"].items():
         if c["nonfinite_mismatch"]:
             return f"channel {name}: {c['nonfinite_mismatch']} pixels finite in one image only (infinite error)"

@@ -52,7 +52,8 @@ import numpy as np
 from ..errors import InputError, UsageError
 from ..kernels.aot import kernels
 from ..kernels.codes import HALF_TO_FLOAT
-from ..model import Layer, Window, union_window
+from ..limits import check_union, check_window
+from ..model import Layer, Window
 
 #: shutter weight shapes (``--shutter``)
 SHAPES = ("box", "tent", "gaussian")
@@ -245,13 +246,19 @@ class _Plan:
 def _plan(specs, used, static: str | None, static_op: str) -> _Plan:
     headers = [read_header(specs[i]) for i in used]
     static_hdr = read_header(static) if static else None
-    union = union_window([h.data for h in headers] + ([static_hdr.data] if static_hdr else []))
+    windows = [h.data for h in headers] + ([static_hdr.data] if static_hdr else [])
+    union = check_union(windows, [h.spec for h in headers] + ([static] if static_hdr else []),
+                        bytes_per_pixel=60)  # float64 accumulators, Z, weights, the output
     warnings = []
     odd = [h.spec for h in headers[1:] if h.display != headers[0].display]
     if odd:
         warnings.append(f"{odd[0]}: display window differs from {headers[0].spec}'s "
                         f"({len(odd)} sub-frame(s)); keeping the first")
     all_z = all(h.has_z for h in headers)
+    no_z = [h.spec for h in headers if not h.has_z]
+    if no_z and len(no_z) < len(headers):
+        warnings.append(f"{no_z[0]}: no Z channel ({len(no_z)} of {len(headers)} sub-frames have none); "
+                        "the output has no Z")
     op = static_op
     if static_hdr is not None and op == "auto":
         op = "zmin" if (all_z and static_hdr.has_z) else "over"
@@ -486,6 +493,7 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
         if op == "zmin" and (layer.z is None or static.z is None):
             raise InputError("has no Z channel, which --static-op zmin needs",
                              layer.name if layer.z is None else static.name)
+    check_window(out_w, layer.name, what="the window the vectors smear into", bytes_per_pixel=60)
     H, W = out_w.shape
     acc = np.zeros((H, W, 4), dtype=np.float64)
     zacc = np.full((H, W), np.inf, dtype=np.float32)

@@ -51,7 +51,8 @@ import numpy as np
 from ..errors import InputError, UsageError
 from ..io import read
 from ..kernels.aot import kernels
-from ..model import COLOUR, DeepLayer, Layer, Window, union_window
+from ..limits import check_union
+from ..model import COLOUR, DeepLayer, Layer, Window
 
 Z_RULES = ("front", "alpha-weighted", "opaque")
 
@@ -140,7 +141,9 @@ class _Stack:
         if not layers:
             raise UsageError("nothing to merge: no inputs")
         self.layers = layers
-        self.window = union_window(layer.data_window for layer in layers)
+        # the offsets of every input over the union, and the flattened or tidied result
+        self.window = check_union([layer.data_window for layer in layers], [layer.name for layer in layers],
+                                  bytes_per_pixel=8 * len(layers) + 40)
         self.display = layers[0].display_window
         self.extra_names = []
         for layer in layers:
@@ -289,12 +292,42 @@ def _flatten_tidy(deep: DeepLayer, col: np.ndarray, extra_names, z_rule: str, cu
                     out_z, acc, 0, h if w else 0)
     types = {c: deep.channel_types.get(c, "float") for c in COLOUR}
     dtype = np.float16 if all(t == "half" for t in types.values()) else np.float32
+    if dtype == np.float16:
+        lost = beyond_half(out_col[:, :4])
+        if lost:
+            import warnings
+
+            from ..errors import RgbazWarning
+            warnings.warn(RgbazWarning(f"flatten: {', '.join(COLOUR[k] for k in lost)} exceed the half range "
+                                       "(65504) in the result; written as float instead of inf"), stacklevel=3)
+            dtype = np.float32
+            types = dict.fromkeys(COLOUR, "float")
     rgba = out_col[:, :4].reshape(h, w, 4).astype(dtype)
     zz = out_z.reshape(h, w)  # empty pixels already have Z = +inf
     extra = {name: out_col[:, 4 + j].reshape(h, w).copy() for j, name in enumerate(extra_names)}
     types["Z"] = "float"
     return Layer(rgba=rgba, z=zz, data_window=deep.data_window, display_window=deep.display_window,
                  extra=extra, channel_types=types, attributes=dict(deep.attributes or {}), name=deep.name)
+
+
+HALF_MAX = 65504.0
+
+
+def beyond_half(col: np.ndarray) -> list[int]:
+    """Columns of a float ``(N, K)`` array holding finite values that half cannot (|x| > 65504).
+
+    >>> beyond_half(np.array([[1.0, 7e4, np.inf, np.nan]], np.float32))
+    [1]
+    """
+    if not col.size:
+        return []
+    hi, lo = np.fmax.reduce(col, axis=0), np.fmin.reduce(col, axis=0)  # NaN ignored
+    out = []
+    for k in np.flatnonzero((hi > HALF_MAX) | (lo < -HALF_MAX)).tolist():
+        c = col[:, k]
+        if np.any(np.isfinite(c) & (np.abs(c) > HALF_MAX)):
+            out.append(k)
+    return out
 
 
 def flatten(deep: DeepLayer, z_rule: str = "front", cull: float | None = None) -> Layer:
@@ -353,6 +386,38 @@ def merge_files(specs, *, cull: float | None = None, read_options=None, log=None
     if log:
         log(f"merge: {out.total_samples} tidy samples over {out.data_window.width}x{out.data_window.height}")
     return out
+
+
+def merge_views(specs, views=None, *, with_flat: bool = False, cull: float | None = None, read_options=None,
+                log=None) -> tuple[list, list[str], list]:
+    """The parts of ``rgbaz merge --views V1,V2 [--with-flat]``: ``(layers, part names, part views)``.
+
+    Each view's inputs (:func:`rgbaz.io.view_spec`: ``%V``/``%v`` in a name,
+    else ``FILE:VIEW`` when the file holds that view, else the file shared by
+    every view) are merged apart into a part ``deep.V``; ``with_flat`` adds
+    the flattened image (front Z) as a part ``flat.V`` beside each one.
+    Without views there is one part, ``deep`` (and ``flat``).
+    """
+    from ..io import view_spec
+
+    view_list = list(views or [])
+    if len(set(view_list)) != len(view_list):
+        raise UsageError(f"--views repeats a view: {','.join(view_list)}")
+    layers, names, part_views = [], [], []
+    for view in view_list or [None]:
+        view_specs = [view_spec(s, view) for s in specs] if view else list(specs)
+        if view and log:
+            log(f"merge: view {view}: {' '.join(view_specs)}")
+        deep = merge_files(view_specs, cull=cull, read_options=read_options, log=log)
+        suffix = f".{view}" if view else ""
+        layers.append(deep)
+        names.append("deep" + suffix)
+        part_views.append(view)
+        if with_flat:
+            layers.append(flatten(deep))
+            names.append("flat" + suffix)
+            part_views.append(view)
+    return layers, names, part_views
 
 
 def flatten_file(spec: str, *, z_rule: str = "front", cull: float | None = None, read_options=None,
