@@ -75,6 +75,9 @@ class Run:
         configure_threads(self.threads or None)
         if self.threads:
             os.environ.setdefault("NUMBA_NUM_THREADS", str(self.threads))
+        if self.quiet:  # -q: not even the one-line notice that numba is compiling
+            from rgbaz.kernels import aot
+            aot.notify = None
         if self.verbose >= 2 and not self.quiet:  # why a command started slowly (numba instead)
             from rgbaz.kernels.aot import status
             self.log(f"kernels: {status()}", 2)

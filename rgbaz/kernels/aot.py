@@ -363,7 +363,7 @@ def _mode() -> str:
 
 
 #: the modules whose kernels :func:`kernels` serves (half.py holds helpers inlined into them)
-KERNEL_MODULES = ("flat", "coverage", "deep", "blur", "shadow")
+KERNEL_MODULES = ("flat", "coverage", "deep", "blur", "shadow", "card")
 
 
 def jit_only_modules() -> list[str]:
@@ -422,8 +422,15 @@ def _say_compiling(kernel: _Kernel, dispatcher) -> None:
     if cached:
         return
     _compiling_said = True
-    why = ("RGBAZ_KERNELS=jit" if _mode() == "jit" else
-           "no compiled copy of these kernels" if not kernel.compiled else f"no compiled copy: {_why}")
+    if _mode() == "jit":
+        why = "RGBAZ_KERNELS=jit"
+    elif not kernel.compiled:
+        why = "no compiled copy of these kernels"
+    elif _module:
+        why = ("numba was already loaded" if "numba" in sys.modules and _mode() != "aot"
+               else "the compiled copy has no signature for these arguments")
+    else:
+        why = f"no compiled copy: {_why}"
     secs = COMPILE_SECONDS.get(kernel.module, 10)
     notify(f"numba is compiling the {kernel.module} kernels ({why}): about {secs} s, once; later runs load "
            f"them from numba's cache in {where} (NUMBA_CACHE_DIR moves it; docs/install.md)")
