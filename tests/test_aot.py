@@ -258,24 +258,64 @@ def test_stale_build_is_not_used(monkeypatch):
     assert aot.counts["jit"] == before + 1
 
 
+def _fake_build(monkeypatch, tmp_path, stamp, target="host"):
+    """A package folder ``tmp_path`` holding only ``target``'s stamp (``stamp``) and an empty module file."""
+    import json
+
+    monkeypatch.setattr(aot, "HERE", tmp_path)
+    monkeypatch.setattr(aot, "_module", None)
+    monkeypatch.delenv("RGBAZ_KERNELS", raising=False)
+    monkeypatch.delenv(aot.TARGET_ENV, raising=False)
+    t = aot.TARGETS[target]
+    t.stamp(tmp_path).write_text(json.dumps(stamp))
+    (tmp_path / f"{t.module}.cpython-311-x86_64-linux-gnu.so").write_bytes(b"")
+    return t
+
+
+FP = {"sources": "current", "python": sys.version.split()[0], "numpy": np.__version__, "compiler": "c"}
+
+
 @pytest.mark.parametrize("stamp, why", [
     ([], "not built"),                                       # valid JSON, not a stamp
     ({"failed": "no compiler"}, "the build failed"),
-    ({"fingerprint": "current", "library": ["other.so", 1, 2]}, "not the file the build wrote"),
+    ({"fingerprint": FP, "cpu": "THIS", "library": ["other.so", 1, 2]}, "not the file the build wrote"),
+    ({"fingerprint": FP | {"sources": "old"}, "cpu": "THIS"}, "other kernel sources"),
+    ({"fingerprint": FP | {"python": "3.9.1"}, "cpu": "THIS"}, "built for Python 3.9.1"),
+    ({"fingerprint": FP, "cpu": "ANOTHER"}, "built on another CPU"),
 ])
 def test_bad_stamps_are_not_used(monkeypatch, tmp_path, stamp, why):
-    import json
-
-    fake = tmp_path / "stamp.json"
-    fake.write_text(json.dumps(stamp))
-    monkeypatch.setattr(aot, "STAMP", fake)
-    monkeypatch.setattr(aot, "_module", None)
-    monkeypatch.setattr(aot, "fingerprint", lambda: "current")
-    monkeypatch.setattr(aot, "library_file", lambda: tmp_path / "x.so")
-    (tmp_path / "x.so").write_bytes(b"")
-    monkeypatch.delenv("RGBAZ_KERNELS", raising=False)
+    if isinstance(stamp, dict) and "library" not in stamp and "failed" not in stamp:
+        stamp = stamp | {"library": ["x", 0, ""]}
+    _fake_build(monkeypatch, tmp_path, stamp)
+    monkeypatch.setattr(aot, "fingerprint", lambda: FP)
+    monkeypatch.setattr(aot, "cpu_fingerprint", lambda: "THIS")
     assert aot._load() is False
     assert why in aot.status()
+
+
+def test_portable_copy_needs_its_features_not_the_exact_cpu(monkeypatch, tmp_path):
+    """A portable copy runs on any CPU with its level's features (another CPU's exact flags do not matter)
+    and is refused on a CPU that lacks one; the host copy needs the exact CPU."""
+    v2 = aot.TARGETS["x86-64-v2"]
+    lib = tmp_path / f"{v2.module}.so"
+    lib.write_bytes(b"module")
+    stamp = {"fingerprint": FP, "cpu": None, "requires": sorted(v2.requires), "library": aot.file_id(lib)}
+    monkeypatch.setattr(aot, "_cpu_flags", lambda: " ".join(["fpu", "sse2", *sorted(v2.requires), "avx512f"]))
+    assert aot.unusable(v2, stamp, lib, FP) == ""
+    monkeypatch.setattr(aot, "_cpu_flags", lambda: "fpu sse2 ssse3 sse4_1")  # a 2008 CPU: no SSE4.2, POPCNT
+    assert aot.unusable(v2, stamp, lib, FP).startswith("this CPU lacks ")
+    assert "sse4_2" in aot.unusable(v2, stamp, lib, FP) and "popcnt" in aot.unusable(v2, stamp, lib, FP)
+    host = aot.TARGETS["host"]
+    assert aot.unusable(host, stamp | {"cpu": "another"}, lib, FP) == "built on another CPU"
+
+
+def test_unknown_target_is_a_usage_error(monkeypatch):
+    from rgbaz.errors import UsageError
+
+    monkeypatch.setattr(aot, "_module", None)
+    monkeypatch.setenv(aot.TARGET_ENV, "pentium")
+    with pytest.raises(UsageError, match=f"{aot.TARGET_ENV}=pentium"):
+        aot._load()
 
 
 def test_unknown_kernel_mode_is_a_usage_error(monkeypatch):
@@ -357,22 +397,22 @@ def test_required_kernels_fail_instead_of_skipping(monkeypatch):
 
 
 def test_failed_build_exits_nonzero_only_when_required(monkeypatch, tmp_path, capsys):
-    def no_compiler(verbose=True):
+    def no_compiler(target=None, out=None, verbose=True):
         raise RuntimeError("no C compiler")
 
-    monkeypatch.setattr(aot, "STAMP", tmp_path / "stamp.json")
     monkeypatch.setattr(aot_build, "build", no_compiler)
     monkeypatch.delenv(aot_build.REQUIRE_ENV, raising=False)
-    assert aot_build.main([]) == 0
-    assert "warning: the ahead-of-time kernels were not built (RuntimeError: no C compiler)" in \
+    args = ["--targets", "host", "--out", str(tmp_path), "--no-reuse"]
+    assert aot_build.main(args) == 0
+    assert "warning: the ahead-of-time kernels for host were not built (RuntimeError: no C compiler)" in \
         capsys.readouterr().err
-    assert aot.read_stamp()["failed"] == "RuntimeError: no C compiler"
-    assert aot_build.main(["--if-stale"]) == 0          # a current failed build is not retried
+    assert aot.read_stamp(aot.TARGETS["host"], tmp_path)["failed"] == "RuntimeError: no C compiler"
+    assert aot_build.main([*args, "--if-stale"]) == 0          # a current failed build is not retried
     monkeypatch.setenv(aot_build.REQUIRE_ENV, "1")
-    assert aot_build.main(["--if-stale"]) == 1          # ... but is an error where the kernels are required
+    assert aot_build.main([*args, "--if-stale"]) == 1          # ... but is an error where the kernels are required
     assert f"{aot_build.REQUIRE_ENV} is set" in capsys.readouterr().err
-    assert aot_build.main([]) == 1
-    assert "error: the ahead-of-time kernels were not built" in capsys.readouterr().err
+    assert aot_build.main(args) == 1
+    assert "error: the ahead-of-time kernels for host were not built" in capsys.readouterr().err
 
 
 def test_run_time_does_not_import_numba():

@@ -107,6 +107,10 @@ def test_license_is_spdx_and_file_exists():
     text = (ROOT / "LICENSE").read_text()
     assert "Redistribution and use in source and binary forms" in text
     assert "3. Neither the name of the copyright holder" in text  # the third clause: BSD-3, not 2
+    from importlib.metadata import metadata
+
+    installed = metadata("rgbaz")  # what pip wrote from pyproject (core metadata 2.4)
+    assert installed["License-Expression"] == "BSD-3-Clause" and "LICENSE" in installed.get_all("License-File")
 
 
 # --------------------------------------------------------------------------- shell completion
