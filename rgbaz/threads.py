@@ -8,8 +8,10 @@ count, before the first file is touched.
 from __future__ import annotations
 
 import os
+import sys
 
 _configured: int | None = None
+_oiio_configured: int | None = None
 
 
 def default_threads() -> int:
@@ -20,18 +22,24 @@ def default_threads() -> int:
 
 
 def configure_threads(n: int | None = None) -> int:
-    """Set the OpenEXR and OpenImageIO thread pools to ``n`` threads (0/None = all cores)."""
-    global _configured
-    n = int(n) if n else default_threads()
-    if _configured == n:
-        return n
-    import OpenEXR
-    import OpenImageIO as oiio
+    """Set the OpenEXR and OpenImageIO thread pools to ``n`` threads (0/None: as configured, else all cores).
 
-    OpenEXR.set_global_thread_count(n)
-    oiio.attribute("threads", n)
-    oiio.attribute("exr_threads", n)
-    _configured = n
+    OpenImageIO's pool is set only once something has imported it (its
+    import costs 50-70 ms, and a command on EXR files alone never needs it);
+    the code that imports it calls this again afterwards.
+    """
+    global _configured, _oiio_configured
+    n = int(n) if n else (_configured or default_threads())
+    if _configured != n:
+        import OpenEXR
+
+        OpenEXR.set_global_thread_count(n)
+        _configured = n
+    oiio = sys.modules.get("OpenImageIO")
+    if oiio is not None and _oiio_configured != n:
+        oiio.attribute("threads", n)
+        oiio.attribute("exr_threads", n)
+        _oiio_configured = n
     return n
 
 

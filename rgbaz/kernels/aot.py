@@ -200,9 +200,11 @@ TARGETS: dict[str, Target] = {t.name: t for t in (
      Target("x86-64", "x86-64")] if os.uname().machine in ("x86_64", "AMD64")
     else [Target("host", "host"), Target("generic", "generic")])}
 
-#: what ``make setup`` and a wheel build compile (``RGBAZ_AOT_TARGETS`` or ``--targets`` choose others):
-#: this machine's own CPU, and a portable baseline every other node of a farm can run
-DEFAULT_TARGETS = ("host", "x86-64-v2") if "x86-64-v2" in TARGETS else ("host", "generic")
+#: what ``make setup`` compiles (``RGBAZ_AOT_TARGETS`` or ``--targets`` choose others): one portable copy.
+#: x86-64-v3 (AVX2, FMA, F16C: Intel 2013+, AMD 2015+) ran within noise of the host copy on an AVX-512
+#: machine (docs/install.md); x86-64-v2 ran the half-float kernels 2-11x slower (no F16C: every half is
+#: converted in software), and each copy costs one more 4-13 minute build.  Elsewhere: the host's own CPU.
+DEFAULT_TARGETS = ("x86-64-v3",) if "x86-64-v3" in TARGETS else ("host",)
 
 #: environment variable naming the one copy to use (tests, benchmarks); unset: the best usable one
 TARGET_ENV = "RGBAZ_AOT_TARGET"
