@@ -322,3 +322,27 @@ def test_quiet_silences_the_notice(monkeypatch):
     monkeypatch.setattr(aot, "notify", aot.notify)
     Run(quiet=True).start()
     assert aot.notify is None
+
+
+# --------------------------------------------------------------------------- which compiled copy serves
+
+def test_default_build_is_one_portable_copy():
+    from rgbaz.kernels import aot
+
+    assert len(aot.DEFAULT_TARGETS) == 1
+    if "x86-64-v3" in aot.TARGETS:
+        assert aot.DEFAULT_TARGETS == ("x86-64-v3",) and aot.TARGETS["x86-64-v3"].portable
+
+
+def test_portable_copy_serves_commands(tmp_path):
+    """The x86-64-v3 copy (what make setup builds) runs on this CPU and serves a command without numba."""
+    from rgbaz.kernels import aot
+
+    v3 = aot.TARGETS.get("x86-64-v3")
+    if v3 is None or aot.unusable(v3, aot.read_stamp(v3), v3.library_file()):
+        pytest.skip("no usable x86-64-v3 copy (make aot)")
+    p = run_rgbaz("--version", env={aot.TARGET_ENV: "x86-64-v3"})
+    assert "kernels: compiled ahead of time (x86-64-v3 copy" in p.stdout, p.stdout
+    a, b = _layers(tmp_path)
+    p = run_rgbaz("over", a, b, "-o", tmp_path / "o.exr", "-vv", env={aot.TARGET_ENV: "x86-64-v3"})
+    assert p.returncode == 0 and "x86-64-v3 copy" in p.stderr and "numba is compiling" not in p.stderr
