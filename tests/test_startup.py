@@ -326,16 +326,17 @@ def test_quiet_silences_the_notice(monkeypatch):
 
 # --------------------------------------------------------------------------- which compiled copy serves
 
-def test_default_build_is_one_portable_copy():
+def test_default_build_is_host_and_one_portable_copy():
     from rgbaz.kernels import aot
 
-    assert len(aot.DEFAULT_TARGETS) == 1
+    assert aot.DEFAULT_TARGETS[0] == "host" and len(aot.DEFAULT_TARGETS) <= 2
     if "x86-64-v3" in aot.TARGETS:
-        assert aot.DEFAULT_TARGETS == ("x86-64-v3",) and aot.TARGETS["x86-64-v3"].portable
+        assert aot.DEFAULT_TARGETS == ("host", "x86-64-v3") and aot.TARGETS["x86-64-v3"].portable
+        assert list(aot.TARGETS).index("host") < list(aot.TARGETS).index("x86-64-v3")  # host preferred
 
 
 def test_portable_copy_serves_commands(tmp_path):
-    """The x86-64-v3 copy (what make setup builds) runs on this CPU and serves a command without numba."""
+    """The x86-64-v3 copy (the portable one make setup builds) runs on this CPU and serves a command without numba."""
     from rgbaz.kernels import aot
 
     v3 = aot.TARGETS.get("x86-64-v3")

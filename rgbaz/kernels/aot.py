@@ -200,11 +200,12 @@ TARGETS: dict[str, Target] = {t.name: t for t in (
      Target("x86-64", "x86-64")] if os.uname().machine in ("x86_64", "AMD64")
     else [Target("host", "host"), Target("generic", "generic")])}
 
-#: what ``make setup`` compiles (``RGBAZ_AOT_TARGETS`` or ``--targets`` choose others): one portable copy.
-#: x86-64-v3 (AVX2, FMA, F16C: Intel 2013+, AMD 2015+) ran within noise of the host copy on an AVX-512
-#: machine (docs/install.md); x86-64-v2 ran the half-float kernels 2-11x slower (no F16C: every half is
-#: converted in software), and each copy costs one more 4-13 minute build.  Elsewhere: the host's own CPU.
-DEFAULT_TARGETS = ("x86-64-v3",) if "x86-64-v3" in TARGETS else ("host",)
+#: what ``make setup`` compiles (``RGBAZ_AOT_TARGETS`` or ``--targets`` choose others), in parallel processes:
+#: the build machine's own CPU, and x86-64-v3 (AVX2, FMA, F16C: Intel 2013+, AMD 2015+) for the other nodes.
+#: Measured on an AVX-512 machine (docs/install.md): x86-64-v3 gave the JIT's bytes and ran most kernels
+#: within noise of the host copy, but the two-layer half-float over/zmin 1.6-2x slower; x86-64-v2 ran the
+#: half-float kernels 2-11x slower (no F16C: every half converted in software), so it is not built.
+DEFAULT_TARGETS = ("host", "x86-64-v3") if "x86-64-v3" in TARGETS else ("host",)
 
 #: environment variable naming the one copy to use (tests, benchmarks); unset: the best usable one
 TARGET_ENV = "RGBAZ_AOT_TARGET"
