@@ -6,6 +6,7 @@ import click
 from rgbaz.ops.blur import OFFSETS, SHAPES, STATIC_OPS, VECTOR_DIRECTIONS
 
 from .options import common, layer_input, output_format, shot_options
+from .progress import progress_for
 
 
 @click.command(name="blur")
@@ -94,7 +95,6 @@ def command(inputs, subframes, shape, shutter_angle, shutter_offset, open_, clos
     """
     from rgbaz.errors import UsageError
     from rgbaz.ops.blur import make_shutter
-    from rgbaz.sequence import is_pattern
     from rgbaz.shot import ShotRequest
 
     if as_json and run.output == "-":
@@ -109,32 +109,13 @@ def command(inputs, subframes, shape, shutter_angle, shutter_offset, open_, clos
                    vector_y_up=vector_y_up, vector_direction=vector_direction, no_fill=no_fill,
                    no_strobe_check=no_strobe_check, as_json=as_json,
                    read_options=run.read_options(), write_options=run.write_options())
-    bar = _SubframeBar() if run.progress() and not vectors and not is_pattern(run.output) else None
-    if bar is not None:
-        options["progress"] = bar
+    progress = progress_for(run, "blur", "time samples" if vectors else "sub-frames")
+    if progress is not None:
+        options["progress"] = progress
     try:
         run.shot(ShotRequest("blur", list(inputs), run.output, files=dict(static=static),
                              side_outputs=dict(report=report),
                              options=options, subframes=subframes))
     finally:
-        if bar is not None:
-            bar.close()
-
-
-class _SubframeBar:
-    """The progress bar over one frame's sub-frames (a plain run on a terminal)."""
-
-    def __init__(self):
-        self.bar = None
-
-    def __call__(self, done, total):
-        if self.bar is None:
-            if total < 2:
-                return
-            self.bar = click.progressbar(length=total, label="rgbaz blur", file=click.get_text_stream("stderr"))
-            self.bar.__enter__()
-        self.bar.update(1)
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.__exit__(None, None, None)
+        if progress is not None:
+            progress.close()

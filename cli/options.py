@@ -7,6 +7,10 @@
 ``shot_options`` adds the frame-sequence flags (--frames, --missing,
 --skip-existing, --json-log, --parallel, --scheduler).
 Commands receive them as a :class:`Run` object named ``run``.
+
+Defaults can be set in the environment: :data:`ENV` is the one table of
+``RGBAZ_*`` variables (click's ``envvar``; an option given on the command
+line wins, and a bad value is a usage error like a bad option).
 """
 from __future__ import annotations
 
@@ -19,6 +23,22 @@ import click
 
 from rgbaz.formats import COMPRESSIONS
 from rgbaz.limits import DEFAULT_MAX_PIXELS, MAX_THREADS
+
+#: option -> the environment variable that sets its default (docs/install.md lists them with the others)
+ENV = {
+    "threads": "RGBAZ_THREADS",
+    "compression": "RGBAZ_COMPRESSION",
+    "z_filter": "RGBAZ_Z_FILTER",
+    "zero_is_inf": "RGBAZ_ZERO_IS_INF",
+    "unpremultiplied": "RGBAZ_UNPREMULTIPLIED",
+    "no_clobber": "RGBAZ_NO_CLOBBER",
+    # read by rgbaz.limits itself (the library honours it without the cli), so not through click
+    "max_pixels": "RGBAZ_MAX_PIXELS",
+}
+
+
+def _env(name: str) -> dict:
+    return dict(envvar=ENV[name], show_envvar=True)
 
 
 @dataclass
@@ -55,6 +75,9 @@ class Run:
         configure_threads(self.threads or None)
         if self.threads:
             os.environ.setdefault("NUMBA_NUM_THREADS", str(self.threads))
+        if self.quiet:  # -q: not even the one-line notice that numba is compiling
+            from rgbaz.kernels import aot
+            aot.notify = None
         if self.verbose >= 2 and not self.quiet:  # why a command started slowly (numba instead)
             from rgbaz.kernels.aot import status
             self.log(f"kernels: {status()}", 2)
@@ -120,7 +143,7 @@ def common(output: bool = True, output_required: bool = True):
             click.option("-v", "--verbose", count=True, help="Say more on stderr (repeat for more)."),
             click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors."),
             click.option("--threads", type=click.IntRange(0, MAX_THREADS), default=0, show_default=True,
-                         help=f"Worker threads (0 = all cores; at most {MAX_THREADS})."),
+                         help=f"Worker threads (0 = all cores; at most {MAX_THREADS}).", **_env("threads")),
             click.option("--max-pixels", type=click.IntRange(0), default=None, metavar="N",
                          help="Refuse inputs and results with more than N pixels (deep: samples), before "
                               f"reading them [default: $RGBAZ_MAX_PIXELS, else {DEFAULT_MAX_PIXELS}; 0 = no "
@@ -131,7 +154,8 @@ def common(output: bool = True, output_required: bool = True):
             opts += [
                 click.option("-o", "--output", required=output_required, metavar="FILE",
                              help="Output EXR ('-' = stdout)."),
-                click.option("--no-clobber", is_flag=True, help="Refuse to overwrite an existing output."),
+                click.option("--no-clobber", is_flag=True, help="Refuse to overwrite an existing output.",
+                             **_env("no_clobber")),
             ]
         for o in reversed(opts):
             wrapper = o(wrapper)
@@ -143,12 +167,13 @@ def common(output: bool = True, output_required: bool = True):
 def layer_input(f):
     """Decorator: the flags that say how input layers are read."""
     f = click.option("--z-filter", type=click.Choice(["closest", "center"]), default="closest",
-                     show_default=True,
+                     show_default=True, **_env("z_filter"),
                      help="How the renderer filtered Z: 'closest' (min over the pixel, the production "
                           "default) or 'center' (point-sampled at the pixel centre).")(f)
-    f = click.option("--unpremultiplied", is_flag=True,
+    f = click.option("--unpremultiplied", is_flag=True, **_env("unpremultiplied"),
                      help="Inputs hold unpremultiplied colour: premultiply once on read.")(f)
-    f = click.option("--zero-is-inf", is_flag=True, help="Treat Z = 0 as infinitely far (empty).")(f)
+    f = click.option("--zero-is-inf", is_flag=True, help="Treat Z = 0 as infinitely far (empty).",
+                     **_env("zero_is_inf"))(f)
     return f
 
 
@@ -158,7 +183,8 @@ def output_format(f):
                      help="Write colour as half (default: the inputs' precision).")(f)
     f = click.option("--float", "colour_float", is_flag=True, help="Write colour as float.")(f)
     f = click.option("--compression", type=click.Choice(COMPRESSIONS, case_sensitive=False),
-                     default="zip", show_default=True, help="EXR compression of the output.")(f)
+                     default="zip", show_default=True, help="EXR compression of the output.",
+                     **_env("compression"))(f)
     return f
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 import click
 
 from .options import common, layer_input, output_format, shot_options
+from .progress import progress_for
 
 
 def _thickness(value: str):
@@ -87,7 +88,13 @@ def command(casters, method, thickness, light_view, light_dir, light_pos, plane,
         camera_fov=camera_fov,
         camera_matrix=tuple(parse_floats(camera_matrix, 16, "--camera-matrix")) if camera_matrix else None)
     opts.validate()
-    run.shot(ShotRequest("shadow", list(casters), run.output,
-                         files=dict(light_view=light_view, receiver=receiver, onto=onto),
-                         options=dict(shadow_options=opts, read_options=run.read_options(),
-                                      write_options=run.write_options())))
+    options = dict(shadow_options=opts, read_options=run.read_options(), write_options=run.write_options())
+    progress = progress_for(run, "shadow", "rows")
+    if progress is not None:
+        options["progress"] = progress
+    try:
+        run.shot(ShotRequest("shadow", list(casters), run.output,
+                             files=dict(light_view=light_view, receiver=receiver, onto=onto), options=options))
+    finally:
+        if progress is not None:
+            progress.close()

@@ -437,7 +437,7 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
 
 def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter | None = None,
                 samples: int = 16, static: Layer | None = None, static_op: str = "auto",
-                fill_holes: bool = True) -> tuple[Layer, dict]:
+                fill_holes: bool = True, progress=None) -> tuple[Layer, dict]:
     """Blur ``layer`` along per-pixel motion ``(u, v)`` (pixels per frame, v down the rows).
 
     For each of ``samples`` times ``t`` (centres of equal slices of the
@@ -455,6 +455,7 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
     is placed behind every sample (``over``) or among them by its Z
     (``zmin``; ``auto`` = ``zmin`` when both have Z).  Returns the layer
     and facts (window, largest step between samples in pixels).
+    ``progress(done, total)`` is called after each time sample.
 
     Zero vectors give back the input: ``vector_blur(l, 0 * u, 0 * v)`` == ``l``.
     """
@@ -520,12 +521,13 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
     scratch = np.zeros((H, 5), dtype=np.float64)
     oy, ox = src.y0 - out_w.y0, src.x0 - out_w.x0
     kb = kernels("blur")
-    for t, wt in zip(times, weights, strict=True):
-        if wt == 0:
-            continue
-        kb.bucket_samples(rgba, z, u, v, float(t), oy, ox, H, W, offsets, order, target, wts, cover)
-        kb.composite_slice(rgba, z, u, v, 1.0 if t >= 0 else -1.0, oy, ox, offsets, order, wts, cover,
-                           float(wt), static_mode, srgba, sz, bool(fill_holes), acc, zacc, scratch)
+    for k, (t, wt) in enumerate(zip(times, weights, strict=True)):
+        if wt != 0:
+            kb.bucket_samples(rgba, z, u, v, float(t), oy, ox, H, W, offsets, order, target, wts, cover)
+            kb.composite_slice(rgba, z, u, v, 1.0 if t >= 0 else -1.0, oy, ox, offsets, order, wts, cover,
+                               float(wt), static_mode, srgba, sz, bool(fill_holes), acc, zacc, scratch)
+        if progress is not None:
+            progress(k + 1, len(times))
     dtype = layer.rgba.dtype if static is None else _colour_dtype(
         [layer.rgba.dtype == np.float16, static.rgba.dtype == np.float16])
     dtype = dtype if dtype in (np.float16, np.float32) else np.float32
@@ -546,7 +548,7 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
 def blur_vectors(spec: str, vectors: str = "motion", *, shutter: Shutter | None = None, samples: int = 16,
                  vector_scale: float = 1.0, y_up: bool = False, direction: str = "forward",
                  static: str | None = None, static_op: str = "auto", read_options: dict | None = None,
-                 fill_holes: bool = True) -> BlurResult:
+                 fill_holes: bool = True, progress=None) -> BlurResult:
     """Read ``FILE[:NAME]`` with channels ``VECTORS.u``/``VECTORS.v`` and :func:`vector_blur` it.
 
     Vectors are pixels per frame.  ``vector_scale`` multiplies them (e.g.
@@ -557,6 +559,7 @@ def blur_vectors(spec: str, vectors: str = "motion", *, shutter: Shutter | None 
     a frame earlier (Nuke's ``backward`` layer) rather than to where it will
     be a frame later (``forward``, the default).  NaN vectors count as no
     motion and NaN colours as empty; both are reported.
+    ``progress`` as for :func:`vector_blur`.
     """
     from ..io.exr import read_layer
 
@@ -584,7 +587,7 @@ def blur_vectors(spec: str, vectors: str = "motion", *, shutter: Shutter | None 
     layer = replace(layer, rgba=rgba, extra={})
     static_layer = read_layer(static, **read_options) if static else None
     out, info = vector_blur(layer, u, v, shutter=shutter, samples=samples, static=static_layer,
-                            static_op=static_op, fill_holes=fill_holes)
+                            static_op=static_op, fill_holes=fill_holes, progress=progress)
     details = [f"vector blur: {samples} samples are up to {info['max_step_px']:.2f} px apart at the fastest "
                f"pixel; {info['smooth_samples']} samples give 1-pixel steps"]
     return BlurResult(out, warnings, [], details, None, info)

@@ -286,7 +286,7 @@ def compute_blur(task, _, msgs):
                               vector_scale=o.get("vector_scale", 1.0), y_up=o.get("vector_y_up", False),
                               direction=o.get("vector_direction", "forward"),
                               static=static, static_op=o.get("static_op", "auto"), read_options=ro,
-                              fill_holes=not o.get("no_fill", False))
+                              fill_holes=not o.get("no_fill", False), progress=o.get("progress"))
     else:
         t = parse_times(o["times"], len(specs)) if o.get("times") else None
         result = blur_subframes(specs, shutter=shutter, times=t, static=static, static_op=o.get("static_op", "auto"),
@@ -350,7 +350,8 @@ def compute_shadow(task, payload, msgs):
 
     casters, lv, recv, ground = payload
     opts = task.options["shadow_options"]
-    result = drop_shadow(casters, opts, light_view=lv, receiver=recv, onto=ground, warn=msgs.warn)
+    result = drop_shadow(casters, opts, light_view=lv, receiver=recv, onto=ground, warn=msgs.warn,
+                         progress=task.options.get("progress"))
     msgs.log(f"shadow: method {opts.method}, window {result.data_window.as_list()}")
     return result
 
