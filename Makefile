@@ -41,6 +41,7 @@ bench: $(STAMP) aot  ## kernels against the memory floor, whole processes, shots
 	$(PY) benchmarks/run.py --out bench-out
 	$(PY) benchmarks/shots.py --out bench-out
 	$(PY) benchmarks/cards.py --out bench-out
+	$(PY) benchmarks/startup.py > bench-out/startup.md
 
 samples: $(STAMP)  ## regenerate sample_layers/ (deterministic)
 	$(PY) sample_layers/generate.py
