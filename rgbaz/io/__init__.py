@@ -4,7 +4,9 @@
   or deep (a :class:`~rgbaz.model.DeepLayer`); :func:`read_layer` only flat,
   :func:`read_deep` only deep.
 * :func:`write_layer`, :func:`write_parts` and :func:`write_deep` write
-  atomically (:mod:`rgbaz.io.atomic`).
+  atomically (:mod:`rgbaz.io.atomic`), carrying the header attributes
+  (:mod:`rgbaz.io.metadata`); a non-EXR name is written by OpenImageIO in
+  that format (:mod:`rgbaz.io.image`).
 
 Inside the package, modules depend one way: :mod:`~rgbaz.io.exr` (flat,
 through OpenImageIO and the OpenEXR bindings) uses :mod:`~rgbaz.io.deep`
@@ -16,16 +18,17 @@ from ..formats import COMPRESSIONS, DEEP_READ_COMPRESSIONS, DEEP_WRITE_COMPRESSI
 from .atomic import AtomicTarget, atomic_write
 from .channels import ChannelPlan, plan_channels
 from .deep import read_deep, read_deep_counts, write_deep
-from .exr import (PartChoice, choose_part, is_preview_path, layer_channels, open_input,
-                  read, read_channels, read_layer, spec_attributes, spec_channel_types, spec_windows,
-                  write_layer, write_parts, write_preview)
+from .exr import (PartChoice, choose_part, layer_channels, open_input, read, read_attributes,
+                  read_channels, read_layer, spec_channel_types, spec_windows, write_layer, write_parts,
+                  write_preview)
+from .image import check_output, is_exr_path, is_preview_path, write_image
 from .paths import local_path, split_spec
 from .validate import check_file
 
 __all__ = [
     "AtomicTarget", "COMPRESSIONS", "ChannelPlan", "DEEP_READ_COMPRESSIONS", "DEEP_WRITE_COMPRESSIONS",
-    "PartChoice", "atomic_write", "check_file", "choose_part", "is_preview_path", "layer_channels",
-    "local_path", "open_input", "plan_channels", "read", "read_channels", "read_deep", "read_deep_counts",
-    "read_layer", "spec_attributes", "spec_channel_types", "spec_windows", "split_spec", "write_deep",
-    "write_layer", "write_parts", "write_preview",
+    "PartChoice", "atomic_write", "check_file", "check_output", "choose_part", "is_exr_path",
+    "is_preview_path", "layer_channels", "local_path", "open_input", "plan_channels", "read",
+    "read_attributes", "read_channels", "read_deep", "read_deep_counts", "read_layer", "spec_channel_types",
+    "spec_windows", "split_spec", "write_deep", "write_image", "write_layer", "write_parts", "write_preview",
 ]

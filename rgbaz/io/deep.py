@@ -43,6 +43,9 @@ from ..threads import configure_threads, configured_threads
 from . import exrheader as eh
 from .atomic import atomic_write
 from .channels import ChannelPlan, fill_colour, plan_channels
+from .image import require_exr
+from .metadata import (REQUIRED_VIEWING, layer_attributes, merge_source, needs_long_names, output_records,
+                       pack_records, selected_view)
 from .paths import local_path, split_spec
 
 #: zlib never expands data by more than ~1032:1; a chunk claiming more is damaged
@@ -603,10 +606,9 @@ def _assemble(raw: dict, plan: ChannelPlan, offsets, part: eh.Part, path, prefix
         z[z == 0] = np.inf
         zback[zback == 0] = np.inf
     extras = {e: _to_float(raw[e]) for e in extra}
-    attrs = {k: v for k, v in part.attributes.items()
-             if k not in ("channels", "compression", "dataWindow", "displayWindow", "chunkCount",
-                          "type", "version", "tiles", "lineOrder", "maxSamplesPerPixel",
-                          "deepImageState") and not isinstance(v, bytes)}
+    views = part.attributes.get("multiView")
+    attrs = layer_attributes(part, view=selected_view(tuple(views), prefix)
+                             if prefix and isinstance(views, list) else None)
     return DeepLayer(offsets=offsets, rgba=rgba, z=z, zback=zback,
                      data_window=part.data_window, display_window=part.display_window,
                      has_zback=has_zback, extra=extras, channel_types=types, attributes=attrs,
@@ -645,40 +647,6 @@ def _read_with_bindings(real: str, path: str, part: eh.Part, prefix: str, zero_i
 
 # --------------------------------------------------------------------------- writing
 
-def _attr(name: str, typ: str, data: bytes) -> bytes:
-    return name.encode("latin-1") + b"\0" + typ.encode() + b"\0" + struct.pack("<i", len(data)) + data
-
-
-def _encode_attribute(name: str, value):
-    """(type, bytes) for the attribute values rgbaz carries, None for ones it does not write."""
-    if isinstance(value, str):
-        return "string", value.encode("utf-8")
-    if isinstance(value, bool):
-        return None
-    if isinstance(value, (int, np.integer)) and -2**31 <= int(value) < 2**31:
-        return "int", struct.pack("<i", int(value))
-    if isinstance(value, (float, np.floating)):
-        return "float", struct.pack("<f", float(value))
-    arr = np.asarray(value) if isinstance(value, (np.ndarray, list, tuple)) else None
-    if arr is not None and arr.dtype.kind in "fi":
-        if arr.shape in ((4, 4), (16,)):
-            return "m44f", arr.astype("<f4").tobytes()
-        if arr.shape in ((3, 3), (9,)):
-            return "m33f", arr.astype("<f4").tobytes()
-        if arr.shape == (2,) and arr.dtype.kind == "f":
-            return "v2f", arr.astype("<f4").tobytes()
-        if arr.shape == (3,) and arr.dtype.kind == "f":
-            return "v3f", arr.astype("<f4").tobytes()
-    return None
-
-
-
-#: attributes the writer sets itself
-_STRUCTURAL = {"channels", "compression", "dataWindow", "displayWindow", "lineOrder", "chunkCount",
-               "type", "version", "tiles", "maxSamplesPerPixel", "deepImageState", "name",
-               "pixelAspectRatio", "screenWindowCenter", "screenWindowWidth"}
-
-
 def _verify_tidy(layer: DeepLayer) -> bool:
     """True when every pixel is sorted and non-overlapping (OpenEXR's definitions).
 
@@ -702,7 +670,8 @@ def _verify_tidy(layer: DeepLayer) -> bool:
 
 def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour_type: str | None = None,
                no_clobber: bool = False, extra: bool = True, level: int = 4,
-               image_state: str = "auto") -> None:
+               image_state: str = "auto", metadata_from: dict | None = None,
+               command_line: str | None = None) -> None:
     """Write ``layer`` as a single-part deep scan-line EXR, atomically.
 
     Channels ``A B G R Z`` (+ ``ZBack`` when ``layer.has_zback``, + the
@@ -720,7 +689,11 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
     attribute type.  ``"always"`` writes ``tidy`` or ``messy``, ``"never"``
     never writes it.  An empty data window is written as one pixel with no
     samples.
+
+    The header carries the layer's attributes as :func:`rgbaz.io.write_layer`
+    does (``metadata_from``, ``command_line``: :mod:`rgbaz.io.metadata`).
     """
+    require_exr(path, "a deep image")
     comp = (compression or "zips").lower()
     if comp not in DEEP_WRITE_COMPRESSIONS:
         raise UsageError(f"compression '{compression}' is not valid for deep images in OpenEXR "
@@ -734,7 +707,8 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
     state = None if image_state == "never" or (image_state == "auto" and not tidy) else tidy
     lpc = eh.LINES_PER_CHUNK[comp]
     nchunks = (samples.window.height + lpc - 1) // lpc
-    head = _deep_header(layer, samples, names, {n: channels[n][0] for n in names}, comp, nchunks, state)
+    head = _deep_header(layer, samples, names, {n: channels[n][0] for n in names}, comp, nchunks, state,
+                        merge_source(layer.attributes, metadata_from), command_line)
     columns = [channels[n][1] for n in names]
     with _pool(max(1, configured_threads())) as pool:
         blocks = list(pool.map(lambda k: _encode_chunk(samples, columns, k, lpc, comp, level, path),
@@ -795,19 +769,16 @@ def _sample_channels(layer: DeepLayer, samples: _DeepSamples, colour_type: str |
 
 
 def _deep_header(layer: DeepLayer, samples: _DeepSamples, names: list[str], types: dict, comp: str,
-                 nchunks: int, state: bool | None) -> bytes:
+                 nchunks: int, state: bool | None, attrs: dict, command_line: str | None) -> bytes:
     """Magic, version and header of the deep part; ``state``: deepImageState tidy (True), messy
-    (False) or none written (None)."""
+    (False) or none written (None); ``attrs`` the attributes carried."""
     dw = samples.window
     chl = bytearray()
     for n in names:
         chl += n.encode("latin-1") + b"\0" + struct.pack("<iB3xii", eh.PIXEL_CODES[types[n]], 0, 1, 1)
     chl += b"\0"
     counts = samples.counts
-    attrs = dict(layer.attributes or {})
-    par = attrs.get("pixelAspectRatio", 1.0)
-    swc = attrs.get("screenWindowCenter", (0.0, 0.0))
-    sww = attrs.get("screenWindowWidth", 1.0)
+    carried = output_records(attrs, command_line=command_line)
     fixed = [
         ("channels", "chlist", bytes(chl)),
         ("chunkCount", "int", struct.pack("<i", nchunks)),
@@ -816,27 +787,22 @@ def _deep_header(layer: DeepLayer, samples: _DeepSamples, names: list[str], type
         ("displayWindow", "box2i", struct.pack("<4i", *layer.display_window.as_list())),
         ("lineOrder", "lineOrder", b"\0"),
         ("maxSamplesPerPixel", "int", struct.pack("<i", int(counts.max()) if counts.size else 0)),
-        ("pixelAspectRatio", "float", struct.pack("<f", float(par) if isinstance(par, (int, float)) else 1.0)),
-        ("screenWindowCenter", "v2f", struct.pack("<2f", *(tuple(swc) if len(tuple(swc)) == 2 else (0.0, 0.0)))),
-        ("screenWindowWidth", "float", struct.pack("<f", float(sww) if isinstance(sww, (int, float)) else 1.0)),
         ("type", "string", b"deepscanline"),
         ("version", "int", struct.pack("<i", 1)),
     ]
     if state is not None:
         fixed.insert(4, ("deepImageState", "deepImageState", bytes((3 if state else 0,))))
-    hdr = bytearray()
-    for name, typ, data in fixed:
-        hdr += _attr(name, typ, data)
-    for name in sorted(attrs):
-        if name in _STRUCTURAL or name.startswith("oiio:"):
-            continue
-        enc = _encode_attribute(name, attrs[name])
-        if enc is not None and len(name) < 256:
-            hdr += _attr(name, enc[0], enc[1])
-    hdr += b"\0"
-    long_names = any(len(n) > 31 for n in list(names) + list(attrs))
+    # every header has these three (OpenEXR requires them); the defaults unless carried, and only
+    # of the right type (OpenEXR reads them as that type)
+    viewing = {n for n, t, _ in carried if REQUIRED_VIEWING.get(n) == t}
+    carried = [r for r in carried if r[0] not in REQUIRED_VIEWING or r[0] in viewing]
+    fixed += [r for r in (("pixelAspectRatio", "float", struct.pack("<f", 1.0)),
+                          ("screenWindowCenter", "v2f", struct.pack("<2f", 0.0, 0.0)),
+                          ("screenWindowWidth", "float", struct.pack("<f", 1.0))) if r[0] not in viewing]
+    records = fixed + carried
+    long_names = needs_long_names(records) or any(len(n) > 31 for n in names)
     flags = eh.FLAG_NON_IMAGE | (eh.FLAG_LONG_NAMES if long_names else 0)
-    return eh.MAGIC + struct.pack("<I", 2 | flags) + bytes(hdr)
+    return eh.MAGIC + struct.pack("<I", 2 | flags) + pack_records(records) + b"\0"
 
 
 def _encode_chunk(samples: _DeepSamples, columns: list, k: int, lpc: int, comp: str, level: int,

@@ -19,13 +19,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError, UsageError, WorkError
+from ..errors import InputError, UsageError
 from ..formats import COMPRESSIONS
 from ..model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pixels, pad_array
 from ..threads import configure_threads
-from .atomic import AtomicTarget, atomic_write
+from .atomic import atomic_write
 from .channels import ChannelPlan, fill_colour, plan_channels
 from .deep import read_deep
+from .image import is_exr_path, require_exr, write_image
+from .metadata import (RESERVED, fill_reserved, layer_attributes, merge_source, needs_long_names,
+                       output_records, pack_records, required_viewing, reserve, selected_view)
 from .paths import local_path, split_spec
 from .validate import check_file
 
@@ -48,6 +51,11 @@ def _oiio_error(oiio, path: str, fallback: str, source=None, real: str | None = 
 
 def open_input(path: str):
     """Open ``path`` with OpenImageIO as an EXR, raising :class:`InputError` when it cannot be read."""
+    return _open(path)[0]
+
+
+def _open(path: str):
+    """:func:`open_input` and the file's parsed part headers (:class:`rgbaz.io.exrheader.Part`)."""
     import OpenImageIO as oiio
 
     configure_threads()
@@ -62,11 +70,11 @@ def open_input(path: str):
         raise InputError("is empty (0 bytes), not an OpenEXR file", path)
     if magic != b"\x76\x2f\x31\x01":
         raise InputError("not an OpenEXR file (bad magic number)", path)
-    check_file(real, path)  # headers and chunk tables, so damaged files fail with a reason, not in a decoder
+    parts = check_file(real, path)  # headers and chunk tables, so damaged files fail with a reason, not in a decoder
     inp = oiio.ImageInput.open(real)
     if inp is None:
         raise _oiio_error(oiio, path, "cannot be read", real=real)
-    return inp
+    return inp, parts
 
 
 @dataclass
@@ -89,12 +97,23 @@ def _subimage_specs(inp) -> list:
     return specs
 
 
-def choose_part(inp, path: str, name: str | None) -> PartChoice:
-    """Resolve NAME to a part (by part name), a view of a multi-part file, or a channel prefix.
+def _multiview(spec) -> tuple[str, ...]:
+    """The views of a single-part multi-view file (``multiView``; the first is the default view,
+    whose channels have no prefix)."""
+    views = spec.getattribute("multiView")
+    if isinstance(views, str):
+        return (views,)
+    return tuple(v for v in views if isinstance(v, str)) if isinstance(views, (tuple, list)) else ()
 
-    A view name (``multipart.exr:left``) selects the view's colour part; if
-    the chosen part has no Z but another part of the same view has, its Z is
-    read with it.
+
+def choose_part(inp, path: str, name: str | None) -> PartChoice:
+    """Resolve NAME to a part (by part name), a view, or a channel prefix.
+
+    A view name of a multi-part file (``multipart.exr:left``) selects the
+    view's colour part; if the chosen part has no Z but another part of the
+    same view has, its Z is read with it.  In a single-part multi-view file
+    the default view (the first of ``multiView``) is its unprefixed channels
+    and every other view a channel prefix.
     """
     specs = _subimage_specs(inp)
     if not specs:
@@ -107,6 +126,8 @@ def choose_part(inp, path: str, name: str | None) -> PartChoice:
             if s.getattribute("name") == name or s.getattribute("oiio:subimagename") == name:
                 choice = PartChoice(i, "", s)
                 break
+    if choice is None and len(specs) == 1 and _multiview(specs[0])[:1] == (name,):
+        choice = PartChoice(0, "", specs[0])
     if choice is None and len(specs) > 1:
         in_view = [i for i, s in enumerate(specs) if s.getattribute("view") == name]
         with_colour = [i for i in in_view if set(specs[i].channelnames) & {*COLOUR, "Y"}]
@@ -119,7 +140,8 @@ def choose_part(inp, path: str, name: str | None) -> PartChoice:
             if any(c.startswith(pre) for c in s.channelnames):
                 return PartChoice(i, pre, s)
         parts = [s.getattribute("name") for s in specs if s.getattribute("name")]
-        views = sorted({s.getattribute("view") for s in specs if s.getattribute("view")} if len(specs) > 1 else set())
+        views = sorted({s.getattribute("view") for s in specs if s.getattribute("view")} if len(specs) > 1
+                       else set(_multiview(specs[0])))
         prefixes = sorted({c.rsplit(".", 1)[0] for s in specs for c in s.channelnames if "." in c})
         hint = ", ".join(parts + [f"view {v}" for v in views] + prefixes) or "none"
         raise InputError(f"no part, view or channel prefix named '{name}' (have: {hint})", path)
@@ -151,26 +173,6 @@ def spec_channel_types(spec) -> list[str]:
     if fmts:
         return [channel_type_name(f) for f in fmts]
     return [channel_type_name(spec.format)] * spec.nchannels
-
-
-_MATRIX_ATTRS = ("worldToCamera", "worldToNDC")
-
-
-def spec_attributes(spec) -> dict:
-    """Header attributes worth carrying: camera matrices as 4x4 float64 arrays, others as plain values."""
-    out = {}
-    for a in spec.extra_attribs:
-        name = a.name
-        if name.startswith("oiio:") or name in ("compression",):
-            continue
-        value = a.value
-        if name in _MATRIX_ATTRS:
-            try:
-                value = np.asarray(value, dtype=np.float64).reshape(4, 4)
-            except (ValueError, TypeError):
-                continue
-        out[name] = value
-    return out
 
 
 # --------------------------------------------------------------------------- reading flat
@@ -257,14 +259,33 @@ def read(spec_str: str, **kw) -> Layer | DeepLayer:
     and ``unpremultiplied`` (see :func:`rgbaz.io.deep.read_deep`).
     """
     path, name = split_spec(spec_str)
-    inp = open_input(path)
+    inp, parts = _open(path)
     try:
         choice = choose_part(inp, path, name)
         if choice.spec.deep:
             inp.close()
             return read_deep(spec_str, zero_is_inf=kw.get("zero_is_inf", False),
                              unpremultiplied=kw.get("unpremultiplied", False))
-        return _read_flat(inp, path, choice, **kw)
+        return _read_flat(inp, path, choice, _choice_attributes(parts, choice), **kw)
+    finally:
+        inp.close()
+
+
+def _choice_attributes(parts: list, choice: PartChoice) -> dict:
+    """The header attributes a layer read by ``choice`` carries (:func:`rgbaz.io.metadata.layer_attributes`)."""
+    part = parts[choice.subimage]
+    views = part.attributes.get("multiView")
+    view = selected_view(tuple(views), choice.prefix) if choice.prefix and isinstance(views, list) else None
+    return layer_attributes(part, view=view)
+
+
+def read_attributes(spec_str: str) -> dict:
+    """The header attributes of layer ``FILE[:NAME]`` (flat or deep) as a layer read from it carries
+    them, reading no pixels (what ``--metadata-from`` puts on an output)."""
+    path, name = split_spec(spec_str)
+    inp, parts = _open(path)
+    try:
+        return _choice_attributes(parts, choose_part(inp, path, name))
     finally:
         inp.close()
 
@@ -283,18 +304,18 @@ def read_layer(spec_str: str, *, require_z: bool = False, extra: tuple[str, ...]
     reads only depth and the extras.
     """
     path, name = split_spec(spec_str)
-    inp = open_input(path)
+    inp, parts = _open(path)
     try:
         choice = choose_part(inp, path, name)
         if choice.spec.deep:
             raise InputError("is a deep image; this command needs a flat layer (flatten it first)", path)
-        return _read_flat(inp, path, choice, require_z=require_z, extra=extra,
+        return _read_flat(inp, path, choice, _choice_attributes(parts, choice), require_z=require_z, extra=extra,
                           zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied, colour=colour)
     finally:
         inp.close()
 
 
-def _read_flat(inp, path, choice: PartChoice, *, require_z=False, extra=(), zero_is_inf=False,
+def _read_flat(inp, path, choice: PartChoice, attributes: dict, *, require_z=False, extra=(), zero_is_inf=False,
                unpremultiplied=False, colour=True) -> Layer:
     spec = choice.spec
     names = list(spec.channelnames)
@@ -313,7 +334,7 @@ def _read_flat(inp, path, choice: PartChoice, *, require_z=False, extra=(), zero
     channel_types.update({c: "float" if a.dtype == np.float32 else "half" for c, a in depth.items()})
     return _assemble_flat(raw, plan, channel_types, zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied,
                           extra=extra, data_window=data_w, display_window=disp_w,
-                          attributes=spec_attributes(spec), name=(path if not pre else f"{path}:{pre[:-1]}"))
+                          attributes=attributes, name=(path if not pre else f"{path}:{pre[:-1]}"))
 
 
 def _depth_of_view(inp, choice: PartChoice, path: str) -> dict[str, np.ndarray]:
@@ -409,8 +430,10 @@ def _box(w: Window):
     return (np.array([w.x0, w.y0], dtype=np.int32), np.array([w.x1, w.y1], dtype=np.int32))
 
 
-def header_for(layer, compression: str = "zip", deep: bool = False) -> dict:
-    """The OpenEXR bindings' header of ``layer``: windows, compression and the attributes rgbaz carries."""
+def _bindings_header(layer, compression: str, attributes: dict, packed: bytes) -> dict:
+    """The OpenEXR bindings' header of ``layer``: windows, compression, the three viewing attributes
+    every EXR has, and a placeholder as long as the ``packed`` attribute records
+    (:func:`rgbaz.io.metadata.fill_reserved` writes them over it)."""
     import OpenEXR
 
     dw = layer.data_window
@@ -418,49 +441,58 @@ def header_for(layer, compression: str = "zip", deep: bool = False) -> dict:
         # EXR cannot store an empty data window; a 1x1 empty pixel at the display origin stands in.
         dw = Window(layer.display_window.x0, layer.display_window.y0,
                     layer.display_window.x0, layer.display_window.y0)
-    hdr = {
+    return {
         "compression": _compression(compression),
         "dataWindow": _box(dw),
         "displayWindow": _box(layer.display_window),
-        "type": OpenEXR.deepscanline if deep else OpenEXR.scanlineimage,
+        "type": OpenEXR.scanlineimage,
+        **required_viewing(attributes),
+        RESERVED: reserve(packed),
     }
-    for k, v in (layer.attributes or {}).items():
-        if k in _MATRIX_ATTRS:
-            hdr[k] = np.asarray(v, dtype=np.float32).reshape(4, 4)
-        elif k in ("name", "view", "owner", "comments", "capDate", "software", "renderingTransform",
-                   "lookModTransform", "utcOffset", "longitude", "latitude", "altitude",
-                   "framesPerSecond", "pixelAspectRatio", "screenWindowWidth",
-                   "screenWindowCenter", "timeCode", "keyCode"):
-            continue
-        elif isinstance(v, str) and k[:1].islower() and ":" not in k and k not in hdr:
-            hdr[k] = v
-    return hdr
-
-
-def write_exr_file(path: str, header: dict, channels: dict, no_clobber: bool = False):
-    """Write one part atomically with the OpenEXR bindings."""
-    import OpenEXR
-
-    configure_threads()
-    atomic_write(path, lambda tmp: OpenEXR.File(header, channels).write(tmp), no_clobber)
 
 
 def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_type: str | None = None,
-                no_clobber: bool = False, channels: tuple[str, ...] | None = None):
+                no_clobber: bool = False, channels: tuple[str, ...] | None = None,
+                metadata_from: dict | None = None, command_line: str | None = None,
+                display: str | None = None, view: str | None = None):
     """Write a flat layer atomically.
 
     Colour keeps the layer's precision unless ``colour_type`` is ``half``
     or ``float``; Z and ZBack are always float32.  The arrays must cover
     exactly ``layer.data_window``, which is written as the data window (an
-    empty one as a single empty pixel); the display window is kept.  A
-    ``.png``/``.jpg``/``.tif`` path writes an 8-bit preview instead
-    (:func:`write_preview`).
+    empty one as a single empty pixel); the display window is kept.
+
+    The header carries the layer's attributes byte for byte, less those
+    that describe another file (:mod:`rgbaz.io.metadata`), with ``Software``
+    and, when given, ``rgbaz:commandLine`` = ``command_line``.
+    ``metadata_from`` (another input's attributes, :func:`read_attributes`)
+    replaces the ones the layer carried from its own input
+    (:func:`rgbaz.io.metadata.merge_source`).
+
+    A path whose extension names another format (``.tif``, ``.png``,
+    ``.jpg``...) is written by OpenImageIO (:func:`rgbaz.io.image.write_image`,
+    where ``display``/``view`` apply an OCIO display transform).
     """
-    if is_preview_path(path):
-        write_preview(layer, path, no_clobber=no_clobber)
+    attrs = merge_source(layer.attributes, metadata_from)
+    if not is_exr_path(path):
+        write_image(layer, path, no_clobber=no_clobber, colour_type=colour_type, attributes=attrs,
+                    command_line=command_line, display=display, view=view)
         return
-    hdr = header_for(layer, compression)
-    write_exr_file(path, hdr, layer_channels(layer, colour_type, channels), no_clobber)
+    if display or view:
+        raise UsageError("--display/--view apply to non-EXR outputs (an EXR stays scene-linear)", path)
+    records = output_records(attrs, command_line=command_line)
+    packed = pack_records(records)
+    hdr = _bindings_header(layer, compression, attrs, packed)
+    chans = layer_channels(layer, colour_type, channels)
+
+    def fill(tmp):
+        import OpenEXR
+
+        OpenEXR.File(hdr, chans).write(tmp)
+        fill_reserved(tmp, [packed], needs_long_names(records))
+
+    configure_threads()
+    atomic_write(path, fill, no_clobber)
 
 
 def layer_channels(layer: Layer, colour_type: str | None = None,
@@ -495,71 +527,44 @@ def layer_channels(layer: Layer, colour_type: str | None = None,
 
 
 def write_parts(layers: list, path: str, *, names: list[str] | None = None, compression: str = "zip",
-                colour_type: str | None = None, no_clobber: bool = False):
+                colour_type: str | None = None, no_clobber: bool = False,
+                metadata_from: dict | None = None, command_line: str | None = None):
     """Write flat layers as the parts of one multi-part EXR file, atomically.
 
     Part ``i`` is named ``names[i]``, else the layer's ``name`` header
     attribute, else ``part<i>``; names must be unique (they are how
     ``FILE:NAME`` selects a part).  Each part keeps its own windows,
-    channels and types as :func:`write_layer` writes them.
+    channels and types as :func:`write_layer` writes them, and its own
+    attributes (``view`` included; ``multiView`` is left out, the parts say
+    their views).
     """
     import OpenEXR
 
     if not layers:
         raise UsageError("no layers to write", path)
+    require_exr(path, "a multi-part file")
     if names is None:
         names = [layer.attributes.get("name") or f"part{i}" for i, layer in enumerate(layers)]
     if len(names) != len(layers) or len(set(names)) != len(names):
         raise UsageError(f"part names must be unique, one per layer (got {names})", path)
+    records, packed, parts = [], [], []
+    for layer, n in zip(layers, names, strict=True):
+        attrs = merge_source(layer.attributes, metadata_from)
+        rec = output_records(attrs, command_line=command_line, part_name=n, multipart=True)
+        records += rec
+        packed.append(pack_records(rec))
+        parts.append(OpenEXR.Part(_bindings_header(layer, compression, attrs, packed[-1]),
+                                  layer_channels(layer, colour_type), n))
+
+    def fill(tmp):
+        OpenEXR.File(parts).write(tmp)
+        fill_reserved(tmp, packed, needs_long_names(records))
+
     configure_threads()
-    parts = [OpenEXR.Part(header_for(layer, compression), layer_channels(layer, colour_type), n)
-             for layer, n in zip(layers, names, strict=True)]
-    atomic_write(path, lambda tmp: OpenEXR.File(parts).write(tmp), no_clobber)
-
-
-# --------------------------------------------------------------------------- previews
-
-PREVIEW_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff")
-
-
-def is_preview_path(path: str) -> bool:
-    return path != "-" and path.lower().endswith(PREVIEW_EXTENSIONS)
-
-
-def srgb_encode(linear: np.ndarray) -> np.ndarray:
-    """Linear light to sRGB-encoded 0..1 (IEC 61966-2-1), clamped; NaN becomes 0."""
-    x = np.clip(np.nan_to_num(linear.astype(np.float32), nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+    atomic_write(path, fill, no_clobber)
 
 
 def write_preview(layer: Layer, path: str, *, no_clobber: bool = False):
-    """An 8-bit sRGB picture of the display window over black (premultiplied colour, so no unpremultiply).
-
-    Written atomically like the EXRs; for looking at, not for compositing.
-    """
-    import OpenImageIO as oiio
-
-    configure_threads()
-    disp = layer.display_window
-    full = disp.union(layer.data_window) if not layer.data_window.is_empty else disp
-    img = np.zeros(full.shape + (3,), np.float32)
-    if not layer.data_window.is_empty:
-        img[layer.data_window.slices_in(full)] = layer.rgba[..., :3]
-    img = img[disp.slices_in(full)]
-    px = (srgb_encode(img) * 255.0 + 0.5).astype(np.uint8)
-    ext = os.path.splitext(path)[1]
-    target = AtomicTarget(path, no_clobber)
-    tmp = target.tmp[: -len(".exr.tmp")] + ext
-    os.replace(target.tmp, tmp)
-    target.tmp = tmp
-    out = oiio.ImageOutput.create(tmp)
-    if out is None:
-        target.abort()
-        raise WorkError(f"cannot write preview: {oiio.geterror()}", path)
-    spec = oiio.ImageSpec(px.shape[1], px.shape[0], 3, "uint8")
-    ok = out.open(tmp, spec) and out.write_image(px)
-    out.close()
-    if not ok:
-        target.abort()
-        raise WorkError(f"cannot write preview: {oiio.geterror()}", path)
-    target.commit()
+    """An 8-bit sRGB picture of the display window with alpha (for looking at, not for compositing);
+    the format is the extension's (:func:`rgbaz.io.image.write_image`)."""
+    write_image(layer, path, no_clobber=no_clobber, bits=8)

@@ -96,6 +96,8 @@ class Part:
     round_up: bool = False  # level sizes round up (else down)
     chunk_count: int = 0
     chunk_offsets: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint64))
+    #: name -> the value's bytes exactly as stored (what rgbaz.io.metadata carries to outputs)
+    raw: dict = field(default_factory=dict, repr=False)
 
     @property
     def name(self) -> str | None:
@@ -220,12 +222,18 @@ def _decode_value(typ: str, data: bytes):
             return struct.unpack("<2i", data)
         if typ == "v2f" and n == 8:
             return struct.unpack("<2f", data)
+        if typ == "v2d" and n == 16:
+            return struct.unpack("<2d", data)
         if typ == "v3i" and n == 12:
             return struct.unpack("<3i", data)
         if typ == "v3f" and n == 12:
             return struct.unpack("<3f", data)
+        if typ == "v3d" and n == 24:
+            return struct.unpack("<3d", data)
         if typ == "m33f" and n == 36:
             return np.frombuffer(data, "<f4").astype(np.float64).reshape(3, 3)
+        if typ == "m33d" and n == 72:
+            return np.frombuffer(data, "<f8").reshape(3, 3).copy()
         if typ == "m44f" and n == 64:
             return np.frombuffer(data, "<f4").astype(np.float64).reshape(4, 4)
         if typ == "m44d" and n == 128:
@@ -241,6 +249,14 @@ def _decode_value(typ: str, data: bytes):
             return (num, den)
         if typ == "chromaticities" and n == 32:
             return struct.unpack("<8f", data)
+        if typ == "floatvector" and n % 4 == 0:
+            return struct.unpack(f"<{n // 4}f", data)
+        if typ == "timecode" and n == 8:  # (timeAndFlags, userData), SMPTE 12M packed
+            return struct.unpack("<2I", data)
+        if typ == "keycode" and n == 28:  # mfc code, film type, prefix, count, perf offset, perfs/frame, perfs/count
+            return struct.unpack("<7i", data)
+        if typ == "envmap" and n == 1:
+            return data[0]
         if typ == "stringvector":
             out, pos = [], 0
             while pos + 4 <= n:
@@ -355,7 +371,8 @@ def _interpret(r: _Reader, index: int, raw: dict, types: dict) -> Part:
     return Part(index=index, attributes=attrs, attr_types=types, channels=channels,
                 compression=COMPRESSION_NAMES[comp[0]], data_window=data_window,
                 display_window=display_window, storage=storage, line_order=lo[0], tile_size=tile_size,
-                level_mode=level_mode, round_up=round_up, chunk_count=chunk_count)
+                level_mode=level_mode, round_up=round_up, chunk_count=chunk_count,
+                raw={k: bytes(v) for k, v in raw.items()})
 
 
 # --------------------------------------------------------------------------- chunk counts
