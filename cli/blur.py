@@ -5,7 +5,7 @@ import json
 
 import click
 
-from .options import common, layer_input, output_format
+from .options import common, layer_input, metadata_options, output_format
 
 SHAPES = ("box", "tent", "gaussian")
 OFFSETS = ("start", "centre", "center", "end")
@@ -49,6 +49,7 @@ STATIC_OPS = ("auto", "over", "under", "zmin")
 @click.option("--json", "as_json", is_flag=True, help="Print the strobing analysis as JSON on stdout.")
 @click.option("--report", metavar="FILE", help="Write the strobing analysis as JSON to FILE.")
 @common()
+@metadata_options
 @layer_input
 @output_format
 def command(inputs, frames, shape, shutter_angle, offset, open_, close_, times, static, static_op,
@@ -124,7 +125,7 @@ def command(inputs, frames, shape, shutter_angle, offset, open_, close_, times, 
     run.log(f"{info['mode']}: window {info['window']}, shutter [{info['shutter']['open']:g}, "
             f"{info['shutter']['close']:g}] {info['shutter']['shape']}"
             + (f", static-op {info['static_op']}" if info.get("static_op") else ""), 2)
-    write_layer(result.layer, run.output, **run.write_options())
+    write_layer(result.layer, run.output, **run.write_options(specs))
     if as_json or report:
         doc = json.dumps(dict(analysis=result.analysis, info=info), indent=2, allow_nan=False)
         if report:

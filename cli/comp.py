@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import attachments, common, layer_input, output_format
+from .options import attachments, common, layer_input, metadata_options, output_format
 
 
 @click.command(name="comp")
@@ -20,6 +20,7 @@ from .options import attachments, common, layer_input, output_format
 @attachments
 @layer_input
 @output_format
+@metadata_options
 @common()
 def command(inputs, method, debug_coverage, mattes, offsets, run):
     """Depth-composite layers that may cross inside pixels (Duff 1985, c = beta (f over b) +
@@ -40,5 +41,5 @@ def command(inputs, method, debug_coverage, mattes, offsets, run):
     if debug_coverage:
         result, coverage = result
         write_layer(coverage.as_layer(), debug_coverage, compression=run.compression,
-                    no_clobber=run.no_clobber)
-    write_layer(result, run.output, **run.write_options())
+                    no_clobber=run.no_clobber, command_line=run.command_line)
+    write_layer(result, run.output, **run.write_options(inputs))

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import common, layer_input, output_format
+from .options import common, layer_input, metadata_options, output_format
 
 
 @click.command(name="flatten")
@@ -18,6 +18,7 @@ from .options import common, layer_input, output_format
               help="Stop compositing once accumulated alpha reaches ALPHA.")
 @layer_input
 @output_format
+@metadata_options
 @common()
 def command(input, z_rule, cull, run):
     """Tidy a deep image (split, merge, sort) and composite its samples front to back with over.
@@ -31,4 +32,4 @@ def command(input, z_rule, cull, run):
     from rgbaz.ops.deep import flatten_file
 
     result = flatten_file(input, z_rule=z_rule, cull=cull, read_options=run.read_options(), log=run.log)
-    write_layer(result, run.output, **run.write_options())
+    write_layer(result, run.output, **run.write_options([input]))

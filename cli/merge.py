@@ -5,7 +5,7 @@ import click
 
 from rgbaz.formats import DEEP_WRITE_COMPRESSIONS
 
-from .options import common, layer_input
+from .options import common, layer_input, metadata_options
 
 
 @click.command(name="merge")
@@ -18,6 +18,7 @@ from .options import common, layer_input
 @click.option("--half", "colour_type", flag_value="half", help="Write colour as half (default: as the inputs).")
 @click.option("--float", "colour_type", flag_value="float", help="Write colour as float.")
 @layer_input
+@metadata_options
 @common()
 def command(inputs, cull, run):
     """Deep-merge deep and flat layers into one tidy deep image.
@@ -38,4 +39,5 @@ def command(inputs, cull, run):
 
     result = merge_files(list(inputs), cull=cull, read_options=run.read_options(), log=run.log)
     # common() collects --compression and --half/--float into run
-    write_deep(result, run.output, run.compression, colour_type=run.colour_type, no_clobber=run.no_clobber)
+    write_deep(result, run.output, run.compression, colour_type=run.colour_type, no_clobber=run.no_clobber,
+               **run.metadata(inputs))

@@ -2,7 +2,8 @@
 
 ``common`` adds -o/--output, -v/-q, --threads, --no-clobber, --debug;
 ``layer_input`` adds the reading flags (--zero-is-inf, --unpremultiplied,
---z-filter); ``output_format`` adds --compression and --half/--float;
+--z-filter); ``output_format`` adds --compression, --half/--float and
+--display/--view; ``metadata_options`` adds --metadata-from;
 ``attachments`` adds --matte and --offset (over, zmin, comp).
 Commands receive them as a :class:`Run` object named ``run``.
 """
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import os
+import shlex
 import sys
 from dataclasses import dataclass
 
@@ -30,6 +32,9 @@ class Run:
     z_filter: str = "closest"
     compression: str = "zip"
     colour_type: str | None = None
+    metadata_from: int | None = None
+    display: str | None = None
+    view: str | None = None
 
     def log(self, msg: str, level: int = 1):
         """Print ``msg`` on stderr when -v was given ``level`` times (never with -q)."""
@@ -50,9 +55,30 @@ class Run:
             from rgbaz.kernels.aot import status
             self.log(f"kernels: {status()}", 2)
 
-    def write_options(self) -> dict:
+    def write_options(self, inputs=()) -> dict:
+        """The flat writer's keywords; ``inputs`` are the command's input layers (for --metadata-from)."""
         return dict(compression=self.compression, colour_type=self.colour_type,
-                    no_clobber=self.no_clobber)
+                    no_clobber=self.no_clobber, display=self.display, view=self.view, **self.metadata(inputs))
+
+    @property
+    def command_line(self) -> str:
+        """This run's command line, as the rgbaz:commandLine attribute of the outputs records it."""
+        return shlex.join(["rgbaz", *sys.argv[1:]])
+
+    def metadata(self, inputs=()) -> dict:
+        """Any writer's metadata keywords: the attributes of input --metadata-from (None: the layer's
+        own, i.e. the first input's) and the command line."""
+        source = None
+        if self.metadata_from is not None:
+            from rgbaz.errors import UsageError
+            from rgbaz.io import read_attributes
+
+            if self.metadata_from >= len(inputs):
+                n = len(inputs)
+                raise UsageError(f"--metadata-from {self.metadata_from}: no such input ({n} input"
+                                 f"{'s' if n != 1 else ''}, counted from 0)")
+            source = read_attributes(inputs[self.metadata_from])
+        return dict(metadata_from=source, command_line=self.command_line)
 
     def read_options(self) -> dict:
         return dict(zero_is_inf=self.zero_is_inf, unpremultiplied=self.unpremultiplied)
@@ -74,9 +100,12 @@ def common(output: bool = True, output_required: bool = True):
         def wrapper(*args, **kwargs):
             vals = _collect(kwargs, ("output", "verbose", "quiet", "threads", "no_clobber",
                                      "zero_is_inf", "unpremultiplied", "z_filter",
-                                     "compression", "colour_type", "debug"))
+                                     "compression", "colour_type", "debug", "metadata_from", "display", "view"))
             vals.pop("debug", None)
             run = Run(**{k: v for k, v in vals.items() if v is not None})
+            if run.output is not None:  # an output nothing can write fails before the work
+                from rgbaz.io.image import check_output
+                check_output(run.output, run.display, run.view)
             run.start()
             return f(*args, run=run, **kwargs)
 
@@ -90,7 +119,10 @@ def common(output: bool = True, output_required: bool = True):
         if output:
             opts += [
                 click.option("-o", "--output", required=output_required, metavar="FILE",
-                             help="Output EXR ('-' = stdout)."),
+                             help="Output file: EXR for .exr, no extension or '-' (stdout); any other "
+                                  "extension is written in that format by OpenImageIO (.tif, .png, .jpg, "
+                                  "...): float/half/16-bit formats get linear values, only 8-bit formats "
+                                  "an 8-bit sRGB (display-referred) image; see --display."),
                 click.option("--no-clobber", is_flag=True, help="Refuse to overwrite an existing output."),
             ]
         for o in reversed(opts):
@@ -113,13 +145,26 @@ def layer_input(f):
 
 
 def output_format(f):
-    """Decorator: --compression and --half/--float for the written EXR."""
+    """Decorator: --compression and --half/--float for the written EXR, --display/--view for other formats."""
+    f = click.option("--view", metavar="NAME",
+                     help="OCIO view of --display (default: the display's default view).")(f)
+    f = click.option("--display", metavar="NAME",
+                     help="Non-EXR output: apply this OCIO display transform (config $OCIO, else "
+                          "OpenImageIO's built-in one) instead of the default (the sRGB curve for 8-bit "
+                          "formats, linear values otherwise).")(f)
     f = click.option("--half", "colour_type", flag_value="half",
                      help="Write colour as half (default: the inputs' precision).")(f)
     f = click.option("--float", "colour_type", flag_value="float", help="Write colour as float.")(f)
     f = click.option("--compression", type=click.Choice(COMPRESSIONS, case_sensitive=False),
                      default="zip", show_default=True, help="EXR compression of the output.")(f)
     return f
+
+
+def metadata_options(f):
+    """Decorator: --metadata-from INDEX (every command that writes)."""
+    return click.option("--metadata-from", type=click.IntRange(0), metavar="INDEX",
+                        help="Give the output the header attributes (chromaticities, frame rate, camera, "
+                             "custom attributes...) of input INDEX (0-based) instead of the first input's.")(f)
 
 
 def attachments(f):

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import common, layer_input, output_format
+from .options import common, layer_input, metadata_options, output_format
 
 
 def _thickness(value: str):
@@ -51,6 +51,7 @@ def _thickness(value: str):
 @click.option("--samples", type=click.IntRange(1, 32), metavar="K",
               help="K x K sub-samples per pixel [default: 4; 8 with softness].")
 @common()
+@metadata_options
 @layer_input
 @output_format
 def command(casters, method, thickness, light_view, light_dir, light_pos, plane, camera_fov, camera_matrix,
@@ -92,4 +93,4 @@ def command(casters, method, thickness, light_view, light_dir, light_pos, plane,
     ground = read_layer(onto, **ro) if onto else None
     result = drop_shadow(layers, opts, light_view=lv, receiver=recv, onto=ground, warn=run.warn)
     run.log(f"shadow: method {method}, window {result.data_window.as_list()}")
-    write_layer(result, run.output, **run.write_options())
+    write_layer(result, run.output, **run.write_options(casters))

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import attachments, common, layer_input, output_format
+from .options import attachments, common, layer_input, metadata_options, output_format
 
 
 @click.command(name="zmin")
@@ -11,6 +11,7 @@ from .options import attachments, common, layer_input, output_format
 @attachments
 @layer_input
 @output_format
+@metadata_options
 @common()
 def command(inputs, mattes, offsets, run):
     """Per pixel, the rgbaz of the input with the smallest Z (empty pixels and NaN Z never win; ties go to
@@ -26,4 +27,4 @@ def command(inputs, mattes, offsets, run):
 
     result = zmin_files(list(inputs), mattes=mattes, offsets=offsets, read_options=run.read_options(),
                         log=run.log, warn=run.warn)
-    write_layer(result, run.output, **run.write_options())
+    write_layer(result, run.output, **run.write_options(inputs))

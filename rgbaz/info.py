@@ -31,7 +31,7 @@ import os
 import numpy as np
 
 from .errors import InputError
-from .io import local_path, open_input, read_channels, spec_channel_types, spec_windows
+from .io import choose_part, local_path, open_input, read_channels, spec_channel_types, spec_windows, split_spec
 from .model import ALPHA_RGB, DEPTH
 
 #: channel base names (after the last '.') whose values ``info`` summarises by default
@@ -260,26 +260,58 @@ def describe(path: str, *, stats: bool = True, all_channels: bool = False) -> di
     Keys: ``file``, ``bytes``, ``multipart``, ``deep`` (any part deep) and
     ``parts`` (see the module docstring).  ``stats=False`` reads the headers
     only; ``all_channels`` summarises every channel, not only depth and alpha.
+    ``FILE:NAME`` selects as every command does (a part, a view or a channel
+    prefix, :func:`rgbaz.io.choose_part`): only that part is described, and
+    for a prefix only its channels (``selection`` says which).
     Raises :class:`~rgbaz.errors.InputError` for unreadable or damaged files.
     """
+    spec = path
+    path, name = split_spec(spec)
     inp = open_input(path)
     try:
         parts = []
+        if name is not None:
+            choice = choose_part(inp, path, name)
+            part = describe_part(inp, choice.subimage, path, stats=stats, all_channels=all_channels)
+            views = choice.spec.getattribute("multiView") or ()
+            if choice.prefix:
+                part = _only_channels(part, lambda c: c.startswith(choice.prefix))
+            elif name in views:
+                # the default view of a multi-view part: not the channels of the other views, whose
+                # names have the view as their last but one component (OpenEXR's ImfMultiView)
+                others = set(views) - {name}
+                part = _only_channels(part, lambda c: "." not in c or c.split(".")[-2] not in others)
+            parts.append(part)
         n = 0
-        while inp.seek_subimage(n, 0):
+        while name is None and inp.seek_subimage(n, 0):
             parts.append(describe_part(inp, n, path, stats=stats, all_channels=all_channels))
             n += 1
         if not parts:
             raise InputError("no image parts", path)
     finally:
         inp.close()
-    return {
+    out = {
         "file": path,
         "bytes": os.path.getsize(local_path(path)),
         "multipart": len(parts) > 1,
         "deep": any(p["deep"] for p in parts),
         "parts": parts,
     }
+    if name is not None:
+        out["selection"] = name
+    return out
+
+
+def _only_channels(part: dict, keep) -> dict:
+    """``part`` with only the channels ``keep(name)`` accepts (and their layers and statistics)."""
+    names = [c["name"] for c in part["channels"] if keep(c["name"])]
+    layers: dict[str, list[str]] = {}
+    for n in names:
+        layers.setdefault(_layer_name(n), []).append(_base(n))
+    part = dict(part, channels=[c for c in part["channels"] if c["name"] in names], layers=layers)
+    if "stats" in part:
+        part["stats"] = {k: v for k, v in part["stats"].items() if k in names}
+    return part
 
 
 # --------------------------------------------------------------------------- text
@@ -302,7 +334,8 @@ def _window(w: list[int]) -> str:
 def format_text(desc: dict) -> str:
     """A human-readable summary of one :func:`describe` result."""
     parts = desc["parts"]
-    lines = [f"{desc['file']}: {len(parts)} part{'s' if len(parts) != 1 else ''}, {desc['bytes']} bytes"]
+    title = f"{desc['file']}:{desc['selection']}" if desc.get("selection") else desc["file"]
+    lines = [f"{title}: {len(parts)} part{'s' if len(parts) != 1 else ''}, {desc['bytes']} bytes"]
     for p in parts:
         title = f"  part {p['index']}"
         if p["name"]:

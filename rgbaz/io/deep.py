@@ -213,11 +213,17 @@ def encode_block(raw: np.ndarray, compression: str, level: int = 4) -> bytes:
 # --------------------------------------------------------------------------- part choice
 
 def _choose_part(f: eh.ExrFile, path: str, name: str | None) -> tuple[eh.Part, str]:
-    """Part by name, else channel prefix, like :func:`rgbaz.io.exr.choose_part`."""
+    """Part by name, else view, else channel prefix, like :func:`rgbaz.io.exr.choose_part`."""
     if name is None:
         return f.parts[0], ""
     for p in f.parts:
         if p.name == name:
+            return p, ""
+    views = f.parts[0].attributes.get("multiView") if len(f.parts) == 1 else None
+    if isinstance(views, list) and views[:1] == [name]:  # the default view: the unprefixed channels
+        return f.parts[0], ""
+    for p in f.parts:
+        if len(f.parts) > 1 and p.attributes.get("view") == name:
             return p, ""
     pre = name if name.endswith(".") else name + "."
     for p in f.parts:

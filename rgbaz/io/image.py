@@ -108,14 +108,14 @@ def output_format(path: str) -> str:
 
 
 def writable_extensions() -> list[str]:
-    """The extensions OpenImageIO has a writer for, e.g. ``['.tif', '.png', ...]``."""
+    """One extension per format OpenImageIO writes, other than EXR: ``['.tif', '.jpg', ...]``."""
     oiio = _oiio()
     out = []
     for entry in oiio.get_string_attribute("extension_list").split(";"):
         fmt, _, exts = entry.partition(":")
-        names = [e for e in exts.split(",") if e]
-        if names and fmt not in _NOT_FILES and oiio.ImageOutput.create(f"x.{names[0]}") is not None:
-            out += [f".{e}" for e in names]
+        first = exts.split(",")[0]
+        if first and fmt not in _NOT_FILES + ("openexr",) and oiio.ImageOutput.create(f"x.{first}") is not None:
+            out.append(f".{first}")
     oiio.geterror()
     return out
 
