@@ -27,7 +27,7 @@ from .atomic import atomic_write
 from .channels import ChannelPlan, fill_colour, plan_channels
 from .deep import read_deep
 from .image import is_exr_path, require_exr, write_image
-from .metadata import (RESERVED, fill_reserved, layer_attributes, merge_source, needs_long_names,
+from .metadata import (RESERVED, SHARED, fill_reserved, layer_attributes, merge_source, needs_long_names,
                        output_records, pack_records, required_viewing, reserve, selected_view)
 from .paths import local_path, split_spec
 from .validate import check_file
@@ -536,7 +536,8 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None, comp
     ``FILE:NAME`` selects a part).  Each part keeps its own windows,
     channels and types as :func:`write_layer` writes them, and its own
     attributes (``view`` included; ``multiView`` is left out, the parts say
-    their views).
+    their views), except those OpenEXR requires to be equal in every part
+    (:data:`rgbaz.io.metadata.SHARED`), which are the first part's.
     """
     import OpenEXR
 
@@ -548,8 +549,11 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None, comp
     if len(names) != len(layers) or len(set(names)) != len(names):
         raise UsageError(f"part names must be unique, one per layer (got {names})", path)
     records, packed, parts = [], [], []
+    first = merge_source(layers[0].attributes, metadata_from)
     for layer, n in zip(layers, names, strict=True):
         attrs = merge_source(layer.attributes, metadata_from)
+        # OpenEXR requires these of every part to be equal: the first part's stand for the file
+        attrs = {**{k: v for k, v in attrs.items() if k not in SHARED}, **{k: first[k] for k in SHARED if k in first}}
         rec = output_records(attrs, command_line=command_line, part_name=n, multipart=True)
         records += rec
         packed.append(pack_records(rec))

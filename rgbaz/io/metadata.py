@@ -55,6 +55,9 @@ STALE = frozenset({"preview", "dwaCompressionLevel", "zipCompressionLevel", "Sof
 #: the three attributes OpenEXR requires of every header; the flat writer passes them to the bindings
 REQUIRED_VIEWING = {"pixelAspectRatio": "float", "screenWindowCenter": "v2f", "screenWindowWidth": "float"}
 
+#: attributes OpenEXR requires to be the same in every part of a multi-part file (ImfMultiPartOutputFile)
+SHARED = ("pixelAspectRatio", "timeCode", "chromaticities")
+
 #: the attribute that records the command line of the rgbaz run that wrote a file
 COMMAND_LINE = "rgbaz:commandLine"
 #: the placeholder attribute the flat writer reserves space with (never left in a finished file)
