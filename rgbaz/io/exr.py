@@ -23,7 +23,7 @@ from ..errors import InputError, UsageError
 from ..formats import COMPRESSIONS
 from ..model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pixels, pad_array
 from ..threads import configure_threads
-from .atomic import atomic_write
+from .atomic import AtomicTarget, atomic_write  # noqa: F401 (AtomicTarget: cli/blur.py takes it from here)
 from .channels import ChannelPlan, fill_colour, plan_channels
 from .deep import read_deep
 from .image import is_exr_path, require_exr, write_image
