@@ -35,8 +35,10 @@ def command(inputs, cull, run):
       rgbaz merge fog.exr plate.exr --cull 0.999 -o merged.exr
     """
     from rgbaz.io import write_deep
+    from rgbaz.io.image import require_exr
     from rgbaz.ops.deep import merge_files
 
+    require_exr(run.output, "a deep image")  # before the work, not after
     result = merge_files(list(inputs), cull=cull, read_options=run.read_options(), log=run.log)
     # common() collects --compression and --half/--float into run
     write_deep(result, run.output, run.compression, colour_type=run.colour_type, no_clobber=run.no_clobber,
