@@ -23,24 +23,29 @@ def attributes(path):
     return out
 
 
-src, ours, theirs = (attributes(p) for p in sys.argv[1:4])
-errors = []
-for name, value in src.items():
-    if name not in LAYOUT and ours.get(name) != value:
-        errors.append(f"rgbaz did not carry {name} ({value[0]}) exactly")
-for name, value in theirs.items():
-    if name in LAYOUT or name == "Software":
-        continue
-    if value == src.get(name) and ours.get(name) != value:
-        errors.append(f"oiiotool kept {name} ({value[0]}), rgbaz did not")
-    elif value != src.get(name):
-        print(f"oiiotool changed {name}: {src.get(name, ('-',))[0]} -> {value[0]}")
-for name in sorted(set(src) - set(theirs) - LAYOUT):
-    print(f"oiiotool dropped {name} ({src[name][0]}); rgbaz kept it")
-extra = set(ours) - set(src) - LAYOUT
-if extra != {"Software", "rgbaz:commandLine"}:
-    errors.append(f"rgbaz added {sorted(extra)}, expected Software and rgbaz:commandLine")
-if not ours.get("Software", ("", b""))[1].startswith(b"rgbaz "):
-    errors.append("Software is not 'rgbaz VERSION'")
-print("\n".join(errors) or f"rgbaz carried all {len(set(src) - LAYOUT)} attributes")
-sys.exit(1 if errors else 0)
+def main():
+    src, ours, theirs = (attributes(p) for p in sys.argv[1:4])
+    errors = []
+    for name, value in src.items():
+        if name not in LAYOUT and ours.get(name) != value:
+            errors.append(f"rgbaz did not carry {name} ({value[0]}) exactly")
+    for name, value in theirs.items():
+        if name in LAYOUT or name == "Software":
+            continue
+        if value == src.get(name) and ours.get(name) != value:
+            errors.append(f"oiiotool kept {name} ({value[0]}), rgbaz did not")
+        elif value != src.get(name):
+            print(f"oiiotool changed {name}: {src.get(name, ('-',))[0]} -> {value[0]}")
+    for name in sorted(set(src) - set(theirs) - LAYOUT):
+        print(f"oiiotool dropped {name} ({src[name][0]}); rgbaz kept it")
+    extra = set(ours) - set(src) - LAYOUT
+    if extra != {"Software", "rgbaz:commandLine"}:
+        errors.append(f"rgbaz added {sorted(extra)}, expected Software and rgbaz:commandLine")
+    if not ours.get("Software", ("", b""))[1].startswith(b"rgbaz "):
+        errors.append("Software is not 'rgbaz VERSION'")
+    print("\n".join(errors) or f"rgbaz carried all {len(set(src) - LAYOUT)} attributes")
+    sys.exit(1 if errors else 0)
+
+
+if __name__ == "__main__":
+    main()

@@ -64,17 +64,23 @@ ATTRIBUTES = [
     ("aLongAttributeNameThatNeedsTheLongNamesFlag", "string", b"long"),
 ]
 
-head = b"\x76\x2f\x31\x01" + struct.pack("<I", 2 | 0x400) + b"".join(record(*a) for a in ATTRIBUTES) + b"\0"
-px = (np.arange(H * W * 4, dtype=np.float32).reshape(H, W, 4) / (H * W * 4)).astype(np.float16)
-px[..., :3] *= px[..., 3:4]  # premultiplied
-index = {"R": 0, "G": 1, "B": 2, "A": 3}
-lines = []
-for y in range(H):
-    data = b"".join(px[y, :, index[c]].tobytes() for c in CHANNELS)
-    lines.append(struct.pack("<ii", y, len(data)) + data)
-offsets, at = [], len(head) + 8 * H
-for line in lines:
-    offsets.append(at)
-    at += len(line)
-with open("every_attribute.exr", "wb") as fh:
-    fh.write(head + struct.pack(f"<{H}Q", *offsets) + b"".join(lines))
+
+def main():
+    head = b"\x76\x2f\x31\x01" + struct.pack("<I", 2 | 0x400) + b"".join(record(*a) for a in ATTRIBUTES) + b"\0"
+    px = (np.arange(H * W * 4, dtype=np.float32).reshape(H, W, 4) / (H * W * 4)).astype(np.float16)
+    px[..., :3] *= px[..., 3:4]  # premultiplied
+    index = {"R": 0, "G": 1, "B": 2, "A": 3}
+    lines = []
+    for y in range(H):
+        data = b"".join(px[y, :, index[c]].tobytes() for c in CHANNELS)
+        lines.append(struct.pack("<ii", y, len(data)) + data)
+    offsets, at = [], len(head) + 8 * H
+    for line in lines:
+        offsets.append(at)
+        at += len(line)
+    with open("every_attribute.exr", "wb") as fh:
+        fh.write(head + struct.pack(f"<{H}Q", *offsets) + b"".join(lines))
+
+
+if __name__ == "__main__":
+    main()
