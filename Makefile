@@ -14,7 +14,7 @@ help:  ## list the targets
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test,bench,aot,lint]'
+	$(PY) -m pip install -q -e '.[test,bench,aot,lint,dask]'
 	@touch $(STAMP)
 
 # the ahead-of-time kernels (rgbaz/kernels/aot_build.py): the build itself decides whether it is

@@ -4,7 +4,9 @@
 ``layer_input`` adds the reading flags (--zero-is-inf, --unpremultiplied,
 --z-filter); ``output_format`` adds --compression, --half/--float and
 --display/--view; ``metadata_options`` adds --metadata-from;
-``attachments`` adds --matte and --offset (over, zmin, comp).
+``attachments`` adds --matte and --offset (over, zmin, comp);
+``shot_options`` adds the frame-sequence flags (--frames, --missing,
+--skip-existing, --json-log, --parallel, --scheduler).
 Commands receive them as a :class:`Run` object named ``run``.
 """
 from __future__ import annotations
@@ -18,6 +20,7 @@ from dataclasses import dataclass
 import click
 
 from rgbaz.formats import COMPRESSIONS
+from rgbaz.limits import DEFAULT_MAX_PIXELS, MAX_THREADS
 
 
 @dataclass
@@ -35,6 +38,12 @@ class Run:
     metadata_from: int | None = None
     display: str | None = None
     view: str | None = None
+    frames: str | None = None
+    missing: str = "error"
+    skip_existing: bool = False
+    json_log: str | None = None
+    parallel: int = 0
+    scheduler: str | None = None
 
     def log(self, msg: str, level: int = 1):
         """Print ``msg`` on stderr when -v was given ``level`` times (never with -q)."""
@@ -55,30 +64,26 @@ class Run:
             from rgbaz.kernels.aot import status
             self.log(f"kernels: {status()}", 2)
 
-    def write_options(self, inputs=()) -> dict:
-        """The flat writer's keywords; ``inputs`` are the command's input layers (for --metadata-from)."""
+    def write_options(self) -> dict:
+        """The flat writer's keywords (the metadata ones are :meth:`metadata_options`)."""
         return dict(compression=self.compression, colour_type=self.colour_type,
-                    no_clobber=self.no_clobber, display=self.display, view=self.view, **self.metadata(inputs))
+                    no_clobber=self.no_clobber, display=self.display, view=self.view)
 
     @property
     def command_line(self) -> str:
         """This run's command line, as the rgbaz:commandLine attribute of the outputs records it."""
         return shlex.join(["rgbaz", *sys.argv[1:]])
 
-    def metadata(self, inputs=()) -> dict:
-        """Any writer's metadata keywords: the attributes of input --metadata-from (None: the layer's
-        own, i.e. the first input's) and the command line."""
-        source = None
-        if self.metadata_from is not None:
-            from rgbaz.errors import UsageError
-            from rgbaz.io import read_attributes
-
-            if self.metadata_from >= len(inputs):
-                n = len(inputs)
-                raise UsageError(f"--metadata-from {self.metadata_from}: no such input ({n} input"
-                                 f"{'s' if n != 1 else ''}, counted from 0)")
-            source = read_attributes(inputs[self.metadata_from])
-        return dict(metadata_from=source, command_line=self.command_line)
+    def metadata_options(self, n_inputs: int | None = None) -> dict:
+        """What every writer of a frame needs for the attributes it carries: the index of input
+        --metadata-from (None: the layer's own, i.e. the first input's; each frame reads its own
+        input, :func:`rgbaz.shot.commands.metadata_keywords`) and the command line.
+        An index past the ``n_inputs`` inputs is a UsageError, before any work (None: the inputs
+        are known per frame only; the frame checks)."""
+        if self.metadata_from is not None and n_inputs is not None and self.metadata_from >= n_inputs:
+            raise click.UsageError(f"--metadata-from {self.metadata_from}: no such input ({n_inputs} input"
+                                   f"{'s' if n_inputs != 1 else ''}, counted from 0)")
+        return dict(metadata_from=self.metadata_from, command_line=self.command_line)
 
     def read_options(self) -> dict:
         return dict(zero_is_inf=self.zero_is_inf, unpremultiplied=self.unpremultiplied)
@@ -86,6 +91,23 @@ class Run:
     def progress(self):
         """True when a progress bar may be drawn (stderr is a terminal and not -q)."""
         return not self.quiet and sys.stderr.isatty()
+
+    def shot(self, request):
+        """Run ``request`` (a :class:`rgbaz.shot.ShotRequest`) as one frame or a shot of frames and
+        exit with its status (see ``shot_options``)."""
+        from rgbaz.shot import ShotSettings, run_shot
+
+        request.frames = self.frames
+        request.missing = self.missing
+        request.skip_existing = self.skip_existing
+        settings = ShotSettings(parallel=self.parallel, scheduler=self.scheduler, threads=self.threads,
+                                quiet=self.quiet, verbose=self.verbose, bar=self.progress(),
+                                json_log=self.json_log, no_clobber=self.no_clobber, warn=self.warn,
+                                log=self.log, echo=click.echo,
+                                err=lambda line: click.echo(line, err=True), out=click.echo)
+        code = run_shot(request, settings)
+        if code:
+            raise click.exceptions.Exit(code)
 
 
 def _collect(kwargs, names):
@@ -100,20 +122,34 @@ def common(output: bool = True, output_required: bool = True):
         def wrapper(*args, **kwargs):
             vals = _collect(kwargs, ("output", "verbose", "quiet", "threads", "no_clobber",
                                      "zero_is_inf", "unpremultiplied", "z_filter",
-                                     "compression", "colour_type", "debug", "metadata_from", "display", "view"))
+                                     "compression", "colour_half", "colour_float", "debug", "max_pixels",
+                                     "metadata_from", "display", "view", *SHOT_FIELDS))
             vals.pop("debug", None)
+            half, flt = vals.pop("colour_half", False), vals.pop("colour_float", False)
+            if half and flt:  # not "the last one wins"
+                raise click.UsageError("--half and --float contradict each other: give one of them")
+            vals["colour_type"] = "half" if half else "float" if flt else None
+            from rgbaz.limits import set_max_pixels
+            set_max_pixels(vals.pop("max_pixels", None))
             run = Run(**{k: v for k, v in vals.items() if v is not None})
             if run.output is not None:  # an output nothing can write fails before the work
                 from rgbaz.io.image import check_output
                 check_output(run.output, run.display, run.view)
+            if output:
+                from rgbaz.io.atomic import resolve_output
+                resolve_output(run.output, run.no_clobber)  # refused before any work, not after it
             run.start()
             return f(*args, run=run, **kwargs)
 
         opts = [
             click.option("-v", "--verbose", count=True, help="Say more on stderr (repeat for more)."),
             click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors."),
-            click.option("--threads", type=click.IntRange(0), default=0, show_default=True,
-                         help="Worker threads (0 = all cores)."),
+            click.option("--threads", type=click.IntRange(0, MAX_THREADS), default=0, show_default=True,
+                         help=f"Worker threads (0 = all cores; at most {MAX_THREADS})."),
+            click.option("--max-pixels", type=click.IntRange(0), default=None, metavar="N",
+                         help="Refuse inputs and results with more than N pixels (deep: samples), before "
+                              f"reading them [default: $RGBAZ_MAX_PIXELS, else {DEFAULT_MAX_PIXELS}; 0 = no "
+                              "limit]."),
             click.option("--debug", is_flag=True, help="Show a traceback on error."),
         ]
         if output:
@@ -152,9 +188,9 @@ def output_format(f):
                      help="Non-EXR output: apply this OCIO display transform (config $OCIO, else "
                           "OpenImageIO's built-in one) instead of the default (the sRGB curve for 8-bit "
                           "formats, linear values otherwise).")(f)
-    f = click.option("--half", "colour_type", flag_value="half",
+    f = click.option("--half", "colour_half", is_flag=True,
                      help="Write colour as half (default: the inputs' precision).")(f)
-    f = click.option("--float", "colour_type", flag_value="float", help="Write colour as float.")(f)
+    f = click.option("--float", "colour_float", is_flag=True, help="Write colour as float.")(f)
     f = click.option("--compression", type=click.Choice(COMPRESSIONS, case_sensitive=False),
                      default="zip", show_default=True, help="EXR compression of the output.")(f)
     return f
@@ -165,6 +201,42 @@ def metadata_options(f):
     return click.option("--metadata-from", type=click.IntRange(0), metavar="INDEX",
                         help="Give the output the header attributes (chromaticities, frame rate, camera, "
                              "custom attributes...) of input INDEX (0-based) instead of the first input's.")(f)
+
+
+SHOT_FIELDS = ("frames", "missing", "skip_existing", "json_log", "parallel", "scheduler")
+
+
+def shot_options(f=None, *, listing: bool = False):
+    """Decorator: frame sequences (rgbaz.shot).  Any input or -o may be a frame pattern.
+
+    ``listing=True`` (info) gives only --frames and --missing: the command lists files, it makes none.
+    """
+    if f is None:
+        return functools.partial(shot_options, listing=listing)
+    if not listing:
+        f = click.option("--scheduler", metavar="ADDRESS",
+                         help="Send each frame as a task to this Dask distributed scheduler (tcp://host:8786); "
+                              "its workers must see the same files. Needs rgbaz[dask].")(f)
+        f = click.option("--parallel", type=click.IntRange(0), default=0, metavar="N",
+                         help="Run frames in N worker processes on this machine [default: this process, "
+                              "reading ahead and writing behind].")(f)
+        f = click.option("--json-log", metavar="FILE",
+                         help="Write one JSON line per frame: frame, inputs, output, seconds, warnings, "
+                              "status.")(f)
+        f = click.option("--skip-existing", is_flag=True,
+                         help="Skip frames whose output exists (a re-run after a kill does only what is "
+                              "left).")(f)
+    f = click.option("--missing", type=click.Choice(["error", "skip", "black"] if not listing else ["error", "skip"]),
+                     default="error", show_default=True,
+                     help="A missing input frame: error (report it, go on, exit 2), skip (report it, "
+                          "exit 0)" + ("" if listing else " or black (an empty layer, as oiiotool's "
+                                                          "--missingfile black)") + ".")(f)
+    f = click.option("--frames", metavar="LIST",
+                     help="Frames: 1001-1100, 1001-1100x2,1200 [default: first to last on disk; gaps are "
+                          "reported]. Patterns: #### or @@@@ = one digit each (a single # is one digit, "
+                          "where oiiotool reads four), %04d, $F4, inline fg.1001-1100#.exr"
+                          + ("." if listing else "; an input without one is read once for every frame."))(f)
+    return f
 
 
 def attachments(f):

@@ -3,10 +3,11 @@
 * :func:`read` reads any layer ``FILE[:NAME]``, flat (a :class:`~rgbaz.model.Layer`)
   or deep (a :class:`~rgbaz.model.DeepLayer`); :func:`read_layer` only flat,
   :func:`read_deep` only deep.
-* :func:`write_layer`, :func:`write_parts` and :func:`write_deep` write
-  atomically (:mod:`rgbaz.io.atomic`), carrying the header attributes
-  (:mod:`rgbaz.io.metadata`); a non-EXR name is written by OpenImageIO in
-  that format (:mod:`rgbaz.io.image`).
+* :func:`write_layer`, :func:`write_parts` (several flat and deep parts in
+  one file) and :func:`write_deep` write atomically (:mod:`rgbaz.io.atomic`),
+  carrying the header attributes (:mod:`rgbaz.io.metadata`); the file layout
+  is put together by :mod:`~rgbaz.io.exrwrite`.  A non-EXR name is written
+  by OpenImageIO in that format (:mod:`rgbaz.io.image`).
 
 Inside the package, modules depend one way: :mod:`~rgbaz.io.exr` (flat,
 through OpenImageIO and the OpenEXR bindings) uses :mod:`~rgbaz.io.deep`
@@ -22,7 +23,7 @@ from .exr import (PartChoice, choose_part, layer_channels, open_input, read, rea
                   read_channels, read_layer, spec_channel_types, spec_windows, write_layer, write_parts,
                   write_preview)
 from .image import check_output, is_exr_path, is_preview_path, write_image
-from .paths import local_path, split_spec
+from .paths import local_path, split_spec, view_spec
 from .validate import check_file
 
 __all__ = [
@@ -30,5 +31,6 @@ __all__ = [
     "PartChoice", "atomic_write", "check_file", "check_output", "choose_part", "is_exr_path",
     "is_preview_path", "layer_channels", "local_path", "open_input", "plan_channels", "read",
     "read_attributes", "read_channels", "read_deep", "read_deep_counts", "read_layer", "spec_channel_types",
-    "spec_windows", "split_spec", "write_deep", "write_image", "write_layer", "write_parts", "write_preview",
+    "spec_windows", "split_spec", "view_spec", "write_deep", "write_image", "write_layer", "write_parts",
+    "write_preview",
 ]

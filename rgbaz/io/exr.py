@@ -3,7 +3,9 @@
 Reading goes through OpenImageIO (it reads one part and a channel range
 without decoding the rest of a multi-part file); writing goes through the
 OpenEXR bindings (each channel keeps its own type without an interleaved
-conversion buffer).  Deep parts are read and written by :mod:`rgbaz.io.deep`.
+conversion buffer).  Deep parts are read and written by :mod:`rgbaz.io.deep`;
+:func:`write_parts` puts flat and deep parts in one file with
+:mod:`rgbaz.io.exrwrite`.
 
 A layer is named ``FILE`` or ``FILE:NAME`` (:mod:`rgbaz.io.paths`): NAME
 is a part name of a multi-part file, a view, or a channel prefix (``left``
@@ -13,24 +15,27 @@ selects ``left.R`` ...).  Which channels are read is planned by
 from __future__ import annotations
 
 import os
-import sys
 import tempfile
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError, UsageError
+from ..errors import InputError, UsageError, WorkError
 from ..formats import COMPRESSIONS
+from ..limits import check_window
 from ..model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pixels, pad_array
 from ..threads import configure_threads
-from .atomic import AtomicTarget, atomic_write  # noqa: F401 (AtomicTarget: cli/blur.py takes it from here)
+from .atomic import AtomicTarget, atomic_write  # noqa: F401 - AtomicTarget: cli/blur.py takes it from here
 from .channels import ChannelPlan, fill_colour, plan_channels
-from .deep import read_deep
+from .deep import check_tile, deep_part, read_deep
+from .exrwrite import SHARED, PartBytes, check_shared, part_from_file, write_file
 from .image import is_exr_path, require_exr, write_image
-from .metadata import (RESERVED, SHARED, fill_reserved, layer_attributes, merge_source, needs_long_names,
+from .metadata import (RESERVED, fill_reserved, layer_attributes, merge_source, needs_long_names,
                        output_records, pack_records, required_viewing, reserve, selected_view)
 from .paths import local_path, split_spec
-from .validate import check_file
+from .quiet import library_output, library_warning
+from .tempfiles import temp_prefix
+from .validate import check_file, check_written
 
 #: the compressions a flat EXR can be written with (OpenEXR's names, lower case)
 
@@ -71,7 +76,8 @@ def _open(path: str):
     if magic != b"\x76\x2f\x31\x01":
         raise InputError("not an OpenEXR file (bad magic number)", path)
     parts = check_file(real, path)  # headers and chunk tables, so damaged files fail with a reason, not in a decoder
-    inp = oiio.ImageInput.open(real)
+    with library_output():
+        inp = oiio.ImageInput.open(real)
     if inp is None:
         raise _oiio_error(oiio, path, "cannot be read", real=real)
     return inp, parts
@@ -177,20 +183,7 @@ def spec_channel_types(spec) -> list[str]:
 
 # --------------------------------------------------------------------------- reading flat
 
-def _quiet_stdout(fn):
-    """Run ``fn`` with file descriptor 1 redirected; returns (result, bytes it printed)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    with tempfile.TemporaryFile() as sink:
-        os.dup2(sink.fileno(), 1)
-        try:
-            result = fn()
-        finally:
-            os.dup2(saved, 1)
-            os.close(saved)
-        sink.seek(0)
-        return result, sink.read()
-
+_TYPE_BYTES = {"half": 2, "float": 4, "uint": 4}
 
 def _read_whole_part(path: str, names: list[str], indices: list[int]) -> dict[int, np.ndarray] | None:
     """Decode a single-part flat file in one pass with the OpenEXR bindings.
@@ -205,8 +198,9 @@ def _read_whole_part(path: str, names: list[str], indices: list[int]) -> dict[in
     try:
         # The bindings report a damaged chunk by printing a warning on stdout and returning
         # what they could decode; anything printed sends the read to OpenImageIO, which fails loudly.
-        f, printed = _quiet_stdout(lambda: OpenEXR.File(local_path(path), separate_channels=True))
-        if printed or len(f.parts) != 1:
+        with library_output() as said:
+            f = OpenEXR.File(local_path(path), separate_channels=True)
+        if said.text or len(f.parts) != 1:
             return None
         chans = f.parts[0].channels
         out = {}
@@ -240,10 +234,17 @@ def read_channels(inp, subimage: int, indices: list[int], types: list[str], path
         t = types[run[0]]
         # uint is read as uint: asking OpenImageIO for float would normalise it by 2^32 - 1.
         fmt = t if t in ("half", "uint") else "float"
-        data = inp.read_image(subimage, 0, run[0], run[-1] + 1, fmt)
+        with library_output() as said:
+            data = inp.read_image(subimage, 0, run[0], run[-1] + 1, fmt)
         if data is None:
             import OpenImageIO as oiio
-            raise _oiio_error(oiio, path, "pixel data cannot be read (damaged file?)", inp)
+            err = _oiio_error(oiio, path, "pixel data cannot be read (damaged file?)", inp)
+            lib = said.first_line(path, local_path(path))
+            if lib and lib not in err.message:
+                err.message = f"{err.message} ({lib})"
+            raise err
+        if said.text:
+            library_warning(said, path, local_path(path))
         data = np.asarray(data)
         if data.ndim == 2:
             data = data[:, :, None]
@@ -329,6 +330,8 @@ def _read_flat(inp, path, choice: PartChoice, attributes: dict, *, require_z=Fal
         have = ", ".join(names) if len(names) < 24 else f"{len(names)} channels"
         raise InputError(f"has no {pre}Z channel, which this command needs (have: {have})", path)
     data_w, disp_w = spec_windows(spec)
+    # before decoding: the decoded channels and the layer's float copies of colour and depth
+    check_window(data_w, path, bytes_per_pixel=sum(_TYPE_BYTES.get(t, 4) for t in plan.stored.values()) + 20)
     raw = {**depth, **_decode_planned(inp, path, choice, plan, names, types, data_w.shape)}
     channel_types = plan.channel_types
     channel_types.update({c: "float" if a.dtype == np.float32 else "half" for c, a in depth.items()})
@@ -346,6 +349,7 @@ def _depth_of_view(inp, choice: PartChoice, path: str) -> dict[str, np.ndarray]:
     src_w, _ = spec_windows(dspec)
     if src_w.is_empty:
         return {}
+    check_window(src_w, path, what="depth part's data window", bytes_per_pixel=8)
     got = read_channels(inp, choice.depth_part, list(wanted.values()), spec_channel_types(dspec), path)
     dst_w, _ = spec_windows(choice.spec)
     return {c: pad_array(got[i], src_w, dst_w, np.inf) for c, i in wanted.items()}
@@ -451,16 +455,38 @@ def _bindings_header(layer, compression: str, attributes: dict, packed: bytes) -
     }
 
 
+def _tiled(header: dict, tile: tuple[int, int] | None) -> dict:
+    """``header`` made tiled (one level) when ``tile`` is ``(width, height)``."""
+    import OpenEXR
+
+    if tile is not None:
+        td = OpenEXR.TileDescription()
+        td.xSize, td.ySize, td.mode = int(tile[0]), int(tile[1]), OpenEXR.ONE_LEVEL
+        header = {**header, "type": OpenEXR.tiledimage, "tiles": td}
+    return header
+
+
+def _write_single(tmp: str, hdr: dict, chans: dict, packed: bytes, long_names: bool) -> None:
+    """One part written by the OpenEXR bindings to ``tmp``, its placeholder filled with ``packed``."""
+    import OpenEXR
+
+    OpenEXR.File(hdr, chans).write(tmp)
+    fill_reserved(tmp, [packed], long_names)
+
+
 def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_type: str | None = None,
                 no_clobber: bool = False, channels: tuple[str, ...] | None = None,
                 metadata_from: dict | None = None, command_line: str | None = None,
-                display: str | None = None, view: str | None = None):
+                display: str | None = None, view: str | None = None,
+                tile: tuple[int, int] | None = None):
     """Write a flat layer atomically.
 
     Colour keeps the layer's precision unless ``colour_type`` is ``half``
     or ``float``; Z and ZBack are always float32.  The arrays must cover
     exactly ``layer.data_window``, which is written as the data window (an
     empty one as a single empty pixel); the display window is kept.
+
+    ``tile = (width, height)`` writes tiles instead of scan lines.
 
     The header carries the layer's attributes byte for byte, less those
     that describe another file (:mod:`rgbaz.io.metadata`), with ``Software``
@@ -480,19 +506,15 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
         return
     if display or view:
         raise UsageError("--display/--view apply to non-EXR outputs (an EXR stays scene-linear)", path)
+    tile = check_tile(tile, path)
     records = output_records(attrs, command_line=command_line)
     packed = pack_records(records)
-    hdr = _bindings_header(layer, compression, attrs, packed)
+    hdr = _tiled(_bindings_header(layer, compression, attrs, packed), tile)
     chans = layer_channels(layer, colour_type, channels)
-
-    def fill(tmp):
-        import OpenEXR
-
-        OpenEXR.File(hdr, chans).write(tmp)
-        fill_reserved(tmp, [packed], needs_long_names(records))
-
+    long_names = needs_long_names(records)
     configure_threads()
-    atomic_write(path, fill, no_clobber)
+    atomic_write(path, lambda tmp: _write_single(tmp, hdr, chans, packed, long_names), no_clobber,
+                 check=check_written)
 
 
 def layer_channels(layer: Layer, colour_type: str | None = None,
@@ -509,7 +531,7 @@ def layer_channels(layer: Layer, colour_type: str | None = None,
     else:
         dt = rgba.dtype if rgba.dtype in (np.float16, np.float32) else np.float32
     for k, c in enumerate(COLOUR):
-        ch[c] = np.ascontiguousarray(rgba[..., k], dtype=dt)
+        ch[c] = _colour_channel(rgba[..., k], dt, c)
     if z is not None:
         zz = np.ascontiguousarray(z, dtype=np.float32)
         ch["Z"] = zz
@@ -526,46 +548,100 @@ def layer_channels(layer: Layer, colour_type: str | None = None,
     return ch
 
 
-def write_parts(layers: list, path: str, *, names: list[str] | None = None, compression: str = "zip",
-                colour_type: str | None = None, no_clobber: bool = False,
-                metadata_from: dict | None = None, command_line: str | None = None):
-    """Write flat layers as the parts of one multi-part EXR file, atomically.
+def _colour_channel(a: np.ndarray, dt, name: str) -> np.ndarray:
+    """``a`` as a contiguous ``dt`` array; float colour forced to half (--half) that overflows to inf
+    gets one warning naming the channel, not numpy's anonymous 'overflow encountered in cast'."""
+    if dt != np.float16 or a.dtype == np.float16:
+        return np.ascontiguousarray(a, dtype=dt)
+    with np.errstate(over="ignore"):
+        out = np.ascontiguousarray(a, dtype=dt)
+    if out.size and int(out.view(np.uint16).max()) >= 0x7C00:
+        n = int(np.count_nonzero(np.isinf(out) & np.isfinite(a)))
+        if n:
+            import warnings
+
+            from ..errors import RgbazWarning
+            warnings.warn(RgbazWarning(f"--half: {n} value(s) of {name} exceed the half range (65504) and are "
+                                       "written as inf"), stacklevel=4)
+    return out
+
+
+def write_parts(layers: list, path: str, *, names: list[str] | None = None,
+                views: list[str | None] | None = None, compression: str = "zip",
+                deep_compression: str = "zips", colour_type: str | None = None, no_clobber: bool = False,
+                tile: tuple[int, int] | None = None, metadata_from: dict | None = None,
+                command_line: str | None = None):
+    """Write flat and deep layers as the parts of one multi-part EXR file, atomically.
 
     Part ``i`` is named ``names[i]``, else the layer's ``name`` header
     attribute, else ``part<i>``; names must be unique (they are how
-    ``FILE:NAME`` selects a part).  Each part keeps its own windows,
-    channels and types as :func:`write_layer` writes them, and its own
-    attributes (``view`` included; ``multiView`` is left out, the parts say
-    their views), except those OpenEXR requires to be equal in every part
-    (:data:`rgbaz.io.metadata.SHARED`), which are the first part's.
-    """
-    import OpenEXR
+    ``FILE:NAME`` selects a part).  ``views[i]`` (else the layer's own
+    ``view`` attribute) becomes the part's ``view`` attribute (``FILE:VIEW``
+    selects a view's parts).  A
+    flat layer (:class:`Layer`) keeps its windows, channels and types as
+    :func:`write_layer` writes them, with ``compression``; a deep one
+    (:class:`DeepLayer`) is written as :func:`~rgbaz.io.deep.write_deep`
+    writes it, with ``deep_compression``.  ``tile = (width, height)`` tiles
+    every part.  OpenEXR requires the parts of a file to share the display
+    window and pixel aspect ratio; a UsageError says when they do not.
 
+    Each part carries its own layer's attributes as :func:`write_layer`
+    does (``metadata_from``, ``command_line``), ``multiView`` left out (the
+    parts say their views), except those OpenEXR requires to be equal in
+    every part (:data:`rgbaz.io.exrwrite.SHARED`), which are the first part's.
+    """
     if not layers:
         raise UsageError("no layers to write", path)
     require_exr(path, "a multi-part file")
     if names is None:
-        names = [layer.attributes.get("name") or f"part{i}" for i, layer in enumerate(layers)]
+        names = [(layer.attributes or {}).get("name") or f"part{i}" for i, layer in enumerate(layers)]
     if len(names) != len(layers) or len(set(names)) != len(names):
         raise UsageError(f"part names must be unique, one per layer (got {names})", path)
-    records, packed, parts = [], [], []
+    if views is None:
+        views = [None] * len(layers)
+    if len(views) != len(layers):
+        raise UsageError(f"one view (or None) per layer, not {len(views)} for {len(layers)} layers", path)
+    tile = check_tile(tile, path)
     first = merge_source(layers[0].attributes, metadata_from)
-    for layer, n in zip(layers, names, strict=True):
-        attrs = merge_source(layer.attributes, metadata_from)
-        # OpenEXR requires these of every part to be equal: the first part's stand for the file
-        attrs = {**{k: v for k, v in attrs.items() if k not in SHARED}, **{k: first[k] for k in SHARED if k in first}}
-        rec = output_records(attrs, command_line=command_line, part_name=n, multipart=True)
-        records += rec
-        packed.append(pack_records(rec))
-        parts.append(OpenEXR.Part(_bindings_header(layer, compression, attrs, packed[-1]),
-                                  layer_channels(layer, colour_type), n))
-
-    def fill(tmp):
-        OpenEXR.File(parts).write(tmp)
-        fill_reserved(tmp, packed, needs_long_names(records))
-
     configure_threads()
-    atomic_write(path, fill, no_clobber)
+    parts = []
+    # scratch files named as rgbaz names its temporaries (removed at exit, found stale after a kill)
+    with tempfile.TemporaryDirectory(prefix=temp_prefix(dotted=False)) as tmp:
+        for i, (layer, name, view) in enumerate(zip(layers, names, views, strict=True)):
+            if view is None and isinstance((layer.attributes or {}).get("view"), str):
+                view = layer.attributes["view"]  # the view the layer was read from, flat or deep
+            attrs = merge_source(layer.attributes, metadata_from)
+            # OpenEXR requires these of every part to be equal: the first part's stand for the file
+            attrs = {**{k: v for k, v in attrs.items() if k not in SHARED},
+                     **{k: first[k] for k in SHARED if k in first}}
+            if isinstance(layer, DeepLayer):
+                parts.append(deep_part(layer, deep_compression, colour_type=colour_type, tile=tile,
+                                       name=name, view=view, path=path, attributes=attrs,
+                                       command_line=command_line))
+            else:
+                parts.append(_flat_part(layer, os.path.join(tmp, f"{i}.exr"), compression, colour_type,
+                                        tile, name, view, path, attrs, command_line))
+    check_shared(parts, path)
+    atomic_write(path, lambda tmp: write_file(tmp, parts), no_clobber, check=check_written)
+
+
+def _flat_part(layer: Layer, scratch: str, compression: str, colour_type: str | None,
+               tile: tuple[int, int] | None, name: str, view: str | None, path: str,
+               attrs: dict, command_line: str | None) -> PartBytes:
+    """``layer`` encoded by the OpenEXR library (into the single-part file ``scratch``, its carried
+    attributes filled in) as one part named ``name``."""
+    records = output_records(attrs, command_line=command_line, multipart=True)
+    packed = pack_records(records)
+    hdr = _tiled(_bindings_header(layer, compression, attrs, packed), tile)
+    try:
+        _write_single(scratch, hdr, layer_channels(layer, colour_type), packed, needs_long_names(records))
+        with open(scratch, "rb") as fh:
+            buf = fh.read()
+    except WorkError:
+        raise
+    except Exception as e:  # the bindings raise plain RuntimeError
+        raise WorkError(f"cannot write part '{name}': {e}", path) from None
+    return part_from_file(buf, path, name=name, view=view)
 
 
 def write_preview(layer: Layer, path: str, *, no_clobber: bool = False):

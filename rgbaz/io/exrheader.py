@@ -96,8 +96,9 @@ class Part:
     round_up: bool = False  # level sizes round up (else down)
     chunk_count: int = 0
     chunk_offsets: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint64))
-    #: name -> the value's bytes exactly as stored (what rgbaz.io.metadata carries to outputs)
-    raw: dict = field(default_factory=dict, repr=False)
+    #: name -> the value's bytes exactly as stored (what rgbaz.io.metadata carries to outputs
+    #: and rgbaz.io.exrwrite copies a part's header from)
+    raw_attributes: dict = field(default_factory=dict, repr=False)
 
     @property
     def name(self) -> str | None:
@@ -372,7 +373,7 @@ def _interpret(r: _Reader, index: int, raw: dict, types: dict) -> Part:
                 compression=COMPRESSION_NAMES[comp[0]], data_window=data_window,
                 display_window=display_window, storage=storage, line_order=lo[0], tile_size=tile_size,
                 level_mode=level_mode, round_up=round_up, chunk_count=chunk_count,
-                raw={k: bytes(v) for k, v in raw.items()})
+                raw_attributes={k: bytes(v) for k, v in raw.items()})
 
 
 # --------------------------------------------------------------------------- chunk counts

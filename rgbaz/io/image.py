@@ -262,10 +262,9 @@ def write_image(layer: Layer, path: str, *, no_clobber: bool = False, colour_typ
     want = "uint8" if bits == 8 else pixel_type(fmt, path, half)
     depth_only = fmt == "zfile"
 
-    target = AtomicTarget(path, no_clobber)
-    tmp = target.tmp + os.path.splitext(path)[1]  # some writers (pnm) take the kind from the name
-    os.replace(target.tmp, tmp)
-    target.tmp = tmp
+    # the temporary keeps the output's extension: some writers (pnm) take the kind from the name
+    target = AtomicTarget(path, no_clobber, check="image")
+    tmp = target.tmp
     try:
         out = oiio.ImageOutput.create(path)
         nch = 1 if depth_only else (4 if out.supports("alpha") else 3)

@@ -45,6 +45,7 @@ from fractions import Fraction
 import numpy as np
 
 from ..errors import WorkError
+from .exrwrite import attribute
 
 #: attributes that describe how a file is laid out, not the image: never carried (the writers set them)
 LAYOUT = frozenset({"channels", "compression", "dataWindow", "displayWindow", "lineOrder", "type",
@@ -54,9 +55,6 @@ LAYOUT = frozenset({"channels", "compression", "dataWindow", "displayWindow", "l
 STALE = frozenset({"preview", "dwaCompressionLevel", "zipCompressionLevel", "Software", "rgbaz:commandLine"})
 #: the three attributes OpenEXR requires of every header; the flat writer passes them to the bindings
 REQUIRED_VIEWING = {"pixelAspectRatio": "float", "screenWindowCenter": "v2f", "screenWindowWidth": "float"}
-
-#: attributes OpenEXR requires to be the same in every part of a multi-part file (ImfMultiPartOutputFile)
-SHARED = ("pixelAspectRatio", "timeCode", "chromaticities")
 
 #: the attribute that records the command line of the rgbaz run that wrote a file
 COMMAND_LINE = "rgbaz:commandLine"
@@ -265,7 +263,7 @@ def layer_attributes(part, *, view: str | None = None) -> dict:
     does not hold.
     """
     out = {}
-    for name, data in part.raw.items():
+    for name, data in part.raw_attributes.items():
         if name in LAYOUT:
             continue
         typ = part.attr_types[name]
@@ -333,20 +331,28 @@ def output_records(attributes: dict, *, command_line: str | None = None, part_na
     out = []
     for name in sorted(attrs):
         enc = encode(name, attrs[name])
-        if enc is not None and 0 < len(name) < 256 and 0 < len(enc[0]) < 256:
+        # names are bytes read as latin-1 (exrheader), so latin-1 writes a carried name back exactly
+        if enc is not None and 0 < len(name) < 256 and 0 < len(enc[0]) < 256 and _latin1(name):
             out.append((name, enc[0], enc[1]))
     return out
 
 
+def _latin1(name: str) -> bool:
+    try:
+        name.encode("latin-1")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
 def pack_records(records) -> bytes:
-    """Records as a header stores them: ``name\\0 type\\0 int32 size value`` each."""
-    return b"".join(n.encode("utf-8") + b"\0" + t.encode("latin-1") + b"\0" + struct.pack("<i", len(d)) + d
-                    for n, t, d in records)
+    """Records as a header stores them (:func:`rgbaz.io.exrwrite.attribute` each)."""
+    return b"".join(attribute(n, t, d) for n, t, d in records)
 
 
 def needs_long_names(records) -> bool:
     """True when a name or type is longer than 31 bytes (the version field's long-names flag)."""
-    return any(len(n.encode("utf-8")) > 31 or len(t) > 31 for n, t, _ in records)
+    return any(len(n) > 31 or len(t) > 31 for n, t, _ in records)
 
 
 def required_viewing(attributes: dict) -> dict:
