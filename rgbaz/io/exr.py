@@ -30,7 +30,7 @@ from .channels import ChannelPlan, fill_colour, plan_channels
 from .deep import check_tile, deep_part, read_deep
 from .exrwrite import SHARED, PartBytes, check_shared, part_from_file, write_file
 from .image import is_exr_path, require_exr, write_image
-from .metadata import (RESERVED, fill_reserved, layer_attributes, merge_source, needs_long_names,
+from .metadata import (REQUIRED_VIEWING, RESERVED, fill_reserved, layer_attributes, merge_source, needs_long_names,
                        output_records, pack_records, required_viewing, reserve, selected_view)
 from .paths import local_path, split_spec
 from .quiet import library_output, library_warning
@@ -507,7 +507,8 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
     if display or view:
         raise UsageError("--display/--view apply to non-EXR outputs (an EXR stays scene-linear)", path)
     tile = check_tile(tile, path)
-    records = output_records(attrs, command_line=command_line)
+    # the bindings write the three viewing attributes themselves (required_viewing): not twice
+    records = output_records(attrs, command_line=command_line, skip=REQUIRED_VIEWING)
     packed = pack_records(records)
     hdr = _tiled(_bindings_header(layer, compression, attrs, packed), tile)
     chans = layer_channels(layer, colour_type, channels)
@@ -630,7 +631,7 @@ def _flat_part(layer: Layer, scratch: str, compression: str, colour_type: str | 
                attrs: dict, command_line: str | None) -> PartBytes:
     """``layer`` encoded by the OpenEXR library (into the single-part file ``scratch``, its carried
     attributes filled in) as one part named ``name``."""
-    records = output_records(attrs, command_line=command_line, multipart=True)
+    records = output_records(attrs, command_line=command_line, multipart=True, skip=REQUIRED_VIEWING)
     packed = pack_records(records)
     hdr = _tiled(_bindings_header(layer, compression, attrs, packed), tile)
     try:
