@@ -114,6 +114,11 @@ def _collect(kwargs, names):
     return {n: kwargs.pop(n) for n in names if n in kwargs}
 
 
+def _has_shot_options(*functions) -> bool:
+    """True when ``shot_options`` decorated the command (before or after ``common``)."""
+    return any(getattr(fn, "_rgbaz_shot", False) for fn in functions)
+
+
 def common(output: bool = True, output_required: bool = True):
     """Decorator: -o/--output, -v/-q, --threads, --no-clobber, --debug; passes ``run``."""
 
@@ -123,7 +128,9 @@ def common(output: bool = True, output_required: bool = True):
             vals = _collect(kwargs, ("output", "verbose", "quiet", "threads", "no_clobber",
                                      "zero_is_inf", "unpremultiplied", "z_filter",
                                      "compression", "colour_half", "colour_float", "debug", "max_pixels",
-                                     "metadata_from", "display", "view", *SHOT_FIELDS))
+                                     "metadata_from", "display", "view",
+                                     # card/cards have a --frames of their own, not the shot's
+                                     *(SHOT_FIELDS if _has_shot_options(f, wrapper) else ())))
             vals.pop("debug", None)
             half, flt = vals.pop("colour_half", False), vals.pop("colour_float", False)
             if half and flt:  # not "the last one wins"
@@ -213,6 +220,7 @@ def shot_options(f=None, *, listing: bool = False):
     """
     if f is None:
         return functools.partial(shot_options, listing=listing)
+    f._rgbaz_shot = True  # common() hands these flags to the Run only for commands that have them
     if not listing:
         f = click.option("--scheduler", metavar="ADDRESS",
                          help="Send each frame as a task to this Dask distributed scheduler (tcp://host:8786); "

@@ -18,7 +18,7 @@ import numpy as np
 import OpenEXR
 import pytest
 
-from conftest import SAMPLES, rgbaz_cmd, run_rgbaz
+from conftest import SAMPLES, exr_content, rgbaz_cmd, run_rgbaz
 from exr_craft import declared_file, zeros_file
 from rgbaz.io import read_layer, write_deep
 from rgbaz.model import DeepLayer, Window
@@ -163,7 +163,9 @@ def test_fifo_output_is_streamed_to(tmp_path):
     assert got and got[0][:4] == EXR_MAGIC
     ref = tmp_path / "ref.exr"
     assert run_rgbaz("over", SUB1, "-o", ref).returncode == 0
-    assert got[0] == ref.read_bytes()
+    sent = tmp_path / "sent.exr"
+    sent.write_bytes(got[0])
+    assert exr_content(sent) == exr_content(ref)  # less rgbaz:commandLine (another -o)
 
 
 def test_stdout_terminal_is_refused(tmp_path):
@@ -218,7 +220,7 @@ def test_no_clobber_race_has_exactly_one_winner(tmp_path):
         winner = [SUB1, SUB2][[rc for rc, _ in results].index(0)]
         ref = tmp_path / f"ref{k}.exr"
         assert run_rgbaz("over", winner, "-o", ref).returncode == 0
-        assert out.read_bytes() == ref.read_bytes()
+        assert exr_content(out) == exr_content(ref)
     assert _leftovers(tmp_path) == []
 
 
@@ -335,7 +337,7 @@ def test_fifo_input_is_read_once(tmp_path):
         assert not writer.is_alive()
     ref = tmp_path / "ref.exr"
     assert run_rgbaz("over", SUB1, "-o", ref).returncode == 0
-    assert (tmp_path / "out.exr").read_bytes() == ref.read_bytes()
+    assert exr_content(tmp_path / "out.exr") == exr_content(ref)
 
 
 # --------------------------------------------------------------------------- 7: --threads
@@ -439,7 +441,7 @@ def test_shadow_light_dir_of_huge_numbers(tmp_path):
     unit = run_rgbaz("shadow", caster, "--light-dir", "-1,-1,-1", "-o", tmp_path / "unit.exr")
     assert huge.returncode == 0 and unit.returncode == 0, huge.stderr
     assert huge.stderr == "" and unit.stderr == ""
-    assert (tmp_path / "huge.exr").read_bytes() == (tmp_path / "unit.exr").read_bytes()
+    assert exr_content(tmp_path / "huge.exr") == exr_content(tmp_path / "unit.exr")
 
 
 # --------------------------------------------------------------------------- 10: every error is one line

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import run_rgbaz
+from conftest import exr_content, run_rgbaz
 from rgbaz.cli.main import main
 from rgbaz.io import write_layer
 from rgbaz.model import Layer, Window
@@ -56,8 +56,7 @@ def cli(capsys, *args):
 
 
 def data(path) -> bytes:
-    with open(path, "rb") as fh:
-        return fh.read()
+    return exr_content(path)  # the rgbaz:commandLine attribute differs between the runs compared
 
 
 @pytest.fixture

@@ -466,12 +466,13 @@ def _tiled(header: dict, tile: tuple[int, int] | None) -> dict:
     return header
 
 
-def _write_single(tmp: str, hdr: dict, chans: dict, packed: bytes, long_names: bool) -> None:
-    """One part written by the OpenEXR bindings to ``tmp``, its placeholder filled with ``packed``."""
+def _write_single(tmp: str, hdr: dict, chans: dict, packed: bytes, long_names: bool, path: str) -> None:
+    """One part written by the OpenEXR bindings to ``tmp``, its placeholder filled with ``packed``
+    (errors name ``path``)."""
     import OpenEXR
 
     OpenEXR.File(hdr, chans).write(tmp)
-    fill_reserved(tmp, [packed], long_names)
+    fill_reserved(tmp, [packed], long_names, path)
 
 
 def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_type: str | None = None,
@@ -514,7 +515,7 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
     chans = layer_channels(layer, colour_type, channels)
     long_names = needs_long_names(records)
     configure_threads()
-    atomic_write(path, lambda tmp: _write_single(tmp, hdr, chans, packed, long_names), no_clobber,
+    atomic_write(path, lambda tmp: _write_single(tmp, hdr, chans, packed, long_names, path), no_clobber,
                  check=check_written)
 
 
@@ -635,7 +636,7 @@ def _flat_part(layer: Layer, scratch: str, compression: str, colour_type: str | 
     packed = pack_records(records)
     hdr = _tiled(_bindings_header(layer, compression, attrs, packed), tile)
     try:
-        _write_single(scratch, hdr, layer_channels(layer, colour_type), packed, needs_long_names(records))
+        _write_single(scratch, hdr, layer_channels(layer, colour_type), packed, needs_long_names(records), path)
         with open(scratch, "rb") as fh:
             buf = fh.read()
     except WorkError:

@@ -380,17 +380,22 @@ def reserve(packed: bytes) -> str:
     return "x" * n
 
 
-def fill_reserved(path: str, packed_parts: list[bytes], long_names: bool) -> None:
+def fill_reserved(path: str, packed_parts: list[bytes], long_names: bool, name: str | None = None) -> None:
     """Write each part's packed records over its :data:`RESERVED` placeholder in the EXR file at
     ``path``, in place (the headers keep their length, so no chunk moves); set the long-names flag
-    when a record needs it."""
+    when a record needs it.  ``name`` is the file errors name (the output, not the temporary).
+
+    An empty file is left alone (the atomic writer's check says nothing was written); one cut short
+    before its placeholders is a WorkError (a full disk: the OpenEXR bindings do not say)."""
     budget = 65536 + sum(len(p) for p in packed_parts) + 4096 * len(packed_parts)
     with open(path, "r+b") as fh:
         head = fh.read(budget)
-        spans = _placeholders(head, len(packed_parts), path)
+        if not head:
+            return
+        spans = _placeholders(head, len(packed_parts), name or path, short=len(head) < budget)
         for (start, end), packed in zip(spans, packed_parts, strict=True):
             if end - start != len(packed):
-                raise WorkError("internal error: header placeholder has the wrong size", path)
+                raise WorkError("internal error: header placeholder has the wrong size", name or path)
             fh.seek(start)
             fh.write(packed)
         if long_names:
@@ -399,7 +404,7 @@ def fill_reserved(path: str, packed_parts: list[bytes], long_names: bool) -> Non
             fh.write(struct.pack("<I", vfield | 0x400))
 
 
-def _placeholders(head: bytes, nparts: int, path: str) -> list[tuple[int, int]]:
+def _placeholders(head: bytes, nparts: int, path: str, short: bool = False) -> list[tuple[int, int]]:
     """Byte spans of the placeholder record in each of the ``nparts`` headers."""
     pos, spans = 8, []
     try:
@@ -421,5 +426,7 @@ def _placeholders(head: bytes, nparts: int, path: str) -> list[tuple[int, int]]:
                 raise ValueError("no placeholder")
             spans.append(found)
     except (ValueError, struct.error):
+        if short:  # the whole file was read and its headers end too soon
+            raise WorkError("cannot write: the file was cut short (is the disk full?)", path) from None
         raise WorkError("internal error: written header has no attribute placeholder", path) from None
     return spans
