@@ -413,3 +413,64 @@ def test_real_multiview_file_view_attributes(tmp_path):
     got = attributes_of(out)[0]
     assert got["multiView"][1] == struct.pack("<i", 5) + b"right"
     assert "name" not in got  # the input part's name 'rgba' does not name a single-part output
+
+
+# --------------------------------------------------------------------------- layouts, shots, cards
+
+def test_merge_with_flat_and_tiles_carries_every_type_in_both_parts(tmp_path):
+    """merge --with-flat --tile writes a multi-part file of a tiled deep and a tiled flat part
+    (rgbaz.io.exrwrite): both carry the input's attributes, and the flat part's from the
+    OpenEXR-encoded scratch file survive being copied into the multi-part file."""
+    src = tmp_path / "deep.exr"
+    _deep_file(src, EVERY)
+    out = tmp_path / "out.exr"
+    r = run_rgbaz("merge", src, src, "--with-flat", "--tile", "2,2", "-o", out)
+    assert r.returncode == 0, r.stderr
+    parts = attributes_of(out)
+    assert [p["type"][1] for p in parts] == [b"deeptile", b"tiledimage"]
+    for p in parts:
+        assert carried_exactly(p, EVERY) == [], p["name"]
+        assert p[COMMAND_LINE][1].decode().startswith("rgbaz merge ")
+        assert p["tiles"][1][:8] == struct.pack("<II", 2, 2)
+        assert "multiView" not in p and RESERVED not in p
+
+
+def test_tiled_flat_write_carries_every_type(every, tmp_path):
+    out = tmp_path / "tiled.exr"
+    write_layer(read_layer(str(every)), str(out), tile=(16, 16))
+    (got,) = attributes_of(out)
+    assert got["type"] == ("string", b"tiledimage") and carried_exactly(got, EVERY) == []
+
+
+def test_each_frame_carries_its_own_inputs_attributes(tmp_path):
+    """A shot writes each frame with that frame's input attributes, --metadata-from included."""
+    src = SAMPLES / "crossing_planes"
+    for f in (1, 2):
+        add_attributes(src / "layer0.exr", tmp_path / f"a.{f:04d}.exr", {"owner": ("string", _s(f"a{f}"))})
+        add_attributes(src / "layer1.exr", tmp_path / f"b.{f:04d}.exr", {"owner": ("string", _s(f"b{f}"))})
+    a, b = tmp_path / "a.####.exr", tmp_path / "b.####.exr"
+    r = run_rgbaz("over", a, b, "-o", tmp_path / "o.####.exr")
+    assert r.returncode == 0, r.stderr
+    r = run_rgbaz("over", a, b, "--metadata-from", "1", "-o", tmp_path / "m.####.exr")
+    assert r.returncode == 0, r.stderr
+    for f in (1, 2):
+        assert attributes_of(tmp_path / f"o.{f:04d}.exr")[0]["owner"] == ("string", _s(f"a{f}"))
+        assert attributes_of(tmp_path / f"m.{f:04d}.exr")[0]["owner"] == ("string", _s(f"b{f}"))
+    r = run_rgbaz("over", a, b, "--metadata-from", "2", "-o", tmp_path / "n.####.exr")
+    assert r.returncode == 2 and "--metadata-from 2: no such input" in r.stderr
+    assert not list(tmp_path.glob("n.*.exr"))
+
+
+def test_cards_carry_the_reference_attributes(every, tmp_path):
+    import OpenImageIO as oiio
+
+    png = tmp_path / "a.png"
+    assert oiio.ImageBuf(np.full((4, 4, 4), 200, np.uint8)).write(str(png))
+    out = tmp_path / "card.exr"
+    r = run_rgbaz("card", png, "--like", every, "--at", "0,0,0", "--size", "1", "-o", out)
+    assert r.returncode == 0, r.stderr
+    (got,) = attributes_of(out)
+    assert carried_exactly(got, _every_but_camera()) == []
+    src = attributes_of(every)[0]
+    assert got["worldToCamera"] == src["worldToCamera"] and got["worldToNDC"] == src["worldToNDC"]
+    assert got[COMMAND_LINE][1].decode().startswith("rgbaz card ")
