@@ -5,7 +5,7 @@ import click
 
 from rgbaz.ops.blur import OFFSETS, SHAPES, STATIC_OPS, VECTOR_DIRECTIONS
 
-from .options import common, layer_input, output_format, shot_options
+from .options import common, layer_input, metadata_options, output_format, shot_options
 from .progress import progress_for
 
 
@@ -53,6 +53,7 @@ from .progress import progress_for
 @click.option("--json", "as_json", is_flag=True, help="Print the strobing analysis as JSON on stdout.")
 @click.option("--report", metavar="FILE", help="Write the strobing analysis as JSON to FILE.")
 @common()
+@metadata_options
 @layer_input
 @output_format
 @shot_options
@@ -108,7 +109,8 @@ def command(inputs, subframes, shape, shutter_angle, shutter_offset, open_, clos
                    static_op=static_op, vectors=vectors, samples=samples, vector_scale=vector_scale,
                    vector_y_up=vector_y_up, vector_direction=vector_direction, no_fill=no_fill,
                    no_strobe_check=no_strobe_check, as_json=as_json,
-                   read_options=run.read_options(), write_options=run.write_options())
+                   read_options=run.read_options(), write_options=run.write_options(),
+                   metadata=run.metadata_options())
     progress = progress_for(run, "blur", "time samples" if vectors else "sub-frames")
     if progress is not None:
         options["progress"] = progress

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import attachments, common, layer_input, output_format, shot_options
+from .options import attachments, common, layer_input, metadata_options, output_format, shot_options
 
 
 @click.command(name="comp")
@@ -20,6 +20,7 @@ from .options import attachments, common, layer_input, output_format, shot_optio
 @attachments
 @layer_input
 @output_format
+@metadata_options
 @shot_options
 @common()
 def command(inputs, method, debug_coverage, mattes, offsets, run):
@@ -45,4 +46,5 @@ def command(inputs, method, debug_coverage, mattes, offsets, run):
     run.shot(ShotRequest("comp", list(inputs), run.output,
                          files=dict(mattes=list(mattes)), side_outputs=dict(debug_coverage=debug_coverage),
                          options=dict(offsets=list(offsets), method=method, z_filter=run.z_filter,
-                                      read_options=run.read_options(), write_options=run.write_options())))
+                                      read_options=run.read_options(), write_options=run.write_options(),
+                                      metadata=run.metadata_options(len(inputs)))))

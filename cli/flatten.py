@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import common, layer_input, output_format, shot_options
+from .options import common, layer_input, metadata_options, output_format, shot_options
 
 
 @click.command(name="flatten")
@@ -18,6 +18,7 @@ from .options import common, layer_input, output_format, shot_options
               help="Stop compositing once accumulated alpha reaches ALPHA.")
 @layer_input
 @output_format
+@metadata_options
 @shot_options
 @common()
 def command(input, z_rule, cull, run):
@@ -33,4 +34,4 @@ def command(input, z_rule, cull, run):
 
     run.shot(ShotRequest("flatten", [input], run.output,
                          options=dict(z_rule=z_rule, cull=cull, read_options=run.read_options(),
-                                      write_options=run.write_options())))
+                                      write_options=run.write_options(), metadata=run.metadata_options(1))))

@@ -5,7 +5,7 @@ import click
 
 from rgbaz.formats import DEEP_WRITE_COMPRESSIONS
 
-from .options import common, layer_input, shot_options
+from .options import common, layer_input, metadata_options, shot_options
 
 
 class TileSize(click.ParamType):
@@ -45,6 +45,7 @@ class TileSize(click.ParamType):
               help="Also write the flattened image (front Z) as a flat part beside each deep part "
                    "(named flat, or flat.V with --views): a multi-part file.")
 @layer_input
+@metadata_options
 @shot_options
 @common()
 def command(inputs, cull, tile, views, with_flat, run):
@@ -65,10 +66,13 @@ def command(inputs, cull, tile, views, with_flat, run):
       rgbaz merge --views left,right %V/Balls.exr %V/Trunks.exr --with-flat -o stereo.exr
       rgbaz merge fx.####.exr static_set.exr --frames 1-100 -o merged.####.exr
     """
+    from rgbaz.io.image import require_exr
     from rgbaz.shot import ShotRequest
 
+    require_exr(run.output, "a deep image")  # before the work, not after
     # common() collects --compression and --half/--float into run
     view_list = [v.strip() for v in views.split(",") if v.strip()] if views else []
     run.shot(ShotRequest("merge", list(inputs), run.output,
                          options=dict(cull=cull, tile=tile, views=view_list, with_flat=with_flat,
-                                      read_options=run.read_options(), write_options=run.write_options())))
+                                      read_options=run.read_options(), write_options=run.write_options(),
+                                      metadata=run.metadata_options(len(inputs)))))

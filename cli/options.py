@@ -2,7 +2,8 @@
 
 ``common`` adds -o/--output, -v/-q, --threads, --no-clobber, --debug;
 ``layer_input`` adds the reading flags (--zero-is-inf, --unpremultiplied,
---z-filter); ``output_format`` adds --compression and --half/--float;
+--z-filter); ``output_format`` adds --compression, --half/--float and
+--display/--view; ``metadata_options`` adds --metadata-from;
 ``attachments`` adds --matte and --offset (over, zmin, comp);
 ``shot_options`` adds the frame-sequence flags (--frames, --missing,
 --skip-existing, --json-log, --parallel, --scheduler).
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import functools
 import os
+import shlex
 import sys
 from dataclasses import dataclass
 
@@ -53,6 +55,9 @@ class Run:
     z_filter: str = "closest"
     compression: str = "zip"
     colour_type: str | None = None
+    metadata_from: int | None = None
+    display: str | None = None
+    view: str | None = None
     frames: str | None = None
     missing: str = "error"
     skip_existing: bool = False
@@ -83,8 +88,25 @@ class Run:
             self.log(f"kernels: {status()}", 2)
 
     def write_options(self) -> dict:
+        """The flat writer's keywords (the metadata ones are :meth:`metadata_options`)."""
         return dict(compression=self.compression, colour_type=self.colour_type,
-                    no_clobber=self.no_clobber)
+                    no_clobber=self.no_clobber, display=self.display, view=self.view)
+
+    @property
+    def command_line(self) -> str:
+        """This run's command line, as the rgbaz:commandLine attribute of the outputs records it."""
+        return shlex.join(["rgbaz", *sys.argv[1:]])
+
+    def metadata_options(self, n_inputs: int | None = None) -> dict:
+        """What every writer of a frame needs for the attributes it carries: the index of input
+        --metadata-from (None: the layer's own, i.e. the first input's; each frame reads its own
+        input, :func:`rgbaz.shot.commands.metadata_keywords`) and the command line.
+        An index past the ``n_inputs`` inputs is a UsageError, before any work (None: the inputs
+        are known per frame only; the frame checks)."""
+        if self.metadata_from is not None and n_inputs is not None and self.metadata_from >= n_inputs:
+            raise click.UsageError(f"--metadata-from {self.metadata_from}: no such input ({n_inputs} input"
+                                   f"{'s' if n_inputs != 1 else ''}, counted from 0)")
+        return dict(metadata_from=self.metadata_from, command_line=self.command_line)
 
     def read_options(self) -> dict:
         return dict(zero_is_inf=self.zero_is_inf, unpremultiplied=self.unpremultiplied)
@@ -115,6 +137,11 @@ def _collect(kwargs, names):
     return {n: kwargs.pop(n) for n in names if n in kwargs}
 
 
+def _has_shot_options(*functions) -> bool:
+    """True when ``shot_options`` decorated the command (before or after ``common``)."""
+    return any(getattr(fn, "_rgbaz_shot", False) for fn in functions)
+
+
 def common(output: bool = True, output_required: bool = True):
     """Decorator: -o/--output, -v/-q, --threads, --no-clobber, --debug; passes ``run``."""
 
@@ -124,7 +151,9 @@ def common(output: bool = True, output_required: bool = True):
             vals = _collect(kwargs, ("output", "verbose", "quiet", "threads", "no_clobber",
                                      "zero_is_inf", "unpremultiplied", "z_filter",
                                      "compression", "colour_half", "colour_float", "debug", "max_pixels",
-                                     *SHOT_FIELDS))
+                                     "metadata_from", "display", "view",
+                                     # card/cards have a --frames of their own, not the shot's
+                                     *(SHOT_FIELDS if _has_shot_options(f, wrapper) else ())))
             vals.pop("debug", None)
             half, flt = vals.pop("colour_half", False), vals.pop("colour_float", False)
             if half and flt:  # not "the last one wins"
@@ -133,6 +162,9 @@ def common(output: bool = True, output_required: bool = True):
             from rgbaz.limits import set_max_pixels
             set_max_pixels(vals.pop("max_pixels", None))
             run = Run(**{k: v for k, v in vals.items() if v is not None})
+            if run.output is not None:  # an output nothing can write fails before the work
+                from rgbaz.io.image import check_output
+                check_output(run.output, run.display, run.view)
             if output:
                 from rgbaz.io.atomic import resolve_output
                 resolve_output(run.output, run.no_clobber)  # refused before any work, not after it
@@ -153,7 +185,10 @@ def common(output: bool = True, output_required: bool = True):
         if output:
             opts += [
                 click.option("-o", "--output", required=output_required, metavar="FILE",
-                             help="Output EXR ('-' = stdout)."),
+                             help="Output file: EXR for .exr, no extension or '-' (stdout); any other "
+                                  "extension is written in that format by OpenImageIO (.tif, .png, .jpg, "
+                                  "...): float/half/16-bit formats get linear values, only 8-bit formats "
+                                  "an 8-bit sRGB (display-referred) image; see --display."),
                 click.option("--no-clobber", is_flag=True, help="Refuse to overwrite an existing output.",
                              **_env("no_clobber")),
             ]
@@ -178,7 +213,13 @@ def layer_input(f):
 
 
 def output_format(f):
-    """Decorator: --compression and --half/--float for the written EXR."""
+    """Decorator: --compression and --half/--float for the written EXR, --display/--view for other formats."""
+    f = click.option("--view", metavar="NAME",
+                     help="OCIO view of --display (default: the display's default view).")(f)
+    f = click.option("--display", metavar="NAME",
+                     help="Non-EXR output: apply this OCIO display transform (config $OCIO, else "
+                          "OpenImageIO's built-in one) instead of the default (the sRGB curve for 8-bit "
+                          "formats, linear values otherwise).")(f)
     f = click.option("--half", "colour_half", is_flag=True,
                      help="Write colour as half (default: the inputs' precision).")(f)
     f = click.option("--float", "colour_float", is_flag=True, help="Write colour as float.")(f)
@@ -186,6 +227,13 @@ def output_format(f):
                      default="zip", show_default=True, help="EXR compression of the output.",
                      **_env("compression"))(f)
     return f
+
+
+def metadata_options(f):
+    """Decorator: --metadata-from INDEX (every command that writes)."""
+    return click.option("--metadata-from", type=click.IntRange(0), metavar="INDEX",
+                        help="Give the output the header attributes (chromaticities, frame rate, camera, "
+                             "custom attributes...) of input INDEX (0-based) instead of the first input's.")(f)
 
 
 SHOT_FIELDS = ("frames", "missing", "skip_existing", "json_log", "parallel", "scheduler")
@@ -198,6 +246,7 @@ def shot_options(f=None, *, listing: bool = False):
     """
     if f is None:
         return functools.partial(shot_options, listing=listing)
+    f._rgbaz_shot = True  # common() hands these flags to the Run only for commands that have them
     if not listing:
         f = click.option("--scheduler", metavar="ADDRESS",
                          help="Send each frame as a task to this Dask distributed scheduler (tcp://host:8786); "

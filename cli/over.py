@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import attachments, common, layer_input, output_format, shot_options
+from .options import attachments, common, layer_input, metadata_options, output_format, shot_options
 
 
 @click.command(name="over")
@@ -11,6 +11,7 @@ from .options import attachments, common, layer_input, output_format, shot_optio
 @attachments
 @layer_input
 @output_format
+@metadata_options
 @shot_options
 @common()
 def command(inputs, mattes, offsets, run):
@@ -26,4 +27,5 @@ def command(inputs, mattes, offsets, run):
 
     run.shot(ShotRequest("over", list(inputs), run.output, files=dict(mattes=list(mattes)),
                          options=dict(offsets=list(offsets), read_options=run.read_options(),
-                                      write_options=run.write_options())))
+                                      write_options=run.write_options(),
+                                      metadata=run.metadata_options(len(inputs)))))

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import common, layer_input, output_format, shot_options
+from .options import common, layer_input, metadata_options, output_format, shot_options
 from .progress import progress_for
 
 
@@ -52,6 +52,7 @@ def _thickness(value: str):
 @click.option("--samples", type=click.IntRange(1, 32), metavar="K",
               help="K x K sub-samples per pixel [default: 4; 8 with softness].")
 @common()
+@metadata_options
 @layer_input
 @output_format
 @shot_options
@@ -88,7 +89,8 @@ def command(casters, method, thickness, light_view, light_dir, light_pos, plane,
         camera_fov=camera_fov,
         camera_matrix=tuple(parse_floats(camera_matrix, 16, "--camera-matrix")) if camera_matrix else None)
     opts.validate()
-    options = dict(shadow_options=opts, read_options=run.read_options(), write_options=run.write_options())
+    options = dict(shadow_options=opts, read_options=run.read_options(), write_options=run.write_options(),
+                   metadata=run.metadata_options(len(casters)))
     progress = progress_for(run, "shadow", "rows")
     if progress is not None:
         options["progress"] = progress

@@ -50,6 +50,9 @@ from . import exrheader as eh
 from .atomic import atomic_write
 from .channels import ChannelPlan, fill_colour, plan_channels
 from .exrwrite import SHARED, PartBytes, attribute, write_file
+from .image import require_exr
+from .metadata import (REQUIRED_VIEWING, layer_attributes, merge_source, needs_long_names, output_records,
+                       selected_view)
 from .paths import local_path, split_spec
 from .validate import check_written
 
@@ -225,6 +228,9 @@ def _choose_part(f: eh.ExrFile, path: str, name: str | None) -> tuple[eh.Part, s
     for p in f.parts:
         if p.name == name:
             return p, ""
+    views = f.parts[0].attributes.get("multiView") if len(f.parts) == 1 else None
+    if isinstance(views, list) and views[:1] == [name]:  # the default view: the unprefixed channels
+        return f.parts[0], ""
     if len(f.parts) > 1:
         in_view = [p for p in f.parts if p.attributes.get("view") == name]
         if in_view:
@@ -851,10 +857,9 @@ def _assemble(raw: dict, plan: ChannelPlan, offsets, part: eh.Part, path, prefix
         z[z == 0] = np.inf
         zback[zback == 0] = np.inf
     extras = {e: _to_float(raw[e]) for e in extra}
-    attrs = {k: v for k, v in part.attributes.items()
-             if k not in ("channels", "compression", "dataWindow", "displayWindow", "chunkCount",
-                          "type", "version", "tiles", "lineOrder", "maxSamplesPerPixel",
-                          "deepImageState") and not isinstance(v, bytes)}
+    views = part.attributes.get("multiView")
+    attrs = layer_attributes(part, view=selected_view(tuple(views), prefix)
+                             if prefix and isinstance(views, list) else None)
     return DeepLayer(offsets=offsets, rgba=rgba, z=z, zback=zback,
                      data_window=part.data_window, display_window=part.display_window,
                      has_zback=has_zback, extra=extras, channel_types=types, attributes=attrs,
@@ -893,39 +898,6 @@ def _read_with_bindings(real: str, path: str, part: eh.Part, prefix: str, zero_i
 
 # --------------------------------------------------------------------------- writing
 
-_attr = attribute  # one encoder of attribute records for every part rgbaz writes
-
-
-def _encode_attribute(name: str, value):
-    """(type, bytes) for the attribute values rgbaz carries, None for ones it does not write."""
-    if isinstance(value, str):
-        return "string", value.encode("utf-8")
-    if isinstance(value, bool):
-        return None
-    if isinstance(value, (int, np.integer)) and -2**31 <= int(value) < 2**31:
-        return "int", struct.pack("<i", int(value))
-    if isinstance(value, (float, np.floating)):
-        return "float", struct.pack("<f", float(value))
-    arr = np.asarray(value) if isinstance(value, (np.ndarray, list, tuple)) else None
-    if arr is not None and arr.dtype.kind in "fi":
-        if arr.shape in ((4, 4), (16,)):
-            return "m44f", arr.astype("<f4").tobytes()
-        if arr.shape in ((3, 3), (9,)):
-            return "m33f", arr.astype("<f4").tobytes()
-        if arr.shape == (2,) and arr.dtype.kind == "f":
-            return "v2f", arr.astype("<f4").tobytes()
-        if arr.shape == (3,) and arr.dtype.kind == "f":
-            return "v3f", arr.astype("<f4").tobytes()
-    return None
-
-
-
-#: attributes the writer sets itself
-_STRUCTURAL = {"channels", "compression", "dataWindow", "displayWindow", "lineOrder", "chunkCount",
-               "type", "version", "tiles", "maxSamplesPerPixel", "deepImageState", "name",
-               "pixelAspectRatio", "screenWindowCenter", "screenWindowWidth"}
-
-
 def _verify_tidy(layer: DeepLayer) -> bool:
     """True when every pixel is sorted and non-overlapping (OpenEXR's definitions).
 
@@ -949,7 +921,8 @@ def _verify_tidy(layer: DeepLayer) -> bool:
 
 def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour_type: str | None = None,
                no_clobber: bool = False, extra: bool = True, level: int = 4,
-               image_state: str = "auto", tile: tuple[int, int] | None = None) -> None:
+               image_state: str = "auto", tile: tuple[int, int] | None = None,
+               metadata_from: dict | None = None, command_line: str | None = None) -> None:
     """Write ``layer`` as a single-part deep EXR, atomically: scan lines, or tiles of
     ``tile = (width, height)`` pixels.
 
@@ -968,9 +941,14 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
     attribute type.  ``"always"`` writes ``tidy`` or ``messy``, ``"never"``
     never writes it.  An empty data window is written as one pixel with no
     samples.  Several parts in one file: :func:`rgbaz.io.write_parts`.
+
+    The header carries the layer's attributes as :func:`rgbaz.io.write_layer`
+    does (``metadata_from``, ``command_line``: :mod:`rgbaz.io.metadata`).
     """
+    require_exr(path, "a deep image")
     part = deep_part(layer, compression, colour_type=colour_type, extra=extra, level=level,
-                     image_state=image_state, tile=tile, path=path)
+                     image_state=image_state, tile=tile, path=path,
+                     attributes=merge_source(layer.attributes, metadata_from), command_line=command_line)
     atomic_write(path, lambda tmp: write_file(tmp, [part]), no_clobber, wrap_errors=False, check=check_written)
 
 
@@ -990,9 +968,13 @@ def check_tile(tile, path: str = "") -> tuple[int, int] | None:
 def deep_part(layer: DeepLayer, compression: str = "zips", *, colour_type: str | None = None,
               extra: bool = True, level: int = 4, image_state: str = "auto",
               tile: tuple[int, int] | None = None, name: str | None = None, view: str | None = None,
-              path: str = "") -> PartBytes:
+              path: str = "", attributes: dict | None = None, command_line: str | None = None) -> PartBytes:
     """``layer`` encoded as one deep part (what :func:`write_deep` writes; the keywords are its),
-    with a ``name`` and ``view`` attribute when given (a part of a multi-part file needs a name)."""
+    with a ``name`` and ``view`` attribute when given (a part of a multi-part file needs a name).
+
+    The header carries ``attributes`` (default: the layer's) as
+    :mod:`rgbaz.io.metadata` says, a part of a multi-part file (``name``
+    given) without ``multiView``."""
     comp = (compression or "zips").lower()
     if comp not in DEEP_WRITE_COMPRESSIONS:
         raise UsageError(f"compression '{compression}' is not valid for deep images in OpenEXR "
@@ -1007,9 +989,12 @@ def deep_part(layer: DeepLayer, compression: str = "zips", *, colour_type: str |
     state = None if image_state == "never" or (image_state == "auto" and not tidy) else tidy
     boxes = _chunk_boxes(samples.window, tile, eh.LINES_PER_CHUNK[comp])
     storage = "deeptile" if tile else "deepscanline"
+    attrs = dict(layer.attributes if attributes is None else attributes)
+    if view is not None:  # the part's own view replaces the one the layer was read with
+        attrs["view"] = view
     head, long_names, shared = _deep_header(layer, samples, names, {n: channels[n][0] for n in names}, comp,
                                             len(boxes), state, storage=storage, tile=tile, name=name,
-                                            view=view)
+                                            attrs=attrs, command_line=command_line)
     columns = [channels[n][1] for n in names]
     with _pool(max(1, configured_threads())) as pool:
         chunks = list(pool.map(lambda b: _encode_chunk(samples, columns, b, comp, level, path), boxes))
@@ -1082,22 +1067,19 @@ def _sample_channels(layer: DeepLayer, samples: _DeepSamples, colour_type: str |
 def _deep_header(layer: DeepLayer, samples: _DeepSamples, names: list[str], types: dict, comp: str,
                  nchunks: int, state: bool | None, *, storage: str = "deepscanline",
                  tile: tuple[int, int] | None = None, name: str | None = None,
-                 view: str | None = None) -> tuple[bytes, bool, dict]:
+                 attrs: dict | None = None, command_line: str | None = None) -> tuple[bytes, bool, dict]:
     """The deep part's header attributes, whether it needs long names, and the raw values of the
     attributes the parts of a multi-part file share (:data:`rgbaz.io.exrwrite.SHARED`);
-    ``state``: deepImageState tidy (True), messy (False) or none written (None)."""
+    ``state``: deepImageState tidy (True), messy (False) or none written (None); ``attrs`` the
+    attributes carried (:func:`rgbaz.io.metadata.output_records`), ``name`` the part's name in a
+    multi-part file."""
     dw = samples.window
     chl = bytearray()
     for n in names:
         chl += n.encode("latin-1") + b"\0" + struct.pack("<iB3xii", eh.PIXEL_CODES[types[n]], 0, 1, 1)
     chl += b"\0"
     counts = samples.counts
-    attrs = dict(layer.attributes or {})
-    if view is not None:  # the part's own view replaces the one the layer was read with
-        attrs.pop("view", None)
-    par = attrs.get("pixelAspectRatio", 1.0)
-    swc = attrs.get("screenWindowCenter", (0.0, 0.0))
-    sww = attrs.get("screenWindowWidth", 1.0)
+    carried = output_records(attrs, command_line=command_line, part_name=name, multipart=name is not None)
     fixed = [
         ("channels", "chlist", bytes(chl)),
         ("chunkCount", "int", struct.pack("<i", nchunks)),
@@ -1106,9 +1088,6 @@ def _deep_header(layer: DeepLayer, samples: _DeepSamples, names: list[str], type
         ("displayWindow", "box2i", struct.pack("<4i", *layer.display_window.as_list())),
         ("lineOrder", "lineOrder", b"\0"),
         ("maxSamplesPerPixel", "int", struct.pack("<i", int(counts.max()) if counts.size else 0)),
-        ("pixelAspectRatio", "float", struct.pack("<f", float(par) if isinstance(par, (int, float)) else 1.0)),
-        ("screenWindowCenter", "v2f", struct.pack("<2f", *(tuple(swc) if len(tuple(swc)) == 2 else (0.0, 0.0)))),
-        ("screenWindowWidth", "float", struct.pack("<f", float(sww) if isinstance(sww, (int, float)) else 1.0)),
         ("type", "string", storage.encode()),
         ("version", "int", struct.pack("<i", 1)),
     ]
@@ -1116,21 +1095,18 @@ def _deep_header(layer: DeepLayer, samples: _DeepSamples, names: list[str], type
         fixed.insert(4, ("deepImageState", "deepImageState", bytes((3 if state else 0,))))
     if tile is not None:  # one level, rounding down: the only layout rgbaz writes
         fixed.insert(-2, ("tiles", "tiledesc", struct.pack("<IIB", tile[0], tile[1], 0)))
-    for key, value in (("name", name), ("view", view)):
-        if value is not None:
-            fixed.append((key, "string", value.encode("utf-8")))
-    hdr = bytearray()
-    for name, typ, data in fixed:
-        hdr += _attr(name, typ, data)
-    for name in sorted(attrs):
-        if name in _STRUCTURAL or name.startswith("oiio:"):
-            continue
-        enc = _encode_attribute(name, attrs[name])
-        if enc is not None and len(name) < 256:
-            hdr += _attr(name, enc[0], enc[1])
-    long_names = any(len(n) > 31 for n in list(names) + list(attrs))
-    shared = {n: d for n, _, d in fixed if n in SHARED}
-    return bytes(hdr), long_names, shared
+    # every header has these three (OpenEXR requires them); the defaults unless carried, and only
+    # of the right type (OpenEXR reads them as that type)
+    viewing = {n for n, t, _ in carried if REQUIRED_VIEWING.get(n) == t}
+    carried = [r for r in carried if r[0] not in REQUIRED_VIEWING or r[0] in viewing]
+    fixed += [r for r in (("pixelAspectRatio", "float", struct.pack("<f", 1.0)),
+                          ("screenWindowCenter", "v2f", struct.pack("<2f", 0.0, 0.0)),
+                          ("screenWindowWidth", "float", struct.pack("<f", 1.0))) if r[0] not in viewing]
+    records = fixed + carried
+    long_names = needs_long_names(records) or any(len(n) > 31 for n in names)
+    hdr = b"".join(attribute(n, t, d) for n, t, d in records)
+    shared = {n: d for n, _, d in records if n in SHARED}
+    return hdr, long_names, shared
 
 
 def _encode_chunk(samples: _DeepSamples, columns: list, box: tuple, comp: str, level: int,

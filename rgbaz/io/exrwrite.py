@@ -34,7 +34,7 @@ SHARED = ("displayWindow", "pixelAspectRatio", "timeCode", "chromaticities")
 
 def attribute(name: str, typ: str, data: bytes) -> bytes:
     """One header attribute: ``name\\0 type\\0 int32 size value``."""
-    return name.encode("latin-1") + b"\0" + typ.encode() + b"\0" + struct.pack("<i", len(data)) + data
+    return name.encode("latin-1") + b"\0" + typ.encode("latin-1") + b"\0" + struct.pack("<i", len(data)) + data
 
 
 def string_attribute(name: str, value: str) -> bytes:

@@ -577,18 +577,23 @@ def read_reference(spec: str, *, fov: float | None = None, matrix=None) -> Refer
     A missing ``worldToCamera`` or ``worldToNDC`` is an :class:`InputError`
     naming the attribute (and the flags that can stand in for it).
     """
-    from ..io.exr import choose_part, open_input, spec_attributes, spec_windows, split_spec
+    from ..io.exr import choose_part, open_input, read_attributes, spec_windows, split_spec
 
     path, name = split_spec(spec)
     inp = open_input(path)
     try:
         choice = choose_part(inp, path, name)
         data_w, disp_w = spec_windows(choice.spec)
-        attrs = spec_attributes(choice.spec)
     finally:
         inp.close()
+    attrs = read_attributes(spec)
     cam = Camera.of_layer(_HeaderOnly(attrs, disp_w, path), fov=fov, matrix=matrix)
-    keep = {"worldToCamera": cam.world_to_camera, "worldToNDC": cam.world_to_ndc}
+    # the card layers carry the reference's attributes (frame rate, chromaticities...), with the camera used
+    keep = dict(attrs)
+    for k, m in (("worldToCamera", cam.world_to_camera), ("worldToNDC", cam.world_to_ndc)):
+        same = k in attrs and np.shape(attrs[k]) == np.shape(m) and np.array_equal(np.asarray(attrs[k], float), m)
+        if not same:  # the file's own (type and bytes) when the camera is the file's
+            keep[k] = m
     return Reference(cam, disp_w, data_w, keep, path)
 
 
@@ -1361,8 +1366,10 @@ def run_jobs(jobs: list, render_one: Callable, write_one: Callable, warn: Callab
 
 
 def write_result(layer, path: str, *, deep: bool, compression: str = "zip", colour_type: str | None = None,
-                 no_clobber: bool = False) -> None:
-    """Write a card layer: flat EXR (or a PNG/TIFF preview) or, with ``deep``, a deep EXR.
+                 no_clobber: bool = False, display: str | None = None, view: str | None = None,
+                 command_line: str | None = None) -> None:
+    """Write a card layer: flat EXR (or another format by the extension, :mod:`rgbaz.io.image`)
+    or, with ``deep``, a deep EXR, with the reference's header attributes (:mod:`rgbaz.io.metadata`).
 
     Colour is written as half unless ``colour_type`` says ``float``; Z is
     float.  A deep file takes ``zips`` where the flat default ``zip`` was
@@ -1375,9 +1382,10 @@ def write_result(layer, path: str, *, deep: bool, compression: str = "zip", colo
         from ..io.deep import write_deep
 
         write_deep(layer, path, "zips" if compression == "zip" else compression, colour_type=kind,
-                   no_clobber=no_clobber)
+                   no_clobber=no_clobber, command_line=command_line)
     else:
-        write_layer(layer, path, compression=compression, colour_type=kind, no_clobber=no_clobber)
+        write_layer(layer, path, compression=compression, colour_type=kind, no_clobber=no_clobber,
+                    display=display, view=view, command_line=command_line)
 
 
 def render_to_files(specs: list, like: str, output: str, *, frames: str | None = None,

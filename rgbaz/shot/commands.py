@@ -189,9 +189,34 @@ def compute_comp(task, layers, msgs):
     return out if with_coverage else (out, None)
 
 
+def _metadata_index(task) -> int | None:
+    """``--metadata-from``'s index, checked against this frame's inputs (UsageError past the last)."""
+    index = (task.options.get("metadata") or {}).get("metadata_from")
+    if index is not None and index >= len(task.inputs):
+        n = len(task.inputs)
+        raise UsageError(f"--metadata-from {index}: no such input ({n} input{'s' if n != 1 else ''}, "
+                         "counted from 0)")
+    return index
+
+
+def metadata_keywords(task, spec_of=None) -> dict:
+    """The writers' metadata keywords for this frame (:mod:`rgbaz.io.metadata`): the attributes of
+    this frame's input ``--metadata-from`` (None: each output keeps its layer's own, the first
+    input's) and the rgbaz command line.  ``spec_of`` maps an input to the file to read (a view's)."""
+    from ..io import read_attributes
+
+    index = _metadata_index(task)
+    source = None
+    if index is not None:
+        spec = task.inputs[index]
+        spec = task.black.get(spec, spec)  # a missing frame (--missing black): the template's header
+        source = read_attributes(spec_of(spec) if spec_of else spec)
+    return dict(metadata_from=source, command_line=(task.options.get("metadata") or {}).get("command_line"))
+
+
 def write_flat(task, layer, msgs):
     from ..io import write_layer
-    write_layer(layer, task.output, **task.options.get("write_options", {}))
+    write_layer(layer, task.output, **task.options.get("write_options", {}), **metadata_keywords(task))
 
 
 def write_comp(task, result, msgs):
@@ -200,8 +225,9 @@ def write_comp(task, result, msgs):
     layer, coverage = result
     if coverage is not None:
         wo = task.options.get("write_options", {})
+        command_line = (task.options.get("metadata") or {}).get("command_line")
         write_layer(coverage.as_layer(), task.files["debug_coverage"], compression=wo.get("compression", "zip"),
-                    no_clobber=wo.get("no_clobber", False))
+                    no_clobber=wo.get("no_clobber", False), command_line=command_line)
     write_flat(task, layer, msgs)
 
 
@@ -242,16 +268,20 @@ def compute_merge(task, layers, msgs):
 def write_merge(task, result, msgs):
     from ..io import write_deep, write_parts
 
+    from ..io import view_spec
+
     wo = task.options.get("write_options", {})
     compression, tile = wo.get("compression", "zips"), task.options.get("tile")
     if isinstance(result, tuple):
         layers, names, views = result
+        first_view = next((v for v in views if v), None)
+        meta = metadata_keywords(task, (lambda s: view_spec(s, first_view)) if first_view else None)
         write_parts(layers, task.output, names=names, views=views, compression=compression,
                     deep_compression=compression, colour_type=wo.get("colour_type"),
-                    no_clobber=wo.get("no_clobber", False), tile=tile)
+                    no_clobber=wo.get("no_clobber", False), tile=tile, **meta)
         return
     write_deep(result, task.output, compression, colour_type=wo.get("colour_type"),
-               no_clobber=wo.get("no_clobber", False), tile=tile)
+               no_clobber=wo.get("no_clobber", False), tile=tile, **metadata_keywords(task))
 
 
 def read_nothing(task, cache):
@@ -273,6 +303,7 @@ def compute_blur(task, _, msgs):
 
     o = task.options
     specs = list(task.inputs)
+    _metadata_index(task)  # a bad --metadata-from before the work (the sub-frames are known only here)
     shutter = make_shutter(o.get("shape", "box"), angle=o.get("shutter_angle"),
                            offset=o.get("shutter_offset", "centre"), open=o.get("open"), close=o.get("close"))
     static = task.files.get("static")
