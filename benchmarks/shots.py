@@ -136,7 +136,11 @@ def process(*cmd: str):
 
 
 def digests(folder: Path, stem: str, n: int) -> list[str]:
-    return [hashlib.sha1((folder / f"{stem}.{f:04d}.exr").read_bytes()).hexdigest() for f in range(1, n + 1)]
+    """The frames' digests less rgbaz:commandLine (the command's outputs record their arguments)."""
+    from rgbaz.io.metadata import content_without_command_line
+
+    return [hashlib.sha1(content_without_command_line((folder / f"{stem}.{f:04d}.exr").read_bytes())).hexdigest()
+            for f in range(1, n + 1)]
 
 
 _RSS_CHILD = r"""

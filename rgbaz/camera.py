@@ -69,6 +69,16 @@ def perspective_camera_to_ndc(fov_x_deg: float, display: Window) -> np.ndarray:
                      [0.0, 0.0, 1.0, 0.0]])
 
 
+
+def _matrix44(value, name: str, path: str | None) -> np.ndarray:
+    """A header matrix as a 4x4 float64 array, or the InputError that names it (a damaged or
+    mistyped attribute, e.g. one rgbaz keeps as raw bytes, is not a camera)."""
+    try:
+        return np.asarray(value, np.float64).reshape(4, 4)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} is not a 4x4 matrix (type {getattr(value, 'type', type(value).__name__)})",
+                         path) from None
+
 @dataclass(frozen=True)
 class Camera:
     """A camera: ``world_to_camera`` and ``world_to_ndc`` (row-vector 4x4) and the display window."""
@@ -99,7 +109,7 @@ class Camera:
         if w2c is None:
             raise InputError(f"has no worldToCamera attribute: give the camera with {MATRIX_FLAGS}",
                              layer.name)
-        w2c = np.asarray(w2c, np.float64).reshape(4, 4)
+        w2c = _matrix44(w2c, "worldToCamera", layer.name)
         if fov is not None:
             cam = cls.from_fov(fov, w2c, layer.display_window)
         else:
@@ -107,11 +117,14 @@ class Camera:
             if w2n is None:
                 flag = "--camera-fov" if "worldToCamera" in attrs or matrix is not None else MATRIX_FLAGS
                 raise InputError(f"has no worldToNDC attribute: give the camera with {flag}", layer.name)
+            w2n = _matrix44(w2n, "worldToNDC", layer.name)
             if matrix is not None and "worldToCamera" in attrs:
                 # keep the file's projection but move it with the new camera
-                c2n = np.linalg.inv(np.asarray(attrs["worldToCamera"], np.float64)) @ np.asarray(w2n, np.float64)
-                w2n = w2c @ c2n
-            cam = cls(w2c, np.asarray(w2n, np.float64).reshape(4, 4), layer.display_window)
+                file_w2c = _matrix44(attrs["worldToCamera"], "worldToCamera", layer.name)
+                if abs(np.linalg.det(file_w2c)) < 1e-12:
+                    raise InputError("worldToCamera is singular", layer.name)
+                w2n = w2c @ (np.linalg.inv(file_w2c) @ w2n)
+            cam = cls(w2c, w2n, layer.display_window)
         cam.check(layer.name)
         return cam
 

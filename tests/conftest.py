@@ -109,23 +109,11 @@ def run_rgbaz(*args, input=None, cwd=None, timeout=120, env=None) -> subprocess.
 
 
 def exr_content(path) -> bytes:
-    """An output's bytes less its ``rgbaz:commandLine`` attribute, which records the run's arguments
-    (``-o``, ``--threads``...): what two runs that must write the same file are compared by.
+    """An output's bytes less its ``rgbaz:commandLine`` attribute (which records the run's arguments):
+    what two runs that must write the same file are compared by."""
+    from rgbaz.io.metadata import content_without_command_line
 
-    Each part's header attributes in order, then every byte from the first chunk on (the offset
-    tables, which only move with the header's length, are left out).  A file that is not an EXR
-    is its bytes.
-    """
-    from rgbaz.io import exrheader as eh
-
-    buf = Path(path).read_bytes()
-    if buf[:4] != eh.MAGIC:
-        return buf
-    f = eh.parse(buf, str(path))
-    heads = [[(k, p.attr_types[k], bytes(v)) for k, v in p.raw_attributes.items() if k != "rgbaz:commandLine"]
-             for p in f.parts]
-    start = min((int(o) for p in f.parts for o in p.chunk_offsets.tolist()), default=len(buf))
-    return buf[:8] + repr(heads).encode() + buf[start:]
+    return content_without_command_line(Path(path).read_bytes(), str(path))
 
 
 @pytest.fixture

@@ -76,6 +76,19 @@ def test_missing_attributes_name_the_flags():
         Camera.of_layer(_layer({"worldToCamera": np.eye(4)}))
 
 
+def test_damaged_camera_attributes_are_input_errors():
+    from rgbaz.io.metadata import RawAttribute
+
+    # an attribute whose bytes do not decode is kept raw: it is no camera (found by tests/test_fuzz.py)
+    raw = RawAttribute("m44f", b"\0" * 10)
+    with pytest.raises(InputError, match="worldToCamera is not a 4x4 matrix"):
+        Camera.of_layer(_layer({"worldToCamera": raw, "worldToNDC": np.eye(4)}))
+    with pytest.raises(InputError, match="worldToNDC is not a 4x4 matrix"):
+        Camera.of_layer(_layer({"worldToCamera": np.eye(4), "worldToNDC": np.zeros(5)}))
+    with pytest.raises(InputError, match="singular"):
+        Camera.of_layer(_layer({"worldToCamera": np.zeros((4, 4)), "worldToNDC": np.eye(4)}), matrix=np.eye(4))
+
+
 def test_flags_give_the_camera():
     cam = Camera.of_layer(_layer({}), fov=90.0, matrix=np.eye(4))
     # 90 degrees over 2 pixels: x = z at the right edge of the display window

@@ -156,7 +156,7 @@ def pixel_type(fmt: str, path: str, half: bool) -> str:
 def srgb_encode(linear: np.ndarray) -> np.ndarray:
     """Linear light to sRGB-encoded 0..1 (IEC 61966-2-1), clamped; NaN becomes 0.
 
-    >>> srgb_encode(np.array([0.0, 0.0031308, 0.18, 1.0, 2.0])).round(4).tolist()
+    >>> [round(float(v), 4) for v in srgb_encode(np.array([0.0, 0.0031308, 0.18, 1.0, 2.0]))]
     [0.0, 0.0404, 0.4614, 1.0, 1.0]
     """
     x = np.clip(np.nan_to_num(linear.astype(np.float32), nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)

@@ -430,3 +430,22 @@ def _placeholders(head: bytes, nparts: int, path: str, short: bool = False) -> l
             raise WorkError("cannot write: the file was cut short (is the disk full?)", path) from None
         raise WorkError("internal error: written header has no attribute placeholder", path) from None
     return spans
+
+
+def content_without_command_line(buf: bytes, path: str = "<bytes>") -> bytes:
+    """An EXR file's bytes less its ``rgbaz:commandLine`` attribute: what two runs that must write the
+    same image (with other ``-o``, ``--threads``, ``--parallel``...) are compared by.
+
+    Each part's header attributes in order, then every byte from the first chunk on (the offset
+    tables, which only move with the header's length, are left out).  Bytes that are not an EXR
+    file are returned as they are.
+    """
+    from . import exrheader as eh
+
+    if buf[:4] != eh.MAGIC:
+        return buf
+    f = eh.parse(buf, path)
+    heads = [[(k, p.attr_types[k], bytes(v)) for k, v in p.raw_attributes.items() if k != COMMAND_LINE]
+             for p in f.parts]
+    start = min((int(o) for p in f.parts for o in p.chunk_offsets.tolist()), default=len(buf))
+    return buf[:8] + repr(heads).encode() + buf[start:]
