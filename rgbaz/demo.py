@@ -59,6 +59,14 @@ def scene_commands(scene: Path, scene_json: dict, out: Path) -> list[tuple[str, 
         if scene_json.get("light_view"):
             jobs.append(("shadow (light view)", args + ["--light-view", str(scene / scene_json["light_view"])],
                          out / f"{name}.shadow-lightview.exr"))
+    elif op == "card" and (scene / "cards.json").exists():
+        # the camera comes from the truth's header, as it would from a rendered layer's
+        cards = out / f"{name}.cards.exr"
+        like = str(scene / scene_json.get("truth", "truth.exr"))
+        jobs.append(("cards" if not layers else "cards (alone)", ["cards", str(scene / "cards.json"),
+                                                                    "--like", like], cards))
+        if layers:
+            jobs.append(("comp cards + rendered layers", ["comp", str(cards), *layers], out / f"{name}.comp.exr"))
     return jobs
 
 
