@@ -201,3 +201,113 @@ def test_sample_scene_strobes_with_4_not_with_16():
     assert not r16["strobing"] and r16["smooth_subframes"] > 16
     r64 = blur_subframes(files).analysis
     assert not r64["strobing"] and r64["objects"][0]["max_step_px"] == pytest.approx(63.2 / 64, abs=0.05)
+
+
+# --------------------------------------------------------------------------- opaque sub-frames
+
+OW, OH = 160, 64
+OPAQUE = Window(0, 0, OW - 1, OH - 1)
+
+
+def _background(rng, w=OW, h=OH, x_offset=0):
+    """A textured opaque background (smooth ramps plus fixed speckle) and a receding ground Z."""
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    xs = xs + x_offset
+    speckle = np.random.default_rng(99).uniform(0, 0.2, (h, w + 200)).astype(np.float32)
+    speckle = 0.5 * (speckle + np.roll(speckle, 1, axis=1))[:, x_offset:x_offset + w]
+    rgb = np.stack([0.3 + 0.1 * np.sin(xs / 5.0) + speckle, 0.4 + 0.1 * np.cos(ys / 4.0 + xs / 9.0),
+                    0.2 + 0.05 * np.sin(xs / 3.0 + ys / 7.0) + 0.5 * speckle], axis=-1)
+    z = (50.0 + 0.5 * ys + 0.05 * xs).astype(np.float32)
+    return rgb.astype(np.float32), z
+
+
+def _disc_frames(n, travel=120.0, radius=5.0, sigma=0.01, seed=0):
+    """Opaque sub-frames of a shaded disc crossing a textured background, with render noise."""
+    rng = np.random.default_rng(seed)
+    bg, bz = _background(rng)
+    times = Shutter().slice_times(n)
+    ys, xs = np.mgrid[0:OH, 0:OW] + 0.5
+    for k in range(n):
+        cx = OW / 2 + travel * times[k]
+        inside = (xs - cx) ** 2 + (ys - OH / 2) ** 2 <= radius ** 2
+        rgb, z = bg.copy(), bz.copy()
+        rgb[inside] = [0.9, 0.5, 0.2]
+        rgb[inside] *= (1.0 - 0.03 * (xs[inside] - cx))[:, None]
+        z[inside] = 10.0
+        rgb += rng.normal(0, sigma, rgb.shape).astype(np.float32)
+        yield k, times[k], rgb, z
+
+
+def _opaque_report(frames):
+    a = StrobeAnalyser(shutter_length=1.0)
+    alpha = np.ones((OH, OW), np.float32)
+    for _k, t, rgb, z in frames:
+        a.add(alpha, OPAQUE, OPAQUE, float(t), rgb=rgb, z=z)
+    return a.report()
+
+
+def test_opaque_disc_strobes_at_8_subframes():
+    # 120 px over the shutter in 8 sub-frames: 15 px jumps of a 10 px disc
+    r = _opaque_report(_disc_frames(8))
+    assert r["strobing"] and r["tracked_objects"] == 1, r
+    o = r["objects"][0]
+    assert o["max_step_px"] == pytest.approx(15, abs=0.5)
+    assert 9 <= o["extent_px"] <= 11
+    assert 12 <= r["needed_subframes"] <= 14  # 120 px over a disc 9-10 pixel centres wide
+    warnings, notes, _ = report_messages(r)
+    assert len(warnings) == 1 and "strobing" in warnings[0] and not any("camera" in s for s in notes)
+
+
+def test_opaque_disc_does_not_strobe_at_64_subframes():
+    r = _opaque_report(_disc_frames(64))
+    assert not r["strobing"] and r["motion"] == "measured" and r["tracked_objects"] == 1, r
+    o = r["objects"][0]
+    # the true step is 1.9 px; the footprints' centroids over-estimate it (about 4-5 px), still under the extent
+    assert 1.5 <= o["max_step_px"] < o["extent_px"]
+    assert not report_messages(r)[0]
+
+
+def test_opaque_flat_disc_overlapping_itself_is_one_object():
+    # a flat-coloured disc: its overlap with itself does not change, the filled change mask does
+    r = _opaque_report(_disc_frames(32, sigma=0.0))
+    assert not r["strobing"] and r["tracked_objects"] == 1
+
+
+def test_opaque_static_noisy_sequence_has_no_motion():
+    rng = np.random.default_rng(3)
+    bg, bz = _background(rng)
+
+    def frames():
+        for k, t in enumerate(Shutter().slice_times(8)):
+            grain = rng.normal(0, 0.03, bg.shape).astype(np.float32)
+            yield k, t, bg + grain, bz + rng.normal(0, 0.01, bz.shape).astype(np.float32)
+    r = _opaque_report(frames())
+    assert not r["strobing"] and not r["objects"] and r["motion"] == "none", r
+    warnings, notes, _ = report_messages(r)
+    assert not warnings and "1 sub-frame would do" in notes[0]
+
+
+def test_opaque_camera_pan_is_camera_motion_not_an_object():
+    rng = np.random.default_rng(4)
+
+    def frames():
+        for k, t in enumerate(Shutter().slice_times(8)):
+            rgb, z = _background(rng, x_offset=6 * k)  # everything moves 6 px left per sub-frame
+            yield k, t, rgb + rng.normal(0, 0.005, rgb.shape).astype(np.float32), z
+    r = _opaque_report(frames())
+    assert not r["strobing"] and r["motion"] == "camera", r
+    assert r["camera_motion"]["steps"] == 7
+    assert r["camera_motion"]["median_shift_px"] == pytest.approx([-6, 0], abs=1)
+    warnings, notes, _ = report_messages(r)
+    assert not warnings and any(n.startswith("camera motion") for n in notes)
+
+
+def test_blur_subframes_feeds_opaque_colour_and_z(tmp_path):
+    files = []
+    for k, _t, rgb, z in _disc_frames(8):
+        rgba = np.concatenate([rgb, np.ones((OH, OW, 1), np.float32)], axis=-1)
+        files.append(str(tmp_path / f"o{k}.exr"))
+        write_layer(Layer(rgba=rgba, z=z, data_window=OPAQUE, display_window=OPAQUE), files[-1])
+    res = blur_subframes(files)
+    assert res.analysis["strobing"] and res.analysis["opaque_steps"] == 7
+    assert any("strobing" in w for w in res.warnings), res.warnings

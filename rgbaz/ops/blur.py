@@ -401,7 +401,8 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
                 warnings.append(_nan_warning(hdr.spec, nans, "accumulation"))
         if analyser is not None:
             alpha = layer.rgba[..., 3] if not dw.is_empty else np.zeros((0, 0), np.float32)
-            analyser.add(alpha, dw, display, float(times[i]), hdr.spec)
+            rgb = layer.rgba[..., :3] if not dw.is_empty else None  # used only for opaque sub-frames
+            analyser.add(alpha, dw, display, float(times[i]), hdr.spec, rgb=rgb, z=layer.z)
         del layer
         if progress is not None:
             progress(k + 1, len(used))

@@ -21,6 +21,31 @@ that, one sub-frame at a time (streaming, nothing frame-sized is kept):
    a smooth smear).  When every feature needs fewer sub-frames than were
    given (including no motion at all), the report says how many would do.
 
+Opaque sub-frames (alpha nearly 1 everywhere, the background baked in) have
+no coverage to follow; when colour and Z are given, the features are found
+in the *changes* between consecutive sub-frames instead (:func:`opaque_changes`):
+
+* change mask: a pixel changed when one of its colour channels, or its
+  relative Z, changed by more than the noise floor, estimated from the data
+  (per quantity ``median + K_NOISE * 1.4826 * MAD`` of the differences over the
+  frame, plus a small absolute floor), so render noise and grain raise no
+  alarm as long as the moving objects cover less than half of the frame;
+  components smaller than ``min_change_area`` pixels are noise;
+* footprints: Z says which changed pixels the object arrived at (nearer
+  now) and which it left (farther now).  A component of the change mask
+  (holes filled: a flat object's unchanged overlap) that holds both is one
+  object moving less than its size: it was at the component minus its
+  arrivals and is now at the component minus its departures.  An arrival
+  component with no departure of its own is an object whose new footprint
+  neither overlaps nor touches its old one: it is paired with the nearest
+  departure component of similar area, and that is strobing;
+* camera motion: when a global translation explains the change (phase
+  correlation of the luminance; the shifted difference at most half the
+  unshifted one), the step is a camera move, reported as such and never as
+  an object; objects moving against a moving camera are not analysed.
+  Changes of colour alone (texture moving inside an object that stays in
+  place, or no Z) are counted but not measured.
+
 A 4-pixel square stepping 10 pixels per sub-frame strobes:
 
 >>> a = StrobeAnalyser(shutter_length=1.0)
@@ -124,15 +149,77 @@ class StrobeAnalyser:
         self._next_track = 0
         self.diagonal = 0.0
 
-    def add(self, alpha: np.ndarray, window: Window, display: Window, time: float, name: str = ""):
-        feats = find_features(alpha, window, display, self.alpha_threshold, self.min_area)
+        self.min_change_area = 4
+        self.opaque_prev = None  # (rgb, z, window, time) of the previous opaque sub-frame
+        self.opaque_steps = 0
+        self.changed_steps = 0
+        self.colour_only = 0
+        self.camera_steps: list[list[float]] = []
+        self._ends: list[tuple[float, float, int]] = []
+
+    def add(self, alpha: np.ndarray, window: Window, display: Window, time: float, name: str = "",
+            rgb: np.ndarray | None = None, z: np.ndarray | None = None):
+        """One sub-frame: ``alpha`` ``(H, W)`` over ``window``; ``rgb`` ``(H, W, 3)`` and ``z`` are used
+        (and copied) only when the sub-frame is opaque (see the module text)."""
         self.diagonal = max(self.diagonal, math.hypot(display.width, display.height))
+        if rgb is not None and is_opaque(alpha):
+            self._add_opaque(rgb, z, window, display, float(time))
+            return
+        self.opaque_prev = None
+        feats = find_features(alpha, window, display, self.alpha_threshold, self.min_area)
         self.features_per_subframe.append(len(feats))
         self.clipped += sum(f.clipped for f in feats)
         if self.prev is not None:
             self._match(self.prev, feats, float(time) - self.prev_time, self.count)
         self.prev, self.prev_time = feats, float(time)
         self.count += 1
+
+    def _add_opaque(self, rgb, z, window: Window, display: Window, time: float):
+        rgb = np.nan_to_num(np.asarray(rgb, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        z = None if z is None else np.asarray(z, np.float32)
+        prev = self.opaque_prev
+        if prev is not None and prev[2] == window:
+            self.opaque_steps += 1
+            moves = opaque_changes(prev[0], prev[1], rgb, z, window, display, self.min_change_area,
+                                   self.area_ratio, 0.5 * self.diagonal)
+            if moves["changed"]:
+                self.changed_steps += 1
+            self.colour_only += moves["colour_only"]
+            self.clipped += moves["clipped"]
+            self.unmatched += moves["unmatched"]
+            if moves["camera"] is not None:
+                self.camera_steps.append(moves["camera"])
+            self._link(moves["moves"], time - prev[3], self.count)
+            self.features_per_subframe.append(len(moves["moves"]))
+        else:
+            self.features_per_subframe.append(0)
+        # the one sub-frame kept: the caller's arrays may be reused or freed
+        self.opaque_prev = (rgb.copy(), None if z is None else z.copy(), window, time)
+        self.prev = None
+        self.count += 1
+
+    def _link(self, moves, dt: float, index: int):
+        """Chain this step's motions to the last step's: an object's old footprint is where it last arrived."""
+        ends = []
+        for (x0, y0, x1, y1, extent) in moves:
+            tid = -1
+            best = max(2.0, 0.5 * extent)  # render noise moves a footprint's centroid a little
+            for (ex, ey, t) in self._ends:
+                d = math.hypot(ex - x0, ey - y0)
+                if d < best:
+                    tid, best = t, d
+            if tid < 0 or tid in {e[2] for e in ends}:
+                tid = self._next_track
+                self._next_track += 1
+                self.tracks[tid] = dict(first=index - 1, steps=[], extents=[], dts=[], start=[x0, y0])
+            tr = self.tracks[tid]
+            tr["steps"].append(math.hypot(x1 - x0, y1 - y0))
+            tr["extents"].append(extent)
+            tr["dts"].append(dt)
+            tr["last"] = index
+            tr["end"] = [x1, y1]
+            ends.append((x1, y1, tid))
+        self._ends = ends
 
     def _match(self, prev: list[Feature], cur: list[Feature], dt: float, index: int):
         free = [c for c in cur if not c.clipped]
@@ -202,15 +289,26 @@ class StrobeAnalyser:
         fewer = None
         if objects and smooth < n:
             fewer = smooth
+        opaque_still = (self.opaque_steps > 0 and not objects and not self.changed_steps
+                        and not any(self.features_per_subframe))
+        if opaque_still and n > 1:
+            fewer = 1
+        camera = None
+        if self.camera_steps:
+            shifts = np.asarray(self.camera_steps)
+            camera = dict(steps=len(shifts), median_shift_px=[round(float(v), 3) for v in np.median(shifts, axis=0)])
+        if objects:
+            motion = "none" if all(o["max_step_px"] < 0.05 for o in objects) else "measured"
+        else:
+            motion = "camera" if camera else "none" if opaque_still else "unknown"
         return dict(
             subframes=n, shutter_length=L, alpha_threshold=self.alpha_threshold,
             max_step_criterion_px=self.max_step_px,
             features_per_subframe=self.features_per_subframe,
             clipped_features=self.clipped, tracked_objects=len(objects),
-            motion=("none" if objects and all(o["max_step_px"] < 0.05 for o in objects)
-                    else "measured" if objects else "unknown"),
-            strobing=strobing, needed_subframes=needed, smooth_subframes=smooth,
-            fewer_would_do=fewer, objects=objects)
+            motion=motion, strobing=strobing, needed_subframes=needed, smooth_subframes=smooth,
+            fewer_would_do=fewer, opaque_steps=self.opaque_steps, camera_motion=camera,
+            colour_only_changes=self.colour_only, objects=objects)
 
 
 def report_messages(report: dict) -> tuple[list[str], list[str], list[str]]:
@@ -241,7 +339,187 @@ def report_messages(report: dict) -> tuple[list[str], list[str], list[str]]:
             notes.append(f"fewer sub-frames would do: {report['fewer_would_do']} give steps of at most "
                          f"{report['max_step_criterion_px']:g} px (largest step now "
                          f"{max(o['max_step_px'] for o in report['objects']):.2f} px)")
-    if report["motion"] == "unknown" and n > 1:
+    cam = report.get("camera_motion")
+    if cam:
+        dx, dy = cam["median_shift_px"]
+        notes.append(f"camera motion: the whole frame moves about ({dx:.0f}, {dy:.0f}) px per sub-frame in "
+                     f"{cam['steps']} of {n - 1} steps; those steps are a camera move, not checked for "
+                     f"strobing objects")
+    if report.get("colour_only_changes"):
+        details.append(f"strobing check: {report['colour_only_changes']} changes of colour without a change of Z "
+                       f"(texture moving in place, or no Z) were not measured")
+    if report["motion"] == "unknown" and n > 1 and report.get("opaque_steps"):
+        details.append("strobing check: opaque sub-frames: no change between them could be measured "
+                       "(changes of colour only, or they touch the frame edge)")
+    elif report["motion"] == "unknown" and n > 1:
         details.append("strobing check: no feature could be followed between sub-frames "
                        "(no alpha coverage, or only features crossing the frame edge)")
     return warnings, notes, details
+
+
+#: noise floor of the opaque path, in robust standard deviations of the differences
+K_NOISE = 6.0
+#: absolute floors: colour (linear units) and relative Z changes smaller than these are never motion
+COLOUR_FLOOR = 2e-3
+Z_FLOOR = 1e-3
+
+
+def is_opaque(alpha: np.ndarray) -> bool:
+    """Alpha (nearly) 1 everywhere: a full-frame sub-frame with the background baked in."""
+    a = np.asarray(alpha)
+    return a.size > 0 and float(np.mean(a >= 0.99)) >= 0.99
+
+
+def noise_floor(d: np.ndarray, floor: float) -> float:
+    """``median + K_NOISE * 1.4826 * MAD + floor`` of the finite values of ``d``."""
+    d = d[np.isfinite(d)]
+    if d.size == 0:
+        return floor
+    med = float(np.median(d))
+    mad = float(np.median(np.abs(d - med)))
+    return med + K_NOISE * 1.4826 * mad + floor
+
+
+def _label(mask: np.ndarray) -> tuple[np.ndarray, int]:
+    kb = kernels("blur")
+    mask = np.ascontiguousarray(mask)
+    labels = np.zeros(mask.shape, dtype=np.int32)
+    nfg = int(mask.sum()) + 1
+    n = kb.label_components(mask, labels, np.zeros(nfg, np.int64), np.zeros(nfg, np.int64))
+    return labels, n
+
+
+def _dilate(mask: np.ndarray) -> np.ndarray:
+    """``mask`` grown by its 8 neighbours."""
+    out = mask.copy()
+    out[1:] |= mask[:-1]
+    out[:-1] |= mask[1:]
+    row = out.copy()
+    out[:, 1:] |= row[:, :-1]
+    out[:, :-1] |= row[:, 1:]
+    return out
+
+
+def _stats(labels: np.ndarray, part: np.ndarray, n: int, window: Window) -> np.ndarray:
+    """component_stats of the pixels of ``part`` in each of the ``n`` components."""
+    stats = np.zeros((n, 4 + 2 * len(DIRECTIONS)), dtype=np.float64)
+    kernels("blur").component_stats(np.where(part, labels, 0).astype(np.int32), np.ones(labels.shape, np.float32),
+                                    n, float(window.x0), float(window.y0), DIRECTIONS, stats)
+    return stats
+
+
+def _width_along(row: np.ndarray, dx: float, dy: float) -> float:
+    widths = row[5::2] - row[4::2] + 1.0
+    return Feature(1.0, 0.0, 0.0, widths, False).width_along(dx, dy)
+
+
+def global_shift(l0: np.ndarray, l1: np.ndarray) -> tuple[float, float, float]:
+    """(dx, dy, ratio): the translation best taking luminance ``l0`` to ``l1`` (phase correlation on a
+    copy reduced to at most 256 pixels a side) and the median difference after it over the one before it."""
+    f = max(1, math.ceil(max(l0.shape) / 256))
+    h, w = (l0.shape[0] // f) * f, (l0.shape[1] // f) * f
+    a = l0[:h, :w].reshape(h // f, f, w // f, f).mean(axis=(1, 3))
+    b = l1[:h, :w].reshape(h // f, f, w // f, f).mean(axis=(1, 3))
+    # a window: the frame's own edges, which do not move, must not dominate the correlation
+    hann = np.outer(np.hanning(a.shape[0]), np.hanning(a.shape[1]))
+    fa, fb = np.fft.rfft2((a - a.mean()) * hann), np.fft.rfft2((b - b.mean()) * hann)
+    cross = fb * np.conj(fa)
+    r = np.fft.irfft2(cross / np.maximum(np.abs(cross), 1e-12), s=a.shape)
+    sy, sx = np.unravel_index(int(np.argmax(r)), r.shape)
+    sy = sy - a.shape[0] if sy > a.shape[0] // 2 else sy
+    sx = sx - a.shape[1] if sx > a.shape[1] // 2 else sx
+    before = float(np.median(np.abs(b - a)))
+    if (sx == 0 and sy == 0) or before <= 0 or abs(sy) >= a.shape[0] // 2 or abs(sx) >= a.shape[1] // 2:
+        return 0.0, 0.0, 1.0
+    bs = b[max(sy, 0):a.shape[0] + min(sy, 0), max(sx, 0):a.shape[1] + min(sx, 0)]
+    as_ = a[max(-sy, 0):a.shape[0] + min(-sy, 0), max(-sx, 0):a.shape[1] + min(-sx, 0)]
+    after = float(np.median(np.abs(bs - as_)))
+    return float(sx * f), float(sy * f), after / before
+
+
+def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area: int = 4,
+                   area_ratio: float = 2.0, gate: float = math.inf) -> dict:
+    """Motions between two opaque sub-frames (see the module text).
+
+    Returns ``moves`` (``(x0, y0, x1, y1, extent)`` per object: old and new
+    footprint centroids and its width along the step), ``camera`` (the
+    ``[dx, dy]`` of a camera move, or None) and counts of what was seen but
+    not measured.
+    """
+    out = dict(moves=[], camera=None, changed=False, colour_only=0, clipped=0, unmatched=0)
+    d = np.abs(rgb1 - rgb0)
+    score = np.zeros(d.shape[:2], np.float32)
+    for c in range(d.shape[2]):
+        score = np.maximum(score, d[..., c] / noise_floor(d[..., c], COLOUR_FLOOR))
+    changed = score > 1.0
+    nearer = farther = np.zeros(changed.shape, bool)
+    if z0 is not None and z1 is not None:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            dz = np.where(z0 == z1, 0.0, np.abs(z1 - z0) / np.maximum(np.minimum(np.abs(z0), np.abs(z1)), 1e-6))
+        dz = np.nan_to_num(dz, nan=0.0, posinf=np.inf)
+        zc = dz > noise_floor(dz, Z_FLOOR)
+        nearer, farther = zc & (z1 < z0), zc & (z1 > z0)
+        changed |= zc
+    # before the change mask's verdict: under a pan the noise floor is the pan's own change
+    luma = np.array([0.2126, 0.7152, 0.0722], np.float32)
+    dx, dy, ratio = global_shift(rgb0 @ luma, rgb1 @ luma)
+    if ratio <= 0.5:
+        out["camera"], out["changed"] = [dx, dy], True
+        return out
+    if not changed.any():
+        return out
+    # components of the changes grown by a pixel (footprints that touch are one object), holes filled:
+    # unchanged pixels enclosed by changes are a flat object's overlap with itself
+    grown = _dilate(changed)
+    bg, _ = _label(~grown)
+    edge = np.unique(np.concatenate([bg[0], bg[-1], bg[:, 0], bg[:, -1]]))
+    holes = (bg > 0) & ~np.isin(bg, edge)
+    labels, n = _label(grown | holes)
+    filled = changed | (_dilate(holes) & grown)  # the holes' rim, which growing had taken, back in
+    whole = _stats(labels, filled, n, window)
+    na = _stats(labels, nearer, n, window)[:, 0]
+    nd = _stats(labels, farther, n, window)[:, 0]
+    f0 = _stats(labels, filled & ~nearer, n, window)
+    f1 = _stats(labels, filled & ~farther, n, window)
+    arrivals, departures = [], []
+    for k in range(n):
+        row = whole[k]
+        if row[0] < min_area:
+            continue
+        out["changed"] = True
+        lo, hi = row[4::2], row[5::2]
+        if lo[0] - 0.5 <= display.x0 or lo[4] - 0.5 <= display.y0 or hi[0] - 0.5 >= display.x1 \
+                or hi[4] - 0.5 >= display.y1:
+            out["clipped"] += 1
+            continue
+        small = 0.05 * row[0]
+        if na[k] > small and nd[k] > small and f0[k, 0] > 0 and f1[k, 0] > 0:
+            x0, y0 = f0[k, 2] / f0[k, 1], f0[k, 3] / f0[k, 1]
+            x1, y1 = f1[k, 2] / f1[k, 1], f1[k, 3] / f1[k, 1]
+            sx, sy = x1 - x0, y1 - y0
+            extent = min(_width_along(f0[k], sx, sy), _width_along(f1[k], sx, sy))
+            out["moves"].append((x0, y0, x1, y1, extent))
+        elif na[k] > small:
+            arrivals.append(row)
+        elif nd[k] > small:
+            departures.append(row)
+        else:
+            out["colour_only"] += 1
+    for a in sorted(arrivals, key=lambda r: -r[0]):
+        ax, ay = a[2] / a[1], a[3] / a[1]
+        best, best_d = None, gate
+        for j, dep in enumerate(departures):
+            if not (1.0 / area_ratio <= a[0] / dep[0] <= area_ratio):
+                continue
+            dd = math.hypot(dep[2] / dep[1] - ax, dep[3] / dep[1] - ay)
+            if dd < best_d:
+                best, best_d = j, dd
+        if best is None:
+            out["unmatched"] += 1
+            continue
+        dep = departures.pop(best)
+        x0, y0 = dep[2] / dep[1], dep[3] / dep[1]
+        sx, sy = ax - x0, ay - y0
+        out["moves"].append((x0, y0, ax, ay, min(_width_along(a, sx, sy), _width_along(dep, sx, sy))))
+    out["unmatched"] += len(departures)
+    return out
