@@ -108,6 +108,20 @@ def run_rgbaz(*args, input=None, cwd=None, timeout=120, env=None) -> subprocess.
                           text=input is None or isinstance(input, str))
 
 
+def mutated_copies(data: bytes, rnd, count: int):
+    """``count`` damaged copies of ``data`` (``rnd`` a ``random.Random``): every fourth truncated,
+    the others with 1-4 bytes set at random."""
+    for k in range(count):
+        buf = bytearray(data)
+        if k % 4 == 0:
+            buf = buf[:rnd.randrange(8, len(buf))]
+        else:
+            for _ in range(rnd.randint(1, 4)):
+                i = rnd.randrange(len(buf))
+                buf[i] = rnd.randrange(256)
+        yield k, bytes(buf)
+
+
 def exr_content(path) -> bytes:
     """An output's bytes less its ``rgbaz:commandLine`` attribute (which records the run's arguments):
     what two runs that must write the same file are compared by."""

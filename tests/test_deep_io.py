@@ -8,7 +8,7 @@ import numpy as np
 import OpenEXR
 import pytest
 
-from conftest import EXR_IMAGES, exr_images
+from conftest import EXR_IMAGES, exr_images, mutated_copies
 from rgbaz.errors import InputError, UsageError
 from rgbaz.io import exrheader as eh
 from rgbaz.io import read_deep, read_deep_counts, write_deep
@@ -217,17 +217,9 @@ def test_mutated_files_never_crash(generated, tmp_path):
     # flipped bytes and truncations of valid deep files: a correct read or InputError, nothing else
     rnd = random.Random(11)
     for name in ("scan_zips", "tile_rle", "scan_none", "multipart"):
-        data = bytearray(generated[name].read_bytes())
-        for k in range(60):
-            buf = bytearray(data)
-            if k % 4 == 0:
-                buf = buf[:rnd.randrange(8, len(buf))]
-            else:
-                for _ in range(rnd.randint(1, 4)):
-                    i = rnd.randrange(len(buf))
-                    buf[i] = rnd.randrange(256)
+        for k, buf in mutated_copies(generated[name].read_bytes(), rnd, 60):
             p = tmp_path / f"m_{name}_{k}.exr"
-            p.write_bytes(bytes(buf))
+            p.write_bytes(buf)
             try:
                 d = read_deep(str(p))
             except InputError:

@@ -15,6 +15,7 @@ import numpy as np
 import OpenEXR
 import pytest
 
+from conftest import mutated_copies
 from rgbaz.errors import InputError, UsageError
 from rgbaz.info import describe
 from rgbaz.io import (check_file, read, read_deep, read_deep_counts, read_layer, view_spec, write_deep,
@@ -395,16 +396,9 @@ def test_info_on_damaged_tiled_and_multipart_files(tmp_path):
     write_parts([src, _flat(12, 17)], str(tmp_path / "m.exr"), names=["d", "f"])
     rnd = random.Random(5)
     for name in ("t.exr", "m.exr"):
-        data = (tmp_path / name).read_bytes()
-        for k in range(40):
-            buf = bytearray(data)
-            if k % 4 == 0:
-                buf = buf[:rnd.randrange(8, len(buf))]
-            else:
-                for _ in range(rnd.randint(1, 4)):
-                    buf[rnd.randrange(len(buf))] = rnd.randrange(256)
+        for k, buf in mutated_copies((tmp_path / name).read_bytes(), rnd, 40):
             p = tmp_path / f"bad_{k}_{name}"
-            p.write_bytes(bytes(buf))
+            p.write_bytes(buf)
             try:
                 d = describe(str(p))
             except InputError:
