@@ -1,7 +1,9 @@
 """Reading and writing flat EXR layers, and :func:`read` for any layer (flat or deep).
 
 Reading goes through OpenImageIO (it reads one part and a channel range
-without decoding the rest of a multi-part file); writing goes through the
+without decoding the rest of a multi-part file), except where the OpenEXR
+bindings decode a single-part scan-line file whole: then the header comes
+from rgbaz's own parser and OpenImageIO is not imported (start-up); writing goes through the
 OpenEXR bindings (each channel keeps its own type without an interleaved
 conversion buffer).  Deep parts are read and written by :mod:`rgbaz.io.deep`;
 :func:`write_parts` puts flat and deep parts in one file with
@@ -20,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError, UsageError, WorkError
+from ..errors import InputError, RgbazError, UsageError, WorkError
 from ..formats import COMPRESSIONS
 from ..limits import check_window
 from ..model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pixels, pad_array
@@ -59,10 +61,10 @@ def open_input(path: str):
     return _open(path)[0]
 
 
-def _open(path: str):
-    """:func:`open_input` and the file's parsed part headers (:class:`rgbaz.io.exrheader.Part`)."""
-    import OpenImageIO as oiio
-
+def _checked(path: str) -> list:
+    """The parsed part headers (:class:`rgbaz.io.exrheader.Part`) of the EXR file ``path``, after the checks
+    every read runs first (exists, not a folder, magic number, headers and chunk tables), so damaged files
+    fail with a reason, not in a decoder."""
     configure_threads()
     real = local_path(path)
     if not os.path.exists(real):
@@ -75,12 +77,62 @@ def _open(path: str):
         raise InputError("is empty (0 bytes), not an OpenEXR file", path)
     if magic != b"\x76\x2f\x31\x01":
         raise InputError("not an OpenEXR file (bad magic number)", path)
-    parts = check_file(real, path)  # headers and chunk tables, so damaged files fail with a reason, not in a decoder
+    return check_file(real, path)
+
+
+def _open(path: str):
+    """:func:`open_input` and the file's parsed part headers (:class:`rgbaz.io.exrheader.Part`)."""
+    parts = _checked(path)
+    import OpenImageIO as oiio
+
+    configure_threads()  # OpenImageIO's pool, now that it is imported
+    real = local_path(path)
     with library_output():
         inp = oiio.ImageInput.open(real)
     if inp is None:
         raise _oiio_error(oiio, path, "cannot be read", real=real)
     return inp, parts
+
+
+class HeaderSpec:
+    """What the flat reader asks of an OpenImageIO ImageSpec, answered from rgbaz's own header parser
+    (:class:`rgbaz.io.exrheader.Part`) for the reads that need no OpenImageIO (:func:`_direct_choice`).
+
+    Channels are in the file's order (OpenImageIO puts R, G, B, A first); the reader finds them by name.
+    """
+
+    def __init__(self, part):
+        self.channelnames = [c.name for c in part.channels]
+        self.channelformats = [c.type for c in part.channels]
+        self.nchannels = len(part.channels)
+        self.format = self.channelformats[0] if part.channels else "half"
+        d, f = part.data_window, part.display_window
+        self.x, self.y, self.width, self.height = d.x0, d.y0, d.x1 - d.x0 + 1, d.y1 - d.y0 + 1
+        self.full_x, self.full_y, self.full_width, self.full_height = f.x0, f.y0, f.x1 - f.x0 + 1, f.y1 - f.y0 + 1
+        self.tile_width = part.tile_size[0] if part.tiled and part.tile_size else 0
+        self.deep = part.deep
+        self._attributes = part.attributes
+
+    def getattribute(self, name: str):
+        return 1 if name == "oiio:subimages" else self._attributes.get(name)
+
+
+class _NeedsOpenImageIO(Exception):
+    """A direct read met something only the OpenImageIO path does (a partial channel read)."""
+
+
+def _direct_choice(parts: list, name: str | None):
+    """The :class:`PartChoice` of a read that OpenImageIO is not needed for, or None: no NAME, one part,
+    scan lines (flat: the OpenEXR bindings decode it whole; deep: rgbaz's deep reader), every channel at
+    full resolution.  Importing OpenImageIO is about a tenth of a small command's start-up."""
+    if name is not None or len(parts) != 1:
+        return None
+    part = parts[0]
+    if part.storage not in ("scanlineimage", "deepscanline") or part.level_mode != "one":
+        return None
+    if any(c.x_sampling != 1 or c.y_sampling != 1 for c in part.channels):
+        return None
+    return PartChoice(0, "", HeaderSpec(part))
 
 
 @dataclass
@@ -260,6 +312,14 @@ def read(spec_str: str, **kw) -> Layer | DeepLayer:
     and ``unpremultiplied`` (see :func:`rgbaz.io.deep.read_deep`).
     """
     path, name = split_spec(spec_str)
+    parts = _checked(path)
+    direct = _direct_choice(parts, name)
+    if direct is not None and direct.spec.deep:
+        return read_deep(spec_str, zero_is_inf=kw.get("zero_is_inf", False),
+                         unpremultiplied=kw.get("unpremultiplied", False))
+    layer = _read_direct(path, parts, direct, kw)
+    if layer is not None:
+        return layer
     inp, parts = _open(path)
     try:
         choice = choose_part(inp, path, name)
@@ -270,6 +330,17 @@ def read(spec_str: str, **kw) -> Layer | DeepLayer:
         return _read_flat(inp, path, choice, _choice_attributes(parts, choice), **kw)
     finally:
         inp.close()
+
+
+def _read_direct(path: str, parts: list, choice, kw: dict) -> Layer | None:
+    """:func:`_read_flat` without OpenImageIO for a :func:`_direct_choice`, or None (then the OpenImageIO
+    path reads it: any error, too, is left to that path, so messages and reasons are the same either way)."""
+    if choice is None:
+        return None
+    try:
+        return _read_flat(None, path, choice, _choice_attributes(parts, choice), **kw)
+    except (RgbazError, _NeedsOpenImageIO, ValueError, KeyError, OSError):
+        return None
 
 
 def _choice_attributes(parts: list, choice: PartChoice) -> dict:
@@ -284,6 +355,10 @@ def read_attributes(spec_str: str) -> dict:
     """The header attributes of layer ``FILE[:NAME]`` (flat or deep) as a layer read from it carries
     them, reading no pixels (what ``--metadata-from`` puts on an output)."""
     path, name = split_spec(spec_str)
+    parts = _checked(path)
+    direct = _direct_choice(parts, name)
+    if direct is not None:
+        return _choice_attributes(parts, direct)
     inp, parts = _open(path)
     try:
         return _choice_attributes(parts, choose_part(inp, path, name))
@@ -305,6 +380,13 @@ def read_layer(spec_str: str, *, require_z: bool = False, extra: tuple[str, ...]
     reads only depth and the extras.
     """
     path, name = split_spec(spec_str)
+    parts = _checked(path)
+    direct = _direct_choice(parts, name)
+    if direct is not None and not direct.spec.deep:
+        layer = _read_direct(path, parts, direct, dict(require_z=require_z, extra=extra, zero_is_inf=zero_is_inf,
+                                                       unpremultiplied=unpremultiplied, colour=colour))
+        if layer is not None:
+            return layer
     inp, parts = _open(path)
     try:
         choice = choose_part(inp, path, name)
@@ -369,6 +451,8 @@ def _decode_planned(inp, path: str, choice: PartChoice, plan: ChannelPlan, names
     if single and 2 * len(set(indices)) >= len(names) and not spec.tile_width:
         arrays = _read_whole_part(path, names, indices)
     if not arrays:
+        if inp is None:
+            raise _NeedsOpenImageIO(path)
         arrays = read_channels(inp, choice.subimage, indices, types, path)
     return {c: arrays[i] for c, i in plan.sources.items()}
 

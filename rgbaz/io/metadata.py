@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
-from fractions import Fraction
 
 import numpy as np
 
@@ -154,6 +153,8 @@ def _rational(value) -> bytes:
     if isinstance(value, (tuple, list)) and len(value) == 2:
         num, den = int(value[0]), int(value[1])
     else:
+        from fractions import Fraction  # here: fractions imports decimal (start-up of every command)
+
         f = Fraction(float(value)).limit_denominator(1 << 20)
         num, den = f.numerator, f.denominator
     return struct.pack("<iI", num, den)

@@ -13,7 +13,6 @@ from __future__ import annotations
 import atexit
 import os
 import re
-import socket
 import tempfile
 import time
 
@@ -39,7 +38,8 @@ atexit.register(_remove_live_temps)
 
 
 def _host_tag() -> str:
-    return re.sub(r"[^A-Za-z0-9]", "_", socket.gethostname() or "host")[:32]
+    # uname's node name is what socket.gethostname() returns on POSIX, without importing socket (start-up)
+    return re.sub(r"[^A-Za-z0-9]", "_", os.uname().nodename or "host")[:32]
 
 
 def temp_prefix(dotted: bool = True) -> str:

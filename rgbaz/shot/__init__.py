@@ -23,13 +23,24 @@ from dataclasses import dataclass
 
 from ..errors import UsageError
 from .plan import Plan, ShotRequest, plan
-from .report import PROGRESS_RE, Reporter
-from .runner import SCHEDULERS, run_items, run_task
 from .task import DONE, FAILED, MISSING, SKIPPED, FrameTask, Messages, Outcome
 
 __all__ = ["ShotRequest", "ShotSettings", "Plan", "plan", "run_shot", "run_items", "run_task", "FrameTask",
            "Outcome", "Messages", "Reporter", "PROGRESS_RE", "SCHEDULERS", "DONE", "SKIPPED", "MISSING",
            "FAILED"]
+
+#: names taken from the runner and the reporter when first used: a plain single-frame run needs neither
+#: (their threads, queues and shutil are part of every command's start-up otherwise)
+_LAZY = {"Reporter": "report", "PROGRESS_RE": "report", "SCHEDULERS": "runner", "run_items": "runner",
+         "run_task": "runner"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass
@@ -129,6 +140,9 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
             log_file = open(settings.json_log, "w", encoding="utf-8")
         except OSError as e:
             raise UsageError(f"cannot write the JSON log: {e.strerror or e}", settings.json_log) from None
+    from .report import Reporter
+    from .runner import run_items
+
     reporter = Reporter(req.command, len(items), quiet=settings.quiet, verbose=settings.verbose,
                         bar=settings.bar, json_log=log_file, err=settings.err, out=settings.out)
     try:
