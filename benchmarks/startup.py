@@ -41,44 +41,55 @@ def _write_inputs(folder: Path) -> tuple[str, str]:
     return files[0], files[1]
 
 
-def median_seconds(cmd: list[str], runs: int) -> float:
-    """The median wall time of ``runs`` runs of ``cmd`` (after one warm-up run); raises if it fails."""
-    subprocess.run(cmd, check=True, capture_output=True)
-    times = []
-    for _ in range(runs):
-        t = time.perf_counter()
+def median_seconds(cmds: list[list[str]], runs: int) -> list[float]:
+    """The median wall time of ``runs`` runs of each of ``cmds``, after one warm-up run each; the commands
+    take turns (run k of every command, then run k+1), so a noisy machine slows them alike.  Raises if one
+    fails."""
+    for cmd in cmds:
         subprocess.run(cmd, check=True, capture_output=True)
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+    times = [[] for _ in cmds]
+    for _ in range(runs):
+        for cmd, t in zip(cmds, times, strict=True):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True)
+            t.append(time.perf_counter() - t0)
+    return [statistics.median(t) for t in times]
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python benchmarks/startup.py", description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=9, help="timed runs per command (default 9)")
+    ap.add_argument("--also", action="append", default=[], metavar="NAME=RGBAZ",
+                    help="another rgbaz executable to time beside (e.g. a wheel installed in another venv)")
     args = ap.parse_args(argv)
     rgbaz, oiiotool = _tool("rgbaz"), _tool("oiiotool")
     if rgbaz is None:
         print("rgbaz: error: no rgbaz command next to this Python or on PATH", file=sys.stderr)
         return 1
+    others = [tuple(a.split("=", 1)) for a in args.also]
     with tempfile.TemporaryDirectory(prefix="rgbaz-startup-") as d:
         folder = Path(d)
         fg, bg = _write_inputs(folder)
         out = str(folder / "out.exr")
         rows = [
-            ("over of two 8x8 files", [rgbaz, "over", fg, bg, "-o", out],
-             [oiiotool, fg, bg, "--over", "-o", out] if oiiotool else None),
-            ("info of one file", [rgbaz, "info", fg], [oiiotool, "--info", "-v", fg] if oiiotool else None),
-            ("--help", [rgbaz, "--help"], [oiiotool, "--help"] if oiiotool else None),
-            ("--version", [rgbaz, "--version"], [oiiotool, "--version"] if oiiotool else None),
+            ("over of two 8x8 files", ["over", fg, bg, "-o", out], [fg, bg, "--over", "-o", out]),
+            ("info of one file", ["info", fg], ["--info", "-v", fg]),
+            ("--help", ["--help"], ["--help"]),
+            ("--version", ["--version"], ["--version"]),
         ]
-        print(f"Median wall time of a whole process, {args.runs} runs each (seconds).\n")
-        print("| command | rgbaz | oiiotool | ratio |")
-        print("|---|---:|---:|---:|")
+        print(f"Median wall time of a whole process, {args.runs} runs each, taking turns (seconds).\n")
+        names = ["rgbaz"] + [n for n, _ in others]
+        head = " | ".join(names + (["oiiotool"] if oiiotool else []))
+        ratios = " | ".join(f"{n} / oiiotool" for n in names) if oiiotool else ""
+        print(f"| command | {head} |{f' {ratios} |' if ratios else ''}")
+        print("|---|" + "---:|" * (len(names) * (2 if oiiotool else 1) + bool(oiiotool)))
         for label, ours, theirs in rows:
-            a = median_seconds(ours, args.runs)
-            b = median_seconds(theirs, args.runs) if theirs else None
-            print(f"| {label} | {a:.3f} | {'' if b is None else f'{b:.3f}'} | "
-                  f"{'' if b is None else f'{a / b:.1f}x'} |")
+            cmds = [[rgbaz, *ours]] + [[exe, *ours] for _, exe in others] + ([[oiiotool, *theirs]] if oiiotool else [])
+            t = median_seconds(cmds, args.runs)
+            cells = [f"{x:.3f}" for x in t]
+            if oiiotool:
+                cells += [f"{x / t[-1]:.2f}x" for x in t[:-1]]
+            print(f"| {label} | {' | '.join(cells)} |")
     kernels = subprocess.run([rgbaz, "--version"], capture_output=True, text=True).stdout.strip().splitlines()[-1]
     print(f"\n{kernels}")
     return 0

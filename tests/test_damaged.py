@@ -1,97 +1,34 @@
 """Every file in ../shared/exr-images/Damaged/ must fail cleanly: exit 2 and one error line.
 
-A damaged file may crash or hang a decoder, so the files are read in worker
-subprocesses (two, in parallel): each worker runs ``rgbaz info FILE``,
-``rgbaz diff FILE FILE`` (through the CLI's ``main``, in process) and the
-library call ``rgbaz.io.read(FILE)`` for one file after another and
-reports one JSON line per file.  A worker that dies or stops answering is
-restarted on the files after the one it was reading, and that file is
-reported as a crash or hang.
+A damaged file may crash or hang a decoder, so each file's ``rgbaz info FILE``,
+``rgbaz diff FILE FILE`` (through the CLI's ``main``, in process) and library
+call ``rgbaz.io.read(FILE)`` run in two worker subprocesses side by side
+(tests/workers.py, which also serves tests/test_fuzz.py); a worker that dies or
+stops answering is restarted after the job it was on, which is reported as a
+crash or hang.
 
 A file that really is readable may succeed instead of failing; it must then
 agree with the OpenEXR bindings on its parts and windows.
 """
 from __future__ import annotations
 
-import json
-import os
-import select
-import subprocess
-import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
 from conftest import exr_images
+from workers import run_in_two
 
 #: a read that takes longer than this is a hang
 HANG_SECONDS = 60.0
 
-WORKER = r'''
-import contextlib, io, json, sys, time, traceback
-from rgbaz.cli.main import main
-from rgbaz.errors import RgbazError
-
-def cli(*args):
-    out, err = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            main(list(args))
-        except SystemExit as e:
-            code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
-    return {"rc": code, "stderr": err.getvalue(), "stdout_len": len(out.getvalue())}
-
-def library(path):
-    from rgbaz.io import read
-    try:
-        layer = read(path)
-        return {"ok": True, "what": type(layer).__name__}
-    except RgbazError as e:
-        return {"ok": False, "exit_code": e.exit_code, "message": str(e)}
-    except Exception as e:
-        return {"ok": False, "exit_code": None, "message": "".join(traceback.format_exception(e))[-400:]}
-
-for line in sys.stdin:
-    path = line.rstrip("\n")
-    start = time.time()
-    rec = {"file": path, "info": cli("info", path), "diff": cli("diff", path, path), "read": library(path)}
-    rec["seconds"] = time.time() - start
-    sys.stdout.write(json.dumps(rec) + "\n")
-    sys.stdout.flush()
-'''
-
-
-def _run_batch(files: list[str]) -> list[dict]:
-    """Run the worker over ``files``, restarting it after a crash or hang."""
-    results: list[dict] = []
-    todo = list(files)
-    env = dict(os.environ)
-    env.pop("RGBAZ_DEBUG", None)
-    while todo:
-        proc = subprocess.Popen([sys.executable, "-c", WORKER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                stderr=subprocess.DEVNULL, text=True, env=env)
-        proc.stdin.write("".join(f + "\n" for f in todo))
-        proc.stdin.close()
-        while todo:
-            ready, _, _ = select.select([proc.stdout], [], [], HANG_SECONDS)
-            line = proc.stdout.readline() if ready else None
-            if not line:
-                hung = not ready
-                proc.kill()
-                proc.wait()
-                results.append({"file": todo[0], "crash": "hang" if hung else f"exit {proc.returncode}"})
-                todo.pop(0)
-                break
-            rec = json.loads(line)
-            assert rec["file"] == todo[0]
-            results.append(rec)
-            todo.pop(0)
-        else:
-            proc.stdout.close()
-            proc.wait()
-    return results
+def _jobs(files: list[str]) -> list[dict]:
+    """Per file: ``rgbaz info FILE``, ``rgbaz diff FILE FILE`` and ``rgbaz.io.read(FILE)``."""
+    jobs = []
+    for f in files:
+        for what, job in (("info", {"args": ["info", f]}), ("diff", {"args": ["diff", f, f]}), ("read", {"read": f})):
+            jobs.append({"id": len(jobs), "file": f, "what": what, **job})
+    return jobs
 
 
 def _clean_failure(res: dict, path: str) -> str | None:
@@ -132,18 +69,21 @@ def test_every_damaged_file_fails_cleanly():
     folder = exr_images("Damaged")
     files = sorted(str(p) for p in folder.iterdir() if p.is_file() and not p.name.endswith((".rst", ".md")))
     assert len(files) > 100
-    halves = [files[0::2], files[1::2]]
     t0 = time.time()
-    with ThreadPoolExecutor(2) as pool:
-        results = [r for batch in pool.map(_run_batch, halves) for r in batch]
+    runs = run_in_two(_jobs(files), HANG_SECONDS)
     elapsed = time.time() - t0
+    results = {}
+    for r in runs:
+        results.setdefault(r["file"], {"file": r["file"], "seconds": 0.0})
+        results[r["file"]][r["what"]] = r
+        results[r["file"]]["seconds"] = max(results[r["file"]]["seconds"], r.get("seconds", 0.0))
     assert len(results) == len(files)
     problems = []
-    slowest = max(results, key=lambda r: r.get("seconds", 0.0))
-    for r in results:
-        path = r["file"]
-        if "crash" in r:
-            problems.append(f"{path}: worker {r['crash']}")
+    slowest = max(results.values(), key=lambda r: r["seconds"])
+    for path, r in results.items():
+        crashed = [w for w in ("info", "diff", "read") if "crash" in r[w]]
+        if crashed:
+            problems.extend(f"{path}: {w}: worker {r[w]['crash']}" for w in crashed)
             continue
         readable = r["info"]["rc"] == 0
         for what in ("info", "diff"):

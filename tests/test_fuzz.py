@@ -13,30 +13,26 @@ through ``info``, ``diff``, ``over``, ``zmin``, ``comp``, ``merge``,
   library on stdout or stderr, no traceback;
 * takes at most :data:`SECONDS` and keeps the worker under :data:`RSS_MB`.
 
-Commands run in worker processes (``main()`` in-process, stdout and stderr
-captured at the file-descriptor level, so what OpenEXR prints is seen); a
-worker that crashes or stops answering is restarted after the input it was
-on, which is reported.  ``RGBAZ_FUZZ_MUTANTS=N`` (default 240) sets how many
+Commands run in worker processes (tests/workers.py: ``main()`` in-process,
+stdout and stderr captured at the file-descriptor level, so what OpenEXR
+prints is seen); a worker that crashes or stops answering is restarted
+after the input it was on, which is reported.  ``RGBAZ_FUZZ_MUTANTS=N`` (default 240) sets how many
 mutated files are made; ``RGBAZ_FUZZ_ALL=1`` runs every command on every
 mutant (by default each mutant gets ``info`` and three of the others, in
 turn), which is the bigger run.
 """
 from __future__ import annotations
 
-import json
 import os
-import select
 import struct
-import subprocess
-import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from conftest import SAMPLES, exr_images
+from workers import run_in_two
 
 #: a command that takes longer than this (on a loaded 2-core machine) is a failure
 SECONDS = 30.0
@@ -46,56 +42,6 @@ HANG_SECONDS = 120.0
 
 VALID = SAMPLES / "moving_disc" / "sub.0001.exr"
 COMMANDS = ("info", "diff", "over", "zmin", "comp", "merge", "flatten", "blur", "shadow")
-
-WORKER = r'''
-import json, os, resource, sys, tempfile, time
-proto = os.fdopen(os.dup(1), "w")
-from rgbaz.cli.main import main
-
-sinks = [tempfile.TemporaryFile(), tempfile.TemporaryFile()]
-
-def run(args):
-    for f in sinks:
-        f.seek(0)
-        f.truncate()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = os.dup(1), os.dup(2)
-    os.dup2(sinks[0].fileno(), 1)
-    os.dup2(sinks[1].fileno(), 2)
-    code = 0
-    try:
-        main(list(args))
-    except SystemExit as e:
-        code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
-    except BaseException as e:
-        code = f"escaped {type(e).__name__}: {e}"
-    finally:
-        try:
-            sys.stdout.flush()
-            sys.stderr.flush()
-        except Exception:
-            pass
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        os.close(saved[0])
-        os.close(saved[1])
-    texts = []
-    for f in sinks:
-        f.seek(0)
-        texts.append(f.read(1 << 14).decode("utf-8", "replace"))
-    return code, texts[0], texts[1]
-
-for line in sys.stdin:
-    job = json.loads(line)
-    t0 = time.time()
-    code, out, err = run(job["args"])
-    proto.write(json.dumps({"id": job["id"], "rc": code, "stdout": out, "stderr": err,
-                            "seconds": time.time() - t0,
-                            "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}) + "\n")
-    proto.flush()
-'''
-
 
 def _args(command: str, path: str, out: str) -> list[str]:
     valid = str(VALID)
@@ -110,42 +56,6 @@ def _args(command: str, path: str, out: str) -> list[str]:
         "blur": ["blur", path, valid, "-o", out],
         "shadow": ["shadow", path, "-o", out],
     }[command]
-
-
-def _run_jobs(jobs: list[dict]) -> list[dict]:
-    """Run ``jobs`` in one worker, restarting it after a crash or hang (that job is reported)."""
-    results: list[dict] = []
-    todo = list(jobs)
-    env = dict(os.environ)
-    env.pop("RGBAZ_DEBUG", None)
-    while todo:
-        proc = subprocess.Popen([sys.executable, "-c", WORKER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                stderr=subprocess.DEVNULL, text=True, env=env)
-        while todo:
-            # one job at a time: writing them all at once fills both pipes (jobs in, results out) and
-            # deadlocks once they hold more than a pipe buffer
-            try:
-                proc.stdin.write(json.dumps(todo[0]) + "\n")
-                proc.stdin.flush()
-            except BrokenPipeError:  # the worker died after its last answer: its exit code says why
-                ready, line = True, None
-            else:
-                ready, _, _ = select.select([proc.stdout], [], [], HANG_SECONDS)
-                line = proc.stdout.readline() if ready else None
-            if not line:
-                proc.kill()
-                proc.wait()
-                results.append({**todo.pop(0), "crash": "hang" if not ready else f"exit {proc.returncode}"})
-                break
-            rec = json.loads(line)
-            job = todo.pop(0)
-            assert rec["id"] == job["id"]
-            results.append({**job, **rec})
-        else:
-            proc.stdin.close()
-            proc.stdout.close()
-            proc.wait()
-    return results
 
 
 def _problem(r: dict) -> str | None:
@@ -180,10 +90,8 @@ def _check(files: list[Path], commands_for, tmp_path) -> tuple[int, float]:
         for c in commands_for(k):
             out = str(tmp_path / f"out{k}_{c}.exr")
             jobs.append({"id": len(jobs), "file": str(f), "args": _args(c, str(f), out)})
-    halves = [jobs[0::2], jobs[1::2]]
     t0 = time.time()
-    with ThreadPoolExecutor(2) as pool:
-        results = [r for batch in pool.map(_run_jobs, halves) for r in batch]
+    results = run_in_two(jobs, HANG_SECONDS)
     elapsed = time.time() - t0
     assert len(results) == len(jobs)
     problems = []

@@ -18,7 +18,6 @@ through OpenImageIO and the OpenEXR bindings) uses :mod:`~rgbaz.io.deep`
 from ..formats import COMPRESSIONS, DEEP_READ_COMPRESSIONS, DEEP_WRITE_COMPRESSIONS
 from .atomic import AtomicTarget, atomic_write
 from .channels import ChannelPlan, plan_channels
-from .deep import read_deep, read_deep_counts, write_deep
 from .exr import (PartChoice, choose_part, layer_channels, open_input, read, read_attributes,
                   read_channels, read_layer, spec_channel_types, spec_windows, write_layer, write_parts,
                   write_preview)
@@ -34,3 +33,16 @@ __all__ = [
     "spec_windows", "split_spec", "view_spec", "write_deep", "write_image", "write_layer", "write_parts",
     "write_preview",
 ]
+
+#: the deep reader and writer, imported when first used: a command on flat files never needs them
+#: (part of every command's start-up otherwise)
+_DEEP = ("read_deep", "read_deep_counts", "write_deep")
+
+
+def __getattr__(name: str):
+    if name in _DEEP:
+        from . import deep
+
+        return getattr(deep, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+

@@ -49,7 +49,7 @@ from ..threads import configure_threads, configured_threads
 from . import exrheader as eh
 from .atomic import atomic_write
 from .channels import ChannelPlan, fill_colour, plan_channels
-from .exrwrite import SHARED, PartBytes, attribute, write_file
+from .exrwrite import SHARED, PartBytes, attribute, check_tile, write_file
 from .image import require_exr
 from .metadata import (REQUIRED_VIEWING, layer_attributes, merge_source, needs_long_names, output_records,
                        selected_view)
@@ -950,19 +950,6 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
                      image_state=image_state, tile=tile, path=path,
                      attributes=merge_source(layer.attributes, metadata_from), command_line=command_line)
     atomic_write(path, lambda tmp: write_file(tmp, [part]), no_clobber, wrap_errors=False, check=check_written)
-
-
-def check_tile(tile, path: str = "") -> tuple[int, int] | None:
-    """``tile`` as ``(width, height)``, None for scan lines; UsageError unless both are 1 .. 2^30."""
-    if tile is None:
-        return None
-    try:
-        tw, th = (int(v) for v in tile)
-    except (TypeError, ValueError):
-        raise UsageError(f"tile size must be two whole numbers WIDTH,HEIGHT, not {tile!r}", path) from None
-    if not (1 <= tw <= eh.MAX_COORD and 1 <= th <= eh.MAX_COORD):
-        raise UsageError(f"tile size {tw}x{th} is not valid (each side 1 .. 2^30 pixels)", path)
-    return tw, th
 
 
 def deep_part(layer: DeepLayer, compression: str = "zips", *, colour_type: str | None = None,

@@ -29,8 +29,7 @@ from ..model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pi
 from ..threads import configure_threads
 from .atomic import AtomicTarget, atomic_write  # noqa: F401 - AtomicTarget: cli/blur.py takes it from here
 from .channels import ChannelPlan, fill_colour, plan_channels
-from .deep import check_tile, deep_part, read_deep
-from .exrwrite import SHARED, PartBytes, check_shared, part_from_file, write_file
+from .exrwrite import SHARED, PartBytes, check_shared, check_tile, part_from_file, write_file
 from .image import is_exr_path, require_exr, write_image
 from .metadata import (REQUIRED_VIEWING, RESERVED, fill_reserved, layer_attributes, merge_source, needs_long_names,
                        output_records, pack_records, required_viewing, reserve, selected_view)
@@ -315,6 +314,8 @@ def read(spec_str: str, **kw) -> Layer | DeepLayer:
     parts = _checked(path)
     direct = _direct_choice(parts, name)
     if direct is not None and direct.spec.deep:
+        from .deep import read_deep
+
         return read_deep(spec_str, zero_is_inf=kw.get("zero_is_inf", False),
                          unpremultiplied=kw.get("unpremultiplied", False))
     layer = _read_direct(path, parts, direct, kw)
@@ -324,6 +325,8 @@ def read(spec_str: str, **kw) -> Layer | DeepLayer:
     try:
         choice = choose_part(inp, path, name)
         if choice.spec.deep:
+            from .deep import read_deep
+
             inp.close()
             return read_deep(spec_str, zero_is_inf=kw.get("zero_is_inf", False),
                              unpremultiplied=kw.get("unpremultiplied", False))
@@ -701,6 +704,8 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None,
             attrs = {**{k: v for k, v in attrs.items() if k not in SHARED},
                      **{k: first[k] for k in SHARED if k in first}}
             if isinstance(layer, DeepLayer):
+                from .deep import deep_part
+
                 parts.append(deep_part(layer, deep_compression, colour_type=colour_type, tile=tile,
                                        name=name, view=view, path=path, attributes=attrs,
                                        command_line=command_line))

@@ -153,3 +153,16 @@ def part_from_file(buf: bytes, path: str, *, name: str | None = None, view: str 
     long_names = bool(f.flags & eh.FLAG_LONG_NAMES)  # names of attributes and channels, not values
     shared = {k: bytes(v) for k, v in p.raw_attributes.items() if k in SHARED}
     return PartBytes(bytes(hdr), chunks, p.storage, long_names, shared)
+
+
+def check_tile(tile, path: str = "") -> tuple[int, int] | None:
+    """``tile`` as ``(width, height)``, None for scan lines; UsageError unless both are 1 .. 2^30."""
+    if tile is None:
+        return None
+    try:
+        tw, th = (int(v) for v in tile)
+    except (TypeError, ValueError):
+        raise UsageError(f"tile size must be two whole numbers WIDTH,HEIGHT, not {tile!r}", path) from None
+    if not (1 <= tw <= eh.MAX_COORD and 1 <= th <= eh.MAX_COORD):
+        raise UsageError(f"tile size {tw}x{th} is not valid (each side 1 .. 2^30 pixels)", path)
+    return tw, th
