@@ -77,6 +77,8 @@ def main(argv=None) -> int:
             ("--help", ["--help"], ["--help"]),
             ("--version", ["--version"], ["--version"]),
         ]
+        # the floor any numpy-based tool pays: Python starting and importing what an EXR command must
+        floor = [sys.executable, "-c", "import numpy, OpenEXR, click"]
         print(f"Median wall time of a whole process, {args.runs} runs each, taking turns (seconds).\n")
         names = ["rgbaz"] + [n for n, _ in others]
         head = " | ".join(names + (["oiiotool"] if oiiotool else []))
@@ -90,6 +92,9 @@ def main(argv=None) -> int:
             if oiiotool:
                 cells += [f"{x / t[-1]:.2f}x" for x in t[:-1]]
             print(f"| {label} | {' | '.join(cells)} |")
+        t = median_seconds([floor] + ([[oiiotool, "--version"]] if oiiotool else []), args.runs)
+        print(f"\nPython importing numpy, OpenEXR and click (no rgbaz): {t[0]:.3f} s"
+              + (f", {t[0] / t[1]:.2f}x oiiotool --version" if oiiotool else ""))
     kernels = subprocess.run([rgbaz, "--version"], capture_output=True, text=True).stdout.strip().splitlines()[-1]
     print(f"\n{kernels}")
     return 0
