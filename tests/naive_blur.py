@@ -89,6 +89,63 @@ def footprint(y, x):
     return out
 
 
+def clipped_area(x0, x1, y0, y1, nx, ny, c):
+    """Area of the rectangle [x0, x1] x [y0, y1] where nx x + ny y <= c: the polygon clipped by the
+    half-plane (Sutherland-Hodgman), then the shoelace formula."""
+    if x1 <= x0 or y1 <= y0:
+        return 0.0
+    poly = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+    inside = [nx * px + ny * py <= c for px, py in poly]
+    out = []
+    for k, (p, q) in enumerate(zip(poly, poly[1:] + poly[:1], strict=True)):
+        pin, qin = inside[k], inside[(k + 1) % 4]
+        if pin:
+            out.append(p)
+        if pin != qin:
+            fp, fq = nx * p[0] + ny * p[1] - c, nx * q[0] + ny * q[1] - c
+            r = fp / (fp - fq)
+            out.append((p[0] + r * (q[0] - p[0]), p[1] + r * (q[1] - p[1])))
+    if not out:
+        return 0.0
+    return 0.5 * abs(sum(a[0] * b[1] - b[0] * a[1] for a, b in zip(out, out[1:] + out[:1], strict=True)))
+
+
+def edge_plane(alpha, i, j):
+    """(nx, ny, c) of the straight edge of an opaque surface through pixel (i, j), or None: coverage
+    strictly between 0.001 and 0.999 beside a neighbour of at least 0.999; the normal against alpha's Sobel
+    gradient (outside the image alpha is 0); c so that the covered part of the unit box has its coverage."""
+    h, w = alpha.shape
+    a = alpha[i, j]
+    if not 1e-3 < a < 0.999:
+        return None
+    near = [[alpha[y, x] if 0 <= y < h and 0 <= x < w else 0.0 for x in (j - 1, j, j + 1)] for y in (i - 1, i, i + 1)]
+    if max(max(r) for r in near) < 0.999:
+        return None
+    k = [[1, 2, 1], [2, 0, 2], [1, 2, 1]]
+    gx = sum((dx - 1) * k[dy][dx] * near[dy][dx] for dy in range(3) for dx in range(3))
+    gy = sum((dy - 1) * k[dy][dx] * near[dy][dx] for dy in range(3) for dx in range(3))
+    g = math.hypot(gx, gy)
+    if g <= 0.5:
+        return None
+    nx, ny = -gx / g, -gy / g
+    lo, hi = -2.0, 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if clipped_area(0, 1, 0, 1, nx, ny, mid) < a else (lo, mid)
+    return nx, ny, 0.5 * (lo + hi)
+
+
+def edge_footprint(y, x, plane):
+    """:func:`footprint` of an edge pixel: the area of the box's covered part in each pixel it overlaps."""
+    nx, ny, c = plane
+    out = []
+    for (Y, X), _ in footprint(y, x):
+        area = clipped_area(max(X, x) - x, min(X + 1, x + 1) - x, max(Y, y) - y, min(Y + 1, y + 1) - y, nx, ny, c)
+        if area > 0:
+            out.append(((Y, X), area))
+    return out
+
+
 def area_composite(fragments):
     """Front to back (given in order) over fragments (area w, premultiplied rgba): each takes the pixel area
     nothing nearer has covered first and shows through the nearer ones' mean transparency for the rest."""
@@ -103,8 +160,11 @@ def area_composite(fragments):
     return c
 
 
-def vector_blur(layer: Layer, u, v, times, weights, static: Layer | None = None, static_depth=False):
-    """Move each non-empty pixel's unit box to p + t (u, v), split it over the pixels it overlaps by area,
+def vector_blur(layer: Layer, u, v, times, weights, static: Layer | None = None, static_depth=False,
+                spacing: float = 0.0, edge_step: float = 1.0):
+    """Move each non-empty pixel's unit box to p + t (u, v), split it over the pixels it overlaps by area
+    (an edge pixel of an opaque surface, :func:`edge_plane`, that moves at most ``edge_step`` px in the
+    ``spacing`` between samples: only its covered part, at density rgba / a),
     sort each pixel's fragments by Z (stable in source order), composite them by area front to back,
     average over times.  No hole filling."""
     src = layer.data_window
@@ -116,8 +176,13 @@ def vector_blur(layer: Layer, u, v, times, weights, static: Layer | None = None,
         for i in range(h):
             for j in range(w):
                 if np.any(rgba[i, j] != 0):
-                    for tgt, area in footprint(src.y0 + i + t * v[i, j], src.x0 + j + t * u[i, j]):
-                        hits.append((k, tgt, area, z[i, j], i * w + j, rgba[i, j]))
+                    step = math.hypot(u[i, j], v[i, j]) * spacing
+                    plane = edge_plane(rgba[..., 3], i, j) if step <= edge_step else None
+                    fy, fx = src.y0 + i + t * v[i, j], src.x0 + j + t * u[i, j]
+                    cells = footprint(fy, fx) if plane is None else edge_footprint(fy, fx, plane)
+                    px = rgba[i, j] if plane is None else rgba[i, j] / rgba[i, j, 3]
+                    for tgt, area in cells:
+                        hits.append((k, tgt, area, z[i, j], i * w + j, px))
     win = src
     if hits:
         ys, xs = [hh[1][0] for hh in hits], [hh[1][1] for hh in hits]

@@ -61,10 +61,50 @@ def test_against_the_scatter_reference(seed, samples, static_mode):
                          static_op=("zmin" if static_mode == 2 else "over"), fill_holes=False)
     times = shutter.slice_times(samples)
     want, wwin = naive.vector_blur(layer, u, v, times, shutter.weights(times), static=static,
-                                   static_depth=(static_mode == 2))
+                                   static_depth=(static_mode == 2), spacing=shutter.length / samples)
     both = out.data_window.union(wwin)
     ref = on(Layer(rgba=want, z=None, data_window=wwin, display_window=DISPLAY), both)
     np.testing.assert_allclose(on(out, both), ref, rtol=0, atol=TOL)
+
+
+def _square_coverage(shape, cx, cy, half, angle, ss=32):
+    """Coverage of each pixel by a square (centre, half side, rotation), ss x ss samples per pixel."""
+    h, w = shape
+    o = (np.arange(ss) + 0.5) / ss
+    ys = (np.arange(h)[:, None, None, None] + o[None, None, :, None])
+    xs = (np.arange(w)[None, :, None, None] + o[None, None, None, :])
+    c, s = np.cos(angle), np.sin(angle)
+    px, py = xs - cx, ys - cy
+    inside = (np.abs(c * px + s * py) <= half) & (np.abs(-s * px + c * py) <= half)
+    return inside.mean(axis=(2, 3))
+
+
+def test_opaque_edges_move_as_edges_not_boxes():
+    """A sub-pixel shift of an antialiased opaque square: each edge pixel moved as the straight edge its
+    coverage says (``edges``, the default) lands where the shifted square is; moved as a uniform box it
+    gets a second box filter across every edge.  Measured against the shifted square's own coverage."""
+    shape, cx, cy, half, angle = (32, 32), 15.3, 14.6, 7.0, 0.35
+    a = _square_coverage(shape, cx, cy, half, angle).astype(np.float32)
+    win = Window(0, 0, shape[1] - 1, shape[0] - 1)
+    rgba = np.stack([0.8 * a, 0.5 * a, 0.2 * a, a], -1).astype(np.float32)
+    layer = Layer(rgba=rgba, z=np.where(a > 0, 2.0, np.inf).astype(np.float32), data_window=win,
+                  display_window=win)
+    du, dv = 0.45, 0.3  # one time sample at t = 1: a pure shift
+    want = _square_coverage(shape, cx + du, cy + dv, half, angle)
+    u, v = np.full(shape, du, np.float32), np.full(shape, dv, np.float32)
+    # the corners are not straight edges; away from them (2 px) the sides are exact but for the coverage
+    # estimate's own sampling
+    c, s = np.cos(angle), np.sin(angle)
+    corners = [(cx + du + c * px - s * py, cy + dv + s * px + c * py) for px in (-half, half) for py in (-half, half)]
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]] + 0.5
+    sides = np.all([np.hypot(xx - x, yy - y) > 2.5 for x, y in corners], axis=0)
+    errors = {}
+    for edges in (True, False):
+        out, _ = vector_blur(layer, u, v, shutter=Shutter(0.5, 1.5), samples=1, edges=edges, fill_holes=False)
+        got = pad_layer(out, win).rgba[..., 3].astype(np.float64)
+        errors[edges] = (float(np.sqrt(((got - want) ** 2).mean())), float(np.abs(got - want)[sides].max()))
+    assert errors[True][0] < 0.2 * errors[False][0], errors
+    assert errors[True][1] < 0.01 < errors[False][1], errors
 
 
 def _scene(fast_in_front: bool):

@@ -15,7 +15,9 @@ for each time slice ``t`` and splits it over the (up to four) output pixels
 it overlaps by area (bilinear weights), so the result is a continuous
 function of the motion and its error keeps falling as slices are added
 (nearest-pixel splatting stops improving once the slices are closer than a
-pixel).  The footprints landing on a pixel are sorted by Z and composited
+pixel).  An edge pixel of an opaque surface can move as the straight edge
+its coverage says (:func:`edge_plane_pixel`: a half of the box holding the
+colour, split by exact areas, :func:`rect_below_line`) instead of as a box.  The footprints landing on a pixel are sorted by Z and composited
 front to back by area (:func:`area_over`): footprints of one surface tile
 the pixel and add up, a nearer one hides what lies under it, so a near fast
 object smears over the far background and not the other way round.
@@ -127,15 +129,125 @@ def finish_accumulation(acc, missing, add_static, srgba, out):
 
 # --------------------------------------------------------------------------- vector blur
 
+#: an edge pixel of an opaque surface is modelled as a straight edge when a neighbour is at least this opaque
+OPAQUE = 0.999
+#: and its coverage is between these (outside them the pixel is a uniform box)
+EDGE_MIN, EDGE_MAX = 1e-3, 0.999
+
+
+@inline
+def _ramp_integral(s, top):
+    """The integral from 0 to ``s`` of ``clamp(sigma, 0, top)`` d sigma."""
+    if s <= 0.0:
+        return 0.0
+    if s < top:
+        return 0.5 * s * s
+    return 0.5 * top * top + top * (s - top)
+
+
+@inline
+def _below_line_x(x0, x1, y0, y1, nx, ny, c):
+    """Area of ``[x0, x1] x [y0, y1]`` where ``nx x + ny y <= c``, integrated over x (needs ``|ny| >= |nx|``)."""
+    top = y1 - y0
+    if ny > 0.0:  # y <= (c - nx x) / ny: a length of clamp(alpha x + beta, 0, top)
+        alpha = -nx / ny
+        beta = c / ny - y0
+    else:  # y >= (c - nx x) / ny
+        alpha = nx / ny
+        beta = y1 - c / ny
+    if alpha == 0.0:
+        return (x1 - x0) * min(max(beta, 0.0), top)
+    return (_ramp_integral(alpha * x1 + beta, top) - _ramp_integral(alpha * x0 + beta, top)) / alpha
+
+
+@inline
+def rect_below_line(x0, x1, y0, y1, nx, ny, c):
+    """Area of the rectangle ``[x0, x1] x [y0, y1]`` on the side ``nx x + ny y <= c`` of a line (unit normal).
+
+    Exact: the covered length across the rectangle is a clamped linear function, integrated in closed
+    form along the axis the line is closer to (so the slope stays at most 1).
+
+    >>> float(rect_below_line(0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.25))  # y <= 0.25 of the unit square
+    0.25
+    """
+    if x1 <= x0 or y1 <= y0:
+        return 0.0
+    if abs(ny) >= abs(nx):
+        return _below_line_x(x0, x1, y0, y1, nx, ny, c)
+    return _below_line_x(y0, y1, x0, x1, ny, nx, c)
+
+
 @serial
-def bucket_samples(rgba, z, u, v, t, oy, ox, out_h, out_w, offsets, order, target, wts, cover):
+def edge_plane_pixel(rgba, i, j, out):
+    """The straight edge through source pixel ``(i, j)`` of an opaque surface, or none.
+
+    A pixel whose coverage ``a`` is partial (:data:`EDGE_MIN` .. :data:`EDGE_MAX`) next to an opaque one
+    (:data:`OPAQUE`) is the edge of an opaque surface crossing it: its covered part is the half of the unit
+    box ``n . p <= c`` (``n``, the unit normal, against the Sobel gradient of alpha; ``c`` such that the
+    area is ``a``, by bisection) holding the pixel's colour at density ``rgba / a``.  Writes
+    ``(nx, ny, c, 1 / a)`` into ``out``, or ``(0, 0, 0, 1)`` for a uniform box (translucent pixels, thin
+    features, a flat alpha).
+    """
+    h = rgba.shape[0]
+    wd = rgba.shape[1]
+    out[0] = 0.0
+    out[1] = 0.0
+    out[2] = 0.0
+    out[3] = 1.0
+    a = rgba[i, j, 3]
+    if not (a > EDGE_MIN and a < EDGE_MAX):
+        return
+    gx = 0.0
+    gy = 0.0
+    opaque = False
+    for di in range(-1, 2):
+        for dj in range(-1, 2):
+            y = i + di
+            x = j + dj
+            an = rgba[y, x, 3] if (y >= 0 and x >= 0 and y < h and x < wd) else 0.0
+            if an >= OPAQUE:
+                opaque = True
+            k = 2.0 if (di == 0 or dj == 0) else 1.0
+            gx += dj * k * an
+            gy += di * k * an
+    g = math.sqrt(gx * gx + gy * gy)
+    if not opaque or not g > 0.5:
+        return
+    nx = -gx / g
+    ny = -gy / g
+    lo = min(0.0, nx) + min(0.0, ny)
+    hi = max(0.0, nx) + max(0.0, ny)
+    for _ in range(48):
+        mid = 0.5 * (lo + hi)
+        if rect_below_line(0.0, 1.0, 0.0, 1.0, nx, ny, mid) < a:
+            lo = mid
+        else:
+            hi = mid
+    out[0] = nx
+    out[1] = ny
+    out[2] = 0.5 * (lo + hi)
+    out[3] = 1.0 / a
+
+
+@parallel
+def edge_planes(rgba, planes):
+    """:func:`edge_plane_pixel` of every source pixel into ``planes`` ``(h, w, 4)``."""
+    for i in prange(rgba.shape[0]):
+        for j in range(rgba.shape[1]):
+            edge_plane_pixel(rgba, i, j, planes[i, j])
+
+
+@serial
+def bucket_samples(rgba, z, u, v, t, oy, ox, out_h, out_w, offsets, order, target, wts, cover, planes):
     """Scatter pass of one time slice: each source pixel's box footprint split over the output pixels.
 
     Source pixel ``(i, j)`` (the unit box ``[j, j+1] x [i, i+1]``) moves to
     ``(i + t v, j + t u)`` (output coordinates, source origin at ``(oy, ox)``)
     and overlaps up to four output pixels; entry ``4 s + k`` (source index
     ``s``, corner ``k``) gets the overlap area in ``wts`` (bilinear weights,
-    summing to 1) and its output pixel in ``target`` (-1: empty source,
+    summing to 1; for an edge pixel with a plane in ``planes``
+    (:func:`edge_planes`) the area of its covered part there, summing to its
+    coverage) and its output pixel in ``target`` (-1: empty source,
     outside the output, or zero overlap).  ``cover`` gets every source
     pixel's overlap, empty ones included (what moved onto each output
     pixel: less than 1 where an object left and nothing took its place).
@@ -166,6 +278,9 @@ def bucket_samples(rgba, z, u, v, t, oy, ox, out_h, out_w, offsets, order, targe
             dx = fx - x0
             empty = (rgba[i, j, 0] == 0.0 and rgba[i, j, 1] == 0.0 and rgba[i, j, 2] == 0.0
                      and rgba[i, j, 3] == 0.0)
+            nx = planes[i, j, 0]
+            ny = planes[i, j, 1]
+            edge = nx != 0.0 or ny != 0.0
             for k in range(4):
                 ty = int(y0) + (k >> 1)
                 tx = int(x0) + (k & 1)
@@ -178,6 +293,13 @@ def bucket_samples(rgba, z, u, v, t, oy, ox, out_h, out_w, offsets, order, targe
                 cover[p] += wk
                 if empty:
                     continue
+                if edge:  # the covered part of the box: the overlap, in the box's own coordinates, below its edge
+                    ax = (k & 1) - dx
+                    ay = (k >> 1) - dy
+                    wk = rect_below_line(max(ax, 0.0), min(ax + 1.0, 1.0), max(ay, 0.0), min(ay + 1.0, 1.0),
+                                         nx, ny, planes[i, j, 2])
+                    if not wk > 0.0:
+                        continue
                 target[4 * s + k] = p
                 wts[4 * s + k] = wk
                 offsets[p + 1] += 1
@@ -245,8 +367,9 @@ def fill_hole(rgba, z, u, v, si, sj, ahead, out_px):
 
 
 @inline
-def area_over(cr, cg, cb, ca, free, px, w):
-    """Front-to-back step for a footprint covering area ``w`` of the pixel with premultiplied ``px``.
+def area_over(cr, cg, cb, ca, free, px, w, density=1.0):
+    """Front-to-back step for a footprint covering area ``w`` of the pixel with premultiplied ``px``
+    (per unit area: ``density * px``; an edge pixel's covered part has ``1 / coverage``).
 
     ``free`` is the area no nearer footprint has covered yet.  The footprint
     takes free area first (footprints of one surface tile the pixel, so
@@ -265,12 +388,13 @@ def area_over(cr, cg, cb, ca, free, px, w):
         elif tau > 1.0:
             tau = 1.0
         k += g * tau
+    k *= density
     return cr + k * px[0], cg + k * px[1], cb + k * px[2], ca + k * px[3], free - f
 
 
 @parallel
 def composite_slice(rgba, z, u, v, ahead, oy, ox, offsets, order, wts, cover, weight, static_mode, srgba, sz,
-                    fill_holes, acc, zacc, scratch):
+                    fill_holes, acc, zacc, scratch, planes):
     """Area-weighted front-to-back composite of each output pixel's footprints of one slice, added with ``weight``.
 
     ``static_mode`` 0: no static layer; 1: the static pixel (area 1) is
@@ -327,7 +451,7 @@ def composite_slice(rgba, z, u, v, ahead, oy, ox, offsets, order, wts, cover, we
                     if zs < zmin:
                         zmin = zs
                     static_done = True
-                cr, cg, cb, ca, free = area_over(cr, cg, cb, ca, free, rgba[i, j], wts[e])
+                cr, cg, cb, ca, free = area_over(cr, cg, cb, ca, free, rgba[i, j], wts[e], planes[i, j, 3])
                 if zz < zmin:
                     zmin = zz
             if hole > 0.0:

@@ -436,15 +436,22 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
 
 # --------------------------------------------------------------------------- vector blur
 
+#: vector blur moves an opaque surface's edge pixels as straight edges (:func:`rgbaz.kernels.blur.edge_planes`)
+#: where a pixel moves at most this far between time samples, as uniform boxes where it moves further
+EDGE_STEP_PX = 1.0
+
+
 def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter | None = None,
                 samples: int = 16, static: Layer | None = None, static_op: str = "auto",
-                fill_holes: bool = True, progress=None) -> tuple[Layer, dict]:
+                fill_holes: bool = True, edges: bool = True, progress=None) -> tuple[Layer, dict]:
     """Blur ``layer`` along per-pixel motion ``(u, v)`` (pixels per frame, v down the rows).
 
     For each of ``samples`` times ``t`` (centres of equal slices of the
     shutter, relative to the frame's time) every non-empty pixel's unit box
     moves to ``p + t (u, v)`` and is split over the pixels it overlaps by
-    area (bilinear weights); the footprints on each pixel are sorted by Z
+    area (bilinear weights; an edge pixel of an opaque surface that moves at most
+    :data:`EDGE_STEP_PX` between samples, with ``edges``, as the straight edge
+    its coverage says, :func:`rgbaz.kernels.blur.edge_plane_pixel`); the footprints on each pixel are sorted by Z
     and composited front to back by area (ties keep scan order; see
     :func:`rgbaz.kernels.blur.area_over`).  The part of a pixel nothing moved
     onto after its object moved away is the background that object leaves
@@ -522,11 +529,20 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
     scratch = np.zeros((H, 5), dtype=np.float64)
     oy, ox = src.y0 - out_w.y0, src.x0 - out_w.x0
     kb = kernels("blur")
+    planes = np.zeros((h, w, 4), dtype=np.float64)
+    if edges and h and w:
+        kb.edge_planes(rgba, planes)
+        # while a pixel steps more than EDGE_STEP_PX between samples, the uniform box's softer edge hides
+        # some of the strobing between the copies (measured on moving_disc: the edges lose at 8-32 samples
+        # of a 63 px motion, win from 64 on); below it the edge is where the frame says
+        planes[np.hypot(u, v) * (shutter.length / samples) > EDGE_STEP_PX] = (0.0, 0.0, 0.0, 1.0)
+    else:
+        planes[..., 3] = 1.0
     for k, (t, wt) in enumerate(zip(times, weights, strict=True)):
         if wt != 0:
-            kb.bucket_samples(rgba, z, u, v, float(t), oy, ox, H, W, offsets, order, target, wts, cover)
+            kb.bucket_samples(rgba, z, u, v, float(t), oy, ox, H, W, offsets, order, target, wts, cover, planes)
             kb.composite_slice(rgba, z, u, v, 1.0 if t >= 0 else -1.0, oy, ox, offsets, order, wts, cover,
-                               float(wt), static_mode, srgba, sz, bool(fill_holes), acc, zacc, scratch)
+                               float(wt), static_mode, srgba, sz, bool(fill_holes), acc, zacc, scratch, planes)
         if progress is not None:
             progress(k + 1, len(times))
     dtype = layer.rgba.dtype if static is None else _colour_dtype(
@@ -549,7 +565,7 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
 def blur_vectors(spec: str, vectors: str = "motion", *, shutter: Shutter | None = None, samples: int = 16,
                  vector_scale: float = 1.0, y_up: bool = False, direction: str = "forward",
                  static: str | None = None, static_op: str = "auto", read_options: dict | None = None,
-                 fill_holes: bool = True, progress=None) -> BlurResult:
+                 fill_holes: bool = True, edges: bool = True, progress=None) -> BlurResult:
     """Read ``FILE[:NAME]`` with channels ``VECTORS.u``/``VECTORS.v`` and :func:`vector_blur` it.
 
     Vectors are pixels per frame.  ``vector_scale`` multiplies them (e.g.
@@ -588,7 +604,7 @@ def blur_vectors(spec: str, vectors: str = "motion", *, shutter: Shutter | None 
     layer = replace(layer, rgba=rgba, extra={})
     static_layer = read_layer(static, **read_options) if static else None
     out, info = vector_blur(layer, u, v, shutter=shutter, samples=samples, static=static_layer,
-                            static_op=static_op, fill_holes=fill_holes, progress=progress)
+                            static_op=static_op, fill_holes=fill_holes, edges=edges, progress=progress)
     details = [f"vector blur: {samples} samples are up to {info['max_step_px']:.2f} px apart at the fastest "
                f"pixel; {info['smooth_samples']} samples give 1-pixel steps"]
     return BlurResult(out, warnings, [], details, None, info)
