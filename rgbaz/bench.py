@@ -359,7 +359,8 @@ def motion_rows(scene: Path, meta: dict, repeat: int, progress=None, *, subframe
             jobs.append((f"vector {s}",
                          lambda s=s: blur_vectors(frame, prefix, shutter=vshutter, samples=s, static=static),
                          "in-process, includes reading the frame",
-                         f"one frame blurred along its vectors, {s} time samples, area footprints (opaque edges as edges at steps <= 1 px)"))
+                         f"one frame blurred along its vectors, {s} time samples, area footprints "
+                         "(opaque edges as edges at steps <= 1 px)"))
     rows = []
     timed = time_round_robin([(f"{scene.name}: {label}", fn) for label, fn, _, _ in jobs], repeat, progress)
     for (label, _, timing, note), (secs, res) in zip(jobs, timed, strict=True):

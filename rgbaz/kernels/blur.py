@@ -17,7 +17,8 @@ function of the motion and its error keeps falling as slices are added
 (nearest-pixel splatting stops improving once the slices are closer than a
 pixel).  An edge pixel of an opaque surface can move as the straight edge
 its coverage says (:func:`edge_plane_pixel`: a half of the box holding the
-colour, split by exact areas, :func:`rect_below_line`) instead of as a box.  The footprints landing on a pixel are sorted by Z and composited
+colour, split by exact areas, :func:`rect_below_line`) instead of as a
+box.  The footprints landing on a pixel are sorted by Z and composited
 front to back by area (:func:`area_over`): footprints of one surface tile
 the pixel and add up, a nearer one hides what lies under it, so a near fast
 object smears over the far background and not the other way round.
