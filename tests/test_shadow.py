@@ -239,6 +239,26 @@ def test_softness_makes_a_penumbra_that_grows_with_height():
     assert widths[1] > widths[0]
 
 
+@pytest.mark.parametrize("options", [ShadowOptions(method="flatten", softness=0.3, samples=6),
+                                     ShadowOptions(method="blob", softness=0.2),
+                                     ShadowOptions(method="project", light_dir=BACK_LIGHT, softness=0.1, samples=4)])
+def test_progress_bands_change_no_byte(options, monkeypatch):
+    """The shadow pass runs in bands of rows for its progress reports: one band, seven or the default
+    twenty give the same bytes (rows are independent)."""
+    import rgbaz.ops.shadow as shadow_ops
+
+    sc = sphere_scene(centre=(0.0, 1.4, 0.3), light=("directional", (0.3, -1.0, 0.2)), light_view=False)
+    layers = []
+    for steps in (1, 7, shadow_ops.PROGRESS_STEPS):
+        monkeypatch.setattr(shadow_ops, "PROGRESS_STEPS", steps)
+        layers.append(shadow_layer([sc.caster], options))
+    assert layers[0].rgba[..., 3].any()
+    for other in layers[1:]:
+        assert other.data_window == layers[0].data_window
+        np.testing.assert_array_equal(other.rgba.view(np.uint32), layers[0].rgba.view(np.uint32))
+        np.testing.assert_array_equal(other.z.view(np.uint32), layers[0].z.view(np.uint32))
+
+
 def test_opacity_colour_and_z():
     sc = sphere_scene(light=("directional", (0.0, -1.0, 0.0)), light_view=False)
     sh = shadow_layer([sc.caster], ShadowOptions(method="flatten", opacity=0.5, color=(0.2, 0.1, 0.0)))

@@ -286,10 +286,10 @@ def test_vector_blur_progress(tmp_path):
 
 
 def test_shadow_bands_report_every_row_once():
-    from rgbaz.ops.shadow import PROGRESS_STEPS, row_bands
+    from rgbaz.ops.shadow import PROGRESS_STEPS, split_rows
 
     for h in (1, 7, 19, 20, 21, 48, 1000):
-        bands = row_bands(h)
+        bands = split_rows(h, PROGRESS_STEPS)
         assert bands[0][0] == 0 and bands[-1][1] == h and len(bands) <= PROGRESS_STEPS
         assert all(a < b for a, b in bands)
         assert all(b0 == a1 for (_, b0), (a1, _) in zip(bands[:-1], bands[1:], strict=True))

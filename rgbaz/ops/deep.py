@@ -378,7 +378,11 @@ def read_inputs(specs, read_options=None) -> list:
 def merge_files(specs, *, cull: float | None = None, read_options=None, log=None) -> DeepLayer:
     """Read and deep-merge files (what ``rgbaz merge`` runs)."""
     _check_cull(cull)
-    layers = read_inputs(specs, read_options)
+    return merge_logged(read_inputs(specs, read_options), cull=cull, log=log)
+
+
+def merge_logged(layers, *, cull: float | None = None, log=None) -> DeepLayer:
+    """:func:`merge`, saying (``log``, the ``-v`` lines) how many samples went in and came out."""
     if log:
         n = sum(layer.total_samples if isinstance(layer, DeepLayer) else 0 for layer in layers)
         log(f"merge: {len(layers)} input(s), {n} deep samples")

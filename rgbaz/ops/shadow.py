@@ -326,10 +326,10 @@ class Occluders:
 PROGRESS_STEPS = 20
 
 
-def row_bands(h: int, steps: int = PROGRESS_STEPS) -> list[tuple[int, int]]:
+def split_rows(h: int, steps: int) -> list[tuple[int, int]]:
     """``steps`` (or fewer) consecutive ``(row0, row1)`` bands covering ``h`` rows.
 
-    >>> row_bands(10, 4)
+    >>> split_rows(10, 4)
     [(0, 3), (3, 6), (6, 9), (9, 10)]
     """
     size = max(1, -(-h // steps))
@@ -624,7 +624,7 @@ def shadow_layer(casters: list[Layer], opts: ShadowOptions, *, light_view: Layer
     if gather is not None:
         # in bands of rows so that a long pass (a soft shadow of a large frame) can report progress;
         # rows are independent, so the bands do not change a byte
-        for a, b in row_bands(window.shape[0]):
+        for a, b in split_rows(window.shape[0], PROGRESS_STEPS):
             gather(a, b)
             if progress is not None:
                 progress(b, window.shape[0])

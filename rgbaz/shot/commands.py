@@ -250,19 +250,14 @@ def _merge_parts(task) -> bool:
 
 
 def compute_merge(task, layers, msgs):
-    from ..model import DeepLayer
-    from ..ops.deep import merge, merge_views
+    from ..ops.deep import merge_logged, merge_views
 
     if _merge_parts(task):
         return merge_views(task.inputs, task.options.get("views"), with_flat=task.options.get("with_flat", False),
                            cull=task.options.get("cull"), read_options=task.options.get("read_options"),
                            log=msgs.log)
 
-    n = sum(x.total_samples if isinstance(x, DeepLayer) else 0 for x in layers)
-    msgs.log(f"merge: {len(layers)} input(s), {n} deep samples")
-    out = merge(layers, cull=task.options.get("cull"))
-    msgs.log(f"merge: {out.total_samples} tidy samples over {out.data_window.width}x{out.data_window.height}")
-    return out
+    return merge_logged(layers, cull=task.options.get("cull"), log=msgs.log)
 
 
 def write_merge(task, result, msgs):
