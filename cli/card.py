@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import common, output_format
+from .options import common, farm_options, output_format
 
 FACINGS = ("camera", "cylindrical", "view-plane", "fixed")
 ANCHORS = ("center", "centre", "bottom")
@@ -13,6 +13,7 @@ QUALITIES = ("draft", "normal", "high")
 
 def card_options(f):
     """The options ``card`` and ``cards`` share: reference camera, times, output kind."""
+    f = farm_options(f)
     f = click.option("--camera-matrix", metavar="M00,...,M33",
                      help="worldToCamera (16 numbers, row-vector Imath order) for a reference without it.")(f)
     f = click.option("--camera-fov", type=float, metavar="DEG",
@@ -68,7 +69,8 @@ def card_options(f):
 @common()
 @output_format
 def command(image, at, path_file, size, anchor, facing, normal, up, roll, color, opacity, loop, loop_offset,
-            like, frames, time_, subframes, texture_colorspace, quality, deep, camera_fov, camera_matrix, run):
+            like, frames, time_, subframes, texture_colorspace, quality, deep, camera_fov, camera_matrix,
+            skip_existing, json_log, run):
     """Make a layer of one textured card placed in the reference layer's world.
 
     The card is a quad of --size world units at --at, facing the camera (or
@@ -89,7 +91,7 @@ def command(image, at, path_file, size, anchor, facing, normal, up, roll, color,
       rgbaz card smoke.exr --like render.exr --path smoke.csv --time 12 --subframes 8 -o sub.####.exr
     """
     from rgbaz.camera import parse_floats
-    from rgbaz.ops.cards import CardSpec, Keyframes, Quality, parse_size, render_to_files
+    from rgbaz.ops.cards import CardSpec, Keyframes, Quality, card_jobs, parse_size
 
     spec = CardSpec(
         image=image, loop=loop, loop_offset=loop_offset,
@@ -101,9 +103,9 @@ def command(image, at, path_file, size, anchor, facing, normal, up, roll, color,
         color=tuple(parse_floats(color, 3, "--color")), opacity=opacity, colorspace=texture_colorspace,
         label=image or loop)
     spec.validate()
-    n = render_to_files(
+    jobs, make = card_jobs(
         [spec], like, run.output, frames=frames, time=time_, subframes=subframes, deep=deep,
         quality=Quality.named(quality), camera_fov=camera_fov,
         camera_matrix=tuple(parse_floats(camera_matrix, 16, "--camera-matrix")) if camera_matrix else None,
-        write_options=dict(run.write_options(), command_line=run.command_line), log=run.log, warn=run.warn)
-    run.log(f"card: {n} file{'s' if n != 1 else ''} written")
+        write_options=dict(run.write_options(), command_line=run.command_line), warn=run.warn)
+    run.made("card", jobs, make, skip_existing=skip_existing, json_log=json_log)

@@ -13,7 +13,7 @@ from .options import common, output_format
 @common()
 @output_format
 def command(card_list, like, frames, time_, subframes, texture_colorspace, quality, deep, camera_fov,
-            camera_matrix, run):
+            camera_matrix, skip_existing, json_log, run):
     """Render a list of cards (a forest, a cloud bank, a parallax set) into one layer.
 
     LIST.json is a list of cards, or {"defaults": {...}, "cards": [...]};
@@ -32,19 +32,21 @@ def command(card_list, like, frames, time_, subframes, texture_colorspace, quali
       rgbaz comp render_deep.exr forest_deep.exr -o comp.exr
       rgbaz cards clouds.json --like shot.####.exr --frames 1-240 -o clouds.####.exr
     """
-    from rgbaz.ops.cards import Quality, read_card_list, render_to_files
+    from rgbaz.ops.cards import Quality, card_jobs, read_card_list
 
     specs = read_card_list(card_list)
     if texture_colorspace != "auto":
         for s in specs:
             if s.colorspace == "auto":
                 s.colorspace = texture_colorspace
-    n = render_to_files(
+    jobs, make = card_jobs(
         specs, like, run.output, frames=frames, time=time_, subframes=subframes, deep=deep,
         quality=Quality.named(quality), camera_fov=camera_fov,
         camera_matrix=_matrix(camera_matrix), write_options=dict(run.write_options(), command_line=run.command_line),
-        log=run.log, warn=run.warn)
-    run.log(f"cards: {len(specs)} card{'s' if len(specs) != 1 else ''}, {n} file{'s' if n != 1 else ''} written")
+        warn=run.warn)
+    run.log(f"cards: {len(specs)} card{'s' if len(specs) != 1 else ''}, {len(jobs)} "
+            f"file{'s' if len(jobs) != 1 else ''} to write")
+    run.made("cards", jobs, make, skip_existing=skip_existing, json_log=json_log)
 
 
 def _matrix(text):

@@ -133,6 +133,19 @@ class Run:
             raise click.exceptions.Exit(code)
 
 
+    def made(self, command: str, jobs: list, make, *, skip_existing: bool = False, json_log: str | None = None):
+        """Run the files of a command that makes layers (card, cards: :func:`rgbaz.shot.run_made`) and exit
+        with its status."""
+        from rgbaz.shot import ShotSettings, run_made
+
+        settings = ShotSettings(quiet=self.quiet, verbose=self.verbose, bar=self.progress(), json_log=json_log,
+                                warn=self.warn, log=self.log, echo=click.echo,
+                                err=lambda line: click.echo(line, err=True), out=click.echo)
+        code = run_made(command, jobs, make, settings, skip_existing=skip_existing)
+        if code:
+            raise click.exceptions.Exit(code)
+
+
 def _collect(kwargs, names):
     return {n: kwargs.pop(n) for n in names if n in kwargs}
 
@@ -239,6 +252,18 @@ def metadata_options(f):
 SHOT_FIELDS = ("frames", "missing", "skip_existing", "json_log", "parallel", "scheduler")
 
 
+def farm_options(f):
+    """--json-log and --skip-existing: every command that writes a file per frame (the shot commands,
+    card and cards)."""
+    f = click.option("--json-log", metavar="FILE",
+                     help="Write one JSON line per frame: frame, inputs, output, seconds, warnings, "
+                          "status.")(f)
+    f = click.option("--skip-existing", is_flag=True,
+                     help="Skip frames whose output exists (a re-run after a kill does only what is "
+                          "left).")(f)
+    return f
+
+
 def shot_options(f=None, *, listing: bool = False):
     """Decorator: frame sequences (rgbaz.shot).  Any input or -o may be a frame pattern.
 
@@ -254,12 +279,7 @@ def shot_options(f=None, *, listing: bool = False):
         f = click.option("--parallel", type=click.IntRange(0), default=0, metavar="N",
                          help="Run frames in N worker processes on this machine [default: this process, "
                               "reading ahead and writing behind].")(f)
-        f = click.option("--json-log", metavar="FILE",
-                         help="Write one JSON line per frame: frame, inputs, output, seconds, warnings, "
-                              "status.")(f)
-        f = click.option("--skip-existing", is_flag=True,
-                         help="Skip frames whose output exists (a re-run after a kill does only what is "
-                              "left).")(f)
+        f = farm_options(f)
     f = click.option("--missing", type=click.Choice(["error", "skip", "black"] if not listing else ["error", "skip"]),
                      default="error", show_default=True,
                      help="A missing input frame: error (report it, go on, exit 2), skip (report it, "

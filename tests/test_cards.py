@@ -611,6 +611,39 @@ def test_cli_card_shot_with_loop_and_errors(tmp_path):
     assert r.returncode == 2 and "nope.png" in r.stderr
 
 
+def test_cli_card_shot_behaves_as_a_farm_task(tmp_path):
+    """card/cards shots report like every shot command (rgbaz.shot): a progress line per frame, --json-log,
+    --skip-existing after a kill, and a failed frame does not stop the others (one summary, exit 2)."""
+    from rgbaz.shot import PROGRESS_RE
+
+    for f in (1, 2, 4):  # frame 3's reference is missing
+        write_reference(tmp_path / f"like.{f:04d}.exr", CAM90, CAM90.display_window)
+    write_png(tmp_path / "a.png", np.full((4, 4, 4), 200, np.uint8))
+    (tmp_path / "p.csv").write_text("1,0,0,10\n4,2,0,10\n")
+    args = ["card", tmp_path / "a.png", "--like", tmp_path / "like.####.exr", "--path", tmp_path / "p.csv",
+            "-o", tmp_path / "c.####.exr"]
+    log = tmp_path / "log.json"
+    r = run_rgbaz(*args, "--frames", "1-4", "--json-log", log)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    progress = [PROGRESS_RE.match(ln) for ln in lines if PROGRESS_RE.match(ln)]
+    assert [(m.group(1), m.group(4)) for m in progress] == [("1", "done"), ("2", "done"), ("3", "failed"),
+                                                            ("4", "done")]
+    assert "like.0003.exr" in lines[-1] and "3 done" in lines[-1] and "1 failed" in lines[-1], lines[-1]
+    records = [json.loads(x) for x in log.read_text().splitlines()]
+    assert [x["status"] for x in records] == ["done", "done", "failed", "done"]
+    assert records[0]["inputs"] == [str(tmp_path / "like.0001.exr")]
+    assert [p.name for p in sorted(tmp_path.glob("c.*.exr"))] == ["c.0001.exr", "c.0002.exr", "c.0004.exr"]
+    # the missing reference arrives: a re-run with --skip-existing renders only frame 3
+    write_reference(tmp_path / "like.0003.exr", CAM90, CAM90.display_window)
+    before = {p.name: p.stat().st_mtime_ns for p in tmp_path.glob("c.*.exr")}
+    r = run_rgbaz(*args, "--frames", "1-4", "--skip-existing")
+    assert r.returncode == 0, r.stderr
+    assert "3 skipped (1-2,4)" in r.stderr.strip().splitlines()[-1], r.stderr
+    assert {p.name: p.stat().st_mtime_ns for p in tmp_path.glob("c.*.exr") if p.name in before} == before
+    assert (tmp_path / "c.0003.exr").exists()
+
+
 def test_cli_cards_deep_merges_with_a_rendered_layer(tmp_path):
     from rgbaz.io.deep import read_deep
     from rgbaz.io.exr import read_layer, write_layer

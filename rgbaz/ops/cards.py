@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import Camera, parse_floats
-from ..errors import InputError, RgbazError, UsageError
+from ..errors import InputError, UsageError
 from ..model import DeepLayer, Layer, Window
 
 FACINGS = ("camera", "cylindrical", "view-plane", "fixed")
@@ -1277,11 +1277,14 @@ def read_card_list(path: str) -> list:
 
 @dataclass
 class Job:
-    """One output file: the time the cards are evaluated at, the frame whose reference camera is used."""
+    """One output file: the time the cards are evaluated at, the frame whose reference camera is used,
+    and the number in its name (the frame, or the sub-frame 1..N)."""
 
     time: float
     frame: int
     output: str
+    number: int | None = None
+    inputs: tuple = ()
 
 
 def plan_jobs(output: str, *, frames: str | None = None, time: float | None = None,
@@ -1314,14 +1317,14 @@ def plan_jobs(output: str, *, frames: str | None = None, time: float | None = No
             raise UsageError(f"--subframes writes {subframes} files: -o must be a pattern (e.g. sub.####.exr)")
         times = [time - 0.5 + (k + 0.5) / subframes for k in range(subframes)]
         names = expand_pattern(output, range(1, subframes + 1))
-        return [Job(t, frame_of(time), n) for t, n in zip(times, names, strict=True)]
+        return [Job(t, frame_of(time), n, k) for k, (t, n) in enumerate(zip(times, names, strict=True), 1)]
     if frames is not None:
         nums = parse_frames(frames)
         if not is_pattern(output):
             if len(nums) != 1:
                 raise UsageError("--frames with several frames needs an output pattern (e.g. card.####.exr)")
-            return [Job(float(nums[0]), nums[0], output)]
-        return [Job(float(f), f, n) for f, n in zip(nums, expand_pattern(output, nums), strict=True)]
+            return [Job(float(nums[0]), nums[0], output, nums[0])]
+        return [Job(float(f), f, n, f) for f, n in zip(nums, expand_pattern(output, nums), strict=True)]
     if time is not None:
         if not math.isfinite(time):
             raise UsageError("--time must be a finite number")
@@ -1331,38 +1334,19 @@ def plan_jobs(output: str, *, frames: str | None = None, time: float | None = No
     return [Job(0.0, 0, output)]
 
 
-def reference_for(like: str, frame: int, cache: dict, **camera_flags) -> Reference:
-    """The reference of ``like`` at ``frame``: a pattern (``render.####.exr``) names one file per frame."""
+def reference_name(like: str, frame: int) -> str:
+    """The file of reference ``like`` at ``frame``: a pattern (``render.####.exr``) names one file per frame."""
     from ..sequence import expand_pattern, is_pattern
 
-    name = like
-    if is_pattern(like) and not os.path.exists(like):
-        name = expand_pattern(like, [frame])[0]
+    return expand_pattern(like, [frame])[0] if is_pattern(like) and not os.path.exists(like) else like
+
+
+def reference_for(like: str, frame: int, cache: dict, **camera_flags) -> Reference:
+    """The reference of ``like`` at ``frame`` (:func:`reference_name`), read once into ``cache``."""
+    name = reference_name(like, frame)
     if name not in cache:
         cache[name] = read_reference(name, **camera_flags)
     return cache[name]
-
-
-def run_jobs(jobs: list, render_one: Callable, write_one: Callable, warn: Callable | None = None) -> int:
-    """Render and write every job; a failed frame does not stop the others, and one error at the end
-    names them all.  Returns the number written."""
-    failed = []
-    first = None
-    for job in jobs:
-        try:
-            write_one(render_one(job), job)
-        except RgbazError as e:
-            if len(jobs) == 1:
-                raise
-            failed.append(job)
-            first = first or e
-            if warn:
-                warn(f"{job.output}: {e}")
-    if failed:
-        names = ", ".join(j.output for j in failed)
-        err = type(first)(f"{len(failed)} of {len(jobs)} frames failed: {names} (first: {first})")
-        raise err
-    return len(jobs)
 
 
 def write_result(layer, path: str, *, deep: bool, compression: str = "zip", colour_type: str | None = None,
@@ -1388,31 +1372,30 @@ def write_result(layer, path: str, *, deep: bool, compression: str = "zip", colo
                     display=display, view=view, command_line=command_line)
 
 
-def render_to_files(specs: list, like: str, output: str, *, frames: str | None = None,
-                    time: float | None = None, subframes: int | None = None, deep: bool = False,
-                    quality: Quality | None = None, camera_fov: float | None = None, camera_matrix=None,
-                    write_options: dict | None = None, log: Callable | None = None,
-                    warn: Callable | None = None) -> int:
-    """What ``rgbaz card`` and ``rgbaz cards`` run: every output file of :func:`plan_jobs`, each the
-    cards at its time against ``like`` (a frame pattern gives each frame its own camera).
-    Returns the number of files written."""
+def card_jobs(specs: list, like: str, output: str, *, frames: str | None = None,
+              time: float | None = None, subframes: int | None = None, deep: bool = False,
+              quality: Quality | None = None, camera_fov: float | None = None, camera_matrix=None,
+              write_options: dict | None = None, warn: Callable | None = None) -> tuple[list, Callable]:
+    """What ``rgbaz card`` and ``rgbaz cards`` run: the output files of :func:`plan_jobs` (each with the
+    reference it is rendered against as its input) and ``make(job, msgs)``, which renders the cards at
+    the job's time against ``like`` (a frame pattern gives each frame its own camera) and writes the file,
+    saying what it does through ``msgs`` (``warn``, ``log``: :class:`rgbaz.shot.task.Messages`).
+    Textures and references are read once for all jobs; ``warn`` hears what reading a texture says."""
     jobs = plan_jobs(output, frames=frames, time=time, subframes=subframes,
                      animated=any(s.animated for s in specs))
+    for job in jobs:
+        job.inputs = (reference_name(like, job.frame),)
     refs: dict = {}
     textures = TextureCache(warn)
     opts = dict(write_options or {})
 
-    def render_one(job):
+    def make(job: Job, msgs) -> None:
         ref = reference_for(like, job.frame, refs, fov=camera_fov, matrix=camera_matrix)
         layer = render_cards(specs, ref, job.time, deep=deep, textures=textures, quality=quality,
-                             log=log, warn=warn)
-        if log:
-            n = layer.total_samples if deep else int(np.count_nonzero(np.isfinite(layer.z))) if layer.z.size else 0
-            log(f"{job.output}: time {job.time:g}, {len(specs)} card{'s' if len(specs) != 1 else ''}, "
-                f"window {layer.data_window.as_list()}, {n} {'samples' if deep else 'pixels'}")
-        return layer
-
-    def write_one(layer, job):
+                             log=msgs.log, warn=msgs.warn)
+        n = layer.total_samples if deep else int(np.count_nonzero(np.isfinite(layer.z))) if layer.z.size else 0
+        msgs.log(f"{job.output}: time {job.time:g}, {len(specs)} card{'s' if len(specs) != 1 else ''}, "
+                 f"window {layer.data_window.as_list()}, {n} {'samples' if deep else 'pixels'}")
         write_result(layer, job.output, deep=deep, **opts)
 
-    return run_jobs(jobs, render_one, write_one, warn)
+    return jobs, make

@@ -25,7 +25,7 @@ from ..errors import UsageError
 from .plan import Plan, ShotRequest, plan
 from .task import DONE, FAILED, MISSING, SKIPPED, FrameTask, Messages, Outcome
 
-__all__ = ["ShotRequest", "ShotSettings", "Plan", "plan", "run_shot", "run_items", "run_task", "FrameTask",
+__all__ = ["ShotRequest", "ShotSettings", "Plan", "plan", "run_shot", "run_made", "run_items", "run_task", "FrameTask",
            "Outcome", "Messages", "Reporter", "PROGRESS_RE", "SCHEDULERS", "DONE", "SKIPPED", "MISSING",
            "FAILED"]
 
@@ -156,6 +156,83 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     if not settings.quiet or code:
         (settings.err or _stderr)(reporter.summary())
     return code
+
+
+def run_made(command: str, jobs: list, make, settings: ShotSettings | None = None, *,
+             skip_existing: bool = False) -> int:
+    """Run the files of a command that makes layers rather than reading them (``card``, ``cards``): each job
+    has ``number`` (its frame or sub-frame number), ``output`` and ``inputs``; ``make(job, msgs)`` renders
+    and writes one, saying what it says through ``msgs`` (:class:`~rgbaz.shot.task.Messages`).  Returns
+    the exit status, as :func:`run_shot`.
+
+    One job is a plain run: messages print at once and an error is raised.  Several are a shot's frames,
+    in order: each is reported as it ends (progress line, ``--json-log``), a failed one does not stop the
+    others, one summary names what was not done; ``skip_existing`` skips jobs whose output exists.
+    """
+    settings = settings or ShotSettings()
+    if settings.json_log and settings.no_clobber and os.path.exists(settings.json_log):
+        raise UsageError("exists and --no-clobber was given", settings.json_log)
+    if len(jobs) == 1:
+        if skip_existing and os.path.exists(jobs[0].output):
+            if settings.log:
+                settings.log(f"skipped: {jobs[0].output} exists (--skip-existing)", 1)
+            return 0
+        msgs = Messages(settings.warn, settings.log, settings.echo)
+        t = time.perf_counter()
+        try:
+            make(jobs[0], msgs)
+        except Exception as e:
+            _made_record(settings, jobs[0], 1, 1, msgs, t, e)
+            raise
+        _made_record(settings, jobs[0], 1, 1, msgs, t, None)
+        return 0
+    from .report import Reporter
+
+    try:
+        log_file = open(settings.json_log, "w", encoding="utf-8") if settings.json_log else None
+    except OSError as e:
+        raise UsageError(f"cannot write the JSON log: {e.strerror or e}", settings.json_log) from None
+    reporter = Reporter(command, len(jobs), quiet=settings.quiet, verbose=settings.verbose, bar=settings.bar,
+                        json_log=log_file, err=settings.err, out=settings.out)
+    try:
+        for k, job in enumerate(jobs, 1):
+            if skip_existing and os.path.exists(job.output):
+                reporter(Outcome(job.number, k, len(jobs), SKIPPED, list(job.inputs), job.output,
+                                 reason="output exists (--skip-existing)"))
+                continue
+            msgs = Messages()
+            t = time.perf_counter()
+            try:
+                make(job, msgs)
+                error = None
+            except Exception as e:  # a failed frame is reported and the shot goes on, as a shot's frames
+                error = e
+            reporter(_made_outcome(job, k, len(jobs), msgs, t, error))
+    finally:
+        reporter.close()
+        if log_file is not None:
+            log_file.close()
+    code = reporter.exit_code()
+    if not settings.quiet or code:
+        (settings.err or _stderr)(reporter.summary())
+    return code
+
+
+def _made_outcome(job, index: int, total: int, msgs: Messages, t: float, error) -> Outcome:
+    o = Outcome(job.number, index, total, FAILED if error else DONE, list(job.inputs), job.output,
+                seconds=time.perf_counter() - t, warnings=list(msgs.warnings), logs=list(msgs.logs))
+    if error is not None:
+        from .runner import describe_error
+
+        o.error, o.exit_code = describe_error(error)
+    return o
+
+
+def _made_record(settings: ShotSettings, job, index: int, total: int, msgs: Messages, t: float, error):
+    """``--json-log`` of a plain run of :func:`run_made`: its one line."""
+    if settings.json_log:
+        with open(settings.json_log, "w", encoding="utf-8") as fh:
+            fh.write(json.dumps(_made_outcome(job, index, total, msgs, t, error).record(), allow_nan=False) + "\n")
 
 
 def _stderr(line: str):
