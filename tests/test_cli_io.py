@@ -7,8 +7,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from conftest import SAMPLES, rgbaz_cmd, run_rgbaz
-from rgbaz.errors import WorkError
+from conftest import SAMPLES, exr_images, rgbaz_cmd, run_rgbaz
+from rgbaz.errors import InputError, WorkError
 from rgbaz.io import is_preview_path, read_layer, write_layer
 
 A = SAMPLES / "silhouettes" / "layer0.exr"
@@ -111,3 +111,51 @@ def test_successful_write_leaves_no_temporary(tmp_path):
     write_layer(read_layer(str(A)), str(out))
     assert out.exists() and _leftovers(tmp_path) == []
     assert is_preview_path("x.png") and not is_preview_path("-")
+
+
+# --------------------------------------------------------------------------- reading without OpenImageIO
+
+def _layer_bytes(layer):
+    """Everything a read layer holds, as comparable values (arrays by their bits)."""
+    def bits(a):
+        return None if a is None else (a.dtype.str, a.shape, np.ascontiguousarray(a).tobytes())
+    return (bits(layer.rgba), bits(layer.z), bits(layer.zback), bits(layer.alpha_rgb), layer.data_window,
+            layer.display_window, dict(layer.channel_types), {k: bits(v) for k, v in layer.extra.items()},
+            repr(sorted(layer.attributes.items())), layer.name)
+
+
+def test_direct_read_is_the_openimageio_read(monkeypatch):
+    """A single-part scan-line file is read without importing OpenImageIO (start-up); every such real
+    file gives the same layer, bit for bit, as the OpenImageIO path, and a file the direct read cannot
+    serve (several parts, tiles, a NAME, a partial channel read) still goes the OpenImageIO way."""
+    from rgbaz.io import exr as X
+    from rgbaz.io.validate import check_file
+
+    files = sorted(p for p in exr_images().rglob("*.exr") if "Damaged" not in p.parts)
+    direct = []
+    for path in files:
+        try:
+            parts = check_file(str(path))
+        except Exception:  # noqa: BLE001 - files rgbaz refuses are the damaged tests' business
+            continue
+        choice = X._direct_choice(parts, None)
+        if choice is None or choice.spec.deep:
+            continue
+        direct.append(str(path))
+    assert len(direct) >= 10, direct
+    readable = 0
+    for path in direct:
+        with monkeypatch.context() as m:
+            m.setattr(X, "_direct_choice", lambda parts, name: None)
+            try:
+                want = X.read_layer(path)
+            except InputError:
+                want = None
+        if want is None:
+            with pytest.raises(InputError):
+                X.read_layer(path)
+            continue
+        got = X.read_layer(path)
+        assert _layer_bytes(got) == _layer_bytes(want), path
+        readable += 1
+    assert readable >= 10
