@@ -439,3 +439,34 @@ def test_blur_shadow_and_strobe_reach_kernels_through_the_facade(monkeypatch):
         run()
         calls.append(aot.counts["jit"] - before)
     assert calls[0] >= 4 and calls[1] >= 2 and calls[2] >= 2, calls
+
+
+@needs_aot
+def test_cards_same_bytes(monkeypatch, tmp_path):
+    """The card renderer's compiled copy: flat and deep, any thread count, the same bytes as numba's."""
+    import json
+
+    from rgbaz.ops import cards as CC
+    from test_cards import CAM90, write_png, write_reference
+
+    like = write_reference(tmp_path / "like.exr", CAM90, CAM90.display_window)
+    rng = np.random.default_rng(3)
+    tex = (rng.random((16, 16, 4)) * 255).astype(np.uint8)
+    tex[..., 3][rng.random((16, 16)) < 0.3] = 0
+    write_png(tmp_path / "a.png", tex)
+    cards = [{"image": "a.png", "at": [float(x), float(y), float(z)], "size": float(s), "facing": facing,
+              "normal": [0.3, 0.1, -1.0]}
+             for x, y, z, s, facing in zip(rng.uniform(-4, 4, 12), rng.uniform(-3, 3, 12), rng.uniform(6, 14, 12),
+                                           rng.uniform(0.5, 3, 12), ["camera", "fixed", "cylindrical"] * 4,
+                                           strict=True)]
+    (tmp_path / "c.json").write_text(json.dumps(cards))
+    specs = CC.read_card_list(str(tmp_path / "c.json"))
+    ref = CC.read_reference(str(like))
+    for deep in (False, True):
+        a, b = both(monkeypatch, lambda deep=deep: CC.render_cards(specs, ref, textures=CC.TextureCache(), deep=deep))
+        (same_deep if deep else same_layer)(a, b)
+        monkeypatch.setenv("RGBAZ_KERNELS", "aot")
+        for threads in (1, 3):
+            monkeypatch.setattr(aot, "_threads", lambda t=threads: t)
+            (same_deep if deep else same_layer)(CC.render_cards(specs, ref, textures=CC.TextureCache(), deep=deep), a)
+        monkeypatch.undo()

@@ -108,6 +108,10 @@ EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "flatten_rows": ("deep", ROW_RANGE, ("i64:1 f32:1 f32:1 f32:2 i64 f64 i64 f32:2 f32:1 f64:2 i64 i64",)),
     "cull_count": ("deep", WHOLE, ("i64:1 f32:2 f64 i64 i64:1",)),
     "gather_samples": ("deep", WHOLE, ("i64:1 f32:1 f32:1 f32:2 i64:1 i64 f32:1 f32:1 f32:2",)),
+    # the texture atlas is float64 up to 8 Mi texels, float32 above (rgbaz.ops.cards.Atlas)
+    "render_rows": ("card", ROW_RANGE, tuple(
+        f"f64:2 i64:2 {atlas}:2 f32:2 i64 i64 i64 i64 i64 i64 f64 f64 f64 i64 f64:3 i64:2 i64:2 f64:4 "
+        "f32:3 f32:2 i64:1 i64:1 f32:2 f32:1 i64 i64" for atlas in ("f64", "f32"))),
 }
 
 #: calls served by the compiled copies and by numba (tests read these)

@@ -55,44 +55,16 @@ import numba
 import numpy as np
 from numba import prange
 
+# the card table's layout, the modes and the fragment record live in codes: the wrappers use them without numba
+from .codes import (AFFINE_BEND, F_A, F_CARD, F_R, F_X, F_Z, MAX_EDGES, MAX_POLY, MODE_COUNT,  # noqa: F401
+                    MODE_DEEP, MODE_FLAT, NFRAG, NPARAM, P_BOX, P_D, P_E, P_H, P_LEV, P_MUL, P_NE, P_NLEV, P_RECT,
+                    P_ZN, P_ZNEAR)
 from .jit import SERIAL, parallel, serial
 
 #: the per-pixel function takes many arrays: inlined into the row driver (numba IR inlining), as
 #: in :mod:`rgbaz.kernels.deep`, since a call per fragment passing the tables costs more than its work
 pixel = numba.njit(inline="always", **SERIAL)
 
-MAX_EDGES = 5          # a quad clipped by the near plane has at most five edges
-MAX_POLY = 16          # the pixel square clipped by five half-planes has at most nine vertices
-
-# layout of one row of the card parameter table
-P_H = 0                # 9: homography pixel -> texture (row-major)
-P_D = 9                # 3: z = D0 s + D1 t + D2
-P_NE = 12              # number of outline edges
-P_E = 13               # 3 * MAX_EDGES: a, b, c of each edge (inside: a x + b y + c >= 0)
-P_BOX = 28             # 4: x0, y0, x1, y1 (inclusive pixel box)
-P_MUL = 32             # 4: multipliers of r, g, b, a (colour x opacity, opacity)
-P_LEV = 36             # first row of the card's texture in the level table
-P_NLEV = 37            # number of mip levels
-P_ZNEAR = 38           # samples nearer than this camera depth are off the card
-P_ZN = 40              # 3: camera depth as a ratio of affine functions, z = (ZN . (x, y, 1)) / q'
-P_RECT = 43            # 4: s0, t0, s1, t1: the part of the texture the outline covers
-NPARAM = 48
-
-#: relative change of the homography's denominator across a pixel below which sample positions are
-#: stepped affinely (their error is about its square: 1e-6 of the footprint)
-AFFINE_BEND = 1e-3
-
-MODE_FLAT = 0
-MODE_COUNT = 1
-MODE_DEEP = 2
-
-# fragment record in the row scratch
-F_Z = 0
-F_R = 1
-F_A = 4
-F_CARD = 5
-F_X = 6
-NFRAG = 7
 
 
 @serial
@@ -450,7 +422,7 @@ def sort_pixel(frag, perm, lo, hi):
 
 @parallel
 def render_rows(P, levels, atlas, bounds, wx0, wy0, width, height, kmin, kmax, density, flat, smooth, mode,
-                frag, perm, starts, poly, out_rgba, out_z, counts, offsets, deep_rgba, deep_z):
+                frag, perm, starts, poly, out_rgba, out_z, counts, offsets, deep_rgba, deep_z, ch0, ch1):
     """Render every card of ``P`` into the window (wx0, wy0, width x height) and composite per pixel.
 
     ``mode``: :data:`MODE_FLAT` writes ``out_rgba`` ``(H, W, 4)`` float32 and
@@ -461,11 +433,12 @@ def render_rows(P, levels, atlas, bounds, wx0, wy0, width, height, kmin, kmax, d
     Scratch per chunk: ``frag`` ``(chunks, cap, NFRAG)`` float64, ``perm``
     ``(chunks, cap)`` int64, ``starts`` ``(chunks, W + 1)`` int64 and ``poly``
     ``(chunks, 2, 2, MAX_POLY)``; ``cap`` bounds one row's fragments.  Chunk
-    ``k`` handles rows ``k, k + chunks, ...``.
+    ``k`` handles rows ``k, k + chunks, ...``; the call does chunks ``ch0 .. ch1 - 1`` (all of them:
+    ``0, chunks``; the compiled copy's threads take bands of them, :mod:`rgbaz.kernels.aot`).
     """
     nchunks = frag.shape[0]
     ncards = P.shape[0]
-    for ch in prange(nchunks):
+    for ch in prange(ch0, ch1):
         fr = frag[ch]
         pm = perm[ch]
         st = starts[ch]

@@ -843,7 +843,7 @@ def _outline_rows(view: View, polys: np.ndarray, origin, es, et, rects, region: 
                   nlevs, znear):
     """Kernel parameter rows of N cards whose visible outlines are the camera-space polygons ``polys``
     (N, V, 3) (all in front of the near plane); None where a card covers no pixel of ``region``."""
-    from ..kernels import card as K
+    from ..kernels import codes as K
 
     n_cards, nv = polys.shape[:2]
     x0w, y0w, ww, hw = view.win
@@ -899,7 +899,7 @@ def card_table(view: View, placed: list, region: Window, atlas: Atlas):
     """The kernel's parameter table (:mod:`rgbaz.kernels.card`) of the cards that cover some pixel of
     ``region`` (left out: behind the camera, edge-on, off screen): (rows (M, NPARAM), their pixel
     boxes, their indices in ``placed``)."""
-    from ..kernels import card as K
+    from ..kernels import codes as K
 
     n_cards = len(placed)
     if n_cards == 0:
@@ -1003,9 +1003,9 @@ class Quality:
 
 
 def _chunks(height: int) -> int:
-    import numba
+    from ..threads import configured_threads
 
-    return max(1, min(height, 4 * numba.get_num_threads()))
+    return max(1, min(height, 4 * configured_threads()))
 
 
 def _row_capacity(boxes: list, window: Window) -> int:
@@ -1021,7 +1021,7 @@ def _row_capacity(boxes: list, window: Window) -> int:
 
 
 def _scratch(window: Window, boxes: list):
-    from ..kernels import card as K
+    from ..kernels import codes as K
 
     n = _chunks(window.height)
     cap = _row_capacity(boxes, window)
@@ -1060,8 +1060,11 @@ def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality
     reference's display and data windows); cards that cover nothing there
     (behind the camera, edge-on, off screen) are left out.
     """
-    from ..kernels import card as K
+    from ..kernels import codes as K
 
+    from ..kernels.aot import kernels
+
+    kc = kernels("card")
     q = quality or Quality()
     view = View(ref.camera)
     atlas = Atlas()
@@ -1084,8 +1087,8 @@ def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality
     if not deep:
         rgba = np.zeros((h, w, 4), np.float32)
         z = np.full((h, w), np.inf, np.float32)
-        K.render_rows(*args, K.MODE_FLAT, frag, perm, starts, poly, rgba, z, none_i, none_i,
-                      none_f[0], none_z[0])
+        kc.render_rows(*args, K.MODE_FLAT, frag, perm, starts, poly, rgba, z, none_i, none_i,
+                       none_f[0], none_z[0], 0, frag.shape[0])
         box = _nonempty_box(np.isfinite(z), window)
         if box.is_empty:
             return _empty_flat(ref)
@@ -1094,8 +1097,8 @@ def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality
                      ref.display_window, attributes=dict(ref.attributes),
                      channel_types={c: "float" for c in "RGBAZ"})
     counts = np.zeros(h * w, np.int64)
-    K.render_rows(*args, K.MODE_COUNT, frag, perm, starts, poly, none_f, none_z, counts, none_i,
-                  none_f[0], none_z[0])
+    kc.render_rows(*args, K.MODE_COUNT, frag, perm, starts, poly, none_f, none_z, counts, none_i,
+                   none_f[0], none_z[0], 0, frag.shape[0])
     box = _nonempty_box(counts.reshape(h, w) > 0, window)
     if box.is_empty:
         return _empty_deep(ref)
@@ -1107,8 +1110,8 @@ def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality
     drgba = np.zeros((n, 4), np.float32)
     dz = np.zeros(n, np.float32)
     frag, perm, starts, poly = _scratch(box, boxes)
-    K.render_rows(P, table, tex, bounds, box.x0, box.y0, box.width, box.height, *q.args(),
-                  K.MODE_DEEP, frag, perm, starts, poly, none_f, none_z, none_i, offsets, drgba, dz)
+    kc.render_rows(P, table, tex, bounds, box.x0, box.y0, box.width, box.height, *q.args(),
+                   K.MODE_DEEP, frag, perm, starts, poly, none_f, none_z, none_i, offsets, drgba, dz, 0, frag.shape[0])
     return DeepLayer(offsets, drgba, dz, dz.copy(), box, ref.display_window, has_zback=False,
                      attributes=dict(ref.attributes), tidy=True,
                      channel_types={c: "float" for c in "RGBAZ"})
