@@ -347,6 +347,11 @@ def test_commands_run_without_numba(tmp_path):
         paths.append(str(tmp_path / f"l{k}.exr"))
         write_layer(layer, paths[-1])
     cases = [["over", *paths], ["zmin", *paths], ["comp", *paths]]
+    from test_cards import CAM90, write_png, write_reference
+
+    like = write_reference(tmp_path / "like.exr", CAM90, CAM90.display_window)
+    write_png(tmp_path / "a.png", np.full((4, 4, 4), 200, np.uint8))
+    cases.append(["card", str(tmp_path / "a.png"), "--like", str(like), "--at", "0,0,10"])
     try:
         base = exr_images("v2", "LowResLeftView")
         deep = [str(base / f"{n}.exr") for n in ("Leaves", "Balls", "Trunks")]
