@@ -1572,6 +1572,209 @@ def scene_card_pair(out):
     write_json(os.path.join(d, "scene.json"), js)
 
 
+# --------------------------------------------------------------------------
+# Strobing scenes: small opaque full-frame sub-frames (the background baked in, alpha 1), drawn in screen
+# space (no camera).  They test the strobing check of `rgbaz blur`, not an operator's accuracy, so they
+# have no truth image; scene.json gives the true motion and feature sizes instead.
+# --------------------------------------------------------------------------
+
+STROBE_SS = 4                 # sub-samples per axis of the strobing scenes
+
+
+def _strobe_samples(w, h, salt):
+    """(px, py) of shape (h, w, STROBE_SS**2): stratified jitter hashed from (pixel, k, salt)."""
+    s = STROBE_SS
+    ys = np.arange(h)[:, None, None]
+    xs = np.arange(w)[None, :, None]
+    k = np.arange(s * s)[None, None, :]
+    pix = (ys + 4096) * 65536 + (xs + 4096)
+    px = xs + (k % s + hash_unit(pix, k, 2 * salt + 1000)) / s
+    py = ys + (k // s + hash_unit(pix, k, 2 * salt + 1001)) / s
+    return px, py
+
+
+def _gauss(shape, *keys):
+    """Deterministic standard normal noise (Box-Muller on two hashed uniforms)."""
+    n = int(np.prod(shape))
+    idx = np.arange(n)
+    u1 = np.maximum(hash_unit(idx, *keys, 1), 1e-12)
+    u2 = hash_unit(idx, *keys, 2)
+    return (np.sqrt(-2.0 * np.log(u1)) * np.cos(2 * math.pi * u2)).reshape(shape)
+
+
+def _strobe_frame(w, h, shade, salt=0):
+    """Render one opaque frame: ``shade(px, py)`` gives (rgb (3, ...), z (...)) per sub-sample; colour is
+    box-filtered, Z closest-filtered.  Returns (rgb (3, h, w), z (h, w))."""
+    px, py = _strobe_samples(w, h, salt)
+    rgb, z = shade(px, py)
+    return rgb.mean(axis=-1), z.min(axis=-1)
+
+
+def _write_opaque(path, rgb, z):
+    ones = np.ones(z.shape)
+    write_exr(path, {"R": (rgb[0], "half"), "G": (rgb[1], "half"), "B": (rgb[2], "half"),
+                     "A": (ones, "half"), "Z": (z, "float")})
+
+
+def _strobe_json(name, description, resolution, files, times, extra):
+    js = {"name": name, "description": description, "operator": "blur", "kind": "strobing",
+          "resolution": list(resolution), "opaque": True,
+          "sampling": {"subsamples_per_axis": STROBE_SS, "pattern": "stratified-jitter", "seed": SEED,
+                       "filter": "box", "z_filter": "closest"},
+          "shutter": {"open": 0.0, "close": 1.0, "type": "box", "degrees": 360},
+          "subframes": [{"file": f, "time": t, "weight": 1.0 / len(files)} for f, t in zip(files, times)]}
+    js.update(extra)
+    return js
+
+
+def scene_strobe_disc(out):
+    """A small shaded disc crossing an opaque gradient plane: 64 sub-frames, every 8th of them strobes."""
+    name = "strobe_disc"
+    d = os.path.join(out, name)
+    os.makedirs(d, exist_ok=True)
+    w, h, n = 96, 24, 64
+    radius, y_c, x_start, travel = 3.0, 12.0, 16.0, 64.0
+    files, times = [], []
+    for k in range(n):
+        t = (k + 0.5) / n
+        cx = x_start + travel * t
+
+        def shade(px, py, cx=cx):
+            r2 = ((px - cx) ** 2 + (py - y_c) ** 2) / radius ** 2
+            inside = r2 <= 1.0
+            band = np.floor(px / 16.0)    # flat vertical bands 16 px wide: small files
+            bg = np.stack([0.2 + 0.05 * band, np.full_like(px, 0.35), 0.5 - 0.03 * band])
+            disc = np.stack([0.9 - 0.3 * r2, 0.6 - 0.2 * r2, 0.2 + 0.0 * r2])
+            return np.where(inside, disc, bg), np.where(inside, 5.0, 20.0)
+        rgb, z = _strobe_frame(w, h, shade, salt=k)
+        files.append(f"sub.{k + 1:04d}.exr")
+        times.append(t)
+        _write_opaque(os.path.join(d, files[-1]), rgb, z)
+    js = _strobe_json(name, "A shaded disc of radius 3 px (Z 5) crossing an opaque plane of flat 16 px bands (Z 20) "
+                      "from x = 16 to x = 80 px at y = 12 during the shutter: 64 sub-frames step 1 px; "
+                      "every 8th of them (8 sub-frames) steps 8 px, more than the disc's 6 px diameter, "
+                      "and strobes.", (w, h), files, times, {
+                          "disc": {"radius_px": radius, "depth": 5.0, "centre_px_at_time_0": [x_start, y_c],
+                                   "centre_px_at_time_1": [x_start + travel, y_c]},
+                          "background_depth": 20.0,
+                          "truth": {"travel_px_per_frame": travel, "diameter_px": 2 * radius,
+                                    "step_px": {"64": travel / 64, "8": travel / 8},
+                                    "needed_subframes": math.ceil(travel / (2 * radius))}})
+    write_json(os.path.join(d, "scene.json"), js)
+
+
+def scene_strobe_noise(out):
+    """Nothing moves: a static opaque scene re-rendered with a new sub-sample jitter and new grain in every
+    sub-frame (render noise), so every pixel changes a little."""
+    name = "strobe_noise"
+    d = os.path.join(out, name)
+    os.makedirs(d, exist_ok=True)
+    w, h, n = 32, 24, 8
+    sigma = 0.02
+    files, times = [], []
+
+    def shade(px, py):
+        box = (np.abs(px - 30.0) < 6.5) & (np.abs(py - 15.0) < 5.5)
+        disc = (px - 13.0) ** 2 + (py - 17.0) ** 2 <= 36.0
+        bg = np.stack([0.3 + 0.1 * np.sin(px / 5.0), 0.4 + 0.1 * np.cos(py / 4.0 + px / 9.0),
+                       0.25 + 0.05 * np.sin(px / 3.0 + py / 7.0)])
+        rgb = np.where(box, np.array([0.8, 0.3, 0.2])[:, None, None, None], bg)
+        rgb = np.where(disc, np.array([0.2, 0.7, 0.9])[:, None, None, None], rgb)
+        z = np.where(disc, 4.0, np.where(box, 6.0, 15.0 + 0.1 * py))
+        return rgb, z
+    for k in range(n):
+        rgb, z = _strobe_frame(w, h, shade, salt=100 + k)
+        rgb = rgb + sigma * _gauss(rgb.shape, 77, k)
+        files.append(f"sub.{k + 1:04d}.exr")
+        times.append((k + 0.5) / n)
+        _write_opaque(os.path.join(d, files[-1]), rgb, z)
+    js = _strobe_json(name, "A static opaque scene (a gradient ground, a box and a disc at their own depths) "
+                      "rendered 8 times with a new sub-sample jitter each time (the edges' colour and Z "
+                      "change) and Gaussian grain of sigma 0.02 on RGB: nothing moves.", (w, h), files, times,
+                      {"grain_sigma": sigma, "truth": {"motion": "none"}})
+    write_json(os.path.join(d, "scene.json"), js)
+
+
+def scene_strobe_pan(out):
+    """A camera pan: a textured ground and a box in front of it move 5 px left per sub-frame together."""
+    name = "strobe_pan"
+    d = os.path.join(out, name)
+    os.makedirs(d, exist_ok=True)
+    w, h, n = 48, 32, 8
+    step = 5.0
+    files, times = [], []
+    for k in range(n):
+        def shade(px, py, off=step * k):
+            x = px + off
+            # flat tiles of 4 x 4 px in random greens and browns (tile edges on pixel edges: small files)
+            tile = hash_unit(np.floor(x / 4.0).astype(np.int64) + 1000, np.floor(py / 4.0).astype(np.int64), 515)
+            bg = np.stack([0.2 + 0.4 * tile, 0.5 - 0.2 * tile, 0.15 + 0.1 * tile])
+            box = (np.abs(x - 36.0) < 5.5) & (np.abs(py - 16.0) < 7.5)
+            rgb = np.where(box, np.stack([0.8 + 0.01 * (x - 36.0), 0.3 + 0.0 * x, 0.2 + 0.01 * py]), bg)
+            return rgb, np.where(box, 6.0, 15.0 + 0.1 * py)
+        rgb, z = _strobe_frame(w, h, shade, salt=200 + k)
+        files.append(f"sub.{k + 1:04d}.exr")
+        times.append((k + 0.5) / n)
+        _write_opaque(os.path.join(d, files[-1]), rgb, z)
+    js = _strobe_json(name, "A camera pan: a ground of random 4 px tiles (Z 15 + 0.1 y) and a box in front of it (Z 6) "
+                      "move together 5 px left per sub-frame (40 px over the shutter); the box is 11 px wide, "
+                      "so an object check would call it strobing.", (w, h), files, times,
+                      {"truth": {"motion": "camera", "shift_px_per_subframe": [-step, 0.0]}})
+    write_json(os.path.join(d, "scene.json"), js)
+
+
+def scene_strobe_ball(out):
+    """A stationary ball whose random-cell texture spins about the vertical axis: Z never changes, the
+    colour does; at 8 sub-frames the texture jumps further than its cells are wide."""
+    name = "strobe_ball"
+    d = os.path.join(out, name)
+    os.makedirs(d, exist_ok=True)
+    w = h = 28
+    n = 64
+    cx = cy = 14.0
+    radius = 10.0
+    n_lon, n_lat = 16, 8
+    omega = 4.5                                   # radians per frame
+    levels = np.array([0.15, 0.38, 0.62, 0.85])
+    files, times = [], []
+    for k in range(n):
+        t = (k + 0.5) / n
+
+        def shade(px, py, t=t):
+            dx, dy = (px - cx) / radius, (py - cy) / radius
+            r2 = dx * dx + dy * dy
+            inside = r2 < 1.0
+            nz = np.sqrt(np.maximum(1.0 - r2, 0.0))
+            lon = np.arctan2(dx, nz) + omega * t
+            lat = np.arcsin(np.clip(-dy, -1.0, 1.0))
+            i = np.floor(lon / (2 * math.pi) * n_lon).astype(np.int64) % n_lon
+            j = np.clip(np.floor((lat / math.pi + 0.5) * n_lat).astype(np.int64), 0, n_lat - 1)
+            grey = levels[(hash_unit(i, j, 4242) * len(levels)).astype(np.int64)]
+            g = np.where(inside, grey, 0.3)
+            # Z in steps of 1/16 (a terraced sphere): the files stay small, and Z does not change over time
+            return np.stack([g, g, g]), np.where(inside, 5.0 - np.round(8.0 * nz) / 16.0, 10.0)
+        rgb, z = _strobe_frame(w, h, shade, salt=0)   # one jitter: the geometry, so Z, is the same each time
+        files.append(f"sub.{k + 1:04d}.exr")
+        times.append(t)
+        _write_opaque(os.path.join(d, files[-1]), rgb, z)
+    cell = radius * 2 * math.pi / n_lon
+    speed = omega * radius
+    js = _strobe_json(name, f"A stationary ball (radius {radius:g} px, Z 4.5 to 5 in steps of 1/16) in front of "
+                      f"a flat grey plane (Z 10), textured with random grey cells ({n_lon} in longitude, {n_lat} in "
+                      f"latitude), spinning about the vertical axis at {omega:g} radians per frame: the texture at "
+                      f"the ball's centre moves {speed:g} px per frame and its cells are {cell:.2f} px wide there "
+                      f"(step over cell width is the same over the whole ball). 64 sub-frames step "
+                      f"{speed / 64:.2f} px; every 8th (8 sub-frames) steps {speed / 8:.2f} px and strobes. "
+                      "Grey (R = G = B) to keep the files small.", (w, h), files, times, {
+                          "ball": {"centre_px": [cx, cy], "radius_px": radius, "texture_cells": [n_lon, n_lat],
+                                   "omega_rad_per_frame": omega, "axis": "vertical (screen y)"},
+                          "truth": {"texture_speed_px_per_frame_at_centre": omega * radius,
+                                    "cell_px_at_centre": cell,
+                                    "step_px": {"64": omega * radius / 64, "8": omega * radius / 8},
+                                    "needed_subframes": math.ceil(omega / (2 * math.pi / n_lon))}})
+    write_json(os.path.join(d, "scene.json"), js)
+
+
 SCENES = {
     "crossing_planes": scene_crossing_planes,
     "sphere_plane": scene_sphere_plane,
@@ -1585,6 +1788,10 @@ SCENES = {
     "card_oblique": scene_card_oblique,
     "card_tree": scene_card_tree,
     "card_pair": scene_card_pair,
+    "strobe_disc": scene_strobe_disc,
+    "strobe_noise": scene_strobe_noise,
+    "strobe_pan": scene_strobe_pan,
+    "strobe_ball": scene_strobe_ball,
 }
 
 

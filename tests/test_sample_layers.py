@@ -167,7 +167,7 @@ def test_scene_folder_complete(name):
 
 def test_total_size_small():
     total = sum(p.stat().st_size for p in SAMPLES.rglob("*.exr"))
-    assert total < 2_000_000, total
+    assert total < 2_250_000, total
 
 
 @pytest.mark.parametrize("name", ALL_SCENES)

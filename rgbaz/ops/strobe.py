@@ -156,6 +156,7 @@ class StrobeAnalyser:
         self.colour_only = 0
         self.camera_steps: list[list[float]] = []
         self._ends: list[tuple[float, float, int]] = []
+        self.texture_tracks: dict[int, dict] = {}
 
     def add(self, alpha: np.ndarray, window: Window, display: Window, time: float, name: str = "",
             rgb: np.ndarray | None = None, z: np.ndarray | None = None):
@@ -190,6 +191,7 @@ class StrobeAnalyser:
             if moves["camera"] is not None:
                 self.camera_steps.append(moves["camera"])
             self._link(moves["moves"], time - prev[3], self.count)
+            self._link_textures(moves["textures"], time - prev[3], self.count)
             self.features_per_subframe.append(len(moves["moves"]))
         else:
             self.features_per_subframe.append(0)
@@ -220,6 +222,28 @@ class StrobeAnalyser:
             tr["end"] = [x1, y1]
             ends.append((x1, y1, tid))
         self._ends = ends
+
+    def _link_textures(self, textures, dt: float, index: int):
+        """Add this step's texture motions to the tracks of their stationary objects: the nearest track whose
+        region is centred within half the region's size (a region may come in several parts, each kept)."""
+        for (cx, cy, dx, dy, w, area) in textures:
+            size = math.sqrt(area)
+            tid, best = -1, math.inf
+            for t, tr in self.texture_tracks.items():
+                d = math.hypot(tr["centre"][0] - cx, tr["centre"][1] - cy)
+                if d < max(2.0, 0.5 * max(size, tr["size"])) and d < best:
+                    tid, best = t, d
+            if tid < 0:
+                tid = len(self.texture_tracks)
+                self.texture_tracks[tid] = dict(first=index - 1, steps=[], widths=[], dts=[], centre=[cx, cy],
+                                                size=size, area=0.0)
+            tr = self.texture_tracks[tid]
+            tr["steps"].append(math.hypot(dx, dy))
+            tr["widths"].append(w)
+            tr["dts"].append(dt)
+            tr["last"] = index
+            if area > tr["area"]:  # the largest region seen says where the object is
+                tr["centre"], tr["size"], tr["area"] = [cx, cy], size, area
 
     def _match(self, prev: list[Feature], cur: list[Feature], dt: float, index: int):
         free = [c for c in cur if not c.clipped]
@@ -283,11 +307,29 @@ class StrobeAnalyser:
                 extent_px=round(extent, 3), max_step_px=round(float(steps.max()), 3),
                 speed_px_per_frame=round(speed, 3), step_over_extent=round(ratio, 3),
                 strobing=bool(ratio > 1.0), needed_subframes=need, smooth_subframes=smooth))
-        strobing = any(o["strobing"] for o in objects)
-        needed = max((o["needed_subframes"] for o in objects), default=None)
-        smooth = max((o["smooth_subframes"] for o in objects), default=None)
+        textures = []
+        for tid, tr in sorted(self.texture_tracks.items()):
+            steps, widths, dts = np.asarray(tr["steps"]), np.asarray(tr["widths"]), np.asarray(tr["dts"])
+            speeds = np.where(dts > 0, steps / np.where(dts > 0, dts, 1), 0.0)
+            speed = float(speeds.max())
+            width = float(np.median(widths))
+            k = int(np.argmax(steps / np.maximum(widths, 1e-9)))
+            ratio = float(steps[k] / max(widths[k], 1e-9))
+            need = max(1, math.ceil(L * speed / max(width, 1e-9) - 1e-9)) if math.isfinite(width) else 1
+            smooth = max(1, math.ceil(L * speed / self.max_step_px - 1e-9))
+            textures.append(dict(
+                id=tid, first_subframe=tr["first"], last_subframe=tr["last"], measurements=len(steps),
+                centre_px=[round(v, 3) for v in tr["centre"]],
+                feature_px=round(width, 3) if math.isfinite(width) else None,
+                max_step_px=round(float(steps.max()), 3), speed_px_per_frame=round(speed, 3),
+                step_over_feature=round(ratio, 3), strobing=bool(ratio > 1.0),
+                needed_subframes=need, smooth_subframes=smooth))
+        moving = objects + textures
+        strobing = any(o["strobing"] for o in moving)
+        needed = max((o["needed_subframes"] for o in moving), default=None)
+        smooth = max((o["smooth_subframes"] for o in moving), default=None)
         fewer = None
-        if objects and smooth < n:
+        if moving and smooth < n:
             fewer = smooth
         opaque_still = (self.opaque_steps > 0 and not objects and not self.changed_steps
                         and not any(self.features_per_subframe))
@@ -297,8 +339,8 @@ class StrobeAnalyser:
         if self.camera_steps:
             shifts = np.asarray(self.camera_steps)
             camera = dict(steps=len(shifts), median_shift_px=[round(float(v), 3) for v in np.median(shifts, axis=0)])
-        if objects:
-            motion = "none" if all(o["max_step_px"] < 0.05 for o in objects) else "measured"
+        if moving:
+            motion = "none" if all(o["max_step_px"] < 0.05 for o in moving) else "measured"
         else:
             motion = "camera" if camera else "none" if opaque_still else "unknown"
         return dict(
@@ -308,7 +350,8 @@ class StrobeAnalyser:
             clipped_features=self.clipped, tracked_objects=len(objects),
             motion=motion, strobing=strobing, needed_subframes=needed, smooth_subframes=smooth,
             fewer_would_do=fewer, opaque_steps=self.opaque_steps, camera_motion=camera,
-            colour_only_changes=self.colour_only, objects=objects)
+            colour_only_changes=self.colour_only, objects=objects, tracked_textures=len(textures),
+            textures=textures)
 
 
 def report_messages(report: dict) -> tuple[list[str], list[str], list[str]]:
@@ -332,13 +375,26 @@ def report_messages(report: dict) -> tuple[list[str], list[str], list[str]]:
                 f"an object near ({o['end_px'][0]:.0f}, {o['end_px'][1]:.0f}) px steps {o['max_step_px']:.1f} px "
                 f"between sub-frames (less than its {o['extent_px']:.1f} px extent: no separate images, but "
                 f"stepped edges); {o['smooth_subframes']} sub-frames give 1-pixel steps")
+    for t in report.get("textures", []):
+        cx, cy = t["centre_px"]
+        if t["strobing"]:
+            warnings.append(
+                f"strobing: texture inside a stationary object near ({cx:.0f}, {cy:.0f}) px moves "
+                f"{t['max_step_px']:.1f} px per sub-frame, features about {t['feature_px']:.1f} px: {n} sub-frames "
+                f"show separate images of it; the motion needs at least {t['needed_subframes']} sub-frames "
+                f"({t['smooth_subframes']} for steps of at most {report['max_step_criterion_px']:g} px)")
+        elif t["max_step_px"] > report["max_step_criterion_px"]:
+            details.append(
+                f"texture inside a stationary object near ({cx:.0f}, {cy:.0f}) px moves {t['max_step_px']:.1f} px "
+                f"per sub-frame (less than its features' {t['feature_px'] or math.inf:.1f} px: no separate images); "
+                f"{t['smooth_subframes']} sub-frames give 1-pixel steps")
     if report["fewer_would_do"] is not None:
         if report["motion"] == "none":
             notes.append(f"no motion between the {n} sub-frames: 1 sub-frame would do")
         else:
+            largest = max(o["max_step_px"] for o in report["objects"] + report.get("textures", []))
             notes.append(f"fewer sub-frames would do: {report['fewer_would_do']} give steps of at most "
-                         f"{report['max_step_criterion_px']:g} px (largest step now "
-                         f"{max(o['max_step_px'] for o in report['objects']):.2f} px)")
+                         f"{report['max_step_criterion_px']:g} px (largest step now {largest:.2f} px)")
     cam = report.get("camera_motion")
     if cam:
         dx, dy = cam["median_shift_px"]
@@ -347,7 +403,7 @@ def report_messages(report: dict) -> tuple[list[str], list[str], list[str]]:
                      f"strobing objects")
     if report.get("colour_only_changes"):
         details.append(f"strobing check: {report['colour_only_changes']} changes of colour without a change of Z "
-                       f"(texture moving in place, or no Z) were not measured")
+                       f"(no Z, or no shift of the texture explains them) were not measured")
     if report["motion"] == "unknown" and n > 1 and report.get("opaque_steps"):
         details.append("strobing check: opaque sub-frames: no change between them could be measured "
                        "(changes of colour only, or they touch the frame edge)")
@@ -446,7 +502,7 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
     ``[dx, dy]`` of a camera move, or None) and counts of what was seen but
     not measured.
     """
-    out = dict(moves=[], camera=None, changed=False, colour_only=0, clipped=0, unmatched=0)
+    out = dict(moves=[], textures=[], camera=None, changed=False, colour_only=0, clipped=0, unmatched=0)
     d = np.abs(rgb1 - rgb0)
     score = np.zeros(d.shape[:2], np.float32)
     for c in range(d.shape[2]):
@@ -462,7 +518,8 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
         changed |= zc
     # before the change mask's verdict: under a pan the noise floor is the pan's own change
     luma = np.array([0.2126, 0.7152, 0.0722], np.float32)
-    dx, dy, ratio = global_shift(rgb0 @ luma, rgb1 @ luma)
+    l0, l1 = rgb0 @ luma, rgb1 @ luma
+    dx, dy, ratio = global_shift(l0, l1)
     if ratio <= 0.5:
         out["camera"], out["changed"] = [dx, dy], True
         return out
@@ -481,7 +538,7 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
     nd = _stats(labels, farther, n, window)[:, 0]
     f0 = _stats(labels, filled & ~nearer, n, window)
     f1 = _stats(labels, filled & ~farther, n, window)
-    arrivals, departures = [], []
+    arrivals, departures, colour_only = [], [], []
     for k in range(n):
         row = whole[k]
         if row[0] < min_area:
@@ -504,7 +561,22 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
         elif nd[k] > small:
             departures.append(row)
         else:
+            colour_only.append(k)
+    if colour_only:
+        # one sub-frame's luminance noise: most pixels do not change, so the differences' MAD is the noise's
+        dl = (l1 - l0)[np.isfinite(l1 - l0)]
+        sigma = 1.4826 * float(np.median(np.abs(dl - np.median(dl)))) / math.sqrt(2.0) if dl.size else 0.0
+    for k in colour_only:
+        row = whole[k]
+        lo, hi = row[4::2], row[5::2]
+        # the ranges are of pixel centres (index + origin + 0.5)
+        box = (slice(math.floor(lo[4]) - window.y0, math.floor(hi[4]) + 1 - window.y0),
+               slice(math.floor(lo[0]) - window.x0, math.floor(hi[0]) + 1 - window.x0))
+        t = texture_motion(l0[box], l1[box], labels[box] == k + 1, sigma)
+        if t is None:
             out["colour_only"] += 1
+        else:
+            out["textures"].append((row[2] / row[1], row[3] / row[1], t[0], t[1], t[2], row[0]))
     for a in sorted(arrivals, key=lambda r: -r[0]):
         ax, ay = a[2] / a[1], a[3] / a[1]
         best, best_d = None, gate
@@ -523,3 +595,175 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
         out["moves"].append((x0, y0, ax, ay, min(_width_along(a, sx, sy), _width_along(dep, sx, sy))))
     out["unmatched"] += len(departures)
     return out
+
+
+#: a texture shift is accepted when it leaves at most this fraction of the unshifted difference
+TEXTURE_MATCH = 0.5
+#: candidate shifts tried from the phase correlation (the residual decides between them)
+TEXTURE_CANDIDATES = 6
+#: texture shifts shorter than this (pixels) are not motion
+MIN_TEXTURE_STEP = 0.05
+#: longest lag (pixels) of the structure function: textures coarser than this count as this coarse
+MAX_FEATURE_LAG = 64
+
+
+def _shift_residual(a: np.ndarray, b: np.ndarray, m: np.ndarray, sx: int, sy: int) -> tuple[float, int]:
+    """Mean of ``(b[p] - a[p - s])**2`` over the pixels ``p`` with ``p`` and ``p - s`` both in ``m``."""
+    h, w = a.shape
+    if abs(sx) >= w or abs(sy) >= h:
+        return math.inf, 0
+    bs = (slice(max(sy, 0), h + min(sy, 0)), slice(max(sx, 0), w + min(sx, 0)))
+    as_ = (slice(max(-sy, 0), h + min(-sy, 0)), slice(max(-sx, 0), w + min(-sx, 0)))
+    both = m[bs] & m[as_]
+    count = int(both.sum())
+    if count == 0:
+        return math.inf, 0
+    d = (b[bs] - a[as_])[both]
+    return float(np.mean(d * d)), count
+
+
+def _candidate_shifts(a: np.ndarray, b: np.ndarray, m: np.ndarray, count: int) -> list[tuple[int, int]]:
+    """The highest peaks of the phase correlation of the masked, mean-removed texture (whole pixels)."""
+    mf = m.astype(np.float64)
+    # the mask's own edge is the same in both sub-frames: the texture, not the edge, must dominate
+    ma, mb = float(a[m].mean()), float(b[m].mean())
+    fa = np.fft.rfft2((a - ma) * mf)
+    fb = np.fft.rfft2((b - mb) * mf)
+    cross = fb * np.conj(fa)
+    mag = np.abs(cross)
+    r = np.fft.irfft2(cross / np.maximum(mag, 1e-6 * max(float(mag.max()), 1e-30)), s=a.shape)
+    order = np.argsort(r, axis=None)[::-1][:count]
+    out = []
+    for idx in order:
+        sy, sx = np.unravel_index(int(idx), r.shape)
+        sy = sy - a.shape[0] if sy > a.shape[0] // 2 else sy
+        sx = sx - a.shape[1] if sx > a.shape[1] // 2 else sx
+        out.append((int(sx), int(sy)))
+    return out
+
+
+def _warp(a: np.ndarray, m: np.ndarray, dx: float, dy: float, *more: np.ndarray):
+    """``a(p - d)`` by bilinear interpolation (and the same of each of ``more``), with the pixels where it
+    and ``m`` are defined: every source pixel inside ``m``."""
+    h, w = a.shape
+    ix, iy = math.floor(dx), math.floor(dy)
+    fx, fy = dx - ix, dy - iy
+    pad = int(max(abs(ix), abs(iy))) + 2
+    if pad > max(h, w):
+        return None
+    mp = np.pad(m, pad)
+    arrays = [np.pad(x, pad) for x in (a, *more)]
+    valid = m.copy()
+    outs = [np.zeros((h, w)) for _ in arrays]
+    for ox, wx in ((ix, 1.0 - fx), (ix + 1, fx)):
+        for oy, wy in ((iy, 1.0 - fy), (iy + 1, fy)):
+            sl = (slice(pad - oy, pad - oy + h), slice(pad - ox, pad - ox + w))
+            if wx * wy > 0:
+                valid &= mp[sl]
+                for o, x in zip(outs, arrays, strict=True):
+                    o += (wx * wy) * x[sl]
+    return outs, valid
+
+
+def _residual_at(a: np.ndarray, b: np.ndarray, m: np.ndarray, dx: float, dy: float) -> tuple[float, int]:
+    """:func:`_shift_residual` at a sub-pixel shift."""
+    warped = _warp(a, m, dx, dy)
+    if warped is None:
+        return math.inf, 0
+    (aw,), valid = warped
+    count = int(valid.sum())
+    if count == 0:
+        return math.inf, 0
+    d = (b - aw)[valid]
+    return float(np.mean(d * d)), count
+
+
+def _refine(a: np.ndarray, b: np.ndarray, m: np.ndarray, dx: float, dy: float, steps: int = 3):
+    """Gauss-Newton (Lucas-Kanade) steps from shift ``(dx, dy)``: the least-squares sub-pixel shift."""
+    gy, gx = np.gradient(a)
+    for _ in range(steps):
+        warped = _warp(a, m, dx, dy, gx, gy)
+        if warped is None:
+            break
+        (aw, wx, wy), valid = warped
+        if valid.sum() < 9:
+            break
+        e, wx, wy = (b - aw)[valid], wx[valid], wy[valid]
+        g = np.array([[wx @ wx, wx @ wy], [wx @ wy, wy @ wy]])
+        # b(p) = a(p - d - delta) ~ aw(p) - grad . delta: a texture varying along one direction only
+        # (the aperture problem) gets the smallest delta, along its gradient
+        delta = -np.linalg.lstsq(g, np.array([wx @ e, wy @ e]), rcond=1e-6)[0]
+        delta = np.clip(delta, -1.0, 1.0)
+        dx, dy = dx + float(delta[0]), dy + float(delta[1])
+        if abs(delta[0]) + abs(delta[1]) < 1e-3:
+            break
+    return dx, dy
+
+
+def feature_size(a: np.ndarray, m: np.ndarray, ux: float, uy: float, sigma: float) -> float:
+    """Correlation length of the texture ``a`` inside ``m`` along the unit direction ``(ux, uy)``.
+
+    The structure function ``D(l) = mean (a[p + l u] - a[p])**2`` less the noise's ``2 sigma**2``
+    gives the autocorrelation ``rho(l) = 1 - D'(l) / (2 var)``; the feature size is twice the lag at
+    which it falls to 1/2 (for features of width ``w`` with sharp edges ``rho`` falls linearly to 0 at
+    ``w``).  A texture still correlated at ``MAX_FEATURE_LAG`` gives twice that.
+    """
+    var = float(np.var(a[m])) - sigma * sigma
+    if var <= 0:
+        return math.inf
+    longest = int(min(MAX_FEATURE_LAG, max(a.shape) // 2))
+    prev_l, prev_rho = 0.0, 1.0
+    seen = set()
+    for step in range(1, longest + 1):
+        sx, sy = int(round(step * ux)), int(round(step * uy))
+        if (sx, sy) in seen:
+            continue
+        seen.add((sx, sy))
+        dsq, count = _shift_residual(a, a, m, sx, sy)
+        if count < 8:
+            break
+        lag = math.hypot(sx, sy)
+        rho = 1.0 - (dsq - 2.0 * sigma * sigma) / (2.0 * var)
+        if rho <= 0.5:
+            f = (prev_rho - 0.5) / max(prev_rho - rho, 1e-12)
+            return 2.0 * (prev_l + f * (lag - prev_l))
+        prev_l, prev_rho = lag, rho
+    return 2.0 * max(prev_l, 1.0)
+
+
+def texture_motion(l0: np.ndarray, l1: np.ndarray, mask: np.ndarray, sigma: float) -> tuple[float, float, float] | None:
+    """``(dx, dy, w)``: how far the texture inside ``mask`` moved from luminance ``l0`` to ``l1`` (pixels,
+    sub-pixel) and its feature size along that motion; None when no shift explains the change.
+
+    Candidate whole-pixel shifts come from the phase correlation of the masked texture; the one with the
+    smallest residual ``mean (l1[p] - l0[p - s])**2`` (no shift included) is refined to sub-pixel by
+    Gauss-Newton steps on the bilinearly shifted texture, and kept when it leaves at most
+    ``TEXTURE_MATCH`` of the unshifted difference (render noise and grain do not move, so no shift
+    explains them).  ``sigma`` is the noise of one sub-frame's
+    luminance, taken out of the feature size's structure function.
+    """
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    if rows.size < 3 or cols.size < 3:
+        return None
+    box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+    a = np.ascontiguousarray(l0[box], np.float64)
+    b = np.ascontiguousarray(l1[box], np.float64)
+    m = np.ascontiguousarray(mask[box])
+    if int(m.sum()) < 9:
+        return None
+    base, n0 = _shift_residual(a, b, m, 0, 0)
+    if not base > 2.0 * sigma * sigma:
+        return None
+    best, best_r = (0, 0), base
+    for sx, sy in _candidate_shifts(a, b, m, TEXTURE_CANDIDATES):
+        r, count = _shift_residual(a, b, m, sx, sy)
+        if count >= 0.25 * n0 and r < best_r:
+            best, best_r = (sx, sy), r
+    dx, dy = _refine(a, b, m, float(best[0]), float(best[1]))
+    r, count = _residual_at(a, b, m, dx, dy)
+    if count < 0.25 * n0 or r > TEXTURE_MATCH * base or math.hypot(dx, dy) < MIN_TEXTURE_STEP:
+        return None
+    step = math.hypot(dx, dy)
+    w = feature_size(a, m, dx / step, dy / step, sigma)
+    return dx, dy, w
