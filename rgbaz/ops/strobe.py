@@ -493,6 +493,59 @@ def global_shift(l0: np.ndarray, l1: np.ndarray) -> tuple[float, float, float]:
     return float(sx * f), float(sy * f), after / before
 
 
+def _box(row: np.ndarray, window: Window) -> tuple[slice, slice]:
+    """The array slices of a component's bounding box (its stats row holds ranges of pixel centres)."""
+    lo, hi = row[4::2], row[5::2]
+    return (slice(math.floor(lo[4]) - window.y0, math.floor(hi[4]) + 1 - window.y0),
+            slice(math.floor(lo[0]) - window.x0, math.floor(hi[0]) + 1 - window.x0))
+
+
+def _touching(mask: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    """The 8-connected components of ``mask`` that hold a pixel of ``seeds``."""
+    labels, _ = _label(mask)
+    ids = np.unique(labels[seeds & mask])
+    return np.isin(labels, ids[ids > 0])
+
+
+def _footprints(labels, k, row, filled, nearer, farther, z0, z1, window: Window):
+    """Stats rows of component ``k``'s old and new footprints (see the module text).
+
+    Where the object's depths (old Z where it left, new Z where it arrived) are all nearer than the
+    background's (the other way round), each footprint is read from Z itself: the pixels at the
+    object's depth connected to where it left (old) or arrived (new), in the component's box.  The
+    unchanged pixels between its arrivals and departures are then its overlap with itself whether or not
+    the changes enclose them (a long flat edge does not change).  Otherwise the footprints are the filled
+    component less its arrivals (old) and less its departures (new).
+    """
+    h, w = labels.shape
+    box = _box(row, window)
+    box = (slice(max(box[0].start - 2, 0), min(box[0].stop + 2, h)),
+           slice(max(box[1].start - 2, 0), min(box[1].stop + 2, w)))
+    lab = labels[box] == k + 1
+    near, far = nearer[box] & lab, farther[box] & lab
+    a, b = z0[box], z1[box]
+    obj = np.concatenate([a[far], b[near]])
+    bgd = np.concatenate([b[far], a[near]])
+    obj, bgd = obj[np.isfinite(obj)], bgd[np.isfinite(bgd)]
+    old, new = None, None
+    if obj.size and bgd.size:
+        top, bottom = float(np.percentile(obj, 95)), float(np.percentile(bgd, 5))
+        if top < bottom:
+            cut = 0.5 * (top + bottom)
+            with np.errstate(invalid="ignore"):
+                old, new = _touching(a < cut, far), _touching(b < cut, near)
+    if old is None:
+        keep = filled[box] & lab
+        old, new = keep & ~near, keep & ~far
+    sub = Window(window.x0 + box[1].start, window.y0 + box[0].start,
+                 window.x0 + box[1].stop - 1, window.y0 + box[0].stop - 1)
+    one = np.ones(lab.shape, np.int32)
+    f0, f1 = _stats(one, old, 1, sub)[0], _stats(one, new, 1, sub)[0]
+    if f0[0] <= 0 or f1[0] <= 0:
+        return None
+    return f0, f1
+
+
 def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area: int = 4,
                    area_ratio: float = 2.0, gate: float = math.inf) -> dict:
     """Motions between two opaque sub-frames (see the module text).
@@ -532,12 +585,12 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
     edge = np.unique(np.concatenate([bg[0], bg[-1], bg[:, 0], bg[:, -1]]))
     holes = (bg > 0) & ~np.isin(bg, edge)
     labels, n = _label(grown | holes)
-    filled = changed | (_dilate(holes) & grown)  # the holes' rim, which growing had taken, back in
+    # the filled region less the rim that growing added outside: an object's whole footprint, also where
+    # changes inside it (texture, shading above the noise floor) are scattered and leave no hole to fill
+    filled = changed | ~_dilate(~(grown | holes))
     whole = _stats(labels, filled, n, window)
     na = _stats(labels, nearer, n, window)[:, 0]
     nd = _stats(labels, farther, n, window)[:, 0]
-    f0 = _stats(labels, filled & ~nearer, n, window)
-    f1 = _stats(labels, filled & ~farther, n, window)
     arrivals, departures, colour_only = [], [], []
     for k in range(n):
         row = whole[k]
@@ -550,11 +603,14 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
             out["clipped"] += 1
             continue
         small = 0.05 * row[0]
-        if na[k] > small and nd[k] > small and f0[k, 0] > 0 and f1[k, 0] > 0:
-            x0, y0 = f0[k, 2] / f0[k, 1], f0[k, 3] / f0[k, 1]
-            x1, y1 = f1[k, 2] / f1[k, 1], f1[k, 3] / f1[k, 1]
+        feet = _footprints(labels, k, row, filled, nearer, farther, z0, z1, window) \
+            if na[k] > small and nd[k] > small else None
+        if feet is not None:
+            f0, f1 = feet
+            x0, y0 = f0[2] / f0[1], f0[3] / f0[1]
+            x1, y1 = f1[2] / f1[1], f1[3] / f1[1]
             sx, sy = x1 - x0, y1 - y0
-            extent = min(_width_along(f0[k], sx, sy), _width_along(f1[k], sx, sy))
+            extent = min(_width_along(f0, sx, sy), _width_along(f1, sx, sy))
             out["moves"].append((x0, y0, x1, y1, extent))
         elif na[k] > small:
             arrivals.append(row)
@@ -568,10 +624,7 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
         sigma = 1.4826 * float(np.median(np.abs(dl - np.median(dl)))) / math.sqrt(2.0) if dl.size else 0.0
     for k in colour_only:
         row = whole[k]
-        lo, hi = row[4::2], row[5::2]
-        # the ranges are of pixel centres (index + origin + 0.5)
-        box = (slice(math.floor(lo[4]) - window.y0, math.floor(hi[4]) + 1 - window.y0),
-               slice(math.floor(lo[0]) - window.x0, math.floor(hi[0]) + 1 - window.x0))
+        box = _box(row, window)
         t = texture_motion(l0[box], l1[box], labels[box] == k + 1, sigma)
         if t is None:
             out["colour_only"] += 1
