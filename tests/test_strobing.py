@@ -240,9 +240,9 @@ def _disc_frames(n, travel=120.0, radius=5.0, sigma=0.01, seed=0):
 
 def _opaque_report(frames):
     a = StrobeAnalyser(shutter_length=1.0)
-    alpha = np.ones((OH, OW), np.float32)
     for _k, t, rgb, z in frames:
-        a.add(alpha, OPAQUE, OPAQUE, float(t), rgb=rgb, z=z)
+        win = Window(0, 0, z.shape[1] - 1, z.shape[0] - 1)
+        a.add(np.ones(z.shape, np.float32), win, win, float(t), rgb=rgb, z=z)
     return a.report()
 
 
@@ -262,8 +262,10 @@ def test_opaque_disc_does_not_strobe_at_64_subframes():
     r = _opaque_report(_disc_frames(64))
     assert not r["strobing"] and r["motion"] == "measured" and r["tracked_objects"] == 1, r
     o = r["objects"][0]
-    # the true step is 1.9 px; the footprints' centroids over-estimate it (about 4-5 px), still under the extent
-    assert 1.5 <= o["max_step_px"] < o["extent_px"]
+    # the true step is 120 / 64 = 1.875 px; the footprints read from the changes alone (before they were read
+    # from Z) made it 5.4 px under the render noise, and the sub-frames needed 35 instead of 12
+    assert o["max_step_px"] == pytest.approx(1.875, abs=0.3)
+    assert 10 <= r["needed_subframes"] <= 14  # 120 px over a disc 10 px wide
     assert not report_messages(r)[0]
 
 
@@ -311,3 +313,169 @@ def test_blur_subframes_feeds_opaque_colour_and_z(tmp_path):
     res = blur_subframes(files)
     assert res.analysis["strobing"] and res.analysis["opaque_steps"] == 7
     assert any("strobing" in w for w in res.warnings), res.warnings
+
+
+# --------------------------------------------------------------------------- sample scenes, through the CLI
+
+def _scene_blur(rgbaz, tmp_path, name, every=1):
+    """``rgbaz blur --json`` over every ``every``-th sub-frame of a sample scene (the middle one of each group):
+    (analysis, stderr, scene.json)."""
+    import json
+
+    scene = SAMPLES / name
+    if not (scene / "scene.json").exists():
+        pytest.skip(f"sample_layers/{name} not generated")
+    js = json.loads((scene / "scene.json").read_text())
+    files = [scene / s["file"] for s in js["subframes"]][every // 2::every]
+    res = rgbaz("blur", *files, "-o", tmp_path / "out.exr", "--json")
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout)["analysis"], res.stderr, js
+
+
+def test_scene_disc_strobes_at_8_subframes(rgbaz, tmp_path):
+    r, err, js = _scene_blur(rgbaz, tmp_path, "strobe_disc", every=8)
+    truth = js["truth"]
+    assert r["subframes"] == 8 and r["strobing"] and r["tracked_objects"] == 1 and not r["textures"], r
+    o = r["objects"][0]
+    assert o["max_step_px"] == pytest.approx(truth["step_px"]["8"], abs=0.3)
+    # extent counts the pixels the disc touches: its diameter (6 px) + 1
+    assert truth["diameter_px"] <= o["extent_px"] <= truth["diameter_px"] + 1.5
+    # the truth: 64 px of travel over a 6 px disc needs 11; within 20 %
+    assert abs(r["needed_subframes"] - truth["needed_subframes"]) <= 0.2 * truth["needed_subframes"]
+    assert "rgbaz: warning: strobing: an object near" in err and "texture" not in err
+
+
+def test_scene_disc_does_not_strobe_at_64_subframes(rgbaz, tmp_path):
+    r, err, js = _scene_blur(rgbaz, tmp_path, "strobe_disc")
+    assert r["subframes"] == 64 and not r["strobing"] and r["tracked_objects"] == 1 and not r["textures"], r
+    assert r["objects"][0]["max_step_px"] == pytest.approx(js["truth"]["step_px"]["64"], abs=0.15)
+    assert "warning" not in err
+
+
+def test_scene_static_noise_has_no_motion(rgbaz, tmp_path):
+    r, err, _ = _scene_blur(rgbaz, tmp_path, "strobe_noise")
+    assert not r["strobing"] and r["motion"] == "none" and not r["objects"] and not r["textures"], r
+    assert "warning" not in err and "1 sub-frame would do" in err
+
+
+def test_scene_camera_pan_is_a_camera_note(rgbaz, tmp_path):
+    r, err, js = _scene_blur(rgbaz, tmp_path, "strobe_pan")
+    assert not r["strobing"] and r["motion"] == "camera" and not r["objects"] and not r["textures"], r
+    assert r["camera_motion"]["steps"] == 7
+    assert r["camera_motion"]["median_shift_px"] == pytest.approx(js["truth"]["shift_px_per_subframe"], abs=0.5)
+    assert "rgbaz: camera motion" in err and "warning" not in err
+
+
+def test_scene_spinning_ball_texture_strobes_at_8_subframes(rgbaz, tmp_path):
+    r, err, js = _scene_blur(rgbaz, tmp_path, "strobe_ball", every=8)
+    truth = js["truth"]
+    assert r["strobing"] and not r["objects"] and len(r["textures"]) == 1, r
+    t = r["textures"][0]
+    assert t["centre_px"] == pytest.approx(js["ball"]["centre_px"], abs=1.5)
+    assert t["strobing"] and t["step_over_feature"] > 1
+    # over the ball the texture moves less and its cells look narrower than at the centre, by the same factor
+    assert 0.5 * truth["step_px"]["8"] <= t["max_step_px"] <= 1.1 * truth["step_px"]["8"]
+    assert 0.6 * truth["cell_px_at_centre"] <= t["feature_px"] <= 1.2 * truth["cell_px_at_centre"]
+    # the truth: speed over cell width is 11.5 sub-frames everywhere on the ball, so 12 are needed; within 25 %
+    assert abs(r["needed_subframes"] - truth["needed_subframes"]) <= 0.25 * truth["needed_subframes"]
+    assert "rgbaz: warning: strobing: texture inside a stationary object near (14, 14) px moves" in err
+    assert "features about" in err
+
+
+def test_scene_spinning_ball_does_not_strobe_at_64_subframes(rgbaz, tmp_path):
+    r, err, js = _scene_blur(rgbaz, tmp_path, "strobe_ball")
+    assert not r["strobing"] and not r["objects"] and len(r["textures"]) == 1, r
+    t = r["textures"][0]
+    assert t["measurements"] >= 50 and t["step_over_feature"] < 0.5
+    assert 0.5 * js["truth"]["step_px"]["64"] <= t["max_step_px"] <= 1.1 * js["truth"]["step_px"]["64"]
+    assert "warning" not in err
+
+
+# --------------------------------------------------------------------------- texture motion, measured
+
+def _cells(h, w, cell, seed, offset=(0.0, 0.0), ss=4):
+    """Random grey cells ``cell`` px wide shifted by ``offset`` (box-filtered with ss x ss samples)."""
+    rng = np.random.default_rng(seed)
+    values = rng.uniform(0.1, 0.9, (h // cell + 8, w // cell + 8))
+    ys, xs = np.mgrid[0:h * ss, 0:w * ss] / ss + 0.5 / ss
+    i = np.floor((ys - offset[1]) / cell).astype(int) + 4
+    j = np.floor((xs - offset[0]) / cell).astype(int) + 4
+    return values[i, j].reshape(h, ss, w, ss).mean(axis=(1, 3))
+
+
+@pytest.mark.parametrize("shift", [(0.4, 0.0), (2.6, -1.3), (-7.2, 3.5)])
+def test_texture_motion_recovers_a_sub_pixel_shift(shift):
+    from rgbaz.ops.strobe import texture_motion
+
+    l0, l1 = _cells(48, 64, 4, 1), _cells(48, 64, 4, 1, offset=shift)
+    yy, xx = np.mgrid[0:48, 0:64]
+    mask = (xx - 32) ** 2 + (yy - 24) ** 2 < 20 ** 2
+    dx, dy, w = texture_motion(l0, l1, mask, 0.0)
+    assert (dx, dy) == pytest.approx(shift, abs=0.15)
+    assert 3.0 <= w <= 5.0  # 4 px cells
+
+
+def test_texture_motion_ignores_noise_and_flicker():
+    from rgbaz.ops.strobe import texture_motion
+
+    rng = np.random.default_rng(5)
+    base = _cells(48, 64, 4, 2)
+    mask = np.ones(base.shape, bool)
+    # grain only: no shift explains independent noise
+    assert texture_motion(base + rng.normal(0, 0.05, base.shape), base + rng.normal(0, 0.05, base.shape),
+                          mask, 0.05) is None
+    # a light that brightens the same texture: changed, but not moved
+    assert texture_motion(base, 1.3 * base, mask, 0.0) is None
+
+
+def test_feature_size_follows_the_texture():
+    from rgbaz.ops.strobe import feature_size
+
+    mask = np.ones((64, 96), bool)
+    for cell in (2, 4, 8):
+        w = feature_size(_cells(64, 96, cell, 3), mask, 1.0, 0.0, 0.0)
+        assert 0.75 * cell <= w <= 1.3 * cell, (cell, w)
+    # grain on top: the noise's share of the structure function is taken out
+    rng = np.random.default_rng(4)
+    noisy = _cells(64, 96, 8, 3) + rng.normal(0, 0.05, (64, 96))
+    assert 6 <= feature_size(noisy, mask, 1.0, 0.0, 0.05) <= 10.4
+
+
+def _ball_frames(n, omega, sigma=0.0, flicker=0.0, size=40, radius=15.0, cells=24, seed=0):
+    """Opaque sub-frames of a stationary ball with random grey cells spinning about the vertical axis."""
+    rng = np.random.default_rng(seed)
+    values = rng.uniform(0.15, 0.85, (cells, cells // 2))
+    ys, xs = (np.mgrid[0:size * 4, 0:size * 4] + 0.5) / 4
+    dx, dy = (xs - size / 2) / radius, (ys - size / 2) / radius
+    inside = dx * dx + dy * dy < 1
+    nz = np.sqrt(np.maximum(1 - dx * dx - dy * dy, 0))
+    lat = np.arcsin(np.clip(-dy, -1, 1))
+    j = np.clip(((lat / np.pi + 0.5) * (cells // 2)).astype(int), 0, cells // 2 - 1)
+    z = np.where(inside, 5.0 - np.round(8 * nz) / 16, 10.0).reshape(size, 4, size, 4).min(axis=(1, 3))
+    for k, t in enumerate(Shutter().slice_times(n)):
+        lon = np.arctan2(dx, nz) + omega * (t + 0.5)
+        i = np.floor(lon / (2 * np.pi) * cells).astype(int) % cells
+        g = np.where(inside, values[i, j] * (1 + flicker * (k % 2)), 0.3).reshape(size, 4, size, 4).mean(axis=(1, 3))
+        rgb = np.repeat(g[..., None], 3, axis=-1).astype(np.float32)
+        yield k, t, rgb + rng.normal(0, sigma, rgb.shape).astype(np.float32), z.astype(np.float32)
+
+
+def test_opaque_spinning_ball_with_grain():
+    # cells 2 pi 15 / 24 = 3.9 px at the centre, texture speed there 15 omega px per frame
+    omega = 4.0
+    truth = math.ceil(omega / (2 * math.pi / 24))  # 16: the same everywhere on the ball
+    r = _opaque_report(_ball_frames(8, omega, sigma=0.01))
+    assert r["strobing"] and not r["objects"] and len(r["textures"]) == 1, r
+    assert abs(r["needed_subframes"] - truth) <= 0.25 * truth
+    r = _opaque_report(_ball_frames(64, omega, sigma=0.01))
+    assert not r["strobing"] and not r["objects"], r
+    warnings, _, _ = report_messages(r)
+    assert not warnings
+
+
+def test_opaque_flickering_ball_is_not_texture_motion():
+    # nothing spins, the light flickers by 30 %: colour changes where Z does not, explained by no shift
+    r = _opaque_report(_ball_frames(8, 0.0, flicker=0.3))
+    assert not r["strobing"] and not r["textures"] and r["colour_only_changes"] > 0, r
+    _, _, details = report_messages(r)
+    assert any("not measured" in d for d in details)
