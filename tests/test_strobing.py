@@ -410,9 +410,13 @@ def test_texture_motion_recovers_a_sub_pixel_shift(shift):
     l0, l1 = _cells(48, 64, 4, 1), _cells(48, 64, 4, 1, offset=shift)
     yy, xx = np.mgrid[0:48, 0:64]
     mask = (xx - 32) ** 2 + (yy - 24) ** 2 < 20 ** 2
-    dx, dy, w = texture_motion(l0, l1, mask, 0.0)
-    assert (dx, dy) == pytest.approx(shift, abs=0.15)
-    assert 3.0 <= w <= 5.0  # 4 px cells
+    parts = texture_motion(l0, l1, mask, 0.0)
+    # a 40 px region is measured in tiles of 16 px, or at least 4 steps, each against the whole region's texture
+    assert len(parts) == (4 if math.hypot(*shift) < 4 else 1)
+    for dx, dy, w, x, y in parts:
+        assert (dx, dy) == pytest.approx(shift, abs=0.15)
+        assert 2.5 <= w <= 6.0  # 4 px cells, from a tile's few cells: within -40 % and +50 %
+        assert mask[int(y), int(x)]
 
 
 def test_texture_motion_ignores_noise_and_flicker():
@@ -423,9 +427,9 @@ def test_texture_motion_ignores_noise_and_flicker():
     mask = np.ones(base.shape, bool)
     # grain only: no shift explains independent noise
     assert texture_motion(base + rng.normal(0, 0.05, base.shape), base + rng.normal(0, 0.05, base.shape),
-                          mask, 0.05) is None
+                          mask, 0.05) == []
     # a light that brightens the same texture: changed, but not moved
-    assert texture_motion(base, 1.3 * base, mask, 0.0) is None
+    assert texture_motion(base, 1.3 * base, mask, 0.0) == []
 
 
 def test_feature_size_follows_the_texture():
@@ -479,3 +483,33 @@ def test_opaque_flickering_ball_is_not_texture_motion():
     assert not r["strobing"] and not r["textures"] and r["colour_only_changes"] > 0, r
     _, _, details = report_messages(r)
     assert any("not measured" in d for d in details)
+
+
+def _wheel_frames(n, omega, size=72, radius=30.0, cell=4.0, seed=0):
+    """Opaque sub-frames of a flat wheel facing the camera, random grey cells ``cell`` px wide in its own frame,
+    turning ``omega`` radians per frame about its centre: the texture's speed grows from 0 at the hub to
+    ``omega * radius`` at the rim, its cells stay the same size."""
+    rng = np.random.default_rng(seed)
+    values = rng.uniform(0.15, 0.85, (64, 64))
+    ys, xs = (np.mgrid[0:size * 4, 0:size * 4] + 0.5) / 4
+    dx, dy = xs - size / 2, ys - size / 2
+    inside = dx * dx + dy * dy < radius ** 2
+    z = np.where(inside, 5.0, 10.0).reshape(size, 4, size, 4).min(axis=(1, 3)).astype(np.float32)
+    for k, t in enumerate(Shutter().slice_times(n)):
+        a = omega * (t + 0.5)
+        u, v = math.cos(a) * dx + math.sin(a) * dy, -math.sin(a) * dx + math.cos(a) * dy
+        i, j = (np.floor(v / cell) + 32).astype(int) % 64, (np.floor(u / cell) + 32).astype(int) % 64
+        g = np.where(inside, values[i, j], 0.3).reshape(size, 4, size, 4).mean(axis=(1, 3))
+        yield k, t, np.repeat(g[..., None], 3, axis=-1).astype(np.float32), z
+
+
+@pytest.mark.parametrize("n", [8, 16, 64])
+def test_opaque_spinning_wheel_is_measured_at_its_rim(n):
+    # the rim moves 60 px per frame over 4 px cells: 15 sub-frames needed there, fewer towards the hub; a
+    # rotation is no one translation, so the wheel is measured in tiles
+    r = _opaque_report(_wheel_frames(n, 2.0))
+    assert not r["objects"] and len(r["textures"]) == 1, r
+    t = r["textures"][0]
+    assert t["max_step_px"] == pytest.approx(60 / n, rel=0.25)
+    assert 12 <= r["needed_subframes"] <= 20
+    assert r["strobing"] == (n == 8)

@@ -625,11 +625,16 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
     for k in colour_only:
         row = whole[k]
         box = _box(row, window)
-        t = texture_motion(l0[box], l1[box], labels[box] == k + 1, sigma)
-        if t is None:
+        parts = texture_motion(l0[box], l1[box], labels[box] == k + 1, sigma)
+        if not parts:
             out["colour_only"] += 1
-        else:
-            out["textures"].append((row[2] / row[1], row[3] / row[1], t[0], t[1], t[2], row[0]))
+            continue
+        # the parts whose texture jumps furthest for its feature size say whether the object strobes; the
+        # upper quartile, not the largest, since a tile's best shift can be a chance match
+        ratios = [math.hypot(p[0], p[1]) / max(p[2], 1e-9) for p in parts]
+        order = np.argsort(ratios)
+        dx, dy, w = parts[int(order[min(len(parts) - 1, int(0.75 * len(parts)))])][:3]
+        out["textures"].append((row[2] / row[1], row[3] / row[1], dx, dy, w, row[0]))
     for a in sorted(arrivals, key=lambda r: -r[0]):
         ax, ay = a[2] / a[1], a[3] / a[1]
         best, best_d = None, gate
@@ -656,18 +661,22 @@ TEXTURE_MATCH = 0.5
 TEXTURE_CANDIDATES = 6
 #: texture shifts shorter than this (pixels) are not motion
 MIN_TEXTURE_STEP = 0.05
+#: texture regions are measured in tiles about this many pixels a side (and at least 4 steps)
+TEXTURE_TILE = 16
 #: longest lag (pixels) of the structure function: textures coarser than this count as this coarse
 MAX_FEATURE_LAG = 64
 
 
-def _shift_residual(a: np.ndarray, b: np.ndarray, m: np.ndarray, sx: int, sy: int) -> tuple[float, int]:
-    """Mean of ``(b[p] - a[p - s])**2`` over the pixels ``p`` with ``p`` and ``p - s`` both in ``m``."""
+def _shift_residual(a: np.ndarray, b: np.ndarray, m: np.ndarray, sx: int, sy: int,
+                    target: np.ndarray | None = None) -> tuple[float, int]:
+    """Mean of ``(b[p] - a[p - s])**2`` over the pixels ``p`` in ``target`` (default ``m``) with ``p - s``
+    in ``m``."""
     h, w = a.shape
     if abs(sx) >= w or abs(sy) >= h:
         return math.inf, 0
     bs = (slice(max(sy, 0), h + min(sy, 0)), slice(max(sx, 0), w + min(sx, 0)))
     as_ = (slice(max(-sy, 0), h + min(-sy, 0)), slice(max(-sx, 0), w + min(-sx, 0)))
-    both = m[bs] & m[as_]
+    both = (m if target is None else target)[bs] & m[as_]
     count = int(both.sum())
     if count == 0:
         return math.inf, 0
@@ -695,9 +704,9 @@ def _candidate_shifts(a: np.ndarray, b: np.ndarray, m: np.ndarray, count: int) -
     return out
 
 
-def _warp(a: np.ndarray, m: np.ndarray, dx: float, dy: float, *more: np.ndarray):
-    """``a(p - d)`` by bilinear interpolation (and the same of each of ``more``), with the pixels where it
-    and ``m`` are defined: every source pixel inside ``m``."""
+def _warp(a: np.ndarray, m: np.ndarray, dx: float, dy: float, *more: np.ndarray, target=None):
+    """``a(p - d)`` by bilinear interpolation (and the same of each of ``more``), with the pixels of
+    ``target`` (default ``m``) where it is defined: every source pixel inside ``m``."""
     h, w = a.shape
     ix, iy = math.floor(dx), math.floor(dy)
     fx, fy = dx - ix, dy - iy
@@ -706,7 +715,7 @@ def _warp(a: np.ndarray, m: np.ndarray, dx: float, dy: float, *more: np.ndarray)
         return None
     mp = np.pad(m, pad)
     arrays = [np.pad(x, pad) for x in (a, *more)]
-    valid = m.copy()
+    valid = (m if target is None else target).copy()
     outs = [np.zeros((h, w)) for _ in arrays]
     for ox, wx in ((ix, 1.0 - fx), (ix + 1, fx)):
         for oy, wy in ((iy, 1.0 - fy), (iy + 1, fy)):
@@ -718,9 +727,10 @@ def _warp(a: np.ndarray, m: np.ndarray, dx: float, dy: float, *more: np.ndarray)
     return outs, valid
 
 
-def _residual_at(a: np.ndarray, b: np.ndarray, m: np.ndarray, dx: float, dy: float) -> tuple[float, int]:
+def _residual_at(a: np.ndarray, b: np.ndarray, m: np.ndarray, dx: float, dy: float,
+                 target: np.ndarray | None = None) -> tuple[float, int]:
     """:func:`_shift_residual` at a sub-pixel shift."""
-    warped = _warp(a, m, dx, dy)
+    warped = _warp(a, m, dx, dy, target=target)
     if warped is None:
         return math.inf, 0
     (aw,), valid = warped
@@ -731,11 +741,12 @@ def _residual_at(a: np.ndarray, b: np.ndarray, m: np.ndarray, dx: float, dy: flo
     return float(np.mean(d * d)), count
 
 
-def _refine(a: np.ndarray, b: np.ndarray, m: np.ndarray, dx: float, dy: float, steps: int = 3):
+def _refine(a: np.ndarray, b: np.ndarray, m: np.ndarray, dx: float, dy: float, steps: int = 3,
+            target: np.ndarray | None = None):
     """Gauss-Newton (Lucas-Kanade) steps from shift ``(dx, dy)``: the least-squares sub-pixel shift."""
     gy, gx = np.gradient(a)
     for _ in range(steps):
-        warped = _warp(a, m, dx, dy, gx, gy)
+        warped = _warp(a, m, dx, dy, gx, gy, target=target)
         if warped is None:
             break
         (aw, wx, wy), valid = warped
@@ -784,39 +795,74 @@ def feature_size(a: np.ndarray, m: np.ndarray, ux: float, uy: float, sigma: floa
     return 2.0 * max(prev_l, 1.0)
 
 
-def texture_motion(l0: np.ndarray, l1: np.ndarray, mask: np.ndarray, sigma: float) -> tuple[float, float, float] | None:
-    """``(dx, dy, w)``: how far the texture inside ``mask`` moved from luminance ``l0`` to ``l1`` (pixels,
-    sub-pixel) and its feature size along that motion; None when no shift explains the change.
+def _measure(a, b, m, target, candidates, sigma):
+    """``(dx, dy, w)`` of the texture at the pixels ``target`` (sources anywhere in ``m``), or None."""
+    base, n0 = _shift_residual(a, b, m, 0, 0, target)
+    if n0 < 9 or not base > 2.0 * sigma * sigma:
+        return None
+    best, best_r = (0.0, 0.0), base
+    for sx, sy in candidates:
+        r, count = _residual_at(a, b, m, sx, sy, target)
+        if count >= 0.25 * n0 and r < best_r:
+            best, best_r = (sx, sy), r
+    dx, dy = _refine(a, b, m, float(best[0]), float(best[1]), target=target)
+    r, count = _residual_at(a, b, m, dx, dy, target)
+    step = math.hypot(dx, dy)
+    if count < 0.25 * n0 or r > TEXTURE_MATCH * base or step < MIN_TEXTURE_STEP:
+        return None
+    return dx, dy, feature_size(a, target, dx / step, dy / step, sigma)
+
+
+def texture_motion(l0: np.ndarray, l1: np.ndarray, mask: np.ndarray, sigma: float,
+                   tile: int = TEXTURE_TILE) -> list[tuple[float, float, float, float, float]]:
+    """How the texture inside ``mask`` moved from luminance ``l0`` to ``l1``: ``(dx, dy, w, x, y)`` per
+    part of the region (sub-pixel shift in pixels, feature size along it, the part's centre in array
+    coordinates); empty when no shift explains the change.
 
     Candidate whole-pixel shifts come from the phase correlation of the masked texture; the one with the
     smallest residual ``mean (l1[p] - l0[p - s])**2`` (no shift included) is refined to sub-pixel by
     Gauss-Newton steps on the bilinearly shifted texture, and kept when it leaves at most
     ``TEXTURE_MATCH`` of the unshifted difference (render noise and grain do not move, so no shift
-    explains them).  ``sigma`` is the noise of one sub-frame's
-    luminance, taken out of the feature size's structure function.
+    explains them).  The region is measured whole, then in tiles about ``tile`` px (at least 4 steps)
+    a side, each against the whole region's texture: a spinning object moves faster in some parts than
+    in others.  ``sigma`` is the noise of one sub-frame's luminance, taken out of the feature size's
+    structure function (:func:`feature_size`).
     """
     rows = np.flatnonzero(mask.any(axis=1))
     cols = np.flatnonzero(mask.any(axis=0))
     if rows.size < 3 or cols.size < 3:
-        return None
-    box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+        return []
+    r0, c0 = int(rows[0]), int(cols[0])
+    box = (slice(r0, rows[-1] + 1), slice(c0, cols[-1] + 1))
     a = np.ascontiguousarray(l0[box], np.float64)
     b = np.ascontiguousarray(l1[box], np.float64)
     m = np.ascontiguousarray(mask[box])
-    if int(m.sum()) < 9:
-        return None
-    base, n0 = _shift_residual(a, b, m, 0, 0)
-    if not base > 2.0 * sigma * sigma:
-        return None
-    best, best_r = (0, 0), base
-    for sx, sy in _candidate_shifts(a, b, m, TEXTURE_CANDIDATES):
-        r, count = _shift_residual(a, b, m, sx, sy)
-        if count >= 0.25 * n0 and r < best_r:
-            best, best_r = (sx, sy), r
-    dx, dy = _refine(a, b, m, float(best[0]), float(best[1]))
-    r, count = _residual_at(a, b, m, dx, dy)
-    if count < 0.25 * n0 or r > TEXTURE_MATCH * base or math.hypot(dx, dy) < MIN_TEXTURE_STEP:
-        return None
-    step = math.hypot(dx, dy)
-    w = feature_size(a, m, dx / step, dy / step, sigma)
-    return dx, dy, w
+    candidates = [(float(x), float(y)) for x, y in _candidate_shifts(a, b, m, TEXTURE_CANDIDATES)]
+    whole = _measure(a, b, m, m, candidates, sigma)
+    if whole is not None:
+        candidates.append(whole[:2])
+    h, w = a.shape
+    size = max(tile, 4 * math.ceil(math.hypot(*whole[:2]))) if whole is not None else tile
+    ny, nx = max(1, round(h / size)), max(1, round(w / size))
+    out = []
+    if ny * nx > 1:
+        ys, xs = np.linspace(0, h, ny + 1).astype(int), np.linspace(0, w, nx + 1).astype(int)
+        for i in range(ny):
+            for j in range(nx):
+                part = np.zeros_like(m)
+                part[ys[i]:ys[i + 1], xs[j]:xs[j + 1]] = m[ys[i]:ys[i + 1], xs[j]:xs[j + 1]]
+                if part.sum() < 0.25 * (ys[i + 1] - ys[i]) * (xs[j + 1] - xs[j]):
+                    continue
+                # the tile's own candidates too: a rotation is no one translation of the whole region
+                cy0, cy1 = max(ys[i] - size // 2, 0), min(ys[i + 1] + size // 2, h)
+                cx0, cx1 = max(xs[j] - size // 2, 0), min(xs[j + 1] + size // 2, w)
+                own = _candidate_shifts(a[cy0:cy1, cx0:cx1], b[cy0:cy1, cx0:cx1], m[cy0:cy1, cx0:cx1],
+                                        TEXTURE_CANDIDATES)
+                t = _measure(a, b, m, part, candidates + [(float(x), float(y)) for x, y in own], sigma)
+                if t is not None:
+                    py, px = np.nonzero(part)
+                    out.append((*t, c0 + float(px.mean()) + 0.5, r0 + float(py.mean()) + 0.5))
+    if not out and whole is not None:
+        py, px = np.nonzero(m)
+        out.append((*whole, c0 + float(px.mean()) + 0.5, r0 + float(py.mean()) + 0.5))
+    return out
