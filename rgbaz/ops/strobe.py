@@ -34,17 +34,33 @@ in the *changes* between consecutive sub-frames instead (:func:`opaque_changes`)
 * footprints: Z says which changed pixels the object arrived at (nearer
   now) and which it left (farther now).  A component of the change mask
   (holes filled: a flat object's unchanged overlap) that holds both is one
-  object moving less than its size: it was at the component minus its
-  arrivals and is now at the component minus its departures.  An arrival
+  object moving less than its size.  When the object's depths are all nearer
+  than the background's there, its old footprint is the pixels at its depth
+  in the old Z connected to where it left, the new one the same in the new Z
+  and where it arrived (so its unchanged overlap with itself is counted
+  whether or not the changes enclose it); otherwise it was at the component
+  minus its arrivals and is now at the component minus its departures.  An arrival
   component with no departure of its own is an object whose new footprint
   neither overlaps nor touches its old one: it is paired with the nearest
   departure component of similar area, and that is strobing;
 * camera motion: when a global translation explains the change (phase
   correlation of the luminance; the shifted difference at most half the
   unshifted one), the step is a camera move, reported as such and never as
-  an object; objects moving against a moving camera are not analysed.
-  Changes of colour alone (texture moving inside an object that stays in
-  place, or no Z) are counted but not measured.
+  an object; objects moving against a moving camera are not analysed;
+* texture: a component whose colour changed but whose Z did not (texture
+  moving over an object that stays in place, a spinning ball) is measured by
+  :func:`texture_motion`: the shift ``d`` that best takes the old luminance to
+  the new one inside the component (phase-correlation candidates, refined to
+  sub-pixel by Gauss-Newton steps), kept only when it explains at least half
+  of the change (render noise, grain and a flickering light do not move, so
+  no shift explains them), measured over the whole component and in tiles
+  (the upper quartile of the tiles counts: a rotation moves the rim faster
+  than the hub), and the texture's feature size ``w`` along ``d``
+  (:func:`feature_size`: twice the lag at which its autocorrelation, noise
+  taken out, falls to 1/2).  The texture strobes when ``d > w`` (medians over
+  the steps); ``ceil(L * speed / w)`` sub-frames avoid it.  Components that
+  no shift explains, and colour changes without Z, are counted
+  (``colour_only_changes``) but not measured.
 
 A 4-pixel square stepping 10 pixels per sub-frame strobes:
 
@@ -311,17 +327,18 @@ class StrobeAnalyser:
         for tid, tr in sorted(self.texture_tracks.items()):
             steps, widths, dts = np.asarray(tr["steps"]), np.asarray(tr["widths"]), np.asarray(tr["dts"])
             speeds = np.where(dts > 0, steps / np.where(dts > 0, dts, 1), 0.0)
-            speed = float(speeds.max())
             width = float(np.median(widths))
-            k = int(np.argmax(steps / np.maximum(widths, 1e-9)))
-            ratio = float(steps[k] / max(widths[k], 1e-9))
-            need = max(1, math.ceil(L * speed / max(width, 1e-9) - 1e-9)) if math.isfinite(width) else 1
-            smooth = max(1, math.ceil(L * speed / self.max_step_px - 1e-9))
+            # medians over the steps: a texture moves in every step, and one step's chance match must not
+            # raise the alarm alone
+            ratio = float(np.median(steps / np.maximum(widths, 1e-9)))
+            need = max(1, math.ceil(L * float(np.median(speeds / np.maximum(widths, 1e-9))) - 1e-9))
+            smooth = max(1, math.ceil(L * float(np.median(speeds)) / self.max_step_px - 1e-9))
             textures.append(dict(
                 id=tid, first_subframe=tr["first"], last_subframe=tr["last"], measurements=len(steps),
                 centre_px=[round(v, 3) for v in tr["centre"]],
                 feature_px=round(width, 3) if math.isfinite(width) else None,
-                max_step_px=round(float(steps.max()), 3), speed_px_per_frame=round(speed, 3),
+                max_step_px=round(float(steps.max()), 3), median_step_px=round(float(np.median(steps)), 3),
+                speed_px_per_frame=round(float(np.median(speeds)), 3),
                 step_over_feature=round(ratio, 3), strobing=bool(ratio > 1.0),
                 needed_subframes=need, smooth_subframes=smooth))
         moving = objects + textures
@@ -380,12 +397,12 @@ def report_messages(report: dict) -> tuple[list[str], list[str], list[str]]:
         if t["strobing"]:
             warnings.append(
                 f"strobing: texture inside a stationary object near ({cx:.0f}, {cy:.0f}) px moves "
-                f"{t['max_step_px']:.1f} px per sub-frame, features about {t['feature_px']:.1f} px: {n} sub-frames "
+                f"{t['median_step_px']:.1f} px per sub-frame, features about {t['feature_px']:.1f} px: {n} sub-frames "
                 f"show separate images of it; the motion needs at least {t['needed_subframes']} sub-frames "
                 f"({t['smooth_subframes']} for steps of at most {report['max_step_criterion_px']:g} px)")
-        elif t["max_step_px"] > report["max_step_criterion_px"]:
+        elif t["median_step_px"] > report["max_step_criterion_px"]:
             details.append(
-                f"texture inside a stationary object near ({cx:.0f}, {cy:.0f}) px moves {t['max_step_px']:.1f} px "
+                f"texture inside a stationary object near ({cx:.0f}, {cy:.0f}) px moves {t['median_step_px']:.1f} px "
                 f"per sub-frame (less than its features' {t['feature_px'] or math.inf:.1f} px: no separate images); "
                 f"{t['smooth_subframes']} sub-frames give 1-pixel steps")
     if report["fewer_would_do"] is not None:
