@@ -241,8 +241,8 @@ def _disc_frames(n, travel=120.0, radius=5.0, sigma=0.01, seed=0):
 def _opaque_report(frames):
     a = StrobeAnalyser(shutter_length=1.0)
     for _k, t, rgb, z in frames:
-        win = Window(0, 0, z.shape[1] - 1, z.shape[0] - 1)
-        a.add(np.ones(z.shape, np.float32), win, win, float(t), rgb=rgb, z=z)
+        win = Window(0, 0, rgb.shape[1] - 1, rgb.shape[0] - 1)
+        a.add(np.ones(rgb.shape[:2], np.float32), win, win, float(t), rgb=rgb, z=z)
     return a.report()
 
 
@@ -513,3 +513,9 @@ def test_opaque_spinning_wheel_is_measured_at_its_rim(n):
     assert t["max_step_px"] == pytest.approx(60 / n, rel=0.25)
     assert 12 <= r["needed_subframes"] <= 20
     assert r["strobing"] == (n == 8)
+
+
+def test_opaque_colour_changes_without_z_are_not_measured_as_texture():
+    # without Z a moving object's colour changes would look like texture: counted, not measured
+    r = _opaque_report((k, t, rgb, None) for k, t, rgb, _z in _ball_frames(8, 4.0))
+    assert not r["strobing"] and not r["textures"] and r["colour_only_changes"] > 0, r

@@ -635,6 +635,9 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
             departures.append(row)
         else:
             colour_only.append(k)
+    if z0 is None or z1 is None:  # without Z a moving object's colour changes look like texture
+        out["colour_only"] += len(colour_only)
+        colour_only = []
     if colour_only:
         # one sub-frame's luminance noise: most pixels do not change, so the differences' MAD is the noise's
         dl = (l1 - l0)[np.isfinite(l1 - l0)]
