@@ -510,7 +510,7 @@ def test_opaque_spinning_wheel_is_measured_at_its_rim(n):
     r = _opaque_report(_wheel_frames(n, 2.0))
     assert not r["objects"] and len(r["textures"]) == 1, r
     t = r["textures"][0]
-    assert t["max_step_px"] == pytest.approx(60 / n, rel=0.25)
+    assert t["median_step_px"] == pytest.approx(60 / n, rel=0.25)
     assert 12 <= r["needed_subframes"] <= 20
     assert r["strobing"] == (n == 8)
 

@@ -822,7 +822,10 @@ def _measure(a, b, m, target, candidates, sigma):
         return None
     best, best_r = (0.0, 0.0), base
     for sx, sy in candidates:
-        r, count = _residual_at(a, b, m, sx, sy, target)
+        if sx == int(sx) and sy == int(sy):
+            r, count = _shift_residual(a, b, m, int(sx), int(sy), target)
+        else:
+            r, count = _residual_at(a, b, m, sx, sy, target)
         if count >= 0.25 * n0 and r < best_r:
             best, best_r = (sx, sy), r
     dx, dy = _refine(a, b, m, float(best[0]), float(best[1]), target=target)
@@ -862,26 +865,32 @@ def texture_motion(l0: np.ndarray, l1: np.ndarray, mask: np.ndarray, sigma: floa
     if whole is not None:
         candidates.append(whole[:2])
     h, w = a.shape
-    size = max(tile, 4 * math.ceil(math.hypot(*whole[:2]))) if whole is not None else tile
+    step = math.hypot(*whole[:2]) if whole is not None else 0.0
+    # at most about 100 tiles: a large region is cut into larger tiles, not into more
+    size = max(tile, 4 * math.ceil(step), math.ceil(math.sqrt(h * w / 100)))
     ny, nx = max(1, round(h / size)), max(1, round(w / size))
     out = []
     if ny * nx > 1:
+        margin = size // 2 + math.ceil(step) + 2
+        near = [c for c in candidates if max(abs(c[0]), abs(c[1])) < margin - 1]
         ys, xs = np.linspace(0, h, ny + 1).astype(int), np.linspace(0, w, nx + 1).astype(int)
         for i in range(ny):
             for j in range(nx):
-                part = np.zeros_like(m)
-                part[ys[i]:ys[i + 1], xs[j]:xs[j + 1]] = m[ys[i]:ys[i + 1], xs[j]:xs[j + 1]]
+                # each tile's target pixels against the region's texture around it, in a crop of that size
+                cy0, cy1 = max(ys[i] - margin, 0), min(ys[i + 1] + margin, h)
+                cx0, cx1 = max(xs[j] - margin, 0), min(xs[j + 1] + margin, w)
+                ac, bc, mc = a[cy0:cy1, cx0:cx1], b[cy0:cy1, cx0:cx1], m[cy0:cy1, cx0:cx1]
+                part = np.zeros_like(mc)
+                tile_px = (slice(ys[i] - cy0, ys[i + 1] - cy0), slice(xs[j] - cx0, xs[j + 1] - cx0))
+                part[tile_px] = mc[tile_px]
                 if part.sum() < 0.25 * (ys[i + 1] - ys[i]) * (xs[j + 1] - xs[j]):
                     continue
                 # the tile's own candidates too: a rotation is no one translation of the whole region
-                cy0, cy1 = max(ys[i] - size // 2, 0), min(ys[i + 1] + size // 2, h)
-                cx0, cx1 = max(xs[j] - size // 2, 0), min(xs[j + 1] + size // 2, w)
-                own = _candidate_shifts(a[cy0:cy1, cx0:cx1], b[cy0:cy1, cx0:cx1], m[cy0:cy1, cx0:cx1],
-                                        TEXTURE_CANDIDATES)
-                t = _measure(a, b, m, part, candidates + [(float(x), float(y)) for x, y in own], sigma)
+                own = [(float(x), float(y)) for x, y in _candidate_shifts(ac, bc, mc, TEXTURE_CANDIDATES)]
+                t = _measure(ac, bc, mc, part, near + own, sigma)
                 if t is not None:
                     py, px = np.nonzero(part)
-                    out.append((*t, c0 + float(px.mean()) + 0.5, r0 + float(py.mean()) + 0.5))
+                    out.append((*t, c0 + cx0 + float(px.mean()) + 0.5, r0 + cy0 + float(py.mean()) + 0.5))
     if not out and whole is not None:
         py, px = np.nonzero(m)
         out.append((*whole, c0 + float(px.mean()) + 0.5, r0 + float(py.mean()) + 0.5))
