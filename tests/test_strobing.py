@@ -519,3 +519,23 @@ def test_opaque_colour_changes_without_z_are_not_measured_as_texture():
     # without Z a moving object's colour changes would look like texture: counted, not measured
     r = _opaque_report((k, t, rgb, None) for k, t, rgb, _z in _ball_frames(8, 4.0))
     assert not r["strobing"] and not r["textures"] and r["colour_only_changes"] > 0, r
+
+
+@pytest.mark.parametrize("count", [5, 20, 60])
+def test_opaque_fireflies_are_not_texture_motion(count):
+    # static grain plus fireflies (bright 2 x 2 px specks) at new places in every sub-frame: a firefly next to
+    # one of the sub-frame before looks like a speck that moved, but it is small and does not last
+    rng = np.random.default_rng(count)
+    bg, bz = _background(rng)
+
+    def frames():
+        for k, t in enumerate(Shutter().slice_times(16)):
+            rgb = bg + rng.normal(0, 0.01, bg.shape).astype(np.float32)
+            for _ in range(count):
+                y, x = rng.integers(1, bg.shape[0] - 3), rng.integers(1, bg.shape[1] - 3)
+                rgb[y:y + 2, x:x + 2] += rng.uniform(1, 5)
+            yield k, t, rgb, bz
+    r = _opaque_report(frames())
+    assert not r["strobing"] and not r["objects"], r
+    assert not any(t["steady"] for t in r["textures"])
+    assert not report_messages(r)[0]

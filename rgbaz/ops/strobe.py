@@ -58,7 +58,9 @@ in the *changes* between consecutive sub-frames instead (:func:`opaque_changes`)
   than the hub), and the texture's feature size ``w`` along ``d``
   (:func:`feature_size`: twice the lag at which its autocorrelation, noise
   taken out, falls to 1/2).  The texture strobes when ``d > w`` (medians over
-  the steps); ``ceil(L * speed / w)`` sub-frames avoid it.  Components that
+  the steps); ``ceil(L * speed / w)`` sub-frames avoid it.  Regions under
+  ``TEXTURE_MIN_AREA`` pixels are not measured, and a texture measured in
+  fewer than ``TEXTURE_STEADY`` of the steps is not judged (fireflies).  Components that
   no shift explains, and colour changes without Z, are counted
   (``colour_only_changes``) but not measured.
 
@@ -252,12 +254,13 @@ class StrobeAnalyser:
             if tid < 0:
                 tid = len(self.texture_tracks)
                 self.texture_tracks[tid] = dict(first=index - 1, steps=[], widths=[], dts=[], centre=[cx, cy],
-                                                size=size, area=0.0)
+                                                size=size, area=0.0, indices=set())
             tr = self.texture_tracks[tid]
             tr["steps"].append(math.hypot(dx, dy))
             tr["widths"].append(w)
             tr["dts"].append(dt)
             tr["last"] = index
+            tr["indices"].add(index)
             if area > tr["area"]:  # the largest region seen says where the object is
                 tr["centre"], tr["size"], tr["area"] = [cx, cy], size, area
 
@@ -333,15 +336,18 @@ class StrobeAnalyser:
             ratio = float(np.median(steps / np.maximum(widths, 1e-9)))
             need = max(1, math.ceil(L * float(np.median(speeds / np.maximum(widths, 1e-9))) - 1e-9))
             smooth = max(1, math.ceil(L * float(np.median(speeds)) / self.max_step_px - 1e-9))
+            # render noise can look like texture moving in one step; a spinning object's moves in every step
+            steady = len(tr["indices"]) >= max(1.0, TEXTURE_STEADY * self.opaque_steps)
             textures.append(dict(
                 id=tid, first_subframe=tr["first"], last_subframe=tr["last"], measurements=len(steps),
+                steps_measured=len(tr["indices"]), steady=steady,
                 centre_px=[round(v, 3) for v in tr["centre"]],
                 feature_px=round(width, 3) if math.isfinite(width) else None,
                 max_step_px=round(float(steps.max()), 3), median_step_px=round(float(np.median(steps)), 3),
                 speed_px_per_frame=round(float(np.median(speeds)), 3),
-                step_over_feature=round(ratio, 3), strobing=bool(ratio > 1.0),
+                step_over_feature=round(ratio, 3), strobing=bool(steady and ratio > 1.0),
                 needed_subframes=need, smooth_subframes=smooth))
-        moving = objects + textures
+        moving = objects + [t for t in textures if t["steady"]]
         strobing = any(o["strobing"] for o in moving)
         needed = max((o["needed_subframes"] for o in moving), default=None)
         smooth = max((o["smooth_subframes"] for o in moving), default=None)
@@ -394,7 +400,11 @@ def report_messages(report: dict) -> tuple[list[str], list[str], list[str]]:
                 f"stepped edges); {o['smooth_subframes']} sub-frames give 1-pixel steps")
     for t in report.get("textures", []):
         cx, cy = t["centre_px"]
-        if t["strobing"]:
+        if not t["steady"]:
+            details.append(
+                f"colour changes near ({cx:.0f}, {cy:.0f}) px look like texture moving in only "
+                f"{t['steps_measured']} of {report['opaque_steps']} steps (render noise?): not judged")
+        elif t["strobing"]:
             warnings.append(
                 f"strobing: texture inside a stationary object near ({cx:.0f}, {cy:.0f}) px moves "
                 f"{t['median_step_px']:.1f} px per sub-frame, features about {t['feature_px']:.1f} px: {n} sub-frames "
@@ -409,7 +419,8 @@ def report_messages(report: dict) -> tuple[list[str], list[str], list[str]]:
         if report["motion"] == "none":
             notes.append(f"no motion between the {n} sub-frames: 1 sub-frame would do")
         else:
-            largest = max(o["max_step_px"] for o in report["objects"] + report.get("textures", []))
+            steady = [t for t in report.get("textures", []) if t["steady"]]
+            largest = max(o["max_step_px"] for o in report["objects"] + steady)
             notes.append(f"fewer sub-frames would do: {report['fewer_would_do']} give steps of at most "
                          f"{report['max_step_criterion_px']:g} px (largest step now {largest:.2f} px)")
     cam = report.get("camera_motion")
@@ -644,6 +655,9 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
         sigma = 1.4826 * float(np.median(np.abs(dl - np.median(dl)))) / math.sqrt(2.0) if dl.size else 0.0
     for k in colour_only:
         row = whole[k]
+        if row[0] < TEXTURE_MIN_AREA:  # a firefly in one sub-frame next to one in the other is no texture
+            out["colour_only"] += 1
+            continue
         box = _box(row, window)
         parts = texture_motion(l0[box], l1[box], labels[box] == k + 1, sigma)
         if not parts:
@@ -681,6 +695,10 @@ TEXTURE_MATCH = 0.5
 TEXTURE_CANDIDATES = 6
 #: texture shifts shorter than this (pixels) are not motion
 MIN_TEXTURE_STEP = 0.05
+#: changed regions smaller than this (pixels) are not measured as texture
+TEXTURE_MIN_AREA = 64
+#: a texture strobes only when it is measured in at least this fraction of the steps (it moves in all)
+TEXTURE_STEADY = 0.5
 #: texture regions are measured in tiles about this many pixels a side (and at least 4 steps)
 TEXTURE_TILE = 16
 #: longest lag (pixels) of the structure function: textures coarser than this count as this coarse
