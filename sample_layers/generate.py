@@ -1717,8 +1717,8 @@ def scene_strobe_pan(out):
         times.append((k + 0.5) / n)
         _write_opaque(os.path.join(d, files[-1]), rgb, z)
     js = _strobe_json(name, "A camera pan: a ground of random 4 px tiles (Z 15 + 0.1 y) and a box in front of it (Z 6) "
-                      "move together 5 px left per sub-frame (40 px over the shutter); the box is 11 px wide, "
-                      "so an object check would call it strobing.", (w, h), files, times,
+                      "move together 5 px left per sub-frame (40 px over the shutter): a camera move, which the "
+                      "strobing check must not report as moving objects.", (w, h), files, times,
                       {"truth": {"motion": "camera", "shift_px_per_subframe": [-step, 0.0]}})
     write_json(os.path.join(d, "scene.json"), js)
 
