@@ -1622,7 +1622,7 @@ def _strobe_json(name, description, resolution, files, times, extra):
           "sampling": {"subsamples_per_axis": STROBE_SS, "pattern": "stratified-jitter", "seed": SEED,
                        "filter": "box", "z_filter": "closest"},
           "shutter": {"open": 0.0, "close": 1.0, "type": "box", "degrees": 360},
-          "subframes": [{"file": f, "time": t, "weight": 1.0 / len(files)} for f, t in zip(files, times)]}
+          "subframes": [{"file": f, "time": t, "weight": 1.0 / len(files)} for f, t in zip(files, times, strict=True)]}
     js.update(extra)
     return js
 
