@@ -60,9 +60,9 @@ in the *changes* between consecutive sub-frames instead (:func:`opaque_changes`)
   taken out, falls to 1/2).  The texture strobes when ``d > w`` (medians over
   the steps); ``ceil(L * speed / w)`` sub-frames avoid it.  Regions under
   ``TEXTURE_MIN_AREA`` pixels are not measured, and a texture measured in
-  fewer than ``TEXTURE_STEADY`` of the steps is not judged (fireflies).  Components that
-  no shift explains, and colour changes without Z, are counted
-  (``colour_only_changes``) but not measured.
+  fewer than ``TEXTURE_STEADY`` of the steps is not judged (fireflies).
+  Components that no shift explains, and colour changes without Z, are
+  counted (``colour_only_changes``) but not measured.
 
 A 4-pixel square stepping 10 pixels per sub-frame strobes:
 
@@ -724,6 +724,8 @@ def _shift_residual(a: np.ndarray, b: np.ndarray, m: np.ndarray, sx: int, sy: in
 
 def _candidate_shifts(a: np.ndarray, b: np.ndarray, m: np.ndarray, count: int) -> list[tuple[int, int]]:
     """The highest peaks of the phase correlation of the masked, mean-removed texture (whole pixels)."""
+    if not m.any():
+        return []
     mf = m.astype(np.float64)
     # the mask's own edge is the same in both sub-frames: the texture, not the edge, must dominate
     ma, mb = float(a[m].mean()), float(b[m].mean())
