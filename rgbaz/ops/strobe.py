@@ -34,17 +34,35 @@ in the *changes* between consecutive sub-frames instead (:func:`opaque_changes`)
 * footprints: Z says which changed pixels the object arrived at (nearer
   now) and which it left (farther now).  A component of the change mask
   (holes filled: a flat object's unchanged overlap) that holds both is one
-  object moving less than its size: it was at the component minus its
-  arrivals and is now at the component minus its departures.  An arrival
+  object moving less than its size.  When the object's depths are all nearer
+  than the background's there, its old footprint is the pixels at its depth
+  in the old Z connected to where it left, the new one the same in the new Z
+  and where it arrived (so its unchanged overlap with itself is counted
+  whether or not the changes enclose it); otherwise it was at the component
+  minus its arrivals and is now at the component minus its departures.  An arrival
   component with no departure of its own is an object whose new footprint
   neither overlaps nor touches its old one: it is paired with the nearest
   departure component of similar area, and that is strobing;
 * camera motion: when a global translation explains the change (phase
   correlation of the luminance; the shifted difference at most half the
   unshifted one), the step is a camera move, reported as such and never as
-  an object; objects moving against a moving camera are not analysed.
-  Changes of colour alone (texture moving inside an object that stays in
-  place, or no Z) are counted but not measured.
+  an object; objects moving against a moving camera are not analysed;
+* texture: a component whose colour changed but whose Z did not (texture
+  moving over an object that stays in place, a spinning ball) is measured by
+  :func:`texture_motion`: the shift ``d`` that best takes the old luminance to
+  the new one inside the component (phase-correlation candidates, refined to
+  sub-pixel by Gauss-Newton steps), kept only when it explains at least half
+  of the change (render noise, grain and a flickering light do not move, so
+  no shift explains them), measured over the whole component and in tiles
+  (the upper quartile of the tiles counts: a rotation moves the rim faster
+  than the hub), and the texture's feature size ``w`` along ``d``
+  (:func:`feature_size`: twice the lag at which its autocorrelation, noise
+  taken out, falls to 1/2).  The texture strobes when ``d > w`` (medians over
+  the steps); ``ceil(L * speed / w)`` sub-frames avoid it.  Regions under
+  ``TEXTURE_MIN_AREA`` pixels are not measured, and a texture measured in
+  fewer than ``TEXTURE_STEADY`` of the steps is not judged (fireflies).
+  Components that no shift explains, and colour changes without Z, are
+  counted (``colour_only_changes``) but not measured.
 
 A 4-pixel square stepping 10 pixels per sub-frame strobes:
 
@@ -156,6 +174,7 @@ class StrobeAnalyser:
         self.colour_only = 0
         self.camera_steps: list[list[float]] = []
         self._ends: list[tuple[float, float, int]] = []
+        self.texture_tracks: dict[int, dict] = {}
 
     def add(self, alpha: np.ndarray, window: Window, display: Window, time: float, name: str = "",
             rgb: np.ndarray | None = None, z: np.ndarray | None = None):
@@ -190,6 +209,7 @@ class StrobeAnalyser:
             if moves["camera"] is not None:
                 self.camera_steps.append(moves["camera"])
             self._link(moves["moves"], time - prev[3], self.count)
+            self._link_textures(moves["textures"], time - prev[3], self.count)
             self.features_per_subframe.append(len(moves["moves"]))
         else:
             self.features_per_subframe.append(0)
@@ -220,6 +240,29 @@ class StrobeAnalyser:
             tr["end"] = [x1, y1]
             ends.append((x1, y1, tid))
         self._ends = ends
+
+    def _link_textures(self, textures, dt: float, index: int):
+        """Add this step's texture motions to the tracks of their stationary objects: the nearest track whose
+        region is centred within half the region's size (a region may come in several parts, each kept)."""
+        for (cx, cy, dx, dy, w, area) in textures:
+            size = math.sqrt(area)
+            tid, best = -1, math.inf
+            for t, tr in self.texture_tracks.items():
+                d = math.hypot(tr["centre"][0] - cx, tr["centre"][1] - cy)
+                if d < max(2.0, 0.5 * max(size, tr["size"])) and d < best:
+                    tid, best = t, d
+            if tid < 0:
+                tid = len(self.texture_tracks)
+                self.texture_tracks[tid] = dict(first=index - 1, steps=[], widths=[], dts=[], centre=[cx, cy],
+                                                size=size, area=0.0, indices=set())
+            tr = self.texture_tracks[tid]
+            tr["steps"].append(math.hypot(dx, dy))
+            tr["widths"].append(w)
+            tr["dts"].append(dt)
+            tr["last"] = index
+            tr["indices"].add(index)
+            if area > tr["area"]:  # the largest region seen says where the object is
+                tr["centre"], tr["size"], tr["area"] = [cx, cy], size, area
 
     def _match(self, prev: list[Feature], cur: list[Feature], dt: float, index: int):
         free = [c for c in cur if not c.clipped]
@@ -283,11 +326,33 @@ class StrobeAnalyser:
                 extent_px=round(extent, 3), max_step_px=round(float(steps.max()), 3),
                 speed_px_per_frame=round(speed, 3), step_over_extent=round(ratio, 3),
                 strobing=bool(ratio > 1.0), needed_subframes=need, smooth_subframes=smooth))
-        strobing = any(o["strobing"] for o in objects)
-        needed = max((o["needed_subframes"] for o in objects), default=None)
-        smooth = max((o["smooth_subframes"] for o in objects), default=None)
+        textures = []
+        for tid, tr in sorted(self.texture_tracks.items()):
+            steps, widths, dts = np.asarray(tr["steps"]), np.asarray(tr["widths"]), np.asarray(tr["dts"])
+            speeds = np.where(dts > 0, steps / np.where(dts > 0, dts, 1), 0.0)
+            width = float(np.median(widths))
+            # medians over the steps: a texture moves in every step, and one step's chance match must not
+            # raise the alarm alone
+            ratio = float(np.median(steps / np.maximum(widths, 1e-9)))
+            need = max(1, math.ceil(L * float(np.median(speeds / np.maximum(widths, 1e-9))) - 1e-9))
+            smooth = max(1, math.ceil(L * float(np.median(speeds)) / self.max_step_px - 1e-9))
+            # render noise can look like texture moving in one step; a spinning object's moves in every step
+            steady = len(tr["indices"]) >= max(1.0, TEXTURE_STEADY * self.opaque_steps)
+            textures.append(dict(
+                id=tid, first_subframe=tr["first"], last_subframe=tr["last"], measurements=len(steps),
+                steps_measured=len(tr["indices"]), steady=steady,
+                centre_px=[round(v, 3) for v in tr["centre"]],
+                feature_px=round(width, 3) if math.isfinite(width) else None,
+                max_step_px=round(float(steps.max()), 3), median_step_px=round(float(np.median(steps)), 3),
+                speed_px_per_frame=round(float(np.median(speeds)), 3),
+                step_over_feature=round(ratio, 3), strobing=bool(steady and ratio > 1.0),
+                needed_subframes=need, smooth_subframes=smooth))
+        moving = objects + [t for t in textures if t["steady"]]
+        strobing = any(o["strobing"] for o in moving)
+        needed = max((o["needed_subframes"] for o in moving), default=None)
+        smooth = max((o["smooth_subframes"] for o in moving), default=None)
         fewer = None
-        if objects and smooth < n:
+        if moving and smooth < n:
             fewer = smooth
         opaque_still = (self.opaque_steps > 0 and not objects and not self.changed_steps
                         and not any(self.features_per_subframe))
@@ -297,8 +362,8 @@ class StrobeAnalyser:
         if self.camera_steps:
             shifts = np.asarray(self.camera_steps)
             camera = dict(steps=len(shifts), median_shift_px=[round(float(v), 3) for v in np.median(shifts, axis=0)])
-        if objects:
-            motion = "none" if all(o["max_step_px"] < 0.05 for o in objects) else "measured"
+        if moving:
+            motion = "none" if all(o["max_step_px"] < 0.05 for o in moving) else "measured"
         else:
             motion = "camera" if camera else "none" if opaque_still else "unknown"
         return dict(
@@ -308,7 +373,8 @@ class StrobeAnalyser:
             clipped_features=self.clipped, tracked_objects=len(objects),
             motion=motion, strobing=strobing, needed_subframes=needed, smooth_subframes=smooth,
             fewer_would_do=fewer, opaque_steps=self.opaque_steps, camera_motion=camera,
-            colour_only_changes=self.colour_only, objects=objects)
+            colour_only_changes=self.colour_only, objects=objects, tracked_textures=len(textures),
+            textures=textures)
 
 
 def report_messages(report: dict) -> tuple[list[str], list[str], list[str]]:
@@ -332,13 +398,31 @@ def report_messages(report: dict) -> tuple[list[str], list[str], list[str]]:
                 f"an object near ({o['end_px'][0]:.0f}, {o['end_px'][1]:.0f}) px steps {o['max_step_px']:.1f} px "
                 f"between sub-frames (less than its {o['extent_px']:.1f} px extent: no separate images, but "
                 f"stepped edges); {o['smooth_subframes']} sub-frames give 1-pixel steps")
+    for t in report.get("textures", []):
+        cx, cy = t["centre_px"]
+        if not t["steady"]:
+            details.append(
+                f"colour changes near ({cx:.0f}, {cy:.0f}) px look like texture moving in only "
+                f"{t['steps_measured']} of {report['opaque_steps']} steps (render noise?): not judged")
+        elif t["strobing"]:
+            warnings.append(
+                f"strobing: texture inside a stationary object near ({cx:.0f}, {cy:.0f}) px moves "
+                f"{t['median_step_px']:.1f} px per sub-frame, features about {t['feature_px']:.1f} px: {n} sub-frames "
+                f"show separate images of it; the motion needs at least {t['needed_subframes']} sub-frames "
+                f"({t['smooth_subframes']} for steps of at most {report['max_step_criterion_px']:g} px)")
+        elif t["median_step_px"] > report["max_step_criterion_px"]:
+            details.append(
+                f"texture inside a stationary object near ({cx:.0f}, {cy:.0f}) px moves {t['median_step_px']:.1f} px "
+                f"per sub-frame (less than its features' {t['feature_px'] or math.inf:.1f} px: no separate images); "
+                f"{t['smooth_subframes']} sub-frames give 1-pixel steps")
     if report["fewer_would_do"] is not None:
         if report["motion"] == "none":
             notes.append(f"no motion between the {n} sub-frames: 1 sub-frame would do")
         else:
+            steady = [t for t in report.get("textures", []) if t["steady"]]
+            largest = max(o["max_step_px"] for o in report["objects"] + steady)
             notes.append(f"fewer sub-frames would do: {report['fewer_would_do']} give steps of at most "
-                         f"{report['max_step_criterion_px']:g} px (largest step now "
-                         f"{max(o['max_step_px'] for o in report['objects']):.2f} px)")
+                         f"{report['max_step_criterion_px']:g} px (largest step now {largest:.2f} px)")
     cam = report.get("camera_motion")
     if cam:
         dx, dy = cam["median_shift_px"]
@@ -347,7 +431,7 @@ def report_messages(report: dict) -> tuple[list[str], list[str], list[str]]:
                      f"strobing objects")
     if report.get("colour_only_changes"):
         details.append(f"strobing check: {report['colour_only_changes']} changes of colour without a change of Z "
-                       f"(texture moving in place, or no Z) were not measured")
+                       f"(no Z, or no shift of the texture explains them) were not measured")
     if report["motion"] == "unknown" and n > 1 and report.get("opaque_steps"):
         details.append("strobing check: opaque sub-frames: no change between them could be measured "
                        "(changes of colour only, or they touch the frame edge)")
@@ -437,6 +521,59 @@ def global_shift(l0: np.ndarray, l1: np.ndarray) -> tuple[float, float, float]:
     return float(sx * f), float(sy * f), after / before
 
 
+def _box(row: np.ndarray, window: Window) -> tuple[slice, slice]:
+    """The array slices of a component's bounding box (its stats row holds ranges of pixel centres)."""
+    lo, hi = row[4::2], row[5::2]
+    return (slice(math.floor(lo[4]) - window.y0, math.floor(hi[4]) + 1 - window.y0),
+            slice(math.floor(lo[0]) - window.x0, math.floor(hi[0]) + 1 - window.x0))
+
+
+def _touching(mask: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    """The 8-connected components of ``mask`` that hold a pixel of ``seeds``."""
+    labels, _ = _label(mask)
+    ids = np.unique(labels[seeds & mask])
+    return np.isin(labels, ids[ids > 0])
+
+
+def _footprints(labels, k, row, filled, nearer, farther, z0, z1, window: Window):
+    """Stats rows of component ``k``'s old and new footprints (see the module text).
+
+    Where the object's depths (old Z where it left, new Z where it arrived) are all nearer than the
+    background's (the other way round), each footprint is read from Z itself: the pixels at the
+    object's depth connected to where it left (old) or arrived (new), in the component's box.  The
+    unchanged pixels between its arrivals and departures are then its overlap with itself whether or not
+    the changes enclose them (a long flat edge does not change).  Otherwise the footprints are the filled
+    component less its arrivals (old) and less its departures (new).
+    """
+    h, w = labels.shape
+    box = _box(row, window)
+    box = (slice(max(box[0].start - 2, 0), min(box[0].stop + 2, h)),
+           slice(max(box[1].start - 2, 0), min(box[1].stop + 2, w)))
+    lab = labels[box] == k + 1
+    near, far = nearer[box] & lab, farther[box] & lab
+    a, b = z0[box], z1[box]
+    obj = np.concatenate([a[far], b[near]])
+    bgd = np.concatenate([b[far], a[near]])
+    obj, bgd = obj[np.isfinite(obj)], bgd[np.isfinite(bgd)]
+    old, new = None, None
+    if obj.size and bgd.size:
+        top, bottom = float(np.percentile(obj, 95)), float(np.percentile(bgd, 5))
+        if top < bottom:
+            cut = 0.5 * (top + bottom)
+            with np.errstate(invalid="ignore"):
+                old, new = _touching(a < cut, far), _touching(b < cut, near)
+    if old is None:
+        keep = filled[box] & lab
+        old, new = keep & ~near, keep & ~far
+    sub = Window(window.x0 + box[1].start, window.y0 + box[0].start,
+                 window.x0 + box[1].stop - 1, window.y0 + box[0].stop - 1)
+    one = np.ones(lab.shape, np.int32)
+    f0, f1 = _stats(one, old, 1, sub)[0], _stats(one, new, 1, sub)[0]
+    if f0[0] <= 0 or f1[0] <= 0:
+        return None
+    return f0, f1
+
+
 def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area: int = 4,
                    area_ratio: float = 2.0, gate: float = math.inf) -> dict:
     """Motions between two opaque sub-frames (see the module text).
@@ -446,7 +583,7 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
     ``[dx, dy]`` of a camera move, or None) and counts of what was seen but
     not measured.
     """
-    out = dict(moves=[], camera=None, changed=False, colour_only=0, clipped=0, unmatched=0)
+    out = dict(moves=[], textures=[], camera=None, changed=False, colour_only=0, clipped=0, unmatched=0)
     d = np.abs(rgb1 - rgb0)
     score = np.zeros(d.shape[:2], np.float32)
     for c in range(d.shape[2]):
@@ -462,7 +599,8 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
         changed |= zc
     # before the change mask's verdict: under a pan the noise floor is the pan's own change
     luma = np.array([0.2126, 0.7152, 0.0722], np.float32)
-    dx, dy, ratio = global_shift(rgb0 @ luma, rgb1 @ luma)
+    l0, l1 = rgb0 @ luma, rgb1 @ luma
+    dx, dy, ratio = global_shift(l0, l1)
     if ratio <= 0.5:
         out["camera"], out["changed"] = [dx, dy], True
         return out
@@ -475,13 +613,13 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
     edge = np.unique(np.concatenate([bg[0], bg[-1], bg[:, 0], bg[:, -1]]))
     holes = (bg > 0) & ~np.isin(bg, edge)
     labels, n = _label(grown | holes)
-    filled = changed | (_dilate(holes) & grown)  # the holes' rim, which growing had taken, back in
+    # the filled region less the rim that growing added outside: an object's whole footprint, also where
+    # changes inside it (texture, shading above the noise floor) are scattered and leave no hole to fill
+    filled = changed | ~_dilate(~(grown | holes))
     whole = _stats(labels, filled, n, window)
     na = _stats(labels, nearer, n, window)[:, 0]
     nd = _stats(labels, farther, n, window)[:, 0]
-    f0 = _stats(labels, filled & ~nearer, n, window)
-    f1 = _stats(labels, filled & ~farther, n, window)
-    arrivals, departures = [], []
+    arrivals, departures, colour_only = [], [], []
     for k in range(n):
         row = whole[k]
         if row[0] < min_area:
@@ -493,18 +631,44 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
             out["clipped"] += 1
             continue
         small = 0.05 * row[0]
-        if na[k] > small and nd[k] > small and f0[k, 0] > 0 and f1[k, 0] > 0:
-            x0, y0 = f0[k, 2] / f0[k, 1], f0[k, 3] / f0[k, 1]
-            x1, y1 = f1[k, 2] / f1[k, 1], f1[k, 3] / f1[k, 1]
+        feet = _footprints(labels, k, row, filled, nearer, farther, z0, z1, window) \
+            if na[k] > small and nd[k] > small else None
+        if feet is not None:
+            f0, f1 = feet
+            x0, y0 = f0[2] / f0[1], f0[3] / f0[1]
+            x1, y1 = f1[2] / f1[1], f1[3] / f1[1]
             sx, sy = x1 - x0, y1 - y0
-            extent = min(_width_along(f0[k], sx, sy), _width_along(f1[k], sx, sy))
+            extent = min(_width_along(f0, sx, sy), _width_along(f1, sx, sy))
             out["moves"].append((x0, y0, x1, y1, extent))
         elif na[k] > small:
             arrivals.append(row)
         elif nd[k] > small:
             departures.append(row)
         else:
+            colour_only.append(k)
+    if z0 is None or z1 is None:  # without Z a moving object's colour changes look like texture
+        out["colour_only"] += len(colour_only)
+        colour_only = []
+    if colour_only:
+        # one sub-frame's luminance noise: most pixels do not change, so the differences' MAD is the noise's
+        dl = (l1 - l0)[np.isfinite(l1 - l0)]
+        sigma = 1.4826 * float(np.median(np.abs(dl - np.median(dl)))) / math.sqrt(2.0) if dl.size else 0.0
+    for k in colour_only:
+        row = whole[k]
+        if row[0] < TEXTURE_MIN_AREA:  # a firefly in one sub-frame next to one in the other is no texture
             out["colour_only"] += 1
+            continue
+        box = _box(row, window)
+        parts = texture_motion(l0[box], l1[box], labels[box] == k + 1, sigma)
+        if not parts:
+            out["colour_only"] += 1
+            continue
+        # the parts whose texture jumps furthest for its feature size say whether the object strobes; the
+        # upper quartile, not the largest, since a tile's best shift can be a chance match
+        ratios = [math.hypot(p[0], p[1]) / max(p[2], 1e-9) for p in parts]
+        order = np.argsort(ratios)
+        dx, dy, w = parts[int(order[min(len(parts) - 1, int(0.75 * len(parts)))])][:3]
+        out["textures"].append((row[2] / row[1], row[3] / row[1], dx, dy, w, row[0]))
     for a in sorted(arrivals, key=lambda r: -r[0]):
         ax, ay = a[2] / a[1], a[3] / a[1]
         best, best_d = None, gate
@@ -522,4 +686,232 @@ def opaque_changes(rgb0, z0, rgb1, z1, window: Window, display: Window, min_area
         sx, sy = ax - x0, ay - y0
         out["moves"].append((x0, y0, ax, ay, min(_width_along(a, sx, sy), _width_along(dep, sx, sy))))
     out["unmatched"] += len(departures)
+    return out
+
+
+#: a texture shift is accepted when it leaves at most this fraction of the unshifted difference
+TEXTURE_MATCH = 0.5
+#: candidate shifts tried from the phase correlation (the residual decides between them)
+TEXTURE_CANDIDATES = 6
+#: texture shifts shorter than this (pixels) are not motion
+MIN_TEXTURE_STEP = 0.05
+#: changed regions smaller than this (pixels) are not measured as texture
+TEXTURE_MIN_AREA = 64
+#: a texture strobes only when it is measured in at least this fraction of the steps (it moves in all)
+TEXTURE_STEADY = 0.5
+#: texture regions are measured in tiles about this many pixels a side (and at least 4 steps)
+TEXTURE_TILE = 16
+#: longest lag (pixels) of the structure function: textures coarser than this count as this coarse
+MAX_FEATURE_LAG = 64
+
+
+def _shift_residual(a: np.ndarray, b: np.ndarray, m: np.ndarray, sx: int, sy: int,
+                    target: np.ndarray | None = None) -> tuple[float, int]:
+    """Mean of ``(b[p] - a[p - s])**2`` over the pixels ``p`` in ``target`` (default ``m``) with ``p - s``
+    in ``m``."""
+    h, w = a.shape
+    if abs(sx) >= w or abs(sy) >= h:
+        return math.inf, 0
+    bs = (slice(max(sy, 0), h + min(sy, 0)), slice(max(sx, 0), w + min(sx, 0)))
+    as_ = (slice(max(-sy, 0), h + min(-sy, 0)), slice(max(-sx, 0), w + min(-sx, 0)))
+    both = (m if target is None else target)[bs] & m[as_]
+    count = int(both.sum())
+    if count == 0:
+        return math.inf, 0
+    d = (b[bs] - a[as_])[both]
+    return float(np.mean(d * d)), count
+
+
+def _candidate_shifts(a: np.ndarray, b: np.ndarray, m: np.ndarray, count: int) -> list[tuple[int, int]]:
+    """The highest peaks of the phase correlation of the masked, mean-removed texture (whole pixels)."""
+    if not m.any():
+        return []
+    mf = m.astype(np.float64)
+    # the mask's own edge is the same in both sub-frames: the texture, not the edge, must dominate
+    ma, mb = float(a[m].mean()), float(b[m].mean())
+    fa = np.fft.rfft2((a - ma) * mf)
+    fb = np.fft.rfft2((b - mb) * mf)
+    cross = fb * np.conj(fa)
+    mag = np.abs(cross)
+    r = np.fft.irfft2(cross / np.maximum(mag, 1e-6 * max(float(mag.max()), 1e-30)), s=a.shape)
+    order = np.argsort(r, axis=None)[::-1][:count]
+    out = []
+    for idx in order:
+        sy, sx = np.unravel_index(int(idx), r.shape)
+        sy = sy - a.shape[0] if sy > a.shape[0] // 2 else sy
+        sx = sx - a.shape[1] if sx > a.shape[1] // 2 else sx
+        out.append((int(sx), int(sy)))
+    return out
+
+
+def _warp(a: np.ndarray, m: np.ndarray, dx: float, dy: float, *more: np.ndarray, target=None):
+    """``a(p - d)`` by bilinear interpolation (and the same of each of ``more``), with the pixels of
+    ``target`` (default ``m``) where it is defined: every source pixel inside ``m``."""
+    h, w = a.shape
+    ix, iy = math.floor(dx), math.floor(dy)
+    fx, fy = dx - ix, dy - iy
+    pad = int(max(abs(ix), abs(iy))) + 2
+    if pad > max(h, w):
+        return None
+    mp = np.pad(m, pad)
+    arrays = [np.pad(x, pad) for x in (a, *more)]
+    valid = (m if target is None else target).copy()
+    outs = [np.zeros((h, w)) for _ in arrays]
+    for ox, wx in ((ix, 1.0 - fx), (ix + 1, fx)):
+        for oy, wy in ((iy, 1.0 - fy), (iy + 1, fy)):
+            sl = (slice(pad - oy, pad - oy + h), slice(pad - ox, pad - ox + w))
+            if wx * wy > 0:
+                valid &= mp[sl]
+                for o, x in zip(outs, arrays, strict=True):
+                    o += (wx * wy) * x[sl]
+    return outs, valid
+
+
+def _residual_at(a: np.ndarray, b: np.ndarray, m: np.ndarray, dx: float, dy: float,
+                 target: np.ndarray | None = None) -> tuple[float, int]:
+    """:func:`_shift_residual` at a sub-pixel shift."""
+    warped = _warp(a, m, dx, dy, target=target)
+    if warped is None:
+        return math.inf, 0
+    (aw,), valid = warped
+    count = int(valid.sum())
+    if count == 0:
+        return math.inf, 0
+    d = (b - aw)[valid]
+    return float(np.mean(d * d)), count
+
+
+def _refine(a: np.ndarray, b: np.ndarray, m: np.ndarray, dx: float, dy: float, steps: int = 3,
+            target: np.ndarray | None = None):
+    """Gauss-Newton (Lucas-Kanade) steps from shift ``(dx, dy)``: the least-squares sub-pixel shift."""
+    gy, gx = np.gradient(a)
+    for _ in range(steps):
+        warped = _warp(a, m, dx, dy, gx, gy, target=target)
+        if warped is None:
+            break
+        (aw, wx, wy), valid = warped
+        if valid.sum() < 9:
+            break
+        e, wx, wy = (b - aw)[valid], wx[valid], wy[valid]
+        g = np.array([[wx @ wx, wx @ wy], [wx @ wy, wy @ wy]])
+        # b(p) = a(p - d - delta) ~ aw(p) - grad . delta: a texture varying along one direction only
+        # (the aperture problem) gets the smallest delta, along its gradient
+        delta = -np.linalg.lstsq(g, np.array([wx @ e, wy @ e]), rcond=1e-6)[0]
+        delta = np.clip(delta, -1.0, 1.0)
+        dx, dy = dx + float(delta[0]), dy + float(delta[1])
+        if abs(delta[0]) + abs(delta[1]) < 1e-3:
+            break
+    return dx, dy
+
+
+def feature_size(a: np.ndarray, m: np.ndarray, ux: float, uy: float, sigma: float) -> float:
+    """Correlation length of the texture ``a`` inside ``m`` along the unit direction ``(ux, uy)``.
+
+    The structure function ``D(l) = mean (a[p + l u] - a[p])**2`` less the noise's ``2 sigma**2``
+    gives the autocorrelation ``rho(l) = 1 - D'(l) / (2 var)``; the feature size is twice the lag at
+    which it falls to 1/2 (for features of width ``w`` with sharp edges ``rho`` falls linearly to 0 at
+    ``w``).  A texture still correlated at ``MAX_FEATURE_LAG`` gives twice that.
+    """
+    var = float(np.var(a[m])) - sigma * sigma
+    if var <= 0:
+        return math.inf
+    longest = int(min(MAX_FEATURE_LAG, max(a.shape) // 2))
+    prev_l, prev_rho = 0.0, 1.0
+    seen = set()
+    for step in range(1, longest + 1):
+        sx, sy = int(round(step * ux)), int(round(step * uy))
+        if (sx, sy) in seen:
+            continue
+        seen.add((sx, sy))
+        dsq, count = _shift_residual(a, a, m, sx, sy)
+        if count < 8:
+            break
+        lag = math.hypot(sx, sy)
+        rho = 1.0 - (dsq - 2.0 * sigma * sigma) / (2.0 * var)
+        if rho <= 0.5:
+            f = (prev_rho - 0.5) / max(prev_rho - rho, 1e-12)
+            return 2.0 * (prev_l + f * (lag - prev_l))
+        prev_l, prev_rho = lag, rho
+    return 2.0 * max(prev_l, 1.0)
+
+
+def _measure(a, b, m, target, candidates, sigma):
+    """``(dx, dy, w)`` of the texture at the pixels ``target`` (sources anywhere in ``m``), or None."""
+    base, n0 = _shift_residual(a, b, m, 0, 0, target)
+    if n0 < 9 or not base > 2.0 * sigma * sigma:
+        return None
+    best, best_r = (0.0, 0.0), base
+    for sx, sy in candidates:
+        if sx == int(sx) and sy == int(sy):
+            r, count = _shift_residual(a, b, m, int(sx), int(sy), target)
+        else:
+            r, count = _residual_at(a, b, m, sx, sy, target)
+        if count >= 0.25 * n0 and r < best_r:
+            best, best_r = (sx, sy), r
+    dx, dy = _refine(a, b, m, float(best[0]), float(best[1]), target=target)
+    r, count = _residual_at(a, b, m, dx, dy, target)
+    step = math.hypot(dx, dy)
+    if count < 0.25 * n0 or r > TEXTURE_MATCH * base or step < MIN_TEXTURE_STEP:
+        return None
+    return dx, dy, feature_size(a, target, dx / step, dy / step, sigma)
+
+
+def texture_motion(l0: np.ndarray, l1: np.ndarray, mask: np.ndarray, sigma: float,
+                   tile: int = TEXTURE_TILE) -> list[tuple[float, float, float, float, float]]:
+    """How the texture inside ``mask`` moved from luminance ``l0`` to ``l1``: ``(dx, dy, w, x, y)`` per
+    part of the region (sub-pixel shift in pixels, feature size along it, the part's centre in array
+    coordinates); empty when no shift explains the change.
+
+    Candidate whole-pixel shifts come from the phase correlation of the masked texture; the one with the
+    smallest residual ``mean (l1[p] - l0[p - s])**2`` (no shift included) is refined to sub-pixel by
+    Gauss-Newton steps on the bilinearly shifted texture, and kept when it leaves at most
+    ``TEXTURE_MATCH`` of the unshifted difference (render noise and grain do not move, so no shift
+    explains them).  The region is measured whole, then in tiles about ``tile`` px (at least 4 steps)
+    a side, each against the whole region's texture: a spinning object moves faster in some parts than
+    in others.  ``sigma`` is the noise of one sub-frame's luminance, taken out of the feature size's
+    structure function (:func:`feature_size`).
+    """
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    if rows.size < 3 or cols.size < 3:
+        return []
+    r0, c0 = int(rows[0]), int(cols[0])
+    box = (slice(r0, rows[-1] + 1), slice(c0, cols[-1] + 1))
+    a = np.ascontiguousarray(l0[box], np.float64)
+    b = np.ascontiguousarray(l1[box], np.float64)
+    m = np.ascontiguousarray(mask[box])
+    candidates = [(float(x), float(y)) for x, y in _candidate_shifts(a, b, m, TEXTURE_CANDIDATES)]
+    whole = _measure(a, b, m, m, candidates, sigma)
+    if whole is not None:
+        candidates.append(whole[:2])
+    h, w = a.shape
+    step = math.hypot(*whole[:2]) if whole is not None else 0.0
+    # at most about 100 tiles: a large region is cut into larger tiles, not into more
+    size = max(tile, 4 * math.ceil(step), math.ceil(math.sqrt(h * w / 100)))
+    ny, nx = max(1, round(h / size)), max(1, round(w / size))
+    out = []
+    if ny * nx > 1:
+        margin = size // 2 + math.ceil(step) + 2
+        near = [c for c in candidates if max(abs(c[0]), abs(c[1])) < margin - 1]
+        ys, xs = np.linspace(0, h, ny + 1).astype(int), np.linspace(0, w, nx + 1).astype(int)
+        for i in range(ny):
+            for j in range(nx):
+                # each tile's target pixels against the region's texture around it, in a crop of that size
+                cy0, cy1 = max(ys[i] - margin, 0), min(ys[i + 1] + margin, h)
+                cx0, cx1 = max(xs[j] - margin, 0), min(xs[j + 1] + margin, w)
+                ac, bc, mc = a[cy0:cy1, cx0:cx1], b[cy0:cy1, cx0:cx1], m[cy0:cy1, cx0:cx1]
+                part = np.zeros_like(mc)
+                tile_px = (slice(ys[i] - cy0, ys[i + 1] - cy0), slice(xs[j] - cx0, xs[j + 1] - cx0))
+                part[tile_px] = mc[tile_px]
+                if part.sum() < 0.25 * (ys[i + 1] - ys[i]) * (xs[j + 1] - xs[j]):
+                    continue
+                # the tile's own candidates too: a rotation is no one translation of the whole region
+                own = [(float(x), float(y)) for x, y in _candidate_shifts(ac, bc, mc, TEXTURE_CANDIDATES)]
+                t = _measure(ac, bc, mc, part, near + own, sigma)
+                if t is not None:
+                    py, px = np.nonzero(part)
+                    out.append((*t, c0 + cx0 + float(px.mean()) + 0.5, r0 + cy0 + float(py.mean()) + 0.5))
+    if not out and whole is not None:
+        py, px = np.nonzero(m)
+        out.append((*whole, c0 + float(px.mean()) + 0.5, r0 + float(py.mean()) + 0.5))
     return out
