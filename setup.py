@@ -3,8 +3,9 @@
 Everything else (metadata, dependencies, packages) is in pyproject.toml.  ``build_py`` copies the
 sources, then runs ``python -m rgbaz.kernels.aot_build --out <build_lib>/rgbaz/kernels``: it copies a
 current build from the source tree (``make aot`` has run: seconds) or compiles one copy per target
-(host and x86-64-v3, minutes).  A failed build warns and the wheel carries no compiled kernels
-(rgbaz then runs numba's JIT and says so); with ``RGBAZ_REQUIRE_AOT=1`` it fails the wheel build.
+(host and x86-64-v3, minutes).  A failed compile (no C compiler, no Python headers) warns and the wheel
+carries no compiled kernels (rgbaz then runs numba's JIT and says so); with ``RGBAZ_REQUIRE_AOT=1`` it
+fails the wheel build, as does a build environment without numba (``[build-system] requires`` has it).
 An editable install (``pip install -e``, ``make setup``) skips this: ``make aot`` builds in place.
 The wheel holds extension modules, so it is tagged for this platform and Python (docs/install.md).
 """

@@ -139,7 +139,9 @@ def process(args):
         write_half_zip(files[name][1], b)
     ff, fb = (str(p) for p in files["t"])
     rgbaz = str(Path(sys.executable).with_name("rgbaz"))
-    oiio = str(Path(sys.executable).with_name("oiiotool"))
+    from harness import find_oiiotool  # the native binary, not the wheel's Python launcher
+
+    oiio = find_oiiotool()[0]
     out = str(tmp / "out.exr")
     cmds = {
         "rgbaz over": [rgbaz, "over", ff, fb, "-o", out],

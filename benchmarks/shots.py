@@ -205,7 +205,9 @@ def main(argv=None):
     n = args.frames
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    rgbaz, oiiotool = exe("rgbaz"), exe("oiiotool")
+    from harness import find_oiiotool  # the native binary, not the wheel's Python launcher
+
+    rgbaz, (oiiotool, _) = exe("rgbaz"), find_oiiotool()
     with tempfile.TemporaryDirectory(prefix="rgbaz-shots-") as tmp, contextlib.ExitStack() as stack:
         d = Path(tmp)
         say(f"writing {n} frames of fg and bg, {w}x{h} half RGBA + float Z, ZIP")

@@ -3,8 +3,9 @@
 Each command runs on two 8x8 EXR files (so the time is start-up, not
 work) ``--runs`` times after one warm-up run; the table gives the median
 wall time of a whole process, as a shell script or a farm job pays it.
-rgbaz and oiiotool are taken from the running Python's bin folder (the
-venv), else from PATH.  Prints a markdown table on stdout.
+rgbaz is taken from the running Python's bin folder (the venv), else from
+PATH; oiiotool is the native binary (the OpenImageIO wheel's ``oiiotool`` is
+a Python launcher that adds about 0.2 s of Python start-up to every run).  Prints a markdown table on stdout.
 """
 from __future__ import annotations
 
@@ -62,7 +63,9 @@ def main(argv=None) -> int:
     ap.add_argument("--also", action="append", default=[], metavar="NAME=RGBAZ",
                     help="another rgbaz executable to time beside (e.g. a wheel installed in another venv)")
     args = ap.parse_args(argv)
-    rgbaz, oiiotool = _tool("rgbaz"), _tool("oiiotool")
+    from harness import find_oiiotool  # the native binary, not the OpenImageIO wheel's Python launcher
+
+    rgbaz, (oiiotool, _) = _tool("rgbaz"), find_oiiotool()
     if rgbaz is None:
         print("rgbaz: error: no rgbaz command next to this Python or on PATH", file=sys.stderr)
         return 1

@@ -138,8 +138,9 @@ class Run:
         with its status."""
         from rgbaz.shot import ShotSettings, run_made
 
-        settings = ShotSettings(quiet=self.quiet, verbose=self.verbose, bar=self.progress(), json_log=json_log,
-                                warn=self.warn, log=self.log, echo=click.echo,
+        settings = ShotSettings(threads=self.threads, quiet=self.quiet, verbose=self.verbose, bar=self.progress(),
+                                json_log=json_log, no_clobber=self.no_clobber, warn=self.warn, log=self.log,
+                                echo=click.echo,
                                 err=lambda line: click.echo(line, err=True), out=click.echo)
         code = run_made(command, jobs, make, settings, skip_existing=skip_existing)
         if code:

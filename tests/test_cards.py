@@ -642,6 +642,10 @@ def test_cli_card_shot_behaves_as_a_farm_task(tmp_path):
     assert "3 skipped (1-2,4)" in r.stderr.strip().splitlines()[-1], r.stderr
     assert {p.name: p.stat().st_mtime_ns for p in tmp_path.glob("c.*.exr") if p.name in before} == before
     assert (tmp_path / "c.0003.exr").exists()
+    # an existing JSON log is an output like the others: --no-clobber keeps it
+    r = run_rgbaz(*args, "--frames", "1-4", "--json-log", log, "--no-clobber")
+    assert r.returncode == 2 and "--no-clobber" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert [json.loads(x)["status"] for x in log.read_text().splitlines()] == ["done", "done", "failed", "done"]
 
 
 def test_cli_cards_deep_merges_with_a_rendered_layer(tmp_path):

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -125,9 +126,9 @@ def _layer_bytes(layer):
 
 
 def test_direct_read_is_the_openimageio_read(monkeypatch):
-    """A single-part scan-line file is read without importing OpenImageIO (start-up); every such real
-    file gives the same layer, bit for bit, as the OpenImageIO path, and a file the direct read cannot
-    serve (several parts, tiles, a NAME, a partial channel read) still goes the OpenImageIO way."""
+    """A single-part scan-line file is read without OpenImageIO (start-up): such real files read with
+    OpenImageIO's opening forbidden (all but those whose wanted channels are a small part of the file)
+    and give the same layer, bit for bit, as the OpenImageIO path."""
     from rgbaz.io import exr as X
     from rgbaz.io.validate import check_file
 
@@ -139,23 +140,76 @@ def test_direct_read_is_the_openimageio_read(monkeypatch):
         except Exception:  # noqa: BLE001 - files rgbaz refuses are the damaged tests' business
             continue
         choice = X._direct_choice(parts, None)
-        if choice is None or choice.spec.deep:
-            continue
-        direct.append(str(path))
+        if choice is not None and not choice.spec.deep:
+            direct.append(str(path))
     assert len(direct) >= 10, direct
-    readable = 0
+
+    class Opened(Exception):
+        pass
+
+    def forbidden(*a, **k):
+        raise Opened
+
+    served = 0
     for path in direct:
         with monkeypatch.context() as m:
             m.setattr(X, "_direct_choice", lambda parts, name: None)
+            want = X.read_layer(path)
+        with monkeypatch.context() as m:
+            m.setattr(X, "_open", forbidden)
             try:
-                want = X.read_layer(path)
-            except InputError:
-                want = None
-        if want is None:
-            with pytest.raises(InputError):
-                X.read_layer(path)
-            continue
-        got = X.read_layer(path)
-        assert _layer_bytes(got) == _layer_bytes(want), path
-        readable += 1
-    assert readable >= 10
+                got = X.read_layer(path)
+            except Opened:  # the wanted channels are a small part of the file: decoded by OpenImageIO
+                got = None
+        if got is not None:
+            served += 1
+            assert _layer_bytes(got) == _layer_bytes(want), path
+        assert _layer_bytes(X.read_layer(path)) == _layer_bytes(want), path
+    assert served >= 0.75 * len(direct), (served, len(direct))
+
+
+def test_what_the_direct_read_cannot_serve_goes_through_openimageio(monkeypatch, tmp_path):
+    """A NAME, several parts, tiles or a partial channel read open OpenImageIO; a bad input's message is
+    OpenImageIO's path's (channels in its order)."""
+    from rgbaz.io import exr as X
+
+    opened = []
+    real_open = X._open
+
+    def spy(path, parts=None):
+        opened.append(path)
+        return real_open(path, parts)
+
+    monkeypatch.setattr(X, "_open", spy)
+    plain = str(SAMPLES / "sphere_plane" / "layer0.exr")
+    X.read_layer(plain)
+    assert opened == []
+    X.read_layer(plain, colour=False)  # depth only: a partial read
+    assert opened == [plain]
+    tiled = tmp_path / "tiled.exr"
+    layer = X.read_layer(plain)
+    write_layer(layer, str(tiled), tile=(16, 16))
+    X.read_layer(str(tiled))
+    assert opened[-1] == str(tiled)
+    with pytest.raises(InputError, match=r"has no Z channel.*\(have: R, G, B, A\)"):
+        nz = tmp_path / "noz.exr"
+        write_layer(type(layer)(rgba=layer.rgba, z=None, data_window=layer.data_window,
+                                display_window=layer.display_window), str(nz))
+        X.read_layer(str(nz), require_z=True)
+    try:
+        multi = exr_images("Beachball", "multipart.0001.exr")
+    except pytest.skip.Exception:
+        return
+    X.read_layer(f"{multi}:left")
+    assert opened[-1] == str(multi)
+
+
+def test_a_flat_command_does_not_import_openimageio(tmp_path):
+    check = ("import sys\nfrom rgbaz.cli.main import main\ntry:\n    main(sys.argv[1:])\n"
+             "except SystemExit as e:\n    code = e.code\nprint('OpenImageIO' in sys.modules, file=sys.stderr)")
+    layers = [str(SAMPLES / "sphere_plane" / f"layer{k}.exr") for k in (0, 1)]
+    out = tmp_path / "o.exr"
+    p = subprocess.run([sys.executable, "-c", check, "over", *layers, "-o", str(out)], capture_output=True,
+                       text=True, timeout=120)
+    assert p.stderr.strip().splitlines()[-1] == "False", p.stderr
+    assert out.exists()

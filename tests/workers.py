@@ -24,7 +24,8 @@ from rgbaz.cli.main import main
 
 sinks = [tempfile.TemporaryFile(), tempfile.TemporaryFile()]
 
-def run(args):
+def captured(fn):
+    """fn() with file descriptors 1 and 2 on scratch files: (its result or exit code, stdout, stderr)."""
     for f in sinks:
         f.seek(0)
         f.truncate()
@@ -33,13 +34,8 @@ def run(args):
     saved = os.dup(1), os.dup(2)
     os.dup2(sinks[0].fileno(), 1)
     os.dup2(sinks[1].fileno(), 2)
-    code = 0
     try:
-        main(list(args))
-    except SystemExit as e:
-        code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
-    except BaseException as e:
-        code = f"escaped {type(e).__name__}: {e}"
+        result = fn()
     finally:
         try:
             sys.stdout.flush()
@@ -54,7 +50,18 @@ def run(args):
     for f in sinks:
         f.seek(0)
         texts.append(f.read(1 << 14).decode("utf-8", "replace"))
-    return code, texts[0], texts[1]
+    return result, texts[0], texts[1]
+
+def run(args):
+    def call():
+        try:
+            main(list(args))
+        except SystemExit as e:
+            return e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+        except BaseException as e:
+            return f"escaped {type(e).__name__}: {e}"
+        return 0
+    return captured(call)
 
 def read(path):
     import traceback
@@ -72,7 +79,8 @@ for line in sys.stdin:
     job = json.loads(line)
     t0 = time.time()
     if "read" in job:
-        rec = read(job["read"])
+        rec, out, err = captured(lambda: read(job["read"]))
+        rec |= {"stdout": out, "stderr": err}
     else:
         code, out, err = run(job["args"])
         rec = {"rc": code, "stdout": out, "stderr": err}

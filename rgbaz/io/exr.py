@@ -79,9 +79,10 @@ def _checked(path: str) -> list:
     return check_file(real, path)
 
 
-def _open(path: str):
-    """:func:`open_input` and the file's parsed part headers (:class:`rgbaz.io.exrheader.Part`)."""
-    parts = _checked(path)
+def _open(path: str, parts: list | None = None):
+    """:func:`open_input` and the file's parsed part headers (:class:`rgbaz.io.exrheader.Part`; ``parts``:
+    already parsed by :func:`_checked`)."""
+    parts = parts if parts is not None else _checked(path)
     import OpenImageIO as oiio
 
     configure_threads()  # OpenImageIO's pool, now that it is imported
@@ -321,7 +322,7 @@ def read(spec_str: str, **kw) -> Layer | DeepLayer:
     layer = _read_direct(path, parts, direct, kw)
     if layer is not None:
         return layer
-    inp, parts = _open(path)
+    inp, parts = _open(path, parts)
     try:
         choice = choose_part(inp, path, name)
         if choice.spec.deep:
@@ -336,13 +337,15 @@ def read(spec_str: str, **kw) -> Layer | DeepLayer:
 
 
 def _read_direct(path: str, parts: list, choice, kw: dict) -> Layer | None:
-    """:func:`_read_flat` without OpenImageIO for a :func:`_direct_choice`, or None (then the OpenImageIO
-    path reads it: any error, too, is left to that path, so messages and reasons are the same either way)."""
+    """:func:`_read_flat` without OpenImageIO for a :func:`_direct_choice`, or None: the OpenImageIO path
+    reads it when the bindings could not decode it whole, and reports a bad input (a missing channel, a
+    window too large), so that messages name channels in its order either way.  Anything else is a bug
+    and is raised."""
     if choice is None:
         return None
     try:
         return _read_flat(None, path, choice, _choice_attributes(parts, choice), **kw)
-    except (RgbazError, _NeedsOpenImageIO, ValueError, KeyError, OSError):
+    except (RgbazError, _NeedsOpenImageIO):
         return None
 
 
@@ -362,7 +365,7 @@ def read_attributes(spec_str: str) -> dict:
     direct = _direct_choice(parts, name)
     if direct is not None:
         return _choice_attributes(parts, direct)
-    inp, parts = _open(path)
+    inp, parts = _open(path, parts)
     try:
         return _choice_attributes(parts, choose_part(inp, path, name))
     finally:
@@ -390,7 +393,7 @@ def read_layer(spec_str: str, *, require_z: bool = False, extra: tuple[str, ...]
                                                        unpremultiplied=unpremultiplied, colour=colour))
         if layer is not None:
             return layer
-    inp, parts = _open(path)
+    inp, parts = _open(path, parts)
     try:
         choice = choose_part(inp, path, name)
         if choice.spec.deep:

@@ -212,7 +212,7 @@ def edge_plane_pixel(rgba, i, j, out):
             gx += dj * k * an
             gy += di * k * an
     g = math.sqrt(gx * gx + gy * gy)
-    if not opaque or not g > 0.5:
+    if not opaque or not (g > 0.5 and g < np.inf):  # (an infinite alpha has no edge direction)
         return
     nx = -gx / g
     ny = -gy / g

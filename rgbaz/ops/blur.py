@@ -507,7 +507,8 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
         if op == "zmin" and (layer.z is None or static.z is None):
             raise InputError("has no Z channel, which --static-op zmin needs",
                              layer.name if layer.z is None else static.name)
-    check_window(out_w, layer.name, what="the window the vectors smear into", bytes_per_pixel=60)
+    # 60 bytes per output pixel, and the 32 of the edge planes per source pixel (a subset of the window)
+    check_window(out_w, layer.name, what="the window the vectors smear into", bytes_per_pixel=92)
     H, W = out_w.shape
     acc = np.zeros((H, W, 4), dtype=np.float64)
     zacc = np.full((H, W), np.inf, dtype=np.float32)

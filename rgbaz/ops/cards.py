@@ -1383,16 +1383,23 @@ def card_jobs(specs: list, like: str, output: str, *, frames: str | None = None,
     reference it is rendered against as its input) and ``make(job, msgs)``, which renders the cards at
     the job's time against ``like`` (a frame pattern gives each frame its own camera) and writes the file,
     saying what it does through ``msgs`` (``warn``, ``log``: :class:`rgbaz.shot.task.Messages`).
-    Textures and references are read once for all jobs; ``warn`` hears what reading a texture says."""
+    Textures and references are read once for all jobs; what reading a texture says goes to the job that
+    read it (``warn`` before any job)."""
     jobs = plan_jobs(output, frames=frames, time=time, subframes=subframes,
                      animated=any(s.animated for s in specs))
     for job in jobs:
         job.inputs = (reference_name(like, job.frame),)
     refs: dict = {}
-    textures = TextureCache(warn)
+    current = []  # the running job's messages: a texture read for a frame warns with that frame
+
+    def texture_warning(msg: str) -> None:
+        (current[-1].warn if current else warn or (lambda m: None))(msg)
+
+    textures = TextureCache(texture_warning)
     opts = dict(write_options or {})
 
     def make(job: Job, msgs) -> None:
+        current[:] = [msgs]
         ref = reference_for(like, job.frame, refs, fov=camera_fov, matrix=camera_matrix)
         layer = render_cards(specs, ref, job.time, deep=deep, textures=textures, quality=quality,
                              log=msgs.log, warn=msgs.warn)

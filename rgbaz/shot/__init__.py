@@ -19,6 +19,7 @@ import json
 import os
 import time
 import uuid
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 from ..errors import UsageError
@@ -91,16 +92,54 @@ def run_plain(task: FrameTask, settings: ShotSettings):
 
 def _plain_record(task: FrameTask, settings: ShotSettings, msgs: Messages, t: float, error):
     """``--json-log`` of a plain run: its one line."""
-    if not settings.json_log:
-        return
-    from .runner import describe_error
+    if settings.json_log:
+        _write_record(settings.json_log, _outcome_of(task.frame, 1, 1, task.all_inputs(), task.output, msgs, t,
+                                                     error))
 
-    o = Outcome(None, 1, 1, FAILED if error else DONE, task.all_inputs(), task.output,
-                seconds=time.perf_counter() - t, warnings=list(msgs.warnings))
+
+def _outcome_of(frame, index: int, total: int, inputs, output, msgs: Messages, t: float, error) -> Outcome:
+    """The outcome of work that started at ``t`` and ended now, with ``error`` (None: done)."""
+    o = Outcome(frame, index, total, FAILED if error else DONE, list(inputs), output,
+                seconds=time.perf_counter() - t, warnings=list(msgs.warnings), logs=list(msgs.logs))
     if error is not None:
+        from .runner import describe_error
+
         o.error, o.exit_code = describe_error(error)
-    with open(settings.json_log, "w", encoding="utf-8") as fh:
-        fh.write(json.dumps(o.record(), allow_nan=False) + "\n")
+    return o
+
+
+def _write_record(path: str, outcome: Outcome) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(json.dumps(outcome.record(), allow_nan=False) + "\n")
+
+
+@contextmanager
+def _reporting(command: str, total: int, settings: ShotSettings):
+    """A :class:`~rgbaz.shot.report.Reporter` for ``total`` frames with the JSON log open, closed after."""
+    from .report import Reporter
+
+    log_file = None
+    if settings.json_log:
+        try:
+            log_file = open(settings.json_log, "w", encoding="utf-8")
+        except OSError as e:
+            raise UsageError(f"cannot write the JSON log: {e.strerror or e}", settings.json_log) from None
+    reporter = Reporter(command, total, quiet=settings.quiet, verbose=settings.verbose, bar=settings.bar,
+                        json_log=log_file, err=settings.err, out=settings.out)
+    try:
+        yield reporter
+    finally:
+        reporter.close()
+        if log_file is not None:
+            log_file.close()
+
+
+def _summary(reporter, settings: ShotSettings) -> int:
+    """Print the shot's summary line (always when it failed) and return its exit status."""
+    code = reporter.exit_code()
+    if not settings.quiet or code:
+        (settings.err or _stderr)(reporter.summary())
+    return code
 
 
 def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
@@ -134,28 +173,12 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
         p = Plan([replace(item, options={k: v for k, v in item.options.items() if k != "progress"})], shot=True)
     shot_id = uuid.uuid4().hex
     items = [i if isinstance(i, Outcome) else _with_shot_id(i, shot_id) for i in p.items]
-    log_file = None
-    if settings.json_log:
-        try:
-            log_file = open(settings.json_log, "w", encoding="utf-8")
-        except OSError as e:
-            raise UsageError(f"cannot write the JSON log: {e.strerror or e}", settings.json_log) from None
-    from .report import Reporter
     from .runner import run_items
 
-    reporter = Reporter(req.command, len(items), quiet=settings.quiet, verbose=settings.verbose,
-                        bar=settings.bar, json_log=log_file, err=settings.err, out=settings.out)
-    try:
+    with _reporting(req.command, len(items), settings) as reporter:
         run_items(items, reporter, scheduler=scheduler, workers=settings.parallel, threads=settings.threads,
                   address=settings.scheduler)
-    finally:
-        reporter.close()
-        if log_file is not None:
-            log_file.close()
-    code = reporter.exit_code()
-    if not settings.quiet or code:
-        (settings.err or _stderr)(reporter.summary())
-    return code
+    return _summary(reporter, settings)
 
 
 def run_made(command: str, jobs: list, make, settings: ShotSettings | None = None, *,
@@ -173,28 +196,23 @@ def run_made(command: str, jobs: list, make, settings: ShotSettings | None = Non
     if settings.json_log and settings.no_clobber and os.path.exists(settings.json_log):
         raise UsageError("exists and --no-clobber was given", settings.json_log)
     if len(jobs) == 1:
-        if skip_existing and os.path.exists(jobs[0].output):
+        job = jobs[0]
+        if skip_existing and job.output not in (None, "-") and os.path.exists(job.output):
             if settings.log:
-                settings.log(f"skipped: {jobs[0].output} exists (--skip-existing)", 1)
+                settings.log(f"skipped: {job.output} exists (--skip-existing)", 1)
             return 0
         msgs = Messages(settings.warn, settings.log, settings.echo)
         t = time.perf_counter()
         try:
-            make(jobs[0], msgs)
+            make(job, msgs)
         except Exception as e:
-            _made_record(settings, jobs[0], 1, 1, msgs, t, e)
+            if settings.json_log:
+                _write_record(settings.json_log, _outcome_of(job.number, 1, 1, job.inputs, job.output, msgs, t, e))
             raise
-        _made_record(settings, jobs[0], 1, 1, msgs, t, None)
+        if settings.json_log:
+            _write_record(settings.json_log, _outcome_of(job.number, 1, 1, job.inputs, job.output, msgs, t, None))
         return 0
-    from .report import Reporter
-
-    try:
-        log_file = open(settings.json_log, "w", encoding="utf-8") if settings.json_log else None
-    except OSError as e:
-        raise UsageError(f"cannot write the JSON log: {e.strerror or e}", settings.json_log) from None
-    reporter = Reporter(command, len(jobs), quiet=settings.quiet, verbose=settings.verbose, bar=settings.bar,
-                        json_log=log_file, err=settings.err, out=settings.out)
-    try:
+    with _reporting(command, len(jobs), settings) as reporter:
         for k, job in enumerate(jobs, 1):
             if skip_existing and os.path.exists(job.output):
                 reporter(Outcome(job.number, k, len(jobs), SKIPPED, list(job.inputs), job.output,
@@ -207,32 +225,8 @@ def run_made(command: str, jobs: list, make, settings: ShotSettings | None = Non
                 error = None
             except Exception as e:  # a failed frame is reported and the shot goes on, as a shot's frames
                 error = e
-            reporter(_made_outcome(job, k, len(jobs), msgs, t, error))
-    finally:
-        reporter.close()
-        if log_file is not None:
-            log_file.close()
-    code = reporter.exit_code()
-    if not settings.quiet or code:
-        (settings.err or _stderr)(reporter.summary())
-    return code
-
-
-def _made_outcome(job, index: int, total: int, msgs: Messages, t: float, error) -> Outcome:
-    o = Outcome(job.number, index, total, FAILED if error else DONE, list(job.inputs), job.output,
-                seconds=time.perf_counter() - t, warnings=list(msgs.warnings), logs=list(msgs.logs))
-    if error is not None:
-        from .runner import describe_error
-
-        o.error, o.exit_code = describe_error(error)
-    return o
-
-
-def _made_record(settings: ShotSettings, job, index: int, total: int, msgs: Messages, t: float, error):
-    """``--json-log`` of a plain run of :func:`run_made`: its one line."""
-    if settings.json_log:
-        with open(settings.json_log, "w", encoding="utf-8") as fh:
-            fh.write(json.dumps(_made_outcome(job, index, total, msgs, t, error).record(), allow_nan=False) + "\n")
+            reporter(_outcome_of(job.number, k, len(jobs), job.inputs, job.output, msgs, t, error))
+    return _summary(reporter, settings)
 
 
 def _stderr(line: str):
