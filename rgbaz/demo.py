@@ -94,7 +94,7 @@ def main(argv=None) -> int:
                 print(proc.stderr.strip(), file=sys.stderr)
             if proc.returncode != 0:
                 failures += 1
-                rows.append((scene.name, label, seconds, None))
+                rows.append((scene.name, label, seconds, "failed"))
                 continue
             write_preview(read_layer(str(target)), str(target.with_suffix(".png")))
             rmse = None
@@ -103,12 +103,12 @@ def main(argv=None) -> int:
                                    capture_output=True, text=True)
                 if d.returncode in (0, 1) and d.stdout.strip():
                     rmse = rgba_rmse(json.loads(d.stdout))
-            rows.append((scene.name, label, seconds, rmse))
+            rows.append((scene.name, label, seconds, f"{rmse:.5f}" if rmse is not None else
+                         "-" if not truth.exists() else "no diff"))
     print()
     print(f"{'scene':26s} {'job':28s} {'seconds':>8s} {'RMSE vs truth':>14s}")
-    for scene, label, seconds, rmse in rows:
-        r = f"{rmse:.5f}" if rmse is not None else "failed"
-        print(f"{scene:26s} {label:28s} {seconds:8.2f} {r:>14s}")
+    for scene, label, seconds, rmse in rows:  # "-": the scene has no truth image (the strobing scenes)
+        print(f"{scene:26s} {label:28s} {seconds:8.2f} {rmse:>14s}")
     print(f"\noutputs and PNG previews in {out}{os.sep}")
     return 1 if failures else 0
 

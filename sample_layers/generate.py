@@ -1657,7 +1657,7 @@ def scene_strobe_disc(out):
                           "disc": {"radius_px": radius, "depth": 5.0, "centre_px_at_time_0": [x_start, y_c],
                                    "centre_px_at_time_1": [x_start + travel, y_c]},
                           "background_depth": 20.0,
-                          "truth": {"travel_px_per_frame": travel, "diameter_px": 2 * radius,
+                          "true_motion": {"travel_px_per_frame": travel, "diameter_px": 2 * radius,
                                     "step_px": {"64": travel / 64, "8": travel / 8},
                                     "needed_subframes": math.ceil(travel / (2 * radius))}})
     write_json(os.path.join(d, "scene.json"), js)
@@ -1691,7 +1691,7 @@ def scene_strobe_noise(out):
     js = _strobe_json(name, "A static opaque scene (a gradient ground, a box and a disc at their own depths) "
                       "rendered 8 times with a new sub-sample jitter each time (the edges' colour and Z "
                       "change) and Gaussian grain of sigma 0.02 on RGB: nothing moves.", (w, h), files, times,
-                      {"grain_sigma": sigma, "truth": {"motion": "none"}})
+                      {"grain_sigma": sigma, "true_motion": {"motion": "none"}})
     write_json(os.path.join(d, "scene.json"), js)
 
 
@@ -1719,7 +1719,7 @@ def scene_strobe_pan(out):
     js = _strobe_json(name, "A camera pan: a ground of random 4 px tiles (Z 15 + 0.1 y) and a box in front of it (Z 6) "
                       "move together 5 px left per sub-frame (40 px over the shutter): a camera move, which the "
                       "strobing check must not report as moving objects.", (w, h), files, times,
-                      {"truth": {"motion": "camera", "shift_px_per_subframe": [-step, 0.0]}})
+                      {"true_motion": {"motion": "camera", "shift_px_per_subframe": [-step, 0.0]}})
     write_json(os.path.join(d, "scene.json"), js)
 
 
@@ -1768,7 +1768,7 @@ def scene_strobe_ball(out):
                       "Grey (R = G = B) to keep the files small.", (w, h), files, times, {
                           "ball": {"centre_px": [cx, cy], "radius_px": radius, "texture_cells": [n_lon, n_lat],
                                    "omega_rad_per_frame": omega, "axis": "vertical (screen y)"},
-                          "truth": {"texture_speed_px_per_frame_at_centre": omega * radius,
+                          "true_motion": {"texture_speed_px_per_frame_at_centre": omega * radius,
                                     "cell_px_at_centre": cell,
                                     "step_px": {"64": omega * radius / 64, "8": omega * radius / 8},
                                     "needed_subframes": math.ceil(omega / (2 * math.pi / n_lon))}})

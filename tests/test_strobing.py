@@ -334,7 +334,7 @@ def _scene_blur(rgbaz, tmp_path, name, every=1):
 
 def test_scene_disc_strobes_at_8_subframes(rgbaz, tmp_path):
     r, err, js = _scene_blur(rgbaz, tmp_path, "strobe_disc", every=8)
-    truth = js["truth"]
+    truth = js["true_motion"]
     assert r["subframes"] == 8 and r["strobing"] and r["tracked_objects"] == 1 and not r["textures"], r
     o = r["objects"][0]
     assert o["max_step_px"] == pytest.approx(truth["step_px"]["8"], abs=0.3)
@@ -348,7 +348,7 @@ def test_scene_disc_strobes_at_8_subframes(rgbaz, tmp_path):
 def test_scene_disc_does_not_strobe_at_64_subframes(rgbaz, tmp_path):
     r, err, js = _scene_blur(rgbaz, tmp_path, "strobe_disc")
     assert r["subframes"] == 64 and not r["strobing"] and r["tracked_objects"] == 1 and not r["textures"], r
-    assert r["objects"][0]["max_step_px"] == pytest.approx(js["truth"]["step_px"]["64"], abs=0.15)
+    assert r["objects"][0]["max_step_px"] == pytest.approx(js["true_motion"]["step_px"]["64"], abs=0.15)
     assert "warning" not in err
 
 
@@ -362,13 +362,13 @@ def test_scene_camera_pan_is_a_camera_note(rgbaz, tmp_path):
     r, err, js = _scene_blur(rgbaz, tmp_path, "strobe_pan")
     assert not r["strobing"] and r["motion"] == "camera" and not r["objects"] and not r["textures"], r
     assert r["camera_motion"]["steps"] == 7
-    assert r["camera_motion"]["median_shift_px"] == pytest.approx(js["truth"]["shift_px_per_subframe"], abs=0.5)
+    assert r["camera_motion"]["median_shift_px"] == pytest.approx(js["true_motion"]["shift_px_per_subframe"], abs=0.5)
     assert "rgbaz: camera motion" in err and "warning" not in err
 
 
 def test_scene_spinning_ball_texture_strobes_at_8_subframes(rgbaz, tmp_path):
     r, err, js = _scene_blur(rgbaz, tmp_path, "strobe_ball", every=8)
-    truth = js["truth"]
+    truth = js["true_motion"]
     assert r["strobing"] and not r["objects"] and len(r["textures"]) == 1, r
     t = r["textures"][0]
     assert t["centre_px"] == pytest.approx(js["ball"]["centre_px"], abs=1.5)
@@ -387,7 +387,7 @@ def test_scene_spinning_ball_does_not_strobe_at_64_subframes(rgbaz, tmp_path):
     assert not r["strobing"] and not r["objects"] and len(r["textures"]) == 1, r
     t = r["textures"][0]
     assert t["measurements"] >= 50 and t["step_over_feature"] < 0.5
-    assert 0.5 * js["truth"]["step_px"]["64"] <= t["max_step_px"] <= 1.1 * js["truth"]["step_px"]["64"]
+    assert 0.5 * js["true_motion"]["step_px"]["64"] <= t["max_step_px"] <= 1.1 * js["true_motion"]["step_px"]["64"]
     assert "warning" not in err
 
 
