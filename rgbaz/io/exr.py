@@ -312,28 +312,36 @@ def read(spec_str: str, **kw) -> Layer | DeepLayer:
     and ``unpremultiplied`` (see :func:`rgbaz.io.deep.read_deep`).
     """
     path, name = split_spec(spec_str)
-    parts = _checked(path)
-    direct = _direct_choice(parts, name)
-    if direct is not None and direct.spec.deep:
-        from .deep import read_deep
+    return _read_checked(spec_str, path, name, _checked(path), kw, deep=True)
 
-        return read_deep(spec_str, zero_is_inf=kw.get("zero_is_inf", False),
-                         unpremultiplied=kw.get("unpremultiplied", False))
-    layer = _read_direct(path, parts, direct, kw)
-    if layer is not None:
-        return layer
+
+def _read_checked(spec_str: str, path: str, name: str | None, parts: list, kw: dict, *, deep: bool):
+    """:func:`read` (``deep``: a deep part is read as one) or :func:`read_layer` (a deep part is refused)
+    after the file's checks: the direct read where it serves, else OpenImageIO's part choice."""
+    direct = _direct_choice(parts, name)
+    if direct is not None and not direct.spec.deep:
+        layer = _read_direct(path, parts, direct, kw)
+        if layer is not None:
+            return layer
+    if direct is not None and direct.spec.deep:
+        return _deep_part(spec_str, path, kw, deep)
     inp, parts = _open(path, parts)
     try:
         choice = choose_part(inp, path, name)
         if choice.spec.deep:
-            from .deep import read_deep
-
-            inp.close()
-            return read_deep(spec_str, zero_is_inf=kw.get("zero_is_inf", False),
-                             unpremultiplied=kw.get("unpremultiplied", False))
+            return _deep_part(spec_str, path, kw, deep)
         return _read_flat(inp, path, choice, _choice_attributes(parts, choice), **kw)
     finally:
         inp.close()
+
+
+def _deep_part(spec_str: str, path: str, kw: dict, deep: bool) -> DeepLayer:
+    if not deep:
+        raise InputError("is a deep image; this command needs a flat layer (flatten it first)", path)
+    from .deep import read_deep
+
+    return read_deep(spec_str, zero_is_inf=kw.get("zero_is_inf", False),
+                     unpremultiplied=kw.get("unpremultiplied", False))
 
 
 def _read_direct(path: str, parts: list, choice, kw: dict) -> Layer | None:
@@ -386,22 +394,9 @@ def read_layer(spec_str: str, *, require_z: bool = False, extra: tuple[str, ...]
     reads only depth and the extras.
     """
     path, name = split_spec(spec_str)
-    parts = _checked(path)
-    direct = _direct_choice(parts, name)
-    if direct is not None and not direct.spec.deep:
-        layer = _read_direct(path, parts, direct, dict(require_z=require_z, extra=extra, zero_is_inf=zero_is_inf,
-                                                       unpremultiplied=unpremultiplied, colour=colour))
-        if layer is not None:
-            return layer
-    inp, parts = _open(path, parts)
-    try:
-        choice = choose_part(inp, path, name)
-        if choice.spec.deep:
-            raise InputError("is a deep image; this command needs a flat layer (flatten it first)", path)
-        return _read_flat(inp, path, choice, _choice_attributes(parts, choice), require_z=require_z, extra=extra,
-                          zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied, colour=colour)
-    finally:
-        inp.close()
+    return _read_checked(spec_str, path, name, _checked(path),
+                         dict(require_z=require_z, extra=extra, zero_is_inf=zero_is_inf,
+                              unpremultiplied=unpremultiplied, colour=colour), deep=False)
 
 
 def _read_flat(inp, path, choice: PartChoice, attributes: dict, *, require_z=False, extra=(), zero_is_inf=False,

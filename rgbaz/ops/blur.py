@@ -531,13 +531,14 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
     oy, ox = src.y0 - out_w.y0, src.x0 - out_w.x0
     kb = kernels("blur")
     planes = np.zeros((h, w, 4), dtype=np.float64)
-    if edges and h and w:
+    # while a pixel steps more than EDGE_STEP_PX between samples, the uniform box's softer edge hides
+    # some of the strobing between the copies (measured on moving_disc: the edges lose at 8-32 samples
+    # of a 63 px motion, win from 64 on); below it the edge is where the frame says
+    fast = np.hypot(u, v) * (shutter.length / samples) > EDGE_STEP_PX
+    if edges and not fast.all():
         kb.edge_planes(rgba, planes)
-        # while a pixel steps more than EDGE_STEP_PX between samples, the uniform box's softer edge hides
-        # some of the strobing between the copies (measured on moving_disc: the edges lose at 8-32 samples
-        # of a 63 px motion, win from 64 on); below it the edge is where the frame says
-        planes[np.hypot(u, v) * (shutter.length / samples) > EDGE_STEP_PX] = (0.0, 0.0, 0.0, 1.0)
-    else:
+        planes[fast] = (0.0, 0.0, 0.0, 1.0)
+    else:  # no pixel moves as an edge: the planes pass is not run
         planes[..., 3] = 1.0
     for k, (t, wt) in enumerate(zip(times, weights, strict=True)):
         if wt != 0:

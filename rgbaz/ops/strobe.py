@@ -506,12 +506,8 @@ def global_shift(l0: np.ndarray, l1: np.ndarray) -> tuple[float, float, float]:
     b = l1[:h, :w].reshape(h // f, f, w // f, f).mean(axis=(1, 3))
     # a window: the frame's own edges, which do not move, must not dominate the correlation
     hann = np.outer(np.hanning(a.shape[0]), np.hanning(a.shape[1]))
-    fa, fb = np.fft.rfft2((a - a.mean()) * hann), np.fft.rfft2((b - b.mean()) * hann)
-    cross = fb * np.conj(fa)
-    r = np.fft.irfft2(cross / np.maximum(np.abs(cross), 1e-12), s=a.shape)
-    sy, sx = np.unravel_index(int(np.argmax(r)), r.shape)
-    sy = sy - a.shape[0] if sy > a.shape[0] // 2 else sy
-    sx = sx - a.shape[1] if sx > a.shape[1] // 2 else sx
+    r = _phase_correlation((a - a.mean()) * hann, (b - b.mean()) * hann, lambda mag: 1e-12)
+    sx, sy = _signed_shift(int(np.argmax(r)), r.shape)
     before = float(np.median(np.abs(b - a)))
     if (sx == 0 and sy == 0) or before <= 0 or abs(sy) >= a.shape[0] // 2 or abs(sx) >= a.shape[1] // 2:
         return 0.0, 0.0, 1.0
@@ -729,19 +725,24 @@ def _candidate_shifts(a: np.ndarray, b: np.ndarray, m: np.ndarray, count: int) -
     mf = m.astype(np.float64)
     # the mask's own edge is the same in both sub-frames: the texture, not the edge, must dominate
     ma, mb = float(a[m].mean()), float(b[m].mean())
-    fa = np.fft.rfft2((a - ma) * mf)
-    fb = np.fft.rfft2((b - mb) * mf)
-    cross = fb * np.conj(fa)
+    r = _phase_correlation((a - ma) * mf, (b - mb) * mf, lambda mag: 1e-6 * max(float(mag.max()), 1e-30))
+    return [_signed_shift(int(idx), r.shape) for idx in np.argsort(r, axis=None)[::-1][:count]]
+
+
+def _phase_correlation(a: np.ndarray, b: np.ndarray, floor) -> np.ndarray:
+    """The phase-correlation surface of (windowed, mean-removed) ``a`` and ``b``: its peak is at the shift
+    taking ``a`` to ``b``; cross-spectrum magnitudes are clamped below at ``floor(magnitudes)``."""
+    cross = np.fft.rfft2(b) * np.conj(np.fft.rfft2(a))
     mag = np.abs(cross)
-    r = np.fft.irfft2(cross / np.maximum(mag, 1e-6 * max(float(mag.max()), 1e-30)), s=a.shape)
-    order = np.argsort(r, axis=None)[::-1][:count]
-    out = []
-    for idx in order:
-        sy, sx = np.unravel_index(int(idx), r.shape)
-        sy = sy - a.shape[0] if sy > a.shape[0] // 2 else sy
-        sx = sx - a.shape[1] if sx > a.shape[1] // 2 else sx
-        out.append((int(sx), int(sy)))
-    return out
+    return np.fft.irfft2(cross / np.maximum(mag, floor(mag)), s=a.shape)
+
+
+def _signed_shift(index: int, shape) -> tuple[int, int]:
+    """(dx, dy) of a flat index into a correlation surface, past half the size meaning negative."""
+    sy, sx = np.unravel_index(index, shape)
+    sy = sy - shape[0] if sy > shape[0] // 2 else sy
+    sx = sx - shape[1] if sx > shape[1] // 2 else sx
+    return int(sx), int(sy)
 
 
 def _warp(a: np.ndarray, m: np.ndarray, dx: float, dy: float, *more: np.ndarray, target=None):
