@@ -1,18 +1,23 @@
-"""``rgbaz card IMAGE -o CARD.exr --like LAYER.exr``: a billboard card as a layer (seed section A.5)."""
+"""``rgbaz card IMAGE -o CARD.exr --like LAYER.exr``: a billboard card as a layer (docs/cards.md)."""
 from __future__ import annotations
 
 import click
 
-from .options import common, farm_options, output_format
+from rgbaz.formats import ANCHOR_ALIASES, ANCHORS, COLORSPACES, FACINGS, QUALITIES
 
-FACINGS = ("camera", "cylindrical", "view-plane", "fixed")
-ANCHORS = ("center", "centre", "bottom")
-COLORSPACES = ("auto", "linear", "srgb")
-QUALITIES = ("draft", "normal", "high")
+from .options import common, farm_options, output_format
 
 
 def card_options(f):
-    """The options ``card`` and ``cards`` share: reference camera, times, output kind."""
+    """The options ``card`` and ``cards`` share: reference camera, times, output kind, and how the
+    frames run (the shot's --json-log, --skip-existing, --parallel, --scheduler; a --frames of their own)."""
+    f._rgbaz_shot = True  # common() hands --frames and the farm flags to the Run (run.shot)
+    f = click.option("--scheduler", metavar="ADDRESS",
+                     help="Send each frame as a task to this Dask distributed scheduler (tcp://host:8786); "
+                          "its workers must see the same files. Needs rgbaz[dask].")(f)
+    f = click.option("--parallel", type=click.IntRange(0), default=0, metavar="N",
+                     help="Run frames in N worker processes on this machine [default: this process, "
+                          "reading ahead and writing behind].")(f)
     f = farm_options(f)
     f = click.option("--camera-matrix", metavar="M00,...,M33",
                      help="worldToCamera (16 numbers, row-vector Imath order) for a reference without it.")(f)
@@ -41,6 +46,22 @@ def card_options(f):
     return f
 
 
+def run_cards(command: str, specs: list, lists: list, like, time_, subframes, quality, deep, camera_fov,
+              camera_matrix, run) -> None:
+    """Run ``card`` or ``cards`` as a shot (rgbaz.shot): one task per frame or sub-frame."""
+    from rgbaz.camera import parse_floats
+    from rgbaz.ops.cards import Quality
+    from rgbaz.shot import ShotRequest
+
+    write_options = run.write_options()
+    write_options["colour_type"] = write_options["colour_type"] or "half"  # a card's colour is half unless --float
+    options = dict(specs=specs, time=time_, subframes=subframes, deep=deep, quality=Quality.named(quality),
+                   camera_fov=camera_fov,
+                   camera_matrix=tuple(parse_floats(camera_matrix, 16, "--camera-matrix")) if camera_matrix else None,
+                   write_options=write_options, metadata=dict(command_line=run.command_line))
+    run.shot(ShotRequest(command, [], run.output, files=dict(like=like, lists=list(lists)), options=options))
+
+
 @click.command(name="card")
 @click.argument("image", required=False, metavar="IMAGE")
 @click.option("--at", metavar="X,Y,Z", help="World position of the card's anchor (its centre, or its base).")
@@ -49,7 +70,7 @@ def card_options(f):
                    "interpolated linearly, held before the first and after the last key.")
 @click.option("--size", default="1", show_default=True, metavar="W[,H]",
               help="World size; H defaults to W times the image's aspect.")
-@click.option("--anchor", type=click.Choice(ANCHORS), default="center", show_default=True,
+@click.option("--anchor", type=click.Choice(ANCHORS + tuple(ANCHOR_ALIASES)), default="center", show_default=True,
               help="What --at places: the card's centre, or the middle of its bottom edge (trees).")
 @click.option("--facing", type=click.Choice(FACINGS), default="camera", show_default=True,
               help="camera: towards the camera; cylindrical: turns about --up only (trees); view-plane: "
@@ -69,8 +90,7 @@ def card_options(f):
 @common()
 @output_format
 def command(image, at, path_file, size, anchor, facing, normal, up, roll, color, opacity, loop, loop_offset,
-            like, frames, time_, subframes, texture_colorspace, quality, deep, camera_fov, camera_matrix,
-            skip_existing, json_log, run):
+            like, time_, subframes, texture_colorspace, quality, deep, camera_fov, camera_matrix, run):
     """Make a layer of one textured card placed in the reference layer's world.
 
     The card is a quad of --size world units at --at, facing the camera (or
@@ -91,7 +111,7 @@ def command(image, at, path_file, size, anchor, facing, normal, up, roll, color,
       rgbaz card smoke.exr --like render.exr --path smoke.csv --time 12 --subframes 8 -o sub.####.exr
     """
     from rgbaz.camera import parse_floats
-    from rgbaz.ops.cards import CardSpec, Keyframes, Quality, card_jobs, parse_size
+    from rgbaz.ops.cardspec import CardSpec, Keyframes, parse_size
 
     spec = CardSpec(
         image=image, loop=loop, loop_offset=loop_offset,
@@ -103,9 +123,5 @@ def command(image, at, path_file, size, anchor, facing, normal, up, roll, color,
         color=tuple(parse_floats(color, 3, "--color")), opacity=opacity, colorspace=texture_colorspace,
         label=image or loop)
     spec.validate()
-    jobs, make = card_jobs(
-        [spec], like, run.output, frames=frames, time=time_, subframes=subframes, deep=deep,
-        quality=Quality.named(quality), camera_fov=camera_fov,
-        camera_matrix=tuple(parse_floats(camera_matrix, 16, "--camera-matrix")) if camera_matrix else None,
-        write_options=dict(run.write_options(), command_line=run.command_line), warn=run.warn)
-    run.made("card", jobs, make, skip_existing=skip_existing, json_log=json_log)
+    run_cards("card", [spec], [path_file] if path_file else [], like, time_, subframes, quality, deep,
+              camera_fov, camera_matrix, run)

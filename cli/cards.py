@@ -1,9 +1,9 @@
-"""``rgbaz cards LIST.json -o OUT.exr --like LAYER.exr``: many cards in one layer (seed section A.5)."""
+"""``rgbaz cards LIST.json -o OUT.exr --like LAYER.exr``: many cards in one layer (docs/cards.md)."""
 from __future__ import annotations
 
 import click
 
-from .card import card_options
+from .card import card_options, run_cards
 from .options import common, output_format
 
 
@@ -12,8 +12,7 @@ from .options import common, output_format
 @card_options
 @common()
 @output_format
-def command(card_list, like, frames, time_, subframes, texture_colorspace, quality, deep, camera_fov,
-            camera_matrix, skip_existing, json_log, run):
+def command(card_list, like, time_, subframes, texture_colorspace, quality, deep, camera_fov, camera_matrix, run):
     """Render a list of cards (a forest, a cloud bank, a parallax set) into one layer.
 
     LIST.json is a list of cards, or {"defaults": {...}, "cards": [...]};
@@ -32,25 +31,15 @@ def command(card_list, like, frames, time_, subframes, texture_colorspace, quali
       rgbaz comp render_deep.exr forest_deep.exr -o comp.exr
       rgbaz cards clouds.json --like shot.####.exr --frames 1-240 -o clouds.####.exr
     """
-    from rgbaz.ops.cards import Quality, card_jobs, read_card_list
+    from rgbaz.ops.cardspec import read_card_list
 
     specs = read_card_list(card_list)
     if texture_colorspace != "auto":
         for s in specs:
             if s.colorspace == "auto":
                 s.colorspace = texture_colorspace
-    jobs, make = card_jobs(
-        specs, like, run.output, frames=frames, time=time_, subframes=subframes, deep=deep,
-        quality=Quality.named(quality), camera_fov=camera_fov,
-        camera_matrix=_matrix(camera_matrix), write_options=dict(run.write_options(), command_line=run.command_line),
-        warn=run.warn)
-    run.log(f"cards: {len(specs)} card{'s' if len(specs) != 1 else ''}, {len(jobs)} "
-            f"file{'s' if len(jobs) != 1 else ''} to write")
-    run.made("cards", jobs, make, skip_existing=skip_existing, json_log=json_log)
+    import os
 
-
-def _matrix(text):
-    if not text:
-        return None
-    from rgbaz.camera import parse_floats
-    return tuple(parse_floats(text, 16, "--camera-matrix"))
+    # what the shot reads besides the reference and the textures (no output may overwrite them)
+    lists = [card_list] + sorted({s.path.source for s in specs if s.path is not None and os.path.isfile(s.path.source)})
+    run_cards("cards", specs, lists, like, time_, subframes, quality, deep, camera_fov, camera_matrix, run)

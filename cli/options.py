@@ -133,20 +133,6 @@ class Run:
             raise click.exceptions.Exit(code)
 
 
-    def made(self, command: str, jobs: list, make, *, skip_existing: bool = False, json_log: str | None = None):
-        """Run the files of a command that makes layers (card, cards: :func:`rgbaz.shot.run_made`) and exit
-        with its status."""
-        from rgbaz.shot import ShotSettings, run_made
-
-        settings = ShotSettings(threads=self.threads, quiet=self.quiet, verbose=self.verbose, bar=self.progress(),
-                                json_log=json_log, no_clobber=self.no_clobber, warn=self.warn, log=self.log,
-                                echo=click.echo,
-                                err=lambda line: click.echo(line, err=True), out=click.echo)
-        code = run_made(command, jobs, make, settings, skip_existing=skip_existing)
-        if code:
-            raise click.exceptions.Exit(code)
-
-
 def _collect(kwargs, names):
     return {n: kwargs.pop(n) for n in names if n in kwargs}
 

@@ -3,6 +3,8 @@ bad input; the kernel against the slow reference (naive_card.py)."""
 from __future__ import annotations
 
 import json
+import os
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -378,7 +380,7 @@ def test_loop_indexing_wraps(tmp_path):
     for k in range(1001, 1005):
         (tmp_path / f"fire.{k:04d}.png").write_bytes(b"")
     (tmp_path / "fire.12.png").write_bytes(b"")        # too few digits for ####: not part of the loop
-    loop = C.Loop.scan(str(tmp_path / "fire.####.png"))
+    loop = C.Loop.of(str(tmp_path / "fire.####.png"))
     assert loop.numbers == [1001, 1002, 1003, 1004]
     assert [loop.index(f) for f in range(1001, 1010)] == [0, 1, 2, 3, 0, 1, 2, 3, 0]
     assert [loop.index(f) for f in (1000, 999, 1)] == [3, 2, 0]             # wraps backwards too
@@ -386,9 +388,9 @@ def test_loop_indexing_wraps(tmp_path):
     assert loop.file_at(1006).endswith("fire.1002.png")
     assert C.frame_of(1001.49) == 1001 and C.frame_of(1001.5) == 1002 and C.frame_of(-0.2) == 0
     with pytest.raises(InputError, match="no files match"):
-        C.Loop.scan(str(tmp_path / "smoke.####.png"))
+        C.Loop.of(str(tmp_path / "smoke.####.png"))
     with pytest.raises(UsageError, match="frame token"):
-        C.Loop.scan(str(tmp_path / "fire.png"))
+        C.Loop.of(str(tmp_path / "fire.png"))
 
 
 def test_keyframes_csv_json_interpolate_and_hold(tmp_path):
@@ -410,23 +412,38 @@ def test_keyframes_csv_json_interpolate_and_hold(tmp_path):
         C.Keyframes.read(str(tmp_path / "short.csv"))
 
 
+def plan_jobs(output, frames=None, time=None, subframes=None, animated=False):
+    """The files a card command writes, as the shot planner (rgbaz.shot.plan) makes them."""
+    from rgbaz.shot import ShotRequest, plan
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    tex = os.path.join(here, "test_cards.py")  # the planner checks that a still card's texture exists
+    spec = C.CardSpec(image=tex, at=(0.0, 0.0, 1.0))
+    if animated:
+        spec.path = C.Keyframes.from_rows([[0, 0.0, 0.0, 1.0]], "inline")
+    req = ShotRequest("card", [], output, files=dict(like=tex), frames=frames,
+                      options=dict(specs=[spec], time=time, subframes=subframes))
+    return [SimpleNamespace(time=t.options["time"], output=t.output, frame=C.frame_of(t.options["time"])
+                            if subframes else t.frame) for t in plan(req).tasks]
+
+
 def test_plan_jobs_frames_times_subframes():
-    jobs = C.plan_jobs("c.####.exr", frames="1-3")
+    jobs = plan_jobs("c.####.exr", frames="1-3")
     assert [(j.time, j.output) for j in jobs] == [(1.0, "c.0001.exr"), (2.0, "c.0002.exr"), (3.0, "c.0003.exr")]
-    subs = C.plan_jobs("s.####.exr", time=10.0, subframes=4)
+    subs = plan_jobs("s.####.exr", time=10.0, subframes=4)
     assert [j.time for j in subs] == pytest.approx([9.625, 9.875, 10.125, 10.375])
     assert [j.output for j in subs] == ["s.0001.exr", "s.0002.exr", "s.0003.exr", "s.0004.exr"]
     assert all(j.frame == 10 for j in subs)
-    assert C.plan_jobs("one.exr", time=2.25)[0].time == 2.25
-    assert C.plan_jobs("one.exr")[0].time == 0.0
+    assert plan_jobs("one.exr", time=2.25)[0].time == 2.25
+    assert plan_jobs("one.exr")[0].time == 0.0
     with pytest.raises(UsageError, match="needs --frames or --time"):
-        C.plan_jobs("one.exr", animated=True)
+        plan_jobs("one.exr", animated=True)
     with pytest.raises(UsageError, match="pattern"):
-        C.plan_jobs("one.exr", frames="1-3")
+        plan_jobs("one.exr", frames="1-3")
     with pytest.raises(UsageError, match="pattern"):
-        C.plan_jobs("one.exr", time=1.0, subframes=3)
+        plan_jobs("one.exr", time=1.0, subframes=3)
     with pytest.raises(UsageError, match="not both"):
-        C.plan_jobs("c.####.exr", frames="1", time=1.0)
+        plan_jobs("c.####.exr", frames="1", time=1.0)
 
 
 def test_moving_card_follows_its_path_at_sub_frames(tmp_path):
@@ -434,7 +451,7 @@ def test_moving_card_follows_its_path_at_sub_frames(tmp_path):
     spec = C.CardSpec(image="unused", at=None, facing="view-plane", size=(2.0, 2.0))
     spec.path = C.Keyframes.from_rows([[0, -2.0, 0.0, 10.0], [1, 2.0, 0.0, 10.0]], "inline")
     cache = C.TextureCache()
-    cache._items[(C.os.path.abspath("unused"), "auto")] = solid(rgba=(1, 1, 1, 1))
+    cache._items[(os.path.abspath("unused"), "auto")] = solid(rgba=(1, 1, 1, 1))
     xs = []
     for t in (0.0, 0.25, 0.5, 1.0):
         out = C.render_cards([spec], ref, t, textures=cache)
@@ -533,7 +550,7 @@ def test_card_behind_the_camera_is_an_empty_layer_with_a_warning():
     ref = reference(CAM90)
     spec = C.CardSpec(image="unused", at=(0.0, 0.0, -5.0), facing="view-plane")
     cache = C.TextureCache()
-    cache._items[(C.os.path.abspath("unused"), "auto")] = solid()
+    cache._items[(os.path.abspath("unused"), "auto")] = solid()
     said = []
     out = C.render_cards([spec], ref, textures=cache, warn=said.append)
     assert out.data_window.is_empty
@@ -632,7 +649,9 @@ def test_cli_card_shot_behaves_as_a_farm_task(tmp_path):
     assert "like.0003.exr" in lines[-1] and "3 done" in lines[-1] and "1 failed" in lines[-1], lines[-1]
     records = [json.loads(x) for x in log.read_text().splitlines()]
     assert [x["status"] for x in records] == ["done", "done", "failed", "done"]
-    assert records[0]["inputs"] == [str(tmp_path / "like.0001.exr")]
+    # every file the frame reads: the reference, the texture, the keyframes
+    assert records[0]["inputs"] == [str(tmp_path / "like.0001.exr"), str(tmp_path / "a.png"),
+                                    str(tmp_path / "p.csv")]
     assert [p.name for p in sorted(tmp_path.glob("c.*.exr"))] == ["c.0001.exr", "c.0002.exr", "c.0004.exr"]
     # the missing reference arrives: a re-run with --skip-existing renders only frame 3
     write_reference(tmp_path / "like.0003.exr", CAM90, CAM90.display_window)

@@ -26,7 +26,7 @@ from ..errors import UsageError
 from .plan import Plan, ShotRequest, plan
 from .task import DONE, FAILED, MISSING, SKIPPED, FrameTask, Messages, Outcome
 
-__all__ = ["ShotRequest", "ShotSettings", "Plan", "plan", "run_shot", "run_made", "run_items", "run_task", "FrameTask",
+__all__ = ["ShotRequest", "ShotSettings", "Plan", "plan", "run_shot", "run_items", "run_task", "FrameTask",
            "Outcome", "Messages", "Reporter", "PROGRESS_RE", "SCHEDULERS", "DONE", "SKIPPED", "MISSING",
            "FAILED"]
 
@@ -157,6 +157,8 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     for note in p.notes:
         if settings.warn and note.startswith("warning: "):
             settings.warn(note[len("warning: "):])
+        elif settings.log and note.startswith("log: "):
+            settings.log(note[len("log: "):])
     if not p.shot:
         item = p.items[0]
         if isinstance(item, Outcome):
@@ -178,54 +180,6 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     with _reporting(req.command, len(items), settings) as reporter:
         run_items(items, reporter, scheduler=scheduler, workers=settings.parallel, threads=settings.threads,
                   address=settings.scheduler)
-    return _summary(reporter, settings)
-
-
-def run_made(command: str, jobs: list, make, settings: ShotSettings | None = None, *,
-             skip_existing: bool = False) -> int:
-    """Run the files of a command that makes layers rather than reading them (``card``, ``cards``): each job
-    has ``number`` (its frame or sub-frame number), ``output`` and ``inputs``; ``make(job, msgs)`` renders
-    and writes one, saying what it says through ``msgs`` (:class:`~rgbaz.shot.task.Messages`).  Returns
-    the exit status, as :func:`run_shot`.
-
-    One job is a plain run: messages print at once and an error is raised.  Several are a shot's frames,
-    in order: each is reported as it ends (progress line, ``--json-log``), a failed one does not stop the
-    others, one summary names what was not done; ``skip_existing`` skips jobs whose output exists.
-    """
-    settings = settings or ShotSettings()
-    if settings.json_log and settings.no_clobber and os.path.exists(settings.json_log):
-        raise UsageError("exists and --no-clobber was given", settings.json_log)
-    if len(jobs) == 1:
-        job = jobs[0]
-        if skip_existing and job.output not in (None, "-") and os.path.exists(job.output):
-            if settings.log:
-                settings.log(f"skipped: {job.output} exists (--skip-existing)", 1)
-            return 0
-        msgs = Messages(settings.warn, settings.log, settings.echo)
-        t = time.perf_counter()
-        try:
-            make(job, msgs)
-        except Exception as e:
-            if settings.json_log:
-                _write_record(settings.json_log, _outcome_of(job.number, 1, 1, job.inputs, job.output, msgs, t, e))
-            raise
-        if settings.json_log:
-            _write_record(settings.json_log, _outcome_of(job.number, 1, 1, job.inputs, job.output, msgs, t, None))
-        return 0
-    with _reporting(command, len(jobs), settings) as reporter:
-        for k, job in enumerate(jobs, 1):
-            if skip_existing and os.path.exists(job.output):
-                reporter(Outcome(job.number, k, len(jobs), SKIPPED, list(job.inputs), job.output,
-                                 reason="output exists (--skip-existing)"))
-                continue
-            msgs = Messages()
-            t = time.perf_counter()
-            try:
-                make(job, msgs)
-                error = None
-            except Exception as e:  # a failed frame is reported and the shot goes on, as a shot's frames
-                error = e
-            reporter(_outcome_of(job.number, k, len(jobs), job.inputs, job.output, msgs, t, error))
     return _summary(reporter, settings)
 
 

@@ -414,6 +414,58 @@ def write_diff(task, payload, msgs):
     if reason:
         raise WorkError(reason, task.inputs[1])
 
+# --------------------------------------------------------------------------- card, cards
+
+def read_card(task, cache):
+    """The reference's header and this frame's textures, each read once per process (the cache): a
+    forest shares a few images, a shot one reference or one per frame.  What reading a texture says
+    (no alpha) travels with the frame that read it."""
+    from ..io.reference import read_reference
+    from ..io.texture import TextureCache, read_texture
+
+    o = task.options
+    like, fov, matrix = task.files["like"], o.get("camera_fov"), o.get("camera_matrix")
+    ref = cache.get(("card-reference", like, fov, matrix), _path_of(like),
+                    lambda: read_reference(like, fov=fov, matrix=matrix))
+    said: list = []
+    textures = TextureCache()
+    files = [task.files["textures"][k] for k in o["sprites"]]
+    for spec, path in zip(o["specs"], files, strict=True):
+        tex = cache.get(("card-texture", path, spec.colorspace), path,
+                        lambda path=path, cs=spec.colorspace: read_texture(path, cs, said.append))
+        textures.put(path, spec.colorspace, tex)
+    return ref, textures, files, said
+
+
+def compute_card(task, payload, msgs):
+    from ..ops.cards import render_cards
+
+    ref, textures, files, said = payload
+    for w in said:
+        msgs.warn(w)
+    o = task.options
+    specs, deep = o["specs"], o.get("deep", False)
+    layer = render_cards(specs, ref, o["time"], deep=deep, textures=textures, quality=o.get("quality"),
+                         log=msgs.log, warn=msgs.warn, files=files)
+    n = layer.total_samples if deep else int(np.count_nonzero(np.isfinite(layer.z))) if layer.z.size else 0
+    msgs.log(f"{task.output}: time {o['time']:g}, {len(specs)} card{'s' if len(specs) != 1 else ''}, "
+             f"window {layer.data_window.as_list()}, {n} {'samples' if deep else 'pixels'}")
+    return layer
+
+
+def write_card(task, layer, msgs):
+    """Flat: the writer of every flat command (colour half unless --float); deep: a deep EXR, ``zips``
+    where the flat default ``zip`` was asked for (OpenEXR writes only none, rle and zips deep)."""
+    if not task.options.get("deep"):
+        return write_flat(task, layer, msgs)
+    from ..io import write_deep
+
+    wo = task.options.get("write_options", {})
+    compression = wo.get("compression", "zip")
+    write_deep(layer, task.output, "zips" if compression == "zip" else compression,
+               colour_type=wo.get("colour_type"), no_clobber=wo.get("no_clobber", False),
+               **metadata_keywords(task))
+
 
 STAGES = {
     "over": (read_over, compute_over, write_flat),
@@ -424,6 +476,8 @@ STAGES = {
     "blur": (read_nothing, compute_blur, write_blur),
     "shadow": (read_shadow, compute_shadow, write_flat),
     "diff": (read_nothing, compute_diff, write_diff),
+    "card": (read_card, compute_card, write_card),
+    "cards": (read_card, compute_card, write_card),
 }
 
 #: commands whose positional inputs may stand in as empty layers (--missing black)

@@ -11,6 +11,7 @@ hundred million names.
 """
 from __future__ import annotations
 
+import math
 import os
 import re
 from dataclasses import dataclass, field
@@ -151,6 +152,8 @@ def plan(req: ShotRequest) -> Plan:
         raise UsageError(f"unknown --missing '{req.missing}' (choose from {', '.join(MISSING_POLICIES)})")
     if req.command == "blur" and not req.options.get("vectors"):
         return _plan_blur(req)
+    if req.command in CARD_COMMANDS:
+        return _plan_cards(req)
     refs = _refs(req)
     patterns = [r.pattern for r in refs if r.pattern is not None]
     out = find_pattern(req.output) if req.output not in (None, "-") else None
@@ -396,6 +399,145 @@ def _plan_blur_single(req: ShotRequest, file_refs) -> Plan:
                 raise InputError("no sub-frames on disk", patterned[0].display)
     return Plan([_task(req, None, 1, 1, specs, _plain_files(req), req.output, frozenset())], shot=False,
                 notes=notes)
+
+
+# --------------------------------------------------------------------------- card, cards
+
+#: commands that make layers from card specifications rather than read them (:func:`_plan_cards`)
+CARD_COMMANDS = ("card", "cards")
+
+
+def _card_times(req: ShotRequest, out: Pattern | None) -> list[tuple]:
+    """(number in the output's name or None, time the cards are evaluated at, frame of the reference)
+    of each file a card command writes:
+
+    * ``--frames``: one file per frame through the output pattern (``card.####.exr``);
+    * ``--time T``: one file at that (fractional) time;
+    * ``--subframes N`` with one frame or time ``T``: N files numbered 1..N through the pattern, at the
+      centres of N equal slices of ``[T - 0.5, T + 0.5)`` (what ``rgbaz blur OUT.####.exr --frames 1-N``
+      takes with its default shutter).
+
+    An animated card (a loop or a path) needs a time; a still one is rendered at time 0.
+    """
+    from ..ops.cardspec import frame_of
+
+    o = req.options
+    time, subframes = o.get("time"), o.get("subframes")
+    if req.frames is not None and time is not None:
+        raise UsageError("give --frames or --time, not both")
+    if time is not None and not math.isfinite(time):
+        raise UsageError(f"--time must be a finite number, not {time}")
+    nums = None
+    if req.frames is not None:
+        fs = frame_set(req.frames)
+        if len(fs) > MAX_FRAMES:
+            raise UsageError(f"--frames {req.frames} is {len(fs)} frames, more than {MAX_FRAMES} in one run")
+        nums = [int(f) for f in fs]
+    if subframes is not None:
+        if subframes < 1:
+            raise UsageError("--subframes must be at least 1")
+        if subframes > MAX_FRAMES:
+            raise UsageError(f"--subframes {subframes} is more than {MAX_FRAMES} files in one run")
+        if nums is not None:
+            if len(nums) != 1:
+                raise UsageError("--subframes renders the sub-frames of one frame: give one frame or --time")
+            time = float(nums[0])
+        if time is None:
+            raise UsageError("--subframes needs the frame time: give --time T or --frames F")
+        if out is None:
+            raise UsageError(f"--subframes writes {subframes} files: -o must be a pattern (e.g. sub.####.exr)")
+        return [(k + 1, time - 0.5 + (k + 0.5) / subframes, frame_of(time)) for k in range(subframes)]
+    if nums is not None:
+        if out is None and len(nums) != 1:
+            raise UsageError("--frames with several frames needs an output pattern (e.g. card.####.exr)")
+        return [(f, float(f), f) for f in nums]
+    if out is not None:
+        raise UsageError("-o is a frame pattern: give --frames (one file per frame) or --subframes N "
+                         "(the sub-frames of one frame)", req.output)
+    if time is not None:
+        return [(None, float(time), frame_of(time))]
+    if any(s.animated for s in o["specs"]):
+        raise UsageError("an animated card (--loop or --path) needs --frames or --time")
+    return [(None, 0.0, 0)]
+
+
+def _plan_cards(req: ShotRequest) -> Plan:
+    """The files of ``card`` and ``cards``: one task per frame or sub-frame (:func:`_card_times`), each
+    naming the reference it is rendered against (``--like``, a pattern gives each frame its own) and
+    the textures its cards show at its time (a sprite loop's files are listed here, once)."""
+    out = find_pattern(req.output) if req.output not in (None, "-") else None
+    times = _card_times(req, out)
+    like = req.files["like"]
+    like_pattern = find_pattern(like)
+    if like_pattern is None and not os.path.exists(_split_spec_path(like)):
+        raise InputError("no such file", _split_spec_path(like))
+    specs = req.options["specs"]
+    for s in specs:
+        if s.loop is None and not os.path.exists(s.image):
+            raise InputError("no such texture file", s.image)
+    lists = tuple(req.files.get("lists") or ())
+    shot = out is not None
+    items, total = [], len(times)
+    for i, (number, time, frame) in enumerate(times, 1):
+        ref = like_pattern.path(frame) if like_pattern is not None else like
+        sprites, textures = [], []
+        for s in specs:
+            f = s.texture_at(time)
+            if f not in textures:
+                textures.append(f)
+            sprites.append(textures.index(f))
+        files = dict(like=ref, textures=tuple(textures), lists=lists)
+        output = out.path(number) if out is not None else req.output
+        inputs = [ref, *textures, *lists]
+        if shot and req.skip_existing and os.path.exists(output):
+            items.append(Outcome(number, i, total, SKIPPED, inputs, output, reason="output exists"))
+            continue
+        if shot and req.no_clobber and os.path.exists(output):
+            items.append(Outcome(number, i, total, FAILED, inputs, output,
+                                 error=f"{output}: exists and --no-clobber was given", exit_code=2))
+            continue
+        options = dict(req.options, time=time, sprites=tuple(sprites))
+        items.append(FrameTask(req.command, number, i, total, (), output, files, options))
+    _check_card_outputs(items)
+    notes = []
+    if req.command == "cards":
+        notes.append(f"log: cards: {len(specs)} card{'s' if len(specs) != 1 else ''}, {total} "
+                     f"file{'s' if total != 1 else ''} to write")
+    return Plan(items, shot=shot, frames=[t[0] for t in times] if shot else [], notes=notes)
+
+
+def _split_spec_path(spec: str) -> str:
+    from ..io import split_spec
+    return split_spec(spec)[0]
+
+
+def _check_card_outputs(items: list):
+    """No card output may be a file the command reads (its reference, a texture, the card list or a
+    keyframe file): compared by real path and, where both exist, by device and inode.  A usage error
+    before any work, naming both; also for a single frame (the inputs are read lazily, per frame)."""
+    read: dict = {}
+    ids: dict = {}
+    for item in items:
+        for f in item.all_inputs() if isinstance(item, FrameTask) else item.inputs:
+            path = _split_spec_path(f)
+            read.setdefault(os.path.realpath(path), path)
+            try:
+                st = os.stat(path)
+                ids.setdefault((st.st_dev, st.st_ino), path)
+            except OSError:
+                pass
+    for item in items:
+        if item.output in (None, "-"):
+            continue
+        hit = read.get(os.path.realpath(item.output))
+        if hit is None:
+            try:
+                st = os.stat(item.output)
+                hit = ids.get((st.st_dev, st.st_ino))
+            except OSError:
+                pass
+        if hit is not None:
+            raise UsageError(f"is an input too ({hit}): writing it would overwrite the input", item.output)
 
 
 # --------------------------------------------------------------------------- listing (info)
