@@ -53,14 +53,19 @@ def parse_floats(text: str, n: int | tuple[int, ...], what: str) -> np.ndarray:
     return vals
 
 
+#: the narrowest --camera-fov (degrees); a 2000 mm lens on a full-frame camera sees about one degree
+MIN_FOV = 1e-3
+
+
 def perspective_camera_to_ndc(fov_x_deg: float, display: Window) -> np.ndarray:
     """Camera-to-NDC matrix of a pinhole camera with horizontal field of view ``fov_x_deg``.
 
     Square pixels over the display window: ``u = 0.5 + x / (2 z tan(fov/2))``,
     ``v = 0.5 - y / (2 z tan(fov/2) * height / width)``, ``w = z``.
     """
-    if not (0.0 < fov_x_deg < 180.0):
-        raise UsageError(f"--camera-fov must be between 0 and 180 degrees, got {fov_x_deg}")
+    if not (MIN_FOV <= fov_x_deg < 180.0):
+        # below a thousandth of a degree the projection's scale overflows what the kernels compute in
+        raise UsageError(f"--camera-fov must be at least {MIN_FOV:g} and below 180 degrees, got {fov_x_deg:g}")
     tx = math.tan(math.radians(fov_x_deg) / 2.0)
     ty = tx * display.height / display.width
     return np.array([[0.5 / tx, 0.0, 0.0, 0.0],

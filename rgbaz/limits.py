@@ -105,13 +105,14 @@ def check_window(window: Window, path: str | None, *, what: str = "data window",
                      f"or {ENV})", path)
 
 
-def check_samples(total: int, window: Window, path: str | None, *, bytes_per_sample: int = 0) -> None:
-    """Refuse a deep part with more samples than the limit."""
+def check_samples(total: int, window: Window, path: str | None, *, bytes_per_sample: int = 0,
+                  what: str = "deep part") -> None:
+    """Refuse a deep part (or the deep result ``what``) with more samples than the limit."""
     limit = max_pixels()
     if not limit or total <= limit:
         return
     size = f" (about {_bytes(total * bytes_per_sample)})" if bytes_per_sample else ""
-    raise InputError(f"deep part {_window(window)} holds {_count(total)} samples{size}, above the limit of "
+    raise InputError(f"{what} {_window(window)} holds {_count(total)} samples{size}, above the limit of "
                      f"{limit} (raise it with --max-pixels N or {ENV})", path)
 
 

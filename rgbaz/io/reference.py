@@ -61,4 +61,10 @@ def read_reference(spec: str, *, fov: float | None = None, matrix=None) -> Refer
         same = k in attrs and np.shape(attrs[k]) == np.shape(m) and np.array_equal(np.asarray(attrs[k], float), m)
         if not same:  # the file's own (type and bytes) when the camera is the file's
             keep[k] = m
-    return Reference(cam, disp_w, data_w, keep, path)
+    ref = Reference(cam, disp_w, data_w, keep, path)
+    from ..limits import check_window
+
+    # the card layer covers the display window and the reference's overscan: refused before any render
+    check_window(ref.region, path, what="the reference's display and data windows (what the cards cover)",
+                 bytes_per_pixel=20)
+    return ref

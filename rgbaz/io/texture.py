@@ -222,6 +222,7 @@ def read_texture(path: str, colorspace: str = "auto", warn: Callable | None = No
         spec = inp.spec()
         if spec.deep:
             raise InputError("is a deep image; a texture must be flat", path)
+        check_texture_size(spec, path)
         data = inp.read_image(0, 0, 0, spec.nchannels, "float")
         if data is None:
             raise InputError(f"cannot read texture: {inp.geterror() or 'read failed'}", path)
@@ -272,6 +273,35 @@ def read_texture(path: str, colorspace: str = "auto", warn: Callable | None = No
     tex = texture_from_array(rgba, unassociated=unassociated, encoded=encoded, source=path)
     tex.has_alpha = has_alpha
     return tex
+
+
+def mip_texels(width: int, height: int) -> int:
+    """Texels of a ``width x height`` texture and all its mip levels (:func:`mip_levels`)."""
+    n = width * height
+    while width > 1 or height > 1:
+        width, height = max(1, (width + 1) // 2), max(1, (height + 1) // 2)
+        n += width * height
+    return n
+
+
+def check_texture_size(spec, path: str) -> None:
+    """Refuse a texture whose header declares more pixels than ``--max-pixels`` (InputError), before it
+    is decoded: its data window as read, its display window (the texture), and the mip chain built
+    from it (about 4/3 of its texels).  A PNG of a few MB can declare 30000 x 30000 pixels."""
+    from ..limits import check_window, max_pixels
+    from ..model import Window
+
+    # a decoded texel is float32 RGBA read, then a level and its bounds: about 40 bytes
+    per = 40
+    check_window(Window(spec.x, spec.y, spec.x + spec.width - 1, spec.y + spec.height - 1), path,
+                 what="texture data window", bytes_per_pixel=per)
+    fw, fh = max(1, spec.full_width), max(1, spec.full_height)
+    check_window(Window(0, 0, fw - 1, fh - 1), path, what="texture display window", bytes_per_pixel=per)
+    limit = max_pixels()
+    total = mip_texels(fw, fh)
+    if limit and total > limit:
+        raise InputError(f"texture of {fw} x {fh} pixels has {total} texels with its mip levels, above the "
+                         f"limit of {limit} pixels (raise it with --max-pixels N or RGBAZ_MAX_PIXELS)", path)
 
 
 class TextureCache:

@@ -223,6 +223,9 @@ def card_frames(view: View, at, width, height, *, bottom, facing, normal, up, ro
         # up as close to world up as possible (the image's up where world up is along the normal)
         u = world_up - _dots(world_up, n)[:, None] * n
         weak = np.sqrt(_dots(u, u)) <= 1e-9
+        if np.any(weak & fixed):  # a given normal along the up axis leaves the card's turn undefined
+            fail(weak & fixed, "the card's normal (--normal) is parallel to its up axis (--up): give "
+                 "another --up or --normal")
         if np.any(weak & ~cyl & ~vp):
             u2 = view.up[None] - _dots(view.up[None], n)[:, None] * n
             u = np.where(weak[:, None], u2, u)
@@ -546,6 +549,9 @@ def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality
     window = boxes[0]
     for b in boxes[1:]:
         window = window.union(b)
+    from ..limits import check_window
+
+    check_window(window, ref.name, what="the cards' window", bytes_per_pixel=24)
     frag, perm, starts, poly = _scratch(window, boxes)
     h, w = window.shape
     args = (P, table, tex, bounds, window.x0, window.y0, w, h) + q.args()
@@ -575,6 +581,9 @@ def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality
     offsets = np.zeros(sub.size + 1, np.int64)
     np.cumsum(sub.ravel(), out=offsets[1:])
     n = int(offsets[-1])
+    from ..limits import check_samples
+
+    check_samples(n, box, ref.name, bytes_per_sample=20, what="the deep card layer")
     drgba = np.zeros((n, 4), np.float32)
     dz = np.zeros(n, np.float32)
     frag, perm, starts, poly = _scratch(box, boxes)
@@ -621,6 +630,13 @@ def render_cards(specs: list, ref: Reference, time: float = 0.0, *, deep: bool =
     A card wholly behind the camera leaves the layer empty (with a warning).
     """
     textures = textures or TextureCache(warn)
+    # a card far outside the camera's view overflows in its projection: it covers nothing, which
+    # render() says (-v); numpy's overflow warnings would say nothing the user can act on
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        return _render_cards(specs, ref, time, deep, textures, quality, log, warn, files)
+
+
+def _render_cards(specs, ref, time, deep, textures, quality, log, warn, files):
     view = View(ref.camera)
     placed = place_all(specs, view, time, textures, files)
     if warn:

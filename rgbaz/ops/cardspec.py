@@ -21,6 +21,11 @@ from ..camera import parse_floats
 from ..errors import InputError, UsageError
 from ..formats import ANCHOR_ALIASES, ANCHORS, COLORSPACES, FACINGS
 
+#: the largest size and distance from the origin a card takes: double precision keeps 16 digits, so a card
+#: larger than this (or placed farther) has texture coordinates, depths and products that round to
+#: nothing or overflow; no scene needs more
+MAX_WORLD = 1e15
+
 __all__ = ["ANCHORS", "COLORSPACES", "FACINGS", "CardSpec", "Keyframes", "Loop", "frame_of", "parse_size",
            "read_card_list", "spec_from_entry"]
 
@@ -58,14 +63,34 @@ class CardSpec:
             raise UsageError(f"{where}unknown facing '{self.facing}' (choose from {', '.join(FACINGS)})")
         if self.facing == "fixed" and self.normal is None:
             raise UsageError(f"{where}facing 'fixed' needs a normal (--normal X,Y,Z)")
-        if self.normal is not None and not np.linalg.norm(self.normal) > 0:
+        if self.normal is not None and not _length(self.normal) > 0:
             raise UsageError(f"{where}the normal must not be zero")
-        if not np.linalg.norm(self.up) > 0:
+        if not _length(self.up) > 0:
             raise UsageError(f"{where}the up axis must not be zero")
+        # a direction only matters by its direction: huge components (1e300) would overflow its length
+        self.normal = _tame(self.normal)
+        self.up = _tame(self.up)
+        if self.facing == "fixed":
+            n = np.asarray(self.normal, np.float64) / _length(self.normal)
+            u = np.asarray(self.up, np.float64) / _length(self.up)
+            side = u - (u @ n) * n
+            if not np.sqrt(side @ side) > 1e-9:
+                raise UsageError(f"{where}the card's normal (--normal) is parallel to its up axis (--up): "
+                                 "give another --up or --normal")
         w, h = self.size
-        if not (math.isfinite(w) and w > 0) or (h is not None and not (math.isfinite(h) and h > 0)):
-            raise UsageError(f"{where}the size must be positive (got {w}{'' if h is None else f',{h}'}): "
-                             "a card of zero size covers nothing")
+        got = f"{w:g}{'' if h is None else f',{h:g}'}"
+        if not all(math.isfinite(v) for v in (w, h) if v is not None):
+            raise UsageError(f"{where}the size must be a finite number of world units (got {got})")
+        if not (w > 0) or (h is not None and not h > 0):
+            raise UsageError(f"{where}the size must be positive (got {got}): a card of zero size covers nothing")
+        if max(v for v in (w, h) if v is not None) > MAX_WORLD:
+            raise UsageError(f"{where}the size {got} is more than {MAX_WORLD:g} world units: beyond what a card's "
+                             "placement keeps exactly (its texture would be lost to rounding)")
+        for what, points in (("--at", [self.at] if self.at is not None else []),
+                             ("the keyframes", self.path.points if self.path is not None else [])):
+            if any(not np.all(np.abs(np.asarray(p, np.float64)) <= MAX_WORLD) for p in points):
+                raise UsageError(f"{where}{what}: a position more than {MAX_WORLD:g} world units from the "
+                                 "origin is beyond what a card's placement keeps exactly")
         if not math.isfinite(self.roll):
             raise UsageError(f"{where}the roll must be a finite angle")
         if not (0.0 <= self.opacity <= 1.0):
@@ -89,6 +114,48 @@ class CardSpec:
         if self.path is not None:
             return self.path.at(time)
         return np.asarray(self.at, np.float64)
+
+
+def _length(v) -> float:
+    """The length of a direction, without overflow (a direction of 1e300s is as good as any)."""
+    v = np.asarray(v, np.float64)
+    big = float(np.max(np.abs(v))) if v.size else 0.0
+    return big * float(np.sqrt(np.sum((v / big) ** 2))) if big > 0 and math.isfinite(big) else big
+
+
+def read_text(path: str, what: str) -> str:
+    """A text file (UTF-8), or the InputError naming it: unreadable, or not text."""
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except OSError as e:
+        raise InputError(f"cannot read {what}: {e.strerror or e}", path) from None
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise InputError(f"{what} is not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start})", path) from None
+
+
+def parse_json(text: str, path: str):
+    """JSON, or the InputError naming the file: not JSON, nested too deeply for the parser, or a
+    number too long to convert."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise InputError(f"not valid JSON: {e}", path) from None
+    except RecursionError:
+        raise InputError("not valid JSON here: nested too deeply (lists or objects inside each other "
+                         "thousands of times)", path) from None
+    except ValueError:  # an integer of more digits than Python converts (4300)
+        raise InputError("not valid JSON here: a number with thousands of digits", path) from None
+
+
+def _tame(v):
+    """``v``, or the same direction with its largest component 1 when squaring it would overflow."""
+    if v is None:
+        return v
+    big = float(np.max(np.abs(np.asarray(v, np.float64))))
+    return tuple(float(c) / big for c in v) if big > 1e150 else v
 
 
 def frame_of(time: float) -> int:
@@ -125,17 +192,9 @@ class Keyframes:
     @classmethod
     def read(cls, path: str) -> Keyframes:
         """CSV (``frame,x,y,z`` per line; ``#`` comments and a header line are skipped) or JSON."""
-        try:
-            with open(path) as fh:
-                text = fh.read()
-        except OSError as e:
-            raise InputError(f"cannot read keyframes: {e.strerror or e}", path) from None
+        text = read_text(path, "the keyframe file")
         if path.lower().endswith(".json") or text.lstrip()[:1] in ("[", "{"):
-            try:
-                data = json.loads(text)
-            except json.JSONDecodeError as e:
-                raise InputError(f"not valid JSON: {e}", path) from None
-            return cls.from_json(data, path)
+            return cls.from_json(parse_json(text, path), path)
         rows = []
         for n, line in enumerate(text.splitlines(), 1):
             line = line.split("#", 1)[0].strip()
@@ -303,13 +362,7 @@ def read_card_list(path: str) -> list:
     object with the keys of ``rgbaz card``'s options (``image`` or ``loop``, ``at`` or ``path``,
     ``size``, ``anchor``, ``facing``, ``normal``, ``up``, ``roll``, ``color``, ``opacity``,
     ``loop_offset``, ``colorspace``, ``name``)."""
-    try:
-        with open(path) as fh:
-            data = json.load(fh)
-    except OSError as e:
-        raise InputError(f"cannot read the card list: {e.strerror or e}", path) from None
-    except json.JSONDecodeError as e:
-        raise InputError(f"not valid JSON: {e}", path) from None
+    data = parse_json(read_text(path, "the card list"), path)
     defaults = {}
     if isinstance(data, dict):
         defaults = data.get("defaults", {})
