@@ -648,8 +648,9 @@ def _colour_channel(a: np.ndarray, dt, name: str) -> np.ndarray:
             import warnings
 
             from ..errors import RgbazWarning
-            warnings.warn(RgbazWarning(f"--half: {n} value(s) of {name} exceed the half range (65504) and are "
-                                       "written as inf"), stacklevel=4)
+            # colour is half by --half or by default (cards, half inputs): say how to keep the values
+            warnings.warn(RgbazWarning(f"{n} value(s) of {name} exceed the half range (65504) and are written "
+                                       "as inf (colour is written as half; --float keeps them)"), stacklevel=4)
     return out
 
 

@@ -312,6 +312,8 @@ def spec_from_entry(entry: dict, base_dir: str, label: str, defaults: dict | Non
         raise InputError("a card must be a JSON object", where)
     merged = dict(defaults or {})
     merged.update(entry)
+    # null is "not given" (a card may take back a default): never a file named None
+    merged = {k: v for k, v in merged.items() if v is not None}
     unknown = sorted(set(merged) - _LIST_KEYS)
     if unknown:
         raise InputError(f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} "
@@ -333,7 +335,7 @@ def spec_from_entry(entry: dict, base_dir: str, label: str, defaults: dict | Non
             p = merged["path"]
             spec.path = Keyframes.read(rel(p)) if isinstance(p, str) else Keyframes.from_json(p, where)
         if "size" in merged:
-            spec.size = parse_size(merged["size"], f"{where}: size")
+            spec.size = parse_size(merged["size"], "size")
         spec.anchor = str(merged.get("anchor", spec.anchor))
         spec.facing = str(merged.get("facing", spec.facing))
         if "normal" in merged:

@@ -23,7 +23,7 @@ import threading
 
 import numpy as np
 
-from ..errors import InputError, UsageError, WorkError
+from ..errors import InputError, RgbazError, UsageError, WorkError
 
 # --------------------------------------------------------------------------- static inputs
 
@@ -98,7 +98,11 @@ def empty_like(spec: str, name: str, need_z: bool = False):
 
 def _layer(task, cache, spec: str, key, load, need_z=False):
     if spec in task.black:
-        return empty_like(task.black[spec], spec, need_z)
+        try:
+            return empty_like(task.black[spec], spec, need_z)
+        except RgbazError as e:  # the missing frame is this frame's problem; its stand-in's is the detail
+            raise InputError(f"no such file; --missing black takes the empty layer's window from "
+                             f"{task.black[spec]}, which cannot be read: {e}", _path_of(spec)) from None
     if spec in task.static:
         return cache.get(key, _path_of(spec), load)
     return load()

@@ -113,9 +113,14 @@ def _frame_list(req: ShotRequest, patterns: list[Pattern], what: str = "--frames
         except TooManyFrames as e:
             raise UsageError(f"{e.message}; on disk: {_disk_summary(patterns) or 'no frame pattern'}") from None
         return [int(f) for f in fs]
-    for p in patterns:
-        if p.inline:
-            return parse_frames(p.inline)
+    inline = [p for p in patterns if p.inline]
+    if inline:
+        lists = {frame_ranges(parse_frames(p.inline)): p for p in inline}
+        if len(lists) > 1:  # which one would win is not for rgbaz to guess
+            (a, pa), (b, pb) = list(lists.items())[:2]
+            raise UsageError(f"the inline frame lists disagree: {pa.text} has {a}, {pb.text} has {b}; give "
+                             "the same list, or --frames")
+        return parse_frames(inline[0].inline)
     on_disk = set()
     for p in patterns:
         on_disk.update(p.frames_on_disk())
@@ -262,6 +267,10 @@ def _subframe_mode(req: ShotRequest, pats: list) -> tuple:
     if any(t is not None for t in two):
         if not all(t is not None for t in two):
             raise UsageError("give every sub-frame input the same two tokens (frame, then sub-frame index)")
+        if req.subframes is not None:  # the sub-frame list is --subframes, and says so when it is wrong
+            n = len(frame_set(req.subframes, what="--subframes"))
+            if n > MAX_FRAMES:
+                raise UsageError(f"--subframes {req.subframes} is {n} sub-frames, more than {MAX_FRAMES} per frame")
         return "index", (req.subframes if req.subframes is not None else None)
     if req.subframes is None:
         raise UsageError("-o is a frame pattern: say how each frame's sub-frames are named, with a second "
@@ -274,6 +283,8 @@ def _subframe_mode(req: ShotRequest, pats: list) -> tuple:
                          "frame F are numbered F*N ... F*N+N-1)") from None
     if n < 1:
         raise UsageError("--subframes N: N must be at least 1")
+    if n > MAX_FRAMES:  # every output frame reads N files: a mistyped N would list billions of names
+        raise UsageError(f"--subframes {n}: more than {MAX_FRAMES} sub-frames per frame")
     return "step", n
 
 
