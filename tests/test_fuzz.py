@@ -240,3 +240,121 @@ def test_mutations_are_deterministic():
     a = [mutate(src, np.random.default_rng(5)) for _ in range(3)]
     b = [mutate(src, np.random.default_rng(5)) for _ in range(3)]
     assert a == b and any(m != src for m, _ in a)
+
+
+# --------------------------------------------------------------------------- card lists, keyframes, textures
+
+_ODD = [None, True, False, -1, 0, 3, 1e308, -1e308, 1e-320, float("inf"), float("nan"), "x", "", "1,2", "0,0,1e308",
+        [], [1], [1, 2, 3], [0, 0, 1e300], [[1, 2, 3, 4]], {"a": 1}, "\u0000\ud7ff", 10 ** 30, "a.png", "fire.##.png",
+        "p.csv", "../../etc/passwd", "nope.png", [[0, 0, 0, 10], [0, 1, 1, 10]], "fixed", "bottom", "srgb"]
+
+
+def _card_list(rng, base: list) -> bytes:
+    """A card list mutated: values swapped for odd ones, keys dropped or added, the structure bent, or
+    its text's bytes damaged."""
+    import json
+
+    cards = json.loads(json.dumps(base))
+    kind = int(rng.integers(6))
+    if kind <= 2:  # odd values
+        for _ in range(int(rng.integers(1, 4))):
+            c = cards[int(rng.integers(len(cards)))]
+            key = ["image", "loop", "at", "path", "size", "anchor", "facing", "normal", "up", "roll", "color",
+                   "opacity", "loop_offset", "colorspace", "name", "bogus"][int(rng.integers(16))]
+            if rng.random() < 0.2:
+                c.pop(key, None)
+            else:
+                c[key] = _ODD[int(rng.integers(len(_ODD)))]
+        doc = cards if rng.random() < 0.7 else {"defaults": {"size": _ODD[int(rng.integers(len(_ODD)))]},
+                                                 "cards": cards}
+        return json.dumps(doc).encode()
+    if kind == 3:  # the structure
+        return json.dumps([[cards], {"cards": {"x": 1}}, {"defaults": [], "cards": cards}, "cards", 7,
+                           {"cards": cards, "more": 1}][int(rng.integers(6))]).encode()
+    if kind == 4:  # nesting and sizes
+        return [b"[" * 50000, b"{\"a\":" * 30000, b"[" + b"1" * 6000 + b"]", b"", b"\xef\xbb\xbf[]",
+                b"[" + b"{}," * 20000 + b"{}]"][int(rng.integers(6))]
+    data = bytearray(json.dumps(cards).encode())  # the bytes: flips, cuts, non-UTF-8
+    for _ in range(int(rng.integers(1, 6))):
+        data[int(rng.integers(len(data)))] = int(rng.integers(256))
+    return bytes(data[: int(rng.integers(len(data) // 2, len(data) + 1))])
+
+
+def _keyframes(rng) -> bytes:
+    rows = [[1, 0, 0, 10], [4, 2, 1, 12]]
+    kind = int(rng.integers(4))
+    if kind == 0:
+        vals = ["nan", "inf", "1e308", "-0", "x", "", "1e-320", "99999999999999999999"]
+        text = "\n".join(",".join(str(v) if rng.random() < 0.7 else vals[int(rng.integers(len(vals)))] for v in r)
+                         for r in rows)
+        return text.encode()
+    if kind == 1:
+        return b"frame,x,y,z\n" + b"\n".join(b"1,2,3" + b",4" * int(rng.integers(0, 4)) for _ in range(3))
+    if kind == 2:
+        return [b"\xff\xfe1,0,0,10\n", b"[" * 40000, b'[{"frame": 1, "at": [1e400, 0, 0]}]', b'{"keys": 5}',
+                b"1,0,0,10\n1,0,0,11\n"][int(rng.integers(5))]
+    data = bytearray(b"1,0,0,10\n4,2,1,12\n")
+    for _ in range(int(rng.integers(1, 4))):
+        data[int(rng.integers(len(data)))] = int(rng.integers(256))
+    return bytes(data)
+
+
+def _texture(rng, png: bytes) -> bytes:
+    data = bytearray(png)
+    kind = int(rng.integers(3))
+    if kind == 0:
+        return bytes(data[: int(rng.integers(8, len(data)))])
+    if kind == 1:  # the IHDR's width and height (bytes 16..23): a small file that declares a huge image
+        data[16:24] = struct.pack(">II", int(rng.integers(1, 1 << 31)), int(rng.integers(1, 1 << 31)))
+        return bytes(data)
+    for _ in range(int(rng.integers(1, 8))):
+        data[int(rng.integers(len(data)))] = int(rng.integers(256))
+    return bytes(data)
+
+
+def test_card_lists_keyframes_and_textures_mutated(tmp_path):
+    """Card inputs mutated (JSON card lists, CSV and JSON keyframes, PNG textures): every run exits
+    0 or 2 with one error line, no traceback, in bounded time and memory."""
+    import json
+
+    from test_cards import CAM90, write_png, write_reference
+
+    write_reference(tmp_path / "like.exr", CAM90, CAM90.display_window)
+    # RGBAZ_FUZZ_CARDS=N and RGBAZ_FUZZ_CARD_SEED=S make a bigger or another run
+    rng = np.random.default_rng(int(os.environ.get("RGBAZ_FUZZ_CARD_SEED", "2121")))
+    write_png(tmp_path / "a.png", (rng.random((16, 16, 4)) * 255).astype(np.uint8))
+    for k in (1, 2):
+        write_png(tmp_path / f"fire.{k:02d}.png", (rng.random((4, 4, 4)) * 255).astype(np.uint8))
+    (tmp_path / "p.csv").write_text("1,0,0,10\n4,2,1,12\n")
+    base = [{"image": "a.png", "at": [0, 0, 10], "size": 2},
+            {"loop": "fire.##.png", "path": "p.csv", "size": [1, 2], "facing": "cylindrical", "roll": 10}]
+    png = (tmp_path / "a.png").read_bytes()
+    like = str(tmp_path / "like.exr")
+    limit = ["--max-pixels", "4000000"]
+    jobs = []
+    for k in range(int(os.environ.get("RGBAZ_FUZZ_CARDS", "36"))):
+        out = str(tmp_path / f"card{k}.exr")
+        which = k % 3
+        if which == 0:
+            f = tmp_path / f"list{k}.json"
+            f.write_bytes(_card_list(rng, base))
+            args = ["cards", str(f), "--like", like, "--time", "2", *limit, "-o", out]
+        elif which == 1:
+            f = tmp_path / (f"keys{k}.csv" if k % 2 else f"keys{k}.json")
+            f.write_bytes(_keyframes(rng))
+            args = ["card", str(tmp_path / "a.png"), "--like", like, "--path", str(f), "--time", "1.5",
+                    "--subframes", "2", *limit, "-o", str(tmp_path / f"sub{k}.####.exr")]
+        else:
+            f = tmp_path / f"tex{k}.png"
+            f.write_bytes(_texture(rng, png))
+            args = ["card", str(f), "--like", like, "--at", "0,0,10", *(["--deep"] if k % 2 else []), *limit,
+                    "-o", out]
+        jobs.append({"id": len(jobs), "file": str(f), "args": args})
+    assert json.loads(json.dumps(base)) == base
+    t0 = time.time()
+    results = run_in_two(jobs, HANG_SECONDS)
+    problems = [f"rgbaz {' '.join(r['args'][:1])} {r['file']}: {why}" for r in results if (why := _problem(r))]
+    assert not problems, f"{len(problems)} of {len(jobs)} runs:\n" + "\n".join(problems[:40])
+    codes = [r["rc"] for r in results]
+    assert 0 in codes and 2 in codes  # the mutations make both good and bad inputs
+    print(f"{len(jobs)} card runs in {time.time() - t0:.1f} s")

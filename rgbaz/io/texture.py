@@ -214,7 +214,11 @@ def read_texture(path: str, colorspace: str = "auto", warn: Callable | None = No
         check_file(path, path)
     config = oiio.ImageSpec()
     config.attribute("oiio:UnassociatedAlpha", 1)  # we premultiply ourselves, after linearising
-    inp = oiio.ImageInput.open(path, config)
+    from .quiet import library_output
+
+    # libpng, libtiff and OpenEXR print their complaints on stderr: the error below says it in one line
+    with library_output():
+        inp = oiio.ImageInput.open(path, config)
     if inp is None:
         msg = (oiio.geterror() or "cannot be read as an image").strip().splitlines()
         raise InputError(f"cannot read texture: {msg[0] if msg else 'unknown format'}", path)
@@ -223,7 +227,8 @@ def read_texture(path: str, colorspace: str = "auto", warn: Callable | None = No
         if spec.deep:
             raise InputError("is a deep image; a texture must be flat", path)
         check_texture_size(spec, path)
-        data = inp.read_image(0, 0, 0, spec.nchannels, "float")
+        with library_output():
+            data = inp.read_image(0, 0, 0, spec.nchannels, "float")
         if data is None:
             raise InputError(f"cannot read texture: {inp.geterror() or 'read failed'}", path)
     finally:

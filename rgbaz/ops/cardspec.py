@@ -348,7 +348,7 @@ def spec_from_entry(entry: dict, base_dir: str, label: str, defaults: dict | Non
             spec.color = _vector(col, 3, "color", where)
         spec.opacity = float(merged.get("opacity", 1.0))
         spec.colorspace = str(merged.get("colorspace", "auto"))
-    except (TypeError, ValueError) as e:
+    except (TypeError, ValueError, OverflowError) as e:  # OverflowError: int(Infinity)
         raise InputError(f"bad value: {e}", where) from None
     except UsageError as e:
         raise InputError(e.message, where) from None
