@@ -210,3 +210,32 @@ def test_disagreeing_inline_frame_lists_are_refused(tmp_path):
     r = run_rgbaz("over", tmp_path / "a.1-2#.exr", tmp_path / "b.5-6#.exr", "-o", tmp_path / "o.####.exr")
     one_line_error(r, "inline", "1-2", "5-6")
     assert not list(tmp_path.glob("o.*"))
+
+
+# ---------------------------------------------------------------- file names that are not UTF-8
+
+def test_an_input_named_with_a_non_utf8_byte_simply_reads(tmp_path):
+    import os
+
+    d = os.fsdecode(tmp_path)
+    name = os.path.join(d, os.fsdecode(b"fg\xff.exr"))  # a POSIX name is bytes; Python keeps 0xff as a surrogate
+    _flat(tmp_path / "fg.exr", 0.25)
+    _flat(tmp_path / "bg.exr", 0.5)
+    os.link(tmp_path / "fg.exr", name)
+    r = run_rgbaz("over", name, tmp_path / "bg.exr", "-o", tmp_path / "o1.exr")
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    r = run_rgbaz("over", tmp_path / "fg.exr", tmp_path / "bg.exr", "-o", tmp_path / "o2.exr")
+    from rgbaz.io import read_layer
+
+    a, b = read_layer(str(tmp_path / "o1.exr")), read_layer(str(tmp_path / "o2.exr"))
+    assert a.rgba.tobytes() == b.rgba.tobytes()
+    r = run_rgbaz("info", name, input=b"")  # bytes out: the name is printed as the bytes it is
+    assert r.returncode == 0 and b"fg\xff.exr: 1 part" in r.stdout, r.stderr
+    # a texture and a reference so named
+    write_reference(os.path.join(d, os.fsdecode(b"like\xfe.exr")), CAM90, CAM90.display_window)
+    tex = os.path.join(d, os.fsdecode(b"t\xe9.png"))
+    write_png(tmp_path / "t.png", np.full((4, 4, 4), 200, np.uint8))
+    os.link(tmp_path / "t.png", tex)
+    r = run_rgbaz("card", tex, "--like", os.path.join(d, os.fsdecode(b"like\xfe.exr")), "--at", "0,0,10",
+                  "-o", tmp_path / "c.exr")
+    assert r.returncode == 0 and r.stderr == "", r.stderr

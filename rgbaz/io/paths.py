@@ -100,9 +100,46 @@ def local_path(path: str) -> str:
     if path in _spooled:
         return _spooled[path]
     if not _read_once(path):
-        return path
+        return binding_path(path)
     _spooled[path] = _spool(path)
     return _spooled[path]
+
+
+def binding_path(path: str) -> str:
+    """A name of ``path`` the C++ bindings take.  They take only UTF-8 text, while a POSIX file name
+    is any bytes (Python keeps the others as surrogates, os.fsdecode): such a file is read through a
+    UTF-8 symbolic link to it in the temporary folder, with the same extension (OpenImageIO picks the
+    format by it), made once per run and removed at exit."""
+    try:
+        path.encode("utf-8")
+        return path
+    except UnicodeEncodeError:
+        pass
+    if path in _aliases:
+        return _aliases[path]
+    import tempfile
+    import uuid
+
+    from .tempfiles import live_temps, temp_prefix
+
+    ext = os.path.splitext(path)[1]
+    try:
+        ext.encode("utf-8")
+    except UnicodeEncodeError:
+        ext = ""
+    alias = os.path.join(tempfile.gettempdir(), f"{temp_prefix(False)}{uuid.uuid4().hex[:8]}.tmp{ext}")
+    try:
+        os.symlink(os.path.abspath(path), alias)
+    except OSError as e:
+        raise InputError(f"cannot be read: its name is not UTF-8 and no link to it can be made ({e.strerror or e})",
+                         path) from None
+    live_temps.add(alias)
+    _aliases[path] = alias
+    return alias
+
+
+#: path (not UTF-8) -> the UTF-8 link the bindings read it through
+_aliases: dict[str, str] = {}
 
 
 def view_spec(spec: str, view: str) -> str:

@@ -214,11 +214,12 @@ def read_texture(path: str, colorspace: str = "auto", warn: Callable | None = No
         check_file(path, path)
     config = oiio.ImageSpec()
     config.attribute("oiio:UnassociatedAlpha", 1)  # we premultiply ourselves, after linearising
+    from .paths import binding_path
     from .quiet import library_output
 
     # libpng, libtiff and OpenEXR print their complaints on stderr: the error below says it in one line
     with library_output():
-        inp = oiio.ImageInput.open(path, config)
+        inp = oiio.ImageInput.open(binding_path(path), config)
     if inp is None:
         msg = (oiio.geterror() or "cannot be read as an image").strip().splitlines()
         raise InputError(f"cannot read texture: {msg[0] if msg else 'unknown format'}", path)
