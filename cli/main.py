@@ -199,7 +199,7 @@ def main(argv=None):
     global _quiet
     _quiet = "-q" in argv or "--quiet" in argv
     warnings.showwarning = _show_warning
-    from rgbaz.errors import Interrupted, RgbazError
+    from rgbaz.errors import Interrupted, RgbazError, describe
 
     try:
         rv = cli.main(args=argv, prog_name="rgbaz", standalone_mode=False)
@@ -209,8 +209,7 @@ def main(argv=None):
     except click.exceptions.Exit as e:
         sys.exit(e.exit_code)
     except Interrupted as e:
-        _error(f"{'interrupted' if e.name == 'SIGINT' else 'terminated'} ({e.name}); "
-               "no partial output was left")
+        _error(describe(e)[0])
         sys.exit(e.exit_code)
     except (click.Abort, KeyboardInterrupt):
         _error("interrupted (SIGINT); no partial output was left")
@@ -227,18 +226,11 @@ def main(argv=None):
         if debug:
             import traceback
             traceback.print_exc()
-        if isinstance(e, RgbazError):
-            _error(str(e))
-            sys.exit(e.exit_code)
-        if isinstance(e, MemoryError):
-            _error("out of memory (a smaller --max-pixels refuses such inputs before they are read)")
-            sys.exit(1)
-        if isinstance(e, OSError):
-            where = f"{e.filename}: " if getattr(e, "filename", None) else ""
-            _error(f"{where}{e.strerror or e}")
-            sys.exit(1)
-        _error(f"internal error: {type(e).__name__}: {e} (run with --debug for a traceback)")
-        sys.exit(1)
+        message, code = describe(e)
+        if not isinstance(e, (RgbazError, MemoryError, OSError)):
+            message += " (run with --debug for a traceback)"
+        _error(message)
+        sys.exit(code)
     sys.exit(0)
 
 

@@ -45,6 +45,33 @@ class RgbazWarning(UserWarning):
     one line, ``rgbaz: warning: what``."""
 
 
+def describe(error: BaseException) -> tuple[str, int]:
+    """``(one-line message, exit status)`` of any error: the one place an error becomes what the user reads.
+
+    The CLI prints ``rgbaz: error: MESSAGE`` and exits with the status; a shot's failed frame
+    reports the same message in its progress line and JSON record; ``rgbaz batch`` and ``info``
+    use it per command and per file.
+
+    >>> describe(InputError("no such file", "a.exr"))
+    ('a.exr: no such file', 2)
+    >>> describe(FileNotFoundError(2, "No such file or directory", "b.exr"))
+    ('b.exr: No such file or directory', 1)
+    >>> describe(KeyError("x"))[1]
+    1
+    """
+    if isinstance(error, RgbazError):
+        return str(error).replace("\n", " "), error.exit_code
+    if isinstance(error, Interrupted):
+        what = "interrupted" if error.name == "SIGINT" else "terminated"
+        return f"{what} ({error.name}); no partial output was left", error.exit_code
+    if isinstance(error, MemoryError):
+        return "out of memory (a smaller --max-pixels refuses such inputs before they are read)", 1
+    if isinstance(error, OSError):
+        where = f"{error.filename}: " if getattr(error, "filename", None) else ""
+        return f"{where}{error.strerror or error}".replace("\n", " "), 1
+    return f"internal error: {type(error).__name__}: {error}".replace("\n", " "), 1
+
+
 class Interrupted(BaseException):
     """SIGINT, SIGTERM or SIGHUP arrived (raised by the CLI's signal handler, so that every
     ``finally`` and the atomic writer's clean-up run; exit status 128 + the signal number).
