@@ -216,7 +216,7 @@ def test_outputs_identical_whatever_the_threads_and_workers(shot, capsys):
     for f in range(1, 6):
         blobs = {data(d / f"{name}.{f:04d}.exr") for name, _ in runs}
         assert len(blobs) == 1
-    assert not [p for p in d.iterdir() if p.name.startswith(".rgbaz")]  # the staging folders are gone
+    assert not [p for p in d.iterdir() if p.name.startswith(".rgbaz")]  # no temporary file is left
 
 
 def test_every_command_takes_patterns(tmp_path, capsys):

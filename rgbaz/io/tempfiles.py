@@ -13,6 +13,7 @@ from __future__ import annotations
 import atexit
 import os
 import re
+import shutil
 import tempfile
 import time
 
@@ -20,6 +21,9 @@ import time
 STALE_SECONDS = 300
 TEMP_PREFIX = ".rgbaz-"
 _STALE_NAME = re.compile(r"^\.?rgbaz-(?P<host>[A-Za-z0-9_]*)-(?P<pid>\d+)-[^/]*\.tmp")
+#: the staging folders that ``--parallel`` and ``--scheduler`` runs of earlier versions made beside the
+#: outputs (``.rgbaz-staging-PID-XXXXXXXX``, no host in the name): removed once stale, like the files
+_STALE_STAGING = re.compile(r"^\.rgbaz-staging-(?P<pid>\d+)-[0-9a-f]{8}\Z")
 
 #: temporary files of this process that are not yet renamed into place or removed
 live_temps: set[str] = set()
@@ -59,16 +63,21 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def clean_stale(folder: str, now: float | None = None) -> list[str]:
+def clean_stale(folder: str, now: float | None = None, pids=None) -> list[str]:
     """Remove rgbaz temporary files in ``folder`` left by killed runs; returns the names removed.
 
     Only files of this host whose PID is not alive and that were last
     modified :data:`STALE_SECONDS` or more ago: a run writing on another
-    machine (a shared folder) or still alive is never touched.
+    machine (a shared folder) or still alive is never touched.  ``pids``: the
+    PIDs of processes that this run started and saw end (``--parallel``'s
+    workers): their files go at once, whatever their age.  Staging folders of
+    earlier versions' ``--parallel`` runs (``.rgbaz-staging-PID-*``) whose
+    process is gone go too, under the same age rule.
     """
     removed = []
     host = _host_tag()
     now = time.time() if now is None else now
+    ours = set(pids or ())
     try:
         entries = os.scandir(folder)
     except OSError:
@@ -78,16 +87,36 @@ def clean_stale(folder: str, now: float | None = None) -> list[str]:
             if not e.name.startswith((TEMP_PREFIX, TEMP_PREFIX[1:])):
                 continue
             m = _STALE_NAME.match(e.name)
-            if not m or m["host"] != host or _pid_alive(int(m["pid"])):
+            if not m:
+                _clean_staging(e, now, removed)
+                continue
+            pid = int(m["pid"])
+            if m["host"] != host or _pid_alive(pid):
                 continue
             try:
-                if not e.is_file(follow_symlinks=False) or now - e.stat(follow_symlinks=False).st_mtime < STALE_SECONDS:
+                if not e.is_file(follow_symlinks=False):
+                    continue
+                if pid not in ours and now - e.stat(follow_symlinks=False).st_mtime < STALE_SECONDS:
                     continue
                 os.unlink(e.path)
                 removed.append(e.name)
             except OSError:
                 pass
     return removed
+
+
+def _clean_staging(e: os.DirEntry, now: float, removed: list) -> None:
+    m = _STALE_STAGING.match(e.name)
+    if not m or _pid_alive(int(m["pid"])):
+        return
+    try:
+        if not e.is_dir(follow_symlinks=False) or now - e.stat(follow_symlinks=False).st_mtime < STALE_SECONDS:
+            return
+    except OSError:
+        return
+    shutil.rmtree(e.path, ignore_errors=True)
+    if not os.path.lexists(e.path):
+        removed.append(e.name)
 
 
 def anonymous_file(prefix: str = "rgbaz-") -> tuple[int, str]:

@@ -68,6 +68,9 @@ def _which(settings: ShotSettings) -> str:
     if settings.scheduler is not None:
         if settings.parallel and settings.parallel > 1:
             raise UsageError("--parallel runs frames on this machine, --scheduler on a Dask cluster: give one")
+        from .runner import check_scheduler_address
+
+        check_scheduler_address(settings.scheduler)
         return "dask"
     if settings.parallel and settings.parallel > 1:
         return "processes"
@@ -85,16 +88,27 @@ def run_plain(task: FrameTask, settings: ShotSettings):
         result = compute(task, read(task, StaticCache()), msgs)
         write(task, result, msgs)
     except Exception as e:
-        _plain_record(task, settings, msgs, t, e)
+        _record_failure(_plain_record, task, settings, msgs, t, e)
         raise
     _plain_record(task, settings, msgs, t, None)
+
+
+def _record_failure(write, *args) -> None:
+    """Log a failed single run; the run's own error is the one reported (a log that cannot be written
+    as well is secondary: the exit status is the work's)."""
+    from ..errors import RgbazError
+
+    try:
+        write(*args)
+    except (RgbazError, OSError):
+        pass
 
 
 def _plain_record(task: FrameTask, settings: ShotSettings, msgs: Messages, t: float, error):
     """``--json-log`` of a plain run: its one line."""
     if settings.json_log:
         _write_record(settings.json_log, _outcome_of(task.frame, 1, 1, task.all_inputs(), task.output, msgs, t,
-                                                     error))
+                                                     error), settings.no_clobber)
 
 
 def _outcome_of(frame, index: int, total: int, inputs, output, msgs: Messages, t: float, error) -> Outcome:
@@ -108,16 +122,53 @@ def _outcome_of(frame, index: int, total: int, inputs, output, msgs: Messages, t
     return o
 
 
-def _write_record(path: str, outcome: Outcome) -> None:
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write(json.dumps(outcome.record(), allow_nan=False) + "\n")
+def _write_record(path: str, outcome: Outcome, no_clobber: bool = False) -> None:
+    """A single run's JSON log: its one line, written atomically (a full disk leaves the old log, or none,
+    and the error names the log)."""
+    from ..io.atomic import atomic_write
+
+    text = json.dumps(outcome.record(), allow_nan=False) + "\n"
+
+    def fill(tmp):
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text)
+
+    atomic_write(path, fill, no_clobber=no_clobber)
+
+
+def check_json_log(settings: ShotSettings) -> None:
+    """``--json-log`` that cannot be written is a usage error naming it, before any work: a missing folder,
+    a folder, a path through a file, a block device, ``--no-clobber`` and it exists."""
+    path = settings.json_log
+    if path is None:
+        return
+    from ..errors import RgbazError
+    from ..io.atomic import FILE, resolve_output
+
+    if path == "":
+        raise UsageError("the JSON log path is empty (--json-log '')")
+    if path == "-":
+        return  # a file named '-' (the log is never standard output)
+    try:
+        kind, real = resolve_output(path, settings.no_clobber)
+    except RgbazError as e:
+        raise UsageError(f"cannot write the JSON log: {e.message.removeprefix('cannot write: ')}", path) from None
+    if kind == FILE:
+        folder = os.path.dirname(os.path.abspath(real))
+        if not os.access(folder, os.W_OK) or (os.path.exists(real) and not os.access(real, os.W_OK)):
+            raise UsageError("cannot write the JSON log: permission denied", path)
 
 
 @contextmanager
-def _reporting(command: str, total: int, settings: ShotSettings):
-    """A :class:`~rgbaz.shot.report.Reporter` for ``total`` frames with the JSON log open, closed after."""
-    from .report import Reporter
+def _reporting(command: str, total: int, settings: ShotSettings, single: bool = False):
+    """A :class:`~rgbaz.shot.report.Reporter` for ``total`` frames with the JSON log open, closed after.
 
+    Every run that reports frames goes through here (shots, card shots, one frame on a cluster), so the
+    JSON log is checked before any work and a log that cannot be written stops the run with the summary
+    (:class:`~rgbaz.shot.report.StopShot`, from whichever thread or process gave the outcome)."""
+    from .report import Reporter, StopShot
+
+    check_json_log(settings)
     log_file = None
     if settings.json_log:
         try:
@@ -125,20 +176,41 @@ def _reporting(command: str, total: int, settings: ShotSettings):
         except OSError as e:
             raise UsageError(f"cannot write the JSON log: {e.strerror or e}", settings.json_log) from None
     reporter = Reporter(command, total, quiet=settings.quiet, verbose=settings.verbose, bar=settings.bar,
-                        json_log=log_file, err=settings.err, out=settings.out)
+                        json_log=log_file, err=settings.err, out=settings.out, json_log_path=settings.json_log,
+                        single=single)
     try:
         yield reporter
+    except StopShot:
+        pass  # the reporter said why; the summary follows
     finally:
         reporter.close()
         if log_file is not None:
-            log_file.close()
+            try:
+                log_file.close()
+            except OSError as e:
+                if reporter.failure is None:
+                    from ..errors import WorkError
+
+                    reporter.failure = WorkError(f"cannot write the JSON log: {e.strerror or e}", settings.json_log)
+                    reporter.err(f"rgbaz: error: {reporter.failure}")
+            if reporter.failure is not None:
+                _remove_if_empty(settings.json_log)
+
+
+def _remove_if_empty(path: str) -> None:
+    """A log that could not take its first line is not left behind as an empty file."""
+    try:
+        if os.path.isfile(path) and not os.path.islink(path) and os.path.getsize(path) == 0:
+            os.unlink(path)
+    except OSError:
+        pass
 
 
 def _summary(reporter, settings: ShotSettings) -> int:
     """Print the shot's summary line (always when it failed) and return its exit status."""
     code = reporter.exit_code()
-    if not settings.quiet or code:
-        (settings.err or _stderr)(reporter.summary())
+    if not reporter.single and (not settings.quiet or code):
+        reporter.err(reporter.summary())
     return code
 
 
@@ -151,8 +223,7 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     settings = settings or ShotSettings()
     req.no_clobber = req.no_clobber or settings.no_clobber
     scheduler = _which(settings)
-    if settings.json_log and settings.no_clobber and os.path.exists(settings.json_log):
-        raise UsageError("exists and --no-clobber was given", settings.json_log)
+    check_json_log(settings)
     p = plan(req)
     for note in p.notes:
         if settings.warn and note.startswith("warning: "):
@@ -165,17 +236,17 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
             if settings.log:
                 settings.log(f"skipped: {item.output} exists (--skip-existing)", 1)
             return 0
-        if scheduler == "pipeline" or scheduler == "serial":
+        if scheduler in ("pipeline", "serial", "processes"):  # --parallel has nothing to share out
             run_plain(item, settings)
             return 0
-        # one frame on a cluster: still one frame, reported like a shot; callbacks stay here
+        # one frame on a cluster: it says what the single-frame command says; callbacks stay here
         from dataclasses import replace
         p = Plan([replace(item, options={k: v for k, v in item.options.items() if k != "progress"})], shot=True)
     shot_id = uuid.uuid4().hex
     items = [i if isinstance(i, Outcome) else _with_shot_id(i, shot_id) for i in p.items]
     from .runner import run_items
 
-    with _reporting(req.command, len(items), settings) as reporter:
+    with _reporting(req.command, len(items), settings, single=not p.shot or items[0].frame is None) as reporter:
         run_items(items, reporter, scheduler=scheduler, workers=settings.parallel, threads=settings.threads,
                   address=settings.scheduler)
     return _summary(reporter, settings)
@@ -193,8 +264,7 @@ def run_made(command: str, jobs: list, make, settings: ShotSettings | None = Non
     others, one summary names what was not done; ``skip_existing`` skips jobs whose output exists.
     """
     settings = settings or ShotSettings()
-    if settings.json_log and settings.no_clobber and os.path.exists(settings.json_log):
-        raise UsageError("exists and --no-clobber was given", settings.json_log)
+    check_json_log(settings)
     if len(jobs) == 1:
         job = jobs[0]
         if skip_existing and job.output not in (None, "-") and os.path.exists(job.output):
@@ -207,10 +277,12 @@ def run_made(command: str, jobs: list, make, settings: ShotSettings | None = Non
             make(job, msgs)
         except Exception as e:
             if settings.json_log:
-                _write_record(settings.json_log, _outcome_of(job.number, 1, 1, job.inputs, job.output, msgs, t, e))
+                _record_failure(_write_record, settings.json_log,
+                                _outcome_of(job.number, 1, 1, job.inputs, job.output, msgs, t, e), settings.no_clobber)
             raise
         if settings.json_log:
-            _write_record(settings.json_log, _outcome_of(job.number, 1, 1, job.inputs, job.output, msgs, t, None))
+            _write_record(settings.json_log, _outcome_of(job.number, 1, 1, job.inputs, job.output, msgs, t, None),
+                          settings.no_clobber)
         return 0
     with _reporting(command, len(jobs), settings) as reporter:
         for k, job in enumerate(jobs, 1):
@@ -227,11 +299,6 @@ def run_made(command: str, jobs: list, make, settings: ShotSettings | None = Non
                 error = e
             reporter(_outcome_of(job.number, k, len(jobs), job.inputs, job.output, msgs, t, error))
     return _summary(reporter, settings)
-
-
-def _stderr(line: str):
-    import sys
-    print(line, file=sys.stderr, flush=True)
 
 
 def _with_shot_id(task: FrameTask, shot_id: str) -> FrameTask:

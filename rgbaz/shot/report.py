@@ -11,44 +11,116 @@ seconds, warnings (and error, reason, timings).  The summary is one line
 naming every frame that was not done.  Exit status: 0 when every frame
 was done or deliberately skipped, 2 when a frame's input was missing or
 bad (or the usage was), 1 when a frame failed while working.
+
+If the JSON log cannot be written (a full disk), the run stops: the
+reporter raises :class:`StopShot` from whichever thread gave it the
+outcome, the scheduler drops the frames not started, and the summary
+names the log (exit 1).  If stderr or stdout is gone (``2>&1 | head -1``),
+what would be printed there is dropped and the work goes on; the exit
+status is what it would have been.
 """
 from __future__ import annotations
 
+import errno
 import json
+import os
 import re
 import sys
 import threading
 
+from ..errors import WorkError
 from ..sequence import frame_ranges
 from .task import DONE, FAILED, MISSING, SKIPPED, Outcome
 
 PROGRESS_RE = re.compile(r"^rgbaz: frame (-?\d+) \((\d+)/(\d+)\) (done|skipped|missing|failed) (\d+\.\d+) s$")
 
 
+class StopShot(BaseException):
+    """The run must stop now (the JSON log cannot be written): raised by the reporter.  A BaseException,
+    like :class:`~rgbaz.errors.Interrupted`, so that no frame's ``except Exception`` takes it for that
+    frame's failure."""
+
+    def __init__(self, error: WorkError):
+        super().__init__(str(error))
+        self.error = error
+
+
+def _gone(e: BaseException) -> bool:
+    """A write failed because the reader of a pipe went away (or the stream was closed)."""
+    return isinstance(e, BrokenPipeError) or isinstance(e, ValueError) or (
+        isinstance(e, OSError) and e.errno in (errno.EPIPE, errno.ECONNRESET))
+
+
+def _silence(fd: int) -> None:
+    """Point a standard descriptor whose reader is gone at /dev/null: the text still buffered, and every
+    later write (a warning, the interpreter's flush at exit), then go nowhere instead of failing."""
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, fd)
+        os.close(null)
+    except OSError:
+        pass
+
+
 class Reporter:
-    """Collects outcomes (from any thread) and prints them as they come."""
+    """Collects outcomes (from any thread) and prints them as they come.
+
+    ``single``: the run is one frame of a command with no frame pattern (on a Dask cluster): it says
+    what the single-frame command says (warnings, errors, stdout), with no progress line or summary.
+    """
 
     def __init__(self, command: str, total: int, *, quiet: bool = False, verbose: int = 0, bar: bool = False,
-                 json_log=None, err=None, out=None):
+                 json_log=None, err=None, out=None, json_log_path: str | None = None, single: bool = False):
         self.command = command
         self.total = total
         self.quiet = quiet
         self.verbose = verbose
-        self.err = err or (lambda s: print(s, file=sys.stderr, flush=True))
-        self.out = out or (lambda s: print(s, flush=True))
+        self.single = single
+        self._err = err or (lambda s: print(s, file=sys.stderr, flush=True))
+        self._out = out or (lambda s: print(s, flush=True))
+        self._err_gone = self._out_gone = False
         self.json_log = json_log  # an open text file or None
+        self.json_log_path = json_log_path
+        #: the failure that stopped the run (the JSON log could not be written), or None
+        self.failure: WorkError | None = None
         self.outcomes: list[Outcome] = []
         self._lock = threading.Lock()
         self._bar = None
         self._next_stdout = 1
         self._held: dict[int, list] = {}
-        if bar and not quiet and total > 1:
+        if bar and not quiet and total > 1 and not single:
             import click
             self._bar = click.progressbar(length=total, label=f"rgbaz {command}", file=click.get_text_stream("stderr"))
             self._bar.__enter__()
 
+    def err(self, line: str) -> None:
+        """A line on stderr; once its reader is gone, nothing (the work goes on)."""
+        if self._err_gone:
+            return
+        try:
+            self._err(line)
+        except (OSError, ValueError) as e:
+            if not _gone(e):
+                raise
+            self._err_gone = True
+            _silence(2)
+
+    def out(self, text: str) -> None:
+        """Text on stdout (diff's reports); once its reader is gone, nothing."""
+        if self._out_gone:
+            return
+        try:
+            self._out(text)
+        except (OSError, ValueError) as e:
+            if not _gone(e):
+                raise
+            self._out_gone = True
+            _silence(1)
+
     def __call__(self, o: Outcome):
         with self._lock:
+            if self.failure is not None:  # the run is stopping: a frame still in flight is not reported
+                raise StopShot(self.failure)
             self.outcomes.append(o)
             label = f"frame {o.frame}: " if o.frame is not None else ""
             if not self.quiet:
@@ -63,12 +135,24 @@ class Reporter:
                 self.err(f"rgbaz: {label}skipped: {o.reason}")
             self._stdout(o)
             if self._bar is not None:
-                self._bar.update(1)
-            elif not self.quiet:
+                try:
+                    self._bar.update(1)
+                except (OSError, ValueError) as e:
+                    if not _gone(e):
+                        raise
+                    self._err_gone, self._bar = True, None
+                    _silence(2)
+            elif not self.quiet and not self.single:
                 self.err(f"rgbaz: frame {o.frame} ({o.index}/{o.total}) {o.status} {o.seconds:.3f} s")
             if self.json_log is not None:
-                self.json_log.write(json.dumps(o.record(), allow_nan=False) + "\n")
-                self.json_log.flush()
+                try:
+                    self.json_log.write(json.dumps(o.record(), allow_nan=False) + "\n")
+                    self.json_log.flush()
+                except OSError as e:
+                    self.failure = WorkError(f"cannot write the JSON log: {e.strerror or e}",
+                                             self.json_log_path or getattr(self.json_log, "name", None))
+                    self.err(f"rgbaz: error: {self.failure}; the run stops")
+                    raise StopShot(self.failure) from None
 
     def _stdout(self, o: Outcome):
         """Standard output (diff's reports) in frame order, whatever order the frames finish in."""
@@ -80,7 +164,13 @@ class Reporter:
 
     def close(self):
         if self._bar is not None:
-            self._bar.__exit__(None, None, None)
+            try:
+                self._bar.__exit__(None, None, None)
+            except (OSError, ValueError) as e:
+                if not _gone(e):
+                    raise
+                self._err_gone = True
+                _silence(2)
             self._bar = None
         for k in sorted(self._held):
             for text in self._held.pop(k):
@@ -89,7 +179,7 @@ class Reporter:
     def exit_code(self) -> int:
         bad = [o for o in self.outcomes if o.status in (MISSING, FAILED)]
         if not bad:
-            return 0
+            return 1 if self.failure is not None else 0
         return 2 if any(o.exit_code == 2 for o in bad) else 1
 
     def summary(self) -> str:
@@ -97,12 +187,21 @@ class Reporter:
               for s in (DONE, SKIPPED, MISSING, FAILED)}
         parts = [f"{len(by[DONE])} done"]
         if by[SKIPPED]:
-            parts.append(f"{len(by[SKIPPED])} skipped ({frame_ranges(o.frame for o in by[SKIPPED])})")
+            parts.append(f"{len(by[SKIPPED])} skipped ({_ranges(by[SKIPPED])})")
         if by[MISSING]:
-            parts.append(f"{len(by[MISSING])} missing an input ({frame_ranges(o.frame for o in by[MISSING])})")
+            parts.append(f"{len(by[MISSING])} missing an input ({_ranges(by[MISSING])})")
         if by[FAILED]:
             parts.append(f"{len(by[FAILED])} failed ("
-                         + "; ".join(f"{o.frame}: {o.error}" for o in by[FAILED]) + ")")
-        frames = [o.frame for o in self.outcomes]
-        return (f"rgbaz: {self.command}: {len(self.outcomes)} of {self.total} frames "
-                f"({frame_ranges(frames)}): " + ", ".join(parts) + f"; exit {self.exit_code()}")
+                         + "; ".join(o.error if o.frame is None else f"{o.frame}: {o.error}" for o in by[FAILED])
+                         + ")")
+        if self.failure is not None:
+            parts.append(f"stopped ({self.failure})")
+        # frame None: a command with no frame pattern (one frame, on a cluster)
+        frames = [o.frame for o in self.outcomes if o.frame is not None]
+        where = f" ({frame_ranges(frames)})" if frames else ""
+        return (f"rgbaz: {self.command}: {len(self.outcomes)} of {self.total} frames{where}: "
+                + ", ".join(parts) + f"; exit {self.exit_code()}")
+
+
+def _ranges(outcomes) -> str:
+    return frame_ranges(o.frame for o in outcomes if o.frame is not None)

@@ -14,17 +14,25 @@
 
 Every scheduler gives each frame's :class:`~rgbaz.shot.task.Outcome` to one
 callback in this process (in frame order for serial and pipeline, as they
-finish otherwise).  A frame's failure never stops the others.  Outputs are
-written atomically; processes and Dask workers write into a staging folder
-of this run beside the output (removed at the end) and rename into place,
-so a worker killed in the middle leaves nothing half-written under an
-output name, and its frame is re-run elsewhere.
+finish otherwise).  A frame's failure never stops the others.  Every
+scheduler writes a frame through the same stage, i.e. the same atomic
+writer (:mod:`rgbaz.io.atomic`: links written through, devices and FIFOs
+streamed, ``--no-clobber`` by a hard link), in whatever process runs the
+frame, so outputs and exit status do not depend on the scheduler.  A worker
+killed in the middle leaves only its temporary file (removed by this run,
+or by a later one once stale), and its frame is re-run.
+
+A failure of the machinery itself (the reporter cannot write the JSON log,
+a thread's bug, a signal) ends the run at once, from whichever thread it
+happens on: queued frames are dropped, worker processes are terminated, and
+the exception reaches the caller, which prints the summary.
 """
 from __future__ import annotations
 
 import os
 import queue
-import shutil
+import signal
+import sys
 import threading
 import time
 import uuid
@@ -73,18 +81,7 @@ def _outcome(task: FrameTask, msgs: Messages, timings: dict, error: BaseExceptio
     return o
 
 
-def _staged(task: FrameTask, staging: str | None) -> tuple[FrameTask, str | None]:
-    """The task writing into this run's staging folder beside its output (renamed into place after)."""
-    if not staging or task.output in (None, "-"):
-        return task, None
-    if task.options.get("write_options", {}).get("no_clobber") and os.path.exists(task.output):
-        raise UsageError("exists and --no-clobber was given", task.output)
-    folder = os.path.join(os.path.dirname(os.path.abspath(task.output)), staging)
-    os.makedirs(folder, exist_ok=True)
-    return replace(task, output=os.path.join(folder, os.path.basename(task.output))), task.output
-
-
-def run_task(task: FrameTask, cache: StaticCache | None = None, staging: str | None = None) -> Outcome:
+def run_task(task: FrameTask, cache: StaticCache | None = None) -> Outcome:
     """All three stages of one frame; a failure becomes the frame's outcome, never an exception."""
     read, compute, write = stages(task.command)
     cache = cache if cache is not None else cache_for(task.options.get("shot_id"))
@@ -99,10 +96,7 @@ def run_task(task: FrameTask, cache: StaticCache | None = None, staging: str | N
         del payload
         timings["compute"] = time.perf_counter() - t
         t = time.perf_counter()
-        staged, final = _staged(task, staging)
-        write(staged, result, msgs)
-        if final is not None:
-            os.replace(staged.output, final)
+        write(task, result, msgs)
         timings["write"] = time.perf_counter() - t
     except Exception as e:  # noqa: BLE001 - a frame's failure is reported with its frame
         return _outcome(task, msgs, timings, e)
@@ -176,7 +170,7 @@ def run_pipeline(items, on_outcome, cache: StaticCache, buffers: int = BUFFERS):
                 del result
                 out_slots.release()
                 on_outcome(_outcome(item, msgs, timings, error))
-        except BaseException as e:  # pragma: no cover
+        except BaseException as e:  # noqa: BLE001 - the reporter stopped the run, or a bug: end the run
             crash.append(e)
             stop.set()
 
@@ -207,7 +201,8 @@ def run_pipeline(items, on_outcome, cache: StaticCache, buffers: int = BUFFERS):
                 timings["compute"] = time.perf_counter() - t
             del payload
             in_slots.release()
-            out_slots.acquire()
+            if not _acquire_unless(out_slots, crash):
+                break  # the writer ended (a failed JSON log, a bug): it will release no buffer
             finished.put((item, result, msgs, timings))
             del result
             if crash:
@@ -217,28 +212,79 @@ def run_pipeline(items, on_outcome, cache: StaticCache, buffers: int = BUFFERS):
         in_slots.release()  # a reader waiting for a buffer sees the stop
         finished.put(None)
         threads[1].join()
-    if crash:  # pragma: no cover
+    if crash:
         raise crash[0]
+
+
+#: how often a thread waiting for the pipeline's buffers looks whether another thread ended it (seconds)
+_POLL = 0.05
+
+
+def _acquire_unless(slots: threading.Semaphore, crash: list) -> bool:
+    """Take a buffer; False (without one) once another thread has failed and none will come back."""
+    while not slots.acquire(timeout=_POLL):
+        if crash:
+            return False
+    return True
 
 
 # --------------------------------------------------------------------------- worker processes
 
-def _worker_init(threads: int):
+#: a frame whose worker process dies this many times while running it fails (others are re-run)
+MAX_STRIKES = 3
+#: how long terminated workers get to end before they are killed (seconds)
+_TERMINATE_SECONDS = 5.0
+#: (pid, frame index) of each frame a worker starts, for telling which frame was in a worker that died
+_started = None
+
+
+def _worker_init(threads: int, parent: int, started):
+    global _started
+    _started = started
+    _die_with_parent(parent)
+    # SIGINT/SIGHUP from a terminal reach the whole process group: the parent decides, and terminates us
+    for name in ("SIGINT", "SIGHUP"):
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), signal.SIG_IGN)
     os.environ["NUMBA_NUM_THREADS"] = str(threads)
     from ..threads import configure_threads
     configure_threads(threads)
 
 
-def _pool_task(task: FrameTask, staging: str) -> Outcome:
-    return run_task(task, None, staging)
+def _die_with_parent(parent: int) -> None:
+    """A worker whose parent is gone (SIGKILL) ends too: at once on Linux (the kernel's parent-death
+    signal), within a second elsewhere (a thread watching the parent's PID)."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            pr_set_pdeathsig = 1
+            ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before the signal was asked for
+        os._exit(1)
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="rgbaz-parent-watch", daemon=True).start()
 
 
-def run_processes(items, on_outcome, workers: int, threads: int, staging: str):
+def _pool_task(task: FrameTask) -> Outcome:
+    if _started is not None:
+        _started.put((os.getpid(), task.index))
+    return run_task(task, None)
+
+
+def run_processes(items, on_outcome, workers: int, threads: int):
     """``--parallel N``: whole frames in N worker processes (started fresh, not forked: the parent's
-    I/O thread pools do not survive a fork)."""
+    I/O thread pools do not survive a fork).  A worker that dies (killed, out of memory) takes only
+    the frame it was running with it: the pool is started again for the frames not done, and a
+    frame fails after its worker died :data:`MAX_STRIKES` times while running it."""
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from concurrent.futures.process import BrokenProcessPool
 
     per_worker = max(1, threads // workers)
     tasks = [i for i in items if isinstance(i, FrameTask)]
@@ -248,27 +294,199 @@ def run_processes(items, on_outcome, workers: int, threads: int, staging: str):
     if not tasks:
         return
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx, initializer=_worker_init,
-                             initargs=(per_worker,)) as pool:
-        futures = {pool.submit(_pool_task, t, staging): t for t in tasks}
+    pending = {t.index: t for t in tasks}
+    strikes: dict[int, int] = {}
+    ended: set[int] = set()
+    try:
+        while pending:
+            died = _pool_round(ctx, list(pending.values()), pending, on_outcome, min(workers, len(pending)),
+                               per_worker, ended)
+            for index in sorted(died):
+                strikes[index] = strikes.get(index, 0) + 1
+                if strikes[index] >= MAX_STRIKES:
+                    task = pending.pop(index)
+                    on_outcome(_outcome(task, Messages(), {}, WorkError(
+                        f"a worker process died while running it, {MAX_STRIKES} times (out of memory?)")))
+    finally:
+        _clean_after(tasks, ended)
+
+
+def _pool_round(ctx, tasks, pending: dict, on_outcome, workers: int, per_worker: int, ended: set) -> set:
+    """Run ``tasks`` in a fresh pool; each outcome goes to ``on_outcome`` and leaves ``pending``.
+    Returns the indexes of the frames that were running in a worker that died (empty: none died)."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    started = ctx.SimpleQueue()
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                               initargs=(per_worker, os.getpid(), started))
+    procs: dict = {}
+    last: dict[int, int] = {}  # worker pid -> the frame it started last
+    broken = False
+    try:
+        futures = {pool.submit(_pool_task, t): t for t in tasks}
+        procs.update(getattr(pool, "_processes", None) or {})
         for fut in as_completed(futures):
+            _drain(started, last)
             task = futures[fut]
             try:
-                on_outcome(fut.result())
+                o = fut.result()
             except BrokenProcessPool:
-                on_outcome(_outcome(task, Messages(), {}, WorkError("a worker process died while running it")))
-            except Exception as e:  # noqa: BLE001
-                on_outcome(_outcome(task, Messages(), {}, e))
+                broken = True
+                continue
+            except Exception as e:  # noqa: BLE001 - e.g. a task that could not be pickled
+                o = _outcome(task, Messages(), {}, e)
+            pending.pop(task.index, None)
+            on_outcome(o)
+    except BaseException:  # a signal, a stopped reporter: stop the workers now, not after the queue
+        _stop_pool(pool, procs)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        _drain(started, last)
+        started.close()
+        ended.update(pid for pid, p in procs.items() if p.exitcode is not None)
+    if not broken:
+        return set()
+    killed = {pid for pid, p in procs.items() if p.exitcode not in (None, 0, -signal.SIGTERM)}
+    running = {i for i in last.values() if i in pending}
+    died = {last[pid] for pid in killed if last.get(pid) in pending}
+    # a worker that was terminated (SIGTERM) or died before starting a frame: everything in flight, else all
+    return died or running or set(pending)
+
+
+def _drain(started, last: dict) -> None:
+    try:
+        while not started.empty():
+            pid, index = started.get()
+            last[pid] = index
+    except (OSError, EOFError, ValueError):  # a worker killed while writing to it
+        pass
+
+
+def _stop_pool(pool, procs: dict) -> None:
+    """Drop the queued frames and end the workers (terminate, then kill the ones that linger)."""
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs.values():
+        if p.exitcode is None:
+            p.terminate()
+    deadline = time.monotonic() + _TERMINATE_SECONDS
+    for p in procs.values():
+        p.join(max(0.05, deadline - time.monotonic()))
+        if p.exitcode is None:
+            p.kill()
+            p.join(1.0)
+
+
+def _clean_after(tasks, pids: set) -> None:
+    """Remove the temporary files of this run's workers that ended without removing them (killed)."""
+    if not pids:
+        return
+    from ..io.tempfiles import clean_stale
+
+    folders = set()
+    for t in tasks:
+        for path in (t.output, *_paths_of(t.files)):
+            if path and path != "-":
+                folders.add(os.path.dirname(os.path.abspath(path)))
+    for folder in folders:
+        clean_stale(folder, pids=pids)
+
+
+def _paths_of(files: dict):
+    for v in files.values():
+        if isinstance(v, (tuple, list)):
+            yield from (str(x) for x in v)
+        elif v is not None:
+            yield str(v)
 
 
 # --------------------------------------------------------------------------- Dask
 
-def dask_task(task: FrameTask, staging: str) -> Outcome:
+#: the URL schemes of Dask's comms whose location is host:port
+_HOST_PORT = ("tcp", "tls", "ws", "wss", "ucx")
+
+
+def check_scheduler_address(address) -> None:
+    """``--scheduler ADDRESS`` that cannot be an address is a usage error, before any work."""
+    if not isinstance(address, str):
+        return  # a distributed.Client
+    text = address.strip()
+    if not text:
+        raise UsageError("--scheduler needs an address, e.g. tcp://host:8786 (got an empty one)")
+    scheme, _, rest = text.rpartition("://")
+    scheme = scheme or "tcp"
+    if scheme == "inproc":
+        return
+    if scheme not in _HOST_PORT:
+        raise UsageError(f"--scheduler {address}: unknown protocol '{scheme}' (tcp://host:port)")
+    host, _, port = rest.rpartition(":")
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise UsageError(f"--scheduler {address}: not HOST:PORT (e.g. tcp://host:8786)")
+
+
+def _absolute(task: FrameTask, cwd: str) -> FrameTask:
+    """The task with every path absolute: a Dask worker's working folder is not this process's."""
+    def fix(spec, matte=False):
+        if not isinstance(spec, str) or spec in ("", "-") or spec.startswith("-:"):
+            return spec
+        prefix = ""
+        if matte and "=" in spec:
+            head, rest = spec.split("=", 1)  # a matte's INDEX=FILE
+            if head.isdigit():
+                prefix, spec = head + "=", rest
+        return prefix + (spec if os.path.isabs(spec) else os.path.join(cwd, spec))
+
+    files = {k: (tuple(fix(x, k == "mattes") for x in v) if isinstance(v, (tuple, list)) else fix(v, k == "mattes"))
+             for k, v in task.files.items()}
+    return replace(task, inputs=tuple(fix(s) for s in task.inputs), output=fix(task.output), files=files,
+                   static=frozenset(fix(s) for s in task.static),
+                   black={fix(k): fix(v) for k, v in task.black.items()})
+
+
+def dask_task(task: FrameTask) -> Outcome:
     """What a Dask worker runs for one frame (importable by name on the workers)."""
-    return run_task(task, None, staging)
+    return run_task(task, None)
 
 
-def run_dask(items, on_outcome, address, staging: str, timeout: float = 10.0):
+def _connect_deadline(timeout: float) -> float:
+    """Seconds to wait for a scheduler: ``timeout``, or Dask's own connect timeout when shorter."""
+    try:
+        import dask
+        from dask.utils import parse_timedelta
+
+        configured = parse_timedelta(dask.config.get("distributed.comm.timeouts.connect"), "s")
+        return min(timeout, float(configured)) if configured else timeout
+    except Exception:  # noqa: BLE001 - no setting: the default
+        return timeout
+
+
+def _probe(address: str, deadline: float) -> None:
+    """Connect to ``address`` and complete Dask's handshake within ``deadline`` seconds, or fail with one
+    line.  distributed waits for a handshake without a limit (a port that accepts and stays silent hangs
+    it) and sizes its buffer by the first bytes it reads (an HTTP server's reply asks for exabytes)."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def go():
+        comm = await asyncio.wait_for(connect(address, timeout=deadline), deadline)
+        await comm.close()
+
+    try:
+        asyncio.run(go())
+    except TimeoutError:
+        raise WorkError(f"cannot reach the Dask scheduler: no answer within {deadline:g} s", address) from None
+    except OSError as e:
+        raise WorkError(f"cannot reach the Dask scheduler: {e.strerror or e}", address) from None
+    except Exception as e:  # noqa: BLE001 - MemoryError, a bad frame: whatever answered is not Dask
+        raise WorkError("cannot reach the Dask scheduler: something answers there, but not as a Dask "
+                        f"scheduler ({type(e).__name__})", address) from None
+
+
+def run_dask(items, on_outcome, address, timeout: float = 10.0):
     """``--scheduler ADDRESS``: each frame is a task on an existing Dask cluster.  ``address`` may
     also be a ``distributed.Client`` (tests, scripts)."""
     try:
@@ -282,39 +500,41 @@ def run_dask(items, on_outcome, address, staging: str, timeout: float = 10.0):
     if not tasks:
         return
     own = not isinstance(address, Client)
-    try:
-        client = Client(address, timeout=timeout) if own else address
-    except (OSError, TimeoutError) as e:
-        raise WorkError(f"cannot reach the Dask scheduler: {e}", str(address)) from None
+    if own:
+        check_scheduler_address(address)
+        deadline = _connect_deadline(timeout)
+        _probe(address, deadline)
+        try:
+            client = Client(address, timeout=deadline)
+        except (OSError, TimeoutError) as e:
+            raise WorkError(f"cannot reach the Dask scheduler: {e}", str(address)) from None
+    else:
+        client = address
+    futures = {}
     try:
         run = uuid.uuid4().hex[:8]
-        futures = {client.submit(dask_task, t, staging, key=f"rgbaz-{t.command}-{t.frame}-{run}", pure=False): t
-                   for t in tasks}
+        cwd = os.getcwd()
+        futures = {client.submit(dask_task, _absolute(t, cwd), key=f"rgbaz-{t.command}-{t.frame}-{run}",
+                                 pure=False): t for t in tasks}
         for fut in as_completed(list(futures)):
             task = futures[fut]
             try:
-                on_outcome(fut.result())
+                o = fut.result()
             except Exception as e:  # noqa: BLE001 - a worker lost too often, a task that could not run
                 msg = f"{type(e).__name__}: {e}" if not isinstance(e, RgbazError) else str(e)
-                on_outcome(_outcome(task, Messages(), {}, WorkError(f"on the Dask cluster: {msg}")))
+                o = _outcome(task, Messages(), {}, WorkError(f"on the Dask cluster: {msg}"))
+            # the log and the messages name the files as they were given, not as the workers saw them
+            o.inputs, o.output = task.all_inputs(), task.output
+            on_outcome(o)
+    except BaseException:
+        client.cancel(list(futures))
+        raise
     finally:
         if own:
             client.close()
 
 
 # --------------------------------------------------------------------------- one entry point
-
-def staging_name() -> str:
-    return f".rgbaz-staging-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-
-
-def remove_staging(items, staging: str):
-    """Remove this run's staging folders (and whatever a killed worker left half-written in them)."""
-    folders = {os.path.join(os.path.dirname(os.path.abspath(i.output)), staging)
-               for i in items if isinstance(i, FrameTask) and i.output not in (None, "-")}
-    for f in folders:
-        shutil.rmtree(f, ignore_errors=True)
-
 
 def run_items(items, on_outcome, *, scheduler: str = "pipeline", workers: int = 1, threads: int = 0,
               address=None, cache: StaticCache | None = None):
@@ -326,12 +546,7 @@ def run_items(items, on_outcome, *, scheduler: str = "pipeline", workers: int = 
         return run_serial(items, on_outcome, cache)
     if scheduler == "pipeline":
         return run_pipeline(items, on_outcome, cache)
-    staging = staging_name()
-    try:
-        if scheduler == "processes":
-            from ..threads import configured_threads
-            run_processes(items, on_outcome, workers, threads or configured_threads(), staging)
-        else:
-            run_dask(items, on_outcome, address, staging)
-    finally:
-        remove_staging(items, staging)
+    if scheduler == "processes":
+        from ..threads import configured_threads
+        return run_processes(items, on_outcome, workers, threads or configured_threads())
+    return run_dask(items, on_outcome, address)
