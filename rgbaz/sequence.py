@@ -83,7 +83,13 @@ def frame_set(text: str, what: str = "--frames"):
         raise TooManyFrames(f"{what} {text}: more than {MAX_FRAMES} frames in one run") from None
     except fileseq.ParseException:
         raise UsageError(f"bad frame list '{text}' (use e.g. 1001-1100, 1001-1100x2 or 1,3,5)") from None
-    if fs.hasSubFrames():
+    try:
+        sub = fs.hasSubFrames()
+    except ArithmeticError:  # numbers beyond fileseq's decimal context (some 30 digits)
+        sub = None
+    if sub is None:
+        raise UsageError(f"{what} {text}: frame numbers out of range")
+    if sub:
         raise UsageError(f"{what} {text}: frame numbers are whole numbers")
     return fs
 

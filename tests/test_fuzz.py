@@ -240,3 +240,83 @@ def test_mutations_are_deterministic():
     a = [mutate(src, np.random.default_rng(5)) for _ in range(3)]
     b = [mutate(src, np.random.default_rng(5)) for _ in range(3)]
     assert a == b and any(m != src for m, _ in a)
+
+
+# --------------------------------------------------------------------------- shot paths (issue 21)
+
+#: frame patterns of the same five-frame sequence (frame 3 missing), and ones that match nothing
+_PATTERNS = ["fg.####.exr", "fg.@@@@.exr", "fg.%04d.exr", "fg.$F4.exr", "fg.1-5#.exr", "fg.1-5x2#.exr",
+             "fg.#.exr", "fg.##.exr", "fg.%d.exr", "nope.####.exr", "fg.0001.exr"]
+#: --frames strings: valid, reversed, empty, huge, garbage, with spaces and commas
+_FRAMES = [None, "1-5", "1-5x2", "5-1", "2,4", "1-2,4-5", "", " ", "x", "1-", "-2--1", "1e9", "0-0",
+           "1-100000000", "1,,2", "1 4", "1-2 4", "1001-1003 1005", "\u2013", "1-5:2", "9" * 40]
+
+
+def _shot_args(rng: np.random.Generator, folder: Path, k: int) -> list[str]:
+    command = str(rng.choice(["over", "comp", "zmin", "diff"]))
+    pattern = str(rng.choice(_PATTERNS))
+    out = folder / f"o{k}" / str(rng.choice(["o.####.exr", "o.%04d.exr", "o.exr", "o.#.exr"]))
+    args = [command, str(folder / pattern), str(folder / "bg.exr")]
+    if command != "diff":
+        args += ["-o", str(out)]
+    frames = _FRAMES[int(rng.integers(0, len(_FRAMES)))]
+    if frames is not None:
+        args += ["--frames", frames]
+    extras = [[], [], ["--missing", "skip"], ["--missing", "black"], ["--skip-existing"]]
+    args += extras[int(rng.integers(0, len(extras)))]
+    if command == "comp" and rng.random() < 0.4:  # a side output, with or without its own pattern
+        args += ["--debug-coverage", str(folder / f"o{k}" / str(rng.choice(["cov.####.exr", "cov.exr"])))]
+    if rng.random() < 0.3:
+        args += ["--json-log", str(folder / f"o{k}" / "log.jsonl")]
+    if rng.random() < 0.5:
+        args += ["-q"]
+    return args
+
+
+def _shot_problem(r: dict) -> str | None:
+    """A shot's result: exit 0 or 2, only ``rgbaz: `` lines, no traceback; a failure ends with one line
+    (the usage error alone, or the summary), within the time and memory bounds."""
+    if "crash" in r:
+        return f"worker {r['crash']}"
+    rc, err = r["rc"], r["stderr"]
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    if rc not in (0, 2):
+        return f"exit {rc}: {err.strip()[:400]}"
+    if "Traceback" in err or any(not ln.startswith("rgbaz: ") for ln in lines):
+        return f"stray stderr: {err.strip()[:400]}"
+    if rc == 2:
+        last = lines[-1] if lines else ""
+        summary = last.endswith("; exit 2") and not last.startswith("rgbaz: error: ")
+        if not (summary or (len(lines) == 1 and last.startswith("rgbaz: error: "))):
+            return f"not one closing line: {err.strip()[:400]}"
+    if r["seconds"] > SECONDS:
+        return f"took {r['seconds']:.1f} s"
+    if r["rss_mb"] > RSS_MB:
+        return f"worker memory reached {r['rss_mb']:.0f} MB"
+    return None
+
+
+def test_shot_paths_give_exit_0_or_2_and_one_closing_line(tmp_path):
+    """Random frame patterns, --frames strings, --missing, side outputs and --json-log over a sequence
+    with a gap, in the pipeline and (a few) with --parallel 2."""
+    from rgbaz.io import write_layer
+
+    from test_shot import layer
+
+    rng = np.random.default_rng(2121)
+    for f in (1, 2, 4, 5):
+        write_layer(layer(rng), str(tmp_path / f"fg.{f:04d}.exr"))
+    write_layer(layer(rng), str(tmp_path / "bg.exr"))
+    jobs = []
+    for k in range(36):
+        args = _shot_args(rng, tmp_path, k)
+        if k % 6 == 5:
+            args += ["--parallel", "2"]
+        (tmp_path / f"o{k}").mkdir()
+        jobs.append({"id": k, "file": args[1], "args": args})
+    results = run_in_two(jobs, HANG_SECONDS)
+    assert len(results) == len(jobs)
+    problems = [f"rgbaz {' '.join(r['args'])}: {why}" for r in results if (why := _shot_problem(r))]
+    assert not problems, f"{len(problems)} of {len(jobs)} runs:\n" + "\n".join(problems)
+    # the inputs are untouched whatever was asked
+    assert sorted(p.name for p in tmp_path.glob("fg.*")) == [f"fg.{f:04d}.exr" for f in (1, 2, 4, 5)]
