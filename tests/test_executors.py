@@ -149,7 +149,8 @@ def test_sigterm_under_parallel_stops_at_once(tmp_path):
     fg, bg = _shot(tmp_path, frames=22)
     out = tmp_path / "out"
     out.mkdir()
-    proc = _start(["over", fg, bg, "--parallel", "2", "-o", out / "o.####.exr"], {"RGBAZ_TEST_COMMIT_DELAY": "0.5"})
+    # each frame holds 1 s before its rename: finishing the shot would take 10 s more
+    proc = _start(["over", fg, bg, "--parallel", "2", "-o", out / "o.####.exr"], {"RGBAZ_TEST_COMMIT_DELAY": "1"})
     workers = _workers(proc.pid, 2)
     lines = _wait_line(proc.stderr, lambda ln: " done " in ln)
     t = time.perf_counter()
@@ -158,7 +159,7 @@ def test_sigterm_under_parallel_stops_at_once(tmp_path):
     took = time.perf_counter() - t
     rest = proc.stderr.read().decode()
     assert rc == 143, rest
-    assert took < 4.0, f"{took:.1f} s to stop"
+    assert took < 6.0, f"{took:.1f} s to stop"
     assert [ln for ln in rest.splitlines() if ln.strip()] == _errors(rest) and len(_errors(rest)) == 1, rest
     assert "terminated (SIGTERM)" in rest and "Traceback" not in rest
     assert len(list(out.glob("o.*.exr"))) < 22, "it finished the shot first"
@@ -375,10 +376,11 @@ def test_pipeline_ends_when_its_writer_thread_fails():
         pass
 
     def on_outcome(o):
+        time.sleep(0.5)  # meanwhile this thread computes the next frames and waits for a buffer
         raise Boom()
 
-    items = [Outcome(f, f, 8, DONE, [], None) for f in range(1, 3)]
-    items += [FrameTask("diff", f, f, 8, ("a.exr", "b.exr"), None) for f in range(3, 9)]
+    items = [Outcome(1, 1, 8, DONE, [], None)]
+    items += [FrameTask("diff", f, f, 8, ("a.exr", "b.exr"), None) for f in range(2, 9)]
     err = []
     t = threading.Thread(target=lambda: _catch(err, run_pipeline, items, on_outcome, StaticCache()), daemon=True)
     t.start()
