@@ -181,6 +181,8 @@ def common(output: bool = True, output_required: bool = True):
                 check_output(run.output, run.display, run.view)
             if output:
                 from rgbaz.io.atomic import resolve_output
+                from rgbaz.io.clash import check_folder
+                check_folder(run.output)  # a missing folder is bad usage (exit 2), said before any work
                 resolve_output(run.output, run.no_clobber)  # refused before any work, not after it
             run.start()
             return f(*args, run=run, **kwargs)

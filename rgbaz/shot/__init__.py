@@ -153,6 +153,8 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     scheduler = _which(settings)
     if settings.json_log and settings.no_clobber and os.path.exists(settings.json_log):
         raise UsageError("exists and --no-clobber was given", settings.json_log)
+    if settings.json_log and req.json_log is None:
+        req.json_log = settings.json_log  # the plan checks it with the outputs: it may not name an input
     p = plan(req)
     for note in p.notes:
         if settings.warn and note.startswith("warning: "):

@@ -39,6 +39,7 @@ class ShotRequest:
     skip_existing: bool = False
     no_clobber: bool = False
     subframes: str | None = None  # blur: sub-frames of each output frame (LIST with two tokens, or N)
+    json_log: str | None = None  # --json-log: written by the run, so checked with the outputs
 
 
 @dataclass
@@ -126,19 +127,54 @@ def _frame_list(req: ShotRequest, patterns: list[Pattern], what: str = "--frames
     return list(range(lo, hi + 1))
 
 
-def _check_output(req: ShotRequest, out: Pattern | None, frames: list, refs: list[_Ref]):
+def _check_output(req: ShotRequest, out: Pattern | None, frames: list, reads):
+    """-o of a shot (and the files every frame writes) against what it reads, before any work."""
     if req.output is None or req.output == "-":
         if req.output == "-" and len(frames) > 1:
             raise UsageError(f"-o -: {len(frames)} frames cannot all go to standard output")
-        return
-    if out is None and len(frames) > 1:
+    elif out is None and len(frames) > 1:
         raise UsageError(f"{len(frames)} frames would all be written to one file: give -o a frame pattern "
                          "(e.g. out.####.exr)", req.output)
-    f0 = frames[0] if frames else 0
-    first = os.path.abspath(out.file(f0) if out else req.output)
+    _check_side_outputs(req, frames)
+    _check_writes(req, out, frames, reads)
+
+
+def _check_writes(req: ShotRequest, out: Pattern | None, frames, reads, in_place=()):
+    """Every file the run writes (each frame's output, side outputs, the JSON log) against every file it
+    reads (:func:`rgbaz.io.clash.check_writes`); ``frames`` None: a single-frame run, whose -o may be
+    an input (``in_place``)."""
+    from ..io.clash import check_writes
+
+    def writes():
+        if req.output not in (None, "-"):
+            if out is None or frames is None:
+                yield req.output, "-o"
+            else:
+                yield from ((out.path(f), "-o") for f in frames)
+        for name, path in req.side_outputs.items():
+            if path in (None, "-"):
+                continue
+            what = "--" + name.replace("_", "-")
+            p = find_pattern(path) if frames is not None else None
+            if p is None:
+                yield path, what
+            else:
+                yield from ((p.path(f), what) for f in frames)
+        if req.json_log:
+            yield req.json_log, "--json-log"
+
+    check_writes(reads, writes(), in_place)
+
+
+def _reads(refs: list[_Ref], frames) -> list:
+    """The files ``refs`` name over ``frames`` (a static one once)."""
+    files = []
     for r in refs:
-        if os.path.abspath(r.file(f0)) == first:
-            raise UsageError("is an input too: writing it would overwrite the input", req.output)
+        if r.pattern is None:
+            files.append(r.file(0))
+        else:
+            files.extend(r.pattern.file(f) for f in frames)
+    return files
 
 
 def _nearest(frame: int, on_disk: list[int]) -> int | None:
@@ -155,6 +191,7 @@ def plan(req: ShotRequest) -> Plan:
     patterns = [r.pattern for r in refs if r.pattern is not None]
     out = find_pattern(req.output) if req.output not in (None, "-") else None
     if not patterns and req.frames is None and out is None:
+        _check_writes(req, None, None, _reads(refs, ()), in_place=(req.output,))
         return Plan([_task(req, None, 1, 1, list(req.inputs), _plain_files(req), req.output, frozenset())],
                     shot=False)
     if not patterns and req.frames is None:
@@ -164,8 +201,7 @@ def plan(req: ShotRequest) -> Plan:
     if req.missing == "black" and req.command not in BLACK_OK:
         raise UsageError(f"--missing black makes empty layers; {req.command} takes error or skip")
     frames = _frame_list(req, patterns)
-    _check_output(req, out, frames, refs)
-    _check_side_outputs(req, frames)
+    _check_output(req, out, frames, _reads(refs, frames))
     _check_static(refs)
     disk = {id(p): set(p.frames_on_disk()) for p in patterns}
     sorted_disk = {id(p): sorted(disk[id(p)]) for p in patterns}
@@ -324,11 +360,9 @@ def _plan_blur(req: ShotRequest) -> Plan:
             if not on:
                 raise InputError("no sub-frames of it on disk", pats[0].display)
             frames = list(range(min(on), max(on) + 1))
-    _check_output(req, out, frames, [])
-    _check_side_outputs(req, frames)
-    static = frozenset(r.raw for r in file_refs if r.pattern is None)
-    items, total = [], len(frames)
-    for i, f in enumerate(frames, 1):
+    from ..io import split_spec
+    frame_specs = []
+    for f in frames:
         if mode == "index":
             specs = []
             for fp in frame_pats:
@@ -337,13 +371,18 @@ def _plan_blur(req: ShotRequest) -> Plan:
                 specs.extend(sub.path(k) for k in idx)
         else:
             specs = [p.path(f * arg + k) for p in pats for k in range(arg)]
+        frame_specs.append(specs)
+    _check_output(req, out, frames, [split_spec(s)[0] for specs in frame_specs for s in specs]
+                  + _reads(file_refs, frames))
+    static = frozenset(r.raw for r in file_refs if r.pattern is None)
+    items, total = [], len(frames)
+    for i, (f, specs) in enumerate(zip(frames, frame_specs, strict=True), 1):
         output = out.path(f)
         files = _frame_files(req, file_refs, f)
         all_specs = specs + [s for s in files.values() if isinstance(s, str)]
         if req.skip_existing and os.path.exists(output):
             items.append(Outcome(f, i, total, SKIPPED, all_specs, output, reason="output exists"))
             continue
-        from ..io import split_spec
         missing = [s for s in specs if not os.path.exists(split_spec(s)[0])]
         missing += [r.file(f) for r in file_refs if r.pattern is not None and not os.path.exists(r.file(f))]
         if not specs:
@@ -394,6 +433,8 @@ def _plan_blur_single(req: ShotRequest, file_refs) -> Plan:
             specs = [s for s in specs if s not in set(missing)]
             if not specs:
                 raise InputError("no sub-frames on disk", patterned[0].display)
+    _check_writes(req, None, None, [split_spec(s)[0] for s in specs] + _reads(file_refs, ()),
+                  in_place=(req.output,))
     return Plan([_task(req, None, 1, 1, specs, _plain_files(req), req.output, frozenset())], shot=False,
                 notes=notes)
 
