@@ -36,12 +36,14 @@ def command(inputs, method, debug_coverage, mattes, offsets, run):
     """
     from rgbaz.errors import UsageError
     from rgbaz.io.atomic import resolve_output, same_output
+    from rgbaz.io.clash import check_folder
     from rgbaz.shot import ShotRequest
 
     if debug_coverage:
         if same_output(debug_coverage, run.output):
             raise UsageError(f"--debug-coverage {debug_coverage} and -o {run.output} name the same file: "
                              "one would overwrite the other")
+        check_folder(debug_coverage, "--debug-coverage")  # exit 2 before any work, as -o's
         resolve_output(debug_coverage, run.no_clobber)
     run.shot(ShotRequest("comp", list(inputs), run.output,
                          files=dict(mattes=list(mattes)), side_outputs=dict(debug_coverage=debug_coverage),
