@@ -1,11 +1,14 @@
 """``rgbaz merge IN... -o OUT``: deep merge (tidy) of deep and flat layers; deep output."""
 from __future__ import annotations
 
+import os
+
 import click
+from click.core import ParameterSource
 
-from rgbaz.formats import DEEP_WRITE_COMPRESSIONS
+from rgbaz.formats import DEEP_WRITE_COMPRESSIONS, deep_compression_default
 
-from .options import common, layer_input, metadata_options, shot_options
+from .options import ENV, common, layer_input, metadata_options, shot_options
 
 
 class TileSize(click.ParamType):
@@ -32,7 +35,9 @@ class TileSize(click.ParamType):
               help="Occlusion culling: drop the samples behind the one at which accumulated alpha "
                    "reaches ALPHA (e.g. 0.999). Default: keep everything.")
 @click.option("--compression", type=click.Choice(DEEP_WRITE_COMPRESSIONS, case_sensitive=False), default="zips",
-              show_default=True, help="EXR compression of the output (OpenEXR allows only these for deep).")
+              show_default=True,
+              help="EXR compression of the output (OpenEXR allows only these for deep). Default: "
+                   "$RGBAZ_COMPRESSION when it is one of these (zip: zips), else zips.")
 @click.option("--half", "colour_half", is_flag=True, help="Write colour as half (default: as the inputs).")
 @click.option("--float", "colour_float", is_flag=True, help="Write colour as float.")
 @click.option("--tile", type=TileSize(), default=None,
@@ -70,7 +75,12 @@ def command(inputs, cull, tile, views, with_flat, run):
     from rgbaz.shot import ShotRequest
 
     require_exr(run.output, "a deep image")  # before the work, not after
-    # common() collects --compression and --half/--float into run
+    # common() collects --compression and --half/--float into run; RGBAZ_COMPRESSION is read here, not by
+    # click, because most of its values (piz, dwaa...) are flat-only and must not break merge
+    if click.get_current_context().get_parameter_source("compression") is ParameterSource.DEFAULT:
+        run.compression, note = deep_compression_default(os.environ.get(ENV["compression"]))
+        if note:
+            run.log(note)
     view_list = [v.strip() for v in views.split(",") if v.strip()] if views else []
     run.shot(ShotRequest("merge", list(inputs), run.output,
                          options=dict(cull=cull, tile=tile, views=view_list, with_flat=with_flat,

@@ -13,3 +13,30 @@ DEEP_READ_COMPRESSIONS = ("none", "rle", "zips", "zip")
 #: what OpenEXR accepts when writing deep parts (its ``isValidDeepCompression``: not ZIP, whose
 #: 16-line chunks the reader still decodes)
 DEEP_WRITE_COMPRESSIONS = ("none", "rle", "zips")
+
+
+def deep_compression_default(env_value: str | None) -> tuple[str, str | None]:
+    """What a deep output is compressed with when no ``--compression`` is given: ``(name, note)``.
+
+    ``RGBAZ_COMPRESSION`` (``env_value``) where OpenEXR writes it for deep parts, ``zip`` as ``zips``
+    (the same deflate, one scan line per chunk); any other flat compression (lossy or flat-only)
+    leaves the deep default, ``zips``, with a note saying so.  A value that is no compression at all
+    is a usage error naming the variable, as for every other command.
+
+    >>> deep_compression_default("RLE"), deep_compression_default("zip"), deep_compression_default(None)
+    (('rle', None), ('zips', None), ('zips', None))
+    >>> deep_compression_default("piz")[0]
+    'zips'
+    """
+    if not env_value:
+        return "zips", None
+    name = env_value.strip().lower()
+    if name in DEEP_WRITE_COMPRESSIONS:
+        return name, None
+    if name == "zip":
+        return "zips", None
+    if name in COMPRESSIONS:
+        return "zips", (f"RGBAZ_COMPRESSION={env_value} is not a deep compression (OpenEXR writes deep parts "
+                        f"{', '.join(DEEP_WRITE_COMPRESSIONS)} only): writing zips")
+    from .errors import UsageError
+    raise UsageError(f"RGBAZ_COMPRESSION={env_value}: not a compression (choose from {', '.join(COMPRESSIONS)})")

@@ -14,7 +14,9 @@ all.  A frame token is
 
 A frame list is ``1001-1100``, ``1001-1100x2`` (every second),
 ``1,5,9-12``, ``10-1`` (descending) or one number; negative frames are
-``-3--1``; the syntax is the one oiiotool, Nuke and fileseq share.  Frame
+``-3--1``; the syntax is the one oiiotool, Nuke and fileseq share.  Spaces
+separate frames as commas do (``1001-1003 1005``, as Deadline writes
+frame lists).  Frame
 numbers are formatted with the sign outside the padding (``@@`` of -3 is
 ``-03``).  An input without a token is not a pattern: it is the same file
 for every frame.
@@ -74,7 +76,7 @@ def frame_set(text: str, what: str = "--frames"):
     ``1-99999999`` costs nothing until it is iterated (callers check ``len`` first).  Order is kept,
     a repeated frame counts once."""
     fileseq = _fileseq()
-    text = str(text).replace(" ", "")
+    text = _separators(text)
     try:
         if not text or not fileseq.FrameSet.isFrameRange(text):
             raise fileseq.ParseException(text)
@@ -86,6 +88,24 @@ def frame_set(text: str, what: str = "--frames"):
     if fs.hasSubFrames():
         raise UsageError(f"{what} {text}: frame numbers are whole numbers")
     return fs
+
+
+_JOIN = re.compile(r"\s*(-\s+|[xy:])\s*")  # "1001 - 1010", "1-9 x 2": spaces inside one range
+_SEPARATE = re.compile(r"[\s,]+")
+
+
+def _separators(text) -> str:
+    """Spaces separate frames as commas do (Deadline writes ``1001-1003 1005``); spaces inside one
+    range (``1001 - 1010``, ``1-9 x2``) are dropped.  A ``-`` right before a number and after a space
+    starts a negative frame (``1 -3`` is 1 and -3).
+
+    >>> _separators(" 1001 1003"), _separators("1001-1003 1005"), _separators("1001 - 1010, 1-9 x 2")
+    ('1001,1003', '1001-1003,1005', '1001-1010,1-9x2')
+    >>> _separators("1 -3"), _separators("-3--1")
+    ('1,-3', '-3--1')
+    """
+    text = _JOIN.sub(lambda m: m.group(1).strip(), str(text).strip())
+    return _SEPARATE.sub(",", text).strip(",")
 
 
 def parse_frames(text: str, limit: int = MAX_FRAMES) -> list[int]:

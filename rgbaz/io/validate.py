@@ -63,6 +63,36 @@ def check_file(path: str, display: str | None = None) -> list[Part]:
     return f.parts
 
 
+def is_complete(path: str) -> bool:
+    """True when ``path`` is a complete, readable image: what ``--skip-existing`` may skip.
+
+    An EXR name (``.exr`` or no extension) must pass :func:`check_file` (headers, offset tables and
+    each chunk's leading fields inside the file: no pixel is decoded, so it stays cheap on a long
+    shot); another format must be read back by OpenImageIO, as the atomic writer checks it.  A 0-byte
+    or truncated file, a folder, a device or a FIFO is not complete (a symlink is followed).
+    """
+    import os
+    import stat as st_
+
+    try:
+        st = os.stat(path)
+    except OSError:
+        return False
+    if not st_.S_ISREG(st.st_mode) or st.st_size == 0:
+        return False
+    from .image import is_exr_path
+
+    try:
+        if is_exr_path(path):
+            check_file(path)
+        else:
+            from .atomic import check_image
+            check_image(path, path)
+    except (InputError, WorkError):
+        return False
+    return True
+
+
 def check_written(tmp: str, path: str) -> None:
     """A file rgbaz just wrote is complete: its headers parse and every chunk lies inside it
     (:class:`WorkError` naming the output ``path`` otherwise: a full disk truncates silently)."""

@@ -23,7 +23,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 from ..errors import UsageError
-from .plan import Plan, ShotRequest, plan
+from .plan import Plan, ShotRequest, output_done, plan
 from .task import DONE, FAILED, MISSING, SKIPPED, FrameTask, Messages, Outcome
 
 __all__ = ["ShotRequest", "ShotSettings", "Plan", "plan", "run_shot", "run_made", "run_items", "run_task", "FrameTask",
@@ -163,9 +163,12 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
         item = p.items[0]
         if isinstance(item, Outcome):
             return 0
-        if req.skip_existing and item.output not in (None, "-") and os.path.exists(item.output):
+        if req.skip_existing and item.output not in (None, "-") and output_done(item.output):
             if settings.log:
                 settings.log(f"skipped: {item.output} exists (--skip-existing)", 1)
+            if settings.json_log:  # the frame's record says so, as a shot's would
+                _write_record(settings.json_log, Outcome(item.frame, 1, 1, SKIPPED, item.all_inputs(), item.output,
+                                                         reason="output exists"))
             return 0
         if scheduler == "pipeline" or scheduler == "serial":
             run_plain(item, settings)
@@ -199,9 +202,12 @@ def run_made(command: str, jobs: list, make, settings: ShotSettings | None = Non
         raise UsageError("exists and --no-clobber was given", settings.json_log)
     if len(jobs) == 1:
         job = jobs[0]
-        if skip_existing and job.output not in (None, "-") and os.path.exists(job.output):
+        if skip_existing and job.output not in (None, "-") and output_done(job.output):
             if settings.log:
                 settings.log(f"skipped: {job.output} exists (--skip-existing)", 1)
+            if settings.json_log:
+                _write_record(settings.json_log, Outcome(job.number, 1, 1, SKIPPED, list(job.inputs), job.output,
+                                                         reason="output exists (--skip-existing)"))
             return 0
         msgs = Messages(settings.warn, settings.log, settings.echo)
         t = time.perf_counter()
@@ -216,7 +222,7 @@ def run_made(command: str, jobs: list, make, settings: ShotSettings | None = Non
         return 0
     with _reporting(command, len(jobs), settings) as reporter:
         for k, job in enumerate(jobs, 1):
-            if skip_existing and os.path.exists(job.output):
+            if skip_existing and output_done(job.output):
                 reporter(Outcome(job.number, k, len(jobs), SKIPPED, list(job.inputs), job.output,
                                  reason="output exists (--skip-existing)"))
                 continue

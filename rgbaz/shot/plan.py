@@ -177,6 +177,13 @@ def _reads(refs: list[_Ref], frames) -> list:
     return files
 
 
+def output_done(path: str) -> bool:
+    """What ``--skip-existing`` skips: an output that exists and is complete and readable
+    (:func:`rgbaz.io.validate.is_complete`); a 0-byte, truncated or damaged one is made again."""
+    from ..io.validate import is_complete
+    return is_complete(path)
+
+
 def _nearest(frame: int, on_disk: list[int]) -> int | None:
     return min(on_disk, key=lambda g: (abs(g - frame), g)) if on_disk else None
 
@@ -214,7 +221,7 @@ def plan(req: ShotRequest) -> Plan:
         missing = [r for r in refs if r.pattern is not None and f not in disk[id(r.pattern)]]
         inputs = [r.spec(f) for r in refs if r.where == "input"]
         files = _frame_files(req, refs, f)
-        if req.skip_existing and output not in (None, "-") and os.path.exists(output):
+        if req.skip_existing and output not in (None, "-") and output_done(output):
             items.append(Outcome(f, i, total, SKIPPED, specs, output, reason="output exists"))
             continue
         black = {}
@@ -380,7 +387,7 @@ def _plan_blur(req: ShotRequest) -> Plan:
         output = out.path(f)
         files = _frame_files(req, file_refs, f)
         all_specs = specs + [s for s in files.values() if isinstance(s, str)]
-        if req.skip_existing and os.path.exists(output):
+        if req.skip_existing and output_done(output):
             items.append(Outcome(f, i, total, SKIPPED, all_specs, output, reason="output exists"))
             continue
         missing = [s for s in specs if not os.path.exists(split_spec(s)[0])]
