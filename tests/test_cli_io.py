@@ -77,10 +77,10 @@ def test_no_clobber_refuses_and_keeps_the_file(tmp_path):
     assert out.read_bytes()[:4] == b"\x76\x2f\x31\x01"
 
 
-def test_missing_output_folder_is_a_work_failure(tmp_path):
+def test_missing_output_folder_is_bad_usage(tmp_path):
     proc = run_rgbaz("over", A, B, "-o", tmp_path / "nope" / "out.exr")
-    assert proc.returncode == 1
-    assert len(proc.stderr.strip().splitlines()) == 1
+    assert proc.returncode == 2  # issue 21: said before any work (rgbaz does not create folders)
+    assert len(proc.stderr.strip().splitlines()) == 1 and "the folder" in proc.stderr and "nope" in proc.stderr
     assert "Traceback" not in proc.stderr
 
 
