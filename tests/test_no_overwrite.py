@@ -147,6 +147,14 @@ def test_every_file_option_is_an_input(shot):
                          frames="1001"))
 
 
+def test_merge_views_inputs_are_each_views_file(shot):
+    d, _ = shot
+    os.mkdir(d / "left")
+    with pytest.raises(UsageError, match="-o names the input left/m.0998.exr"):
+        plan(ShotRequest("merge", ["%V/m.####.exr"], "left/m.####.exr", frames="998-999",
+                         options=dict(views=["left", "right"])))
+
+
 # --------------------------------------------------------------------------- 3, 4: side outputs, the JSON log
 
 def test_debug_coverage_naming_an_input(shot, capsys):

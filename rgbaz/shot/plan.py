@@ -163,6 +163,11 @@ def _check_writes(req: ShotRequest, out: Pattern | None, frames, reads, in_place
         if req.json_log:
             yield req.json_log, "--json-log"
 
+    views = req.options.get("views") or ()
+    if views:  # merge --views: %V/%v in an input name is each view's file (rgbaz.io.paths.view_spec)
+        from ..io.paths import view_spec
+        reads = [view_spec(r, v) for r in reads for v in views if "%V" in r or "%v" in r] + [
+            r for r in reads if "%V" not in r and "%v" not in r]
     check_writes(reads, writes(), in_place)
 
 
