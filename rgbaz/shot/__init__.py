@@ -23,7 +23,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 from ..errors import UsageError
-from .plan import Plan, ShotRequest, plan
+from .plan import Plan, ShotRequest, output_done, plan
 from .task import DONE, FAILED, MISSING, SKIPPED, FrameTask, Messages, Outcome
 
 __all__ = ["ShotRequest", "ShotSettings", "Plan", "plan", "run_shot", "run_made", "run_items", "run_task", "FrameTask",
@@ -224,6 +224,8 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     req.no_clobber = req.no_clobber or settings.no_clobber
     scheduler = _which(settings)
     check_json_log(settings)
+    if settings.json_log and req.json_log is None:
+        req.json_log = settings.json_log  # the plan checks it with the outputs: it may not name an input
     p = plan(req)
     for note in p.notes:
         if settings.warn and note.startswith("warning: "):
@@ -232,9 +234,12 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
         item = p.items[0]
         if isinstance(item, Outcome):
             return 0
-        if req.skip_existing and item.output not in (None, "-") and os.path.exists(item.output):
+        if req.skip_existing and item.output not in (None, "-") and output_done(item.output):
             if settings.log:
                 settings.log(f"skipped: {item.output} exists (--skip-existing)", 1)
+            if settings.json_log:  # the frame's record says so, as a shot's would
+                _write_record(settings.json_log, Outcome(item.frame, 1, 1, SKIPPED, item.all_inputs(), item.output,
+                                                         reason="output exists"))
             return 0
         if scheduler in ("pipeline", "serial", "processes"):  # --parallel has nothing to share out
             run_plain(item, settings)
@@ -267,9 +272,12 @@ def run_made(command: str, jobs: list, make, settings: ShotSettings | None = Non
     check_json_log(settings)
     if len(jobs) == 1:
         job = jobs[0]
-        if skip_existing and job.output not in (None, "-") and os.path.exists(job.output):
+        if skip_existing and job.output not in (None, "-") and output_done(job.output):
             if settings.log:
                 settings.log(f"skipped: {job.output} exists (--skip-existing)", 1)
+            if settings.json_log:
+                _write_record(settings.json_log, Outcome(job.number, 1, 1, SKIPPED, list(job.inputs), job.output,
+                                                         reason="output exists (--skip-existing)"))
             return 0
         msgs = Messages(settings.warn, settings.log, settings.echo)
         t = time.perf_counter()
@@ -286,7 +294,7 @@ def run_made(command: str, jobs: list, make, settings: ShotSettings | None = Non
         return 0
     with _reporting(command, len(jobs), settings) as reporter:
         for k, job in enumerate(jobs, 1):
-            if skip_existing and os.path.exists(job.output):
+            if skip_existing and output_done(job.output):
                 reporter(Outcome(job.number, k, len(jobs), SKIPPED, list(job.inputs), job.output,
                                  reason="output exists (--skip-existing)"))
                 continue
