@@ -23,7 +23,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 from ..errors import UsageError
-from .plan import Plan, ShotRequest, plan
+from .plan import Plan, ShotRequest, output_done, plan
 from .task import DONE, FAILED, MISSING, SKIPPED, FrameTask, Messages, Outcome
 
 __all__ = ["ShotRequest", "ShotSettings", "Plan", "plan", "run_shot", "run_items", "run_task", "FrameTask",
@@ -224,6 +224,8 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     req.no_clobber = req.no_clobber or settings.no_clobber
     scheduler = _which(settings)
     check_json_log(settings)
+    if settings.json_log and req.json_log is None:
+        req.json_log = settings.json_log  # the plan checks it with the outputs: it may not name an input
     p = plan(req)
     for note in p.notes:
         if settings.warn and note.startswith("warning: "):
@@ -234,9 +236,12 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
         item = p.items[0]
         if isinstance(item, Outcome):
             return 0
-        if req.skip_existing and item.output not in (None, "-") and os.path.exists(item.output):
+        if req.skip_existing and item.output not in (None, "-") and output_done(item.output):
             if settings.log:
                 settings.log(f"skipped: {item.output} exists (--skip-existing)", 1)
+            if settings.json_log:  # the frame's record says so, as a shot's would
+                _write_record(settings.json_log, Outcome(item.frame, 1, 1, SKIPPED, item.all_inputs(), item.output,
+                                                         reason="output exists"))
             return 0
         if scheduler in ("pipeline", "serial", "processes"):  # --parallel has nothing to share out
             run_plain(item, settings)

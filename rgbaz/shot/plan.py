@@ -40,6 +40,7 @@ class ShotRequest:
     skip_existing: bool = False
     no_clobber: bool = False
     subframes: str | None = None  # blur: sub-frames of each output frame (LIST with two tokens, or N)
+    json_log: str | None = None  # --json-log: written by the run, so checked with the outputs
 
 
 @dataclass
@@ -132,19 +133,66 @@ def _frame_list(req: ShotRequest, patterns: list[Pattern], what: str = "--frames
     return list(range(lo, hi + 1))
 
 
-def _check_output(req: ShotRequest, out: Pattern | None, frames: list, refs: list[_Ref]):
+def _check_output(req: ShotRequest, out: Pattern | None, frames: list, reads):
+    """-o of a shot (and the files every frame writes) against what it reads, before any work."""
     if req.output is None or req.output == "-":
         if req.output == "-" and len(frames) > 1:
             raise UsageError(f"-o -: {len(frames)} frames cannot all go to standard output")
-        return
-    if out is None and len(frames) > 1:
+    elif out is None and len(frames) > 1:
         raise UsageError(f"{len(frames)} frames would all be written to one file: give -o a frame pattern "
                          "(e.g. out.####.exr)", req.output)
-    f0 = frames[0] if frames else 0
-    first = os.path.abspath(out.file(f0) if out else req.output)
+    _check_side_outputs(req, frames)
+    _check_writes(req, out, frames, reads)
+
+
+def _check_writes(req: ShotRequest, out: Pattern | None, frames, reads, in_place=()):
+    """Every file the run writes (each frame's output, side outputs, the JSON log) against every file it
+    reads (:func:`rgbaz.io.clash.check_writes`); ``frames`` None: a single-frame run, whose -o may be
+    an input (``in_place``)."""
+    from ..io.clash import check_writes
+
+    def writes():
+        if req.output not in (None, "-"):
+            if out is None or frames is None:
+                yield req.output, "-o"
+            else:
+                yield from ((out.path(f), "-o") for f in frames)
+        for name, path in req.side_outputs.items():
+            if path in (None, "-"):
+                continue
+            what = "--" + name.replace("_", "-")
+            p = find_pattern(path) if frames is not None else None
+            if p is None:
+                yield path, what
+            else:
+                yield from ((p.path(f), what) for f in frames)
+        if req.json_log:
+            yield req.json_log, "--json-log"
+
+    views = req.options.get("views") or ()
+    if views:  # merge --views: %V/%v in an input name is each view's file (rgbaz.io.paths.view_spec)
+        from ..io.paths import view_spec
+        reads = [view_spec(r, v) for r in reads for v in views if "%V" in r or "%v" in r] + [
+            r for r in reads if "%V" not in r and "%v" not in r]
+    check_writes(reads, writes(), in_place)
+
+
+def _reads(refs: list[_Ref], frames) -> list:
+    """The files ``refs`` name over ``frames`` (a static one once)."""
+    files = []
     for r in refs:
-        if os.path.abspath(r.file(f0)) == first:
-            raise UsageError("is an input too: writing it would overwrite the input", req.output)
+        if r.pattern is None:
+            files.append(r.file(0))
+        else:
+            files.extend(r.pattern.file(f) for f in frames)
+    return files
+
+
+def output_done(path: str) -> bool:
+    """What ``--skip-existing`` skips: an output that exists and is complete and readable
+    (:func:`rgbaz.io.validate.is_complete`); a 0-byte, truncated or damaged one is made again."""
+    from ..io.validate import is_complete
+    return is_complete(path)
 
 
 def _nearest(frame: int, on_disk: list[int]) -> int | None:
@@ -163,6 +211,7 @@ def plan(req: ShotRequest) -> Plan:
     patterns = [r.pattern for r in refs if r.pattern is not None]
     out = find_pattern(req.output) if req.output not in (None, "-") else None
     if not patterns and req.frames is None and out is None:
+        _check_writes(req, None, None, _reads(refs, ()), in_place=(req.output,))
         return Plan([_task(req, None, 1, 1, list(req.inputs), _plain_files(req), req.output, frozenset())],
                     shot=False)
     if not patterns and req.frames is None:
@@ -172,8 +221,7 @@ def plan(req: ShotRequest) -> Plan:
     if req.missing == "black" and req.command not in BLACK_OK:
         raise UsageError(f"--missing black makes empty layers; {req.command} takes error or skip")
     frames = _frame_list(req, patterns)
-    _check_output(req, out, frames, refs)
-    _check_side_outputs(req, frames)
+    _check_output(req, out, frames, _reads(refs, frames))
     _check_static(refs)
     disk = {id(p): set(p.frames_on_disk()) for p in patterns}
     sorted_disk = {id(p): sorted(disk[id(p)]) for p in patterns}
@@ -186,7 +234,7 @@ def plan(req: ShotRequest) -> Plan:
         missing = [r for r in refs if r.pattern is not None and f not in disk[id(r.pattern)]]
         inputs = [r.spec(f) for r in refs if r.where == "input"]
         files = _frame_files(req, refs, f)
-        if req.skip_existing and output not in (None, "-") and os.path.exists(output):
+        if req.skip_existing and output not in (None, "-") and output_done(output):
             items.append(Outcome(f, i, total, SKIPPED, specs, output, reason="output exists"))
             continue
         black = {}
@@ -338,11 +386,9 @@ def _plan_blur(req: ShotRequest) -> Plan:
             if not on:
                 raise InputError("no sub-frames of it on disk", pats[0].display)
             frames = list(range(min(on), max(on) + 1))
-    _check_output(req, out, frames, [])
-    _check_side_outputs(req, frames)
-    static = frozenset(r.raw for r in file_refs if r.pattern is None)
-    items, total = [], len(frames)
-    for i, f in enumerate(frames, 1):
+    from ..io import split_spec
+    frame_specs = []
+    for f in frames:
         if mode == "index":
             specs = []
             for fp in frame_pats:
@@ -351,13 +397,18 @@ def _plan_blur(req: ShotRequest) -> Plan:
                 specs.extend(sub.path(k) for k in idx)
         else:
             specs = [p.path(f * arg + k) for p in pats for k in range(arg)]
+        frame_specs.append(specs)
+    _check_output(req, out, frames, [split_spec(s)[0] for specs in frame_specs for s in specs]
+                  + _reads(file_refs, frames))
+    static = frozenset(r.raw for r in file_refs if r.pattern is None)
+    items, total = [], len(frames)
+    for i, (f, specs) in enumerate(zip(frames, frame_specs, strict=True), 1):
         output = out.path(f)
         files = _frame_files(req, file_refs, f)
         all_specs = specs + [s for s in files.values() if isinstance(s, str)]
-        if req.skip_existing and os.path.exists(output):
+        if req.skip_existing and output_done(output):
             items.append(Outcome(f, i, total, SKIPPED, all_specs, output, reason="output exists"))
             continue
-        from ..io import split_spec
         missing = [s for s in specs if not os.path.exists(split_spec(s)[0])]
         missing += [r.file(f) for r in file_refs if r.pattern is not None and not os.path.exists(r.file(f))]
         if not specs:
@@ -408,6 +459,8 @@ def _plan_blur_single(req: ShotRequest, file_refs) -> Plan:
             specs = [s for s in specs if s not in set(missing)]
             if not specs:
                 raise InputError("no sub-frames on disk", patterned[0].display)
+    _check_writes(req, None, None, [split_spec(s)[0] for s in specs] + _reads(file_refs, ()),
+                  in_place=(req.output,))
     return Plan([_task(req, None, 1, 1, specs, _plain_files(req), req.output, frozenset())], shot=False,
                 notes=notes)
 
@@ -500,7 +553,7 @@ def _plan_cards(req: ShotRequest) -> Plan:
         files = dict(like=ref, textures=tuple(textures), lists=lists)
         output = out.path(number) if out is not None else req.output
         inputs = [ref, *textures, *lists]
-        if shot and req.skip_existing and os.path.exists(output):
+        if shot and req.skip_existing and output_done(output):
             items.append(Outcome(number, i, total, SKIPPED, inputs, output, reason="output exists"))
             continue
         if shot and req.no_clobber and os.path.exists(output):
@@ -509,7 +562,13 @@ def _plan_cards(req: ShotRequest) -> Plan:
             continue
         options = dict(req.options, time=time, sprites=tuple(sprites))
         items.append(FrameTask(req.command, number, i, total, (), output, files, options))
-    _check_card_outputs(items)
+    # what every frame reads and writes, checked as every command's are (rgbaz.io.clash); a single
+    # frame's -o is no exception here: a card reads its reference and textures lazily, while rendering
+    from ..io.clash import check_writes
+
+    reads = [_split_spec_path(f) for i in items for f in (i.all_inputs() if isinstance(i, FrameTask) else i.inputs)]
+    writes = [(i.output, "-o") for i in items if i.output not in (None, "-")]
+    check_writes(reads, writes + ([(req.json_log, "--json-log")] if req.json_log else []))
     notes = []
     if req.command == "cards":
         notes.append(f"log: cards: {len(specs)} card{'s' if len(specs) != 1 else ''}, {total} "
@@ -520,35 +579,6 @@ def _plan_cards(req: ShotRequest) -> Plan:
 def _split_spec_path(spec: str) -> str:
     from ..io import split_spec
     return split_spec(spec)[0]
-
-
-def _check_card_outputs(items: list):
-    """No card output may be a file the command reads (its reference, a texture, the card list or a
-    keyframe file): compared by real path and, where both exist, by device and inode.  A usage error
-    before any work, naming both; also for a single frame (the inputs are read lazily, per frame)."""
-    read: dict = {}
-    ids: dict = {}
-    for item in items:
-        for f in item.all_inputs() if isinstance(item, FrameTask) else item.inputs:
-            path = _split_spec_path(f)
-            read.setdefault(os.path.realpath(path), path)
-            try:
-                st = os.stat(path)
-                ids.setdefault((st.st_dev, st.st_ino), path)
-            except OSError:
-                pass
-    for item in items:
-        if item.output in (None, "-"):
-            continue
-        hit = read.get(os.path.realpath(item.output))
-        if hit is None:
-            try:
-                st = os.stat(item.output)
-                hit = ids.get((st.st_dev, st.st_ino))
-            except OSError:
-                pass
-        if hit is not None:
-            raise UsageError(f"is an input too ({hit}): writing it would overwrite the input", item.output)
 
 
 # --------------------------------------------------------------------------- listing (info)
