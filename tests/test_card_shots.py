@@ -83,7 +83,7 @@ def test_card_shot_on_a_dask_cluster_is_the_single_process_bytes(tmp_path):
 
 
 @pytest.mark.parametrize("case", ["like-single", "like-shot", "texture-single", "texture-shot", "loop-sprite",
-                                  "card-list", "keyframes", "through-a-link"])
+                                  "card-list", "keyframes", "through-a-link", "json-log"])
 def test_card_output_naming_an_input_is_refused_before_any_work(tmp_path, case):
     d = _scene(tmp_path)
     at = ["--at", "0,0,10"]
@@ -106,6 +106,9 @@ def test_card_output_naming_an_input_is_refused_before_any_work(tmp_path, case):
         (d / "keys").write_text("1,0,0,10\n4,2,1,12\n")
         args = ["card", d / "a.png", "--like", d / "like.0001.exr", "--path", d / "keys", "--time", "1",
                 "-o", d / "keys"]
+    elif case == "json-log":  # the JSON log is written too
+        args = ["card", d / "a.png", "--like", d / "like.####.exr", *at, "--frames", "1-2", "--json-log", d / "a.png",
+                "-o", d / "o.####.exr"]
     else:
         os.symlink(d, d / "alias")
         args = ["card", d / "a.png", "--like", d / "like.####.exr", *at, "--frames", "1-4",
@@ -114,5 +117,5 @@ def test_card_output_naming_an_input_is_refused_before_any_work(tmp_path, case):
     r = run_rgbaz(*args)
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "is an input too" in lines[0], r.stderr
+    assert len(lines) == 1 and "names the input" in lines[0] and "would overwrite" in lines[0], r.stderr
     assert {p: p.read_bytes() for p in d.iterdir() if p.is_file()} == keep  # nothing written, nothing new
