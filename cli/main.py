@@ -193,6 +193,15 @@ def main(argv=None):
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = _debug_wanted(argv)
     _guard_std_fds()
+    from rgbaz.stdio import separate_streams
+
+    # sys.stdout and sys.stderr on descriptors of their own while rgbaz runs: capturing what the C
+    # libraries print on 1 and 2 during a decode (rgbaz.io.quiet) then never takes another thread's line
+    with separate_streams():
+        _run(argv, debug)
+
+
+def _run(argv: list, debug: bool):
     _install_signal_handlers()
     import warnings
 

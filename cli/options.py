@@ -111,6 +111,11 @@ class Run:
     def read_options(self) -> dict:
         return dict(zero_is_inf=self.zero_is_inf, unpremultiplied=self.unpremultiplied)
 
+    @property
+    def debug(self) -> bool:
+        """--debug (the group's option, which sets RGBAZ_DEBUG=1): tracebacks for errors, a shot's too."""
+        return os.environ.get("RGBAZ_DEBUG") == "1"
+
     def progress(self):
         """True when a progress bar may be drawn (stderr is a terminal and not -q)."""
         return not self.quiet and sys.stderr.isatty()
@@ -124,7 +129,7 @@ class Run:
         request.missing = self.missing
         request.skip_existing = self.skip_existing
         settings = ShotSettings(parallel=self.parallel, scheduler=self.scheduler, threads=self.threads,
-                                quiet=self.quiet, verbose=self.verbose, bar=self.progress(),
+                                quiet=self.quiet, verbose=self.verbose, bar=self.progress(), debug=self.debug,
                                 json_log=self.json_log, no_clobber=self.no_clobber, warn=self.warn,
                                 log=self.log, echo=click.echo,
                                 err=lambda line: click.echo(line, err=True), out=click.echo)
@@ -154,7 +159,8 @@ def common(output: bool = True, output_required: bool = True):
                                      "metadata_from", "display", "view",
                                      # card/cards have a --frames of their own, not the shot's
                                      *(SHOT_FIELDS if _has_shot_options(f, wrapper) else ())))
-            vals.pop("debug", None)
+            if vals.pop("debug", None):  # after the command as before it: the group's RGBAZ_DEBUG (Run.debug)
+                os.environ["RGBAZ_DEBUG"] = "1"
             half, flt = vals.pop("colour_half", False), vals.pop("colour_float", False)
             if half and flt:  # not "the last one wins"
                 raise click.UsageError("--half and --float contradict each other: give one of them")

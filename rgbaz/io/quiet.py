@@ -7,12 +7,25 @@ points both descriptors at a scratch file around a decode call and hands the
 text back, so the caller can put the library's first line into its own
 one-line error (or warning).
 
->>> with library_output() as said:
+>>> from rgbaz.stdio import separate_streams
+>>> with separate_streams(), library_output() as said:  # as the command line runs
 ...     _ = os.write(2, b"file.exr: (EXR_ERR_CORRUPT_CHUNK) Unable to decompress\\n")
 >>> said.text
 'file.exr: (EXR_ERR_CORRUPT_CHUNK) Unable to decompress\\n'
 >>> said.first_line("file.exr")
 'Unable to decompress'
+
+Descriptors 1 and 2 belong to the whole process, so a capture must not take
+what other threads print meanwhile: captures hold one lock (so the text
+belongs to exactly one block), and the descriptors are redirected only when
+that is safe, by the rule of :mod:`rgbaz.stdio`: the command line runs with
+Python's own streams on descriptors of their own (:func:`rgbaz.stdio.separate_streams`),
+and a script's process is redirected only while one Python thread runs.
+Otherwise nothing is redirected and :attr:`Said.captured` is False: the
+libraries' text goes where they wrote it, and a caller that needs to see it
+takes a path that does not (:func:`rgbaz.io.exr._read_whole_part`).
+A block inside another block on the same thread gets the text printed
+during it (the outer block gets all of it).
 """
 from __future__ import annotations
 
@@ -23,7 +36,9 @@ import sys
 import tempfile
 from contextlib import contextmanager
 
-_depth = 0
+from ..stdio import capture_lock, may_redirect, streams_separated
+
+_depth = 0  # blocks open on the thread that holds capture_lock
 _sink: int | None = None
 
 
@@ -31,6 +46,8 @@ class Said:
     """The text printed during a :func:`library_output` block (set when the block ends)."""
 
     text = ""
+    #: False when the block could not capture (other threads were running, see the module's doc)
+    captured = True
 
     def first_line(self, *names: str) -> str:
         """The first non-empty line, without the file name and OpenEXR's ``(EXR_ERR_...)`` tag."""
@@ -64,42 +81,61 @@ def _flush_c_stdio() -> None:
         fflush(None)
 
 
+def _read_sink(start: int) -> str:
+    size = os.lseek(_sink, 0, os.SEEK_END) - start
+    if size <= 0:
+        return ""
+    os.lseek(_sink, start, os.SEEK_SET)
+    return os.read(_sink, min(size, 1 << 16)).decode("utf-8", "replace")
+
+
 @contextmanager
 def library_output():
     """Capture file descriptors 1 and 2 for the block; yields a :class:`Said` (re-entrant)."""
     global _depth, _sink
     said = Said()
-    if _depth:
-        yield said
-        return
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            if stream is not None:
-                stream.flush()
-        except (OSError, ValueError, AttributeError):
-            pass
-    if _sink is None:
-        fd, name = tempfile.mkstemp(prefix="rgbaz-said-")
-        os.unlink(name)
-        _sink = fd
-    os.ftruncate(_sink, 0)
-    os.lseek(_sink, 0, os.SEEK_SET)
-    saved = [os.dup(1), os.dup(2)]
-    os.dup2(_sink, 1)
-    os.dup2(_sink, 2)
-    _depth += 1
-    try:
-        yield said
-    finally:
-        _flush_c_stdio()
-        _depth -= 1
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        os.close(saved[0])
-        os.close(saved[1])
-        size = os.lseek(_sink, 0, os.SEEK_END)
+    with capture_lock:
+        if _depth:  # inside a capture on this thread: this block's share of the same scratch file
+            _flush_c_stdio()
+            start = os.lseek(_sink, 0, os.SEEK_END)
+            try:
+                yield said
+            finally:
+                _flush_c_stdio()
+                said.text = _read_sink(start)
+            return
+        if not may_redirect():
+            said.captured = False
+            yield said
+            return
+        if not streams_separated():  # Python's streams write to 1 and 2: what they hold goes out first
+            for stream in (sys.stdout, sys.stderr):
+                try:
+                    if stream is not None:
+                        stream.flush()
+                except (OSError, ValueError, AttributeError):
+                    pass
+        _flush_c_stdio()  # the C library's buffers too: printed before the block, not in it
+        if _sink is None:
+            fd, name = tempfile.mkstemp(prefix="rgbaz-said-")
+            os.unlink(name)
+            _sink = fd
+        os.ftruncate(_sink, 0)
         os.lseek(_sink, 0, os.SEEK_SET)
-        said.text = os.read(_sink, min(size, 1 << 16)).decode("utf-8", "replace") if size else ""
+        saved = [os.dup(1), os.dup(2)]
+        os.dup2(_sink, 1)
+        os.dup2(_sink, 2)
+        _depth += 1
+        try:
+            yield said
+        finally:
+            _flush_c_stdio()
+            _depth -= 1
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+            said.text = _read_sink(0)
 
 
 def library_warning(said: Said, path: str, *names: str) -> None:

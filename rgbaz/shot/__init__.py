@@ -53,6 +53,7 @@ class ShotSettings:
     threads: int = 0
     quiet: bool = False
     verbose: int = 0
+    debug: bool = False  # print a failed frame's traceback (--debug)
     bar: bool = False  # a progress bar (stderr is a terminal)
     json_log: str | None = None
     no_clobber: bool = False
@@ -116,9 +117,10 @@ def _outcome_of(frame, index: int, total: int, inputs, output, msgs: Messages, t
     o = Outcome(frame, index, total, FAILED if error else DONE, list(inputs), output,
                 seconds=time.perf_counter() - t, warnings=list(msgs.warnings), logs=list(msgs.logs))
     if error is not None:
-        from .runner import describe_error
+        from .runner import describe_error, format_traceback
 
         o.error, o.exit_code = describe_error(error)
+        o.traceback = format_traceback(error)
     return o
 
 
@@ -177,7 +179,7 @@ def _reporting(command: str, total: int, settings: ShotSettings, single: bool = 
             raise UsageError(f"cannot write the JSON log: {e.strerror or e}", settings.json_log) from None
     reporter = Reporter(command, total, quiet=settings.quiet, verbose=settings.verbose, bar=settings.bar,
                         json_log=log_file, err=settings.err, out=settings.out, json_log_path=settings.json_log,
-                        single=single)
+                        single=single, debug=settings.debug)
     try:
         yield reporter
     except StopShot:

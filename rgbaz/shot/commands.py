@@ -488,6 +488,36 @@ STAGES = {
 BLACK_OK = ("over", "zmin", "comp", "merge", "shadow")
 
 
+#: the modules each command's stages import when they first run (see :func:`prepare`)
+STAGE_MODULES = {
+    "over": ("rgbaz.ops.composite",),
+    "zmin": ("rgbaz.ops.composite",),
+    "comp": ("rgbaz.ops.composite", "rgbaz.ops.deep"),
+    "merge": ("rgbaz.ops.deep",),
+    "flatten": ("rgbaz.ops.deep",),
+    "blur": ("rgbaz.ops.blur", "rgbaz.ops.align", "rgbaz.ops.strobe"),
+    "shadow": ("rgbaz.ops.shadow", "rgbaz.ops.composite"),
+    "diff": ("rgbaz.metrics",),
+}
+#: what any read or write may import on the way: the bindings, OpenImageIO (a read falls back to it for
+#: a damaged chunk or a part the direct read does not serve; the writers of other formats), the deep
+#: reader with its zlib pool and the kernels' loader
+_IO_MODULES = ("OpenEXR", "OpenImageIO", "rgbaz.io", "rgbaz.io.deep", "concurrent.futures", "rgbaz.kernels.aot")
+
+
+def prepare(commands) -> None:
+    """Import, on this thread, every module the stages of ``commands`` import on first use, and set the
+    libraries' thread pools: called before a pipeline's reader and writer threads start, so that no
+    thread meets a module another thread is still importing (or a pool not yet set)."""
+    import importlib
+
+    from ..threads import configure_threads
+
+    for name in _IO_MODULES + tuple(m for c in sorted(set(commands)) for m in STAGE_MODULES.get(c, ())):
+        importlib.import_module(name)
+    configure_threads()
+
+
 def stages(command: str):
     try:
         return STAGES[command]
@@ -495,4 +525,4 @@ def stages(command: str):
         raise UsageError(f"'{command}' does not run frames") from None
 
 
-__all__ = ["STAGES", "StaticCache", "stages", "empty_like", "InputError"]
+__all__ = ["STAGES", "StaticCache", "prepare", "stages", "empty_like", "InputError"]

@@ -8,7 +8,8 @@ frame in a fixed format a farm's log parser can match::
 (:data:`PROGRESS_RE` matches it).  ``--json-log FILE`` gets one JSON
 object per line and frame: frame, index, total, status, inputs, output,
 seconds, warnings (and error, reason, timings).  The summary is one line
-naming every frame that was not done.  Exit status: 0 when every frame
+naming every frame that was not done; with ``--debug`` a failed frame's
+traceback is printed before its error line.  Exit status: 0 when every frame
 was done or deliberately skipped, 2 when a frame's input was missing or
 bad (or the usage was), 1 when a frame failed while working.
 
@@ -52,14 +53,24 @@ def _gone(e: BaseException) -> bool:
 
 
 def _silence(fd: int) -> None:
-    """Point a standard descriptor whose reader is gone at /dev/null: the text still buffered, and every
-    later write (a warning, the interpreter's flush at exit), then go nowhere instead of failing."""
+    """Point standard descriptor ``fd`` (1 or 2) whose reader is gone at /dev/null: the text still
+    buffered, and every later write (a warning, the interpreter's flush at exit), then go nowhere instead
+    of failing.  It is the descriptor the stream writes to (the command line's streams write to
+    duplicates of 1 and 2, see :mod:`rgbaz.stdio`), changed while no capture has 1 and 2 redirected."""
+    from ..stdio import capture_lock
+
+    stream = sys.stdout if fd == 1 else sys.stderr
     try:
-        null = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(null, fd)
-        os.close(null)
-    except OSError:
+        fd = stream.fileno()
+    except Exception:  # noqa: BLE001 - no descriptor of its own (a test's capture): the standard one
         pass
+    with capture_lock:
+        try:
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, fd)
+            os.close(null)
+        except OSError:
+            pass
 
 
 class Reporter:
@@ -70,7 +81,8 @@ class Reporter:
     """
 
     def __init__(self, command: str, total: int, *, quiet: bool = False, verbose: int = 0, bar: bool = False,
-                 json_log=None, err=None, out=None, json_log_path: str | None = None, single: bool = False):
+                 json_log=None, err=None, out=None, json_log_path: str | None = None, single: bool = False,
+                 debug: bool = False):
         self.command = command
         self.total = total
         self.quiet = quiet
@@ -79,6 +91,7 @@ class Reporter:
         self._err = err or (lambda s: print(s, file=sys.stderr, flush=True))
         self._out = out or (lambda s: print(s, flush=True))
         self._err_gone = self._out_gone = False
+        self.debug = debug  # a failed frame's traceback before its error line (--debug)
         self.json_log = json_log  # an open text file or None
         self.json_log_path = json_log_path
         #: the failure that stopped the run (the JSON log could not be written), or None
@@ -130,6 +143,8 @@ class Reporter:
                     if self.verbose >= level:
                         self.err(f"rgbaz: {label}{msg}")
             if o.error:
+                if self.debug and o.traceback:
+                    self.err(o.traceback)
                 self.err(f"rgbaz: error: {label}{o.error}")
             elif o.status == SKIPPED and self.verbose and not self.quiet:
                 self.err(f"rgbaz: {label}skipped: {o.reason}")

@@ -39,7 +39,7 @@ import uuid
 from dataclasses import replace
 
 from ..errors import RgbazError, UsageError, WorkError
-from .commands import StaticCache, stages
+from .commands import StaticCache, prepare, stages
 from .task import DONE, FAILED, FrameTask, Messages, Outcome
 
 SCHEDULERS = ("serial", "pipeline", "processes", "dask")
@@ -71,13 +71,24 @@ def describe_error(e: BaseException) -> tuple[str, int]:
     return f"internal error: {type(e).__name__}: {e}".replace("\n", " "), 1
 
 
-def _outcome(task: FrameTask, msgs: Messages, timings: dict, error: BaseException | None) -> Outcome:
+def format_traceback(e: BaseException) -> str | None:
+    """The traceback of ``e`` as text (what ``--debug`` prints for a failed frame), None without one."""
+    if e.__traceback__ is None:
+        return None
+    import traceback
+
+    return "".join(traceback.format_exception(type(e), e, e.__traceback__)).rstrip("\n")
+
+
+def _outcome(task: FrameTask, msgs: Messages, timings: dict, error: BaseException | None,
+             trace: str | None = None) -> Outcome:
     o = Outcome(task.frame, task.index, task.total, DONE, task.all_inputs(), task.output,
                 seconds=sum(timings.values()), warnings=list(msgs.warnings), logs=list(msgs.logs),
                 stdout=list(msgs.stdout), timings=dict(timings))
     if error is not None:
         o.status = FAILED
         o.error, o.exit_code = describe_error(error)
+        o.traceback = trace or format_traceback(error)
     return o
 
 
@@ -111,15 +122,18 @@ def run_serial(items, on_outcome, cache: StaticCache):
 
 
 class _Failed:
-    """A stage's error, carried to the writer thread in frame order.  Its traceback is dropped: it
-    holds the failed stage's locals, i.e. a frame's buffers, which must be freed now."""
+    """A stage's error, carried to the writer thread in frame order.  Its traceback is kept as text
+    (``--debug`` prints it) and dropped: it holds the failed stage's locals, i.e. a frame's buffers,
+    which must be freed now."""
 
     def __init__(self, error):
+        self.trace = format_traceback(error)
         self.error = error.with_traceback(None)
 
 
 def run_pipeline(items, on_outcome, cache: StaticCache, buffers: int = BUFFERS):
     """Double-buffered: read ahead on one thread, write behind on another (seed A.1)."""
+    items = list(items)
     ready: queue.Queue = queue.Queue()
     finished: queue.Queue = queue.Queue()
     in_slots = threading.Semaphore(buffers)
@@ -160,6 +174,7 @@ def run_pipeline(items, on_outcome, cache: StaticCache, buffers: int = BUFFERS):
                     on_outcome(item)
                     continue
                 error = result.error if isinstance(result, _Failed) else None
+                trace = result.trace if isinstance(result, _Failed) else None
                 if error is None:
                     t = time.perf_counter()
                     try:
@@ -169,11 +184,14 @@ def run_pipeline(items, on_outcome, cache: StaticCache, buffers: int = BUFFERS):
                     timings["write"] = time.perf_counter() - t
                 del result
                 out_slots.release()
-                on_outcome(_outcome(item, msgs, timings, error))
+                on_outcome(_outcome(item, msgs, timings, error, trace))
         except BaseException as e:  # noqa: BLE001 - the reporter stopped the run, or a bug: end the run
             crash.append(e)
             stop.set()
 
+    # what the threads would import (and whose thread pools they would set) on first use, imported
+    # here first: a module that one thread is still importing is half-made for the others
+    prepare({i.command for i in items if isinstance(i, FrameTask)})
     threads = [threading.Thread(target=reader, name="rgbaz-read", daemon=True),
                threading.Thread(target=writer, name="rgbaz-write", daemon=True)]
     for th in threads:

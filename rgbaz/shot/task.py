@@ -91,6 +91,7 @@ class Outcome:
     exit_code: int = 0
     reason: str | None = None  # why a frame was skipped or missing
     timings: dict = field(default_factory=dict)  # read / compute / write seconds
+    traceback: str | None = None  # a failed frame's traceback as text (printed with --debug, not logged)
 
     def record(self) -> dict:
         """The frame's JSON log line."""

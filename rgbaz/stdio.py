@@ -1,0 +1,131 @@
+"""Who writes to file descriptors 1 and 2: Python's standard streams apart from the C libraries.
+
+OpenEXR and OpenImageIO print their complaints about a damaged file straight
+onto descriptors 1 and 2; :func:`rgbaz.io.quiet.library_output` catches that
+text by pointing both descriptors at a scratch file for the length of one
+decode.  Those descriptors belong to the whole process, so anything another
+thread printed through them meanwhile (a shot's progress lines, ``diff``'s
+reports, the JSON lines on stdout) would land in the scratch file and be lost.
+
+The rule, so that a capture never takes another thread's output:
+
+* :func:`separate_streams` (the command line runs inside it) gives
+  ``sys.stdout`` and ``sys.stderr`` descriptors of their own, duplicates of
+  1 and 2 (the same terminal, pipe or file, the same encoding, buffering and
+  ``isatty()``).  From then on Python-level output (``print``, ``click.echo``,
+  warnings, tracebacks, the progress bar) never passes through 1 and 2, and a
+  capture may redirect them while other threads run: it takes only what C
+  code writes there.
+* Without it (rgbaz imported by a script, a Dask worker) rgbaz redirects 1
+  and 2 only while the capturing thread is the only Python thread: nobody
+  else can print meanwhile.  With other threads alive it does not redirect at
+  all: the libraries' text then reaches the terminal as they wrote it, and the
+  reads that depend on seeing it take the path that fails loudly instead
+  (:func:`rgbaz.io.exr._read_whole_part` leaves such a read to OpenImageIO).
+* Every capture holds :data:`capture_lock` (re-entrant), so the captured text
+  belongs to exactly one block on one thread.
+
+What may still reach a capture: text that C code on another thread writes to
+descriptors 1 and 2 during it (nothing rgbaz calls prints outside a damaged
+read), and writes through a stream object made on descriptor 1 or 2 before
+:func:`separate_streams` (``sys.__stdout__``).
+"""
+from __future__ import annotations
+
+import io
+import os
+import sys
+import threading
+from contextlib import contextmanager
+
+#: held for the whole of every capture of descriptors 1 and 2 (re-entrant on the same thread)
+capture_lock = threading.RLock()
+
+_separated = 0  # how many separate_streams() blocks are open
+
+
+def _writes_to(stream, fd: int) -> bool:
+    """True when ``stream`` writes to descriptor ``fd`` itself."""
+    try:
+        return stream is not None and stream.fileno() == fd
+    except Exception:  # noqa: BLE001 - io.UnsupportedOperation, a closed stream, rgbaz's _ClosedStream
+        return False
+
+
+def _duplicate(stream, fd: int) -> io.TextIOWrapper:
+    """A text stream like ``stream`` on a new duplicate of ``fd`` (not inherited by child processes)."""
+    new = os.dup(fd)
+    try:
+        raw = io.FileIO(new, "w", closefd=True)
+    except OSError:
+        os.close(new)
+        raise
+    text = io.TextIOWrapper(io.BufferedWriter(raw), encoding=stream.encoding, errors=stream.errors,
+                            line_buffering=stream.line_buffering,
+                            write_through=getattr(stream, "write_through", False))
+    raw.name = getattr(stream, "name", new)  # '<stdout>', as repr() showed it
+    text.mode = "w"
+    return text
+
+
+def streams_separated() -> bool:
+    """True inside :func:`separate_streams`."""
+    return _separated > 0
+
+
+def may_redirect() -> bool:
+    """True when descriptors 1 and 2 may point elsewhere for a moment without taking anyone's output
+    (call with :data:`capture_lock` held): the streams are separated, or this is the only Python thread."""
+    return _separated > 0 or threading.active_count() == 1
+
+
+@contextmanager
+def separate_streams():
+    """Run the block with ``sys.stdout`` and ``sys.stderr`` on duplicates of descriptors 1 and 2.
+
+    A stream that does not write to its descriptor (already replaced: a test's capture, rgbaz's stand-in
+    for a closed stdout, /dev/null for a closed stderr) is left alone.  At the end the original streams
+    are put back (each duplicate flushed and closed), once no capture is running.
+    """
+    global _separated
+    swapped = []
+    with capture_lock:
+        for name, fd in (("stdout", 1), ("stderr", 2)):
+            stream = getattr(sys, name)
+            if _writes_to(stream, fd):
+                try:
+                    stream.flush()  # what it holds goes out before what the duplicate will write
+                except (OSError, ValueError):
+                    pass
+                try:
+                    dup = _duplicate(stream, fd)
+                except OSError:  # no descriptor left: keep the stream (captures then wait for one thread)
+                    continue
+                setattr(sys, name, dup)
+                swapped.append((name, stream, dup))
+        # separated when neither stream writes to 1 or 2 any more
+        counted = not (_writes_to(sys.stdout, 1) or _writes_to(sys.stderr, 2))
+        _separated += counted
+    try:
+        yield
+    finally:
+        # A capture still running on a daemon thread (a read stopped mid-way) must not see the originals
+        # back while 1 and 2 are redirected: wait a little for it, else keep the duplicates in place.
+        if capture_lock.acquire(timeout=5.0):
+            try:
+                _separated -= counted
+                for name, stream, dup in reversed(swapped):
+                    if getattr(sys, name) is dup:
+                        setattr(sys, name, stream)
+                    try:
+                        dup.close()  # flushes; a reader that went away (a closed pipe) loses only that text
+                    except (OSError, ValueError):
+                        pass
+            finally:
+                capture_lock.release()
+        else:  # pragma: no cover - a decode that hangs on another thread
+            for _, _, dup in swapped:
+                try:
+                    dup.flush()
+                except (OSError, ValueError):
+                    pass
