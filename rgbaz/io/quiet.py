@@ -36,7 +36,7 @@ import sys
 import tempfile
 from contextlib import contextmanager
 
-from ..stdio import capture_lock, may_redirect, streams_separated
+from ..stdio import capture_lock, may_redirect, python_output_to, streams_separated
 
 _depth = 0  # blocks open on the thread that holds capture_lock
 _sink: int | None = None
@@ -127,9 +127,17 @@ def library_output():
         os.dup2(_sink, 2)
         _depth += 1
         try:
-            yield said
+            with python_output_to(_sink):  # this thread's sys.stdout/sys.stderr text (the bindings' warnings)
+                yield said
         finally:
             _flush_c_stdio()
+            if not streams_separated():  # their buffered text was written during the block: into it
+                for stream in (sys.stdout, sys.stderr):
+                    try:
+                        if stream is not None:
+                            stream.flush()
+                    except (OSError, ValueError, AttributeError):
+                        pass
             _depth -= 1
             os.dup2(saved[0], 1)
             os.dup2(saved[1], 2)

@@ -145,6 +145,7 @@ class Reporter:
             if o.error:
                 if self.debug and o.traceback:
                     self.err(o.traceback)
+                o.traceback = None  # printed or not wanted: a long shot's failures do not pile up
                 self.err(f"rgbaz: error: {label}{o.error}")
             elif o.status == SKIPPED and self.verbose and not self.quiet:
                 self.err(f"rgbaz: {label}skipped: {o.reason}")
