@@ -492,23 +492,27 @@ BLACK_OK = ("over", "zmin", "comp", "merge", "shadow")
 STAGE_MODULES = {
     "over": ("rgbaz.ops.composite",),
     "zmin": ("rgbaz.ops.composite",),
-    "comp": ("rgbaz.ops.composite", "rgbaz.ops.deep"),
-    "merge": ("rgbaz.ops.deep",),
+    "comp": ("rgbaz.ops.composite", "rgbaz.ops.deep", "rgbaz.io.deep"),
+    "merge": ("rgbaz.ops.deep", "rgbaz.io.deep"),
     "flatten": ("rgbaz.ops.deep",),
     "blur": ("rgbaz.ops.blur", "rgbaz.ops.align", "rgbaz.ops.strobe"),
     "shadow": ("rgbaz.ops.shadow", "rgbaz.ops.composite"),
     "diff": ("rgbaz.metrics",),
 }
-#: what any read or write may import on the way: the bindings, OpenImageIO (a read falls back to it for
-#: a damaged chunk or a part the direct read does not serve; the writers of other formats), the deep
-#: reader with its zlib pool and the kernels' loader
-_IO_MODULES = ("OpenEXR", "OpenImageIO", "rgbaz.io", "rgbaz.io.deep", "concurrent.futures", "rgbaz.kernels.aot")
+#: what every read and write imports on the way: the bindings, the readers and writers, the kernels' loader
+_IO_MODULES = ("OpenEXR", "rgbaz.io", "rgbaz.kernels.aot")
 
 
 def prepare(commands) -> None:
     """Import, on this thread, every module the stages of ``commands`` import on first use, and set the
     libraries' thread pools: called before a pipeline's reader and writer threads start, so that no
-    thread meets a module another thread is still importing (or a pool not yet set)."""
+    thread meets a module another thread is still importing (or a pool not yet set).
+
+    OpenImageIO is the exception: a read falls back to it only for a damaged chunk or a part the direct
+    read does not serve, and its import costs 50-90 ms that most shots never need.  A thread that needs it
+    imports it (Python's import lock makes any other thread importing it wait for the whole module) and
+    then calls :func:`rgbaz.threads.configure_threads`, which sets its pool only after the import is done.
+    """
     import importlib
 
     from ..threads import configure_threads
