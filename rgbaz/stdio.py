@@ -18,12 +18,14 @@ The rule, so that a capture never takes another thread's output:
   capture may redirect them while other threads run.  It takes what C code
   writes on 1 and 2, and what the capturing thread alone writes to
   ``sys.stdout`` and ``sys.stderr`` (:func:`python_output_to`).
-* Without it (rgbaz imported by a script, a Dask worker) rgbaz redirects 1
-  and 2 only while the capturing thread is the only Python thread: nobody
-  else can print meanwhile.  With other threads alive it does not redirect at
-  all: the libraries' text then reaches the terminal as they wrote it, and the
-  reads that depend on seeing it take the path that fails loudly instead
-  (:func:`rgbaz.io.exr._read_whole_part` leaves such a read to OpenImageIO).
+* Without it (rgbaz imported by a script, a notebook, a Dask worker) rgbaz
+  redirects 1 and 2 only while the capturing thread is the only Python
+  thread: nobody else can print meanwhile.  With other threads alive it does
+  not redirect them at all, and what C code prints reaches the terminal as it
+  was written; what the capturing thread writes to ``sys.stdout`` and
+  ``sys.stderr`` (the bindings' warning that a chunk is damaged, which
+  :func:`rgbaz.io.exr._read_whole_part` looks for) is still taken, and only
+  that thread's.
 * Every capture holds :data:`capture_lock` (re-entrant), so the captured text
   belongs to exactly one block on one thread.
 
@@ -102,14 +104,25 @@ class _Routed:
 
 @contextmanager
 def python_output_to(fd: int):
-    """What this thread writes to ``sys.stdout`` and ``sys.stderr`` goes to descriptor ``fd`` for the block
-    (inside :func:`separate_streams`; other threads' text goes where it always goes)."""
+    """What this thread writes to ``sys.stdout`` and ``sys.stderr`` goes to descriptor ``fd`` for the block;
+    other threads' text goes where it always goes (call with :data:`capture_lock` held).  Outside
+    :func:`separate_streams` the streams are wrapped in :class:`_Routed` for the block only."""
+    installed = []
+    for name in ("stdout", "stderr"):
+        stream = getattr(sys, name)
+        if stream is not None and not isinstance(stream, _Routed):
+            routed = _Routed(stream)
+            setattr(sys, name, routed)
+            installed.append((name, stream, routed))
     old = getattr(_local, "fd", None)
     _local.fd = fd
     try:
         yield
     finally:
         _local.fd = old
+        for name, stream, routed in installed:
+            if getattr(sys, name) is routed:  # unless someone replaced it meanwhile (then it stays a router)
+                setattr(sys, name, stream)
 
 
 def streams_separated() -> bool:

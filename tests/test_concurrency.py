@@ -125,7 +125,8 @@ _OTHER_THREAD = """
         with library_output() as said:
             inside.set()
             printed.wait(10)
-            os.write(2, b"what the library says\\n")
+            sys.stdout.write("the bindings say\\n")  # as the OpenEXR bindings warn, through sys.stdout
+            os.write(2, b"what the library says\\n")  # as OpenEXR's C code does
         t.join()
         return said
 """
@@ -139,29 +140,31 @@ def test_a_capture_takes_no_other_threads_output():
 
     with separate_streams():
         said = capture_while_another_thread_prints()
-        print("said:", repr(said.text), said.captured)
+        print("said:", repr(said.text), said.redirected)
     """)
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout.splitlines()
     assert "print from another thread" in out and "os.write from another thread" in out
-    assert "said: 'what the library says\\n' True" in out
+    assert "said: 'the bindings say\\nwhat the library says\\n' True" in out
     assert proc.stderr.splitlines() == ["stderr from another thread"]
 
 
 def test_a_script_with_threads_is_not_redirected():
-    """rgbaz used from a script (streams not separated) with another thread alive: nothing is redirected,
-    so nothing is lost (the library's text reaches stderr); alone on one thread it is captured."""
+    """rgbaz used from a script (streams not separated) with another thread alive: the descriptors are not
+    redirected, so nothing of the other thread's is lost (C code's text reaches stderr), and the capturing
+    thread's sys.stdout text is still taken; alone on one thread, the descriptors are captured too."""
     proc = _python(_OTHER_THREAD + """
     said = capture_while_another_thread_prints()
-    print("said:", repr(said.text), getattr(said, "captured", None))
+    print("said:", repr(said.text), getattr(said, "redirected", None))
     with library_output() as alone:
         os.write(2, b"captured when alone\\n")
-    print("alone:", repr(alone.text), getattr(alone, "captured", None))
+    print("alone:", repr(alone.text), getattr(alone, "redirected", None))
     """)
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout.splitlines()
     assert "print from another thread" in out and "os.write from another thread" in out
-    assert "said: '' False" in out and "alone: 'captured when alone\\n' True" in out
+    assert "said: 'the bindings say\\n' False" in out and "alone: 'captured when alone\\n' True" in out
+    assert "the bindings say" not in out
     assert sorted(proc.stderr.splitlines()) == ["stderr from another thread", "what the library says"]
 
 

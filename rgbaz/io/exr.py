@@ -251,8 +251,6 @@ def _read_whole_part(path: str, names: list[str], indices: list[int]) -> dict[in
         # The bindings report a damaged chunk by printing a warning on stdout and returning
         # what they could decode; anything printed sends the read to OpenImageIO, which fails loudly.
         with library_output() as said:
-            if not said.captured:  # a damaged chunk would pass unseen: OpenImageIO's read fails loudly
-                return None
             f = OpenEXR.File(local_path(path), separate_channels=True)
         if said.text or len(f.parts) != 1:
             return None

@@ -21,11 +21,12 @@ belongs to exactly one block), and the descriptors are redirected only when
 that is safe, by the rule of :mod:`rgbaz.stdio`: the command line runs with
 Python's own streams on descriptors of their own (:func:`rgbaz.stdio.separate_streams`),
 and a script's process is redirected only while one Python thread runs.
-Otherwise nothing is redirected and :attr:`Said.captured` is False: the
-libraries' text goes where they wrote it, and a caller that needs to see it
-takes a path that does not (:func:`rgbaz.io.exr._read_whole_part`).
-A block inside another block on the same thread gets the text printed
-during it (the outer block gets all of it).
+Otherwise the descriptors are left alone (:attr:`Said.redirected` is False):
+what C code prints reaches the terminal, and the block takes only what its
+own thread writes to ``sys.stdout`` and ``sys.stderr``, which is where the
+OpenEXR bindings say that a chunk is damaged.  A block inside another block
+on the same thread gets the text printed during it (the outer block gets
+all of it).
 """
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ from contextlib import contextmanager
 from ..stdio import capture_lock, may_redirect, python_output_to, streams_separated
 
 _depth = 0  # blocks open on the thread that holds capture_lock
+_redirected = False  # whether the outermost open block redirected descriptors 1 and 2
 _sink: int | None = None
 
 
@@ -46,8 +48,9 @@ class Said:
     """The text printed during a :func:`library_output` block (set when the block ends)."""
 
     text = ""
-    #: False when the block could not capture (other threads were running, see the module's doc)
-    captured = True
+    #: whether descriptors 1 and 2 were redirected (False: only this thread's ``sys.stdout`` and
+    #: ``sys.stderr`` text was taken, because other threads were running; see the module's doc)
+    redirected = True
 
     def first_line(self, *names: str) -> str:
         """The first non-empty line, without the file name and OpenEXR's ``(EXR_ERR_...)`` tag."""
@@ -92,10 +95,11 @@ def _read_sink(start: int) -> str:
 @contextmanager
 def library_output():
     """Capture file descriptors 1 and 2 for the block; yields a :class:`Said` (re-entrant)."""
-    global _depth, _sink
+    global _depth, _sink, _redirected
     said = Said()
     with capture_lock:
         if _depth:  # inside a capture on this thread: this block's share of the same scratch file
+            said.redirected = _redirected
             _flush_c_stdio()
             start = os.lseek(_sink, 0, os.SEEK_END)
             try:
@@ -104,9 +108,21 @@ def library_output():
                 _flush_c_stdio()
                 said.text = _read_sink(start)
             return
-        if not may_redirect():
-            said.captured = False
-            yield said
+        if _sink is None:
+            fd, name = tempfile.mkstemp(prefix="rgbaz-said-")
+            os.unlink(name)
+            _sink = fd
+        os.ftruncate(_sink, 0)
+        os.lseek(_sink, 0, os.SEEK_SET)
+        _redirected = said.redirected = may_redirect()
+        if not said.redirected:
+            _depth += 1
+            try:
+                with python_output_to(_sink):
+                    yield said
+            finally:
+                _depth -= 1
+                said.text = _read_sink(0)
             return
         if not streams_separated():  # Python's streams write to 1 and 2: what they hold goes out first
             for stream in (sys.stdout, sys.stderr):
@@ -116,12 +132,6 @@ def library_output():
                 except (OSError, ValueError, AttributeError):
                     pass
         _flush_c_stdio()  # the C library's buffers too: printed before the block, not in it
-        if _sink is None:
-            fd, name = tempfile.mkstemp(prefix="rgbaz-said-")
-            os.unlink(name)
-            _sink = fd
-        os.ftruncate(_sink, 0)
-        os.lseek(_sink, 0, os.SEEK_SET)
         saved = [os.dup(1), os.dup(2)]
         os.dup2(_sink, 1)
         os.dup2(_sink, 2)
@@ -131,13 +141,6 @@ def library_output():
                 yield said
         finally:
             _flush_c_stdio()
-            if not streams_separated():  # their buffered text was written during the block: into it
-                for stream in (sys.stdout, sys.stderr):
-                    try:
-                        if stream is not None:
-                            stream.flush()
-                    except (OSError, ValueError, AttributeError):
-                        pass
             _depth -= 1
             os.dup2(saved[0], 1)
             os.dup2(saved[1], 2)
