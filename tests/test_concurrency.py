@@ -254,9 +254,11 @@ def test_debug_shows_a_failed_frames_traceback(frames, tmp_path):
     assert "InputError" in trace and 'File "' in trace
 
 
-def test_a_damaged_frame_in_a_shot_is_one_line(frames, tmp_path):
-    """Corrupt pixel chunks in one frame of a pipelined shot: what OpenEXR prints (on descriptor 2 and, from
-    the bindings, through sys.stdout on the reader thread) is captured; the frame fails with one line."""
+@pytest.mark.parametrize("how", [(), ("--parallel", "2")], ids=["pipeline", "parallel"])
+def test_a_damaged_frame_in_a_shot_is_one_line(frames, tmp_path, how):
+    """Corrupt pixel chunks in one frame of a pipelined shot (or in a worker process): what OpenEXR prints (on
+    descriptor 2 and, from the bindings, through sys.stdout on the reader thread) is captured; the frame
+    fails with one line."""
     import numpy as np
 
     d, _, _ = frames
@@ -267,10 +269,10 @@ def test_a_damaged_frame_in_a_shot_is_one_line(frames, tmp_path):
     for i in np.random.default_rng(12).integers(len(data) // 2, len(data), 16):
         data[i] ^= 0x5A
     damaged.write_bytes(bytes(data))
-    proc = run_rgbaz("over", tmp_path / "fg.####.exr", d / "bg.0001.exr", "-o", tmp_path / "o.####.exr")
+    proc = run_rgbaz("over", tmp_path / "fg.####.exr", d / "bg.0001.exr", *how, "-o", tmp_path / "o.####.exr")
     assert proc.returncode == 2 and proc.stdout == "", proc.stdout
     lines = proc.stderr.splitlines()
     assert all(line.startswith("rgbaz: ") for line in lines), proc.stderr
     errors = [line for line in lines if line.startswith("rgbaz: error:")]
     assert len(errors) == 1 and errors[0].startswith(f"rgbaz: error: frame 2: {damaged}: "), proc.stderr
-    assert [f for f, status in _progress(proc.stderr)] == [1, 2, 3]
+    assert sorted(f for f, status in _progress(proc.stderr)) == [1, 2, 3]

@@ -254,11 +254,17 @@ MAX_STRIKES = 3
 _TERMINATE_SECONDS = 5.0
 #: (pid, frame index) of each frame a worker starts, for telling which frame was in a worker that died
 _started = None
+_streams = None  # a worker's separate_streams() block, open for its life
 
 
 def _worker_init(threads: int, parent: int, started):
-    global _started
+    global _started, _streams
     _started = started
+    # a worker is rgbaz's own process: its streams get descriptors of their own for its life, so that
+    # capturing what a decode's libraries print stays sound beside the parent-watch thread (rgbaz.stdio)
+    from ..stdio import separate_streams
+    _streams = separate_streams()
+    _streams.__enter__()
     _die_with_parent(parent)
     # SIGINT/SIGHUP from a terminal reach the whole process group: the parent decides, and terminates us
     for name in ("SIGINT", "SIGHUP"):
