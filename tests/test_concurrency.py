@@ -252,6 +252,8 @@ def test_debug_shows_a_failed_frames_traceback(frames, tmp_path):
     assert debug.stderr.count("Traceback (most recent call last):") == 1, debug.stderr
     trace = debug.stderr[debug.stderr.index("Traceback"):debug.stderr.index(errors[0])]
     assert "InputError" in trace and 'File "' in trace
+    after = run_rgbaz(*args, "--debug")  # the command's own --debug
+    assert after.returncode == 2 and after.stderr.count("Traceback (most recent call last):") == 1, after.stderr
 
 
 @pytest.mark.parametrize("how", [(), ("--parallel", "2")], ids=["pipeline", "parallel"])

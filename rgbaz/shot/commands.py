@@ -498,6 +498,8 @@ STAGE_MODULES = {
     "blur": ("rgbaz.ops.blur", "rgbaz.ops.align", "rgbaz.ops.strobe"),
     "shadow": ("rgbaz.ops.shadow", "rgbaz.ops.composite"),
     "diff": ("rgbaz.metrics",),
+    "card": ("rgbaz.io.reference", "rgbaz.io.texture", "rgbaz.ops.cards"),
+    "cards": ("rgbaz.io.reference", "rgbaz.io.texture", "rgbaz.ops.cards"),
 }
 #: what every read and write imports on the way: the bindings, the readers and writers, the kernels' loader
 _IO_MODULES = ("OpenEXR", "rgbaz.io", "rgbaz.kernels.aot")
