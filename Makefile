@@ -24,12 +24,12 @@ aot: $(STAMP)  ## build the ahead-of-time kernels if they are missing or stale
 	@$(PY) -m rgbaz.kernels.aot_build --if-stale
 	@# byte-compile: an editable install is otherwise compiled on every run when
 	@# PYTHONDONTWRITEBYTECODE is set (about 35 ms of each command's start-up)
-	@$(PY) -m compileall -q rgbaz cli
+	@$(PY) -m compileall -q rgbaz
 
 setup: $(STAMP) aot  ## create .venv, install rgbaz with test and bench extras, compile the kernels
 
 demo: $(STAMP) aot  ## composite the sample stacks into demo/ (EXR + PNG previews)
-	$(PY) -m rgbaz.demo sample_layers demo
+	$(PY) -m rgbaz.apps.demo sample_layers demo
 
 test: $(STAMP) aot  ## run the test suite
 	$(PY) -m pytest -q

@@ -80,9 +80,9 @@ def write_png(path: Path, rgba8: np.ndarray) -> None:
 
 
 def setup(out: Path):
-    from rgbaz.camera import Camera
+    from rgbaz.core.camera import Camera
     from rgbaz.io.exr import write_layer
-    from rgbaz.model import Layer, Window
+    from rgbaz.core.model import Layer, Window
 
     (out / "textures").mkdir(parents=True, exist_ok=True)
     for k in range(TEXTURES):

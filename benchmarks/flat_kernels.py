@@ -48,7 +48,7 @@ COMP_PERIOD = 96.0
 
 def make_layers(w, h, seed=0):
     """(translucent f, b), (opaque f, b), (comp f, b) as rgbaz Layers, half colour, float Z."""
-    from rgbaz.model import Layer, Window
+    from rgbaz.core.model import Layer, Window
 
     win = Window(0, 0, w - 1, h - 1)
     rng = np.random.default_rng(seed)
@@ -170,7 +170,7 @@ STARTUP = r"""
 import sys, time
 t0 = time.perf_counter()
 import numpy as np
-from rgbaz.model import Layer, Window
+from rgbaz.core.model import Layer, Window
 from rgbaz.ops import composite as C
 t1 = time.perf_counter()
 w = Window(0, 0, 7, 7)

@@ -4,7 +4,7 @@ Not part of the ``rgbaz`` package: it runs programs (``oiiotool``, GNU
 ``time``, ``rgbaz`` itself) and reads the OpenEXR sample images next to the
 checkout, none of which an installed rgbaz has.  ``benchmarks/run.py``
 (``make bench``) and ``benchmarks/speed_error.py`` import it; the in-process
-timing and error measures are :mod:`rgbaz.bench`'s.
+timing and error measures are :mod:`rgbaz.apps.bench`'s.
 
 * :func:`find_oiiotool`: the oiiotool to time (the native binary of the
   OpenImageIO wheel rather than its Python launcher);
@@ -137,7 +137,7 @@ IO_FLOOR_FLAT = ("import sys\nfrom rgbaz.io.exr import read_layer, write_layer\n
                  "layers = [read_layer(p) for p in sys.argv[1:-1]]\nwrite_layer(layers[0], sys.argv[-1])\n")
 #: the deep I/O floor: read the deep inputs, write the first input's front samples as a flat image
 IO_FLOOR_DEEP = ("import sys\nimport numpy as np\nfrom rgbaz.io.exr import read, write_layer\n"
-                 "from rgbaz.model import Layer\n"
+                 "from rgbaz.core.model import Layer\n"
                  "ds = [read(p) for p in sys.argv[1:-1]]\nd = ds[0]\nh, w = d.shape\n"
                  "first = d.offsets[:-1]\nhas = np.diff(d.offsets) > 0\n"
                  "rgba = np.zeros((h * w, 4), np.float32)\nz = np.full(h * w, np.inf, np.float32)\n"

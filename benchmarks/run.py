@@ -46,7 +46,7 @@ sys.path.insert(0, str(HERE.parent))  # run from a checkout without installing
 
 import harness as H  # noqa: E402
 from rgbaz import bench as B  # noqa: E402
-from rgbaz.model import DeepLayer, Layer, Window  # noqa: E402
+from rgbaz.core.model import DeepLayer, Layer, Window  # noqa: E402
 
 SIZES = {"512x512": (512, 512), "2K 1920x1080": (1920, 1080), "4K 3840x2160": (3840, 2160)}
 #: up to rgbaz's limit of 63 layers (every N > 2 shares one compiled signature: layers are stacked)
@@ -364,7 +364,7 @@ def section_deep_files(tmp: Path, repeat: int, oiiotool) -> dict:
         import OpenEXR
 
         from rgbaz.io.deep import read_deep
-        from rgbaz.threads import configure_threads
+        from rgbaz.core.threads import configure_threads
 
         threads = configure_threads()
         say("deep read: rgbaz.io.deep.read_deep vs OpenEXR.File")
@@ -502,7 +502,7 @@ def main(argv=None) -> int:
     if args.threads:
         # before numba is imported (the kernels are imported lazily); child processes inherit it
         os.environ["NUMBA_NUM_THREADS"] = str(args.threads)
-        from rgbaz.threads import configure_threads
+        from rgbaz.core.threads import configure_threads
         configure_threads(args.threads)
     repeat = max(1, args.repeat)
     t_start = time.perf_counter()

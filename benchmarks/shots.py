@@ -45,7 +45,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))  # run from a checkout without installing
 
 from rgbaz.io import read_layer, write_layer  # noqa: E402
-from rgbaz.model import Layer, Window  # noqa: E402
+from rgbaz.core.model import Layer, Window  # noqa: E402
 from rgbaz.shot import ShotRequest, plan, run_items  # noqa: E402
 
 

@@ -4,7 +4,7 @@
     python benchmarks/speed_error.py --out DIR [--layers DIR] [--repeat 5] [--baseline METHOD]
                                      [--no-deep] [--no-processes] [--threads N]
 
-The rows of ``rgbaz bench`` (:func:`rgbaz.bench.run_bench`: every method on
+The rows of ``rgbaz bench`` (:func:`rgbaz.apps.bench.run_bench`: every method on
 the scenes with ground truth, in-process, against truth.exr), and with them:
 
 * deep: merge, flatten and merge+flatten of the Leaves/Balls/Trunks sample
@@ -36,10 +36,10 @@ sys.path.insert(0, str(HERE.parent))  # run from a checkout without installing
 
 import harness as H  # noqa: E402
 from rgbaz import bench as B  # noqa: E402
-from rgbaz.bench import Extra, Row, error_stats  # noqa: E402
-from rgbaz.model import Layer  # noqa: E402
+from rgbaz.apps.bench import Extra, Row, error_stats  # noqa: E402
+from rgbaz.core.model import Layer  # noqa: E402
 
-#: the deep family's baseline (the in-process families' are rgbaz.bench.BASELINES)
+#: the deep family's baseline (the in-process families' are rgbaz.apps.bench.BASELINES)
 DEEP_BASELINE = {"deep": "merge+flatten"}
 DEEP_SCENE = "LowResLeftView"
 WHOLE_PROCESS = B.WHOLE_PROCESS + " (alternating runs)"
@@ -185,7 +185,7 @@ IO_FLOOR_NOTE = ("I/O floor (python, rgbaz.io): a Python process that reads ever
 
 
 def extra(deep: bool = True, processes: bool = True):
-    """The :func:`rgbaz.bench.run_bench` ``extra`` that adds the deep and whole-process rows."""
+    """The :func:`rgbaz.apps.bench.run_bench` ``extra`` that adds the deep and whole-process rows."""
 
     def run(scenes: list[Path], repeat: int, say) -> Extra:
         oiiotool, oiio_desc = H.find_oiiotool()
@@ -239,8 +239,8 @@ def main(argv=None) -> int:
     if args.threads:
         # before numba is imported (the kernels are imported lazily); child processes inherit it
         os.environ["NUMBA_NUM_THREADS"] = str(args.threads)
-    from rgbaz.errors import RgbazError
-    from rgbaz.threads import configure_threads
+    from rgbaz.core.errors import RgbazError
+    from rgbaz.core.threads import configure_threads
 
     configure_threads(args.threads or None)
 

@@ -28,7 +28,7 @@ def _write_inputs(folder: Path) -> tuple[str, str]:
     import numpy as np
 
     from rgbaz.io.exr import write_layer
-    from rgbaz.model import Layer, Window
+    from rgbaz.core.model import Layer, Window
 
     rng = np.random.default_rng(0)
     w = Window(0, 0, 7, 7)

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from rgbaz.model import Layer, Window, union_window
+from rgbaz.core.model import Layer, Window, union_window
 
 
 def shutter_weight(shape: str, t0: float, t1: float, t: float) -> float:

@@ -1,7 +1,7 @@
 """A slow, obviously correct card renderer: supersampled point sampling of the textured quad.
 
 Each pixel is sampled on an ``n x n`` grid; each sample's line of sight
-(:meth:`rgbaz.camera.Camera.sight_lines`) is intersected with the card's plane
+(:meth:`rgbaz.core.camera.Camera.sight_lines`) is intersected with the card's plane
 in camera space, the hit is kept when it lies in front of the camera and
 inside the quad, and the texture's finest level is read bilinearly there.
 Colour and alpha are the mean over all ``n x n`` samples (box filter), Z the
@@ -36,7 +36,7 @@ def bilinear(tex: np.ndarray, s: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def render_naive(camera, frame, texture: np.ndarray, window, n: int = 16, color=(1.0, 1.0, 1.0),
                  opacity: float = 1.0):
-    """(rgba (H, W, 4) float64, z (H, W)) of one card over ``window`` (a :class:`rgbaz.model.Window`).
+    """(rgba (H, W, 4) float64, z (H, W)) of one card over ``window`` (a :class:`rgbaz.core.model.Window`).
 
     ``frame`` is a :class:`rgbaz.ops.cards.CardFrame`, ``texture`` the level-0
     premultiplied RGBA texels.

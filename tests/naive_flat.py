@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from rgbaz.ops.align import pad_layer
-from rgbaz.model import union_window
+from rgbaz.core.model import union_window
 
 
 def on_grid(layers):

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rgbaz.camera import Camera, perspective_camera_to_ndc
-from rgbaz.model import Layer, Window
+from rgbaz.core.camera import Camera, perspective_camera_to_ndc
+from rgbaz.core.model import Layer, Window
 
 
 # --------------------------------------------------------------------------- kernel references

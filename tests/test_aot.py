@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rgbaz.kernels import aot, aot_build
-from rgbaz.model import DeepLayer, Layer, Window
+from rgbaz.core.model import DeepLayer, Layer, Window
 from rgbaz.ops import composite as C
 from rgbaz.ops import deep as D
 
@@ -310,7 +310,7 @@ def test_portable_copy_needs_its_features_not_the_exact_cpu(monkeypatch, tmp_pat
 
 
 def test_unknown_target_is_a_usage_error(monkeypatch):
-    from rgbaz.errors import UsageError
+    from rgbaz.core.errors import UsageError
 
     monkeypatch.setattr(aot, "_module", None)
     monkeypatch.setenv(aot.TARGET_ENV, "pentium")
@@ -319,7 +319,7 @@ def test_unknown_target_is_a_usage_error(monkeypatch):
 
 
 def test_unknown_kernel_mode_is_a_usage_error(monkeypatch):
-    from rgbaz.errors import UsageError
+    from rgbaz.core.errors import UsageError
 
     monkeypatch.setenv("RGBAZ_KERNELS", "fast")
     with pytest.raises(UsageError, match="RGBAZ_KERNELS=fast"):

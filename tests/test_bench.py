@@ -205,7 +205,7 @@ def test_installed_package_is_not_a_checkout(tmp_path, monkeypatch):
 
 def test_no_layers_outside_a_checkout_asks_for_layers(tmp_path):
     """An installed rgbaz (no checkout) run where there is no sample_layers/: one line, exit 2."""
-    code = ("import sys, rgbaz.bench as b\n"
+    code = ("import sys, rgbaz.apps.bench as b\n"
             "b.checkout_root = lambda: None\n"
             "from rgbaz.cli.main import main\n"
             "main(['bench', '--repeat', '1'])\n")
@@ -262,8 +262,8 @@ def test_cli_without_matplotlib_is_a_note_not_a_traceback(tmp_path):
 
 
 def test_library_bench_imports_no_plotting_or_cli(tmp_path):
-    """Importing rgbaz.bench loads neither matplotlib, click, numba nor the benchmarks' harness."""
-    code = ("import sys, rgbaz.bench\n"
+    """Importing rgbaz.apps.bench loads neither matplotlib, click, numba nor the benchmarks' harness."""
+    code = ("import sys, rgbaz.apps.bench\n"
             "print(sorted(m for m in ('matplotlib', 'click', 'numba', 'harness') if m in sys.modules))\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr

@@ -10,12 +10,12 @@ from hypothesis import given, settings, strategies as st
 
 import naive_blur as naive
 from conftest import TOL, run_rgbaz
-from rgbaz.errors import InputError, UsageError
+from rgbaz.core.errors import InputError, UsageError
 from rgbaz.io.exr import read_layer, write_layer
-from rgbaz.model import Layer, Window
-from rgbaz.bench import evenly_chosen
+from rgbaz.core.model import Layer, Window
+from rgbaz.apps.bench import evenly_chosen
 from rgbaz.ops.blur import Shutter, blur_subframes, make_shutter, parse_times
-from rgbaz.sequence import expand_inputs, expand_pattern, parse_frames
+from rgbaz.core.sequence import expand_inputs, expand_pattern, parse_frames
 
 DISPLAY = Window(0, 0, 31, 23)
 

@@ -9,9 +9,9 @@ from hypothesis import given, settings, strategies as st
 
 from conftest import SAMPLES, TOL
 from naive_shadow import ortho_camera, perspective_camera
-from rgbaz.camera import Camera, normalize_plane, parse_floats
-from rgbaz.errors import InputError, UsageError
-from rgbaz.model import Layer, Window
+from rgbaz.core.camera import Camera, normalize_plane, parse_floats
+from rgbaz.core.errors import InputError, UsageError
+from rgbaz.core.model import Layer, Window
 
 DISPLAY = Window(0, 0, 63, 47)
 

@@ -170,7 +170,7 @@ def test_a_card_pattern_output_needs_frames(scene):
 
 def _flat(path, value=0.5):
     from rgbaz.io import write_layer
-    from rgbaz.model import Layer, Window
+    from rgbaz.core.model import Layer, Window
 
     w = Window(0, 0, 7, 7)
     write_layer(Layer(np.full((8, 8, 4), value, np.float32), np.ones((8, 8), np.float32), w, w), str(path))

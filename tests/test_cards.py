@@ -11,9 +11,9 @@ import pytest
 
 from conftest import run_rgbaz
 from naive_card import render_naive
-from rgbaz.camera import Camera
-from rgbaz.errors import InputError, UsageError
-from rgbaz.model import Layer, Window
+from rgbaz.core.camera import Camera
+from rgbaz.core.errors import InputError, UsageError
+from rgbaz.core.model import Layer, Window
 from rgbaz.ops import cards as C
 
 

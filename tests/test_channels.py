@@ -14,7 +14,7 @@ import pytest
 
 OpenEXR = pytest.importorskip("OpenEXR")
 
-from rgbaz.errors import InputError  # noqa: E402
+from rgbaz.core.errors import InputError  # noqa: E402
 from rgbaz.io import plan_channels, read, read_deep, read_layer  # noqa: E402
 
 RGBAZ = Path(__file__).resolve().parent.parent / "rgbaz"
@@ -125,7 +125,7 @@ def _imports(path: Path) -> set[str]:
 def test_io_and_model_import_nothing_above_them():
     """io uses model, errors, threads and the kernels facade, never ops, cli or the commands' modules;
     model uses nothing of rgbaz."""
-    above = ("rgbaz.ops", "rgbaz.cli", "rgbaz.metrics", "rgbaz.info", "rgbaz.bench", "rgbaz.camera")
+    above = ("rgbaz.ops", "rgbaz.cli", "rgbaz.ops.metrics", "rgbaz.apps.info", "rgbaz.apps.bench", "rgbaz.core.camera")
     for path in sorted((RGBAZ / "io").glob("*.py")):
         bad = sorted(m for m in _imports(path) if m.startswith(above))
         assert not bad, f"{path.name} imports {bad}"
@@ -143,7 +143,7 @@ def test_io_modules_import_one_way():
 
 def test_kernels_and_ops_import_nothing_above_them():
     """kernels use only errors, threads, formats and each other; ops never reach the command line."""
-    allowed = ("rgbaz.kernels", "rgbaz.errors", "rgbaz.threads", "rgbaz.formats")
+    allowed = ("rgbaz.kernels", "rgbaz.core.errors", "rgbaz.core.threads", "rgbaz.core.formats")
     for path in sorted((RGBAZ / "kernels").glob("*.py")):
         bad = sorted(m for m in _imports(path) if not m.startswith(allowed))
         assert not bad, f"kernels/{path.name} imports {bad}"

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLES, exr_images, rgbaz_cmd, run_rgbaz
-from rgbaz.errors import InputError, WorkError
+from rgbaz.core.errors import InputError, WorkError
 from rgbaz.io import is_preview_path, read_layer, write_layer
 
 A = SAMPLES / "silhouettes" / "layer0.exr"

@@ -7,8 +7,8 @@ from hypothesis import given, settings, strategies as st
 
 from conftest import TOL
 from naive_flat import halfplane_area, naive_comp2, naive_subsample, on_grid
-from rgbaz.errors import UsageError
-from rgbaz.model import Layer, Window
+from rgbaz.core.errors import UsageError
+from rgbaz.core.model import Layer, Window
 from rgbaz.ops import composite as C
 from test_over import mk
 

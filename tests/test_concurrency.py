@@ -1,8 +1,8 @@
 """Threads in one process: a shot loses no line and fails no frame at random (issue 21, part 1).
 
 A pipelined shot decodes on one thread while others print; capturing what the C libraries print
-(:mod:`rgbaz.io.quiet`) must take none of that output (:mod:`rgbaz.stdio` has the rule), and no thread may
-meet a module that another is still importing (:func:`rgbaz.threads.configure_threads`,
+(:mod:`rgbaz.io.quiet`) must take none of that output (:mod:`rgbaz.core.stdio` has the rule), and no thread may
+meet a module that another is still importing (:func:`rgbaz.core.threads.configure_threads`,
 :func:`rgbaz.shot.commands.prepare`).  The load test runs the real CLI with two busy loops beside it.
 """
 from __future__ import annotations
@@ -136,7 +136,7 @@ def test_a_capture_takes_no_other_threads_output():
     """As the command line runs (streams separated): another thread's print, os.write to stdout's descriptor
     and stderr lines all arrive, and the capture holds exactly what was written on descriptor 2 meanwhile."""
     proc = _python(_OTHER_THREAD + """
-    from rgbaz.stdio import separate_streams
+    from rgbaz.core.stdio import separate_streams
 
     with separate_streams():
         said = capture_while_another_thread_prints()
@@ -187,7 +187,7 @@ def test_nested_capture_gets_its_own_share():
 
 _RACE = """
     import sys, threading
-    from rgbaz.threads import configure_threads
+    from rgbaz.core.threads import configure_threads
 
     configure_threads(2)
     assert "OpenImageIO" not in sys.modules

@@ -47,7 +47,7 @@ def _agrees_with_openexr(path: str) -> str | None:
     """For a file rgbaz read successfully: do the OpenEXR bindings see the same parts and windows?"""
     import OpenEXR
 
-    from rgbaz.info import describe
+    from rgbaz.apps.info import describe
 
     try:
         ref = OpenEXR.File(path, separate_channels=True, header_only=True)

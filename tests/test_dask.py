@@ -18,7 +18,7 @@ distributed = pytest.importorskip("distributed")
 from rgbaz.shot import ShotRequest, plan, run_items  # noqa: E402
 from rgbaz.shot.task import DONE, FAILED  # noqa: E402
 
-W = __import__("rgbaz.model", fromlist=["Window"]).Window(0, 0, 511, 255)
+W = __import__("rgbaz.core.model", fromlist=["Window"]).Window(0, 0, 511, 255)
 
 
 @pytest.fixture(scope="module")

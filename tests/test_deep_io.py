@@ -9,11 +9,11 @@ import OpenEXR
 import pytest
 
 from conftest import EXR_IMAGES, exr_images, mutated_copies
-from rgbaz.errors import InputError, UsageError
+from rgbaz.core.errors import InputError, UsageError
 from rgbaz.io import exrheader as eh
 from rgbaz.io import read_deep, read_deep_counts, write_deep
 from rgbaz.io.deep import apply_predictor_interleave, rle_decode, rle_encode, undo_predictor_interleave
-from rgbaz.model import DeepLayer, Window
+from rgbaz.core.model import DeepLayer, Window
 
 WETA_LOWRES = ["Balls.exr", "Leaves.exr", "Trunks.exr"]
 

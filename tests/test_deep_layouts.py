@@ -16,13 +16,13 @@ import OpenEXR
 import pytest
 
 from conftest import mutated_copies
-from rgbaz.errors import InputError, UsageError
-from rgbaz.info import describe
+from rgbaz.core.errors import InputError, UsageError
+from rgbaz.apps.info import describe
 from rgbaz.io import (check_file, read, read_deep, read_deep_counts, read_layer, view_spec, write_deep,
                       write_layer, write_parts)
 from rgbaz.io import deep as deep_io
 from rgbaz.io import exrheader as eh
-from rgbaz.model import DeepLayer, Layer, Window
+from rgbaz.core.model import DeepLayer, Layer, Window
 
 
 def _random_deep(h=23, w=38, *, seed=5, window=None, zback=True, extra=True, half=True) -> DeepLayer:
@@ -324,7 +324,7 @@ def _expected_stats(values: np.ndarray) -> dict:
 def test_info_deep_stats_from_rgbaz_reader(tmp_path, monkeypatch):
     """Tiled and multi-part deep parts, a uint channel and NaN/inf values, against the bindings;
     OpenImageIO's per-sample reader is never used for them."""
-    import rgbaz.info as info
+    import rgbaz.apps.info as info
 
     def refuse(*a, **k):
         raise AssertionError("OpenImageIO's per-sample deep reader was used")

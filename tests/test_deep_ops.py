@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 
 import naive_deep as nd
 from conftest import TOL
-from rgbaz.errors import InputError, UsageError
+from rgbaz.core.errors import InputError, UsageError
 from rgbaz.kernels import deep as kd
-from rgbaz.model import DeepLayer, Layer, Window
+from rgbaz.core.model import DeepLayer, Layer, Window
 from rgbaz.ops import deep as od
 
 ONE_MINUS_ULP = float(np.nextafter(np.float32(1), np.float32(0)))

@@ -1,4 +1,4 @@
-"""``make demo`` (rgbaz.demo): the README's first command runs every kind of scene in sample_layers."""
+"""``make demo`` (rgbaz.apps.demo): the README's first command runs every kind of scene in sample_layers."""
 from __future__ import annotations
 
 import subprocess
@@ -15,7 +15,7 @@ def test_demo_runs_each_kind_of_scene(tmp_path):
     for name in ("silhouettes", "crossing_planes", "shadow_sphere", "strobe_pan"):
         (scenes / name).symlink_to(SAMPLES / name)
     out = tmp_path / "demo"
-    p = subprocess.run([sys.executable, "-m", "rgbaz.demo", str(scenes), str(out)], capture_output=True,
+    p = subprocess.run([sys.executable, "-m", "rgbaz.apps.demo", str(scenes), str(out)], capture_output=True,
                        text=True, timeout=600)
     assert p.returncode == 0, p.stdout + p.stderr
     table = {tuple(line.split()[:2]): line.split()[-1] for line in p.stdout.splitlines()

@@ -2,7 +2,7 @@
 
 The reference walks every pixel of the union window in Python floats,
 looks each image's value up by absolute coordinates (empty outside its data
-window: rgba 0, Z +inf), and applies the rules of :mod:`rgbaz.metrics`:
+window: rgba 0, Z +inf), and applies the rules of :mod:`rgbaz.ops.metrics`:
 NaN = NaN and equal infinities are equal, a finite/non-finite pair is a
 non-finite mismatch left out of RMSE.
 """
@@ -20,9 +20,9 @@ from conftest import TOL, exr_images, run_rgbaz
 
 OpenEXR = pytest.importorskip("OpenEXR")
 
-from rgbaz.errors import InputError  # noqa: E402
-from rgbaz.metrics import compare_channel, diff_files, diff_layers, fail_reason, json_ready  # noqa: E402
-from rgbaz.model import Layer, Window  # noqa: E402
+from rgbaz.core.errors import InputError  # noqa: E402
+from rgbaz.ops.metrics import compare_channel, diff_files, diff_layers, fail_reason, json_ready  # noqa: E402
+from rgbaz.core.model import Layer, Window  # noqa: E402
 
 
 # --------------------------------------------------------------------------- the reference

@@ -155,7 +155,7 @@ def main():
 def speed():
     import time
 
-    from rgbaz.model import Layer, Window
+    from rgbaz.core.model import Layer, Window
     from rgbaz.ops import composite as C
 
     h, w = 1080, 1920

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLES, exr_images, run_rgbaz
-from rgbaz.errors import UsageError
+from rgbaz.core.errors import UsageError
 from rgbaz.io import read_layer, write_layer, write_parts
 from rgbaz.io.image import PIXEL_TYPES, check_output, is_exr_path, srgb_encode
-from rgbaz.model import Layer, Window
+from rgbaz.core.model import Layer, Window
 
 EXR_MAGIC = b"\x76\x2f\x31\x01"
 LAYER0 = SAMPLES / "crossing_planes" / "layer0.exr"

@@ -185,7 +185,7 @@ def mutate(data: bytes, rng: np.random.Generator) -> tuple[bytes, str]:
 def _sources(tmp_path) -> list[Path]:
     """The sample layers, plus a small deep file and a multi-part file made here."""
     from rgbaz.io import write_deep, write_parts
-    from rgbaz.model import DeepLayer, Layer, Window
+    from rgbaz.core.model import DeepLayer, Layer, Window
 
     files = sorted(SAMPLES.glob("*/*.exr"))
     w = Window(0, 0, 5, 3)

@@ -16,7 +16,7 @@ from conftest import EXR_IMAGES, exr_images, run_rgbaz
 
 OpenEXR = pytest.importorskip("OpenEXR")
 
-from rgbaz.info import channel_stats, describe, sample_histogram  # noqa: E402
+from rgbaz.apps.info import channel_stats, describe, sample_histogram  # noqa: E402
 from rgbaz.io import check_file, read_deep_counts  # noqa: E402
 
 
@@ -195,7 +195,7 @@ def test_info_does_not_import_numba(tmp_path, flat_file):
     import subprocess
     import sys
     _deep_file(tmp_path / "deep.exr", 4, 4)
-    code = ("import sys; from rgbaz.info import describe; "
+    code = ("import sys; from rgbaz.apps.info import describe; "
             f"describe({str(flat_file[0])!r}); describe({str(tmp_path / 'deep.exr')!r}); "
             "print('numba' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

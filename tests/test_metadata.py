@@ -22,7 +22,7 @@ from rgbaz import __version__
 from rgbaz.io import read_attributes, read_deep, read_layer, write_deep, write_layer, write_parts
 from rgbaz.io.metadata import (COMMAND_LINE, RESERVED, RawAttribute, encode, is_carried, merge_source,
                                output_records)
-from rgbaz.model import DeepLayer, Window
+from rgbaz.core.model import DeepLayer, Window
 
 
 def _s(x: str) -> bytes:

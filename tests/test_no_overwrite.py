@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from rgbaz.cli.main import main
-from rgbaz.errors import UsageError
+from rgbaz.core.errors import UsageError
 from rgbaz.io import write_layer
 from rgbaz.io.clash import check_folder, check_writes
-from rgbaz.model import Layer, Window
+from rgbaz.core.model import Layer, Window
 from rgbaz.shot import ShotRequest, plan
 
 DISPLAY = Window(0, 0, 11, 7)

@@ -7,8 +7,8 @@ from hypothesis import given, settings, strategies as st
 
 from conftest import TOL
 from naive_flat import naive_over, on_grid
-from rgbaz.errors import UsageError
-from rgbaz.model import Layer, Window
+from rgbaz.core.errors import UsageError
+from rgbaz.core.model import Layer, Window
 from rgbaz.ops import composite as C
 
 HALF_TOL = 2e-3  # half output: one rounding of values up to ~2
@@ -353,7 +353,7 @@ def test_matte_channel_choice_and_errors(tmp_path):
     assert m.min() == 1.0  # A is the default
     m, _ = C.read_matte(f"{tmp_path / 'm.exr'}:R")
     assert m.max() == 0.0
-    from rgbaz.errors import InputError
+    from rgbaz.core.errors import InputError
     with pytest.raises(InputError):
         C.read_matte(f"{tmp_path / 'm.exr'}:Q")
     with pytest.raises(UsageError):

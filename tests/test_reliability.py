@@ -21,7 +21,7 @@ import pytest
 from conftest import SAMPLES, exr_content, rgbaz_cmd, run_rgbaz
 from exr_craft import declared_file, zeros_file
 from rgbaz.io import read_layer, write_deep
-from rgbaz.model import DeepLayer, Window
+from rgbaz.core.model import DeepLayer, Window
 
 SUB1 = SAMPLES / "moving_disc" / "sub.0001.exr"
 SUB2 = SAMPLES / "moving_disc" / "sub.0002.exr"

@@ -15,7 +15,7 @@ from conftest import exr_images
 OpenEXR = pytest.importorskip("OpenEXR")
 
 from rgbaz.io import check_file, read_layer, write_layer, write_parts  # noqa: E402
-from rgbaz.model import Layer, Window  # noqa: E402
+from rgbaz.core.model import Layer, Window  # noqa: E402
 
 LOSSLESS = ("none", "rle", "zips", "zip", "piz")
 
@@ -111,7 +111,7 @@ def test_multi_part_round_trip(tmp_path):
 
 
 def test_write_parts_rejects_duplicate_names(tmp_path):
-    from rgbaz.errors import UsageError
+    from rgbaz.core.errors import UsageError
 
     _source(tmp_path / "a.exr", np.float16)
     layer = read_layer(str(tmp_path / "a.exr"))

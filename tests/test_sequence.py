@@ -1,12 +1,12 @@
-"""Frame patterns and frame lists (rgbaz.sequence, on fileseq)."""
+"""Frame patterns and frame lists (rgbaz.core.sequence, on fileseq)."""
 from __future__ import annotations
 
 import time
 
 import pytest
 
-from rgbaz.errors import UsageError
-from rgbaz.sequence import (MAX_FRAMES, expand_pattern, find_pattern, frame_ranges, frame_set, parse_frames,
+from rgbaz.core.errors import UsageError
+from rgbaz.core.sequence import (MAX_FRAMES, expand_pattern, find_pattern, frame_ranges, frame_set, parse_frames,
                             split_two_tokens)
 
 

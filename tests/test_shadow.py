@@ -12,9 +12,9 @@ from hypothesis import given, settings, strategies as st
 from conftest import SAMPLES, TOL, run_rgbaz
 from naive_shadow import (iou, naive_march, naive_silhouette_runs, perspective_camera, sphere_scene,
                           ortho_camera)
-from rgbaz.errors import InputError, UsageError
+from rgbaz.core.errors import InputError, UsageError
 from rgbaz.kernels.shadow import march_layer, silhouette_rows
-from rgbaz.model import Window
+from rgbaz.core.model import Window
 from rgbaz.ops.shadow import (ShadowOptions, caster_interval, drop_shadow, light_offsets, outline_edges,
                               shadow_layer)
 

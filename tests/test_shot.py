@@ -13,7 +13,7 @@ import pytest
 from conftest import exr_content, run_rgbaz
 from rgbaz.cli.main import main
 from rgbaz.io import write_layer
-from rgbaz.model import Layer, Window
+from rgbaz.core.model import Layer, Window
 from rgbaz.shot import PROGRESS_RE, ShotRequest, plan, run_items
 from rgbaz.shot import commands as shot_commands
 from rgbaz.shot.commands import StaticCache

@@ -13,8 +13,8 @@ from rgbaz.cli.main import main
 from rgbaz.io import write_layer
 from rgbaz.io.exrheader import parse_file
 from rgbaz.io.validate import is_complete
-from rgbaz.model import Layer, Window
-from rgbaz.sequence import parse_frames
+from rgbaz.core.model import Layer, Window
+from rgbaz.core.sequence import parse_frames
 from rgbaz.shot import ShotRequest, plan
 
 DISPLAY = Window(0, 0, 11, 7)

@@ -69,7 +69,7 @@ def test_sigterm_during_a_large_write_leaves_old_or_new(tmp_path):
     import numpy as np
 
     from rgbaz.io import write_layer
-    from rgbaz.model import Layer, Window
+    from rgbaz.core.model import Layer, Window
 
     w = Window(0, 0, 3999, 2999)
     rng = np.random.default_rng(3)

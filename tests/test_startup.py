@@ -21,7 +21,7 @@ from click.testing import CliRunner
 
 from conftest import run_rgbaz
 from rgbaz.io.exr import read_layer, write_layer
-from rgbaz.model import Layer, Window
+from rgbaz.core.model import Layer, Window
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -162,7 +162,7 @@ def test_env_bad_value_is_one_line_usage_error(tmp_path, var, value):
 
 def test_env_threads_takes_effect(tmp_path, monkeypatch):
     """RGBAZ_THREADS reaches the thread configuration (and --threads beats it)."""
-    import rgbaz.threads
+    import rgbaz.core.threads
     from rgbaz.cli.main import cli
 
     seen = []
@@ -174,7 +174,7 @@ def test_env_threads_takes_effect(tmp_path, monkeypatch):
         seen.append(n)
         raise Stop
 
-    monkeypatch.setattr(rgbaz.threads, "configure_threads", configure)
+    monkeypatch.setattr(rgbaz.core.threads, "configure_threads", configure)
     a, b = _layers(tmp_path)
     runner = CliRunner()
     for env, extra, want in (({"RGBAZ_THREADS": "3"}, [], 3), ({"RGBAZ_THREADS": "3"}, ["--threads", "2"], 2),
@@ -191,7 +191,7 @@ def test_env_variables_shown_in_help():
     p = run_rgbaz("over", "--help")
     assert p.returncode == 0
     for opt, var in ENV.items():
-        if opt != "max_pixels":  # documented in --max-pixels' own help (rgbaz.limits reads it)
+        if opt != "max_pixels":  # documented in --max-pixels' own help (rgbaz.core.limits reads it)
             assert var in p.stdout, var
     assert "RGBAZ_MAX_PIXELS" in p.stdout
 

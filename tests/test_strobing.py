@@ -9,7 +9,7 @@ from hypothesis import given, settings, strategies as st
 
 from conftest import SAMPLES
 from rgbaz.io.exr import write_layer
-from rgbaz.model import Layer, Window
+from rgbaz.core.model import Layer, Window
 from rgbaz.ops.blur import Shutter, blur_subframes
 from rgbaz.ops.strobe import StrobeAnalyser, find_features, report_messages
 

@@ -7,9 +7,9 @@ from hypothesis import given, settings, strategies as st
 
 import naive_blur as naive
 from conftest import TOL, exr_images
-from rgbaz.errors import InputError, UsageError
+from rgbaz.core.errors import InputError, UsageError
 from rgbaz.io.exr import read_layer, write_layer
-from rgbaz.model import Layer, Window
+from rgbaz.core.model import Layer, Window
 from rgbaz.ops.align import pad_layer
 from rgbaz.ops.blur import Shutter, blur_vectors, make_shutter, vector_blur
 

@@ -26,7 +26,7 @@ from test_aot import require_compiled
 pytestmark = pytest.mark.slow
 
 #: what the wheel build needs from the tree (what an sdist holds, plus the kernels `make aot` built)
-TREE = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "rgbaz", "cli")
+TREE = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "rgbaz")
 
 
 def _env(**extra) -> dict:

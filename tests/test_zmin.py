@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from naive_flat import naive_zmin, on_grid
-from rgbaz.errors import InputError
+from rgbaz.core.errors import InputError
 from rgbaz.ops import composite as C
 from test_over import general_kernel, hard_pair, mk, random_layer, rgba_channels, same_bytes, write_exr
 

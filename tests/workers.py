@@ -65,7 +65,7 @@ def run(args):
 
 def read(path):
     import traceback
-    from rgbaz.errors import RgbazError
+    from rgbaz.core.errors import RgbazError
     from rgbaz.io import read as read_layer
     try:
         layer = read_layer(path)

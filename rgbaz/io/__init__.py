@@ -1,7 +1,7 @@
 """EXR input and output: what the operations and the command line read and write with.
 
-* :func:`read` reads any layer ``FILE[:NAME]``, flat (a :class:`~rgbaz.model.Layer`)
-  or deep (a :class:`~rgbaz.model.DeepLayer`); :func:`read_layer` only flat,
+* :func:`read` reads any layer ``FILE[:NAME]``, flat (a :class:`~rgbaz.core.model.Layer`)
+  or deep (a :class:`~rgbaz.core.model.DeepLayer`); :func:`read_layer` only flat,
   :func:`read_deep` only deep.
 * :func:`write_layer`, :func:`write_parts` (several flat and deep parts in
   one file) and :func:`write_deep` write atomically (:mod:`rgbaz.io.atomic`),
@@ -15,7 +15,7 @@ through OpenImageIO and the OpenEXR bindings) uses :mod:`~rgbaz.io.deep`
 :mod:`~rgbaz.io.atomic`, :mod:`~rgbaz.io.channels` and the header parser
 :mod:`~rgbaz.io.exrheader`.
 """
-from ..formats import COMPRESSIONS, DEEP_READ_COMPRESSIONS, DEEP_WRITE_COMPRESSIONS
+from ..core.formats import COMPRESSIONS, DEEP_READ_COMPRESSIONS, DEEP_WRITE_COMPRESSIONS
 from .atomic import AtomicTarget, atomic_write
 from .channels import ChannelPlan, plan_channels
 from .exr import (PartChoice, choose_part, layer_channels, open_input, read, read_attributes,

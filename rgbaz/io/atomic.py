@@ -6,7 +6,7 @@ What a run promises about its output (docs/reliability.md):
   size read back and its structure checked (an EXR's headers and chunk
   tables with :func:`rgbaz.io.validate.check_written`, another format by
   reading it back with OpenImageIO) before it is renamed over the output.
-  A full disk, a quota or an I/O error is a :class:`~rgbaz.errors.WorkError`
+  A full disk, a quota or an I/O error is a :class:`~rgbaz.core.errors.WorkError`
   naming the output (exit 1), and the old file stays as it was;
 * **the path is what it says**: a symlink is written through (its target
   gets the atomic write); a character device or a FIFO is streamed to (the
@@ -15,7 +15,7 @@ What a run promises about its output (docs/reliability.md):
   output, refused when it is a terminal or closed; an empty path is refused;
 * ``no_clobber`` creates the output with a hard link, which fails if the
   name exists, so of two concurrent runs exactly one wins (the other gets a
-  :class:`~rgbaz.errors.UsageError`, exit 2);
+  :class:`~rgbaz.core.errors.UsageError`, exit 2);
 * **nothing left behind**: every temporary file this process made is removed
   on failure, on exit and on SIGINT/SIGTERM (the CLI turns those into
   exceptions that unwind through here).  Temporary files are named
@@ -36,7 +36,7 @@ import sys
 import tempfile
 import time
 
-from ..errors import RgbazError, UsageError, WorkError
+from ..core.errors import RgbazError, UsageError, WorkError
 from .tempfiles import live_temps, anonymous_file, clean_stale, close_anonymous, temp_prefix
 
 # --------------------------------------------------------------------------- the output path

@@ -27,8 +27,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..errors import InputError
-from ..model import ALPHA_RGB, COLOUR, DEPTH
+from ..core.errors import InputError
+from ..core.model import ALPHA_RGB, COLOUR, DEPTH
 
 GREY = "Y"
 

@@ -7,7 +7,7 @@ every file the run reads (each frame of every input pattern, static inputs,
 mattes, ``--static``, sub-frames, ``--light-view``, ``--onto``, a card's
 ``--like`` and texture) and every file it writes (each frame's output, side
 outputs such as ``--debug-coverage`` or ``--report``, the JSON log), and
-raises :class:`~rgbaz.errors.UsageError` (exit 2), naming both files, for:
+raises :class:`~rgbaz.core.errors.UsageError` (exit 2), naming both files, for:
 
 * a write that is a read.  Names are compared as the file system resolves
   them, not as they are spelled: each folder by its device and inode (a
@@ -37,7 +37,7 @@ input's.
 >>> check_writes(["a.exr"], [("a.exr", "--json-log")])
 Traceback (most recent call last):
 ...
-rgbaz.errors.UsageError: a.exr: --json-log names the input a.exr: writing it would overwrite the input
+rgbaz.core.errors.UsageError: a.exr: --json-log names the input a.exr: writing it would overwrite the input
 """
 from __future__ import annotations
 
@@ -46,7 +46,7 @@ import itertools
 import os
 import stat
 
-from ..errors import UsageError
+from ..core.errors import UsageError
 
 __all__ = ["check_writes", "check_folder"]
 
@@ -190,7 +190,7 @@ def check_folder(path: str, what: str = "-o", files: _Files | None = None) -> No
     >>> check_folder("no/such/folder/out.exr")
     Traceback (most recent call last):
     ...
-    rgbaz.errors.UsageError: no/such/folder/out.exr: cannot write (-o): the folder no/such/folder does not exist
+    rgbaz.core.errors.UsageError: no/such/folder/out.exr: cannot write (-o): the folder no/such/folder does not exist
     """
     if not path or path == "-":
         return

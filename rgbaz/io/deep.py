@@ -7,7 +7,7 @@ others), all of which are zlib (standard library) or a byte-level run
 length code plus OpenEXR's byte predictor and interleave.  So this module
 parses the header and chunk offset table itself (:mod:`rgbaz.io.exrheader`),
 inflates every chunk with zlib (on a few threads: zlib releases the GIL),
-and scatters the samples into the flat :class:`~rgbaz.model.DeepLayer`
+and scatters the samples into the flat :class:`~rgbaz.core.model.DeepLayer`
 layout with the kernels of :mod:`rgbaz.kernels.deep`: no per-pixel Python
 objects.  A numpy-only decoder does the same without numba
 (``read_deep(..., engine="numpy")``), and :func:`read_deep_counts` uses it,
@@ -41,11 +41,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError, UsageError, WorkError
-from ..formats import DEEP_READ_COMPRESSIONS, DEEP_WRITE_COMPRESSIONS
-from ..limits import check_samples, check_window
-from ..model import COLOUR, DeepLayer, Window
-from ..threads import configure_threads, configured_threads
+from ..core.errors import InputError, UsageError, WorkError
+from ..core.formats import DEEP_READ_COMPRESSIONS, DEEP_WRITE_COMPRESSIONS
+from ..core.limits import check_samples, check_window
+from ..core.model import COLOUR, DeepLayer, Window
+from ..core.threads import configure_threads, configured_threads
 from . import exrheader as eh
 from .atomic import atomic_write
 from .channels import ChannelPlan, fill_colour, plan_channels

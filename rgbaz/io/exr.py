@@ -22,11 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError, RgbazError, UsageError, WorkError
-from ..formats import COMPRESSIONS
-from ..limits import check_window
-from ..model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pixels, pad_array
-from ..threads import configure_threads
+from ..core.errors import InputError, RgbazError, UsageError, WorkError
+from ..core.formats import COMPRESSIONS
+from ..core.limits import check_window
+from ..core.model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pixels, pad_array
+from ..core.threads import configure_threads
 from .atomic import AtomicTarget, atomic_write  # noqa: F401 - AtomicTarget: cli/blur.py takes it from here
 from .channels import ChannelPlan, fill_colour, plan_channels
 from .exrwrite import SHARED, PartBytes, check_shared, check_tile, part_from_file, write_file
@@ -647,7 +647,7 @@ def _colour_channel(a: np.ndarray, dt, name: str) -> np.ndarray:
         if n:
             import warnings
 
-            from ..errors import RgbazWarning
+            from ..core.errors import RgbazWarning
             # colour is half by --half or by default (cards, half inputs): say how to keep the values
             warnings.warn(RgbazWarning(f"{n} value(s) of {name} exceed the half range (65504) and are written "
                                        "as inf (colour is written as half; --float keeps them)"), stacklevel=4)

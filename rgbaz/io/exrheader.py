@@ -16,7 +16,7 @@ OpenEXR bindings or numba.  Layout as in "OpenEXR File Layout" (openexr.com):
   compression's lines per chunk, or the tile grid).
 
 Anything the layout (or OpenEXR's ``Header::sanityCheck``) forbids raises
-:class:`~rgbaz.errors.InputError` naming the file with a precise reason:
+:class:`~rgbaz.core.errors.InputError` naming the file with a precise reason:
 bad magic, version or flag bits; names, type names or sizes that run out of
 the file; required attributes missing or of the wrong type; channel lists
 with unknown pixel types, sampling < 1 or repeated names; windows with
@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError
-from ..model import Window
+from ..core.errors import InputError
+from ..core.model import Window
 
 MAGIC = b"\x76\x2f\x31\x01"
 

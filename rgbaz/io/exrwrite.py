@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import UsageError
+from ..core.errors import UsageError
 from . import exrheader as eh
 
 #: attributes a multi-part file gives each part itself (``name``, ``view``) or needs in every

@@ -2,7 +2,7 @@
 
 ``-o x.exr`` (or no extension, or ``-``) is rgbaz's own EXR writer; any
 other extension is written by OpenImageIO in that format, and one that no
-writer takes is a :class:`~rgbaz.errors.UsageError` (exit 2) before any
+writer takes is a :class:`~rgbaz.core.errors.UsageError` (exit 2) before any
 work is done (:func:`check_output`).
 
 What is written (docs/metadata.md has the table):
@@ -29,9 +29,9 @@ import os
 
 import numpy as np
 
-from ..errors import UsageError, WorkError
-from ..model import Layer
-from ..threads import configure_threads
+from ..core.errors import UsageError, WorkError
+from ..core.model import Layer
+from ..core.threads import configure_threads
 from .atomic import AtomicTarget
 
 #: names rgbaz writes as EXR itself (OpenImageIO's openexr extensions; no extension; stdout)

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import WorkError
+from ..core.errors import WorkError
 from .exrwrite import attribute
 
 #: attributes that describe how a file is laid out, not the image: never carried (the writers set them)

@@ -14,7 +14,7 @@ import os
 import stat
 import sys
 
-from ..errors import InputError
+from ..core.errors import InputError
 from .tempfiles import anonymous_file
 
 #: bytes every EXR file starts with
@@ -163,7 +163,7 @@ def view_spec(spec: str, view: str) -> str:
         return spec
     import mmap
 
-    from ..errors import InputError
+    from ..core.errors import InputError
     from .exrheader import parse
 
     try:

@@ -7,7 +7,7 @@ points both descriptors at a scratch file around a decode call and hands the
 text back, so the caller can put the library's first line into its own
 one-line error (or warning).
 
->>> from rgbaz.stdio import separate_streams
+>>> from rgbaz.core.stdio import separate_streams
 >>> with separate_streams(), library_output() as said:  # as the command line runs
 ...     _ = os.write(2, b"file.exr: (EXR_ERR_CORRUPT_CHUNK) Unable to decompress\\n")
 >>> said.text
@@ -18,8 +18,8 @@ one-line error (or warning).
 Descriptors 1 and 2 belong to the whole process, so a capture must not take
 what other threads print meanwhile: captures hold one lock (so the text
 belongs to exactly one block), and the descriptors are redirected only when
-that is safe, by the rule of :mod:`rgbaz.stdio`: the command line runs with
-Python's own streams on descriptors of their own (:func:`rgbaz.stdio.separate_streams`),
+that is safe, by the rule of :mod:`rgbaz.core.stdio`: the command line runs with
+Python's own streams on descriptors of their own (:func:`rgbaz.core.stdio.separate_streams`),
 and a script's process is redirected only while one Python thread runs.
 Otherwise the descriptors are left alone (:attr:`Said.redirected` is False):
 what C code prints reaches the terminal, and the block takes only what its
@@ -37,7 +37,7 @@ import sys
 import tempfile
 from contextlib import contextmanager
 
-from ..stdio import capture_lock, may_redirect, python_output_to, streams_separated
+from ..core.stdio import capture_lock, may_redirect, python_output_to, streams_separated
 
 _depth = 0  # blocks open on the thread that holds capture_lock
 _redirected = False  # whether the outermost open block redirected descriptors 1 and 2
@@ -153,7 +153,7 @@ def library_warning(said: Said, path: str, *names: str) -> None:
     """What a library printed during a read that still succeeded, as one rgbaz warning."""
     import warnings
 
-    from ..errors import RgbazWarning
+    from ..core.errors import RgbazWarning
 
     line = said.first_line(path, *names)
     if line:

@@ -2,7 +2,7 @@
 
 A card layer (:mod:`rgbaz.ops.cards`) is rendered with the camera of a
 reference layer (``--like``): its ``worldToCamera`` / ``worldToNDC``
-(:class:`rgbaz.camera.Camera`), its display and data windows, and the
+(:class:`rgbaz.core.camera.Camera`), its display and data windows, and the
 header attributes the card layer carries.  No pixels are decoded.
 """
 from __future__ import annotations
@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import Camera
-from ..model import Window
+from ..core.camera import Camera
+from ..core.model import Window
 
 
 @dataclass
@@ -62,7 +62,7 @@ def read_reference(spec: str, *, fov: float | None = None, matrix=None) -> Refer
         if not same:  # the file's own (type and bytes) when the camera is the file's
             keep[k] = m
     ref = Reference(cam, disp_w, data_w, keep, path)
-    from ..limits import check_window
+    from ..core.limits import check_window
 
     # the card layer covers the display window and the reference's overscan: refused before any render
     check_window(ref.region, path, what="the reference's display and data windows (what the cards cover)",

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 
 @dataclass
@@ -200,7 +200,7 @@ def read_texture(path: str, colorspace: str = "auto", warn: Callable | None = No
     """
     import OpenImageIO as oiio
 
-    from ..threads import configure_threads
+    from ..core.threads import configure_threads
 
     configure_threads()
     if not os.path.exists(path):
@@ -294,8 +294,8 @@ def check_texture_size(spec, path: str) -> None:
     """Refuse a texture whose header declares more pixels than ``--max-pixels`` (InputError), before it
     is decoded: its data window as read, its display window (the texture), and the mip chain built
     from it (about 4/3 of its texels).  A PNG of a few MB can declare 30000 x 30000 pixels."""
-    from ..limits import check_window, max_pixels
-    from ..model import Window
+    from ..core.limits import check_window, max_pixels
+    from ..core.model import Window
 
     # a decoded texel is float32 RGBA read, then a level and its bounds: about 40 bytes
     per = 40

@@ -7,7 +7,7 @@ quietly return nothing for, a malicious file.  :func:`check_file` parses the
 header(s) and chunk offset tables with :func:`rgbaz.io.exrheader.parse`
 (magic, version, attributes, channel lists, windows, tiles, chunk counts:
 see there) and then checks the chunks the tables point at, raising
-:class:`~rgbaz.errors.InputError` with a precise reason:
+:class:`~rgbaz.core.errors.InputError` with a precise reason:
 
 * every table entry written and inside the file, after the tables;
 * each chunk's leading fields plausible: part number, scan line inside the
@@ -30,7 +30,7 @@ import struct
 
 import numpy as np
 
-from ..errors import InputError, WorkError
+from ..core.errors import InputError, WorkError
 from .exrheader import ExrFile, Part, level_size, parse
 
 

@@ -335,7 +335,7 @@ def _load():
             return _module
         wanted = os.environ.get(TARGET_ENV, "")
         if wanted and wanted not in TARGETS:
-            from ..errors import UsageError
+            from ..core.errors import UsageError
             raise UsageError(f"{TARGET_ENV}={wanted}: use one of {', '.join(TARGETS)}")
         reasons = []
         fp = fingerprint()
@@ -364,7 +364,7 @@ def _load():
 def _mode() -> str:
     mode = os.environ.get("RGBAZ_KERNELS", "auto") or "auto"
     if mode not in ("auto", "jit", "aot"):
-        from ..errors import UsageError
+        from ..core.errors import UsageError
         raise UsageError(f"RGBAZ_KERNELS={mode}: use auto, jit or aot")
     return mode
 
@@ -444,7 +444,7 @@ def _say_compiling(kernel: _Kernel, dispatcher) -> None:
 
 
 def _threads() -> int:
-    from ..threads import configured_threads
+    from ..core.threads import configured_threads
     return configured_threads()
 
 
@@ -529,7 +529,7 @@ class _Kernel:
                         fn = getattr(mod, symbol)
                         return fn(*args) if self.split == WHOLE else _split(fn, args, self.split)
             if mode == "aot" and self.compiled:
-                from ..errors import WorkError
+                from ..core.errors import WorkError
                 raise WorkError(f"kernel {self.name}: no compiled copy for these arguments "
                                 f"({status()})")
         counts["jit"] += 1

@@ -44,7 +44,7 @@ MAX_STEPS = 1 << 16
 
 @serial
 def sight_line(c2n, u, v):
-    """Camera-space line ``A + z B`` of the points that project to NDC (u, v); see rgbaz.camera."""
+    """Camera-space line ``A + z B`` of the points that project to NDC (u, v); see rgbaz.core.camera."""
     a11 = c2n[0, 0] - u * c2n[0, 3]
     a12 = c2n[1, 0] - u * c2n[1, 3]
     a21 = c2n[0, 1] - v * c2n[0, 3]

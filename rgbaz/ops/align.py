@@ -10,8 +10,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..errors import InputError, UsageError
-from ..model import Layer, Window, pad_array
+from ..core.errors import InputError, UsageError
+from ..core.model import Layer, Window, pad_array
 
 
 def display_mismatch(layers) -> list[str]:

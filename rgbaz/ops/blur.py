@@ -49,11 +49,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError, UsageError
+from ..core.errors import InputError, UsageError
 from ..kernels.aot import kernels
 from ..kernels.codes import HALF_TO_FLOAT
-from ..limits import check_union, check_window
-from ..model import Layer, Window
+from ..core.limits import check_union, check_window
+from ..core.model import Layer, Window
 
 #: shutter weight shapes (``--shutter``)
 SHAPES = ("box", "tent", "gaussian")

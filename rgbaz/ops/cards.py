@@ -5,7 +5,7 @@ complex object (a tree, a cloud, fire).  It becomes an ordinary rgbaz layer
 (premultiplied colour, coverage alpha, Z the camera depth of the card's plane,
 closest-filtered), so ``comp`` joins it to rendered layers and anti-aliases
 where it crosses them.  The camera and the windows come from a reference
-layer's header (``worldToCamera`` / ``worldToNDC``, :class:`rgbaz.camera.Camera`).
+layer's header (``worldToCamera`` / ``worldToNDC``, :class:`rgbaz.core.camera.Camera`).
 
 Placement (:func:`card_frame`): the card's centre, or its base with
 ``anchor="bottom"``, is at ``at``; it is ``W x H`` world units; it faces
@@ -40,13 +40,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import Camera
-from ..errors import InputError, UsageError
-from ..formats import FACINGS
+from ..core.camera import Camera
+from ..core.errors import InputError, UsageError
+from ..core.formats import FACINGS
 from ..io.reference import Reference, read_reference
 from ..io.texture import (Texture, TextureCache, bound_levels, mip_levels, read_texture, srgb_to_linear,
                           texture_from_array)
-from ..model import DeepLayer, Layer, Window
+from ..core.model import DeepLayer, Layer, Window
 from .cardspec import CardSpec, Keyframes, Loop, frame_of, parse_size, read_card_list, spec_from_entry
 
 #: the card operation and what it is made of, under one name (the specs, textures and reference of the
@@ -128,7 +128,7 @@ class View:
         m = self.c2n
         with np.errstate(divide="ignore", invalid="ignore"):
             u, v = q[..., 0] / q[..., 3], q[..., 1] / q[..., 3]
-            # the sight line's direction (camera z = 1 per unit), as in rgbaz.camera.sight_lines_ndc
+            # the sight line's direction (camera z = 1 per unit), as in rgbaz.core.camera.sight_lines_ndc
             a11, a12 = m[0, 0] - u * m[0, 3], m[1, 0] - u * m[1, 3]
             a21, a22 = m[0, 1] - v * m[0, 3], m[1, 1] - v * m[1, 3]
             det = a11 * a22 - a12 * a21
@@ -257,9 +257,9 @@ def card_frames(view: View, at, width, height, *, bottom, facing, normal, up, ro
 
 def card_frame(cam, at, width: float, height: float, *, anchor: str = "center",
                facing: str = "camera", normal=None, up=(0.0, 1.0, 0.0), roll: float = 0.0) -> CardFrame:
-    """Place one card (see :func:`card_frames`); ``cam`` is a :class:`rgbaz.camera.Camera` or a :class:`View`.
+    """Place one card (see :func:`card_frames`); ``cam`` is a :class:`rgbaz.core.camera.Camera` or a :class:`View`.
 
-    >>> from rgbaz.model import Window
+    >>> from rgbaz.core.model import Window
     >>> cam = Camera.from_fov(90.0, np.eye(4), Window(0, 0, 99, 99))
     >>> f = card_frame(cam, (0, 0, 5), 2.0, 1.0)
     >>> f.normal.round(6).tolist(), f.right.round(6).tolist(), f.up.round(6).tolist()
@@ -474,7 +474,7 @@ class Quality:
 
 
 def _chunks(height: int) -> int:
-    from ..threads import configured_threads
+    from ..core.threads import configured_threads
 
     return max(1, min(height, 4 * configured_threads()))
 
@@ -549,7 +549,7 @@ def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality
     window = boxes[0]
     for b in boxes[1:]:
         window = window.union(b)
-    from ..limits import check_window
+    from ..core.limits import check_window
 
     check_window(window, ref.name, what="the cards' window", bytes_per_pixel=24)
     frag, perm, starts, poly = _scratch(window, boxes)
@@ -581,7 +581,7 @@ def render(placed: list, ref: Reference, *, deep: bool = False, quality: Quality
     offsets = np.zeros(sub.size + 1, np.int64)
     np.cumsum(sub.ravel(), out=offsets[1:])
     n = int(offsets[-1])
-    from ..limits import check_samples
+    from ..core.limits import check_samples
 
     check_samples(n, box, ref.name, bytes_per_sample=20, what="the deep card layer")
     drgba = np.zeros((n, 4), np.float32)

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import parse_floats
-from ..errors import InputError, UsageError
-from ..formats import ANCHOR_ALIASES, ANCHORS, COLORSPACES, FACINGS
+from ..core.camera import parse_floats
+from ..core.errors import InputError, UsageError
+from ..core.formats import ANCHOR_ALIASES, ANCHORS, COLORSPACES, FACINGS
 
 #: the largest size and distance from the origin a card takes: double precision keeps 16 digits, so a card
 #: larger than this (or placed farther) has texture coordinates, depths and products that round to
@@ -244,7 +244,7 @@ class Loop:
     @classmethod
     def of(cls, pattern: str) -> Loop:
         """The existing files of ``pattern``, listed once per process (every frame of a shot asks)."""
-        from ..sequence import find_pattern
+        from ..core.sequence import find_pattern
 
         hit = _LOOPS.get(pattern)
         if hit is None:

@@ -24,7 +24,7 @@ seed A.2.1 one-bit and grey mattes) and a sprite offset (the data window
 moves, seed A.2.1 figure A.3); see :func:`load_inputs`.
 
 >>> import numpy as np
->>> from rgbaz.model import Layer, Window
+>>> from rgbaz.core.model import Layer, Window
 >>> w = Window(0, 0, 0, 0)
 >>> f = Layer(np.array([[[0.5, 0, 0, 0.5]]], np.float32), np.array([[1.0]], np.float32), w, w)
 >>> b = Layer(np.array([[[0, 0, 1.0, 1.0]]], np.float32), np.array([[2.0]], np.float32), w, w)
@@ -39,13 +39,13 @@ from functools import cached_property
 
 import numpy as np
 
-from ..errors import InputError, UsageError
+from ..core.errors import InputError, UsageError
 from ..io import open_input, read, read_layer, split_spec
 from ..kernels.aot import kernels
 from ..kernels.codes import (FLAG_CONFUSED, FLAG_EXAMINED, HALF_TO_FLOAT, MODE_ANALYTIC, MODE_AUTO, MODE_SUBSAMPLE,
                              interleaved_iterations)
-from ..limits import check_union
-from ..model import COLOUR, DeepLayer, Layer, Window, empty_pixels
+from ..core.limits import check_union
+from ..core.model import COLOUR, DeepLayer, Layer, Window, empty_pixels
 from .align import display_mismatch, offset_layer, require_z
 from .deep import merge_flatten
 
@@ -220,13 +220,13 @@ def _overflow_message(what: str, channels) -> str:
 
 
 def warn_or_warning(warn, msg: str) -> None:
-    """``warn(msg)`` when the caller gave a callback, else a :class:`~rgbaz.errors.RgbazWarning`."""
+    """``warn(msg)`` when the caller gave a callback, else a :class:`~rgbaz.core.errors.RgbazWarning`."""
     if warn is not None:
         warn(msg)
     else:
         import warnings
 
-        from ..errors import RgbazWarning
+        from ..core.errors import RgbazWarning
         warnings.warn(RgbazWarning(msg), stacklevel=3)
 
 

@@ -37,7 +37,7 @@ Flattened Z (``z_rule``; the OpenEXR document lists these choices):
 Empty pixels get Z = +inf with every rule.
 
 >>> import numpy as np
->>> from rgbaz.model import Layer, Window
+>>> from rgbaz.core.model import Layer, Window
 >>> w = Window(0, 0, 0, 0)
 >>> fog = Layer(np.array([[[0.25, 0.25, 0.25, 0.5]]], np.float32), np.array([[1.0]], np.float32), w, w)
 >>> out = merge_flatten([fog])
@@ -48,11 +48,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError, UsageError
+from ..core.errors import InputError, UsageError
 from ..io import read
 from ..kernels.aot import kernels
-from ..limits import check_union
-from ..model import COLOUR, DeepLayer, Layer, Window
+from ..core.limits import check_union
+from ..core.model import COLOUR, DeepLayer, Layer, Window
 
 Z_RULES = ("front", "alpha-weighted", "opaque")
 
@@ -242,7 +242,7 @@ def tidy(deep: DeepLayer) -> DeepLayer:
     """Make every pixel tidy: split partial overlaps, merge coincident samples, sort by (Z, ZBack).
 
     >>> import numpy as np
-    >>> from rgbaz.model import DeepLayer, Window
+    >>> from rgbaz.core.model import DeepLayer, Window
     >>> w = Window(0, 0, 0, 0)
     >>> d = DeepLayer(np.array([0, 2]), np.array([[0, 0, 0, .5], [1, 0, 0, 1]], np.float32),
     ...               np.array([2, 1], np.float32), np.array([2, 1], np.float32), w, w)
@@ -297,7 +297,7 @@ def _flatten_tidy(deep: DeepLayer, col: np.ndarray, extra_names, z_rule: str, cu
         if lost:
             import warnings
 
-            from ..errors import RgbazWarning
+            from ..core.errors import RgbazWarning
             warnings.warn(RgbazWarning(f"flatten: {', '.join(COLOUR[k] for k in lost)} exceed the half range "
                                        "(65504) in the result; written as float instead of inf"), stacklevel=3)
             dtype = np.float32

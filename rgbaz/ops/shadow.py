@@ -7,7 +7,7 @@ the casters named cast shadows and only onto the ground plane (and, with a
 receiver layer, only where that layer lies on the plane).
 
 Geometry comes from the files: the camera from ``worldToCamera`` /
-``worldToNDC`` (:mod:`rgbaz.camera`), the casters' positions from their Z, a
+``worldToNDC`` (:mod:`rgbaz.core.camera`), the casters' positions from their Z, a
 world-space plane ``n.p + D = 0`` and a light (the direction light travels,
 or a point).
 
@@ -49,12 +49,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..camera import (Camera, normalize_plane, unit_vector, plane_to_camera,
+from ..core.camera import (Camera, normalize_plane, unit_vector, plane_to_camera,
                       world_to_camera_dirs, world_to_camera_points)
-from ..errors import InputError, UsageError
+from ..core.errors import InputError, UsageError
 from ..kernels.aot import kernels
-from ..limits import check_union
-from ..model import Layer, Window, union_window
+from ..core.limits import check_union
+from ..core.model import Layer, Window, union_window
 from .align import pad_layer, require_z
 
 METHODS = ("project", "flatten", "blob")
@@ -234,7 +234,7 @@ def caster_interval(layer: Layer, thickness, z_filter: str = "closest", camera: 
     (without it, depth is mirrored about a linearly interpolated surface).
 
     >>> import numpy as np
-    >>> from rgbaz.model import Layer, Window
+    >>> from rgbaz.core.model import Layer, Window
     >>> rgba = np.zeros((1, 3, 4), np.float32); rgba[..., 3] = 1
     >>> lay = Layer(rgba, np.full((1, 3), 5.0, np.float32), Window(0, 0, 2, 0), Window(0, 0, 2, 0))
     >>> a, zf, zb = caster_interval(lay, 2.0)

@@ -81,7 +81,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..kernels.aot import kernels
-from ..model import Window
+from ..core.model import Window
 
 #: unit directions (cos, sin) every 22.5 degrees over half a turn
 _ANGLES = np.arange(8) * (math.pi / 8)

@@ -22,7 +22,7 @@ import uuid
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-from ..errors import UsageError
+from ..core.errors import UsageError
 from .plan import Plan, ShotRequest, output_done, plan
 from .task import DONE, FAILED, MISSING, SKIPPED, FrameTask, Messages, Outcome
 
@@ -54,7 +54,7 @@ class ShotSettings:
     quiet: bool = False
     verbose: int = 0
     debug: bool = False  # print a failed frame's traceback (--debug)
-    bar: bool = False  # a progress bar (stderr is a terminal)
+    bar: object = None  # ``bar(total, label)``: a progress bar over frames (a context manager with update(n))
     json_log: str | None = None
     no_clobber: bool = False
     pipeline: bool = True  # False: the serial loop (for measuring)
@@ -97,7 +97,7 @@ def run_plain(task: FrameTask, settings: ShotSettings):
 def _record_failure(write, *args) -> None:
     """Log a failed single run; the run's own error is the one reported (a log that cannot be written
     as well is secondary: the exit status is the work's)."""
-    from ..errors import RgbazError
+    from ..core.errors import RgbazError
 
     try:
         write(*args)
@@ -144,7 +144,7 @@ def check_json_log(settings: ShotSettings) -> None:
     path = settings.json_log
     if path is None:
         return
-    from ..errors import RgbazError
+    from ..core.errors import RgbazError
     from ..io.atomic import FILE, resolve_output
 
     if path == "":
@@ -191,7 +191,7 @@ def _reporting(command: str, total: int, settings: ShotSettings, single: bool = 
                 log_file.close()
             except OSError as e:
                 if reporter.failure is None:
-                    from ..errors import WorkError
+                    from ..core.errors import WorkError
 
                     reporter.failure = WorkError(f"cannot write the JSON log: {e.strerror or e}", settings.json_log)
                     reporter.err(f"rgbaz: error: {reporter.failure}")

@@ -23,7 +23,7 @@ import threading
 
 import numpy as np
 
-from ..errors import InputError, RgbazError, UsageError, WorkError
+from ..core.errors import InputError, RgbazError, UsageError, WorkError
 
 # --------------------------------------------------------------------------- static inputs
 
@@ -72,7 +72,7 @@ def empty_like(spec: str, name: str, need_z: bool = False):
     """An empty flat layer shaped like ``spec``'s display window and channel types: what a missing
     input frame is with ``--missing black`` (as oiiotool's ``--missingfile black``)."""
     from ..io import choose_part, open_input, spec_channel_types, spec_windows, split_spec
-    from ..model import Layer, Window
+    from ..core.model import Layer, Window
 
     path, part = split_spec(spec)
     inp = open_input(path)
@@ -177,7 +177,7 @@ def compute_zmin(task, layers, msgs):
 
 
 def compute_comp(task, layers, msgs):
-    from ..model import DeepLayer
+    from ..core.model import DeepLayer
     from ..ops.composite import comp
 
     o = task.options
@@ -389,7 +389,7 @@ def compute_shadow(task, payload, msgs):
 # --------------------------------------------------------------------------- diff
 
 def compute_diff(task, _, msgs):
-    from ..metrics import diff_files, fail_reason
+    from ..ops.metrics import diff_files, fail_reason
 
     o = task.options
     a, b = task.inputs
@@ -400,7 +400,7 @@ def compute_diff(task, _, msgs):
 
 
 def write_diff(task, payload, msgs):
-    from ..metrics import format_text, json_ready
+    from ..ops.metrics import format_text, json_ready
 
     result, reason = payload
     fail = task.options.get("fail")
@@ -497,7 +497,7 @@ STAGE_MODULES = {
     "flatten": ("rgbaz.ops.deep",),
     "blur": ("rgbaz.ops.blur", "rgbaz.ops.align", "rgbaz.ops.strobe"),
     "shadow": ("rgbaz.ops.shadow", "rgbaz.ops.composite"),
-    "diff": ("rgbaz.metrics",),
+    "diff": ("rgbaz.ops.metrics",),
     "card": ("rgbaz.io.reference", "rgbaz.io.texture", "rgbaz.ops.cards"),
     "cards": ("rgbaz.io.reference", "rgbaz.io.texture", "rgbaz.ops.cards"),
 }
@@ -513,11 +513,11 @@ def prepare(commands) -> None:
     OpenImageIO is the exception: a read falls back to it only for a damaged chunk or a part the direct
     read does not serve, and its import costs 50-90 ms that most shots never need.  A thread that needs it
     imports it (Python's import lock makes any other thread importing it wait for the whole module) and
-    then calls :func:`rgbaz.threads.configure_threads`, which sets its pool only after the import is done.
+    then calls :func:`rgbaz.core.threads.configure_threads`, which sets its pool only after the import is done.
     """
     import importlib
 
-    from ..threads import configure_threads
+    from ..core.threads import configure_threads
 
     for name in _IO_MODULES + tuple(m for c in sorted(set(commands)) for m in STAGE_MODULES.get(c, ())):
         importlib.import_module(name)

@@ -16,8 +16,8 @@ import os
 import re
 from dataclasses import dataclass, field
 
-from ..errors import InputError, UsageError
-from ..sequence import (MAX_FRAMES, Pattern, TooManyFrames, find_pattern, frame_ranges, frame_set, parse_frames,
+from ..core.errors import InputError, UsageError
+from ..core.sequence import (MAX_FRAMES, Pattern, TooManyFrames, find_pattern, frame_ranges, frame_set, parse_frames,
                         split_two_tokens)
 from .commands import BLACK_OK
 from .task import FAILED, MISSING, SKIPPED, FrameTask, Outcome
@@ -337,7 +337,7 @@ def _subframe_mode(req: ShotRequest, pats: list) -> tuple:
 
 
 def _two_token_rx(text: str) -> re.Pattern:
-    from ..sequence import _TOKEN
+    from ..core.sequence import _TOKEN
     parts, last = [], 0
     for m in _TOKEN.finditer(os.path.basename(text)):
         parts.append(re.escape(os.path.basename(text)[last:m.start()]))

@@ -29,8 +29,8 @@ import re
 import sys
 import threading
 
-from ..errors import WorkError
-from ..sequence import frame_ranges
+from ..core.errors import WorkError
+from ..core.sequence import frame_ranges
 from .task import DONE, FAILED, MISSING, SKIPPED, Outcome
 
 PROGRESS_RE = re.compile(r"^rgbaz: frame (-?\d+) \((\d+)/(\d+)\) (done|skipped|missing|failed) (\d+\.\d+) s$")
@@ -38,7 +38,7 @@ PROGRESS_RE = re.compile(r"^rgbaz: frame (-?\d+) \((\d+)/(\d+)\) (done|skipped|m
 
 class StopShot(BaseException):
     """The run must stop now (the JSON log cannot be written): raised by the reporter.  A BaseException,
-    like :class:`~rgbaz.errors.Interrupted`, so that no frame's ``except Exception`` takes it for that
+    like :class:`~rgbaz.core.errors.Interrupted`, so that no frame's ``except Exception`` takes it for that
     frame's failure."""
 
     def __init__(self, error: WorkError):
@@ -56,8 +56,8 @@ def _silence(fd: int) -> None:
     """Point standard descriptor ``fd`` (1 or 2) whose reader is gone at /dev/null: the text still
     buffered, and every later write (a warning, the interpreter's flush at exit), then go nowhere instead
     of failing.  It is the descriptor the stream writes to (the command line's streams write to
-    duplicates of 1 and 2, see :mod:`rgbaz.stdio`), changed while no capture has 1 and 2 redirected."""
-    from ..stdio import capture_lock
+    duplicates of 1 and 2, see :mod:`rgbaz.core.stdio`), changed while no capture has 1 and 2 redirected."""
+    from ..core.stdio import capture_lock
 
     stream = sys.stdout if fd == 1 else sys.stderr
     try:
@@ -80,7 +80,7 @@ class Reporter:
     what the single-frame command says (warnings, errors, stdout), with no progress line or summary.
     """
 
-    def __init__(self, command: str, total: int, *, quiet: bool = False, verbose: int = 0, bar: bool = False,
+    def __init__(self, command: str, total: int, *, quiet: bool = False, verbose: int = 0, bar=None,
                  json_log=None, err=None, out=None, json_log_path: str | None = None, single: bool = False,
                  debug: bool = False):
         self.command = command
@@ -101,9 +101,9 @@ class Reporter:
         self._bar = None
         self._next_stdout = 1
         self._held: dict[int, list] = {}
-        if bar and not quiet and total > 1 and not single:
-            import click
-            self._bar = click.progressbar(length=total, label=f"rgbaz {command}", file=click.get_text_stream("stderr"))
+        if bar is not None and bar is not False and not quiet and total > 1 and not single:
+            # ``bar(total, label)`` comes from the front end (the CLI's draws click's bar): the library draws none
+            self._bar = bar(total, f"rgbaz {command}")
             self._bar.__enter__()
 
     def err(self, line: str) -> None:

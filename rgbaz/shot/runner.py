@@ -38,7 +38,7 @@ import time
 import uuid
 from dataclasses import replace
 
-from ..errors import RgbazError, UsageError, WorkError
+from ..core.errors import RgbazError, UsageError, WorkError
 from .commands import StaticCache, prepare, stages
 from .task import DONE, FAILED, FrameTask, Messages, Outcome
 
@@ -261,8 +261,8 @@ def _worker_init(threads: int, parent: int, started):
     global _started, _streams
     _started = started
     # a worker is rgbaz's own process: its streams get descriptors of their own for its life, so that
-    # capturing what a decode's libraries print stays sound beside the parent-watch thread (rgbaz.stdio)
-    from ..stdio import separate_streams
+    # capturing what a decode's libraries print stays sound beside the parent-watch thread (rgbaz.core.stdio)
+    from ..core.stdio import separate_streams
     _streams = separate_streams()
     _streams.__enter__()
     _die_with_parent(parent)
@@ -271,7 +271,7 @@ def _worker_init(threads: int, parent: int, started):
         if hasattr(signal, name):
             signal.signal(getattr(signal, name), signal.SIG_IGN)
     os.environ["NUMBA_NUM_THREADS"] = str(threads)
-    from ..threads import configure_threads
+    from ..core.threads import configure_threads
     configure_threads(threads)
 
 
@@ -571,6 +571,6 @@ def run_items(items, on_outcome, *, scheduler: str = "pipeline", workers: int = 
     if scheduler == "pipeline":
         return run_pipeline(items, on_outcome, cache)
     if scheduler == "processes":
-        from ..threads import configured_threads
+        from ..core.threads import configured_threads
         return run_processes(items, on_outcome, workers, threads or configured_threads())
     return run_dask(items, on_outcome, address)

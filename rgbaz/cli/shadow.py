@@ -75,7 +75,7 @@ def command(casters, method, thickness, light_view, light_dir, light_pos, plane,
       rgbaz shadow caster.exr --light-pos 0,5,0 --thickness 0.5 --softness 0.2 -o shadow.exr
       rgbaz shadow caster.####.exr --light-dir 0,-1,0 --onto ground.exr -o comp.####.exr
     """
-    from rgbaz.camera import parse_floats
+    from rgbaz.core.camera import parse_floats
     from rgbaz.ops.shadow import ShadowOptions
     from rgbaz.shot import ShotRequest
 

@@ -40,10 +40,10 @@ import math
 
 import numpy as np
 
-from .errors import InputError, UsageError
-from .io import read_layer
-from .limits import check_union
-from .model import ALPHA_RGB, COLOUR, DEPTH, Layer, Window, pad_array
+from ..core.errors import InputError, UsageError
+from ..io import read_layer
+from ..core.limits import check_union
+from ..core.model import ALPHA_RGB, COLOUR, DEPTH, Layer, Window, pad_array
 
 
 # --------------------------------------------------------------------------- one channel

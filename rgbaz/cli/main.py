@@ -103,7 +103,7 @@ class _ClosedStream:
         self.what = what
 
     def _fail(self, *args, **kwargs):
-        from rgbaz.errors import WorkError
+        from rgbaz.core.errors import WorkError
 
         raise WorkError(f"{self.what} is closed: nothing can be written to it")
 
@@ -145,7 +145,7 @@ def _guard_std_fds():
 
 
 def _on_signal(signum, frame):
-    from rgbaz.errors import Interrupted
+    from rgbaz.core.errors import Interrupted
 
     # one clean-up per run: a second signal while unwinding must not interrupt the clean-up
     for s in _SIGNALS:
@@ -171,7 +171,7 @@ _quiet = False
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
     """Every warning (rgbaz's own and the libraries') as one line: ``rgbaz: warning: ...``."""
-    from rgbaz.errors import RgbazWarning
+    from rgbaz.core.errors import RgbazWarning
 
     if _quiet:
         return
@@ -193,7 +193,7 @@ def main(argv=None):
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = _debug_wanted(argv)
     _guard_std_fds()
-    from rgbaz.stdio import separate_streams
+    from rgbaz.core.stdio import separate_streams
 
     # sys.stdout and sys.stderr on descriptors of their own while rgbaz runs: capturing what the C
     # libraries print on 1 and 2 during a decode (rgbaz.io.quiet) then never takes another thread's line
@@ -208,7 +208,7 @@ def _run(argv: list, debug: bool):
     global _quiet
     _quiet = "-q" in argv or "--quiet" in argv
     warnings.showwarning = _show_warning
-    from rgbaz.errors import Interrupted, RgbazError, describe
+    from rgbaz.core.errors import Interrupted, RgbazError, describe
 
     try:
         rv = cli.main(args=argv, prog_name="rgbaz", standalone_mode=False)

@@ -11,7 +11,7 @@ supersampled ``truth.exr``), timed in-process and measured against the truth:
   from disk (accumulation reads one sub-frame at a time by design), so
   their times include reading (the ``timing`` field says which);
 * error: the result against the truth over R, G, B, A with
-  :func:`rgbaz.metrics.diff_layers` (what ``rgbaz diff`` computes):
+  :func:`rgbaz.ops.metrics.diff_layers` (what ``rgbaz diff`` computes):
   ``rmse = sqrt(mean over the four channels of each channel's MSE)`` (every
   channel has the same pixels, so this is the RMSE of all RGBA values),
   the same on the scene's ``mask_confused`` / ``mask_moving`` pixels, and
@@ -53,9 +53,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import UsageError
-from .metrics import diff_layers
-from .model import COLOUR, Layer
+from ..core.errors import UsageError
+from ..ops.metrics import diff_layers
+from ..core.model import COLOUR, Layer
 
 #: the method each family's ratios are taken against
 BASELINES = {
@@ -156,7 +156,7 @@ def time_round_robin(jobs, repeat: int, progress=None) -> list:
 
 def read_mask(path: Path):
     """A mask image's alpha as (array, window), read as ``rgbaz diff --mask`` reads it."""
-    from .io.exr import read_layer
+    from ..io.exr import read_layer
 
     m = read_layer(str(path), extra=("A",), colour=False)
     return m.extra["A"], m.data_window
@@ -167,7 +167,7 @@ def error_stats(result: Layer, truth: Layer, masks: dict | None = None, channels
 
     ``masks`` maps a name (``confused``, ``moving``) to (array, window);
     the RMSE inside mask NAME is returned as ``rmse_NAME``.  Built on
-    :func:`rgbaz.metrics.diff_layers`, so it agrees with ``rgbaz diff``:
+    :func:`rgbaz.ops.metrics.diff_layers`, so it agrees with ``rgbaz diff``:
     ``rmse = sqrt(sum_c rmse_c^2 / len(channels))``.
     """
     def combined(d):
@@ -213,7 +213,7 @@ def find_layers_dir(explicit: str | os.PathLike | None = None) -> Path:
     """``explicit``, else ``./sample_layers``, else the ``sample_layers/`` of the checkout rgbaz runs from.
 
     Without either (an installed rgbaz run outside a checkout) the scenes
-    must be named: a :class:`~rgbaz.errors.UsageError` says so.
+    must be named: a :class:`~rgbaz.core.errors.UsageError` says so.
     """
     if explicit is not None:
         p = Path(explicit)
@@ -259,8 +259,8 @@ def _median_depth(layer: Layer) -> float:
 
 def composite_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[Row]:
     """over (input order and depth-sorted), zmin, comp analytic / auto / subsample:K, float32 vs half."""
-    from .io.exr import read_layer
-    from .ops.composite import comp, over, zmin
+    from ..io.exr import read_layer
+    from ..ops.composite import comp, over, zmin
 
     family = scene_family(meta)
     layers = [read_layer(str(scene / f)) for f in meta["layers"]]
@@ -326,8 +326,8 @@ def motion_rows(scene: Path, meta: dict, repeat: int, progress=None, *, subframe
     scene's shutter, for each S in ``sample_counts``.  Both are timed as
     medians, reading included, and measured with :func:`error_stats`.
     """
-    from .io.exr import read_layer
-    from .ops.blur import Shutter, blur_subframes, blur_vectors
+    from ..io.exr import read_layer
+    from ..ops.blur import Shutter, blur_subframes, blur_vectors
 
     subs = meta["subframes"]
     files = [str(scene / s["file"]) for s in subs]
@@ -380,9 +380,9 @@ def shadow_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[Row
     composite (casters over shadow at the scene's opacity over the ground)
     against ``truth.exr`` is in the note.
     """
-    from .io.exr import read_layer
-    from .ops.composite import over
-    from .ops.shadow import ShadowOptions, read_light_view, shadow_layer
+    from ..io.exr import read_layer
+    from ..ops.composite import over
+    from ..ops.shadow import ShadowOptions, read_light_view, shadow_layer
 
     caster = read_layer(str(scene / meta["caster"]), require_z=True)
     ground = read_layer(str(scene / meta["receiver"]), require_z=True)

@@ -37,7 +37,7 @@ def command(layers, repeat, out, baseline, run):
       rgbaz bench --repeat 3 --out bench-out
       rgbaz bench --layers sample_layers/crossing_planes --repeat 1
     """
-    from rgbaz.bench import run_bench, summary_table
+    from rgbaz.apps.bench import run_bench, summary_table
 
     def progress(msg):
         if not run.quiet:

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import click
 
-from rgbaz.formats import COMPRESSIONS
-from rgbaz.limits import DEFAULT_MAX_PIXELS, MAX_THREADS
+from rgbaz.core.formats import COMPRESSIONS
+from rgbaz.core.limits import DEFAULT_MAX_PIXELS, MAX_THREADS
 
 #: option -> the environment variable that sets its default (docs/install.md lists them with the others)
 ENV = {
@@ -34,7 +34,7 @@ ENV = {
     "zero_is_inf": "RGBAZ_ZERO_IS_INF",
     "unpremultiplied": "RGBAZ_UNPREMULTIPLIED",
     "no_clobber": "RGBAZ_NO_CLOBBER",
-    # read by rgbaz.limits itself (the library honours it without the cli), so not through click
+    # read by rgbaz.core.limits itself (the library honours it without the cli), so not through click
     "max_pixels": "RGBAZ_MAX_PIXELS",
 }
 
@@ -76,7 +76,7 @@ class Run:
 
     def start(self):
         """Configure thread pools; called by commands before heavy work."""
-        from rgbaz.threads import configure_threads
+        from rgbaz.core.threads import configure_threads
         configure_threads(self.threads or None)
         if self.threads:
             os.environ.setdefault("NUMBA_NUM_THREADS", str(self.threads))
@@ -129,13 +129,19 @@ class Run:
         request.missing = self.missing
         request.skip_existing = self.skip_existing
         settings = ShotSettings(parallel=self.parallel, scheduler=self.scheduler, threads=self.threads,
-                                quiet=self.quiet, verbose=self.verbose, bar=self.progress(), debug=self.debug,
+                                quiet=self.quiet, verbose=self.verbose, debug=self.debug,
+                                bar=frame_bar if self.progress() else None,
                                 json_log=self.json_log, no_clobber=self.no_clobber, warn=self.warn,
                                 log=self.log, echo=click.echo,
                                 err=lambda line: click.echo(line, err=True), out=click.echo)
         code = run_shot(request, settings)
         if code:
             raise click.exceptions.Exit(code)
+
+
+def frame_bar(total: int, label: str):
+    """The shot's progress bar over frames, on stderr (the library asks for it through ``ShotSettings.bar``)."""
+    return click.progressbar(length=total, label=label, file=click.get_text_stream("stderr"))
 
 
 def _collect(kwargs, names):
@@ -165,7 +171,7 @@ def common(output: bool = True, output_required: bool = True):
             if half and flt:  # not "the last one wins"
                 raise click.UsageError("--half and --float contradict each other: give one of them")
             vals["colour_type"] = "half" if half else "float" if flt else None
-            from rgbaz.limits import set_max_pixels
+            from rgbaz.core.limits import set_max_pixels
             set_max_pixels(vals.pop("max_pixels", None))
             run = Run(**{k: v for k, v in vals.items() if v is not None})
             if run.output is not None:  # an output nothing can write fails before the work

@@ -33,10 +33,10 @@ import os
 
 import numpy as np
 
-from .errors import InputError
-from .io import choose_part, local_path, open_input, read_channels, spec_channel_types, spec_windows, split_spec
-from .limits import check_window
-from .model import ALPHA_RGB, DEPTH
+from ..core.errors import InputError
+from ..io import choose_part, local_path, open_input, read_channels, spec_channel_types, spec_windows, split_spec
+from ..core.limits import check_window
+from ..core.model import ALPHA_RGB, DEPTH
 
 #: a part with more pixels than this gets statistics from evenly spaced rows (about 0.3 s of
 #: decoding), not from every row: ``info`` must not take minutes and gigabytes to print a header
@@ -203,14 +203,14 @@ def _rows_per_chunk(spec) -> int:
     n = spec.getattribute("oiio:RowsPerChunk")
     if isinstance(n, int) and n > 0:
         return n
-    from .io.exrheader import LINES_PER_CHUNK
+    from ..io.exrheader import LINES_PER_CHUNK
 
     return LINES_PER_CHUNK.get(str(spec.getattribute("compression") or "").split(":")[0], 1)
 
 
 def _read_band(inp, subimage: int, spec, y0: int, y1: int, types: list[str], path: str) -> list[np.ndarray]:
     """Every channel of rows ``[y0, y1)``, each in its stored type (runs of one type are read at once)."""
-    from .io.quiet import library_output
+    from ..io.quiet import library_output
 
     out: list[np.ndarray | None] = [None] * len(types)
     i = 0
@@ -260,7 +260,7 @@ def _deep_stats(inp, subimage: int, spec, path: str, all_channels: bool,
     (numpy and zlib: no numba, no per-sample calls); OpenImageIO's reader for bands of rows of a
     large part and for the layouts rgbaz's reader does not decode (mip-mapped deep tiles,
     sub-sampled channels)."""
-    from .io.deep import read_deep_values
+    from ..io.deep import read_deep_values
 
     names = list(spec.channelnames)
     wanted = [names[c] for c in _wanted_channels(names, all_channels)]
@@ -291,7 +291,7 @@ def _sample_summary(counts: np.ndarray) -> dict:
 def _deep_data(inp, subimage: int, spec, path: str, y0: int | None = None, y1: int | None = None):
     import OpenImageIO as oiio
 
-    from .io.quiet import library_output
+    from ..io.quiet import library_output
 
     with library_output():
         if y0 is None:
@@ -392,8 +392,8 @@ def describe(path: str, *, stats: bool = True, all_channels: bool = False,
     A part with more than ``stats_pixels`` pixels gets its statistics from
     evenly spaced bands of rows (:func:`row_bands`; the part's
     ``stats_rows`` says how many were read); None reads every row (within
-    :func:`rgbaz.limits.max_pixels`).
-    Raises :class:`~rgbaz.errors.InputError` for unreadable or damaged files.
+    :func:`rgbaz.core.limits.max_pixels`).
+    Raises :class:`~rgbaz.core.errors.InputError` for unreadable or damaged files.
     """
     spec = path
     path, name = split_spec(spec)

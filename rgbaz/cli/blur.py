@@ -94,7 +94,7 @@ def command(inputs, subframes, shape, shutter_angle, shutter_offset, open_, clos
       rgbaz blur --vectors motion frame.exr --samples 32 -o blurred.exr
       rgbaz blur --vectors forward.left render.exr:left -o blurred.exr
     """
-    from rgbaz.errors import UsageError
+    from rgbaz.core.errors import UsageError
     from rgbaz.ops.blur import make_shutter
     from rgbaz.shot import ShotRequest
 

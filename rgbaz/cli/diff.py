@@ -40,7 +40,7 @@ def command(a, b, channels, mask, mask_channel, fail, tolerance, peak, as_json, 
       rgbaz diff out.exr truth.exr --mask edges.exr --json
       rgbaz diff out.####.exr truth.####.exr --fail 0.01 --json-log diff.jsonl
     """
-    from rgbaz.metrics import check_threshold
+    from rgbaz.ops.metrics import check_threshold
     from rgbaz.shot import ShotRequest
 
     if fail is not None:

@@ -41,7 +41,7 @@ class Progress:
 
 def progress_for(run, label: str, unit: str) -> Progress | None:
     """A :class:`Progress` when it would show something (a terminal, or -v), for a single output frame."""
-    from rgbaz.sequence import is_pattern
+    from rgbaz.core.sequence import is_pattern
 
     if run.quiet or (not run.progress() and run.verbose < 1):
         return None

@@ -39,8 +39,8 @@ def command(files, as_json, header_only, all_channels, full_stats, run):
       cat render.exr | rgbaz info -
       rgbaz info --header-only render.####.exr --frames 1001-1100
     """
-    from rgbaz.errors import RgbazError
-    from rgbaz.info import STATS_PIXELS, describe, format_text
+    from rgbaz.core.errors import RgbazError
+    from rgbaz.apps.info import STATS_PIXELS, describe, format_text
     from rgbaz.shot.plan import listing
 
     results, worst = [], 0

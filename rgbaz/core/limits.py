@@ -8,7 +8,7 @@ data window (and a deep part's sample count) against :func:`max_pixels`
 before it decodes, and every operation checks the window it is about to
 allocate (the union of its inputs' data windows, after ``--offset``)
 before it allocates it.  Above the limit the run stops with an
-:class:`~rgbaz.errors.InputError` (exit 2) that names the file, the
+:class:`~rgbaz.core.errors.InputError` (exit 2) that names the file, the
 window, its size and the memory it would take.
 
 The limit is :data:`DEFAULT_MAX_PIXELS` (2^27 = 134,217,728 pixels, e.g.
@@ -26,7 +26,7 @@ result and is refused quickly, naming the layer that makes the union large.
 
 Also here: :data:`MAX_THREADS`, the bound of ``--threads``.
 
->>> from rgbaz.model import Window
+>>> from rgbaz.core.model import Window
 >>> check_window(Window(0, 0, 63, 63), "small.exr")
 >>> try:
 ...     check_window(Window(0, 0, 99999, 99999), "huge.exr", bytes_per_pixel=12, limit=1 << 27)

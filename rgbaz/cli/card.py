@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from rgbaz.formats import ANCHOR_ALIASES, ANCHORS, COLORSPACES, FACINGS, QUALITIES
+from rgbaz.core.formats import ANCHOR_ALIASES, ANCHORS, COLORSPACES, FACINGS, QUALITIES
 
 from .options import common, farm_options, output_format
 
@@ -49,7 +49,7 @@ def card_options(f):
 def run_cards(command: str, specs: list, lists: list, like, time_, subframes, quality, deep, camera_fov,
               camera_matrix, run) -> None:
     """Run ``card`` or ``cards`` as a shot (rgbaz.shot): one task per frame or sub-frame."""
-    from rgbaz.camera import parse_floats
+    from rgbaz.core.camera import parse_floats
     from rgbaz.ops.cards import Quality
     from rgbaz.shot import ShotRequest
 
@@ -110,7 +110,7 @@ def command(image, at, path_file, size, anchor, facing, normal, up, roll, color,
           --at 0,1,5 --size 2 -o fire.####.exr
       rgbaz card smoke.exr --like render.exr --path smoke.csv --time 12 --subframes 8 -o sub.####.exr
     """
-    from rgbaz.camera import parse_floats
+    from rgbaz.core.camera import parse_floats
     from rgbaz.ops.cardspec import CardSpec, Keyframes, parse_size
 
     spec = CardSpec(

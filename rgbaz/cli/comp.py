@@ -34,7 +34,7 @@ def command(inputs, method, debug_coverage, mattes, offsets, run):
       rgbaz comp a.exr b.exr --z-filter center --debug-coverage cov.exr -o out.exr
       rgbaz comp a.####.exr b.####.exr --frames 1001-1010 --skip-existing -o out.####.exr
     """
-    from rgbaz.errors import UsageError
+    from rgbaz.core.errors import UsageError
     from rgbaz.io.atomic import resolve_output, same_output
     from rgbaz.io.clash import check_folder
     from rgbaz.shot import ShotRequest

@@ -6,7 +6,7 @@ import os
 import click
 from click.core import ParameterSource
 
-from rgbaz.formats import DEEP_WRITE_COMPRESSIONS, deep_compression_default
+from rgbaz.core.formats import DEEP_WRITE_COMPRESSIONS, deep_compression_default
 
 from .options import ENV, common, layer_input, metadata_options, shot_options
 

@@ -5,7 +5,7 @@ runs, runs it (the installed ``rgbaz`` command, in a subprocess), writes the
 composite and a PNG preview of it and of the ground truth into the output
 folder, and measures the composite against ``truth.exr`` with ``rgbaz diff``.
 
-    python -m rgbaz.demo sample_layers demo
+    python -m rgbaz.apps.demo sample_layers demo
 """
 from __future__ import annotations
 
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     samples = Path(argv[0] if argv else "sample_layers")
     out = Path(argv[1] if len(argv) > 1 else "demo")
     out.mkdir(parents=True, exist_ok=True)
-    from .io.exr import read_layer, write_preview
+    from ..io.exr import read_layer, write_preview
 
     rows = []
     failures = 0
