@@ -30,6 +30,7 @@ from rgbaz.limits import DEFAULT_MAX_PIXELS, MAX_THREADS
 ENV = {
     "threads": "RGBAZ_THREADS",
     "compression": "RGBAZ_COMPRESSION",
+    "compression_level": "RGBAZ_COMPRESSION_LEVEL",
     "z_filter": "RGBAZ_Z_FILTER",
     "zero_is_inf": "RGBAZ_ZERO_IS_INF",
     "unpremultiplied": "RGBAZ_UNPREMULTIPLIED",
@@ -240,7 +241,18 @@ def output_format(f):
     f = click.option("--compression", type=click.Choice(COMPRESSIONS, case_sensitive=False),
                      default="zip", show_default=True, help="EXR compression of the output.",
                      **_env("compression"))(f)
+    # the writers read the level themselves (like --max-pixels): every writer of the run honours it
+    f = click.option("--compression-level", type=click.IntRange(0, 12), default=None, metavar="N",
+                     expose_value=False, callback=_compression_level,
+                     help="Deflate level of ZIP/ZIPS outputs, 0 (stored) .. 12: lower is faster, "
+                          "higher smaller [default: 3].", **_env("compression_level"))(f)
     return f
+
+
+def _compression_level(ctx, param, value):
+    from rgbaz.io.exrencode import set_compression_level
+
+    set_compression_level(value)
 
 
 def metadata_options(f):

@@ -97,17 +97,10 @@ def undo_predictor_interleave(t: np.ndarray) -> np.ndarray:
 
 
 def apply_predictor_interleave(raw: np.ndarray) -> np.ndarray:
-    """The encoder side of :func:`undo_predictor_interleave`."""
-    n = raw.size
-    half = (n + 1) // 2
-    t = np.empty(n, np.uint8)
-    t[:half] = raw[0::2]
-    t[half:] = raw[1::2]
-    if n > 1:
-        d = t.copy()
-        d[1:] = t[1:] - t[:-1] + np.uint8(128)
-        return d
-    return t
+    """The encoder side of :func:`undo_predictor_interleave` (:func:`rgbaz.io.exrencode.predict`)."""
+    from .exrencode import predict
+
+    return predict(np.ascontiguousarray(raw).view(np.uint8).ravel())
 
 
 def rle_decode(src: bytes, expected, path: str) -> np.ndarray:
@@ -206,16 +199,12 @@ def decode_block(data, expected, compression: str, path: str) -> np.ndarray:
     return undo_predictor_interleave(t)
 
 
-def encode_block(raw: np.ndarray, compression: str, level: int = 4) -> bytes:
-    """Pack one block; falls back to the raw bytes when packing does not make it smaller."""
-    raw = np.ascontiguousarray(raw).view(np.uint8).ravel()
-    if compression == "none" or raw.size == 0:
-        return raw.tobytes()
-    pre = apply_predictor_interleave(raw)
-    packed = zlib.compress(pre.tobytes(), level) if compression in ("zip", "zips") else rle_encode(pre)
-    if len(packed) >= raw.size:
-        return raw.tobytes()
-    return packed
+def encode_block(raw: np.ndarray, compression: str, level: int | None = None) -> bytes:
+    """Pack one block as the flat encoder does (:func:`rgbaz.io.exrencode.pack`: libdeflate, a
+    vectorised RLE); the raw bytes when packing does not make it smaller."""
+    from .exrencode import compression_level, pack
+
+    return pack(raw, compression, compression_level(level))
 
 
 # --------------------------------------------------------------------------- part choice
@@ -920,7 +909,7 @@ def _verify_tidy(layer: DeepLayer) -> bool:
 
 
 def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour_type: str | None = None,
-               no_clobber: bool = False, extra: bool = True, level: int = 4,
+               no_clobber: bool = False, extra: bool = True, level: int | None = None,
                image_state: str = "auto", tile: tuple[int, int] | None = None,
                metadata_from: dict | None = None, command_line: str | None = None) -> None:
     """Write ``layer`` as a single-part deep EXR, atomically: scan lines, or tiles of
@@ -953,7 +942,7 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
 
 
 def deep_part(layer: DeepLayer, compression: str = "zips", *, colour_type: str | None = None,
-              extra: bool = True, level: int = 4, image_state: str = "auto",
+              extra: bool = True, level: int | None = None, image_state: str = "auto",
               tile: tuple[int, int] | None = None, name: str | None = None, view: str | None = None,
               path: str = "", attributes: dict | None = None, command_line: str | None = None) -> PartBytes:
     """``layer`` encoded as one deep part (what :func:`write_deep` writes; the keywords are its),
@@ -983,8 +972,15 @@ def deep_part(layer: DeepLayer, compression: str = "zips", *, colour_type: str |
                                             len(boxes), state, storage=storage, tile=tile, name=name,
                                             attrs=attrs, command_line=command_line)
     columns = [channels[n][1] for n in names]
-    with _pool(max(1, configured_threads())) as pool:
-        chunks = list(pool.map(lambda b: _encode_chunk(samples, columns, b, comp, level, path), boxes))
+    from .exrencode import compression_level, run_batched
+
+    lvl = compression_level(level)
+    per_sample = sum(c.dtype.itemsize for c in columns)
+    w = samples.window.width
+    sizes = [4 * (b[2] - b[0] + 1) * (b[3] - b[1] + 1)
+             + per_sample * int(samples.offsets[(b[3] + 1) * w] - samples.offsets[b[1] * w]) for b in boxes]
+    # on the flat encoder's pool, batched as it batches (a scan-line part has one chunk per line)
+    chunks = run_batched(lambda b: _encode_chunk(samples, columns, b, comp, lvl, path), boxes, sizes)
     return PartBytes(head, chunks, storage, long_names, shared)
 
 

@@ -29,6 +29,7 @@ from ..model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pi
 from ..threads import configure_threads
 from .atomic import AtomicTarget, atomic_write  # noqa: F401 - AtomicTarget: cli/blur.py takes it from here
 from .channels import ChannelPlan, fill_colour, plan_channels
+from .exrencode import ENCODED, flat_part
 from .exrwrite import SHARED, PartBytes, check_shared, check_tile, part_from_file, write_file
 from .image import is_exr_path, require_exr, write_image
 from .metadata import (REQUIRED_VIEWING, RESERVED, fill_reserved, layer_attributes, merge_source, needs_long_names,
@@ -525,11 +526,7 @@ def _bindings_header(layer, compression: str, attributes: dict, packed: bytes) -
     (:func:`rgbaz.io.metadata.fill_reserved` writes them over it)."""
     import OpenEXR
 
-    dw = layer.data_window
-    if dw.is_empty:
-        # EXR cannot store an empty data window; a 1x1 empty pixel at the display origin stands in.
-        dw = Window(layer.display_window.x0, layer.display_window.y0,
-                    layer.display_window.x0, layer.display_window.y0)
+    dw = _written_window(layer)
     return {
         "compression": _compression(compression),
         "dataWindow": _box(dw),
@@ -564,7 +561,7 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
                 no_clobber: bool = False, channels: tuple[str, ...] | None = None,
                 metadata_from: dict | None = None, command_line: str | None = None,
                 display: str | None = None, view: str | None = None,
-                tile: tuple[int, int] | None = None):
+                tile: tuple[int, int] | None = None, compression_level: int | None = None):
     """Write a flat layer atomically.
 
     Colour keeps the layer's precision unless ``colour_type`` is ``half``
@@ -573,6 +570,11 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
     empty one as a single empty pixel); the display window is kept.
 
     ``tile = (width, height)`` writes tiles instead of scan lines.
+
+    NONE, RLE, ZIPS and ZIP are encoded by rgbaz itself, in parallel
+    (:mod:`rgbaz.io.exrencode`; ``compression_level``: the deflate level,
+    default ``--compression-level``/``RGBAZ_COMPRESSION_LEVEL``/3); the other
+    compressions by the OpenEXR bindings.
 
     The header carries the layer's attributes byte for byte, less those
     that describe another file (:mod:`rgbaz.io.metadata`), with ``Software``
@@ -593,15 +595,37 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
     if display or view:
         raise UsageError("--display/--view apply to non-EXR outputs (an EXR stays scene-linear)", path)
     tile = check_tile(tile, path)
+    configure_threads()
+    if (compression or "zip").lower() in ENCODED:
+        part = _own_part(layer, compression, colour_type, channels, tile, compression_level,
+                         output_records(attrs, command_line=command_line))
+        atomic_write(path, lambda tmp: write_file(tmp, [part]), no_clobber, check=check_written)
+        return
     # the bindings write the three viewing attributes themselves (required_viewing): not twice
     records = output_records(attrs, command_line=command_line, skip=REQUIRED_VIEWING)
     packed = pack_records(records)
     hdr = _tiled(_bindings_header(layer, compression, attrs, packed), tile)
     chans = layer_channels(layer, colour_type, channels)
     long_names = needs_long_names(records)
-    configure_threads()
     atomic_write(path, lambda tmp: _write_single(tmp, hdr, chans, packed, long_names, path), no_clobber,
                  check=check_written)
+
+
+def _written_window(layer) -> Window:
+    """The data window a layer is written with: its own, or for an empty one a 1x1 empty pixel at the
+    display origin (EXR cannot store an empty data window)."""
+    dw = layer.data_window
+    if dw.is_empty:
+        dw = Window(layer.display_window.x0, layer.display_window.y0,
+                    layer.display_window.x0, layer.display_window.y0)
+    return dw
+
+
+def _own_part(layer, compression: str, colour_type: str | None, channels, tile, level, records: list,
+              name: str | None = None) -> PartBytes:
+    """``layer`` encoded by rgbaz's own encoder (:mod:`rgbaz.io.exrencode`: NONE, RLE, ZIPS, ZIP)."""
+    return flat_part(layer_channels(layer, colour_type, channels), _written_window(layer), layer.display_window,
+                     compression, records=records, tile=tile, level=level, name=name)
 
 
 def layer_channels(layer: Layer, colour_type: str | None = None,
@@ -657,7 +681,7 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None,
                 views: list[str | None] | None = None, compression: str = "zip",
                 deep_compression: str = "zips", colour_type: str | None = None, no_clobber: bool = False,
                 tile: tuple[int, int] | None = None, metadata_from: dict | None = None,
-                command_line: str | None = None):
+                command_line: str | None = None, compression_level: int | None = None):
     """Write flat and deep layers as the parts of one multi-part EXR file, atomically.
 
     Part ``i`` is named ``names[i]``, else the layer's ``name`` header
@@ -706,7 +730,13 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None,
 
                 parts.append(deep_part(layer, deep_compression, colour_type=colour_type, tile=tile,
                                        name=name, view=view, path=path, attributes=attrs,
-                                       command_line=command_line))
+                                       command_line=command_line, level=compression_level))
+            elif (compression or "zip").lower() in ENCODED:
+                if view is not None:  # the part's own view replaces the one the layer was read with
+                    attrs["view"] = view
+                records = output_records(attrs, command_line=command_line, part_name=name, multipart=True)
+                parts.append(_own_part(layer, compression, colour_type, None, tile, compression_level, records,
+                                       name=name))
             else:
                 parts.append(_flat_part(layer, os.path.join(tmp, f"{i}.exr"), compression, colour_type,
                                         tile, name, view, path, attrs, command_line))
