@@ -21,9 +21,10 @@ Deflate is libdeflate (the ``deflate`` package) when it can be imported,
 else the standard library's zlib; both write zlib streams every EXR reader
 inflates.  The level is ``--compression-level`` / ``RGBAZ_COMPRESSION_LEVEL``
 (0 .. 12; zlib takes at most 9), default :data:`DEFAULT_LEVEL`, chosen by the
-measurements in docs/exr-writing.md.  Each ZIP/ZIPS part records its level
-in an int attribute ``zipCompressionLevel``, as the OpenEXR bindings write
-it when a header sets one.
+measurements in docs/exr-writing.md.  A ZIP/ZIPS part written with a level
+asked for records it in an int attribute ``zipCompressionLevel``, as the
+OpenEXR bindings do when a header sets one (the C++ library and oiiotool
+write none: the default level leaves the header as theirs).
 
 PIZ, PXR24, B44(A), DWAA/DWAB are encoded by the OpenEXR bindings
 (:func:`rgbaz.io.exr.write_layer`).
@@ -78,15 +79,21 @@ def set_compression_level(n: int | None) -> None:
     _override = None if n is None else check_level(n)
 
 
-def compression_level(level: int | None = None) -> int:
-    """The deflate level in effect: ``level`` when given, else ``--compression-level``, else
-    ``RGBAZ_COMPRESSION_LEVEL``, else :data:`DEFAULT_LEVEL`."""
+def chosen_level(level: int | None = None) -> int | None:
+    """The deflate level asked for: ``level`` when given, else ``--compression-level``, else
+    ``RGBAZ_COMPRESSION_LEVEL``; None when nothing asks for one."""
     if level is not None:
         return check_level(level, "the compression level")
     if _override is not None:
         return _override
     text = os.environ.get(ENV_LEVEL, "").strip()
-    return check_level(text, ENV_LEVEL) if text else DEFAULT_LEVEL
+    return check_level(text, ENV_LEVEL) if text else None
+
+
+def compression_level(level: int | None = None) -> int:
+    """The deflate level in effect: :func:`chosen_level`, else :data:`DEFAULT_LEVEL`."""
+    chosen = chosen_level(level)
+    return DEFAULT_LEVEL if chosen is None else chosen
 
 
 def deflate_library() -> tuple[str, object, int]:
@@ -291,7 +298,8 @@ def flat_part(channels: dict, data_window: Window, display_window: Window, compr
     comp = compression.lower()
     if comp not in ENCODED:
         raise UsageError(f"compression '{compression}' is not encoded by rgbaz (choose from {', '.join(ENCODED)})")
-    lvl = compression_level(level)
+    chosen = chosen_level(level)
+    lvl = DEFAULT_LEVEL if chosen is None else chosen
     h, w = data_window.shape
     names = sorted(channels, key=lambda s: s.encode("latin-1"))  # EXR stores channels sorted by name
     types, planes, sizes = [], [], []
@@ -321,7 +329,7 @@ def flat_part(channels: dict, data_window: Window, display_window: Window, compr
         fixed.append(("tiles", "tiledesc", struct.pack("<IIB", tile[0], tile[1], 0)))
     if name is not None:
         fixed.append(("chunkCount", "int", struct.pack("<i", len(boxes))))
-    if comp in ("zip", "zips"):
+    if comp in ("zip", "zips") and chosen is not None:  # as the bindings: only when a level was set
         fixed.append(("zipCompressionLevel", "int", struct.pack("<i", effective_level(lvl))))
     own = {r[0] for r in fixed}
     defaults, carried = viewing_records([r for r in records if r[0] not in own])
