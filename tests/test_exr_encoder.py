@@ -88,6 +88,19 @@ def make_layer(w: int, h: int, x0: int = 0, y0: int = 0, colour: str = "half", s
                  channel_types={**{c: colour for c in "RGBA"}, "Z": "float", "id": "uint"})
 
 
+def write_own(layer: Layer, path, compression: str, tile=None, level=None):
+    """``layer`` written by rgbaz's encoder whatever the compression (``write_layer`` gives RLE to the
+    bindings), checked and renamed into place as ``write_layer`` does."""
+    from rgbaz.io.atomic import atomic_write
+    from rgbaz.io.exr import _own_part
+    from rgbaz.io.exrwrite import write_file
+    from rgbaz.io.metadata import output_records
+    from rgbaz.io.validate import check_written
+
+    part = _own_part(layer, compression, None, None, tile, level, output_records(layer.attributes))
+    atomic_write(str(path), lambda tmp: write_file(tmp, [part]), check=check_written)
+
+
 def bindings_channels(path, part: int = 0) -> tuple[dict, dict]:
     """(name -> pixels, header) of one part as the OpenEXR bindings decode it."""
     import OpenEXR
@@ -173,7 +186,7 @@ def test_incompressible_block_is_stored_raw():
 def test_bindings_decode_every_layout(tmp_path, compression, colour, size, origin, tile):
     layer = make_layer(*size, *origin, colour=colour, seed=size[0])
     out = tmp_path / "ours.exr"
-    write_layer(layer, str(out), compression=compression, tile=tile)
+    write_own(layer, out, compression, tile)
     part = eh.parse_file(str(out)).parts[0]
     assert part.compression == compression and part.storage == ("tiledimage" if tile else "scanlineimage")
     assert_decodes(out, layer)
@@ -190,7 +203,7 @@ def test_oiiotool_diff_against_the_bindings(tmp_path, oiio_exe, compression, col
     size, origin, tile = case
     layer = make_layer(*size, *origin, colour=colour, seed=3, wild=False)
     ours, ref = tmp_path / "ours.exr", tmp_path / "ref.exr"
-    write_layer(layer, str(ours), compression=compression, tile=tile)
+    write_own(layer, ours, compression, tile)
     bindings_reference(layer, ref, compression, tile)
     oiiotool_same(oiio_exe, ours, ref)
     p = subprocess.run([oiio_exe, "--stats", str(ours)], capture_output=True, text=True, timeout=60)
@@ -203,7 +216,7 @@ def test_any_bit_pattern_survives(tmp_path, compression):
     for colour in ("half", "float"):
         layer = make_layer(57, 9, -3, 4, colour=colour, seed=11, wild=True)
         out = tmp_path / f"{colour}.exr"
-        write_layer(layer, str(out), compression=compression)
+        write_own(layer, out, compression)
         assert_decodes(out, layer)
 
 
@@ -252,6 +265,20 @@ def test_multi_part_flat_decoded_by_the_bindings(tmp_path, tile):
         assert_decodes(out, layer, part=k)
         _, header = bindings_channels(out, k)
         assert header["name"] == ("left", "right")[k] and header["view"] == ("left", "right")[k]
+
+
+@pytest.mark.parametrize("compression", ["none", "rle", "zips", "zip", "piz", "dwaa"])
+def test_write_layer_routes_each_compression(tmp_path, compression):
+    """write_layer encodes NONE, ZIPS and ZIP itself (a level makes it say so) and the rest with the
+    bindings; either way the file decodes (lossless ones bit for bit)."""
+    layer = make_layer(45, 21, -3, 2, colour="float")
+    out = tmp_path / "w.exr"
+    write_layer(layer, str(out), compression=compression, compression_level=1)
+    part = eh.parse_file(str(out)).parts[0]
+    assert part.compression == compression
+    assert ("zipCompressionLevel" in part.attributes) == (compression in ("zips", "zip"))
+    if compression != "dwaa":
+        assert_decodes(out, layer)
 
 
 def test_empty_layer_is_one_empty_pixel(tmp_path):
@@ -344,5 +371,5 @@ def test_header_matches_what_the_bindings_write(tmp_path):
 def test_random_layers_round_trip(tmp_path, w, h, x0, y0, colour, compression, tile, wild, seed):
     layer = make_layer(w, h, x0, y0, colour=colour, seed=seed, wild=wild)
     out = tmp_path / "r.exr"
-    write_layer(layer, str(out), compression=compression, tile=tile)
+    write_own(layer, out, compression, tile)
     assert_decodes(out, layer)

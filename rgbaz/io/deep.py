@@ -204,7 +204,7 @@ def encode_block(raw: np.ndarray, compression: str, level: int | None = None) ->
     vectorised RLE); the raw bytes when packing does not make it smaller."""
     from .exrencode import compression_level, pack
 
-    return pack(raw, compression, compression_level(level))
+    return bytes(pack(raw, compression, compression_level(level)))
 
 
 # --------------------------------------------------------------------------- part choice

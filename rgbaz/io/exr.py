@@ -29,7 +29,7 @@ from ..model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pi
 from ..threads import configure_threads
 from .atomic import AtomicTarget, atomic_write  # noqa: F401 - AtomicTarget: cli/blur.py takes it from here
 from .channels import ChannelPlan, fill_colour, plan_channels
-from .exrencode import ENCODED, flat_part
+from .exrencode import FLAT_OWN, flat_part
 from .exrwrite import SHARED, PartBytes, check_shared, check_tile, part_from_file, write_file
 from .image import is_exr_path, require_exr, write_image
 from .metadata import (REQUIRED_VIEWING, RESERVED, fill_reserved, layer_attributes, merge_source, needs_long_names,
@@ -571,10 +571,10 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
 
     ``tile = (width, height)`` writes tiles instead of scan lines.
 
-    NONE, RLE, ZIPS and ZIP are encoded by rgbaz itself, in parallel
+    NONE, ZIPS and ZIP are encoded by rgbaz itself, in parallel
     (:mod:`rgbaz.io.exrencode`; ``compression_level``: the deflate level,
-    default ``--compression-level``/``RGBAZ_COMPRESSION_LEVEL``/3); the other
-    compressions by the OpenEXR bindings.
+    default ``--compression-level``/``RGBAZ_COMPRESSION_LEVEL``/3); RLE and
+    the other compressions by the OpenEXR bindings.
 
     The header carries the layer's attributes byte for byte, less those
     that describe another file (:mod:`rgbaz.io.metadata`), with ``Software``
@@ -596,7 +596,7 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
         raise UsageError("--display/--view apply to non-EXR outputs (an EXR stays scene-linear)", path)
     tile = check_tile(tile, path)
     configure_threads()
-    if (compression or "zip").lower() in ENCODED:
+    if (compression or "zip").lower() in FLAT_OWN:
         part = _own_part(layer, compression, colour_type, channels, tile, compression_level,
                          output_records(attrs, command_line=command_line))
         atomic_write(path, lambda tmp: write_file(tmp, [part]), no_clobber, check=check_written)
@@ -623,7 +623,7 @@ def _written_window(layer) -> Window:
 
 def _own_part(layer, compression: str, colour_type: str | None, channels, tile, level, records: list,
               name: str | None = None) -> PartBytes:
-    """``layer`` encoded by rgbaz's own encoder (:mod:`rgbaz.io.exrencode`: NONE, RLE, ZIPS, ZIP)."""
+    """``layer`` encoded by rgbaz's own encoder (:mod:`rgbaz.io.exrencode`)."""
     return flat_part(layer_channels(layer, colour_type, channels), _written_window(layer), layer.display_window,
                      compression, records=records, tile=tile, level=level, name=name)
 
@@ -731,7 +731,7 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None,
                 parts.append(deep_part(layer, deep_compression, colour_type=colour_type, tile=tile,
                                        name=name, view=view, path=path, attributes=attrs,
                                        command_line=command_line, level=compression_level))
-            elif (compression or "zip").lower() in ENCODED:
+            elif (compression or "zip").lower() in FLAT_OWN:
                 if view is not None:  # the part's own view replaces the one the layer was read with
                     attrs["view"] = view
                 records = output_records(attrs, command_line=command_line, part_name=name, multipart=True)

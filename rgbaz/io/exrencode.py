@@ -42,8 +42,12 @@ from . import exrheader as eh
 from .exrwrite import SHARED, PartBytes, attribute
 from .metadata import REQUIRED_VIEWING, needs_long_names
 
-#: the flat compressions this module encodes (the others go through the OpenEXR bindings)
+#: the flat compressions this module encodes
 ENCODED = ("none", "rle", "zips", "zip")
+#: those :func:`rgbaz.io.exr.write_layer` and ``write_parts`` encode with it; RLE goes through the
+#: OpenEXR bindings, whose C run-length coder is 4x faster than the numpy one here (docs/exr-writing.md;
+#: the deep writer, which the bindings cannot do, uses this one)
+FLAT_OWN = ("none", "zips", "zip")
 #: the environment variable that sets the deflate level (``--compression-level`` wins)
 ENV_LEVEL = "RGBAZ_COMPRESSION_LEVEL"
 #: libdeflate's level 3: files 1-2 % larger than OpenEXR's (level 4) at 2 % less CPU; level 2 is 4 %
@@ -228,11 +232,12 @@ def rle(data: np.ndarray) -> bytes:
     return out.tobytes()
 
 
-def pack(raw: np.ndarray, compression: str, level: int) -> bytes | bytearray:
-    """One block (uint8, any shape) packed as ``compression`` does, or raw when that is not smaller."""
+def pack(raw: np.ndarray, compression: str, level: int):
+    """One block (uint8, any shape) packed as ``compression`` does, or raw when that is not smaller
+    (then a memoryview of ``raw``, not a copy: the caller joins it to the chunk's header at once)."""
     raw = np.ascontiguousarray(raw).view(np.uint8).ravel()
     if compression == "none" or raw.size == 0:
-        return raw.tobytes()
+        return memoryview(raw)
     pre = predict(raw)
     if compression in ("zip", "zips"):
         packed = deflate_library()[1](pre, effective_level(level))
@@ -240,7 +245,7 @@ def pack(raw: np.ndarray, compression: str, level: int) -> bytes | bytearray:
         packed = rle(pre)
     else:  # pragma: no cover - callers check ENCODED
         raise UsageError(f"compression '{compression}' is not encoded by rgbaz")
-    return raw.tobytes() if len(packed) >= raw.size else packed
+    return memoryview(raw) if len(packed) >= raw.size else packed
 
 
 # --------------------------------------------------------------------------- headers
