@@ -102,7 +102,8 @@ def test_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch
 
     monkeypatch.setattr(OpenEXR, "File", Exploding)
     with pytest.raises(WorkError):
-        write_layer(layer, str(out))
+        # PIZ: a compression the bindings encode (rgbaz's own encoder: tests/test_exr_encoder.py)
+        write_layer(layer, str(out), compression="piz")
     assert out.read_bytes() == b"old frame"
     assert _leftovers(tmp_path) == []
 

@@ -281,6 +281,47 @@ def test_write_layer_routes_each_compression(tmp_path, compression):
         assert_decodes(out, layer)
 
 
+@pytest.mark.parametrize("compression", ["zip", "none"])
+def test_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch, compression):
+    """The checked atomic write stays: a disk that fills half way leaves the old output as it was."""
+    from rgbaz.errors import WorkError
+    from rgbaz.io import exr as X
+
+    out = tmp_path / "out.exr"
+    out.write_bytes(b"old frame")
+
+    def half_then_full(path, parts):
+        with open(path, "wb") as fh:
+            fh.write(b"half a frame")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(X, "write_file", half_then_full)
+    with pytest.raises(WorkError, match="No space left"):
+        write_layer(make_layer(30, 20), str(out), compression=compression)
+    assert out.read_bytes() == b"old frame"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.exr"]
+
+
+def test_truncated_output_is_caught_by_the_check(tmp_path, monkeypatch):
+    """A writer that stops short without an error (a full disk some file systems do not report)
+    fails the structure check and the old output stays."""
+    from rgbaz.errors import WorkError
+    from rgbaz.io import exr as X
+    from rgbaz.io.exrwrite import write_file
+
+    out = tmp_path / "out.exr"
+    out.write_bytes(b"old frame")
+
+    def short(path, parts):
+        write_file(path, parts)
+        os.truncate(path, os.path.getsize(path) - 100)
+
+    monkeypatch.setattr(X, "write_file", short)
+    with pytest.raises(WorkError, match="incomplete"):
+        write_layer(make_layer(30, 20), str(out), compression="zip")
+    assert out.read_bytes() == b"old frame"
+
+
 def test_empty_layer_is_one_empty_pixel(tmp_path):
     empty = Layer(rgba=np.zeros((0, 0, 4), np.float16), z=np.zeros((0, 0), np.float32),
                   data_window=Window(0, 0, -1, -1), display_window=Window(2, 3, 9, 9))
