@@ -174,14 +174,16 @@ def predict(raw: np.ndarray) -> np.ndarray:
     """
     n = raw.size
     half = (n + 1) // 2
-    t = np.empty(n, np.uint8)
-    t[:half] = raw[0::2]
-    t[half:] = raw[1::2]
-    if n < 2:
-        return t
     d = np.empty(n, np.uint8)
-    d[0] = t[0]
-    np.subtract(t[1:], t[:-1], out=d[1:])
+    if n < 2:
+        d[:] = raw
+        return d
+    # straight from the strided halves: no split copy first (a third less memory traffic)
+    even, odd = raw[0::2], raw[1::2]
+    d[0] = raw[0]
+    np.subtract(even[1:], even[:-1], out=d[1:half])
+    np.subtract(odd[:1], even[-1:], out=d[half:half + 1])
+    np.subtract(odd[1:], odd[:-1], out=d[half + 1:])
     d[1:] += np.uint8(128)
     return d
 
