@@ -252,7 +252,7 @@ def output_format(f):
 def _compression_level(ctx, param, value):
     from rgbaz.io.exrencode import set_compression_level
 
-    set_compression_level(value)
+    set_compression_level(value, export=True)  # --parallel's workers are fresh processes
 
 
 def metadata_options(f):

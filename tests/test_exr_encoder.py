@@ -386,6 +386,17 @@ def test_cli_compression_level(tmp_path):
     assert p.returncode == 2 and "compression-level" in p.stderr
 
 
+def test_parallel_workers_write_at_the_level_asked_for(tmp_path):
+    """--parallel's worker processes start fresh: the level reaches them all the same."""
+    for f in (1, 2, 3):
+        write_layer(make_layer(40, 20, seed=f), str(tmp_path / f"a.{f:04d}.exr"), compression="none")
+    p = run_rgbaz("over", tmp_path / "a.####.exr", tmp_path / "a.####.exr", "--parallel", "2",
+                  "--compression-level", "1", "-o", tmp_path / "o.####.exr")
+    assert p.returncode == 0, p.stderr
+    for f in (1, 2, 3):
+        assert eh.parse_file(str(tmp_path / f"o.{f:04d}.exr")).parts[0].attributes["zipCompressionLevel"] == 1
+
+
 def test_header_matches_what_the_bindings_write(tmp_path):
     """The same required attributes, types and values as the bindings' own file, and at the default
     level no others but the Software stamp."""

@@ -76,11 +76,15 @@ def check_level(n, what: str = "--compression-level") -> int:
     return level
 
 
-def set_compression_level(n: int | None) -> None:
+def set_compression_level(n: int | None, export: bool = False) -> None:
     """Set the deflate level of this process's writes (``--compression-level``); None goes back to
-    ``RGBAZ_COMPRESSION_LEVEL`` or the default."""
+    ``RGBAZ_COMPRESSION_LEVEL`` or the default.  ``export`` also sets ``RGBAZ_COMPRESSION_LEVEL``,
+    so the worker processes a run starts fresh (``--parallel``: spawned, not forked) write at the
+    same level."""
     global _override
     _override = None if n is None else check_level(n)
+    if export and _override is not None:
+        os.environ[ENV_LEVEL] = str(_override)
 
 
 def chosen_level(level: int | None = None) -> int | None:
