@@ -358,6 +358,19 @@ def test_level_changes_size_and_is_recorded(tmp_path):
         del os.environ[E.ENV_LEVEL]
 
 
+def test_zlib_fallback(tmp_path, monkeypatch):
+    """Without libdeflate the standard library's zlib deflates (levels above 9 are 9)."""
+    import zlib
+
+    monkeypatch.setattr(E, "_deflate", ("zlib", zlib.compress, 9))
+    layer = make_layer(70, 33, -1, -2, colour="float")
+    for level in (1, 12):
+        out = tmp_path / f"z{level}.exr"
+        write_own(layer, out, "zip", level=level)
+        assert_decodes(out, layer)
+        assert bindings_channels(out)[1]["zipCompressionLevel"] == min(level, 9)
+
+
 def test_bad_level_is_a_usage_error(monkeypatch):
     with pytest.raises(UsageError):
         E.set_compression_level(13)
