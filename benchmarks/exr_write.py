@@ -8,7 +8,7 @@ the load average of the machine with every figure: the numbers are only as quiet
 
 * ``write``: the 2K (1920x1080) half RGBA + float Z layer of ``benchmarks/run.py`` in each compression
   rgbaz encodes: rgbaz's encoder written as ``write_layer`` writes (the checked atomic write: fsync,
-  header and chunk-table check; RLE too, which ``write_layer`` leaves to the bindings)
+  header and chunk-table check; NONE and RLE too, which ``write_layer`` leaves to the bindings)
   against the same checked write through the bindings (what ``write_layer`` did before) and the
   bindings' bare ``OpenEXR.File.write``; file sizes against oiiotool's for the same compression;
 * ``sizes``: ZIP from 512x512 to 4K (``--8k``: and 8K);
@@ -71,8 +71,8 @@ def bindings_checked_write(layer: Layer, path: str, compression: str) -> None:
 
 
 def own_write(layer: Layer, path: str, compression: str) -> None:
-    """rgbaz's encoder whatever the compression (``write_layer`` gives RLE to the bindings, by this
-    benchmark's measurement), as ``write_layer`` writes: fsync, check, rename."""
+    """rgbaz's encoder whatever the compression (``write_layer`` gives NONE and RLE to the bindings,
+    by this benchmark's measurement), as ``write_layer`` writes: fsync, check, rename."""
     from rgbaz.io.exrwrite import write_file
 
     part = X._own_part(layer, compression, None, None, None, None, output_records(layer.attributes))

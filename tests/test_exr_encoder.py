@@ -89,8 +89,8 @@ def make_layer(w: int, h: int, x0: int = 0, y0: int = 0, colour: str = "half", s
 
 
 def write_own(layer: Layer, path, compression: str, tile=None, level=None):
-    """``layer`` written by rgbaz's encoder whatever the compression (``write_layer`` gives RLE to the
-    bindings), checked and renamed into place as ``write_layer`` does."""
+    """``layer`` written by rgbaz's encoder whatever the compression (``write_layer`` gives NONE and RLE
+    to the bindings), checked and renamed into place as ``write_layer`` does."""
     from rgbaz.io.atomic import atomic_write
     from rgbaz.io.exr import _own_part
     from rgbaz.io.exrwrite import write_file
@@ -269,7 +269,7 @@ def test_multi_part_flat_decoded_by_the_bindings(tmp_path, tile):
 
 @pytest.mark.parametrize("compression", ["none", "rle", "zips", "zip", "piz", "dwaa"])
 def test_write_layer_routes_each_compression(tmp_path, compression):
-    """write_layer encodes NONE, ZIPS and ZIP itself (a level makes it say so) and the rest with the
+    """write_layer encodes ZIPS and ZIP itself (a level makes it say so) and the rest with the
     bindings; either way the file decodes (lossless ones bit for bit)."""
     layer = make_layer(45, 21, -3, 2, colour="float")
     out = tmp_path / "w.exr"
@@ -281,7 +281,7 @@ def test_write_layer_routes_each_compression(tmp_path, compression):
         assert_decodes(out, layer)
 
 
-@pytest.mark.parametrize("compression", ["zip", "none"])
+@pytest.mark.parametrize("compression", ["zip", "zips"])
 def test_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch, compression):
     """The checked atomic write stays: a disk that fills half way leaves the old output as it was."""
     from rgbaz.errors import WorkError

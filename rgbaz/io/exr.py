@@ -571,10 +571,10 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
 
     ``tile = (width, height)`` writes tiles instead of scan lines.
 
-    NONE, ZIPS and ZIP are encoded by rgbaz itself, in parallel
+    ZIPS and ZIP are encoded by rgbaz itself, in parallel
     (:mod:`rgbaz.io.exrencode`; ``compression_level``: the deflate level,
-    default ``--compression-level``/``RGBAZ_COMPRESSION_LEVEL``/3); RLE and
-    the other compressions by the OpenEXR bindings.
+    default ``--compression-level``/``RGBAZ_COMPRESSION_LEVEL``/3); the other
+    compressions by the OpenEXR bindings.
 
     The header carries the layer's attributes byte for byte, less those
     that describe another file (:mod:`rgbaz.io.metadata`), with ``Software``

@@ -1,4 +1,4 @@
-"""rgbaz's own encoder of flat OpenEXR parts (scan lines or tiles; NONE, RLE, ZIPS, ZIP).
+"""rgbaz's own encoder of OpenEXR parts (scan lines or tiles; NONE, RLE, ZIPS, ZIP).
 
 The OpenEXR bindings encode a file on one thread (their ZIP writer gains
 nothing from a second one) and spend most of a write in deflate.  Here a
@@ -44,10 +44,11 @@ from .metadata import REQUIRED_VIEWING, needs_long_names
 
 #: the flat compressions this module encodes
 ENCODED = ("none", "rle", "zips", "zip")
-#: those :func:`rgbaz.io.exr.write_layer` and ``write_parts`` encode with it; RLE goes through the
-#: OpenEXR bindings, whose C run-length coder is 4x faster than the numpy one here (docs/exr-writing.md;
-#: the deep writer, which the bindings cannot do, uses this one)
-FLAT_OWN = ("none", "zips", "zip")
+#: those :func:`rgbaz.io.exr.write_layer` and ``write_parts`` encode with it, by measurement
+#: (docs/exr-writing.md): NONE and RLE go through the OpenEXR bindings, which write them 1.4x and 4x
+#: faster (no deflate to spread over the cores; a C run-length coder); the deep writer, which the
+#: bindings cannot do, uses this module for all three
+FLAT_OWN = ("zips", "zip")
 #: the environment variable that sets the deflate level (``--compression-level`` wins)
 ENV_LEVEL = "RGBAZ_COMPRESSION_LEVEL"
 #: libdeflate's level 3: files 1-2 % larger than OpenEXR's (level 4) at 2 % less CPU; level 2 is 4 %
