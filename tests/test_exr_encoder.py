@@ -322,6 +322,60 @@ def test_truncated_output_is_caught_by_the_check(tmp_path, monkeypatch):
     assert out.read_bytes() == b"old frame"
 
 
+def test_concurrent_writes_share_the_pool(tmp_path):
+    """Writers on several threads at once (the shot pipeline writes behind on its own thread), with a
+    busy loop beside them and the pool re-made half way: every file is the bytes a lone write gives."""
+    import threading
+
+    from rgbaz import threads as T
+
+    layers = [make_layer(300, 90 + k, -k, k, colour=("half", "float")[k % 2], seed=k) for k in range(6)]
+    alone = []
+    for k, layer in enumerate(layers):
+        write_layer(layer, str(tmp_path / f"alone{k}.exr"), compression=("zip", "zips")[k % 2])
+        alone.append(exr_bytes(tmp_path / f"alone{k}.exr"))
+    stop = threading.Event()
+
+    def busy():
+        while not stop.is_set():
+            sum(range(10000))
+
+    spinner = threading.Thread(target=busy)
+    spinner.start()
+    errors = []
+
+    def writer(k, rnd):
+        try:
+            write_layer(layers[k], str(tmp_path / f"c{rnd}-{k}.exr"), compression=("zip", "zips")[k % 2])
+        except Exception as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+
+    saved = T._configured
+    try:
+        for rnd in range(3):
+            if rnd == 1:
+                T._configured = 3  # a new thread count: the pool is made again while others may use it
+            ts = [threading.Thread(target=writer, args=(k, rnd)) for k in range(len(layers))]
+            for t in ts:
+                t.start()
+            for t in ts:
+                t.join()
+    finally:
+        T._configured = saved
+        stop.set()
+        spinner.join()
+    assert errors == []
+    for rnd in range(3):
+        for k in range(len(layers)):
+            assert exr_bytes(tmp_path / f"c{rnd}-{k}.exr") == alone[k], (rnd, k)
+
+
+def exr_bytes(path) -> bytes:
+    from conftest import exr_content
+
+    return exr_content(path)
+
+
 def test_empty_layer_is_one_empty_pixel(tmp_path):
     empty = Layer(rgba=np.zeros((0, 0, 4), np.float16), z=np.zeros((0, 0), np.float32),
                   data_window=Window(0, 0, -1, -1), display_window=Window(2, 3, 9, 9))

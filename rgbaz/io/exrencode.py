@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import os
 import struct
+import threading
 
 import numpy as np
 
@@ -63,6 +64,7 @@ _override: int | None = None
 _deflate = None
 _pool = None
 _pool_threads = 0
+_pool_lock = threading.Lock()
 
 
 # --------------------------------------------------------------------------- the level
@@ -134,13 +136,14 @@ def pool():
     from ..threads import configured_threads
 
     n = max(1, configured_threads())
-    if _pool is None or _pool_threads != n:
-        from concurrent.futures import ThreadPoolExecutor
+    with _pool_lock:  # the shot pipeline writes from its own threads
+        if _pool is None or _pool_threads != n:
+            from concurrent.futures import ThreadPoolExecutor
 
-        if _pool is not None:
-            _pool.shutdown(wait=False)
-        _pool, _pool_threads = ThreadPoolExecutor(n, thread_name_prefix="rgbaz-encode"), n
-    return _pool
+            # the old pool is dropped, not shut down: a writer that already holds it still maps on
+            # it, and its threads exit once it is collected
+            _pool, _pool_threads = ThreadPoolExecutor(n, thread_name_prefix="rgbaz-encode"), n
+        return _pool
 
 
 def run_batched(fn, jobs: list, sizes: list[int]) -> list:
@@ -149,10 +152,13 @@ def run_batched(fn, jobs: list, sizes: list[int]) -> list:
     total = sum(sizes)
     if len(jobs) < 2 or total <= BATCH_BYTES:
         return [fn(j) for j in jobs]
-    p = pool()
-    if _pool_threads < 2:
+    from ..threads import configured_threads
+
+    threads = max(1, configured_threads())
+    if threads < 2:
         return [fn(j) for j in jobs]
-    target = max(BATCH_BYTES, total // (8 * _pool_threads))  # a few batches per thread at least
+    p = pool()
+    target = max(BATCH_BYTES, total // (8 * threads))  # a few batches per thread at least
     batches, cur, acc = [], [], 0
     for j, s in zip(jobs, sizes, strict=True):
         cur.append(j)
