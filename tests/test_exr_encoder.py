@@ -464,6 +464,20 @@ def test_parallel_workers_write_at_the_level_asked_for(tmp_path):
         assert eh.parse_file(str(tmp_path / f"o.{f:04d}.exr")).parts[0].attributes["zipCompressionLevel"] == 1
 
 
+def test_same_attributes_same_bytes(tmp_path):
+    """A layer carrying the default viewing attributes from its input and one without them write the
+    same file (an empty frame over a background is the background: tests/test_shot.py)."""
+    from rgbaz.io.metadata import tag
+
+    plain = make_layer(20, 10)
+    carried = make_layer(20, 10)
+    carried.attributes = {"pixelAspectRatio": tag(1.0, "float", struct.pack("<f", 1.0)),
+                          "screenWindowWidth": tag(1.0, "float", struct.pack("<f", 1.0))}
+    write_layer(plain, str(tmp_path / "a.exr"))
+    write_layer(carried, str(tmp_path / "b.exr"))
+    assert (tmp_path / "a.exr").read_bytes() == (tmp_path / "b.exr").read_bytes()
+
+
 def test_header_matches_what_the_bindings_write(tmp_path):
     """The same required attributes, types and values as the bindings' own file, and at the default
     level no others but the Software stamp."""

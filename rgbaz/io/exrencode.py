@@ -351,7 +351,9 @@ def flat_part(channels: dict, data_window: Window, display_window: Window, compr
         fixed.append(("zipCompressionLevel", "int", struct.pack("<i", effective_level(lvl))))
     own = {r[0] for r in fixed}
     defaults, carried = viewing_records([r for r in records if r[0] not in own])
-    all_records = fixed + defaults + carried
+    # in name order (OpenEXR's own attribute map order): the same attributes give the same bytes
+    # whether a viewing attribute was carried from an input or is the default
+    all_records = sorted(fixed + defaults + carried, key=lambda r: r[0].encode("latin-1"))
     long_names = needs_long_names(all_records) or any(len(n) > 31 for n in names)
     header = b"".join(attribute(n, t, d) for n, t, d in all_records)
     shared = {n: d for n, _, d in all_records if n in SHARED}
