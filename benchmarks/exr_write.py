@@ -47,8 +47,8 @@ from rgbaz.io import exrencode as E  # noqa: E402
 from rgbaz.io.atomic import atomic_write  # noqa: E402
 from rgbaz.io.metadata import REQUIRED_VIEWING, needs_long_names, output_records, pack_records  # noqa: E402
 from rgbaz.io.validate import check_written  # noqa: E402
-from rgbaz.model import Layer  # noqa: E402
-from rgbaz.threads import configure_threads, configured_threads  # noqa: E402
+from rgbaz.core.model import Layer  # noqa: E402
+from rgbaz.core.threads import configure_threads, configured_threads  # noqa: E402
 
 
 def say(msg: str) -> None:

@@ -19,12 +19,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from conftest import oiiotool_path, run_rgbaz
-from rgbaz.errors import UsageError
+from rgbaz.core.errors import UsageError
 from rgbaz.io import exrencode as E
 from rgbaz.io import exrheader as eh
 from rgbaz.io.deep import rle_decode, undo_predictor_interleave
 from rgbaz.io.exr import layer_channels, read_layer, write_layer, write_parts
-from rgbaz.model import Layer, Window
+from rgbaz.core.model import Layer, Window
 
 COMPRESSIONS = E.ENCODED
 SIZES = [(1, 1), (7, 5), (33, 17), (130, 37)]
@@ -223,7 +223,7 @@ def test_any_bit_pattern_survives(tmp_path, compression):
 @pytest.mark.parametrize("compression", COMPRESSIONS)
 @pytest.mark.parametrize("tile", [None, (16, 16)])
 def test_multi_part_flat_and_deep(tmp_path, compression, tile, oiio_exe):
-    from rgbaz.model import DeepLayer
+    from rgbaz.core.model import DeepLayer
 
     a = make_layer(33, 17, -4, 2, colour="half", seed=1)
     b = make_layer(20, 30, 10, 5, colour="float", seed=2)
@@ -284,7 +284,7 @@ def test_write_layer_routes_each_compression(tmp_path, compression):
 @pytest.mark.parametrize("compression", ["zip", "zips"])
 def test_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch, compression):
     """The checked atomic write stays: a disk that fills half way leaves the old output as it was."""
-    from rgbaz.errors import WorkError
+    from rgbaz.core.errors import WorkError
     from rgbaz.io import exr as X
 
     out = tmp_path / "out.exr"
@@ -305,7 +305,7 @@ def test_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch
 def test_truncated_output_is_caught_by_the_check(tmp_path, monkeypatch):
     """A writer that stops short without an error (a full disk some file systems do not report)
     fails the structure check and the old output stays."""
-    from rgbaz.errors import WorkError
+    from rgbaz.core.errors import WorkError
     from rgbaz.io import exr as X
     from rgbaz.io.exrwrite import write_file
 

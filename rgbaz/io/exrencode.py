@@ -37,8 +37,8 @@ import threading
 
 import numpy as np
 
-from ..errors import UsageError
-from ..model import Window
+from ..core.errors import UsageError
+from ..core.model import Window
 from . import exrheader as eh
 from .exrwrite import SHARED, PartBytes, attribute
 from .metadata import REQUIRED_VIEWING, needs_long_names
@@ -130,10 +130,10 @@ def effective_level(level: int) -> int:
 # --------------------------------------------------------------------------- the pool
 
 def pool():
-    """The encoder's thread pool, one thread per configured thread (:mod:`rgbaz.threads`), made on
+    """The encoder's thread pool, one thread per configured thread (:mod:`rgbaz.core.threads`), made on
     first use and kept (a write is too short to pay for starting threads each time)."""
     global _pool, _pool_threads
-    from ..threads import configured_threads
+    from ..core.threads import configured_threads
 
     n = max(1, configured_threads())
     with _pool_lock:  # the shot pipeline writes from its own threads
@@ -152,7 +152,7 @@ def run_batched(fn, jobs: list, sizes: list[int]) -> list:
     total = sum(sizes)
     if len(jobs) < 2 or total <= BATCH_BYTES:
         return [fn(j) for j in jobs]
-    from ..threads import configured_threads
+    from ..core.threads import configured_threads
 
     threads = max(1, configured_threads())
     if threads < 2:
