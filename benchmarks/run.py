@@ -45,7 +45,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))  # run from a checkout without installing
 
 import harness as H  # noqa: E402
-from rgbaz import bench as B  # noqa: E402
+from rgbaz.apps import bench as B  # noqa: E402
 from rgbaz.core.model import DeepLayer, Layer, Window  # noqa: E402
 
 SIZES = {"512x512": (512, 512), "2K 1920x1080": (1920, 1080), "4K 3840x2160": (3840, 2160)}

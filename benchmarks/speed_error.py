@@ -35,7 +35,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))  # run from a checkout without installing
 
 import harness as H  # noqa: E402
-from rgbaz import bench as B  # noqa: E402
+from rgbaz.apps import bench as B  # noqa: E402
 from rgbaz.apps.bench import Extra, Row, error_stats  # noqa: E402
 from rgbaz.core.model import Layer  # noqa: E402
 

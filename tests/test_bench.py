@@ -19,7 +19,7 @@ from dataclasses import asdict
 import pytest
 
 from conftest import ROOT, SAMPLES, run_rgbaz
-from rgbaz import bench as B
+from rgbaz.apps import bench as B
 
 SCENE = SAMPLES / "crossing_planes"
 #: the cheapest scene (one method family, over only)

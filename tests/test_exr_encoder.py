@@ -327,7 +327,7 @@ def test_concurrent_writes_share_the_pool(tmp_path):
     busy loop beside them and the pool re-made half way: every file is the bytes a lone write gives."""
     import threading
 
-    from rgbaz import threads as T
+    from rgbaz.core import threads as T
 
     layers = [make_layer(300, 90 + k, -k, k, colour=("half", "float")[k % 2], seed=k) for k in range(6)]
     alone = []
