@@ -123,13 +123,13 @@ def _imports(path: Path) -> set[str]:
 
 
 def test_io_and_model_import_nothing_above_them():
-    """io uses model, errors, threads and the kernels facade, never ops, cli or the commands' modules;
-    model uses nothing of rgbaz."""
-    above = ("rgbaz.ops", "rgbaz.cli", "rgbaz.ops.metrics", "rgbaz.apps.info", "rgbaz.apps.bench", "rgbaz.core.camera")
+    """io uses core and the kernels facade, never ops, shot, apps or cli (tests/test_layers.py checks every
+    floor); model uses nothing of rgbaz."""
+    above = ("rgbaz.ops", "rgbaz.shot", "rgbaz.apps", "rgbaz.cli")
     for path in sorted((RGBAZ / "io").glob("*.py")):
         bad = sorted(m for m in _imports(path) if m.startswith(above))
         assert not bad, f"{path.name} imports {bad}"
-    assert not _imports(RGBAZ / "model.py")
+    assert not _imports(RGBAZ / "core" / "model.py")
 
 
 def test_io_modules_import_one_way():

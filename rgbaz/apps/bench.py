@@ -203,7 +203,7 @@ def checkout_root() -> Path | None:
     ``pyproject.toml`` and ``sample_layers/``; an installed package sits in
     ``site-packages``, which has neither.
     """
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]  # rgbaz/apps/bench.py -> the folder holding rgbaz/
     if (root / "pyproject.toml").is_file() and (root / "sample_layers").is_dir():
         return root
     return None
