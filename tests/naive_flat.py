@@ -1,7 +1,7 @@
 """Slow, obviously correct references for the flat compositing kernels.
 
 Plain Python loops over pixels, float64 everywhere, written from the
-definitions (seed A.6-A.8, DESIGN.md "Operators") rather than from the
+definitions (Porter & Duff 1984, Duff 1985; docs/design.md, "Operators") rather than from the
 kernels.  Layers are given on one grid: lists of ``(rgba, z)`` with
 ``rgba`` (H, W, 4) and ``z`` (H, W) (use :func:`on_grid` for Layers with
 other data windows).
@@ -95,7 +95,7 @@ def edge_t(gp, gq):
 def naive_beta(g):
     """beta of f from corner differences g = (TL, TR, BR, BL), g >= 0 meaning f in front.
 
-    Written case by case from figure A.8: whole, corner, split, saddle.
+    Written case by case from Duff's corner cases: whole, corner, split, saddle.
     """
     f = [v >= 0 for v in g]
     nf = sum(f)

@@ -1,4 +1,4 @@
-"""Billboard cards (seed A.5): placement, facing modes, coverage, Z, textures, loops, paths, lists, deep,
+"""Billboard cards (docs/cards.md): placement, facing modes, coverage, Z, textures, loops, paths, lists, deep,
 bad input; the kernel against the slow reference (naive_card.py)."""
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Options shared by every command, defined once.
 
-``common`` adds -o/--output, -v/-q, --threads, --no-clobber, --debug;
+``common`` adds -o/--output, -v/-q, --threads, --max-pixels, --no-clobber, --debug;
 ``layer_input`` adds the reading flags (--zero-is-inf, --unpremultiplied,
 --z-filter); ``output_format`` adds --compression, --half/--float and
 --display/--view; ``metadata_options`` adds --metadata-from;
@@ -155,7 +155,7 @@ def _has_shot_options(*functions) -> bool:
 
 
 def common(output: bool = True, output_required: bool = True):
-    """Decorator: -o/--output, -v/-q, --threads, --no-clobber, --debug; passes ``run``."""
+    """Decorator: -o/--output, -v/-q, --threads, --max-pixels, --no-clobber, --debug; passes ``run``."""
 
     def deco(f):
         @functools.wraps(f)

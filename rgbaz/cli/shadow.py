@@ -1,4 +1,4 @@
-"""``rgbaz shadow CASTER... -o SHADOW.exr``: a drop-shadow layer (seed section A.4)."""
+"""``rgbaz shadow CASTER... -o SHADOW.exr``: a drop-shadow layer (docs/design.md, "Drop shadows")."""
 from __future__ import annotations
 
 import click

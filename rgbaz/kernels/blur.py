@@ -1,7 +1,7 @@
 """numba kernels of motion blur: sub-frame accumulation, vector splatting, feature labelling.
 
-Accumulation (seed A.3, "multiple frame buffers ... filtered to form the
-final output image") adds ``w_i * rgba_i`` of one sub-frame into a float64
+Accumulation (docs/design.md, "Motion blur": several sub-frame buffers filtered into
+the output image) adds ``w_i * rgba_i`` of one sub-frame into a float64
 accumulator covering the union window, keeps the nearest Z, and leaves a
 pixel's NaN colour out (its weight goes to ``missing`` so the result can be
 renormalised) instead of spreading it.  With a static layer composited by

@@ -1,4 +1,4 @@
-"""numba kernels of billboard cards (seed section A.5): rasterising textured quads into layers.
+"""numba kernels of billboard cards (docs/cards.md): rasterising textured quads into layers.
 
 A card arrives here as one row of a parameter table (built by
 :mod:`rgbaz.ops.cards`, layout ``P_*`` below):

@@ -1,7 +1,7 @@
 """Duff's ``comp``: corner-depth coverage of confused pixels, and sub-pixel sampling.
 
-References: T. Duff, "Compositing 3-D rendered images", SIGGRAPH 1985;
-seed section A.2.2 (equation A.8 and the 16 corner cases of figure A.8).
+References: T. Duff, "Compositing 3-D rendered images", SIGGRAPH 1985
+(its ``comp`` equation and the 16 corner cases); docs/design.md, "Operators".
 
 Per pixel and layer a *local depth model* is estimated in reciprocal depth
 ``w = 1/z``: for a plane, ``w`` is affine in screen space, so the model
@@ -29,7 +29,7 @@ edge, found by linear interpolation, is where the planes really meet.
 
 Confused pixels (Duff): the sign of ``w_f - w_b`` differs between corners.
 ``beta`` (the fraction of the pixel where f is in front) follows the four
-classes of figure A.8: whole, corner ``s t / 2``, split ``(s + t) / 2`` and
+classes of Duff's corner cases: whole, corner ``s t / 2``, split ``(s + t) / 2`` and
 the two-opposite-corners saddle (axis-aligned quadrants from the averaged
 edge fractions).  A corner where both depths are equal counts as "f in
 front" (ties go to the earlier input).
@@ -352,7 +352,7 @@ def over_acc(acc, trans, r, g, b, a):
 
 @inline
 def beta_blend(beta, fr, fg, fb, fa, br, bg, bb, ba):
-    """Duff's A.8: ``beta (f over b) + (1 - beta) (b over f)`` of two premultiplied pixels.
+    """Duff's comp: ``beta (f over b) + (1 - beta) (b over f)`` of two premultiplied pixels.
 
     The pure cases are not blended, so that an inf colour in the hidden
     order cannot turn into 0 * inf = NaN.

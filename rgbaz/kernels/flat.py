@@ -1,4 +1,4 @@
-"""Flat compositing kernels: N-ary ``over`` and ``zmin`` (seed A.6, A.7; Porter & Duff 1984; Duff 1985).
+"""Flat compositing kernels: N-ary ``over`` and ``zmin`` (Porter & Duff 1984; Duff 1985).
 
 Layout every driver shares (the public wrappers in :mod:`rgbaz.ops.composite`
 build it):
@@ -140,7 +140,7 @@ def over_pixel(rgbas, zs, has_z, offs, lut, out_rgba, out_z, with_z, i, j):
     """Front-to-back ``over`` of every layer at output pixel (i, j).
 
     rgb = sum_k T_k rgb_k, a = sum_k T_k a_k with T_0 = 1, T_k+1 = T_k (1 - a_k)
-    (seed A.6 applied left to right: A over (B over C) = (A over B) over C).
+    (Porter-Duff over applied left to right: A over (B over C) = (A over B) over C).
     Empty pixels are skipped and nothing behind an exactly opaque pixel
     (T = 0) is read, so a NaN hidden behind it cannot reach the output.
     Z is the depth of the front-most non-empty pixel with a Z that is not
@@ -216,7 +216,7 @@ def over_rows(rgbas, zs, has_z, offs, lut, out_rgba, out_z, with_z, row0, row1):
 
 @inline
 def zmin_pixel(rgbas, zs, offs, out_rgba, out_z, i, j):
-    """rgbaz of the nearest non-empty input at (i, j) (seed A.7).
+    """rgbaz of the nearest non-empty input at (i, j) (Duff's zmin).
 
     Order: a real Z (smaller first) < NaN Z < empty; ties go to the earlier
     input.  Total and deterministic, hence commutative and associative up to

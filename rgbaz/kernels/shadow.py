@@ -1,4 +1,4 @@
-"""Numba kernels of the drop-shadow pass (seed section A.4): gather, not scatter.
+"""Numba kernels of the drop-shadow pass (docs/design.md, "Drop shadows"): gather, not scatter.
 
 Every output pixel is split into ``S`` sub-samples.  A sub-sample's line of
 sight meets the ground plane at ``G``; from ``G`` a ray is marched towards the

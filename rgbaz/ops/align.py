@@ -37,7 +37,7 @@ def pad_layer(layer: Layer, window: Window) -> Layer:
 
 
 def offset_layer(layer: Layer, dx: int, dy: int) -> Layer:
-    """Move a layer's data window by (dx, dy) pixels (a sprite offset, seed A.2.1, figure A.3).
+    """Move a layer's data window by (dx, dy) pixels (a sprite offset).
 
     The moved window must stay inside the coordinates an EXR file can hold (+-2^30).
     """

@@ -1,4 +1,4 @@
-"""Motion blur: a frame is an interval of time, not an instant (seed section A.3).
+"""Motion blur: a frame is an interval of time, not an instant (docs/design.md, "Motion blur").
 
 Two ways in:
 
@@ -15,7 +15,7 @@ Two ways in:
   back by Z (near fast objects smear over the far background, not the
   other way round), and the slices are averaged with the shutter weights.
 
-A static layer (rendered once, seed A.2) joins either without being in
+A static layer (rendered once) joins either without being in
 every sub-frame.  ``over`` is linear in the front layer's premultiplied
 colour and alpha, so for normalised weights
 

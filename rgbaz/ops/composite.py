@@ -1,4 +1,4 @@
-"""Flat compositing: ``over``, ``zmin`` and Duff's ``comp`` (seed A.2; Porter & Duff 1984; Duff 1985).
+"""Flat compositing: ``over``, ``zmin`` and Duff's ``comp`` (Porter & Duff 1984; Duff 1985; docs/design.md).
 
 The wrappers validate, put the inputs on one pixel grid (the union of their
 data windows; a layer is empty outside its own window, nothing is padded or
@@ -6,9 +6,9 @@ cropped) and call the kernels in :mod:`rgbaz.kernels.flat` and
 :mod:`rgbaz.kernels.coverage`.
 
 * ``over(layers)``: ``layers[0] over layers[1] over ...`` (premultiplied,
-  A.6); Z is the depth of the front-most non-empty pixel.
-* ``zmin(layers)``: per pixel the rgbaz of the nearest non-empty input (A.7).
-* ``comp(layers, method=...)``: Duff's A.8.  Two layers: beta from the 16
+  Porter & Duff 1984); Z is the depth of the front-most non-empty pixel.
+* ``zmin(layers)``: per pixel the rgbaz of the nearest non-empty input (Duff 1985).
+* ``comp(layers, method=...)``: Duff's (1985) ``comp``.  Two layers: beta from the 16
   corner cases wherever the layers' depth ranges over the pixel overlap,
   ``over`` in depth order elsewhere.  N layers: per pixel the layers are
   sorted by depth and grouped into clusters of overlapping depth ranges;
@@ -19,9 +19,8 @@ cropped) and call the kernels in :mod:`rgbaz.kernels.flat` and
 Colour keeps the inputs' precision (half when every input is half, else
 float; a mix is computed in float32 and written as float).  Z is float32.
 
-Inputs can carry a matte (Porter-Duff ``in``: rgba multiplied by the matte,
-seed A.2.1 one-bit and grey mattes) and a sprite offset (the data window
-moves, seed A.2.1 figure A.3); see :func:`load_inputs`.
+Inputs can carry a matte (Porter-Duff ``in``: rgba multiplied by a one-bit or grey
+matte) and a sprite offset (the data window moves; docs/design.md, "Operators"); see :func:`load_inputs`.
 
 >>> import numpy as np
 >>> from rgbaz.core.model import Layer, Window
@@ -231,7 +230,7 @@ def warn_or_warning(warn, msg: str) -> None:
 
 
 def over(layers, *, warn=None) -> Layer:
-    """``layers[0] over layers[1] over ...`` (premultiplied Porter-Duff over, seed A.6).
+    """``layers[0] over layers[1] over ...`` (premultiplied Porter-Duff over, Porter & Duff 1984).
 
     rgb = rgb_f + (1 - a_f) rgb_b, a = a_f + (1 - a_f) a_b, associative, so
     N layers are composited front to back in one pass.  Glow (alpha 0,
@@ -267,7 +266,7 @@ def _over(layers, warn) -> Layer:
 
 
 def zmin(layers, *, warn=None) -> Layer:
-    """Per pixel the rgbaz of the input with the smallest Z (Duff's zmin, seed A.7).
+    """Per pixel the rgbaz of the input with the smallest Z (Duff's zmin, Duff 1985).
 
     Empty pixels never win, a NaN Z loses to every real depth (but beats
     empty), ties go to the earlier input.  Every input needs Z.
@@ -375,7 +374,7 @@ def depth_disjoint_order(ws, closest: bool):
 
 def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_coverage: bool = False,
          log=None, warn=None):
-    """Duff's ``comp`` of flat layers (seed A.8): see the module text and :mod:`rgbaz.kernels.coverage`.
+    """Duff's ``comp`` of flat layers (Duff 1985): see the module text and :mod:`rgbaz.kernels.coverage`.
 
     ``z_filter`` says how the renderer filtered Z: ``closest`` (minimum over
     the pixel) or ``center``.  Returns the composite :class:`Layer`, and a

@@ -1,4 +1,4 @@
-"""Drop-shadow passes (seed section A.4): a shadow is itself a layer.
+"""Drop-shadow passes (docs/design.md, "Drop shadows"): a shadow is itself a layer.
 
 The pass is black (rgb 0, or ``color * alpha`` when tinted), its alpha is the
 shadow's darkness and its Z the receiver's depth, so it composites with the

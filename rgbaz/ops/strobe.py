@@ -1,10 +1,10 @@
 """Strobing detection: do consecutive sub-frames jump further than the moving features are long?
 
-Seed A.3: accumulating sub-frames "is still susceptible to temporal
-aliasing artifacts if the object is moving too fast relative to the size
-of its features in the direction of travel; instead of motion blur,
-multiple images of the object may result".  This module measures exactly
-that, one sub-frame at a time (streaming, nothing frame-sized is kept):
+Accumulating sub-frames still aliases in time when an object moves too
+fast for the size of its features in the direction of travel: instead of a
+blur, several copies of the object appear (strobing; docs/blur.md,
+"Strobing detection").  This module measures exactly that, one sub-frame
+at a time (streaming, nothing frame-sized is kept):
 
 1. features: 8-connected components of ``alpha > alpha_threshold`` in each
    sub-frame, summarised by pixel count, alpha-weighted centroid and their

@@ -1,7 +1,7 @@
 """Running the frames of a shot: four schedulers of the same three stages.
 
 * ``serial``: read, compute, write, frame after frame (the reference).
-* ``pipeline`` (seed A.1, double buffering): a reader thread decodes frame
+* ``pipeline`` (double buffering, docs/shots.md): a reader thread decodes frame
   n+1 and a writer thread encodes frame n-1 while this thread composites
   frame n.  The EXR libraries and the kernels release the GIL, so the three
   overlap.  Two input buffers and two output buffers swap roles (a
@@ -43,7 +43,7 @@ from .commands import StaticCache, prepare, stages
 from .task import DONE, FAILED, FrameTask, Messages, Outcome
 
 SCHEDULERS = ("serial", "pipeline", "processes", "dask")
-#: input and output buffers of the pipeline (A.1: two buffers swap roles)
+#: input and output buffers of the pipeline (double buffering: two buffers swap roles)
 BUFFERS = 2
 
 _caches: dict = {}
@@ -132,7 +132,7 @@ class _Failed:
 
 
 def run_pipeline(items, on_outcome, cache: StaticCache, buffers: int = BUFFERS):
-    """Double-buffered: read ahead on one thread, write behind on another (seed A.1)."""
+    """Double-buffered: read ahead on one thread, write behind on another (docs/shots.md)."""
     items = list(items)
     ready: queue.Queue = queue.Queue()
     finished: queue.Queue = queue.Queue()
