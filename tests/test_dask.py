@@ -18,6 +18,9 @@ distributed = pytest.importorskip("distributed")
 from rgbaz.shot import ShotRequest, plan, run_items  # noqa: E402
 from rgbaz.shot.task import DONE, FAILED  # noqa: E402
 
+#: the full `make test` only: `make test-fast` is the quick loop (README)
+pytestmark = pytest.mark.slow
+
 W = __import__("rgbaz.core.model", fromlist=["Window"]).Window(0, 0, 511, 255)
 
 

@@ -4,7 +4,11 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
 from conftest import SAMPLES
+
+#: the full `make test` only: `make test-fast` is the quick loop (README)
+pytestmark = pytest.mark.slow
 
 
 def test_demo_runs_each_kind_of_scene(tmp_path):

@@ -34,6 +34,9 @@ import pytest
 from conftest import SAMPLES, exr_images
 from workers import run_in_two
 
+#: the full `make test` only: `make test-fast` is the quick loop (README)
+pytestmark = pytest.mark.slow
+
 #: a command that takes longer than this (on a loaded 2-core machine) is a failure
 SECONDS = 30.0
 #: and a worker whose peak resident memory grows beyond this

@@ -28,6 +28,9 @@ import pytest
 
 from conftest import EXR_IMAGES, SAMPLES
 
+#: the full `make test` only: `make test-fast` is the quick loop (README)
+pytestmark = pytest.mark.slow
+
 GOLDEN = Path(__file__).parent / "golden"
 CASES = sorted(p.name for p in GOLDEN.iterdir() if (p / "cmd").exists()) if GOLDEN.exists() else []
 
