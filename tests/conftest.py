@@ -133,3 +133,19 @@ def exr_content(path) -> bytes:
 @pytest.fixture
 def rgbaz():
     return run_rgbaz
+
+
+def cli(capsys, *args):
+    """Run rgbaz in this process: (exit status, stdout, stderr).  --threads changes the process's thread
+    settings for good: those runs go through a subprocess instead."""
+    from rgbaz.cli.main import main
+
+    assert "--threads" not in args
+    capsys.readouterr()
+    try:
+        main([str(a) for a in args])
+        code = 0
+    except SystemExit as e:
+        code = e.code or 0
+    out, err = capsys.readouterr()
+    return code, out, err

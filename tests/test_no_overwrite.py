@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 import pytest
+from conftest import cli
 
-from rgbaz.cli.main import main
 from rgbaz.core.errors import UsageError
 from rgbaz.io import write_layer
 from rgbaz.io.clash import check_folder, check_writes
@@ -37,15 +37,6 @@ def _write(path, seed=0):
     return str(path)
 
 
-def cli(capsys, *args):
-    capsys.readouterr()
-    try:
-        main([str(a) for a in args])
-        code = 0
-    except SystemExit as e:
-        code = e.code or 0
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 @pytest.fixture

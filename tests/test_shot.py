@@ -10,8 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import exr_content, run_rgbaz
-from rgbaz.cli.main import main
+from conftest import cli, exr_content, run_rgbaz
 from rgbaz.io import write_layer
 from rgbaz.core.model import Layer, Window
 from rgbaz.shot import PROGRESS_RE, ShotRequest, plan, run_items
@@ -41,18 +40,6 @@ def write_seq(folder, stem, frames, seed=0, **kw):
     return str(folder / f"{stem}.####.exr")
 
 
-def cli(capsys, *args):
-    """Run rgbaz in this process: (exit status, stdout, stderr).  --threads changes the process's thread
-    settings for good: those runs go through :func:`run_rgbaz` instead."""
-    assert "--threads" not in args
-    capsys.readouterr()
-    try:
-        main([str(a) for a in args])
-        code = 0
-    except SystemExit as e:
-        code = e.code or 0
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def data(path) -> bytes:

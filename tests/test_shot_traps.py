@@ -8,8 +8,8 @@ import os
 
 import numpy as np
 import pytest
+from conftest import cli
 
-from rgbaz.cli.main import main
 from rgbaz.io import write_layer
 from rgbaz.io.exrheader import parse_file
 from rgbaz.io.validate import is_complete
@@ -29,15 +29,6 @@ def _layer(seed: int) -> Layer:
                  display_window=DISPLAY, channel_types={**{c: "half" for c in "RGBA"}, "Z": "float"})
 
 
-def cli(capsys, *args):
-    capsys.readouterr()
-    try:
-        main([str(a) for a in args])
-        code = 0
-    except SystemExit as e:
-        code = e.code or 0
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 @pytest.fixture
