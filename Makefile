@@ -37,8 +37,9 @@ test: $(STAMP) aot  ## run the test suite
 test-fast: $(STAMP) aot  ## tests without the slow ones
 	$(PY) -m pytest -q -m "not slow"
 
-bench: $(STAMP) aot  ## kernels against the memory floor, whole processes, shots and cards next to oiiotool (writes bench-out/)
+bench: $(STAMP) aot  ## kernels against the memory floor, whole processes, shots, cards and EXR writing next to oiiotool (writes bench-out/)
 	$(PY) benchmarks/run.py --out bench-out
+	$(PY) benchmarks/exr_write.py --out bench-out
 	$(PY) benchmarks/shots.py --out bench-out
 	$(PY) benchmarks/cards.py --out bench-out
 	$(PY) benchmarks/startup.py > bench-out/startup.md
