@@ -306,13 +306,46 @@ def shot_options(f=None, *, listing: bool = False):
     return f
 
 
+class AttachmentType(click.ParamType):
+    """``[INDEX=]VALUE`` of --matte and --offset, parsed once, here, into a
+    :class:`rgbaz.ops.composite.Attachment` (an offset's value into (dx, dy)); the index is checked
+    against the inputs by :func:`check_attachments`, once the inputs are known."""
+
+    def __init__(self, what: str, offset: bool = False):
+        self.what, self.offset = what, offset
+        self.name = what.lstrip("-")
+
+    def convert(self, value, param, ctx):
+        from rgbaz.ops.composite import Attachment, parse_attachment, parse_offset
+
+        if isinstance(value, Attachment):
+            return value
+        return parse_attachment(value, self.what, value=parse_offset if self.offset else None)
+
+
 def attachments(f):
-    """--matte and --offset, shared by over, zmin and comp."""
-    f = click.option("--offset", "offsets", multiple=True, metavar="[INDEX=]X,Y",
-                     help="Move input INDEX (0-based, default 0) by X,Y pixels (a sprite offset). "
-                          "Repeatable.")(f)
-    f = click.option("--matte", "mattes", multiple=True, metavar="[INDEX=]FILE[:CHANNEL]",
-                     help="Multiply input INDEX (0-based, default 0) by a one-bit or grey matte from "
-                          "another file (CHANNEL defaults to A, else Y, else R), in the input's own "
-                          "pixel coordinates (before --offset). Repeatable.")(f)
-    return f
+    """--matte and --offset, shared by over, zmin and comp: tuples of
+    :class:`rgbaz.ops.composite.Attachment`, checked against the inputs before any work."""
+    @functools.wraps(f)
+    def wrapper(*args, **kwargs):
+        check_attachments(kwargs["inputs"], kwargs["mattes"], kwargs["offsets"])
+        return f(*args, **kwargs)
+
+    wrapper = click.option("--offset", "offsets", multiple=True, metavar="[INDEX=]X,Y",
+                           type=AttachmentType("--offset", offset=True),
+                           help="Move input INDEX (0-based, default 0) by X,Y pixels (a sprite offset). "
+                                "Repeatable.")(wrapper)
+    wrapper = click.option("--matte", "mattes", multiple=True, metavar="[INDEX=]FILE[:CHANNEL]",
+                           type=AttachmentType("--matte"),
+                           help="Multiply input INDEX (0-based, default 0) by a one-bit or grey matte from "
+                                "another file (CHANNEL defaults to A, else Y, else R), in the input's own "
+                                "pixel coordinates (before --offset). Repeatable.")(wrapper)
+    return wrapper
+
+
+def check_attachments(inputs, mattes, offsets):
+    """Each --matte and --offset names an input that exists, and no input gets two."""
+    from rgbaz.ops.composite import check_attachments as check
+
+    check(mattes, "--matte", len(inputs))
+    check(offsets, "--offset", len(inputs))

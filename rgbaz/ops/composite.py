@@ -34,7 +34,7 @@ moves, seed A.2.1 figure A.3); see :func:`load_inputs`.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -504,17 +504,32 @@ def _comp_result(grid, rgba, z, beta, flags, with_coverage, log):
 
 # --------------------------------------------------------------------------- inputs: mattes, offsets
 
-def parse_attachment(text: str, what: str, n_inputs: int) -> tuple[int, str]:
-    """``[INDEX=]VALUE`` -> (INDEX, VALUE); INDEX (0-based, default 0 = the front-most input).
+@dataclass(frozen=True)
+class Attachment:
+    """A ``--matte`` or an ``--offset``: ``value`` (a matte's ``FILE[:CHANNEL]``, an offset's whole-pixel
+    ``(dx, dy)``) attached to input ``index`` (0-based).  ``text`` is what was given, for messages."""
+
+    index: int
+    value: object
+    text: str = field(default="", compare=False)
+
+
+def parse_attachment(text: str, what: str, n_inputs: int | None = None, value=None) -> Attachment:
+    """``[INDEX=]VALUE`` -> :class:`Attachment`; INDEX (0-based, default 0 = the front-most input),
+    VALUE through ``value`` (e.g. :func:`parse_offset`; None: kept as text).  With ``n_inputs`` the
+    index is checked too (:func:`check_attachments`).
 
     >>> parse_attachment("1=matte.exr:A", "--matte", 2)
-    (1, 'matte.exr:A')
+    Attachment(index=1, value='matte.exr:A', text='1=matte.exr:A')
+    >>> parse_attachment("-3,4", "--offset", value=parse_offset).value
+    (-3, 4)
     """
     m = re.fullmatch(r"(\d+)=(.+)", text)
-    index, value = (int(m.group(1)), m.group(2)) if m else (0, text)
-    if not 0 <= index < n_inputs:
-        raise UsageError(f"{what} {text}: input index {index} out of range (0..{n_inputs - 1})")
-    return index, value
+    index, v = (int(m.group(1)), m.group(2)) if m else (0, text)
+    a = Attachment(index, value(v) if value is not None else v, text)
+    if n_inputs is not None:
+        check_attachments([a], what, n_inputs)
+    return a
 
 
 def parse_offset(text: str) -> tuple[int, int]:
@@ -522,6 +537,19 @@ def parse_offset(text: str) -> tuple[int, int]:
     if not m:
         raise UsageError(f"--offset {text}: expected X,Y in whole pixels")
     return int(m.group(1)), int(m.group(2))
+
+
+def check_attachments(attachments, what: str, n_inputs: int) -> dict:
+    """``attachments`` (:class:`Attachment`) checked against ``n_inputs`` inputs (an index out of range,
+    an input given two): input index -> value."""
+    of = {}
+    for a in attachments:
+        if not 0 <= a.index < n_inputs:
+            raise UsageError(f"{what} {a.text or a.index}: input index {a.index} out of range (0..{n_inputs - 1})")
+        if a.index in of:
+            raise UsageError(f"{what} given twice for input {a.index}")
+        of[a.index] = a.value
+    return of
 
 
 def read_matte(spec: str) -> tuple[np.ndarray, Window]:
@@ -570,53 +598,48 @@ def apply_matte(layer: Layer, matte: np.ndarray, window: Window) -> Layer:
     return replace(layer, rgba=rgba, z=z)
 
 
+def load_input(spec: str, *, matte: str | None = None, offset: tuple[int, int] | None = None,
+               need_z: bool = False, allow_deep: bool = False, read_options=None, index: int = 0):
+    """Read one input ``spec`` (``FILE[:NAME]``), multiply it by ``matte`` (``FILE[:CHANNEL]``, in the
+    input's own pixel coordinates), then move it (with its matte) by ``offset`` (dx, dy) pixels.
+    With ``allow_deep`` a deep input comes back as :class:`DeepLayer` (and takes neither).
+    ``index`` is the input's position, for messages."""
+    opts = dict(read_options or {})
+    layer = read(spec, require_z=need_z, **opts) if allow_deep else read_layer(spec, require_z=need_z, **opts)
+    if isinstance(layer, DeepLayer) and (matte is not None or offset is not None):
+        raise UsageError(f"--matte and --offset apply to flat inputs; input {index} ({spec}) is deep")
+    if matte is not None:
+        layer = apply_matte(layer, *read_matte(matte))
+    if offset is not None:
+        layer = offset_layer(layer, *offset)
+    return layer
+
+
 def load_inputs(specs, *, mattes=(), offsets=(), need_z: bool = False, allow_deep: bool = False,
                 read_options=None) -> list:
-    """Read ``specs`` (``FILE[:NAME]``) and attach mattes and sprite offsets.
+    """Read ``specs`` (``FILE[:NAME]``) and attach mattes and sprite offsets (:func:`load_input`).
 
-    ``mattes`` are ``[INDEX=]FILE[:CHANNEL]`` strings and ``offsets``
-    ``[INDEX=]X,Y`` strings; INDEX is the 0-based input position (default
-    0, the front-most input).  A matte is applied in the input's own pixel
-    coordinates, then the offset moves the input (with its matte) by X, Y
-    pixels.  With ``allow_deep`` deep inputs come back as :class:`DeepLayer`.
+    ``mattes`` and ``offsets`` are :class:`Attachment` (the command line's, parsed by the CLI) or
+    their text, ``[INDEX=]FILE[:CHANNEL]`` and ``[INDEX=]X,Y``, parsed here; INDEX is the 0-based
+    input position (default 0, the front-most input).
     """
-    opts = dict(read_options or {})
     n = len(specs)
-    matte_of = {}
-    for text in mattes:
-        k, v = parse_attachment(text, "--matte", n)
-        if k in matte_of:
-            raise UsageError(f"--matte given twice for input {k}")
-        matte_of[k] = v
-    offset_of = {}
-    for text in offsets:
-        k, v = parse_attachment(text, "--offset", n)
-        if k in offset_of:
-            raise UsageError(f"--offset given twice for input {k}")
-        offset_of[k] = parse_offset(v)
-    layers = []
-    for k, spec in enumerate(specs):
-        if allow_deep:
-            layer = read(spec, require_z=need_z, **opts)
-        else:
-            layer = read_layer(spec, require_z=need_z, **opts)
-        if isinstance(layer, DeepLayer) and (k in matte_of or k in offset_of):
-            raise UsageError(f"--matte and --offset apply to flat inputs; input {k} ({spec}) is deep")
-        if k in matte_of:
-            layer = apply_matte(layer, *read_matte(matte_of[k]))
-        if k in offset_of:
-            layer = offset_layer(layer, *offset_of[k])
-        layers.append(layer)
-    return layers
+    matte_of = check_attachments([m if isinstance(m, Attachment) else parse_attachment(m, "--matte")
+                                  for m in mattes], "--matte", n)
+    offset_of = check_attachments([o if isinstance(o, Attachment)
+                                   else parse_attachment(o, "--offset", value=parse_offset) for o in offsets],
+                                  "--offset", n)
+    return [load_input(spec, matte=matte_of.get(k), offset=offset_of.get(k), need_z=need_z, allow_deep=allow_deep,
+                       read_options=read_options, index=k) for k, spec in enumerate(specs)]
 
 
 def over_files(specs, *, mattes=(), offsets=(), read_options=None, log=None, warn=None) -> Layer:
-    """Read, attach mattes/offsets, ``over`` (what ``rgbaz over`` runs)."""
+    """Read, attach mattes/offsets (:func:`load_inputs`), ``over``: the Python call for files."""
     return over(load_inputs(specs, mattes=mattes, offsets=offsets, read_options=read_options), warn=warn)
 
 
 def zmin_files(specs, *, mattes=(), offsets=(), read_options=None, log=None, warn=None) -> Layer:
-    """Read, attach mattes/offsets, ``zmin`` (what ``rgbaz zmin`` runs)."""
+    """Read, attach mattes/offsets (:func:`load_inputs`), ``zmin``: the Python call for files."""
     return zmin(load_inputs(specs, mattes=mattes, offsets=offsets, need_z=True,
                             read_options=read_options), warn=warn)
 

@@ -111,43 +111,29 @@ def _layer(task, cache, spec: str, key, load, need_z=False):
 # --------------------------------------------------------------------------- over, zmin, comp
 
 def _attachments(task):
-    from ..ops.composite import parse_attachment, parse_offset
-
-    n = len(task.inputs)
-    matte_of, offset_of = {}, {}
-    for text in task.files.get("mattes") or ():
-        k, v = parse_attachment(text, "--matte", n)
-        if k in matte_of:
-            raise UsageError(f"--matte given twice for input {k}")
-        matte_of[k] = v
-    for text in task.options.get("offsets") or ():
-        k, v = parse_attachment(text, "--offset", n)
-        if k in offset_of:
-            raise UsageError(f"--offset given twice for input {k}")
-        parse_offset(v)
-        offset_of[k] = v
-    return matte_of, offset_of
+    """This frame's mattes (input index -> FILE[:CHANNEL]) and offsets (input index -> (dx, dy)): the
+    CLI's :class:`rgbaz.ops.composite.Attachment`, already checked against the inputs."""
+    return ({a.index: a.value for a in task.files.get("mattes") or ()},
+            {a.index: a.value for a in task.options.get("offsets") or ()})
 
 
 def _read_layers(task, cache, need_z: bool, allow_deep: bool):
     """The inputs with their mattes and sprite offsets, each input read on its own so that a static
     one (with a static matte) is read once for the whole shot."""
-    from ..ops.composite import load_inputs
+    from ..ops.composite import load_input
 
     ro = dict(task.options.get("read_options") or {})
     matte_of, offset_of = _attachments(task)
     layers = []
     for k, spec in enumerate(task.inputs):
-        mattes = (f"0={matte_of[k]}",) if k in matte_of else ()
-        offsets = (f"0={offset_of[k]}",) if k in offset_of else ()
+        matte, offset = matte_of.get(k), offset_of.get(k)
 
-        def load(spec=spec, mattes=mattes, offsets=offsets):
-            return load_inputs([spec], mattes=mattes, offsets=offsets, need_z=need_z, allow_deep=allow_deep,
-                               read_options=ro)[0]
+        def load(spec=spec, matte=matte, offset=offset, k=k):
+            return load_input(spec, matte=matte, offset=offset, need_z=need_z, allow_deep=allow_deep,
+                              read_options=ro, index=k)
 
-        matte_static = k not in matte_of or matte_of[k] in task.static
-        key = ("layer", spec, mattes, offsets, need_z, allow_deep, tuple(sorted(ro.items())))
-        if spec in task.static and not matte_static:
+        key = ("layer", spec, matte, offset, need_z, allow_deep, tuple(sorted(ro.items())))
+        if spec in task.static and matte is not None and matte not in task.static:
             layers.append(load())
         else:
             layers.append(_layer(task, cache, spec, key, load, need_z))

@@ -58,36 +58,38 @@ class Plan:
         return [i for i in self.items if isinstance(i, FrameTask)]
 
 
-_INDEX = re.compile(r"(\d+=)(.*)\Z", re.S)
-
-
 @dataclass
 class _Ref:
-    """One file-naming string: where it came from, its ``INDEX=`` prefix (mattes) and its pattern."""
+    """One file-naming string: where it came from, the input it is attached to (a matte's
+    :class:`rgbaz.ops.composite.Attachment`; None otherwise) and its pattern."""
 
     where: str  # "input" or the option name
     position: int
     raw: str
-    prefix: str
+    attached: object  # the Attachment this spec came from, or None
     pattern: Pattern | None
 
     def spec(self, frame) -> str:
-        return self.raw if self.pattern is None else self.prefix + self.pattern.path(frame)
+        return self.raw if self.pattern is None else self.pattern.path(frame)
+
+    def value(self, frame):
+        """What the frame's task carries: the spec, or the attachment with this frame's spec."""
+        if self.attached is None:
+            return self.spec(frame)
+        from dataclasses import replace
+        return replace(self.attached, value=self.spec(frame))
 
     def file(self, frame) -> str:
         from ..io import split_spec
         if self.pattern is None:
-            return split_spec(self.raw[len(self.prefix):])[0]
+            return split_spec(self.raw)[0]
         return self.pattern.file(frame)
 
 
-def _ref(where: str, position: int, raw: str) -> _Ref:
-    prefix = ""
-    if where == "mattes":
-        m = _INDEX.match(raw)
-        if m:
-            prefix = m.group(1)
-    return _Ref(where, position, raw, prefix, find_pattern(raw[len(prefix):]))
+def _ref(where: str, position: int, value) -> _Ref:
+    if isinstance(value, str):
+        return _Ref(where, position, value, None, find_pattern(value))
+    return _Ref(where, position, value.value, value, find_pattern(value.value))  # a matte: its file's spec
 
 
 def _refs(req: ShotRequest, with_inputs: bool = True) -> list[_Ref]:
@@ -225,7 +227,7 @@ def plan(req: ShotRequest) -> Plan:
     _check_static(refs)
     disk = {id(p): set(p.frames_on_disk()) for p in patterns}
     sorted_disk = {id(p): sorted(disk[id(p)]) for p in patterns}
-    static = frozenset(r.raw[len(r.prefix):] for r in refs if r.pattern is None)
+    static = frozenset(r.raw for r in refs if r.pattern is None)
     items = []
     total = len(frames)
     for i, f in enumerate(frames, 1):
@@ -280,7 +282,7 @@ def _frame_files(req: ShotRequest, refs: list[_Ref], frame) -> dict:
         if value is None:
             files[name] = None
             continue
-        mine = [r.spec(frame) for r in refs if r.where == name]
+        mine = [r.value(frame) for r in refs if r.where == name]
         files[name] = mine[0] if isinstance(value, str) else tuple(mine)
     return files
 

@@ -453,17 +453,14 @@ def check_scheduler_address(address) -> None:
 
 def _absolute(task: FrameTask, cwd: str) -> FrameTask:
     """The task with every path absolute: a Dask worker's working folder is not this process's."""
-    def fix(spec, matte=False):
-        if not isinstance(spec, str) or spec in ("", "-") or spec.startswith("-:"):
+    def fix(spec):
+        if not isinstance(spec, str):  # a matte's Attachment: its file
+            return replace(spec, value=fix(spec.value)) if hasattr(spec, "value") else spec
+        if spec in ("", "-") or spec.startswith("-:"):
             return spec
-        prefix = ""
-        if matte and "=" in spec:
-            head, rest = spec.split("=", 1)  # a matte's INDEX=FILE
-            if head.isdigit():
-                prefix, spec = head + "=", rest
-        return prefix + (spec if os.path.isabs(spec) else os.path.join(cwd, spec))
+        return spec if os.path.isabs(spec) else os.path.join(cwd, spec)
 
-    files = {k: (tuple(fix(x, k == "mattes") for x in v) if isinstance(v, (tuple, list)) else fix(v, k == "mattes"))
+    files = {k: (tuple(fix(x) for x in v) if isinstance(v, (tuple, list)) else fix(v))
              for k, v in task.files.items()}
     return replace(task, inputs=tuple(fix(s) for s in task.inputs), output=fix(task.output), files=files,
                    static=frozenset(fix(s) for s in task.static),

@@ -37,10 +37,15 @@ class FrameTask:
         out = list(self.inputs)
         for v in self.files.values():
             if isinstance(v, (tuple, list)):
-                out.extend(str(x) for x in v)
+                out.extend(_spec(x) for x in v)
             elif v is not None:
-                out.append(str(v))
+                out.append(_spec(v))
         return out
+
+
+def _spec(value) -> str:
+    """A file option's spec: itself, or an attachment's (a matte: rgbaz.ops.composite.Attachment)."""
+    return str(getattr(value, "value", value))
 
 
 class Messages:
