@@ -103,9 +103,8 @@ def command(inputs, subframes, shape, shutter_angle, shutter_offset, open_, clos
     from rgbaz.io.atomic import same_output
     if same_output(report, run.output):
         raise UsageError(f"--report {report} and -o {run.output} name the same file")
-    make_shutter(shape, angle=shutter_angle, offset=shutter_offset, open=open_, close=close_)  # bad usage first
-    options = dict(shape=shape, shutter_angle=shutter_angle, shutter_offset=shutter_offset, open=open_, close=close_,
-                   times=times,
+    shutter = make_shutter(shape, angle=shutter_angle, offset=shutter_offset, open=open_, close=close_)
+    options = dict(shutter=shutter, times=times,
                    static_op=static_op, vectors=vectors, samples=samples, vector_scale=vector_scale,
                    vector_y_up=vector_y_up, vector_direction=vector_direction, no_fill=no_fill,
                    no_strobe_check=no_strobe_check, as_json=as_json,

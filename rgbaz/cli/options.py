@@ -104,9 +104,9 @@ class Run:
         input, :func:`rgbaz.shot.commands.metadata_keywords`) and the command line.
         An index past the ``n_inputs`` inputs is a UsageError, before any work (None: the inputs
         are known per frame only; the frame checks)."""
-        if self.metadata_from is not None and n_inputs is not None and self.metadata_from >= n_inputs:
-            raise click.UsageError(f"--metadata-from {self.metadata_from}: no such input ({n_inputs} input"
-                                   f"{'s' if n_inputs != 1 else ''}, counted from 0)")
+        if n_inputs is not None:
+            from rgbaz.shot.commands import check_metadata_from
+            check_metadata_from(self.metadata_from, n_inputs)
         return dict(metadata_from=self.metadata_from, command_line=self.command_line)
 
     def read_options(self) -> dict:

@@ -911,7 +911,7 @@ def _verify_tidy(layer: DeepLayer) -> bool:
 def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour_type: str | None = None,
                no_clobber: bool = False, extra: bool = True, level: int | None = None,
                image_state: str = "auto", tile: tuple[int, int] | None = None,
-               metadata_from: dict | None = None, command_line: str | None = None) -> None:
+               attributes_from: dict | None = None, command_line: str | None = None) -> None:
     """Write ``layer`` as a single-part deep EXR, atomically: scan lines, or tiles of
     ``tile = (width, height)`` pixels.
 
@@ -932,12 +932,12 @@ def write_deep(layer: DeepLayer, path: str, compression: str = "zips", *, colour
     samples.  Several parts in one file: :func:`rgbaz.io.write_parts`.
 
     The header carries the layer's attributes as :func:`rgbaz.io.write_layer`
-    does (``metadata_from``, ``command_line``: :mod:`rgbaz.io.metadata`).
+    does (``attributes_from``, ``command_line``: :mod:`rgbaz.io.metadata`).
     """
     require_exr(path, "a deep image")
     part = deep_part(layer, compression, colour_type=colour_type, extra=extra, level=level,
                      image_state=image_state, tile=tile, path=path,
-                     attributes=merge_source(layer.attributes, metadata_from), command_line=command_line)
+                     attributes=merge_source(layer.attributes, attributes_from), command_line=command_line)
     atomic_write(path, lambda tmp: write_file(tmp, [part]), no_clobber, wrap_errors=False, check=check_written)
 
 

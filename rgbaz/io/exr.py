@@ -559,7 +559,7 @@ def _write_single(tmp: str, hdr: dict, chans: dict, packed: bytes, long_names: b
 
 def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_type: str | None = None,
                 no_clobber: bool = False, channels: tuple[str, ...] | None = None,
-                metadata_from: dict | None = None, command_line: str | None = None,
+                attributes_from: dict | None = None, command_line: str | None = None,
                 display: str | None = None, view: str | None = None,
                 tile: tuple[int, int] | None = None, compression_level: int | None = None):
     """Write a flat layer atomically.
@@ -579,7 +579,7 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
     The header carries the layer's attributes byte for byte, less those
     that describe another file (:mod:`rgbaz.io.metadata`), with ``Software``
     and, when given, ``rgbaz:commandLine`` = ``command_line``.
-    ``metadata_from`` (another input's attributes, :func:`read_attributes`)
+    ``attributes_from`` (another input's attributes, :func:`read_attributes`)
     replaces the ones the layer carried from its own input
     (:func:`rgbaz.io.metadata.merge_source`).
 
@@ -587,7 +587,7 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
     ``.jpg``...) is written by OpenImageIO (:func:`rgbaz.io.image.write_image`,
     where ``display``/``view`` apply an OCIO display transform).
     """
-    attrs = merge_source(layer.attributes, metadata_from)
+    attrs = merge_source(layer.attributes, attributes_from)
     if not is_exr_path(path):
         write_image(layer, path, no_clobber=no_clobber, colour_type=colour_type, attributes=attrs,
                     command_line=command_line, display=display, view=view)
@@ -681,7 +681,7 @@ def _colour_channel(a: np.ndarray, dt, name: str) -> np.ndarray:
 def write_parts(layers: list, path: str, *, names: list[str] | None = None,
                 views: list[str | None] | None = None, compression: str = "zip",
                 deep_compression: str = "zips", colour_type: str | None = None, no_clobber: bool = False,
-                tile: tuple[int, int] | None = None, metadata_from: dict | None = None,
+                tile: tuple[int, int] | None = None, attributes_from: dict | None = None,
                 command_line: str | None = None, compression_level: int | None = None):
     """Write flat and deep layers as the parts of one multi-part EXR file, atomically.
 
@@ -698,7 +698,7 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None,
     window and pixel aspect ratio; a UsageError says when they do not.
 
     Each part carries its own layer's attributes as :func:`write_layer`
-    does (``metadata_from``, ``command_line``), ``multiView`` left out (the
+    does (``attributes_from``, ``command_line``), ``multiView`` left out (the
     parts say their views), except those OpenEXR requires to be equal in
     every part (:data:`rgbaz.io.exrwrite.SHARED`), which are the first part's.
     """
@@ -714,7 +714,7 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None,
     if len(views) != len(layers):
         raise UsageError(f"one view (or None) per layer, not {len(views)} for {len(layers)} layers", path)
     tile = check_tile(tile, path)
-    first = merge_source(layers[0].attributes, metadata_from)
+    first = merge_source(layers[0].attributes, attributes_from)
     configure_threads()
     parts = []
     # scratch files named as rgbaz names its temporaries (removed at exit, found stale after a kill)
@@ -722,7 +722,7 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None,
         for i, (layer, name, view) in enumerate(zip(layers, names, views, strict=True)):
             if view is None and isinstance((layer.attributes or {}).get("view"), str):
                 view = layer.attributes["view"]  # the view the layer was read from, flat or deep
-            attrs = merge_source(layer.attributes, metadata_from)
+            attrs = merge_source(layer.attributes, attributes_from)
             # OpenEXR requires these of every part to be equal: the first part's stand for the file
             attrs = {**{k: v for k, v in attrs.items() if k not in SHARED},
                      **{k: first[k] for k in SHARED if k in first}}

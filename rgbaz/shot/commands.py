@@ -179,20 +179,23 @@ def compute_comp(task, layers, msgs):
     return out if with_coverage else (out, None)
 
 
-def _metadata_index(task) -> int | None:
-    """``--metadata-from``'s index, checked against this frame's inputs (UsageError past the last)."""
-    index = (task.options.get("metadata") or {}).get("metadata_from")
-    if index is not None and index >= len(task.inputs):
-        n = len(task.inputs)
-        raise UsageError(f"--metadata-from {index}: no such input ({n} input{'s' if n != 1 else ''}, "
+def check_metadata_from(index: int | None, n_inputs: int) -> None:
+    """``--metadata-from INDEX`` names one of ``n_inputs`` inputs, or UsageError before the work: the
+    CLI checks it once where the inputs are known, blur per frame (only a frame knows its sub-frames)."""
+    if index is not None and index >= n_inputs:
+        raise UsageError(f"--metadata-from {index}: no such input ({n_inputs} input{'s' if n_inputs != 1 else ''}, "
                          "counted from 0)")
-    return index
+
+
+def _metadata_index(task) -> int | None:
+    """``--metadata-from``'s index (checked before the work, :func:`check_metadata_from`)."""
+    return (task.options.get("metadata") or {}).get("metadata_from")
 
 
 def metadata_keywords(task, spec_of=None) -> dict:
-    """The writers' metadata keywords for this frame (:mod:`rgbaz.io.metadata`): the attributes of
-    this frame's input ``--metadata-from`` (None: each output keeps its layer's own, the first
-    input's) and the rgbaz command line.  ``spec_of`` maps an input to the file to read (a view's)."""
+    """The writers' metadata keywords for this frame (:mod:`rgbaz.io.metadata`): ``attributes_from``,
+    the attributes of this frame's input ``--metadata-from`` (None: each output keeps its layer's own,
+    the first input's) and the rgbaz command line.  ``spec_of`` maps an input to the file to read (a view's)."""
     from ..io import read_attributes
 
     index = _metadata_index(task)
@@ -201,7 +204,7 @@ def metadata_keywords(task, spec_of=None) -> dict:
         spec = task.inputs[index]
         spec = task.black.get(spec, spec)  # a missing frame (--missing black): the template's header
         source = read_attributes(spec_of(spec) if spec_of else spec)
-    return dict(metadata_from=source, command_line=(task.options.get("metadata") or {}).get("command_line"))
+    return dict(attributes_from=source, command_line=(task.options.get("metadata") or {}).get("command_line"))
 
 
 def write_flat(task, layer, msgs):
@@ -284,13 +287,12 @@ def compute_flatten(task, _, msgs):
 # --------------------------------------------------------------------------- blur
 
 def compute_blur(task, _, msgs):
-    from ..ops.blur import blur_subframes, blur_vectors, make_shutter, parse_times
+    from ..ops.blur import Shutter, blur_subframes, blur_vectors, parse_times
 
     o = task.options
     specs = list(task.inputs)
-    _metadata_index(task)  # a bad --metadata-from before the work (the sub-frames are known only here)
-    shutter = make_shutter(o.get("shape", "box"), angle=o.get("shutter_angle"),
-                           offset=o.get("shutter_offset", "centre"), open=o.get("open"), close=o.get("close"))
+    check_metadata_from(_metadata_index(task), len(specs))  # before the work (the sub-frames are known only here)
+    shutter = o.get("shutter") or Shutter()  # the CLI's make_shutter (default: 360 degrees, centred, box)
     static = task.files.get("static")
     ro = o.get("read_options")
     if o.get("vectors"):
