@@ -129,10 +129,10 @@ class Run:
         request.frames = self.frames
         request.missing = self.missing
         request.skip_existing = self.skip_existing
-        settings = ShotSettings(parallel=self.parallel, scheduler=self.scheduler, threads=self.threads,
+        settings = ShotSettings(parallel=self.parallel, scheduler=self.scheduler,
                                 quiet=self.quiet, verbose=self.verbose, debug=self.debug,
                                 bar=frame_bar if self.progress() else None,
-                                json_log=self.json_log, no_clobber=self.no_clobber, warn=self.warn,
+                                json_log=self.json_log, warn=self.warn,
                                 log=self.log, echo=click.echo,
                                 err=lambda line: click.echo(line, err=True), out=click.echo)
         code = run_shot(request, settings)

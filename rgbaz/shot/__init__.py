@@ -23,7 +23,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 from ..core.errors import UsageError
-from .plan import Plan, ShotRequest, output_done, plan
+from .plan import Plan, ShotRequest, no_clobber_of, output_done, plan
 from .task import DONE, FAILED, MISSING, SKIPPED, FrameTask, Messages, Outcome
 
 __all__ = ["ShotRequest", "ShotSettings", "Plan", "plan", "run_shot", "run_items", "run_task", "FrameTask",
@@ -50,13 +50,11 @@ class ShotSettings:
 
     parallel: int = 0  # worker processes (0 or 1: this process, pipelined)
     scheduler: object = None  # a Dask scheduler address (or a distributed.Client)
-    threads: int = 0
     quiet: bool = False
     verbose: int = 0
     debug: bool = False  # print a failed frame's traceback (--debug)
     bar: object = None  # ``bar(total, label)``: a progress bar over frames (a context manager with update(n))
     json_log: str | None = None
-    no_clobber: bool = False
     pipeline: bool = True  # False: the serial loop (for measuring)
     warn: object = None  # plain runs: print a warning / a -v line / stdout now
     log: object = None
@@ -109,7 +107,7 @@ def _plain_record(task: FrameTask, settings: ShotSettings, msgs: Messages, t: fl
     """``--json-log`` of a plain run: its one line."""
     if settings.json_log:
         _write_record(settings.json_log, _outcome_of(task.frame, 1, 1, task.all_inputs(), task.output, msgs, t,
-                                                     error), settings.no_clobber)
+                                                     error), no_clobber_of(task.options))
 
 
 def _outcome_of(frame, index: int, total: int, inputs, output, msgs: Messages, t: float, error) -> Outcome:
@@ -138,9 +136,9 @@ def _write_record(path: str, outcome: Outcome, no_clobber: bool = False) -> None
     atomic_write(path, fill, no_clobber=no_clobber)
 
 
-def check_json_log(settings: ShotSettings) -> None:
+def check_json_log(settings: ShotSettings, no_clobber: bool = False) -> None:
     """``--json-log`` that cannot be written is a usage error naming it, before any work: a missing folder,
-    a folder, a path through a file, a block device, ``--no-clobber`` and it exists."""
+    a folder, a path through a file, a block device, ``no_clobber`` (the run's write options) and it exists."""
     path = settings.json_log
     if path is None:
         return
@@ -152,7 +150,7 @@ def check_json_log(settings: ShotSettings) -> None:
     if path == "-":
         return  # a file named '-' (the log is never standard output)
     try:
-        kind, real = resolve_output(path, settings.no_clobber)
+        kind, real = resolve_output(path, no_clobber)
     except RgbazError as e:
         raise UsageError(f"cannot write the JSON log: {e.message.removeprefix('cannot write: ')}", path) from None
     if kind == FILE:
@@ -166,11 +164,10 @@ def _reporting(command: str, total: int, settings: ShotSettings, single: bool = 
     """A :class:`~rgbaz.shot.report.Reporter` for ``total`` frames with the JSON log open, closed after.
 
     Every run that reports frames goes through here (shots, card shots, one frame on a cluster), so the
-    JSON log is checked before any work and a log that cannot be written stops the run with the summary
-    (:class:`~rgbaz.shot.report.StopShot`, from whichever thread or process gave the outcome)."""
+    JSON log was checked before any work (:func:`run_shot`) and a log that cannot be written stops the run
+    with the summary (:class:`~rgbaz.shot.report.StopShot`, from whichever thread or process gave the outcome)."""
     from .report import Reporter, StopShot
 
-    check_json_log(settings)
     log_file = None
     if settings.json_log:
         try:
@@ -223,9 +220,8 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     command always did; a shot reports each frame and goes on.
     """
     settings = settings or ShotSettings()
-    req.no_clobber = req.no_clobber or settings.no_clobber
     scheduler = _which(settings)
-    check_json_log(settings)
+    check_json_log(settings, req.no_clobber)
     if settings.json_log and req.json_log is None:
         req.json_log = settings.json_log  # the plan checks it with the outputs: it may not name an input
     p = plan(req)
@@ -243,7 +239,7 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
                 settings.log(f"skipped: {item.output} exists (--skip-existing)", 1)
             if settings.json_log:  # the frame's record says so, as a shot's would
                 _write_record(settings.json_log, Outcome(item.frame, 1, 1, SKIPPED, item.all_inputs(), item.output,
-                                                         reason="output exists"))
+                                                         reason="output exists"), req.no_clobber)
             return 0
         if scheduler in ("pipeline", "serial", "processes"):  # --parallel has nothing to share out
             run_plain(item, settings)
@@ -256,7 +252,7 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     from .runner import run_items
 
     with _reporting(req.command, len(items), settings, single=not p.shot or items[0].frame is None) as reporter:
-        run_items(items, reporter, scheduler=scheduler, workers=settings.parallel, threads=settings.threads,
+        run_items(items, reporter, scheduler=scheduler, workers=settings.parallel,
                   address=settings.scheduler)
     return _summary(reporter, settings)
 

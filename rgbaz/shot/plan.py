@@ -38,9 +38,29 @@ class ShotRequest:
     frames: str | None = None
     missing: str = "error"
     skip_existing: bool = False
-    no_clobber: bool = False
     subframes: str | None = None  # blur: sub-frames of each output frame (LIST with two tokens, or N)
     json_log: str | None = None  # --json-log: written by the run, so checked with the outputs
+
+    @property
+    def no_clobber(self) -> bool:
+        """--no-clobber, from the one container that holds it: the write options the writer gets."""
+        return no_clobber_of(self.options)
+
+
+def no_clobber_of(options: dict) -> bool:
+    """A command's --no-clobber: its write options' (every writer refuses to replace a file at commit,
+    :mod:`rgbaz.io.atomic`; :func:`clobbered` refuses it before the work)."""
+    return bool((options.get("write_options") or {}).get("no_clobber"))
+
+
+def clobbered(req: ShotRequest, output) -> bool:
+    """True when ``output`` exists and --no-clobber was given: the frame fails before its work."""
+    return req.no_clobber and output not in (None, "-") and os.path.exists(output)
+
+
+def _clobber_outcome(f, i, total, specs, output) -> Outcome:
+    return Outcome(f, i, total, FAILED, specs, output, error=f"{output}: exists and --no-clobber was given",
+                   exit_code=2)
 
 
 @dataclass
@@ -255,9 +275,8 @@ def plan(req: ShotRequest) -> Plan:
                 items.append(Outcome(f, i, total, MISSING, specs, output, error=f"{names}: no such file",
                                      exit_code=2))
                 continue
-        if req.no_clobber and output not in (None, "-") and os.path.exists(output):
-            items.append(Outcome(f, i, total, FAILED, specs, output,
-                                 error=f"{output}: exists and --no-clobber was given", exit_code=2))
+        if clobbered(req, output):
+            items.append(_clobber_outcome(f, i, total, specs, output))
             continue
         items.append(_task(req, f, i, total, inputs, files, output, static, black))
     return Plan(items, shot=True, frames=frames)
@@ -423,9 +442,8 @@ def _plan_blur(req: ShotRequest) -> Plan:
                 items.append(Outcome(f, i, total, MISSING, all_specs, output, error=f"{names}: no such file",
                                      exit_code=2))
             continue
-        if req.no_clobber and os.path.exists(output):
-            items.append(Outcome(f, i, total, FAILED, all_specs, output,
-                                 error=f"{output}: exists and --no-clobber was given", exit_code=2))
+        if clobbered(req, output):
+            items.append(_clobber_outcome(f, i, total, all_specs, output))
             continue
         items.append(_task(req, f, i, total, specs, files, output, static))
     return Plan(items, shot=True, frames=frames)
@@ -558,9 +576,8 @@ def _plan_cards(req: ShotRequest) -> Plan:
         if shot and req.skip_existing and output_done(output):
             items.append(Outcome(number, i, total, SKIPPED, inputs, output, reason="output exists"))
             continue
-        if shot and req.no_clobber and os.path.exists(output):
-            items.append(Outcome(number, i, total, FAILED, inputs, output,
-                                 error=f"{output}: exists and --no-clobber was given", exit_code=2))
+        if shot and clobbered(req, output):
+            items.append(_clobber_outcome(number, i, total, inputs, output))
             continue
         options = dict(req.options, time=time, sprites=tuple(sprites))
         items.append(FrameTask(req.command, number, i, total, (), output, files, options))

@@ -557,8 +557,8 @@ def run_dask(items, on_outcome, address, timeout: float = 10.0):
 
 # --------------------------------------------------------------------------- one entry point
 
-def run_items(items, on_outcome, *, scheduler: str = "pipeline", workers: int = 1, threads: int = 0,
-              address=None, cache: StaticCache | None = None):
+def run_items(items, on_outcome, *, scheduler: str = "pipeline", workers: int = 1, address=None,
+              cache: StaticCache | None = None):
     """Run the frames ``items`` (tasks and already-known outcomes) with one of :data:`SCHEDULERS`."""
     if scheduler not in SCHEDULERS:
         raise UsageError(f"unknown scheduler '{scheduler}'")
@@ -569,5 +569,5 @@ def run_items(items, on_outcome, *, scheduler: str = "pipeline", workers: int = 
         return run_pipeline(items, on_outcome, cache)
     if scheduler == "processes":
         from ..core.threads import configured_threads
-        return run_processes(items, on_outcome, workers, threads or configured_threads())
+        return run_processes(items, on_outcome, workers, configured_threads())  # --threads, set at the edge
     return run_dask(items, on_outcome, address)
