@@ -45,7 +45,7 @@ def command(files, as_json, header_only, all_channels, full_stats, run):
 
     results, worst = [], 0
     names = []
-    for path, problem in listing(list(files), run.frames, run.missing):
+    for path, problem in listing(list(files), run.frames):
         if problem is None:
             names.append(path)
             continue

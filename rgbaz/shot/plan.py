@@ -15,6 +15,7 @@ import math
 import os
 import re
 from dataclasses import dataclass, field
+from functools import cached_property
 
 from ..core.errors import InputError, UsageError
 from ..core.sequence import (MAX_FRAMES, Pattern, TooManyFrames, find_pattern, frame_ranges, frame_set, parse_frames,
@@ -40,6 +41,12 @@ class ShotRequest:
     skip_existing: bool = False
     subframes: str | None = None  # blur: sub-frames of each output frame (LIST with two tokens, or N)
     json_log: str | None = None  # --json-log: written by the run, so checked with the outputs
+
+    @cached_property
+    def side_patterns(self) -> dict:
+        """Each side output's frame pattern (None: a plain file, '-' or not given), parsed once."""
+        return {name: find_pattern(path) if path not in (None, "-") else None
+                for name, path in self.side_outputs.items()}
 
     @property
     def no_clobber(self) -> bool:
@@ -126,24 +133,37 @@ def _disk_summary(patterns) -> str:
     return "; ".join(f"{p.display} has {frame_ranges(p.frames_on_disk())}" for p in patterns)
 
 
-def _frame_list(req: ShotRequest, patterns: list[Pattern], what: str = "--frames") -> list[int]:
+def frame_numbers(text: str, what: str = "--frames", unit: str = "frames", scope: str = "in one run") -> list[int]:
+    """The frame list ``text`` (--frames, --subframes) as numbers: parsed once, and refused past
+    :data:`MAX_FRAMES` before a single number is listed (the one place that limit is checked)."""
+    fs = frame_set(text, what=what)
+    if len(fs) > MAX_FRAMES:
+        raise TooManyFrames(f"{what} {text} is {len(fs)} {unit}, more than {MAX_FRAMES} {scope}")
+    return [int(f) for f in fs]
+
+
+def _frame_list(req: ShotRequest, patterns: list[Pattern]) -> list[int]:
     """The frames to make: --frames, else an inline list, else first to last on disk."""
-    if req.frames is not None:
+    return _frames_for(req.frames, patterns)
+
+
+def _frames_for(frames: str | None, patterns: list[Pattern]) -> list[int]:
+    if frames is not None:
         try:
-            fs = frame_set(req.frames)
-            if len(fs) > MAX_FRAMES:
-                raise TooManyFrames(f"--frames {req.frames} is {len(fs)} frames, more than {MAX_FRAMES} in one run")
+            return frame_numbers(frames)
         except TooManyFrames as e:
             raise UsageError(f"{e.message}; on disk: {_disk_summary(patterns) or 'no frame pattern'}") from None
-        return [int(f) for f in fs]
     inline = [p for p in patterns if p.inline]
     if inline:
-        lists = {frame_ranges(parse_frames(p.inline)): p for p in inline}
+        lists = {}
+        for p in inline:
+            numbers = parse_frames(p.inline)
+            lists.setdefault(frame_ranges(numbers), (p, numbers))
         if len(lists) > 1:  # which one would win is not for rgbaz to guess
-            (a, pa), (b, pb) = list(lists.items())[:2]
+            (a, (pa, _)), (b, (pb, _)) = list(lists.items())[:2]
             raise UsageError(f"the inline frame lists disagree: {pa.text} has {a}, {pb.text} has {b}; give "
                              "the same list, or --frames")
-        return parse_frames(inline[0].inline)
+        return next(iter(lists.values()))[1]
     on_disk = set()
     for p in patterns:
         on_disk.update(p.frames_on_disk())
@@ -183,7 +203,7 @@ def _check_writes(req: ShotRequest, out: Pattern | None, frames, reads, in_place
             if path in (None, "-"):
                 continue
             what = "--" + name.replace("_", "-")
-            p = find_pattern(path) if frames is not None else None
+            p = req.side_patterns[name] if frames is not None else None
             if p is None:
                 yield path, what
             else:
@@ -308,7 +328,7 @@ def _frame_files(req: ShotRequest, refs: list[_Ref], frame) -> dict:
 
 def _check_side_outputs(req: ShotRequest, frames: list):
     for name, path in req.side_outputs.items():
-        if path not in (None, "-") and find_pattern(path) is None and len(frames) > 1:
+        if path not in (None, "-") and req.side_patterns[name] is None and len(frames) > 1:
             raise UsageError(f"{len(frames)} frames would all write this one file: give it a frame pattern "
                              f"too (--{name.replace('_', '-')})", path)
 
@@ -316,7 +336,7 @@ def _check_side_outputs(req: ShotRequest, frames: list):
 def _side_outputs(req: ShotRequest, frame) -> dict:
     out = {}
     for name, path in req.side_outputs.items():
-        p = find_pattern(path) if path not in (None, "-") and frame is not None else None
+        p = req.side_patterns[name] if frame is not None else None
         out[name] = p.path(frame) if p is not None else path
     return out
 
@@ -329,18 +349,17 @@ def _task(req, frame, index, total, inputs, files, output, static, black=None) -
 
 # --------------------------------------------------------------------------- blur
 
-def _subframe_mode(req: ShotRequest, pats: list) -> tuple:
-    """How an output frame's sub-frames are named: ("index", LIST or None) for inputs with two
-    tokens (frame, sub-frame index), ("step", N) for one token counting sub-frames."""
-    two = [split_two_tokens(s) for s in req.inputs]
+def _subframe_mode(req: ShotRequest, two: list) -> tuple:
+    """How an output frame's sub-frames are named: ("index", the --subframes indices or None: those
+    on disk) for inputs with two tokens (``two``: :func:`split_two_tokens` of each input; frame, sub-frame
+    index), ("step", N) for one token counting sub-frames."""
     if any(t is not None for t in two):
         if not all(t is not None for t in two):
             raise UsageError("give every sub-frame input the same two tokens (frame, then sub-frame index)")
-        if req.subframes is not None:  # the sub-frame list is --subframes, and says so when it is wrong
-            n = len(frame_set(req.subframes, what="--subframes"))
-            if n > MAX_FRAMES:
-                raise UsageError(f"--subframes {req.subframes} is {n} sub-frames, more than {MAX_FRAMES} per frame")
-        return "index", (req.subframes if req.subframes is not None else None)
+        if req.subframes is None:
+            return "index", None
+        # the sub-frame list is --subframes, and says so when it is wrong
+        return "index", frame_numbers(req.subframes, what="--subframes", unit="sub-frames", scope="per frame")
     if req.subframes is None:
         raise UsageError("-o is a frame pattern: say how each frame's sub-frames are named, with a second "
                          "token (sub.####.@@.exr: frame, sub-frame index) or --subframes N (sub-frames "
@@ -368,6 +387,15 @@ def _two_token_rx(text: str) -> re.Pattern:
     return re.compile("".join(parts) + r"\Z")
 
 
+def _with_head(sub: Pattern, text: str) -> Pattern:
+    """``sub`` (the sub-frame pattern of one frame) for the frame whose one-token name is ``text``: what
+    follows the head (the token, the tail, the selector) is the same for every frame."""
+    from dataclasses import replace
+
+    rest = len(sub.text) - len(sub.head)
+    return replace(sub, text=text, head=text[:len(text) - rest])
+
+
 def _plan_blur(req: ShotRequest) -> Plan:
     out = find_pattern(req.output) if req.output not in (None, "-") else None
     file_refs = _refs(req, with_inputs=False)
@@ -375,10 +403,10 @@ def _plan_blur(req: ShotRequest) -> Plan:
         raise UsageError("--missing black makes empty layers; blur takes error or skip")
     if out is None:
         return _plan_blur_single(req, file_refs)
-    mode, arg = _subframe_mode(req, req.inputs)
+    frame_pats = [split_two_tokens(s) for s in req.inputs]
+    mode, arg = _subframe_mode(req, frame_pats)
     _check_static(file_refs)
     if mode == "index":
-        frame_pats = [split_two_tokens(s) for s in req.inputs]
         if req.frames is not None:
             frames = _frame_list(req, [])
         else:
@@ -409,12 +437,14 @@ def _plan_blur(req: ShotRequest) -> Plan:
             frames = list(range(min(on), max(on) + 1))
     from ..io import split_spec
     frame_specs = []
+    # each input's sub-frame token, parsed once (the first frame's): another frame's differs in its head only
+    subs = [find_pattern(fp.path(frames[0])) for fp in frame_pats] if mode == "index" and frames else []
     for f in frames:
         if mode == "index":
             specs = []
-            for fp in frame_pats:
-                sub = find_pattern(fp.path(f))
-                idx = parse_frames(arg) if arg is not None else sub.frames_on_disk()
+            for fp, sub0 in zip(frame_pats, subs, strict=True):
+                sub = _with_head(sub0, fp.path(f))
+                idx = arg if arg is not None else sub.frames_on_disk()
                 specs.extend(sub.path(k) for k in idx)
         else:
             specs = [p.path(f * arg + k) for p in pats for k in range(arg)]
@@ -513,10 +543,7 @@ def _card_times(req: ShotRequest, out: Pattern | None) -> list[tuple]:
         raise UsageError(f"--time must be a finite number, not {time}")
     nums = None
     if req.frames is not None:
-        fs = frame_set(req.frames)
-        if len(fs) > MAX_FRAMES:
-            raise UsageError(f"--frames {req.frames} is {len(fs)} frames, more than {MAX_FRAMES} in one run")
-        nums = [int(f) for f in fs]
+        nums = frame_numbers(req.frames)
     if subframes is not None:
         if subframes < 1:
             raise UsageError("--subframes must be at least 1")
@@ -602,24 +629,21 @@ def _split_spec_path(spec: str) -> str:
 
 # --------------------------------------------------------------------------- listing (info)
 
-def listing(names, frames: str | None = None, missing: str = "error") -> list[tuple[str, str | None]]:
+def listing(names, frames: str | None = None) -> list[tuple[str, str | None]]:
     """Files named by ``names`` (patterns expanded over ``frames`` or the frames on disk), each with
     None or what is wrong with it ("no such file" for a frame missing from the range)."""
     pats = {n: find_pattern(n) for n in names}
     patterned = [p for p in pats.values() if p is not None]
     if frames is not None and not patterned:
         raise UsageError("--frames was given but no file is a frame pattern (e.g. render.####.exr)")
+    given = _frames_for(frames, patterned) if frames is not None else None  # --frames: parsed once for all
     out = []
     for n in names:
         p = pats[n]
         if p is None:
             out.append((n, None))
             continue
-        if frames is not None:
-            req = ShotRequest("info", [n], frames=frames)
-            wanted = _frame_list(req, [p])
-        else:
-            wanted = _frame_list(ShotRequest("info", [n]), [p])
+        wanted = given if given is not None else _frames_for(None, [p])
         on = set(p.frames_on_disk())
         out.extend((p.path(f), None if f in on else "no such file") for f in wanted)
     return out
