@@ -72,3 +72,27 @@ def test_typed_values_pickle_with_the_task():
     back = pickle.loads(pickle.dumps(task))
     assert back == task and back.files["mattes"][0].text == "m.exr"
     assert back.options["shutter"] == Shutter(-0.125, 0.125, "gaussian")
+
+
+@pytest.mark.parametrize("args, verbosity, debug", [(["-q"], -1, False), (["-v", "-v"], 2, False),
+                                                     (["--debug"], 0, True)])
+def test_verbosity_and_debug_on_the_group_context(args, verbosity, debug, tmp_path, monkeypatch):
+    """-v/-q and --debug land on the group's context object, where main's error handler reads them
+    (no re-reading of argv)."""
+    from rgbaz.cli.main import State, cli
+
+    monkeypatch.setenv("RGBAZ_DEBUG", "0")  # restored after the test (--debug sets it)
+    state = State()
+    rv = cli.main(args=["info", str(tmp_path / "none.exr"), *args], prog_name="rgbaz", standalone_mode=False,
+                  obj=state)
+    assert rv == 2  # the missing file, reported by info
+    assert (state.verbosity, state.debug, state.quiet) == (verbosity, debug, verbosity < 0)
+
+
+def test_an_error_before_any_command_finds_rgbaz_debug(monkeypatch):
+    from rgbaz.cli.main import State
+
+    monkeypatch.setenv("RGBAZ_DEBUG", "1")
+    assert State().debug
+    monkeypatch.delenv("RGBAZ_DEBUG")
+    assert not State().debug

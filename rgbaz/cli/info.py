@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import json
-import os
-import sys
 import traceback
 
 import click
@@ -40,6 +38,7 @@ def command(files, as_json, header_only, all_channels, full_stats, run):
       rgbaz info --header-only render.####.exr --frames 1001-1100
     """
     from rgbaz.core.errors import RgbazError
+    from rgbaz.core.errors import describe as describe_error
     from rgbaz.apps.info import STATS_PIXELS, describe, format_text
     from rgbaz.shot.plan import listing
 
@@ -60,10 +59,11 @@ def command(files, as_json, header_only, all_channels, full_stats, run):
             desc = describe(path, stats=not header_only, all_channels=all_channels,
                             stats_pixels=None if full_stats else STATS_PIXELS)
         except RgbazError as e:
-            if os.environ.get("RGBAZ_DEBUG") == "1" or "--debug" in sys.argv[1:]:
+            if run.debug:
                 traceback.print_exc()
-            click.echo(f"rgbaz: error: {e}".replace("\n", " "), err=True)
-            worst = max(worst, e.exit_code)
+            message, code = describe_error(e)
+            click.echo(f"rgbaz: error: {message}", err=True)
+            worst = max(worst, code)
             results.append({"file": path, "error": e.message})
             continue
         results.append(desc)

@@ -86,10 +86,26 @@ def cli(ctx, debug):
     """
     if debug:
         os.environ["RGBAZ_DEBUG"] = "1"
+        if isinstance(ctx.obj, State):
+            ctx.obj.debug = True
 
 
-def _debug_wanted(argv) -> bool:
-    return "--debug" in argv or os.environ.get("RGBAZ_DEBUG") == "1"
+class State:
+    """What the whole run knows about how much to say, on the group's context object (as ``rio``
+    does): ``verbosity`` = -v count - (1 for -q) and ``debug`` (--debug of the group or the command,
+    or RGBAZ_DEBUG=1), set while the command line is read and read by :func:`main`'s error handler.
+    An error raised before a command has read its options finds the defaults (RGBAZ_DEBUG)."""
+
+    def __init__(self):
+        self.verbosity = 0
+        self.debug = os.environ.get("RGBAZ_DEBUG") == "1"
+
+    @property
+    def quiet(self) -> bool:
+        return self.verbosity < 0
+
+
+_state = State()
 
 
 class _ClosedStream:
@@ -166,14 +182,11 @@ def _install_signal_handlers():
             pass
 
 
-_quiet = False
-
-
 def _show_warning(message, category, filename, lineno, file=None, line=None):
     """Every warning (rgbaz's own and the libraries') as one line: ``rgbaz: warning: ...``."""
     from rgbaz.core.errors import RgbazWarning
 
-    if _quiet:
+    if _state.quiet:
         return
     text = " ".join(str(message).split()) or category.__name__
     if not issubclass(category, RgbazWarning):
@@ -191,27 +204,26 @@ def _error(text: str):
 def main(argv=None):
     """Entry point: run the group, turn every error into one line and an exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    debug = _debug_wanted(argv)
     _guard_std_fds()
     from rgbaz.core.stdio import separate_streams
 
     # sys.stdout and sys.stderr on descriptors of their own while rgbaz runs: capturing what the C
     # libraries print on 1 and 2 during a decode (rgbaz.io.quiet) then never takes another thread's line
     with separate_streams():
-        _run(argv, debug)
+        _run(argv)
 
 
-def _run(argv: list, debug: bool):
+def _run(argv: list):
     _install_signal_handlers()
     import warnings
 
-    global _quiet
-    _quiet = "-q" in argv or "--quiet" in argv
+    global _state
+    _state = state = State()
     warnings.showwarning = _show_warning
     from rgbaz.core.errors import Interrupted, RgbazError, describe
 
     try:
-        rv = cli.main(args=argv, prog_name="rgbaz", standalone_mode=False)
+        rv = cli.main(args=argv, prog_name="rgbaz", standalone_mode=False, obj=state)
         # without standalone mode click returns ctx.exit(N) / raise Exit(N) as N instead of exiting
         if isinstance(rv, int) and not isinstance(rv, bool) and rv:
             sys.exit(rv)
@@ -224,7 +236,7 @@ def _run(argv: list, debug: bool):
         _error("interrupted (SIGINT); no partial output was left")
         sys.exit(130)
     except click.ClickException as e:
-        if debug:
+        if state.debug:
             import traceback
             traceback.print_exc()
         _error(e.format_message())
@@ -232,7 +244,7 @@ def _run(argv: list, debug: bool):
     except BrokenPipeError:
         sys.exit(1)
     except Exception as e:  # noqa: BLE001 - the one place errors become messages
-        if debug:
+        if state.debug:
             import traceback
             traceback.print_exc()
         message, code = describe(e)

@@ -145,6 +145,17 @@ def frame_bar(total: int, label: str):
     return click.progressbar(length=total, label=label, file=click.get_text_stream("stderr"))
 
 
+def _tell_the_group(vals: dict) -> None:
+    """-v/-q and --debug of the command onto the group's context object (:class:`rgbaz.cli.main.State`),
+    where the error handler and the warning printer read them (a command run on its own has none)."""
+    ctx = click.get_current_context(silent=True)
+    state = ctx.find_root().obj if ctx is not None else None
+    if state is None or not hasattr(state, "verbosity"):
+        return
+    state.verbosity = (vals.get("verbose") or 0) - (1 if vals.get("quiet") else 0)
+    state.debug = state.debug or os.environ.get("RGBAZ_DEBUG") == "1"
+
+
 def _collect(kwargs, names):
     return {n: kwargs.pop(n) for n in names if n in kwargs}
 
@@ -168,6 +179,7 @@ def common(output: bool = True, output_required: bool = True):
                                      *(SHOT_FIELDS if _has_shot_options(f, wrapper) else ())))
             if vals.pop("debug", None):  # after the command as before it: the group's RGBAZ_DEBUG (Run.debug)
                 os.environ["RGBAZ_DEBUG"] = "1"
+            _tell_the_group(vals)
             half, flt = vals.pop("colour_half", False), vals.pop("colour_float", False)
             if half and flt:  # not "the last one wins"
                 raise click.UsageError("--half and --float contradict each other: give one of them")
