@@ -11,6 +11,7 @@ import pytest
 
 from conftest import run_rgbaz
 from naive_card import render_naive
+from naive_shadow import look_at
 from rgbaz.core.camera import Camera
 from rgbaz.core.errors import InputError, UsageError
 from rgbaz.core.model import Layer, Window
@@ -18,20 +19,6 @@ from rgbaz.ops import cards as C
 
 
 # ---------------------------------------------------------------- helpers
-
-def look_at(position, target, up=(0.0, 1.0, 0.0)) -> np.ndarray:
-    """worldToCamera (row vectors) of a camera at ``position`` looking at ``target``."""
-    pos = np.asarray(position, float)
-    f = np.asarray(target, float) - pos
-    f /= np.linalg.norm(f)
-    r = np.cross(up, f)
-    r /= np.linalg.norm(r)
-    u = np.cross(f, r)
-    m = np.eye(4)
-    m[:3, :3] = np.stack([r, u, f], axis=1)
-    m[3, :3] = -pos @ m[:3, :3]
-    return m
-
 
 def ortho_camera(w2c, half_width, display: Window) -> Camera:
     hw = half_width

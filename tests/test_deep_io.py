@@ -12,7 +12,8 @@ from conftest import EXR_IMAGES, exr_images, mutated_copies
 from rgbaz.core.errors import InputError, UsageError
 from rgbaz.io import exrheader as eh
 from rgbaz.io import read_deep, read_deep_counts, write_deep
-from rgbaz.io.deep import apply_predictor_interleave, rle_decode, rle_encode, undo_predictor_interleave
+from rgbaz.io.deep import apply_predictor_interleave, rle_decode, undo_predictor_interleave
+from rgbaz.io.exrencode import rle as rle_encode
 from rgbaz.core.model import DeepLayer, Window
 
 WETA_LOWRES = ["Balls.exr", "Leaves.exr", "Trunks.exr"]

@@ -130,41 +130,6 @@ def rle_decode(src: bytes, expected, path: str) -> np.ndarray:
     return np.frombuffer(bytes(out[:o]), np.uint8)
 
 
-def rle_encode(raw: np.ndarray) -> bytes:
-    """OpenEXR run-length encoding (runs of 3 or more equal bytes, at most 128 long)."""
-    data = raw.tobytes()
-    n = len(data)
-    out = bytearray()
-    i = 0
-    lit_start = 0
-    while i < n:
-        j = i + 1
-        b = data[i]
-        while j < n and j - i < 128 and data[j] == b:
-            j += 1
-        if j - i >= 3:
-            # flush literals before the run
-            k = lit_start
-            while k < i:
-                m = min(127, i - k)
-                out.append(256 - m)
-                out += data[k:k + m]
-                k += m
-            out.append(j - i - 1)
-            out.append(b)
-            i = j
-            lit_start = i
-        else:
-            i += 1
-    k = lit_start
-    while k < n:
-        m = min(127, n - k)
-        out.append(256 - m)
-        out += data[k:k + m]
-        k += m
-    return bytes(out)
-
-
 def _inflate(data, expected: tuple, path: str) -> bytes:
     d = zlib.decompressobj()
     try:

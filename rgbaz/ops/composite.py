@@ -47,7 +47,6 @@ from ..kernels.codes import (FLAG_CONFUSED, FLAG_EXAMINED, HALF_TO_FLOAT, MODE_A
 from ..core.limits import check_union
 from ..core.model import COLOUR, DeepLayer, Layer, Window, empty_pixels
 from .align import display_mismatch, offset_layer, require_z
-from .deep import merge_flatten
 
 METHODS = ("auto", "analytic", "subsample:K")
 DEFAULT_K = 4
@@ -642,22 +641,3 @@ def zmin_files(specs, *, mattes=(), offsets=(), read_options=None, log=None, war
     """Read, attach mattes/offsets (:func:`load_inputs`), ``zmin``: the Python call for files."""
     return zmin(load_inputs(specs, mattes=mattes, offsets=offsets, need_z=True,
                             read_options=read_options), warn=warn)
-
-
-def comp_files(specs, *, mattes=(), offsets=(), read_options=None, method="auto", z_filter="closest",
-               with_coverage=False, log=None, warn=None):
-    """Read (flat or deep), attach mattes/offsets, ``comp`` (what ``rgbaz comp`` runs).
-
-    If any input is deep, all inputs are deep-merged and flattened by
-    :func:`rgbaz.ops.deep.merge_flatten` instead (the deep samples carry
-    their own depth order; no coverage estimate is needed).
-    """
-    layers = load_inputs(specs, mattes=mattes, offsets=offsets, need_z=True, allow_deep=True,
-                         read_options=read_options)
-    if any(isinstance(layer, DeepLayer) for layer in layers):
-        if with_coverage:
-            raise UsageError("--debug-coverage needs flat inputs (deep inputs are merged, not covered)")
-        if log:
-            log("comp: deep input(s): deep merge and flatten")
-        return merge_flatten(layers)
-    return comp(layers, method=method, z_filter=z_filter, with_coverage=with_coverage, log=log, warn=warn)

@@ -115,9 +115,10 @@ def _outcome_of(frame, index: int, total: int, inputs, output, msgs: Messages, t
     o = Outcome(frame, index, total, FAILED if error else DONE, list(inputs), output,
                 seconds=time.perf_counter() - t, warnings=list(msgs.warnings), logs=list(msgs.logs))
     if error is not None:
-        from .runner import describe_error, format_traceback
+        from ..core.errors import describe
+        from .runner import format_traceback
 
-        o.error, o.exit_code = describe_error(error)
+        o.error, o.exit_code = describe(error)
         o.traceback = format_traceback(error)
     return o
 

@@ -38,7 +38,7 @@ import time
 import uuid
 from dataclasses import replace
 
-from ..core.errors import RgbazError, UsageError, WorkError
+from ..core.errors import RgbazError, UsageError, WorkError, describe
 from .commands import StaticCache, prepare, stages
 from .task import DONE, FAILED, FrameTask, Messages, Outcome
 
@@ -59,18 +59,6 @@ def cache_for(shot_id) -> StaticCache:
     return c
 
 
-def describe_error(e: BaseException) -> tuple[str, int]:
-    """(one-line message, exit code) of a frame's failure, as the CLI would print it."""
-    if isinstance(e, RgbazError):
-        return str(e).replace("\n", " "), e.exit_code
-    if isinstance(e, MemoryError):
-        return "out of memory", 1
-    if isinstance(e, OSError):
-        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
-        return f"{where}{e.strerror or e}", 1
-    return f"internal error: {type(e).__name__}: {e}".replace("\n", " "), 1
-
-
 def format_traceback(e: BaseException) -> str | None:
     """The traceback of ``e`` as text (what ``--debug`` prints for a failed frame), None without one."""
     if e.__traceback__ is None:
@@ -87,7 +75,7 @@ def _outcome(task: FrameTask, msgs: Messages, timings: dict, error: BaseExceptio
                 stdout=list(msgs.stdout), timings=dict(timings))
     if error is not None:
         o.status = FAILED
-        o.error, o.exit_code = describe_error(error)
+        o.error, o.exit_code = describe(error)  # what the CLI would print
         o.traceback = trace or format_traceback(error)
     return o
 
@@ -297,7 +285,10 @@ def _die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="rgbaz-parent-watch", daemon=True).start()
 
 
-def _pool_task(task: FrameTask) -> Outcome:
+def remote_task(task: FrameTask) -> Outcome:
+    """What a worker runs for one frame, a --parallel worker process or a Dask worker alike (importable
+    by name on the workers); a --parallel worker first says which frame it took (a worker that dies
+    names its frame)."""
     if _started is not None:
         _started.put((os.getpid(), task.index))
     return run_task(task, None)
@@ -348,7 +339,7 @@ def _pool_round(ctx, tasks, pending: dict, on_outcome, workers: int, per_worker:
     last: dict[int, int] = {}  # worker pid -> the frame it started last
     broken = False
     try:
-        futures = {pool.submit(_pool_task, t): t for t in tasks}
+        futures = {pool.submit(remote_task, t): t for t in tasks}
         procs.update(getattr(pool, "_processes", None) or {})
         for fut in as_completed(futures):
             _drain(started, last)
@@ -467,11 +458,6 @@ def _absolute(task: FrameTask, cwd: str) -> FrameTask:
                    black={fix(k): fix(v) for k, v in task.black.items()})
 
 
-def dask_task(task: FrameTask) -> Outcome:
-    """What a Dask worker runs for one frame (importable by name on the workers)."""
-    return run_task(task, None)
-
-
 def _connect_deadline(timeout: float) -> float:
     """Seconds to wait for a scheduler: ``timeout``, or Dask's own connect timeout when shorter."""
     try:
@@ -535,7 +521,7 @@ def run_dask(items, on_outcome, address, timeout: float = 10.0):
     try:
         run = uuid.uuid4().hex[:8]
         cwd = os.getcwd()
-        futures = {client.submit(dask_task, _absolute(t, cwd), key=f"rgbaz-{t.command}-{t.frame}-{run}",
+        futures = {client.submit(remote_task, _absolute(t, cwd), key=f"rgbaz-{t.command}-{t.frame}-{run}",
                                  pure=False): t for t in tasks}
         for fut in as_completed(list(futures)):
             task = futures[fut]
