@@ -104,9 +104,9 @@ class Run:
         input, :func:`rgbaz.shot.commands.metadata_keywords`) and the command line.
         An index past the ``n_inputs`` inputs is a UsageError, before any work (None: the inputs
         are known per frame only; the frame checks)."""
-        if self.metadata_from is not None and n_inputs is not None and self.metadata_from >= n_inputs:
-            raise click.UsageError(f"--metadata-from {self.metadata_from}: no such input ({n_inputs} input"
-                                   f"{'s' if n_inputs != 1 else ''}, counted from 0)")
+        if n_inputs is not None:
+            from rgbaz.shot.commands import check_metadata_from
+            check_metadata_from(self.metadata_from, n_inputs)
         return dict(metadata_from=self.metadata_from, command_line=self.command_line)
 
     def read_options(self) -> dict:
@@ -129,10 +129,10 @@ class Run:
         request.frames = self.frames
         request.missing = self.missing
         request.skip_existing = self.skip_existing
-        settings = ShotSettings(parallel=self.parallel, scheduler=self.scheduler, threads=self.threads,
+        settings = ShotSettings(parallel=self.parallel, scheduler=self.scheduler,
                                 quiet=self.quiet, verbose=self.verbose, debug=self.debug,
                                 bar=frame_bar if self.progress() else None,
-                                json_log=self.json_log, no_clobber=self.no_clobber, warn=self.warn,
+                                json_log=self.json_log, warn=self.warn,
                                 log=self.log, echo=click.echo,
                                 err=lambda line: click.echo(line, err=True), out=click.echo)
         code = run_shot(request, settings)
@@ -143,6 +143,17 @@ class Run:
 def frame_bar(total: int, label: str):
     """The shot's progress bar over frames, on stderr (the library asks for it through ``ShotSettings.bar``)."""
     return click.progressbar(length=total, label=label, file=click.get_text_stream("stderr"))
+
+
+def _tell_the_group(vals: dict) -> None:
+    """-v/-q and --debug of the command onto the group's context object (:class:`rgbaz.cli.main.State`),
+    where the error handler and the warning printer read them (a command run on its own has none)."""
+    ctx = click.get_current_context(silent=True)
+    state = ctx.find_root().obj if ctx is not None else None
+    if state is None or not hasattr(state, "verbosity"):
+        return
+    state.verbosity = (vals.get("verbose") or 0) - (1 if vals.get("quiet") else 0)
+    state.debug = state.debug or os.environ.get("RGBAZ_DEBUG") == "1"
 
 
 def _collect(kwargs, names):
@@ -168,6 +179,7 @@ def common(output: bool = True, output_required: bool = True):
                                      *(SHOT_FIELDS if _has_shot_options(f, wrapper) else ())))
             if vals.pop("debug", None):  # after the command as before it: the group's RGBAZ_DEBUG (Run.debug)
                 os.environ["RGBAZ_DEBUG"] = "1"
+            _tell_the_group(vals)
             half, flt = vals.pop("colour_half", False), vals.pop("colour_float", False)
             if half and flt:  # not "the last one wins"
                 raise click.UsageError("--half and --float contradict each other: give one of them")
@@ -306,13 +318,46 @@ def shot_options(f=None, *, listing: bool = False):
     return f
 
 
+class AttachmentType(click.ParamType):
+    """``[INDEX=]VALUE`` of --matte and --offset, parsed once, here, into a
+    :class:`rgbaz.ops.composite.Attachment` (an offset's value into (dx, dy)); the index is checked
+    against the inputs by :func:`check_attachments`, once the inputs are known."""
+
+    def __init__(self, what: str, offset: bool = False):
+        self.what, self.offset = what, offset
+        self.name = what.lstrip("-")
+
+    def convert(self, value, param, ctx):
+        from rgbaz.ops.composite import Attachment, parse_attachment, parse_offset
+
+        if isinstance(value, Attachment):
+            return value
+        return parse_attachment(value, self.what, value=parse_offset if self.offset else None)
+
+
 def attachments(f):
-    """--matte and --offset, shared by over, zmin and comp."""
-    f = click.option("--offset", "offsets", multiple=True, metavar="[INDEX=]X,Y",
-                     help="Move input INDEX (0-based, default 0) by X,Y pixels (a sprite offset). "
-                          "Repeatable.")(f)
-    f = click.option("--matte", "mattes", multiple=True, metavar="[INDEX=]FILE[:CHANNEL]",
-                     help="Multiply input INDEX (0-based, default 0) by a one-bit or grey matte from "
-                          "another file (CHANNEL defaults to A, else Y, else R), in the input's own "
-                          "pixel coordinates (before --offset). Repeatable.")(f)
-    return f
+    """--matte and --offset, shared by over, zmin and comp: tuples of
+    :class:`rgbaz.ops.composite.Attachment`, checked against the inputs before any work."""
+    @functools.wraps(f)
+    def wrapper(*args, **kwargs):
+        check_attachments(kwargs["inputs"], kwargs["mattes"], kwargs["offsets"])
+        return f(*args, **kwargs)
+
+    wrapper = click.option("--offset", "offsets", multiple=True, metavar="[INDEX=]X,Y",
+                           type=AttachmentType("--offset", offset=True),
+                           help="Move input INDEX (0-based, default 0) by X,Y pixels (a sprite offset). "
+                                "Repeatable.")(wrapper)
+    wrapper = click.option("--matte", "mattes", multiple=True, metavar="[INDEX=]FILE[:CHANNEL]",
+                           type=AttachmentType("--matte"),
+                           help="Multiply input INDEX (0-based, default 0) by a one-bit or grey matte from "
+                                "another file (CHANNEL defaults to A, else Y, else R), in the input's own "
+                                "pixel coordinates (before --offset). Repeatable.")(wrapper)
+    return wrapper
+
+
+def check_attachments(inputs, mattes, offsets):
+    """Each --matte and --offset names an input that exists, and no input gets two."""
+    from rgbaz.ops.composite import check_attachments as check
+
+    check(mattes, "--matte", len(inputs))
+    check(offsets, "--offset", len(inputs))

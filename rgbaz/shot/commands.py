@@ -111,43 +111,29 @@ def _layer(task, cache, spec: str, key, load, need_z=False):
 # --------------------------------------------------------------------------- over, zmin, comp
 
 def _attachments(task):
-    from ..ops.composite import parse_attachment, parse_offset
-
-    n = len(task.inputs)
-    matte_of, offset_of = {}, {}
-    for text in task.files.get("mattes") or ():
-        k, v = parse_attachment(text, "--matte", n)
-        if k in matte_of:
-            raise UsageError(f"--matte given twice for input {k}")
-        matte_of[k] = v
-    for text in task.options.get("offsets") or ():
-        k, v = parse_attachment(text, "--offset", n)
-        if k in offset_of:
-            raise UsageError(f"--offset given twice for input {k}")
-        parse_offset(v)
-        offset_of[k] = v
-    return matte_of, offset_of
+    """This frame's mattes (input index -> FILE[:CHANNEL]) and offsets (input index -> (dx, dy)): the
+    CLI's :class:`rgbaz.ops.composite.Attachment`, already checked against the inputs."""
+    return ({a.index: a.value for a in task.files.get("mattes") or ()},
+            {a.index: a.value for a in task.options.get("offsets") or ()})
 
 
 def _read_layers(task, cache, need_z: bool, allow_deep: bool):
     """The inputs with their mattes and sprite offsets, each input read on its own so that a static
     one (with a static matte) is read once for the whole shot."""
-    from ..ops.composite import load_inputs
+    from ..ops.composite import load_input
 
     ro = dict(task.options.get("read_options") or {})
     matte_of, offset_of = _attachments(task)
     layers = []
     for k, spec in enumerate(task.inputs):
-        mattes = (f"0={matte_of[k]}",) if k in matte_of else ()
-        offsets = (f"0={offset_of[k]}",) if k in offset_of else ()
+        matte, offset = matte_of.get(k), offset_of.get(k)
 
-        def load(spec=spec, mattes=mattes, offsets=offsets):
-            return load_inputs([spec], mattes=mattes, offsets=offsets, need_z=need_z, allow_deep=allow_deep,
-                               read_options=ro)[0]
+        def load(spec=spec, matte=matte, offset=offset, k=k):
+            return load_input(spec, matte=matte, offset=offset, need_z=need_z, allow_deep=allow_deep,
+                              read_options=ro, index=k)
 
-        matte_static = k not in matte_of or matte_of[k] in task.static
-        key = ("layer", spec, mattes, offsets, need_z, allow_deep, tuple(sorted(ro.items())))
-        if spec in task.static and not matte_static:
+        key = ("layer", spec, matte, offset, need_z, allow_deep, tuple(sorted(ro.items())))
+        if spec in task.static and matte is not None and matte not in task.static:
             layers.append(load())
         else:
             layers.append(_layer(task, cache, spec, key, load, need_z))
@@ -193,20 +179,23 @@ def compute_comp(task, layers, msgs):
     return out if with_coverage else (out, None)
 
 
-def _metadata_index(task) -> int | None:
-    """``--metadata-from``'s index, checked against this frame's inputs (UsageError past the last)."""
-    index = (task.options.get("metadata") or {}).get("metadata_from")
-    if index is not None and index >= len(task.inputs):
-        n = len(task.inputs)
-        raise UsageError(f"--metadata-from {index}: no such input ({n} input{'s' if n != 1 else ''}, "
+def check_metadata_from(index: int | None, n_inputs: int) -> None:
+    """``--metadata-from INDEX`` names one of ``n_inputs`` inputs, or UsageError before the work: the
+    CLI checks it once where the inputs are known, blur per frame (only a frame knows its sub-frames)."""
+    if index is not None and index >= n_inputs:
+        raise UsageError(f"--metadata-from {index}: no such input ({n_inputs} input{'s' if n_inputs != 1 else ''}, "
                          "counted from 0)")
-    return index
+
+
+def _metadata_index(task) -> int | None:
+    """``--metadata-from``'s index (checked before the work, :func:`check_metadata_from`)."""
+    return (task.options.get("metadata") or {}).get("metadata_from")
 
 
 def metadata_keywords(task, spec_of=None) -> dict:
-    """The writers' metadata keywords for this frame (:mod:`rgbaz.io.metadata`): the attributes of
-    this frame's input ``--metadata-from`` (None: each output keeps its layer's own, the first
-    input's) and the rgbaz command line.  ``spec_of`` maps an input to the file to read (a view's)."""
+    """The writers' metadata keywords for this frame (:mod:`rgbaz.io.metadata`): ``attributes_from``,
+    the attributes of this frame's input ``--metadata-from`` (None: each output keeps its layer's own,
+    the first input's) and the rgbaz command line.  ``spec_of`` maps an input to the file to read (a view's)."""
     from ..io import read_attributes
 
     index = _metadata_index(task)
@@ -215,7 +204,7 @@ def metadata_keywords(task, spec_of=None) -> dict:
         spec = task.inputs[index]
         spec = task.black.get(spec, spec)  # a missing frame (--missing black): the template's header
         source = read_attributes(spec_of(spec) if spec_of else spec)
-    return dict(metadata_from=source, command_line=(task.options.get("metadata") or {}).get("command_line"))
+    return dict(attributes_from=source, command_line=(task.options.get("metadata") or {}).get("command_line"))
 
 
 def write_flat(task, layer, msgs):
@@ -298,13 +287,12 @@ def compute_flatten(task, _, msgs):
 # --------------------------------------------------------------------------- blur
 
 def compute_blur(task, _, msgs):
-    from ..ops.blur import blur_subframes, blur_vectors, make_shutter, parse_times
+    from ..ops.blur import Shutter, blur_subframes, blur_vectors, parse_times
 
     o = task.options
     specs = list(task.inputs)
-    _metadata_index(task)  # a bad --metadata-from before the work (the sub-frames are known only here)
-    shutter = make_shutter(o.get("shape", "box"), angle=o.get("shutter_angle"),
-                           offset=o.get("shutter_offset", "centre"), open=o.get("open"), close=o.get("close"))
+    check_metadata_from(_metadata_index(task), len(specs))  # before the work (the sub-frames are known only here)
+    shutter = o.get("shutter") or Shutter()  # the CLI's make_shutter (default: 360 degrees, centred, box)
     static = task.files.get("static")
     ro = o.get("read_options")
     if o.get("vectors"):
