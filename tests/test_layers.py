@@ -18,7 +18,8 @@ ROOT = Path(__file__).resolve().parent.parent / "rgbaz"
 #: floor name -> its rank (higher may import lower); a module's floor is its first sub-package
 FLOORS = {"core": 0, "kernels": 1, "io": 2, "ops": 3, "shot": 4, "apps": 5, "cli": 6}
 #: modules outside the floors: the package's face, which may reach every floor (lazily)
-FACE = {"rgbaz", "rgbaz.__main__"}
+#: (rgbaz.api is the public API's functions: each imports the floor it runs, lazily, as the package does)
+FACE = {"rgbaz", "rgbaz.__main__", "rgbaz.api"}
 
 
 def _module_name(path: Path) -> str:

@@ -208,6 +208,9 @@ def _run(argv: list, debug: bool):
     global _quiet
     _quiet = "-q" in argv or "--quiet" in argv
     warnings.showwarning = _show_warning
+    from rgbaz.core.messages import install_one_line
+
+    install_one_line(lambda: _quiet)  # the library's warnings without a callback: logging records, one line each
     from rgbaz.core.errors import Interrupted, RgbazError, describe
 
     try:

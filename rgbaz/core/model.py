@@ -106,6 +106,19 @@ class Window:
         return [self.x0, self.y0, self.x1, self.y1]
 
 
+def _as_window(value, what: str) -> Window:
+    """A :class:`Window` or four integers ``(x0, y0, x1, y1)`` as a Window (UsageError otherwise)."""
+    from .errors import UsageError
+
+    if isinstance(value, Window):
+        return value
+    try:
+        x0, y0, x1, y1 = (int(v) for v in value)
+    except (TypeError, ValueError):
+        raise UsageError(f"{what} must be a Window or (x0, y0, x1, y1), got {value!r}") from None
+    return Window(x0, y0, x1, y1)
+
+
 def union_window(windows) -> Window:
     out = Window(0, 0, -1, -1)
     for w in windows:
@@ -162,6 +175,64 @@ class Layer:
     @property
     def shape(self) -> tuple[int, int]:
         return self.data_window.shape
+
+    @classmethod
+    def from_arrays(cls, rgba, z=None, window: Window | tuple | None = None,
+                    display_window: Window | tuple | None = None, channel_types: dict | None = None,
+                    name: str = "") -> Layer:
+        """A layer from numpy arrays: ``rgba`` ``(H, W, 4)`` premultiplied (``(H, W, 3)``: opaque, A = 1),
+        ``z`` ``(H, W)`` or None.
+
+        ``window`` is the data window (a :class:`Window` or ``(x0, y0, x1, y1)``;
+        default ``(0, 0, W - 1, H - 1)``), ``display_window`` defaults to it.
+        Colour stays float16 when given as float16, other dtypes become
+        float32; Z is float32.  ``channel_types`` (``{"R": "half", ...}``, what
+        a written file uses unless ``colour_type`` says otherwise) defaults to
+        the arrays' own.  Shapes and dtypes that do not fit are a
+        :class:`~rgbaz.core.errors.UsageError` saying which.
+
+        >>> layer = Layer.from_arrays(np.ones((2, 3, 4), np.float16), z=np.full((2, 3), 5.0))
+        >>> layer.data_window, layer.rgba.dtype, layer.z.dtype, layer.channel_types["R"]
+        (Window(x0=0, y0=0, x1=2, y1=1), dtype('float16'), dtype('float32'), 'half')
+        >>> Layer.from_arrays(np.zeros((2, 2)))
+        Traceback (most recent call last):
+        ...
+        rgbaz.core.errors.UsageError: rgba must be an (H, W, 4) or (H, W, 3) array, got shape (2, 2)
+        """
+        from .errors import UsageError
+
+        rgba = np.asarray(rgba)
+        if rgba.ndim != 3 or rgba.shape[2] not in (3, 4):
+            raise UsageError(f"rgba must be an (H, W, 4) or (H, W, 3) array, got shape {rgba.shape}")
+        if rgba.dtype.kind not in "fiub":
+            raise UsageError(f"rgba must hold numbers, got dtype {rgba.dtype}")
+        dtype = np.float16 if rgba.dtype == np.float16 else np.float32
+        if rgba.shape[2] == 3:
+            rgba = np.concatenate([rgba.astype(dtype), np.ones(rgba.shape[:2] + (1,), dtype)], axis=2)
+        rgba = np.ascontiguousarray(rgba, dtype)
+        h, w = rgba.shape[:2]
+        if z is not None:
+            z = np.asarray(z)
+            if z.shape != (h, w):
+                raise UsageError(f"z must be an (H, W) array matching rgba's {(h, w)}, got shape {z.shape}")
+            if z.dtype.kind not in "fiu":
+                raise UsageError(f"z must hold numbers, got dtype {z.dtype}")
+            z = np.ascontiguousarray(z, np.float32)
+        data = _as_window(window, "window") if window is not None else Window(0, 0, w - 1, h - 1)
+        if data.shape != (h, w):
+            raise UsageError(f"window {data.as_list()} is {data.width}x{data.height}; the arrays are {w}x{h}")
+        disp = _as_window(display_window, "display_window") if display_window is not None else data
+        if disp.is_empty:
+            raise UsageError(f"display_window {disp.as_list()} is empty")
+        kind = "half" if dtype == np.float16 else "float"
+        types = {c: kind for c in COLOUR}
+        if z is not None:
+            types["Z"] = "float"
+        for c, t in (channel_types or {}).items():
+            if t not in ("half", "float", "uint"):
+                raise UsageError(f"channel_types[{c!r}] must be half, float or uint, got {t!r}")
+            types[c] = t
+        return cls(rgba=rgba, z=z, data_window=data, display_window=disp, channel_types=types, name=name)
 
     def with_window(self, data_window: Window) -> Layer:
         return replace(self, data_window=data_window)

@@ -18,15 +18,16 @@ through OpenImageIO and the OpenEXR bindings) uses :mod:`~rgbaz.io.deep`
 from ..core.formats import COMPRESSIONS, DEEP_READ_COMPRESSIONS, DEEP_WRITE_COMPRESSIONS
 from .atomic import AtomicTarget, atomic_write
 from .channels import ChannelPlan, plan_channels
-from .exr import (PartChoice, choose_part, layer_channels, open_input, read, read_attributes,
+from .exr import (PartChoice, as_layer, choose_part, layer_channels, open_input, read, read_attributes,
                   read_channels, read_layer, spec_channel_types, spec_windows, write_layer, write_parts,
                   write_preview)
 from .image import check_output, is_exr_path, is_preview_path, write_image
-from .paths import local_path, split_spec, view_spec
+from .paths import as_spec, local_path, split_spec, view_spec
 from .validate import check_file
 
 __all__ = [
-    "AtomicTarget", "COMPRESSIONS", "ChannelPlan", "DEEP_READ_COMPRESSIONS", "DEEP_WRITE_COMPRESSIONS",
+    "AtomicTarget", "COMPRESSIONS", "ChannelPlan", "DEEP_READ_COMPRESSIONS", "DEEP_WRITE_COMPRESSIONS", "as_layer",
+    "as_spec",
     "PartChoice", "atomic_write", "check_file", "check_output", "choose_part", "is_exr_path",
     "is_preview_path", "layer_channels", "local_path", "open_input", "plan_channels", "read",
     "read_attributes", "read_channels", "read_deep", "read_deep_counts", "read_layer", "spec_channel_types",

@@ -34,7 +34,7 @@ from .exrwrite import SHARED, PartBytes, check_shared, check_tile, part_from_fil
 from .image import is_exr_path, require_exr, write_image
 from .metadata import (REQUIRED_VIEWING, RESERVED, fill_reserved, layer_attributes, merge_source, needs_long_names,
                        output_records, pack_records, required_viewing, reserve, selected_view)
-from .paths import local_path, split_spec
+from .paths import as_spec, local_path, split_spec
 from .quiet import library_output, library_warning
 from .tempfiles import temp_prefix
 from .validate import check_file, check_written
@@ -314,6 +314,30 @@ def read(spec_str: str, **kw) -> Layer | DeepLayer:
     """
     path, name = split_spec(spec_str)
     return _read_checked(spec_str, path, name, _checked(path), kw, deep=True)
+
+
+def as_layer(x, *, deep: bool = True, what: str = "input", **read_options) -> Layer | DeepLayer:
+    """What every operation of the public API does with an input: a :class:`Layer` or :class:`DeepLayer`
+    as it is, a file name (``str`` or :class:`os.PathLike`, ``FILE[:NAME]``) read with ``read_options``
+    (:func:`read`; :func:`read_layer` when ``deep`` is False, which refuses a deep part).
+
+    A bare numpy array (or anything else) is a :class:`~rgbaz.core.errors.UsageError` that says how to
+    make a layer of it (:meth:`Layer.from_arrays`).
+
+    >>> import numpy as np
+    >>> as_layer(np.zeros((2, 2, 4)))  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    rgbaz.core.errors.UsageError: input is a numpy array, not a layer: make one with rgbaz.Layer.from_arrays(...)
+    """
+    if isinstance(x, (Layer, DeepLayer)):
+        return x
+    if isinstance(x, np.ndarray):
+        raise UsageError(f"{what} is a numpy array, not a layer: make one with rgbaz.Layer.from_arrays(rgba, z=...)")
+    if not isinstance(x, (str, os.PathLike)):
+        raise UsageError(f"{what} must be a Layer, a DeepLayer or a file name, got {type(x).__name__}")
+    spec = as_spec(x, what)
+    return read(spec, **read_options) if deep else read_layer(spec, **read_options)
 
 
 def _read_checked(spec_str: str, path: str, name: str | None, parts: list, kw: dict, *, deep: bool):
@@ -669,12 +693,11 @@ def _colour_channel(a: np.ndarray, dt, name: str) -> np.ndarray:
     if out.size and int(out.view(np.uint16).max()) >= 0x7C00:
         n = int(np.count_nonzero(np.isinf(out) & np.isfinite(a)))
         if n:
-            import warnings
+            from ..core.messages import warn
 
-            from ..core.errors import RgbazWarning
             # colour is half by --half or by default (cards, half inputs): say how to keep the values
-            warnings.warn(RgbazWarning(f"{n} value(s) of {name} exceed the half range (65504) and are written "
-                                       "as inf (colour is written as half; --float keeps them)"), stacklevel=4)
+            warn(f"{n} value(s) of {name} exceed the half range (65504) and are written "
+                 "as inf (colour is written as half; --float keeps them)")
     return out
 
 

@@ -21,6 +21,25 @@ from .tempfiles import anonymous_file
 EXR_MAGIC = b"\x76\x2f\x31\x01"
 
 
+def as_spec(x, what: str = "input") -> str:
+    """A layer spec (``FILE[:NAME]``) from a ``str`` or an :class:`os.PathLike`; anything else (a layer, an
+    array) is a :class:`~rgbaz.core.errors.UsageError` naming ``what``: the operations that stream their
+    inputs from files take only paths.
+
+    >>> import pathlib
+    >>> as_spec(pathlib.Path("a.exr"))
+    'a.exr'
+    """
+    from ..core.errors import UsageError
+
+    if isinstance(x, str):
+        return x
+    if isinstance(x, os.PathLike):
+        path = os.fspath(x)
+        return path if isinstance(path, str) else os.fsdecode(path)
+    raise UsageError(f"{what} must be a file name (str or path), got {type(x).__name__}")
+
+
 def split_spec(spec: str) -> tuple[str, str | None]:
     """Split ``FILE:NAME`` into its path and NAME (None if there is none).
 

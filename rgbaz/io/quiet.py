@@ -151,10 +151,8 @@ def library_output():
 
 def library_warning(said: Said, path: str, *names: str) -> None:
     """What a library printed during a read that still succeeded, as one rgbaz warning."""
-    import warnings
-
-    from ..core.errors import RgbazWarning
+    from ..core.messages import warn
 
     line = said.first_line(path, *names)
     if line:
-        warnings.warn(RgbazWarning(f"{path}: {line}"), stacklevel=3)
+        warn(f"{path}: {line}")

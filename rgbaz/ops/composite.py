@@ -45,6 +45,7 @@ from ..kernels.aot import kernels
 from ..kernels.codes import (FLAG_CONFUSED, FLAG_EXAMINED, HALF_TO_FLOAT, MODE_ANALYTIC, MODE_AUTO, MODE_SUBSAMPLE,
                              interleaved_iterations)
 from ..core.limits import check_union
+from ..core.messages import warn as warn_message
 from ..core.model import COLOUR, DeepLayer, Layer, Window, empty_pixels
 from .align import display_mismatch, offset_layer, require_z
 from .deep import merge_flatten
@@ -219,17 +220,6 @@ def _overflow_message(what: str, channels) -> str:
             "(65504) in the result; computed and written as float instead of inf")
 
 
-def warn_or_warning(warn, msg: str) -> None:
-    """``warn(msg)`` when the caller gave a callback, else a :class:`~rgbaz.core.errors.RgbazWarning`."""
-    if warn is not None:
-        warn(msg)
-    else:
-        import warnings
-
-        from ..core.errors import RgbazWarning
-        warnings.warn(RgbazWarning(msg), stacklevel=3)
-
-
 def over(layers, *, warn=None) -> Layer:
     """``layers[0] over layers[1] over ...`` (premultiplied Porter-Duff over, seed A.6).
 
@@ -244,7 +234,7 @@ def over(layers, *, warn=None) -> Layer:
     out = _over(layers, warn)
     lost = half_overflow(out, layers)
     if lost:
-        warn_or_warning(warn, _overflow_message("over", lost))
+        warn_message(_overflow_message("over", lost), warn)
         out = _over(_as_float(layers), None)
     return out
 
@@ -386,7 +376,7 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
     out = _comp(layers, warn=warn, **kw)
     lost = half_overflow(out[0] if with_coverage else out, layers)
     if lost:
-        warn_or_warning(warn, _overflow_message("comp", lost))
+        warn_message(_overflow_message("comp", lost), warn)
         out = _comp(_as_float(layers), warn=None, **kw)
     return out
 

@@ -295,11 +295,10 @@ def _flatten_tidy(deep: DeepLayer, col: np.ndarray, extra_names, z_rule: str, cu
     if dtype == np.float16:
         lost = beyond_half(out_col[:, :4])
         if lost:
-            import warnings
+            from ..core.messages import warn
 
-            from ..core.errors import RgbazWarning
-            warnings.warn(RgbazWarning(f"flatten: {', '.join(COLOUR[k] for k in lost)} exceed the half range "
-                                       "(65504) in the result; written as float instead of inf"), stacklevel=3)
+            warn(f"flatten: {', '.join(COLOUR[k] for k in lost)} exceed the half range "
+                 "(65504) in the result; written as float instead of inf")
             dtype = np.float32
             types = dict.fromkeys(COLOUR, "float")
     rgba = out_col[:, :4].reshape(h, w, 4).astype(dtype)

@@ -63,6 +63,7 @@ class ShotSettings:
     echo: object = None
     err: object = None  # shots: how a line reaches stderr / stdout (default: print)
     out: object = None
+    outcomes: list | None = None  # a list: every frame's Outcome is appended to it (rgbaz.run_shot's result)
 
 
 def _which(settings: ShotSettings) -> str:
@@ -78,8 +79,9 @@ def _which(settings: ShotSettings) -> str:
     return "pipeline" if settings.pipeline else "serial"
 
 
-def run_plain(task: FrameTask, settings: ShotSettings):
-    """A plain single-frame run: the same stages, messages printed at once, errors raised as they are."""
+def run_plain(task: FrameTask, settings: ShotSettings) -> Outcome:
+    """A plain single-frame run: the same stages, messages printed at once, errors raised as they are;
+    returns the frame's outcome."""
     from .commands import StaticCache, stages
 
     read, compute, write = stages(task.command)
@@ -92,6 +94,7 @@ def run_plain(task: FrameTask, settings: ShotSettings):
         _record_failure(_plain_record, task, settings, msgs, t, e)
         raise
     _plain_record(task, settings, msgs, t, None)
+    return _outcome_of(task.frame, 1, 1, task.all_inputs(), task.output, msgs, t, None)
 
 
 def _record_failure(write, *args) -> None:
@@ -115,7 +118,8 @@ def _plain_record(task: FrameTask, settings: ShotSettings, msgs: Messages, t: fl
 def _outcome_of(frame, index: int, total: int, inputs, output, msgs: Messages, t: float, error) -> Outcome:
     """The outcome of work that started at ``t`` and ended now, with ``error`` (None: done)."""
     o = Outcome(frame, index, total, FAILED if error else DONE, list(inputs), output,
-                seconds=time.perf_counter() - t, warnings=list(msgs.warnings), logs=list(msgs.logs))
+                seconds=time.perf_counter() - t, warnings=list(msgs.warnings), logs=list(msgs.logs),
+                stdout=list(msgs.stdout))
     if error is not None:
         from .runner import describe_error, format_traceback
 
@@ -237,16 +241,18 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     if not p.shot:
         item = p.items[0]
         if isinstance(item, Outcome):
+            _keep(settings, item)
             return 0
         if req.skip_existing and item.output not in (None, "-") and output_done(item.output):
             if settings.log:
                 settings.log(f"skipped: {item.output} exists (--skip-existing)", 1)
+            skipped = Outcome(item.frame, 1, 1, SKIPPED, item.all_inputs(), item.output, reason="output exists")
             if settings.json_log:  # the frame's record says so, as a shot's would
-                _write_record(settings.json_log, Outcome(item.frame, 1, 1, SKIPPED, item.all_inputs(), item.output,
-                                                         reason="output exists"))
+                _write_record(settings.json_log, skipped)
+            _keep(settings, skipped)
             return 0
         if scheduler in ("pipeline", "serial", "processes"):  # --parallel has nothing to share out
-            run_plain(item, settings)
+            _keep(settings, run_plain(item, settings))
             return 0
         # one frame on a cluster: it says what the single-frame command says; callbacks stay here
         from dataclasses import replace
@@ -258,7 +264,14 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     with _reporting(req.command, len(items), settings, single=not p.shot or items[0].frame is None) as reporter:
         run_items(items, reporter, scheduler=scheduler, workers=settings.parallel, threads=settings.threads,
                   address=settings.scheduler)
+    for o in sorted(reporter.outcomes, key=lambda o: o.index):
+        _keep(settings, o)
     return _summary(reporter, settings)
+
+
+def _keep(settings: ShotSettings, outcome: Outcome) -> None:
+    if settings.outcomes is not None:
+        settings.outcomes.append(outcome)
 
 
 

@@ -1,0 +1,606 @@
+"""The public Python API: every operation of the command line as a function (docs/api.md).
+
+``import rgbaz`` makes these names available lazily (:mod:`rgbaz` imports
+this module only when one is first touched, and each function imports the
+operation it runs only when called), so a script pays for what it uses.
+
+Each operation takes layers (:class:`~rgbaz.core.model.Layer`,
+:class:`~rgbaz.core.model.DeepLayer`) or file names (``str`` or
+:class:`os.PathLike`, ``FILE[:NAME]`` as on the command line; read by
+:func:`rgbaz.io.as_layer`), and returns layers; :func:`write` writes one
+with the command line's metadata rules.  The functions are the library
+calls the command line's stages make (:mod:`rgbaz.shot.commands`), with the
+same reading options, so a script gets the command line's pixels and bytes.
+
+Messages: what an operation would print as ``rgbaz: warning:`` or with
+``-v`` is a record of the :mod:`logging` logger ``rgbaz`` (WARNING, INFO,
+DEBUG; :mod:`rgbaz.core.messages`).  Errors are the command line's:
+:class:`~rgbaz.core.errors.UsageError` (bad arguments),
+:class:`~rgbaz.core.errors.InputError` (an input that cannot be used),
+:class:`~rgbaz.core.errors.WorkError`, all :class:`~rgbaz.core.errors.RgbazError`.
+
+>>> import numpy as np, rgbaz
+>>> fg = rgbaz.Layer.from_arrays(np.array([[[0.5, 0, 0, 0.5]]], np.float32))
+>>> bg = rgbaz.Layer.from_arrays(np.array([[[0, 0, 1.0, 1.0]]], np.float32))
+>>> rgbaz.over([fg, bg]).rgba[0, 0].tolist()
+[0.5, 0.0, 0.5, 1.0]
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, TypeAlias
+
+from .core.errors import UsageError
+from .core.messages import LOGGER
+from .core.messages import log as _log_message
+from .core.messages import warn as _warn
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from .core.model import DeepLayer, Layer
+    from .ops.composite import Coverage
+    from .ops.shadow import ShadowOptions
+    from .shot.task import Outcome
+
+#: what an operation takes where a layer goes: a layer, or the name of a file to read it from
+LayerLike: TypeAlias = "Layer | DeepLayer | str | os.PathLike"
+#: a file name
+PathLike: TypeAlias = "str | os.PathLike"
+
+__all__ = ["read", "write", "over", "zmin", "comp", "merge", "flatten", "blur", "vector_blur", "shadow", "card",
+           "cards", "diff", "info", "run_shot", "ShotResult", "LayerLike"]
+
+
+def _log(message: str, level: int = 1) -> None:
+    """The operations' ``log`` callback: a ``-v`` (INFO) or ``-vv`` (DEBUG) record."""
+    _log_message(message, level)
+
+
+def _read_options(zero_is_inf: bool, unpremultiplied: bool) -> dict:
+    """The command line's ``--zero-is-inf``/``--unpremultiplied`` (rgbaz.cli.options.Run.read_options)."""
+    return dict(zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied)
+
+
+def _layers(inputs, what: str, **kw) -> list:
+    from .io import as_layer
+
+    if isinstance(inputs, (str, os.PathLike)) or not isinstance(inputs, Sequence):
+        raise UsageError(f"{what} takes a list of layers or file names, got {type(inputs).__name__}")
+    if not inputs:
+        raise UsageError(f"{what} needs at least one input")
+    return [as_layer(x, what=f"{what} input {k}", **kw) for k, x in enumerate(inputs)]
+
+
+def _attach(layers: list, mattes: Mapping | None, offsets: Mapping | None, what: str) -> list:
+    """``--matte K=FILE[:CHANNEL]`` and ``--offset K=X,Y`` as ``{K: matte}`` and ``{K: (X, Y)}``: the matte
+    in the input's own pixels, then the move (as :func:`rgbaz.ops.composite.load_inputs`)."""
+    if not mattes and not offsets:
+        return layers
+    from .core.model import DeepLayer
+    from .io import as_spec
+    from .ops.align import offset_layer
+    from .ops.composite import apply_matte, read_matte
+
+    out = list(layers)
+    for k in sorted(set(mattes or ()) | set(offsets or ())):
+        if not isinstance(k, int) or not 0 <= k < len(out):
+            raise UsageError(f"{what}: no input {k!r} to attach a matte or offset to ({len(out)} inputs)")
+        if isinstance(out[k], DeepLayer):
+            raise UsageError(f"mattes and offsets apply to flat inputs; input {k} is deep")
+        if mattes and k in mattes:
+            out[k] = apply_matte(out[k], *read_matte(as_spec(mattes[k], "matte")))
+        if offsets and k in offsets:
+            try:
+                dx, dy = (int(v) for v in offsets[k])
+            except (TypeError, ValueError):
+                raise UsageError(f"offset of input {k} must be (X, Y) integers, got {offsets[k]!r}") from None
+            out[k] = offset_layer(out[k], dx, dy)
+    return out
+
+
+# --------------------------------------------------------------------------- reading and writing
+
+def read(path: PathLike, *, zero_is_inf: bool = False, unpremultiplied: bool = False, require_z: bool = False,
+         extra: tuple[str, ...] = ()) -> Layer | DeepLayer:
+    """Read layer ``FILE[:NAME]`` (a part, a view or a channel prefix): a :class:`Layer`, or a
+    :class:`DeepLayer` for a deep part (:func:`rgbaz.io.read`).
+
+    The layer carries the file's header attributes (:attr:`Layer.attributes`),
+    which :func:`write` puts on what is made of it.  ``extra`` names other
+    channels to read into :attr:`Layer.extra` (flat parts).
+    """
+    from .io import as_spec
+    from .io import read as read_any
+
+    kw = _read_options(zero_is_inf, unpremultiplied)
+    if require_z:
+        kw["require_z"] = True
+    if extra:
+        kw["extra"] = tuple(extra)
+    return read_any(as_spec(path, "read"), **kw)
+
+
+def _attributes_of(source) -> dict | None:
+    """``metadata_from``: a file's header attributes, a layer's, or a dict of them."""
+    from .core.model import DeepLayer, Layer
+
+    if source is None or isinstance(source, dict):
+        return source
+    if isinstance(source, (Layer, DeepLayer)):
+        return source.attributes
+    from .io import as_spec, read_attributes
+
+    return read_attributes(as_spec(source, "metadata_from"))
+
+
+def write(layer: Layer | DeepLayer, path: PathLike, *, compression: str | None = None,
+          colour_type: str | None = None, no_clobber: bool = False,
+          metadata_from: LayerLike | dict | None = None, command_line: str | None = None,
+          tile: tuple[int, int] | None = None) -> None:
+    """Write ``layer`` atomically (a checked temporary file renamed into place) as the command line does.
+
+    Metadata follows the command line's rules (docs/metadata.md): the header
+    carries the attributes the layer brought from its first input, less those
+    that describe another file, plus ``Software``; ``metadata_from`` (a file
+    name, a layer or a dict of attributes) replaces them, as
+    ``--metadata-from``; ``command_line`` is recorded as ``rgbaz:commandLine``
+    when given (a script writes none).  ``compression`` defaults to the
+    command line's: ``zip`` flat, ``zips`` deep (``zip`` asked of a deep layer
+    is ``zips``).  ``colour_type`` ``half``/``float`` is ``--half``/``--float``.
+    A non-EXR name (``.tif``, ``.png``...) is written by OpenImageIO.
+    """
+    from .core.model import DeepLayer, Layer
+    from .io import as_spec
+
+    out = as_spec(path, "output")
+    meta = dict(metadata_from=_attributes_of(metadata_from), command_line=command_line)
+    if isinstance(layer, DeepLayer):
+        from .io import write_deep
+
+        comp = compression or "zips"
+        write_deep(layer, out, "zips" if comp == "zip" else comp, colour_type=colour_type, no_clobber=no_clobber,
+                   tile=tile, **meta)
+    elif isinstance(layer, Layer):
+        from .io import write_layer
+
+        write_layer(layer, out, compression=compression or "zip", colour_type=colour_type, no_clobber=no_clobber,
+                    tile=tile, **meta)
+    else:
+        raise UsageError(f"write takes a Layer or a DeepLayer, got {type(layer).__name__}")
+
+
+# --------------------------------------------------------------------------- compositing
+
+def over(layers: Sequence[LayerLike], *, mattes: Mapping[int, PathLike] | None = None,
+         offsets: Mapping[int, tuple[int, int]] | None = None, zero_is_inf: bool = False,
+         unpremultiplied: bool = False) -> Layer:
+    """``layers[0] over layers[1] over ...`` (``rgbaz over``; :func:`rgbaz.ops.composite.over`).
+
+    ``mattes`` (``{index: "FILE[:CHANNEL]"}``) and ``offsets`` (``{index: (x, y)}``)
+    are ``--matte`` and ``--offset``.
+    """
+    from .ops.composite import over as run
+
+    ls = _attach(_layers(layers, "over", deep=False, **_read_options(zero_is_inf, unpremultiplied)),
+                 mattes, offsets, "over")
+    return run(ls, warn=_warn)
+
+
+def zmin(layers: Sequence[LayerLike], *, mattes: Mapping[int, PathLike] | None = None,
+         offsets: Mapping[int, tuple[int, int]] | None = None, zero_is_inf: bool = False,
+         unpremultiplied: bool = False) -> Layer:
+    """Per pixel the nearest input (``rgbaz zmin``; :func:`rgbaz.ops.composite.zmin`); every input needs Z."""
+    from .ops.composite import zmin as run
+
+    ls = _attach(_layers(layers, "zmin", deep=False, require_z=True,
+                         **_read_options(zero_is_inf, unpremultiplied)), mattes, offsets, "zmin")
+    return run(ls, warn=_warn)
+
+
+def comp(layers: Sequence[LayerLike], *, method: str = "auto", z_filter: str = "closest",
+         with_coverage: bool = False, mattes: Mapping[int, PathLike] | None = None,
+         offsets: Mapping[int, tuple[int, int]] | None = None, zero_is_inf: bool = False,
+         unpremultiplied: bool = False) -> Layer | tuple[Layer, Coverage]:
+    """Duff's depth composite (``rgbaz comp``; :func:`rgbaz.ops.composite.comp`).
+
+    Any deep input: the inputs are deep-merged and flattened instead
+    (:func:`rgbaz.ops.deep.merge_flatten`), as the command line does.
+    ``with_coverage`` returns ``(layer, coverage)`` (``--debug-coverage``; flat inputs only).
+    """
+    from .core.model import DeepLayer
+    from .ops.composite import comp as run
+
+    ls = _attach(_layers(layers, "comp", require_z=True, **_read_options(zero_is_inf, unpremultiplied)),
+                 mattes, offsets, "comp")
+    if any(isinstance(layer, DeepLayer) for layer in ls):
+        if with_coverage:
+            raise UsageError("with_coverage needs flat inputs (deep inputs are merged, not covered)")
+        from .ops.deep import merge_flatten
+
+        _log("comp: deep input(s): deep merge and flatten")
+        return merge_flatten(ls)
+    return run(ls, method=method, z_filter=z_filter, with_coverage=with_coverage, log=_log, warn=_warn)
+
+
+# --------------------------------------------------------------------------- deep
+
+def merge(layers: Sequence[LayerLike], *, cull: float | None = None, zero_is_inf: bool = False,
+          unpremultiplied: bool = False) -> DeepLayer:
+    """Deep merge of deep and flat layers (``rgbaz merge``; :func:`rgbaz.ops.deep.merge`): every pixel's
+    samples together, tidied; a flat input (which needs Z) joins as one sample per pixel."""
+    from .core.model import Layer
+    from .ops.deep import merge_logged
+
+    ls = _layers(layers, "merge", **_read_options(zero_is_inf, unpremultiplied))
+    for k, layer in enumerate(ls):
+        if isinstance(layer, Layer) and layer.z is None:
+            raise UsageError(f"merge input {k} has no Z, which a deep merge needs")
+    return merge_logged(ls, cull=cull, log=_log)
+
+
+def flatten(layer: LayerLike, *, z_rule: str = "front", cull: float | None = None, zero_is_inf: bool = False,
+            unpremultiplied: bool = False) -> Layer:
+    """Flatten a deep layer front to back (``rgbaz flatten``; :func:`rgbaz.ops.deep.flatten`); ``z_rule`` is
+    ``front``, ``alpha-weighted`` or ``opaque``.  A flat layer passes through tidy unchanged."""
+    from .core.model import DeepLayer, Layer
+    from .ops import deep as ops
+
+    ro = _read_options(zero_is_inf, unpremultiplied)
+    if isinstance(layer, (str, os.PathLike)):
+        from .io import as_spec
+
+        return ops.flatten_file(as_spec(layer, "flatten input"), z_rule=z_rule, cull=cull, read_options=ro,
+                                log=_log)
+    from .io import as_layer
+
+    layer = as_layer(layer, what="flatten input")  # a layer as it is; anything else a UsageError
+    if isinstance(layer, Layer) and layer.z is None:
+        raise UsageError("flatten input has no Z, which a deep layer needs")
+    return ops.flatten(layer if isinstance(layer, DeepLayer) else ops.from_flat(layer), z_rule=z_rule, cull=cull)
+
+
+# --------------------------------------------------------------------------- motion blur
+
+def _shutter(shape: str, shutter_angle, shutter_offset: str, open, close):
+    from .ops.blur import make_shutter
+
+    return make_shutter(shape, angle=shutter_angle, offset=shutter_offset, open=open, close=close)
+
+
+def _blurred(result) -> Layer:
+    """A :class:`~rgbaz.ops.blur.BlurResult`'s layer, what it says logged as the command line prints it."""
+    for w in result.warnings:
+        _warn(w)
+    for n in result.notes:
+        LOGGER.info(n)
+    for n in result.details:
+        _log(n)
+    return result.layer
+
+
+def blur(subframes: Sequence[PathLike], *, times: str | Sequence[float] | None = None, shape: str = "box",
+         shutter_angle: float | None = None, shutter_offset: str = "centre", open: float | None = None,
+         close: float | None = None, static: PathLike | None = None, static_op: str = "auto",
+         strobe_check: bool = True, zero_is_inf: bool = False, unpremultiplied: bool = False) -> Layer:
+    """Sub-frame accumulation (``rgbaz blur``; :func:`rgbaz.ops.blur.blur_subframes`): the files of one
+    frame's sub-frames, in time order, weighted by the shutter.
+
+    The sub-frames are file names: they are read one at a time, so a frame of
+    many sub-frames never holds them all.  ``times`` is ``--times`` (a list of
+    ``len(subframes)`` times, or the text ``"A:B"``).
+    """
+    import numpy as np
+
+    from .io import as_spec
+    from .ops.blur import blur_subframes, parse_times
+
+    if isinstance(subframes, (str, os.PathLike)):
+        raise UsageError("blur takes a list of sub-frame file names")
+    specs = [as_spec(s, f"blur sub-frame {k}") for k, s in enumerate(subframes)]
+    t = None
+    if times is not None:
+        t = parse_times(times, len(specs)) if isinstance(times, str) else np.asarray(times, np.float64)
+        if t.shape != (len(specs),):
+            raise UsageError(f"times: {t.size} times for {len(specs)} sub-frames")
+    result = blur_subframes(specs, shutter=_shutter(shape, shutter_angle, shutter_offset, open, close), times=t,
+                            static=as_spec(static, "static") if static is not None else None, static_op=static_op,
+                            read_options=_read_options(zero_is_inf, unpremultiplied), analyse=strobe_check)
+    return _blurred(result)
+
+
+def vector_blur(layer: LayerLike, vectors: str = "motion", *, u: np.ndarray | None = None,
+                v: np.ndarray | None = None, samples: int = 16, shape: str = "box",
+                shutter_angle: float | None = None, shutter_offset: str = "centre", open: float | None = None,
+                close: float | None = None, vector_scale: float = 1.0, y_up: bool = False,
+                direction: str = "forward", static: LayerLike | None = None, static_op: str = "auto",
+                fill_holes: bool = True, zero_is_inf: bool = False, unpremultiplied: bool = False) -> Layer:
+    """Motion blur along per-pixel vectors (``rgbaz blur --vectors``).
+
+    From a file: the channels ``VECTORS.u``/``VECTORS.v`` of it, scaled by
+    ``vector_scale``, ``y_up`` and ``direction`` as on the command line
+    (:func:`rgbaz.ops.blur.blur_vectors`).  From a layer: ``u`` and ``v``
+    ``(H, W)`` arrays in pixels per frame, v down the rows
+    (:func:`rgbaz.ops.blur.vector_blur`).
+    """
+    from .core.model import Layer
+    from .io import as_layer, as_spec
+    from .ops import blur as ops
+
+    shutter = _shutter(shape, shutter_angle, shutter_offset, open, close)
+    ro = _read_options(zero_is_inf, unpremultiplied)
+    if isinstance(layer, (str, os.PathLike)):
+        if u is not None or v is not None:
+            raise UsageError("u and v are for a layer; a file's vectors are its VECTORS.u/.v channels")
+        if static is not None and not isinstance(static, (str, os.PathLike)):
+            raise UsageError("static: a file name, when the layer is one")
+        return _blurred(ops.blur_vectors(as_spec(layer), vectors, shutter=shutter, samples=samples,
+                                         vector_scale=vector_scale, y_up=y_up, direction=direction,
+                                         static=as_spec(static, "static") if static is not None else None,
+                                         static_op=static_op, read_options=ro, fill_holes=fill_holes))
+    flat = as_layer(layer, deep=False, what="vector_blur input")
+    if u is None or v is None:
+        raise UsageError("vector_blur of a layer needs its motion as u and v arrays (pixels per frame)")
+    import numpy as np
+
+    u, v = (np.ascontiguousarray(a, np.float32) for a in (u, v))
+    if u.shape != flat.shape or v.shape != flat.shape:
+        raise UsageError(f"u and v must be {flat.shape} arrays like the layer's pixels, got {u.shape} and {v.shape}")
+    st = as_layer(static, deep=False, what="static", **ro) if static is not None else None
+    assert isinstance(flat, Layer)
+    out, _info = ops.vector_blur(flat, u, v, shutter=shutter, samples=samples, static=st, static_op=static_op,
+                                 fill_holes=fill_holes)
+    return out
+
+
+# --------------------------------------------------------------------------- shadow
+
+def shadow(casters: Sequence[LayerLike], options: ShadowOptions | None = None, *,
+           light_view: LayerLike | None = None, receiver: LayerLike | None = None, onto: LayerLike | None = None,
+           zero_is_inf: bool = False, unpremultiplied: bool = False, **settings: Any) -> Layer:
+    """A drop-shadow layer of ``casters`` (``rgbaz shadow``; :func:`rgbaz.ops.shadow.drop_shadow`), or with
+    ``onto`` the casters over their shadow over that ground.
+
+    The settings are :class:`rgbaz.ops.shadow.ShadowOptions`' fields, given as
+    ``options`` or as keywords (``light_dir=(0, -1, 0)``, ``method="blob"``...).
+    """
+    from .io import as_layer, as_spec
+    from .ops.shadow import ShadowOptions, drop_shadow, read_light_view
+
+    if options is not None and settings:
+        raise UsageError("give the shadow's settings as options or as keywords, not both")
+    if options is None:
+        try:
+            options = ShadowOptions(**settings)
+        except TypeError as e:
+            raise UsageError(f"shadow: {e}") from None
+    options.validate()
+    ro = _read_options(zero_is_inf, unpremultiplied)
+    cs = _layers(casters, "shadow", deep=False, require_z=True, **ro)
+    lv = None
+    if light_view is not None:
+        lv = (read_light_view(as_spec(light_view, "light_view"), **ro) if isinstance(light_view, (str, os.PathLike))
+              else as_layer(light_view, deep=False, what="light_view"))
+    recv = as_layer(receiver, deep=False, require_z=True, what="receiver", **ro) if receiver is not None else None
+    ground = as_layer(onto, deep=False, what="onto", **ro) if onto is not None else None
+    return drop_shadow(cs, options, light_view=lv, receiver=recv, onto=ground, warn=_warn)
+
+
+# --------------------------------------------------------------------------- cards
+
+def _render(specs: list, like: PathLike, time: float, deep: bool, quality: str, camera_fov, camera_matrix):
+    from .io import as_spec
+    from .io.reference import read_reference
+    from .io.texture import TextureCache
+    from .ops.cards import Quality, render_cards
+
+    ref = read_reference(as_spec(like, "like"), fov=camera_fov,
+                         matrix=tuple(camera_matrix) if camera_matrix is not None else None)
+    return render_cards(specs, ref, float(time), deep=deep, textures=TextureCache(_warn),
+                        quality=Quality.named(quality), log=_log, warn=_warn)
+
+
+def card(image: PathLike | None = None, *, like: PathLike, at: Sequence[float] | None = None, time: float = 0.0,
+         deep: bool = False, quality: str = "normal", camera_fov: float | None = None,
+         camera_matrix: Sequence[float] | None = None, **spec: Any) -> Layer | DeepLayer:
+    """A layer of one textured card in the world of the reference layer ``like`` (``rgbaz card``).
+
+    ``spec`` takes the other fields of :class:`rgbaz.ops.cardspec.CardSpec`
+    (``size=(3, None)``, ``anchor="bottom"``, ``facing="cylindrical"``,
+    ``loop="fire.####.png"``...).  ``deep`` gives a :class:`DeepLayer`.
+    """
+    from .io import as_spec
+    from .ops.cardspec import CardSpec
+
+    fields = dict(spec)
+    if image is not None:
+        fields["image"] = as_spec(image, "image")
+    if at is not None:
+        fields["at"] = tuple(float(c) for c in at)
+    fields.setdefault("label", fields.get("image") or fields.get("loop") or "card")
+    try:
+        s = CardSpec(**fields)
+    except TypeError as e:
+        raise UsageError(f"card: {e}") from None
+    s.validate()
+    return _render([s], like, time, deep, quality, camera_fov, camera_matrix)
+
+
+def cards(card_list: PathLike | Sequence[Any], *, like: PathLike, time: float = 0.0, deep: bool = False,
+          quality: str = "normal", camera_fov: float | None = None,
+          camera_matrix: Sequence[float] | None = None) -> Layer | DeepLayer:
+    """Many cards in one layer (``rgbaz cards``): a card list file (JSON, docs/cards.md), or a list of
+    :class:`~rgbaz.ops.cardspec.CardSpec` or of dicts with the card list's keys (relative file names
+    relative to the working folder)."""
+    from .io import as_spec
+    from .ops.cardspec import CardSpec, read_card_list, spec_from_entry
+
+    if isinstance(card_list, (str, os.PathLike)):
+        specs = read_card_list(as_spec(card_list, "card list"))
+    else:
+        specs = []
+        for k, entry in enumerate(card_list):
+            if isinstance(entry, CardSpec):
+                entry.validate()
+                specs.append(entry)
+            else:
+                specs.append(spec_from_entry(entry, os.getcwd(), f"card {k}"))
+    return _render(specs, like, time, deep, quality, camera_fov, camera_matrix)
+
+
+# --------------------------------------------------------------------------- diff, info
+
+def diff(a: LayerLike, b: LayerLike, *, channels: Sequence[str] | None = None, mask: LayerLike | None = None,
+         mask_channel: str = "A", tolerance: float = 0.0, peak: float = 1.0, zero_is_inf: bool = False,
+         unpremultiplied: bool = False) -> dict:
+    """Compare two flat images channel by channel (``rgbaz diff``): the dict ``rgbaz diff --json`` prints
+    (:func:`rgbaz.ops.metrics.diff_files`; per channel RMSE, PSNR, max error; differing pixels; notes).
+
+    Files are read as the command line reads them; layers are compared as
+    they are (:func:`rgbaz.ops.metrics.diff_layers`).
+    """
+    from .ops import metrics
+
+    names = (a, b) + ((mask,) if mask is not None else ())
+    if all(isinstance(x, (str, os.PathLike)) for x in names):
+        from .io import as_spec
+
+        return metrics.diff_files(as_spec(a), as_spec(b), list(channels) if channels else None,
+                                  mask=as_spec(mask, "mask") if mask is not None else None, mask_channel=mask_channel,
+                                  tolerance=tolerance, peak=peak, zero_is_inf=zero_is_inf,
+                                  unpremultiplied=unpremultiplied)
+    from .core.model import ALPHA_RGB, COLOUR, DEPTH
+    from .io import as_layer
+
+    extra = tuple(c for c in channels or () if c not in COLOUR + DEPTH + ALPHA_RGB)
+    ro = dict(_read_options(zero_is_inf, unpremultiplied), extra=extra)
+    la, lb = (as_layer(x, deep=False, what=w, **ro) for x, w in ((a, "diff A"), (b, "diff B")))
+    m = mw = None
+    if mask is not None:
+        ml = as_layer(mask, deep=False, what="mask", extra=(mask_channel,), colour=False)
+        m = ml.extra.get(mask_channel, metrics.layer_channel(ml, mask_channel))
+        if m is None:
+            raise UsageError(f"mask has no channel '{mask_channel}'")
+        mw = ml.data_window
+    result = metrics.diff_layers(la, lb, list(channels) if channels else None, mask=m, mask_window=mw,
+                                 tolerance=tolerance, peak=peak)
+    result["mask"] = mask if isinstance(mask, str) else None
+    return result
+
+
+def info(path: PathLike, *, stats: bool = True, all_channels: bool = False) -> dict:
+    """What ``rgbaz info --json`` prints of a file: parts, windows, channels, attributes, camera and (with
+    ``stats``) per-channel statistics (:func:`rgbaz.apps.info.describe`)."""
+    from .apps.info import describe
+    from .io import as_spec
+
+    return describe(as_spec(path, "info"), stats=stats, all_channels=all_channels)
+
+
+# --------------------------------------------------------------------------- shots
+
+#: the commands :func:`run_shot` runs, and the keywords each takes besides the shared ones
+SHOT_COMMANDS = ("over", "zmin", "comp", "merge", "flatten", "diff")
+
+
+@dataclass
+class ShotResult:
+    """What :func:`run_shot` returns: the exit status the command line would exit with (0: every frame
+    done or skipped, 1: a frame failed, 2: a frame's input was missing; see :mod:`rgbaz.shot.report`)
+    and one :class:`~rgbaz.shot.task.Outcome` per frame (``frame``, ``status``, ``output``, ``error``,
+    ``warnings``, ``stdout``, ``seconds``)."""
+
+    status: int
+    outcomes: list[Outcome] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == 0
+
+
+def _shot_line(line: str) -> None:
+    """A shot's stderr line (per-frame progress, warnings, errors, the summary) as a logging record."""
+    for prefix, emit in (("rgbaz: warning: ", LOGGER.warning), ("rgbaz: error: ", LOGGER.error)):
+        if line.startswith(prefix):
+            emit(line[len(prefix):])
+            return
+    LOGGER.info(line.removeprefix("rgbaz: "))
+
+
+def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None = None, *,
+             frames: str | None = None, missing: str = "error", skip_existing: bool = False,
+             no_clobber: bool = False, parallel: int = 0, scheduler: Any = None, threads: int = 0,
+             json_log: PathLike | None = None, compression: str | None = None, colour_type: str | None = None,
+             metadata_from: int | None = None, command_line: str | None = None, zero_is_inf: bool = False,
+             unpremultiplied: bool = False, mattes: Mapping[int, PathLike] | None = None,
+             offsets: Mapping[int, tuple[int, int]] | None = None, method: str = "auto", z_filter: str = "closest",
+             cull: float | None = None, z_rule: str = "front", channels: Sequence[str] | None = None,
+             mask: PathLike | None = None, mask_channel: str = "A", tolerance: float = 0.0, peak: float = 1.0,
+             fail: float | None = None) -> ShotResult:
+    """Run a command over frame sequences as the command line does: ``#``/``@``/``%04d`` patterns in the
+    inputs and the output, ``frames`` (``"1001-1100"``, ``"1-50x2"``; default: the frames on disk),
+    ``missing`` (``error``, ``skip``, ``black``, ``hold``), ``skip_existing``, ``parallel`` worker
+    processes or a Dask ``scheduler`` (:func:`rgbaz.shot.run_shot`).
+
+    ``command`` is one of :data:`SHOT_COMMANDS`; the keywords after ``unpremultiplied`` are that
+    command's options (``mattes``/``offsets`` as in :func:`over`; ``method``/``z_filter``: comp;
+    ``cull``: merge and flatten; ``z_rule``: flatten; ``channels`` to ``fail``: diff, whose report of
+    each frame is the outcome's ``stdout``).  Each frame's warnings and progress are records of the
+    logger ``rgbaz``; the result holds every frame's outcome and the exit status.
+
+    A command without a frame pattern is one frame and raises its error as the operation would.
+
+    >>> run_shot("blur", ["a.####.exr"], "b.####.exr")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    rgbaz.core.errors.UsageError: run_shot runs over, ..., diff (not 'blur'); call rgbaz.blur per frame
+    """
+    from .io import as_spec
+    from .shot import ShotRequest, ShotSettings
+    from .shot import run_shot as run
+
+    if command not in SHOT_COMMANDS:
+        raise UsageError(f"run_shot runs {', '.join(SHOT_COMMANDS)} (not {command!r}); call rgbaz.{command} per frame")
+    if isinstance(inputs, (str, os.PathLike)):
+        raise UsageError("run_shot takes a list of inputs")
+    specs = [as_spec(x, f"{command} input {k}") for k, x in enumerate(inputs)]
+    out = as_spec(output, "output") if output is not None else None
+    ro = _read_options(zero_is_inf, unpremultiplied)
+    deep_out = command == "merge"
+    wo = dict(compression=compression or ("zips" if deep_out else "zip"), colour_type=colour_type,
+              no_clobber=no_clobber, display=None, view=None)
+    meta = dict(metadata_from=metadata_from, command_line=command_line)
+    files: dict = {}
+    options: dict = dict(read_options=ro)
+    if command in ("over", "zmin", "comp"):
+        files["mattes"] = [f"{k}={as_spec(v, 'matte')}" for k, v in sorted((mattes or {}).items())]
+        options["offsets"] = [f"{k}={int(x)},{int(y)}" for k, (x, y) in sorted((offsets or {}).items())]
+        if command == "comp":
+            options.update(method=method, z_filter=z_filter)
+    elif command == "merge":
+        options.update(cull=cull, tile=None, views=None, with_flat=False)
+    elif command == "flatten":
+        options.update(z_rule=z_rule, cull=cull)
+    if command == "diff":
+        if len(specs) != 2:
+            raise UsageError(f"diff compares two inputs, got {len(specs)}")
+        files["mask"] = as_spec(mask, "mask") if mask is not None else None
+        options.update(channels=list(channels) if channels else None, mask_channel=mask_channel,
+                       tolerance=tolerance, peak=peak, fail=fail, as_json=True)
+        if fail is not None:
+            from .ops.metrics import check_threshold
+
+            check_threshold(fail)
+    else:
+        options.update(write_options=wo, metadata=meta)
+    req = ShotRequest(command, specs, out, files=files, options=options, frames=frames, missing=missing,
+                      skip_existing=skip_existing)
+    outcomes: list = []
+    settings = ShotSettings(parallel=parallel, scheduler=scheduler, threads=threads,
+                            json_log=as_spec(json_log, "json_log") if json_log is not None else None,
+                            no_clobber=no_clobber, warn=_warn, log=_log, echo=lambda text: None,
+                            err=_shot_line, out=lambda text: None, outcomes=outcomes)
+    status = run(req, settings)
+    return ShotResult(status, outcomes)
