@@ -34,7 +34,14 @@ _EXPORTS = {
     **dict.fromkeys(("RgbazError", "InputError", "UsageError", "WorkError", "RgbazWarning"), "rgbaz.core.errors"),
 }
 
-__all__ = ["__version__", *_EXPORTS]
+# a literal list, as type checkers and linters read it (tests/test_api.py checks it against _EXPORTS)
+__all__ = [
+    "__version__",
+    "read", "write", "over", "zmin", "comp", "merge", "flatten", "blur", "vector_blur", "shadow", "card", "cards",
+    "diff", "info", "run_shot", "ShotResult", "LayerLike",
+    "Layer", "DeepLayer", "Window",
+    "RgbazError", "InputError", "UsageError", "WorkError", "RgbazWarning",
+]
 
 
 def __getattr__(name: str):
