@@ -22,7 +22,9 @@ True
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+#: what ``typing.TYPE_CHECKING`` is, without importing typing (a few ms of every start-up); type checkers
+#: treat a name TYPE_CHECKING as true
+TYPE_CHECKING = False
 
 __version__ = "0.1.0"
 

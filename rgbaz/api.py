@@ -29,15 +29,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, TypeAlias
 
 from .core.errors import UsageError
-from .core.messages import LOGGER
-from .core.messages import log as _log_message
-from .core.messages import warn as _warn
 
+TYPE_CHECKING = False  # typing.TYPE_CHECKING without importing typing (rgbaz/__init__.py)
 if TYPE_CHECKING:
+    import logging
+    from typing import Any, TypeAlias
+
     import numpy as np
 
     from .core.model import DeepLayer, Layer
@@ -54,9 +53,23 @@ __all__ = ["read", "write", "over", "zmin", "comp", "merge", "flatten", "blur", 
            "cards", "diff", "info", "run_shot", "ShotResult", "LayerLike"]
 
 
+def _logger() -> logging.Logger:
+    """The logger ``rgbaz`` (logging is imported when an operation first speaks, not when rgbaz is)."""
+    from .core.messages import logger
+
+    return logger()
+
+
+def _warn(message: str) -> None:
+    """The operations' ``warn`` callback: a WARNING record."""
+    _logger().warning(message)
+
+
 def _log(message: str, level: int = 1) -> None:
     """The operations' ``log`` callback: a ``-v`` (INFO) or ``-vv`` (DEBUG) record."""
-    _log_message(message, level)
+    from .core.messages import log
+
+    log(message, level)
 
 
 def _read_options(zero_is_inf: bool, unpremultiplied: bool) -> dict:
@@ -275,7 +288,7 @@ def _blurred(result) -> Layer:
     for w in result.warnings:
         _warn(w)
     for n in result.notes:
-        LOGGER.info(n)
+        _logger().info(n)
     for n in result.details:
         _log(n)
     return result.layer
@@ -505,15 +518,25 @@ def info(path: PathLike, *, stats: bool = True, all_channels: bool = False) -> d
 SHOT_COMMANDS = ("over", "zmin", "comp", "merge", "flatten", "diff")
 
 
-@dataclass
 class ShotResult:
     """What :func:`run_shot` returns: the exit status the command line would exit with (0: every frame
     done or skipped, 1: a frame failed, 2: a frame's input was missing; see :mod:`rgbaz.shot.report`)
     and one :class:`~rgbaz.shot.task.Outcome` per frame (``frame``, ``status``, ``output``, ``error``,
-    ``warnings``, ``stdout``, ``seconds``)."""
+    ``warnings``, ``stdout``, ``seconds``).
 
-    status: int
-    outcomes: list[Outcome] = field(default_factory=list)
+    >>> ShotResult(2, [])
+    ShotResult(status=2, outcomes=[])
+    """
+
+    # a plain class, not a dataclass: touching rgbaz.run_shot then costs no dataclasses/inspect import
+    __slots__ = ("status", "outcomes")
+
+    def __init__(self, status: int, outcomes: list[Outcome] | None = None):
+        self.status = status
+        self.outcomes = list(outcomes or [])
+
+    def __repr__(self) -> str:
+        return f"ShotResult(status={self.status}, outcomes={self.outcomes!r})"
 
     @property
     def ok(self) -> bool:
@@ -522,11 +545,12 @@ class ShotResult:
 
 def _shot_line(line: str) -> None:
     """A shot's stderr line (per-frame progress, warnings, errors, the summary) as a logging record."""
-    for prefix, emit in (("rgbaz: warning: ", LOGGER.warning), ("rgbaz: error: ", LOGGER.error)):
+    logger = _logger()
+    for prefix, emit in (("rgbaz: warning: ", logger.warning), ("rgbaz: error: ", logger.error)):
         if line.startswith(prefix):
             emit(line[len(prefix):])
             return
-    LOGGER.info(line.removeprefix("rgbaz: "))
+    logger.info(line.removeprefix("rgbaz: "))
 
 
 def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None = None, *,

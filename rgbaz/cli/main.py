@@ -208,9 +208,11 @@ def _run(argv: list, debug: bool):
     global _quiet
     _quiet = "-q" in argv or "--quiet" in argv
     warnings.showwarning = _show_warning
-    from rgbaz.core.messages import install_one_line
+    from rgbaz.core.errors import RgbazWarning
+    from rgbaz.core.messages import print_warnings
 
-    install_one_line(lambda: _quiet)  # the library's warnings without a callback: logging records, one line each
+    # what the library says without a callback (a script's logging records) is this command's warning line
+    print_warnings(lambda msg: _show_warning(msg, RgbazWarning, "", 0))
     from rgbaz.core.errors import Interrupted, RgbazError, describe
 
     try:

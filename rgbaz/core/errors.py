@@ -41,8 +41,9 @@ class WorkError(RgbazError):
 
 
 class RgbazWarning(UserWarning):
-    """Something the user should know about a result that is still written: the CLI prints it as
-    one line, ``rgbaz: warning: what``."""
+    """The category of rgbaz's own warnings where they meet Python's :mod:`warnings` (the CLI's one-line
+    printer, ``rgbaz: warning: what``).  The library says them through callbacks or the logger ``rgbaz``
+    (:mod:`rgbaz.core.messages`), not ``warnings.warn``: a script routes them with :mod:`logging`."""
 
 
 def describe(error: BaseException) -> tuple[str, int]:

@@ -1,15 +1,17 @@
 """What the library says without a caller's callback: records of the stdlib :mod:`logging` logger ``rgbaz``.
 
 An operation given ``warn``/``log`` callbacks (the command line's, a shot
-frame's :class:`~rgbaz.shot.task.Messages`) calls them; without one, a
+frame's :class:`~rgbaz.shot.task.Messages`) calls them.  Without one, a
 warning is a ``WARNING`` record and a ``-v`` line an ``INFO`` (level 1) or
 ``DEBUG`` (level 2 and up) record of the logger ``rgbaz``, so that a script
 routes them as it routes any library's (``logging.basicConfig``, a handler of
 its own).  With no logging configured at all, Python's last-resort handler
-prints warnings on stderr, as :mod:`warnings` would.
+prints warnings on stderr.
 
-The command line (and each of its worker processes) puts :class:`OneLineHandler`
-on the logger instead, which prints ``rgbaz: warning: MESSAGE`` as one line.
+The command line (and each of its worker processes) prints warnings itself
+instead, as ``rgbaz: warning: MESSAGE`` on one line (:func:`print_warnings`):
+it then never imports :mod:`logging`, which would cost every command's
+start-up several milliseconds.
 
 >>> import logging
 >>> seen = []
@@ -17,28 +19,37 @@ on the logger instead, which prints ``rgbaz: warning: MESSAGE`` as one line.
 ...     def emit(self, record):
 ...         seen.append((record.levelname, record.getMessage()))
 >>> handler = Keep()
->>> LOGGER.addHandler(handler)
+>>> logger().addHandler(handler)
 >>> warn("a.exr: 3 NaN pixels")
 >>> warn("said to the callback", seen.append)
->>> LOGGER.removeHandler(handler)
+>>> logger().removeHandler(handler)
 >>> seen
 [('WARNING', 'a.exr: 3 NaN pixels'), 'said to the callback']
 """
 from __future__ import annotations
 
-import logging
 import sys
 
-#: the library's one logger (``logging.getLogger("rgbaz")``)
-LOGGER = logging.getLogger("rgbaz")
+#: the command line's printer of warnings (None: logging records); see :func:`print_warnings`
+_printer = None
+
+
+def logger():
+    """The library's one logger, ``logging.getLogger("rgbaz")`` (logging imported on first use)."""
+    import logging
+
+    return logging.getLogger("rgbaz")
 
 
 def warn(message: str, callback=None) -> None:
-    """``callback(message)`` when the caller gave one, else a ``WARNING`` record of :data:`LOGGER`."""
+    """``callback(message)`` when the caller gave one, else the command line's printer when it set one
+    (:func:`print_warnings`), else a ``WARNING`` record of the logger ``rgbaz``."""
     if callback is not None:
         callback(message)
+    elif _printer is not None:
+        _printer(message)
     else:
-        LOGGER.warning(message)
+        logger().warning(message)
 
 
 def log(message: str, level: int = 1, callback=None) -> None:
@@ -46,32 +57,22 @@ def log(message: str, level: int = 1, callback=None) -> None:
     if callback is not None:
         callback(message, level)
     else:
-        LOGGER.log(logging.INFO if level <= 1 else logging.DEBUG, message)
+        import logging
+
+        logger().log(logging.INFO if level <= 1 else logging.DEBUG, message)
 
 
-class OneLineHandler(logging.Handler):
-    """Warnings (and worse) of :data:`LOGGER` as ``rgbaz: warning: MESSAGE``, one line on stderr; used by the
-    command line and its worker processes, where the library's warnings are the command's."""
-
-    def __init__(self, quiet=lambda: False):
-        super().__init__(logging.WARNING)
-        self._quiet = quiet
-
-    def emit(self, record: logging.LogRecord) -> None:
-        if self._quiet():
-            return
-        text = " ".join(record.getMessage().split())
-        try:
-            print(f"rgbaz: warning: {text}", file=sys.stderr, flush=True)
-        except (OSError, ValueError):
-            pass
+def one_line(message: str) -> None:
+    """Print ``rgbaz: warning: MESSAGE`` as one line on stderr (a worker process's printer)."""
+    text = " ".join(message.split())
+    try:
+        print(f"rgbaz: warning: {text}", file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
 
 
-def install_one_line(quiet=lambda: False) -> None:
-    """Put a :class:`OneLineHandler` (only one) on :data:`LOGGER`, which then no longer propagates: a
-    command's warnings are printed once, in its own format."""
-    for h in list(LOGGER.handlers):
-        if isinstance(h, OneLineHandler):
-            LOGGER.removeHandler(h)
-    LOGGER.addHandler(OneLineHandler(quiet))
-    LOGGER.propagate = False
+def print_warnings(printer=one_line) -> None:
+    """Have the warnings said without a callback printed by ``printer(message)`` (None: logging records
+    again): what the command line and its worker processes do, where they are the command's warnings."""
+    global _printer
+    _printer = printer

@@ -271,10 +271,10 @@ def _worker_init(threads: int, parent: int, started):
         if hasattr(signal, name):
             signal.signal(getattr(signal, name), signal.SIG_IGN)
     os.environ["NUMBA_NUM_THREADS"] = str(threads)
-    from ..core.messages import install_one_line
+    from ..core.messages import print_warnings
     from ..core.threads import configure_threads
     configure_threads(threads)
-    install_one_line()  # the library's logged warnings in the command's one-line format, as in the parent
+    print_warnings()  # the library's callback-less warnings in the command's one-line format, as in the parent
 
 
 def _die_with_parent(parent: int) -> None:
