@@ -281,6 +281,26 @@ def test_run_shot_over_a_frame_range(tmp_path):
     assert failed.status == 1 and {o.status for o in failed.outcomes} == {"failed"}
 
 
+def test_the_batch_script_of_docs_api_md_runs(tmp_path, monkeypatch, capsys):
+    text = (Path(__file__).resolve().parents[1] / "docs" / "api.md").read_text()
+    script = text.split("## A batch script", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+    pa, pb = _pair(tmp_path, half=False)
+    for f in (1001, 1002, 1003):
+        shutil.copy(pa, tmp_path / f"fg.{f}.exr")
+    shutil.copy(pb, tmp_path / "ref.exr")
+    rgbaz.write(rgbaz.merge([pa]), tmp_path / "chars.deep.exr")
+    rgbaz.write(rgbaz.merge([pb]), tmp_path / "env.deep.exr")
+    monkeypatch.chdir(tmp_path)
+    exec(compile(script, "docs/api.md", "exec"), {"__name__": "__main__"})
+    out = capsys.readouterr().out
+    assert "1001 done" in out and '"1003"' in out
+    for name in ("chars", "env"):
+        assert isinstance(rgbaz.read(tmp_path / f"{name}.held.exr"), rgbaz.Layer)
+    # the element in front keeps its colour where it is alone; the one behind is held out by it
+    chars, env = rgbaz.read(tmp_path / "chars.held.exr"), rgbaz.read(tmp_path / "env.held.exr")
+    assert chars.rgba[..., :3].sum() > 0 and env.rgba[..., :3].sum() < rgbaz.read(pb).rgba[..., :3].sum()
+
+
 # --------------------------------------------------------------------------- messages through logging
 
 def test_warnings_are_logging_records(tmp_path, caplog):

@@ -103,3 +103,18 @@ def test_installed_wheel_runs_its_own_compiled_kernels(wheel_venv, tmp_path):
                           text=True, env=_env(RGBAZ_KERNELS="aot"))
     assert here.returncode == 0, here.stderr
     assert exr_content(out) == exr_content(ref)
+
+
+def test_installed_wheel_serves_the_python_api(wheel_venv, tmp_path):
+    """Issue 24: the public API from the installed wheel (py.typed with it) writes the command line's bytes."""
+    whl, fresh = wheel_venv
+    assert "rgbaz/py.typed" in zipfile.ZipFile(whl).namelist()
+    layers = [SAMPLES / "sphere_plane" / f"layer{k}.exr" for k in (0, 1)]
+    out, ref = tmp_path / "api.exr", tmp_path / "cli.exr"
+    script = f"import rgbaz; rgbaz.write(rgbaz.comp({[str(p) for p in layers]!r}), {str(out)!r})"
+    run = subprocess.run([str(fresh / "bin" / "python"), "-c", script], capture_output=True, text=True,
+                         env=_env(RGBAZ_KERNELS="aot"), cwd=fresh, timeout=300)
+    assert run.returncode == 0, run.stderr
+    cli = _fresh(fresh, "comp", *layers, "-o", ref, RGBAZ_KERNELS="aot")
+    assert cli.returncode == 0, cli.stderr
+    assert exr_content(out) == exr_content(ref)
