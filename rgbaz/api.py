@@ -244,13 +244,14 @@ def merge(layers: Sequence[LayerLike], *, cull: float | None = None, zero_is_inf
           unpremultiplied: bool = False) -> DeepLayer:
     """Deep merge of deep and flat layers (``rgbaz merge``; :func:`rgbaz.ops.deep.merge`): every pixel's
     samples together, tidied; a flat input (which needs Z) joins as one sample per pixel."""
+    from .core.errors import InputError
     from .core.model import Layer
     from .ops.deep import merge_logged
 
     ls = _layers(layers, "merge", **_read_options(zero_is_inf, unpremultiplied))
     for k, layer in enumerate(ls):
-        if isinstance(layer, Layer) and layer.z is None:
-            raise UsageError(f"merge input {k} has no Z, which a deep merge needs")
+        if isinstance(layer, Layer) and layer.z is None:  # the command line's message (ops.deep.read_inputs)
+            raise InputError("has no Z channel, which a deep merge needs", layer.name or f"merge input {k}")
     return merge_logged(ls, cull=cull, log=_log)
 
 

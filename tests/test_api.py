@@ -165,8 +165,10 @@ def test_deep_operations_from_paths_and_layers(tmp_path):
     # deep input to comp: merged and flattened, as the command line does
     _same_pixels(rgbaz.comp([tmp_path / "deep.exr"]), flat_of_layer)
     _same_pixels(rgbaz.flatten(rgbaz.merge([back, pa])), rgbaz.flatten(rgbaz.merge([tmp_path / "deep.exr", pa])))
-    with pytest.raises(rgbaz.UsageError, match="no Z"):
+    with pytest.raises(rgbaz.InputError, match="merge input 0: has no Z"):
         rgbaz.merge([rgbaz.Layer.from_arrays(np.zeros((1, 1, 4)))])
+    with pytest.raises(rgbaz.InputError, match="noz.exr: has no Z"):
+        rgbaz.merge([pa, _no_z(tmp_path)])
 
 
 def test_diff_and_info(tmp_path):
