@@ -220,6 +220,11 @@ def _run(argv: list):
     global _state
     _state = state = State()
     warnings.showwarning = _show_warning
+    from rgbaz.core.errors import RgbazWarning
+    from rgbaz.core.messages import print_warnings
+
+    # what the library says without a callback (a script's logging records) is this command's warning line
+    print_warnings(lambda msg: _show_warning(msg, RgbazWarning, "", 0))
     from rgbaz.core.errors import Interrupted, RgbazError, describe
 
     try:
