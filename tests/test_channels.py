@@ -124,12 +124,12 @@ def _imports(path: Path) -> set[str]:
 
 def test_io_and_model_import_nothing_above_them():
     """io uses core and the kernels facade, never ops, shot, apps or cli (tests/test_layers.py checks every
-    floor); model uses nothing of rgbaz."""
+    floor); model uses nothing of rgbaz but the exception tree (Layer.from_arrays refuses bad arrays)."""
     above = ("rgbaz.ops", "rgbaz.shot", "rgbaz.apps", "rgbaz.cli")
     for path in sorted((RGBAZ / "io").glob("*.py")):
         bad = sorted(m for m in _imports(path) if m.startswith(above))
         assert not bad, f"{path.name} imports {bad}"
-    assert not _imports(RGBAZ / "core" / "model.py")
+    assert {m for m in _imports(RGBAZ / "core" / "model.py") if not m.startswith("rgbaz.core.errors")} == set()
 
 
 def test_io_modules_import_one_way():
