@@ -210,7 +210,14 @@ def main(argv=None):
     # sys.stdout and sys.stderr on descriptors of their own while rgbaz runs: capturing what the C
     # libraries print on 1 and 2 during a decode (rgbaz.io.quiet) then never takes another thread's line
     with separate_streams():
-        _run(argv)
+        try:
+            _run(argv)
+        finally:
+            from rgbaz.core.messages import print_warnings
+
+            # a process that goes on after a command (tests, a script calling main) says the library's
+            # warnings as logging records again, as before the command
+            print_warnings(None)
 
 
 def _run(argv: list):
