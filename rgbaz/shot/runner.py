@@ -520,6 +520,7 @@ def run_dask(items, on_outcome, address, timeout: float = 10.0):
     else:
         client = address
     futures = {}
+    pids = _worker_pids(client)  # a worker killed mid-frame leaves its temporary file: ours to remove at the end
     try:
         run = uuid.uuid4().hex[:8]
         cwd = os.getcwd()
@@ -539,8 +540,18 @@ def run_dask(items, on_outcome, address, timeout: float = 10.0):
         client.cancel(list(futures))
         raise
     finally:
+        # the files of workers of this host that died during the run (clean_stale checks host and PID)
+        _clean_after(tasks, pids)
         if own:
             client.close()
+
+
+def _worker_pids(client) -> set:
+    """The process IDs of the cluster's workers now (empty when the cluster cannot say)."""
+    try:
+        return set(client.run(os.getpid).values())
+    except Exception:  # noqa: BLE001 - a cluster that cannot run it: later runs clean up once stale
+        return set()
 
 
 # --------------------------------------------------------------------------- one entry point
