@@ -106,6 +106,7 @@ def test_signatures_and_checker():
             assert all(s.split()[-2:] == ["i64", "i64"] for s in specs), name
 
 
+@pytest.mark.slow
 @needs_aot
 @pytest.mark.parametrize("dtype", [np.float16, np.float32])
 @pytest.mark.parametrize("n", [2, 3])
@@ -429,6 +430,7 @@ def test_run_time_does_not_import_numba():
     assert proc.stdout.strip() == "False"
 
 
+@pytest.mark.slow
 def test_blur_shadow_and_strobe_reach_kernels_through_the_facade(monkeypatch):
     from rgbaz.ops.blur import vector_blur
     from rgbaz.ops.shadow import silhouette_depth

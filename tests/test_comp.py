@@ -278,6 +278,7 @@ def general_comp(layers, method, z_filter):
     return rgba, z, beta, flags
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dtype", [np.float16, np.float32])
 @pytest.mark.parametrize("method", ["auto", "analytic"])
 @pytest.mark.parametrize("z_filter", ["closest", "center"])

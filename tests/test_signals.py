@@ -64,6 +64,7 @@ def test_signal_during_a_write_cleans_up(tmp_path, sig, code, word):
     assert _temps(tmp_path) == []
 
 
+@pytest.mark.slow
 def test_sigterm_during_a_large_write_leaves_old_or_new(tmp_path):
     """No hook: a 12-megapixel float write, terminated as soon as its temporary file appears."""
     import numpy as np

@@ -297,6 +297,7 @@ def test_shadow_bands_report_every_row_once():
 
 # --------------------------------------------------------------------------- numba compiling: say so, once
 
+@pytest.mark.slow
 def test_notice_when_numba_compiles(tmp_path):
     """With no usable compiled copy and an empty numba cache: one line saying numba compiles and where its cache
     is; -vv does not claim the kernels were compiled ahead of time; the next run loads the cache silently."""
