@@ -25,6 +25,7 @@ COMMANDS = {
     "cards": ("cards", "Many billboard cards from a JSON list into one layer (flat or deep)."),
     "info": ("info", "Describe EXR files: parts, channels, windows, Z and deep statistics."),
     "diff": ("diff", "Per-channel error between two images (RMSE, max, PSNR)."),
+    "batch": ("batch", "Run many rgbaz commands, one per line, in one process (start-up paid once)."),
     "bench": ("bench", "Speed against error of every method on scenes with ground truth."),
 }
 
@@ -221,6 +222,13 @@ def main(argv=None):
 
 
 def _run(argv: list):
+    sys.exit(execute(argv))
+
+
+def execute(argv: list, *, interrupts: bool = False) -> int:
+    """Run one command line in this process and return its exit status, its errors said as one line
+    each (the same handler for ``rgbaz CMD`` and every line of ``rgbaz batch``).  ``interrupts``: a
+    signal (SIGINT, SIGTERM, SIGHUP) is said and then raised again, so that a batch stops there."""
     _install_signal_handlers()
     import warnings
 
@@ -238,23 +246,27 @@ def _run(argv: list):
         rv = cli.main(args=argv, prog_name="rgbaz", standalone_mode=False, obj=state)
         # without standalone mode click returns ctx.exit(N) / raise Exit(N) as N instead of exiting
         if isinstance(rv, int) and not isinstance(rv, bool) and rv:
-            sys.exit(rv)
+            return rv
     except click.exceptions.Exit as e:
-        sys.exit(e.exit_code)
+        return e.exit_code
     except Interrupted as e:
         _error(describe(e)[0])
-        sys.exit(e.exit_code)
+        if interrupts:
+            raise
+        return e.exit_code
     except (click.Abort, KeyboardInterrupt):
         _error("interrupted (SIGINT); no partial output was left")
-        sys.exit(130)
+        if interrupts:
+            raise
+        return 130
     except click.ClickException as e:
         if state.debug:
             import traceback
             traceback.print_exc()
         _error(e.format_message())
-        sys.exit(2 if isinstance(e, click.UsageError) else e.exit_code)
+        return 2 if isinstance(e, click.UsageError) else e.exit_code
     except BrokenPipeError:
-        sys.exit(1)
+        return 1
     except Exception as e:  # noqa: BLE001 - the one place errors become messages
         if state.debug:
             import traceback
@@ -263,8 +275,8 @@ def _run(argv: list):
         if not isinstance(e, (RgbazError, MemoryError, OSError)):
             message += " (run with --debug for a traceback)"
         _error(message)
-        sys.exit(code)
-    sys.exit(0)
+        return code
+    return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

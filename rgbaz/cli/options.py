@@ -65,6 +65,7 @@ class Run:
     json_log: str | None = None
     parallel: int = 0
     scheduler: str | None = None
+    dry_run: bool = False
 
     def log(self, msg: str, level: int = 1):
         """Print ``msg`` on stderr when -v was given ``level`` times (never with -q)."""
@@ -135,7 +136,20 @@ class Run:
                                 json_log=self.json_log, warn=self.warn,
                                 log=self.log, echo=click.echo,
                                 err=lambda line: click.echo(line, err=True), out=click.echo)
-        code = run_shot(request, settings)
+        if self.dry_run:  # what the run would read and write, from its own plan; nothing written
+            from rgbaz.shot import dry_run, dry_run_lines
+
+            plan = dry_run(request, settings)
+            if request.options.get("as_json"):
+                import json
+
+                click.echo(json.dumps(plan, indent=2, allow_nan=False))
+            else:
+                for line in dry_run_lines(plan):
+                    click.echo(line)
+            code = plan["status"]
+        else:
+            code = run_shot(request, settings)
         if code:
             raise click.exceptions.Exit(code)
 
@@ -165,8 +179,10 @@ def _has_shot_options(*functions) -> bool:
     return any(getattr(fn, "_rgbaz_shot", False) for fn in functions)
 
 
-def common(output: bool = True, output_required: bool = True):
-    """Decorator: -o/--output, -v/-q, --threads, --max-pixels, --no-clobber, --debug; passes ``run``."""
+def common(output: bool = True, output_required: bool = True, dry_run: bool | None = None):
+    """Decorator: -o/--output, -v/-q, --threads, --max-pixels, --no-clobber, --debug; passes ``run``.
+    ``dry_run`` (default: ``output``, every command that writes) adds -n/--dry-run (:meth:`Run.shot`)."""
+    dry_run = output if dry_run is None else dry_run
 
     def deco(f):
         @functools.wraps(f)
@@ -174,7 +190,7 @@ def common(output: bool = True, output_required: bool = True):
             vals = _collect(kwargs, ("output", "verbose", "quiet", "threads", "no_clobber",
                                      "zero_is_inf", "unpremultiplied", "z_filter",
                                      "compression", "colour_half", "colour_float", "debug", "max_pixels",
-                                     "metadata_from", "display", "view",
+                                     "metadata_from", "display", "view", "dry_run",
                                      # card/cards have a --frames of their own, not the shot's
                                      *(SHOT_FIELDS if _has_shot_options(f, wrapper) else ())))
             if vals.pop("debug", None):  # after the command as before it: the group's RGBAZ_DEBUG (Run.debug)
@@ -209,6 +225,10 @@ def common(output: bool = True, output_required: bool = True):
                               "limit]."),
             click.option("--debug", is_flag=True, help="Show a traceback on error."),
         ]
+        if dry_run:
+            opts.append(click.option("-n", "--dry-run", is_flag=True,
+                                     help="Print the frames, inputs and outputs it would use (after every "
+                                          "check a real run makes first), and write nothing."))
         if output:
             opts += [
                 click.option("-o", "--output", required=output_required, metavar="FILE",

@@ -26,7 +26,8 @@ from ..core.errors import UsageError
 from .plan import Plan, ShotRequest, no_clobber_of, output_done, plan
 from .task import DONE, FAILED, MISSING, SKIPPED, FrameTask, Messages, Outcome
 
-__all__ = ["ShotRequest", "ShotSettings", "Plan", "plan", "run_shot", "run_items", "run_task", "FrameTask",
+__all__ = ["ShotRequest", "ShotSettings", "Plan", "plan", "run_shot", "dry_run", "dry_run_lines",
+           "run_items", "run_task", "FrameTask",
            "Outcome", "Messages", "Reporter", "PROGRESS_RE", "SCHEDULERS", "DONE", "SKIPPED", "MISSING",
            "FAILED"]
 
@@ -225,22 +226,13 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     command always did; a shot reports each frame and goes on.
     """
     settings = settings or ShotSettings()
-    scheduler = _which(settings)
-    check_json_log(settings, req.no_clobber)
-    if settings.json_log and req.json_log is None:
-        req.json_log = settings.json_log  # the plan checks it with the outputs: it may not name an input
-    p = plan(req)
-    for note in p.notes:
-        if settings.warn and note.startswith("warning: "):
-            settings.warn(note[len("warning: "):])
-        elif settings.log and note.startswith("log: "):
-            settings.log(note[len("log: "):])
+    scheduler, p = _checked_plan(req, settings)
     if not p.shot:
         item = p.items[0]
         if isinstance(item, Outcome):
             _keep(settings, item)
             return 0
-        if req.skip_existing and item.output not in (None, "-") and output_done(item.output):
+        if _skipped_single(req, item):
             if settings.log:
                 settings.log(f"skipped: {item.output} exists (--skip-existing)", 1)
             skipped = Outcome(item.frame, 1, 1, SKIPPED, item.all_inputs(), item.output, reason="output exists")
@@ -264,6 +256,102 @@ def run_shot(req: ShotRequest, settings: ShotSettings | None = None) -> int:
     for o in sorted(reporter.outcomes, key=lambda o: o.index):
         _keep(settings, o)
     return _summary(reporter, settings)
+
+
+def _checked_plan(req: ShotRequest, settings: ShotSettings) -> tuple[str, Plan]:
+    """What a run does before any work, a real one and a dry run alike: the scheduler, the JSON log and
+    the plan checked (every frame's files, the clashes between what it reads and writes), its notes said."""
+    scheduler = _which(settings)
+    check_json_log(settings, req.no_clobber)
+    if settings.json_log and req.json_log is None:
+        req.json_log = settings.json_log  # the plan checks it with the outputs: it may not name an input
+    p = plan(req)
+    for note in p.notes:
+        if settings.warn and note.startswith("warning: "):
+            settings.warn(note[len("warning: "):])
+        elif settings.log and note.startswith("log: "):
+            settings.log(note[len("log: "):])
+    return scheduler, p
+
+
+def _skipped_single(req: ShotRequest, item: FrameTask) -> bool:
+    """A plain run's --skip-existing: its output is there and complete."""
+    return req.skip_existing and item.output not in (None, "-") and output_done(item.output)
+
+
+def dry_run(req: ShotRequest, settings: ShotSettings | None = None) -> dict:
+    """What ``run_shot(req, settings)`` would do, with nothing written (``--dry-run``): the same checks
+    before any work (an error is raised as the real run raises it) and, per frame, what it would read
+    and write or why it would not.  Returns ``{"command", "frames": [{"frame", "action", "inputs",
+    "outputs", "reason"}], "json_log", "status"}``; ``action`` is write, skip, missing or fail, and
+    ``status`` the exit status the run would give for what is known before work (a missing input's 2).
+
+    >>> d = dry_run(ShotRequest("over", ["fg.exr", "bg.exr"], "out.exr"))
+    >>> d["frames"] == [dict(frame=None, action="write", inputs=["fg.exr", "bg.exr"], outputs=["out.exr"],
+    ...                      reason=None)]
+    True
+    """
+    settings = settings or ShotSettings()
+    _, p = _checked_plan(req, settings)
+    rows, bad = [], []
+    for item in p.items:
+        if isinstance(item, Outcome):
+            action = {SKIPPED: "skip", MISSING: "missing"}.get(item.status, "fail")
+            rows.append(dict(frame=item.frame, action=action, inputs=list(item.inputs),
+                             outputs=[item.output] if item.output else [], reason=item.reason or item.error))
+            if item.status in (MISSING, FAILED):
+                bad.append(item)
+            continue
+        side = [n for n in req.side_outputs if item.files.get(n) not in (None, "-")]
+        reads = FrameTask(item.command, item.frame, item.index, item.total, item.inputs, item.output,
+                          {k: v for k, v in item.files.items() if k not in req.side_outputs}).all_inputs()
+        outputs = ([item.output] if item.output else []) + [item.files[n] for n in side]
+        skip = not p.shot and _skipped_single(req, item)
+        if not p.shot and not skip:  # the real run's read would stop at a missing input: so does this
+            from ..core.errors import InputError
+            from ..io import split_spec
+
+            for spec in reads:
+                if spec != "-" and not os.path.exists(split_spec(spec)[0]):
+                    raise InputError("no such file", split_spec(spec)[0])
+        rows.append(dict(frame=item.frame, action="skip" if skip else "write", inputs=reads, outputs=outputs,
+                         reason="output exists" if skip else None))
+    status = (2 if any(o.exit_code == 2 for o in bad) else 1) if bad else 0
+    return dict(command=req.command, frames=rows, json_log=settings.json_log, status=status)
+
+
+def dry_run_lines(d: dict) -> list[str]:
+    """:func:`dry_run`'s answer as the lines ``--dry-run`` prints (file lists shell-quoted):
+
+    >>> print("\\n".join(dry_run_lines(dict(command="over", frames=[dict(frame=None, action="write",
+    ...     inputs=["fg.exr", "my bg.exr"], outputs=["out.exr"], reason=None)], json_log=None, status=0))))
+    over: dry run: 1 file to write, nothing written
+    write out.exr from fg.exr 'my bg.exr'
+    """
+    import shlex
+
+    rows = d["frames"]
+    counts = {}
+    for r in rows:
+        counts[r["action"]] = counts.get(r["action"], 0) + 1
+    n = counts.get("write", 0)
+    parts = [f"{n} file{'s' if n != 1 else ''} to write"]
+    parts += [f"{counts[a]} {w}" for a, w in (("skip", "skipped"), ("missing", "missing an input"),
+                                               ("fail", "failing")) if counts.get(a)]
+    head = f"{d['command']}: dry run: {', '.join(parts)}"
+    if d.get("json_log"):
+        head += f", JSON log {shlex.quote(d['json_log'])}"
+    lines = [head + ", nothing written"]
+    for r in rows:
+        where = "" if r["frame"] is None else f"frame {r['frame']}: "
+        outs = shlex.join(r["outputs"]) or "(nothing)"
+        text = f"{where}{r['action']} {outs}"
+        if r["action"] == "write":
+            text += f" from {shlex.join(r['inputs'])}" if r["inputs"] else ""
+        elif r["reason"]:
+            text += f": {r['reason']}"
+        lines.append(text)
+    return lines
 
 
 def _keep(settings: ShotSettings, outcome: Outcome) -> None:
