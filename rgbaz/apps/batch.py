@@ -62,12 +62,38 @@ def parse_line(text: str) -> list[str]:
     []
     """
     try:
-        argv = shlex.split(text, comments=True, posix=True)
+        argv = shlex.split(_without_comment(text), comments=False, posix=True)
     except ValueError as e:  # "No closing quotation", "No escaped character"
         raise UsageError(f"cannot read the line as a command: {str(e).lower()}") from None
     if argv and argv[0] == "rgbaz":
         argv = argv[1:]
     return argv
+
+
+def _without_comment(text: str) -> str:
+    """``text`` up to its comment, by the shell's rule: ``#`` starts one only at the start of a word and
+    outside quotes (shlex's ``comments`` would also cut ``fg.####.exr``, a frame pattern).
+
+    >>> _without_comment("over fg.####.exr '#x' -o a#b.exr  # the comp")
+    "over fg.####.exr '#x' -o a#b.exr  "
+    """
+    quote, escaped, word_start = None, False, True
+    for k, ch in enumerate(text):
+        if escaped:
+            escaped, word_start = False, False
+        elif quote == "'":
+            quote = None if ch == "'" else quote
+        elif ch == "\\":
+            escaped = True
+        elif quote == '"':
+            quote = None if ch == '"' else quote
+        elif ch in "'\"":
+            quote, word_start = ch, False
+        elif ch == "#" and word_start:
+            return text[:k]
+        else:
+            word_start = ch.isspace()
+    return text
 
 
 def read_commands(lines, start: int = 1):

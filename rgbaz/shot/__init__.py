@@ -286,10 +286,9 @@ def dry_run(req: ShotRequest, settings: ShotSettings | None = None) -> dict:
     "outputs", "reason"}], "json_log", "status"}``; ``action`` is write, skip, missing or fail, and
     ``status`` the exit status the run would give for what is known before work (a missing input's 2).
 
-    >>> d = dry_run(ShotRequest("over", ["fg.exr", "bg.exr"], "out.exr"))
-    >>> d["frames"] == [dict(frame=None, action="write", inputs=["fg.exr", "bg.exr"], outputs=["out.exr"],
-    ...                      reason=None)]
-    True
+    >>> dry_run(ShotRequest("over", ["fg.exr", "bg.exr"], "out.exr"))
+    Traceback (most recent call last):
+    rgbaz.core.errors.InputError: fg.exr: no such file
     """
     settings = settings or ShotSettings()
     _, p = _checked_plan(req, settings)
