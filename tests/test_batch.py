@@ -215,7 +215,7 @@ class Client:
             self._pump(t0, timeout)
 
     def _pump(self, t0, timeout):
-        if time.time() - t0 > timeout:
+        if time.time() - t0 > timeout or self.proc.poll() is not None:
             raise AssertionError(f"no ready line: {self.buf}")
         for key, _ in self.sel.select(timeout=1.0):
             try:

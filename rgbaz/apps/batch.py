@@ -20,6 +20,7 @@ b'rgbaz: error: line 3: a.exr: no such file\\nUsage: ...\\n'
 """
 from __future__ import annotations
 
+import io
 import os
 import shlex
 import sys
@@ -182,6 +183,10 @@ class Output:
     @staticmethod
     def _write(stream, data: bytes) -> None:
         if not data:
+            return
+        if isinstance(stream, (io.RawIOBase, io.BufferedIOBase)):  # --ready-fd
+            stream.write(data)
+            stream.flush()
             return
         stream.flush()  # text written through the stream before goes first
         buffer = getattr(stream, "buffer", None)
@@ -379,5 +384,10 @@ def _run_workers(commands, execute, out: Output, settings: BatchSettings, summar
 def _timed(execute, argv):
     """What a worker runs for one command: ``execute(argv)`` and how long it took."""
     t = time.perf_counter()
-    status, stdout, stderr = execute(argv)
+    try:
+        status, stdout, stderr = execute(argv)
+    except BaseException as e:  # noqa: BLE001 - the batch is stopping this worker (SIGTERM)
+        # its command has cleaned up while unwinding; the worker ends now rather than take the next
+        # command queued for it, which would run with the signals ignored until it is killed
+        os._exit(getattr(e, "exit_code", 1) if isinstance(getattr(e, "exit_code", None), int) else 1)
     return status, stdout, stderr, time.perf_counter() - t
