@@ -21,6 +21,8 @@ a fixed seed) or read from ``../shared/exr-images`` when that is present:
 * ``comp --method auto`` against ``zmin`` on the 1%-confused scene (target: within 2x);
 * growth with the number of layers (2..63 at 512x512; 63 is rgbaz's limit)
   and with deep samples per pixel (merge+flatten at 512x512);
+* batch: 100 ``over`` commands through one ``rgbaz batch`` (and ``-j 2``) against 100
+  ``oiiotool --over`` processes, at 8x8 and 512x512 (benchmarks/batch.py);
 * deep: ``rgbaz comp Leaves.exr Balls.exr Trunks.exr`` against ``oiiotool
   ... --deepmerge ... --flatten``, and reading ``LeftView/Trunks.exr`` with
   ``rgbaz.io.deep.read_deep`` against ``OpenEXR.File``.
@@ -44,6 +46,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))  # run from a checkout without installing
 
+import batch as BATCH  # noqa: E402
 import harness as H  # noqa: E402
 from rgbaz.apps import bench as B  # noqa: E402
 from rgbaz.core.model import DeepLayer, Layer, Window  # noqa: E402
@@ -528,10 +531,12 @@ def main(argv=None) -> int:
         res["layer_counts"] = run_section("layer_counts", section_layer_counts, repeat, args.quick)
         res["deep_spp"] = run_section("deep_spp", section_deep_spp, repeat, args.quick)
         res["deep_files"] = run_section("deep_files", section_deep_files, tmp, proc_repeat, oiiotool)
+        # 100 small commands through one `rgbaz batch` against 100 oiiotool processes (benchmarks/batch.py)
+        res["batch"] = run_section("batch", BATCH.section_batch, tmp, proc_repeat, oiiotool, 100, say)
     res["machine"] = B.machine()
     res["elapsed_s"] = time.perf_counter() - t_start
     (out / "benchmarks.json").write_text(json.dumps(res, indent=1, default=B.json_default) + "\n")
-    text = report(res)
+    text = report(res) + BATCH.report(res["batch"])
     (out / "benchmarks.md").write_text(text)
     print(text)
     say(f"wrote {out / 'benchmarks.md'} and {out / 'benchmarks.json'} in {res['elapsed_s']:.0f} s")

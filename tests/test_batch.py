@@ -363,3 +363,20 @@ def test_dry_run_json(tmp_path):
     assert d["command"] == "blur" and d["status"] == 0 and d["frames"][0]["outputs"] == [str(tmp_path / "b.exr")]
     assert d["frames"][0]["inputs"] == [f"{DISC}/sub.0001.exr", f"{DISC}/sub.0002.exr"]
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_the_documented_client(tmp_path, monkeypatch):
+    """docs/batch.md's Python client, as printed, against a real rgbaz."""
+    import re
+    import sys
+
+    src = (SAMPLES.parent / "docs" / "batch.md").read_text()
+    code = re.findall(r"```python\n(.*?)```", src, re.S)[0]
+    _small(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("PATH", os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"])
+    scope = {}
+    exec(compile(code, "docs/batch.md", "exec"), scope)
+    assert scope["status"] == 2 and scope["err"].startswith(b"rgbaz: error: line 3: missing.exr")
+    assert scope["exr_bytes"][:4] == b"v/1\x01" and (tmp_path / "comp.exr").exists()
