@@ -10,7 +10,7 @@ noise hits every way alike; one warm-up round, then the median of
 * ``rgbaz batch jobs.txt``: the 100 commands in one process;
 * ``rgbaz batch -j 2 jobs.txt``: on two worker processes;
 * 100 ``oiiotool fg.exr bg.exr --over -o out.exr`` processes, one after another;
-* 100 ``rgbaz over`` processes, one round only (for scale: it is the slow way).
+* 20 ``rgbaz over`` processes timed once and scaled to 100 (for scale: it is the slow way).
 
 Targets: batch <= 0.3x oiiotool's time at 8x8, <= 0.5x at 512x512.
 ``benchmarks/run.py`` (``make bench``) runs :func:`section_batch` and adds
@@ -34,6 +34,8 @@ import harness as H  # noqa: E402
 
 SIZES = {"8x8": 8, "512x512": 512}
 TARGETS = {"8x8": 0.3, "512x512": 0.5}
+#: separate ``rgbaz over`` processes timed (once) for scale
+ALONE = 20
 
 
 def _write_inputs(folder: Path, n: int) -> None:
@@ -84,10 +86,11 @@ def section_batch(tmp: Path, repeat: int, oiiotool: str | None, commands: int = 
                 t = _timed(fn)
                 if rnd:
                     times[w].append(t)
-        alone = _timed(lambda f=folder: [_run([*rgbaz, "over", "fg.exr", "bg.exr", "-o", f"alone{k}.exr"], f)
-                                         for k in range(commands)])
+        few = min(commands, ALONE)  # the slow way, for scale: a few processes, scaled to the batch's count
+        alone = _timed(lambda f=folder, few=few: [_run([*rgbaz, "over", "fg.exr", "bg.exr", "-o", f"alone{k}.exr"], f)
+                                         for k in range(few)]) * commands / few
         row = {w: dict(median_s=statistics.median(t), seconds=t) for w, t in times.items()}
-        row["rgbaz over processes (one round)"] = dict(median_s=alone, seconds=[alone])
+        row[f"rgbaz over processes ({few} timed once, x{commands / few:g})"] = dict(median_s=alone, seconds=[alone])
         if oiiotool:
             base = row["oiiotool --over processes"]["median_s"]
             for w in row:
