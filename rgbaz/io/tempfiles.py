@@ -29,7 +29,8 @@ _STALE_STAGING = re.compile(r"^\.rgbaz-staging-(?P<pid>\d+)-[0-9a-f]{8}\Z")
 live_temps: set[str] = set()
 
 
-def _remove_live_temps() -> None:
+def remove_live_temps() -> None:
+    """Remove this process's temporary files now (at exit, and in a ``--parallel`` worker told to stop)."""
     for p in list(live_temps):
         try:
             os.unlink(p)
@@ -38,7 +39,7 @@ def _remove_live_temps() -> None:
         live_temps.discard(p)
 
 
-atexit.register(_remove_live_temps)
+atexit.register(remove_live_temps)
 
 
 def _host_tag() -> str:

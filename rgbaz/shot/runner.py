@@ -258,11 +258,24 @@ def _worker_init(threads: int, parent: int, started):
     for name in ("SIGINT", "SIGHUP"):
         if hasattr(signal, name):
             signal.signal(getattr(signal, name), signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_terminate)
     os.environ["NUMBA_NUM_THREADS"] = str(threads)
     from ..core.messages import print_warnings
     from ..core.threads import configure_threads
     configure_threads(threads)
     print_warnings()  # the library's callback-less warnings in the command's one-line format, as in the parent
+
+
+def _on_terminate(signum, frame):
+    """A worker told to stop (the parent's SIGTERM) removes its temporary files, then dies of the
+    signal as before (the parent tells a terminated worker from a killed one by its exit status).
+    The parent also removes the files of every worker it started once they are gone: this handler
+    is the first line, for a worker that its parent can no longer clean up after."""
+    from ..io.tempfiles import remove_live_temps
+
+    remove_live_temps()
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    os.kill(os.getpid(), signal.SIGTERM)
 
 
 def _die_with_parent(parent: int) -> None:
@@ -362,7 +375,9 @@ def _pool_round(ctx, tasks, pending: dict, on_outcome, workers: int, per_worker:
         pool.shutdown(wait=True, cancel_futures=True)
         _drain(started, last)
         started.close()
-        ended.update(pid for pid, p in procs.items() if p.exitcode is not None)
+        # every worker this round started or that announced a frame: clean_stale skips the live ones
+        ended.update(procs)
+        ended.update(last)
     if not broken:
         return set()
     killed = {pid for pid, p in procs.items() if p.exitcode not in (None, 0, -signal.SIGTERM)}
