@@ -149,3 +149,46 @@ def cli(capsys, *args):
         code = e.code or 0
     out, err = capsys.readouterr()
     return code, out, err
+
+
+def small_layer(seed: int, window=None):
+    """A random premultiplied half RGBA + float Z layer (11x7 unless ``window`` is given): the
+    inputs of the shot tests that need only some valid frames."""
+    import numpy as np
+
+    from rgbaz.core.model import Layer, Window
+
+    window = window or Window(0, 0, 11, 7)
+    rng = np.random.default_rng(seed)
+    h, w = window.shape
+    a = rng.uniform(0, 1, (h, w, 1))
+    rgba = np.concatenate([rng.uniform(0, 1, (h, w, 3)) * a, a], axis=2).astype(np.float16)
+    return Layer(rgba=rgba, z=rng.uniform(1, 10, (h, w)).astype(np.float32), data_window=window,
+                 display_window=window, channel_types={**{c: "half" for c in "RGBA"}, "Z": "float"})
+
+
+@pytest.fixture
+def tiny_fs(tmp_path):
+    """A 1 MiB tmpfs (root only), unmounted afterwards."""
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root")
+    d = tmp_path / "tiny"
+    d.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(d)], capture_output=True, text=True)
+    if r.returncode:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+    try:
+        yield d
+    finally:
+        subprocess.run(["umount", "-l", str(d)], capture_output=True)
+
+
+def fill_disk(folder) -> None:
+    """Fill the file system of ``folder`` to the last byte."""
+    with open(os.path.join(folder, "filler"), "wb", buffering=0) as fh:
+        for size in (1 << 16, 4096, 512, 1):
+            try:
+                while True:
+                    fh.write(b"\0" * size)
+            except OSError:
+                pass

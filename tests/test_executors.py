@@ -20,7 +20,7 @@ import numpy as np
 import psutil
 import pytest
 
-from conftest import exr_content, rgbaz_cmd, run_rgbaz
+from conftest import exr_content, fill_disk, rgbaz_cmd, run_rgbaz
 from rgbaz.io import write_layer
 from test_shot import layer, write_seq
 
@@ -219,35 +219,11 @@ def test_a_killed_worker_fails_no_frame(tmp_path):
     assert _temps(out) == []  # the killed worker's temporary file was removed by the run
 
 
-@pytest.fixture
-def tiny_fs(tmp_path):
-    """A 1 MiB tmpfs (root only), unmounted afterwards."""
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root")
-    d = tmp_path / "tiny"
-    d.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(d)], capture_output=True, text=True)
-    if r.returncode:
-        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
-    try:
-        yield d
-    finally:
-        subprocess.run(["umount", "-l", str(d)], capture_output=True)
-
-
-def _fill(folder):
-    with open(folder / "filler", "wb", buffering=0) as fh:
-        for size in (1 << 16, 4096, 512, 1):
-            try:
-                while True:
-                    fh.write(b"\0" * size)
-            except OSError:
-                pass
 
 
 def test_parallel_full_disk_names_the_output(tiny_fs, tmp_path):
     fg, bg = _shot(tmp_path, frames=2)
-    _fill(tiny_fs)
+    fill_disk(tiny_fs)
     r = run_rgbaz("over", fg, bg, "--parallel", "2", "-o", tiny_fs / "o.####.exr")
     assert r.returncode == 1, r.stderr
     errors = _errors(r.stderr)
@@ -446,7 +422,7 @@ def test_single_frame_json_log_is_checked_before_any_work(tmp_path):
 
 def test_single_frame_json_log_on_a_full_disk_leaves_no_empty_log(tiny_fs, tmp_path):
     fg, bg = _shot(tmp_path, frames=1)
-    _fill(tiny_fs)
+    fill_disk(tiny_fs)
     r = run_rgbaz("over", fg.replace("####", "0001"), bg, "-o", tmp_path / "o.exr", "--json-log", tiny_fs / "log")
     assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1 and str(tiny_fs / "log") in r.stderr, \
         r.stderr

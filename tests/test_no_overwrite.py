@@ -10,30 +10,19 @@ import json
 import os
 import time
 
-import numpy as np
 import pytest
-from conftest import cli
+from conftest import cli, small_layer
 
 from rgbaz.core.errors import UsageError
 from rgbaz.io import write_layer
 from rgbaz.io.clash import check_folder, check_writes
-from rgbaz.core.model import Layer, Window
 from rgbaz.shot import ShotRequest, plan
 
-DISPLAY = Window(0, 0, 11, 7)
 
-
-def _layer(seed: int) -> Layer:
-    rng = np.random.default_rng(seed)
-    h, w = DISPLAY.shape
-    a = rng.uniform(0, 1, (h, w, 1))
-    rgba = np.concatenate([rng.uniform(0, 1, (h, w, 3)) * a, a], axis=2).astype(np.float16)
-    return Layer(rgba=rgba, z=rng.uniform(1, 10, (h, w)).astype(np.float32), data_window=DISPLAY,
-                 display_window=DISPLAY, channel_types={**{c: "half" for c in "RGBA"}, "Z": "float"})
 
 
 def _write(path, seed=0):
-    write_layer(_layer(seed), str(path))
+    write_layer(small_layer(seed), str(path))
     return str(path)
 
 

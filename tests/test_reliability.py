@@ -18,7 +18,7 @@ import numpy as np
 import OpenEXR
 import pytest
 
-from conftest import SAMPLES, exr_content, rgbaz_cmd, run_rgbaz
+from conftest import SAMPLES, exr_content, fill_disk, rgbaz_cmd, run_rgbaz
 from exr_craft import declared_file, zeros_file
 from rgbaz.io import read_layer, write_deep
 from rgbaz.core.model import DeepLayer, Window
@@ -67,31 +67,6 @@ def _children_peak_rss_mb() -> float:
 
 # --------------------------------------------------------------------------- 1: a full file system
 
-@pytest.fixture
-def tiny_fs(tmp_path):
-    """A 1 MiB tmpfs (root only), unmounted afterwards."""
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root")
-    d = tmp_path / "tiny"
-    d.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(d)], capture_output=True, text=True)
-    if r.returncode:
-        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
-    try:
-        yield d
-    finally:
-        subprocess.run(["umount", "-l", str(d)], capture_output=True)
-
-
-def _fill(folder):
-    """Fill the file system to the last byte."""
-    with open(folder / "filler", "wb", buffering=0) as fh:
-        for size in (1 << 16, 4096, 512, 1):
-            try:
-                while True:
-                    fh.write(b"\0" * size)
-            except OSError:
-                pass
 
 
 @pytest.mark.parametrize("src", [SUB1, STATIC], ids=["small", "large"])
@@ -100,7 +75,7 @@ def test_full_disk_keeps_the_old_output(tiny_fs, src, ext):
     out = tiny_fs / f"out{ext}"
     assert run_rgbaz("over", SUB2, "-o", out).returncode == 0
     old = out.read_bytes()
-    _fill(tiny_fs)
+    fill_disk(tiny_fs)
     proc = run_rgbaz("over", src, "-o", out)
     assert proc.returncode == 1, proc.stderr
     line = _one_error(proc, out)

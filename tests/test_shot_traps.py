@@ -6,27 +6,16 @@ from __future__ import annotations
 import json
 import os
 
-import numpy as np
 import pytest
-from conftest import cli
+from conftest import cli, small_layer
 
 from rgbaz.io import write_layer
 from rgbaz.io.exrheader import parse_file
 from rgbaz.io.validate import is_complete
-from rgbaz.core.model import Layer, Window
 from rgbaz.core.sequence import parse_frames
 from rgbaz.shot import ShotRequest, plan
 
-DISPLAY = Window(0, 0, 11, 7)
 
-
-def _layer(seed: int) -> Layer:
-    rng = np.random.default_rng(seed)
-    h, w = DISPLAY.shape
-    a = rng.uniform(0, 1, (h, w, 1))
-    rgba = np.concatenate([rng.uniform(0, 1, (h, w, 3)) * a, a], axis=2).astype(np.float16)
-    return Layer(rgba=rgba, z=rng.uniform(1, 10, (h, w)).astype(np.float32), data_window=DISPLAY,
-                 display_window=DISPLAY, channel_types={**{c: "half" for c in "RGBA"}, "Z": "float"})
 
 
 
@@ -35,8 +24,8 @@ def _layer(seed: int) -> Layer:
 def shot(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     for f in range(1, 5):
-        write_layer(_layer(f), str(tmp_path / f"fg.{f:04d}.exr"))
-    write_layer(_layer(9), str(tmp_path / "bg.exr"))
+        write_layer(small_layer(f), str(tmp_path / f"fg.{f:04d}.exr"))
+    write_layer(small_layer(9), str(tmp_path / "bg.exr"))
     return tmp_path
 
 
@@ -74,11 +63,11 @@ def test_blur_shot_skip_existing_remakes_an_empty_output(tmp_path, monkeypatch, 
     monkeypatch.chdir(tmp_path)
     for f in (1, 2):
         for k in (1, 2):
-            write_layer(_layer(10 * f + k), str(tmp_path / f"sub.{f:04d}.{k:02d}.exr"))
+            write_layer(small_layer(10 * f + k), str(tmp_path / f"sub.{f:04d}.{k:02d}.exr"))
     (tmp_path / "b.0002.exr").write_bytes(b"")
     p = plan(ShotRequest("blur", ["sub.####.@@.exr"], "b.####.exr", skip_existing=True))
     assert len(p.tasks) == 2  # frame 2's empty output is made again, not skipped
-    write_layer(_layer(1), str(tmp_path / "b.0002.exr"))
+    write_layer(small_layer(1), str(tmp_path / "b.0002.exr"))
     assert [t.frame for t in plan(ShotRequest("blur", ["sub.####.@@.exr"], "b.####.exr",
                                               skip_existing=True)).tasks] == [1]
 
