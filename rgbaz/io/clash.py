@@ -211,26 +211,14 @@ def check_writes(reads, writes, in_place=()) -> None:
     files = _Files()
     read_at: dict = {}
     read_inodes: dict = {}
-    for path in reads:
-        if not path or path == "-":
-            continue
-        k = files.key(path)
-        if k is None:
-            continue
-        key, ino = k
+    for path, _, key, ino in _keyed(files, ((p, None) for p in reads)):
         if key not in read_at:
             read_at[key] = path
             if ino is not None:
                 read_inodes.setdefault(ino, path)
     in_place = set(in_place)
     written: dict = {}
-    for path, what in writes:
-        if not path or path == "-":
-            continue
-        k = files.key(path)
-        if k is None:
-            continue
-        key, ino = k
+    for path, what, key, ino in _keyed(files, writes):
         if key[0] == "path":  # no folder there
             check_folder(path, what, files)
         if key in written:
@@ -249,6 +237,17 @@ def check_writes(reads, writes, in_place=()) -> None:
         if read is not None and _same_file(path, read):
             raise UsageError(f"{what} names the input {read} (the same file: one device and inode): writing it "
                              "would overwrite the input", path)
+
+
+def _keyed(files: _Files, named):
+    """``(path, what, key, inode)`` for each ``(path, what)`` that names a file (``None`` and ``-``,
+    the streams, are left out)."""
+    for path, what in named:
+        if not path or path == "-":
+            continue
+        k = files.key(path)
+        if k is not None:
+            yield path, what, *k
 
 
 def _same_file(a: str, b: str) -> bool:
