@@ -516,7 +516,7 @@ def info(path: PathLike, *, stats: bool = True, all_channels: bool = False) -> d
 # --------------------------------------------------------------------------- shots
 
 #: the commands :func:`run_shot` runs, and the keywords each takes besides the shared ones
-SHOT_COMMANDS = ("over", "zmin", "comp", "merge", "flatten", "diff")
+SHOT_COMMANDS = ("over", "zmin", "comp", "merge", "flatten", "blur", "shadow", "diff")
 
 
 class ShotResult:
@@ -563,7 +563,12 @@ def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None =
              offsets: Mapping[int, tuple[int, int]] | None = None, method: str = "auto", z_filter: str = "closest",
              cull: float | None = None, z_rule: str = "front", channels: Sequence[str] | None = None,
              mask: PathLike | None = None, mask_channel: str = "A", tolerance: float = 0.0, peak: float = 1.0,
-             fail: float | None = None) -> ShotResult:
+             fail: float | None = None, subframes: str | None = None, times: str | None = None,
+             shape: str = "box", shutter_angle: float | None = None, shutter_offset: str = "centre",
+             open: float | None = None, close: float | None = None, static: PathLike | None = None,
+             static_op: str = "auto", strobe_check: bool = True, shadow_options: ShadowOptions | None = None,
+             light_view: PathLike | None = None, receiver: PathLike | None = None,
+             onto: PathLike | None = None) -> ShotResult:
     """Run a command over frame sequences as the command line does: ``#``/``@``/``%04d`` patterns in the
     inputs and the output, ``frames`` (``"1001-1100"``, ``"1-50x2"``; default: the frames on disk),
     ``missing`` (``error``, ``skip``, ``black``, ``hold``), ``skip_existing``, ``parallel`` worker
@@ -572,15 +577,18 @@ def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None =
     ``command`` is one of :data:`SHOT_COMMANDS`; the keywords after ``unpremultiplied`` are that
     command's options (``mattes``/``offsets`` as in :func:`over`; ``method``/``z_filter``: comp;
     ``cull``: merge and flatten; ``z_rule``: flatten; ``channels`` to ``fail``: diff, whose report of
-    each frame is the outcome's ``stdout``).  Each frame's warnings and progress are records of the
-    logger ``rgbaz``; the result holds every frame's outcome and the exit status.
+    each frame is the outcome's ``stdout``; ``subframes`` to ``strobe_check``: blur, as :func:`blur` and
+    ``rgbaz blur --subframes``: with ``output`` a frame pattern, ``frames`` are output frames whose
+    sub-frames are the inputs' second token or ``subframes``; ``shadow_options`` to ``onto``: shadow,
+    as :func:`shadow`).  Each frame's warnings and progress are records of the logger ``rgbaz``; the
+    result holds every frame's outcome and the exit status.
 
     A command without a frame pattern is one frame and raises its error as the operation would.
 
-    >>> run_shot("blur", ["a.####.exr"], "b.####.exr")  # doctest: +ELLIPSIS
+    >>> run_shot("card", ["a.####.exr"], "b.####.exr")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    rgbaz.core.errors.UsageError: run_shot runs over, ..., diff (not 'blur'); call rgbaz.blur per frame
+    rgbaz.core.errors.UsageError: run_shot runs over, ..., diff (not 'card'); call rgbaz.card per frame
     """
     from .io import as_spec
     from .shot import ShotRequest, ShotSettings
@@ -614,6 +622,18 @@ def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None =
         options.update(cull=cull, tile=None, views=None, with_flat=False)
     elif command == "flatten":
         options.update(z_rule=z_rule, cull=cull)
+    elif command == "blur":
+        files["static"] = as_spec(static, "static") if static is not None else None
+        options.update(shutter=_shutter(shape, shutter_angle, shutter_offset, open, close), times=times,
+                       static_op=static_op, no_strobe_check=not strobe_check, as_json=False)
+    elif command == "shadow":
+        from .ops.shadow import ShadowOptions
+
+        opts = shadow_options if shadow_options is not None else ShadowOptions()
+        opts.validate()
+        options["shadow_options"] = opts
+        files.update({k: as_spec(v, k) if v is not None else None
+                      for k, v in (("light_view", light_view), ("receiver", receiver), ("onto", onto))})
     if command == "diff":
         if len(specs) != 2:
             raise UsageError(f"diff compares two inputs, got {len(specs)}")
@@ -627,7 +647,7 @@ def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None =
     else:
         options.update(write_options=wo, metadata=meta)
     req = ShotRequest(command, specs, out, files=files, options=options, frames=frames, missing=missing,
-                      skip_existing=skip_existing)
+                      skip_existing=skip_existing, subframes=subframes if command == "blur" else None)
     outcomes: list = []
     if threads:
         from .core.threads import configure_threads

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import rgbaz
-from conftest import exr_content, run_rgbaz
+from conftest import cli, exr_content, run_rgbaz
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_layers"
 
@@ -331,3 +331,30 @@ def test_the_command_line_prints_logged_warnings_as_one_line(tmp_path):
     assert any("exceed the half range" in line for line in lines)
     quiet = run_rgbaz("over", str(p), "--half", "-q", "-o", str(tmp_path / "o2.exr"))
     assert quiet.returncode == 0 and quiet.stderr == ""
+
+
+def test_run_shot_blur_and_shadow_are_the_command_line(tmp_path, capsys):
+    subs = sorted((SAMPLES / "moving_disc").glob("sub.*.exr"))[:4]
+    for f in (1, 2):
+        for k, s in enumerate(subs):
+            shutil.copy(s, tmp_path / f"sub.{f:04d}.{k:02d}.exr")
+    blur = rgbaz.run_shot("blur", [tmp_path / "sub.####.@@.exr"], tmp_path / "api.####.exr", frames="1-2",
+                          shutter_angle=180)
+    assert blur.ok and [o.status for o in blur.outcomes] == ["done", "done"]
+    assert cli(capsys, "blur", tmp_path / "sub.####.@@.exr", "--frames", "1-2", "--shutter-angle", "180",
+               "-o", tmp_path / "cli.####.exr")[0] == 0
+    assert exr_content(tmp_path / "api.0002.exr") == exr_content(tmp_path / "cli.0002.exr")
+    caster = SAMPLES / "shadow_sphere" / "caster.exr"
+    for f in (1, 2):
+        shutil.copy(caster, tmp_path / f"caster.{f:04d}.exr")
+    from rgbaz.ops.shadow import ShadowOptions
+
+    shadow = rgbaz.run_shot("shadow", [tmp_path / "caster.####.exr"], tmp_path / "sh.####.exr",
+                            shadow_options=ShadowOptions(light_dir=(0, -1, 0)))
+    assert shadow.ok and len(shadow.outcomes) == 2
+    assert cli(capsys, "shadow", tmp_path / "caster.####.exr", "--light-dir", "0,-1,0",
+               "-o", tmp_path / "shcli.####.exr")[0] == 0
+    assert exr_content(tmp_path / "sh.0001.exr") == exr_content(tmp_path / "shcli.0001.exr")
+    with pytest.raises(rgbaz.UsageError, match="opacity"):
+        rgbaz.run_shot("shadow", [tmp_path / "caster.####.exr"], tmp_path / "x.####.exr",
+                       shadow_options=ShadowOptions(opacity=3))
