@@ -155,7 +155,9 @@ class Layer:
     float32 or ``None`` when the file has no Z.  ``zback`` and
     ``alpha_rgb`` (per-channel alpha ``AR, AG, AB``, ``(H, W, 3)``) are
     optional.  ``extra`` holds other channels that were asked for by name
-    (motion vectors, masks) as float32 ``(H, W)`` arrays (uint32 for uint channels).
+    (motion vectors, masks), or every other channel when the reader carries them
+    (:class:`rgbaz.core.channels.ChannelRules`), as float32 ``(H, W)`` arrays (uint32 for uint
+    channels); ``kinds`` says which of them are colour-like and which data.
 
     ``channel_types`` maps the *canonical* channel names (``R G B A Z``...)
     to the type they had in the file: ``"half"``, ``"float"`` or ``"uint"``.
@@ -171,6 +173,9 @@ class Layer:
     channel_types: dict = field(default_factory=dict)
     attributes: dict = field(default_factory=dict)
     name: str = ""
+    #: extra channel name -> ``"colour"`` or ``"data"`` (:mod:`rgbaz.core.channels`); an extra missing
+    #: here is classified by its name when an operator carries it
+    kinds: dict = field(default_factory=dict)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -264,6 +269,7 @@ class DeepLayer:
     attributes: dict = field(default_factory=dict)
     name: str = ""
     tidy: bool = False
+    kinds: dict = field(default_factory=dict)
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.channels import BEAUTY
 from ..core.errors import InputError, RgbazError, UsageError, WorkError
 from ..core.formats import COMPRESSIONS
 from ..core.limits import check_window
@@ -407,7 +408,7 @@ def read_attributes(spec_str: str) -> dict:
 
 def read_layer(spec_str: str, *, require_z: bool = False, extra: tuple[str, ...] = (),
                zero_is_inf: bool = False, unpremultiplied: bool = False,
-               colour: bool = True) -> Layer:
+               colour: bool = True, channels=None) -> Layer:
     """Read a flat layer ``FILE[:NAME]`` into a :class:`Layer`.
 
     Only the colour channels, Z/ZBack, per-channel alpha and the ``extra``
@@ -416,20 +417,40 @@ def read_layer(spec_str: str, *, require_z: bool = False, extra: tuple[str, ...]
     are 0 (:mod:`rgbaz.io.channels`).  Empty pixels (alpha 0 and rgb 0) get
     Z = +inf; with ``zero_is_inf`` a stored Z of 0 also means infinitely
     far.  ``unpremultiplied`` multiplies rgb by alpha once.  ``colour=False``
-    reads only depth and the extras.
+    reads only depth and the extras.  ``channels`` (a
+    :class:`~rgbaz.core.channels.ChannelRules`) also reads every other channel
+    of the layer that the rules carry, as extras classified in ``Layer.kinds``
+    (under a prefix selection, the prefix's channels with the prefix dropped).
     """
     path, name = split_spec(spec_str)
     return _read_checked(spec_str, path, name, _checked(path),
                          dict(require_z=require_z, extra=extra, zero_is_inf=zero_is_inf,
-                              unpremultiplied=unpremultiplied, colour=colour), deep=False)
+                              unpremultiplied=unpremultiplied, colour=colour, channels=channels), deep=False)
+
+
+def carried_channels(names, prefix: str, rules) -> dict:
+    """The channels beyond the beauty that ``rules`` carry: file name -> the layer's name for it
+    (without ``prefix``; none when ``rules`` is None)."""
+    if rules is None:
+        return {}
+    out = {}
+    for n in names:
+        if prefix and not n.startswith(prefix):
+            continue
+        short = n[len(prefix):]
+        if short not in BEAUTY and short != "Y" and rules.carries(short):
+            out[n] = short
+    return out
 
 
 def _read_flat(inp, path, choice: PartChoice, attributes: dict, *, require_z=False, extra=(), zero_is_inf=False,
-               unpremultiplied=False, colour=True) -> Layer:
+               unpremultiplied=False, colour=True, channels=None) -> Layer:
     spec = choice.spec
     names = list(spec.channelnames)
     types = spec_channel_types(spec)
     pre = choice.prefix
+    carried = carried_channels(names, pre, channels)
+    extra = tuple(extra) + tuple(n for n in carried if n not in extra)
     plan = plan_channels(names, types, pre, colour=colour, alpha_rgb=True, extra=tuple(extra), path=path)
     depth = {}
     if "Z" not in plan.sources and choice.depth_part is not None and not pre:
@@ -443,9 +464,33 @@ def _read_flat(inp, path, choice: PartChoice, attributes: dict, *, require_z=Fal
     raw = {**depth, **_decode_planned(inp, path, choice, plan, names, types, data_w.shape)}
     channel_types = plan.channel_types
     channel_types.update({c: "float" if a.dtype == np.float32 else "half" for c, a in depth.items()})
-    return _assemble_flat(raw, plan, channel_types, zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied,
-                          extra=extra, data_window=data_w, display_window=disp_w,
-                          attributes=attributes, name=(path if not pre else f"{path}:{pre[:-1]}"))
+    layer = _assemble_flat(raw, plan, channel_types, zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied,
+                           extra=extra, data_window=data_w, display_window=disp_w,
+                           attributes=attributes, name=(path if not pre else f"{path}:{pre[:-1]}"))
+    if carried:
+        _classify(layer, carried, plan, channels, spec)
+    return layer
+
+
+def _classify(layer: Layer, carried: dict, plan: ChannelPlan, rules, spec) -> None:
+    """Rename the carried extras to the layer's names, record their stored types and kinds; a whole
+    multi-view part keeps its ``multiView`` (the output holds every view again)."""
+    for file_name, short in carried.items():
+        arr = layer.extra.pop(file_name)
+        layer.extra[short] = arr
+        stored = plan.stored[file_name]
+        layer.channel_types[short] = stored
+        layer.kinds[short] = rules.kind(short, stored, layer.attributes)
+    views = _multiview(spec)
+    if views and not carried_prefix(carried) and "multiView" in layer.attributes:
+        from .metadata import _stringvector, tag
+
+        layer.attributes["multiView"] = tag(tuple(views), "stringvector", _stringvector(tuple(views)))
+
+
+def carried_prefix(carried: dict) -> bool:
+    """True when the carried channels were renamed (a prefix selection)."""
+    return any(k != v for k, v in carried.items())
 
 
 def _depth_of_view(inp, choice: PartChoice, path: str) -> dict[str, np.ndarray]:
@@ -677,10 +722,20 @@ def layer_channels(layer: Layer, colour_type: str | None = None,
             ch[c] = np.ascontiguousarray(layer.alpha_rgb[..., k], dtype=dt)
     for name, arr in (layer.extra or {}).items():
         if not layer.data_window.is_empty:
-            ch[name] = np.ascontiguousarray(arr, dtype=np.uint32 if arr.dtype == np.uint32 else np.float32)
+            ch[name] = np.ascontiguousarray(arr, dtype=_extra_dtype(layer, name, arr))
     if channels is not None:
         ch = {k: v for k, v in ch.items() if k in channels}
     return ch
+
+
+def _extra_dtype(layer: Layer, name: str, arr: np.ndarray):
+    """An extra channel is written in its stored type: uint stays uint32; a carried channel that was
+    half (``channel_types``, set only for the channels a reader carried) is half again; else float."""
+    if arr.dtype == np.uint32:
+        return np.uint32
+    if name in layer.kinds and layer.channel_types.get(name) == "half":
+        return np.float16
+    return np.float32
 
 
 def _colour_channel(a: np.ndarray, dt, name: str) -> np.ndarray:

@@ -47,6 +47,7 @@ from ..core.limits import check_union
 from ..core.messages import warn as warn_message
 from ..core.model import COLOUR, DeepLayer, Layer, Window, empty_pixels
 from .align import display_mismatch, offset_layer, require_z
+from .carry import carry_comp, carry_over, carry_zmin, has_extras
 
 METHODS = ("auto", "analytic", "subsample:K")
 DEFAULT_K = 4
@@ -234,7 +235,7 @@ def over(layers, *, warn=None) -> Layer:
     if lost:
         warn_message(_overflow_message("over", lost), warn)
         out = _over(_as_float(layers), None)
-    return out
+    return carry_over(layers, out)
 
 
 def _over(layers, warn) -> Layer:
@@ -273,7 +274,7 @@ def zmin(layers, *, warn=None) -> Layer:
         rows(f, fz, b, bz, _pixels(grid, view), z)
     else:
         flat.zmin_rows(grid.rgbas, grid.zs, grid.offs, view, z, 0, view.shape[0])
-    return _result(grid, rgba, z)
+    return carry_zmin(layers, _result(grid, rgba, z))
 
 
 # --------------------------------------------------------------------------- comp
@@ -376,6 +377,13 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
     if lost:
         warn_message(_overflow_message("comp", lost), warn)
         out = _comp(_as_float(layers), warn=None, **kw)
+    if has_extras(layers):
+        def run(proxies):
+            return _comp(proxies, method=method, z_filter=z_filter, with_coverage=False, log=None, warn=None)
+
+        if with_coverage:
+            return carry_comp(layers, out[0], run), out[1]
+        return carry_comp(layers, out, run)
     return out
 
 
@@ -583,7 +591,10 @@ def apply_matte(layer: Layer, matte: np.ndarray, window: Window) -> Layer:
     if z is not None:
         z = z.copy()
         z[empty_pixels(rgba)] = np.inf
-    return replace(layer, rgba=rgba, z=z)
+    # carried colour-like channels are premultiplied as RGB is: the matte scales them too
+    extra = {n: a * m if layer.kinds.get(n, "colour") == "colour" and a.dtype != np.uint32 else a
+             for n, a in layer.extra.items()}
+    return replace(layer, rgba=rgba, z=z, extra=extra)
 
 
 def load_input(spec: str, *, matte: str | None = None, offset: tuple[int, int] | None = None,

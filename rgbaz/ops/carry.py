@@ -1,0 +1,302 @@
+"""Every channel through the flat operators: the channels beyond the beauty (docs/channels.md).
+
+The operators composite the beauty (``R G B A Z``) with their kernels; this
+module composites the other channels of the inputs (``Layer.extra``, which the
+reader fills when it carries channels, :class:`rgbaz.core.channels.ChannelRules`)
+onto the result, by the channel's kind:
+
+* a **colour-like** channel composites with the same operator as RGB, with
+  its own alpha (``diffuse.A``), its view's (``left.A``) or the beauty's
+  (:func:`rgbaz.core.channels.alpha_channel`):
+
+  - ``over``: ``c = sum_k T_k c_k``, ``T_k = prod_{j<k} (1 - a_j)``;
+  - ``zmin``: the value of the input that wins the pixel;
+  - ``comp``: the comp kernel again, with the channel in the colour slots and
+    the same alpha, depth and emptiness, so that the coverage is RGB's
+    (every comp is linear in the colour given those);
+
+* a **data** channel takes the value of the front-most input that
+  contributes to the pixel: for ``over`` the first input (in input order)
+  whose alpha there is non-zero and that is not behind an opaque pixel, for
+  ``zmin`` and ``comp`` the nearest non-empty input (``zmin``'s winner).
+
+A channel that an input lacks counts as 0 in it (colour) or as no value
+(data: the next contributing input gives it; 0 where none does).  In a
+multi-view file a channel of another view (``left.R``, ``forward.left.u``)
+uses that view's alpha and Z (``left.A``, ``left.Z``).
+
+The output has the union of the inputs' channels, each in the type it had
+(half when every input that has it stored half, uint stays uint).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.channels import COLOUR_KIND, DATA_KIND, ChannelRules, alpha_channel, view_of, view_prefix
+from ..core.model import Layer, Window, empty_pixels, pad_array
+
+_DEFAULT_RULES = ChannelRules()
+
+
+def has_extras(layers) -> bool:
+    return any(getattr(layer, "extra", None) for layer in layers)
+
+
+def _views(layers) -> tuple:
+    views = (layers[0].attributes or {}).get("multiView") if layers else None
+    return tuple(views) if isinstance(views, (tuple, list)) else ()
+
+
+def channel_union(layers) -> list[str]:
+    """The extra channels of every input, in order of first appearance."""
+    names = []
+    seen = set()
+    for layer in layers:
+        for n in layer.extra:
+            if n not in seen:
+                seen.add(n)
+                names.append(n)
+    return names
+
+
+def kind_of(name: str, layers) -> str:
+    """The kind the first input that has ``name`` gave it (its reader's rules), else by name."""
+    for layer in layers:
+        if name in layer.extra:
+            kind = layer.kinds.get(name)
+            if kind is None:
+                kind = _DEFAULT_RULES.kind(name, layer.channel_types.get(name, "float"), layer.attributes)
+            return kind
+    return COLOUR_KIND
+
+
+def out_type(name: str, layers) -> str:
+    types = {layer.channel_types.get(name, "float") for layer in layers if name in layer.extra}
+    if "uint" in types:
+        return "uint"
+    return "half" if types == {"half"} else "float"
+
+
+class _Inputs:
+    """The inputs' arrays on the output window (float32; padded copies only where windows differ)."""
+
+    def __init__(self, layers, window: Window):
+        self.layers = layers
+        self.window = window
+        self.views = _views(layers)
+        self._cache: dict = {}
+
+    def channel(self, k: int, name: str, fill=0.0):
+        """Layer k's channel ``name`` (an extra, or a beauty column R G B A / Z) on the window, or None."""
+        key = (k, name)
+        if key not in self._cache:
+            layer = self.layers[k]
+            if name in "RGBA" and len(name) == 1:
+                a = np.asarray(layer.rgba[..., "RGBA".index(name)], np.float32)
+            elif name == "Z":
+                a = layer.z
+            else:
+                a = layer.extra.get(name)
+            if a is not None:
+                a = pad_array(a, layer.data_window, self.window, np.inf if name.endswith("Z") else fill)
+            self._cache[key] = a
+        return self._cache[key]
+
+    def alpha(self, k: int, name: str) -> np.ndarray:
+        """The alpha that layer k's channel ``name`` composites with (module text)."""
+        layer = self.layers[k]
+        a_name = alpha_channel(name, set(layer.extra), self.views)
+        if a_name is None:
+            a_name = view_prefix(name, view_of(name, self.views), self.views) + "A"
+            if a_name not in layer.extra:
+                a_name = "A"
+        return self.channel(k, a_name)
+
+    def view_prefix(self, name: str) -> str:
+        return view_prefix(name, view_of(name, self.views), self.views)
+
+    def nonempty(self, k: int, prefix: str) -> np.ndarray:
+        """Layer k's non-empty pixels in the view whose beauty is under ``prefix`` ('' = the beauty)."""
+        key = (k, "nonempty", prefix)
+        if key not in self._cache:
+            layer = self.layers[k]
+            if not prefix:
+                ne = ~empty_pixels(layer.rgba)
+                ne = pad_array(ne, layer.data_window, self.window, False)
+            else:
+                ne = np.zeros(self.window.shape, bool)
+                for c in "RGBA":
+                    a = self.channel(k, prefix + c)
+                    if a is not None:
+                        ne |= a != 0
+            self._cache[key] = ne
+        return self._cache[key]
+
+    def depth(self, k: int, prefix: str) -> np.ndarray | None:
+        if not prefix:
+            return self.channel(k, "Z")
+        z = self.channel(k, prefix + "Z")
+        return z if z is not None else self.channel(k, "Z")
+
+
+def _empty_out(name: str, layers, shape) -> np.ndarray:
+    return np.zeros(shape, np.uint32 if out_type(name, layers) == "uint" else np.float32)
+
+
+def _finish(result: Layer, layers, values: dict) -> Layer:
+    result.extra = dict(values)
+    result.kinds = {n: kind_of(n, layers) for n in values}
+    for n in values:
+        result.channel_types[n] = out_type(n, layers)
+    return result
+
+
+# --------------------------------------------------------------------------- over
+
+def carry_over(layers, result: Layer) -> Layer:
+    """The extra channels of ``layers`` onto ``over``'s ``result`` (module text)."""
+    if not has_extras(layers):
+        return result
+    inp = _Inputs(layers, result.data_window)
+    shape = result.data_window.shape
+    transmit: dict = {}  # alphas per input -> the transmittance in front of each input
+
+    def transmittance(name):
+        alphas = [inp.alpha(k, name) for k in range(len(layers))]
+        key = tuple(id(a) for a in alphas)
+        if key not in transmit:
+            ts = [None]  # T_0 = 1
+            t = None
+            for a in alphas[:-1]:
+                t = (1.0 - a) if t is None else t * (1.0 - a)
+                ts.append(t)
+            transmit[key] = (ts, alphas)
+        return transmit[key]
+
+    values = {}
+    for name in channel_union(layers):
+        ts, alphas = transmittance(name)
+        out = _empty_out(name, layers, shape)
+        if kind_of(name, layers) == DATA_KIND:
+            filled = np.zeros(shape, bool)
+            for k in range(len(layers)):
+                c = inp.channel(k, name)
+                if c is None:
+                    continue
+                take = ~filled & (alphas[k] != 0)
+                if ts[k] is not None:
+                    take &= ts[k] > 0
+                out[take] = c[take]
+                filled |= take
+        else:
+            for k in range(len(layers)):
+                c = inp.channel(k, name)
+                if c is None:
+                    continue
+                if ts[k] is None:
+                    out += c
+                else:
+                    out += ts[k] * c
+        values[name] = out
+    return _finish(result, layers, values)
+
+
+# --------------------------------------------------------------------------- zmin and the nearest input
+
+def nearest_input(inp: _Inputs, prefix: str) -> np.ndarray:
+    """Per pixel the index of the nearest non-empty input in the view under ``prefix`` (zmin's rule:
+    empty never wins, NaN loses to every depth, ties go to the earlier input), -1 where all are empty."""
+    n = len(inp.layers)
+    keys = np.empty((n,) + inp.window.shape, np.float64)
+    any_ne = np.zeros(inp.window.shape, bool)
+    for k in range(n):
+        ne = inp.nonempty(k, prefix)
+        z = inp.depth(k, prefix)
+        zk = np.full(inp.window.shape, np.inf) if z is None else z.astype(np.float64)
+        zk = np.where(np.isnan(zk), 1e301, np.where(np.isposinf(zk), 1e300, zk))
+        keys[k] = np.where(ne, zk, np.inf)
+        any_ne |= ne
+    idx = np.argmin(keys, axis=0)
+    idx[~any_ne] = -1
+    return idx
+
+
+def _take(inp: _Inputs, name: str, idx: np.ndarray, layers) -> np.ndarray:
+    out = _empty_out(name, layers, inp.window.shape)
+    for k in range(len(layers)):
+        c = inp.channel(k, name)
+        if c is not None:
+            sel = idx == k
+            out[sel] = c[sel]
+    return out
+
+
+def carry_zmin(layers, result: Layer) -> Layer:
+    """The extra channels onto ``zmin``'s ``result``: every channel from the input that wins the pixel."""
+    if not has_extras(layers):
+        return result
+    inp = _Inputs(layers, result.data_window)
+    winners: dict = {}
+    values = {}
+    for name in channel_union(layers):
+        pre = inp.view_prefix(name)
+        if pre not in winners:
+            winners[pre] = nearest_input(inp, pre)
+        values[name] = _take(inp, name, winners[pre], layers)
+    return _finish(result, layers, values)
+
+
+# --------------------------------------------------------------------------- comp
+
+def carry_comp(layers, result: Layer, run) -> Layer:
+    """The extra channels onto ``comp``'s ``result``.  ``run(proxies)`` is the comp of flat layers with
+    the same method and Z filter; colour channels go through it two at a time (module text)."""
+    if not has_extras(layers):
+        return result
+    inp = _Inputs(layers, result.data_window)
+    winners: dict = {}
+    values = {}
+    batches: dict = {}  # (view prefix, alphas) -> colour channels
+    for name in channel_union(layers):
+        pre = inp.view_prefix(name)
+        if kind_of(name, layers) == DATA_KIND:
+            if pre not in winners:
+                winners[pre] = nearest_input(inp, pre)
+            values[name] = _take(inp, name, winners[pre], layers)
+        else:
+            key = (pre, tuple(id(inp.alpha(k, name)) for k in range(len(layers))))
+            batches.setdefault(key, []).append(name)
+    for (pre, _), names in batches.items():
+        for i in range(0, len(names), 2):
+            pair = names[i:i + 2]
+            got = run(_proxies(inp, pair, pre))
+            for j, name in enumerate(pair):
+                values[name] = np.asarray(got.rgba[..., j], np.float32)
+    order = channel_union(layers)
+    return _finish(result, layers, {n: values[n] for n in order})
+
+
+def _proxies(inp: _Inputs, names, prefix: str) -> list:
+    """Layers that comp like the inputs' view under ``prefix`` and hold ``names`` (one or two) in R and
+    G: A is the channels' alpha, Z the view's, and B marks the view's non-empty pixels so that the
+    proxies are empty exactly where the view is."""
+    half = all(layer.rgba.dtype == np.float16 for layer in inp.layers) and all(
+        layer.channel_types.get(n) == "half" for layer in inp.layers for n in names if n in layer.extra)
+    dtype = np.float16 if half else np.float32
+    shape = inp.window.shape
+    out = []
+    for k, layer in enumerate(inp.layers):
+        rgba = np.zeros(shape + (4,), dtype)
+        for j, n in enumerate(names):
+            c = inp.channel(k, n)
+            if c is not None:
+                rgba[..., j] = c
+        ne = inp.nonempty(k, prefix)
+        rgba[~ne] = 0  # a value where the view is empty would make the proxy non-empty there
+        rgba[..., 2] = ne
+        rgba[..., 3] = inp.alpha(k, names[0])
+        z = inp.depth(k, prefix)
+        z = np.full(shape, np.inf, np.float32) if z is None else np.where(ne, z, np.float32(np.inf))
+        out.append(Layer(rgba=rgba, z=np.ascontiguousarray(z, np.float32), data_window=inp.window,
+                         display_window=layer.display_window, name=layer.name))
+    return out
