@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import attachments, common, layer_input, metadata_options, output_format, shot_options
+from .options import attachments, channel_options, common, layer_input, metadata_options, output_format, shot_options
 
 
 @click.command(name="comp")
@@ -19,6 +19,7 @@ from .options import attachments, common, layer_input, metadata_options, output_
                    "front), G = confused, B = examined, A = 1.")
 @attachments
 @layer_input
+@channel_options
 @output_format
 @metadata_options
 @shot_options

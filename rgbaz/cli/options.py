@@ -65,6 +65,9 @@ class Run:
     json_log: str | None = None
     parallel: int = 0
     scheduler: str | None = None
+    #: the channels beyond the beauty to carry (rgbaz.core.channels.ChannelRules; None: the command
+    #: has no channel_options and reads the beauty only)
+    channels: object = None
 
     def log(self, msg: str, level: int = 1):
         """Print ``msg`` on stderr when -v was given ``level`` times (never with -q)."""
@@ -110,7 +113,10 @@ class Run:
         return dict(metadata_from=self.metadata_from, command_line=self.command_line)
 
     def read_options(self) -> dict:
-        return dict(zero_is_inf=self.zero_is_inf, unpremultiplied=self.unpremultiplied)
+        opts = dict(zero_is_inf=self.zero_is_inf, unpremultiplied=self.unpremultiplied)
+        if self.channels is not None:
+            opts["channels"] = self.channels
+        return opts
 
     @property
     def debug(self) -> bool:
@@ -175,6 +181,7 @@ def common(output: bool = True, output_required: bool = True):
                                      "zero_is_inf", "unpremultiplied", "z_filter",
                                      "compression", "colour_half", "colour_float", "debug", "max_pixels",
                                      "metadata_from", "display", "view",
+                                     "channels", "data_channels", "colour_channels",
                                      # card/cards have a --frames of their own, not the shot's
                                      *(SHOT_FIELDS if _has_shot_options(f, wrapper) else ())))
             if vals.pop("debug", None):  # after the command as before it: the group's RGBAZ_DEBUG (Run.debug)
@@ -184,6 +191,10 @@ def common(output: bool = True, output_required: bool = True):
             if half and flt:  # not "the last one wins"
                 raise click.UsageError("--half and --float contradict each other: give one of them")
             vals["colour_type"] = "half" if half else "float" if flt else None
+            if "channels" in vals:  # channel_options: parsed once, into the rules every reader gets
+                from rgbaz.core.channels import ChannelRules
+                vals["channels"] = ChannelRules.parse(vals.pop("channels"), vals.pop("data_channels"),
+                                                      vals.pop("colour_channels"))
             from rgbaz.core.limits import set_max_pixels
             set_max_pixels(vals.pop("max_pixels", None))
             run = Run(**{k: v for k, v in vals.items() if v is not None})
@@ -236,6 +247,21 @@ def layer_input(f):
                      help="Inputs hold unpremultiplied colour: premultiply once on read.")(f)
     f = click.option("--zero-is-inf", is_flag=True, help="Treat Z = 0 as infinitely far (empty).",
                      **_env("zero_is_inf"))(f)
+    return f
+
+
+def channel_options(f):
+    """Decorator: --channels, --data-channels, --colour-channels (which channels beyond the beauty are
+    carried, and how they composite: docs/channels.md)."""
+    f = click.option("--colour-channels", metavar="PATTERNS", default=None,
+                     help="Channels (comma-separated globs) to composite as colour-like, whatever their "
+                          "names say.")(f)
+    f = click.option("--data-channels", metavar="PATTERNS", default=None,
+                     help="Channels (comma-separated globs) to treat as data (front-most value, never "
+                          "blended), whatever their names say.")(f)
+    f = click.option("--channels", metavar="LIST", default="all", show_default=True,
+                     help="Channels beyond R,G,B,A,Z to carry: 'all', 'none' or comma-separated globs "
+                          "(e.g. 'diffuse.*,N.*'); see docs/channels.md.")(f)
     return f
 
 

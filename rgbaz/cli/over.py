@@ -3,13 +3,14 @@ from __future__ import annotations
 
 import click
 
-from .options import attachments, common, layer_input, metadata_options, output_format, shot_options
+from .options import attachments, channel_options, common, layer_input, metadata_options, output_format, shot_options
 
 
 @click.command(name="over")
 @click.argument("inputs", nargs=-1, required=True, metavar="IN...")
 @attachments
 @layer_input
+@channel_options
 @output_format
 @metadata_options
 @shot_options

@@ -140,7 +140,13 @@ class _Inputs:
 
 
 def _empty_out(name: str, layers, shape) -> np.ndarray:
-    return np.zeros(shape, np.uint32 if out_type(name, layers) == "uint" else np.float32)
+    """The output of a channel before any input gives it a value: 0, or +inf for a depth (an empty
+    pixel has no depth, as the beauty's Z)."""
+    if out_type(name, layers) == "uint":
+        return np.zeros(shape, np.uint32)
+    if name.rpartition(".")[2] in ("Z", "ZBack") and kind_of(name, layers) == DATA_KIND:
+        return np.full(shape, np.inf, np.float32)
+    return np.zeros(shape, np.float32)
 
 
 def _finish(result: Layer, layers, values: dict) -> Layer:
