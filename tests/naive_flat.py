@@ -284,3 +284,40 @@ def naive_subsample(grid, k_sub, closest=True):
                     total += acc
             rgba[i, j] = total / (k_sub * k_sub)
     return rgba
+
+
+# --------------------------------------------------------------------------- carried channels
+
+def naive_carry_over(grid, chans, alphas, kind):
+    """One carried channel through ``over``, per pixel, from the rules (docs/channels.md): ``chans[k]``
+    is input k's channel (H, W) or None (missing), ``alphas[k]`` the alpha it composites with.
+    Colour: sum of T_k c_k with T_k the product of (1 - alpha) in front; data: the value of the first
+    input whose alpha is non-zero and that is not behind an opaque pixel (0 where none)."""
+    h, w = grid[0][0].shape[:2]
+    out = np.zeros((h, w))
+    for i in range(h):
+        for j in range(w):
+            t, acc, got = 1.0, 0.0, None
+            for c, a in zip(chans, alphas, strict=True):
+                if c is not None:
+                    if kind == "colour":
+                        acc += t * c[i, j]
+                    elif got is None and a[i, j] != 0 and t > 0:
+                        got = c[i, j]
+                t *= 1.0 - a[i, j]
+            out[i, j] = acc if kind == "colour" else (0.0 if got is None else got)
+    return out
+
+
+def naive_carry_nearest(grid, chans):
+    """One carried channel through ``zmin`` (and a data channel through ``comp``): the value of the
+    input that wins the pixel by zmin's key (0 where all are empty or the winner lacks it)."""
+    h, w = grid[0][0].shape[:2]
+    out = np.zeros((h, w))
+    for i in range(h):
+        for j in range(w):
+            keys = [zmin_key(tuple(px[i, j]), zz[i, j], k) for k, (px, zz) in enumerate(grid)]
+            best = min(keys)
+            if best[0] != 2 and chans[best[2]] is not None:
+                out[i, j] = chans[best[2]][i, j]
+    return out

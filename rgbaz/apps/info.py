@@ -328,6 +328,21 @@ def _deep_stats_oiio(inp, subimage: int, spec, path: str, all_channels: bool,
     return _sample_summary(counts), stats
 
 
+def channel_kinds(names, types, attributes: dict) -> dict:
+    """How the operators carry the channels beyond the part's beauty (R G B A Z; another view's beauty
+    is carried as its channels are): name -> ``colour`` or ``data`` (:mod:`rgbaz.core.channels`,
+    default rules)."""
+    from ..core.channels import BEAUTY, ChannelRules
+
+    rules = ChannelRules()
+    out = {}
+    for n, t in zip(names, types, strict=True):
+        if n in BEAUTY or n == "Y":
+            continue
+        out[n] = rules.kind(n, t, attributes)
+    return out
+
+
 def describe_part(inp, subimage: int, path: str, *, stats: bool = True, all_channels: bool = False,
                   stats_pixels: int | None = STATS_PIXELS) -> dict:
     """One part (OpenImageIO subimage) of an open file as a dict; see :func:`describe`."""
@@ -361,6 +376,8 @@ def describe_part(inp, subimage: int, path: str, *, stats: bool = True, all_chan
         "layers": layers,
         "camera": camera,
         "attributes": attributes,
+        "channel_kinds": channel_kinds(names, types, attributes),
+        "has_z": "Z" in names,
     }
     if stats:
         bands = row_bands(spec, stats_pixels)
@@ -494,6 +511,13 @@ def format_text(desc: dict) -> str:
             body = ", ".join(f"{sep.join(names)} {kind}" for kind, names in runs)
             chans.append(f"{label}{{{body}}}" if layer else body)
         lines.append(f"    channels ({len(p['channels'])}): " + "; ".join(chans))
+        kinds = p.get("channel_kinds") or {}
+        for kind, label in (("colour", "colour-like (composited as RGB)"), ("data", "data (front-most value)")):
+            these = [n for n, k in kinds.items() if k == kind]
+            if these:
+                lines.append(f"    {label}: {' '.join(these)}")
+        if not p.get("has_z", True) and not p["deep"]:
+            lines.append("    no Z in this part: a layer without Z is refused by zmin and comp")
         if "samples" in p:
             s = p["samples"]
             hist = ", ".join(f"{b['min']}{'' if b['min'] == b['max'] else '-' + str(b['max'])}: {b['pixels']}"

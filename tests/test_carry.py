@@ -1,0 +1,192 @@
+"""Every channel through over, zmin and comp: classification, the carrying rules against the naive
+references, views and oiiotool on the Beachball files (docs/channels.md)."""
+from __future__ import annotations
+
+import shutil
+import subprocess
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from naive_flat import naive_carry_nearest, naive_carry_over, on_grid
+from rgbaz.core.channels import ChannelRules, alpha_channel, view_of
+from rgbaz.core.errors import UsageError
+from rgbaz.core.model import pad_array
+from rgbaz.io.exr import read_layer, write_layer
+from rgbaz.ops import composite as C
+from test_over import random_layer
+
+BEACH = Path(__file__).resolve().parents[2] / "shared" / "exr-images" / "Beachball"
+if not BEACH.is_dir():
+    BEACH = Path("/work/shared/exr-images/Beachball")
+
+
+# --------------------------------------------------------------------------- classification
+
+@pytest.mark.parametrize("name,kind", [
+    ("diffuse.R", "colour"), ("specular.G", "colour"), ("emission.B", "colour"), ("sss.R", "colour"),
+    ("whitebarmask.left.mask", "colour"), ("left.R", "colour"), ("mask", "colour"),
+    ("N.x", "data"), ("P.X", "data"), ("Pref.z", "data"), ("uv.u", "data"), ("forward.u", "data"),
+    ("forward.left.v", "data"), ("backward.u", "data"), ("motion.x", "data"), ("velocity.y", "data"),
+    ("disparityL.x", "data"), ("left.Z", "data"), ("objectId", "data"), ("crypto00.R", "data"),
+    ("cryptomatte_material00.A", "data"), ("object_id.R", "data"), ("N", "data"),
+])
+def test_classification_by_name(name, kind):
+    assert ChannelRules().kind(name) == kind
+
+
+def test_classification_type_attributes_and_overrides():
+    rules = ChannelRules()
+    assert rules.kind("matte.R", "uint") == "data"  # uint is data, whatever the name
+    assert rules.kind("foo.x", "half", {"fooType": "vector"}) == "data"
+    assert rules.kind("N.x", "half", {"NType": "color"}) == "colour"
+    r = ChannelRules.parse("all", data="spec*", colour="N.*")
+    assert r.kind("specular.R") == "data" and r.kind("N.x") == "colour"
+    with pytest.raises(UsageError, match="both"):
+        ChannelRules.parse(data="N.*", colour="N.x").kind("N.x")
+    assert ChannelRules.parse("none").carries("diffuse.R") is False
+    assert ChannelRules.parse("diffuse.*").carries("diffuse.R")
+    assert not ChannelRules.parse("diffuse.*").carries("N.x")
+
+
+def test_alpha_and_view_of_a_channel():
+    views = ("right", "left")
+    assert view_of("R", views) == "right" and view_of("forward.left.u", views) == "left"
+    assert view_of("disparityL.x", views) is None
+    assert alpha_channel("diffuse.G", {"diffuse.A"}) == "diffuse.A"
+    assert alpha_channel("whitebarmask.left.mask", {"left.A"}, views) == "left.A"
+    assert alpha_channel("whitebarmask.right.mask", {"left.A"}, views) is None  # the beauty A
+
+
+# --------------------------------------------------------------------------- against the references
+
+def _with_extras(rng, layer, names, kinds, own_alpha=False):
+    h, w = layer.shape
+    a = layer.rgba[..., 3].astype(np.float32)
+    extra, kd = {}, {}
+    for n, k in zip(names, kinds, strict=True):
+        v = rng.random((h, w)).astype(np.float32)
+        extra[n] = v * a if k == "colour" else v  # colour-like is premultiplied
+        kd[n] = k
+    if own_alpha:
+        extra["diffuse.A"] = (a * rng.random((h, w))).astype(np.float32)
+        kd["diffuse.A"] = "colour"
+    return replace(layer, extra=extra, kinds=kd, channel_types={**layer.channel_types})
+
+
+def _grid_channel(layers, name, win, fill=0.0):
+    return [None if name not in L.extra else pad_array(L.extra[name], L.data_window, win, fill).astype(np.float64)
+            for L in layers]
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_over_carries_against_naive(n):
+    rng = np.random.default_rng(5 + n)
+    layers = [random_layer(rng, 6, 7, np.float32, x0=k, y0=k % 2) for k in range(n)]
+    layers = [_with_extras(rng, L, ["diffuse.R", "N.x"], ["colour", "data"], own_alpha=(k == 0))
+              for k, L in enumerate(layers)]
+    layers[1].extra.pop("N.x")  # missing in one input: no value there
+    out = C.over(layers)
+    grid, win = on_grid(layers)
+    assert set(out.extra) == {"diffuse.R", "N.x", "diffuse.A"}
+    for name in ("diffuse.R", "N.x", "diffuse.A"):
+        alphas = []
+        for k in range(len(layers)):
+            own = _grid_channel(layers, "diffuse.A", win)[k] if name.startswith("diffuse") else None
+            alphas.append(own if own is not None else grid[k][0][..., 3])
+        ref = naive_carry_over(grid, _grid_channel(layers, name, win), alphas, out.kinds[name])
+        np.testing.assert_allclose(out.extra[name], ref, rtol=1e-5, atol=1e-6, err_msg=name)
+
+
+@pytest.mark.parametrize("op", ["zmin", "comp"])
+def test_nearest_rule_against_naive(op):
+    rng = np.random.default_rng(11)
+    layers = [random_layer(rng, 6, 7, np.float32, x0=k, y0=0) for k in range(2)]
+    layers = [_with_extras(rng, L, ["N.x", "id"], ["data", "data"]) for L in layers]
+    out = getattr(C, op)(layers)
+    grid, win = on_grid(layers)
+    for name in ("N.x", "id"):
+        ref = naive_carry_nearest(grid, _grid_channel(layers, name, win))
+        np.testing.assert_array_equal(out.extra[name], ref.astype(np.float32), err_msg=name)
+
+
+@pytest.mark.parametrize("op", ["over", "zmin", "comp"])
+@pytest.mark.parametrize("dtype", [np.float32, np.float16])
+def test_a_copy_of_the_beauty_composites_as_the_beauty(op, dtype):
+    """A colour-like channel equal to R (same alpha) comes out equal to R: the same operator and
+    coverage; for comp the same kernel, so the same bits."""
+    rng = np.random.default_rng(3)
+    layers = [random_layer(rng, 9, 8, dtype, x0=k, y0=k) for k in range(2)]
+    layers = [replace(L, extra={"copy.R": L.rgba[..., 0].astype(np.float32)}, kinds={"copy.R": "colour"},
+                      channel_types={**L.channel_types, "copy.R": "half" if dtype == np.float16 else "float"})
+              for L in layers]
+    out = getattr(C, op)(layers)
+    r = out.rgba[..., 0].astype(np.float32)
+    if op == "over" and dtype == np.float16:  # computed in float32 and rounded once, as the kernel does
+        np.testing.assert_allclose(out.extra["copy.R"].astype(np.float16).astype(np.float32), r, rtol=1e-3, atol=1e-3)
+    else:
+        np.testing.assert_allclose(out.extra["copy.R"], r, rtol=1e-6, atol=1e-7)
+    assert out.channel_types["copy.R"] == ("half" if dtype == np.float16 else "float")
+
+
+def test_written_in_the_stored_types(tmp_path):
+    rng = np.random.default_rng(1)
+    a = random_layer(rng, 4, 5, np.float16)
+    a = replace(a, extra={"N.x": np.ones((4, 5), np.float32), "id": np.arange(20, dtype=np.uint32).reshape(4, 5)},
+                kinds={"N.x": "data", "id": "data"}, channel_types={**a.channel_types, "N.x": "half", "id": "uint"})
+    out = C.over([a, a])
+    p = str(tmp_path / "o.exr")
+    write_layer(out, p)
+    back = read_layer(p, channels=ChannelRules())
+    assert back.channel_types["N.x"] == "half" and back.channel_types["id"] == "uint"
+    seen = a.rgba[..., 3] != 0  # where no input has alpha the id has no value (0)
+    np.testing.assert_array_equal(back.extra["id"], np.where(seen, a.extra["id"], 0))
+
+
+# --------------------------------------------------------------------------- views, real files
+
+beach = pytest.mark.skipif(not (BEACH / "singlepart.0002.exr").exists(), reason="Beachball images absent")
+
+
+@beach
+@pytest.mark.parametrize("op", ["over", "zmin", "comp"])
+def test_singlepart_views_composite_with_their_own_alpha_and_z(op):
+    files = [str(BEACH / f"singlepart.000{i}.exr") for i in (1, 2)]
+    rules = ChannelRules()
+    whole = getattr(C, op)([read_layer(f, channels=rules) for f in files])
+    left = getattr(C, op)([read_layer(f + ":left") for f in files])
+    assert len(whole.extra) == 15  # 20 channels: every one carried
+    assert whole.attributes["multiView"] == ("right", "left")
+    win = whole.data_window
+    for k, c in enumerate("RGBA"):
+        got = whole.extra[f"left.{c}"].astype(np.float16).astype(np.float32)
+        ref = pad_array(left.rgba[..., k].astype(np.float32), left.data_window, win, 0)
+        if op == "over":  # float32 sums rounded once against the kernel's rounding: one half ulp
+            np.testing.assert_allclose(got, ref, rtol=2e-3, atol=1e-3, err_msg=c)
+        else:
+            np.testing.assert_array_equal(got, ref, err_msg=c)
+
+
+@beach
+@pytest.mark.slow
+def test_over_agrees_with_oiiotool_where_the_rules_coincide(tmp_path):
+    oiiotool = shutil.which("oiiotool") or str(Path(__import__("sys").executable).parent / "oiiotool")
+    if not Path(oiiotool).exists():
+        pytest.skip("no oiiotool")
+    from rgbaz.cli.main import main  # noqa: F401 - the console script is what runs
+    files = [str(BEACH / f"singlepart.000{i}.exr") for i in (1, 2)]
+    ours, theirs = str(tmp_path / "r.exr"), str(tmp_path / "o.exr")
+    rgbaz = str(Path(__import__("sys").executable).parent / "rgbaz")
+    subprocess.run([rgbaz, "over", *files, "-o", ours], check=True)
+    subprocess.run([oiiotool, *files, "--over", "-o", theirs], check=True)
+    a = read_layer(ours, channels=ChannelRules())
+    b = read_layer(theirs, channels=ChannelRules())
+    assert set(a.extra) == set(b.extra)
+    np.testing.assert_array_equal(a.rgba, b.rgba)  # the beauty
+    # a colour AOV of the default view (beauty alpha): the same rule, the same values
+    np.testing.assert_array_equal(a.extra["whitebarmask.right.mask"], b.extra["whitebarmask.right.mask"])
+    # the other view's colour (left.A, not A) and the data channels (front-most, not blended) differ
+    for name in ("left.R", "forward.left.u", "disparityR.x"):
+        assert not np.array_equal(a.extra[name], b.extra[name]), name
