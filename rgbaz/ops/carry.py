@@ -189,12 +189,14 @@ def carry_over(layers, result: Layer) -> Layer:
                 c = inp.channel(k, name)
                 if c is None:
                     continue
-                take = ~filled & (alphas[k] != 0)
+                take = alphas[k] != 0
+                take &= ~filled
                 if ts[k] is not None:
                     take &= ts[k] > 0
-                out[take] = c[take]
+                np.copyto(out, c, where=take, casting="unsafe")
                 filled |= take
         else:
+            scratch = None
             for k in range(len(layers)):
                 c = inp.channel(k, name)
                 if c is None:
@@ -202,7 +204,8 @@ def carry_over(layers, result: Layer) -> Layer:
                 if ts[k] is None:
                     out += c
                 else:
-                    out += ts[k] * c
+                    scratch = np.multiply(ts[k], c, out=scratch)
+                    out += scratch
         values[name] = out
     return _finish(result, layers, values)
 
