@@ -204,3 +204,14 @@ def as_arrays(pixels):
     zb = np.array([s[1] for s in flat], np.float64)
     rgba = np.array([s[2][:3] + [s[3]] for s in flat], np.float64).reshape(-1, 4)
     return counts, z, zb, rgba
+
+
+def naive_front_value(pixels):
+    """A data channel of a flattened deep pixel: the value of its front-most sample with non-zero alpha
+    (smallest Z, the earlier input on ties); ``pixels``: per pixel a list of (z, alpha, value)
+    in input order.  0 where no sample has alpha."""
+    out = []
+    for samples in pixels:
+        alive = [(z, k, v) for k, (z, a, v) in enumerate(samples) if a != 0]
+        out.append(min(alive)[2] if alive else 0.0)
+    return out

@@ -13,7 +13,7 @@ import pytest
 from naive_flat import naive_carry_nearest, naive_carry_over, on_grid
 from rgbaz.core.channels import ChannelRules, alpha_channel, view_of
 from rgbaz.core.errors import UsageError
-from rgbaz.core.model import pad_array
+from rgbaz.core.model import Layer, pad_array
 from rgbaz.io.exr import read_layer, write_layer
 from rgbaz.ops import composite as C
 from test_over import random_layer
@@ -190,3 +190,32 @@ def test_over_agrees_with_oiiotool_where_the_rules_coincide(tmp_path):
     # the other view's colour (left.A, not A) and the data channels (front-most, not blended) differ
     for name in ("left.R", "forward.left.u", "disparityR.x"):
         assert not np.array_equal(a.extra[name], b.extra[name]), name
+
+
+# --------------------------------------------------------------------------- deep: merge + flatten
+
+def test_flatten_takes_data_from_the_front_most_sample():
+    from naive_deep import naive_front_value
+    from rgbaz.core.model import DeepLayer, Window
+    from rgbaz.ops.deep import flatten, merge_flatten
+
+    w = Window(0, 0, 2, 0)
+    # pixel 0: two samples (the back one first in the file), pixel 1: one with alpha 0, pixel 2: none
+    offsets = np.array([0, 2, 3, 3])
+    rgba = np.array([[.2, 0, 0, .5], [.1, 0, 0, .25], [0, 0, 0, 0]], np.float32)
+    z = np.array([5.0, 2.0, 1.0], np.float32)
+    nx = np.array([7.0, 3.0, 9.0], np.float32)
+    diffuse = np.array([.4, .2, 0], np.float32)
+    deep = DeepLayer(offsets, rgba, z, z.copy(), w, w, extra={"N.x": nx, "diffuse.R": diffuse},
+                     kinds={"N.x": "data", "diffuse.R": "colour"})
+    out = flatten(deep)
+    ref = naive_front_value([[(5.0, .5, 7.0), (2.0, .25, 3.0)], [(1.0, 0.0, 9.0)], []])
+    np.testing.assert_array_equal(out.extra["N.x"][0], np.float32(ref))
+    # colour-like: front-to-back over as R (front sample .2 at z 2 is the 0.1/.25 one)
+    np.testing.assert_allclose(out.extra["diffuse.R"][0, 0], 0.2 + 0.75 * 0.4, rtol=1e-6)
+    # a flat layer in front of it: its N wins where it has alpha
+    flat = Layer.from_arrays(np.array([[[0, 0, 0, 0], [.5, 0, 0, .5], [0, 0, 0, 0]]], np.float32),
+                             z=np.array([[1.0, 0.5, 1.0]]))
+    flat = replace(flat, extra={"N.x": np.array([[1.0, 2.0, 4.0]], np.float32)}, kinds={"N.x": "data"})
+    both = merge_flatten([flat, deep])
+    np.testing.assert_array_equal(both.extra["N.x"][0], np.float32([3.0, 2.0, 0.0]))

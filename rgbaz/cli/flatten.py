@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import common, layer_input, metadata_options, output_format, shot_options
+from .options import channel_options, common, layer_input, metadata_options, output_format, shot_options
 
 
 @click.command(name="flatten")
@@ -17,6 +17,7 @@ from .options import common, layer_input, metadata_options, output_format, shot_
 @click.option("--cull", type=float, default=None, metavar="ALPHA",
               help="Stop compositing once accumulated alpha reaches ALPHA.")
 @layer_input
+@channel_options
 @output_format
 @metadata_options
 @shot_options

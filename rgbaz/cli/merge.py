@@ -8,7 +8,7 @@ from click.core import ParameterSource
 
 from rgbaz.core.formats import DEEP_WRITE_COMPRESSIONS, deep_compression_default
 
-from .options import ENV, common, layer_input, metadata_options, shot_options
+from .options import channel_options, ENV, common, layer_input, metadata_options, shot_options
 
 
 class TileSize(click.ParamType):
@@ -50,6 +50,7 @@ class TileSize(click.ParamType):
               help="Also write the flattened image (front Z) as a flat part beside each deep part "
                    "(named flat, or flat.V with --views): a multi-part file.")
 @layer_input
+@channel_options
 @metadata_options
 @shot_options
 @common()

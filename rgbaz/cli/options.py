@@ -68,6 +68,7 @@ class Run:
     #: the channels beyond the beauty to carry (rgbaz.core.channels.ChannelRules; None: the command
     #: has no channel_options and reads the beauty only)
     channels: object = None
+    input_colorspace: str = "auto"
 
     def log(self, msg: str, level: int = 1):
         """Print ``msg`` on stderr when -v was given ``level`` times (never with -q)."""
@@ -116,6 +117,8 @@ class Run:
         opts = dict(zero_is_inf=self.zero_is_inf, unpremultiplied=self.unpremultiplied)
         if self.channels is not None:
             opts["channels"] = self.channels
+        if self.input_colorspace != "auto":
+            opts["input_colorspace"] = self.input_colorspace
         return opts
 
     @property
@@ -181,7 +184,7 @@ def common(output: bool = True, output_required: bool = True):
                                      "zero_is_inf", "unpremultiplied", "z_filter",
                                      "compression", "colour_half", "colour_float", "debug", "max_pixels",
                                      "metadata_from", "display", "view",
-                                     "channels", "data_channels", "colour_channels",
+                                     "channels", "data_channels", "colour_channels", "input_colorspace",
                                      # card/cards have a --frames of their own, not the shot's
                                      *(SHOT_FIELDS if _has_shot_options(f, wrapper) else ())))
             if vals.pop("debug", None):  # after the command as before it: the group's RGBAZ_DEBUG (Run.debug)
@@ -252,7 +255,11 @@ def layer_input(f):
 
 def channel_options(f):
     """Decorator: --channels, --data-channels, --colour-channels (which channels beyond the beauty are
-    carried, and how they composite: docs/channels.md)."""
+    carried, and how they composite: docs/channels.md) and --input-colorspace (plates)."""
+    f = click.option("--input-colorspace", type=click.Choice(["auto", "linear", "srgb"]), default="auto",
+                     show_default=True,
+                     help="How plates (PNG, TIFF, JPEG, DPX... inputs) are made linear: by their colour-space "
+                          "metadata (8/16-bit: sRGB unless it says linear), or as given.")(f)
     f = click.option("--colour-channels", metavar="PATTERNS", default=None,
                      help="Channels (comma-separated globs) to composite as colour-like, whatever their "
                           "names say.")(f)

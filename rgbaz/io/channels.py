@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ..core.channels import BEAUTY
 from ..core.errors import InputError
 from ..core.model import ALPHA_RGB, COLOUR, DEPTH
 
@@ -143,3 +144,18 @@ def fill_colour(rgba, raw: dict, plan: ChannelPlan) -> None:
             rgba[..., k] = a
     if plan.opaque:
         rgba[..., 3] = 1.0
+
+
+def carried_channels(names, prefix: str, rules) -> dict:
+    """The channels beyond the beauty that ``rules`` carry: file name -> the layer's name for it
+    (without ``prefix``; none when ``rules`` is None)."""
+    if rules is None:
+        return {}
+    out = {}
+    for n in names:
+        if prefix and not n.startswith(prefix):
+            continue
+        short = n[len(prefix):]
+        if short not in BEAUTY and short != "Y" and rules.carries(short):
+            out[n] = short
+    return out

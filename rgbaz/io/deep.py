@@ -48,7 +48,7 @@ from ..core.model import COLOUR, DeepLayer, Window
 from ..core.threads import configure_threads, configured_threads
 from . import exrheader as eh
 from .atomic import atomic_write
-from .channels import ChannelPlan, fill_colour, plan_channels
+from .channels import ChannelPlan, carried_channels, fill_colour, plan_channels
 from .exrwrite import SHARED, PartBytes, attribute, check_tile, write_file
 from .image import require_exr
 from .metadata import (REQUIRED_VIEWING, layer_attributes, merge_source, needs_long_names, output_records,
@@ -744,7 +744,7 @@ def _to_float(a: np.ndarray) -> np.ndarray:
 
 
 def read_deep(spec: str, zero_is_inf: bool = False, unpremultiplied: bool = False,
-              extra: tuple = (), engine: str = "numba") -> DeepLayer:
+              extra: tuple = (), engine: str = "numba", channels=None) -> DeepLayer:
     """Read a deep part ``FILE[:PART]`` into the flat :class:`DeepLayer` layout.
 
     ``PART`` is a part name or a channel prefix.  R, G, B, A, Z and ZBack
@@ -771,6 +771,15 @@ def read_deep(spec: str, zero_is_inf: bool = False, unpremultiplied: bool = Fals
     """
     path, real, buf, f, part, prefix = _open(spec)
     check_window(part.data_window, path, bytes_per_pixel=8)  # the offsets, before any is decoded
+    carried = carried_channels([c.name for c in part.channels], prefix, channels)
+    if carried:  # every other channel the rules carry, under the layer's names and classified
+        extra = tuple(extra) + tuple(n for n in carried if n not in extra)
+        layer = read_deep(spec, zero_is_inf, unpremultiplied, extra, engine)
+        for file_name, short in carried.items():
+            layer.extra[short] = layer.extra.pop(file_name)
+            layer.kinds[short] = channels.kind(short, layer.channel_types.get(file_name, "float"),
+                                               layer.attributes)
+        return layer
     if not _supported(part):
         return _read_with_bindings(real, path, part, prefix, zero_is_inf, unpremultiplied, extra)
     plan = _plan(part, prefix, extra, path)

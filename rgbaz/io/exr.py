@@ -22,20 +22,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.channels import BEAUTY
 from ..core.errors import InputError, RgbazError, UsageError, WorkError
 from ..core.formats import COMPRESSIONS
 from ..core.limits import check_window
 from ..core.model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pixels, pad_array
 from ..core.threads import configure_threads
 from .atomic import AtomicTarget, atomic_write  # noqa: F401 - AtomicTarget: cli/blur.py takes it from here
-from .channels import ChannelPlan, fill_colour, plan_channels
+from .channels import ChannelPlan, carried_channels, fill_colour, plan_channels
 from .exrencode import FLAT_OWN, flat_part
 from .exrwrite import SHARED, PartBytes, check_shared, check_tile, part_from_file, write_file
 from .image import is_exr_path, require_exr, write_image
 from .metadata import (REQUIRED_VIEWING, RESERVED, fill_reserved, layer_attributes, merge_source, needs_long_names,
                        output_records, pack_records, required_viewing, reserve, selected_view)
 from .paths import as_spec, local_path, split_spec
+from .plates import is_plate, read_plate
 from .quiet import library_output, library_warning
 from .tempfiles import temp_prefix
 from .validate import check_file, check_written
@@ -314,6 +314,9 @@ def read(spec_str: str, **kw) -> Layer | DeepLayer:
     and ``unpremultiplied`` (see :func:`rgbaz.io.deep.read_deep`).
     """
     path, name = split_spec(spec_str)
+    if name is None and is_plate(path):
+        return read_plate(path, kw.get("input_colorspace", "auto"))
+    kw.pop("input_colorspace", None)
     return _read_checked(spec_str, path, name, _checked(path), kw, deep=True)
 
 
@@ -367,7 +370,7 @@ def _deep_part(spec_str: str, path: str, kw: dict, deep: bool) -> DeepLayer:
     from .deep import read_deep
 
     return read_deep(spec_str, zero_is_inf=kw.get("zero_is_inf", False),
-                     unpremultiplied=kw.get("unpremultiplied", False))
+                     unpremultiplied=kw.get("unpremultiplied", False), channels=kw.get("channels"))
 
 
 def _read_direct(path: str, parts: list, choice, kw: dict) -> Layer | None:
@@ -408,7 +411,7 @@ def read_attributes(spec_str: str) -> dict:
 
 def read_layer(spec_str: str, *, require_z: bool = False, extra: tuple[str, ...] = (),
                zero_is_inf: bool = False, unpremultiplied: bool = False,
-               colour: bool = True, channels=None) -> Layer:
+               colour: bool = True, channels=None, input_colorspace: str = "auto") -> Layer:
     """Read a flat layer ``FILE[:NAME]`` into a :class:`Layer`.
 
     Only the colour channels, Z/ZBack, per-channel alpha and the ``extra``
@@ -421,26 +424,15 @@ def read_layer(spec_str: str, *, require_z: bool = False, extra: tuple[str, ...]
     :class:`~rgbaz.core.channels.ChannelRules`) also reads every other channel
     of the layer that the rules carry, as extras classified in ``Layer.kinds``
     (under a prefix selection, the prefix's channels with the prefix dropped).
+    A file in another format (PNG, TIFF, JPEG, DPX...) is read as a plate
+    (:mod:`rgbaz.io.plates`, ``input_colorspace``: auto, linear or srgb).
     """
     path, name = split_spec(spec_str)
+    if name is None and is_plate(path) and not extra and colour:
+        return read_plate(path, input_colorspace)
     return _read_checked(spec_str, path, name, _checked(path),
                          dict(require_z=require_z, extra=extra, zero_is_inf=zero_is_inf,
                               unpremultiplied=unpremultiplied, colour=colour, channels=channels), deep=False)
-
-
-def carried_channels(names, prefix: str, rules) -> dict:
-    """The channels beyond the beauty that ``rules`` carry: file name -> the layer's name for it
-    (without ``prefix``; none when ``rules`` is None)."""
-    if rules is None:
-        return {}
-    out = {}
-    for n in names:
-        if prefix and not n.startswith(prefix):
-            continue
-        short = n[len(prefix):]
-        if short not in BEAUTY and short != "Y" and rules.carries(short):
-            out[n] = short
-    return out
 
 
 def _read_flat(inp, path, choice: PartChoice, attributes: dict, *, require_z=False, extra=(), zero_is_inf=False,

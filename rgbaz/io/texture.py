@@ -177,6 +177,13 @@ def texture_from_array(pixels: np.ndarray, *, unassociated: bool, encoded: bool,
     px = np.array(pixels, np.float32)
     if px.ndim != 3 or px.shape[2] != 4 or px.shape[0] < 1 or px.shape[1] < 1:
         raise InputError("a texture must be a non-empty (h, w, 4) image", source)
+    levels = mip_levels(linear_premultiplied(px, unassociated=unassociated, encoded=encoded))
+    return Texture(levels, bound_levels(levels), source)
+
+
+def linear_premultiplied(px: np.ndarray, *, unassociated: bool, encoded: bool) -> np.ndarray:
+    """``px`` (float32 ``(h, w, 4)``, edited in place) made linear (from sRGB when ``encoded``) and
+    premultiplied (when ``unassociated``): what a texture and a plate hold."""
     a = px[..., 3:4]
     if encoded:
         if unassociated:
@@ -187,8 +194,7 @@ def texture_from_array(pixels: np.ndarray, *, unassociated: bool, encoded: bool,
             px[..., :3] = np.where(a > 0, srgb_to_linear(straight) * a, srgb_to_linear(px[..., :3]))
     if unassociated:
         px[..., :3] *= a
-    levels = mip_levels(px)
-    return Texture(levels, bound_levels(levels), source)
+    return px
 
 
 def read_texture(path: str, colorspace: str = "auto", warn: Callable | None = None) -> Texture:
@@ -198,13 +204,48 @@ def read_texture(path: str, colorspace: str = "auto", warn: Callable | None = No
     window is smaller, the rest is transparent.  Channels: R G B A (or Y, or
     Y A; an alpha-only image is white with that alpha); no alpha: opaque.
     """
+    img = read_image(path, colorspace, what="texture")
+    if not img.has_alpha and warn:
+        warn(f"{path}: the texture has no alpha channel: the card is opaque")
+    rgba, spec = img.rgba, img.spec
+    # the image's display window is the texture; pixels of the data window outside it are dropped
+    fw, fh = max(1, spec.full_width), max(1, spec.full_height)
+    if (spec.x, spec.y, spec.width, spec.height) != (spec.full_x, spec.full_y, fw, fh):
+        canvas = np.zeros((fh, fw, 4), np.float32)
+        ox, oy = spec.x - spec.full_x, spec.y - spec.full_y
+        x0, y0 = max(ox, 0), max(oy, 0)
+        x1, y1 = min(ox + spec.width, fw), min(oy + spec.height, fh)
+        if x1 > x0 and y1 > y0:
+            canvas[y0:y1, x0:x1] = rgba[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
+        rgba = canvas
+    if rgba.shape[0] < 1 or rgba.shape[1] < 1:
+        raise InputError("a texture must be a non-empty (h, w, 4) image", path)
+    levels = mip_levels(rgba)
+    tex = Texture(levels, bound_levels(levels), path)
+    tex.has_alpha = img.has_alpha
+    return tex
+
+
+@dataclass
+class LinearImage:
+    """An image as :func:`read_image` gives it: ``rgba`` float32 ``(h, w, 4)``, linear and premultiplied,
+    over the data window of ``spec`` (the OpenImageIO ImageSpec); ``has_alpha``: the file had alpha."""
+
+    rgba: np.ndarray
+    spec: object
+    has_alpha: bool
+
+
+def read_image(path: str, colorspace: str = "auto", *, what: str = "image") -> LinearImage:
+    """Read any image OpenImageIO reads as linear premultiplied RGBA (the module notes say how);
+    ``what`` names it in messages (``texture``, ``plate``)."""
     import OpenImageIO as oiio
 
     from ..core.threads import configure_threads
 
     configure_threads()
     if not os.path.exists(path):
-        raise InputError("no such texture file", path)
+        raise InputError(f"no such {what} file", path)
     if os.path.isdir(path):
         raise InputError("is a folder, not an image", path)
     with open(path, "rb") as fh:
@@ -222,16 +263,16 @@ def read_texture(path: str, colorspace: str = "auto", warn: Callable | None = No
         inp = oiio.ImageInput.open(binding_path(path), config)
     if inp is None:
         msg = (oiio.geterror() or "cannot be read as an image").strip().splitlines()
-        raise InputError(f"cannot read texture: {msg[0] if msg else 'unknown format'}", path)
+        raise InputError(f"cannot read {what}: {msg[0] if msg else 'unknown format'}", path)
     try:
         spec = inp.spec()
         if spec.deep:
-            raise InputError("is a deep image; a texture must be flat", path)
+            raise InputError(f"is a deep image; a {what} must be flat", path)
         check_texture_size(spec, path)
         with library_output():
             data = inp.read_image(0, 0, 0, spec.nchannels, "float")
         if data is None:
-            raise InputError(f"cannot read texture: {inp.geterror() or 'read failed'}", path)
+            raise InputError(f"cannot read {what}: {inp.geterror() or 'read failed'}", path)
     finally:
         inp.close()
     data = np.asarray(data, np.float32).reshape(spec.height, spec.width, spec.nchannels)
@@ -256,8 +297,6 @@ def read_texture(path: str, colorspace: str = "auto", warn: Callable | None = No
         rgba[..., 3] = data[..., ai]
     else:
         rgba[..., 3] = 1.0
-        if warn:
-            warn(f"{path}: the texture has no alpha channel: the card is opaque")
     unassociated = has_alpha and bool(spec.get_int_attribute("oiio:UnassociatedAlpha", 0))
     fmt = str(spec.format)
     integer = fmt.startswith("uint") or fmt.startswith("int")
@@ -266,19 +305,7 @@ def read_texture(path: str, colorspace: str = "auto", warn: Callable | None = No
         encoded = (integer and not _is_linear_name(cs)) or (not integer and bool(cs) and _is_srgb_name(cs))
     else:
         encoded = colorspace == "srgb"
-    # the image's display window is the texture; pixels of the data window outside it are dropped
-    fw, fh = max(1, spec.full_width), max(1, spec.full_height)
-    if (spec.x, spec.y, spec.width, spec.height) != (spec.full_x, spec.full_y, fw, fh):
-        canvas = np.zeros((fh, fw, 4), np.float32)
-        ox, oy = spec.x - spec.full_x, spec.y - spec.full_y
-        x0, y0 = max(ox, 0), max(oy, 0)
-        x1, y1 = min(ox + spec.width, fw), min(oy + spec.height, fh)
-        if x1 > x0 and y1 > y0:
-            canvas[y0:y1, x0:x1] = rgba[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
-        rgba = canvas
-    tex = texture_from_array(rgba, unassociated=unassociated, encoded=encoded, source=path)
-    tex.has_alpha = has_alpha
-    return tex
+    return LinearImage(linear_premultiplied(rgba, unassociated=unassociated, encoded=encoded), spec, has_alpha)
 
 
 def mip_texels(width: int, height: int) -> int:

@@ -309,3 +309,40 @@ def _proxies(inp: _Inputs, names, prefix: str) -> list:
         out.append(Layer(rgba=rgba, z=np.ascontiguousarray(z, np.float32), data_window=inp.window,
                          display_window=layer.display_window, name=layer.name))
     return out
+
+
+# --------------------------------------------------------------------------- deep: the front-most sample
+
+def front_samples(offsets_rows, z: np.ndarray, alpha: np.ndarray, pixels: int) -> np.ndarray:
+    """Per pixel the index of the front-most sample with non-zero alpha (smallest Z; a tie goes to the
+    earlier input), -1 where there is none.  ``offsets_rows``: each input's ``pixels + 1`` offsets into
+    the stacked sample arrays ``z`` and ``alpha`` (an input's samples contiguous, in pixel order)."""
+    pix = np.concatenate([np.repeat(np.arange(pixels, dtype=np.int64), np.diff(off)) for off in offsets_rows]
+                         + [np.empty(0, np.int64)])
+    sample = np.concatenate([np.arange(off[0], off[-1], dtype=np.int64) for off in offsets_rows]
+                            + [np.empty(0, np.int64)])
+    alive = alpha[sample] != 0
+    pix, sample = pix[alive], sample[alive]
+    order = np.lexsort((np.nan_to_num(z[sample], nan=np.inf), pix))  # stable: earlier input first on ties
+    pix, sample = pix[order], sample[order]
+    first_pix, first = np.unique(pix, return_index=True)
+    out = np.full(pixels, -1, np.int64)
+    out[first_pix] = sample[first]
+    return out
+
+
+def data_from_front(result: Layer, names, kinds: dict, offsets_rows, z, alpha, values: dict) -> Layer:
+    """The data channels of a flattened deep ``result`` replaced by the front-most contributing sample's
+    value (the flatten's over would blend them); ``values``: name -> the stacked samples' column."""
+    data = [n for n in names if kinds.get(n) == DATA_KIND]
+    if not data:
+        return result
+    h, w = result.data_window.shape
+    idx = front_samples(offsets_rows, z, alpha, h * w)
+    seen = idx >= 0
+    for n in data:
+        out = _empty_out(n, [result], (h * w,)) if n in result.extra else np.zeros(h * w, np.float32)
+        out[seen] = values[n][idx[seen]]
+        result.extra[n] = out.reshape(h, w)
+    result.kinds = dict(kinds)
+    return result

@@ -52,6 +52,7 @@ from ..core.errors import InputError, UsageError
 from ..io import read
 from ..kernels.aot import kernels
 from ..core.limits import check_union
+from .carry import data_from_front
 from ..core.model import COLOUR, DeepLayer, Layer, Window
 
 Z_RULES = ("front", "alpha-weighted", "opaque")
@@ -80,7 +81,8 @@ def from_flat(layer: Layer) -> DeepLayer:
     return DeepLayer(offsets=offsets, rgba=rgba[keep].astype(np.float32), z=z, zback=z.copy(),
                      data_window=layer.data_window, display_window=layer.display_window,
                      has_zback=False, extra=extra, channel_types=dict(layer.channel_types),
-                     attributes=dict(layer.attributes or {}), name=layer.name, tidy=False)
+                     attributes=dict(layer.attributes or {}), name=layer.name, tidy=False,
+                     kinds=dict(layer.kinds))
 
 
 def _as_deep(x) -> DeepLayer:
@@ -343,7 +345,8 @@ def flatten(deep: DeepLayer, z_rule: str = "front", cull: float | None = None) -
     names = list(deep.extra)
     col = deep.rgba if not names else np.concatenate(
         [deep.rgba] + [np.asarray(deep.extra[n], np.float32)[:, None] for n in names], axis=1)
-    return _flatten_tidy(deep, np.ascontiguousarray(col, np.float32), names, z_rule, cull)
+    out = _flatten_tidy(deep, np.ascontiguousarray(col, np.float32), names, z_rule, cull)
+    return data_from_front(out, names, _kinds([deep]), [deep.offsets], deep.z, deep.rgba[:, 3], deep.extra)
 
 
 def merge_flatten(inputs, *, z_rule: str = "front", cull: float | None = None) -> Layer:
@@ -355,9 +358,22 @@ def merge_flatten(inputs, *, z_rule: str = "front", cull: float | None = None) -
     _z_rule_code(z_rule)
     _check_cull(cull)
     stack = _Stack([_as_deep(x) for x in inputs])
+    front = (list(stack.offsets), stack.z.copy(), stack.col[:, 3].copy(),
+             {n: stack.col[:, 4 + j].copy() for j, n in enumerate(stack.extra_names)}) if stack.extra_names else None
     off, z, zb, col = _tidy_stack(stack)
     merged = _result(stack, off, z, zb, col, tidy=True)
-    return _flatten_tidy(merged, col, stack.extra_names, z_rule, cull)
+    out = _flatten_tidy(merged, col, stack.extra_names, z_rule, cull)
+    if front is None:
+        return out
+    return data_from_front(out, stack.extra_names, _kinds(stack.layers), *front)
+
+
+def _kinds(layers) -> dict:
+    """The kinds of the inputs' extra channels (the first input that has one says), for flatten."""
+    from .carry import kind_of
+
+    names = {n for layer in layers for n in layer.extra}
+    return {n: kind_of(n, layers) for n in names}
 
 
 # --------------------------------------------------------------------------- file-level (the CLI's one call)
