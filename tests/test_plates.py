@@ -68,3 +68,11 @@ def test_unreadable_files_keep_one_line_errors(tmp_path):
     assert "\n" not in str(e.value)
     with pytest.raises(InputError, match="no such file"):
         read_layer(str(tmp_path / "missing.png"))
+
+
+def test_info_says_a_plate_has_no_depth(png):
+    from rgbaz.apps.info import describe, format_text
+
+    path, _ = png
+    text = format_text(describe(path))
+    assert "3 part" not in text and "a plate without Z: infinitely far for zmin and comp" in text

@@ -378,6 +378,7 @@ def describe_part(inp, subimage: int, path: str, *, stats: bool = True, all_chan
         "attributes": attributes,
         "channel_kinds": channel_kinds(names, types, attributes),
         "has_z": "Z" in names,
+        "format": inp.format_name(),
     }
     if stats:
         bands = row_bands(spec, stats_pixels)
@@ -394,6 +395,24 @@ def describe_part(inp, subimage: int, path: str, *, stats: bool = True, all_chan
         else:
             part["stats"] = _flat_stats(inp, subimage, spec, path, all_channels, bands)
     return part
+
+
+def _open_plate(path: str):
+    """An image in another format (a plate, :mod:`rgbaz.io.plates`) opened with OpenImageIO, or None
+    (an EXR file, or one OpenImageIO cannot read either: the EXR checks say what is wrong)."""
+    from ..io.plates import is_plate
+
+    if not is_plate(path):
+        return None
+    import OpenImageIO as oiio
+
+    from ..io.quiet import library_output
+    with library_output():
+        inp = oiio.ImageInput.open(local_path(path))
+    if inp is None:
+        oiio.geterror()  # retrieved, or OpenImageIO prints it at exit; the EXR checks say what is wrong
+        return None
+    return inp
 
 
 def describe(path: str, *, stats: bool = True, all_channels: bool = False,
@@ -414,7 +433,9 @@ def describe(path: str, *, stats: bool = True, all_channels: bool = False,
     """
     spec = path
     path, name = split_spec(spec)
-    inp = open_input(path)
+    inp = _open_plate(path) if name is None else None
+    if inp is None:
+        inp = open_input(path)
     try:
         parts = []
         if name is not None:
@@ -517,7 +538,9 @@ def format_text(desc: dict) -> str:
             if these:
                 lines.append(f"    {label}: {' '.join(these)}")
         if not p.get("has_z", True) and not p["deep"]:
-            lines.append("    no Z in this part: a layer without Z is refused by zmin and comp")
+            lines.append("    no Z in this part: a layer without Z is refused by zmin and comp"
+                         if p.get("format", "openexr") == "openexr" else
+                         "    a plate without Z: infinitely far for zmin and comp")
         if "samples" in p:
             s = p["samples"]
             hist = ", ".join(f"{b['min']}{'' if b['min'] == b['max'] else '-' + str(b['max'])}: {b['pixels']}"
