@@ -72,9 +72,14 @@ def _log(message: str, level: int = 1) -> None:
     log(message, level)
 
 
-def _read_options(zero_is_inf: bool, unpremultiplied: bool) -> dict:
-    """The command line's ``--zero-is-inf``/``--unpremultiplied`` (rgbaz.cli.options.Run.read_options)."""
-    return dict(zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied)
+def _read_options(zero_is_inf: bool, unpremultiplied: bool, channels: str | None = None) -> dict:
+    """The command line's ``--zero-is-inf``/``--unpremultiplied`` (rgbaz.cli.options.Run.read_options), and
+    for the compositing operations ``--channels`` (``all``, ``none`` or globs: docs/channels.md)."""
+    opts = dict(zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied)
+    if channels is not None:
+        from .core.channels import ChannelRules
+        opts["channels"] = ChannelRules.parse(channels)
+    return opts
 
 
 def _layers(inputs, what: str, **kw) -> list:
@@ -189,34 +194,35 @@ def write(layer: Layer | DeepLayer, path: PathLike, *, compression: str | None =
 
 def over(layers: Sequence[LayerLike], *, mattes: Mapping[int, PathLike] | None = None,
          offsets: Mapping[int, tuple[int, int]] | None = None, zero_is_inf: bool = False,
-         unpremultiplied: bool = False) -> Layer:
+         unpremultiplied: bool = False, channels: str = "all") -> Layer:
     """``layers[0] over layers[1] over ...`` (``rgbaz over``; :func:`rgbaz.ops.composite.over`).
 
     ``mattes`` (``{index: "FILE[:CHANNEL]"}``) and ``offsets`` (``{index: (x, y)}``)
-    are ``--matte`` and ``--offset``.
+    are ``--matte`` and ``--offset``.  ``channels`` (``--channels``; every compositing call has it):
+    which channels of files beyond R G B A Z are carried, ``all``, ``none`` or globs (docs/channels.md).
     """
     from .ops.composite import over as run
 
-    ls = _attach(_layers(layers, "over", deep=False, **_read_options(zero_is_inf, unpremultiplied)),
+    ls = _attach(_layers(layers, "over", deep=False, **_read_options(zero_is_inf, unpremultiplied, channels)),
                  mattes, offsets, "over")
     return run(ls, warn=_warn)
 
 
 def zmin(layers: Sequence[LayerLike], *, mattes: Mapping[int, PathLike] | None = None,
          offsets: Mapping[int, tuple[int, int]] | None = None, zero_is_inf: bool = False,
-         unpremultiplied: bool = False) -> Layer:
+         unpremultiplied: bool = False, channels: str = "all") -> Layer:
     """Per pixel the nearest input (``rgbaz zmin``; :func:`rgbaz.ops.composite.zmin`); every input needs Z."""
     from .ops.composite import zmin as run
 
     ls = _attach(_layers(layers, "zmin", deep=False, require_z=True,
-                         **_read_options(zero_is_inf, unpremultiplied)), mattes, offsets, "zmin")
+                         **_read_options(zero_is_inf, unpremultiplied, channels)), mattes, offsets, "zmin")
     return run(ls, warn=_warn)
 
 
 def comp(layers: Sequence[LayerLike], *, method: str = "auto", z_filter: str = "closest",
          with_coverage: bool = False, mattes: Mapping[int, PathLike] | None = None,
          offsets: Mapping[int, tuple[int, int]] | None = None, zero_is_inf: bool = False,
-         unpremultiplied: bool = False) -> Layer | tuple[Layer, Coverage]:
+         unpremultiplied: bool = False, channels: str = "all") -> Layer | tuple[Layer, Coverage]:
     """Duff's depth composite (``rgbaz comp``; :func:`rgbaz.ops.composite.comp`).
 
     Any deep input: the inputs are deep-merged and flattened instead
@@ -226,7 +232,7 @@ def comp(layers: Sequence[LayerLike], *, method: str = "auto", z_filter: str = "
     from .core.model import DeepLayer
     from .ops.composite import comp as run
 
-    ls = _attach(_layers(layers, "comp", require_z=True, **_read_options(zero_is_inf, unpremultiplied)),
+    ls = _attach(_layers(layers, "comp", require_z=True, **_read_options(zero_is_inf, unpremultiplied, channels)),
                  mattes, offsets, "comp")
     if any(isinstance(layer, DeepLayer) for layer in ls):
         if with_coverage:
@@ -241,14 +247,14 @@ def comp(layers: Sequence[LayerLike], *, method: str = "auto", z_filter: str = "
 # --------------------------------------------------------------------------- deep
 
 def merge(layers: Sequence[LayerLike], *, cull: float | None = None, zero_is_inf: bool = False,
-          unpremultiplied: bool = False) -> DeepLayer:
+          unpremultiplied: bool = False, channels: str = "all") -> DeepLayer:
     """Deep merge of deep and flat layers (``rgbaz merge``; :func:`rgbaz.ops.deep.merge`): every pixel's
     samples together, tidied; a flat input (which needs Z) joins as one sample per pixel."""
     from .core.errors import InputError
     from .core.model import Layer
     from .ops.deep import merge_logged
 
-    ls = _layers(layers, "merge", **_read_options(zero_is_inf, unpremultiplied))
+    ls = _layers(layers, "merge", **_read_options(zero_is_inf, unpremultiplied, channels))
     for k, layer in enumerate(ls):
         if isinstance(layer, Layer) and layer.z is None:  # the command line's message (ops.deep.read_inputs)
             raise InputError("has no Z channel, which a deep merge needs", layer.name or f"merge input {k}")
@@ -256,13 +262,13 @@ def merge(layers: Sequence[LayerLike], *, cull: float | None = None, zero_is_inf
 
 
 def flatten(layer: LayerLike, *, z_rule: str = "front", cull: float | None = None, zero_is_inf: bool = False,
-            unpremultiplied: bool = False) -> Layer:
+            unpremultiplied: bool = False, channels: str = "all") -> Layer:
     """Flatten a deep layer front to back (``rgbaz flatten``; :func:`rgbaz.ops.deep.flatten`); ``z_rule`` is
     ``front``, ``alpha-weighted`` or ``opaque``.  A flat layer passes through tidy unchanged."""
     from .core.model import DeepLayer, Layer
     from .ops import deep as ops
 
-    ro = _read_options(zero_is_inf, unpremultiplied)
+    ro = _read_options(zero_is_inf, unpremultiplied, channels)
     if isinstance(layer, (str, os.PathLike)):
         from .io import as_spec
 

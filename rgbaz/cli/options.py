@@ -180,11 +180,14 @@ def common(output: bool = True, output_required: bool = True):
     def deco(f):
         @functools.wraps(f)
         def wrapper(*args, **kwargs):
+            # channel_options' --channels (diff has a --channels of its own: the channels it compares)
+            carry = ("channels", "data_channels", "colour_channels", "input_colorspace") \
+                if "data_channels" in kwargs else ()
             vals = _collect(kwargs, ("output", "verbose", "quiet", "threads", "no_clobber",
                                      "zero_is_inf", "unpremultiplied", "z_filter",
                                      "compression", "colour_half", "colour_float", "debug", "max_pixels",
                                      "metadata_from", "display", "view",
-                                     "channels", "data_channels", "colour_channels", "input_colorspace",
+                                     *carry,
                                      # card/cards have a --frames of their own, not the shot's
                                      *(SHOT_FIELDS if _has_shot_options(f, wrapper) else ())))
             if vals.pop("debug", None):  # after the command as before it: the group's RGBAZ_DEBUG (Run.debug)
