@@ -30,7 +30,8 @@ if not BEACH.is_dir():
     ("whitebarmask.left.mask", "colour"), ("left.R", "colour"), ("mask", "colour"),
     ("N.x", "data"), ("P.X", "data"), ("Pref.z", "data"), ("uv.u", "data"), ("forward.u", "data"),
     ("forward.left.v", "data"), ("backward.u", "data"), ("motion.x", "data"), ("velocity.y", "data"),
-    ("disparityL.x", "data"), ("left.Z", "data"), ("objectId", "data"), ("crypto00.R", "data"),
+    ("disparityL.x", "data"), ("depth.Z", "data"), ("P.Z", "data"), ("XYZ.Z", "colour"),
+    ("objectId", "data"), ("crypto00.R", "data"),
     ("cryptomatte_material00.A", "data"), ("object_id.R", "data"), ("N", "data"),
 ])
 def test_classification_by_name(name, kind):
@@ -40,6 +41,7 @@ def test_classification_by_name(name, kind):
 def test_classification_type_attributes_and_overrides():
     rules = ChannelRules()
     assert rules.kind("matte.R", "uint") == "data"  # uint is data, whatever the name
+    assert rules.kind("left.Z", "half", {"multiView": ("right", "left")}) == "data"  # another view's depth
     assert rules.kind("foo.x", "half", {"fooType": "vector"}) == "data"
     assert rules.kind("N.x", "half", {"NType": "color"}) == "colour"
     r = ChannelRules.parse("all", data="spec*", colour="N.*")
@@ -219,3 +221,12 @@ def test_flatten_takes_data_from_the_front_most_sample():
     flat = replace(flat, extra={"N.x": np.array([[1.0, 2.0, 4.0]], np.float32)}, kinds={"N.x": "data"})
     both = merge_flatten([flat, deep])
     np.testing.assert_array_equal(both.extra["N.x"][0], np.float32([3.0, 2.0, 0.0]))
+
+
+def test_a_colour_channel_named_z_is_not_a_depth():
+    """XYZ.Z is colour (a light AOV in XYZ): outside an input's window it is 0, not a depth's +inf."""
+    rng = np.random.default_rng(2)
+    a, b = random_layer(rng, 4, 4, np.float32), random_layer(rng, 6, 6, np.float32)
+    a = replace(a, extra={"XYZ.Z": np.ones((4, 4), np.float32)}, kinds={"XYZ.Z": "colour"})
+    out = C.over([a, b])
+    assert np.isfinite(out.extra["XYZ.Z"]).all() and ChannelRules().kind("XYZ.Z") == "colour"

@@ -24,6 +24,8 @@ chooses which channels are carried at all.
 ['colour', 'data', 'data', 'data', 'colour', 'data']
 >>> rules.kind("id", "uint"), ChannelRules(colour=("N.*",)).kind("N.x")
 ('data', 'colour')
+>>> rules.kind("left.Z", attributes={"multiView": ("right", "left")}), rules.kind("XYZ.Z")
+('data', 'colour')
 """
 from __future__ import annotations
 
@@ -141,8 +143,9 @@ class ChannelRules:
         declared = _declared_type(layer, attributes)
         if declared is not None:
             return declared
-        if comp in ("Z", "ZBack"):  # the depth of another view or layer: never blended
-            return DATA_KIND
+        views = (attributes or {}).get("multiView")
+        if comp in ("Z", "ZBack") and isinstance(views, (tuple, list)) and layer in views:
+            return DATA_KIND  # another view's depth (left.Z); XYZ.Z is colour, P.Z data by its layer
         words = [w for w in layer.split(".") if w] or [comp]
         return DATA_KIND if any(_DATA_LAYERS.match(w) for w in words) else COLOUR_KIND
 

@@ -467,17 +467,17 @@ def _read_flat(inp, path, choice: PartChoice, attributes: dict, *, require_z=Fal
 def _classify(layer: Layer, carried: dict, plan: ChannelPlan, rules, spec) -> None:
     """Rename the carried extras to the layer's names, record their stored types and kinds; a whole
     multi-view part keeps its ``multiView`` (the output holds every view again)."""
+    views = _multiview(spec)
+    if views and not carried_prefix(carried) and "multiView" in layer.attributes:
+        from .metadata import _stringvector, tag
+
+        layer.attributes["multiView"] = tag(tuple(views), "stringvector", _stringvector(tuple(views)))
     for file_name, short in carried.items():
         arr = layer.extra.pop(file_name)
         layer.extra[short] = arr
         stored = plan.stored[file_name]
         layer.channel_types[short] = stored
         layer.kinds[short] = rules.kind(short, stored, layer.attributes)
-    views = _multiview(spec)
-    if views and not carried_prefix(carried) and "multiView" in layer.attributes:
-        from .metadata import _stringvector, tag
-
-        layer.attributes["multiView"] = tag(tuple(views), "stringvector", _stringvector(tuple(views)))
 
 
 def carried_prefix(carried: dict) -> bool:

@@ -87,8 +87,9 @@ class _Inputs:
         self._cache: dict = {}
 
     def channel(self, k: int, name: str, fill=0.0):
-        """Layer k's channel ``name`` (an extra, or a beauty column R G B A / Z) on the window, or None."""
-        key = (k, name)
+        """Layer k's channel ``name`` (an extra, or a beauty column R G B A / Z) on the window, or None;
+        ``fill`` outside the layer's data window."""
+        key = (k, name, fill)
         if key not in self._cache:
             layer = self.layers[k]
             if name in "RGBA" and len(name) == 1:
@@ -98,7 +99,7 @@ class _Inputs:
             else:
                 a = layer.extra.get(name)
             if a is not None:
-                a = pad_array(a, layer.data_window, self.window, np.inf if name.endswith("Z") else fill)
+                a = pad_array(a, layer.data_window, self.window, fill)
             self._cache[key] = a
         return self._cache[key]
 
@@ -133,10 +134,10 @@ class _Inputs:
         return self._cache[key]
 
     def depth(self, k: int, prefix: str) -> np.ndarray | None:
-        if not prefix:
-            return self.channel(k, "Z")
-        z = self.channel(k, prefix + "Z")
-        return z if z is not None else self.channel(k, "Z")
+        """Layer k's depth in the view under ``prefix`` (+inf outside its window; the beauty's Z when
+        the view has none)."""
+        z = self.channel(k, prefix + "Z", np.inf) if prefix else None
+        return z if z is not None else self.channel(k, "Z", np.inf)
 
 
 def _empty_out(name: str, layers, shape) -> np.ndarray:
