@@ -103,6 +103,18 @@ class _Inputs:
             self._cache[key] = a
         return self._cache[key]
 
+    def own(self, k: int, name: str):
+        """Layer k's extra channel ``name`` as it is (no padded copy) and the slices of the window it
+        covers, or (None, None)."""
+        layer = self.layers[k]
+        a = layer.extra.get(name)
+        if a is None:
+            return None, None
+        inter = layer.data_window.intersect(self.window)
+        if inter.is_empty:
+            return None, None
+        return a[inter.slices_in(layer.data_window)], inter.slices_in(self.window)
+
     def alpha(self, k: int, name: str) -> np.ndarray:
         """The alpha that layer k's channel ``name`` composites with (module text)."""
         layer = self.layers[k]
@@ -184,29 +196,28 @@ def carry_over(layers, result: Layer) -> Layer:
     for name in channel_union(layers):
         ts, alphas = transmittance(name)
         out = _empty_out(name, layers, shape)
+        # each input only over its own window (no padded copies of the channels)
         if kind_of(name, layers) == DATA_KIND:
             filled = np.zeros(shape, bool)
             for k in range(len(layers)):
-                c = inp.channel(k, name)
+                c, sl = inp.own(k, name)
                 if c is None:
                     continue
-                take = alphas[k] != 0
-                take &= ~filled
+                take = alphas[k][sl] != 0
+                take &= ~filled[sl]
                 if ts[k] is not None:
-                    take &= ts[k] > 0
-                np.copyto(out, c, where=take, casting="unsafe")
-                filled |= take
+                    take &= ts[k][sl] > 0
+                np.copyto(out[sl], c, where=take, casting="unsafe")
+                filled[sl] |= take
         else:
-            scratch = None
             for k in range(len(layers)):
-                c = inp.channel(k, name)
+                c, sl = inp.own(k, name)
                 if c is None:
                     continue
                 if ts[k] is None:
-                    out += c
+                    out[sl] += c
                 else:
-                    scratch = np.multiply(ts[k], c, out=scratch)
-                    out += scratch
+                    out[sl] += ts[k][sl] * c
         values[name] = out
     return _finish(result, layers, values)
 
@@ -217,14 +228,23 @@ def nearest_input(inp: _Inputs, prefix: str) -> np.ndarray:
     """Per pixel the index of the nearest non-empty input in the view under ``prefix`` (zmin's rule:
     empty never wins, NaN loses to every depth, ties go to the earlier input), -1 where all are empty."""
     n = len(inp.layers)
-    keys = np.empty((n,) + inp.window.shape, np.float64)
+    # float32 keys: NaN loses to every depth (the largest float), +inf depth the one below it; an
+    # empty pixel is +inf (never wins); argmin gives ties to the earlier input
+    big = np.finfo(np.float32).max
+    below = np.nextafter(big, np.float32(0))
+    keys = np.empty((n,) + inp.window.shape, np.float32)
     any_ne = np.zeros(inp.window.shape, bool)
     for k in range(n):
         ne = inp.nonempty(k, prefix)
         z = inp.depth(k, prefix)
-        zk = np.full(inp.window.shape, np.inf) if z is None else z.astype(np.float64)
-        zk = np.where(np.isnan(zk), 1e301, np.where(np.isposinf(zk), 1e300, zk))
-        keys[k] = np.where(ne, zk, np.inf)
+        key = keys[k]
+        if z is None:
+            key.fill(below)
+        else:
+            np.copyto(key, z)
+            key[np.isposinf(key)] = below
+            key[np.isnan(key)] = big
+        key[~ne] = np.inf
         any_ne |= ne
     idx = np.argmin(keys, axis=0)
     idx[~any_ne] = -1
@@ -234,10 +254,9 @@ def nearest_input(inp: _Inputs, prefix: str) -> np.ndarray:
 def _take(inp: _Inputs, name: str, idx: np.ndarray, layers) -> np.ndarray:
     out = _empty_out(name, layers, inp.window.shape)
     for k in range(len(layers)):
-        c = inp.channel(k, name)
+        c, sl = inp.own(k, name)
         if c is not None:
-            sel = idx == k
-            out[sel] = c[sel]
+            np.copyto(out[sl], c, where=idx[sl] == k, casting="unsafe")
     return out
 
 
