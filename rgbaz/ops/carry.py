@@ -246,17 +246,37 @@ def nearest_input(inp: _Inputs, prefix: str) -> np.ndarray:
             key[np.isnan(key)] = big
         key[~ne] = np.inf
         any_ne |= ne
-    idx = np.argmin(keys, axis=0)
+    # argmin along the first axis, in passes over whole images (numpy's is strided): strict < keeps
+    # the earlier input on ties
+    idx = np.zeros(inp.window.shape, np.int64)
+    best = keys[0]
+    for k in range(1, n):
+        better = keys[k] < best
+        idx[better] = k
+        np.minimum(best, keys[k], out=best)
     idx[~any_ne] = -1
     return idx
 
 
-def _take(inp: _Inputs, name: str, idx: np.ndarray, layers) -> np.ndarray:
+class _Winners:
+    """:func:`nearest_input` of a view and, per input, where it wins (computed once, used per channel)."""
+
+    def __init__(self, inp: _Inputs, prefix: str):
+        self.idx = nearest_input(inp, prefix)
+        self._masks: dict = {}
+
+    def mask(self, k: int, sl) -> np.ndarray:
+        if k not in self._masks:
+            self._masks[k] = self.idx[sl] == k
+        return self._masks[k]
+
+
+def _take(inp: _Inputs, name: str, winners: _Winners, layers) -> np.ndarray:
     out = _empty_out(name, layers, inp.window.shape)
     for k in range(len(layers)):
         c, sl = inp.own(k, name)
         if c is not None:
-            np.copyto(out[sl], c, where=idx[sl] == k, casting="unsafe")
+            np.copyto(out[sl], c, where=winners.mask(k, sl), casting="unsafe")
     return out
 
 
@@ -270,7 +290,7 @@ def carry_zmin(layers, result: Layer) -> Layer:
     for name in channel_union(layers):
         pre = inp.view_prefix(name)
         if pre not in winners:
-            winners[pre] = nearest_input(inp, pre)
+            winners[pre] = _Winners(inp, pre)
         values[name] = _take(inp, name, winners[pre], layers)
     return _finish(result, layers, values)
 
@@ -290,7 +310,7 @@ def carry_comp(layers, result: Layer, run) -> Layer:
         pre = inp.view_prefix(name)
         if kind_of(name, layers) == DATA_KIND:
             if pre not in winners:
-                winners[pre] = nearest_input(inp, pre)
+                winners[pre] = _Winners(inp, pre)
             values[name] = _take(inp, name, winners[pre], layers)
         else:
             key = (pre, tuple(id(inp.alpha(k, name)) for k in range(len(layers))))
