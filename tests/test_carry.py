@@ -230,3 +230,11 @@ def test_a_colour_channel_named_z_is_not_a_depth():
     a = replace(a, extra={"XYZ.Z": np.ones((4, 4), np.float32)}, kinds={"XYZ.Z": "colour"})
     out = C.over([a, b])
     assert np.isfinite(out.extra["XYZ.Z"]).all() and ChannelRules().kind("XYZ.Z") == "colour"
+
+
+@beach
+def test_selecting_a_view_carries_only_that_view():
+    right = read_layer(str(BEACH / "singlepart.0001.exr") + ":right", channels=ChannelRules())
+    assert not any("left" in n for n in right.extra) and "forward.right.u" in right.extra
+    assert "disparityL.x" in right.extra  # a channel of no view is every view's
+    assert right.attributes["multiView"] == ("right",)

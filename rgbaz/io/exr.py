@@ -28,6 +28,7 @@ from ..core.limits import check_window
 from ..core.model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pixels, pad_array
 from ..core.threads import configure_threads
 from .atomic import AtomicTarget, atomic_write  # noqa: F401 - AtomicTarget: cli/blur.py takes it from here
+from ..core.channels import view_of
 from .channels import ChannelPlan, carried_channels, fill_colour, plan_channels
 from .exrencode import FLAT_OWN, flat_part
 from .exrwrite import SHARED, PartBytes, check_shared, check_tile, part_from_file, write_file
@@ -359,7 +360,7 @@ def _read_checked(spec_str: str, path: str, name: str | None, parts: list, kw: d
         choice = choose_part(inp, path, name)
         if choice.spec.deep:
             return _deep_part(spec_str, path, kw, deep)
-        return _read_flat(inp, path, choice, _choice_attributes(parts, choice), **kw)
+        return _read_flat(inp, path, choice, _choice_attributes(parts, choice), selected=name is not None, **kw)
     finally:
         inp.close()
 
@@ -436,12 +437,15 @@ def read_layer(spec_str: str, *, require_z: bool = False, extra: tuple[str, ...]
 
 
 def _read_flat(inp, path, choice: PartChoice, attributes: dict, *, require_z=False, extra=(), zero_is_inf=False,
-               unpremultiplied=False, colour=True, channels=None) -> Layer:
+               unpremultiplied=False, colour=True, channels=None, selected=False) -> Layer:
     spec = choice.spec
     names = list(spec.channelnames)
     types = spec_channel_types(spec)
     pre = choice.prefix
     carried = carried_channels(names, pre, channels)
+    views = _multiview(spec)
+    if selected and views and not pre:  # FILE:VIEW of the default view: not the other views' channels
+        carried = {n: c for n, c in carried.items() if view_of(n, views) in (None, views[0])}
     extra = tuple(extra) + tuple(n for n in carried if n not in extra)
     plan = plan_channels(names, types, pre, colour=colour, alpha_rgb=True, extra=tuple(extra), path=path)
     depth = {}
@@ -460,15 +464,15 @@ def _read_flat(inp, path, choice: PartChoice, attributes: dict, *, require_z=Fal
                            extra=extra, data_window=data_w, display_window=disp_w,
                            attributes=attributes, name=(path if not pre else f"{path}:{pre[:-1]}"))
     if carried:
-        _classify(layer, carried, plan, channels, spec)
+        _classify(layer, carried, plan, channels, spec, whole=not selected)
     return layer
 
 
-def _classify(layer: Layer, carried: dict, plan: ChannelPlan, rules, spec) -> None:
+def _classify(layer: Layer, carried: dict, plan: ChannelPlan, rules, spec, whole: bool = True) -> None:
     """Rename the carried extras to the layer's names, record their stored types and kinds; a whole
-    multi-view part keeps its ``multiView`` (the output holds every view again)."""
+    multi-view part (no view selected) keeps its ``multiView`` (the output holds every view again)."""
     views = _multiview(spec)
-    if views and not carried_prefix(carried) and "multiView" in layer.attributes:
+    if whole and views and not carried_prefix(carried) and "multiView" in layer.attributes:
         from .metadata import _stringvector, tag
 
         layer.attributes["multiView"] = tag(tuple(views), "stringvector", _stringvector(tuple(views)))
