@@ -328,6 +328,21 @@ def _deep_stats_oiio(inp, subimage: int, spec, path: str, all_channels: bool,
     return _sample_summary(counts), stats
 
 
+def channel_kinds(names, types, attributes: dict) -> dict:
+    """How the operators carry the channels beyond the part's beauty (R G B A Z; another view's beauty
+    is carried as its channels are): name -> ``colour`` or ``data`` (:mod:`rgbaz.core.channels`,
+    default rules)."""
+    from ..core.channels import BEAUTY, ChannelRules
+
+    rules = ChannelRules()
+    out = {}
+    for n, t in zip(names, types, strict=True):
+        if n in BEAUTY or n == "Y":
+            continue
+        out[n] = rules.kind(n, t, attributes)
+    return out
+
+
 def describe_part(inp, subimage: int, path: str, *, stats: bool = True, all_channels: bool = False,
                   stats_pixels: int | None = STATS_PIXELS) -> dict:
     """One part (OpenImageIO subimage) of an open file as a dict; see :func:`describe`."""
@@ -361,6 +376,9 @@ def describe_part(inp, subimage: int, path: str, *, stats: bool = True, all_chan
         "layers": layers,
         "camera": camera,
         "attributes": attributes,
+        "channel_kinds": channel_kinds(names, types, attributes),
+        "has_z": "Z" in names,
+        "format": inp.format_name(),
     }
     if stats:
         bands = row_bands(spec, stats_pixels)
@@ -377,6 +395,24 @@ def describe_part(inp, subimage: int, path: str, *, stats: bool = True, all_chan
         else:
             part["stats"] = _flat_stats(inp, subimage, spec, path, all_channels, bands)
     return part
+
+
+def _open_plate(path: str):
+    """An image in another format (a plate, :mod:`rgbaz.io.plates`) opened with OpenImageIO, or None
+    (an EXR file, or one OpenImageIO cannot read either: the EXR checks say what is wrong)."""
+    from ..io.plates import is_plate
+
+    if not is_plate(path):
+        return None
+    import OpenImageIO as oiio
+
+    from ..io.quiet import library_output
+    with library_output():
+        inp = oiio.ImageInput.open(local_path(path))
+    if inp is None:
+        oiio.geterror()  # retrieved, or OpenImageIO prints it at exit; the EXR checks say what is wrong
+        return None
+    return inp
 
 
 def describe(path: str, *, stats: bool = True, all_channels: bool = False,
@@ -397,7 +433,9 @@ def describe(path: str, *, stats: bool = True, all_channels: bool = False,
     """
     spec = path
     path, name = split_spec(spec)
-    inp = open_input(path)
+    inp = _open_plate(path) if name is None else None
+    if inp is None:
+        inp = open_input(path)
     try:
         parts = []
         if name is not None:
@@ -494,6 +532,15 @@ def format_text(desc: dict) -> str:
             body = ", ".join(f"{sep.join(names)} {kind}" for kind, names in runs)
             chans.append(f"{label}{{{body}}}" if layer else body)
         lines.append(f"    channels ({len(p['channels'])}): " + "; ".join(chans))
+        kinds = p.get("channel_kinds") or {}
+        for kind, label in (("colour", "colour-like (composited as RGB)"), ("data", "data (front-most value)")):
+            these = [n for n, k in kinds.items() if k == kind]
+            if these:
+                lines.append(f"    {label}: {' '.join(these)}")
+        if not p.get("has_z", True) and not p["deep"]:
+            lines.append("    no Z in this part: a layer without Z is refused by zmin and comp"
+                         if p.get("format", "openexr") == "openexr" else
+                         "    a plate without Z: infinitely far for zmin and comp")
         if "samples" in p:
             s = p["samples"]
             hist = ", ".join(f"{b['min']}{'' if b['min'] == b['max'] else '-' + str(b['max'])}: {b['pixels']}"
