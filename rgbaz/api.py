@@ -72,9 +72,14 @@ def _log(message: str, level: int = 1) -> None:
     log(message, level)
 
 
-def _read_options(zero_is_inf: bool, unpremultiplied: bool) -> dict:
-    """The command line's ``--zero-is-inf``/``--unpremultiplied`` (rgbaz.cli.options.Run.read_options)."""
-    return dict(zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied)
+def _read_options(zero_is_inf: bool, unpremultiplied: bool, channels: str | None = None) -> dict:
+    """The command line's ``--zero-is-inf``/``--unpremultiplied`` (rgbaz.cli.options.Run.read_options), and
+    for the compositing operations ``--channels`` (``all``, ``none`` or globs: docs/channels.md)."""
+    opts = dict(zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied)
+    if channels is not None:
+        from .core.channels import ChannelRules
+        opts["channels"] = ChannelRules.parse(channels)
+    return opts
 
 
 def _layers(inputs, what: str, **kw) -> list:
@@ -189,34 +194,35 @@ def write(layer: Layer | DeepLayer, path: PathLike, *, compression: str | None =
 
 def over(layers: Sequence[LayerLike], *, mattes: Mapping[int, PathLike] | None = None,
          offsets: Mapping[int, tuple[int, int]] | None = None, zero_is_inf: bool = False,
-         unpremultiplied: bool = False) -> Layer:
+         unpremultiplied: bool = False, channels: str = "all") -> Layer:
     """``layers[0] over layers[1] over ...`` (``rgbaz over``; :func:`rgbaz.ops.composite.over`).
 
     ``mattes`` (``{index: "FILE[:CHANNEL]"}``) and ``offsets`` (``{index: (x, y)}``)
-    are ``--matte`` and ``--offset``.
+    are ``--matte`` and ``--offset``.  ``channels`` (``--channels``; every compositing call has it):
+    which channels of files beyond R G B A Z are carried, ``all``, ``none`` or globs (docs/channels.md).
     """
     from .ops.composite import over as run
 
-    ls = _attach(_layers(layers, "over", deep=False, **_read_options(zero_is_inf, unpremultiplied)),
+    ls = _attach(_layers(layers, "over", deep=False, **_read_options(zero_is_inf, unpremultiplied, channels)),
                  mattes, offsets, "over")
     return run(ls, warn=_warn)
 
 
 def zmin(layers: Sequence[LayerLike], *, mattes: Mapping[int, PathLike] | None = None,
          offsets: Mapping[int, tuple[int, int]] | None = None, zero_is_inf: bool = False,
-         unpremultiplied: bool = False) -> Layer:
+         unpremultiplied: bool = False, channels: str = "all") -> Layer:
     """Per pixel the nearest input (``rgbaz zmin``; :func:`rgbaz.ops.composite.zmin`); every input needs Z."""
     from .ops.composite import zmin as run
 
     ls = _attach(_layers(layers, "zmin", deep=False, require_z=True,
-                         **_read_options(zero_is_inf, unpremultiplied)), mattes, offsets, "zmin")
+                         **_read_options(zero_is_inf, unpremultiplied, channels)), mattes, offsets, "zmin")
     return run(ls, warn=_warn)
 
 
 def comp(layers: Sequence[LayerLike], *, method: str = "auto", z_filter: str = "closest",
          with_coverage: bool = False, mattes: Mapping[int, PathLike] | None = None,
          offsets: Mapping[int, tuple[int, int]] | None = None, zero_is_inf: bool = False,
-         unpremultiplied: bool = False) -> Layer | tuple[Layer, Coverage]:
+         unpremultiplied: bool = False, channels: str = "all") -> Layer | tuple[Layer, Coverage]:
     """Duff's depth composite (``rgbaz comp``; :func:`rgbaz.ops.composite.comp`).
 
     Any deep input: the inputs are deep-merged and flattened instead
@@ -226,7 +232,7 @@ def comp(layers: Sequence[LayerLike], *, method: str = "auto", z_filter: str = "
     from .core.model import DeepLayer
     from .ops.composite import comp as run
 
-    ls = _attach(_layers(layers, "comp", require_z=True, **_read_options(zero_is_inf, unpremultiplied)),
+    ls = _attach(_layers(layers, "comp", require_z=True, **_read_options(zero_is_inf, unpremultiplied, channels)),
                  mattes, offsets, "comp")
     if any(isinstance(layer, DeepLayer) for layer in ls):
         if with_coverage:
@@ -241,14 +247,14 @@ def comp(layers: Sequence[LayerLike], *, method: str = "auto", z_filter: str = "
 # --------------------------------------------------------------------------- deep
 
 def merge(layers: Sequence[LayerLike], *, cull: float | None = None, zero_is_inf: bool = False,
-          unpremultiplied: bool = False) -> DeepLayer:
+          unpremultiplied: bool = False, channels: str = "all") -> DeepLayer:
     """Deep merge of deep and flat layers (``rgbaz merge``; :func:`rgbaz.ops.deep.merge`): every pixel's
     samples together, tidied; a flat input (which needs Z) joins as one sample per pixel."""
     from .core.errors import InputError
     from .core.model import Layer
     from .ops.deep import merge_logged
 
-    ls = _layers(layers, "merge", **_read_options(zero_is_inf, unpremultiplied))
+    ls = _layers(layers, "merge", **_read_options(zero_is_inf, unpremultiplied, channels))
     for k, layer in enumerate(ls):
         if isinstance(layer, Layer) and layer.z is None:  # the command line's message (ops.deep.read_inputs)
             raise InputError("has no Z channel, which a deep merge needs", layer.name or f"merge input {k}")
@@ -256,13 +262,13 @@ def merge(layers: Sequence[LayerLike], *, cull: float | None = None, zero_is_inf
 
 
 def flatten(layer: LayerLike, *, z_rule: str = "front", cull: float | None = None, zero_is_inf: bool = False,
-            unpremultiplied: bool = False) -> Layer:
+            unpremultiplied: bool = False, channels: str = "all") -> Layer:
     """Flatten a deep layer front to back (``rgbaz flatten``; :func:`rgbaz.ops.deep.flatten`); ``z_rule`` is
     ``front``, ``alpha-weighted`` or ``opaque``.  A flat layer passes through tidy unchanged."""
     from .core.model import DeepLayer, Layer
     from .ops import deep as ops
 
-    ro = _read_options(zero_is_inf, unpremultiplied)
+    ro = _read_options(zero_is_inf, unpremultiplied, channels)
     if isinstance(layer, (str, os.PathLike)):
         from .io import as_spec
 
@@ -516,7 +522,7 @@ def info(path: PathLike, *, stats: bool = True, all_channels: bool = False) -> d
 # --------------------------------------------------------------------------- shots
 
 #: the commands :func:`run_shot` runs, and the keywords each takes besides the shared ones
-SHOT_COMMANDS = ("over", "zmin", "comp", "merge", "flatten", "diff")
+SHOT_COMMANDS = ("over", "zmin", "comp", "merge", "flatten", "blur", "shadow", "diff")
 
 
 class ShotResult:
@@ -563,7 +569,12 @@ def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None =
              offsets: Mapping[int, tuple[int, int]] | None = None, method: str = "auto", z_filter: str = "closest",
              cull: float | None = None, z_rule: str = "front", channels: Sequence[str] | None = None,
              mask: PathLike | None = None, mask_channel: str = "A", tolerance: float = 0.0, peak: float = 1.0,
-             fail: float | None = None) -> ShotResult:
+             fail: float | None = None, subframes: str | None = None, times: str | None = None,
+             shape: str = "box", shutter_angle: float | None = None, shutter_offset: str = "centre",
+             open: float | None = None, close: float | None = None, static: PathLike | None = None,
+             static_op: str = "auto", strobe_check: bool = True, shadow_options: ShadowOptions | None = None,
+             light_view: PathLike | None = None, receiver: PathLike | None = None,
+             onto: PathLike | None = None) -> ShotResult:
     """Run a command over frame sequences as the command line does: ``#``/``@``/``%04d`` patterns in the
     inputs and the output, ``frames`` (``"1001-1100"``, ``"1-50x2"``; default: the frames on disk),
     ``missing`` (``error``, ``skip``, ``black``, ``hold``), ``skip_existing``, ``parallel`` worker
@@ -572,15 +583,18 @@ def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None =
     ``command`` is one of :data:`SHOT_COMMANDS`; the keywords after ``unpremultiplied`` are that
     command's options (``mattes``/``offsets`` as in :func:`over`; ``method``/``z_filter``: comp;
     ``cull``: merge and flatten; ``z_rule``: flatten; ``channels`` to ``fail``: diff, whose report of
-    each frame is the outcome's ``stdout``).  Each frame's warnings and progress are records of the
-    logger ``rgbaz``; the result holds every frame's outcome and the exit status.
+    each frame is the outcome's ``stdout``; ``subframes`` to ``strobe_check``: blur, as :func:`blur` and
+    ``rgbaz blur --subframes``: with ``output`` a frame pattern, ``frames`` are output frames whose
+    sub-frames are the inputs' second token or ``subframes``; ``shadow_options`` to ``onto``: shadow,
+    as :func:`shadow`).  Each frame's warnings and progress are records of the logger ``rgbaz``; the
+    result holds every frame's outcome and the exit status.
 
     A command without a frame pattern is one frame and raises its error as the operation would.
 
-    >>> run_shot("blur", ["a.####.exr"], "b.####.exr")  # doctest: +ELLIPSIS
+    >>> run_shot("card", ["a.####.exr"], "b.####.exr")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    rgbaz.core.errors.UsageError: run_shot runs over, ..., diff (not 'blur'); call rgbaz.blur per frame
+    rgbaz.core.errors.UsageError: run_shot runs over, ..., diff (not 'card'); call rgbaz.card per frame
     """
     from .io import as_spec
     from .shot import ShotRequest, ShotSettings
@@ -614,6 +628,18 @@ def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None =
         options.update(cull=cull, tile=None, views=None, with_flat=False)
     elif command == "flatten":
         options.update(z_rule=z_rule, cull=cull)
+    elif command == "blur":
+        files["static"] = as_spec(static, "static") if static is not None else None
+        options.update(shutter=_shutter(shape, shutter_angle, shutter_offset, open, close), times=times,
+                       static_op=static_op, no_strobe_check=not strobe_check, as_json=False)
+    elif command == "shadow":
+        from .ops.shadow import ShadowOptions
+
+        opts = shadow_options if shadow_options is not None else ShadowOptions()
+        opts.validate()
+        options["shadow_options"] = opts
+        files.update({k: as_spec(v, k) if v is not None else None
+                      for k, v in (("light_view", light_view), ("receiver", receiver), ("onto", onto))})
     if command == "diff":
         if len(specs) != 2:
             raise UsageError(f"diff compares two inputs, got {len(specs)}")
@@ -627,7 +653,7 @@ def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None =
     else:
         options.update(write_options=wo, metadata=meta)
     req = ShotRequest(command, specs, out, files=files, options=options, frames=frames, missing=missing,
-                      skip_existing=skip_existing)
+                      skip_existing=skip_existing, subframes=subframes if command == "blur" else None)
     outcomes: list = []
     if threads:
         from .core.threads import configure_threads

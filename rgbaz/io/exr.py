@@ -28,13 +28,15 @@ from ..core.limits import check_window
 from ..core.model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pixels, pad_array
 from ..core.threads import configure_threads
 from .atomic import AtomicTarget, atomic_write  # noqa: F401 - AtomicTarget: cli/blur.py takes it from here
-from .channels import ChannelPlan, fill_colour, plan_channels
+from ..core.channels import view_of
+from .channels import ChannelPlan, carried_channels, fill_colour, plan_channels
 from .exrencode import FLAT_OWN, flat_part
 from .exrwrite import SHARED, PartBytes, check_shared, check_tile, part_from_file, write_file
 from .image import is_exr_path, require_exr, write_image
 from .metadata import (REQUIRED_VIEWING, RESERVED, fill_reserved, layer_attributes, merge_source, needs_long_names,
                        output_records, pack_records, required_viewing, reserve, selected_view)
 from .paths import as_spec, local_path, split_spec
+from .plates import is_plate, read_plate
 from .quiet import library_output, library_warning
 from .tempfiles import temp_prefix
 from .validate import check_file, check_written
@@ -313,6 +315,9 @@ def read(spec_str: str, **kw) -> Layer | DeepLayer:
     and ``unpremultiplied`` (see :func:`rgbaz.io.deep.read_deep`).
     """
     path, name = split_spec(spec_str)
+    if name is None and is_plate(path):
+        return read_plate(path, kw.get("input_colorspace", "auto"))
+    kw.pop("input_colorspace", None)
     return _read_checked(spec_str, path, name, _checked(path), kw, deep=True)
 
 
@@ -355,7 +360,7 @@ def _read_checked(spec_str: str, path: str, name: str | None, parts: list, kw: d
         choice = choose_part(inp, path, name)
         if choice.spec.deep:
             return _deep_part(spec_str, path, kw, deep)
-        return _read_flat(inp, path, choice, _choice_attributes(parts, choice), **kw)
+        return _read_flat(inp, path, choice, _choice_attributes(parts, choice), selected=name is not None, **kw)
     finally:
         inp.close()
 
@@ -366,7 +371,7 @@ def _deep_part(spec_str: str, path: str, kw: dict, deep: bool) -> DeepLayer:
     from .deep import read_deep
 
     return read_deep(spec_str, zero_is_inf=kw.get("zero_is_inf", False),
-                     unpremultiplied=kw.get("unpremultiplied", False))
+                     unpremultiplied=kw.get("unpremultiplied", False), channels=kw.get("channels"))
 
 
 def _read_direct(path: str, parts: list, choice, kw: dict) -> Layer | None:
@@ -407,7 +412,7 @@ def read_attributes(spec_str: str) -> dict:
 
 def read_layer(spec_str: str, *, require_z: bool = False, extra: tuple[str, ...] = (),
                zero_is_inf: bool = False, unpremultiplied: bool = False,
-               colour: bool = True) -> Layer:
+               colour: bool = True, channels=None, input_colorspace: str = "auto") -> Layer:
     """Read a flat layer ``FILE[:NAME]`` into a :class:`Layer`.
 
     Only the colour channels, Z/ZBack, per-channel alpha and the ``extra``
@@ -416,20 +421,32 @@ def read_layer(spec_str: str, *, require_z: bool = False, extra: tuple[str, ...]
     are 0 (:mod:`rgbaz.io.channels`).  Empty pixels (alpha 0 and rgb 0) get
     Z = +inf; with ``zero_is_inf`` a stored Z of 0 also means infinitely
     far.  ``unpremultiplied`` multiplies rgb by alpha once.  ``colour=False``
-    reads only depth and the extras.
+    reads only depth and the extras.  ``channels`` (a
+    :class:`~rgbaz.core.channels.ChannelRules`) also reads every other channel
+    of the layer that the rules carry, as extras classified in ``Layer.kinds``
+    (under a prefix selection, the prefix's channels with the prefix dropped).
+    A file in another format (PNG, TIFF, JPEG, DPX...) is read as a plate
+    (:mod:`rgbaz.io.plates`, ``input_colorspace``: auto, linear or srgb).
     """
     path, name = split_spec(spec_str)
+    if name is None and is_plate(path) and not extra and colour:
+        return read_plate(path, input_colorspace)
     return _read_checked(spec_str, path, name, _checked(path),
                          dict(require_z=require_z, extra=extra, zero_is_inf=zero_is_inf,
-                              unpremultiplied=unpremultiplied, colour=colour), deep=False)
+                              unpremultiplied=unpremultiplied, colour=colour, channels=channels), deep=False)
 
 
 def _read_flat(inp, path, choice: PartChoice, attributes: dict, *, require_z=False, extra=(), zero_is_inf=False,
-               unpremultiplied=False, colour=True) -> Layer:
+               unpremultiplied=False, colour=True, channels=None, selected=False) -> Layer:
     spec = choice.spec
     names = list(spec.channelnames)
     types = spec_channel_types(spec)
     pre = choice.prefix
+    carried = carried_channels(names, pre, channels)
+    views = _multiview(spec)
+    if selected and views and not pre:  # FILE:VIEW of the default view: not the other views' channels
+        carried = {n: c for n, c in carried.items() if view_of(n, views) in (None, views[0])}
+    extra = tuple(extra) + tuple(n for n in carried if n not in extra)
     plan = plan_channels(names, types, pre, colour=colour, alpha_rgb=True, extra=tuple(extra), path=path)
     depth = {}
     if "Z" not in plan.sources and choice.depth_part is not None and not pre:
@@ -443,9 +460,33 @@ def _read_flat(inp, path, choice: PartChoice, attributes: dict, *, require_z=Fal
     raw = {**depth, **_decode_planned(inp, path, choice, plan, names, types, data_w.shape)}
     channel_types = plan.channel_types
     channel_types.update({c: "float" if a.dtype == np.float32 else "half" for c, a in depth.items()})
-    return _assemble_flat(raw, plan, channel_types, zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied,
-                          extra=extra, data_window=data_w, display_window=disp_w,
-                          attributes=attributes, name=(path if not pre else f"{path}:{pre[:-1]}"))
+    layer = _assemble_flat(raw, plan, channel_types, zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied,
+                           extra=extra, data_window=data_w, display_window=disp_w,
+                           attributes=attributes, name=(path if not pre else f"{path}:{pre[:-1]}"))
+    if carried:
+        _classify(layer, carried, plan, channels, spec, whole=not selected)
+    return layer
+
+
+def _classify(layer: Layer, carried: dict, plan: ChannelPlan, rules, spec, whole: bool = True) -> None:
+    """Rename the carried extras to the layer's names, record their stored types and kinds; a whole
+    multi-view part (no view selected) keeps its ``multiView`` (the output holds every view again)."""
+    views = _multiview(spec)
+    if whole and views and not carried_prefix(carried) and "multiView" in layer.attributes:
+        from .metadata import _stringvector, tag
+
+        layer.attributes["multiView"] = tag(tuple(views), "stringvector", _stringvector(tuple(views)))
+    for file_name, short in carried.items():
+        arr = layer.extra.pop(file_name)
+        layer.extra[short] = arr
+        stored = plan.stored[file_name]
+        layer.channel_types[short] = stored
+        layer.kinds[short] = rules.kind(short, stored, layer.attributes)
+
+
+def carried_prefix(carried: dict) -> bool:
+    """True when the carried channels were renamed (a prefix selection)."""
+    return any(k != v for k, v in carried.items())
 
 
 def _depth_of_view(inp, choice: PartChoice, path: str) -> dict[str, np.ndarray]:
@@ -677,10 +718,20 @@ def layer_channels(layer: Layer, colour_type: str | None = None,
             ch[c] = np.ascontiguousarray(layer.alpha_rgb[..., k], dtype=dt)
     for name, arr in (layer.extra or {}).items():
         if not layer.data_window.is_empty:
-            ch[name] = np.ascontiguousarray(arr, dtype=np.uint32 if arr.dtype == np.uint32 else np.float32)
+            ch[name] = np.ascontiguousarray(arr, dtype=_extra_dtype(layer, name, arr))
     if channels is not None:
         ch = {k: v for k, v in ch.items() if k in channels}
     return ch
+
+
+def _extra_dtype(layer: Layer, name: str, arr: np.ndarray):
+    """An extra channel is written in its stored type: uint stays uint32; a carried channel that was
+    half (``channel_types``, set only for the channels a reader carried) is half again; else float."""
+    if arr.dtype == np.uint32:
+        return np.uint32
+    if name in layer.kinds and layer.channel_types.get(name) == "half":
+        return np.float16
+    return np.float32
 
 
 def _colour_channel(a: np.ndarray, dt, name: str) -> np.ndarray:
