@@ -284,6 +284,54 @@ def compute_flatten(task, _, msgs):
                         read_options=o.get("read_options"), log=msgs.log)
 
 
+# --------------------------------------------------------------------------- holdout, deepen, recolor
+
+def read_holdout(task, cache):
+    from ..ops.deep import read_inputs
+
+    ro = dict(task.options.get("read_options") or {})
+    key_ro = tuple(sorted(ro.items()))
+    return [_layer(task, cache, spec, ("deep-or-flat", spec, key_ro),
+                   lambda spec=spec: read_inputs([spec], ro)[0], need_z=True) for spec in task.inputs]
+
+
+def compute_holdout(task, layers, msgs):
+    from ..ops.deepops import holdout_layers
+
+    o = task.options
+    return holdout_layers(layers[0], layers[1:], frontier=o.get("frontier", False), flat=o.get("flatten", False),
+                          log=msgs.log)
+
+
+def compute_deepen(task, _, msgs):
+    from ..ops.deepops import deepen_file
+
+    o = task.options
+    return deepen_file(task.inputs[0], z=o.get("z", 1.0), thickness=o.get("thickness"),
+                       read_options=o.get("read_options"), log=msgs.log)
+
+
+def compute_recolor(task, _, msgs):
+    from ..ops.deepops import recolor_files
+
+    o = task.options
+    return recolor_files(task.inputs[0], task.inputs[1], target_alpha=o.get("target_alpha", False),
+                         read_options=o.get("read_options"), log=msgs.log, warn=msgs.warn)
+
+
+def write_deep_or_flat(task, result, msgs):
+    """A deep result as a deep EXR (merge's writer options), a flat one (``holdout --flatten``) as every
+    flat command writes it."""
+    from ..core.model import DeepLayer
+    from ..io import write_deep
+
+    if not isinstance(result, DeepLayer):
+        return write_flat(task, result, msgs)
+    wo = task.options.get("write_options", {})
+    write_deep(result, task.output, wo.get("compression", "zips"), colour_type=wo.get("colour_type"),
+               no_clobber=wo.get("no_clobber", False), **metadata_keywords(task))
+
+
 # --------------------------------------------------------------------------- blur
 
 def compute_blur(task, _, msgs):
@@ -470,10 +518,13 @@ STAGES = {
     "diff": (read_nothing, compute_diff, write_diff),
     "card": (read_card, compute_card, write_card),
     "cards": (read_card, compute_card, write_card),
+    "holdout": (read_holdout, compute_holdout, write_deep_or_flat),
+    "deepen": (read_nothing, compute_deepen, write_deep_or_flat),
+    "recolor": (read_nothing, compute_recolor, write_deep_or_flat),
 }
 
 #: commands whose positional inputs may stand in as empty layers (--missing black)
-BLACK_OK = ("over", "zmin", "comp", "merge", "shadow")
+BLACK_OK = ("over", "zmin", "comp", "merge", "shadow", "holdout")
 
 
 #: the modules each command's stages import when they first run (see :func:`prepare`)
@@ -488,6 +539,9 @@ STAGE_MODULES = {
     "diff": ("rgbaz.ops.metrics",),
     "card": ("rgbaz.io.reference", "rgbaz.io.texture", "rgbaz.ops.cards"),
     "cards": ("rgbaz.io.reference", "rgbaz.io.texture", "rgbaz.ops.cards"),
+    "holdout": ("rgbaz.ops.deep", "rgbaz.ops.deepops", "rgbaz.io.deep"),
+    "deepen": ("rgbaz.ops.deepops", "rgbaz.io.deep"),
+    "recolor": ("rgbaz.ops.deepops", "rgbaz.io.deep"),
 }
 #: what every read and write imports on the way: the bindings, the readers and writers, the kernels' loader
 _IO_MODULES = ("OpenEXR", "rgbaz.io", "rgbaz.kernels.aot")

@@ -1,0 +1,39 @@
+"""``rgbaz recolor DEEP FLAT -o DEEP``: deep opacity, flat colour (Nuke's DeepRecolor)."""
+from __future__ import annotations
+
+import click
+
+from .deepout import deep_output, settle_compression
+from .options import common, layer_input, metadata_options, shot_options
+
+
+@click.command(name="recolor")
+@click.argument("deep", metavar="DEEP")
+@click.argument("flat", metavar="FLAT")
+@click.option("--target-alpha", is_flag=True,
+              help="Also rescale the samples' alphas so that the flattened alpha is FLAT's alpha.")
+@deep_output
+@layer_input
+@metadata_options
+@shot_options
+@common()
+def command(deep, flat, target_alpha, run):
+    """Give DEEP's samples FLAT's colour, each in proportion to its share of the flattened pixel.
+
+    Flattening the result gives FLAT's colour back (and FLAT's alpha with
+    --target-alpha) wherever DEEP has samples; a graded or relit flat
+    beauty can then take part in deep holdouts and merges.
+
+    \b
+    Examples:
+      rgbaz recolor render_deep.exr graded_beauty.exr -o graded_deep.exr
+      rgbaz recolor render_deep.exr relit.exr --target-alpha -o relit_deep.exr
+    """
+    from rgbaz.io.image import require_exr
+    from rgbaz.shot import ShotRequest
+
+    require_exr(run.output, "a deep image")
+    settle_compression(run)
+    run.shot(ShotRequest("recolor", [deep, flat], run.output,
+                         options=dict(target_alpha=target_alpha, read_options=run.read_options(),
+                                      write_options=run.write_options(), metadata=run.metadata_options(2))))
