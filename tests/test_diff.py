@@ -279,17 +279,6 @@ def test_errors_are_one_line_exit_2(pair, tmp_path):
         assert len(lines) == 1 and lines[0].startswith("rgbaz: error: ") and text in lines[0], (args, proc.stderr)
 
 
-def test_deep_inputs_are_an_error(tmp_path, pair):
-    _, _, pa, _ = pair
-    Z = np.empty((2, 2), dtype=object)
-    for i in range(4):
-        Z.reshape(-1)[i] = np.array([1.0 + i], np.float32)
-    OpenEXR.File({"compression": OpenEXR.ZIPS_COMPRESSION, "type": OpenEXR.deepscanline},
-                 {"Z": Z}).write(str(tmp_path / "deep.exr"))
-    proc = run_rgbaz("diff", pa, tmp_path / "deep.exr")
-    assert proc.returncode == 2 and "deep image" in proc.stderr and "flatten" in proc.stderr
-
-
 @pytest.mark.realfiles
 def test_real_nan_inf_image():
     nan_inf = str(exr_images("TestImages", "BrightRingsNanInf.exr"))

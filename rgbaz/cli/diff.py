@@ -26,12 +26,13 @@ from .options import common, layer_input, shot_options
 @shot_options
 @common(output=False)
 def command(a, b, channels, mask, mask_channel, fail, tolerance, peak, as_json, run):
-    """Compare two flat images over the union of their data windows.
+    """Compare two images (flat, or deep) over the union of their data windows.
 
     Pixels outside a data window are empty (rgba 0, Z = +inf); Z of a pixel
     empty in both images is equal, empty in one only is a non-finite mismatch
     (an infinite error, reported apart from RMSE).  NaN = NaN and inf = inf
-    count as equal.  Deep inputs are an error: flatten them first.
+    count as equal.  Deep images are compared sample by sample, samples
+    matched in depth order (docs/deep.md), plus their flattened images.
 
     \b
     Examples:

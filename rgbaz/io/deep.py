@@ -1090,3 +1090,24 @@ def _encode_chunk(samples: _DeepSamples, columns: list, box: tuple, comp: str, l
     else:
         head = struct.pack("<iiiiQQQ", tx, ty, 0, 0, len(ptable), len(pdata), raw.size)
     return head + ptable + pdata
+
+
+def is_deep(spec: str) -> bool:
+    """Whether ``FILE[:NAME]`` names a deep part, from the file's version field (OpenEXR sets its
+    non-image bit when any part is deep) and, for such a file, its headers.  False for anything that is
+    not a readable EXR file: the caller's flat reader then says what is wrong with it."""
+    path, name = split_spec(spec)
+    try:
+        with open(local_path(path), "rb") as fh:
+            head = fh.read(8)
+    except (OSError, InputError):
+        return False
+    if len(head) < 8 or head[:4] != eh.MAGIC[:4]:
+        return False
+    if not struct.unpack_from("<I", head, 4)[0] & eh.FLAG_NON_IMAGE:
+        return False
+    try:
+        f = eh.parse_file(local_path(path))
+        return _choose_part(f, path, name)[0].deep
+    except InputError:
+        return True  # the deep reader says what is wrong

@@ -26,8 +26,8 @@ empty in both images compares equal (both +inf); Z at a pixel empty in only
 one is a non-finite mismatch (coverage differs).  Use ``--channels R,G,B,A``
 to compare colour only.
 
-Deep inputs are an error (exit 2): flatten them first (``rgbaz flatten``),
-so that what is compared is stated explicitly.
+Deep inputs are compared sample by sample by :mod:`rgbaz.ops.deepdiff`
+(``rgbaz diff`` dispatches there), with a result of the same structure.
 
 >>> a = np.array([[0.0, 1.0]]); b = np.array([[0.0, 0.5]])
 >>> d = compare_channel(a, b)

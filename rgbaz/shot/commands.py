@@ -425,11 +425,12 @@ def compute_shadow(task, payload, msgs):
 # --------------------------------------------------------------------------- diff
 
 def compute_diff(task, _, msgs):
-    from ..ops.metrics import diff_files, fail_reason
+    from ..ops.deepdiff import diff_inputs  # flat images: metrics.diff_files; deep: sample by sample
+    from ..ops.metrics import fail_reason
 
     o = task.options
     a, b = task.inputs
-    result = diff_files(a, b, o.get("channels"), mask=task.files.get("mask"), mask_channel=o.get("mask_channel", "A"),
+    result = diff_inputs(a, b, o.get("channels"), mask=task.files.get("mask"), mask_channel=o.get("mask_channel", "A"),
                         tolerance=o.get("tolerance", 0.0), peak=o.get("peak", 1.0), **(o.get("read_options") or {}))
     fail = o.get("fail")
     return result, (fail_reason(result, fail) if fail is not None else None)
@@ -536,7 +537,7 @@ STAGE_MODULES = {
     "flatten": ("rgbaz.ops.deep",),
     "blur": ("rgbaz.ops.blur", "rgbaz.ops.align", "rgbaz.ops.strobe"),
     "shadow": ("rgbaz.ops.shadow", "rgbaz.ops.composite"),
-    "diff": ("rgbaz.ops.metrics",),
+    "diff": ("rgbaz.ops.metrics", "rgbaz.ops.deepdiff"),
     "card": ("rgbaz.io.reference", "rgbaz.io.texture", "rgbaz.ops.cards"),
     "cards": ("rgbaz.io.reference", "rgbaz.io.texture", "rgbaz.ops.cards"),
     "holdout": ("rgbaz.ops.deep", "rgbaz.ops.deepops", "rgbaz.io.deep"),
