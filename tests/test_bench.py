@@ -117,7 +117,7 @@ def test_rgbaz_bench_runs_no_processes(bench_out):
     out, _ = bench_out
     result = json.loads((out / "bench.json").read_text())
     assert not [r for r in result["rows"] if r["timing"].startswith("whole process")]
-    assert {r["family"] for r in result["rows"]} == {"intersecting"}
+    assert {r["family"] for r in result["rows"]} == {"intersecting", "deep"}
     assert "oiiotool" not in result["settings"]
     assert "Whole processes" not in (out / "bench.md").read_text()
 
@@ -149,7 +149,23 @@ def test_harness_has_rgbaz_bench_rows(harness_out, bench_out):
     rgbaz = {r["method"]: r for r in json.loads((r_out / "bench.json").read_text())["rows"]}
     assert set(harness) == set(rgbaz)
     for method, row in rgbaz.items():
+        if row["rmse"] is None:  # an I/O floor: time only
+            assert harness[method]["rmse"] is None, method
+            continue
         assert harness[method]["rmse"] == pytest.approx(row["rmse"], rel=1e-12), method
+
+
+def test_deep_rows_time_against_the_io_floor_and_meet_the_identities(bench_out):
+    """holdout, frontier, deepen and recolor rows: timed against the deep I/O floor, errors against the
+    identities of docs/deep.md (half precision: the flattened images are half)."""
+    out, _ = bench_out
+    rows = {r["method"]: r for r in json.loads((out / "bench.json").read_text())["rows"] if r["family"] == "deep"}
+    assert set(rows) == {"deep I/O floor", "deepen", "holdout", "holdout --frontier", "recolor --target-alpha"}
+    for r in rows.values():
+        assert r["baseline"] == "deep I/O floor" and r["median_s"] > 0 and r["time_ratio"] > 0
+    assert rows["deepen"]["rmse"] == 0
+    assert rows["holdout"]["max_abs"] < 2 ** -10
+    assert rows["recolor --target-alpha"]["max_abs"] < 2 ** -10
 
 
 def test_motion_rows_on_the_sample_scene():

@@ -63,8 +63,11 @@ BASELINES = {
     "disjoint": "over (input order)",
     "motion": "accumulate 64",
     "shadow": "shadow mirror",
+    "deep": "deep I/O floor",
 }
 SUBSAMPLE_KS = (2, 4, 8, 16)
+#: the scenes whose first two layers also time the deep operations (deep_rows)
+DEEP_SCENES = ("translucent", "crossing_planes")
 SUBFRAME_COUNTS = (4, 8, 16, 32, 64)
 VECTOR_SAMPLES = (4, 8, 16, 32, 64)
 #: RMSE below this is drawn at this value on the log axis (exact results)
@@ -418,6 +421,82 @@ def shadow_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[Row
               note=f"reference: alpha 0 everywhere; composite vs truth.exr RGBA: RMSE {comp_err['rmse']:.2e}")
     row.set_errors(error_stats(empty, shadow_truth, channels=("A",)))
     rows.append(row)
+    return rows
+
+
+def deep_rows(scene: Path, meta: dict, repeat: int, progress=None) -> list[Row]:
+    """holdout, holdout --frontier, deepen and recolor on the scene's first two layers (with Z), each
+    timed as the command runs it (read, compute, write a deep EXR) against the I/O floor (the same reads
+    and one write, no compute), and measured against the identities of docs/deep.md:
+
+    * deepen: flatten(deepen(F)) = F;
+    * holdout: flatten(holdout(A, B)) + flatten(holdout(B, A)) = flatten(merge(A, B));
+    * recolor (--target-alpha): flatten(recolor(D, F)) = F where D has samples (D = merge(A, B), F = truth);
+    * frontier: no identity; its difference from the volumetric holdout, flattened.
+    """
+    import tempfile
+
+    from ..io import read, read_layer, write_deep
+    from ..ops.deep import flatten, merge
+    from ..ops.deepops import deepen, deepen_file, holdout, holdout_frontier, recolor
+    from ..core.model import pad_array
+
+    flats = [read_layer(str(scene / f)) for f in meta["layers"][:2]]
+    if len(flats) < 2 or any(f.z is None for f in flats):
+        return []
+    truth = read_layer(str(scene / meta.get("truth", "truth.exr")))
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="rgbaz-bench-deep-") as tmp:
+        t = Path(tmp)
+        fa, fb = (str(scene / f) for f in meta["layers"][:2])
+        da, db = str(t / "a.exr"), str(t / "b.exr")
+        write_deep(deepen(flats[0]), da)
+        write_deep(deepen(flats[1]), db)
+        out = str(t / "out.exr")
+        tr = str(scene / meta.get("truth", "truth.exr"))
+
+        def floor():
+            a, _ = read(da), read(db)
+            write_deep(a, out)
+
+        jobs = [
+            ("deep I/O floor", floor, "read two deep inputs, write one: no compute"),
+            ("deepen", lambda: write_deep(deepen_file(fa), out), "read a flat layer, deepen, write"),
+            ("holdout", lambda: write_deep(holdout(read(da), [read(db)]), out), "volumetric (Nuke's DeepHoldout)"),
+            ("holdout --frontier", lambda: write_deep(holdout_frontier(read(da), [read(db)]), out),
+             "oiiotool's --deepholdout rule"),
+            ("recolor --target-alpha", lambda: write_deep(recolor(merge([read(da), read(db)]), read_layer(tr),
+                                                                  target_alpha=True), out),
+             "merge the two, recolor with the truth"),
+        ]
+        timed = time_round_robin([(f"{scene.name}: {label}", fn) for label, fn, _ in jobs], repeat, progress)
+        A, B = read(da), read(db)
+        merged = merge([A, B])
+        m = flatten(merged)
+
+        def padded(x):
+            return pad_array(np.asarray(x.rgba, np.float32), x.data_window, m.data_window, 0.0)
+
+        held = replace(m, rgba=padded(holdout(A, [B], flat=True)) + padded(holdout(B, [A], flat=True)))
+        covered = (np.diff(merged.offsets) > 0).reshape(merged.shape)
+        want = replace(truth, rgba=(np.asarray(truth.rgba, np.float32)
+                                    * pad_array(covered, merged.data_window, truth.data_window, False)[..., None]))
+        errors = {
+            "deep I/O floor": (None, ""),
+            "deepen": (error_stats(flatten(deepen(flats[0])), flats[0]), "flatten(deepen(F)) vs F"),
+            "holdout": (error_stats(held, m), "holdout(A,B) + holdout(B,A) vs merge(A,B), flattened"),
+            "holdout --frontier": (error_stats(holdout_frontier(A, [B], flat=True), holdout(A, [B], flat=True)),
+                                   "vs the volumetric holdout, flattened (a different rule)"),
+            "recolor --target-alpha": (error_stats(flatten(recolor(merged, truth, target_alpha=True)), want),
+                                       "flatten(recolor(D, F)) vs F where D has samples"),
+        }
+    for (label, _, note), (secs, _) in zip(jobs, timed, strict=True):
+        err, vs = errors[label]
+        row = Row("deep", scene.name, label, timing="in-process, read + compute + write", error_vs=vs, note=note)
+        row.set_times(secs)
+        if err is not None:
+            row.set_errors(err)
+        rows.append(row)
     return rows
 
 
@@ -794,6 +873,8 @@ def run_bench(layers: str | os.PathLike | None = None, *, repeat: int = 5, basel
             continue
         if op in ("comp", "over", "zmin") and meta.get("layers"):
             rows += composite_rows(scene, meta, repeat, say)
+            if scene.name in DEEP_SCENES:
+                rows += deep_rows(scene, meta, repeat, say)
         elif op == "blur" and meta.get("subframes"):
             rows += motion_rows(scene, meta, repeat, say)
         elif op == "shadow" and meta.get("shadow_truth"):
