@@ -477,3 +477,17 @@ def test_cards_same_bytes(monkeypatch, tmp_path):
             monkeypatch.setattr(aot, "_threads", lambda t=threads: t)
             (same_deep if deep else same_layer)(CC.render_cards(specs, ref, textures=CC.TextureCache(), deep=deep), a)
         monkeypatch.undo()
+
+
+@needs_aot
+def test_deep_operations_same_bytes(monkeypatch):
+    """holdout (volumetric and frontier, deep and flattened) and recolor: compiled copies, numba's bytes."""
+    from rgbaz.ops import deepops as DO
+
+    a, b = synthetic_deep(13, 11, 4), synthetic_deep(9, 12, 5, x0=3, y0=-2)
+    flat = Layer.from_arrays(np.random.default_rng(6).random((13, 11, 4)).astype(np.float32))
+    same_deep(*both(monkeypatch, lambda: DO.holdout(a, [b])))
+    same_deep(*both(monkeypatch, lambda: DO.holdout_frontier(a, [b])))
+    same_layer(*both(monkeypatch, lambda: DO.holdout(b, [a], flat=True)))
+    for target in (False, True):
+        same_deep(*both(monkeypatch, lambda target=target: DO.recolor(a, flat, target_alpha=target)))

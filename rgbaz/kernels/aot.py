@@ -108,6 +108,14 @@ EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "flatten_rows": ("deep", ROW_RANGE, ("i64:1 f32:1 f32:1 f32:2 i64 f64 i64 f32:2 f32:1 f64:2 i64 i64",)),
     "cull_count": ("deep", WHOLE, ("i64:1 f32:2 f64 i64 i64:1",)),
     "gather_samples": ("deep", WHOLE, ("i64:1 f32:1 f32:1 f32:2 i64:1 i64 f32:1 f32:1 f32:2",)),
+    # holdout, frontier holdout and recolor (rgbaz.ops.deepops)
+    "holdout_count": ("deepops", ROW_RANGE, ("i64:1r f32:2r i64 i64 i64:1 i64 i64",)),
+    "holdout_rows": ("deepops", ROW_RANGE, ("i64:1r f32:1r f32:1r f32:2r i64 i64 i64:1r f32:1 f32:1 f32:2 i64 i64",)),
+    "opaque_z_rows": ("deepops", ROW_RANGE, ("i64:1r f32:1r f32:2r i64 f32:1 i64 i64",)),
+    "frontier_count": ("deepops", ROW_RANGE, ("i64:1r f32:1r f32:1r f32:1r i64 i64:1 i64 i64",)),
+    "frontier_fill": ("deepops", ROW_RANGE, (
+        "i64:1r f32:1r f32:1r f32:2r f32:1r i64 i64:1r f32:1 f32:1 f32:2 i64 i64",)),
+    "recolor_rows": ("deepops", ROW_RANGE, ("i64:1r f32:2r f32:2r bool i64 i64 f32:2 i64 i64",)),
     # the texture atlas is float64 up to 8 Mi texels, float32 above (rgbaz.ops.cards.Atlas)
     "render_rows": ("card", ROW_RANGE, tuple(
         f"f64:2 i64:2 {atlas}:2 f32:2 i64 i64 i64 i64 i64 i64 f64 f64 f64 i64 f64:3 i64:2 i64:2 f64:4 "
