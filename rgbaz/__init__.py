@@ -2,8 +2,9 @@
 
 The public API (docs/api.md; stable within a major version) is what this
 package exports: the operations ``read``, ``write``, ``over``, ``zmin``,
-``comp``, ``merge``, ``flatten``, ``blur``, ``vector_blur``, ``shadow``,
-``card``, ``cards``, ``diff``, ``info`` and ``run_shot`` (:mod:`rgbaz.api`),
+``comp``, ``merge``, ``flatten``, ``holdout``, ``deepen``, ``recolor``,
+``blur``, ``vector_blur``, ``shadow``, ``card``, ``cards``, ``diff``, ``info``
+and ``run_shot`` (:mod:`rgbaz.api`),
 the model types ``Layer``, ``DeepLayer`` and ``Window``
 (:mod:`rgbaz.core.model`) and the error types (:mod:`rgbaz.core.errors`).
 
@@ -31,7 +32,8 @@ __version__ = "0.1.0"
 #: public name -> the module it lives in (imported on first use)
 _EXPORTS = {
     **dict.fromkeys(("read", "write", "over", "zmin", "comp", "merge", "flatten", "blur", "vector_blur", "shadow",
-                     "card", "cards", "diff", "info", "run_shot", "ShotResult", "LayerLike"), "rgbaz.api"),
+                     "card", "cards", "diff", "info", "run_shot", "ShotResult", "LayerLike", "holdout", "deepen",
+                     "recolor"), "rgbaz.api"),
     **dict.fromkeys(("Layer", "DeepLayer", "Window"), "rgbaz.core.model"),
     **dict.fromkeys(("RgbazError", "InputError", "UsageError", "WorkError", "RgbazWarning"), "rgbaz.core.errors"),
 }
@@ -40,7 +42,7 @@ _EXPORTS = {
 __all__ = [
     "__version__",
     "read", "write", "over", "zmin", "comp", "merge", "flatten", "blur", "vector_blur", "shadow", "card", "cards",
-    "diff", "info", "run_shot", "ShotResult", "LayerLike",
+    "diff", "info", "run_shot", "ShotResult", "LayerLike", "holdout", "deepen", "recolor",
     "Layer", "DeepLayer", "Window",
     "RgbazError", "InputError", "UsageError", "WorkError", "RgbazWarning",
 ]
@@ -62,7 +64,7 @@ def __dir__():
 
 
 if TYPE_CHECKING:  # what type checkers and editors see; at run time the names come from __getattr__
-    from .api import (LayerLike, ShotResult, blur, card, cards, comp, diff, flatten, info, merge, over, read,
-                      run_shot, shadow, vector_blur, write, zmin)
+    from .api import (LayerLike, ShotResult, blur, card, cards, comp, deepen, diff, flatten, holdout, info, merge,
+                      over, read, recolor, run_shot, shadow, vector_blur, write, zmin)
     from .core.errors import InputError, RgbazError, RgbazWarning, UsageError, WorkError
     from .core.model import DeepLayer, Layer, Window

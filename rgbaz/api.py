@@ -276,6 +276,46 @@ def flatten(layer: LayerLike, *, z_rule: str = "front", cull: float | None = Non
     return ops.flatten(layer if isinstance(layer, DeepLayer) else ops.from_flat(layer), z_rule=z_rule, cull=cull)
 
 
+def holdout(layer: LayerLike, holdouts: Sequence[LayerLike], *, frontier: bool = False, flat: bool = False,
+            zero_is_inf: bool = False, unpremultiplied: bool = False):
+    """Hold a deep layer out by others (``rgbaz holdout``; :mod:`rgbaz.ops.deepops`): each sample multiplied
+    by the holdouts' transmittance in front of it (``frontier``: oiiotool's ``--deepholdout`` rule).
+    A ``DeepLayer``, or the flattened ``Layer`` with ``flat``."""
+    from .ops.deepops import holdout_layers
+
+    ls = _layers([layer, *holdouts], "holdout", **_read_options(zero_is_inf, unpremultiplied))
+    if len(ls) < 2:
+        raise UsageError("holdout needs at least one holdout")
+    return holdout_layers(ls[0], ls[1:], frontier=frontier, flat=flat, log=_log)
+
+
+def deepen(layer: LayerLike, *, z: float = 1.0, thickness: float | None = None, zero_is_inf: bool = False,
+           unpremultiplied: bool = False) -> DeepLayer:
+    """A flat layer as a deep one, one sample per pixel, by oiiotool's ``--deepen`` rule (``rgbaz deepen``)."""
+    from .ops import deepops
+
+    if isinstance(layer, (str, os.PathLike)):
+        from .io import as_spec
+
+        return deepops.deepen_file(as_spec(layer, "deepen input"), z=z, thickness=thickness,
+                                   read_options=_read_options(zero_is_inf, unpremultiplied), log=_log)
+    from .io import as_layer
+
+    return deepops.deepen(as_layer(layer, deep=False, what="deepen input"), z=z, thickness=thickness)
+
+
+def recolor(deep: LayerLike, flat: LayerLike, *, target_alpha: bool = False, zero_is_inf: bool = False,
+            unpremultiplied: bool = False) -> DeepLayer:
+    """Deep opacity with a flat layer's colour (``rgbaz recolor``, Nuke's DeepRecolor): flattening the result
+    gives the flat colour back (and its alpha with ``target_alpha``)."""
+    from .io import as_layer
+    from .ops.deepops import recolor as op
+
+    ro = _read_options(zero_is_inf, unpremultiplied)
+    return op(as_layer(deep, what="recolor DEEP", **ro), as_layer(flat, deep=False, what="recolor FLAT", **ro),
+              target_alpha=target_alpha)
+
+
 # --------------------------------------------------------------------------- motion blur
 
 def _shutter(shape: str, shutter_angle, shutter_offset: str, open, close):
@@ -476,18 +516,22 @@ def diff(a: LayerLike, b: LayerLike, *, channels: Sequence[str] | None = None, m
     they are (:func:`rgbaz.ops.metrics.diff_layers`).
     """
     from .ops import metrics
+    from .ops.deepdiff import diff_deep, diff_inputs
 
     names = (a, b) + ((mask,) if mask is not None else ())
     if all(isinstance(x, (str, os.PathLike)) for x in names):
         from .io import as_spec
 
-        return metrics.diff_files(as_spec(a), as_spec(b), list(channels) if channels else None,
+        return diff_inputs(as_spec(a), as_spec(b), list(channels) if channels else None,
                                   mask=as_spec(mask, "mask") if mask is not None else None, mask_channel=mask_channel,
                                   tolerance=tolerance, peak=peak, zero_is_inf=zero_is_inf,
                                   unpremultiplied=unpremultiplied)
-    from .core.model import ALPHA_RGB, COLOUR, DEPTH
+    from .core.model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer
     from .io import as_layer
 
+    if isinstance(a, DeepLayer) or isinstance(b, DeepLayer):  # sample by sample (rgbaz.ops.deepdiff)
+        return diff_deep(as_layer(a, what="diff A"), as_layer(b, what="diff B"), list(channels) if channels else None,
+                         tolerance=tolerance, peak=peak)
     extra = tuple(c for c in channels or () if c not in COLOUR + DEPTH + ALPHA_RGB)
     ro = dict(_read_options(zero_is_inf, unpremultiplied), extra=extra)
     la, lb = (as_layer(x, deep=False, what=w, **ro) for x, w in ((a, "diff A"), (b, "diff B")))

@@ -288,3 +288,22 @@ def test_cli_holdout_deepen_recolor_in_a_shot(tmp_path):
 def test_cli_holdout_needs_a_holdout(tmp_path):
     proc = run_rgbaz("holdout", "a.exr", "-o", str(tmp_path / "o.exr"))
     assert proc.returncode == 2 and "at least one holdout" in proc.stderr
+
+
+def test_the_library_facade(tmp_path):
+    """rgbaz.holdout / deepen / recolor / diff take layers and file names, as the commands do."""
+    import rgbaz
+    from rgbaz.io import write_deep, write_layer
+
+    a = make_deep([[(1, 1, (0.25, 0.25, 0.25), 0.5)]])
+    b = make_deep([[(0.5, 0.5, (0, 0, 0), 0.5)]])
+    write_deep(a, str(tmp_path / "a.exr"))
+    write_deep(b, str(tmp_path / "b.exr"))
+    for x, y in ((a, b), (str(tmp_path / "a.exr"), str(tmp_path / "b.exr"))):
+        assert rgbaz.holdout(x, [y], flat=True).rgba[0, 0, 3] == pytest.approx(0.25)
+        assert rgbaz.diff(x, y)["deep"]["matched"] == 1
+    flat = Layer.from_arrays(np.full((1, 1, 4), 0.5, np.float32), z=np.array([[2.0]]))
+    write_layer(flat, str(tmp_path / "f.exr"))
+    assert rgbaz.deepen(str(tmp_path / "f.exr")).z.tolist() == [2.0]
+    assert rgbaz.deepen(flat, thickness=1.0).zback.tolist() == [3.0]
+    assert rgbaz.recolor(a, flat).rgba[0, :3].tolist() == [0.5, 0.5, 0.5]
