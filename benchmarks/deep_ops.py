@@ -27,10 +27,13 @@ sys.path.insert(0, str(HERE.parent))
 import harness as H  # noqa: E402
 from rgbaz.apps import bench as B  # noqa: E402
 
-IO_FLOOR = ("import sys\nfrom rgbaz.io import read, write_deep\nfrom rgbaz.ops.deep import from_flat\n"
-            "from rgbaz.core.model import Layer\n"
-            "ls = [read(p) for p in sys.argv[1:-1]]\n"
-            "d = ls[0] if not isinstance(ls[0], Layer) else from_flat(ls[0])\nwrite_deep(d, sys.argv[-1])\n")
+#: read the inputs with rgbaz.io, write the first as a deep image (a flat one as its samples, at Z = 1 without Z)
+IO_FLOOR = ("import sys, dataclasses\nimport numpy as np\nfrom rgbaz.io import read, write_deep\n"
+            "from rgbaz.ops.deep import from_flat\nfrom rgbaz.core.model import Layer\n"
+            "ls = [read(p) for p in sys.argv[1:-1]]\nd = ls[0]\n"
+            "if isinstance(d, Layer):\n"
+            "    d = from_flat(d if d.z is not None else dataclasses.replace(d, z=np.ones(d.shape, np.float32)))\n"
+            "write_deep(d, sys.argv[-1])\n")
 
 
 def commands(d: Path, tmp: Path, oiiotool: str | None) -> tuple[dict, dict]:
