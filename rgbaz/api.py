@@ -468,9 +468,11 @@ def cards(card_list: PathLike | Sequence[Any], *, like: PathLike, time: float = 
 
 def diff(a: LayerLike, b: LayerLike, *, channels: Sequence[str] | None = None, mask: LayerLike | None = None,
          mask_channel: str = "A", tolerance: float = 0.0, peak: float = 1.0, zero_is_inf: bool = False,
-         unpremultiplied: bool = False) -> dict:
+         unpremultiplied: bool = False, limits: Any = None) -> dict:
     """Compare two flat images channel by channel (``rgbaz diff``): the dict ``rgbaz diff --json`` prints
-    (:func:`rgbaz.ops.metrics.diff_files`; per channel RMSE, PSNR, max error; differing pixels; notes).
+    (:func:`rgbaz.ops.metrics.diff_files`; per channel RMSE, PSNR, max error; differing pixels; notes),
+    with its ``status`` (PASS, WARNING, FAILURE) and ``reason`` by ``limits`` (a
+    :class:`rgbaz.ops.metrics.DiffLimits` or its keywords as a dict; default idiff's).
 
     Files are read as the command line reads them; layers are compared as
     they are (:func:`rgbaz.ops.metrics.diff_layers`).
@@ -484,7 +486,7 @@ def diff(a: LayerLike, b: LayerLike, *, channels: Sequence[str] | None = None, m
         return metrics.diff_files(as_spec(a), as_spec(b), list(channels) if channels else None,
                                   mask=as_spec(mask, "mask") if mask is not None else None, mask_channel=mask_channel,
                                   tolerance=tolerance, peak=peak, zero_is_inf=zero_is_inf,
-                                  unpremultiplied=unpremultiplied)
+                                  unpremultiplied=unpremultiplied, limits=_limits(limits))
     from .core.model import ALPHA_RGB, COLOUR, DEPTH
     from .io import as_layer
 
@@ -499,9 +501,20 @@ def diff(a: LayerLike, b: LayerLike, *, channels: Sequence[str] | None = None, m
             raise UsageError(f"mask has no channel '{mask_channel}'")
         mw = ml.data_window
     result = metrics.diff_layers(la, lb, list(channels) if channels else None, mask=m, mask_window=mw,
-                                 tolerance=tolerance, peak=peak)
+                                 tolerance=tolerance, peak=peak, limits=_limits(limits))
     result["mask"] = mask if isinstance(mask, str) else None
     return result
+
+
+def _limits(limits: Any, fail: float | None = None):
+    """diff's limits from a :class:`rgbaz.ops.metrics.DiffLimits`, a dict of its keywords or None
+    (idiff's defaults); ``fail`` replaces the per-pixel limit."""
+    from dataclasses import replace
+
+    from .ops.metrics import DiffLimits
+
+    lim = limits if isinstance(limits, DiffLimits) else DiffLimits(**(limits or {}))
+    return replace(lim, fail=fail) if fail is not None else lim
 
 
 def info(path: PathLike, *, stats: bool = True, all_channels: bool = False) -> dict:
@@ -563,7 +576,7 @@ def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None =
              offsets: Mapping[int, tuple[int, int]] | None = None, method: str = "auto", z_filter: str = "closest",
              cull: float | None = None, z_rule: str = "front", channels: Sequence[str] | None = None,
              mask: PathLike | None = None, mask_channel: str = "A", tolerance: float = 0.0, peak: float = 1.0,
-             fail: float | None = None) -> ShotResult:
+             fail: float | None = None, limits: Any = None) -> ShotResult:
     """Run a command over frame sequences as the command line does: ``#``/``@``/``%04d`` patterns in the
     inputs and the output, ``frames`` (``"1001-1100"``, ``"1-50x2"``; default: the frames on disk),
     ``missing`` (``error``, ``skip``, ``black``, ``hold``), ``skip_existing``, ``parallel`` worker
@@ -571,8 +584,10 @@ def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None =
 
     ``command`` is one of :data:`SHOT_COMMANDS`; the keywords after ``unpremultiplied`` are that
     command's options (``mattes``/``offsets`` as in :func:`over`; ``method``/``z_filter``: comp;
-    ``cull``: merge and flatten; ``z_rule``: flatten; ``channels`` to ``fail``: diff, whose report of
-    each frame is the outcome's ``stdout``).  Each frame's warnings and progress are records of the
+    ``cull``: merge and flatten; ``z_rule``: flatten; ``channels`` to ``limits``: diff, whose report of
+    each frame is the outcome's ``stdout``; a frame whose verdict is FAILURE, by ``limits`` (a
+    :class:`rgbaz.ops.metrics.DiffLimits` or its keywords as a dict; default idiff's) with ``fail``
+    replacing its per-pixel limit, is a failed frame).  Each frame's warnings and progress are records of the
     logger ``rgbaz``; the result holds every frame's outcome and the exit status.
 
     A command without a frame pattern is one frame and raises its error as the operation would.
@@ -619,11 +634,7 @@ def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None =
             raise UsageError(f"diff compares two inputs, got {len(specs)}")
         files["mask"] = as_spec(mask, "mask") if mask is not None else None
         options.update(channels=list(channels) if channels else None, mask_channel=mask_channel,
-                       tolerance=tolerance, peak=peak, fail=fail, as_json=True)
-        if fail is not None:
-            from .ops.metrics import check_threshold
-
-            check_threshold(fail)
+                       tolerance=tolerance, peak=peak, limits=_limits(limits, fail).as_dict(), as_json=True)
     else:
         options.update(write_options=wo, metadata=meta)
     req = ShotRequest(command, specs, out, files=files, options=options, frames=frames, missing=missing,

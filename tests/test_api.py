@@ -257,9 +257,11 @@ def test_a_script_writes_the_command_lines_bytes(tmp_path):
 
     from rgbaz.ops.metrics import json_ready
 
-    cli = json.loads(_cli("diff", pa, pb, "--json").stdout)
+    proc = run_rgbaz("diff", pa, pb, "--json")  # a FAILURE (exit 1) by idiff's limits, the report printed
+    assert proc.returncode == 1, proc.stderr
+    cli = json.loads(proc.stdout)
     api = rgbaz.diff(pa, pb)
-    for key in ("channels", "differing_pixels", "max_rmse", "window", "notes"):
+    for key in ("channels", "differing_pixels", "max_rmse", "window", "notes", "status", "reason", "limits"):
         assert json.loads(json.dumps(json_ready(api)[key], allow_nan=False)) == cli[key], key
 
 
@@ -277,7 +279,7 @@ def test_run_shot_over_a_frame_range(tmp_path):
     missing = rgbaz.run_shot("over", [tmp_path / "fg.####.exr", pb], tmp_path / "o2.####.exr", frames="1002-1004")
     assert missing.status == 2 and [o.status for o in missing.outcomes] == ["done", "done", "missing"]
     # a plain run (no pattern) is one frame; its diff report is the outcome's stdout
-    d = rgbaz.run_shot("diff", [pa, pb])
+    d = rgbaz.run_shot("diff", [pa, pa])
     assert d.status == 0 and '"differing_pixels"' in d.outcomes[0].stdout[0]
     failed = rgbaz.run_shot("diff", [tmp_path / "fg.####.exr", pb], frames="1001-1002", fail=0.0)
     assert failed.status == 1 and {o.status for o in failed.outcomes} == {"failed"}

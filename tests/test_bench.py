@@ -92,12 +92,12 @@ def test_error_columns_agree_with_rgbaz_diff(bench_out, tmp_path, method):
     cmd = ["zmin", *layers] if method == "zmin" else ["comp", *layers, "--method", "auto"]
     assert run_rgbaz(*cmd, "-o", target).returncode == 0
     truth = SCENE / js["truth"]
-    whole = run_rgbaz("diff", target, truth, "--json")
+    whole = run_rgbaz("diff", target, truth, "--json", "--fail", "inf")
     assert whole.returncode == 0, whole.stderr
     d = json.loads(whole.stdout)
     assert row["rmse"] == pytest.approx(rgba_rmse(d), rel=1e-9, abs=1e-12)
     assert row["max_abs"] == pytest.approx(max(d["channels"][c]["max_abs"] for c in "RGBA"), rel=1e-9)
-    masked = run_rgbaz("diff", target, truth, "--json", "--mask", SCENE / js["masks"]["confused"])
+    masked = run_rgbaz("diff", target, truth, "--json", "--fail", "inf", "--mask", SCENE / js["masks"]["confused"])
     assert row["rmse_confused"] == pytest.approx(rgba_rmse(json.loads(masked.stdout)), rel=1e-9, abs=1e-12)
     assert row["error_vs"] == "truth.exr RGBA"
 

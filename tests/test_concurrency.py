@@ -75,7 +75,7 @@ def test_shots_under_load_lose_no_line_and_fail_no_frame(frames):
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
     try:
         def diff(k):
-            return "diff", k, _check_diff(run_rgbaz("diff", fg, bg, "--json", timeout=300))
+            return "diff", k, _check_diff(run_rgbaz("diff", fg, bg, "--json", "--fail", "inf", timeout=300))
 
         def over(k):
             out = d / f"over{k}.####.exr"

@@ -21,7 +21,8 @@ from conftest import TOL, exr_images, run_rgbaz
 OpenEXR = pytest.importorskip("OpenEXR")
 
 from rgbaz.core.errors import InputError  # noqa: E402
-from rgbaz.ops.metrics import compare_channel, diff_files, diff_layers, fail_reason, json_ready  # noqa: E402
+from rgbaz.ops.metrics import (DiffLimits, compare_channel, diff_files, diff_layers, judge,  # noqa: E402
+                               json_ready)
 from rgbaz.core.model import Layer, Window  # noqa: E402
 
 
@@ -167,8 +168,14 @@ def test_compare_channel_hard_cases():
     assert same["rmse"] == 0 and same["psnr"] is None and same["differing"] == 0
     half = compare_channel(np.array([1.0], np.float16), np.array([1.0009765625]))
     assert half["max_abs"] == pytest.approx(2.0 ** -10, abs=TOL * 1e-3)  # half converted exactly
-    assert fail_reason({"channels": {"R": d}}, 1.0).startswith("channel R: 3 pixels")
-    assert fail_reason({"channels": {"R": same}}, 0.0) is None
+    def report(c, **limits):
+        return dict(limits=DiffLimits(**limits).as_dict(), pixels=8, pixels_over_fail=0, pixels_over_warn=0,
+                    display_windows_differ=False, channels={"R": c})
+
+    assert judge(report(d, fail_rmse=1.0)) == ("FAILURE", "channel R: 3 pixels finite in one image only "
+                                                          "(infinite error)")
+    assert judge(report(same, fail_rmse=0.0)) == ("PASS", None)
+    assert judge(report(d, hard_warn=0.1))[0] == "WARNING"  # the mismatches are infinite differences
 
 
 # --------------------------------------------------------------------------- files and the CLI
@@ -208,21 +215,25 @@ def test_files_with_different_windows_and_half(pair):
 def test_cli_json_fail_and_channels(pair, tmp_path):
     a, b, pa, pb = pair
     proc = run_rgbaz("diff", pa, pb, "--json")
-    assert proc.returncode == 0, proc.stderr
+    # by default as idiff: any pixel over 1e-6 is a FAILURE, exit 1, one error line; the report is printed
+    assert proc.returncode == 1, proc.stderr
     doc = json.loads(proc.stdout)
-    assert doc["failed"] is False and set(doc["channels"]) == set("RGBAZ")
+    assert doc["failed"] is True and doc["status"] == "FAILURE" and set(doc["channels"]) == set("RGBAZ")
+    assert doc["limits"]["fail"] == 1e-6 and doc["pixels_over_fail"] > 0
+    assert proc.stderr.strip().splitlines() == [proc.stderr.strip()]
+    assert proc.stderr.startswith(f"rgbaz: error: {pb}: FAILURE: ")
     rmse_r = doc["channels"]["R"]["rmse"]
     only = run_rgbaz("diff", pa, pb, "--channels", "R,G", "--json")
     assert set(json.loads(only.stdout)["channels"]) == {"R", "G"}
-    # --fail: exit 1 and one error line when exceeded (here NaN/inf mismatches already fail)
-    failed = run_rgbaz("diff", pa, pb, "--fail", "1e9")
+    # --fail-rmse (the RMSE limit): exit 1 when exceeded (here NaN/inf mismatches already fail)
+    failed = run_rgbaz("diff", pa, pb, "--fail", "inf", "--fail-rmse", "1e9")
     assert failed.returncode == 1
     assert failed.stderr.strip().splitlines() == [failed.stderr.strip()]
-    assert failed.stderr.startswith(f"rgbaz: error: {pb}: channel ")
-    # identical files pass any --fail
-    same = run_rgbaz("diff", pa, pa, "--fail", "0")
+    assert failed.stderr.startswith(f"rgbaz: error: {pb}: FAILURE: channel ")
+    # identical files pass any limit
+    same = run_rgbaz("diff", pa, pa, "--fail", "0", "--warn", "0", "--fail-rmse", "0")
     assert same.returncode == 0, same.stderr
-    assert "pixels differing in any channel: 0" in same.stdout
+    assert "pixels differing in any channel: 0" in same.stdout and same.stdout.rstrip().endswith("\nPASS")
     assert rmse_r > 0
 
 
@@ -234,9 +245,64 @@ def test_cli_fail_threshold_on_finite_images(tmp_path):
     pa, pb = write(tmp_path / "a.exr", a), write(tmp_path / "b.exr", b)
     rmse = diff_files(pa, pb)["channels"]["R"]["rmse"]
     assert rmse == pytest.approx(0.01, rel=1e-4)
-    assert run_rgbaz("diff", pa, pb, "--fail", str(rmse * 1.01)).returncode == 0
-    low = run_rgbaz("diff", pa, pb, "--fail", str(rmse * 0.99))
-    assert low.returncode == 1 and "RMSE" in low.stderr
+    assert run_rgbaz("diff", pa, pb, "--fail", "inf", "--fail-rmse", str(rmse * 1.01)).returncode == 0
+    low = run_rgbaz("diff", pa, pb, "--fail", "inf", "--fail-rmse", str(rmse * 0.99))
+    assert low.returncode == 1 and "RMSE" in low.stderr and "--fail-rmse" in low.stderr
+
+
+def test_cli_pass_warning_failure_as_idiff(tmp_path):
+    """Every pixel differs by 0.01 in colour: the per-pixel limits, the percentages and the hard limits
+    give PASS (exit 0), WARNING (exit 0, a warning line) or FAILURE (exit 1), in the text and the JSON."""
+    rng = np.random.default_rng(6)
+    a = make_layer(rng, Window(0, 0, 9, 9), special_fraction=0.0)
+    b = Layer(rgba=(a.rgba + 0.01).astype(np.float32), z=a.z.copy(), data_window=a.data_window,
+              display_window=a.display_window)
+    pa, pb = write(tmp_path / "a.exr", a), write(tmp_path / "b.exr", b)
+    cases = [
+        ((), 1, "FAILURE"),  # idiff's defaults: 1e-6
+        (("--fail", "0.02"), 0, "WARNING"),  # over --warn 1e-6 only
+        (("--fail", "0.02", "--warn", "0.02"), 0, "PASS"),
+        (("--fail", "0.001", "--fail-percent", "100"), 0, "WARNING"),
+        (("--fail", "0.001", "--fail-percent", "99"), 1, "FAILURE"),
+        (("--fail", "0.02", "--warn", "0.02", "--hard-fail", "0.005"), 1, "FAILURE"),
+        (("--fail", "0.02", "--warn", "0.02", "--hard-warn", "0.005"), 0, "WARNING"),
+        (("--fail", "0.02", "--warn", "0.001", "--warn-percent", "100"), 0, "PASS"),
+    ]
+    for args, code, status in cases:
+        text = run_rgbaz("diff", pa, pb, "--channels", "R,G,B", *args)
+        assert text.returncode == code, (args, text.stderr)
+        assert text.stdout.rstrip().splitlines()[-1].startswith(status), (args, text.stdout)
+        assert ("WARNING" in text.stderr) == (status == "WARNING"), (args, text.stderr)
+        doc = json.loads(run_rgbaz("diff", pa, pb, "--channels", "R,G,B", "--json", *args).stdout)
+        assert doc["status"] == status and doc["failed"] == (status == "FAILURE"), args
+    assert run_rgbaz("diff", pa, pb, "--fail-percent", "101").returncode == 2
+
+
+def test_display_windows_that_differ_fail_as_in_idiff(tmp_path):
+    rng = np.random.default_rng(7)
+    a = make_layer(rng, Window(0, 0, 9, 9), special_fraction=0.0)
+    b = Layer(rgba=a.rgba.copy(), z=a.z.copy(), data_window=a.data_window, display_window=Window(0, 0, 19, 19))
+    got = diff_layers(a, b)
+    assert got["differing_pixels"] == 0 and (got["status"], got["reason"]) == ("FAILURE", "display windows differ")
+    assert judge(dict(got, display_windows_differ=False)) == ("PASS", None)
+
+
+def test_shot_exits_with_the_worst_frame(tmp_path):
+    """A shot of diffs: PASS, WARNING and FAILURE frames give exit 1 (a FAILURE is the worst); a missing
+    frame (bad input) gives 2, as every shot does."""
+    rng = np.random.default_rng(9)
+    a = make_layer(rng, Window(0, 0, 5, 5), special_fraction=0.0)
+    for f, delta in ((1, 0.0), (2, 0.01), (3, 0.5)):
+        write(tmp_path / f"a.{f:04d}.exr", a)
+        write(tmp_path / f"b.{f:04d}.exr", Layer(rgba=(a.rgba + delta).astype(np.float32), z=a.z.copy(),
+                                                 data_window=a.data_window, display_window=a.display_window))
+    pa, pb = tmp_path / "a.####.exr", tmp_path / "b.####.exr"
+    assert run_rgbaz("diff", pa, pb, "--fail", "0.1", "--frames", "1-2").returncode == 0  # PASS, WARNING
+    worst = run_rgbaz("diff", pa, pb, "--fail", "0.1", "--json")
+    assert worst.returncode == 1 and "1 failed" in worst.stderr, worst.stderr
+    assert [json.loads(line)["status"] for line in worst.stdout.splitlines()] == ["PASS", "WARNING", "FAILURE"]
+    missing = run_rgbaz("diff", pa, pb, "--fail", "0.1", "--frames", "1-4")
+    assert missing.returncode == 2, missing.stderr
 
 
 def test_mask_file_and_mask_channel(pair, tmp_path):
@@ -305,4 +371,8 @@ def test_real_nan_inf_image():
         ref = compare_channel(px["a"][..., i], px["b"][..., i])
         g = got["channels"][c]
         assert g["a_nan"] == int(np.isnan(px["a"][..., i]).sum()) and g["a_nan"] + g["a_posinf"] > 0
+        counts = {k: g.pop(k) for k in ("over_fail", "over_warn")}  # the pixels over the default limits
         assert g == ref
+        with np.errstate(invalid="ignore"):
+            d = np.abs(px["a"][..., i] - px["b"][..., i])
+        assert counts["over_fail"] == ref["nonfinite_mismatch"] + int(np.count_nonzero(np.isfinite(d) & (d > 1e-6)))

@@ -140,8 +140,8 @@ def test_one_frame_with_parallel_is_the_single_frame_command(tmp_path):
     assert r.returncode == 0 and r.stderr == "", r.stderr
     assert run_rgbaz("over", one, bg, "-o", tmp_path / "s.exr").returncode == 0
     assert exr_content(tmp_path / "p.exr") == exr_content(tmp_path / "s.exr")
-    d = run_rgbaz("diff", one, bg, "--parallel", "2")
-    s = run_rgbaz("diff", one, bg)
+    d = run_rgbaz("diff", one, bg, "--fail", "inf", "--parallel", "2")
+    s = run_rgbaz("diff", one, bg, "--fail", "inf")
     assert (d.returncode, d.stdout, d.stderr) == (s.returncode, s.stdout, s.stderr) and d.returncode == 0, d.stderr
 
 

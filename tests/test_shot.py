@@ -168,7 +168,8 @@ def test_usage_errors(shot, capsys):
         (("over", fg, bg, "--frames", "1-x", "-o", d / "o.####.exr"), "bad frame list"),
         (("over", fg, bg, "--parallel", "2", "--scheduler", "tcp://127.0.0.1:1", "-o", d / "o.####.exr"),
          "give one"),
-        (("diff", fg, bg, "--missing", "black"), "error or skip"),
+        (("diff", fg, bg, "--missing", "black"), "is not one of 'error', 'skip'"),  # not offered
+        (("diff", fg, bg, "--skip-existing"), "No such option"),  # diff writes nothing
         (("over", bg, bg, "--frames", "1-3", "-o", d / "o.exr"), "no input or -o is a frame pattern"),
     ]:
         code, _, err = cli(capsys, *args)
@@ -220,7 +221,7 @@ def test_every_command_takes_patterns(tmp_path, capsys):
     assert code == 0, err
     cli(capsys, "flatten", d / "merge.0001.exr", "-o", d / "flat_one.exr")
     assert data(d / "flat.0001.exr") == data(d / "flat_one.exr")
-    code, out, err = cli(capsys, "diff", a, b, "--json")
+    code, out, err = cli(capsys, "diff", a, b, "--json", "--fail", "inf")
     assert code == 0, err
     docs = [json.loads(line) for line in out.splitlines()]
     assert [x["frame"] for x in docs] == [1, 2]

@@ -6,17 +6,17 @@ import sys
 
 import click
 
-from .options import common
+from .options import PATH, common
 
 
 @click.command(name="bench")
-@click.option("--layers", metavar="DIR",
+@click.option("--layers", metavar="DIR", type=PATH,
               help="Scene folders with scene.json, layers and truth.exr (or one such folder) "
                    "[default: ./sample_layers, else the sample_layers/ of the source checkout rgbaz "
                    "runs from; an installed rgbaz needs --layers].")
 @click.option("--repeat", type=click.IntRange(1), default=5, show_default=True,
               help="Timed runs of each method (after one warm-up run); the median is reported.")
-@click.option("--out", metavar="DIR",
+@click.option("--out", metavar="DIR", type=PATH,
               help="Write bench.json, bench.csv, bench.md and bench.png (with matplotlib) here.")
 @click.option("--baseline", metavar="METHOD",
               help="Take ratios against this method where a scene has it (e.g. 'comp auto') "

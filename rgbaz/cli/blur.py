@@ -5,12 +5,12 @@ import click
 
 from rgbaz.ops.blur import OFFSETS, SHAPES, STATIC_OPS, VECTOR_DIRECTIONS
 
-from .options import common, layer_input, metadata_options, output_format, shot_options
+from .options import PATH, common, layer_input, metadata_options, output_format, shot_options
 from .progress import progress_for
 
 
 @click.command(name="blur")
-@click.argument("inputs", nargs=-1, required=True, metavar="SUBFRAME...")
+@click.argument("inputs", nargs=-1, required=True, metavar="SUBFRAME...", type=PATH)
 @click.option("--subframes", metavar="LIST|N",
               help="With -o a frame pattern (a shot of blurred frames): the sub-frames of each output frame. "
                    "Inputs with two tokens (sub.####.@@.exr: frame, sub-frame index): the indices, e.g. 1-8 "
@@ -28,7 +28,7 @@ from .progress import progress_for
 @click.option("--times", metavar="LIST",
               help="Sub-frame times in frames: t1,t2,... or START:END (centres of N equal slices). "
                    "Default: centres of N equal slices of the shutter; sub-frames outside it are not read.")
-@click.option("--static", metavar="FILE", help="A layer rendered once (e.g. the background), composited "
+@click.option("--static", metavar="FILE", type=PATH, help="A layer rendered once (e.g. the background), composited "
                                                 "with the moving layers without being in every sub-frame.")
 @click.option("--static-op", type=click.Choice(STATIC_OPS), default="auto", show_default=True,
               help="over: static behind the moving layers (exact: composited once after accumulation); "
@@ -51,12 +51,12 @@ from .progress import progress_for
                    "with the background the object leaves behind (--static fills them when given).")
 @click.option("--no-strobe-check", is_flag=True, help="Skip the strobing analysis of the sub-frames.")
 @click.option("--json", "as_json", is_flag=True, help="Print the strobing analysis as JSON on stdout.")
-@click.option("--report", metavar="FILE", help="Write the strobing analysis as JSON to FILE.")
+@click.option("--report", metavar="FILE", type=PATH, help="Write the strobing analysis as JSON to FILE.")
 @common()
 @metadata_options
 @layer_input
 @output_format
-@shot_options
+@shot_options(black=False)
 def command(inputs, subframes, shape, shutter_angle, shutter_offset, open_, close_, times, static, static_op,
             vectors, samples, vector_scale, vector_y_up, vector_direction, no_fill, no_strobe_check, as_json,
             report, run):

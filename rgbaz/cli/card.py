@@ -5,7 +5,7 @@ import click
 
 from rgbaz.core.formats import ANCHOR_ALIASES, ANCHORS, COLORSPACES, FACINGS, QUALITIES
 
-from .options import common, farm_options, output_format
+from .options import PATH, common, farm_options, output_format
 
 
 def card_options(f):
@@ -40,7 +40,7 @@ def card_options(f):
     f = click.option("--frames", metavar="LIST",
                      help="Render a shot: one file per frame (1001-1100, 1-100x2, 1,5,9) through the -o "
                           "pattern (card.####.exr); --like may be a pattern too (a moving camera).")(f)
-    f = click.option("--like", required=True, metavar="LAYER.exr",
+    f = click.option("--like", required=True, metavar="LAYER.exr", type=PATH,
                      help="Reference layer: the camera (worldToCamera, worldToNDC) and windows come from "
                           "its header.")(f)
     return f
@@ -63,9 +63,9 @@ def run_cards(command: str, specs: list, lists: list, like, time_, subframes, qu
 
 
 @click.command(name="card")
-@click.argument("image", required=False, metavar="IMAGE")
+@click.argument("image", required=False, metavar="IMAGE", type=PATH)
 @click.option("--at", metavar="X,Y,Z", help="World position of the card's anchor (its centre, or its base).")
-@click.option("--path", "path_file", metavar="FILE",
+@click.option("--path", "path_file", metavar="FILE", type=PATH,
               help="Keyframed positions instead of --at: lines of frame,x,y,z (CSV) or JSON, "
                    "interpolated linearly, held before the first and after the last key.")
 @click.option("--size", default="1", show_default=True, metavar="W[,H]",
@@ -82,7 +82,7 @@ def run_cards(command: str, specs: list, lists: list, like, time_, subframes, qu
 @click.option("--color", "--colour", "color", default="1,1,1", show_default=True, metavar="R,G,B",
               help="Multiply the texture's colour.")
 @click.option("--opacity", type=float, default=1.0, show_default=True, help="Multiply alpha (and colour).")
-@click.option("--loop", metavar="PATTERN",
+@click.option("--loop", metavar="PATTERN", type=PATH,
               help="Sprite loop instead of IMAGE (fire.####.png): the frames that exist, in order, wrapping.")
 @click.option("--loop-offset", type=int, default=0, show_default=True, metavar="K",
               help="Start the loop K sprites later.")

@@ -4,11 +4,11 @@ from __future__ import annotations
 import click
 
 from .card import card_options, run_cards
-from .options import common, output_format
+from .options import PATH, common, output_format
 
 
 @click.command(name="cards")
-@click.argument("card_list", metavar="LIST.json")
+@click.argument("card_list", metavar="LIST.json", type=PATH)
 @card_options
 @common()
 @output_format

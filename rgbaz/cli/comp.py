@@ -3,22 +3,22 @@ from __future__ import annotations
 
 import click
 
-from .options import attachments, common, layer_input, metadata_options, output_format, shot_options
+from .options import PATH, attachments, common, layer_input, metadata_options, output_format, shot_options
 
 
 @click.command(name="comp")
-@click.argument("inputs", nargs=-1, required=True, metavar="IN...")
+@click.argument("inputs", nargs=-1, required=True, metavar="IN...", type=PATH)
 @click.option("--method", default="auto", show_default=True, metavar="auto|analytic|subsample:K",
               help="auto: coverage only where layers overlap in depth inside a pixel, over in depth order "
                    "elsewhere; analytic: the 16-case corner kernel on every pixel; subsample:K: K x K "
                    "depth samples per pixel (any number of layers; the accuracy reference). auto and "
                    "analytic sample pixels where three or more layers overlap (auto:K / analytic:K, "
                    "default K = 4).")
-@click.option("--debug-coverage", metavar="FILE",
+@click.option("--debug-coverage", metavar="FILE", type=PATH,
               help="Also write where coverage was computed: R = beta (share of the pixel where IN[0] is in "
                    "front), G = confused, B = examined, A = 1.")
 @attachments
-@layer_input
+@layer_input(z_filter=True)
 @output_format
 @metadata_options
 @shot_options

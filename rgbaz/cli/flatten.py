@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import click
 
-from .options import common, layer_input, metadata_options, output_format, shot_options
+from .options import PATH, common, layer_input, metadata_options, output_format, shot_options
 
 
 @click.command(name="flatten")
-@click.argument("input", metavar="IN")
+@click.argument("input", metavar="IN", type=PATH)
 @click.option("--z-rule", type=click.Choice(["front", "alpha-weighted", "opaque"]), default="front",
               show_default=True,
               help="Flattened Z: 'front' = Z of the front-most non-empty sample (a closest-filtered Z, as "
@@ -19,7 +19,7 @@ from .options import common, layer_input, metadata_options, output_format, shot_
 @layer_input
 @output_format
 @metadata_options
-@shot_options
+@shot_options(black=False)
 @common()
 def command(input, z_rule, cull, run):
     """Tidy a deep image (split, merge, sort) and composite its samples front to back with over.

@@ -6,11 +6,11 @@ import traceback
 
 import click
 
-from .options import common, shot_options
+from .options import PATH, common, shot_options
 
 
 @click.command(name="info")
-@click.argument("files", nargs=-1, required=True, metavar="FILE...")
+@click.argument("files", nargs=-1, required=True, metavar="FILE...", type=PATH)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON document for all files.")
 @click.option("--header-only", is_flag=True, help="Read headers only: no value or deep sample statistics.")
 @click.option("--all-channels", is_flag=True,

@@ -39,6 +39,18 @@ class LazyGroup(click.Group):
         module, _ = COMMANDS[name]
         return importlib.import_module(f"{__package__}.{module}").command
 
+    def resolve_command(self, ctx, args):
+        """An unknown command is one line with the nearest names, as git says it: ``rgbaz ovr`` ->
+        ``No such command 'ovr' (did you mean 'over'?)``, exit 2."""
+        name = args[0] if args else None
+        if name is not None and name not in COMMANDS and not name.startswith("-"):
+            import difflib
+
+            near = difflib.get_close_matches(name, list(COMMANDS), n=3, cutoff=0.5)
+            hint = (" (did you mean " + " or ".join(f"'{n}'" for n in near) + "?)") if near else ""
+            raise click.UsageError(f"No such command '{name}'{hint}; 'rgbaz --help' lists them", ctx)
+        return super().resolve_command(ctx, args)
+
     def format_commands(self, ctx, formatter):
         rows = [(name, help_) for name, (_, help_) in COMMANDS.items()]
         with formatter.section("Commands"):

@@ -8,7 +8,7 @@ from click.core import ParameterSource
 
 from rgbaz.core.formats import DEEP_WRITE_COMPRESSIONS, deep_compression_default
 
-from .options import ENV, common, layer_input, metadata_options, shot_options
+from .options import ENV, PATH, common, layer_input, metadata_options, shot_options
 
 
 class TileSize(click.ParamType):
@@ -30,7 +30,7 @@ class TileSize(click.ParamType):
 
 
 @click.command(name="merge")
-@click.argument("inputs", nargs=-1, required=True, metavar="IN...")
+@click.argument("inputs", nargs=-1, required=True, metavar="IN...", type=PATH)
 @click.option("--cull", type=float, default=None, metavar="ALPHA",
               help="Occlusion culling: drop the samples behind the one at which accumulated alpha "
                    "reaches ALPHA (e.g. 0.999). Default: keep everything.")

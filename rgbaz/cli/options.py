@@ -1,7 +1,7 @@
 """Options shared by every command, defined once.
 
 ``common`` adds -o/--output, -v/-q, --threads, --max-pixels, --no-clobber, --debug;
-``layer_input`` adds the reading flags (--zero-is-inf, --unpremultiplied,
+``layer_input`` adds the reading flags (--zero-is-inf, --unpremultiplied, and for comp and shadow
 --z-filter); ``output_format`` adds --compression, --half/--float and
 --display/--view; ``metadata_options`` adds --metadata-from;
 ``attachments`` adds --matte and --offset (over, zmin, comp);
@@ -38,6 +38,12 @@ ENV = {
     # read by rgbaz.core.limits itself (the library honours it without the cli), so not through click
     "max_pixels": "RGBAZ_MAX_PIXELS",
 }
+
+
+#: the type of every path argument and path option: click completes file names for it in the shell
+#: (bash, zsh, fish; docs/operations.md).  It checks nothing (existence, readability, FILE:NAME
+#: specs, '-'): the library says what is wrong with a file, in its own words and exit status
+PATH = click.Path(readable=False)
 
 
 def _env(name: str) -> dict:
@@ -211,7 +217,7 @@ def common(output: bool = True, output_required: bool = True):
         ]
         if output:
             opts += [
-                click.option("-o", "--output", required=output_required, metavar="FILE",
+                click.option("-o", "--output", required=output_required, metavar="FILE", type=PATH,
                              help="Output file: EXR for .exr, no extension or '-' (stdout); any other "
                                   "extension is written in that format by OpenImageIO (.tif, .png, .jpg, "
                                   "...): float/half/16-bit formats get linear values, only 8-bit formats "
@@ -226,17 +232,25 @@ def common(output: bool = True, output_required: bool = True):
     return deco
 
 
-def layer_input(f):
-    """Decorator: the flags that say how input layers are read."""
-    f = click.option("--z-filter", type=click.Choice(["closest", "center"]), default="closest",
-                     show_default=True, **_env("z_filter"),
-                     help="How the renderer filtered Z: 'closest' (min over the pixel, the production "
-                          "default) or 'center' (point-sampled at the pixel centre).")(f)
+def layer_input(f=None, *, z_filter: bool = False):
+    """Decorator: the flags that say how input layers are read; ``z_filter=True`` adds --z-filter, for
+    the commands that reconstruct depth inside a pixel (comp, shadow) and so honour it."""
+    if f is None:
+        return functools.partial(layer_input, z_filter=z_filter)
+    if z_filter:
+        f = _z_filter(f)
     f = click.option("--unpremultiplied", is_flag=True, **_env("unpremultiplied"),
                      help="Inputs hold unpremultiplied colour: premultiply once on read.")(f)
     f = click.option("--zero-is-inf", is_flag=True, help="Treat Z = 0 as infinitely far (empty).",
                      **_env("zero_is_inf"))(f)
     return f
+
+
+def _z_filter(f):
+    return click.option("--z-filter", type=click.Choice(["closest", "center"]), default="closest",
+                     show_default=True, **_env("z_filter"),
+                     help="How the renderer filtered Z: 'closest' (min over the pixel, the production "
+                          "default) or 'center' (point-sampled at the pixel centre).")(f)
 
 
 def output_format(f):
@@ -277,26 +291,34 @@ def metadata_options(f):
 SHOT_FIELDS = ("frames", "missing", "skip_existing", "json_log", "parallel", "scheduler")
 
 
+def _json_log(f):
+    return click.option("--json-log", metavar="FILE", type=PATH,
+                        help="Write one JSON line per frame: frame, inputs, output, seconds, warnings, "
+                             "status.")(f)
+
+
 def farm_options(f):
     """--json-log and --skip-existing: every command that writes a file per frame (the shot commands,
     card and cards)."""
-    f = click.option("--json-log", metavar="FILE",
-                     help="Write one JSON line per frame: frame, inputs, output, seconds, warnings, "
-                          "status.")(f)
+    f = _json_log(f)
     f = click.option("--skip-existing", is_flag=True,
                      help="Skip frames whose output exists (a re-run after a kill does only what is "
                           "left).")(f)
     return f
 
 
-def shot_options(f=None, *, listing: bool = False):
+def shot_options(f=None, *, listing: bool = False, writes: bool = True, black: bool = True):
     """Decorator: frame sequences (rgbaz.shot).  Any input or -o may be a frame pattern.
 
-    ``listing=True`` (info) gives only --frames and --missing: the command lists files, it makes none.
+    Each command is offered only what it honours: ``listing=True`` (info) gives only --frames and
+    --missing (the command lists files, it makes none); ``writes=False`` (diff) leaves out
+    --skip-existing (no output to find); ``black=False`` leaves ``black`` out of --missing (a command
+    that cannot take an empty layer for a missing frame: :data:`rgbaz.shot.commands.BLACK_OK`).
     """
     if f is None:
-        return functools.partial(shot_options, listing=listing)
+        return functools.partial(shot_options, listing=listing, writes=writes, black=black)
     f._rgbaz_shot = True  # common() hands these flags to the Run only for commands that have them
+    black = black and not listing
     if not listing:
         f = click.option("--scheduler", metavar="ADDRESS",
                          help="Send each frame as a task to this Dask distributed scheduler (tcp://host:8786); "
@@ -304,12 +326,12 @@ def shot_options(f=None, *, listing: bool = False):
         f = click.option("--parallel", type=click.IntRange(0), default=0, metavar="N",
                          help="Run frames in N worker processes on this machine [default: this process, "
                               "reading ahead and writing behind].")(f)
-        f = farm_options(f)
-    f = click.option("--missing", type=click.Choice(["error", "skip", "black"] if not listing else ["error", "skip"]),
+        f = farm_options(f) if writes else _json_log(f)
+    f = click.option("--missing", type=click.Choice(["error", "skip", "black"] if black else ["error", "skip"]),
                      default="error", show_default=True,
                      help="A missing input frame: error (report it, go on, exit 2), skip (report it, "
-                          "exit 0)" + ("" if listing else " or black (an empty layer, as oiiotool's "
-                                                          "--missingfile black)") + ".")(f)
+                          "exit 0)" + (" or black (an empty layer, as oiiotool's --missingfile black)"
+                                       if black else "") + ".")(f)
     f = click.option("--frames", metavar="LIST",
                      help="Frames: 1001-1100, 1001-1100x2,1200 [default: first to last on disk; gaps are "
                           "reported]. Patterns: #### or @@@@ = one digit each (a single # is one digit, "

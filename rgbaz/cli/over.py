@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import click
 
-from .options import attachments, common, layer_input, metadata_options, output_format, shot_options
+from .options import PATH, attachments, common, layer_input, metadata_options, output_format, shot_options
 
 
 @click.command(name="over")
-@click.argument("inputs", nargs=-1, required=True, metavar="IN...")
+@click.argument("inputs", nargs=-1, required=True, metavar="IN...", type=PATH)
 @attachments
 @layer_input
 @output_format

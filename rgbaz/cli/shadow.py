@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import common, layer_input, metadata_options, output_format, shot_options
+from .options import PATH, common, layer_input, metadata_options, output_format, shot_options
 from .progress import progress_for
 
 
@@ -17,7 +17,7 @@ def _thickness(value: str):
 
 
 @click.command(name="shadow")
-@click.argument("casters", nargs=-1, required=True, metavar="CASTER...")
+@click.argument("casters", nargs=-1, required=True, metavar="CASTER...", type=PATH)
 @click.option("--method", type=click.Choice(["project", "flatten", "blob"]), default="project",
               show_default=True,
               help="project: along the light onto the plane; flatten: straight down the plane normal "
@@ -25,7 +25,7 @@ def _thickness(value: str):
 @click.option("--thickness", default="mirror", show_default=True, metavar="none|mirror|DEPTH",
               help="What the camera cannot see: none (visible surface only), mirror (back surface = "
                    "front mirrored about the silhouette; right for round objects) or a constant depth.")
-@click.option("--light-view", metavar="LAYER.exr",
+@click.option("--light-view", metavar="LAYER.exr", type=PATH,
               help="Depth layer rendered from the light (its own worldToCamera/worldToNDC): the "
                    "classic shadow map; replaces the thickness model and makes the outline exact.")
 @click.option("--light-dir", metavar="X,Y,Z",
@@ -42,18 +42,18 @@ def _thickness(value: str):
               help="Penumbra width per unit of height above the plane (0 = hard) [default: 0; blob 0.5].")
 @click.option("--color", default="0,0,0", show_default=True, metavar="R,G,B",
               help="Shadow colour (premultiplied by its alpha): a tinted shadow.")
-@click.option("--receiver", metavar="FILE",
+@click.option("--receiver", metavar="FILE", type=PATH,
               help="Only shadow pixels where this layer is visible and lies on the plane.")
 @click.option("--receiver-tolerance", type=float, default=1e-3, show_default=True,
               help="Relative depth tolerance of 'lies on the plane', beyond the plane's depth range "
                    "inside the pixel.")
-@click.option("--onto", metavar="GROUND.exr",
+@click.option("--onto", metavar="GROUND.exr", type=PATH,
               help="Write the composite (casters over shadow over GROUND) instead of the shadow layer.")
 @click.option("--samples", type=click.IntRange(1, 32), metavar="K",
               help="K x K sub-samples per pixel [default: 4; 8 with softness].")
 @common()
 @metadata_options
-@layer_input
+@layer_input(z_filter=True)
 @output_format
 @shot_options
 def command(casters, method, thickness, light_view, light_dir, light_pos, plane, camera_fov, camera_matrix,

@@ -16,8 +16,12 @@ Non-finite values: a pixel where both values are NaN, or both the same
 infinity, is *equal* (error 0, counted in n).  A pixel where only one is
 finite, or the two are different non-finite values, is a **non-finite
 mismatch**: it is counted in ``differing`` and in ``nonfinite_mismatch``
-but left out of rmse/max_abs (its error is infinite); ``--fail`` treats any
-non-finite mismatch as a failure.
+but left out of rmse/max_abs (its error is infinite); it is a pixel over any
+``--fail``/``--warn`` limit, and ``--fail-rmse`` treats it as a failure.
+
+Verdict (:class:`DiffLimits`, :func:`judge`): PASS, WARNING or FAILURE as
+``idiff`` decides it, by default a FAILURE when any pixel differs by more than
+1e-6 in any channel.
 
 Windows: pixels outside an image's data window are empty (rgba 0, Z = +inf,
 other channels 0), as everywhere in rgbaz, and ``read_layer`` gives Z = +inf
@@ -37,6 +41,7 @@ so that what is compared is stated explicitly.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -86,15 +91,106 @@ def compare_channel(a: np.ndarray, b: np.ndarray, selected: np.ndarray | None = 
     return out
 
 
-def differing_mask(a: np.ndarray, b: np.ndarray, tolerance: float = 0.0) -> np.ndarray:
-    """Per-pixel True where ``a`` and ``b`` differ by the rules of :func:`compare_channel`."""
+def abs_error(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per-pixel ``|a - b|`` by the rules of :func:`compare_channel`: 0 where both are NaN or the same
+    infinity, +inf at a non-finite mismatch (only one finite, or two different non-finite values)."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     fa, fb = np.isfinite(a), np.isfinite(b)
     same_nonfinite = ~fa & ~fb & ((a == b) | (np.isnan(a) & np.isnan(b)))
     with np.errstate(invalid="ignore"):
-        finite_diff = fa & fb & (np.abs(a - b) > tolerance)
-    return finite_diff | (~(fa & fb) & ~same_nonfinite)
+        err = np.abs(a - b)
+    return np.where(fa & fb, err, np.where(same_nonfinite, 0.0, np.inf))
+
+
+def differing_mask(a: np.ndarray, b: np.ndarray, tolerance: float = 0.0) -> np.ndarray:
+    """Per-pixel True where ``a`` and ``b`` differ by the rules of :func:`compare_channel`."""
+    return abs_error(a, b) > tolerance
+
+
+# --------------------------------------------------------------------------- limits: PASS, WARNING, FAILURE
+
+PASS, WARNING, FAILURE = "PASS", "WARNING", "FAILURE"
+
+
+@dataclass(frozen=True)
+class DiffLimits:
+    """When a difference is a FAILURE or a WARNING, as ``idiff`` decides it (and its defaults).
+
+    A pixel is *over* ``fail`` (``warn``) when any compared channel differs by more than that absolute
+    amount (a non-finite mismatch is an infinite difference).  The result is a FAILURE when more than
+    ``fail_percent`` % of the compared pixels are over ``fail``, or one difference exceeds
+    ``hard_fail``, or (``fail_rmse``, the RMSE limit that ``--fail`` was before) a channel's RMSE
+    exceeds ``fail_rmse`` or a channel has a non-finite mismatch, or the display windows differ;
+    else a WARNING by the same rules with ``warn``, ``warn_percent`` and ``hard_warn``; else a PASS.
+
+    >>> DiffLimits().fail, DiffLimits().hard_fail
+    (1e-06, inf)
+    """
+
+    fail: float = 1e-6
+    warn: float = 1e-6
+    fail_percent: float = 0.0
+    warn_percent: float = 0.0
+    hard_fail: float = math.inf
+    hard_warn: float = math.inf
+    fail_rmse: float | None = None
+
+    def __post_init__(self):
+        for name in ("fail", "warn", "hard_fail", "hard_warn", "fail_rmse"):
+            v = getattr(self, name)
+            if v is not None and not v >= 0:  # NaN too: no difference would ever exceed it
+                raise UsageError(f"--{name.replace('_', '-')} must be a number >= 0, got {v}")
+        for name in ("fail_percent", "warn_percent"):
+            v = getattr(self, name)
+            if not 0 <= v <= 100:
+                raise UsageError(f"--{name.replace('_', '-')} must be a percentage 0..100, got {v}")
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def judge(report: dict) -> tuple[str, str | None]:
+    """``(status, reason)`` of a diff report: PASS, WARNING or FAILURE by its ``limits`` (the
+    :meth:`DiffLimits.as_dict` it was measured with) and its counts: ``pixels``, ``pixels_over_fail``,
+    ``pixels_over_warn``, ``display_windows_differ`` and per channel ``max_abs``, ``rmse``,
+    ``nonfinite_mismatch``.  A pure function of the report, so any diff that fills these keys (flat,
+    deep) is judged by the same rules; ``reason`` is None for a PASS.
+
+    >>> r = dict(limits=DiffLimits(fail=0.1).as_dict(), pixels=4, pixels_over_fail=1, pixels_over_warn=3,
+    ...          display_windows_differ=False, channels={"R": dict(max_abs=0.5, rmse=0.2, nonfinite_mismatch=0)})
+    >>> judge(r)
+    ('FAILURE', '1 of 4 pixels (25%) differ by more than --fail 0.1 (largest difference 0.5, channel R)')
+    >>> judge(dict(r, limits=DiffLimits(fail=0.1, fail_percent=50).as_dict()))[0]
+    'WARNING'
+    """
+    lim, n, chans = report["limits"], report["pixels"], report["channels"]
+    largest = max(chans.items(), key=lambda kv: _largest(kv[1]), default=(None, {}))
+    top = _largest(largest[1]) if largest[0] is not None else 0.0
+    where = f" (largest difference {top:.6g}, channel {largest[0]})" if largest[0] is not None else ""
+    if report.get("display_windows_differ"):
+        return FAILURE, "display windows differ"
+    for status, key in ((FAILURE, "fail"), (WARNING, "warn")):
+        over = report[f"pixels_over_{key}"]
+        if over > lim[f"{key}_percent"] / 100.0 * n:
+            return status, (f"{over} of {n} pixels ({100.0 * over / n:.3g}%) differ by more than "
+                            f"--{key} {lim[key]:g}" + (f" (allowed: {lim[f'{key}_percent']:g}%)"
+                                                        if lim[f"{key}_percent"] else "") + where)
+        if top > lim[f"hard_{key}"]:
+            return status, (f"a difference of {top:.6g} (channel {largest[0]}) exceeds "
+                            f"--hard-{key} {lim[f'hard_{key}']:g}")
+        if key == "fail" and lim.get("fail_rmse") is not None:
+            for name, c in chans.items():
+                if c["nonfinite_mismatch"]:
+                    return FAILURE, (f"channel {name}: {c['nonfinite_mismatch']} pixels finite in one image "
+                                     "only (infinite error)")
+                if c["rmse"] > lim["fail_rmse"]:
+                    return FAILURE, f"channel {name}: RMSE {c['rmse']:.6g} exceeds --fail-rmse {lim['fail_rmse']:g}"
+    return PASS, None
+
+
+def _largest(c: dict) -> float:
+    return math.inf if c.get("nonfinite_mismatch") else c.get("max_abs", 0.0)
 
 
 # --------------------------------------------------------------------------- layers
@@ -122,10 +218,13 @@ def default_channels(a: Layer, b: Layer) -> list[str]:
 
 
 def diff_layers(a: Layer, b: Layer, channels=None, *, mask: np.ndarray | None = None,
-                mask_window: Window | None = None, tolerance: float = 0.0, peak: float = 1.0) -> dict:
+                mask_window: Window | None = None, tolerance: float = 0.0, peak: float = 1.0,
+                limits: DiffLimits | None = None) -> dict:
     """Compare two flat layers channel by channel over the union of their data windows.
 
-    ``mask`` (with ``mask_window``, the window its array covers) restricts
+    ``limits`` (default: idiff's, :class:`DiffLimits`) are the thresholds whose counts the report
+    carries (``pixels_over_fail``/``_warn``, per channel ``over_fail``/``over_warn``), its ``status``
+    and ``reason`` being :func:`judge`'s.  ``mask`` (with ``mask_window``, the window its array covers) restricts
     the comparison to the pixels where it is > 0.5; mask pixels outside its
     window are 0 (not compared).  Returns a JSON-ready dict (see
     :func:`diff_files`).
@@ -134,6 +233,7 @@ def diff_layers(a: Layer, b: Layer, channels=None, *, mask: np.ndarray | None = 
         raise UsageError(f"--tolerance must be a number >= 0, got {tolerance}")
     if not peak > 0:
         raise UsageError(f"--peak must be > 0, got {peak}")
+    limits = limits if limits is not None else DiffLimits()
     chans = list(channels) if channels else default_channels(a, b)
     window = check_union([a.data_window, b.data_window], [a.name, b.name], bytes_per_pixel=32)
     selected = None
@@ -149,6 +249,7 @@ def diff_layers(a: Layer, b: Layer, channels=None, *, mask: np.ndarray | None = 
                 notes.append(f"{c} only in {'A' if layer_channel(a, c) is not None else 'B'}: not compared")
     per_channel = {}
     any_diff = np.zeros(window.shape, dtype=bool)
+    over = {k: np.zeros(window.shape, dtype=bool) for k in ("fail", "warn")}
     for c in chans:
         arrays = []
         for layer in (a, b):
@@ -159,10 +260,16 @@ def diff_layers(a: Layer, b: Layer, channels=None, *, mask: np.ndarray | None = 
             arrays.append(np.asarray(pad_array(arr, layer.data_window, window, fill), np.float64))
         per_channel[c] = compare_channel(arrays[0], arrays[1], selected, tolerance=tolerance,
                                          peak=None if c in DEPTH else peak)
-        d = differing_mask(arrays[0], arrays[1], tolerance)
-        any_diff |= d if selected is None else (d & selected)
+        err = abs_error(arrays[0], arrays[1])
+        if selected is not None:
+            err = np.where(selected, err, 0.0)
+        any_diff |= err > tolerance
+        for k, m in over.items():
+            o = err > getattr(limits, k)
+            per_channel[c][f"over_{k}"] = int(np.count_nonzero(o))
+            m |= o
     pixels = int(window.width * window.height if selected is None else np.count_nonzero(selected))
-    return {
+    report = {
         "a": a.name, "b": b.name,
         "window": window.as_list(),
         "a_data_window": a.data_window.as_list(), "b_data_window": b.data_window.as_list(),
@@ -172,12 +279,19 @@ def diff_layers(a: Layer, b: Layer, channels=None, *, mask: np.ndarray | None = 
         "max_rmse": max((v["rmse"] for v in per_channel.values()), default=0.0),
         "tolerance": tolerance, "peak": peak,
         "notes": notes,
+        "display_windows_differ": a.display_window != b.display_window,
+        "limits": limits.as_dict(),
+        "pixels_over_fail": int(np.count_nonzero(over["fail"])),
+        "pixels_over_warn": int(np.count_nonzero(over["warn"])),
     }
+    report["status"], report["reason"] = judge(report)
+    return report
 
 
 def diff_files(spec_a: str, spec_b: str, channels=None, *, mask: str | None = None,
                mask_channel: str = "A", tolerance: float = 0.0, peak: float = 1.0,
-               zero_is_inf: bool = False, unpremultiplied: bool = False) -> dict:
+               zero_is_inf: bool = False, unpremultiplied: bool = False,
+               limits: DiffLimits | None = None) -> dict:
     """Read two flat images (``FILE[:NAME]``) and compare them; see the module docstring.
 
     ``channels`` are canonical names (``R G B A Z ZBack AR AG AB``) or other
@@ -207,26 +321,9 @@ def diff_files(spec_a: str, spec_b: str, channels=None, *, mask: str | None = No
         m = read_layer(mask, extra=(mask_channel,), colour=False)
         mask_arr, mask_window = m.extra[mask_channel], m.data_window
     result = diff_layers(a, b, chans, mask=mask_arr, mask_window=mask_window,
-                         tolerance=tolerance, peak=peak)
+                         tolerance=tolerance, peak=peak, limits=limits)
     result["mask"] = mask
     return result
-
-
-def check_threshold(threshold: float) -> None:
-    """``--fail`` takes an RMSE >= 0 (inf: fail only on non-finite mismatches); NaN would never fail."""
-    if not threshold >= 0:
-        raise UsageError(f"--fail must be an RMSE >= 0, got {threshold}")
-
-
-def fail_reason(result: dict, threshold: float) -> str | None:
-    """Why ``result`` fails ``--fail threshold`` (a channel's rmse above it, or a non-finite mismatch), or None."""
-    check_threshold(threshold)
-    for name, c in result["channels"].items():
-        if c["nonfinite_mismatch"]:
-            return f"channel {name}: {c['nonfinite_mismatch']} pixels finite in one image only (infinite error)"
-        if c["rmse"] > threshold:
-            return f"channel {name}: RMSE {c['rmse']:.6g} exceeds --fail {threshold:g}"
-    return None
 
 
 def json_ready(result: dict) -> dict:
@@ -261,4 +358,10 @@ def format_text(result: dict) -> str:
     lines.append(f"pixels differing in any channel: {result['differing_pixels']}")
     for n in result["notes"]:
         lines.append(f"note: {n}")
+    if "status" in result:  # idiff's last lines: the counts over the limits, then the verdict
+        lim, n = result["limits"], max(result["pixels"], 1)
+        for k in ("warn", "fail"):
+            over = result[f"pixels_over_{k}"]
+            lines.append(f"pixels over --{k} {lim[k]:g}: {over} ({100.0 * over / n:.3g}%)")
+        lines.append(result["status"] + (f": {result['reason']}" if result["reason"] else ""))
     return "\n".join(lines)

@@ -377,25 +377,24 @@ def compute_shadow(task, payload, msgs):
 # --------------------------------------------------------------------------- diff
 
 def compute_diff(task, _, msgs):
-    from ..ops.metrics import diff_files, fail_reason
+    from ..ops.metrics import DiffLimits, diff_files
 
     o = task.options
     a, b = task.inputs
-    result = diff_files(a, b, o.get("channels"), mask=task.files.get("mask"), mask_channel=o.get("mask_channel", "A"),
-                        tolerance=o.get("tolerance", 0.0), peak=o.get("peak", 1.0), **(o.get("read_options") or {}))
-    fail = o.get("fail")
-    return result, (fail_reason(result, fail) if fail is not None else None)
+    # the limits travel as a dict (a task is pickled for worker processes and Dask)
+    return diff_files(a, b, o.get("channels"), mask=task.files.get("mask"), mask_channel=o.get("mask_channel", "A"),
+                      tolerance=o.get("tolerance", 0.0), peak=o.get("peak", 1.0),
+                      limits=DiffLimits(**(o.get("limits") or {})), **(o.get("read_options") or {}))
 
 
-def write_diff(task, payload, msgs):
-    from ..ops.metrics import format_text, json_ready
+def write_diff(task, result, msgs):
+    """The report (text, or JSON with ``status``/``failed``), then the verdict: a FAILURE fails the frame
+    (exit 1, :data:`rgbaz.ops.metrics.FAILURE`), a WARNING is the frame's warning, a PASS says nothing."""
+    from ..ops.metrics import FAILURE, WARNING, format_text, json_ready
 
-    result, reason = payload
-    fail = task.options.get("fail")
     if task.options.get("as_json"):
         out = json_ready(result)
-        out["fail"] = fail
-        out["failed"] = reason is not None
+        out["failed"] = result["status"] == FAILURE
         if task.frame is not None:
             out = dict(frame=task.frame, **out)
         # a shot prints one JSON document per line, a plain run the indented document it always did
@@ -403,8 +402,11 @@ def write_diff(task, payload, msgs):
     else:
         text = format_text(result)
         msgs.echo(text if task.frame is None else f"frame {task.frame}: {task.inputs[0]} vs {task.inputs[1]}\n{text}")
-    if reason:
-        raise WorkError(reason, task.inputs[1])
+    if result["status"] == FAILURE:
+        raise WorkError(f"FAILURE: {result['reason']}", task.inputs[1])
+    if result["status"] == WARNING:
+        msgs.warn(f"{task.inputs[1]}: WARNING: {result['reason']}")
+
 
 # --------------------------------------------------------------------------- card, cards
 
