@@ -508,7 +508,20 @@ def format_text(desc: dict) -> str:
             lines.append(f"    statistics from {r['read']} of {r['of']} rows, evenly spaced (--full-stats: all rows)"
                          if r["read"] else "    statistics: none (a row is too wide to sample; --full-stats reads all)")
         for name, value in p["camera"].items():
-            if isinstance(value, list) and value and isinstance(value[0], list):
-                value = "[" + "; ".join(" ".join(_g(x) for x in row) for row in value) + "]"
-            lines.append(f"    {name}: {value}")
+            lines.append(f"    {name}: {_text_value(value)}")
+        # every other attribute too, as --json gives them (Copyright, owner, frame rate, custom ones)
+        for name, value in (p.get("attributes") or {}).items():
+            lines.append(f"    {name}: {_text_value(value)}")
     return "\n".join(lines)
+
+
+def _text_value(value) -> str:
+    """An attribute's JSON value (:func:`_json_value`) on one line: a matrix as ``[a b c; d e f]``,
+    a vector as ``a b c``, text without its line breaks."""
+    if isinstance(value, list) and value and isinstance(value[0], list):
+        return "[" + "; ".join(" ".join(_g(x) if isinstance(x, float) else str(x) for x in row) for row in value) + "]"
+    if isinstance(value, list):
+        return " ".join(_g(x) if isinstance(x, float) else str(x) for x in value)
+    if isinstance(value, float):
+        return _g(value)
+    return " ".join(str(value).split()) if isinstance(value, str) else str(value)

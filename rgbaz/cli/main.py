@@ -57,8 +57,11 @@ class LazyGroup(click.Group):
             formatter.write_dl(rows)
 
 
-#: the distributions ``--version`` names (read from their metadata: importing numba would cost 0.4 s)
-VERSION_OF = ("numpy", "numba", "llvmlite", "OpenEXR", "OpenImageIO", "click")
+#: every distribution rgbaz imports, which ``--version`` names (read from their metadata, nothing
+#: imported: numba alone would cost 0.4 s): the required ones, then the optional ones (rgbaz[dask]
+#: for --scheduler, matplotlib for bench's plot), "not installed" when absent
+VERSION_OF = ("numpy", "numba", "llvmlite", "OpenEXR", "OpenImageIO", "click", "fileseq", "deflate",
+              "dask", "distributed", "matplotlib")
 
 
 def _print_version(ctx, param, value):
@@ -77,8 +80,11 @@ def _print_version(ctx, param, value):
         except PackageNotFoundError:
             return "not installed"
 
+    import zlib
+
     click.echo(f"rgbaz, version {__version__} (Python {platform.python_version()})\n"
-               + ", ".join(f"{name} {of(name)}" for name in VERSION_OF) + f"\nkernels: {status()}")
+               + ", ".join(f"{name} {of(name)}" for name in VERSION_OF)
+               + f", zlib {zlib.ZLIB_RUNTIME_VERSION}\nkernels: {status()}")
     ctx.exit()
 
 

@@ -349,6 +349,12 @@ class AttachmentType(click.ParamType):
         self.what, self.offset = what, offset
         self.name = what.lstrip("-")
 
+    def shell_complete(self, ctx, param, incomplete):
+        """--matte names a file: the shell completes it (an offset is numbers)."""
+        from click.shell_completion import CompletionItem
+
+        return [] if self.offset else [CompletionItem(incomplete, type="file")]
+
     def convert(self, value, param, ctx):
         from rgbaz.ops.composite import Attachment, parse_attachment, parse_offset
 

@@ -1,0 +1,128 @@
+"""The conventions users know from oiiotool, idiff, git and their shell (issue 24, part 3): file-name
+completion, "did you mean", grouped help, one name one meaning, frame-pattern hints, info's
+attributes, --version's libraries.  diff's PASS/WARNING/FAILURE is in test_diff.py."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import cli, rgbaz_cmd, run_rgbaz
+
+BASH = shutil.which("bash")
+
+
+# --------------------------------------------------------------------------- completion
+
+def _complete(words: list[str], cwd: Path) -> list[str]:
+    """What bash offers for the last of ``words`` (``""``: a new word) through the script click
+    generates (``_RGBAZ_COMPLETE=bash_source``), run in a real bash.  The script asks bash for its
+    own file completion (``compopt -o default``) where rgbaz says "a file"; outside an interactive
+    completion compopt cannot run, so a stand-in records the request and ``compgen -f`` does what
+    readline then does."""
+    exe = Path(rgbaz_cmd()[0])
+    env = dict(os.environ, PATH=f"{exe.parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    source = subprocess.run([str(exe)], env=dict(env, _RGBAZ_COMPLETE="bash_source"), capture_output=True,
+                            text=True, check=True).stdout
+    assert "complete -o nosort -F _rgbaz_completion rgbaz" in source
+    quoted = " ".join("'" + w.replace("'", "'\\''") + "'" for w in ["rgbaz", *words])
+    script = f"""{source}
+compopt() {{ wanted="$*"; }}
+COMP_WORDS=({quoted}); COMP_CWORD={len(words)}; COMPREPLY=(); wanted=
+_rgbaz_completion rgbaz
+if [[ $wanted == "-o default" ]]; then compgen -f -- "${{COMP_WORDS[COMP_CWORD]}}" | sort
+else printf '%s\\n' "${{COMPREPLY[@]}}"; fi
+"""
+    out = subprocess.run([BASH, "--norc", "--noprofile", "-c", script], cwd=cwd, env=env, capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    return [line for line in out.stdout.splitlines() if line]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(BASH is None, reason="no bash")
+def test_bash_completes_file_names_of_every_path_argument_and_option(tmp_path):
+    for name in ("fg.0001.exr", "fg.0002.exr", "bg.exr", "cams.json"):
+        (tmp_path / name).write_bytes(b"")
+    files = ["bg.exr", "cams.json", "fg.0001.exr", "fg.0002.exr"]
+    assert _complete(["over", "fg"], tmp_path) == ["fg.0001.exr", "fg.0002.exr"]
+    for words in (["over", "bg.exr", "-o", ""], ["info", ""], ["card", "--like", ""], ["diff", "a", "--mask", ""],
+                  ["over", "a", "--json-log", ""], ["zmin", "a", "--matte", ""], ["cards", ""],
+                  ["blur", "a", "--static", ""], ["shadow", "a", "--receiver", ""]):
+        assert _complete(words, tmp_path) == files, words
+    assert _complete(["ov"], tmp_path) == ["over"]  # commands and options stay click's
+    assert "--mask-channel" in _complete(["diff", "a", "--mask-"], tmp_path)
+
+
+# --------------------------------------------------------------------------- did you mean
+
+@pytest.mark.parametrize("typed, hint", [("ovr", "'over'"), ("flaten", "'flatten'"), ("infp", "'info'"),
+                                         ("dif", "'diff'")])
+def test_a_mistyped_command_gets_did_you_mean(capsys, typed, hint):
+    code, out, err = cli(capsys, typed, "a.exr")
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and f"No such command '{typed}' (did you mean {hint}" in err, err
+
+
+def test_an_unknown_command_far_from_any_gets_no_guess(capsys):
+    code, _, err = cli(capsys, "zzzzzz")
+    assert code == 2 and err.count("\n") == 1 and "did you mean" not in err and "rgbaz --help" in err
+
+
+# --------------------------------------------------------------------------- diff offers only what it honours
+
+def test_diff_help_offers_only_what_it_honours(capsys):
+    code, out, _ = cli(capsys, "diff", "--help")
+    assert code == 0
+    assert "--skip-existing" not in out and "black" not in out and "--z-filter" not in out
+    for option in ("--fail ", "--warn ", "--fail-percent", "--hard-fail", "--fail-rmse", "--json-log", "--missing"):
+        assert option in out, option
+    assert "Exit status: 0 PASS or WARNING, 1" in " ".join(out.split())
+
+
+def test_the_completion_script_is_documented():
+    text = (Path(__file__).resolve().parents[1] / "docs" / "operations.md").read_text()
+    assert "_RGBAZ_COMPLETE=bash_source" in text and "_RGBAZ_COMPLETE=zsh_source" in text
+
+
+def test_version_names_every_library_without_importing_numba():
+    code = ("import sys; from rgbaz.cli.main import main\n"
+            "try:\n    main(['--version'])\nexcept SystemExit:\n    pass\n"
+            "assert 'numba' not in sys.modules, 'numba imported'\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    for name in ("numpy", "numba", "llvmlite", "OpenEXR", "OpenImageIO", "click", "fileseq", "deflate",
+                 "distributed", "dask", "matplotlib"):
+        assert f"{name} " in proc.stdout, (name, proc.stdout)
+    assert run_rgbaz("--version").returncode == 0
+
+
+# --------------------------------------------------------------------------- info shows every attribute
+
+def test_info_text_shows_every_attribute_json_shows(tmp_path, capsys):
+    import json
+
+    import numpy as np
+    OpenEXR = pytest.importorskip("OpenEXR")
+
+    path = tmp_path / "attrs.exr"
+    rgba = np.full((2, 3), 0.5, np.float32)
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
+              "owner": "(c) Studio\nall rights", "capDate": "2026:12:22 01:02:03",
+              "framesPerSecond": (24, 1), "studio:shotTake": 7, "studio:gain": 1.5}
+    OpenEXR.File(header, {"R": rgba, "G": rgba, "B": rgba, "A": rgba}).write(str(path))
+    code, out, err = cli(capsys, "info", path, "--json", "--header-only")
+    assert code == 0, err
+    attributes = json.loads(out)["files"][0]["parts"][0]["attributes"]
+    # OpenImageIO names EXR's owner Copyright, capDate DateTime
+    assert {"Copyright", "DateTime", "studio:shotTake", "studio:gain"} <= set(attributes), attributes
+    code, text, err = cli(capsys, "info", path, "--header-only")
+    assert code == 0, err
+    for name in attributes:
+        assert f"    {name}: " in text, (name, text)
+    assert "    Copyright: (c) Studio all rights" in text  # one line each
+    assert "    studio:gain: 1.5" in text and "    studio:shotTake: 7" in text
