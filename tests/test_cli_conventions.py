@@ -126,3 +126,52 @@ def test_info_text_shows_every_attribute_json_shows(tmp_path, capsys):
         assert f"    {name}: " in text, (name, text)
     assert "    Copyright: (c) Studio all rights" in text  # one line each
     assert "    studio:gain: 1.5" in text and "    studio:shotTake: 7" in text
+
+
+# --------------------------------------------------------------------------- one name, one meaning
+
+def _layer_file(path):
+    import numpy as np
+
+    from rgbaz.core.model import Layer, Window
+    from rgbaz.io import write_layer
+
+    w = Window(0, 0, 7, 5)
+    rgba = np.zeros((6, 8, 4), np.float32)
+    rgba[1:4, 2:6] = (0.4, 0.3, 0.2, 1.0)
+    z = np.where(rgba[..., 3] > 0, 5.0, np.inf).astype(np.float32)
+    write_layer(Layer(rgba=rgba, z=z, data_window=w, display_window=w), str(path))
+    return path
+
+
+def test_renamed_options_work_hidden_with_a_warning(tmp_path, capsys):
+    from rgbaz.cli.options import RENAMED
+
+    code, out, _ = cli(capsys, "shadow", "--help")
+    assert RENAMED["samples"] == ("--samples", "--subsamples") and RENAMED["view"] == ("--view", "--display-view")
+    assert "--subsamples K" in out and "  --samples" not in out and "--colour" in out
+    for command in ("over", "card"):
+        code, out, _ = cli(capsys, command, "--help")
+        assert "--display-view" in out and "--view " not in out, command
+    a = _layer_file(tmp_path / "a.exr")
+    # the old spelling still works and warns once; -q silences the warning; both spellings disagree: usage
+    code, _, err = cli(capsys, "over", a, "-o", tmp_path / "o.png", "--view", "nosuch")
+    assert code == 2 and "--view is now --display-view" in err and "--display-view 'nosuch'" in err, err
+    code, _, err = cli(capsys, "over", a, "-o", tmp_path / "o.png", "--display-view", "x", "--view", "y")
+    assert code == 2 and "--view is the old name of --display-view" in err
+    code, _, err = cli(capsys, "over", a, "-o", tmp_path / "o2.exr", "--view", "x", "-q")
+    assert "--view is now" not in err
+
+
+@pytest.mark.slow
+def test_shadow_subsamples_and_its_old_spelling_give_the_same_pixels(tmp_path):
+    from conftest import SAMPLES, exr_content
+
+    caster = SAMPLES / "crossing_planes" / "layer0.exr"
+    new = run_rgbaz("shadow", caster, "--light-dir", "0,-1,0", "--subsamples", "2",
+                    "--colour", "0.1,0,0", "-o", tmp_path / "new.exr")
+    assert new.returncode == 0, new.stderr
+    old = run_rgbaz("shadow", caster, "--light-dir", "0,-1,0", "--samples", "2",
+                    "--color", "0.1,0,0", "-o", tmp_path / "old.exr")
+    assert old.returncode == 0 and "--samples is now --subsamples" in old.stderr, old.stderr
+    assert exr_content(tmp_path / "new.exr") == exr_content(tmp_path / "old.exr")

@@ -186,7 +186,7 @@ def test_display_transform_with_the_builtin_config(tmp_path):
     env = {"OCIO": ""}
     plain, ocio = tmp_path / "plain.tif", tmp_path / "ocio.tif"
     assert run_rgbaz("over", src, "-o", plain, env=env).returncode == 0
-    r = run_rgbaz("over", src, "--display", "sRGB - Display", "--view", "Un-tone-mapped", "-o", ocio, env=env)
+    r = run_rgbaz("over", src, "--display", "sRGB - Display", "--display-view", "Un-tone-mapped", "-o", ocio, env=env)
     assert r.returncode == 0, r.stderr
     _, lin = _read(plain)
     _, disp = _read(ocio)
@@ -210,7 +210,7 @@ def test_display_transform_starts_from_the_layers_chromaticities(tmp_path):
     outs = []
     for src in (rec709, ap1):
         out = tmp_path / f"{src.stem}.tif"
-        r = run_rgbaz("over", src, "--display", "sRGB - Display", "--view", "Un-tone-mapped", "-o", out,
+        r = run_rgbaz("over", src, "--display", "sRGB - Display", "--display-view", "Un-tone-mapped", "-o", out,
                       env={"OCIO": ""})
         assert r.returncode == 0, r.stderr
         outs.append(_read(out)[1][0, 0, :3])

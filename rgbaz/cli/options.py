@@ -3,7 +3,7 @@
 ``common`` adds -o/--output, -v/-q, --threads, --max-pixels, --no-clobber, --debug;
 ``layer_input`` adds the reading flags (--zero-is-inf, --unpremultiplied, and for comp and shadow
 --z-filter); ``output_format`` adds --compression, --half/--float and
---display/--view; ``metadata_options`` adds --metadata-from;
+--display/--display-view; ``metadata_options`` adds --metadata-from;
 ``attachments`` adds --matte and --offset (over, zmin, comp);
 ``shot_options`` adds the frame-sequence flags (--frames, --missing,
 --skip-existing, --json-log, --parallel, --scheduler).
@@ -171,12 +171,40 @@ def _has_shot_options(*functions) -> bool:
     return any(getattr(fn, "_rgbaz_shot", False) for fn in functions)
 
 
+#: option dest -> (old spelling, new spelling) of every renamed option (one name, one meaning across
+#: commands: docs/operations.md lists them); the old spelling still works, hidden, with a warning
+RENAMED: dict[str, tuple[str, str]] = {}
+
+
+def renamed(old: str, new: str, dest: str, **option):
+    """Decorator: ``old``, the former spelling of option ``new`` (whose value is ``dest``), hidden from
+    the help; given, it warns and sets ``dest`` (:func:`common` applies it, so -q silences the warning)."""
+    RENAMED[dest] = (old, new)
+    return click.option(old, f"renamed__{dest}", hidden=True, default=None, **option)
+
+
+def _apply_renames(kwargs: dict) -> list[str]:
+    """Move each old spelling's value to its option (both given: a usage error); the warnings to say."""
+    said = []
+    for key in [k for k in kwargs if k.startswith("renamed__")]:
+        value, dest = kwargs.pop(key), key[len("renamed__"):]
+        if value is None:
+            continue
+        old, new = RENAMED[dest]
+        if kwargs.get(dest) not in (None, value):
+            raise click.UsageError(f"{old} is the old name of {new}: give {new} only")
+        kwargs[dest] = value
+        said.append(f"{old} is now {new} (one name, one meaning across commands); {old} will go away")
+    return said
+
+
 def common(output: bool = True, output_required: bool = True):
     """Decorator: -o/--output, -v/-q, --threads, --max-pixels, --no-clobber, --debug; passes ``run``."""
 
     def deco(f):
         @functools.wraps(f)
         def wrapper(*args, **kwargs):
+            renames = _apply_renames(kwargs)
             vals = _collect(kwargs, ("output", "verbose", "quiet", "threads", "no_clobber",
                                      "zero_is_inf", "unpremultiplied", "z_filter",
                                      "compression", "colour_half", "colour_float", "debug", "max_pixels",
@@ -186,6 +214,9 @@ def common(output: bool = True, output_required: bool = True):
             if vals.pop("debug", None):  # after the command as before it: the group's RGBAZ_DEBUG (Run.debug)
                 os.environ["RGBAZ_DEBUG"] = "1"
             _tell_the_group(vals)
+            if not vals.get("quiet"):
+                for line in renames:
+                    click.echo(f"rgbaz: warning: {line}", err=True)
             half, flt = vals.pop("colour_half", False), vals.pop("colour_float", False)
             if half and flt:  # not "the last one wins"
                 raise click.UsageError("--half and --float contradict each other: give one of them")
@@ -254,8 +285,10 @@ def _z_filter(f):
 
 
 def output_format(f):
-    """Decorator: --compression and --half/--float for the written EXR, --display/--view for other formats."""
-    f = click.option("--view", metavar="NAME",
+    """Decorator: --compression and --half/--float for the written EXR, --display/--display-view for other
+    formats (--view was the OCIO view's name; --views are stereo views, merge's)."""
+    f = renamed("--view", "--display-view", "view", metavar="NAME")(f)
+    f = click.option("--display-view", "view", metavar="NAME",
                      help="OCIO view of --display (default: the display's default view).")(f)
     f = click.option("--display", metavar="NAME",
                      help="Non-EXR output: apply this OCIO display transform (config $OCIO, else "

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import PATH, common, layer_input, metadata_options, output_format, shot_options
+from .options import PATH, common, layer_input, metadata_options, output_format, renamed, shot_options
 from .progress import progress_for
 
 
@@ -40,7 +40,7 @@ def _thickness(value: str):
 @click.option("--opacity", type=float, default=0.7, show_default=True, help="Darkness of the full shadow.")
 @click.option("--softness", type=float, metavar="S",
               help="Penumbra width per unit of height above the plane (0 = hard) [default: 0; blob 0.5].")
-@click.option("--color", default="0,0,0", show_default=True, metavar="R,G,B",
+@click.option("--color", "--colour", "color", default="0,0,0", show_default=True, metavar="R,G,B",
               help="Shadow colour (premultiplied by its alpha): a tinted shadow.")
 @click.option("--receiver", metavar="FILE", type=PATH,
               help="Only shadow pixels where this layer is visible and lies on the plane.")
@@ -49,8 +49,9 @@ def _thickness(value: str):
                    "inside the pixel.")
 @click.option("--onto", metavar="GROUND.exr", type=PATH,
               help="Write the composite (casters over shadow over GROUND) instead of the shadow layer.")
-@click.option("--samples", type=click.IntRange(1, 32), metavar="K",
-              help="K x K sub-samples per pixel [default: 4; 8 with softness].")
+@click.option("--subsamples", "samples", type=click.IntRange(1, 32), metavar="K",
+              help="K x K sub-samples per pixel [default: 4; 8 with softness] (blur's --samples are times).")
+@renamed("--samples", "--subsamples", "samples", type=click.IntRange(1, 32), metavar="K")
 @common()
 @metadata_options
 @layer_input(z_filter=True)

@@ -617,7 +617,7 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
                     command_line=command_line, display=display, view=view)
         return
     if display or view:
-        raise UsageError("--display/--view apply to non-EXR outputs (an EXR stays scene-linear)", path)
+        raise UsageError("--display/--display-view apply to non-EXR outputs (an EXR stays scene-linear)", path)
     tile = check_tile(tile, path)
     configure_threads()
     if (compression or "zip").lower() in FLAT_OWN:

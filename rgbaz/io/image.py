@@ -133,7 +133,7 @@ def check_display(display: str | None, view: str | None) -> tuple[str, str]:
     views = list(config.getViewNames(display))
     view = view or config.getDefaultViewName(display)
     if view not in views:
-        raise UsageError(f"--view '{view}' is not a view of display '{display}' (views: {', '.join(views)})")
+        raise UsageError(f"--display-view '{view}' is not a view of display '{display}' (views: {', '.join(views)})")
     return display, view
 
 
@@ -141,7 +141,7 @@ def check_output(path: str, display: str | None = None, view: str | None = None)
     """Fail early (exit 2) when nothing writes ``path`` or ``--display/--view`` do not apply to it."""
     if output_format(path) == "openexr":
         if display or view:
-            raise UsageError("--display/--view apply to non-EXR outputs (an EXR stays scene-linear)", path)
+            raise UsageError("--display/--display-view apply to non-EXR outputs (an EXR stays scene-linear)", path)
         return
     if display or view:
         check_display(display, view)

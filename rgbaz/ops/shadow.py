@@ -110,7 +110,7 @@ class ShadowOptions:
         if self.softness is not None and not (self.softness >= 0 and math.isfinite(self.softness)):
             raise UsageError(f"--softness must be >= 0, got {self.softness}")
         if self.samples is not None and not (1 <= self.samples <= 32):
-            raise UsageError(f"--samples must be between 1 and 32, got {self.samples}")
+            raise UsageError(f"--subsamples must be between 1 and 32, got {self.samples}")
         if not (self.receiver_tolerance >= 0):
             raise UsageError("--receiver-tolerance must be >= 0")
         if self.z_filter not in ("closest", "center"):
