@@ -175,3 +175,40 @@ def test_shadow_subsamples_and_its_old_spelling_give_the_same_pixels(tmp_path):
                     "--color", "0.1,0,0", "-o", tmp_path / "old.exr")
     assert old.returncode == 0 and "--samples is now --subsamples" in old.stderr, old.stderr
     assert exr_content(tmp_path / "new.exr") == exr_content(tmp_path / "old.exr")
+
+
+# --------------------------------------------------------------------------- frame patterns
+
+def _frames(tmp_path, name, frames=(1, 2, 3)):
+    a = _layer_file(tmp_path / "one.exr")
+    for f in frames:
+        shutil.copy(a, tmp_path / name.format(f))
+    return a
+
+
+def test_a_pattern_without_frames_names_the_files_that_exist(tmp_path, capsys):
+    _frames(tmp_path, "sub.{:04d}.exr", range(1, 11))
+    code, _, err = cli(capsys, "info", tmp_path / "sub.#.exr")
+    assert code == 2 and err.count("\n") == 1
+    assert (f"no frames of it on disk (on disk: sub.0001.exr … sub.0010.exr (10 files); the pattern for them is "
+            f"{tmp_path / 'sub.####.exr'})") in err, err
+    code, _, err = cli(capsys, "over", tmp_path / "sub.%02d.exr", "-o", tmp_path / "o.####.exr")
+    assert code == 2 and "the pattern for them is" in err and "sub.####.exr" in err, err
+    code, _, err = cli(capsys, "info", tmp_path / "nothing.####.exr")  # nothing near: no hint
+    assert code == 2 and err.strip().endswith("no frames of it on disk"), err
+
+
+def test_an_output_padded_less_than_the_inputs_warns(tmp_path, capsys):
+    _frames(tmp_path, "fg.{:04d}.exr")
+    code, _, err = cli(capsys, "over", tmp_path / "fg.####.exr", "-o", tmp_path / "x.#.exr")
+    assert code == 0, err
+    warnings = [line for line in err.splitlines() if "warning" in line]
+    assert len(warnings) == 1 and "frame 1 is written as x.1.exr, not x.0001.exr" in warnings[0], err
+    assert f"-o {tmp_path / 'x.####.exr'} pads as the inputs do" in warnings[0]
+    assert sorted(p.name for p in tmp_path.glob("x.*")) == ["x.1.exr", "x.2.exr", "x.3.exr"]  # as documented
+    for out in ("y.####.exr", "y.%04d.exr"):  # the same padding: nothing to say
+        code, _, err = cli(capsys, "over", tmp_path / "fg.####.exr", "-o", tmp_path / out)
+        assert code == 0 and "warning" not in err, err
+    _frames(tmp_path, "big.{:04d}.exr", (1001, 1002))  # frames as long as the padding: the names agree
+    code, _, err = cli(capsys, "over", tmp_path / "big.####.exr", "-o", tmp_path / "z.#.exr")
+    assert code == 0 and "warning" not in err, err

@@ -180,6 +180,39 @@ class Pattern:
         return sorted(frames)
 
 
+    def other_widths(self) -> list[tuple[int, str]]:
+        """The files of this pattern's folder that only the padding keeps out of it, as
+        ``(frame, file)`` ascending (``sub.0001.exr`` for ``sub.#.exr``): what a pattern that finds
+        no frame should point at."""
+        folder, head_name = os.path.split(self.head)
+        name_rx = re.compile(re.escape(head_name) + r"(-?\d+)" + re.escape(self.tail) + r"\Z")
+        try:
+            entries = os.listdir(folder or ".")
+        except OSError:
+            return []
+        found = [(int(m.group(1)), e) for e in entries if (m := name_rx.match(e))]
+        return sorted(x for x in found if os.path.basename(self.file(x[0])) != x[1])
+
+    def hint(self) -> str:
+        """What is on disk when the pattern finds no frame: the files that differ only in padding and
+        the pattern that names them (``sub.0001.exr … sub.0010.exr (10 files): the pattern is
+        sub.####.exr``), or "" when there are none."""
+        near = self.other_widths()
+        if not near:
+            return ""
+        widths = {len(name) - len(os.path.basename(self.head)) - len(self.tail) - (f < 0) for f, name in near}
+        span = near[0][1] if len(near) == 1 else f"{near[0][1]} … {near[-1][1]} ({len(near)} files)"
+        if len(widths) != 1:
+            return f"on disk: {span}, with different paddings"
+        return f"on disk: {span}; the pattern for them is {self.respelled(widths.pop())}"
+
+    def respelled(self, width: int) -> str:
+        """The pattern as written with its frame token as ``width`` ``#`` (``sub.#.exr`` -> ``sub.####.exr``)."""
+        base = self.display
+        token = list(_TOKEN.finditer(base))
+        return base[:token[-1].start()] + "#" * width + base[token[-1].end():] if token else base
+
+
 def _split_part(name: str) -> tuple[str, str]:
     """``fg.####.exr:left`` -> (``fg.####.exr``, ``:left``): the part/prefix selector stays outside."""
     base, sep, sel = name.rpartition(":")

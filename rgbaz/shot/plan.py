@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import os
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 from ..core.errors import InputError, UsageError
@@ -168,7 +168,9 @@ def _frames_for(frames: str | None, patterns: list[Pattern]) -> list[int]:
     for p in patterns:
         on_disk.update(p.frames_on_disk())
     if not on_disk:
-        raise InputError("no frames of it on disk", patterns[0].display if patterns else None)
+        hint = next((h for h in (p.hint() for p in patterns) if h), "")
+        raise InputError("no frames of it on disk" + (f" ({hint})" if hint else ""),
+                         patterns[0].display if patterns else None)
     lo, hi = min(on_disk), max(on_disk)
     if hi - lo + 1 > MAX_FRAMES:
         raise UsageError(f"the frames on disk span {lo}-{hi}, more than {MAX_FRAMES} in one run: give --frames")
@@ -299,7 +301,25 @@ def plan(req: ShotRequest) -> Plan:
             items.append(_clobber_outcome(f, i, total, specs, output))
             continue
         items.append(_task(req, f, i, total, inputs, files, output, static, black))
-    return Plan(items, shot=True, frames=frames)
+    return Plan(items, shot=True, frames=frames, notes=_padding_notes(out, patterns, frames))
+
+
+def _padding_notes(out: Pattern | None, patterns: list, frames: list) -> list[str]:
+    """A warning when -o pads frame numbers less than the inputs do (``-o x.#.exr`` over
+    ``fg.0001.exr``: rgbaz writes ``x.1.exr``, a single ``#`` being one digit as in Nuke, where
+    oiiotool would write ``x.0001.exr``); the names stay as documented (docs/shots.md), the user is told."""
+    if out is None or not patterns or not frames:
+        return []
+    wide = max(patterns, key=lambda p: p.width)
+    short = [f for f in frames if len(str(abs(f))) < wide.width]
+    if wide.width <= out.width or not short:
+        return []
+    f = short[0]
+    return [f"warning: -o {out.display} pads frame numbers to {out.width} digit{'s' if out.width > 1 else ''} "
+            f"and {wide.display} to {wide.width}: frame {f} is written as {os.path.basename(out.file(f))}, "
+            f"not {os.path.basename(replace(out, width=wide.width).file(f))} "
+            f"(a single # is one digit here; oiiotool reads it as four): -o {out.respelled(wide.width)} pads as "
+            "the inputs do"]
 
 
 def _check_static(refs: list[_Ref]):
