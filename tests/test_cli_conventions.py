@@ -212,3 +212,30 @@ def test_an_output_padded_less_than_the_inputs_warns(tmp_path, capsys):
     _frames(tmp_path, "big.{:04d}.exr", (1001, 1002))  # frames as long as the padding: the names agree
     code, _, err = cli(capsys, "over", tmp_path / "big.####.exr", "-o", tmp_path / "z.#.exr")
     assert code == 0 and "warning" not in err, err
+
+
+# --------------------------------------------------------------------------- grouped help
+
+def test_help_is_grouped_own_options_first_with_o_at_the_top(capsys):
+    import click
+
+    from rgbaz.cli.main import COMMANDS, cli as group
+    from rgbaz.cli.options import HELP_SECTIONS
+
+    order = ["Options", *HELP_SECTIONS]
+    for name in COMMANDS:
+        code, out, _ = cli(capsys, name, "--help")
+        assert code == 0, name
+        titles = [line[:-1] for line in out.splitlines() if line.endswith(":") and not line.startswith(" ")
+                  and line[:-1] in order]
+        assert titles[0] == "Options" and titles == sorted(titles, key=order.index), (name, titles)
+        own = out.split("\nOptions:\n", 1)[1].split("\n\n", 1)[0]
+        command = group.get_command(click.Context(group), name)
+        if any(p.name == "output" for p in command.params):
+            assert own.lstrip().startswith("-o, --output"), (name, own[:80])
+        # every option that is not hidden is in the help, once
+        for p in command.params:
+            if isinstance(p, click.Option) and not p.hidden:
+                assert sum(line.lstrip().startswith(p.opts[0]) or f", {p.opts[0]}" in line.split("  ")[1]
+                           for line in out.splitlines() if line.startswith("  -")) >= 1, (name, p.opts)
+        assert out.rstrip().endswith("Show this message and exit."), name  # help last, under Execution

@@ -6,10 +6,10 @@ import sys
 
 import click
 
-from .options import PATH, common
+from .options import Command, PATH, common
 
 
-@click.command(name="bench")
+@click.command(name="bench", cls=Command)
 @click.option("--layers", metavar="DIR", type=PATH,
               help="Scene folders with scene.json, layers and truth.exr (or one such folder) "
                    "[default: ./sample_layers, else the sample_layers/ of the source checkout rgbaz "

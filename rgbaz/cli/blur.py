@@ -5,11 +5,11 @@ import click
 
 from rgbaz.ops.blur import OFFSETS, SHAPES, STATIC_OPS, VECTOR_DIRECTIONS
 
-from .options import PATH, common, layer_input, metadata_options, output_format, shot_options
+from .options import Command, PATH, common, layer_input, metadata_options, output_format, shot_options
 from .progress import progress_for
 
 
-@click.command(name="blur")
+@click.command(name="blur", cls=Command)
 @click.argument("inputs", nargs=-1, required=True, metavar="SUBFRAME...", type=PATH)
 @click.option("--subframes", metavar="LIST|N",
               help="With -o a frame pattern (a shot of blurred frames): the sub-frames of each output frame. "

@@ -5,7 +5,7 @@ import click
 
 from rgbaz.core.formats import ANCHOR_ALIASES, ANCHORS, COLORSPACES, FACINGS, QUALITIES
 
-from .options import PATH, common, farm_options, output_format
+from .options import Command, PATH, common, farm_options, output_format
 
 
 def card_options(f):
@@ -62,7 +62,7 @@ def run_cards(command: str, specs: list, lists: list, like, time_, subframes, qu
     run.shot(ShotRequest(command, [], run.output, files=dict(like=like, lists=list(lists)), options=options))
 
 
-@click.command(name="card")
+@click.command(name="card", cls=Command)
 @click.argument("image", required=False, metavar="IMAGE", type=PATH)
 @click.option("--at", metavar="X,Y,Z", help="World position of the card's anchor (its centre, or its base).")
 @click.option("--path", "path_file", metavar="FILE", type=PATH,

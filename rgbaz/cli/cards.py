@@ -4,10 +4,10 @@ from __future__ import annotations
 import click
 
 from .card import card_options, run_cards
-from .options import PATH, common, output_format
+from .options import Command, PATH, common, output_format
 
 
-@click.command(name="cards")
+@click.command(name="cards", cls=Command)
 @click.argument("card_list", metavar="LIST.json", type=PATH)
 @card_options
 @common()

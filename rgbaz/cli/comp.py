@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import click
 
-from .options import PATH, attachments, common, layer_input, metadata_options, output_format, shot_options
+from .options import Command, PATH, attachments, common, layer_input, metadata_options, output_format, shot_options
 
 
-@click.command(name="comp")
+@click.command(name="comp", cls=Command)
 @click.argument("inputs", nargs=-1, required=True, metavar="IN...", type=PATH)
 @click.option("--method", default="auto", show_default=True, metavar="auto|analytic|subsample:K",
               help="auto: coverage only where layers overlap in depth inside a pixel, over in depth order "

@@ -5,10 +5,10 @@ import math
 
 import click
 
-from .options import PATH, common, layer_input, shot_options
+from .options import Command, PATH, common, layer_input, shot_options
 
 
-@click.command(name="diff")
+@click.command(name="diff", cls=Command)
 @click.argument("a", metavar="A", type=PATH)
 @click.argument("b", metavar="B", type=PATH)
 @click.option("--channels", metavar="LIST",

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import click
 
-from .options import PATH, common, layer_input, metadata_options, output_format, shot_options
+from .options import Command, PATH, common, layer_input, metadata_options, output_format, shot_options
 
 
-@click.command(name="flatten")
+@click.command(name="flatten", cls=Command)
 @click.argument("input", metavar="IN", type=PATH)
 @click.option("--z-rule", type=click.Choice(["front", "alpha-weighted", "opaque"]), default="front",
               show_default=True,

@@ -6,10 +6,10 @@ import traceback
 
 import click
 
-from .options import PATH, common, shot_options
+from .options import Command, PATH, common, shot_options
 
 
-@click.command(name="info")
+@click.command(name="info", cls=Command)
 @click.argument("files", nargs=-1, required=True, metavar="FILE...", type=PATH)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON document for all files.")
 @click.option("--header-only", is_flag=True, help="Read headers only: no value or deep sample statistics.")

@@ -8,7 +8,7 @@ from click.core import ParameterSource
 
 from rgbaz.core.formats import DEEP_WRITE_COMPRESSIONS, deep_compression_default
 
-from .options import ENV, PATH, common, layer_input, metadata_options, shot_options
+from .options import Command, ENV, PATH, common, layer_input, metadata_options, shot_options
 
 
 class TileSize(click.ParamType):
@@ -29,7 +29,7 @@ class TileSize(click.ParamType):
         return w, h
 
 
-@click.command(name="merge")
+@click.command(name="merge", cls=Command)
 @click.argument("inputs", nargs=-1, required=True, metavar="IN...", type=PATH)
 @click.option("--cull", type=float, default=None, metavar="ALPHA",
               help="Occlusion culling: drop the samples behind the one at which accumulated alpha "

@@ -46,6 +46,41 @@ ENV = {
 PATH = click.Path(readable=False)
 
 
+#: the help's sections after the command's own options (where -o is, first), by option name: what
+#: every command shares is grouped, so that what a command does is read before what they all take
+HELP_SECTIONS = {
+    "Frame sequences": ("frames", "missing", "skip_existing", "json_log", "parallel", "scheduler"),
+    "Reading inputs": ("zero_is_inf", "unpremultiplied", "z_filter"),
+    "Output format": ("no_clobber", "compression", "compression_level", "colour_half", "colour_float",
+                      "display", "view"),
+    "Metadata": ("metadata_from",),
+    "Execution": ("verbose", "quiet", "threads", "max_pixels", "debug", "help"),
+}
+
+
+class Command(click.Command):
+    """A command whose help groups its options: its own (with -o first) under "Options", then the
+    shared ones in :data:`HELP_SECTIONS` order."""
+
+    def format_options(self, ctx, formatter):
+        section_of = {name: title for title, names in HELP_SECTIONS.items() for name in names}
+        groups: dict[str, list] = {"Options": [], **{title: [] for title in HELP_SECTIONS}}
+        help_option = self.get_help_option(ctx)
+        for param in self.get_params(ctx):
+            record = param.get_help_record(ctx)
+            if record is None or isinstance(param, click.Argument):  # arguments are in the usage line
+                continue
+            title = "Execution" if param is help_option else section_of.get(param.name, "Options")
+            if param.name == "output":
+                groups[title].insert(0, record)
+            else:
+                groups[title].append(record)
+        for title, rows in groups.items():
+            if rows:
+                with formatter.section(title):
+                    formatter.write_dl(rows)
+
+
 def _env(name: str) -> dict:
     return dict(envvar=ENV[name], show_envvar=True)
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import PATH, common, layer_input, metadata_options, output_format, renamed, shot_options
+from .options import Command, PATH, common, layer_input, metadata_options, output_format, renamed, shot_options
 from .progress import progress_for
 
 
@@ -16,7 +16,7 @@ def _thickness(value: str):
         raise click.BadParameter("none, mirror or a depth (a number)", param_hint="--thickness") from None
 
 
-@click.command(name="shadow")
+@click.command(name="shadow", cls=Command)
 @click.argument("casters", nargs=-1, required=True, metavar="CASTER...", type=PATH)
 @click.option("--method", type=click.Choice(["project", "flatten", "blob"]), default="project",
               show_default=True,

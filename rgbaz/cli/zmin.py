@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import click
 
-from .options import PATH, attachments, common, layer_input, metadata_options, output_format, shot_options
+from .options import Command, PATH, attachments, common, layer_input, metadata_options, output_format, shot_options
 
 
-@click.command(name="zmin")
+@click.command(name="zmin", cls=Command)
 @click.argument("inputs", nargs=-1, required=True, metavar="IN...", type=PATH)
 @attachments
 @layer_input
