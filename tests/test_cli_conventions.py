@@ -239,3 +239,34 @@ def test_help_is_grouped_own_options_first_with_o_at_the_top(capsys):
                 assert sum(line.lstrip().startswith(p.opts[0]) or f", {p.opts[0]}" in line.split("  ")[1]
                            for line in out.splitlines() if line.startswith("  -")) >= 1, (name, p.opts)
         assert out.rstrip().endswith("Show this message and exit."), name  # help last, under Execution
+
+
+# --------------------------------------------------------------------------- the bench plot
+
+@pytest.mark.slow
+@pytest.mark.parametrize("families", [1, 2, 3])
+def test_bench_plot_keeps_its_title_and_labels_inside_the_figure(tmp_path, families):
+    pytest.importorskip("matplotlib")
+    from rgbaz.apps.bench import Row, figure, plot, pyplot
+
+    rows = []
+    for k, family in enumerate(["intersecting", "motion", "shadow"][:families]):
+        for i, method in enumerate(["zmin", "comp auto", "comp subsample:4", "comp subsample:16 (a long name)"]):
+            r = Row(family, f"{family}_scene", method, error_vs="truth.exr RGBA")
+            r.set_times([10.0 ** (-3 + i + k / 10)])
+            r.rmse = 10.0 ** (-1 - i)
+            rows.append(r)
+    caption = "2 CPUs (Intel(R) Xeon(R) Platinum 8370C CPU @ 2.80GHz), numba threads 2 (workqueue), rgbaz 0.1.0"
+    plt = pyplot()
+    fig = figure(plt, rows, caption)
+    fig.canvas.draw()
+    renderer, box = fig.canvas.get_renderer(), fig.bbox
+    texts = [fig._suptitle] + [t for ax in fig.axes for t in (ax.title, ax.xaxis.label, ax.yaxis.label)]
+    for t in texts:
+        if t is None or not t.get_text():
+            continue
+        e = t.get_window_extent(renderer)
+        assert e.x0 >= box.x0 - 1 and e.x1 <= box.x1 + 1 and e.y1 <= box.y1 + 1, (t.get_text(), e, box)
+        assert t.get_fontsize() >= 10, t.get_text()
+    plt.close(fig)
+    assert plot(rows, tmp_path / "bench.png", caption) and (tmp_path / "bench.png").stat().st_size > 10_000

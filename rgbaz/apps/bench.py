@@ -646,12 +646,27 @@ def plot(rows: list[Row], path: Path, caption: str = "") -> bool:
     plt = pyplot()
     if plt is None:
         return False
+    fig = figure(plt, rows, caption)
+    if fig is None:
+        return False
+    # "tight": the saved canvas holds every label and the legends outside the panels, never clips them
+    fig.savefig(path, dpi=100, bbox_inches="tight", pad_inches=0.15)
+    plt.close(fig)
+    return True
+
+
+def figure(plt, rows: list[Row], caption: str = ""):
+    """The figure of :func:`plot` (None without a panel to draw): its title and caption are wrapped to
+    the figure's width, so that a one-panel figure shows them whole."""
+    import textwrap
+
     families = [f for f in dict.fromkeys(r.family for r in rows) if len(family_points(rows, f)) >= 2]
     if not families:
-        return False
+        return None
     ncol = 2 if len(families) in (2, 4) else min(3, len(families))
     nrow = math.ceil(len(families) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(7.4 * ncol, 5.0 * nrow), squeeze=False)
+    width = max(7.4 * ncol, 9.0)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(width, 5.0 * nrow), squeeze=False)
     for ax in axes.flat[len(families):]:
         ax.axis("off")
     markers = "os^vDP*Xh<>p"
@@ -669,7 +684,7 @@ def plot(rows: list[Row], path: Path, caption: str = "") -> bool:
                        edgecolors="red" if on else "none", linewidths=1.8 if on else 0,
                        label=name + (" *" if on else ""))
             if on:
-                ax.annotate(name, (t, e), textcoords="offset points", xytext=(7, 5), fontsize=8,
+                ax.annotate(name, (t, e), textcoords="offset points", xytext=(7, 5), fontsize=9,
                             fontweight="bold", zorder=5)
         ax.step([pts[i][1] for i in front], [pts[i][2] for i in front], where="post", color="red",
                 lw=1.2, alpha=0.6, zorder=3)
@@ -681,17 +696,22 @@ def plot(rows: list[Row], path: Path, caption: str = "") -> bool:
         ax.set_xlim(min(ts) / 2.0, max(ts) * 3.0)
         ax.set_ylim(min(es) / 2.0, max(es) * 2.0)
         mean = "geometric mean over scenes, " if nscenes > 1 else ""
-        ax.set_title(f"{family} ({nscenes} scene{'s' if nscenes > 1 else ''})", fontsize=11)
-        ax.set_xlabel(f"median time per run, s ({mean}in-process)", fontsize=9)
-        ax.set_ylabel(f"RMSE vs {vs}" + (" (geometric mean)" if nscenes > 1 else ""), fontsize=9)
-        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False,
-                  title="* = Pareto front", title_fontsize=7)
-    fig.suptitle("rgbaz bench: error against time, both logarithmic (lower left is better; "
-                 "red ring and line = Pareto front)" + (f"\n{caption}" if caption else ""), fontsize=12)
+        ax.set_title(f"{family} ({nscenes} scene{'s' if nscenes > 1 else ''})", fontsize=12)
+        ax.set_xlabel(f"median time per run, s ({mean}in-process)", fontsize=10)
+        ax.set_ylabel(f"RMSE vs {vs}" + (" (geometric mean)" if nscenes > 1 else ""), fontsize=10)
+        ax.tick_params(labelsize=9)
+        ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False,
+                  title="* = Pareto front", title_fontsize=8)
+    # about 11 characters of 12-point text per inch: wrap to the figure, the title never runs off it
+    chars = int(width * 11)
+    head = "rgbaz bench: error against time, both logarithmic"
+    legend = "(lower left is better; red ring and line = Pareto front)"
+    title = [f"{head} {legend}" if len(head) + len(legend) < chars else f"{head}\n{legend}"]
+    if caption:
+        title.append(textwrap.fill(caption, chars))
+    fig.suptitle("\n".join(title), fontsize=12)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return True
+    return fig
 
 
 def write_outputs(result: dict, out: Path, sections: Callable[[list[Row], dict], list[str]] | None = None
