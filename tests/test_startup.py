@@ -154,7 +154,8 @@ def test_env_compression_takes_effect_and_option_wins(tmp_path):
 def test_env_bad_value_is_one_line_usage_error(tmp_path, var, value):
     a, b = _layers(tmp_path)
     out = tmp_path / "o.exr"
-    p = run_rgbaz("over", a, b, "-o", out, env={var: value})
+    # --z-filter is comp's and shadow's (the commands that reconstruct depth inside a pixel)
+    p = run_rgbaz("comp" if var == "RGBAZ_Z_FILTER" else "over", a, b, "-o", out, env={var: value})
     assert p.returncode == 2
     assert var in _one_error(p)
     assert not out.exists()
@@ -191,9 +192,10 @@ def test_env_variables_shown_in_help():
     p = run_rgbaz("over", "--help")
     assert p.returncode == 0
     for opt, var in ENV.items():
-        if opt != "max_pixels":  # documented in --max-pixels' own help (rgbaz.core.limits reads it)
+        if opt not in ("max_pixels", "z_filter"):  # documented in --max-pixels' own help (rgbaz.core.limits reads it)
             assert var in p.stdout, var
     assert "RGBAZ_MAX_PIXELS" in p.stdout
+    assert "RGBAZ_Z_FILTER" in run_rgbaz("comp", "--help").stdout  # comp's and shadow's option
 
 
 # --------------------------------------------------------------------------- progress
