@@ -166,32 +166,24 @@ class Pattern:
         A file counts only if formatting its number gives its name back
         (``fg.7.exr`` is not frame 7 of ``fg.####.exr``).
         """
+        return sorted(f for f, name in self._numbered() if os.path.basename(self.file(f)) == name)
+
+    def _numbered(self) -> list[tuple[int, str]]:
+        """``(number, file)`` of every file in the folder that is head + a number + tail, any padding."""
         folder, head_name = os.path.split(self.head)
         name_rx = re.compile(re.escape(head_name) + r"(-?\d+)" + re.escape(self.tail) + r"\Z")
         try:
             entries = os.listdir(folder or ".")
         except OSError:
             return []
-        frames = []
-        for e in entries:
-            m = name_rx.match(e)
-            if m and os.path.basename(self.file(int(m.group(1)))) == e:
-                frames.append(int(m.group(1)))
-        return sorted(frames)
+        return [(int(m.group(1)), e) for e in entries if (m := name_rx.match(e))]
 
 
     def other_widths(self) -> list[tuple[int, str]]:
         """The files of this pattern's folder that only the padding keeps out of it, as
         ``(frame, file)`` ascending (``sub.0001.exr`` for ``sub.#.exr``): what a pattern that finds
         no frame should point at."""
-        folder, head_name = os.path.split(self.head)
-        name_rx = re.compile(re.escape(head_name) + r"(-?\d+)" + re.escape(self.tail) + r"\Z")
-        try:
-            entries = os.listdir(folder or ".")
-        except OSError:
-            return []
-        found = [(int(m.group(1)), e) for e in entries if (m := name_rx.match(e))]
-        return sorted(x for x in found if os.path.basename(self.file(x[0])) != x[1])
+        return sorted(x for x in self._numbered() if os.path.basename(self.file(x[0])) != x[1])
 
     def hint(self) -> str:
         """What is on disk when the pattern finds no frame: the files that differ only in padding and
