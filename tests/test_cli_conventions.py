@@ -31,7 +31,7 @@ def _complete(words: list[str], cwd: Path) -> list[str]:
     assert "complete -o nosort -F _rgbaz_completion rgbaz" in source
     quoted = " ".join("'" + w.replace("'", "'\\''") + "'" for w in ["rgbaz", *words])
     script = f"""{source}
-compopt() {{ wanted="$*"; }}
+compopt() {{ wanted="$1 $2"; }}  # "$*" would join with the caller's IFS (a newline)
 COMP_WORDS=({quoted}); COMP_CWORD={len(words)}; COMPREPLY=(); wanted=
 _rgbaz_completion rgbaz
 if [[ $wanted == "-o default" ]]; then compgen -f -- "${{COMP_WORDS[COMP_CWORD]}}" | sort
