@@ -514,9 +514,11 @@ def cards(card_list: PathLike | Sequence[Any], *, like: PathLike, time: float = 
 
 def diff(a: LayerLike, b: LayerLike, *, channels: Sequence[str] | None = None, mask: LayerLike | None = None,
          mask_channel: str = "A", tolerance: float = 0.0, peak: float = 1.0, zero_is_inf: bool = False,
-         unpremultiplied: bool = False) -> dict:
+         unpremultiplied: bool = False, limits: Any = None) -> dict:
     """Compare two flat images channel by channel (``rgbaz diff``): the dict ``rgbaz diff --json`` prints
-    (:func:`rgbaz.ops.metrics.diff_files`; per channel RMSE, PSNR, max error; differing pixels; notes).
+    (:func:`rgbaz.ops.metrics.diff_files`; per channel RMSE, PSNR, max error; differing pixels; notes),
+    with its ``status`` (PASS, WARNING, FAILURE) and ``reason`` by ``limits`` (a
+    :class:`rgbaz.ops.metrics.DiffLimits` or its keywords as a dict; default idiff's).
 
     Files are read as the command line reads them; layers are compared as
     they are (:func:`rgbaz.ops.metrics.diff_layers`).
@@ -529,15 +531,15 @@ def diff(a: LayerLike, b: LayerLike, *, channels: Sequence[str] | None = None, m
         from .io import as_spec
 
         return diff_inputs(as_spec(a), as_spec(b), list(channels) if channels else None,
-                                  mask=as_spec(mask, "mask") if mask is not None else None, mask_channel=mask_channel,
-                                  tolerance=tolerance, peak=peak, zero_is_inf=zero_is_inf,
-                                  unpremultiplied=unpremultiplied)
+                           mask=as_spec(mask, "mask") if mask is not None else None, mask_channel=mask_channel,
+                           tolerance=tolerance, peak=peak, zero_is_inf=zero_is_inf,
+                           unpremultiplied=unpremultiplied, limits=_limits(limits))
     from .core.model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer
     from .io import as_layer
 
     if isinstance(a, DeepLayer) or isinstance(b, DeepLayer):  # sample by sample (rgbaz.ops.deepdiff)
         return diff_deep(as_layer(a, what="diff A"), as_layer(b, what="diff B"), list(channels) if channels else None,
-                         tolerance=tolerance, peak=peak)
+                         tolerance=tolerance, peak=peak, limits=_limits(limits))
     extra = tuple(c for c in channels or () if c not in COLOUR + DEPTH + ALPHA_RGB)
     ro = dict(_read_options(zero_is_inf, unpremultiplied), extra=extra)
     la, lb = (as_layer(x, deep=False, what=w, **ro) for x, w in ((a, "diff A"), (b, "diff B")))
@@ -549,9 +551,20 @@ def diff(a: LayerLike, b: LayerLike, *, channels: Sequence[str] | None = None, m
             raise UsageError(f"mask has no channel '{mask_channel}'")
         mw = ml.data_window
     result = metrics.diff_layers(la, lb, list(channels) if channels else None, mask=m, mask_window=mw,
-                                 tolerance=tolerance, peak=peak)
+                                 tolerance=tolerance, peak=peak, limits=_limits(limits))
     result["mask"] = mask if isinstance(mask, str) else None
     return result
+
+
+def _limits(limits: Any, fail: float | None = None):
+    """diff's limits from a :class:`rgbaz.ops.metrics.DiffLimits`, a dict of its keywords or None
+    (idiff's defaults); ``fail`` replaces the per-pixel limit."""
+    from dataclasses import replace
+
+    from .ops.metrics import DiffLimits
+
+    lim = limits if isinstance(limits, DiffLimits) else DiffLimits(**(limits or {}))
+    return replace(lim, fail=fail) if fail is not None else lim
 
 
 def info(path: PathLike, *, stats: bool = True, all_channels: bool = False) -> dict:
@@ -613,7 +626,7 @@ def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None =
              offsets: Mapping[int, tuple[int, int]] | None = None, method: str = "auto", z_filter: str = "closest",
              cull: float | None = None, z_rule: str = "front", channels: Sequence[str] | None = None,
              mask: PathLike | None = None, mask_channel: str = "A", tolerance: float = 0.0, peak: float = 1.0,
-             fail: float | None = None, subframes: str | None = None, times: str | None = None,
+             fail: float | None = None, limits: Any = None, subframes: str | None = None, times: str | None = None,
              shape: str = "box", shutter_angle: float | None = None, shutter_offset: str = "centre",
              open: float | None = None, close: float | None = None, static: PathLike | None = None,
              static_op: str = "auto", strobe_check: bool = True, shadow_options: ShadowOptions | None = None,
@@ -626,8 +639,10 @@ def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None =
 
     ``command`` is one of :data:`SHOT_COMMANDS`; the keywords after ``unpremultiplied`` are that
     command's options (``mattes``/``offsets`` as in :func:`over`; ``method``/``z_filter``: comp;
-    ``cull``: merge and flatten; ``z_rule``: flatten; ``channels`` to ``fail``: diff, whose report of
-    each frame is the outcome's ``stdout``; ``subframes`` to ``strobe_check``: blur, as :func:`blur` and
+    ``cull``: merge and flatten; ``z_rule``: flatten; ``channels`` to ``limits``: diff, whose report of
+    each frame is the outcome's ``stdout``; a frame whose verdict is FAILURE, by ``limits`` (a
+    :class:`rgbaz.ops.metrics.DiffLimits` or its keywords as a dict; default idiff's) with ``fail``
+    replacing its per-pixel limit, is a failed frame; ``subframes`` to ``strobe_check``: blur, as :func:`blur` and
     ``rgbaz blur --subframes``: with ``output`` a frame pattern, ``frames`` are output frames whose
     sub-frames are the inputs' second token or ``subframes``; ``shadow_options`` to ``onto``: shadow,
     as :func:`shadow`).  Each frame's warnings and progress are records of the logger ``rgbaz``; the
@@ -689,11 +704,7 @@ def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None =
             raise UsageError(f"diff compares two inputs, got {len(specs)}")
         files["mask"] = as_spec(mask, "mask") if mask is not None else None
         options.update(channels=list(channels) if channels else None, mask_channel=mask_channel,
-                       tolerance=tolerance, peak=peak, fail=fail, as_json=True)
-        if fail is not None:
-            from .ops.metrics import check_threshold
-
-            check_threshold(fail)
+                       tolerance=tolerance, peak=peak, limits=_limits(limits, fail).as_dict(), as_json=True)
     else:
         options.update(write_options=wo, metadata=meta)
     req = ShotRequest(command, specs, out, files=files, options=options, frames=frames, missing=missing,

@@ -3,11 +3,14 @@ from __future__ import annotations
 
 import click
 
-from .options import channel_options, common, layer_input, metadata_options, output_format, shot_options
+from .options import (
+    Command, PATH, common, layer_input, metadata_options, output_format, shot_options,
+    channel_options,
+)
 
 
-@click.command(name="flatten")
-@click.argument("input", metavar="IN")
+@click.command(name="flatten", cls=Command)
+@click.argument("input", metavar="IN", type=PATH)
 @click.option("--z-rule", type=click.Choice(["front", "alpha-weighted", "opaque"]), default="front",
               show_default=True,
               help="Flattened Z: 'front' = Z of the front-most non-empty sample (a closest-filtered Z, as "
@@ -20,7 +23,7 @@ from .options import channel_options, common, layer_input, metadata_options, out
 @channel_options
 @output_format
 @metadata_options
-@shot_options
+@shot_options(black=False)
 @common()
 def command(input, z_rule, cull, run):
     """Tidy a deep image (split, merge, sort) and composite its samples front to back with over.

@@ -43,14 +43,29 @@ class LazyGroup(click.Group):
         module, _ = COMMANDS[name]
         return importlib.import_module(f"{__package__}.{module}").command
 
+    def resolve_command(self, ctx, args):
+        """An unknown command is one line with the nearest names, as git says it: ``rgbaz ovr`` ->
+        ``No such command 'ovr' (did you mean 'over'?)``, exit 2."""
+        name = args[0] if args else None
+        if name is not None and name not in COMMANDS and not name.startswith("-"):
+            import difflib
+
+            near = difflib.get_close_matches(name, list(COMMANDS), n=3, cutoff=0.5)
+            hint = (" (did you mean " + " or ".join(f"'{n}'" for n in near) + "?)") if near else ""
+            raise click.UsageError(f"No such command '{name}'{hint}; 'rgbaz --help' lists them", ctx)
+        return super().resolve_command(ctx, args)
+
     def format_commands(self, ctx, formatter):
         rows = [(name, help_) for name, (_, help_) in COMMANDS.items()]
         with formatter.section("Commands"):
             formatter.write_dl(rows)
 
 
-#: the distributions ``--version`` names (read from their metadata: importing numba would cost 0.4 s)
-VERSION_OF = ("numpy", "numba", "llvmlite", "OpenEXR", "OpenImageIO", "click")
+#: every distribution rgbaz imports, which ``--version`` names (read from their metadata, nothing
+#: imported: numba alone would cost 0.4 s): the required ones, then the optional ones (rgbaz[dask]
+#: for --scheduler, matplotlib for bench's plot), "not installed" when absent
+VERSION_OF = ("numpy", "numba", "llvmlite", "OpenEXR", "OpenImageIO", "click", "fileseq", "deflate",
+              "dask", "distributed", "matplotlib")
 
 
 def _print_version(ctx, param, value):
@@ -69,8 +84,11 @@ def _print_version(ctx, param, value):
         except PackageNotFoundError:
             return "not installed"
 
+    import zlib
+
     click.echo(f"rgbaz, version {__version__} (Python {platform.python_version()})\n"
-               + ", ".join(f"{name} {of(name)}" for name in VERSION_OF) + f"\nkernels: {status()}")
+               + ", ".join(f"{name} {of(name)}" for name in VERSION_OF)
+               + f", zlib {zlib.ZLIB_RUNTIME_VERSION}\nkernels: {status()}")
     ctx.exit()
 
 

@@ -1,9 +1,9 @@
 """Options shared by every command, defined once.
 
 ``common`` adds -o/--output, -v/-q, --threads, --max-pixels, --no-clobber, --debug;
-``layer_input`` adds the reading flags (--zero-is-inf, --unpremultiplied,
+``layer_input`` adds the reading flags (--zero-is-inf, --unpremultiplied, and for comp and shadow
 --z-filter); ``output_format`` adds --compression, --half/--float and
---display/--view; ``metadata_options`` adds --metadata-from;
+--display/--display-view; ``metadata_options`` adds --metadata-from;
 ``attachments`` adds --matte and --offset (over, zmin, comp);
 ``shot_options`` adds the frame-sequence flags (--frames, --missing,
 --skip-existing, --json-log, --parallel, --scheduler).
@@ -38,6 +38,47 @@ ENV = {
     # read by rgbaz.core.limits itself (the library honours it without the cli), so not through click
     "max_pixels": "RGBAZ_MAX_PIXELS",
 }
+
+
+#: the type of every path argument and path option: click completes file names for it in the shell
+#: (bash, zsh, fish; docs/operations.md).  It checks nothing (existence, readability, FILE:NAME
+#: specs, '-'): the library says what is wrong with a file, in its own words and exit status
+PATH = click.Path(readable=False)
+
+
+#: the help's sections after the command's own options (where -o is, first), by option name: what
+#: every command shares is grouped, so that what a command does is read before what they all take
+HELP_SECTIONS = {
+    "Frame sequences": ("frames", "missing", "skip_existing", "json_log", "parallel", "scheduler"),
+    "Reading inputs": ("zero_is_inf", "unpremultiplied", "z_filter"),
+    "Output format": ("no_clobber", "compression", "compression_level", "colour_half", "colour_float",
+                      "display", "view"),
+    "Metadata": ("metadata_from",),
+    "Execution": ("verbose", "quiet", "threads", "max_pixels", "debug", "help"),
+}
+
+
+class Command(click.Command):
+    """A command whose help groups its options: its own (with -o first) under "Options", then the
+    shared ones in :data:`HELP_SECTIONS` order."""
+
+    def format_options(self, ctx, formatter):
+        section_of = {name: title for title, names in HELP_SECTIONS.items() for name in names}
+        groups: dict[str, list] = {"Options": [], **{title: [] for title in HELP_SECTIONS}}
+        help_option = self.get_help_option(ctx)
+        for param in self.get_params(ctx):
+            record = param.get_help_record(ctx)
+            if record is None or isinstance(param, click.Argument):  # arguments are in the usage line
+                continue
+            title = "Execution" if param is help_option else section_of.get(param.name, "Options")
+            if param.name == "output":
+                groups[title].insert(0, record)
+            else:
+                groups[title].append(record)
+        for title, rows in groups.items():
+            if rows:
+                with formatter.section(title):
+                    formatter.write_dl(rows)
 
 
 def _env(name: str) -> dict:
@@ -188,6 +229,33 @@ def _has_shot_options(*functions) -> bool:
     return any(getattr(fn, "_rgbaz_shot", False) for fn in functions)
 
 
+#: option dest -> (old spelling, new spelling) of every renamed option (one name, one meaning across
+#: commands: docs/operations.md lists them); the old spelling still works, hidden, with a warning
+RENAMED: dict[str, tuple[str, str]] = {}
+
+
+def renamed(old: str, new: str, dest: str, **option):
+    """Decorator: ``old``, the former spelling of option ``new`` (whose value is ``dest``), hidden from
+    the help; given, it warns and sets ``dest`` (:func:`common` applies it, so -q silences the warning)."""
+    RENAMED[dest] = (old, new)
+    return click.option(old, f"renamed__{dest}", hidden=True, default=None, **option)
+
+
+def _apply_renames(kwargs: dict) -> list[str]:
+    """Move each old spelling's value to its option (both given: a usage error); the warnings to say."""
+    said = []
+    for key in [k for k in kwargs if k.startswith("renamed__")]:
+        value, dest = kwargs.pop(key), key[len("renamed__"):]
+        if value is None:
+            continue
+        old, new = RENAMED[dest]
+        if kwargs.get(dest) not in (None, value):
+            raise click.UsageError(f"{old} is the old name of {new}: give {new} only")
+        kwargs[dest] = value
+        said.append(f"{old} is now {new} (one name, one meaning across commands); {old} will go away")
+    return said
+
+
 def common(output: bool = True, output_required: bool = True, dry_run: bool | None = None):
     """Decorator: -o/--output, -v/-q, --threads, --max-pixels, --no-clobber, --debug; passes ``run``.
     ``dry_run`` (default: ``output``, every command that writes) adds -n/--dry-run (:meth:`Run.shot`)."""
@@ -196,6 +264,7 @@ def common(output: bool = True, output_required: bool = True, dry_run: bool | No
     def deco(f):
         @functools.wraps(f)
         def wrapper(*args, **kwargs):
+            renames = _apply_renames(kwargs)
             # channel_options' --channels (diff has a --channels of its own: the channels it compares)
             carry = ("channels", "data_channels", "colour_channels", "input_colorspace") \
                 if "data_channels" in kwargs else ()
@@ -209,6 +278,9 @@ def common(output: bool = True, output_required: bool = True, dry_run: bool | No
             if vals.pop("debug", None):  # after the command as before it: the group's RGBAZ_DEBUG (Run.debug)
                 os.environ["RGBAZ_DEBUG"] = "1"
             _tell_the_group(vals)
+            if not vals.get("quiet"):
+                for line in renames:
+                    click.echo(f"rgbaz: warning: {line}", err=True)
             half, flt = vals.pop("colour_half", False), vals.pop("colour_float", False)
             if half and flt:  # not "the last one wins"
                 raise click.UsageError("--half and --float contradict each other: give one of them")
@@ -248,7 +320,7 @@ def common(output: bool = True, output_required: bool = True, dry_run: bool | No
                                           "check a real run makes first), and write nothing."))
         if output:
             opts += [
-                click.option("-o", "--output", required=output_required, metavar="FILE",
+                click.option("-o", "--output", required=output_required, metavar="FILE", type=PATH,
                              help="Output file: EXR for .exr, no extension or '-' (stdout); any other "
                                   "extension is written in that format by OpenImageIO (.tif, .png, .jpg, "
                                   "...): float/half/16-bit formats get linear values, only 8-bit formats "
@@ -263,12 +335,13 @@ def common(output: bool = True, output_required: bool = True, dry_run: bool | No
     return deco
 
 
-def layer_input(f):
-    """Decorator: the flags that say how input layers are read."""
-    f = click.option("--z-filter", type=click.Choice(["closest", "center"]), default="closest",
-                     show_default=True, **_env("z_filter"),
-                     help="How the renderer filtered Z: 'closest' (min over the pixel, the production "
-                          "default) or 'center' (point-sampled at the pixel centre).")(f)
+def layer_input(f=None, *, z_filter: bool = False):
+    """Decorator: the flags that say how input layers are read; ``z_filter=True`` adds --z-filter, for
+    the commands that reconstruct depth inside a pixel (comp, shadow) and so honour it."""
+    if f is None:
+        return functools.partial(layer_input, z_filter=z_filter)
+    if z_filter:
+        f = _z_filter(f)
     f = click.option("--unpremultiplied", is_flag=True, **_env("unpremultiplied"),
                      help="Inputs hold unpremultiplied colour: premultiply once on read.")(f)
     f = click.option("--zero-is-inf", is_flag=True, help="Treat Z = 0 as infinitely far (empty).",
@@ -295,9 +368,18 @@ def channel_options(f):
     return f
 
 
+def _z_filter(f):
+    return click.option("--z-filter", type=click.Choice(["closest", "center"]), default="closest",
+                     show_default=True, **_env("z_filter"),
+                     help="How the renderer filtered Z: 'closest' (min over the pixel, the production "
+                          "default) or 'center' (point-sampled at the pixel centre).")(f)
+
+
 def output_format(f):
-    """Decorator: --compression and --half/--float for the written EXR, --display/--view for other formats."""
-    f = click.option("--view", metavar="NAME",
+    """Decorator: --compression and --half/--float for the written EXR, --display/--display-view for other
+    formats (--view was the OCIO view's name; --views are stereo views, merge's)."""
+    f = renamed("--view", "--display-view", "view", metavar="NAME")(f)
+    f = click.option("--display-view", "view", metavar="NAME",
                      help="OCIO view of --display (default: the display's default view).")(f)
     f = click.option("--display", metavar="NAME",
                      help="Non-EXR output: apply this OCIO display transform (config $OCIO, else "
@@ -333,26 +415,34 @@ def metadata_options(f):
 SHOT_FIELDS = ("frames", "missing", "skip_existing", "json_log", "parallel", "scheduler")
 
 
+def _json_log(f):
+    return click.option("--json-log", metavar="FILE", type=PATH,
+                        help="Write one JSON line per frame: frame, inputs, output, seconds, warnings, "
+                             "status.")(f)
+
+
 def farm_options(f):
     """--json-log and --skip-existing: every command that writes a file per frame (the shot commands,
     card and cards)."""
-    f = click.option("--json-log", metavar="FILE",
-                     help="Write one JSON line per frame: frame, inputs, output, seconds, warnings, "
-                          "status.")(f)
+    f = _json_log(f)
     f = click.option("--skip-existing", is_flag=True,
                      help="Skip frames whose output exists (a re-run after a kill does only what is "
                           "left).")(f)
     return f
 
 
-def shot_options(f=None, *, listing: bool = False):
+def shot_options(f=None, *, listing: bool = False, writes: bool = True, black: bool = True):
     """Decorator: frame sequences (rgbaz.shot).  Any input or -o may be a frame pattern.
 
-    ``listing=True`` (info) gives only --frames and --missing: the command lists files, it makes none.
+    Each command is offered only what it honours: ``listing=True`` (info) gives only --frames and
+    --missing (the command lists files, it makes none); ``writes=False`` (diff) leaves out
+    --skip-existing (no output to find); ``black=False`` leaves ``black`` out of --missing (a command
+    that cannot take an empty layer for a missing frame: :data:`rgbaz.shot.commands.BLACK_OK`).
     """
     if f is None:
-        return functools.partial(shot_options, listing=listing)
+        return functools.partial(shot_options, listing=listing, writes=writes, black=black)
     f._rgbaz_shot = True  # common() hands these flags to the Run only for commands that have them
+    black = black and not listing
     if not listing:
         f = click.option("--scheduler", metavar="ADDRESS",
                          help="Send each frame as a task to this Dask distributed scheduler (tcp://host:8786); "
@@ -360,12 +450,12 @@ def shot_options(f=None, *, listing: bool = False):
         f = click.option("--parallel", type=click.IntRange(0), default=0, metavar="N",
                          help="Run frames in N worker processes on this machine [default: this process, "
                               "reading ahead and writing behind].")(f)
-        f = farm_options(f)
-    f = click.option("--missing", type=click.Choice(["error", "skip", "black"] if not listing else ["error", "skip"]),
+        f = farm_options(f) if writes else _json_log(f)
+    f = click.option("--missing", type=click.Choice(["error", "skip", "black"] if black else ["error", "skip"]),
                      default="error", show_default=True,
                      help="A missing input frame: error (report it, go on, exit 2), skip (report it, "
-                          "exit 0)" + ("" if listing else " or black (an empty layer, as oiiotool's "
-                                                          "--missingfile black)") + ".")(f)
+                          "exit 0)" + (" or black (an empty layer, as oiiotool's --missingfile black)"
+                                       if black else "") + ".")(f)
     f = click.option("--frames", metavar="LIST",
                      help="Frames: 1001-1100, 1001-1100x2,1200 [default: first to last on disk; gaps are "
                           "reported]. Patterns: #### or @@@@ = one digit each (a single # is one digit, "
@@ -382,6 +472,12 @@ class AttachmentType(click.ParamType):
     def __init__(self, what: str, offset: bool = False):
         self.what, self.offset = what, offset
         self.name = what.lstrip("-")
+
+    def shell_complete(self, ctx, param, incomplete):
+        """--matte names a file: the shell completes it (an offset is numbers)."""
+        from click.shell_completion import CompletionItem
+
+        return [] if self.offset else [CompletionItem(incomplete, type="file")]
 
     def convert(self, value, param, ctx):
         from rgbaz.ops.composite import Attachment, parse_attachment, parse_offset

@@ -3,11 +3,14 @@ from __future__ import annotations
 
 import click
 
-from .options import attachments, channel_options, common, layer_input, metadata_options, output_format, shot_options
+from .options import (
+    Command, PATH, attachments, common, layer_input, metadata_options, output_format, shot_options,
+    channel_options,
+)
 
 
-@click.command(name="over")
-@click.argument("inputs", nargs=-1, required=True, metavar="IN...")
+@click.command(name="over", cls=Command)
+@click.argument("inputs", nargs=-1, required=True, metavar="IN...", type=PATH)
 @attachments
 @layer_input
 @channel_options

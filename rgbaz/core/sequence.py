@@ -166,18 +166,43 @@ class Pattern:
         A file counts only if formatting its number gives its name back
         (``fg.7.exr`` is not frame 7 of ``fg.####.exr``).
         """
+        return sorted(f for f, name in self._numbered() if os.path.basename(self.file(f)) == name)
+
+    def _numbered(self) -> list[tuple[int, str]]:
+        """``(number, file)`` of every file in the folder that is head + a number + tail, any padding."""
         folder, head_name = os.path.split(self.head)
         name_rx = re.compile(re.escape(head_name) + r"(-?\d+)" + re.escape(self.tail) + r"\Z")
         try:
             entries = os.listdir(folder or ".")
         except OSError:
             return []
-        frames = []
-        for e in entries:
-            m = name_rx.match(e)
-            if m and os.path.basename(self.file(int(m.group(1)))) == e:
-                frames.append(int(m.group(1)))
-        return sorted(frames)
+        return [(int(m.group(1)), e) for e in entries if (m := name_rx.match(e))]
+
+
+    def other_widths(self) -> list[tuple[int, str]]:
+        """The files of this pattern's folder that only the padding keeps out of it, as
+        ``(frame, file)`` ascending (``sub.0001.exr`` for ``sub.#.exr``): what a pattern that finds
+        no frame should point at."""
+        return sorted(x for x in self._numbered() if os.path.basename(self.file(x[0])) != x[1])
+
+    def hint(self) -> str:
+        """What is on disk when the pattern finds no frame: the files that differ only in padding and
+        the pattern that names them (``sub.0001.exr … sub.0010.exr (10 files): the pattern is
+        sub.####.exr``), or "" when there are none."""
+        near = self.other_widths()
+        if not near:
+            return ""
+        widths = {len(name) - len(os.path.basename(self.head)) - len(self.tail) - (f < 0) for f, name in near}
+        span = near[0][1] if len(near) == 1 else f"{near[0][1]} … {near[-1][1]} ({len(near)} files)"
+        if len(widths) != 1:
+            return f"on disk: {span}, with different paddings"
+        return f"on disk: {span}; the pattern for them is {self.respelled(widths.pop())}"
+
+    def respelled(self, width: int) -> str:
+        """The pattern as written with its frame token as ``width`` ``#`` (``sub.#.exr`` -> ``sub.####.exr``)."""
+        base = self.display
+        token = list(_TOKEN.finditer(base))
+        return base[:token[-1].start()] + "#" * width + base[token[-1].end():] if token else base
 
 
 def _split_part(name: str) -> tuple[str, str]:

@@ -28,7 +28,7 @@ from ..core.errors import InputError, UsageError
 from ..core.limits import check_union
 from ..core.model import COLOUR, DeepLayer, Layer
 from .deep import _as_deep, _padded_offsets, flatten
-from .metrics import compare_channel, diff_files, diff_layers, differing_mask
+from .metrics import DiffLimits, abs_error, compare_channel, diff_files, diff_layers, judge
 
 DEEP_DEPTH = ("Z", "ZBack")
 
@@ -62,8 +62,12 @@ def _runs(starts: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return pix, np.repeat(starts, lengths) + (np.arange(int(lengths.sum())) - np.repeat(first, lengths))
 
 
-def diff_deep(a, b, channels=None, *, tolerance: float = 0.0, peak: float = 1.0) -> dict:
-    """Compare two deep (or flat with Z) layers sample by sample (module docstring)."""
+def diff_deep(a, b, channels=None, *, tolerance: float = 0.0, peak: float = 1.0,
+              limits: DiffLimits | None = None) -> dict:
+    """Compare two deep (or flat with Z) layers sample by sample (module docstring).  ``limits``
+    judge it as the flat diff is (:func:`rgbaz.ops.metrics.judge`): a pixel is over ``fail``
+    (``warn``) where a sample pair differs by more, or where the sample counts differ."""
+    limits = limits if limits is not None else DiffLimits()
     if not tolerance >= 0:
         raise UsageError(f"--tolerance must be a number >= 0, got {tolerance}")
     if not peak > 0:
@@ -84,6 +88,7 @@ def diff_deep(a, b, channels=None, *, tolerance: float = 0.0, peak: float = 1.0)
     counts_differ = ca != cb
     per_channel, differing_samples = {}, {}
     any_diff = counts_differ.copy()
+    over = {k: counts_differ.copy() for k in ("fail", "warn")}
     for c in chans:
         va, vb = _values(da, c), _values(db, c)
         for v, layer in ((va, da), (vb, db)):
@@ -93,7 +98,12 @@ def diff_deep(a, b, channels=None, *, tolerance: float = 0.0, peak: float = 1.0)
         x = np.concatenate([va[ord_a[ia]], va[ord_a[ua]], np.full(ub.size, empty)]).astype(np.float64)
         y = np.concatenate([vb[ord_b[ib]], np.full(ua.size, empty), vb[ord_b[ub]]]).astype(np.float64)
         stats = compare_channel(x, y, tolerance=tolerance, peak=None if c in DEEP_DEPTH else peak)
-        d = differing_mask(x, y, tolerance)
+        err = abs_error(x, y)
+        d = err > tolerance
+        for k, mask in over.items():
+            o = err > getattr(limits, k)
+            stats[f"over_{k}"] = int(np.count_nonzero(o))
+            mask[pix[o]] = True
         px = np.zeros(P, bool)
         px[pix[d]] = True
         px |= counts_differ
@@ -109,13 +119,13 @@ def diff_deep(a, b, channels=None, *, tolerance: float = 0.0, peak: float = 1.0)
                  f"{n_counts} pixels with different sample counts")
     fa, fb = flatten(da), flatten(db)
     flat_chans = [c for c in chans if c in COLOUR or c == "Z"]
-    flattened = diff_layers(fa, fb, flat_chans, tolerance=tolerance, peak=peak)
+    flattened = diff_layers(fa, fb, flat_chans, tolerance=tolerance, peak=peak, limits=limits)
     notes.append("flattened: " + ", ".join(
         f"{k} rmse {v['rmse']:.6g} max {v['max_abs']:.6g}"
         + (f" ({v['nonfinite_mismatch']} finite in one only)" if v["nonfinite_mismatch"] else "")
         for k, v in flattened["channels"].items())
                  + f"; {flattened['differing_pixels']} pixels differ")
-    return {
+    report = {
         "a": da.name, "b": db.name,
         "window": window.as_list(),
         "a_data_window": da.data_window.as_list(), "b_data_window": db.data_window.as_list(),
@@ -129,12 +139,18 @@ def diff_deep(a, b, channels=None, *, tolerance: float = 0.0, peak: float = 1.0)
                  "a_unmatched": int(ua.size), "b_unmatched": int(ub.size),
                  "count_differing_pixels": n_counts, "differing_samples": differing_samples},
         "flattened": flattened,
+        "display_windows_differ": da.display_window != db.display_window,
+        "limits": limits.as_dict(),
+        "pixels_over_fail": int(np.count_nonzero(over["fail"])),
+        "pixels_over_warn": int(np.count_nonzero(over["warn"])),
     }
+    report["status"], report["reason"] = judge(report)
+    return report
 
 
 def diff_inputs(spec_a: str, spec_b: str, channels=None, *, mask: str | None = None, mask_channel: str = "A",
                 tolerance: float = 0.0, peak: float = 1.0, zero_is_inf: bool = False,
-                unpremultiplied: bool = False) -> dict:
+                unpremultiplied: bool = False, limits: DiffLimits | None = None) -> dict:
     """What ``rgbaz diff`` compares: two flat images (:func:`rgbaz.ops.metrics.diff_files`), or, when
     either is deep, the two sample by sample (:func:`diff_deep`; ``--mask`` is for flat images)."""
     from ..io import read
@@ -142,7 +158,7 @@ def diff_inputs(spec_a: str, spec_b: str, channels=None, *, mask: str | None = N
 
     if not (is_deep(spec_a) or is_deep(spec_b)):
         return diff_files(spec_a, spec_b, channels, mask=mask, mask_channel=mask_channel, tolerance=tolerance,
-                          peak=peak, zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied)
+                          peak=peak, zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied, limits=limits)
     if mask is not None:
         raise UsageError("--mask selects pixels of flat images; deep images are compared sample by sample")
     chans = [c.strip() for c in channels if c.strip()] if channels else None
@@ -153,7 +169,7 @@ def diff_inputs(spec_a: str, spec_b: str, channels=None, *, mask: str | None = N
         if isinstance(layer, Layer) and layer.z is None:
             raise InputError("is flat and has no Z channel: it cannot be compared with a deep image", spec)
         layers.append(layer)
-    result = diff_deep(layers[0], layers[1], chans, tolerance=tolerance, peak=peak)
+    result = diff_deep(layers[0], layers[1], chans, tolerance=tolerance, peak=peak, limits=limits)
     result["mask"] = None
     return result
 
