@@ -7,7 +7,7 @@ import sys
 
 import click
 
-from .options import common
+from .options import Command, PATH, common
 
 
 class _Captured(io.TextIOWrapper):
@@ -104,8 +104,8 @@ def _ready_stream(fd):
     return os.fdopen(os.dup(fd), "wb", buffering=0)
 
 
-@click.command(name="batch")
-@click.argument("source", required=False, default="-", metavar="[FILE|-]")
+@click.command(name="batch", cls=Command)
+@click.argument("source", required=False, default="-", metavar="[FILE|-]", type=PATH)
 @click.option("--keep-going/--stop-on-error", default=True, show_default=True,
               help="After a command fails, go on with the next one (the default), or stop there.")
 @click.option("-j", "--jobs", type=click.IntRange(1, 256), default=1, show_default=True, metavar="N",

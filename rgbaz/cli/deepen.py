@@ -4,11 +4,11 @@ from __future__ import annotations
 import click
 
 from .deepout import deep_output, settle_compression
-from .options import common, layer_input, metadata_options, shot_options
+from .options import Command, PATH, common, layer_input, metadata_options, shot_options
 
 
-@click.command(name="deepen")
-@click.argument("input", metavar="FLAT")
+@click.command(name="deepen", cls=Command)
+@click.argument("input", metavar="FLAT", type=PATH)
 @click.option("--z", "z", type=float, default=1.0, show_default=True, metavar="DEPTH",
               help="Depth of the samples when the image has no Z channel.")
 @click.option("--thickness", type=float, default=None, metavar="D",

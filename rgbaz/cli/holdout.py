@@ -4,11 +4,11 @@ from __future__ import annotations
 import click
 
 from .deepout import deep_output, settle_compression
-from .options import common, layer_input, metadata_options, shot_options
+from .options import Command, PATH, common, layer_input, metadata_options, shot_options
 
 
-@click.command(name="holdout")
-@click.argument("inputs", nargs=-1, required=True, metavar="A B...")
+@click.command(name="holdout", cls=Command)
+@click.argument("inputs", nargs=-1, required=True, metavar="A B...", type=PATH)
 @click.option("--frontier", is_flag=True,
               help="oiiotool's --deepholdout rule: keep only A's samples in front of the depth where a "
                    "holdout has its first opaque sample (a straddling volume is split there).")

@@ -4,12 +4,12 @@ from __future__ import annotations
 import click
 
 from .deepout import deep_output, settle_compression
-from .options import common, layer_input, metadata_options, shot_options
+from .options import Command, PATH, common, layer_input, metadata_options, shot_options
 
 
-@click.command(name="recolor")
-@click.argument("deep", metavar="DEEP")
-@click.argument("flat", metavar="FLAT")
+@click.command(name="recolor", cls=Command)
+@click.argument("deep", metavar="DEEP", type=PATH)
+@click.argument("flat", metavar="FLAT", type=PATH)
 @click.option("--target-alpha", is_flag=True,
               help="Also rescale the samples' alphas so that the flattened alpha is FLAT's alpha.")
 @deep_output
