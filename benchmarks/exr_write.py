@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """rgbaz's own EXR encoder (rgbaz/io/exrencode.py) against the OpenEXR bindings' write, side by side.
 
-    python benchmarks/exr_write.py [--repeat 7] [--8k] [--out DIR] [--sections write,sizes,channels,...]
+    python benchmarks/exr_write.py [--repeat 7] [--8k] [--out DIR] [--sections write,sizes,channels,engines,...]
 
 Sections (each in one process, the two writers alternating round by round; medians and their ratio;
 the load average of the machine with every figure: the numbers are only as quiet as the machine):
@@ -16,6 +16,10 @@ the load average of the machine with every figure: the numbers are only as quiet
 * ``libraries``: the deflate libraries (libdeflate, ISA-L, zlib-ng, zlib; those installed) on the 2K
   layer's 68 ZIP chunks after the byte split and predictor, per level: CPU seconds on one thread,
   wall seconds on the pool, size against OpenEXR's;
+* ``engines``: the 2K ZIP write with each deflate library and level patched into rgbaz's encoder
+  (libdeflate 1-4, and ISA-L 0-2, zlib-ng 1-4 and zlib 1-4 when installed: rgbaz ships only libdeflate;
+  ``pip install isal zlib-ng`` into a venv for the measurement) against the bindings' write with
+  threads on, all in one process taking turns, and each file's size against oiiotool's ZIP file;
 * ``fsync``: what the checked write costs on top of laying the file out (fsync, the structure check);
 * ``read``: inflating the ZIP chunks with libdeflate on the encoder's pool, predictor undone and
   channels scattered with numpy, against the bindings' reader with threads.
@@ -240,6 +244,67 @@ def section_libraries(repeat: int) -> list[dict]:
     return rows
 
 
+#: (library, levels) of the engines section; the first is rgbaz's own (libdeflate)
+ENGINE_LEVELS = (("libdeflate", (1, 2, 3, 4)), ("isal", (0, 1, 2)), ("zlib-ng", (1, 2, 3, 4)), ("zlib", (1, 3, 4)))
+
+
+def section_engines(tmp: Path, repeat: int, oiiotool) -> list[dict]:
+    """The 2K ZIP write (checked, atomic, as ``write_layer``) with each deflate library in rgbaz's
+    encoder, against the bindings' checked and bare writes with threads on: every writer takes its
+    turn in every round, so the load of the moment falls on all of them."""
+    libs = libraries()
+    layer = crossing_layers(1920, 1080)[0]
+    oiio_size = None
+    if oiiotool:
+        src = tmp / "e-src.exr"
+        X.write_layer(layer, str(src), compression="none")
+        subprocess.run([oiiotool, str(src), "--compression", "zip", "-o", str(tmp / "e-oiio.exr")], check=True,
+                       capture_output=True)
+        oiio_size = (tmp / "e-oiio.exr").stat().st_size
+    saved = E.deflate_library()
+
+    def engine(fn, top, lvl, path):
+        def write():
+            E._deflate = ("patched", fn, top)
+            E.set_compression_level(None if fn is saved[1] and lvl == E.DEFAULT_LEVEL else lvl)
+            try:
+                own_write(layer, path, "zip")
+            finally:
+                E._deflate = saved
+                E.set_compression_level(None)
+        return write
+
+    fns, files = {}, {}
+    for name, levels in ENGINE_LEVELS:
+        if name not in libs:
+            continue
+        fn, valid = libs[name]
+        for lvl in levels:
+            if lvl in valid:
+                label = f"rgbaz, {name} {lvl}" + (" (default)" if name == "libdeflate" and lvl == E.DEFAULT_LEVEL
+                                                  else "")
+                files[label] = tmp / f"e-{name}-{lvl}.exr"
+                fns[label] = engine(fn, max(valid), lvl, str(files[label]))
+    files["bindings (checked)"] = tmp / "e-bindings.exr"
+    fns["bindings (checked)"] = lambda: bindings_checked_write(layer, str(files["bindings (checked)"]), "zip")
+    files["bindings (bare File.write)"] = tmp / "e-bare.exr"
+    fns["bindings (bare File.write)"] = lambda: bindings_bare_write(layer, str(files["bindings (bare File.write)"]),
+                                                                    "zip")
+    say(f"engines: {len(fns)} writers, {repeat} rounds (load {load()})")
+    loads = [load()]
+    t = alternate(fns, repeat)
+    loads.append(load())
+    base, bare = med(t["bindings (checked)"]), med(t["bindings (bare File.write)"])
+    rows = []
+    for label, secs in t.items():
+        size = files[label].stat().st_size
+        rows.append(dict(writer=label, s=med(secs), min_s=min(secs), max_s=max(secs), ratio=med(secs) / base,
+                         ratio_bare=med(secs) / bare, bytes=size,
+                         vs_oiiotool=(size / oiio_size - 1) if oiio_size else None, load=" / ".join(loads),
+                         seconds=secs))
+    return rows
+
+
 def section_fsync(tmp: Path, repeat: int) -> dict:
     from rgbaz.io.exrwrite import write_file
 
@@ -363,6 +428,15 @@ def report(res: dict) -> str:
                              ("v0", "size vs OpenEXR, 0", ""), ("cpu_s_1", "CPU s 1 thread, 1", ".3f"),
                              ("pool_s_1", "pool s, 1", ".3f"), ("v1", "size vs OpenEXR, 1", ""),
                              ("load", "load", "")]), ""]
+    if "engines" in res:
+        rows = [dict(r, v=("-" if r["vs_oiiotool"] is None else f"{100 * r['vs_oiiotool']:+.1f} %"))
+                for r in res["engines"]]
+        out += ["## 2K ZIP write with each deflate library (checked writes, one process, taking turns; medians)",
+                "", f"Load average (1, 5, 15 min) before and after: {rows[0]['load'] if rows else '-'}.", "",
+                table(rows, [("writer", "writer", ""), ("s", "s", ".3f"), ("min_s", "min s", ".3f"),
+                             ("max_s", "max s", ".3f"), ("ratio", "vs bindings checked", ".2f"),
+                             ("ratio_bare", "vs bindings bare", ".2f"), ("bytes", "bytes", ",d"),
+                             ("v", "size vs oiiotool", "")]), ""]
     if "fsync" in res:
         f = res["fsync"]
         out += ["## The checked write's parts (2K ZIP, medians)", "",
@@ -380,7 +454,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--8k", dest="big", action="store_true", help="add 7680x4320 to the sizes")
-    ap.add_argument("--sections", default="write,sizes,channels,libraries,fsync,read")
+    ap.add_argument("--sections", default="write,sizes,channels,libraries,engines,fsync,read")
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--out", help="write exr_write.md and exr_write.json here")
     a = ap.parse_args(argv)
@@ -398,6 +472,8 @@ def main(argv=None) -> int:
             res["channels"] = section_channels(tmp, max(3, a.repeat // 2))
         if "libraries" in wanted:
             res["libraries"] = section_libraries(max(3, a.repeat // 2))
+        if "engines" in wanted:
+            res["engines"] = section_engines(tmp, a.repeat, oiiotool)
         if "fsync" in wanted:
             res["fsync"] = section_fsync(tmp, a.repeat)
         if "read" in wanted:

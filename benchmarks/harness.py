@@ -192,6 +192,18 @@ def deep_process_commands(paths: list[str], tmp: Path, oiiotool: str | None) -> 
     return cmds
 
 
+def deep_writer_commands(paths: list[str], tmp: Path, oiiotool: str | None) -> dict:
+    """The deep writer (rgbaz's encoder, ZIPS, on its pool) as a whole process: ``rgbaz merge`` of the
+    deep inputs written as one deep file, against ``oiiotool ... --deepmerge ... -o`` (deep output)."""
+    cmds = {"rgbaz merge (deep output)": rgbaz_command() + ["merge", *paths, "-o", str(tmp / "rgbaz-merge.exr")]}
+    if oiiotool:
+        argv = [oiiotool, paths[0]]
+        for p in paths[1:]:
+            argv += [p, "--deepmerge"]
+        cmds["oiiotool --deepmerge (deep output)"] = argv + ["-o", str(tmp / "oiio-merge.exr")]
+    return cmds
+
+
 #: which process output is compared with what, per label
 PROCESS_OUTPUTS = {
     "rgbaz over": "rgbaz-over.exr", "rgbaz zmin": "rgbaz-zmin.exr", "rgbaz comp": "rgbaz-comp.exr",
@@ -207,6 +219,7 @@ OIIOTOOL_EQUIVALENT = {
     "rgbaz comp": "oiiotool --zover",
     "rgbaz comp (deep)": "oiiotool --deepmerge --flatten",
     "rgbaz info (deep)": "oiiotool --stats",
+    "rgbaz merge (deep output)": "oiiotool --deepmerge (deep output)",
     "rgbaz over, numba JIT kernels": "oiiotool --over",
     "rgbaz comp (deep), numba JIT kernels": "oiiotool --deepmerge --flatten",
     "I/O floor (python, rgbaz.io)": "I/O floor (oiiotool IN -o OUT)",

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """``make bench``: rgbaz's kernels and commands against the memory floor, the I/O floor and oiiotool.
 
-    python benchmarks/run.py --out bench-out [--repeat 5] [--quick]
+    python benchmarks/run.py --out bench-out [--repeat 5] [--quick] [--sections deep_files,...]
 
 Everything it times is generated on the fly (deterministic: fixed formulas,
 a fixed seed) or read from ``../shared/exr-images`` when that is present:
@@ -22,8 +22,12 @@ a fixed seed) or read from ``../shared/exr-images`` when that is present:
 * growth with the number of layers (2..63 at 512x512; 63 is rgbaz's limit)
   and with deep samples per pixel (merge+flatten at 512x512);
 * deep: ``rgbaz comp Leaves.exr Balls.exr Trunks.exr`` against ``oiiotool
-  ... --deepmerge ... --flatten``, and reading ``LeftView/Trunks.exr`` with
+  ... --deepmerge ... --flatten``; the deep writer: ``rgbaz merge`` of the three to a deep file
+  against ``oiiotool ... --deepmerge ... -o`` (deep output); and reading ``LeftView/Trunks.exr`` with
   ``rgbaz.io.deep.read_deep`` against ``OpenEXR.File``.
+
+``--sections`` runs some of the sections (kernels, processes, sizes, layer_counts, deep_spp,
+deep_files; default all), e.g. ``--sections deep_files --repeat 9`` for the deep comp alone.
 
 Writes ``OUT/benchmarks.md`` (markdown tables) and ``OUT/benchmarks.json``.
 Progress goes to stderr.
@@ -351,7 +355,7 @@ def section_deep_files(tmp: Path, repeat: int, oiiotool) -> dict:
     deep_dir = H.find_deep_dir()
     if deep_dir is not None:
         paths = [str(deep_dir / f) for f in H.DEEP_FILES]
-        cmds = H.deep_process_commands(paths, tmp, oiiotool)
+        cmds = H.deep_process_commands(paths, tmp, oiiotool) | H.deep_writer_commands(paths, tmp, oiiotool)
         timings = H.alternate(cmds, repeat, lambda m: say(f"deep processes: {m}"))
         out["processes"] = _process_table(cmds, timings)
         if oiiotool and (tmp / "oiio-deep.exr").exists():
@@ -413,35 +417,36 @@ def report(res: dict) -> str:
            f"Python {m['python']}.  oiiotool: {res['oiiotool']}.  Command: `{res['command']}`; "
            f"total {res['elapsed_s']:.0f} s.  Times are medians (min-max) after one warm-up run; "
            "the machine may be shared, so read the ratios.", ""]
-    out += ["## Kernels against the memory floor", "",
-            "In-process, inputs in memory. Floor: `numpy.copyto` of the same input bytes. "
-            "Layers: two full-frame layers crossing along many lines (half RGBA + float32 Z), "
-            f"{100 * res['facts']['confused_fraction']:.2f}% confused pixels.", "",
-            md_table(res["kernels"], [("size", "size", ""), ("kernel", "kernel", ""),
-                                      ("kernel_median_s", "median s", ".4f"), ("kernel_min_s", "min s", ".4f"),
-                                      ("kernel_max_s", "max s", ".4f"), ("floor_median_s", "floor s", ".5f"),
-                                      ("ratio", "kernel/floor", ".1f"), ("mpix_per_s", "Mpixel/s", ".0f")]), ""]
-    auto = {r["size"]: r for r in res["kernels"] if r["kernel"] == "comp auto"}
-    zm = {r["size"]: r for r in res["kernels"] if r["kernel"] == "zmin"}
-    lines = [f"- {s}: comp auto / zmin = {auto[s]['kernel_median_s'] / zm[s]['kernel_median_s']:.2f}x"
-             for s in auto if s in zm]
-    proc = {r["command"]: r for r in res["processes"]}
-    if "rgbaz comp" in proc and "rgbaz zmin" in proc:
-        lines.append(f"- whole process on the 2K ZIP files: rgbaz comp / rgbaz zmin = "
-                     f"{proc['rgbaz comp']['median_s'] / proc['rgbaz zmin']['median_s']:.2f}x")
-    out += ["## comp --method auto against zmin (target: within 2x)", "",
-            f"{100 * res['facts']['confused_fraction']:.2f}% of the pixels are confused.", ""] + lines + [""]
-    out += ["## Whole processes on 2K (1920x1080) half RGBA + float Z ZIP layers", "",
-            "Each command is its own process; the commands alternate round by round (one warm-up round). "
-            "I/O floor (python, rgbaz.io): a Python process reading both inputs with rgbaz.io and writing the "
-            "first; I/O floor (oiiotool IN -o OUT): oiiotool reading one input and writing it. "
-            "rgbaz comp's oiiotool equivalent is --zover (oiiotool has no coverage composite). "
-            "Peak memory: GNU time %M of each process.", "",
-            md_table(res["processes"], [("command", "command", ""), ("median_s", "median s", ".3f"),
-                                        ("min_s", "min s", ".3f"), ("max_s", "max s", ".3f"),
-                                        ("vs_io_floor", "vs I/O floor", ".2f"),
-                                        ("vs_oiiotool", "vs oiiotool", ".2f"),
-                                        ("peak_rss_mb", "peak MB", ".0f")]), ""]
+    if res["kernels"] and res["processes"]:
+        out += ["## Kernels against the memory floor", "",
+                "In-process, inputs in memory. Floor: `numpy.copyto` of the same input bytes. "
+                "Layers: two full-frame layers crossing along many lines (half RGBA + float32 Z), "
+                f"{100 * res['facts']['confused_fraction']:.2f}% confused pixels.", "",
+                md_table(res["kernels"], [("size", "size", ""), ("kernel", "kernel", ""),
+                                          ("kernel_median_s", "median s", ".4f"), ("kernel_min_s", "min s", ".4f"),
+                                          ("kernel_max_s", "max s", ".4f"), ("floor_median_s", "floor s", ".5f"),
+                                          ("ratio", "kernel/floor", ".1f"), ("mpix_per_s", "Mpixel/s", ".0f")]), ""]
+        auto = {r["size"]: r for r in res["kernels"] if r["kernel"] == "comp auto"}
+        zm = {r["size"]: r for r in res["kernels"] if r["kernel"] == "zmin"}
+        lines = [f"- {s}: comp auto / zmin = {auto[s]['kernel_median_s'] / zm[s]['kernel_median_s']:.2f}x"
+                 for s in auto if s in zm]
+        proc = {r["command"]: r for r in res["processes"]}
+        if "rgbaz comp" in proc and "rgbaz zmin" in proc:
+            lines.append(f"- whole process on the 2K ZIP files: rgbaz comp / rgbaz zmin = "
+                         f"{proc['rgbaz comp']['median_s'] / proc['rgbaz zmin']['median_s']:.2f}x")
+        out += ["## comp --method auto against zmin (target: within 2x)", "",
+                f"{100 * res['facts']['confused_fraction']:.2f}% of the pixels are confused.", ""] + lines + [""]
+        out += ["## Whole processes on 2K (1920x1080) half RGBA + float Z ZIP layers", "",
+                "Each command is its own process; the commands alternate round by round (one warm-up round). "
+                "I/O floor (python, rgbaz.io): a Python process reading both inputs with rgbaz.io and writing the "
+                "first; I/O floor (oiiotool IN -o OUT): oiiotool reading one input and writing it. "
+                "rgbaz comp's oiiotool equivalent is --zover (oiiotool has no coverage composite). "
+                "Peak memory: GNU time %M of each process.", "",
+                md_table(res["processes"], [("command", "command", ""), ("median_s", "median s", ".3f"),
+                                            ("min_s", "min s", ".3f"), ("max_s", "max s", ".3f"),
+                                            ("vs_io_floor", "vs I/O floor", ".2f"),
+                                            ("vs_oiiotool", "vs oiiotool", ".2f"),
+                                            ("peak_rss_mb", "peak MB", ".0f")]), ""]
     if res.get("sizes"):
         out += ["## Whole processes on small frames, and start-up alone", "",
                 "rgbaz over and oiiotool --over on two half RGBA + float Z ZIP layers of each size, alternating "
@@ -451,23 +456,26 @@ def report(res: dict) -> str:
                 md_table(res["sizes"], [("size", "size", ""), ("command", "command", ""),
                                         ("median_s", "median s", ".3f"), ("min_s", "min s", ".3f"),
                                         ("max_s", "max s", ".3f"), ("vs_oiiotool", "vs oiiotool", ".2f")]), ""]
-    out += ["## Growth with the number of layers (512x512, translucent crossing planes)", "",
-            "First call: the first call at that layer count (the kernels for N > 2 layers share one "
-            "compiled signature, loaded from numba's on-disk cache); the median is of the calls after it.",
-            "",
-            md_table(res["layer_counts"], [("layers", "layers", ""), ("op", "op", ""),
-                                           ("first_call_s", "first call s", ".3f"),
-                                           ("median_s", "median s", ".4f"), ("min_s", "min s", ".4f"),
-                                           ("max_s", "max s", ".4f"), ("per_layer_ms", "ms per layer", ".2f")]), ""]
-    out += ["## Growth with deep samples per pixel (merge+flatten of two 512x512 deep inputs)", "",
-            "Unsorted point samples, alpha 0.2 each; samples per pixel counts both inputs.", "",
-            md_table(res["deep_spp"], [("samples_per_pixel", "samples/pixel", ""),
-                                       ("total_samples", "samples", ""), ("median_s", "median s", ".4f"),
-                                       ("min_s", "min s", ".4f"), ("max_s", "max s", ".4f"),
-                                       ("ns_per_sample", "ns/sample", ".1f")]), ""]
+    if res["layer_counts"]:
+        out += ["## Growth with the number of layers (512x512, translucent crossing planes)", "",
+                "First call: the first call at that layer count (the kernels for N > 2 layers share one "
+                "compiled signature, loaded from numba's on-disk cache); the median is of the calls after it.",
+                "",
+                md_table(res["layer_counts"], [("layers", "layers", ""), ("op", "op", ""),
+                                               ("first_call_s", "first call s", ".3f"),
+                                               ("median_s", "median s", ".4f"), ("min_s", "min s", ".4f"),
+                                               ("max_s", "max s", ".4f"), ("per_layer_ms", "ms per layer", ".2f")]), ""]
+    if res["deep_spp"]:
+        out += ["## Growth with deep samples per pixel (merge+flatten of two 512x512 deep inputs)", "",
+                "Unsorted point samples, alpha 0.2 each; samples per pixel counts both inputs.", "",
+                md_table(res["deep_spp"], [("samples_per_pixel", "samples/pixel", ""),
+                                           ("total_samples", "samples", ""), ("median_s", "median s", ".4f"),
+                                           ("min_s", "min s", ".4f"), ("max_s", "max s", ".4f"),
+                                           ("ns_per_sample", "ns/sample", ".1f")]), ""]
     deep = res.get("deep_files", {})
     if deep.get("processes"):
-        out += ["## Deep: rgbaz comp Leaves Balls Trunks vs oiiotool --deepmerge --flatten (1024x576)", "",
+        out += ["## Deep: rgbaz comp Leaves Balls Trunks vs oiiotool --deepmerge --flatten (1024x576); "
+                "rgbaz merge (deep output) vs oiiotool --deepmerge", "",
                 md_table(deep["processes"], [("command", "command", ""), ("median_s", "median s", ".3f"),
                                              ("min_s", "min s", ".3f"), ("max_s", "max s", ".3f"),
                                              ("vs_io_floor", "vs I/O floor", ".2f"),
@@ -490,6 +498,11 @@ def report(res: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+#: the sections of the run, in order (``--sections`` picks some), and what a skipped one leaves
+SECTIONS = ("kernels", "processes", "sizes", "layer_counts", "deep_spp", "deep_files")
+SKIPPED = dict(kernels=[], processes=([], {}), sizes=[], layer_counts=[], deep_spp=[], deep_files={})
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="bench-out", help="output folder (default bench-out)")
@@ -498,7 +511,12 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=0,
                     help="numba threads (the timed rgbaz processes inherit it) and in-process I/O threads "
                          "(0 = all cores)")
+    ap.add_argument("--sections", default=",".join(SECTIONS),
+                    help=f"the sections to run (default all: {','.join(SECTIONS)})")
     args = ap.parse_args(argv)
+    wanted = set(args.sections.split(","))
+    if wanted - set(SECTIONS):
+        ap.error(f"unknown sections: {', '.join(sorted(wanted - set(SECTIONS)))}")
     if args.threads:
         # before numba is imported (the kernels are imported lazily); child processes inherit it
         os.environ["NUMBA_NUM_THREADS"] = str(args.threads)
@@ -517,6 +535,8 @@ def main(argv=None) -> int:
         sections = res["section_seconds"] = {}
 
         def run_section(name, fn, *a):
+            if name not in wanted:
+                return SKIPPED[name]
             t0 = time.perf_counter()
             value = fn(*a)
             sections[name] = round(time.perf_counter() - t0, 1)
