@@ -106,6 +106,11 @@ def med(v) -> float:
     return float(statistics.median(v))
 
 
+def paired(t: dict, a: str = "rgbaz", b: str = "bindings") -> float:
+    """The median of the per-round ratios a / b (each round's load falls on both writers)."""
+    return med([x / y for x, y in zip(t[a], t[b], strict=True)])
+
+
 def wide_layer(w: int, h: int, channels: int, seed: int = 3) -> Layer:
     """RGBA half + Z float + ``channels - 5`` float extras of smooth content with some noise."""
     base = crossing_layers(w, h)[0]
@@ -160,7 +165,7 @@ def section_sizes(tmp: Path, repeat: int, big: bool) -> list[dict]:
         rows.append(dict(size=f"{w}x{h}", pixels=w * h, rgbaz_s=med(t["rgbaz"]), bindings_s=med(t["bindings"]),
                          ratio=med(t["rgbaz"]) / med(t["bindings"]),
                          rgbaz_mpix_s=w * h / 1e6 / med(t["rgbaz"]), bindings_mpix_s=w * h / 1e6 / med(t["bindings"]),
-                         load=load()))
+                         paired=paired(t), rounds=reps, load=load(), seconds=t))
     return rows
 
 
@@ -176,7 +181,7 @@ def section_channels(tmp: Path, repeat: int) -> list[dict]:
                          ratio=med(t["rgbaz"]) / med(t["bindings"]),
                          rgbaz_bytes=(tmp / "c-ours.exr").stat().st_size,
                          bindings_bytes=(tmp / "c-b.exr").stat().st_size,
-                         load=load()))
+                         paired=paired(t), rounds=repeat, load=load(), seconds=t))
     return rows
 
 
@@ -411,12 +416,14 @@ def report(res: dict) -> str:
         out += ["## ZIP by image size", "",
                 table(res["sizes"], [("size", "size", ""), ("rgbaz_s", "rgbaz s", ".3f"),
                                      ("bindings_s", "bindings s", ".3f"), ("ratio", "ratio", ".2f"),
+                                     ("paired", "per-round ratio", ".2f"), ("rounds", "rounds", ""),
                                      ("rgbaz_mpix_s", "rgbaz Mpx/s", ".1f"),
                                      ("bindings_mpix_s", "bindings Mpx/s", ".1f"), ("load", "load", "")]), ""]
     if "channels" in res:
         out += ["## ZIP by channel count (960x540)", "",
                 table(res["channels"], [("channels", "channels", ""), ("rgbaz_s", "rgbaz s", ".3f"),
                                         ("bindings_s", "bindings s", ".3f"), ("ratio", "ratio", ".2f"),
+                                        ("paired", "per-round ratio", ".2f"), ("rounds", "rounds", ""),
                                         ("rgbaz_bytes", "rgbaz bytes", ",d"),
                                         ("bindings_bytes", "bindings bytes", ",d"), ("load", "load", "")]), ""]
     if "libraries" in res:
