@@ -15,7 +15,7 @@ from rgbaz.core.model import Window
 from rgbaz.io import read_deep, write_deep
 from rgbaz.ops import deep as od
 from rgbaz.ops.deepdiff import diff_deep
-from rgbaz.ops.metrics import diff_layers, fail_reason
+from rgbaz.ops.metrics import DiffLimits, diff_layers
 from test_deep_ops import make_deep, pixel_lists
 
 ONE = Window(0, 0, 0, 0)
@@ -30,7 +30,9 @@ def test_nosamples_against_onesample_differ_in_both_orders():
         assert r["deep"]["count_differing_pixels"] == 1
         assert r["channels"]["Z"]["nonfinite_mismatch"] == 1  # the depth of a sample against none
         assert r["channels"]["A"]["max_abs"] == 0.5
-        assert fail_reason(r, math.inf) is not None  # --fail fails on it whatever the threshold
+        assert r["status"] == "FAILURE" and r["pixels_over_fail"] == 1
+        # a sample against none fails whatever the per-pixel limit
+        assert diff_deep(a, b, limits=DiffLimits(fail=math.inf, warn=math.inf))["status"] == "FAILURE"
         assert r["flattened"]["differing_pixels"] == 1
 
 
@@ -103,11 +105,14 @@ def test_cli_deep_diff_json_fail_and_a_shot(tmp_path):
         write_deep(make_deep(samples, ONE), str(tmp_path / f"a.{f:04d}.exr"))
         write_deep(make_deep([[SAMPLE]], ONE), str(tmp_path / f"b.{f:04d}.exr"))
     proc = run_rgbaz("diff", "a.0001.exr", "b.0001.exr", "--json", cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == 1, proc.stderr  # a FAILURE, as idiff says it
     doc = json.loads(proc.stdout)
     assert doc["deep"]["count_differing_pixels"] == 1 and doc["channels"]["Z"]["nonfinite_mismatch"] == 1
+    assert doc["status"] == "FAILURE" and doc["failed"]
     proc = run_rgbaz("diff", "b.0001.exr", "a.0001.exr", "--fail", "1", cwd=tmp_path)
-    assert proc.returncode == 1 and "finite in one image only" in proc.stderr
+    assert proc.returncode == 1 and "FAILURE" in proc.stderr, proc.stderr
+    same = run_rgbaz("diff", "b.0001.exr", "b.0002.exr", cwd=tmp_path)
+    assert same.returncode == 0 and "PASS" in same.stdout, same.stdout + same.stderr
     proc = run_rgbaz("diff", "a.####.exr", "b.####.exr", "--json", cwd=tmp_path)
     lines = [json.loads(x) for x in proc.stdout.splitlines() if x.strip()]
     assert [x["frame"] for x in lines] == [1, 2]
