@@ -61,6 +61,11 @@ def _args(command: str, path: str, out: str) -> list[str]:
     }[command]
 
 
+def _diff_failure(r: dict) -> bool:
+    """A diff whose verdict is FAILURE (exit 1, as idiff): two readable images that differ."""
+    return r["args"][0] == "diff" and r["rc"] == 1 and ": FAILURE: " in r["stderr"]
+
+
 def _problem(r: dict) -> str | None:
     """What is wrong with one result, or None."""
     if "crash" in r:
@@ -69,16 +74,17 @@ def _problem(r: dict) -> str | None:
     if not isinstance(rc, int):
         return rc
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    if rc not in (0, 2):
+    verdict = _diff_failure(r)
+    if rc not in (0, 2) and not verdict:
         return f"exit {rc}: {err.strip()[:300]}"
     if "Traceback" in err or any(not ln.startswith("rgbaz: ") for ln in lines):
         return f"stray stderr: {err.strip()[:400]}"
     errors = [ln for ln in lines if ln.startswith("rgbaz: error: ")]
-    if rc == 2 and (len(errors) != 1 or lines[-1] != errors[0]):
+    if rc in (1, 2) and (len(errors) != 1 or lines[-1] != errors[0]):
         return f"not one error line: {err.strip()[:400]}"
     if rc == 0 and errors:
         return f"exit 0 with an error line: {errors[0]}"
-    if out and (r["args"][0] not in ("info", "diff") or rc != 0):
+    if out and (r["args"][0] not in ("info", "diff") or rc == 2):
         return f"stray stdout: {out.strip()[:300]}"
     if r["seconds"] > SECONDS:
         return f"took {r['seconds']:.1f} s"
@@ -401,7 +407,7 @@ def _shot_problem(r: dict) -> str | None:
         return f"worker {r['crash']}"
     rc, err = r["rc"], r["stderr"]
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    if rc not in (0, 2):
+    if rc not in (0, 2) and not _diff_failure(r):
         return f"exit {rc}: {err.strip()[:400]}"
     if "Traceback" in err or any(not ln.startswith("rgbaz: ") for ln in lines):
         return f"stray stderr: {err.strip()[:400]}"

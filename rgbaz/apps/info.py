@@ -481,6 +481,8 @@ def _only_channels(part: dict, keep) -> dict:
     part = dict(part, channels=[c for c in part["channels"] if c["name"] in names], layers=layers)
     if "stats" in part:
         part["stats"] = {k: v for k, v in part["stats"].items() if k in names}
+    if "channel_kinds" in part:
+        part["channel_kinds"] = {k: v for k, v in part["channel_kinds"].items() if k in names}
     return part
 
 
