@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 
 import naive_deep as nd
 
@@ -167,10 +166,4 @@ def recolor_pixel(tidy_samples, flat_rgba, target_alpha=False):
     return out
 
 
-def as_arrays(pixels):
-    counts = np.array([len(p) for p in pixels], np.int64)
-    flat = [s for p in pixels for s in p]
-    z = np.array([s[0] for s in flat], np.float64)
-    zb = np.array([s[1] for s in flat], np.float64)
-    rgba = np.array([s[2][:3] + [s[3]] for s in flat], np.float64).reshape(-1, 4)
-    return counts, z, zb, rgba
+as_arrays = nd.as_arrays  # the tidy pixels as numpy arrays, as naive_deep writes them
