@@ -215,3 +215,84 @@ def naive_front_value(pixels):
         alive = [(z, k, v) for k, (z, a, v) in enumerate(samples) if a != 0]
         out.append(min(alive)[2] if alive else 0.0)
     return out
+
+
+# --------------------------------------------------------------------------- data channels in a merge
+
+def tidy_pixel_data(samples, data):
+    """:func:`tidy_pixel` with data columns (the indices in ``data``; docs/channels.md): a split keeps
+    a data value in every part, and a merge of coincident samples keeps the value of the earlier one
+    (input order, then file order) unless it has none (None: its input lacks the channel) or it has
+    no alpha and the later one has.  Colour columns as :func:`tidy_pixel`."""
+    def split(s, at):
+        front, back = _split_sample((s[0], s[1], [0.0 if c is None else c for c in s[2]], s[3]), at)
+        keep = [c if k in data else None for k, c in enumerate(s[2])]
+        return tuple((p[0], p[1], [keep[k] if k in data else c for k, c in enumerate(p[2])], p[3])
+                     for p in (front, back))
+
+    samples = [(float(z), float(max(zb, z)), list(cols), float(a)) for z, zb, cols, a in samples]
+    changed = True
+    while changed:
+        changed = False
+        for j in range(len(samples)):
+            sj = samples[j]
+            if not _is_volume(sj):
+                continue
+            for i in range(len(samples)):
+                si = samples[i]
+                at = None
+                if i != j and sj[0] < si[0] < sj[1]:
+                    at = si[0]
+                elif i != j and _is_volume(si) and sj[0] < si[1] < sj[1]:
+                    at = si[1]
+                if at is not None:
+                    samples[j:j + 1] = list(split(sj, at))
+                    changed = True
+                    break
+            if changed:
+                break
+    out = []
+    for s in samples:
+        for k, o in enumerate(out):
+            if o[0] == s[0] and o[1] == s[1]:
+                cols = []
+                for c, (c1, c2) in enumerate(zip(o[2], s[2], strict=True)):
+                    if c in data:
+                        take = c2 is not None and (c1 is None or (clamp01(o[3]) == 0 and clamp01(s[3]) > 0))
+                        cols.append(c2 if take else c1)
+                    else:
+                        cols.append(merge_pair(o[3], c1, s[3], c2)[1])
+                out[k] = (o[0], o[1], cols, merge_pair(o[3], 0.0, s[3], 0.0)[0])
+                break
+        else:
+            out.append(s)
+    out.sort(key=lambda s: (s[0], s[1]))
+    return out
+
+
+def merge_images_data(deeps, window, names, data_names):
+    """Per pixel of ``window``: every input's samples with the columns R, G, B and then ``names``
+    (0 where an input lacks a colour channel, None where it lacks a data one), tidied by
+    :func:`tidy_pixel_data`."""
+    data = {3 + j for j, n in enumerate(names) if n in data_names}
+    result = []
+    for y in range(window.y0, window.y1 + 1):
+        for x in range(window.x0, window.x1 + 1):
+            samples = []
+            for d in deeps:
+                dw = d.data_window
+                if not (dw.x0 <= x <= dw.x1 and dw.y0 <= y <= dw.y1):
+                    continue
+                p = (y - dw.y0) * dw.width + (x - dw.x0)
+                for i in range(int(d.offsets[p]), int(d.offsets[p + 1])):
+                    cols = [float(d.rgba[i, c]) for c in range(3)]
+                    for j, n in enumerate(names):
+                        if n in d.extra:
+                            cols.append(float(d.extra[n][i]))
+                        else:
+                            cols.append(None if 3 + j in data else 0.0)
+                    z, zb = float(d.z[i]), float(d.zback[i])
+                    z = math.inf if math.isnan(z) else z
+                    samples.append((z, zb if zb >= z else z, cols, float(d.rgba[i, 3])))
+            result.append(tidy_pixel_data(samples, data))
+    return result

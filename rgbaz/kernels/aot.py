@@ -104,7 +104,7 @@ EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
         "u8:1 i64:1 i64:1 i64:1 i64:1 i64:1 i64:1 i64:1 i64 i64:1 i64:1 i64:1 u16:2 u32:2",)),
     "tidy_count": ("deep", ROW_RANGE, ("i64:2 f32:1 f32:1 i64:1 i64 f64:1 i64:1 i32:1 i64:1 i64 i64",)),
     "tidy_fill": ("deep", ROW_RANGE, (
-        "i64:2 f32:1 f32:1 f32:2 i64:1 i64 f64:1 i64:1 i32:1 i64:1 f32:1 f32:1 f64:2 u8:1 f64:2 i64 i64",)),
+        "i64:2 f32:1 f32:1 f32:2 i64:1 i64 f64:1 i64:1 i32:1 i64:1 f32:1 f32:1 f64:2 u8:1 f64:2 u8:1 i64 i64",)),
     "flatten_rows": ("deep", ROW_RANGE, ("i64:1 f32:1 f32:1 f32:2 i64 f64 i64 f32:2 f32:1 f64:2 i64 i64",)),
     "cull_count": ("deep", WHOLE, ("i64:1 f32:2 f64 i64 i64:1",)),
     "gather_samples": ("deep", WHOLE, ("i64:1 f32:1 f32:1 f32:2 i64:1 i64 f32:1 f32:1 f32:2",)),

@@ -284,8 +284,11 @@ def _clamp01(a):
 
 
 @serial
-def _put(slot_out, filled, acol, ncol, out_col, piece, pa):
-    # write piece (colours in piece[:], alpha pa) into output sample slot_out, merging if occupied
+def _put(slot_out, filled, acol, ncol, out_col, piece, pa, data):
+    # write piece (colours in piece[:], alpha pa) into output sample slot_out, merging if occupied.
+    # A data column (data[c] = 1: normals, IDs, motion) is never blended: the slot keeps the value of
+    # the first piece (input order, then file order) that has one (NaN marks an input without the
+    # channel), unless that piece had no alpha and this one has (the front-most contributing sample)
     if not filled[slot_out]:
         filled[slot_out] = 1
         for c in range(ncol):
@@ -294,14 +297,20 @@ def _put(slot_out, filled, acol, ncol, out_col, piece, pa):
     a1 = _clamp01(np.float64(out_col[slot_out, acol]))
     a2 = _clamp01(pa)
     for c in range(ncol):
-        if c != acol:
+        if c == acol:
+            continue
+        if data[c]:
+            e = out_col[slot_out, c]
+            if not np.isnan(piece[c]) and (np.isnan(e) or (a1 == 0.0 and a2 > 0.0)):
+                out_col[slot_out, c] = piece[c]
+        else:
             out_col[slot_out, c] = merge_colour(a1, np.float64(out_col[slot_out, c]), a2, piece[c])
     out_col[slot_out, acol] = merge_alpha(a1, a2)
 
 
 @inline
 def _tidy_fill_pixel(p, offsets, z, zb, col, comb, bnd, nbnd, slots, out_offsets, out_z, out_zb,
-                     out_col, filled, piece):
+                     out_col, filled, piece, data):
     K = offsets.shape[0]
     ncol = col.shape[1]
     acol = 3
@@ -327,7 +336,7 @@ def _tidy_fill_pixel(p, offsets, z, zb, col, comb, bnd, nbnd, slots, out_offsets
                 slot = ob + slots[s4 + 2 * j]
                 for c in range(ncol):
                     piece[c] = col[i, c]
-                _put(slot, filled, acol, ncol, out_col, piece, np.float64(col[i, acol]))
+                _put(slot, filled, acol, ncol, out_col, piece, np.float64(col[i, acol]), data)
                 continue
             jb = _find(bnd, s2, u, zbi)
             a = _clamp01(np.float64(col[i, acol]))
@@ -340,7 +349,7 @@ def _tidy_fill_pixel(p, offsets, z, zb, col, comb, bnd, nbnd, slots, out_offsets
                     # not split: the sample passes through unchanged
                     for c in range(ncol):
                         piece[c] = col[i, c]
-                    _put(slot, filled, acol, ncol, out_col, piece, np.float64(col[i, acol]))
+                    _put(slot, filled, acol, ncol, out_col, piece, np.float64(col[i, acol]), data)
                     continue
                 plen = bnd[s2 + q + 1] - bnd[s2 + q]
                 if infinite:
@@ -356,24 +365,26 @@ def _tidy_fill_pixel(p, offsets, z, zb, col, comb, bnd, nbnd, slots, out_offsets
                     if c != acol:
                         r = split_fraction(a, np.float64(col[i, c]), x)
                         pa = r[0]
-                        piece[c] = r[1]
-                _put(slot, filled, acol, ncol, out_col, piece, pa)
+                        # a data column is not scaled: each piece keeps the sample's value
+                        piece[c] = col[i, c] if data[c] else r[1]
+                _put(slot, filled, acol, ncol, out_col, piece, pa, data)
 
 
 @parallel
 def tidy_fill(offsets, z, zb, col, comb, width, bnd, nbnd, slots, out_offsets, out_z, out_zb, out_col,
-              filled, piece_rows, row0, row1):
+              filled, piece_rows, data, row0, row1):
     """Pass 2 of tidying: split, merge and write the output samples of every pixel of rows
     ``row0 .. row1 - 1`` (in parallel).
 
     ``filled`` (M,) uint8 zeros marks output samples already written;
-    ``piece_rows`` is a (height, C) float64 scratch row per image row.
+    ``piece_rows`` is a (height, C) float64 scratch row per image row; ``data`` (C,) uint8 marks
+    the data columns, which are neither scaled by a split nor blended by a merge (:func:`_put`).
     """
     for row in prange(row0, row1):
         piece = piece_rows[row]
         for x in range(width):
             _tidy_fill_pixel(row * width + x, offsets, z, zb, col, comb, bnd, nbnd, slots, out_offsets,
-                             out_z, out_zb, out_col, filled, piece)
+                             out_z, out_zb, out_col, filled, piece, data)
 
 
 @parallel

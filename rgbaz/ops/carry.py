@@ -162,6 +162,11 @@ def _empty_out(name: str, layers, shape) -> np.ndarray:
     return np.zeros(shape, np.float32)
 
 
+def no_value(name: str, layers) -> float:
+    """A data channel's value where no input gives it one (as :func:`_empty_out`)."""
+    return float(_empty_out(name, layers, (1,))[0])
+
+
 def _finish(result: Layer, layers, values: dict) -> Layer:
     result.extra = dict(values)
     result.kinds = {n: kind_of(n, layers) for n in values}

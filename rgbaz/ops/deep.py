@@ -52,7 +52,8 @@ from ..core.errors import InputError, UsageError
 from ..io import read
 from ..kernels.aot import kernels
 from ..core.limits import check_union
-from .carry import data_from_front
+from .carry import data_from_front, no_value
+from ..core.channels import DATA_KIND
 from ..core.model import COLOUR, DeepLayer, Layer, Window
 
 Z_RULES = ("front", "alpha-weighted", "opaque")
@@ -153,6 +154,9 @@ class _Stack:
                 if k not in self.extra_names:
                     self.extra_names.append(k)
         ncol = 4 + len(self.extra_names)
+        # the data columns (normals, IDs, motion...), which tidying never blends (docs/channels.md)
+        kinds = _kinds(layers) if self.extra_names else {}
+        self.data = np.array([0] * 4 + [kinds.get(n) == DATA_KIND for n in self.extra_names], np.uint8)
         bases = np.cumsum([0] + [layer.total_samples for layer in layers])
         self.offsets = np.empty((len(layers), self.window.width * self.window.height + 1), np.int64)
         for k, (layer, b) in enumerate(zip(layers, bases, strict=False)):
@@ -171,6 +175,8 @@ class _Stack:
                 for j, name in enumerate(self.extra_names):
                     if name in layer.extra:
                         self.col[b:b + n, 4 + j] = layer.extra[name]
+                    elif self.data[4 + j]:
+                        self.col[b:b + n, 4 + j] = np.nan  # no value: tidying takes another sample's
         self.width = self.window.width
         self.pixels = self.window.width * self.window.height
 
@@ -216,8 +222,13 @@ def _tidy_stack(stack: _Stack) -> tuple:
     filled = np.zeros(M, np.uint8)
     piece_rows = np.empty((max(stack.window.height, 1), ncol), np.float64)
     kd.tidy_fill(stack.offsets, stack.z, stack.zb, stack.col, comb, stack.width, bnd, nbnd, slots,
-                 out_off, out_z, out_zb, out_col, filled, piece_rows, 0, rows)
-    return out_off, out_z, out_zb, out_col.astype(np.float32)
+                 out_off, out_z, out_zb, out_col, filled, piece_rows, stack.data, 0, rows)
+    out_col = out_col.astype(np.float32)
+    for j in np.flatnonzero(stack.data):
+        # a slot that no input with the channel reached (NaN also stands for an input's own NaN there)
+        c = out_col[:, j]
+        c[np.isnan(c)] = no_value(stack.extra_names[j - 4], stack.layers)
+    return out_off, out_z, out_zb, out_col
 
 
 def _cull(offsets, z, zb, col, width: int, threshold: float):
@@ -365,7 +376,22 @@ def merge_flatten(inputs, *, z_rule: str = "front", cull: float | None = None) -
     out = _flatten_tidy(merged, col, stack.extra_names, z_rule, cull)
     if front is None:
         return out
-    return data_from_front(out, stack.extra_names, _kinds(stack.layers), *front)
+    # a data channel comes from the front-most sample of the inputs that have it: one pass per set of
+    # inputs (the samples of the others do not count)
+    kinds = _kinds(stack.layers)
+    groups: dict = {}
+    for n in stack.extra_names:
+        groups.setdefault(tuple(n in layer.extra for layer in stack.layers), []).append(n)
+    offsets, z, alpha, values = front
+    for have, names in groups.items():
+        a = alpha
+        if not all(have) and any(kinds.get(n) == DATA_KIND for n in names):
+            a = alpha.copy()
+            for k, h in enumerate(have):
+                if not h:
+                    a[offsets[k][0]:offsets[k][-1]] = 0
+        out = data_from_front(out, names, kinds, offsets, z, a, values)
+    return out
 
 
 def _kinds(layers) -> dict:
