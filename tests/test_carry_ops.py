@@ -95,3 +95,111 @@ def test_a_depth_like_data_channel_without_value_is_inf():
 
 
 ONE = Window(0, 0, 0, 0)
+
+
+# --------------------------------------------------------------------------- shadow: casters and ground through
+
+def _flat_extras(layer, rng, names):
+    h, w = layer.shape
+    a = layer.rgba[..., 3].astype(np.float32)
+    extra, kinds = {}, {}
+    for n in names:
+        v = rng.integers(1, 9, (h, w)).astype(np.float32)
+        kind = "data" if n.startswith("N.") else "colour"
+        extra[n] = v if kind == "data" else v * a
+        kinds[n] = kind
+    return replace(layer, extra=extra, kinds=kinds, channel_types={**layer.channel_types})
+
+
+@pytest.fixture(scope="module")
+def shadow_scene():
+    from naive_shadow import sphere_scene
+
+    return sphere_scene(light=("directional", (-0.35, -1.0, -0.8)))
+
+
+def test_shadow_onto_carries_the_casters_and_the_grounds_channels(shadow_scene):
+    from naive_flat import naive_carry_over
+    from rgbaz.ops.shadow import ShadowOptions, drop_shadow
+
+    rng = np.random.default_rng(4)
+    caster = _flat_extras(shadow_scene.caster, rng, ["diffuse.R", "N.x"])
+    ground = _flat_extras(shadow_scene.ground, rng, ["diffuse.R", "N.x", "spec.R"])
+    opts = ShadowOptions(light_dir=(-0.35, -1.0, -0.8))
+    shadow = drop_shadow([caster], opts)
+    assert not shadow.extra  # the shadow layer itself: beauty and Z only
+    comp = drop_shadow([caster], opts, onto=ground)
+    assert list(comp.extra) == ["diffuse.R", "N.x", "spec.R"]
+    assert comp.kinds["N.x"] == "data" and comp.kinds["spec.R"] == "colour"
+    assert caster.data_window == ground.data_window == shadow.data_window
+    grid = [(L.rgba.astype(np.float64), L.z) for L in (caster, shadow, ground)]
+    alphas = [g[0][..., 3] for g in grid]
+    for n in comp.extra:
+        chans = [None if n not in L.extra else L.extra[n].astype(np.float64) for L in (caster, shadow, ground)]
+        ref = naive_carry_over(grid, chans, alphas, comp.kinds[n])
+        np.testing.assert_allclose(comp.extra[n], ref, rtol=1e-5, atol=1e-5, err_msg=n)
+    # in the shadow, away from the caster, the ground's light AOVs darken as its RGB does; N is the ground's
+    dark = (shadow.rgba[..., 3] > 0.5) & (caster.rgba[..., 3] == 0)
+    assert dark.sum() > 20
+    s = shadow.rgba[..., 3][dark].astype(np.float64)
+    np.testing.assert_allclose(comp.extra["spec.R"][dark], (1 - s) * ground.extra["spec.R"][dark], rtol=1e-5)
+    np.testing.assert_array_equal(comp.extra["N.x"][dark], ground.extra["N.x"][dark])
+
+
+def test_cli_shadow_onto_writes_every_channel(tmp_path, shadow_scene):
+    from conftest import run_rgbaz
+    from rgbaz.core.channels import ChannelRules
+    from rgbaz.io.exr import read_layer, write_layer
+
+    rng = np.random.default_rng(8)
+    caster = _flat_extras(shadow_scene.caster, rng, ["diffuse.R", "N.x"])
+    ground = _flat_extras(shadow_scene.ground, rng, ["spec.R", "N.x"])
+    cp, gp = tmp_path / "caster.exr", tmp_path / "ground.exr"
+    write_layer(caster, str(cp))
+    write_layer(ground, str(gp))
+    light = ["--light-dir", "-0.35,-1,-0.8"]
+    p = run_rgbaz("shadow", cp, *light, "--onto", gp, "--receiver", gp, "-o", tmp_path / "comp.exr")
+    assert p.returncode == 0, p.stderr
+    comp = read_layer(str(tmp_path / "comp.exr"), channels=ChannelRules())
+    assert sorted(comp.extra) == ["N.x", "diffuse.R", "spec.R"]
+    p = run_rgbaz("shadow", cp, *light, "--onto", gp, "--channels", "none", "-o", tmp_path / "bare.exr")
+    assert p.returncode == 0, p.stderr
+    assert not read_layer(str(tmp_path / "bare.exr"), channels=ChannelRules()).extra
+    p = run_rgbaz("shadow", cp, *light, "--receiver", gp, "-o", tmp_path / "shadow.exr")
+    assert p.returncode == 0, p.stderr
+    assert not read_layer(str(tmp_path / "shadow.exr"), channels=ChannelRules()).extra
+
+
+@beach
+@pytest.mark.slow
+def test_shadow_onto_beachball_keeps_all_20_channels(tmp_path):
+    from conftest import run_rgbaz
+    from rgbaz.core.channels import ChannelRules
+    from rgbaz.io.exr import read_layer
+
+    a, b = (str(BEACH / f"singlepart.000{i}.exr") for i in (1, 2))
+    out = tmp_path / "comp.exr"
+    p = run_rgbaz("shadow", a, "--camera-fov", "40", "--camera-matrix", "1,0,0,0,0,1,0,0,0,0,1,0,0,0,0,1",
+                  "--plane", "0,1,0,0.5", "--light-dir", "0.3,-1,0.2", "--onto", b, "-o", out, timeout=600)
+    assert p.returncode == 0, p.stderr
+    got = read_layer(str(out), channels=ChannelRules())
+    src = read_layer(b, channels=ChannelRules())
+    assert set(got.extra) == set(src.extra) and len(got.extra) + 5 == 20
+    # where the ground is alone (no caster, no shadow) every channel is the ground's
+    from rgbaz.core.model import pad_array
+
+    caster = read_layer(a, channels=ChannelRules())
+    fa = pad_array(caster.rgba[..., 3].astype(np.float32), caster.data_window, got.data_window, 0.0)
+    # the left view: the caster is elsewhere in it (its own left.A)
+    fa = np.maximum(fa, pad_array(caster.extra["left.A"], caster.data_window, got.data_window, 0.0))
+    ga = pad_array(src.rgba[..., 3].astype(np.float32), src.data_window, got.data_window, 0.0)
+    grgb = pad_array(src.rgba[..., :3].astype(np.float32), src.data_window, got.data_window, 0.0)
+    unshadowed = np.all(got.rgba[..., :3].astype(np.float32) == grgb, axis=-1) & (grgb.sum(axis=-1) > 0)
+    alone = (fa == 0) & (ga > 0) & unshadowed
+    assert alone.sum() > 1000
+    for n in ("forward.right.u", "left.R", "disparityL.x"):
+        ref = pad_array(src.extra[n], src.data_window, got.data_window, 0.0)
+        if got.kinds[n] == "data":
+            np.testing.assert_array_equal(got.extra[n][alone], ref[alone], err_msg=n)
+        else:  # a shadow too faint to change the half RGB may still darken a channel by an ulp
+            np.testing.assert_allclose(got.extra[n][alone], ref[alone], atol=1e-3, err_msg=n)

@@ -6,6 +6,7 @@ import click
 from rgbaz.ops.blur import OFFSETS, SHAPES, STATIC_OPS, VECTOR_DIRECTIONS
 
 from .options import Command, PATH, common, layer_input, metadata_options, output_format, shot_options
+from .options import channel_options
 from .progress import progress_for
 
 
@@ -55,6 +56,7 @@ from .progress import progress_for
 @common()
 @metadata_options
 @layer_input
+@channel_options
 @output_format
 @shot_options(black=False)
 def command(inputs, subframes, shape, shutter_angle, shutter_offset, open_, close_, times, static, static_op,

@@ -4,6 +4,7 @@ from __future__ import annotations
 import click
 
 from .options import Command, PATH, common, layer_input, metadata_options, output_format, renamed, shot_options
+from .options import channel_options
 from .progress import progress_for
 
 
@@ -55,6 +56,7 @@ def _thickness(value: str):
 @common()
 @metadata_options
 @layer_input(z_filter=True)
+@channel_options
 @output_format
 @shot_options
 def command(casters, method, thickness, light_view, light_dir, light_pos, plane, camera_fov, camera_matrix,

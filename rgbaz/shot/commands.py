@@ -394,20 +394,22 @@ def read_shadow(task, cache):
     from ..ops.shadow import read_light_view
 
     ro = dict(task.options.get("read_options") or {})
-    key_ro = tuple(sorted(ro.items()))
+    # the receiver and the light view only shape the shadow: their other channels are not read
+    bare = {k: v for k, v in ro.items() if k != "channels"}
+    key_ro = tuple(sorted(bare.items()))
 
-    def flat(spec, require_z):
-        return _layer(task, cache, spec, ("flat", spec, require_z, key_ro),
-                      lambda: read_layer(spec, require_z=require_z, **ro), need_z=require_z)
+    def flat(spec, require_z, opts):
+        return _layer(task, cache, spec, ("flat", spec, require_z, tuple(sorted(opts.items()))),
+                      lambda: read_layer(spec, require_z=require_z, **opts), need_z=require_z)
 
     f = task.files
-    casters = [flat(c, True) for c in task.inputs]
+    casters = [flat(c, True, ro) for c in task.inputs]
     lv = (cache.get(("light-view", f["light_view"], key_ro), _path_of(f["light_view"]),
-                    lambda: read_light_view(f["light_view"], **ro))
+                    lambda: read_light_view(f["light_view"], **bare))
           if f.get("light_view") in task.static else
-          read_light_view(f["light_view"], **ro) if f.get("light_view") else None)
-    recv = flat(f["receiver"], True) if f.get("receiver") else None
-    ground = flat(f["onto"], False) if f.get("onto") else None
+          read_light_view(f["light_view"], **bare) if f.get("light_view") else None)
+    recv = flat(f["receiver"], True, ro if f["receiver"] == f.get("onto") else bare) if f.get("receiver") else None
+    ground = flat(f["onto"], False, ro) if f.get("onto") else None
     return casters, lv, recv, ground
 
 
