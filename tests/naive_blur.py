@@ -217,3 +217,66 @@ def disc_alpha(h, w, cx, cy, r, ss=4):
     xs = (np.arange(w)[:, None] + off[None, :]).reshape(-1)
     inside = ((xs[None, :] - cx) ** 2 + (ys[:, None] - cy) ** 2) <= r * r
     return inside.reshape(h, ss, w, ss).mean(axis=(1, 3))
+
+
+def _pad_channel(layer: Layer, name: str, win: Window):
+    """Layer's channel on ``win`` (float64; None when the layer lacks it; 0 outside its window)."""
+    if layer is None or name not in layer.extra:
+        return None
+    out = np.zeros(win.shape)
+    inter = layer.data_window.intersect(win)
+    if not inter.is_empty:
+        out[inter.slices_in(win)] = layer.extra[name][inter.slices_in(layer.data_window)].astype(np.float64)
+    return out
+
+
+def accumulate_channel(layers, weights, times, centre, name, kind, alpha=None, static=None, static_op="over"):
+    """One channel beyond the beauty through sub-frame accumulation, from the rules (docs/channels.md):
+    colour-like as :func:`accumulate` does RGB, each sub-frame composited with the static layer
+    (``alpha``: the name of the channel's own alpha, else the beauty's A); data: the value of the
+    sub-frame nearest ``centre`` (earlier on ties) with alpha there and a value, the static layer's
+    where it is nearer (depth), where no sub-frame gives one (over) or where it has alpha (under).
+    0 where nothing gives a data value."""
+    win = union_window([layer.data_window for layer in layers] + ([static.data_window] if static else []))
+    subs = [pad(layer, win) for layer in layers]
+    chans = [_pad_channel(layer, name, win) for layer in layers]
+    alphas = [_pad_channel(layer, alpha, win) if alpha else rgba[..., 3]
+              for layer, (rgba, _) in zip(layers, subs, strict=True)]
+    srgba, sz = pad(static, win) if static else (None, None)
+    sc = _pad_channel(static, name, win) if static else None
+    sa = (_pad_channel(static, alpha, win) if alpha else srgba[..., 3]) if static else None
+    order = sorted(range(len(layers)), key=lambda i: (abs(times[i] - centre), i))
+    H, W = win.shape
+    out = np.zeros((H, W))
+    for y in range(H):
+        for x in range(W):
+            if kind == "data":
+                got = None
+                for i in order:
+                    rgba, z = subs[i]
+                    if weights[i] > 0 and not np.isnan(rgba[y, x]).any() and alphas[i][y, x] != 0 \
+                            and chans[i] is not None:
+                        got, gz = chans[i][y, x], z[y, x]
+                        break
+                if sc is not None and sa[y, x] != 0:
+                    if static_op == "zmin" and (got is None or sz[y, x] < gz) or \
+                            static_op == "over" and got is None or static_op == "under":
+                        got = sc[y, x]
+                out[y, x] = 0.0 if got is None else got
+                continue
+            total, wsum = 0.0, 0.0
+            for i, ((rgba, z), w) in enumerate(zip(subs, weights, strict=True)):
+                if np.isnan(rgba[y, x]).any():
+                    continue
+                c = 0.0 if chans[i] is None else chans[i][y, x]
+                a = alphas[i][y, x]
+                if static is not None:
+                    s = 0.0 if sc is None else sc[y, x]
+                    if static_op == "over" or static_op == "zmin" and z[y, x] <= sz[y, x]:
+                        c = c + (1 - a) * s
+                    else:
+                        c = s + (1 - sa[y, x]) * c
+                total += w * c
+                wsum += w
+            out[y, x] = total / wsum if wsum > 0 else np.nan
+    return out, win

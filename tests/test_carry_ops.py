@@ -203,3 +203,142 @@ def test_shadow_onto_beachball_keeps_all_20_channels(tmp_path):
             np.testing.assert_array_equal(got.extra[n][alone], ref[alone], err_msg=n)
         else:  # a shadow too faint to change the half RGB may still darken a channel by an ulp
             np.testing.assert_allclose(got.extra[n][alone], ref[alone], atol=1e-3, err_msg=n)
+
+
+# --------------------------------------------------------------------------- blur: sub-frame accumulation
+
+def _blur_extras(layer, rng, own_alpha=False, drop=()):
+    """Channels on a sub-frame: diffuse.R (colour, premultiplied by the beauty A or its own
+    diffuse.A), copy.R (= R), N.x and id (data)."""
+    h, w = layer.shape
+    a = layer.rgba[..., 3].astype(np.float32)
+    extra = {"copy.R": layer.rgba[..., 0].astype(np.float32),
+             "N.x": rng.integers(1, 99, (h, w)).astype(np.float32),
+             "id": rng.integers(1, 99, (h, w)).astype(np.uint32)}
+    if own_alpha:
+        extra["diffuse.A"] = (a * rng.random((h, w))).astype(np.float32)
+        extra["diffuse.R"] = (extra["diffuse.A"] * rng.random((h, w))).astype(np.float32)
+    else:
+        extra["diffuse.R"] = (a * rng.random((h, w))).astype(np.float32)
+    for n in drop:
+        extra.pop(n)
+    types = {**{c: "float" for c in "RGBA"}, "Z": "float", "id": "uint",
+             **{n: "float" for n in extra if n != "id"}}
+    return replace(layer, extra=extra, channel_types=types)
+
+
+def _subframe_case(tmp_path, seed, n=5, static=False, own_alpha=False):
+    from test_blur import random_layer, random_windows
+    from rgbaz.io.exr import write_layer
+
+    rng = np.random.default_rng(seed)
+    layers = [_blur_extras(random_layer(rng, w), rng, own_alpha=own_alpha, drop=("N.x",) if k == 1 else ())
+              for k, w in enumerate(random_windows(rng, n))]
+    files = []
+    for k, L in enumerate(layers):
+        files.append(str(tmp_path / f"sub.{k + 1:04d}.exr"))
+        write_layer(L, files[-1])
+    sfile = None
+    if static:
+        s = random_layer(rng, Window(-3, -2, 31, 23))
+        s = _blur_extras(s, rng, own_alpha=own_alpha, drop=("id",))
+        s.extra["spec.R"] = (s.rgba[..., 3] * 0.5).astype(np.float32)  # only the static layer has it
+        s.channel_types["spec.R"] = "float"
+        sfile = str(tmp_path / "static.exr")
+        write_layer(s, sfile)
+    return files, sfile
+
+
+@pytest.mark.parametrize("shape", ["box", "tent"])
+@pytest.mark.parametrize("static_op", [None, "over", "under", "zmin"])
+def test_subframe_channels_against_naive(tmp_path, shape, static_op):
+    import naive_blur as nb
+    from rgbaz.core.channels import ChannelRules
+    from rgbaz.io.exr import read_layer
+    from rgbaz.ops.blur import Shutter, blur_subframes
+
+    files, sfile = _subframe_case(tmp_path, 3 + len(shape), static=static_op is not None,
+                                  own_alpha=static_op in (None, "over"))
+    rules = dict(channels=ChannelRules())
+    shutter = Shutter(-0.5, 0.5, shape)
+    times = shutter.slice_times(len(files))
+    weights = shutter.weights(times)
+    res = blur_subframes(files, shutter=shutter, static=sfile, static_op=static_op or "auto",
+                         read_options=rules, analyse=False)
+    out = res.layer
+    layers = [read_layer(f, **rules) for f in files]
+    static = read_layer(sfile, **rules) if sfile else None
+    names = {"copy.R", "diffuse.R", "N.x", "id"} | ({"spec.R"} if static else set()) | \
+        ({"diffuse.A"} if "diffuse.A" in layers[0].extra else set())
+    assert set(out.extra) == names
+    assert out.kinds["N.x"] == out.kinds["id"] == "data" and out.kinds["diffuse.R"] == "colour"
+    assert out.channel_types["id"] == "uint" and out.extra["id"].dtype == np.uint32
+    for n in names:
+        alpha = "diffuse.A" if n.startswith("diffuse.") and "diffuse.A" in names else None
+        want, win = nb.accumulate_channel(layers, weights, times, shutter.centre, n, out.kinds[n], alpha=alpha,
+                                          static=static, static_op=static_op or "over")
+        assert out.data_window == win
+        if out.kinds[n] == "data":
+            np.testing.assert_array_equal(out.extra[n].astype(np.float64), want, err_msg=n)
+        else:
+            np.testing.assert_allclose(out.extra[n], want, rtol=1e-5, atol=1e-6, err_msg=n)
+    # a copy of R blurs as R (the same weights, the same static layer, the same NaN rule)
+    np.testing.assert_allclose(out.extra["copy.R"], out.rgba[..., 0], rtol=1e-5, atol=1e-6)
+
+
+def test_subframe_nan_colour_is_left_out_of_the_channels_too(tmp_path):
+    from test_blur import random_layer
+    from rgbaz.core.channels import ChannelRules
+    from rgbaz.io.exr import write_layer
+    from rgbaz.ops.blur import blur_subframes
+
+    rng = np.random.default_rng(9)
+    w = Window(0, 0, 7, 5)
+    layers = [_blur_extras(random_layer(rng, w, nan=6 if k == 2 else 0), rng) for k in range(4)]
+    files = []
+    for k, L in enumerate(layers):
+        files.append(str(tmp_path / f"n.{k}.exr"))
+        write_layer(L, files[-1])
+    out = blur_subframes(files, read_options=dict(channels=ChannelRules()), analyse=False).layer
+    np.testing.assert_allclose(out.extra["copy.R"], out.rgba[..., 0], rtol=1e-5, atol=1e-6)
+    # the centre of a 4-sub-frame box shutter is between sub-frames 1 and 2: 1 first, then 2
+    a = [L.rgba[..., 3] for L in layers]
+    bad2 = np.isnan(layers[2].rgba).any(axis=-1)
+    want = np.where(a[1] != 0, layers[1].extra["N.x"],
+                    np.where((a[2] != 0) & ~bad2, layers[2].extra["N.x"],
+                             np.where(a[0] != 0, layers[0].extra["N.x"],
+                                      np.where(a[3] != 0, layers[3].extra["N.x"], 0))))
+    np.testing.assert_array_equal(out.extra["N.x"], want)
+
+
+@beach
+@pytest.mark.slow
+def test_cli_blur_beachball_keeps_all_20_channels(tmp_path):
+    from conftest import run_rgbaz
+    from rgbaz.core.channels import ChannelRules
+    from rgbaz.core.model import pad_array
+    from rgbaz.io.exr import read_layer
+
+    files = [str(BEACH / f"singlepart.000{i}.exr") for i in (1, 2, 3, 4)]
+    out = tmp_path / "blur.exr"
+    p = run_rgbaz("blur", *files, "--no-strobe-check", "-o", out, timeout=600)
+    assert p.returncode == 0, p.stderr
+    got = read_layer(str(out), channels=ChannelRules())
+    subs = [read_layer(f, channels=ChannelRules()) for f in files]
+    assert set(got.extra) == set(subs[0].extra) and len(got.extra) + 5 == 20
+    win = got.data_window
+
+    def on(layer, n):
+        return pad_array(layer.extra[n].astype(np.float64), layer.data_window, win, 0.0)
+
+    # colour-like (the left view, with left.A): the mean, as RGB with a box shutter
+    want = sum(on(s, "left.R") for s in subs) / 4
+    np.testing.assert_allclose(got.extra["left.R"], want, atol=2e-3)
+    # data: never averaged; the centre of 4 sub-frames lies between the second and third: the second
+    a1 = pad_array(subs[1].rgba[..., 3].astype(np.float32), subs[1].data_window, win, 0.0)
+    seen = a1 != 0
+    assert seen.sum() > 1000
+    np.testing.assert_array_equal(got.extra["forward.right.u"][seen], on(subs[1], "forward.right.u")[seen])
+    p = run_rgbaz("blur", *files, "--no-strobe-check", "--channels", "none", "-o", tmp_path / "bare.exr")
+    assert p.returncode == 0, p.stderr
+    assert not read_layer(str(tmp_path / "bare.exr"), channels=ChannelRules()).extra

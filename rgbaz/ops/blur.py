@@ -54,6 +54,7 @@ from ..kernels.aot import kernels
 from ..kernels.codes import HALF_TO_FLOAT
 from ..core.limits import check_union, check_window
 from ..core.model import Layer, Window
+from .carry_blur import SubframeCarry
 
 #: shutter weight shapes (``--shutter``)
 SHAPES = ("box", "tent", "gaussian")
@@ -384,6 +385,7 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
     if plan.static is not None:
         static_layer, srgba, sz = _read_static(static, union, op, read_options)
     accumulator = _Accumulator(union, op == "zmin", srgba, sz)
+    carry = SubframeCarry(union, shutter.centre, static_layer, op == "zmin")  # the channels beyond the beauty
     analyser = (StrobeAnalyser(shutter.length, alpha_threshold=alpha_threshold)
                 if analyse and len(used) > 1 else None)
     attributes = {}
@@ -396,6 +398,7 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
         dw = layer.data_window
         if not dw.is_empty:
             nans = accumulator.add(layer, float(weights[i]), plan.all_z)
+            carry.add(layer, float(weights[i]), float(times[i]))
             if nans:
                 nan_total += nans
                 warnings.append(_nan_warning(hdr.spec, nans, "accumulation"))
@@ -408,7 +411,9 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
             progress(k + 1, len(used))
 
     out = accumulator.finish()
-    if static_layer is not None and op in ("over", "under"):
+    joined = op if static_layer is not None and op in ("over", "under") else None
+    moving = out.copy() if joined and carry.active else None  # _with_static composites in place
+    if joined:
         out = _with_static(out, srgba, op)
     z_out = None
     if plan.all_z:
@@ -420,6 +425,7 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
         channel_types["Z"] = "float"
     layer = Layer(rgba=out.astype(plan.dtype), z=z_out, data_window=union, display_window=display,
                   channel_types=channel_types, attributes=attributes, name="blur")
+    layer = carry.finish(layer, moving, accumulator.missing, joined)
     notes: list[str] = []
     details: list[str] = []
     analysis = None
