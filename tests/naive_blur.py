@@ -280,3 +280,44 @@ def accumulate_channel(layers, weights, times, centre, name, kind, alpha=None, s
                 wsum += w
             out[y, x] = total / wsum if wsum > 0 else np.nan
     return out, win
+
+
+def vector_front_value(layer: Layer, u, v, times, weights, name, win: Window, alpha=None, static=None,
+                       static_op="over"):
+    """A data channel through vector blur, from the rule (docs/channels.md): per pixel of ``win`` the
+    value of the front-most footprint landing on it (each non-empty source pixel with alpha, its unit
+    box moved to p + t (u, v), at every time with weight; smallest Z, then earlier time, then lower
+    source index); the static layer's where it is strictly nearer (zmin) or where nothing lands
+    (over), if it has alpha there.  0 where nothing gives a value."""
+    src = layer.data_window
+    rgba = layer.rgba.astype(np.float64)
+    a = layer.extra[alpha] if alpha else rgba[..., 3]
+    z = layer.z.astype(np.float64) if layer.z is not None else -np.hypot(u, v)
+    best = {}
+    h, w = src.shape
+    for k, (t, wt) in enumerate(zip(times, weights, strict=True)):
+        if wt == 0:
+            continue
+        for i in range(h):
+            for j in range(w):
+                if not np.any(rgba[i, j] != 0) or a[i, j] == 0:
+                    continue
+                fy, fx = src.y0 + i + t * v[i, j], src.x0 + j + t * u[i, j]
+                for (ty, tx), area in footprint(fy, fx):
+                    if area > 0 and win.y0 <= ty <= win.y1 and win.x0 <= tx <= win.x1:
+                        key = (z[i, j], k, i * w + j)
+                        if (ty, tx) not in best or key < best[(ty, tx)][0]:
+                            best[(ty, tx)] = (key, layer.extra[name][i, j])
+    out = np.zeros(win.shape)
+    for y in range(win.y0, win.y1 + 1):
+        for x in range(win.x0, win.x1 + 1):
+            got = best.get((y, x))
+            if static is not None and name in static.extra:
+                sw = static.data_window
+                if sw.y0 <= y <= sw.y1 and sw.x0 <= x <= sw.x1:
+                    si, sj = y - sw.y0, x - sw.x0
+                    sa = static.extra[alpha][si, sj] if alpha else static.rgba[si, sj, 3]
+                    if sa != 0 and (got is None or static_op == "zmin" and static.z[si, sj] < got[0][0]):
+                        got = (None, static.extra[name][si, sj])
+            out[y - win.y0, x - win.x0] = 0.0 if got is None else got[1]
+    return out

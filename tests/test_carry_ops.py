@@ -342,3 +342,123 @@ def test_cli_blur_beachball_keeps_all_20_channels(tmp_path):
     p = run_rgbaz("blur", *files, "--no-strobe-check", "--channels", "none", "-o", tmp_path / "bare.exr")
     assert p.returncode == 0, p.stderr
     assert not read_layer(str(tmp_path / "bare.exr"), channels=ChannelRules()).extra
+
+
+# --------------------------------------------------------------------------- blur: vector blur
+
+def _vector_case(seed, static_mode=0, own_alpha=False):
+    from rgbaz.core.model import Layer
+
+    rng = np.random.default_rng(seed)
+    win = Window(int(rng.integers(0, 5)), int(rng.integers(0, 5)), 0, 0)
+    win = Window(win.x0, win.y0, win.x0 + int(rng.integers(2, 9)), win.y0 + int(rng.integers(2, 7)))
+    h, w = win.shape
+    a = rng.choice([0.0, 0.5, 1.0], size=(h, w))
+    rgba = np.concatenate([rng.random((h, w, 3)) * a[..., None], a[..., None]], -1).astype(np.float32)
+    z = rng.choice([1.0, 2.0, 3.0], size=(h, w)).astype(np.float32)  # ties exercise the stable order
+    u = (rng.random((h, w)) * 8 - 4).astype(np.float32)
+    v = (rng.random((h, w)) * 6 - 3).astype(np.float32)
+    extra = {"copy.R": rgba[..., 0].copy(), "copy.A": rgba[..., 3].copy(),
+             "N.x": rng.integers(1, 99, (h, w)).astype(np.float32)}
+    kinds = {"copy.R": "colour", "copy.A": "colour", "N.x": "data"}
+    if own_alpha:
+        extra["diffuse.A"] = (a * rng.random((h, w))).astype(np.float32)
+        extra["diffuse.R"] = (extra["diffuse.A"] * rng.random((h, w))).astype(np.float32)
+        kinds.update({"diffuse.A": "colour", "diffuse.R": "colour"})
+    display = Window(0, 0, 31, 23)
+    layer = Layer(rgba=rgba, z=z, data_window=win, display_window=display, extra=extra, kinds=kinds)
+    static = None
+    if static_mode:
+        sw = Window(0, 0, 12, 10)
+        sa = rng.random(sw.shape).astype(np.float32)
+        srgba = np.concatenate([0.5 * sa[..., None].repeat(3, -1), sa[..., None]], -1).astype(np.float32)
+        static = Layer(rgba=srgba, z=rng.choice([1.5, 2.5], size=sw.shape).astype(np.float32),
+                       data_window=sw, display_window=display,
+                       extra={"copy.R": srgba[..., 0].copy(), "copy.A": srgba[..., 3].copy(),
+                              "N.x": rng.integers(100, 199, sw.shape).astype(np.float32)},
+                       kinds={"copy.R": "colour", "copy.A": "colour", "N.x": "data"})
+    return layer, u, v, static
+
+
+def _vector_run(layer, u, v, static, static_op, samples, fill=True):
+    from rgbaz.ops.blur import Shutter, vector_blur
+    from rgbaz.ops.carry_blur import vector_carry
+
+    shutter = Shutter(-0.5, 0.5, "tent")
+    bare = replace(layer, extra={})
+    out, info = vector_blur(bare, u, v, shutter=shutter, samples=samples, static=static, static_op=static_op,
+                            fill_holes=fill)
+
+    def run(p, sp):
+        return vector_blur(p, u, v, shutter=shutter, samples=samples, static=sp, static_op=static_op,
+                           fill_holes=fill)[0]
+
+    times = shutter.slice_times(samples)
+    weights = shutter.weights(times)
+    return vector_carry(layer, u, v, out, run, times=times, weights=weights, static=static,
+                        static_op=info["static_op"]), times, weights
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2 ** 31), samples=st.integers(1, 6), static_mode=st.sampled_from([0, 1, 2]),
+       fill=st.booleans())
+def test_vector_blur_channels_against_naive(seed, samples, static_mode, fill):
+    import naive_blur as nb
+
+    layer, u, v, static = _vector_case(seed, static_mode, own_alpha=static_mode == 0)
+    op = "zmin" if static_mode == 2 else "over"
+    out, times, weights = _vector_run(layer, u, v, static, op, samples, fill=fill)
+    # colour-like: a copy of R and of A are smeared exactly as R and A (the same kernel, the same weights)
+    np.testing.assert_array_equal(out.extra["copy.R"], out.rgba[..., 0].astype(np.float32))
+    np.testing.assert_array_equal(out.extra["copy.A"], out.rgba[..., 3].astype(np.float32))
+    # data: the front-most footprint's value, never a blend
+    want = nb.vector_front_value(layer, u, v, times, weights, "N.x", out.data_window, static=static, static_op=op)
+    np.testing.assert_array_equal(out.extra["N.x"], want.astype(np.float32))
+    if static_mode == 0:  # a channel with its own alpha smears as RGB would with that alpha
+        from rgbaz.core.model import Layer
+        from rgbaz.ops.blur import Shutter, vector_blur
+
+        own = layer.extra["diffuse.A"]
+        ne = np.any(layer.rgba != 0, axis=-1)
+        proxy = np.stack([layer.extra["diffuse.R"], np.zeros_like(own), ne.astype(np.float32), own], -1)
+        proxy[~ne] = 0
+        proxy[..., 2] = ne
+        ref, _ = vector_blur(Layer(rgba=proxy, z=layer.z, data_window=layer.data_window,
+                                   display_window=layer.display_window), u, v,
+                             shutter=Shutter(-0.5, 0.5, "tent"), samples=samples, fill_holes=fill)
+        np.testing.assert_array_equal(out.extra["diffuse.R"], ref.rgba[..., 0])
+        np.testing.assert_array_equal(out.extra["diffuse.A"], ref.rgba[..., 3])
+
+
+def test_zero_vectors_leave_every_channel_unchanged():
+    layer, u, v, _ = _vector_case(5)
+    out, _, _ = _vector_run(layer, 0 * u, 0 * v, None, "over", 4)
+    assert out.data_window == layer.data_window
+    for n in layer.extra:
+        want = layer.extra[n]
+        if out.kinds[n] == "data":  # where nothing covers the pixel there is no value
+            want = np.where(layer.rgba[..., 3] != 0, want, 0)
+        np.testing.assert_allclose(out.extra[n], want, atol=1e-6, err_msg=n)
+
+
+@beach
+@pytest.mark.slow
+def test_cli_vector_blur_beachball_keeps_all_20_channels(tmp_path):
+    from conftest import run_rgbaz
+    from rgbaz.core.channels import ChannelRules
+    from rgbaz.io.exr import read_layer
+
+    src = str(BEACH / "singlepart.0001.exr")
+    out = tmp_path / "vb.exr"
+    p = run_rgbaz("blur", "--vectors", "forward.right", "--samples", "4", src, "-o", out, timeout=600)
+    assert p.returncode == 0, p.stderr
+    got = read_layer(str(out), channels=ChannelRules())
+    s = read_layer(src, channels=ChannelRules())
+    assert set(got.extra) == set(s.extra) and len(got.extra) + 5 == 20
+    for n in ("disparityL.x", "forward.right.u", "left.Z"):  # data: values of the frame, never blends
+        vals = set(np.unique(got.extra[n]).tolist())
+        assert vals <= set(np.unique(s.extra[n]).tolist()) | {0.0, math.inf}, n
+    p = run_rgbaz("blur", "--vectors", "forward.right", "--samples", "4", src, "--channels", "none",
+                  "-o", tmp_path / "bare.exr", timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert not read_layer(str(tmp_path / "bare.exr"), channels=ChannelRules()).extra

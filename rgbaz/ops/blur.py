@@ -54,7 +54,7 @@ from ..kernels.aot import kernels
 from ..kernels.codes import HALF_TO_FLOAT
 from ..core.limits import check_union, check_window
 from ..core.model import Layer, Window
-from .carry_blur import SubframeCarry
+from .carry_blur import SubframeCarry, vector_carry
 
 #: shutter weight shapes (``--shutter``)
 SHAPES = ("box", "tent", "gaussian")
@@ -609,10 +609,22 @@ def blur_vectors(spec: str, vectors: str = "motion", *, shutter: Shutter | None 
         warnings.append(_nan_warning(spec, int(bad_col.sum()), "vector blur (treated as empty)"))
         rgba = np.where(bad_col[..., None], 0, rgba).astype(layer.rgba.dtype)
     from dataclasses import replace
-    layer = replace(layer, rgba=rgba, extra={})
+    rules = read_options.get("channels")  # the channels it carries (the vectors too, unless the rules say not)
+    full = replace(layer, rgba=rgba, extra={n: c for n, c in layer.extra.items()
+                                            if rules is not None and rules.carries(n)})
+    layer = replace(full, extra={})
     static_layer = read_layer(static, **read_options) if static else None
     out, info = vector_blur(layer, u, v, shutter=shutter, samples=samples, static=static_layer,
                             static_op=static_op, fill_holes=fill_holes, edges=edges, progress=progress)
+    if full.extra or (static_layer is not None and static_layer.extra):
+        def run(proxy, static_proxy):  # the same blur of a layer holding channels in its colour slots
+            return vector_blur(proxy, u, v, shutter=shutter, samples=samples, static=static_proxy,
+                               static_op=static_op, fill_holes=fill_holes, edges=edges)[0]
+
+        sh = shutter or Shutter()
+        times = sh.slice_times(samples)
+        out = vector_carry(full, u, v, out, run, times=times, weights=sh.weights(times), static=static_layer,
+                           static_op=info["static_op"])
     details = [f"vector blur: {samples} samples are up to {info['max_step_px']:.2f} px apart at the fastest "
                f"pixel; {info['smooth_samples']} samples give 1-pixel steps"]
     return BlurResult(out, warnings, [], details, None, info)

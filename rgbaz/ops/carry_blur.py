@@ -34,7 +34,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..core.channels import DATA_KIND
-from ..core.model import Layer, Window
+from ..core.model import Layer, Window, pad_array
 from .carry import _empty_out, _Inputs, carry_over, kind_of, out_type
 
 
@@ -189,3 +189,134 @@ class SubframeCarry:
         for n in values:
             result.channel_types[n] = types[n]
         return result
+
+
+# --------------------------------------------------------------------------- vector blur
+
+def _proxy(layer: Layer, names, alpha: np.ndarray, nonempty: np.ndarray) -> Layer:
+    """A layer that the vector-blur kernels treat exactly as ``layer`` (the same empty pixels, alpha,
+    depth) and that holds ``names`` (one or two channels) in R and G: B marks the non-empty pixels."""
+    shape = layer.data_window.shape
+    rgba = np.zeros(shape + (4,), np.float32)
+    for j, n in enumerate(names):
+        c = layer.extra.get(n)
+        if c is not None:
+            rgba[..., j] = c
+    rgba[..., 3] = alpha
+    rgba[~nonempty] = 0  # a value where the beauty is empty would make the proxy non-empty there
+    rgba[..., 2] = nonempty
+    return Layer(rgba=rgba, z=layer.z, data_window=layer.data_window, display_window=layer.display_window,
+                 name=layer.name)
+
+
+def _nonempty(layer: Layer) -> np.ndarray:
+    return np.any(np.asarray(layer.rgba) != 0, axis=-1)
+
+
+def vector_carry(layer: Layer, u: np.ndarray, v: np.ndarray, result: Layer, run, *, times, weights,
+                 static: Layer | None = None, static_op: str | None = None) -> Layer:
+    """The extra channels of ``layer`` (and ``static``) onto :func:`rgbaz.ops.blur.vector_blur`'s
+    ``result`` (module text).  ``run(layer, static)`` is that vector blur with the same vectors,
+    shutter, samples and options; ``static_op`` the one it used (``over`` or ``zmin``)."""
+    layers = [layer] + ([static] if static is not None else [])
+    if not any(L.extra for L in layers):
+        return result
+    names = []
+    for L in layers:
+        names += [n for n in L.extra if n not in names]
+    out_w = result.data_window
+    inp = _Inputs([layer], layer.data_window)
+    sinp = _Inputs([static], static.data_window) if static is not None else None
+    ne = _nonempty(layer)
+    sne = _nonempty(static) if static is not None else None
+    values = {}
+    batches: dict = {}
+    for n in names:
+        if kind_of(n, layers) != DATA_KIND:
+            key = (id(inp.alpha(0, n)), id(sinp.alpha(0, n)) if sinp is not None else None)
+            batches.setdefault(key, []).append(n)
+    for group in batches.values():
+        for i in range(0, len(group), 2):
+            pair = group[i:i + 2]
+            p = _proxy(layer, pair, inp.alpha(0, pair[0]), ne)
+            sp = _proxy(static, pair, sinp.alpha(0, pair[0]), sne) if static is not None else None
+            got = run(p, sp)
+            assert got.data_window == out_w  # the same empty pixels and vectors: the same window
+            for j, n in enumerate(pair):
+                values[n] = np.asarray(got.rgba[..., j], np.float32)
+    data = [n for n in names if n not in values]
+    if data:
+        values.update(_front_footprints(layer, u, v, out_w, data, inp, ne, times, weights, layers,
+                                        static, sinp, static_op))
+    result.extra = {n: values[n] for n in names}
+    result.kinds = {n: kind_of(n, layers) for n in names}
+    for n in names:
+        result.channel_types[n] = out_type(n, layers)
+    return result
+
+
+def _front_footprints(layer, u, v, out_w: Window, data, inp, ne, times, weights, layers, static, sinp, static_op):
+    """Data channels through vector blur: per output pixel the value of the front-most footprint that
+    lands on it (the unit box moved to ``p + t (u, v)``, overlapping the pixel; smallest Z, then the
+    earlier time sample, then the lower source pixel), over the time samples with non-zero weight."""
+    src = layer.data_window
+    h, w = src.shape
+    H, W = out_w.shape
+    z = layer.z if layer.z is not None else -np.hypot(u, v)  # the kernel's: faster = nearer
+    z = np.asarray(z, np.float64).ravel()
+    iy, ix = np.divmod(np.arange(h * w), w)
+    oy, ox = src.y0 - out_w.y0, src.x0 - out_w.x0
+    uu, vv = np.asarray(u, np.float64).ravel(), np.asarray(v, np.float64).ravel()
+    out = {}
+    alphas: dict = {}
+    for n in data:
+        a = inp.alpha(0, n)
+        alphas.setdefault(id(a), (a, []))[1].append(n)
+    for a, names in alphas.values():
+        live = (ne & (a != 0)).ravel()
+        best_z = np.full(H * W, np.inf)
+        best_src = np.full(H * W, -1, np.int64)
+        for t, wt in zip(times, weights, strict=True):
+            if wt == 0:
+                continue
+            fy = iy + oy + t * vv
+            fx = ix + ox + t * uu
+            ok = live & np.isfinite(fy) & np.isfinite(fx)
+            y0, x0 = np.floor(fy), np.floor(fx)
+            dy, dx = fy - y0, fx - x0
+            tg, zz, ss = [], [], []
+            for k in range(4):
+                ty, tx = y0 + (k >> 1), x0 + (k & 1)
+                wk = (dy if k >> 1 else 1 - dy) * (dx if k & 1 else 1 - dx)
+                m = ok & (wk > 0) & (ty >= 0) & (tx >= 0) & (ty < H) & (tx < W)
+                tg.append((ty[m] * W + tx[m]).astype(np.int64))
+                zz.append(z[m])
+                ss.append(np.flatnonzero(m))
+            tg, zz, ss = np.concatenate(tg), np.concatenate(zz), np.concatenate(ss)
+            if not tg.size:
+                continue
+            order = np.lexsort((ss, zz, tg))
+            first_t, first = np.unique(tg[order], return_index=True)
+            fz, fs = zz[order][first], ss[order][first]
+            better = fz < best_z[first_t]  # strict: an earlier time sample keeps a tie
+            best_z[first_t[better]] = fz[better]
+            best_src[first_t[better]] = fs[better]
+        for n in names:
+            vals = _empty_out(n, layers, (H * W,))
+            c = layer.extra.get(n)
+            got = best_src >= 0 if c is not None else np.zeros(H * W, bool)  # a static-only channel
+            if c is not None:
+                vals[got] = np.asarray(c).ravel()[best_src[got]]
+            out[n] = (vals.reshape(H, W), got.reshape(H, W), best_z.reshape(H, W))
+    for n, (vals, got, best_z) in out.items():
+        if static is not None and n in static.extra:
+            sw = static.data_window
+            c = pad_array(static.extra[n], sw, out_w, 0)
+            sa = pad_array(sinp.alpha(0, n), sw, out_w, 0) != 0
+            if static_op == "zmin":
+                sz = pad_array(static.z, sw, out_w, np.inf)
+                win = sa & (~got | (sz < best_z))  # a footprint wins a tie, as in the kernel
+            else:
+                win = sa & ~got
+            np.copyto(vals, c, where=win, casting="unsafe")
+    return {n: o[0] for n, o in out.items()}
