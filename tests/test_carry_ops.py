@@ -462,3 +462,30 @@ def test_cli_vector_blur_beachball_keeps_all_20_channels(tmp_path):
                   "-o", tmp_path / "bare.exr", timeout=600)
     assert p.returncode == 0, p.stderr
     assert not read_layer(str(tmp_path / "bare.exr"), channels=ChannelRules()).extra
+
+
+def test_cli_deep_merge_keeps_data_channels_unblended(tmp_path):
+    from conftest import run_rgbaz
+    from rgbaz.core.channels import ChannelRules
+    from rgbaz.io import read_deep, write_deep
+
+    # two fog slabs overlapping in [2, 3] on one pixel, each with a normal and a light AOV
+    a = make_deep([[(1.0, 3.0, (0.2, 0.2, 0.2), 0.5)], [(1.0, 1.0, (0.1, 0.1, 0.1), 0.5)]], Window(0, 0, 1, 0))
+    b = make_deep([[(2.0, 4.0, (0.1, 0.1, 0.1), 0.4)], [(1.0, 1.0, (0.3, 0.0, 0.0), 0.5)]], Window(0, 0, 1, 0))
+    a = replace(a, extra={"N.x": np.array([5.0, 1.0], np.float32), "diffuse.R": np.array([.2, .1], np.float32)},
+                channel_types={**a.channel_types, "N.x": "float", "diffuse.R": "float"})
+    b = replace(b, extra={"N.x": np.array([7.0, 2.0], np.float32), "diffuse.R": np.array([.1, .3], np.float32)},
+                channel_types={**b.channel_types, "N.x": "float", "diffuse.R": "float"})
+    pa, pb, out = tmp_path / "a.exr", tmp_path / "b.exr", tmp_path / "m.exr"
+    write_deep(a, str(pa))
+    write_deep(b, str(pb))
+    p = run_rgbaz("merge", pa, pb, "-o", out)
+    assert p.returncode == 0, p.stderr
+    m = read_deep(str(out), channels=ChannelRules())
+    assert m.kinds["N.x"] == "data"
+    # pixel 0: a's [1, 2], the merged [2, 3] (a first: a's normal), b's [3, 4]; pixel 1: coincident
+    # points, a first
+    assert m.extra["N.x"].tolist() == [5.0, 5.0, 7.0, 1.0]
+    ref = od.merge([read_deep(str(pa), channels=ChannelRules()), read_deep(str(pb), channels=ChannelRules())])
+    np.testing.assert_allclose(m.extra["diffuse.R"], ref.extra["diffuse.R"], rtol=1e-6)
+    assert 0.1 < m.extra["diffuse.R"][1] < 0.2 + 0.1  # colour-like: merged by the deep rules
