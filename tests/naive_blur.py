@@ -283,12 +283,13 @@ def accumulate_channel(layers, weights, times, centre, name, kind, alpha=None, s
 
 
 def vector_front_value(layer: Layer, u, v, times, weights, name, win: Window, alpha=None, static=None,
-                       static_op="over"):
+                       static_op="over", spacing: float = 0.0, edge_step: float = 1.0):
     """A data channel through vector blur, from the rule (docs/channels.md): per pixel of ``win`` the
     value of the front-most footprint landing on it (each non-empty source pixel with alpha, its unit
     box moved to p + t (u, v), at every time with weight; smallest Z, then earlier time, then lower
     source index); the static layer's where it is strictly nearer (zmin) or where nothing lands
-    (over), if it has alpha there.  0 where nothing gives a value."""
+    (over), if it has alpha there.  0 where nothing gives a value.  An edge pixel's footprint is its
+    covered part, as in :func:`vector_blur`."""
     src = layer.data_window
     rgba = layer.rgba.astype(np.float64)
     a = layer.extra[alpha] if alpha else rgba[..., 3]
@@ -303,7 +304,10 @@ def vector_front_value(layer: Layer, u, v, times, weights, name, win: Window, al
                 if not np.any(rgba[i, j] != 0) or a[i, j] == 0:
                     continue
                 fy, fx = src.y0 + i + t * v[i, j], src.x0 + j + t * u[i, j]
-                for (ty, tx), area in footprint(fy, fx):
+                step = math.hypot(u[i, j], v[i, j]) * spacing
+                plane = edge_plane(rgba[..., 3], i, j) if step <= edge_step else None
+                cells = footprint(fy, fx) if plane is None else edge_footprint(fy, fx, plane)
+                for (ty, tx), area in cells:
                     if area > 0 and win.y0 <= ty <= win.y1 and win.x0 <= tx <= win.x1:
                         key = (z[i, j], k, i * w + j)
                         if (ty, tx) not in best or key < best[(ty, tx)][0]:

@@ -380,23 +380,23 @@ def _vector_case(seed, static_mode=0, own_alpha=False):
     return layer, u, v, static
 
 
-def _vector_run(layer, u, v, static, static_op, samples, fill=True):
-    from rgbaz.ops.blur import Shutter, vector_blur
+def _vector_run(layer, u, v, static, static_op, samples, fill=True, edges=True):
+    from rgbaz.ops.blur import Shutter, _vector_blur, front_footprints
     from rgbaz.ops.carry_blur import vector_carry
 
     shutter = Shutter(-0.5, 0.5, "tent")
     bare = replace(layer, extra={})
-    out, info = vector_blur(bare, u, v, shutter=shutter, samples=samples, static=static, static_op=static_op,
-                            fill_holes=fill)
 
-    def run(p, sp):
-        return vector_blur(p, u, v, shutter=shutter, samples=samples, static=sp, static_op=static_op,
-                           fill_holes=fill)[0]
+    def run(proxies):
+        return _vector_blur(bare, u, v, shutter=shutter, samples=samples, static=static, static_op=static_op,
+                            fill_holes=fill, edges=edges, proxies=proxies)
+
+    def fronts(live, out_w):
+        return front_footprints(bare, u, v, live, out_w, shutter=shutter, samples=samples, edges=edges)
 
     times = shutter.slice_times(samples)
-    weights = shutter.weights(times)
-    return vector_carry(layer, u, v, out, run, times=times, weights=weights, static=static,
-                        static_op=info["static_op"]), times, weights
+    out, _ = vector_carry(layer, run, fronts, static=static)
+    return out, times, shutter.weights(times)
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -412,10 +412,15 @@ def test_vector_blur_channels_against_naive(seed, samples, static_mode, fill):
     np.testing.assert_array_equal(out.extra["copy.R"], out.rgba[..., 0].astype(np.float32))
     np.testing.assert_array_equal(out.extra["copy.A"], out.rgba[..., 3].astype(np.float32))
     # data: the front-most footprint's value, never a blend
-    want = nb.vector_front_value(layer, u, v, times, weights, "N.x", out.data_window, static=static, static_op=op)
+    want = nb.vector_front_value(layer, u, v, times, weights, "N.x", out.data_window, static=static, static_op=op,
+                                 spacing=1.0 / samples)
     np.testing.assert_array_equal(out.extra["N.x"], want.astype(np.float32))
-    if static_mode == 0:  # a channel with its own alpha smears as RGB would with that alpha
+    if static_mode == 0:
+        # a channel with its own alpha smears as RGB would with that alpha (and the same footprints: the
+        # beauty's edges decide them, so compare box footprints)
         from rgbaz.core.model import Layer
+
+        out, _, _ = _vector_run(layer, u, v, None, op, samples, fill=fill, edges=False)
         from rgbaz.ops.blur import Shutter, vector_blur
 
         own = layer.extra["diffuse.A"]
@@ -425,7 +430,7 @@ def test_vector_blur_channels_against_naive(seed, samples, static_mode, fill):
         proxy[..., 2] = ne
         ref, _ = vector_blur(Layer(rgba=proxy, z=layer.z, data_window=layer.data_window,
                                    display_window=layer.display_window), u, v,
-                             shutter=Shutter(-0.5, 0.5, "tent"), samples=samples, fill_holes=fill)
+                             shutter=Shutter(-0.5, 0.5, "tent"), samples=samples, fill_holes=fill, edges=False)
         np.testing.assert_array_equal(out.extra["diffuse.R"], ref.rgba[..., 0])
         np.testing.assert_array_equal(out.extra["diffuse.A"], ref.rgba[..., 3])
 

@@ -450,6 +450,14 @@ EDGE_STEP_PX = 1.0
 def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter | None = None,
                 samples: int = 16, static: Layer | None = None, static_op: str = "auto",
                 fill_holes: bool = True, edges: bool = True, progress=None) -> tuple[Layer, dict]:
+    out, info, _ = _vector_blur(layer, u, v, shutter=shutter, samples=samples, static=static, static_op=static_op,
+                                fill_holes=fill_holes, edges=edges, progress=progress)
+    return out, info
+
+
+def _vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter | None = None,
+                 samples: int = 16, static: Layer | None = None, static_op: str = "auto",
+                 fill_holes: bool = True, edges: bool = True, progress=None, proxies=()):
     """Blur ``layer`` along per-pixel motion ``(u, v)`` (pixels per frame, v down the rows).
 
     For each of ``samples`` times ``t`` (centres of equal slices of the
@@ -472,6 +480,11 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
     ``progress(done, total)`` is called after each time sample.
 
     Zero vectors give back the input: ``vector_blur(l, 0 * u, 0 * v)`` == ``l``.
+
+    ``proxies`` (:func:`_vector_blur`): pairs of layers (on ``layer``'s and ``static``'s windows) that
+    are empty exactly where ``layer`` and ``static`` are and hold other channels in their colour
+    slots; each is composited from the same footprints (one scatter pass per time sample for all),
+    and their float64 accumulations are returned after the layer and the facts.
     """
     from .align import pad_layer
 
@@ -536,21 +549,21 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
     scratch = np.zeros((H, 5), dtype=np.float64)
     oy, ox = src.y0 - out_w.y0, src.x0 - out_w.x0
     kb = kernels("blur")
-    planes = np.zeros((h, w, 4), dtype=np.float64)
-    # while a pixel steps more than EDGE_STEP_PX between samples, the uniform box's softer edge hides
-    # some of the strobing between the copies (measured on moving_disc: the edges lose at 8-32 samples
-    # of a 63 px motion, win from 64 on); below it the edge is where the frame says
-    fast = np.hypot(u, v) * (shutter.length / samples) > EDGE_STEP_PX
-    if edges and not fast.all():
-        kb.edge_planes(rgba, planes)
-        planes[fast] = (0.0, 0.0, 0.0, 1.0)
-    else:  # no pixel moves as an edge: the planes pass is not run
-        planes[..., 3] = 1.0
+    planes = _edge_planes(rgba, u, v, shutter, samples, edges)
+    extra = []  # the proxies' colour, static colour and accumulator (their Z is the layer's)
+    for p, sp in proxies:
+        ps = (np.ascontiguousarray(pad_layer(sp, out_w).rgba, dtype=np.float32) if sp is not None
+              else np.zeros((1, 1, 4), np.float32))
+        extra.append((np.ascontiguousarray(p.rgba, dtype=np.float32), ps, np.zeros((H, W, 4), np.float64)))
+    pz = np.full((H, W), np.inf, dtype=np.float32) if extra else None
     for k, (t, wt) in enumerate(zip(times, weights, strict=True)):
         if wt != 0:
             kb.bucket_samples(rgba, z, u, v, float(t), oy, ox, H, W, offsets, order, target, wts, cover, planes)
             kb.composite_slice(rgba, z, u, v, 1.0 if t >= 0 else -1.0, oy, ox, offsets, order, wts, cover,
                                float(wt), static_mode, srgba, sz, bool(fill_holes), acc, zacc, scratch, planes)
+            for prgba, psrgba, pacc in extra:
+                kb.composite_slice(prgba, z, u, v, 1.0 if t >= 0 else -1.0, oy, ox, offsets, order, wts, cover,
+                                   float(wt), static_mode, psrgba, sz, bool(fill_holes), pacc, pz, scratch, planes)
         if progress is not None:
             progress(k + 1, len(times))
     dtype = layer.rgba.dtype if static is None else _colour_dtype(
@@ -567,7 +580,67 @@ def vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter 
                 shutter=dict(open=shutter.open, close=shutter.close, shape=shutter.shape),
                 static_op=(op if static is not None else None), max_speed_px=speed,
                 max_step_px=step, smooth_samples=max(1, math.ceil(speed * shutter.length - 1e-9)))
-    return out, info
+    return out, info, [e[2] for e in extra]
+
+
+def _edge_planes(rgba: np.ndarray, u, v, shutter: Shutter, samples: int, edges: bool) -> np.ndarray:
+    """The edge planes of the source pixels that move as straight edges (:func:`vector_blur`)."""
+    h, w = rgba.shape[:2]
+    planes = np.zeros((h, w, 4), dtype=np.float64)
+    # while a pixel steps more than EDGE_STEP_PX between samples, the uniform box's softer edge hides
+    # some of the strobing between the copies (measured on moving_disc: the edges lose at 8-32 samples
+    # of a 63 px motion, win from 64 on); below it the edge is where the frame says
+    fast = np.hypot(u, v) * (shutter.length / samples) > EDGE_STEP_PX
+    if edges and not fast.all():
+        kernels("blur").edge_planes(rgba, planes)
+        planes[fast] = (0.0, 0.0, 0.0, 1.0)
+    else:  # no pixel moves as an edge: the planes pass is not run
+        planes[..., 3] = 1.0
+    return planes
+
+
+def front_footprints(layer: Layer, u: np.ndarray, v: np.ndarray, live: np.ndarray, out_w: Window, *,
+                     shutter: Shutter | None = None, samples: int = 16, edges: bool = True):
+    """Per pixel of ``out_w`` (flattened) the source index (row-major in ``layer``'s window; -1: none)
+    and the Z of the front-most footprint of a ``live`` source pixel that lands on it at any time
+    sample with non-zero weight: the footprints of :func:`vector_blur` (its scatter kernel, edge
+    planes and depth order: smallest Z, then the lower source index), the earlier time sample on a
+    tie.  What a data channel takes (:func:`rgbaz.ops.carry_blur.vector_carry`)."""
+    shutter = shutter or Shutter()
+    times = shutter.slice_times(samples)
+    weights = shutter.weights(times)
+    rgba = np.ascontiguousarray(layer.rgba, dtype=np.float32)
+    u = np.ascontiguousarray(u, dtype=np.float32)
+    v = np.ascontiguousarray(v, dtype=np.float32)
+    z = layer.z if layer.z is not None else -np.hypot(u, v)
+    z = np.ascontiguousarray(z, dtype=np.float32)
+    planes = _edge_planes(rgba, u, v, shutter, samples, edges)
+    only = np.ascontiguousarray(np.where(live[..., None], rgba, np.float32(0)))  # the others as empty
+    src = layer.data_window
+    H, W = out_w.shape
+    h, w = src.shape
+    offsets = np.zeros(H * W + 1, dtype=np.int64)
+    entries = max(1, 4 * h * w)
+    order = np.zeros(entries, dtype=np.int64)
+    target = np.zeros(entries, dtype=np.int64)
+    wts = np.zeros(entries, dtype=np.float64)
+    cover = np.zeros(H * W, dtype=np.float64)
+    best_z = np.full(H * W, np.inf, np.float32)
+    best = np.full(H * W, -1, np.int64)
+    zflat = z.ravel()
+    kb = kernels("blur")
+    for t, wt in zip(times, weights, strict=True):
+        if wt == 0:
+            continue
+        kb.bucket_samples(only, z, u, v, float(t), src.y0 - out_w.y0, src.x0 - out_w.x0, H, W, offsets, order,
+                          target, wts, cover, planes)
+        p = np.flatnonzero(offsets[1:] > offsets[:-1])
+        s = order[offsets[p]] >> 2  # each bucket is sorted nearest first
+        zs = zflat[s]
+        better = zs < best_z[p]  # strict: an earlier time sample keeps a tie
+        best_z[p[better]] = zs[better]
+        best[p[better]] = s[better]
+    return best, best_z
 
 
 def blur_vectors(spec: str, vectors: str = "motion", *, shutter: Shutter | None = None, samples: int = 16,
@@ -614,17 +687,20 @@ def blur_vectors(spec: str, vectors: str = "motion", *, shutter: Shutter | None 
                                             if rules is not None and rules.carries(n)})
     layer = replace(full, extra={})
     static_layer = read_layer(static, **read_options) if static else None
-    out, info = vector_blur(layer, u, v, shutter=shutter, samples=samples, static=static_layer,
-                            static_op=static_op, fill_holes=fill_holes, edges=edges, progress=progress)
-    if full.extra or (static_layer is not None and static_layer.extra):
-        def run(proxy, static_proxy):  # the same blur of a layer holding channels in its colour slots
-            return vector_blur(proxy, u, v, shutter=shutter, samples=samples, static=static_proxy,
-                               static_op=static_op, fill_holes=fill_holes, edges=edges)[0]
+    carry = bool(full.extra or (static_layer is not None and static_layer.extra))
+    if not carry:
+        out, info = vector_blur(layer, u, v, shutter=shutter, samples=samples, static=static_layer,
+                                static_op=static_op, fill_holes=fill_holes, edges=edges, progress=progress)
+    else:
+        def run(proxies):  # the blur, and from the same footprints that of layers holding other channels
+            return _vector_blur(layer, u, v, shutter=shutter, samples=samples, static=static_layer,
+                                static_op=static_op, fill_holes=fill_holes, edges=edges, progress=progress,
+                                proxies=proxies)
 
-        sh = shutter or Shutter()
-        times = sh.slice_times(samples)
-        out = vector_carry(full, u, v, out, run, times=times, weights=sh.weights(times), static=static_layer,
-                           static_op=info["static_op"])
+        def fronts(live, out_w):
+            return front_footprints(layer, u, v, live, out_w, shutter=shutter, samples=samples, edges=edges)
+
+        out, info = vector_carry(full, run, fronts, static=static_layer)
     details = [f"vector blur: {samples} samples are up to {info['max_step_px']:.2f} px apart at the fastest "
                f"pixel; {info['smooth_samples']} samples give 1-pixel steps"]
     return BlurResult(out, warnings, [], details, None, info)

@@ -213,110 +213,76 @@ def _nonempty(layer: Layer) -> np.ndarray:
     return np.any(np.asarray(layer.rgba) != 0, axis=-1)
 
 
-def vector_carry(layer: Layer, u: np.ndarray, v: np.ndarray, result: Layer, run, *, times, weights,
-                 static: Layer | None = None, static_op: str | None = None) -> Layer:
-    """The extra channels of ``layer`` (and ``static``) onto :func:`rgbaz.ops.blur.vector_blur`'s
-    ``result`` (module text).  ``run(layer, static)`` is that vector blur with the same vectors,
-    shutter, samples and options; ``static_op`` the one it used (``over`` or ``zmin``)."""
+def vector_carry(layer: Layer, run, fronts, *, static: Layer | None = None) -> tuple[Layer, dict]:
+    """:func:`rgbaz.ops.blur.vector_blur` of ``layer`` with its extra channels (and ``static``'s;
+    module text).  ``run(proxies)`` is :func:`rgbaz.ops.blur._vector_blur` of the layer with the
+    vectors, shutter, samples and options (``proxies``: pairs of layers holding channels in their
+    colour slots); ``fronts(live, window)`` is :func:`rgbaz.ops.blur.front_footprints` with them.
+    Returns the blurred layer and the blur's facts."""
     layers = [layer] + ([static] if static is not None else [])
-    if not any(L.extra for L in layers):
-        return result
     names = []
     for L in layers:
         names += [n for n in L.extra if n not in names]
-    out_w = result.data_window
     inp = _Inputs([layer], layer.data_window)
     sinp = _Inputs([static], static.data_window) if static is not None else None
     ne = _nonempty(layer)
     sne = _nonempty(static) if static is not None else None
-    values = {}
     batches: dict = {}
     for n in names:
         if kind_of(n, layers) != DATA_KIND:
             key = (id(inp.alpha(0, n)), id(sinp.alpha(0, n)) if sinp is not None else None)
             batches.setdefault(key, []).append(n)
+    pairs, proxies = [], []
     for group in batches.values():
         for i in range(0, len(group), 2):
             pair = group[i:i + 2]
-            p = _proxy(layer, pair, inp.alpha(0, pair[0]), ne)
-            sp = _proxy(static, pair, sinp.alpha(0, pair[0]), sne) if static is not None else None
-            got = run(p, sp)
-            assert got.data_window == out_w  # the same empty pixels and vectors: the same window
-            for j, n in enumerate(pair):
-                values[n] = np.asarray(got.rgba[..., j], np.float32)
+            pairs.append(pair)
+            proxies.append((_proxy(layer, pair, inp.alpha(0, pair[0]), ne),
+                            _proxy(static, pair, sinp.alpha(0, pair[0]), sne) if static is not None else None))
+    result, info, accs = run(proxies)
+    values = {}
+    for pair, acc in zip(pairs, accs, strict=True):
+        for j, n in enumerate(pair):
+            values[n] = acc[..., j].astype(np.float32)
     data = [n for n in names if n not in values]
     if data:
-        values.update(_front_footprints(layer, u, v, out_w, data, inp, ne, times, weights, layers,
-                                        static, sinp, static_op))
+        values.update(_front_values(layer, result.data_window, data, inp, ne, fronts, layers, static, sinp,
+                                    info["static_op"]))
     result.extra = {n: values[n] for n in names}
     result.kinds = {n: kind_of(n, layers) for n in names}
     for n in names:
         result.channel_types[n] = out_type(n, layers)
-    return result
+    return result, info
 
 
-def _front_footprints(layer, u, v, out_w: Window, data, inp, ne, times, weights, layers, static, sinp, static_op):
-    """Data channels through vector blur: per output pixel the value of the front-most footprint that
-    lands on it (the unit box moved to ``p + t (u, v)``, overlapping the pixel; smallest Z, then the
-    earlier time sample, then the lower source pixel), over the time samples with non-zero weight."""
-    src = layer.data_window
-    h, w = src.shape
+def _front_values(layer, out_w: Window, data, inp, ne, fronts, layers, static, sinp, static_op) -> dict:
+    """Data channels through vector blur: the value of the front-most footprint landing on each pixel
+    (:func:`rgbaz.ops.blur.front_footprints` of the pixels with the channel's alpha), or the static
+    layer's (module text)."""
     H, W = out_w.shape
-    z = layer.z if layer.z is not None else -np.hypot(u, v)  # the kernel's: faster = nearer
-    z = np.asarray(z, np.float64).ravel()
-    iy, ix = np.divmod(np.arange(h * w), w)
-    oy, ox = src.y0 - out_w.y0, src.x0 - out_w.x0
-    uu, vv = np.asarray(u, np.float64).ravel(), np.asarray(v, np.float64).ravel()
-    out = {}
-    alphas: dict = {}
+    groups: dict = {}
     for n in data:
         a = inp.alpha(0, n)
-        alphas.setdefault(id(a), (a, []))[1].append(n)
-    for a, names in alphas.values():
-        live = (ne & (a != 0)).ravel()
-        best_z = np.full(H * W, np.inf)
-        best_src = np.full(H * W, -1, np.int64)
-        for t, wt in zip(times, weights, strict=True):
-            if wt == 0:
-                continue
-            fy = iy + oy + t * vv
-            fx = ix + ox + t * uu
-            ok = live & np.isfinite(fy) & np.isfinite(fx)
-            y0, x0 = np.floor(fy), np.floor(fx)
-            dy, dx = fy - y0, fx - x0
-            tg, zz, ss = [], [], []
-            for k in range(4):
-                ty, tx = y0 + (k >> 1), x0 + (k & 1)
-                wk = (dy if k >> 1 else 1 - dy) * (dx if k & 1 else 1 - dx)
-                m = ok & (wk > 0) & (ty >= 0) & (tx >= 0) & (ty < H) & (tx < W)
-                tg.append((ty[m] * W + tx[m]).astype(np.int64))
-                zz.append(z[m])
-                ss.append(np.flatnonzero(m))
-            tg, zz, ss = np.concatenate(tg), np.concatenate(zz), np.concatenate(ss)
-            if not tg.size:
-                continue
-            order = np.lexsort((ss, zz, tg))
-            first_t, first = np.unique(tg[order], return_index=True)
-            fz, fs = zz[order][first], ss[order][first]
-            better = fz < best_z[first_t]  # strict: an earlier time sample keeps a tie
-            best_z[first_t[better]] = fz[better]
-            best_src[first_t[better]] = fs[better]
+        groups.setdefault(id(a), (a, []))[1].append(n)
+    out = {}
+    for a, names in groups.values():
+        best_src, best_z = fronts(ne & (a != 0), out_w)
         for n in names:
             vals = _empty_out(n, layers, (H * W,))
             c = layer.extra.get(n)
             got = best_src >= 0 if c is not None else np.zeros(H * W, bool)  # a static-only channel
             if c is not None:
                 vals[got] = np.asarray(c).ravel()[best_src[got]]
-            out[n] = (vals.reshape(H, W), got.reshape(H, W), best_z.reshape(H, W))
-    for n, (vals, got, best_z) in out.items():
-        if static is not None and n in static.extra:
-            sw = static.data_window
-            c = pad_array(static.extra[n], sw, out_w, 0)
-            sa = pad_array(sinp.alpha(0, n), sw, out_w, 0) != 0
-            if static_op == "zmin":
-                sz = pad_array(static.z, sw, out_w, np.inf)
-                win = sa & (~got | (sz < best_z))  # a footprint wins a tie, as in the kernel
-            else:
-                win = sa & ~got
-            np.copyto(vals, c, where=win, casting="unsafe")
-    return {n: o[0] for n, o in out.items()}
+            vals, got = vals.reshape(H, W), got.reshape(H, W)
+            if static is not None and n in static.extra:
+                sw = static.data_window
+                sc = pad_array(static.extra[n], sw, out_w, 0)
+                sa = pad_array(sinp.alpha(0, n), sw, out_w, 0) != 0
+                if static_op == "zmin":
+                    sz = pad_array(static.z, sw, out_w, np.inf)
+                    win = sa & (~got | (sz < best_z.reshape(H, W)))  # a footprint wins a tie, as in the kernel
+                else:
+                    win = sa & ~got
+                np.copyto(vals, sc, where=win, casting="unsafe")
+            out[n] = vals
+    return out
