@@ -90,10 +90,10 @@ def _is_volume(s):
     return s[1] > s[0]
 
 
-def tidy_pixel(samples):
-    """The document's "Making an Image Tidy", one step at a time."""
-    samples = [(float(z), float(max(zb, z)), [float(c) for c in cols], float(a)) for z, zb, cols, a in samples]
-    # 1. split partially overlapping samples until there are none
+def split_overlaps(samples, split):
+    """Split partially overlapping samples (``split(sample, at)`` -> the two parts), one split at a
+    time, until there are none."""
+    samples = list(samples)
     changed = True
     while changed:
         changed = False
@@ -111,11 +111,19 @@ def tidy_pixel(samples):
                 elif _is_volume(si) and sj[0] < si[1] < sj[1]:
                     at = si[1]
                 if at is not None:
-                    samples[j:j + 1] = list(_split_sample(sj, at))
+                    samples[j:j + 1] = list(split(sj, at))
                     changed = True
                     break
             if changed:
                 break
+    return samples
+
+
+def tidy_pixel(samples):
+    """The document's "Making an Image Tidy", one step at a time."""
+    samples = [(float(z), float(max(zb, z)), [float(c) for c in cols], float(a)) for z, zb, cols, a in samples]
+    # 1. split partially overlapping samples until there are none
+    samples = split_overlaps(samples, _split_sample)
     # 2. merge perfectly overlapping samples, earlier ones absorbing later ones
     out = []
     for s in samples:
@@ -231,26 +239,7 @@ def tidy_pixel_data(samples, data):
                      for p in (front, back))
 
     samples = [(float(z), float(max(zb, z)), list(cols), float(a)) for z, zb, cols, a in samples]
-    changed = True
-    while changed:
-        changed = False
-        for j in range(len(samples)):
-            sj = samples[j]
-            if not _is_volume(sj):
-                continue
-            for i in range(len(samples)):
-                si = samples[i]
-                at = None
-                if i != j and sj[0] < si[0] < sj[1]:
-                    at = si[0]
-                elif i != j and _is_volume(si) and sj[0] < si[1] < sj[1]:
-                    at = si[1]
-                if at is not None:
-                    samples[j:j + 1] = list(split(sj, at))
-                    changed = True
-                    break
-            if changed:
-                break
+    samples = split_overlaps(samples, split)
     out = []
     for s in samples:
         for k, o in enumerate(out):

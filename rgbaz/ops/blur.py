@@ -492,17 +492,8 @@ def _vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter
         raise UsageError("--samples must be at least 1")
     if static_op not in STATIC_OPS:
         raise UsageError(f"unknown --static-op '{static_op}' (choose from {', '.join(STATIC_OPS)})")
-    shutter = shutter or Shutter()
-    times = shutter.slice_times(samples)
-    weights = shutter.weights(times)
-    rgba = np.ascontiguousarray(layer.rgba, dtype=np.float32)
-    u = np.ascontiguousarray(u, dtype=np.float32)
-    v = np.ascontiguousarray(v, dtype=np.float32)
+    shutter, times, weights, rgba, u, v, z = _vector_inputs(layer, u, v, shutter, samples)
     nonempty = np.any(rgba != 0, axis=-1)
-    if layer.z is not None:
-        z = np.ascontiguousarray(layer.z, dtype=np.float32)
-    else:
-        z = np.ascontiguousarray(-np.hypot(u, v), dtype=np.float32)  # faster = nearer
     src = layer.data_window
     # output window: the source window grown by the furthest displacement
     if nonempty.any() and not src.is_empty:
@@ -539,13 +530,7 @@ def _vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter
         static_mode = 2 if op == "zmin" else 1
     else:
         srgba, sz, static_mode = np.zeros((1, 1, 4), np.float32), np.full((1, 1), np.inf, np.float32), 0
-    h, w = src.shape
-    offsets = np.zeros(H * W + 1, dtype=np.int64)
-    entries = max(1, 4 * h * w)  # a footprint overlaps at most four output pixels
-    order = np.zeros(entries, dtype=np.int64)
-    target = np.zeros(entries, dtype=np.int64)
-    wts = np.zeros(entries, dtype=np.float64)
-    cover = np.zeros(H * W, dtype=np.float64)
+    offsets, order, target, wts, cover = _scatter_buffers(src, out_w)
     scratch = np.zeros((H, 5), dtype=np.float64)
     oy, ox = src.y0 - out_w.y0, src.x0 - out_w.x0
     kb = kernels("blur")
@@ -583,6 +568,29 @@ def _vector_blur(layer: Layer, u: np.ndarray, v: np.ndarray, *, shutter: Shutter
     return out, info, [e[2] for e in extra]
 
 
+def _vector_inputs(layer: Layer, u, v, shutter: Shutter | None, samples: int):
+    """The shutter, its time samples and weights, and the arrays the vector-blur kernels take: colour,
+    vectors and depth (without Z, faster = nearer)."""
+    shutter = shutter or Shutter()
+    times = shutter.slice_times(samples)
+    rgba = np.ascontiguousarray(layer.rgba, dtype=np.float32)
+    u = np.ascontiguousarray(u, dtype=np.float32)
+    v = np.ascontiguousarray(v, dtype=np.float32)
+    z = layer.z if layer.z is not None else -np.hypot(u, v)
+    return shutter, times, shutter.weights(times), rgba, u, v, np.ascontiguousarray(z, dtype=np.float32)
+
+
+def _scatter_buffers(src: Window, out_w: Window):
+    """The scatter kernel's buffers (:func:`rgbaz.kernels.blur.bucket_samples`): offsets, order,
+    target, weights and cover."""
+    H, W = out_w.shape
+    h, w = src.shape
+    entries = max(1, 4 * h * w)  # a footprint overlaps at most four output pixels
+    return (np.zeros(H * W + 1, dtype=np.int64), np.zeros(entries, dtype=np.int64),
+            np.zeros(entries, dtype=np.int64), np.zeros(entries, dtype=np.float64),
+            np.zeros(H * W, dtype=np.float64))
+
+
 def _edge_planes(rgba: np.ndarray, u, v, shutter: Shutter, samples: int, edges: bool) -> np.ndarray:
     """The edge planes of the source pixels that move as straight edges (:func:`vector_blur`)."""
     h, w = rgba.shape[:2]
@@ -606,25 +614,12 @@ def front_footprints(layer: Layer, u: np.ndarray, v: np.ndarray, live: np.ndarra
     sample with non-zero weight: the footprints of :func:`vector_blur` (its scatter kernel, edge
     planes and depth order: smallest Z, then the lower source index), the earlier time sample on a
     tie.  What a data channel takes (:func:`rgbaz.ops.carry_blur.vector_carry`)."""
-    shutter = shutter or Shutter()
-    times = shutter.slice_times(samples)
-    weights = shutter.weights(times)
-    rgba = np.ascontiguousarray(layer.rgba, dtype=np.float32)
-    u = np.ascontiguousarray(u, dtype=np.float32)
-    v = np.ascontiguousarray(v, dtype=np.float32)
-    z = layer.z if layer.z is not None else -np.hypot(u, v)
-    z = np.ascontiguousarray(z, dtype=np.float32)
+    shutter, times, weights, rgba, u, v, z = _vector_inputs(layer, u, v, shutter, samples)
     planes = _edge_planes(rgba, u, v, shutter, samples, edges)
     only = np.ascontiguousarray(np.where(live[..., None], rgba, np.float32(0)))  # the others as empty
     src = layer.data_window
     H, W = out_w.shape
-    h, w = src.shape
-    offsets = np.zeros(H * W + 1, dtype=np.int64)
-    entries = max(1, 4 * h * w)
-    order = np.zeros(entries, dtype=np.int64)
-    target = np.zeros(entries, dtype=np.int64)
-    wts = np.zeros(entries, dtype=np.float64)
-    cover = np.zeros(H * W, dtype=np.float64)
+    offsets, order, target, wts, cover = _scatter_buffers(src, out_w)
     best_z = np.full(H * W, np.inf, np.float32)
     best = np.full(H * W, -1, np.int64)
     zflat = z.ravel()
