@@ -494,3 +494,17 @@ def test_cli_deep_merge_keeps_data_channels_unblended(tmp_path):
     ref = od.merge([read_deep(str(pa), channels=ChannelRules()), read_deep(str(pb), channels=ChannelRules())])
     np.testing.assert_allclose(m.extra["diffuse.R"], ref.extra["diffuse.R"], rtol=1e-6)
     assert 0.1 < m.extra["diffuse.R"][1] < 0.2 + 0.1  # colour-like: merged by the deep rules
+
+
+def test_flattened_data_channel_skips_an_input_without_it():
+    from rgbaz.core.model import Layer
+
+    deep = make_deep([[(2.0, 2.0, (0.1, 0.0, 0.0), 0.5)], [(2.0, 2.0, (0.1, 0.0, 0.0), 0.5)]], Window(0, 0, 1, 0))
+    deep = replace(deep, extra={"N.x": np.array([7.0, 8.0], np.float32)}, kinds={"N.x": "data"})
+    # a flat layer in front (Z 1) on pixel 0, without N: the deep sample behind it gives N there
+    flat = Layer.from_arrays(np.array([[[.5, 0, 0, .5], [0, 0, 0, 0]]], np.float32), z=np.array([[1.0, 1.0]]))
+    out = od.merge_flatten([flat, deep])
+    assert out.extra["N.x"][0].tolist() == [7.0, 8.0]
+    merged = od.merge([flat, deep])
+    # per sample: the flat layer's own sample has no N (0), the deep ones keep theirs
+    assert merged.extra["N.x"].tolist() == [0.0, 7.0, 8.0]
