@@ -427,16 +427,10 @@ def shadow(casters: Sequence[LayerLike], options: ShadowOptions | None = None, *
     ``options`` or as keywords (``light_dir=(0, -1, 0)``, ``method="blob"``...).
     """
     from .io import as_layer, as_spec
-    from .ops.shadow import ShadowOptions, drop_shadow, read_light_view
+    from .ops.shadow import drop_shadow, read_light_view
+    from .shot.requests import make_shadow_options
 
-    if options is not None and settings:
-        raise UsageError("give the shadow's settings as options or as keywords, not both")
-    if options is None:
-        try:
-            options = ShadowOptions(**settings)
-        except TypeError as e:
-            raise UsageError(f"shadow: {e}") from None
-    options.validate()
+    options = make_shadow_options(options, **settings)
     ro = _read_options(zero_is_inf, unpremultiplied)
     cs = _layers(casters, "shadow", deep=False, require_z=True, **ro)
     lv = None
@@ -556,15 +550,11 @@ def diff(a: LayerLike, b: LayerLike, *, channels: Sequence[str] | None = None, m
     return result
 
 
-def _limits(limits: Any, fail: float | None = None):
-    """diff's limits from a :class:`rgbaz.ops.metrics.DiffLimits`, a dict of its keywords or None
-    (idiff's defaults); ``fail`` replaces the per-pixel limit."""
-    from dataclasses import replace
+def _limits(limits: Any):
+    """diff's limits from a :class:`rgbaz.ops.metrics.DiffLimits`, a dict of its keywords or None (idiff's)."""
+    from .shot.requests import diff_limits
 
-    from .ops.metrics import DiffLimits
-
-    lim = limits if isinstance(limits, DiffLimits) else DiffLimits(**(limits or {}))
-    return replace(lim, fail=fail) if fail is not None else lim
+    return diff_limits(limits)
 
 
 def info(path: PathLike, *, stats: bool = True, all_channels: bool = False) -> dict:
@@ -578,8 +568,9 @@ def info(path: PathLike, *, stats: bool = True, all_channels: bool = False) -> d
 
 # --------------------------------------------------------------------------- shots
 
-#: the commands :func:`run_shot` runs, and the keywords each takes besides the shared ones
-SHOT_COMMANDS = ("over", "zmin", "comp", "merge", "flatten", "blur", "shadow", "diff")
+#: the commands :func:`run_shot` runs (every command that reads or writes images, as the command line runs them)
+SHOT_COMMANDS = ("over", "zmin", "comp", "merge", "flatten", "holdout", "deepen", "recolor", "blur", "shadow",
+                 "diff", "card", "cards")
 
 
 class ShotResult:
@@ -593,11 +584,12 @@ class ShotResult:
     """
 
     # a plain class, not a dataclass: touching rgbaz.run_shot then costs no dataclasses/inspect import
-    __slots__ = ("status", "outcomes")
+    __slots__ = ("status", "outcomes", "plan")
 
-    def __init__(self, status: int, outcomes: list[Outcome] | None = None):
+    def __init__(self, status: int, outcomes: list[Outcome] | None = None, plan: dict | None = None):
         self.status = status
         self.outcomes = list(outcomes or [])
+        self.plan = plan  # dry_run: what the run would read and write (rgbaz.shot.dry_run)
 
     def __repr__(self) -> str:
         return f"ShotResult(status={self.status}, outcomes={self.outcomes!r})"
@@ -617,106 +609,87 @@ def _shot_line(line: str) -> None:
     logger.info(line.removeprefix("rgbaz: "))
 
 
-def run_shot(command: str, inputs: Sequence[PathLike], output: PathLike | None = None, *,
+#: the hooks a front end (the command line, ``rgbaz batch``) may give :func:`run_shot` in place of logging
+FRONT_END_HOOKS = ("quiet", "verbose", "debug", "bar", "warn", "log", "echo", "err", "out")
+
+
+def run_shot(command: str, inputs: Sequence[PathLike] = (), output: PathLike | None = None, *,
              frames: str | None = None, missing: str = "error", skip_existing: bool = False,
              no_clobber: bool = False, parallel: int = 0, scheduler: Any = None, threads: int = 0,
-             json_log: PathLike | None = None, compression: str | None = None, colour_type: str | None = None,
+             json_log: PathLike | None = None, compression: str | None = None, compression_level: int | None = None,
+             colour_type: str | None = None, display: str | None = None, view: str | None = None,
              metadata_from: int | None = None, command_line: str | None = None, zero_is_inf: bool = False,
-             unpremultiplied: bool = False, mattes: Mapping[int, PathLike] | None = None,
-             offsets: Mapping[int, tuple[int, int]] | None = None, method: str = "auto", z_filter: str = "closest",
-             cull: float | None = None, z_rule: str = "front", channels: Sequence[str] | None = None,
-             mask: PathLike | None = None, mask_channel: str = "A", tolerance: float = 0.0, peak: float = 1.0,
-             fail: float | None = None, limits: Any = None, subframes: str | None = None, times: str | None = None,
-             shape: str = "box", shutter_angle: float | None = None, shutter_offset: str = "centre",
-             open: float | None = None, close: float | None = None, static: PathLike | None = None,
-             static_op: str = "auto", strobe_check: bool = True, shadow_options: ShadowOptions | None = None,
-             light_view: PathLike | None = None, receiver: PathLike | None = None,
-             onto: PathLike | None = None) -> ShotResult:
-    """Run a command over frame sequences as the command line does: ``#``/``@``/``%04d`` patterns in the
-    inputs and the output, ``frames`` (``"1001-1100"``, ``"1-50x2"``; default: the frames on disk),
-    ``missing`` (``error``, ``skip``, ``black``, ``hold``), ``skip_existing``, ``parallel`` worker
-    processes or a Dask ``scheduler`` (:func:`rgbaz.shot.run_shot`).
+             unpremultiplied: bool = False, dry_run: bool = False, front_end: Mapping[str, Any] | None = None,
+             **options: Any) -> ShotResult:
+    """Run a command as the command line runs it, on one frame or over frame sequences: ``#``/``@``/``%04d``
+    patterns in the inputs and the output, ``frames`` (``"1001-1100"``, ``"1-50x2"``; default: the frames
+    on disk), ``missing`` (``error``, ``skip``, ``black``, ``hold``), ``skip_existing``, ``parallel``
+    worker processes or a Dask ``scheduler`` (:func:`rgbaz.shot.run_shot`).  The command line calls this
+    function for every command that reads or writes images.
 
-    ``command`` is one of :data:`SHOT_COMMANDS`; the keywords after ``unpremultiplied`` are that
-    command's options (``mattes``/``offsets`` as in :func:`over`; ``method``/``z_filter``: comp;
-    ``cull``: merge and flatten; ``z_rule``: flatten; ``channels`` to ``limits``: diff, whose report of
-    each frame is the outcome's ``stdout``; a frame whose verdict is FAILURE, by ``limits`` (a
-    :class:`rgbaz.ops.metrics.DiffLimits` or its keywords as a dict; default idiff's) with ``fail``
-    replacing its per-pixel limit, is a failed frame; ``subframes`` to ``strobe_check``: blur, as :func:`blur` and
-    ``rgbaz blur --subframes``: with ``output`` a frame pattern, ``frames`` are output frames whose
-    sub-frames are the inputs' second token or ``subframes``; ``shadow_options`` to ``onto``: shadow,
-    as :func:`shadow`).  Each frame's warnings and progress are records of the logger ``rgbaz``; the
-    result holds every frame's outcome and the exit status.
+    ``command`` is one of :data:`SHOT_COMMANDS`.  The shared keywords are the command line's shared options
+    (``compression``, ``colour_type`` ``half``/``float``, ``display``/``view``, ``metadata_from``,
+    ``zero_is_inf``, ``unpremultiplied``...); ``options`` are the command's own, named as its options
+    are named (:func:`rgbaz.shot.requests.options_of`; ``mattes``/``offsets`` as in :func:`over`,
+    ``method``, ``cull``, ``channels``...).  A diff's report of each frame is the outcome's ``stdout``
+    (JSON unless ``as_json=False``); a frame whose verdict is FAILURE, by ``limits`` (a
+    :class:`rgbaz.ops.metrics.DiffLimits` or its keywords) and ``fail``/``warn``..., is a failed frame.
+    Each frame's warnings and progress are records of the logger ``rgbaz``; the result holds every
+    frame's outcome and the exit status.  ``dry_run``: nothing is written; the result's ``plan`` says
+    what would be read and written.  ``front_end``: callbacks that replace the logging ones
+    (:data:`FRONT_END_HOOKS`; the command line's console).
 
     A command without a frame pattern is one frame and raises its error as the operation would.
 
-    >>> run_shot("card", ["a.####.exr"], "b.####.exr")  # doctest: +ELLIPSIS
+    >>> run_shot("zmin", ["a.####.exr", "b.####.exr"], "c.####.exr", cull=0.5)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    rgbaz.core.errors.UsageError: run_shot runs over, ..., diff (not 'card'); call rgbaz.card per frame
+    rgbaz.core.errors.UsageError: zmin takes no option 'cull' (its options: mattes, offsets, ...)
     """
-    from .io import as_spec
-    from .shot import ShotRequest, ShotSettings
+    from .shot import ShotSettings
+    from .shot import dry_run as plan_only
     from .shot import run_shot as run
+    from .shot.requests import build_request
 
     if command not in SHOT_COMMANDS:
-        raise UsageError(f"run_shot runs {', '.join(SHOT_COMMANDS)} (not {command!r}); call rgbaz.{command} per frame")
-    if isinstance(inputs, (str, os.PathLike)):
-        raise UsageError("run_shot takes a list of inputs")
-    specs = [as_spec(x, f"{command} input {k}") for k, x in enumerate(inputs)]
-    out = as_spec(output, "output") if output is not None else None
-    ro = _read_options(zero_is_inf, unpremultiplied)
-    deep_out = command == "merge"
-    wo = dict(compression=compression or ("zips" if deep_out else "zip"), colour_type=colour_type,
-              no_clobber=no_clobber, display=None, view=None)
-    meta = dict(metadata_from=metadata_from, command_line=command_line)
-    files: dict = {}
-    options: dict = dict(read_options=ro)
-    if command in ("over", "zmin", "comp"):
-        from .ops.composite import Attachment, check_attachments
-
-        files["mattes"] = [Attachment(int(k), as_spec(v, "matte"), f"{k}={v}")
-                           for k, v in sorted((mattes or {}).items())]
-        options["offsets"] = [Attachment(int(k), (int(x), int(y)), f"{k}={x},{y}")
-                              for k, (x, y) in sorted((offsets or {}).items())]
-        check_attachments(files["mattes"], "--matte", len(specs))
-        check_attachments(options["offsets"], "--offset", len(specs))
-        if command == "comp":
-            options.update(method=method, z_filter=z_filter)
-    elif command == "merge":
-        options.update(cull=cull, tile=None, views=None, with_flat=False)
-    elif command == "flatten":
-        options.update(z_rule=z_rule, cull=cull)
-    elif command == "blur":
-        files["static"] = as_spec(static, "static") if static is not None else None
-        options.update(shutter=_shutter(shape, shutter_angle, shutter_offset, open, close), times=times,
-                       static_op=static_op, no_strobe_check=not strobe_check, as_json=False)
-    elif command == "shadow":
-        from .ops.shadow import ShadowOptions
-
-        opts = shadow_options if shadow_options is not None else ShadowOptions()
-        opts.validate()
-        options["shadow_options"] = opts
-        files.update({k: as_spec(v, k) if v is not None else None
-                      for k, v in (("light_view", light_view), ("receiver", receiver), ("onto", onto))})
+        raise UsageError(f"run_shot runs {', '.join(SHOT_COMMANDS)} (not {command!r})")
     if command == "diff":
-        if len(specs) != 2:
-            raise UsageError(f"diff compares two inputs, got {len(specs)}")
-        files["mask"] = as_spec(mask, "mask") if mask is not None else None
-        options.update(channels=list(channels) if channels else None, mask_channel=mask_channel,
-                       tolerance=tolerance, peak=peak, limits=_limits(limits, fail).as_dict(), as_json=True)
-    else:
-        options.update(write_options=wo, metadata=meta)
-    req = ShotRequest(command, specs, out, files=files, options=options, frames=frames, missing=missing,
-                      skip_existing=skip_existing, subframes=subframes if command == "blur" else None)
-    outcomes: list = []
+        options.setdefault("as_json", True)  # a script reads the report as data
+    req = build_request(command, inputs, output, frames=frames, missing=missing, skip_existing=skip_existing,
+                        no_clobber=no_clobber, compression=compression, compression_level=compression_level,
+                        colour_type=colour_type, display=display, view=view, metadata_from=metadata_from,
+                        command_line=command_line, zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied,
+                        **options)
+    hooks = dict(warn=_warn, log=_log, echo=lambda text: None, err=_shot_line, out=lambda text: None)
+    for name, hook in (front_end or {}).items():
+        if name not in FRONT_END_HOOKS:
+            raise UsageError(f"front_end takes {', '.join(FRONT_END_HOOKS)}, not {name!r}")
+        hooks[name] = hook
     if threads:
         from .core.threads import configure_threads
 
         configure_threads(threads)
+    outcomes: list = []
     settings = ShotSettings(parallel=parallel, scheduler=scheduler,
-                            json_log=as_spec(json_log, "json_log") if json_log is not None else None,
-                            warn=_warn, log=_log, echo=lambda text: None,
-                            err=_shot_line, out=lambda text: None, outcomes=outcomes)
-    status = run(req, settings)
-    return ShotResult(status, outcomes)
+                            json_log=_path_or_none(json_log, "json_log"), outcomes=outcomes, **hooks)
+    if dry_run:
+        plan = plan_only(req, settings)
+        return ShotResult(plan["status"], plan=plan)
+    return ShotResult(run(req, settings), outcomes)
+
+
+def _path_or_none(path: PathLike | None, what: str) -> str | None:
+    """A path as the ``str`` rgbaz reads (``None`` stays None)."""
+    if path is None:
+        return None
+    from .io import as_spec
+
+    return as_spec(path, what)
+
+
+def dry_run_lines(plan: dict) -> list[str]:
+    """The lines ``-n``/``--dry-run`` prints of a dry run's plan (:attr:`ShotResult.plan`), one per frame
+    and file, then the summary (:func:`rgbaz.shot.dry_run_lines`)."""
+    from .shot import dry_run_lines as lines
+
+    return lines(plan)

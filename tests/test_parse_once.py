@@ -39,10 +39,11 @@ def test_the_cli_hands_typed_values_to_the_shot(monkeypatch):
 
     seen = {}
 
-    def shot(self, request):
+    def shot(request, settings):
         seen["request"] = request
+        return 0
 
-    monkeypatch.setattr("rgbaz.cli.options.Run.shot", shot)
+    monkeypatch.setattr("rgbaz.shot.run_shot", shot)  # what rgbaz.api.run_shot hands the planner
     monkeypatch.setattr("rgbaz.cli.options.Run.start", lambda self: None)
     command.main(["a.exr", "b.exr", "--matte", "1=k.exr:R", "--offset", "0=5,-6", "-o", "-"],
                  standalone_mode=False)
@@ -57,7 +58,7 @@ def test_blur_hands_the_shutter_made_once(monkeypatch):
     from rgbaz.cli.blur import command
 
     seen = {}
-    monkeypatch.setattr("rgbaz.cli.options.Run.shot", lambda self, request: seen.setdefault("r", request))
+    monkeypatch.setattr("rgbaz.shot.run_shot", lambda request, settings: seen.setdefault("r", request) and 0)
     monkeypatch.setattr("rgbaz.cli.options.Run.start", lambda self: None)
     command.main(["s.1.exr", "s.2.exr", "--shutter-angle", "180", "--shutter", "tent", "-o", "-"],
                  standalone_mode=False)

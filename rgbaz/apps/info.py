@@ -60,6 +60,14 @@ _SHOWN = {"compression", "name", "view", "oiio:subimagename", "oiio:subimages", 
 
 # --------------------------------------------------------------------------- values
 
+def listing(files: list[str], frames: str | None):
+    """Each file ``info`` is asked about, frame patterns expanded (over ``frames``), with why it cannot
+    be described (None: it can): :func:`rgbaz.shot.plan.listing`, the planner's own expansion."""
+    from ..shot.plan import listing as expand
+
+    return expand(files, frames)
+
+
 def channel_stats(values: np.ndarray) -> dict:
     """Counts and finite range of an array of channel values.
 

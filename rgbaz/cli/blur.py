@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from rgbaz.ops.blur import OFFSETS, SHAPES, STATIC_OPS, VECTOR_DIRECTIONS
+from rgbaz.core.formats import OFFSETS, SHAPES, STATIC_OPS, VECTOR_DIRECTIONS
 
 from .options import Command, PATH, common, layer_input, metadata_options, output_format, shot_options
 from .progress import progress_for
@@ -94,29 +94,13 @@ def command(inputs, subframes, shape, shutter_angle, shutter_offset, open_, clos
       rgbaz blur --vectors motion frame.exr --samples 32 -o blurred.exr
       rgbaz blur --vectors forward.left render.exr:left -o blurred.exr
     """
-    from rgbaz.core.errors import UsageError
-    from rgbaz.ops.blur import make_shutter
-    from rgbaz.shot import ShotRequest
-
-    if as_json and run.output == "-":
-        raise UsageError("--json prints to stdout, which -o - already uses: give --report FILE instead")
-    from rgbaz.io.atomic import same_output
-    if same_output(report, run.output):
-        raise UsageError(f"--report {report} and -o {run.output} name the same file")
-    shutter = make_shutter(shape, angle=shutter_angle, offset=shutter_offset, open=open_, close=close_)
-    options = dict(shutter=shutter, times=times,
-                   static_op=static_op, vectors=vectors, samples=samples, vector_scale=vector_scale,
-                   vector_y_up=vector_y_up, vector_direction=vector_direction, no_fill=no_fill,
-                   no_strobe_check=no_strobe_check, as_json=as_json,
-                   read_options=run.read_options(), write_options=run.write_options(),
-                   metadata=run.metadata_options())
     progress = progress_for(run, "blur", "time samples" if vectors else "sub-frames")
-    if progress is not None:
-        options["progress"] = progress
     try:
-        run.shot(ShotRequest("blur", list(inputs), run.output, files=dict(static=static),
-                             side_outputs=dict(report=report),
-                             options=options, subframes=subframes))
+        run.shot("blur", inputs, subframes=subframes, times=times, shape=shape, shutter_angle=shutter_angle,
+                 shutter_offset=shutter_offset, open=open_, close=close_, static=static, static_op=static_op,
+                 vectors=vectors, samples=samples, vector_scale=vector_scale, vector_y_up=vector_y_up,
+                 vector_direction=vector_direction, fill=not no_fill, strobe_check=not no_strobe_check,
+                 as_json=as_json, report=report, progress=progress)
     finally:
         if progress is not None:
             progress.close()

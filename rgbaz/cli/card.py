@@ -46,22 +46,6 @@ def card_options(f):
     return f
 
 
-def run_cards(command: str, specs: list, lists: list, like, time_, subframes, quality, deep, camera_fov,
-              camera_matrix, run) -> None:
-    """Run ``card`` or ``cards`` as a shot (rgbaz.shot): one task per frame or sub-frame."""
-    from rgbaz.core.camera import parse_floats
-    from rgbaz.ops.cards import Quality
-    from rgbaz.shot import ShotRequest
-
-    write_options = run.write_options()
-    write_options["colour_type"] = write_options["colour_type"] or "half"  # a card's colour is half unless --float
-    options = dict(specs=specs, time=time_, subframes=subframes, deep=deep, quality=Quality.named(quality),
-                   camera_fov=camera_fov,
-                   camera_matrix=tuple(parse_floats(camera_matrix, 16, "--camera-matrix")) if camera_matrix else None,
-                   write_options=write_options, metadata=dict(command_line=run.command_line))
-    run.shot(ShotRequest(command, [], run.output, files=dict(like=like, lists=list(lists)), options=options))
-
-
 @click.command(name="card", cls=Command)
 @click.argument("image", required=False, metavar="IMAGE", type=PATH)
 @click.option("--at", metavar="X,Y,Z", help="World position of the card's anchor (its centre, or its base).")
@@ -110,18 +94,7 @@ def command(image, at, path_file, size, anchor, facing, normal, up, roll, color,
           --at 0,1,5 --size 2 -o fire.####.exr
       rgbaz card smoke.exr --like render.exr --path smoke.csv --time 12 --subframes 8 -o sub.####.exr
     """
-    from rgbaz.core.camera import parse_floats
-    from rgbaz.ops.cardspec import CardSpec, Keyframes, parse_size
-
-    spec = CardSpec(
-        image=image, loop=loop, loop_offset=loop_offset,
-        at=tuple(parse_floats(at, 3, "--at")) if at else None,
-        path=Keyframes.read(path_file) if path_file else None,
-        size=parse_size(size), anchor=anchor, facing=facing,
-        normal=tuple(parse_floats(normal, 3, "--normal")) if normal else None,
-        up=tuple(parse_floats(up, 3, "--up")), roll=roll,
-        color=tuple(parse_floats(color, 3, "--color")), opacity=opacity, colorspace=texture_colorspace,
-        label=image or loop)
-    spec.validate()
-    run_cards("card", [spec], [path_file] if path_file else [], like, time_, subframes, quality, deep,
-              camera_fov, camera_matrix, run)
+    run.shot("card", image=image, at=at, path=path_file, size=size, anchor=anchor, facing=facing, normal=normal,
+             up=up, roll=roll, color=color, opacity=opacity, loop=loop, loop_offset=loop_offset, like=like,
+             time=time_, subframes=subframes, texture_colorspace=texture_colorspace, quality=quality, deep=deep,
+             camera_fov=camera_fov, camera_matrix=camera_matrix)

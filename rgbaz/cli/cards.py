@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .card import card_options, run_cards
+from .card import card_options
 from .options import Command, PATH, common, output_format
 
 
@@ -31,15 +31,6 @@ def command(card_list, like, time_, subframes, texture_colorspace, quality, deep
       rgbaz comp render_deep.exr forest_deep.exr -o comp.exr
       rgbaz cards clouds.json --like shot.####.exr --frames 1-240 -o clouds.####.exr
     """
-    from rgbaz.ops.cardspec import read_card_list
-
-    specs = read_card_list(card_list)
-    if texture_colorspace != "auto":
-        for s in specs:
-            if s.colorspace == "auto":
-                s.colorspace = texture_colorspace
-    import os
-
-    # what the shot reads besides the reference and the textures (no output may overwrite them)
-    lists = [card_list] + sorted({s.path.source for s in specs if s.path is not None and os.path.isfile(s.path.source)})
-    run_cards("cards", specs, lists, like, time_, subframes, quality, deep, camera_fov, camera_matrix, run)
+    run.shot("cards", card_list=card_list, like=like, time=time_, subframes=subframes,
+             texture_colorspace=texture_colorspace, quality=quality, deep=deep, camera_fov=camera_fov,
+             camera_matrix=camera_matrix)

@@ -38,19 +38,5 @@ def command(inputs, method, debug_coverage, mattes, offsets, run):
       rgbaz comp a.exr b.exr --z-filter center --debug-coverage cov.exr -o out.exr
       rgbaz comp a.####.exr b.####.exr --frames 1001-1010 --skip-existing -o out.####.exr
     """
-    from rgbaz.core.errors import UsageError
-    from rgbaz.io.atomic import resolve_output, same_output
-    from rgbaz.io.clash import check_folder
-    from rgbaz.shot import ShotRequest
-
-    if debug_coverage:
-        if same_output(debug_coverage, run.output):
-            raise UsageError(f"--debug-coverage {debug_coverage} and -o {run.output} name the same file: "
-                             "one would overwrite the other")
-        check_folder(debug_coverage, "--debug-coverage")  # exit 2 before any work, as -o's
-        resolve_output(debug_coverage, run.no_clobber)
-    run.shot(ShotRequest("comp", list(inputs), run.output,
-                         files=dict(mattes=list(mattes)), side_outputs=dict(debug_coverage=debug_coverage),
-                         options=dict(offsets=list(offsets), method=method, z_filter=run.z_filter,
-                                      read_options=run.read_options(), write_options=run.write_options(),
-                                      metadata=run.metadata_options(len(inputs)))))
+    run.shot("comp", inputs, method=method, z_filter=run.z_filter, debug_coverage=debug_coverage, mattes=mattes,
+             offsets=offsets)

@@ -31,11 +31,5 @@ def command(input, z, thickness, run):
       rgbaz deepen matte_painting.exr --z 1000 -o far.exr
       rgbaz deepen smoke.exr --thickness 0.5 -o smoke_deep.exr
     """
-    from rgbaz.io.image import require_exr
-    from rgbaz.shot import ShotRequest
-
-    require_exr(run.output, "a deep image")
     settle_compression(run)
-    run.shot(ShotRequest("deepen", [input], run.output,
-                         options=dict(z=z, thickness=thickness, read_options=run.read_options(),
-                                      write_options=run.write_options(), metadata=run.metadata_options(1))))
+    run.shot("deepen", [input], z=z, thickness=thickness)

@@ -63,12 +63,6 @@ def command(a, b, channels, mask, mask_channel, fail, fail_percent, hard_fail, w
       rgbaz diff out.exr truth.exr --mask edges.exr --json
       rgbaz diff out.####.exr truth.####.exr --fail 0.01 --json-log diff.jsonl
     """
-    from rgbaz.ops.metrics import DiffLimits
-    from rgbaz.shot import ShotRequest
-
-    limits = DiffLimits(fail=fail, warn=warn, fail_percent=fail_percent, warn_percent=warn_percent,
-                        hard_fail=hard_fail, hard_warn=hard_warn, fail_rmse=fail_rmse)  # checked before any read
-    run.shot(ShotRequest("diff", [a, b], None, files=dict(mask=mask),
-                         options=dict(channels=channels.split(",") if channels is not None else None,
-                                      mask_channel=mask_channel, tolerance=tolerance, peak=peak,
-                                      limits=limits.as_dict(), as_json=as_json, read_options=run.read_options())))
+    run.shot("diff", [a, b], channels=channels, mask=mask, mask_channel=mask_channel, tolerance=tolerance,
+             peak=peak, fail=fail, warn=warn, fail_percent=fail_percent, warn_percent=warn_percent,
+             hard_fail=hard_fail, hard_warn=hard_warn, fail_rmse=fail_rmse, as_json=as_json)

@@ -34,8 +34,4 @@ def command(input, z_rule, cull, run):
       rgbaz flatten render_deep.exr --z-rule opaque --float -o flat.exr
       rgbaz flatten deep.%04d.exr -o flat.%04d.exr --json-log flatten.jsonl
     """
-    from rgbaz.shot import ShotRequest
-
-    run.shot(ShotRequest("flatten", [input], run.output,
-                         options=dict(z_rule=z_rule, cull=cull, read_options=run.read_options(),
-                                      write_options=run.write_options(), metadata=run.metadata_options(1))))
+    run.shot("flatten", [input], z_rule=z_rule, cull=cull)

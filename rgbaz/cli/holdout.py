@@ -34,15 +34,5 @@ def command(inputs, frontier, flat, run):
       rgbaz holdout Balls.exr Leaves.exr --frontier -o as_oiiotool.exr
       rgbaz holdout fx.####.exr set.exr --frames 1-100 -o fx_held.####.exr
     """
-    from rgbaz.core.errors import UsageError
-    from rgbaz.shot import ShotRequest
-
-    if len(inputs) < 2:
-        raise UsageError("holdout needs the image to hold out and at least one holdout: A B...")
-    if not flat:
-        from rgbaz.io.image import require_exr
-        require_exr(run.output, "a deep image")
     settle_compression(run)
-    run.shot(ShotRequest("holdout", list(inputs), run.output,
-                         options=dict(frontier=frontier, flatten=flat, read_options=run.read_options(),
-                                      write_options=run.write_options(), metadata=run.metadata_options(len(inputs)))))
+    run.shot("holdout", inputs, frontier=frontier, flatten=flat)

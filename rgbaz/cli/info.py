@@ -39,8 +39,7 @@ def command(files, as_json, header_only, all_channels, full_stats, run):
     """
     from rgbaz.core.errors import RgbazError
     from rgbaz.core.errors import describe as describe_error
-    from rgbaz.apps.info import STATS_PIXELS, describe, format_text
-    from rgbaz.shot.plan import listing
+    from rgbaz.apps.info import STATS_PIXELS, describe, format_text, listing
 
     results, worst = [], 0
     names = []

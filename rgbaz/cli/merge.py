@@ -1,15 +1,13 @@
 """``rgbaz merge IN... -o OUT``: deep merge (tidy) of deep and flat layers; deep output."""
 from __future__ import annotations
 
-import os
-
 import click
-from click.core import ParameterSource
 
-from rgbaz.core.formats import DEEP_WRITE_COMPRESSIONS, deep_compression_default
+from rgbaz.core.formats import DEEP_WRITE_COMPRESSIONS
 
+from .deepout import settle_compression
 from .options import (
-    Command, ENV, PATH, common, layer_input, metadata_options, shot_options, channel_options,
+    Command, PATH, common, layer_input, metadata_options, shot_options, channel_options,
 )
 
 
@@ -74,18 +72,7 @@ def command(inputs, cull, tile, views, with_flat, run):
       rgbaz merge --views left,right %V/Balls.exr %V/Trunks.exr --with-flat -o stereo.exr
       rgbaz merge fx.####.exr static_set.exr --frames 1-100 -o merged.####.exr
     """
-    from rgbaz.io.image import require_exr
-    from rgbaz.shot import ShotRequest
-
-    require_exr(run.output, "a deep image")  # before the work, not after
     # common() collects --compression and --half/--float into run; RGBAZ_COMPRESSION is read here, not by
     # click, because most of its values (piz, dwaa...) are flat-only and must not break merge
-    if click.get_current_context().get_parameter_source("compression") is ParameterSource.DEFAULT:
-        run.compression, note = deep_compression_default(os.environ.get(ENV["compression"]))
-        if note:
-            run.log(note)
-    view_list = [v.strip() for v in views.split(",") if v.strip()] if views else []
-    run.shot(ShotRequest("merge", list(inputs), run.output,
-                         options=dict(cull=cull, tile=tile, views=view_list, with_flat=with_flat,
-                                      read_options=run.read_options(), write_options=run.write_options(),
-                                      metadata=run.metadata_options(len(inputs)))))
+    settle_compression(run)
+    run.shot("merge", inputs, cull=cull, tile=tile, views=views, with_flat=with_flat)

@@ -49,22 +49,25 @@ PATH = click.Path(readable=False)
 #: the help's sections after the command's own options (where -o is, first), by option name: what
 #: every command shares is grouped, so that what a command does is read before what they all take
 HELP_SECTIONS = {
+    "Channels": ("channels", "data_channels", "colour_channels", "input_colorspace"),
     "Frame sequences": ("frames", "missing", "skip_existing", "json_log", "parallel", "scheduler"),
     "Reading inputs": ("zero_is_inf", "unpremultiplied", "z_filter"),
     "Output format": ("no_clobber", "compression", "compression_level", "colour_half", "colour_float",
                       "display", "view"),
     "Metadata": ("metadata_from",),
-    "Execution": ("verbose", "quiet", "threads", "max_pixels", "debug", "help"),
+    "Execution": ("verbose", "quiet", "threads", "max_pixels", "debug", "help_all", "help"),
 }
 
 
 class Command(click.Command):
     """A command whose help groups its options: its own (with -o first) under "Options", then the
-    shared ones in :data:`HELP_SECTIONS` order."""
+    shared ones in :data:`HELP_SECTIONS` order.  ``--help`` names the shared options, one line per
+    section, so that a command's help is about the command; ``--help-all`` gives each its help."""
 
     def format_options(self, ctx, formatter):
         section_of = {name: title for title, names in HELP_SECTIONS.items() for name in names}
         groups: dict[str, list] = {"Options": [], **{title: [] for title in HELP_SECTIONS}}
+        names: dict[str, list] = {title: [] for title in HELP_SECTIONS}
         help_option = self.get_help_option(ctx)
         for param in self.get_params(ctx):
             record = param.get_help_record(ctx)
@@ -75,10 +78,49 @@ class Command(click.Command):
                 groups[title].insert(0, record)
             else:
                 groups[title].append(record)
+            if title in names:
+                names[title].append(max(param.opts, key=len))
+        full = ctx.meta.get(HELP_ALL, False)
         for title, rows in groups.items():
-            if rows:
+            if rows and (full or title == "Options"):
                 with formatter.section(title):
                     formatter.write_dl(rows)
+        if not full:
+            shared = [(title, opts) for title, opts in names.items() if opts]
+            if shared:
+                with formatter.section(f"Shared options (their help: rgbaz {ctx.info_name} --help-all)"):
+                    _write_names(formatter, shared)
+
+
+def _write_names(formatter, rows) -> None:
+    """``title  --a, --b, ...`` rows, the names packed into the width and never broken at a hyphen
+    (click's wrapping would split ``--input-colorspace``)."""
+    col = max(len(title) for title, _ in rows) + 2
+    room = max(20, (formatter.width or 78) - formatter.current_indent - col)
+    for title, opts in rows:
+        lines, line = [], ""
+        for k, name in enumerate(opts):
+            piece = name + ("," if k < len(opts) - 1 else "")
+            if line and len(line) + 1 + len(piece) > room:
+                lines.append(line)
+                line = piece
+            else:
+                line = f"{line} {piece}" if line else piece
+        lines.append(line)
+        for k, text in enumerate(lines):
+            formatter.write(" " * formatter.current_indent + (title if k == 0 else "").ljust(col) + text + "\n")
+
+
+#: ctx.meta key: the help asked for is --help-all's (every option's help)
+HELP_ALL = "rgbaz.help_all"
+
+
+def _help_all(ctx, param, value):
+    if not value or ctx.resilient_parsing:
+        return
+    ctx.meta[HELP_ALL] = True
+    click.echo(ctx.get_help(), color=ctx.color)
+    ctx.exit()
 
 
 def _env(name: str) -> dict:
@@ -107,9 +149,12 @@ class Run:
     parallel: int = 0
     scheduler: str | None = None
     dry_run: bool = False
-    #: the channels beyond the beauty to carry (rgbaz.core.channels.ChannelRules; None: the command
-    #: has no channel_options and reads the beauty only)
-    channels: object = None
+    compression_level: int | None = None
+    #: channel_options' values as given (the library parses them once, rgbaz.shot.requests.read_options;
+    #: None: the command has no channel_options and reads the beauty only)
+    channels: str | None = None
+    data_channels: str | None = None
+    colour_channels: str | None = None
     input_colorspace: str = "auto"
 
     def log(self, msg: str, level: int = 1):
@@ -134,34 +179,10 @@ class Run:
             from rgbaz.kernels.aot import status
             self.log(f"kernels: {status()}", 2)
 
-    def write_options(self) -> dict:
-        """The flat writer's keywords (the metadata ones are :meth:`metadata_options`)."""
-        return dict(compression=self.compression, colour_type=self.colour_type,
-                    no_clobber=self.no_clobber, display=self.display, view=self.view)
-
     @property
     def command_line(self) -> str:
         """This run's command line, as the rgbaz:commandLine attribute of the outputs records it."""
         return shlex.join(["rgbaz", *sys.argv[1:]])
-
-    def metadata_options(self, n_inputs: int | None = None) -> dict:
-        """What every writer of a frame needs for the attributes it carries: the index of input
-        --metadata-from (None: the layer's own, i.e. the first input's; each frame reads its own
-        input, :func:`rgbaz.shot.commands.metadata_keywords`) and the command line.
-        An index past the ``n_inputs`` inputs is a UsageError, before any work (None: the inputs
-        are known per frame only; the frame checks)."""
-        if n_inputs is not None:
-            from rgbaz.shot.commands import check_metadata_from
-            check_metadata_from(self.metadata_from, n_inputs)
-        return dict(metadata_from=self.metadata_from, command_line=self.command_line)
-
-    def read_options(self) -> dict:
-        opts = dict(zero_is_inf=self.zero_is_inf, unpremultiplied=self.unpremultiplied)
-        if self.channels is not None:
-            opts["channels"] = self.channels
-        if self.input_colorspace != "auto":
-            opts["input_colorspace"] = self.input_colorspace
-        return opts
 
     @property
     def debug(self) -> bool:
@@ -172,36 +193,35 @@ class Run:
         """True when a progress bar may be drawn (stderr is a terminal and not -q)."""
         return not self.quiet and sys.stderr.isatty()
 
-    def shot(self, request):
-        """Run ``request`` (a :class:`rgbaz.shot.ShotRequest`) as one frame or a shot of frames and
-        exit with its status (see ``shot_options``)."""
-        from rgbaz.shot import ShotSettings, run_shot
+    def shot(self, command: str, inputs=(), **options):
+        """Run ``command`` on ``inputs`` with its own ``options`` and this run's shared ones through
+        :func:`rgbaz.api.run_shot`, the function a script calls, as one frame or a shot of frames, and
+        exit with its status (see ``shot_options``); -n prints what it would do instead."""
+        from rgbaz.api import dry_run_lines, run_shot
 
-        request.frames = self.frames
-        request.missing = self.missing
-        request.skip_existing = self.skip_existing
-        settings = ShotSettings(parallel=self.parallel, scheduler=self.scheduler,
-                                quiet=self.quiet, verbose=self.verbose, debug=self.debug,
-                                bar=frame_bar if self.progress() else None,
-                                json_log=self.json_log, warn=self.warn,
-                                log=self.log, echo=click.echo,
-                                err=lambda line: click.echo(line, err=True), out=click.echo)
-        if self.dry_run:  # what the run would read and write, from its own plan; nothing written
-            from rgbaz.shot import dry_run, dry_run_lines
-
-            plan = dry_run(request, settings)
-            if request.options.get("as_json"):
+        if self.channels is not None:  # channel_options
+            options.update(channels=self.channels, data_channels=self.data_channels,
+                           colour_channels=self.colour_channels, input_colorspace=self.input_colorspace)
+        options.update(zero_is_inf=self.zero_is_inf, unpremultiplied=self.unpremultiplied,
+                       compression=self.compression, compression_level=self.compression_level,
+                       colour_type=self.colour_type, no_clobber=self.no_clobber, display=self.display,
+                       view=self.view, metadata_from=self.metadata_from, command_line=self.command_line)
+        front_end = dict(quiet=self.quiet, verbose=self.verbose, debug=self.debug,
+                         bar=frame_bar if self.progress() else None, warn=self.warn, log=self.log,
+                         echo=click.echo, err=lambda line: click.echo(line, err=True), out=click.echo)
+        result = run_shot(command, list(inputs), self.output, frames=self.frames, missing=self.missing,
+                          skip_existing=self.skip_existing, parallel=self.parallel, scheduler=self.scheduler,
+                          json_log=self.json_log, dry_run=self.dry_run, front_end=front_end, **options)
+        if result.plan is not None:  # what the run would read and write, from its own plan; nothing written
+            if options.get("as_json"):
                 import json
 
-                click.echo(json.dumps(plan, indent=2, allow_nan=False))
+                click.echo(json.dumps(result.plan, indent=2, allow_nan=False))
             else:
-                for line in dry_run_lines(plan):
+                for line in dry_run_lines(result.plan):
                     click.echo(line)
-            code = plan["status"]
-        else:
-            code = run_shot(request, settings)
-        if code:
-            raise click.exceptions.Exit(code)
+        if result.status:
+            raise click.exceptions.Exit(result.status)
 
 
 def frame_bar(total: int, label: str):
@@ -271,7 +291,7 @@ def common(output: bool = True, output_required: bool = True, dry_run: bool | No
             vals = _collect(kwargs, ("output", "verbose", "quiet", "threads", "no_clobber",
                                      "zero_is_inf", "unpremultiplied", "z_filter",
                                      "compression", "colour_half", "colour_float", "debug", "max_pixels",
-                                     "metadata_from", "display", "view", "dry_run",
+                                     "metadata_from", "display", "view", "dry_run", "compression_level",
                                      *carry,
                                      # card/cards have a --frames of their own, not the shot's
                                      *(SHOT_FIELDS if _has_shot_options(f, wrapper) else ())))
@@ -285,21 +305,11 @@ def common(output: bool = True, output_required: bool = True, dry_run: bool | No
             if half and flt:  # not "the last one wins"
                 raise click.UsageError("--half and --float contradict each other: give one of them")
             vals["colour_type"] = "half" if half else "float" if flt else None
-            if "channels" in vals:  # channel_options: parsed once, into the rules every reader gets
-                from rgbaz.core.channels import ChannelRules
-                vals["channels"] = ChannelRules.parse(vals.pop("channels"), vals.pop("data_channels"),
-                                                      vals.pop("colour_channels"))
             from rgbaz.core.limits import set_max_pixels
             set_max_pixels(vals.pop("max_pixels", None))
             run = Run(**{k: v for k, v in vals.items() if v is not None})
-            if run.output is not None:  # an output nothing can write fails before the work
-                from rgbaz.io.image import check_output
-                check_output(run.output, run.display, run.view)
-            if output:
-                from rgbaz.io.atomic import resolve_output
-                from rgbaz.io.clash import check_folder
-                check_folder(run.output)  # a missing folder is bad usage (exit 2), said before any work
-                resolve_output(run.output, run.no_clobber)  # refused before any work, not after it
+            # the output is checked (its folder, its format, --no-clobber) with every other value, before
+            # any work, where the request is built (rgbaz.shot.requests.build_request)
             run.start()
             return f(*args, run=run, **kwargs)
 
@@ -313,6 +323,8 @@ def common(output: bool = True, output_required: bool = True, dry_run: bool | No
                               f"reading them [default: $RGBAZ_MAX_PIXELS, else {DEFAULT_MAX_PIXELS}; 0 = no "
                               "limit]."),
             click.option("--debug", is_flag=True, help="Show a traceback on error."),
+            click.option("--help-all", is_flag=True, is_eager=True, expose_value=False, callback=_help_all,
+                         help="Show the help of every option, the shared ones too, and exit."),
         ]
         if dry_run:
             opts.append(click.option("-n", "--dry-run", is_flag=True,
@@ -391,18 +403,10 @@ def output_format(f):
     f = click.option("--compression", type=click.Choice(COMPRESSIONS, case_sensitive=False),
                      default="zip", show_default=True, help="EXR compression of the output.",
                      **_env("compression"))(f)
-    # the writers read the level themselves (like --max-pixels): every writer of the run honours it
     f = click.option("--compression-level", type=click.IntRange(0, 12), default=None, metavar="N",
-                     expose_value=False, callback=_compression_level,
                      help="Deflate level of ZIP/ZIPS outputs, 0 (stored) .. 12: lower is faster, "
                           "higher smaller [default: 3].", **_env("compression_level"))(f)
     return f
-
-
-def _compression_level(ctx, param, value):
-    from rgbaz.io.exrencode import set_compression_level
-
-    set_compression_level(value, export=True)  # --parallel's workers are fresh processes
 
 
 def metadata_options(f):
@@ -467,7 +471,7 @@ def shot_options(f=None, *, listing: bool = False, writes: bool = True, black: b
 class AttachmentType(click.ParamType):
     """``[INDEX=]VALUE`` of --matte and --offset, parsed once, here, into a
     :class:`rgbaz.ops.composite.Attachment` (an offset's value into (dx, dy)); the index is checked
-    against the inputs by :func:`check_attachments`, once the inputs are known."""
+    against the inputs where the request is built (:func:`rgbaz.shot.requests.build_request`)."""
 
     def __init__(self, what: str, offset: bool = False):
         self.what, self.offset = what, offset
@@ -488,28 +492,15 @@ class AttachmentType(click.ParamType):
 
 
 def attachments(f):
-    """--matte and --offset, shared by over, zmin and comp: tuples of
-    :class:`rgbaz.ops.composite.Attachment`, checked against the inputs before any work."""
-    @functools.wraps(f)
-    def wrapper(*args, **kwargs):
-        check_attachments(kwargs["inputs"], kwargs["mattes"], kwargs["offsets"])
-        return f(*args, **kwargs)
-
-    wrapper = click.option("--offset", "offsets", multiple=True, metavar="[INDEX=]X,Y",
-                           type=AttachmentType("--offset", offset=True),
-                           help="Move input INDEX (0-based, default 0) by X,Y pixels (a sprite offset). "
-                                "Repeatable.")(wrapper)
-    wrapper = click.option("--matte", "mattes", multiple=True, metavar="[INDEX=]FILE[:CHANNEL]",
-                           type=AttachmentType("--matte"),
-                           help="Multiply input INDEX (0-based, default 0) by a one-bit or grey matte from "
-                                "another file (CHANNEL defaults to A, else Y, else R), in the input's own "
-                                "pixel coordinates (before --offset). Repeatable.")(wrapper)
-    return wrapper
-
-
-def check_attachments(inputs, mattes, offsets):
-    """Each --matte and --offset names an input that exists, and no input gets two."""
-    from rgbaz.ops.composite import check_attachments as check
-
-    check(mattes, "--matte", len(inputs))
-    check(offsets, "--offset", len(inputs))
+    """--matte and --offset, shared by over, zmin and comp (checked against the inputs before any work,
+    where the request is built)."""
+    f = click.option("--offset", "offsets", multiple=True, metavar="[INDEX=]X,Y",
+                     type=AttachmentType("--offset", offset=True),
+                     help="Move input INDEX (0-based, default 0) by X,Y pixels (a sprite offset). "
+                          "Repeatable.")(f)
+    f = click.option("--matte", "mattes", multiple=True, metavar="[INDEX=]FILE[:CHANNEL]",
+                     type=AttachmentType("--matte"),
+                     help="Multiply input INDEX (0-based, default 0) by a one-bit or grey matte from "
+                          "another file (CHANNEL defaults to A, else Y, else R), in the input's own "
+                          "pixel coordinates (before --offset). Repeatable.")(f)
+    return f

@@ -27,9 +27,4 @@ def command(inputs, mattes, offsets, run):
       rgbaz over title.exr plate.exr --matte 0=title_key.exr:R --offset 0=120,64 -o out.exr
       rgbaz over fg.####.exr plate.exr --frames 1001-1100 -o comp.####.exr
     """
-    from rgbaz.shot import ShotRequest
-
-    run.shot(ShotRequest("over", list(inputs), run.output, files=dict(mattes=list(mattes)),
-                         options=dict(offsets=list(offsets), read_options=run.read_options(),
-                                      write_options=run.write_options(),
-                                      metadata=run.metadata_options(len(inputs)))))
+    run.shot("over", inputs, mattes=mattes, offsets=offsets)

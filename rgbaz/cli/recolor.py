@@ -29,11 +29,5 @@ def command(deep, flat, target_alpha, run):
       rgbaz recolor render_deep.exr graded_beauty.exr -o graded_deep.exr
       rgbaz recolor render_deep.exr relit.exr --target-alpha -o relit_deep.exr
     """
-    from rgbaz.io.image import require_exr
-    from rgbaz.shot import ShotRequest
-
-    require_exr(run.output, "a deep image")
     settle_compression(run)
-    run.shot(ShotRequest("recolor", [deep, flat], run.output,
-                         options=dict(target_alpha=target_alpha, read_options=run.read_options(),
-                                      write_options=run.write_options(), metadata=run.metadata_options(2))))
+    run.shot("recolor", [deep, flat], target_alpha=target_alpha)

@@ -7,15 +7,6 @@ from .options import Command, PATH, common, layer_input, metadata_options, outpu
 from .progress import progress_for
 
 
-def _thickness(value: str):
-    if value in ("none", "mirror"):
-        return value
-    try:
-        return float(value)
-    except ValueError:
-        raise click.BadParameter("none, mirror or a depth (a number)", param_hint="--thickness") from None
-
-
 @click.command(name="shadow", cls=Command)
 @click.argument("casters", nargs=-1, required=True, metavar="CASTER...", type=PATH)
 @click.option("--method", type=click.Choice(["project", "flatten", "blob"]), default="project",
@@ -76,28 +67,13 @@ def command(casters, method, thickness, light_view, light_dir, light_pos, plane,
       rgbaz shadow caster.exr --light-pos 0,5,0 --thickness 0.5 --softness 0.2 -o shadow.exr
       rgbaz shadow caster.####.exr --light-dir 0,-1,0 --onto ground.exr -o comp.####.exr
     """
-    from rgbaz.core.camera import parse_floats
-    from rgbaz.ops.shadow import ShadowOptions
-    from rgbaz.shot import ShotRequest
-
-    opts = ShadowOptions(
-        method=method, thickness=_thickness(thickness),
-        plane=tuple(parse_floats(plane, 4, "--plane")),
-        light_dir=tuple(parse_floats(light_dir, 3, "--light-dir")) if light_dir else None,
-        light_pos=tuple(parse_floats(light_pos, 3, "--light-pos")) if light_pos else None,
-        opacity=opacity, softness=softness, color=tuple(parse_floats(color, 3, "--color")),
-        samples=samples, receiver_tolerance=receiver_tolerance, z_filter=run.z_filter,
-        camera_fov=camera_fov,
-        camera_matrix=tuple(parse_floats(camera_matrix, 16, "--camera-matrix")) if camera_matrix else None)
-    opts.validate()
-    options = dict(shadow_options=opts, read_options=run.read_options(), write_options=run.write_options(),
-                   metadata=run.metadata_options(len(casters)))
     progress = progress_for(run, "shadow", "rows")
-    if progress is not None:
-        options["progress"] = progress
     try:
-        run.shot(ShotRequest("shadow", list(casters), run.output,
-                             files=dict(light_view=light_view, receiver=receiver, onto=onto), options=options))
+        run.shot("shadow", casters, method=method, thickness=thickness, plane=plane, light_dir=light_dir,
+                 light_pos=light_pos, opacity=opacity, softness=softness, color=color, samples=samples,
+                 receiver_tolerance=receiver_tolerance, z_filter=run.z_filter, camera_fov=camera_fov,
+                 camera_matrix=camera_matrix, light_view=light_view, receiver=receiver, onto=onto,
+                 progress=progress)
     finally:
         if progress is not None:
             progress.close()

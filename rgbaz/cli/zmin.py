@@ -28,9 +28,4 @@ def command(inputs, mattes, offsets, run):
       rgbaz zmin --zero-is-inf a.exr b.exr -o out.exr
       rgbaz zmin a.####.exr b.####.exr -o out.####.exr --parallel 2
     """
-    from rgbaz.shot import ShotRequest
-
-    run.shot(ShotRequest("zmin", list(inputs), run.output, files=dict(mattes=list(mattes)),
-                         options=dict(offsets=list(offsets), read_options=run.read_options(),
-                                      write_options=run.write_options(),
-                                      metadata=run.metadata_options(len(inputs)))))
+    run.shot("zmin", inputs, mattes=mattes, offsets=offsets)

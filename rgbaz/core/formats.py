@@ -49,3 +49,12 @@ ANCHORS = ("center", "bottom")
 ANCHOR_ALIASES = {"centre": "center"}
 COLORSPACES = ("auto", "linear", "srgb")
 QUALITIES = ("draft", "normal", "high")
+
+#: shutter weight shapes (``--shutter``)
+SHAPES = ("box", "tent", "gaussian")
+#: where the open interval sits relative to the frame time (``--shutter-offset``; centre = center)
+OFFSETS = ("start", "centre", "center", "end")
+#: how a static layer joins the moving ones (``--static-op``)
+STATIC_OPS = ("auto", "over", "under", "zmin")
+#: which way motion vectors point (``--vector-direction``): to the next frame, or to the previous one
+VECTOR_DIRECTIONS = ("forward", "backward")

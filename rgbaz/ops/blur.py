@@ -55,14 +55,8 @@ from ..kernels.codes import HALF_TO_FLOAT
 from ..core.limits import check_union, check_window
 from ..core.model import Layer, Window
 
-#: shutter weight shapes (``--shutter``)
-SHAPES = ("box", "tent", "gaussian")
-#: where the open interval sits relative to the frame time (``--shutter-offset``; centre = center)
-OFFSETS = ("start", "centre", "center", "end")
-#: how a static layer joins the moving ones (``--static-op``)
-STATIC_OPS = ("auto", "over", "under", "zmin")
-#: which way motion vectors point (``--vector-direction``): to the next frame, or to the previous one
-VECTOR_DIRECTIONS = ("forward", "backward")
+# the choices of blur's options (core.formats, where the command line reads them without this module)
+from ..core.formats import OFFSETS, SHAPES, STATIC_OPS, VECTOR_DIRECTIONS  # noqa: E402,F401
 
 
 # --------------------------------------------------------------------------- shutter
