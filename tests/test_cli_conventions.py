@@ -224,7 +224,7 @@ def test_help_is_grouped_own_options_first_with_o_at_the_top(capsys):
 
     order = ["Options", *HELP_SECTIONS]
     for name in COMMANDS:
-        code, out, _ = cli(capsys, name, "--help")
+        code, out, _ = cli(capsys, name, "--help-all")  # every option's help, in its section
         assert code == 0, name
         titles = [line[:-1] for line in out.splitlines() if line.endswith(":") and not line.startswith(" ")
                   and line[:-1] in order]
@@ -239,6 +239,32 @@ def test_help_is_grouped_own_options_first_with_o_at_the_top(capsys):
                 assert sum(line.lstrip().startswith(p.opts[0]) or f", {p.opts[0]}" in line.split("  ")[1]
                            for line in out.splitlines() if line.startswith("  -")) >= 1, (name, p.opts)
         assert out.rstrip().endswith("Show this message and exit."), name  # help last, under Execution
+
+
+def test_help_gives_the_commands_own_options_and_names_the_shared_ones(capsys):
+    """--help is about the command: its own options in full, each shared option named once, one line
+    per section, and where their help is (--help-all)."""
+    import click
+
+    from rgbaz.cli.main import COMMANDS, cli as group
+    from rgbaz.cli.options import HELP_SECTIONS
+
+    shared = {n for names in HELP_SECTIONS.values() for n in names}
+    for name in COMMANDS:
+        code, out, _ = cli(capsys, name, "--help")
+        assert code == 0, name
+        _, full, _ = cli(capsys, name, "--help-all")
+        command = group.get_command(click.Context(group), name)
+        folded = [p for p in command.params if isinstance(p, click.Option) and not p.hidden and p.name in shared]
+        if not folded:
+            continue
+        assert f"Shared options (their help: rgbaz {name} --help-all):" in out, name
+        tail = out.split("Shared options", 1)[1]
+        for p in folded:
+            assert max(p.opts, key=len) in [w.rstrip(",") for w in tail.split()], (name, p.opts)  # whole, never split
+        assert len(out.splitlines()) < len(full.splitlines()), name
+    code, out, _ = cli(capsys, "over", "--help")
+    assert len(out.splitlines()) <= 45 and "--matte" in out and "Frame sequences:" not in out
 
 
 # --------------------------------------------------------------------------- the bench plot
