@@ -380,6 +380,11 @@ def describe_part(inp, subimage: int, path: str, *, stats: bool = True, all_chan
         "has_z": "Z" in names,
         "format": inp.format_name(),
     }
+    if part["format"] != "openexr":  # a plate: how the readers make it linear (rgbaz.io.plates)
+        from ..io.texture import encoding
+
+        part["colorspace"] = spec.get_string_attribute("oiio:ColorSpace", "") or None
+        part["encoding"] = encoding(spec)
     if stats:
         bands = row_bands(spec, stats_pixels)
         if bands is None:
@@ -515,7 +520,8 @@ def format_text(desc: dict) -> str:
         if p["view"]:
             title += f" (view {p['view']})"
         tiles = f" {p['tiles'][0]}x{p['tiles'][1]} tiles," if p["tiles"] else ""
-        lines.append(f"{title}: {p['type']},{tiles} {p['compression']}, {p['width']}x{p['height']}")
+        how = p["compression"] or p.get("format")  # a plate: its format, it has no EXR compression
+        lines.append(f"{title}: {p['type']},{tiles} {how}, {p['width']}x{p['height']}")
         outside = "" if p["data_inside_display"] else " (data outside display)"
         lines.append(f"    data window {_window(p['data_window'])}, display window "
                      f"{_window(p['display_window'])}{outside}")
@@ -543,6 +549,10 @@ def format_text(desc: dict) -> str:
             lines.append("    no Z in this part: a layer without Z is refused by zmin and comp"
                          if p.get("format", "openexr") == "openexr" else
                          "    a plate without Z: infinitely far for zmin and comp")
+        if p.get("encoding"):
+            said = f" (oiio:ColorSpace {p['colorspace']})" if p.get("colorspace") else ""
+            lines.append(f"    read as {p['encoding']}{said}, made linear (--input-colorspace overrides)"
+                         if p["encoding"] != "linear" else f"    read as linear{said}")
         if "samples" in p:
             s = p["samples"]
             hist = ", ".join(f"{b['min']}{'' if b['min'] == b['max'] else '-' + str(b['max'])}: {b['pixels']}"

@@ -4,7 +4,8 @@
 Colour is made linear and premultiplied once on read: a texture stored as
 8- or 16-bit integers is taken as sRGB-encoded unless its header names a
 linear colour space, a float texture as linear unless its header says sRGB
-(``colorspace`` overrides); the sRGB curve is applied to unpremultiplied
+(``colorspace`` overrides), a log DPX (OpenImageIO's ``KodakLog``) as
+Cineon printing density; the curve is applied to unpremultiplied
 colour, and unassociated alpha (PNG, TIFF with unassociated alpha) is
 premultiplied after it.  A texture without alpha is opaque.  The mip levels
 are exact area averages (any size); :func:`bound_levels` gives the kernel
@@ -72,6 +73,22 @@ def _srgb_curve(v):
 
 
 _SRGB_LUT = _srgb_curve(np.arange(256, dtype=np.float32) / np.float32(255.0))
+
+# Cineon (Kodak) printing-density log, as DPX scans store it: 10-bit code 95 is black, 685 is
+# white, 0.002 density per code at a film gamma of 0.6 (the conversion OpenColorIO's and Nuke's
+# "Cineon" spaces make)
+_CINEON_BLACK = 10.0 ** ((95.0 - 685.0) * 0.002 / 0.6)
+
+
+def cineon_to_linear(v: np.ndarray) -> np.ndarray:
+    """Cineon log code values (normalised to [0, 1]: code / 1023) to linear, black 0 and white 1.
+
+    >>> [round(float(x), 4) for x in cineon_to_linear(np.array([95, 685]) / 1023)]
+    [0.0, 1.0]
+    """
+    v = np.asarray(v, np.float64)
+    lin = (10.0 ** ((v * 1023.0 - 685.0) * 0.002 / 0.6) - _CINEON_BLACK) / (1.0 - _CINEON_BLACK)
+    return lin.astype(np.float32)
 
 
 def _area_weights(n_in: int, n_out: int) -> tuple[np.ndarray, np.ndarray]:
@@ -171,6 +188,12 @@ def _is_srgb_name(cs: str) -> bool:
     return "srgb" in c and "lin" not in c or c in ("gamma22", "rec709", "g22_rec709")
 
 
+def _is_cineon_name(cs: str) -> bool:
+    """OpenImageIO names a DPX or Cineon file whose transfer is logarithmic ``KodakLog``."""
+    c = cs.lower()
+    return c in ("kodaklog", "log") or c.startswith("cineon")
+
+
 def texture_from_array(pixels: np.ndarray, *, unassociated: bool, encoded: bool, source: str = "") -> Texture:
     """A :class:`Texture` from ``(h, w, 4)`` values: linearised when ``encoded`` (sRGB), premultiplied
     when ``unassociated``; colour stored premultiplied by an associated alpha is decoded unpremultiplied."""
@@ -181,17 +204,18 @@ def texture_from_array(pixels: np.ndarray, *, unassociated: bool, encoded: bool,
     return Texture(levels, bound_levels(levels), source)
 
 
-def linear_premultiplied(px: np.ndarray, *, unassociated: bool, encoded: bool) -> np.ndarray:
-    """``px`` (float32 ``(h, w, 4)``, edited in place) made linear (from sRGB when ``encoded``) and
-    premultiplied (when ``unassociated``): what a texture and a plate hold."""
+def linear_premultiplied(px: np.ndarray, *, unassociated: bool, encoded: bool,
+                         decode: Callable = srgb_to_linear) -> np.ndarray:
+    """``px`` (float32 ``(h, w, 4)``, edited in place) made linear (by ``decode``, the sRGB curve unless
+    said, when ``encoded``) and premultiplied (when ``unassociated``): what a texture and a plate hold."""
     a = px[..., 3:4]
     if encoded:
         if unassociated:
-            px[..., :3] = srgb_to_linear(px[..., :3])
+            px[..., :3] = decode(px[..., :3])
         else:
             with np.errstate(divide="ignore", invalid="ignore"):
                 straight = np.where(a > 0, px[..., :3] / a, px[..., :3])
-            px[..., :3] = np.where(a > 0, srgb_to_linear(straight) * a, srgb_to_linear(px[..., :3]))
+            px[..., :3] = np.where(a > 0, decode(straight) * a, decode(px[..., :3]))
     if unassociated:
         px[..., :3] *= a
     return px
@@ -298,14 +322,24 @@ def read_image(path: str, colorspace: str = "auto", *, what: str = "image") -> L
     else:
         rgba[..., 3] = 1.0
     unassociated = has_alpha and bool(spec.get_int_attribute("oiio:UnassociatedAlpha", 0))
+    curve = encoding(spec, colorspace)
+    return LinearImage(linear_premultiplied(rgba, unassociated=unassociated, encoded=curve != "linear",
+                                            decode=cineon_to_linear if curve == "cineon" else srgb_to_linear),
+                       spec, has_alpha)
+
+
+def encoding(spec, colorspace: str = "auto") -> str:
+    """How an image with OpenImageIO ImageSpec ``spec`` is encoded: ``'linear'``, ``'srgb'`` or
+    ``'cineon'`` (module notes; ``colorspace`` ``linear``/``srgb`` overrides ``auto``)."""
+    if colorspace != "auto":
+        return "srgb" if colorspace == "srgb" else "linear"
     fmt = str(spec.format)
     integer = fmt.startswith("uint") or fmt.startswith("int")
     cs = spec.get_string_attribute("oiio:ColorSpace", "")
-    if colorspace == "auto":
-        encoded = (integer and not _is_linear_name(cs)) or (not integer and bool(cs) and _is_srgb_name(cs))
-    else:
-        encoded = colorspace == "srgb"
-    return LinearImage(linear_premultiplied(rgba, unassociated=unassociated, encoded=encoded), spec, has_alpha)
+    if _is_cineon_name(cs):
+        return "cineon"  # a log DPX scan: decoded as Cineon, not as sRGB
+    encoded = (integer and not _is_linear_name(cs)) or (not integer and bool(cs) and _is_srgb_name(cs))
+    return "srgb" if encoded else "linear"
 
 
 def mip_texels(width: int, height: int) -> int:
