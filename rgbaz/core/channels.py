@@ -76,6 +76,33 @@ def view_of(name: str, views) -> str | None:
     return None
 
 
+def insert_view(name: str, view: str, views) -> str:
+    """The single-part multi-view name of channel ``name`` of view ``view`` (OpenEXR's
+    ``insertViewName``): a one-part name of the default view (``views[0]``) stays as it is, any other
+    name gets the view as its last but one component.
+
+    >>> [insert_view(c, v, ("right", "left")) for c, v in (("R", "right"), ("R", "left"), ("forward.u", "right"))]
+    ['R', 'left.R', 'forward.right.u']
+    """
+    layer, comp = split_name(name)
+    if not layer and views and view == views[0]:
+        return name
+    return f"{layer}.{view}.{comp}" if layer else f"{view}.{comp}"
+
+
+def remove_view(name: str, view: str | None) -> str:
+    """``name`` without its view component (OpenEXR's ``removeViewName``): the channel's name in a part
+    of view ``view`` of a multi-part file.
+
+    >>> remove_view("left.R", "left"), remove_view("forward.right.u", "right"), remove_view("R", "right")
+    ('R', 'forward.u', 'R')
+    """
+    parts = name.split(".")
+    if view and len(parts) > 1 and parts[-2] == view:
+        del parts[-2]
+    return ".".join(parts)
+
+
 def view_prefix(name: str, view: str | None, views) -> str:
     """The prefix under which view ``view``'s beauty channels sit: '' for the default view, ``left.`` else."""
     if not view or not views or view == views[0]:

@@ -25,21 +25,23 @@ import numpy as np
 from ..core.errors import InputError, RgbazError, UsageError, WorkError
 from ..core.formats import COMPRESSIONS
 from ..core.limits import check_window
-from ..core.model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pixels, pad_array
+from ..core.model import ALPHA_RGB, COLOUR, DEPTH, DeepLayer, Layer, Window, empty_pixels, pad_array, union_window
 from ..core.threads import configure_threads
 from .atomic import AtomicTarget, atomic_write  # noqa: F401 - AtomicTarget: cli/blur.py takes it from here
-from ..core.channels import view_of
+from ..core.channels import split_name, view_of
 from .channels import ChannelPlan, carried_channels, fill_colour, plan_channels
 from .exrencode import FLAT_OWN, flat_part
 from .exrwrite import SHARED, PartBytes, check_shared, check_tile, part_from_file, write_file
 from .image import is_exr_path, require_exr, write_image
-from .metadata import (REQUIRED_VIEWING, RESERVED, fill_reserved, layer_attributes, merge_source, needs_long_names,
+from .metadata import (PARTS, REQUIRED_VIEWING, RESERVED, fill_reserved, layer_attributes, merge_source,
+                       needs_long_names,
                        output_records, pack_records, required_viewing, reserve, selected_view)
 from .paths import as_spec, local_path, split_spec
 from .plates import is_plate, read_plate
 from .quiet import library_output, library_warning
 from .tempfiles import temp_prefix
 from .validate import check_file, check_written
+from .views import PartLayout, file_views, part_names, part_view, split_views
 
 #: the compressions a flat EXR can be written with (OpenEXR's names, lower case)
 
@@ -357,12 +359,65 @@ def _read_checked(spec_str: str, path: str, name: str | None, parts: list, kw: d
         return _deep_part(spec_str, path, kw, deep)
     inp, parts = _open(path, parts)
     try:
+        if name is None and len(parts) > 1 and _carries_any(kw.get("channels")):
+            specs = _subimage_specs(inp)
+            views = file_views(specs)
+            if views:  # a part per view (or several): every view, as a single-part multi-view layer
+                return _read_views(inp, path, specs, parts, views, **kw)
         choice = choose_part(inp, path, name)
         if choice.spec.deep:
             return _deep_part(spec_str, path, kw, deep)
         return _read_flat(inp, path, choice, _choice_attributes(parts, choice), selected=name is not None, **kw)
     finally:
         inp.close()
+
+
+def _carries_any(rules) -> bool:
+    """True when the channel rules carry channels beyond the beauty (not None, not ``--channels none``)."""
+    return rules is not None and rules.carry != ()
+
+
+def _read_views(inp, path: str, specs: list, parts: list, views: tuple, *, require_z=False, extra=(),
+                zero_is_inf=False, unpremultiplied=False, colour=True, channels=None) -> Layer:
+    """Every part of a multi-part multi-view file as one layer of every view (:mod:`rgbaz.io.views`):
+    the parts' channels under their single-part names, on the union of the parts' data windows (0
+    outside a part's window, +inf for a depth), ``multiView`` = ``views`` and the file's layout in
+    :data:`~rgbaz.io.metadata.PARTS`.  ``parts``: the parsed headers, one per OpenImageIO subimage."""
+    from .metadata import _stringvector, tag
+
+    per_part = [part_names(s, views) for s in specs]
+    names = [n for p in per_part for n in p]
+    types = [t for s in specs for t in spec_channel_types(s)]
+    where = [(i, j) for i, p in enumerate(per_part) for j in range(len(p))]  # combined index -> (part, index)
+    windows = [spec_windows(s)[0] for s in specs]
+    data_w, disp_w = union_window(windows), spec_windows(specs[0])[1]
+    carried = carried_channels(names, "", channels)
+    extra = tuple(extra) + tuple(n for n in carried if n not in extra)
+    plan = plan_channels(names, types, "", colour=colour, alpha_rgb=True, extra=extra, path=path)
+    if require_z and "Z" not in plan.sources:
+        raise InputError(f"has no Z channel in its default view ({views[0]}), which this command needs", path)
+    check_window(data_w, path, bytes_per_pixel=sum(_TYPE_BYTES.get(t, 4) for t in plan.stored.values()) + 20)
+    wanted: dict[int, list[int]] = {}
+    for k in plan.sources.values():
+        i, j = where[k]
+        if not windows[i].is_empty:
+            wanted.setdefault(i, []).append(j)
+    got = {i: read_channels(inp, i, idx, spec_channel_types(specs[i]), path) for i, idx in wanted.items()}
+    raw = {}
+    for c, k in plan.sources.items():
+        i, j = where[k]
+        if i in got:  # outside its part's window a channel is 0, a depth +inf (as an empty pixel's Z)
+            fill = np.inf if split_name(names[k])[1] in DEPTH else 0
+            raw[c] = pad_array(got[i][j], windows[i], data_w, fill)
+    attrs = layer_attributes(parts[0])  # the first part's: the default view's, by OpenEXR's convention
+    attrs["multiView"] = tag(views, "stringvector", _stringvector(views))
+    attrs[PARTS] = tuple(PartLayout(s.getattribute("name") or f"part{i}", part_view(s), tuple(per_part[i]),
+                                    layer_attributes(parts[i])) for i, s in enumerate(specs))
+    layer = _assemble_flat(raw, plan, plan.channel_types, zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied,
+                           extra=extra, data_window=data_w, display_window=disp_w, attributes=attrs, name=path)
+    if carried:
+        _classify(layer, carried, plan, channels, views)
+    return layer
 
 
 def _deep_part(spec_str: str, path: str, kw: dict, deep: bool) -> DeepLayer:
@@ -464,14 +519,14 @@ def _read_flat(inp, path, choice: PartChoice, attributes: dict, *, require_z=Fal
                            extra=extra, data_window=data_w, display_window=disp_w,
                            attributes=attributes, name=(path if not pre else f"{path}:{pre[:-1]}"))
     if carried:
-        _classify(layer, carried, plan, channels, spec, whole=not selected)
+        _classify(layer, carried, plan, channels, views, whole=not selected)
     return layer
 
 
-def _classify(layer: Layer, carried: dict, plan: ChannelPlan, rules, spec, whole: bool = True) -> None:
+def _classify(layer: Layer, carried: dict, plan: ChannelPlan, rules, views: tuple, whole: bool = True) -> None:
     """Rename the carried extras to the layer's names, record their stored types and kinds; a whole
-    multi-view part (no view selected) keeps its ``multiView`` (the output holds every view again)."""
-    views = _multiview(spec)
+    multi-view part (no view selected) keeps its ``multiView`` ``views`` (the output holds every view
+    again)."""
     if whole and views and not carried_prefix(carried) and "multiView" in layer.attributes:
         from .metadata import _stringvector, tag
 
@@ -652,6 +707,11 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
     ``.jpg``...) is written by OpenImageIO (:func:`rgbaz.io.image.write_image`,
     where ``display``/``view`` apply an OCIO display transform).
     """
+    if PARTS in (layer.attributes or {}) and is_exr_path(path):  # the first input's multi-part views
+        _write_views(layer, path, compression=compression, colour_type=colour_type, no_clobber=no_clobber,
+                     channels=channels, attributes_from=attributes_from, command_line=command_line, tile=tile,
+                     compression_level=compression_level)
+        return
     attrs = merge_source(layer.attributes, attributes_from)
     if not is_exr_path(path):
         write_image(layer, path, no_clobber=no_clobber, colour_type=colour_type, attributes=attrs,
@@ -676,6 +736,49 @@ def write_layer(layer: Layer, path: str, *, compression: str = "zip", colour_typ
                  check=check_written)
 
 
+@dataclass
+class ChannelPart:
+    """Channels of a flat layer that :func:`write_parts` writes as one part: a view's part of a
+    multi-part multi-view output (:func:`_write_views`).  ``channels``: name in the part -> array
+    over ``data_window``, as written."""
+
+    channels: dict
+    data_window: Window
+    display_window: Window
+    attributes: dict
+
+
+def _write_views(layer: Layer, path: str, *, compression, colour_type, no_clobber, channels, attributes_from,
+                 command_line, tile, compression_level) -> None:
+    """``layer``, a composite whose first input was a multi-part multi-view file, written in that
+    file's layout (:func:`rgbaz.io.views.split_views`), a part per part, every one with the layer's
+    data window, atomically by :func:`write_parts`.  The part that held the default view's beauty
+    carries the layer's attributes, every other part its own input part's, each with what the
+    operation set; a part of channels no input part held carries the layer's."""
+    from .metadata import is_carried
+
+    attrs = {k: v for k, v in (layer.attributes or {}).items() if k != PARTS}
+    layout = layer.attributes[PARTS]
+    views = _multiview_of(attrs)
+    set_here = {k: v for k, v in attrs.items() if not is_carried(v)}
+    window = _written_window(layer)
+    out, names, part_views = [], [], []
+    for name, view, chans, source in split_views(layer_channels(layer, colour_type, channels), layout, views):
+        own = attrs if source is None or source.name == layout[0].name else {**source.attributes, **set_here}
+        own = {k: v for k, v in own.items() if k not in ("view", "name")}
+        out.append(ChannelPart(chans, window, layer.display_window, own))
+        names.append(name)
+        part_views.append(view)
+    write_parts(out, path, names=names, views=part_views, compression=compression, colour_type=colour_type,
+                no_clobber=no_clobber, tile=tile, attributes_from=attributes_from, command_line=command_line,
+                compression_level=compression_level)
+
+
+def _multiview_of(attributes: dict) -> tuple[str, ...]:
+    views = attributes.get("multiView")
+    return tuple(views) if isinstance(views, (tuple, list)) else ()
+
+
 def _written_window(layer) -> Window:
     """The data window a layer is written with: its own, or for an empty one a 1x1 empty pixel at the
     display origin (EXR cannot store an empty data window)."""
@@ -689,8 +792,16 @@ def _written_window(layer) -> Window:
 def _own_part(layer, compression: str, colour_type: str | None, channels, tile, level, records: list,
               name: str | None = None) -> PartBytes:
     """``layer`` encoded by rgbaz's own encoder (:mod:`rgbaz.io.exrencode`)."""
-    return flat_part(layer_channels(layer, colour_type, channels), _written_window(layer), layer.display_window,
+    return flat_part(_part_channels(layer, colour_type, channels), _written_window(layer), layer.display_window,
                      compression, records=records, tile=tile, level=level, name=name)
+
+
+def _part_channels(layer, colour_type: str | None, channels=None) -> dict:
+    """The channel arrays a flat part is written with: a :class:`ChannelPart`'s own, a layer's by
+    :func:`layer_channels`."""
+    if isinstance(layer, ChannelPart):
+        return layer.channels
+    return layer_channels(layer, colour_type, channels)
 
 
 def layer_channels(layer: Layer, colour_type: str | None = None,
@@ -828,7 +939,7 @@ def _flat_part(layer: Layer, scratch: str, compression: str, colour_type: str | 
     packed = pack_records(records)
     hdr = _tiled(_bindings_header(layer, compression, attrs, packed), tile)
     try:
-        _write_single(scratch, hdr, layer_channels(layer, colour_type), packed, needs_long_names(records), path)
+        _write_single(scratch, hdr, _part_channels(layer, colour_type), packed, needs_long_names(records), path)
         with open(scratch, "rb") as fh:
             buf = fh.read()
     except WorkError:

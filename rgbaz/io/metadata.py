@@ -59,6 +59,9 @@ REQUIRED_VIEWING = {"pixelAspectRatio": "float", "screenWindowCenter": "v2f", "s
 COMMAND_LINE = "rgbaz:commandLine"
 #: the placeholder attribute the flat writer reserves space with (never left in a finished file)
 RESERVED = "rgbaz:reserved"
+#: the layer attribute that holds a multi-part multi-view input's layout (:mod:`rgbaz.io.views`):
+#: how an output is cut into parts again, never written as an attribute
+PARTS = "rgbaz:parts"
 
 #: types of the OpenEXR standard attributes (ImfStandardAttributes.h), used for values an operation sets
 STANDARD_TYPES = {
@@ -323,7 +326,7 @@ def output_records(attributes: dict, *, command_line: str | None = None, part_na
     """
     attrs = {k: v for k, v in (attributes or {}).items()
              if k not in LAYOUT and k not in STALE and k not in skip and not k.startswith("oiio:")
-             and k != "name" and not (multipart and k == "multiView")}
+             and k != "name" and k != PARTS and not (multipart and k == "multiView")}
     attrs["Software"] = _software()
     if command_line:
         attrs[COMMAND_LINE] = command_line
