@@ -463,6 +463,7 @@ def describe(path: str, *, stats: bool = True, all_channels: bool = False,
             n += 1
         if not parts:
             raise InputError("no image parts", path)
+        combined = name is None and len(parts) > 1 and bool(_combined_views(inp, len(parts)))
     finally:
         inp.close()
     out = {
@@ -474,7 +475,36 @@ def describe(path: str, *, stats: bool = True, all_channels: bool = False,
     }
     if name is not None:
         out["selection"] = name
+    views = _part_views(parts)
+    if views:
+        out["views"] = views
+        out["views_combined"] = combined
     return out
+
+
+def _combined_views(inp, n: int) -> tuple:
+    """The views the readers composite together in a multi-part file (:func:`rgbaz.io.views.file_views`)."""
+    from ..io.views import file_views
+
+    specs = []
+    for i in range(n):
+        inp.seek_subimage(i, 0)
+        specs.append(inp.spec())
+    return file_views(specs)
+
+
+def _part_views(parts: list) -> list[str]:
+    """The views of a multi-part file whose parts say their ``view`` (the first part's first: the
+    default view, the one the readers composite as the beauty; rgbaz.io.views), ``[]`` otherwise.
+    A part of a view whose Z is in another part of the view is marked (``view_has_z``)."""
+    if len(parts) < 2:
+        return []
+    views = list(dict.fromkeys(p["view"] for p in parts if p["view"]))
+    with_z = {p["view"] for p in parts if p["view"] and p.get("has_z")}
+    for p in parts:
+        if p["view"]:
+            p["view_has_z"] = p["view"] in with_z
+    return views
 
 
 def _only_channels(part: dict, keep) -> dict:
@@ -513,6 +543,16 @@ def format_text(desc: dict) -> str:
     parts = desc["parts"]
     title = f"{desc['file']}:{desc['selection']}" if desc.get("selection") else desc["file"]
     lines = [f"{title}: {len(parts)} part{'s' if len(parts) != 1 else ''}, {desc['bytes']} bytes"]
+    if desc.get("views"):
+        v = desc["views"]
+        line = f"  views: {v[0]} (default)" + "".join(f", {x}" for x in v[1:])
+        if desc.get("views_combined"):
+            shared = [p["name"] or str(p["index"]) for p in parts if not p["view"]]
+            line += "; every view composited with its own alpha and Z"
+            line += f"; shared by every view: {', '.join(shared)}" if shared else ""
+        else:
+            line += "; composited one view at a time (FILE:VIEW)"
+        lines.append(line)
     for p in parts:
         title = f"  part {p['index']}"
         if p["name"]:
@@ -545,7 +585,7 @@ def format_text(desc: dict) -> str:
             these = [n for n, k in kinds.items() if k == kind]
             if these:
                 lines.append(f"    {label}: {' '.join(these)}")
-        if not p.get("has_z", True) and not p["deep"]:
+        if not p.get("has_z", True) and not p["deep"] and not p.get("view_has_z"):
             lines.append("    no Z in this part: a layer without Z is refused by zmin and comp"
                          if p.get("format", "openexr") == "openexr" else
                          "    a plate without Z: infinitely far for zmin and comp")

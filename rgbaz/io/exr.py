@@ -34,8 +34,7 @@ from .exrencode import FLAT_OWN, flat_part
 from .exrwrite import SHARED, PartBytes, check_shared, check_tile, part_from_file, write_file
 from .image import is_exr_path, require_exr, write_image
 from .metadata import (PARTS, REQUIRED_VIEWING, RESERVED, fill_reserved, layer_attributes, merge_source,
-                       needs_long_names,
-                       output_records, pack_records, required_viewing, reserve, selected_view)
+                       needs_long_names, output_records, pack_records, required_viewing, reserve, selected_view)
 from .paths import as_spec, local_path, split_spec
 from .plates import is_plate, read_plate
 from .quiet import library_output, library_warning

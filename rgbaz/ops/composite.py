@@ -48,6 +48,7 @@ from ..core.messages import warn as warn_message
 from ..core.model import COLOUR, DeepLayer, Layer, Window, empty_pixels
 from .align import display_mismatch, offset_layer, require_z
 from .carry import carry_comp, carry_over, carry_zmin, has_extras
+from .views import align_views
 
 METHODS = ("auto", "analytic", "subsample:K")
 DEFAULT_K = 4
@@ -230,6 +231,7 @@ def over(layers, *, warn=None) -> Layer:
     a channel of it would overflow half: then it is computed again in
     float (with a warning naming the channel), never written as inf.
     """
+    layers = align_views(layers)
     out = _over(layers, warn)
     lost = half_overflow(out, layers)
     if lost:
@@ -263,6 +265,7 @@ def zmin(layers, *, warn=None) -> Layer:
     """
     flat = kernels("flat")
 
+    layers = align_views(layers)
     require_z(layers, "zmin")
     grid = _grid(layers, warn)
     rgba, view = grid.out_rgba()
@@ -372,6 +375,7 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
     overflow is computed in float instead, as in :func:`over`.
     """
     kw = dict(method=method, z_filter=z_filter, with_coverage=with_coverage, log=log)
+    layers = align_views(layers)
     out = _comp(layers, warn=warn, **kw)
     lost = half_overflow(out[0] if with_coverage else out, layers)
     if lost:
