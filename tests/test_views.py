@@ -38,10 +38,11 @@ def _box(w: Window):
 DISPLAY = Window(0, 0, 11, 7)
 
 
-def write_multipart(path, views, seed: int, *, windows=None, mask=True, view_attr=True):
+def write_multipart(path, views, seed: int, *, windows=None, mask=True, view_attr=True, shared=False):
     """A multi-part file with a part ``rgba_V`` (R G B A Z) and a part ``mask_V`` (``mask.m``, a
     colour AOV) per view, in the order of ``views`` (the first is the default), each part with its own
-    ``owner``; returns {view: (rgba, z, mask, window)}."""
+    ``owner``, and with ``shared`` a last part ``disparity`` of no view (``disparity.x``, data);
+    returns {view: (rgba, z, mask, window)}."""
     parts, content = [], {}
     for k, v in enumerate(views):
         win = (windows or {}).get(v, DISPLAY)
@@ -57,6 +58,11 @@ def write_multipart(path, views, seed: int, *, windows=None, mask=True, view_att
         parts.append(OpenEXR.Part(head, chans, f"rgba_{v}"))
         if mask:
             parts.append(OpenEXR.Part(dict(head), {"mask.m": m}, f"mask_{v}"))
+    if shared:
+        head = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
+                "dataWindow": _box(DISPLAY), "displayWindow": _box(DISPLAY)}
+        disparity = np.random.default_rng(seed).uniform(-3, 3, DISPLAY.shape).astype(np.float16)
+        parts.append(OpenEXR.Part(head, {"disparity.x": disparity}, "disparity"))
     OpenEXR.File(parts).write(str(path))
     return content
 
@@ -163,8 +169,8 @@ def test_channels_none_reads_the_default_view_beauty(tmp_path):
 def test_each_view_composites_with_its_own_alpha_and_z(tmp_path, capsys, op):
     windows = {"right": Window(0, 0, 9, 7), "left": Window(2, 0, 11, 6)}
     a, b = tmp_path / "a.exr", tmp_path / "b.exr"
-    ca = write_multipart(a, ("right", "left"), 4, windows=windows)
-    cb = write_multipart(b, ("right", "left"), 5)
+    ca = write_multipart(a, ("right", "left"), 4, windows=windows, shared=True)
+    cb = write_multipart(b, ("right", "left"), 5, shared=True)
     out = tmp_path / "out.exr"
     code, _, err = cli(capsys, op, a, b, "-o", out)
     assert code == 0, err
@@ -182,7 +188,28 @@ def test_each_view_composites_with_its_own_alpha_and_z(tmp_path, capsys, op):
         assert s.getattribute("Software").startswith("rgbaz") and s.getattribute("rgbaz:parts") is None
         n += 1
     inp.close()
-    assert owners == ["owner right", "owner right", "owner left", "owner left"]
+    assert owners == ["owner right", "owner right", "owner left", "owner left", None]
+    # the shared part's data channel: the front-most contributing input's (over: a, where a has alpha)
+    got = read_layer(str(out), channels=RULES)
+    assert got.kinds["disparity.x"] == "data"
+    if op == "over":
+        da, db = (read_layer(str(f), channels=RULES).extra["disparity.x"] for f in (a, b))
+        front = pad_array(ca["right"][0][..., 3], ca["right"][3], DISPLAY, 0) != 0
+        np.testing.assert_array_equal(got.extra["disparity.x"][front], da[front])
+        np.testing.assert_array_equal(got.extra["disparity.x"][~front & (cb["right"][0][..., 3] != 0)],
+                                      db[~front & (cb["right"][0][..., 3] != 0)])
+
+
+def test_metadata_from_keeps_each_part_its_view(tmp_path, capsys):
+    a, b = tmp_path / "a.exr", tmp_path / "b.exr"
+    write_multipart(a, ("right", "left"), 12, shared=True)
+    write_multipart(b, ("left", "right"), 13)
+    out = tmp_path / "out.exr"
+    code, _, err = cli(capsys, "over", a, b, "--metadata-from", "1", "-o", out)
+    assert code == 0, err
+    assert [(n, v) for n, v, _ in _parts(out)] == [(n, v) for n, v, _ in _parts(a)]  # the shared part: no view
+    owner = oiio.ImageBuf(str(out), 0, 0).spec().getattribute("Copyright")
+    assert owner == "owner left"  # input 1's header (its first part's)
 
 
 @pytest.mark.parametrize("op", OPS)

@@ -875,7 +875,8 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None,
     ``view`` attribute) becomes the part's ``view`` attribute (``FILE:VIEW``
     selects a view's parts).  A
     flat layer (:class:`Layer`) keeps its windows, channels and types as
-    :func:`write_layer` writes them, with ``compression``; a deep one
+    :func:`write_layer` writes them, with ``compression`` (a
+    :class:`ChannelPart`: its channels as they are); a deep one
     (:class:`DeepLayer`) is written as :func:`~rgbaz.io.deep.write_deep`
     writes it, with ``deep_compression``.  ``tile = (width, height)`` tiles
     every part.  OpenEXR requires the parts of a file to share the display
@@ -919,6 +920,8 @@ def write_parts(layers: list, path: str, *, names: list[str] | None = None,
             elif (compression or "zip").lower() in FLAT_OWN:
                 if view is not None:  # the part's own view replaces the one the layer was read with
                     attrs["view"] = view
+                elif isinstance(layer, ChannelPart):  # channels every view shares: no view, whatever
+                    attrs.pop("view", None)  # --metadata-from's header says
                 records = output_records(attrs, command_line=command_line, part_name=name, multipart=True)
                 parts.append(_own_part(layer, compression, colour_type, None, tile, compression_level, records,
                                        name=name))
