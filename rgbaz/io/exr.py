@@ -249,6 +249,15 @@ def _read_whole_part(path: str, names: list[str], indices: list[int]) -> dict[in
     channels are most of the file (it decodes every channel); None when
     the bindings cannot serve the request, so the caller falls back.
     """
+    got = _read_whole_parts(path, [(names, indices)])
+    return got[0] if got else None
+
+
+def _read_whole_parts(path: str, wanted: list, shapes: list | None = None) -> list | None:
+    """Decode a flat file in one pass with the OpenEXR bindings: per part ``(names, indices)`` of
+    ``wanted`` (one per part of the file, in order), index -> (H, W) array in its stored type; None
+    when the bindings cannot serve the request (the caller reads with OpenImageIO).  ``shapes``:
+    each part's (H, W), checked."""
     import OpenEXR
 
     try:
@@ -256,15 +265,19 @@ def _read_whole_part(path: str, names: list[str], indices: list[int]) -> dict[in
         # what they could decode; anything printed sends the read to OpenImageIO, which fails loudly.
         with library_output() as said:
             f = OpenEXR.File(local_path(path), separate_channels=True)
-        if said.text or len(f.parts) != 1:
+        if said.text or len(f.parts) != len(wanted):
             return None
-        chans = f.parts[0].channels
-        out = {}
-        for i in indices:
-            c = chans.get(names[i])
-            if c is None or c.pixels is None or c.pixels.ndim != 2:
-                return None
-            out[i] = c.pixels
+        out = []
+        for k, (part, (names, indices)) in enumerate(zip(f.parts, wanted, strict=True)):
+            chans, arrays = part.channels, {}
+            for i in indices:
+                c = chans.get(names[i])
+                if c is None or c.pixels is None or c.pixels.ndim != 2:
+                    return None
+                if shapes is not None and c.pixels.shape != shapes[k]:
+                    return None
+                arrays[i] = c.pixels
+            out.append(arrays)
         return out
     except Exception:  # noqa: BLE001 - the OpenImageIO path reports the real error
         return None
@@ -401,7 +414,14 @@ def _read_views(inp, path: str, specs: list, parts: list, views: tuple, *, requi
         i, j = where[k]
         if not windows[i].is_empty:
             wanted.setdefault(i, []).append(j)
-    got = {i: read_channels(inp, i, idx, spec_channel_types(specs[i]), path) for i, idx in wanted.items()}
+    got = None
+    if 2 * len(plan.sources) >= len(names) and not any(sp.tile_width for sp in specs):
+        # most of the file: every part decoded at once by the bindings (twice OpenImageIO's speed)
+        whole = _read_whole_parts(path, [(list(sp.channelnames), wanted.get(i, [])) for i, sp in enumerate(specs)],
+                                  [w.shape for w in windows])
+        got = {i: whole[i] for i in wanted} if whole else None
+    if got is None:
+        got = {i: read_channels(inp, i, idx, spec_channel_types(specs[i]), path) for i, idx in wanted.items()}
     raw = {}
     for c, k in plan.sources.items():
         i, j = where[k]
