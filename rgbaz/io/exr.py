@@ -416,7 +416,8 @@ def _read_views(inp, path: str, specs: list, parts: list, views: tuple, *, requi
             wanted.setdefault(i, []).append(j)
     got = None
     if 2 * len(plan.sources) >= len(names) and not any(sp.tile_width for sp in specs):
-        # most of the file: every part decoded at once by the bindings (twice OpenImageIO's speed)
+        # most of the file: every part decoded at once by the bindings (the Beachball multipart: 0.89 s
+        # to read, against 0.98 s by OpenImageIO part by part)
         whole = _read_whole_parts(path, [(list(sp.channelnames), wanted.get(i, [])) for i, sp in enumerate(specs)],
                                   [w.shape for w in windows])
         got = {i: whole[i] for i in wanted} if whole else None
