@@ -189,13 +189,13 @@ def test_env_threads_takes_effect(tmp_path, monkeypatch):
 def test_env_variables_shown_in_help():
     from rgbaz.cli.options import ENV
 
-    p = run_rgbaz("over", "--help")
+    p = run_rgbaz("over", "--help-all")  # the shared options in full
     assert p.returncode == 0
     for opt, var in ENV.items():
         if opt not in ("max_pixels", "z_filter"):  # documented in --max-pixels' own help (rgbaz.core.limits reads it)
             assert var in p.stdout, var
     assert "RGBAZ_MAX_PIXELS" in p.stdout
-    assert "RGBAZ_Z_FILTER" in run_rgbaz("comp", "--help").stdout  # comp's and shadow's option
+    assert "RGBAZ_Z_FILTER" in run_rgbaz("comp", "--help-all").stdout  # comp's and shadow's option
 
 
 # --------------------------------------------------------------------------- progress
