@@ -36,7 +36,7 @@ from .image import is_exr_path, require_exr, write_image
 from .metadata import (PARTS, REQUIRED_VIEWING, RESERVED, fill_reserved, layer_attributes, merge_source,
                        needs_long_names, output_records, pack_records, required_viewing, reserve, selected_view)
 from .paths import as_spec, local_path, split_spec
-from .plates import is_plate, read_plate
+from .plates import read_plate
 from .quiet import library_output, library_warning
 from .tempfiles import temp_prefix
 from .validate import check_file, check_written
@@ -64,10 +64,11 @@ def open_input(path: str):
     return _open(path)[0]
 
 
-def _checked(path: str) -> list:
+def _checked(path: str, plate_ok: bool = False) -> list | None:
     """The parsed part headers (:class:`rgbaz.io.exrheader.Part`) of the EXR file ``path``, after the checks
     every read runs first (exists, not a folder, magic number, headers and chunk tables), so damaged files
-    fail with a reason, not in a decoder."""
+    fail with a reason, not in a decoder.  ``plate_ok``: a non-empty file of another format is None (the
+    caller reads it as a plate), told by the same one read of its first bytes."""
     configure_threads()
     real = local_path(path)
     if not os.path.exists(real):
@@ -79,6 +80,8 @@ def _checked(path: str) -> list:
     if not magic:
         raise InputError("is empty (0 bytes), not an OpenEXR file", path)
     if magic != b"\x76\x2f\x31\x01":
+        if plate_ok and path != "-":
+            return None
         raise InputError("not an OpenEXR file (bad magic number)", path)
     return check_file(real, path)
 
@@ -329,10 +332,11 @@ def read(spec_str: str, **kw) -> Layer | DeepLayer:
     and ``unpremultiplied`` (see :func:`rgbaz.io.deep.read_deep`).
     """
     path, name = split_spec(spec_str)
-    if name is None and is_plate(path):
+    parts = _checked(path, plate_ok=name is None)
+    if parts is None:
         return read_plate(path, kw.get("input_colorspace", "auto"))
     kw.pop("input_colorspace", None)
-    return _read_checked(spec_str, path, name, _checked(path), kw, deep=True)
+    return _read_checked(spec_str, path, name, parts, kw, deep=True)
 
 
 def as_layer(x, *, deep: bool = True, what: str = "input", **read_options) -> Layer | DeepLayer:
@@ -395,7 +399,7 @@ def _read_views(inp, path: str, specs: list, parts: list, views: tuple, *, requi
     the parts' channels under their single-part names, on the union of the parts' data windows (0
     outside a part's window, +inf for a depth), ``multiView`` = ``views`` and the file's layout in
     :data:`~rgbaz.io.metadata.PARTS`.  ``parts``: the parsed headers, one per OpenImageIO subimage."""
-    from .metadata import _stringvector, tag
+    from .metadata import multiview_attribute
 
     per_part = [part_names(s, views) for s in specs]
     names = [n for p in per_part for n in p]
@@ -430,7 +434,7 @@ def _read_views(inp, path: str, specs: list, parts: list, views: tuple, *, requi
             fill = np.inf if split_name(names[k])[1] in DEPTH else 0
             raw[c] = pad_array(got[i][j], windows[i], data_w, fill)
     attrs = layer_attributes(parts[0])  # the first part's: the default view's, by OpenEXR's convention
-    attrs["multiView"] = tag(views, "stringvector", _stringvector(views))
+    attrs["multiView"] = multiview_attribute(views)
     attrs[PARTS] = tuple(PartLayout(s.getattribute("name") or f"part{i}", part_view(s), tuple(per_part[i]),
                                     layer_attributes(parts[i])) for i, s in enumerate(specs))
     layer = _assemble_flat(raw, plan, plan.channel_types, zero_is_inf=zero_is_inf, unpremultiplied=unpremultiplied,
@@ -504,9 +508,10 @@ def read_layer(spec_str: str, *, require_z: bool = False, extra: tuple[str, ...]
     (:mod:`rgbaz.io.plates`, ``input_colorspace``: auto, linear or srgb).
     """
     path, name = split_spec(spec_str)
-    if name is None and is_plate(path) and not extra and colour:
+    parts = _checked(path, plate_ok=name is None and not extra and colour)
+    if parts is None:
         return read_plate(path, input_colorspace)
-    return _read_checked(spec_str, path, name, _checked(path),
+    return _read_checked(spec_str, path, name, parts,
                          dict(require_z=require_z, extra=extra, zero_is_inf=zero_is_inf,
                               unpremultiplied=unpremultiplied, colour=colour, channels=channels), deep=False)
 
@@ -548,9 +553,9 @@ def _classify(layer: Layer, carried: dict, plan: ChannelPlan, rules, views: tupl
     multi-view part (no view selected) keeps its ``multiView`` ``views`` (the output holds every view
     again)."""
     if whole and views and not carried_prefix(carried) and "multiView" in layer.attributes:
-        from .metadata import _stringvector, tag
+        from .metadata import multiview_attribute
 
-        layer.attributes["multiView"] = tag(tuple(views), "stringvector", _stringvector(tuple(views)))
+        layer.attributes["multiView"] = multiview_attribute(views)
     for file_name, short in carried.items():
         arr = layer.extra.pop(file_name)
         layer.extra[short] = arr

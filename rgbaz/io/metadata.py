@@ -163,6 +163,12 @@ def _rational(value) -> bytes:
     return struct.pack("<iI", num, den)
 
 
+def multiview_attribute(views) -> object:
+    """The ``multiView`` header attribute (a stringvector) listing ``views``, the default view first."""
+    views = tuple(views)
+    return tag(views, "stringvector", _stringvector(views))
+
+
 def _stringvector(value) -> bytes:
     if isinstance(value, str) or not all(isinstance(s, str) for s in value):
         raise ValueError("not a list of strings")
@@ -278,7 +284,7 @@ def layer_attributes(part, *, view: str | None = None) -> dict:
     views = out.get("multiView")
     if isinstance(views, tuple) and views:
         chosen = view if view in views else views[0]
-        out["multiView"] = tag((chosen,), "stringvector", _stringvector((chosen,)))
+        out["multiView"] = multiview_attribute((chosen,))
     return out
 
 
