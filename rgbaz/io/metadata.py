@@ -59,6 +59,9 @@ REQUIRED_VIEWING = {"pixelAspectRatio": "float", "screenWindowCenter": "v2f", "s
 COMMAND_LINE = "rgbaz:commandLine"
 #: the placeholder attribute the flat writer reserves space with (never left in a finished file)
 RESERVED = "rgbaz:reserved"
+#: the layer attribute that holds a multi-part multi-view input's layout (:mod:`rgbaz.io.views`):
+#: how an output is cut into parts again, never written as an attribute
+PARTS = "rgbaz:parts"
 
 #: types of the OpenEXR standard attributes (ImfStandardAttributes.h), used for values an operation sets
 STANDARD_TYPES = {
@@ -158,6 +161,12 @@ def _rational(value) -> bytes:
         f = Fraction(float(value)).limit_denominator(1 << 20)
         num, den = f.numerator, f.denominator
     return struct.pack("<iI", num, den)
+
+
+def multiview_attribute(views) -> object:
+    """The ``multiView`` header attribute (a stringvector) listing ``views``, the default view first."""
+    views = tuple(views)
+    return tag(views, "stringvector", _stringvector(views))
 
 
 def _stringvector(value) -> bytes:
@@ -275,7 +284,7 @@ def layer_attributes(part, *, view: str | None = None) -> dict:
     views = out.get("multiView")
     if isinstance(views, tuple) and views:
         chosen = view if view in views else views[0]
-        out["multiView"] = tag((chosen,), "stringvector", _stringvector((chosen,)))
+        out["multiView"] = multiview_attribute((chosen,))
     return out
 
 
@@ -323,7 +332,7 @@ def output_records(attributes: dict, *, command_line: str | None = None, part_na
     """
     attrs = {k: v for k, v in (attributes or {}).items()
              if k not in LAYOUT and k not in STALE and k not in skip and not k.startswith("oiio:")
-             and k != "name" and not (multipart and k == "multiView")}
+             and k != "name" and k != PARTS and not (multipart and k == "multiView")}
     attrs["Software"] = _software()
     if command_line:
         attrs[COMMAND_LINE] = command_line
