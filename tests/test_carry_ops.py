@@ -508,3 +508,27 @@ def test_flattened_data_channel_skips_an_input_without_it():
     merged = od.merge([flat, deep])
     # per sample: the flat layer's own sample has no N (0), the deep ones keep theirs
     assert merged.extra["N.x"].tolist() == [0.0, 7.0, 8.0]
+
+
+@beach
+@pytest.mark.slow
+def test_cli_blur_of_a_multipart_stereo_file_equals_the_single_part_route(tmp_path):
+    """A multi-part multi-view sub-frame is read whole (every part, on the union of their windows):
+    the accumulator's window comes from every part's header, so the blur equals the single-part one."""
+    from conftest import run_rgbaz
+    from rgbaz.core.channels import ChannelRules
+    from rgbaz.io.exr import read_layer
+
+    mp, sp = tmp_path / "mp.exr", tmp_path / "sp.exr"
+    p = run_rgbaz("blur", BEACH / "multipart.0001.exr", BEACH / "singlepart.0002.exr", "--no-strobe-check",
+                  "-o", mp, timeout=600)
+    assert p.returncode == 0 and not p.stderr, p.stderr
+    p = run_rgbaz("blur", BEACH / "singlepart.0001.exr", BEACH / "singlepart.0002.exr", "--no-strobe-check",
+                  "-o", sp, timeout=600)
+    assert p.returncode == 0, p.stderr
+    a, b = read_layer(str(mp), channels=ChannelRules()), read_layer(str(sp), channels=ChannelRules())
+    assert a.data_window == b.data_window and set(a.extra) == set(b.extra) and len(a.extra) == 15
+    np.testing.assert_array_equal(a.rgba, b.rgba)
+    np.testing.assert_array_equal(a.z, b.z)
+    for n in a.extra:
+        np.testing.assert_array_equal(a.extra[n], b.extra[n], err_msg=n)

@@ -53,7 +53,7 @@ from ..core.errors import InputError, UsageError
 from ..kernels.aot import kernels
 from ..kernels.codes import HALF_TO_FLOAT
 from ..core.limits import check_union, check_window
-from ..core.model import Layer, Window
+from ..core.model import Layer, Window, union_window
 from .carry_blur import SubframeCarry, vector_carry
 
 # the choices of blur's options (core.formats, where the command line reads them without this module)
@@ -184,9 +184,12 @@ class _Header:
     half: bool
 
 
-def read_header(spec_str: str) -> _Header:
-    """Windows and channel facts of ``FILE[:NAME]`` from its header only (no pixels are decoded)."""
-    from ..io.exr import choose_part, open_input, spec_channel_types, spec_windows, split_spec
+def read_header(spec_str: str, every_view: bool = False) -> _Header:
+    """Windows and channel facts of ``FILE[:NAME]`` from its header only (no pixels are decoded).
+    ``every_view``: the reader carries channels, so a multi-part multi-view file is read whole, on
+    the union of its parts' windows (:mod:`rgbaz.io.views`)."""
+    from ..io.exr import _subimage_specs, choose_part, open_input, spec_channel_types, spec_windows, split_spec
+    from ..io.views import file_views, part_names
 
     path, name = split_spec(spec_str)
     inp = open_input(path)
@@ -198,8 +201,15 @@ def read_header(spec_str: str) -> _Header:
         names = list(spec.channelnames)
         types = spec_channel_types(spec)
         pre = choice.prefix
-        colour = [types[names.index(pre + c)] for c in ("R", "G", "B", "A", "Y") if pre + c in names]
         data, disp = spec_windows(spec)
+        if every_view and name is None:
+            specs = _subimage_specs(inp)
+            views = file_views(specs) if len(specs) > 1 else ()
+            if views:  # every part, under the single-part names (the default view's beauty unprefixed)
+                names = [n for sp in specs for n in part_names(sp, views)]
+                types = [t for sp in specs for t in spec_channel_types(sp)]
+                data = union_window([spec_windows(sp)[0] for sp in specs])
+        colour = [types[names.index(pre + c)] for c in ("R", "G", "B", "A", "Y") if pre + c in names]
         return _Header(spec_str, path, data, disp, (pre + "Z") in names,
                        bool(colour) and all(t == "half" for t in colour))
     finally:
@@ -240,9 +250,9 @@ class _Plan:
     warnings: list
 
 
-def _plan(specs, used, static: str | None, static_op: str) -> _Plan:
-    headers = [read_header(specs[i]) for i in used]
-    static_hdr = read_header(static) if static else None
+def _plan(specs, used, static: str | None, static_op: str, every_view: bool = False) -> _Plan:
+    headers = [read_header(specs[i], every_view) for i in used]
+    static_hdr = read_header(static, every_view) if static else None
     windows = [h.data for h in headers] + ([static_hdr.data] if static_hdr else [])
     union = check_union(windows, [h.spec for h in headers] + ([static] if static_hdr else []),
                         bytes_per_pixel=60)  # float64 accumulators, Z, weights, the output
@@ -291,6 +301,9 @@ class _Accumulator:
         many of its pixels have a NaN colour (left out)."""
         kb = kernels("blur")
         dw = layer.data_window
+        if dw.intersect(self.union) != dw:  # the kernels do not check their bounds
+            raise InputError(f"data window {dw.as_list()} is not the one its header gave before (outside "
+                             f"{self.union.as_list()}): did the file change while it was read?", layer.name or None)
         oy, ox = dw.y0 - self.union.y0, dw.x0 - self.union.x0
         has_z = layer.z is not None and with_z
         z = np.ascontiguousarray(layer.z) if has_z else np.zeros((1, 1), dtype=np.float32)
@@ -371,7 +384,9 @@ def blur_subframes(specs, *, shutter: Shutter | None = None, times=None, static:
     used = [i for i in range(n) if weights[i] > 0]
     read_options = dict(read_options or {})
 
-    plan = _plan(specs, used, static, static_op)  # headers first: the accumulator covers every window
+    rules = read_options.get("channels")
+    every_view = rules is not None and rules.carry != ()  # as the reader decides (io.exr._carries_any)
+    plan = _plan(specs, used, static, static_op, every_view)  # headers first: the accumulator covers every window
     union, display, op = plan.union, plan.headers[0].display, plan.op
     warnings = list(plan.warnings)
     static_layer = None
