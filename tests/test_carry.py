@@ -10,10 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import TOL
+from naive_carry import proxy_comp_channels
 from naive_flat import naive_carry_nearest, naive_carry_over, on_grid
 from rgbaz.core.channels import ChannelRules, alpha_channel, view_of
 from rgbaz.core.errors import UsageError
-from rgbaz.core.model import Layer, pad_array
+from rgbaz.core.model import Layer, empty_pixels, pad_array
 from rgbaz.io.exr import read_layer, write_layer
 from rgbaz.ops import composite as C
 from test_over import random_layer
@@ -83,17 +85,17 @@ def _grid_channel(layers, name, win, fill=0.0):
             for L in layers]
 
 
-@pytest.mark.parametrize("n", [2, 3])
-def test_over_carries_against_naive(n):
+@pytest.mark.parametrize("n,shift", [(2, 1), (2, 0), (3, 1)])  # shift 0: the two-input kernels
+def test_over_carries_against_naive(n, shift):
     rng = np.random.default_rng(5 + n)
-    layers = [random_layer(rng, 6, 7, np.float32, x0=k, y0=k % 2) for k in range(n)]
-    layers = [_with_extras(rng, L, ["diffuse.R", "N.x"], ["colour", "data"], own_alpha=(k == 0))
+    layers = [random_layer(rng, 6, 7, np.float32, x0=k * shift, y0=k % 2 * shift) for k in range(n)]
+    layers = [_with_extras(rng, L, ["diffuse.R", "N.x", "P.x"], ["colour", "data", "data"], own_alpha=(k == 0))
               for k, L in enumerate(layers)]
     layers[1].extra.pop("N.x")  # missing in one input: no value there
     out = C.over(layers)
     grid, win = on_grid(layers)
-    assert set(out.extra) == {"diffuse.R", "N.x", "diffuse.A"}
-    for name in ("diffuse.R", "N.x", "diffuse.A"):
+    assert set(out.extra) == {"diffuse.R", "N.x", "P.x", "diffuse.A"}
+    for name in ("diffuse.R", "N.x", "P.x", "diffuse.A"):
         alphas = []
         for k in range(len(layers)):
             own = _grid_channel(layers, "diffuse.A", win)[k] if name.startswith("diffuse") else None
@@ -102,16 +104,62 @@ def test_over_carries_against_naive(n):
         np.testing.assert_allclose(out.extra[name], ref, rtol=1e-5, atol=1e-6, err_msg=name)
 
 
+@pytest.mark.parametrize("shift", [1, 0])  # 0: the two-input kernel
 @pytest.mark.parametrize("op", ["zmin", "comp"])
-def test_nearest_rule_against_naive(op):
+def test_nearest_rule_against_naive(op, shift):
     rng = np.random.default_rng(11)
-    layers = [random_layer(rng, 6, 7, np.float32, x0=k, y0=0) for k in range(2)]
+    layers = [random_layer(rng, 6, 7, np.float32, x0=k * shift, y0=0) for k in range(2)]
     layers = [_with_extras(rng, L, ["N.x", "id"], ["data", "data"]) for L in layers]
+    for L in layers:
+        L.extra["id"] = (L.extra["id"] * 1000).astype(np.uint32)  # object ids: uint, copied exactly
+        L.channel_types["id"] = "uint"
     out = getattr(C, op)(layers)
     grid, win = on_grid(layers)
     for name in ("N.x", "id"):
         ref = naive_carry_nearest(grid, _grid_channel(layers, name, win))
-        np.testing.assert_array_equal(out.extra[name], ref.astype(np.float32), err_msg=name)
+        np.testing.assert_array_equal(out.extra[name], ref.astype(out.extra[name].dtype), err_msg=name)
+
+
+def _comp_scene(rng, n, h, w, dtype, shift, disjoint):
+    """``n`` layers crossing in depth (coverage computed where they cross), or disjoint in depth."""
+    layers = []
+    xx = np.arange(w)[None, :] + np.zeros((h, 1))
+    for k in range(n):
+        L = random_layer(rng, h, w, dtype, x0=k * shift, y0=0)
+        z = (10.0 * k + 1.0 + 0.01 * xx) if disjoint else (5.0 + 0.3 * np.sin(xx / 2.0 + k) + 0.05 * k)
+        L = replace(L, z=np.where(empty_pixels(L.rgba), np.inf, z).astype(np.float32))
+        layers.append(L)
+    return layers
+
+
+@pytest.mark.parametrize("n,shift,disjoint", [(2, 0, False), (2, 1, False), (2, 0, True), (3, 0, False),
+                                              (3, 1, True)])
+@pytest.mark.parametrize("dtype", [np.float32, np.float16])
+@pytest.mark.parametrize("method", ["auto", "analytic", "subsample:2"])
+def test_comp_weights_against_the_comp_per_channel(n, shift, disjoint, dtype, method):
+    """comp's colour channels as weighted sums (the weights once) equal the comp itself run per two
+    channels on proxies (the previous way, tests/naive_carry.py): bit for bit in half, to float32
+    rounding otherwise (another order of the same float64 sum); data channels are the winner's."""
+    rng = np.random.default_rng(n * 7 + shift)
+    h, w = 9, 14
+    layers = _comp_scene(rng, n, h, w, dtype, shift, disjoint)
+    names = ["diffuse.R", "diffuse.G", "specular.R", "N.x"]
+    layers = [_with_extras(rng, L, names, ["colour", "colour", "colour", "data"], own_alpha=(k == 1))
+              for k, L in enumerate(layers)]
+    stored = "half" if dtype == np.float16 else "float"
+    for L in layers:
+        for name in L.extra:
+            L.extra[name] = L.extra[name].astype(np.float16).astype(np.float32)  # values as read from a file
+            L.channel_types[name] = stored
+    layers[0].extra.pop("specular.R")  # missing in one input: 0 there
+    out = C.comp(layers, method=method)
+    ref = proxy_comp_channels(layers, out.data_window, method=method)
+    assert set(ref) == {"diffuse.R", "diffuse.G", "specular.R", "diffuse.A"}
+    for name, r in ref.items():
+        if dtype == np.float16:
+            np.testing.assert_array_equal(out.extra[name], r, err_msg=name)
+        else:
+            np.testing.assert_allclose(out.extra[name], r, rtol=TOL, atol=1e-7, err_msg=name)
 
 
 @pytest.mark.parametrize("op", ["over", "zmin", "comp"])

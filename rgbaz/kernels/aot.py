@@ -88,13 +88,19 @@ EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
         "u16:4 f32:3 f32:3 i64:2 f32:1 bool i64 i64 u16:3 f32:2 bool f32:2 u8:2 "
         "i64:2 f64:2 f64:2 f64:2 i64:2 f64:3 f64:2 i64 i64",
         "f32:4 f32:3 f32:3 i64:2 f32:1 bool i64 i64 f32:3 f32:2 bool f32:2 u8:2 "
+        "i64:2 f64:2 f64:2 f64:2 i64:2 f64:3 f64:2 i64 i64",
+        # float64 out: comp's per-layer weights for the carried channels (rgbaz.ops.carry)
+        "f32:4 f32:3 f32:3 i64:2 f32:1 bool i64 i64 f64:3 f32:2 bool f32:2 u8:2 "
         "i64:2 f64:2 f64:2 f64:2 i64:2 f64:3 f64:2 i64 i64")),
     "comp2_rows": ("coverage", ROW_RANGE, (
         "u64:2 f32:2 u64:2 f32:2 bool i64 bool i64 u64:2 f32:2 f32:2 u8:2 f32:4 u8:2 u8:2 i32:2 i64:1 f64:3 i64 i64",
-        "f32:3 f32:2 f32:3 f32:2 bool i64 bool i64 f32:3 f32:2 f32:2 u8:2 f32:4 u8:2 u8:2 i32:2 i64:1 f64:3 i64 i64")),
+        "f32:3 f32:2 f32:3 f32:2 bool i64 bool i64 f32:3 f32:2 f32:2 u8:2 f32:4 u8:2 u8:2 i32:2 i64:1 f64:3 i64 i64",
+        # float64 out: comp's per-layer weights for the carried channels (rgbaz.ops.carry)
+        "f32:3 f32:2 f32:3 f32:2 bool i64 bool i64 f64:3 f32:2 f32:2 u8:2 f32:4 u8:2 u8:2 i32:2 i64:1 f64:3 i64 i64")),
     "comp2_candidates": ("coverage", ROW_RANGE, (
         "u16:3 f32:2 u16:3 f32:2 f32:1 bool i32:2 i64:1 u16:3 bool f32:2 u8:2 i64 i64",
-        "f32:3 f32:2 f32:3 f32:2 f32:1 bool i32:2 i64:1 f32:3 bool f32:2 u8:2 i64 i64")),
+        "f32:3 f32:2 f32:3 f32:2 f32:1 bool i32:2 i64:1 f32:3 bool f32:2 u8:2 i64 i64",
+        "f32:3 f32:2 f32:3 f32:2 f32:1 bool i32:2 i64:1 f64:3 bool f32:2 u8:2 i64 i64")),
     "reciprocal_depth_rows": ("coverage", WHOLE, ("u16:3 f32:2 f32:1 f32:2 f64:2",
                                                   "f32:3 f32:2 f32:1 f32:2 f64:2")),
     "depth_extent_rows": ("coverage", WHOLE, ("f32:2 f64:2",)),
@@ -116,6 +122,12 @@ EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "frontier_fill": ("deepops", ROW_RANGE, (
         "i64:1r f32:1r f32:1r f32:2r f32:1r i64 i64:1r f32:1 f32:1 f32:2 i64 i64",)),
     "recolor_rows": ("deepops", ROW_RANGE, ("i64:1r f32:2r f32:2r bool i64 i64 f32:2 i64 i64",)),
+    # the channels beyond the beauty, two inputs on the output window (rgbaz.ops.carry)
+    "over2_colour_rows": ("carry", SLICE_ROWS, ("f32:2r f32:2r f32:2r f32:2",)),
+    "over2_data_rows": ("carry", SLICE_ROWS, tuple(f"{t}:2r f32:2r {t}:2r f32:2r {t}:1r {t}:2"
+                                                   for t in ("f32", "u32"))),
+    "pick2_rows": ("carry", SLICE_ROWS, tuple(f"i64:2r {t}:2r {t}:2r {t}:1r {t}:2" for t in ("f32", "u32"))),
+    "weighted2_rows": ("carry", SLICE_ROWS, ("f64:2r f32:2r f64:2r f32:2r f32:1r bool f32:2",)),
     # the texture atlas is float64 up to 8 Mi texels, float32 above (rgbaz.ops.cards.Atlas)
     "render_rows": ("card", ROW_RANGE, tuple(
         f"f64:2 i64:2 {atlas}:2 f32:2 i64 i64 i64 i64 i64 i64 f64 f64 f64 i64 f64:3 i64:2 i64:2 f64:4 "
@@ -378,7 +390,7 @@ def _mode() -> str:
 
 
 #: the modules whose kernels :func:`kernels` serves (half.py holds helpers inlined into them)
-KERNEL_MODULES = ("flat", "coverage", "deep", "blur", "shadow", "card")
+KERNEL_MODULES = ("flat", "coverage", "carry", "deep", "blur", "shadow", "card")
 
 
 def jit_only_modules() -> list[str]:

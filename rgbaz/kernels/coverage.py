@@ -52,7 +52,7 @@ layers); ``MODE_SUBSAMPLE`` every pixel is sampled with all its layers
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
+from numba import prange, types
 from numba.extending import overload
 
 from .codes import FLAG_CONFUSED, FLAG_EXAMINED, MODE_ANALYTIC, MODE_AUTO, MODE_SUBSAMPLE, ROW_INTERLEAVE
@@ -724,6 +724,23 @@ def _over_in_order_impl(frow, brow, j, swap, orow):
             bv = brow[j]
             v, _, _ = half4_over_select(bv if swap else fv, fv if swap else bv)
             orow[j] = v
+    elif orow.dtype == types.float64:  # comp's per-layer weights (rgbaz.ops.carry): not rounded
+        def impl(frow, brow, j, swap, orow):
+            fe = f32x4_empty(frow, j)
+            be = f32x4_empty(brow, j)
+            front_empty = be if swap else fe
+            back_empty = fe if swap else be
+            fa = np.float64(brow[j, 3] if swap else frow[j, 3])
+            t = 1.0 - fa
+            copy_front = back_empty or fa == 1.0
+            for ch in range(4):
+                x = np.float64(brow[j, ch] if swap else frow[j, ch])
+                y = np.float64(frow[j, ch] if swap else brow[j, ch])
+                v = x + t * y
+                v = x if copy_front else v
+                v = y if front_empty else v
+                v = 0.0 if (front_empty and back_empty) else v
+                orow[j, ch] = v
     else:
         def impl(frow, brow, j, swap, orow):
             fe = f32x4_empty(frow, j)

@@ -56,7 +56,8 @@ def _load_impl(a, lut):
 
 
 def store(out, i, j, c, v):
-    """Write float64 ``v`` into ``out[i, j, c]``: half bits for uint16 arrays, float32 otherwise."""
+    """Write float64 ``v`` into ``out[i, j, c]``: half bits for uint16 arrays, as it is for float64, float32
+    otherwise."""
     raise NotImplementedError
 
 
@@ -65,6 +66,9 @@ def _store_impl(out, i, j, c, v):
     if isinstance(out.dtype, types.Integer):
         def impl(out, i, j, c, v):
             out[i, j, c] = half_from_f64(v)
+    elif out.dtype == types.float64:  # comp's per-layer weights (rgbaz.ops.carry): not rounded
+        def impl(out, i, j, c, v):
+            out[i, j, c] = v
     else:
         def impl(out, i, j, c, v):
             out[i, j, c] = np.float32(v)

@@ -11,14 +11,22 @@ onto the result, by the channel's kind:
 
   - ``over``: ``c = sum_k T_k c_k``, ``T_k = prod_{j<k} (1 - a_j)``;
   - ``zmin``: the value of the input that wins the pixel;
-  - ``comp``: the comp kernel again, with the channel in the colour slots and
-    the same alpha, depth and emptiness, so that the coverage is RGB's
-    (every comp is linear in the colour given those);
+  - ``comp``: ``c = sum_k w_k c_k``: every comp is linear in the colour given
+    the layers' alpha, depth and emptiness, so the comp kernel runs once per
+    two inputs with a one-hot colour (layer k's weight ``w_k`` per pixel, in
+    float64), with the channels' alpha and the view's depth and emptiness,
+    and every colour channel of that alpha is the weighted sum of the
+    inputs' values, rounded once (to half when the comp would have been
+    half): the coverage is RGB's;
 
 * a **data** channel takes the value of the front-most input that
   contributes to the pixel: for ``over`` the first input (in input order)
   whose alpha there is non-zero and that is not behind an opaque pixel, for
   ``zmin`` and ``comp`` the nearest non-empty input (``zmin``'s winner).
+
+Two inputs that both have a channel on the output window (the common case)
+go through the one-pass kernels of :mod:`rgbaz.kernels.carry`; the other
+cases through numpy, by the same rules.
 
 A channel that an input lacks counts as 0 in it (colour) or as no value
 (data: the next contributing input gives it; 0 where none does).  In a
@@ -34,6 +42,8 @@ import numpy as np
 
 from ..core.channels import COLOUR_KIND, DATA_KIND, ChannelRules, alpha_channel, view_of, view_prefix
 from ..core.model import Layer, Window, empty_pixels, pad_array
+from ..kernels.aot import kernels
+from ..kernels.codes import HALF_TO_FLOAT
 
 _DEFAULT_RULES = ChannelRules()
 
@@ -93,7 +103,7 @@ class _Inputs:
         if key not in self._cache:
             layer = self.layers[k]
             if name in "RGBA" and len(name) == 1:
-                a = np.asarray(layer.rgba[..., "RGBA".index(name)], np.float32)
+                a = np.ascontiguousarray(layer.rgba[..., "RGBA".index(name)], np.float32)
             elif name == "Z":
                 a = layer.z
             else:
@@ -125,6 +135,21 @@ class _Inputs:
                 a_name = "A"
         return self.channel(k, a_name)
 
+    def pair(self, name: str, dtype):
+        """The two inputs' channel ``name`` as they are, when both have it on exactly the output window,
+        C-contiguous and of ``dtype`` (float32 or uint32): the case of :mod:`rgbaz.kernels.carry`.
+        Else None."""
+        if len(self.layers) != 2 or dtype not in (np.float32, np.uint32) or not all(self.window.shape):
+            return None
+        got = []
+        for layer in self.layers:
+            a = layer.extra.get(name)
+            if (a is None or layer.data_window != self.window or a.dtype != dtype or a.shape != self.window.shape
+                    or not a.flags.c_contiguous):
+                return None
+            got.append(a)
+        return tuple(got)
+
     def view_prefix(self, name: str) -> str:
         return view_prefix(name, view_of(name, self.views), self.views)
 
@@ -152,14 +177,20 @@ class _Inputs:
         return z if z is not None else self.channel(k, "Z", np.inf)
 
 
-def _empty_out(name: str, layers, shape) -> np.ndarray:
-    """The output of a channel before any input gives it a value: 0, or +inf for a depth (an empty
-    pixel has no depth, as the beauty's Z)."""
+def _fill_of(name: str, layers) -> np.ndarray:
+    """The value of a channel where no input gives it one, as a 1-element array of the output's type:
+    0, or +inf for a depth (an empty pixel has no depth, as the beauty's Z)."""
     if out_type(name, layers) == "uint":
-        return np.zeros(shape, np.uint32)
+        return np.zeros(1, np.uint32)
     if name.rpartition(".")[2] in ("Z", "ZBack") and kind_of(name, layers) == DATA_KIND:
-        return np.full(shape, np.inf, np.float32)
-    return np.zeros(shape, np.float32)
+        return np.full(1, np.inf, np.float32)
+    return np.zeros(1, np.float32)
+
+
+def _empty_out(name: str, layers, shape) -> np.ndarray:
+    """The output of a channel before any input gives it a value (:func:`_fill_of`)."""
+    fill = _fill_of(name, layers)
+    return np.full(shape, fill[0], fill.dtype)
 
 
 def _finish(result: Layer, layers, values: dict) -> Layer:
@@ -194,10 +225,24 @@ def carry_over(layers, result: Layer) -> Layer:
 
     values = {}
     for name in channel_union(layers):
+        data = kind_of(name, layers) == DATA_KIND
+        fill = _fill_of(name, layers)
+        pair = inp.pair(name, fill.dtype)
+        if pair is not None and (data or fill.dtype == np.float32):
+            # two inputs on the output window: one pass (rgbaz.kernels.carry), the same rules
+            a, b = pair
+            alpha_a, alpha_b = inp.alpha(0, name), inp.alpha(1, name)
+            out = np.empty(shape, fill.dtype)
+            if data:
+                kernels("carry").over2_data_rows(a, alpha_a, b, alpha_b, fill, out)
+            else:
+                kernels("carry").over2_colour_rows(a, alpha_a, b, out)
+            values[name] = out
+            continue
         ts, alphas = transmittance(name)
         out = _empty_out(name, layers, shape)
         # each input only over its own window (no padded copies of the channels)
-        if kind_of(name, layers) == DATA_KIND:
+        if data:
             filled = np.zeros(shape, bool)
             for k in range(len(layers)):
                 c, sl = inp.own(k, name)
@@ -272,6 +317,12 @@ class _Winners:
 
 
 def _take(inp: _Inputs, name: str, winners: _Winners, layers) -> np.ndarray:
+    fill = _fill_of(name, layers)
+    pair = inp.pair(name, fill.dtype)
+    if pair is not None:  # two inputs on the output window: one pass (rgbaz.kernels.carry)
+        out = np.empty(inp.window.shape, fill.dtype)
+        kernels("carry").pick2_rows(winners.idx, *pair, fill, out)
+        return out
     out = _empty_out(name, layers, inp.window.shape)
     for k in range(len(layers)):
         c, sl = inp.own(k, name)
@@ -297,9 +348,11 @@ def carry_zmin(layers, result: Layer) -> Layer:
 
 # --------------------------------------------------------------------------- comp
 
-def carry_comp(layers, result: Layer, run) -> Layer:
-    """The extra channels onto ``comp``'s ``result``.  ``run(proxies)`` is the comp of flat layers with
-    the same method and Z filter; colour channels go through it two at a time (module text)."""
+def carry_comp(layers, result: Layer, weigh) -> Layer:
+    """The extra channels onto ``comp``'s ``result``.  ``weigh(proxies)`` is the float64 colour of the
+    comp of flat layers with the same method and Z filter (:func:`comp_weights`); colour channels are
+    the weighted sums of the inputs with comp's per-layer weights, once per view and alpha, data
+    channels from the nearest input (module text)."""
     if not has_extras(layers):
         return result
     inp = _Inputs(layers, result.data_window)
@@ -316,39 +369,74 @@ def carry_comp(layers, result: Layer, run) -> Layer:
             key = (pre, tuple(id(inp.alpha(k, name)) for k in range(len(layers))))
             batches.setdefault(key, []).append(name)
     for (pre, _), names in batches.items():
-        for i in range(0, len(names), 2):
-            pair = names[i:i + 2]
-            got = run(_proxies(inp, pair, pre))
-            for j, name in enumerate(pair):
-                values[name] = np.asarray(got.rgba[..., j], np.float32)
+        weights = comp_weights(inp, names[0], pre, weigh)
+        for name in names:
+            values[name] = _weighted(inp, name, weights)
+        del weights
     order = channel_union(layers)
     return _finish(result, layers, {n: values[n] for n in order})
 
 
-def _proxies(inp: _Inputs, names, prefix: str) -> list:
-    """Layers that comp like the inputs' view under ``prefix`` and hold ``names`` (one or two) in R and
-    G: A is the channels' alpha, Z the view's, and B marks the view's non-empty pixels so that the
-    proxies are empty exactly where the view is."""
-    half = all(layer.rgba.dtype == np.float16 for layer in inp.layers) and all(
-        layer.channel_types.get(n) == "half" for layer in inp.layers for n in names if n in layer.extra)
-    dtype = np.float16 if half else np.float32
+def comp_weights(inp: _Inputs, name: str, prefix: str, weigh) -> np.ndarray:
+    """Per input k and pixel the weight ``w_k`` of its colour in the comp of the inputs' view under
+    ``prefix`` with the alpha of channel ``name``: ``(N, H, W)`` float64.
+
+    ``weigh`` (the comp with float64 colour) of float32 proxies of the inputs: A the channel's alpha,
+    Z the view's, and a one-hot colour: 1 where the view is non-empty in the R (G) slot of the run's
+    first (second) input, in B for every other input, so that every proxy is empty exactly where its
+    view is and one run gives two inputs' weights.  A value where the view is empty gets weight 0 (it
+    would make the proxy non-empty there).
+    """
+    n = len(inp.layers)
     shape = inp.window.shape
-    out = []
-    for k, layer in enumerate(inp.layers):
-        rgba = np.zeros(shape + (4,), dtype)
-        for j, n in enumerate(names):
-            c = inp.channel(k, n)
-            if c is not None:
-                rgba[..., j] = c
-        ne = inp.nonempty(k, prefix)
-        rgba[~ne] = 0  # a value where the view is empty would make the proxy non-empty there
-        rgba[..., 2] = ne
-        rgba[..., 3] = inp.alpha(k, names[0])
+    weights = np.zeros((n,) + shape, np.float64)
+    if not all(shape):
+        return weights
+    rgbas, zs, ne = [], [], []
+    for k in range(n):
+        ne.append(inp.nonempty(k, prefix))
+        rgba = np.zeros(shape + (4,), np.float32)
+        rgba[..., 3] = inp.alpha(k, name)
+        rgbas.append(rgba)
         z = inp.depth(k, prefix)
-        z = np.full(shape, np.inf, np.float32) if z is None else np.where(ne, z, np.float32(np.inf))
-        out.append(Layer(rgba=rgba, z=np.ascontiguousarray(z, np.float32), data_window=inp.window,
-                         display_window=layer.display_window, name=layer.name))
-    return out
+        zs.append(np.full(shape, np.inf, np.float32) if z is None
+                  else np.ascontiguousarray(np.where(ne[k], z, np.float32(np.inf)), np.float32))
+    for r in range(0, n, 2):
+        run = [k for k in (r, r + 1) if k < n]
+        for k in range(n):
+            rgbas[k][..., :3] = 0
+            rgbas[k][..., run.index(k) if k in run else 2] = ne[k]
+        got = weigh([Layer(rgba=rgbas[k], z=zs[k], data_window=inp.window, display_window=layer.display_window,
+                           name=layer.name) for k, layer in enumerate(inp.layers)])
+        for slot, k in enumerate(run):
+            weights[k] = got[..., slot]
+    return weights
+
+
+def _half_comp(inp: _Inputs, name: str) -> bool:
+    """True when comp would composite channel ``name`` in half: every input's beauty is half and every
+    input that has the channel stored it half."""
+    return all(layer.rgba.dtype == np.float16 for layer in inp.layers) and all(
+        layer.channel_types.get(name) == "half" for layer in inp.layers if name in layer.extra)
+
+
+def _weighted(inp: _Inputs, name: str, weights: np.ndarray) -> np.ndarray:
+    """Colour channel ``name`` of the comp: ``sum_k w_k c_k`` in float64 (a term of weight 0 not read),
+    rounded once to float32, or to half when comp would have been half (:func:`_half_comp`)."""
+    half = _half_comp(inp, name)
+    shape = inp.window.shape
+    pair = inp.pair(name, np.float32)
+    if pair is not None:
+        out = np.empty(shape, np.float32)
+        kernels("carry").weighted2_rows(weights[0], pair[0], weights[1], pair[1], HALF_TO_FLOAT, half, out)
+        return out
+    acc = np.zeros(shape, np.float64)
+    for k in range(len(inp.layers)):
+        c = inp.channel(k, name)
+        if c is not None:
+            w = weights[k]
+            acc += np.where(w != 0, w * c, 0.0)
+    return acc.astype(np.float16).astype(np.float32) if half else acc.astype(np.float32)
 
 
 # --------------------------------------------------------------------------- deep: the front-most sample

@@ -382,16 +382,19 @@ def comp(layers, *, method: str = "auto", z_filter: str = "closest", with_covera
         warn_message(_overflow_message("comp", lost), warn)
         out = _comp(_as_float(layers), warn=None, **kw)
     if has_extras(layers):
-        def run(proxies):
-            return _comp(proxies, method=method, z_filter=z_filter, with_coverage=False, log=None, warn=None)
+        def weigh(proxies):
+            return _comp(proxies, method=method, z_filter=z_filter, with_coverage=False, log=None, warn=None,
+                         weights=True).rgba
 
-        if with_coverage:
-            return carry_comp(layers, out[0], run), out[1]
-        return carry_comp(layers, out, run)
+        carried = carry_comp(layers, out[0] if with_coverage else out, weigh)
+        return (carried, out[1]) if with_coverage else carried
     return out
 
 
-def _comp(layers, *, method, z_filter, with_coverage, log, warn):
+def _comp(layers, *, method, z_filter, with_coverage, log, warn, weights=False):
+    """comp of ``layers`` (:func:`comp`); with ``weights`` the colour is float64, unrounded (comp's
+    per-layer weights, :func:`rgbaz.ops.carry.comp_weights`), and layers disjoint in depth go
+    through the comp kernel too rather than through ``over``."""
     comp_rows = kernels("coverage").comp_rows
     reciprocal_depth_rows = kernels("coverage").reciprocal_depth_rows
 
@@ -404,7 +407,7 @@ def _comp(layers, *, method, z_filter, with_coverage, log, warn):
     lut = _lut()
     pair = _pair(grid) if mode != MODE_SUBSAMPLE else None
     if pair is not None and grid.window.shape[0] * grid.window.shape[1] > 0:
-        rgba, z, beta, flags = _comp_pair(layers, grid, pair, mode, closest, with_coverage, log)
+        rgba, z, beta, flags = _comp_pair(layers, grid, pair, mode, closest, with_coverage, log, weights)
         return _comp_result(grid, rgba, z, beta, flags, with_coverage, log)
     rgbas, zs = grid.rgbas, grid.zs  # stacked: one kernel signature for every layer count
     ws = np.empty(zs.shape, np.float32)  # W = 1/Z of every layer (NaN where empty)
@@ -417,7 +420,7 @@ def _comp(layers, *, method, z_filter, with_coverage, log, warn):
     h, w = grid.window.shape
     n = len(layers)
 
-    if mode == MODE_AUTO and not with_coverage and n > 1 and not coarse_overlap(ranges):
+    if mode == MODE_AUTO and not with_coverage and not weights and n > 1 and not coarse_overlap(ranges):
         # the stored depths are disjoint; confirm with each layer's depth change across a pixel
         order = depth_disjoint_order(ws, closest)
         if order is not None:
@@ -427,7 +430,7 @@ def _comp(layers, *, method, z_filter, with_coverage, log, warn):
                     f"(front to back: {', '.join(layers[k].name or str(k) for k in order)})")
             return over([layers[k] for k in order], warn=warn)
 
-    rgba, view = grid.out_rgba()
+    rgba, view = _out_rgba(grid, weights)
     z = np.empty((h, w), np.float32)
     beta = np.zeros((h, w) if with_coverage else (1, 1), np.float32)
     flags = np.zeros((h, w) if with_coverage else (1, 1), np.uint8)
@@ -439,7 +442,15 @@ def _comp(layers, *, method, z_filter, with_coverage, log, warn):
     return _comp_result(grid, rgba, z, beta, flags, with_coverage, log)
 
 
-def _comp_pair(layers, grid, pair, mode, closest, with_coverage, log):
+def _out_rgba(grid: Grid, weights: bool):
+    """The colour output and the view the kernels write: float64 for comp's weights (float32 inputs)."""
+    if weights:
+        rgba = np.empty(grid.window.shape + (4,), np.float64)
+        return rgba, rgba
+    return grid.out_rgba()
+
+
+def _comp_pair(layers, grid, pair, mode, closest, with_coverage, log, weights=False):
     """comp of two layers sharing the output window: one streaming pass that composites every pixel
     with ``over`` in its depth order and lists the candidates for coverage, then the analytic kernel
     on the candidates (:func:`rgbaz.kernels.coverage.comp2_rows`).  The same bytes as comp_rows."""
@@ -449,7 +460,7 @@ def _comp_pair(layers, grid, pair, mode, closest, with_coverage, log):
     h, w = grid.window.shape
     rows_per_chunk = max(4, -(-h // 32))  # a chunk re-inverts two rows of Z: a few % at 32 chunks
     chunks = -(-h // rows_per_chunk)
-    rgba, view = grid.out_rgba()
+    rgba, view = _out_rgba(grid, weights)
     z = np.empty((h, w), np.float32)
     beta = np.empty((h, w) if with_coverage else (1, 1), np.float32)
     flags = np.empty((h, w) if with_coverage else (1, 1), np.uint8)

@@ -1,0 +1,116 @@
+"""Kernels for the channels beyond the beauty (:mod:`rgbaz.ops.carry`, docs/channels.md).
+
+The common case, two inputs that both have the channel on the output window
+(``(H, W)`` C-contiguous arrays, float32 or uint32 alike), in one pass per
+channel: each output value is read from the two inputs' values at the same
+pixel and written once, where the numpy form of the same rule makes several
+passes and temporaries.  The other cases (one input lacks the channel, the
+windows differ, three or more inputs) stay in numpy in :mod:`rgbaz.ops.carry`.
+
+* :func:`over2_colour_rows`: ``a + (1 - alpha_a) b`` in float32, as the
+  numpy form computes it (the transmittance in float32, then the product);
+* :func:`over2_data_rows`: ``a`` where its alpha is non-zero, else ``b``
+  where its alpha is non-zero, else ``fill`` (the front-most contributing
+  input; ``b`` is never behind an opaque ``a`` there, as ``a``'s alpha is 0);
+* :func:`pick2_rows`: ``a`` where ``idx`` is 0, ``b`` where it is 1, else
+  ``fill`` (``zmin``'s winner, and ``comp``'s data channels);
+* :func:`weighted2_rows`: ``w_a a + w_b b`` in float64 with the per-pixel
+  weights of ``comp`` (a term whose weight is 0 is not read, as the comp
+  kernel does not read a layer hidden behind an opaque one), rounded once to
+  float32, or to half through float32 when the comp would have been half.
+
+Pixels are independent and each is computed by the same operations, so the
+bytes do not depend on the thread count.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from .half import half_bits
+from .jit import inline, parallel
+
+
+@inline
+def over2_colour(a, b, alpha_a):
+    t = np.float32(1.0) - alpha_a
+    return a + t * b
+
+
+@parallel
+def over2_colour_rows(a, alpha_a, b, out):
+    """``out = a + (1 - alpha_a) b`` (float32) per pixel: a colour-like channel of ``a over b``."""
+    h, w = out.shape
+    for i in prange(h):
+        ar = a[i]
+        br = b[i]
+        al = alpha_a[i]
+        orow = out[i]
+        for j in range(w):
+            orow[j] = over2_colour(ar[j], br[j], al[j])
+
+
+@parallel
+def over2_data_rows(a, alpha_a, b, alpha_b, fill, out):
+    """A data channel of ``a over b``: ``a`` where ``alpha_a != 0``, else ``b`` where ``alpha_b != 0``,
+    else ``fill[0]`` (float32 or uint32 values copied as they are)."""
+    h, w = out.shape
+    f = fill[0]
+    for i in prange(h):
+        ar = a[i]
+        br = b[i]
+        aa = alpha_a[i]
+        ab = alpha_b[i]
+        orow = out[i]
+        for j in range(w):
+            v = f
+            v = br[j] if ab[j] != 0.0 else v
+            v = ar[j] if aa[j] != 0.0 else v
+            orow[j] = v
+
+
+@parallel
+def pick2_rows(idx, a, b, fill, out):
+    """``out`` = ``a`` where ``idx`` is 0, ``b`` where it is 1, else ``fill[0]`` (the winner's value)."""
+    h, w = out.shape
+    f = fill[0]
+    for i in prange(h):
+        ir = idx[i]
+        ar = a[i]
+        br = b[i]
+        orow = out[i]
+        for j in range(w):
+            k = ir[j]
+            v = f
+            v = ar[j] if k == 0 else v
+            v = br[j] if k == 1 else v
+            orow[j] = v
+
+
+@inline
+def weighted2(wa, a, wb, b):
+    v = 0.0
+    if wa != 0.0:
+        v += wa * np.float64(a)
+    if wb != 0.0:
+        v += wb * np.float64(b)
+    return v
+
+
+@parallel
+def weighted2_rows(wa, a, wb, b, lut, half, out):
+    """``out = w_a a + w_b b`` (float64 weights and sum) rounded once: to float32, or with ``half`` to
+    half (the float32 of the half bits, through ``lut``)."""
+    h, w = out.shape
+    for i in prange(h):
+        war = wa[i]
+        ar = a[i]
+        wbr = wb[i]
+        br = b[i]
+        orow = out[i]
+        if half:
+            for j in range(w):
+                orow[j] = lut[half_bits(weighted2(war[j], ar[j], wbr[j], br[j]))]
+        else:
+            for j in range(w):
+                orow[j] = np.float32(weighted2(war[j], ar[j], wbr[j], br[j]))
