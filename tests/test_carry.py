@@ -104,11 +104,13 @@ def test_over_carries_against_naive(n, shift):
         np.testing.assert_allclose(out.extra[name], ref, rtol=1e-5, atol=1e-6, err_msg=name)
 
 
-@pytest.mark.parametrize("shift", [1, 0])  # 0: the two-input kernel
+@pytest.mark.parametrize("n,shift", [(2, 1), (2, 0), (3, 0)])  # two inputs on one window: the kernels
 @pytest.mark.parametrize("op", ["zmin", "comp"])
-def test_nearest_rule_against_naive(op, shift):
+def test_nearest_rule_against_naive(op, n, shift):
     rng = np.random.default_rng(11)
-    layers = [random_layer(rng, 6, 7, np.float32, x0=k * shift, y0=0) for k in range(2)]
+    layers = [random_layer(rng, 6, 7, np.float32, x0=k * shift, y0=0) for k in range(n)]
+    layers[0].z[0, :3] = [np.nan, np.inf, np.nan]  # NaN loses to every depth, +inf to every finite one
+    layers[-1].z[0, :3] = [np.inf, np.nan, 2.0]
     layers = [_with_extras(rng, L, ["N.x", "id"], ["data", "data"]) for L in layers]
     for L in layers:
         L.extra["id"] = (L.extra["id"] * 1000).astype(np.uint32)  # object ids: uint, copied exactly

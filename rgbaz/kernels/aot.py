@@ -65,7 +65,7 @@ HERE = Path(__file__).resolve().parent
 MODULE = "_aot_kernels"
 
 #: array dtypes of the argument specs of :data:`EXPORTS`
-DTYPES = {"u8": "uint8", "u16": "uint16", "u32": "uint32", "u64": "uint64", "i32": "int32",
+DTYPES = {"i8": "int8", "u8": "uint8", "u16": "uint16", "u32": "uint32", "u64": "uint64", "i32": "int32",
           "i64": "int64", "f32": "float32", "f64": "float64"}
 
 #: how a compiled copy is split over threads: not at all, by slicing the arrays that have one row
@@ -126,7 +126,8 @@ EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "over2_colour_rows": ("carry", SLICE_ROWS, ("f32:2r f32:2r f32:2r f32:2",)),
     "over2_data_rows": ("carry", SLICE_ROWS, tuple(f"{t}:2r f32:2r {t}:2r f32:2r {t}:1r {t}:2"
                                                    for t in ("f32", "u32"))),
-    "pick2_rows": ("carry", SLICE_ROWS, tuple(f"i64:2r {t}:2r {t}:2r {t}:1r {t}:2" for t in ("f32", "u32"))),
+    "nearest2_rows": ("carry", SLICE_ROWS, ("u8:2r f32:2r u8:2r f32:2r i8:2",)),
+    "pick2_rows": ("carry", SLICE_ROWS, tuple(f"i8:2r {t}:2r {t}:2r {t}:1r {t}:2" for t in ("f32", "u32"))),
     "weighted2_rows": ("carry", SLICE_ROWS, ("f64:2r f32:2r f64:2r f32:2r f32:1r bool f32:2",)),
     # the texture atlas is float64 up to 8 Mi texels, float32 above (rgbaz.ops.cards.Atlas)
     "render_rows": ("card", ROW_RANGE, tuple(

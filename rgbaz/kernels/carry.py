@@ -12,6 +12,8 @@ windows differ, three or more inputs) stay in numpy in :mod:`rgbaz.ops.carry`.
 * :func:`over2_data_rows`: ``a`` where its alpha is non-zero, else ``b``
   where its alpha is non-zero, else ``fill`` (the front-most contributing
   input; ``b`` is never behind an opaque ``a`` there, as ``a``'s alpha is 0);
+* :func:`nearest2_rows`: the index of the input that wins the pixel by
+  ``zmin``'s order (computed once per view);
 * :func:`pick2_rows`: ``a`` where ``idx`` is 0, ``b`` where it is 1, else
   ``fill`` (``zmin``'s winner, and ``comp``'s data channels);
 * :func:`weighted2_rows`: ``w_a a + w_b b`` in float64 with the per-pixel
@@ -88,13 +90,40 @@ def pick2_rows(idx, a, b, fill, out):
 
 
 @inline
+def nearest_key(ne, z):
+    """zmin's order as one float32 key (smaller wins): a real depth itself, +inf just below the
+    largest float, NaN the largest float, an empty pixel +inf (never wins)."""
+    k = z
+    k = np.float32(3.4028232635611926e38) if z == np.inf else k  # nextafter(max, 0)
+    k = np.float32(3.4028234663852886e38) if z != z else k  # float32 max
+    return k if ne else np.float32(np.inf)
+
+
+@parallel
+def nearest2_rows(ne_a, z_a, ne_b, z_b, idx):
+    """``idx`` (int8) = the nearest non-empty of two inputs: 0 for a, 1 for b (ties go to a), -1 where
+    both are empty (``ne_*``: 1 where the input is non-empty; ``rgbaz.ops.carry.nearest_input``)."""
+    h, w = idx.shape
+    for i in prange(h):
+        nar = ne_a[i]
+        nbr = ne_b[i]
+        zar = z_a[i]
+        zbr = z_b[i]
+        orow = idx[i]
+        for j in range(w):
+            ka = nearest_key(nar[j] != 0, zar[j])
+            kb = nearest_key(nbr[j] != 0, zbr[j])
+            k = np.int8(1) if kb < ka else np.int8(0)
+            orow[j] = np.int8(-1) if (nar[j] == 0 and nbr[j] == 0) else k
+
+
+@inline
 def weighted2(wa, a, wb, b):
-    v = 0.0
-    if wa != 0.0:
-        v += wa * np.float64(a)
-    if wb != 0.0:
-        v += wb * np.float64(b)
-    return v
+    # selects rather than branches, so that the row loop vectorises
+    ta = wa * np.float64(a)
+    tb = wb * np.float64(b)
+    v = 0.0 + (0.0 if wa == 0.0 else ta)
+    return v + (0.0 if wb == 0.0 else tb)
 
 
 @parallel

@@ -273,6 +273,14 @@ def nearest_input(inp: _Inputs, prefix: str) -> np.ndarray:
     """Per pixel the index of the nearest non-empty input in the view under ``prefix`` (zmin's rule:
     empty never wins, NaN loses to every depth, ties go to the earlier input), -1 where all are empty."""
     n = len(inp.layers)
+    idx = np.empty(inp.window.shape, np.int8)  # at most 63 inputs (rgbaz.ops.composite.MAX_LAYERS)
+    if n == 2 and idx.size:
+        z = [inp.depth(k, prefix) for k in range(n)]
+        if all(d is not None for d in z):  # one pass (rgbaz.kernels.carry), the same order
+            ne = [inp.nonempty(k, prefix).view(np.uint8) for k in range(n)]
+            z = [np.ascontiguousarray(d, np.float32) for d in z]
+            kernels("carry").nearest2_rows(ne[0], z[0], ne[1], z[1], idx)
+            return idx
     # float32 keys: NaN loses to every depth (the largest float), +inf depth the one below it; an
     # empty pixel is +inf (never wins); argmin gives ties to the earlier input
     big = np.finfo(np.float32).max
@@ -293,7 +301,7 @@ def nearest_input(inp: _Inputs, prefix: str) -> np.ndarray:
         any_ne |= ne
     # argmin along the first axis, in passes over whole images (numpy's is strided): strict < keeps
     # the earlier input on ties
-    idx = np.zeros(inp.window.shape, np.int64)
+    idx.fill(0)
     best = keys[0]
     for k in range(1, n):
         better = keys[k] < best
