@@ -128,7 +128,7 @@ EXPORTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
                                                    for t in ("f32", "u32"))),
     "nearest2_rows": ("carry", SLICE_ROWS, ("u8:2r f32:2r u8:2r f32:2r i8:2",)),
     "pick2_rows": ("carry", SLICE_ROWS, tuple(f"i8:2r {t}:2r {t}:2r {t}:1r {t}:2" for t in ("f32", "u32"))),
-    "weighted2_rows": ("carry", SLICE_ROWS, ("f64:2r f32:2r f64:2r f32:2r f32:1r bool f32:2",)),
+    "weighted2_rows": ("carry", SLICE_ROWS, ("f64:2r f32:2r f64:2r f32:2r bool f32:2",)),
     # the texture atlas is float64 up to 8 Mi texels, float32 above (rgbaz.ops.cards.Atlas)
     "render_rows": ("card", ROW_RANGE, tuple(
         f"f64:2 i64:2 {atlas}:2 f32:2 i64 i64 i64 i64 i64 i64 f64 f64 f64 i64 f64:3 i64:2 i64:2 f64:4 "

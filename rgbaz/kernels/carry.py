@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .half import half_bits
+from .half import half_bits, half_to_f64
 from .jit import inline, parallel
 
 
@@ -127,9 +127,9 @@ def weighted2(wa, a, wb, b):
 
 
 @parallel
-def weighted2_rows(wa, a, wb, b, lut, half, out):
+def weighted2_rows(wa, a, wb, b, half, out):
     """``out = w_a a + w_b b`` (float64 weights and sum) rounded once: to float32, or with ``half`` to
-    half (the float32 of the half bits, through ``lut``)."""
+    half (the float32 of the half bits, decoded by arithmetic: a table look-up would not vectorise)."""
     h, w = out.shape
     for i in prange(h):
         war = wa[i]
@@ -139,7 +139,7 @@ def weighted2_rows(wa, a, wb, b, lut, half, out):
         orow = out[i]
         if half:
             for j in range(w):
-                orow[j] = lut[half_bits(weighted2(war[j], ar[j], wbr[j], br[j]))]
+                orow[j] = np.float32(half_to_f64(half_bits(weighted2(war[j], ar[j], wbr[j], br[j]))))
         else:
             for j in range(w):
                 orow[j] = np.float32(weighted2(war[j], ar[j], wbr[j], br[j]))

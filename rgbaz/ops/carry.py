@@ -43,7 +43,6 @@ import numpy as np
 from ..core.channels import COLOUR_KIND, DATA_KIND, ChannelRules, alpha_channel, view_of, view_prefix
 from ..core.model import Layer, Window, empty_pixels, pad_array
 from ..kernels.aot import kernels
-from ..kernels.codes import HALF_TO_FLOAT
 
 _DEFAULT_RULES = ChannelRules()
 
@@ -412,7 +411,8 @@ def comp_weights(inp: _Inputs, name: str, prefix: str, weigh) -> np.ndarray:
     for r in range(0, n, 2):
         run = [k for k in (r, r + 1) if k < n]
         for k in range(n):
-            rgbas[k][..., :3] = 0
+            if r:
+                rgbas[k][..., :3] = 0
             rgbas[k][..., run.index(k) if k in run else 2] = ne[k]
         got = weigh([Layer(rgba=rgbas[k], z=zs[k], data_window=inp.window, display_window=layer.display_window,
                            name=layer.name) for k, layer in enumerate(inp.layers)])
@@ -436,7 +436,7 @@ def _weighted(inp: _Inputs, name: str, weights: np.ndarray) -> np.ndarray:
     pair = inp.pair(name, np.float32)
     if pair is not None:
         out = np.empty(shape, np.float32)
-        kernels("carry").weighted2_rows(weights[0], pair[0], weights[1], pair[1], HALF_TO_FLOAT, half, out)
+        kernels("carry").weighted2_rows(weights[0], pair[0], weights[1], pair[1], half, out)
         return out
     acc = np.zeros(shape, np.float64)
     for k in range(len(inp.layers)):
