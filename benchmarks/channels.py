@@ -18,6 +18,13 @@ time minus the 10-channel time is about twice the 10-channel time minus the
 5-channel time (``per extra channel`` column: ms per channel between 10 and
 20 channels).  Use the same kernel mode (``RGBAZ_KERNELS``) when comparing
 two checkouts.
+
+``--process``: the whole commands (``rgbaz over|zmin|comp F B -o OUT``, every
+channel carried, read and write included) on the same layers written as half
+ZIP files with 5 and 20 channels, 5- and 20-channel runs alternating, median
+of ``--runs``; run from the checkout the script is in (``python -m
+rgbaz.cli.main`` with that checkout first on ``PYTHONPATH``), so that
+running a copy of this script in another checkout measures that one.
 """
 from __future__ import annotations
 
@@ -56,12 +63,50 @@ def with_extras(layer, count, seed):
     return replace(layer, extra=extra, kinds=kinds, channel_types=types)
 
 
+def process(args):
+    import os
+    import subprocess
+    import tempfile
+
+    from rgbaz.io.exr import write_layer
+
+    w, h = (int(v) for v in args.size.split("x"))
+    (f, b), _, _ = make_layers(w, h)
+    tmp = Path(tempfile.mkdtemp(prefix="rgbaz-chanbench-"))
+    files = {}
+    for n in (0, 15):
+        files[n] = [str(tmp / f"{n}_{k}.exr") for k in "fb"]
+        write_layer(with_extras(f, n, 1), files[n][0])
+        write_layer(with_extras(b, n, 2), files[n][1])
+    root = Path(__file__).resolve().parent.parent
+    env = dict(os.environ, PYTHONPATH=str(root))
+    names = args.ops.split(",")
+    times = {(op, n): [] for op in names for n in (0, 15)}
+    for r in range(args.runs + 1):  # the first round loads numba's caches: not counted
+        for op in names:
+            for n in (0, 15):
+                cmd = [sys.executable, "-m", "rgbaz.cli.main", op, *files[n], "-o", str(tmp / "out.exr")]
+                t = time.perf_counter()
+                subprocess.run(cmd, env=env, check=True, capture_output=True)
+                if r:
+                    times[(op, n)].append(time.perf_counter() - t)
+    print(f"whole commands, {w}x{h} half ZIP inputs, median of {args.runs} alternating runs; {root}")
+    print(f"{'command':8} {'5 ch s':>7} {'20 ch s':>8} {'20/5':>6}")
+    for op in names:
+        a, c = (np.array(times[(op, n)]) for n in (0, 15))
+        print(f"{op:8} {np.median(a):7.3f} {np.median(c):8.3f} {np.median(c / a):6.2f}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=9)
     ap.add_argument("--size", default="1920x1080")
     ap.add_argument("--ops", default="over,zmin,comp")
+    ap.add_argument("--process", action="store_true", help="whole commands on files (read and write included)")
+    ap.add_argument("--runs", type=int, default=5)
     args = ap.parse_args(argv)
+    if args.process:
+        return process(args)
 
     from rgbaz.kernels.aot import status
     from rgbaz.ops import composite as C
