@@ -230,7 +230,7 @@ def carry_over(layers, result: Layer) -> Layer:
         if pair is not None and (data or fill.dtype == np.float32):
             # two inputs on the output window: one pass (rgbaz.kernels.carry), the same rules
             a, b = pair
-            alpha_a, alpha_b = inp.alpha(0, name), inp.alpha(1, name)
+            alpha_a, alpha_b = (np.ascontiguousarray(inp.alpha(k, name), np.float32) for k in (0, 1))
             out = np.empty(shape, fill.dtype)
             if data:
                 kernels("carry").over2_data_rows(a, alpha_a, b, alpha_b, fill, out)
