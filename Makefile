@@ -6,7 +6,7 @@ RGBAZ  := $(VENV)/bin/rgbaz
 STAMP  := $(VENV)/.installed
 
 .DEFAULT_GOAL := help
-.PHONY: help setup aot demo test test-fast bench samples lint clean
+.PHONY: help setup aot demo test test-fast slow-list bench samples lint clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -34,8 +34,13 @@ demo: $(STAMP) aot  ## composite the sample stacks into demo/ (EXR + PNG preview
 test: $(STAMP) aot  ## run the test suite
 	$(PY) -m pytest -q
 
-test-fast: $(STAMP) aot  ## tests without the slow ones
+test-fast: $(STAMP) aot  ## tests without the slow ones (those marked, and tests/slow_tests.txt's)
 	$(PY) -m pytest -q -m "not slow"
+
+slow-list: $(STAMP) aot  ## time the whole suite and rewrite tests/slow_tests.txt (the tests test-fast leaves out)
+	$(PY) -m pytest -q -p no:cacheprovider --durations=0 --durations-min=0.3 > .slow-list.log || true
+	$(PY) tests/slow_list.py .slow-list.log
+	@rm -f .slow-list.log
 
 bench: $(STAMP) aot  ## kernels against the memory floor, whole processes, shots, cards and EXR writing next to oiiotool (writes bench-out/)
 	$(PY) benchmarks/run.py --out bench-out

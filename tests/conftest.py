@@ -58,10 +58,19 @@ def _uses_real_files(item) -> bool:
     return in_params or "exr_images(" in src or "EXR_IMAGES" in src
 
 
+#: the tests measured slow (tests/slow_tests.txt, written by `make slow-list`): marked slow here, so that
+#: `make test-fast` (-m "not slow") stays under two minutes without a decorator on each
+SLOW_TESTS = frozenset(
+    line.strip() for line in (Path(__file__).with_name("slow_tests.txt")).read_text(encoding="utf-8").splitlines()
+    if line.strip() and not line.startswith("#"))
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.get_closest_marker("realfiles") is None and _uses_real_files(item):
             item.add_marker(pytest.mark.realfiles)
+        if item.nodeid in SLOW_TESTS and item.get_closest_marker("slow") is None:
+            item.add_marker(pytest.mark.slow)
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
