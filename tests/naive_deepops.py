@@ -144,21 +144,26 @@ def deepen_pixel(rgba, z, zvalue=1.0):
 
 
 def recolor_pixel(tidy_samples, flat_rgba, target_alpha=False):
-    """Each tidy sample's share of the flattened pixel, given the flat colour (docs/deep.md)."""
+    """Each tidy sample's share of the flattened pixel, given the flat colour (docs/deep.md), by the
+    definition and in exact rational arithmetic: the output's transmittance in front of a sample is one
+    less the contributions in front of it, a difference that cancels behind a nearly opaque sample."""
+    from fractions import Fraction as Q
+
     n = len(tidy_samples)
     if not n:
         return []
-    A = 0.0
+    A = Q(0)
     for _, _, _, a in tidy_samples:
-        A += (1 - A) * nd.clamp01(a)
-    goal = nd.clamp01(flat_rgba[3]) if target_alpha else A
-    T, P, out = 1.0, 1.0, []
+        A += (1 - A) * Q(nd.clamp01(a))
+    goal = Q(nd.clamp01(flat_rgba[3])) if target_alpha else A
+    T, P, out = Q(1), Q(1), []
     for z, zb, cols, a in tidy_samples:
-        a = nd.clamp01(a)
-        share = T * a / A if A > 0 else 1.0 / n
+        a = Q(nd.clamp01(a))
+        share = T * a / A if A > 0 else Q(1, n)
         w = share * goal
         if P > 0:
-            out.append((z, zb, [flat_rgba[c] * share / P for c in range(3)] + list(cols[3:]), min(w / P, 1.0)))
+            out.append((z, zb, [float(Q(flat_rgba[c]) * share / P) for c in range(3)] + list(cols[3:]),
+                        float(min(w / P, Q(1)))))
         else:  # behind an opaque sample: nothing of it is seen
             out.append((z, zb, [0.0, 0.0, 0.0] + list(cols[3:]), 0.0))
         P -= w

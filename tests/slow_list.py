@@ -22,7 +22,7 @@ HEADER = """\
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("log", type=Path, help="the output of pytest --durations=0")
-    ap.add_argument("--over", type=float, default=1.0, help="seconds [default: 1.0]")
+    ap.add_argument("--over", type=float, default=0.5, help="seconds [default: 0.5]")
     ap.add_argument("-o", "--output", type=Path, default=Path(__file__).with_name("slow_tests.txt"))
     args = ap.parse_args(argv)
     seconds: dict[str, float] = collections.defaultdict(float)

@@ -172,26 +172,46 @@ def _recolor_pixel(p, offsets, col, flat, target, ncolour, out_col):
     n = s1 - s0
     if n == 0:
         return
-    # the flattened alpha A of the deep pixel (front-to-back over of tidy samples)
-    A = 0.0
-    for i in range(s0, s1):
+    # B_i, the alpha of samples i.. composited (back to front, kept in the output's alpha column until
+    # the forward pass overwrites it); A = B_0 is the flattened alpha of the deep pixel
+    B = 0.0
+    for i in range(s1 - 1, s0 - 1, -1):
         a = min(max(np.float64(col[i, 3]), 0.0), 1.0)
-        A += (1.0 - A) * a
+        B = a + (1.0 - a) * B
+        out_col[i, 3] = B
+    A = B
     Fa = min(max(np.float64(flat[p, 3]), 0.0), 1.0)
-    goal = Fa if target else A
+    # Sample i's share of the flattened pixel is T_i a_i / A; with the goal alpha G (Fa with target, else
+    # A) it contributes w_i = G T_i a_i / A to the output's alpha, so the output's transmittance in front
+    # of it is P_i = 1 - G F_i / A (F_i = 1 - T_i, the alpha in front) = (T_i B_i + (1 - G) F_i) / A:
+    # a sum of non-negative terms, where 1 - (the contributions in front) cancels catastrophically behind
+    # a nearly opaque sample (an ulp of the front alpha became a relative error of 4e-5 two samples on).
+    # Without target, G = A: P_i = T_i, each alpha stays the sample's own and its colour is flat a_i / A.
     T = 1.0  # transmittance in front of sample i in the input
-    P = 1.0  # ... and in the output
+    F = 0.0  # ... and the alpha in front of it, accumulated itself (1 - T rounds a tiny alpha away)
     for i in range(s0, s1):
         a = min(max(np.float64(col[i, 3]), 0.0), 1.0)
-        # sample i's share of the flattened pixel: its weight T a / A (1/n when the pixel has no alpha)
-        share = T * a / A if A > 0.0 else 1.0 / n
-        w = share * goal  # its contribution to the output's flattened alpha
-        na = min(w / P, 1.0) if P > 0.0 else 0.0
+        Bi = np.float64(out_col[i, 3])
+        if A > 0.0:
+            if target:
+                den = T * Bi + (1.0 - Fa) * F  # = A P_i
+                seen = den > 0.0
+                k = T * a / den if seen else 0.0  # share / P_i
+                na = min(Fa * k, 1.0)
+            else:
+                seen = T > 0.0
+                k = a / A if seen else 0.0
+                na = a if seen else 0.0
+        else:  # a pixel without alpha: its samples share the colour equally, one after another
+            P = 1.0 - (Fa if target else 0.0) * (i - s0) / n
+            seen = P > 0.0
+            k = 1.0 / (n * P) if seen else 0.0
+            na = min((Fa if target else 0.0) / (n * P), 1.0) if seen else 0.0
         for c in range(ncolour):
-            out_col[i, c] = np.float64(flat[p, c]) * share / P if P > 0.0 else 0.0
+            out_col[i, c] = np.float64(flat[p, c]) * k
         out_col[i, 3] = na
-        P -= w
         T *= 1.0 - a
+        F += (1.0 - F) * a
 
 
 @parallel
